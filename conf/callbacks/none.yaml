@@ -1,0 +1,1 @@
+# No callbacks: no checkpoints, Lightning's plain progress bar

@@ -1,0 +1,3 @@
+# @package model
+# hsv: single flow (paper appendix, Table "Experiment Settings")
+colours: [hsv]

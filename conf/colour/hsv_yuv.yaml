@@ -1,0 +1,3 @@
+# @package model
+# hsv_yuv: double flow (paper appendix, Table "Experiment Settings")
+colours: [hsv, yuv]

@@ -1,0 +1,3 @@
+# @package model
+# rgb: single flow (paper appendix, Table "Experiment Settings")
+colours: [rgb]

@@ -1,0 +1,3 @@
+# @package model
+# rgb_hsv: double flow (paper appendix, Table "Experiment Settings")
+colours: [rgb, hsv]

@@ -1,0 +1,3 @@
+# @package model
+# rgb_yuv: double flow (paper appendix, Table "Experiment Settings")
+colours: [rgb, yuv]

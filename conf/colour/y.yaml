@@ -1,0 +1,3 @@
+# @package model
+# y: single flow on the luma channel only
+colours: [y]

@@ -1,0 +1,3 @@
+# @package model
+# yuv: single flow (paper appendix, Table "Experiment Settings")
+colours: [yuv]

@@ -1,0 +1,18 @@
+# @package _global_
+# A run of a few seconds on a tiny synthetic set at 64x48: for tests and quick checks.
+data:
+  root: null
+  width: 64
+  height: 48
+  clip_len: 3
+  batch_size: 2
+  eval_batch_size: 4
+  synthetic:
+    num_sequences: 4
+    frames_per_sequence: 6
+    width: 64
+    height: 48
+compile: false
+trainer:
+  max_epochs: 1
+  log_every_n_steps: 1

@@ -1,0 +1,6 @@
+# @package _global_
+# The paper's "D-Flow_Focal": python -m dflow.train experiment=spl_dflow_focal
+defaults:
+  - override /data: spl
+  - override /model: dflow
+  - override /loss: focal

@@ -1,0 +1,6 @@
+# @package _global_
+# The paper's "D-Flow_small" (BCE): python -m dflow.train experiment=spl_dflow_small_bce
+defaults:
+  - override /data: spl
+  - override /model: dflow_small
+  - override /loss: bce

@@ -1,0 +1,6 @@
+# tensorboard --logdir logs
+tensorboard:
+  _target_: lightning.pytorch.loggers.TensorBoardLogger
+  save_dir: ${paths.output_dir}/tensorboard
+  name: ""
+  version: ""

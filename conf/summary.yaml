@@ -1,0 +1,17 @@
+# python -m dflow.summary model=NAME [overrides]: parameters per module and FLOPs per frame
+defaults:
+  - _self_
+  - data: spl
+  - model: dflow
+  - cell: convmgu
+  - colour: null
+  - paths: default
+  - override hydra/hydra_logging: disabled
+  - override hydra/job_logging: disabled
+
+task_name: summary
+
+hydra:
+  output_subdir: null
+  run:
+    dir: .

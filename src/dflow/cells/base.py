@@ -1,0 +1,78 @@
+"""The contract every temporal encoder cell follows.
+
+A cell turns a clip into a clip of features and carries a state between frames, so the same
+weights train on clips and run frame by frame on a robot:
+
+    init_state(batch_size, height, width) -> state            (a tuple of tensors)
+    step(x_t: (B, C_in, H, W), state) -> (y_t: (B, C_out, H, W), state)
+    forward(x: (B, T, C_in, H, W), state=None) -> (y: (B, T, C_out, H, W), state)
+
+`forward` must equal stepping frame by frame from the same state. Cells may override it to batch
+the work that does not depend on the state (for example the input-to-state convolutions of a
+whole clip as one convolution); the contract tests hold them to the frame-by-frame result.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+State = tuple[Tensor, ...]
+
+
+class RecurrentCell(nn.Module):
+    """Base class of the temporal encoder cells; see the module docstring for the contract."""
+
+    in_channels: int
+    out_channels: int
+
+    def init_state(
+        self,
+        batch_size: int,
+        height: int,
+        width: int,
+        *,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
+    ) -> State:
+        raise NotImplementedError
+
+    def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
+        raise NotImplementedError
+
+    def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
+        """x: (B, T, C_in, H, W) -> (y: (B, T, C_out, H, W), state after the last frame)."""
+        state = self._state_for(x, state)
+        outputs = []
+        for x_t in x.unbind(dim=1):
+            y_t, state = self.step(x_t, state)
+            outputs.append(y_t)
+        return torch.stack(outputs, dim=1), state
+
+    def _state_for(self, x: Tensor, state: State | None) -> State:
+        if x.dim() != 5:
+            raise ValueError(f"{type(self).__name__} expects a clip (B, T, C, H, W); got shape {tuple(x.shape)}")
+        if x.shape[2] != self.in_channels:
+            raise ValueError(
+                f"{type(self).__name__} was built for {self.in_channels} input channels; "
+                f"got {x.shape[2]} (shape {tuple(x.shape)})"
+            )
+        if state is None:
+            batch, _, _, height, width = x.shape
+            state = self.init_state(batch, height, width, device=x.device, dtype=x.dtype)
+        return state
+
+    def extra_repr(self) -> str:
+        return f"in_channels={self.in_channels}, out_channels={self.out_channels}"
+
+
+def zeros_state(
+    batch_size: int,
+    channels: int,
+    height: int,
+    width: int,
+    device: torch.device | str | None,
+    dtype: torch.dtype | None,
+) -> Tensor:
+    """A zero hidden state: (B, channels, H, W)."""
+    return torch.zeros(batch_size, channels, height, width, device=device, dtype=dtype)

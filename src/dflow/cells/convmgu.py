@@ -1,0 +1,70 @@
+"""ConvMGU: the convolutional minimal gated unit of D-Flow (paper eq. 1-2).
+
+    f_t = sigmoid(W_f * x_t + U_f * h_{t-1} + b_f)                                  (1)
+    h_t = (1 - f_t) . h_{t-1} + f_t . tanh(W_h * x_t + U_h * (f_t . h_{t-1}) + b_h)  (2)
+
+`*` is a 2D convolution and `.` the element-wise product. The gate f_t decides how much of the
+candidate replaces the old state: f_t = 1 gives the candidate, f_t = 0 keeps h_{t-1}. The reset
+role of the MGU sits inside the candidate, which sees the gated state f_t . h_{t-1} before U_h
+convolves it (not the convolved state afterwards).
+
+Parameters for kernel m, C_in inputs and n hidden channels: 2 * (m^2 (C_in + n) + 1) * n.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from dflow.cells.base import RecurrentCell, State, zeros_state
+from dflow.registry import CELLS
+
+
+@CELLS.register("convmgu")
+class ConvMGU(RecurrentCell):
+    """Convolutional minimal gated unit (paper eq. 1-2).
+
+    step(x_t: (B, C_in, H, W), (h,): (B, n, H, W)) -> (h_t: (B, n, H, W), (h_t,))
+    """
+
+    def __init__(self, in_channels: int, hidden_channels: int, kernel_size: int = 3):
+        super().__init__()
+        if kernel_size % 2 != 1:
+            raise ValueError(f"ConvMGU kernel_size must be odd to keep the frame size; got {kernel_size}")
+        self.in_channels = in_channels
+        self.out_channels = hidden_channels
+        self.hidden_channels = hidden_channels
+        pad = kernel_size // 2
+        # W_f and W_h share one convolution over the input (bias = b_f, b_h): one pass over x_t.
+        self.input_conv = nn.Conv2d(in_channels, 2 * hidden_channels, kernel_size, padding=pad)
+        self.u_f = nn.Conv2d(hidden_channels, hidden_channels, kernel_size, padding=pad, bias=False)
+        self.u_h = nn.Conv2d(hidden_channels, hidden_channels, kernel_size, padding=pad, bias=False)
+
+    def init_state(self, batch_size, height, width, *, device=None, dtype=None) -> State:
+        return (zeros_state(batch_size, self.hidden_channels, height, width, device, dtype),)
+
+    def recur(self, x_proj: Tensor, h: Tensor) -> Tensor:
+        """One update from the projected input x_proj = [W_f*x + b_f, W_h*x + b_h]: (B, 2n, H, W)."""
+        x_f, x_h = x_proj.chunk(2, dim=1)
+        f = torch.sigmoid(x_f + self.u_f(h))  # eq. 1
+        candidate = torch.tanh(x_h + self.u_h(f * h))  # eq. 2, inner term
+        return (1 - f) * h + f * candidate  # eq. 2
+
+    def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
+        h = self.recur(self.input_conv(x_t), state[0])
+        return h, (h,)
+
+    def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
+        """x: (B, T, C_in, H, W) -> (h: (B, T, n, H, W), (h_T,)).
+
+        The input convolutions of all T frames run as one batched convolution; only the
+        state-to-state convolutions run frame by frame.
+        """
+        (h,) = self._state_for(x, state)
+        batch, steps = x.shape[:2]
+        x_proj = self.input_conv(x.flatten(0, 1)).unflatten(0, (batch, steps))
+        outputs = []
+        for x_t in x_proj.unbind(dim=1):  # unbind, not x_proj[:, t]: its backward allocates no zeros
+            h = self.recur(x_t, h)
+            outputs.append(h)
+        return torch.stack(outputs, dim=1), (h,)

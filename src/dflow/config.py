@@ -1,0 +1,30 @@
+"""Where the Hydra configs live, and turning composed configs into plain values."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def config_dir() -> Path:
+    """The `conf/` folder: inside an installed wheel, or at the top of a source checkout."""
+    for candidate in (_PACKAGE_DIR / "conf", _PACKAGE_DIR.parents[1] / "conf"):
+        if (candidate / "train.yaml").is_file():
+            return candidate
+    raise FileNotFoundError(
+        f"dflow's configs are missing: looked for train.yaml in {_PACKAGE_DIR / 'conf'} and "
+        f"{_PACKAGE_DIR.parents[1] / 'conf'}; reinstall dflow (pip install -e .)"
+    )
+
+
+def plain(cfg: DictConfig | dict | None) -> dict[str, Any]:
+    """A resolved config node as plain dicts, lists, strings and numbers (safe in checkpoints)."""
+    if cfg is None:
+        return {}
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    return dict(cfg)

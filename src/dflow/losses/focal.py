@@ -1,0 +1,46 @@
+"""Focal loss (Lin et al. 2017): cross-entropy that down-weights the pixels already right.
+
+    FL(p_t) = -alpha_t (1 - p_t)^gamma log(p_t)
+    p_t = p where y = 1, 1 - p where y = 0;  alpha_t = alpha where y = 1, 1 - alpha where y = 0
+
+gamma = 0 and alpha = 0.5 give half the binary cross-entropy; alpha = None weighs both classes 1.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from dflow.losses._reduce import check_reduction, reduce
+from dflow.registry import LOSSES
+
+
+@LOSSES.register("focal")
+class FocalLoss(nn.Module):
+    """forward(pred: (B, 1, H, W) logits or probabilities, target: (B, 1, H, W) in {0, 1}) -> loss"""
+
+    def __init__(
+        self, alpha: float | None = 0.25, gamma: float = 2.0, from_logits: bool = True, reduction: str = "mean"
+    ):
+        super().__init__()
+        if alpha is not None and not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"focal loss alpha must be in [0, 1] or null; got {alpha}")
+        if gamma < 0:
+            raise ValueError(f"focal loss gamma must be >= 0; got {gamma}")
+        self.alpha = alpha
+        self.gamma = gamma
+        self.from_logits = from_logits
+        self.reduction = check_reduction(reduction)
+
+    def forward(self, pred: Tensor, target: Tensor) -> Tensor:
+        target = target.to(pred.dtype)
+        if self.from_logits:
+            ce = F.binary_cross_entropy_with_logits(pred, target, reduction="none")  # -log(p_t), stable
+        else:
+            ce = F.binary_cross_entropy(pred, target, reduction="none")
+        p_t = torch.exp(-ce)
+        loss = (1 - p_t) ** self.gamma * ce
+        if self.alpha is not None:
+            loss = torch.where(target > 0.5, self.alpha, 1 - self.alpha) * loss
+        return reduce(loss, self.reduction)

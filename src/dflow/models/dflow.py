@@ -1,0 +1,141 @@
+"""D-Flow: parallel colour-space flows of recurrent cells, added, then a Conv2d decoder (paper fig. 1).
+
+    features_t = sum_i  Flow_i(colour_i(RGB_{t-k..t}))       each flow: a stack of cells
+    logits_t   = Conv2d(features_t)                           one logit channel: the target area
+
+The network performs the paper's one-step prediction: from a clip of frames it predicts the
+target-area mask of the clip's last frame. Because every cell carries its state, the same weights
+also run one frame at a time (`step`), which is how a robot streams.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from torch import Tensor, nn
+
+from dflow.cells.base import RecurrentCell, State
+from dflow.colour import build_colour
+from dflow.registry import CELLS, MODELS
+
+ModelState = tuple[tuple[State, ...], ...]
+
+
+class Flow(nn.Module):
+    """One colour space and a stack of cells.
+
+    forward(rgb: (B, T, 3, H, W), state=None) -> (features: (B, T, C_out, H, W), state)
+    """
+
+    def __init__(self, colour: str, hidden_channels: Sequence[int], cell: dict[str, Any], kernel_size: int = 3):
+        super().__init__()
+        if not hidden_channels:
+            raise ValueError("a flow needs at least one cell: hidden_channels is empty")
+        self.colour_name = colour
+        self.colour = build_colour(colour)
+        cell_kwargs = dict(cell)
+        cell_name = cell_kwargs.pop("name")
+        cells: list[RecurrentCell] = []
+        in_channels = self.colour.channels
+        for width in hidden_channels:
+            cells.append(
+                CELLS.build(
+                    cell_name,
+                    in_channels=in_channels,
+                    hidden_channels=int(width),
+                    kernel_size=kernel_size,
+                    **cell_kwargs,
+                )
+            )
+            in_channels = cells[-1].out_channels
+        self.cells = nn.ModuleList(cells)
+        self.out_channels = in_channels
+
+    def init_state(self, batch_size: int, height: int, width: int, *, device=None, dtype=None) -> tuple[State, ...]:
+        return tuple(c.init_state(batch_size, height, width, device=device, dtype=dtype) for c in self.cells)
+
+    def forward(self, rgb: Tensor, state: tuple[State, ...] | None = None) -> tuple[Tensor, tuple[State, ...]]:
+        x = self.colour(rgb)
+        new_state = []
+        for i, cell in enumerate(self.cells):
+            x, s = cell(x, None if state is None else state[i])
+            new_state.append(s)
+        return x, tuple(new_state)
+
+    def step(self, rgb_t: Tensor, state: tuple[State, ...]) -> tuple[Tensor, tuple[State, ...]]:
+        """rgb_t: (B, 3, H, W) -> (features: (B, C_out, H, W), state)."""
+        x = self.colour(rgb_t)
+        new_state = []
+        for cell, s in zip(self.cells, state, strict=False):
+            x, s = cell.step(x, s)
+            new_state.append(s)
+        return x, tuple(new_state)
+
+
+@MODELS.register("dflow")
+class DFlow(nn.Module):
+    """N colour flows whose features are added, then one Conv2d decoder to one logit channel.
+
+    forward(x: (B, T, 3, H, W) RGB in [0, 1], state=None) -> logits of the last frame: (B, 1, H, W)
+    step(x_t: (B, 3, H, W), state) -> (logits: (B, 1, H, W), state)
+    """
+
+    recurrent = True
+
+    def __init__(
+        self,
+        colours: Sequence[str] = ("rgb", "yuv"),
+        hidden_channels: Sequence[int] = (40, 40),
+        cell: dict[str, Any] | None = None,
+        kernel_size: int = 3,
+        decoder_kernel_size: int = 3,
+    ):
+        super().__init__()
+        if not colours:
+            raise ValueError("D-Flow needs at least one flow: colours is empty")
+        cell = dict(cell or {"name": "convmgu"})
+        self.flows = nn.ModuleList(Flow(c, hidden_channels, cell, kernel_size) for c in colours)
+        widths = {f.out_channels for f in self.flows}
+        if len(widths) != 1:
+            raise ValueError(f"flows must end with the same number of channels to be added; got {sorted(widths)}")
+        self.feature_channels = widths.pop()
+        self.decoder = nn.Conv2d(self.feature_channels, 1, decoder_kernel_size, padding=decoder_kernel_size // 2)
+
+    def init_state(self, batch_size: int, height: int, width: int, *, device=None, dtype=None) -> ModelState:
+        return tuple(f.init_state(batch_size, height, width, device=device, dtype=dtype) for f in self.flows)
+
+    def encode(self, x: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
+        """x: (B, T, 3, H, W) -> (summed features: (B, T, C, H, W), state)."""
+        total, new_state = None, []
+        for i, flow in enumerate(self.flows):
+            features, s = flow(x, None if state is None else state[i])
+            total = features if total is None else total + features
+            new_state.append(s)
+        return total, tuple(new_state)
+
+    def forward(self, x: Tensor, state: ModelState | None = None) -> Tensor:
+        features, _ = self.encode(x, state)
+        return self.decoder(features[:, -1])
+
+    def forward_clip(self, x: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
+        """Logits for every frame of the clip: (B, T, 1, H, W), and the state after it."""
+        features, state = self.encode(x, state)
+        logits = self.decoder(features.flatten(0, 1)).unflatten(0, features.shape[:2])
+        return logits, state
+
+    def step(self, x_t: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
+        if state is None:
+            batch, _, height, width = x_t.shape
+            state = self.init_state(batch, height, width, device=x_t.device, dtype=x_t.dtype)
+        total, new_state = None, []
+        for flow, s in zip(self.flows, state, strict=False):
+            features, s = flow.step(x_t, s)
+            total = features if total is None else total + features
+            new_state.append(s)
+        return self.decoder(total), tuple(new_state)
+
+
+def build_model(name: str, **kwargs: Any) -> nn.Module:
+    """The registered model `name` built with keyword arguments from the model config."""
+    return MODELS.build(name, **kwargs)

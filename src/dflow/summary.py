@@ -1,0 +1,101 @@
+"""Parameters per module and FLOPs per frame: `python -m dflow.summary model=NAME [overrides]`.
+
+FLOPs are counted by `torch.utils.flop_counter.FlopCounterMode` (a multiply-add counts as two)
+for one new frame at the data resolution: one recurrent step from a zero state for a recurrent
+model, a one-frame clip otherwise. The last line printed is a JSON object.
+"""
+
+from __future__ import annotations
+
+import json
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+from rich.console import Console
+from rich.table import Table
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+from dflow.config import config_dir, plain
+from dflow.models import build_model
+
+
+def count_params(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def human_count(n: float) -> str:
+    """177801 -> '0.178M', 44981 -> '45K': the paper's way of writing parameter counts."""
+    if n >= 100_000:
+        return f"{n / 1e6:.3f}M"
+    if n >= 1_000:
+        return f"{n / 1e3:.0f}K"
+    return str(int(n))
+
+
+def flops_per_frame(model: nn.Module, height: int, width: int) -> int:
+    """FLOPs to process one new (1, 3, height, width) frame."""
+    frame = torch.rand(1, 3, height, width)
+    with torch.no_grad(), FlopCounterMode(display=False) as counter:
+        if getattr(model, "recurrent", False):
+            model.step(frame, None)
+        else:
+            model(frame.unsqueeze(1))
+    return int(counter.get_total_flops())
+
+
+def module_rows(model: nn.Module, max_depth: int = 4) -> list[tuple[str, str, int]]:
+    """(qualified name, class name, parameters) for modules down to `max_depth`, skipping
+    containers and modules without parameters."""
+    rows = []
+    for name, module in model.named_modules():
+        depth = 0 if not name else name.count(".") + 1
+        if isinstance(module, (nn.ModuleList, nn.ModuleDict)):
+            continue
+        if 0 < depth <= max_depth and count_params(module):
+            rows.append((name, type(module).__name__, count_params(module)))
+    return rows
+
+
+def summarise(model_cfg: dict, height: int, width: int) -> dict:
+    kwargs = dict(model_cfg)
+    model = build_model(kwargs.pop("name"), **kwargs).eval()
+    params = count_params(model)
+    flops = flops_per_frame(model, height, width)
+    return {"model": model, "params": params, "flops_per_frame": flops}
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="summary")
+def main(cfg: DictConfig) -> None:
+    model_cfg = plain(cfg.model)
+    height, width = int(cfg.data.height), int(cfg.data.width)
+    result = summarise(model_cfg, height, width)
+    model = result.pop("model")
+    choice = HydraConfig.get().runtime.choices.get("model", model_cfg["name"])
+
+    console = Console()
+    table = Table(title=f"{choice}: {human_count(result['params'])} parameters ({result['params']:,})")
+    table.add_column("module")
+    table.add_column("type")
+    table.add_column("params", justify="right")
+    for name, kind, n in module_rows(model):
+        table.add_row(name, kind, f"{n:,}")
+    console.print(table)
+    console.print(f"FLOPs per frame at {width}x{height}: {result['flops_per_frame'] / 1e9:.3f} GFLOP")
+    summary = {
+        "model": choice,
+        "builder": model_cfg["name"],
+        "config": model_cfg,
+        "params": result["params"],
+        "params_human": human_count(result["params"]),
+        "flops_per_frame": result["flops_per_frame"],
+        "height": height,
+        "width": width,
+    }
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+"""Train a segmentation model: `python -m dflow.train model=dflow_small data=spl loss=focal`.
+
+A thin task over Hydra's composed config: build the data module, the LightningModule, the
+callbacks and loggers, fit, test the best checkpoint, and write the final metrics to
+`<run dir>/metrics.json`. Returns val Dice, so sweepers can optimise it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import hydra
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from dflow.config import config_dir, plain
+from dflow.data.datamodule import SegmentationDataModule
+from dflow.task import SegmentationTask
+
+log = logging.getLogger(__name__)
+
+
+def resolve_precision(precision: str, accelerator: str = "auto") -> str:
+    """`auto`: bf16 autocast where the device computes bf16 natively (CPUs with AMX or AVX-512
+    BF16, CUDA GPUs from Ampere on), 16-bit autocast on older GPUs, full fp32 otherwise."""
+    if str(precision) != "auto":
+        return str(precision)
+    if accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available():
+        return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
+    return "bf16-mixed" if cpu_has_native_bf16() else "32-true"
+
+
+def cpu_has_native_bf16() -> bool:
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return any(flag in flags.split() for flag in ("amx_bf16", "avx512_bf16"))
+
+
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fit (and test) the model the config describes; returns the final metrics."""
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule = SegmentationDataModule(**plain(cfg.data))
+    task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
+    if cfg.get("compile"):
+        # in place: parameter names, and so checkpoints, stay those of the plain model
+        task.net.compile()
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
+    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values()]
+    trainer_kwargs = plain(cfg.trainer)
+    trainer_kwargs["precision"] = resolve_precision(
+        trainer_kwargs.get("precision", "32-true"), str(trainer_kwargs.get("accelerator", "auto"))
+    )
+    trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=loggers or False)
+
+    trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    if cfg.get("test") and not trainer.fast_dev_run:
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        trainer.test(task, datamodule=datamodule, ckpt_path=best or None, weights_only=True)
+        metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
+        if best:
+            metrics["best_checkpoint"] = best  # type: ignore[assignment]
+
+    output_dir = Path(cfg.paths.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    (output_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    log.info("metrics: %s (written to %s)", metrics, output_dir / "metrics.json")
+    return metrics
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    metrics = train(cfg)
+    return metrics.get("val/dice")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,237 @@
+"""The cell contract, and each cell against its equations computed independently with F.conv*."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from dflow.cells import Conv3D, ConvLSTM, ConvMGU, ConvMGUBlock
+from dflow.registry import CELLS
+
+B, T, C_IN, H, W = 2, 5, 3, 9, 11
+HIDDEN = 6
+
+
+def make(name: str, **kwargs):
+    torch.manual_seed(0)
+    return CELLS.build(name, in_channels=C_IN, hidden_channels=HIDDEN, **kwargs).double()
+
+
+def clip(steps: int = T) -> torch.Tensor:
+    torch.manual_seed(1)
+    return torch.rand(B, steps, C_IN, H, W, dtype=torch.double)
+
+
+ALL_CELLS = ["convmgu", "convlstm", "conv3d", "convmgu_block"]
+
+
+def test_registry_has_the_built_in_cells():
+    assert set(ALL_CELLS) <= set(CELLS.names())
+
+
+@pytest.mark.parametrize("name", ALL_CELLS)
+def test_clip_forward_shapes(name):
+    cell = make(name)
+    y, state = cell(clip())
+    assert y.shape == (B, T, HIDDEN, H, W)
+    assert isinstance(state, tuple) and all(isinstance(s, torch.Tensor) for s in state)
+    assert cell.out_channels == HIDDEN
+
+
+@pytest.mark.parametrize("name", ALL_CELLS)
+def test_stepping_equals_clip_forward(name):
+    cell = make(name)
+    x = clip()
+    y_clip, state_clip = cell(x)
+    state = cell.init_state(B, H, W, dtype=x.dtype)
+    steps = []
+    for t in range(T):
+        y_t, state = cell.step(x[:, t], state)
+        steps.append(y_t)
+    torch.testing.assert_close(torch.stack(steps, 1), y_clip, rtol=0, atol=1e-12)
+    for a, b in zip(state, state_clip, strict=False):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ALL_CELLS)
+def test_carried_state_continues_the_sequence(name):
+    """Two halves with the state carried over equal one pass over the whole clip."""
+    cell = make(name)
+    x = clip()
+    whole, _ = cell(x)
+    first, state = cell(x[:, :2])
+    second, _ = cell(x[:, 2:], state)
+    torch.testing.assert_close(torch.cat([first, second], 1), whole, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ALL_CELLS)
+def test_zero_init_state_is_the_default(name):
+    cell = make(name)
+    x = clip()
+    default, _ = cell(x)
+    explicit, _ = cell(x, cell.init_state(B, H, W, dtype=x.dtype))
+    torch.testing.assert_close(default, explicit, rtol=0, atol=0)
+    # and a different initial state changes the output
+    other = tuple(torch.full_like(s, 0.5) for s in cell.init_state(B, H, W, dtype=x.dtype))
+    changed, _ = cell(x, other)
+    assert not torch.allclose(changed, default)
+
+
+@pytest.mark.parametrize("name", ALL_CELLS)
+def test_gradients_reach_every_parameter(name):
+    cell = make(name)
+    x = clip().requires_grad_()
+    y, _ = cell(x)
+    y[:, -1].square().sum().backward()
+    for pname, p in cell.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, pname
+    assert x.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("name", ALL_CELLS)
+def test_rejects_wrong_input(name):
+    cell = make(name)
+    with pytest.raises(ValueError, match="input channels"):
+        cell(torch.rand(B, T, C_IN + 1, H, W, dtype=torch.double))
+    with pytest.raises(ValueError, match=r"\(B, T, C, H, W\)"):
+        cell(torch.rand(B, C_IN, H, W, dtype=torch.double))
+
+
+# --- ConvMGU: paper eq. 1-2 --------------------------------------------------------------------
+
+
+def mgu_reference(cell: ConvMGU, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    """Eq. 1-2 written out with separate convolutions for W_f, U_f, W_h, U_h."""
+    n = cell.hidden_channels
+    w, b = cell.input_conv.weight, cell.input_conv.bias
+    w_f, w_h, b_f, b_h = w[:n], w[n:], b[:n], b[n:]
+    pad = w.shape[-1] // 2
+    f = torch.sigmoid(F.conv2d(x, w_f, b_f, padding=pad) + F.conv2d(h, cell.u_f.weight, padding=pad))
+    candidate = torch.tanh(F.conv2d(x, w_h, b_h, padding=pad) + F.conv2d(f * h, cell.u_h.weight, padding=pad))
+    return (1 - f) * h + f * candidate
+
+
+def test_convmgu_matches_equations_1_and_2():
+    cell = make("convmgu")
+    x = clip()
+    h = torch.zeros(B, HIDDEN, H, W, dtype=x.dtype)
+    y, _ = cell(x)
+    for t in range(T):
+        h = mgu_reference(cell, x[:, t], h)
+        torch.testing.assert_close(y[:, t], h, rtol=0, atol=1e-12)
+
+
+def _force_gate(cell: ConvMGU, value: float) -> None:
+    """Make f_t a constant: zero the gate's convolutions, a huge bias of the right sign."""
+    n = cell.hidden_channels
+    with torch.no_grad():
+        cell.input_conv.weight[:n].zero_()
+        cell.u_f.weight.zero_()
+        cell.input_conv.bias[:n].fill_(60.0 if value == 1 else -60.0)
+
+
+def test_convmgu_gate_one_yields_the_candidate():
+    cell = make("convmgu")
+    _force_gate(cell, 1)
+    torch.manual_seed(3)
+    x = torch.rand(B, C_IN, H, W, dtype=torch.double)
+    h = torch.rand(B, HIDDEN, H, W, dtype=torch.double) * 2 - 1
+    n, pad = HIDDEN, 1
+    w, b = cell.input_conv.weight, cell.input_conv.bias
+    # f = 1, so the candidate sees the full old state: tanh(W_h*x + U_h*h + b_h)
+    candidate = torch.tanh(F.conv2d(x, w[n:], b[n:], padding=pad) + F.conv2d(h, cell.u_h.weight, padding=pad))
+    h_next, _ = cell.step(x, (h,))
+    torch.testing.assert_close(h_next, candidate, rtol=0, atol=1e-12)
+
+
+def test_convmgu_gate_zero_keeps_the_old_state():
+    cell = make("convmgu")
+    _force_gate(cell, 0)
+    torch.manual_seed(4)
+    x = torch.rand(B, C_IN, H, W, dtype=torch.double)
+    h = torch.rand(B, HIDDEN, H, W, dtype=torch.double) * 2 - 1
+    h_next, _ = cell.step(x, (h,))
+    torch.testing.assert_close(h_next, h, rtol=0, atol=1e-12)
+
+
+# --- ConvLSTM: Shi et al. 2015 -------------------------------------------------------------------
+
+
+def test_convlstm_matches_shi_et_al():
+    cell = make("convlstm")
+    x = clip()
+    n, pad = HIDDEN, 1
+    w, b, u = cell.input_conv.weight, cell.input_conv.bias, cell.state_conv.weight
+    h = torch.zeros(B, n, H, W, dtype=x.dtype)
+    c = torch.zeros_like(h)
+    y, (h_last, c_last) = cell(x)
+    for t in range(T):
+        gate = [
+            F.conv2d(x[:, t], w[k * n : (k + 1) * n], b[k * n : (k + 1) * n], padding=pad)
+            + F.conv2d(h, u[k * n : (k + 1) * n], padding=pad)
+            for k in range(4)
+        ]
+        i, f, o, g = torch.sigmoid(gate[0]), torch.sigmoid(gate[1]), torch.sigmoid(gate[2]), torch.tanh(gate[3])
+        c = f * c + i * g
+        h = o * torch.tanh(c)
+        torch.testing.assert_close(y[:, t], h, rtol=0, atol=1e-12)
+    torch.testing.assert_close(c_last, c, rtol=0, atol=1e-12)
+
+
+# --- Conv3D ------------------------------------------------------------------------------------
+
+
+def test_conv3d_is_a_causal_3d_convolution():
+    cell = make("conv3d", time_kernel_size=3)
+    x = clip()
+    y, (buffer,) = cell(x)
+    # oracle: zero-pad two frames in the past, then a plain valid-in-time 3D convolution
+    padded = torch.cat([torch.zeros_like(x[:, :2]), x], 1).transpose(1, 2)
+    expected = torch.relu(F.conv3d(padded, cell.conv.weight, cell.conv.bias, padding=(0, 1, 1))).transpose(1, 2)
+    torch.testing.assert_close(y, expected, rtol=0, atol=1e-12)
+    torch.testing.assert_close(buffer, x[:, -2:], rtol=0, atol=0)
+    # causal: changing the last frame leaves every earlier output unchanged
+    x2 = x.clone()
+    x2[:, -1] += 1
+    y2, _ = cell(x2)
+    torch.testing.assert_close(y2[:, :-1], y[:, :-1], rtol=0, atol=0)
+
+
+# --- ConvMGU block -----------------------------------------------------------------------------
+
+
+def test_convmgu_block_follows_the_figure():
+    """o_t = ConvMGU_2(ConvMGU_1(x)_t, o_{t-1}) + causal Conv3d(x)_t."""
+    block = make("convmgu_block")
+    x = clip()
+    y, _ = block(x)
+    h1 = torch.zeros(B, HIDDEN, H, W, dtype=x.dtype)
+    out = torch.zeros_like(h1)
+    padded = torch.cat([torch.zeros_like(x[:, :2]), x], 1).transpose(1, 2)
+    shortcut = F.conv3d(padded, block.shortcut.weight, block.shortcut.bias, padding=(0, 1, 1)).transpose(1, 2)
+    for t in range(T):
+        h1 = mgu_reference(block.layer1, x[:, t], h1)
+        out = mgu_reference(block.layer2, h1, out) + shortcut[:, t]
+        torch.testing.assert_close(y[:, t], out, rtol=0, atol=1e-12)
+
+
+def test_convmgu_block_without_shortcut_in_state():
+    block = make("convmgu_block", shortcut_in_state=False)
+    x = clip()
+    y, _ = block(x)
+    h1 = torch.zeros(B, HIDDEN, H, W, dtype=x.dtype)
+    h2 = torch.zeros_like(h1)
+    padded = torch.cat([torch.zeros_like(x[:, :2]), x], 1).transpose(1, 2)
+    shortcut = F.conv3d(padded, block.shortcut.weight, block.shortcut.bias, padding=(0, 1, 1)).transpose(1, 2)
+    for t in range(T):
+        h1 = mgu_reference(block.layer1, x[:, t], h1)
+        h2 = mgu_reference(block.layer2, h1, h2)
+        torch.testing.assert_close(y[:, t], h2 + shortcut[:, t], rtol=0, atol=1e-12)
+
+
+def test_cells_reject_even_kernels():
+    for cls in (ConvMGU, ConvLSTM, Conv3D, ConvMGUBlock):
+        with pytest.raises(ValueError, match="odd"):
+            kw = {"shortcut_kernel_size": 2} if cls is ConvMGUBlock else {"kernel_size": 4}
+            cls(3, 4, **kw)

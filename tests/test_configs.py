@@ -1,0 +1,69 @@
+"""Every option of every config group composes, and what it describes builds."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dflow.config import config_dir, plain
+from dflow.data.datamodule import SegmentationDataModule
+from dflow.task import SegmentationTask
+from dflow.train import resolve_precision
+
+GROUPS = ["data", "model", "cell", "colour", "loss", "optim", "trainer", "callbacks", "logger", "experiment", "debug"]
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (config_dir() / group).glob("*.yaml"))
+
+
+def test_the_required_groups_exist():
+    for group in GROUPS + ["paths", "hydra"]:
+        assert options(group), group
+    assert {"dflow", "dflow_small"} <= set(options("model"))
+    assert {"convmgu", "convlstm", "conv3d", "convmgu_block"} <= set(options("cell"))
+    assert {"rgb", "yuv", "hsv", "y", "rgb_yuv", "rgb_hsv", "hsv_yuv", "rgb_y"} <= set(options("colour"))
+    assert {"bce", "focal", "dice"} <= set(options("loss"))
+
+
+ALL_OPTIONS = [(group, option) for group in GROUPS for option in options(group)]
+
+
+@pytest.mark.parametrize("group, option", ALL_OPTIONS, ids=[f"{g}={o}" for g, o in ALL_OPTIONS])
+def test_option_composes_and_builds(compose_config, group, option):
+    cfg = compose_config([f"{group}={option}", "data.width=32", "data.height=24"])
+    task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
+    logits = task(torch.rand(1, 2, 3, 24, 32))
+    assert logits.shape == (1, 1, 24, 32)
+    SegmentationDataModule(**plain(cfg.data))
+    trainer = plain(cfg.trainer)
+    assert resolve_precision(trainer.get("precision", "32-true"), trainer.get("accelerator", "auto"))
+    for section in ("callbacks", "logger"):
+        for spec in (cfg.get(section) or {}).values():
+            assert "_target_" in spec
+
+
+def test_cell_swap(compose_config):
+    cfg = compose_config(["model=dflow", "cell=convlstm"])
+    task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
+    cells = [type(c).__name__ for flow in task.net.flows for c in flow.cells]
+    assert cells == ["ConvLSTM"] * 4
+
+
+def test_colour_group_overrides_the_models_flows(compose_config):
+    assert compose_config(["model=dflow"]).model.colours == ["rgb", "yuv"]
+    assert compose_config(["model=dflow_small"]).model.colours == ["rgb", "y"]
+    single = compose_config(["model=dflow", "colour=hsv"])
+    task = SegmentationTask(model=plain(single.model), loss=plain(single.loss), optim=plain(single.optim))
+    assert [f.colour_name for f in task.net.flows] == ["hsv"]
+
+
+def test_experiment_sets_the_recipe(compose_config):
+    cfg = compose_config(["experiment=spl_dflow_focal"])
+    assert cfg.loss.name == "focal" and cfg.model.hidden_channels == [40, 40]
+    assert compose_config(["experiment=spl_dflow_small_bce"]).model.hidden_channels == [20, 20]
+
+
+def test_auto_precision():
+    assert resolve_precision("32-true") == "32-true"
+    assert resolve_precision("auto", "cpu") in ("bf16-mixed", "32-true")

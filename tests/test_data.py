@@ -1,0 +1,165 @@
+"""The SPL folder layout: discovery, splits by sequence, clips labelled by their last frame."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from dflow.data.datamodule import SegmentationDataModule
+from dflow.data.folder import SPLFolder, find_sequences, split_sequences
+
+
+def write_sequence(root: Path, name: str, n_frames: int, width: int = 64, height: int = 48, ext: str = ".png"):
+    """Frame i is a flat grey of value 10 * i (+ sequence offset); its label marks columns < 4 * (i + 1).
+
+    Labels use different nonzero values (1, 7, 255) to check 'nonzero = target'.
+    """
+    (root / name / "frames").mkdir(parents=True)
+    (root / name / "labels").mkdir(parents=True)
+    offset = int(name.split("_")[-1]) if name.split("_")[-1].isdigit() else 0
+    for i in range(n_frames):
+        frame = np.full((height, width, 3), 10 * i + offset, np.uint8)
+        frame[..., 0] = 200  # blue on disk (BGR): the loader must turn it into RGB
+        cv2.imwrite(str(root / name / "frames" / f"{i:05d}{ext}"), frame)
+        label = np.zeros((height, width), np.uint8)
+        label[:, : 4 * (i + 1)] = (1, 7, 255)[i % 3]
+        cv2.imwrite(str(root / name / "labels" / f"{i:05d}.png"), label)
+
+
+@pytest.fixture
+def spl_root(tmp_path):
+    root = tmp_path / "spl"
+    for k in range(5):
+        write_sequence(root, f"seq_{k}", n_frames=6)
+    return root
+
+
+def test_find_sequences_in_natural_order(tmp_path):
+    root = tmp_path / "spl"
+    write_sequence(root, "b", 3)
+    write_sequence(root, "a", 12, ext=".jpg")
+    sequences = find_sequences(root)
+    assert list(sequences) == ["a", "b"]
+    stems = [p.stem for p in sequences["a"].frames]
+    assert stems == [f"{i:05d}" for i in range(12)]
+    (root / "notes").mkdir()  # a folder without frames/ is not a sequence
+    assert list(find_sequences(root)) == ["a", "b"]
+
+
+def test_clip_is_consecutive_frames_labelled_by_the_last(spl_root):
+    ds = SPLFolder(spl_root, split="train", clip_len=3, width=32, height=24, val_fraction=0.2, test_fraction=0.2)
+    assert len(ds) == len(ds.sequence_names) * (6 - 3 + 1)
+    clip, mask = ds[0]  # first clip of the first training sequence: frames 0, 1, 2
+    assert clip.shape == (3, 3, 24, 32) and clip.dtype == torch.float32
+    assert mask.shape == (1, 24, 32)
+    offset = int(ds.sequence_names[0].split("_")[-1])
+    # RGB order: the blue channel written as 200 is the last channel
+    assert torch.allclose(clip[:, 2], torch.full_like(clip[:, 2], 200 / 255))
+    greys = clip[:, 0, 0, 0] * 255
+    assert torch.allclose(greys, torch.tensor([10.0 * i + offset for i in range(3)]), atol=0.5)
+    # the label of frame 2 marks columns < 12 of 64, i.e. < 6 of 32 after resizing; its value is 255
+    expected = torch.zeros(1, 24, 32)
+    expected[..., :6] = 1
+    torch.testing.assert_close(mask, expected)
+    # frame 0's label has value 1 (still target): a clip_len=1 data set sees it as 2 columns
+    ds1 = SPLFolder(spl_root, split="train", clip_len=1, width=32, height=24)
+    assert ds1[0][1].sum() == 2 * 24
+
+
+def test_deterministic_split_by_sequence(spl_root):
+    names = list(find_sequences(spl_root))
+    a = split_sequences(spl_root, names, 0.2, 0.2, seed=0)
+    b = split_sequences(spl_root, names, 0.2, 0.2, seed=0)
+    assert a == b
+    assert sorted(sum(a.values(), [])) == sorted(names)
+    assert len(a["val"]) == 1 and len(a["test"]) == 1 and len(a["train"]) == 3
+    seeds = {tuple(split_sequences(spl_root, names, 0.2, 0.2, seed=s)["test"]) for s in range(10)}
+    assert len(seeds) > 1  # the seed picks which sequences are held out
+    # every clip of a sequence falls in that sequence's split
+    for split in ("train", "val", "test"):
+        ds = SPLFolder(spl_root, split=split, clip_len=2, width=16, height=12)
+        assert ds.sequence_names == a[split]
+
+
+def test_splits_yaml_is_honoured_and_checked(spl_root):
+    (spl_root / "splits.yaml").write_text("train: [seq_0, seq_1]\nval: [seq_2]\ntest: [seq_3, seq_4]\n")
+    assert SPLFolder(spl_root, split="test", clip_len=2, width=16, height=12).sequence_names == ["seq_3", "seq_4"]
+    (spl_root / "splits.yaml").write_text("train: [seq_0, seq_9]\nval: [seq_2]\ntest: [seq_3]\n")
+    with pytest.raises(ValueError, match=r"splits.yaml.*'train' lists sequence 'seq_9'"):
+        SPLFolder(spl_root, split="train")
+    (spl_root / "splits.yaml").write_text("train: [seq_0]\nvalid: [seq_2]\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['valid'\]"):
+        SPLFolder(spl_root, split="train")
+    (spl_root / "splits.yaml").write_text("train: [seq_0]\nval: [seq_0]\n")
+    with pytest.raises(ValueError, match="both 'train' and 'val'"):
+        SPLFolder(spl_root, split="train")
+
+
+def test_missing_label_names_the_file(spl_root):
+    missing = spl_root / "seq_1" / "labels" / "00003.png"
+    missing.unlink()
+    with pytest.raises(FileNotFoundError, match="00003.png"):
+        find_sequences(spl_root)
+
+
+def test_unreadable_frame_names_the_file(spl_root):
+    bad = spl_root / "seq_0" / "frames" / "00002.png"
+    bad.write_bytes(b"not a png")
+    (spl_root / "splits.yaml").write_text("train: [seq_0]\nval: [seq_1]\ntest: [seq_2]\n")
+    with pytest.raises(ValueError, match=r"cannot read frame .*seq_0/frames/00002.png"):
+        SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12)
+
+
+def test_too_few_sequences_for_a_split(tmp_path):
+    write_sequence(tmp_path, "only", 4)
+    with pytest.raises(ValueError, match="at least 3"):
+        SPLFolder(tmp_path, split="train")
+
+
+def test_augmentation_is_clip_wide(spl_root):
+    torch.manual_seed(0)
+    ds = SPLFolder(spl_root, split="train", clip_len=3, width=32, height=24, augment=True)
+    plain = SPLFolder(spl_root, split="train", clip_len=3, width=32, height=24)
+    for i in range(6):
+        clip, mask = ds[i]
+        ref_clip, ref_mask = plain[i]
+        flipped = not torch.equal(mask, ref_mask)
+        if flipped:
+            torch.testing.assert_close(mask, ref_mask.flip(-1))
+            ref_clip = ref_clip.flip(-1)
+        # one gain for the whole clip: the ratio to the unaugmented clip is the same in every frame
+        ratio = clip[:, 2].mean(dim=(-1, -2)) / ref_clip[:, 2].mean(dim=(-1, -2))
+        assert torch.allclose(ratio, ratio[0].expand_as(ratio), atol=1e-4)
+
+
+def test_datamodule_uses_the_real_root(spl_root):
+    dm = SegmentationDataModule(root=str(spl_root), clip_len=2, width=32, height=24, batch_size=2)
+    dm.prepare_data()
+    dm.setup("fit")
+    assert dm.data_root == spl_root
+    clip, mask = next(iter(dm.train_dataloader()))
+    assert clip.shape == (2, 2, 3, 24, 32) and mask.shape == (2, 1, 24, 32)
+
+
+def test_datamodule_falls_back_to_synthetic_and_says_so(tmp_path, caplog):
+    synthetic = {"num_sequences": 3, "frames_per_sequence": 4, "width": 32, "height": 24, "seed": 0}
+    dm = SegmentationDataModule(
+        root=str(tmp_path / "nothing_here"),
+        clip_len=2,
+        width=32,
+        height=24,
+        synthetic=synthetic,
+        cache_dir=str(tmp_path / "cache"),
+    )
+    with caplog.at_level(logging.WARNING):
+        dm.prepare_data()
+    assert "SYNTHETIC" in caplog.text and str(tmp_path / "cache") in caplog.text
+    assert dm.data_root.parent == tmp_path / "cache"
+    assert len(find_sequences(dm.data_root)) == 3
+    dm.setup("test")
+    assert len(dm.test_dataloader().dataset) > 0

@@ -1,0 +1,85 @@
+"""Losses against values worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from dflow.losses import build_loss
+from dflow.registry import LOSSES
+
+# two pixels: p = 0.8 on a target pixel, p = 0.4 on a background pixel
+PROBS = torch.tensor([0.8, 0.4]).view(1, 1, 1, 2)
+LOGITS = torch.logit(PROBS)
+TARGET = torch.tensor([1.0, 0.0]).view(1, 1, 1, 2)
+
+
+def test_registered_losses():
+    assert {"bce", "focal", "dice"} <= set(LOSSES.names())
+
+
+def test_bce_by_hand():
+    expected = -(math.log(0.8) + math.log(0.6)) / 2
+    assert build_loss("bce")(LOGITS, TARGET).item() == pytest.approx(expected, rel=1e-6)
+    assert build_loss("bce", from_logits=False)(PROBS, TARGET).item() == pytest.approx(expected, rel=1e-6)
+    weighted = -(3 * math.log(0.8) + math.log(0.6)) / 2
+    assert build_loss("bce", pos_weight=3.0)(LOGITS, TARGET).item() == pytest.approx(weighted, rel=1e-6)
+    assert build_loss("bce", from_logits=False, pos_weight=3.0)(PROBS, TARGET).item() == pytest.approx(
+        weighted, rel=1e-6
+    )
+
+
+def test_focal_by_hand():
+    # target pixel: p_t = 0.8, alpha_t = 0.25; background pixel: p_t = 0.6, alpha_t = 0.75; gamma = 2
+    pos = -0.25 * (1 - 0.8) ** 2 * math.log(0.8)
+    neg = -0.75 * (1 - 0.6) ** 2 * math.log(0.6)
+    loss = build_loss("focal", alpha=0.25, gamma=2.0)
+    assert loss(LOGITS, TARGET).item() == pytest.approx((pos + neg) / 2, rel=1e-6)
+    assert build_loss("focal", reduction="sum")(LOGITS, TARGET).item() == pytest.approx(pos + neg, rel=1e-6)
+    per_pixel = build_loss("focal", reduction="none")(LOGITS, TARGET).flatten()
+    torch.testing.assert_close(per_pixel, torch.tensor([pos, neg]), rtol=1e-6, atol=0)
+    assert build_loss("focal", from_logits=False)(PROBS, TARGET).item() == pytest.approx((pos + neg) / 2, rel=1e-6)
+
+
+def test_focal_reduces_to_bce():
+    bce = build_loss("bce")(LOGITS, TARGET)
+    assert build_loss("focal", alpha=None, gamma=0.0)(LOGITS, TARGET).item() == pytest.approx(bce.item(), rel=1e-6)
+    assert build_loss("focal", alpha=0.5, gamma=0.0)(LOGITS, TARGET).item() == pytest.approx(bce.item() / 2, rel=1e-6)
+
+
+def test_focal_is_stable_for_confident_logits():
+    logits = torch.tensor([60.0, -60.0]).view(1, 1, 1, 2)
+    value = build_loss("focal")(logits, TARGET)
+    assert torch.isfinite(value) and value.item() == pytest.approx(0.0, abs=1e-12)
+
+
+def test_dice_by_hand():
+    # soft Dice: (2 * 0.8 + 1) / (1.2 + 1 + 1) with smooth = 1
+    expected = 1 - (2 * 0.8 + 1) / (0.8 + 0.4 + 1 + 1)
+    assert build_loss("dice")(LOGITS, TARGET).item() == pytest.approx(expected, rel=1e-6)
+    assert build_loss("dice", smooth=0.0)(LOGITS, TARGET).item() == pytest.approx(1 - 1.6 / 2.2, rel=1e-6)
+    per_image = build_loss("dice", reduction="none")(LOGITS.repeat(3, 1, 1, 1), TARGET.repeat(3, 1, 1, 1))
+    assert per_image.shape == (3,)
+
+
+def test_losses_backpropagate():
+    for name in ("bce", "focal", "dice"):
+        logits = LOGITS.clone().requires_grad_()
+        build_loss(name)(logits, TARGET).backward()
+        assert logits.grad[0, 0, 0, 0] < 0 < logits.grad[0, 0, 0, 1]  # raise the target, lower the background
+
+
+@pytest.mark.parametrize(
+    "name, kwargs, match",
+    [
+        ("bce", {"reduction": "avg"}, "reduction"),
+        ("focal", {"alpha": 2.0}, "alpha"),
+        ("focal", {"gamma": -1.0}, "gamma"),
+        ("dice", {"smooth": -1.0}, "smooth"),
+    ],
+)
+def test_bad_loss_arguments(name, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        build_loss(name, **kwargs)

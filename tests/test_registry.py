@@ -1,0 +1,56 @@
+"""The registry: lookup, building, and the error for an unknown name."""
+
+from __future__ import annotations
+
+import pytest
+
+from dflow.registry import CELLS, COLOURS, DATASETS, LOSSES, MODELS, Registry
+
+
+def test_register_get_build():
+    reg = Registry("widget")
+
+    @reg.register("box")
+    class Box:
+        def __init__(self, size: int = 1):
+            self.size = size
+
+    assert reg.get("box") is Box
+    assert reg.build("box", size=3).size == 3
+    assert "box" in reg and reg.names() == ["box"] and len(reg) == 1
+    assert reg.origin("box") == "built-in"
+
+
+def test_unknown_name_lists_the_known_names():
+    with pytest.raises(KeyError) as err:
+        CELLS.get("convmgx")
+    message = str(err.value)
+    assert "unknown cell 'convmgx'" in message
+    for name in ("conv3d", "convlstm", "convmgu", "convmgu_block"):
+        assert name in message
+    assert "Did you mean 'convmgu'" in message
+
+
+def test_name_clash_is_refused():
+    reg = Registry("widget")
+    reg.register("box", object)
+    with pytest.raises(KeyError, match="already registered"):
+        reg.register("box", dict)
+
+
+def test_every_kind_has_its_registry():
+    import dflow.data.folder  # noqa: F401  registers the spl data set
+    import dflow.losses  # noqa: F401
+    import dflow.models  # noqa: F401
+
+    assert "dflow" in MODELS
+    assert {"bce", "focal", "dice"} <= set(LOSSES.names())
+    assert "spl" in DATASETS
+    assert {"rgb", "yuv", "hsv", "y"} <= set(COLOURS.names())
+    assert [r.kind for r in (CELLS, MODELS, LOSSES, DATASETS, COLOURS)] == [
+        "cell",
+        "model",
+        "loss",
+        "dataset",
+        "colour",
+    ]

@@ -1,0 +1,128 @@
+"""`python -m dflow.train` end to end: progress, TensorBoard, checkpoints, weights-only loading,
+multirun, and the used-by command (on the smoke-sized synthetic set)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from dflow.task import SegmentationTask
+from tests.conftest import REPO_ROOT, run_module
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """One short training run of the used-by command, shrunk by debug=smoke."""
+    base = tmp_path_factory.mktemp("train")
+    result = run_module(
+        "dflow.train",
+        "model=dflow_small",
+        "data=spl",
+        "loss=focal",
+        "debug=smoke",
+        "trainer.max_epochs=2",
+        f"paths.log_dir={base / 'logs'}",
+        f"paths.cache_dir={base / 'cache'}",
+        f"paths.data_dir={base / 'data'}",
+        cwd=base,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    runs = list((base / "logs" / "train" / "runs").iterdir())
+    assert len(runs) == 1
+    return result, runs[0], base
+
+
+def test_run_says_it_uses_synthetic_data(smoke_run):
+    result, _, base = smoke_run
+    log = result.stdout + result.stderr
+    assert "SYNTHETIC" in log and str(base / "cache") in log
+
+
+def test_run_shows_progress(smoke_run):
+    result, _, _ = smoke_run
+    assert "Epoch 1" in result.stderr + result.stdout  # the progress bar's epoch counter
+
+
+def test_val_dice_in_tensorboard(smoke_run):
+    _, run_dir, _ = smoke_run
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    scalars = events.Tags()["scalars"]
+    for tag in ("val/dice", "val/loss", "train/dice", "train/loss_epoch", "test/dice"):
+        assert tag in scalars, scalars
+    dice = [e.value for e in events.Scalars("val/dice")]
+    assert len(dice) == 2 and all(0.0 <= d <= 1.0 for d in dice)
+
+
+def test_metrics_json(smoke_run):
+    _, run_dir, _ = smoke_run
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert 0.0 <= metrics["val/dice"] <= 1.0 and 0.0 <= metrics["test/dice"] <= 1.0
+    assert Path(metrics["best_checkpoint"]).is_file()
+
+
+def test_checkpoints_best_and_last(smoke_run):
+    _, run_dir, _ = smoke_run
+    names = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
+    assert "last.ckpt" in names
+    assert any(n.startswith("epoch") and "val_dice" in n for n in names)
+
+
+def test_checkpoint_loads_weights_only_and_without_hydra(smoke_run):
+    _, run_dir, _ = smoke_run
+    path = run_dir / "checkpoints" / "last.ckpt"
+    checkpoint = torch.load(path, weights_only=True, map_location="cpu")
+    hparams = checkpoint["hyper_parameters"]
+    assert hparams["model"]["colours"] == ["rgb", "y"] and hparams["loss"]["name"] == "focal"
+    task = SegmentationTask.load_from_checkpoint(path, map_location="cpu", weights_only=True).eval()
+    assert sum(p.numel() for p in task.net.parameters()) == 44_981
+    clip = torch.rand(1, 3, 3, 48, 64)
+    with torch.no_grad():
+        a = task(clip)
+        fresh = SegmentationTask(**hparams).eval()
+        fresh.load_state_dict(checkpoint["state_dict"])
+        torch.testing.assert_close(a, fresh(clip))
+
+
+def test_multirun_sweeps_losses(tmp_path):
+    result = run_module(
+        "dflow.train",
+        "-m",
+        "loss=bce,focal",
+        "debug=smoke",
+        "test=false",
+        "callbacks=none",
+        "logger=csv",
+        f"paths.log_dir={tmp_path / 'logs'}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        "data.root=null",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    (sweep,) = (tmp_path / "logs" / "train" / "multiruns").iterdir()
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
+    assert [j.name for j in jobs] == ["0", "1"]
+    losses = []
+    for job in jobs:
+        overrides = yaml.safe_load((job / ".hydra" / "overrides.yaml").read_text())
+        losses.append(next(o for o in overrides if o.startswith("loss=")))
+        assert "val/dice" in json.loads((job / "metrics.json").read_text())
+    assert losses == ["loss=bce", "loss=focal"]
+
+
+def test_bad_override_fails_with_the_known_options(tmp_path):
+    result = run_module("dflow.train", "model=dflow_tiny", cwd=tmp_path)
+    assert result.returncode != 0
+    assert "dflow_small" in result.stderr and "model" in result.stderr
+
+
+def test_help_lists_groups():
+    result = run_module("dflow.train", "--help", cwd=REPO_ROOT)
+    assert result.returncode == 0
+    for group in ("model:", "cell:", "colour:", "loss:", "experiment:"):
+        assert group in result.stdout
