@@ -201,6 +201,12 @@ def test_conv3d_is_a_causal_3d_convolution():
 # --- ConvMGU block -----------------------------------------------------------------------------
 
 
+def causal_conv3d(x: torch.Tensor, conv: torch.nn.Conv3d) -> torch.Tensor:
+    """(B, T, C, H, W) -> (B, T, n, H, W): zero-pad two past frames, then a valid-in-time 3D conv."""
+    padded = torch.cat([torch.zeros_like(x[:, :2]), x], 1).transpose(1, 2)
+    return F.conv3d(padded, conv.weight, conv.bias, padding=(0, 1, 1)).transpose(1, 2)
+
+
 def test_convmgu_block_follows_the_figure():
     """o_t = ConvMGU_2(ConvMGU_1(x)_t, o_{t-1}) + causal Conv3d(x)_t."""
     block = make("convmgu_block")
@@ -208,8 +214,7 @@ def test_convmgu_block_follows_the_figure():
     y, _ = block(x)
     h1 = torch.zeros(B, HIDDEN, H, W, dtype=x.dtype)
     out = torch.zeros_like(h1)
-    padded = torch.cat([torch.zeros_like(x[:, :2]), x], 1).transpose(1, 2)
-    shortcut = F.conv3d(padded, block.shortcut.weight, block.shortcut.bias, padding=(0, 1, 1)).transpose(1, 2)
+    shortcut = causal_conv3d(x, block.shortcut)
     for t in range(T):
         h1 = mgu_reference(block.layer1, x[:, t], h1)
         out = mgu_reference(block.layer2, h1, out) + shortcut[:, t]
@@ -222,8 +227,7 @@ def test_convmgu_block_without_shortcut_in_state():
     y, _ = block(x)
     h1 = torch.zeros(B, HIDDEN, H, W, dtype=x.dtype)
     h2 = torch.zeros_like(h1)
-    padded = torch.cat([torch.zeros_like(x[:, :2]), x], 1).transpose(1, 2)
-    shortcut = F.conv3d(padded, block.shortcut.weight, block.shortcut.bias, padding=(0, 1, 1)).transpose(1, 2)
+    shortcut = causal_conv3d(x, block.shortcut)
     for t in range(T):
         h1 = mgu_reference(block.layer1, x[:, t], h1)
         h2 = mgu_reference(block.layer2, h1, h2)
