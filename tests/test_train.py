@@ -70,7 +70,13 @@ def test_checkpoints_best_and_last(smoke_run):
     _, run_dir, _ = smoke_run
     names = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
     assert "last.ckpt" in names
-    assert any(n.startswith("epoch") and "val_dice" in n for n in names)
+    (best,) = [n for n in names if n.startswith("epoch") and "val_dice" in n]
+    # last.ckpt holds the final epoch (of 2), whichever epoch was best
+    last = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True, map_location="cpu")
+    assert last["epoch"] == 1 and last["global_step"] > 0
+    best_epoch = torch.load(run_dir / "checkpoints" / best, weights_only=True, map_location="cpu")["epoch"]
+    best_dice = json.loads((run_dir / "metrics.json").read_text())["best_val_dice"]
+    assert best == f"epoch{best_epoch:03d}-val_dice{best_dice:.4f}.ckpt"
 
 
 def test_checkpoint_loads_weights_only_and_without_hydra(smoke_run):

@@ -1,12 +1,22 @@
-# Checkpoints (best by val Dice, and last) and a progress bar.
+# Checkpoints: the best by val Dice, and last.ckpt rewritten after every epoch (ModelCheckpoint's
+# own save_last only writes when a top-k checkpoint is written, so it would lag behind), and a
+# progress bar.
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: "epoch{epoch:03d}-val_dice{val/dice:.4f}"
   monitor: val/dice
   mode: max
-  save_last: true
+  save_top_k: 1
   auto_insert_metric_name: false
+last_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: last
+  monitor: null
+  save_top_k: 1
+  every_n_epochs: 1
+  enable_version_counter: false
 progress_bar:
   _target_: dflow.callbacks.progress_bar   # rich in a terminal, tqdm lines in a log file
   refresh_rate: 1

@@ -1,7 +1,7 @@
 # Arguments of lightning.Trainer. accelerator=auto runs on CUDA when present, else CPU.
 accelerator: auto
 devices: 1
-max_epochs: 6
+max_epochs: 4
 precision: auto       # auto: bf16 autocast where the CPU/GPU has native bf16, else fp32 (or fp16 on old GPUs)
 log_every_n_steps: 10
 gradient_clip_val: 1.0

@@ -23,12 +23,15 @@ SCHEDULERS = ("cosine", "none")
 
 
 def dice_metric() -> DiceScore:
-    """Dice of the binary target mask, averaged over images (an image with no target and no
-    predicted target is left out rather than counted as perfect)."""
+    """Dice of the binary target mask over all pixels of a split: 2 |P & T| / (|P| + |T|).
+
+    Pooled over pixels rather than averaged over images: a frame that looks away from the
+    target has an empty label, where a per-image Dice is 0 for a single false pixel and
+    undefined otherwise, and a few such frames would swing a per-image mean."""
     with warnings.catch_warnings():
         # average is set explicitly; torchmetrics warns about its default changing regardless
         warnings.filterwarnings("ignore", message="DiceScore metric currently defaults")
-        return DiceScore(num_classes=1, average="micro", aggregation_level="samplewise", input_format="one-hot")
+        return DiceScore(num_classes=1, average="micro", aggregation_level="global", input_format="one-hot")
 
 
 class SegmentationTask(L.LightningModule):

@@ -61,11 +61,13 @@ def train(cfg: DictConfig) -> dict[str, float]:
     trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     if cfg.get("test") and not trainer.fast_dev_run:
-        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        best = next((cb.best_model_path for cb in trainer.checkpoint_callbacks if cb.monitor), "")
         trainer.test(task, datamodule=datamodule, ckpt_path=best or None, weights_only=True)
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
         if best:
             metrics["best_checkpoint"] = best  # type: ignore[assignment]
+            best_score = next(cb.best_model_score for cb in trainer.checkpoint_callbacks if cb.monitor)
+            metrics["best_val_dice"] = float(best_score)
 
     output_dir = Path(cfg.paths.output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
