@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 from pathlib import Path
 
 import hydra
@@ -42,12 +43,21 @@ def cpu_has_native_bf16() -> bool:
     return any(flag in flags.split() for flag in ("amx_bf16", "avx512_bf16"))
 
 
+def can_compile(accelerator: str) -> bool:
+    """torch.compile's CPU backend builds C++ kernels: without a compiler, say so and run eagerly."""
+    on_cuda = accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
+    if on_cuda or any(shutil.which(cc) for cc in ("c++", "g++", "clang++", "cl")):
+        return True
+    log.warning("compile=true but no C++ compiler was found for torch.compile on the CPU: running eagerly")
+    return False
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
     L.seed_everything(cfg.seed, workers=True)
     datamodule = SegmentationDataModule(**plain(cfg.data))
     task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
-    if cfg.get("compile"):
+    if cfg.get("compile") and can_compile(str(cfg.trainer.get("accelerator", "auto"))):
         # in place: parameter names, and so checkpoints, stay those of the plain model
         task.net.compile()
     callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]

@@ -1,0 +1,65 @@
+"""D-Flow as a composition: flows added, one decoder, and streaming equal to the clip forward."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from dflow.models import DFlow, build_model
+from dflow.registry import MODELS
+
+
+def small_dflow(**kwargs) -> DFlow:
+    torch.manual_seed(0)
+    kwargs.setdefault("hidden_channels", [5, 6])
+    return build_model("dflow", **kwargs).double().eval()
+
+
+def test_registered():
+    assert MODELS.get("dflow") is DFlow
+
+
+def test_features_of_the_flows_are_added_then_decoded():
+    model = small_dflow(colours=["rgb", "yuv", "hsv"])
+    clip = torch.rand(2, 3, 3, 10, 12, dtype=torch.double)
+    features = [flow(clip)[0][:, -1] for flow in model.flows]
+    expected = F.conv2d(sum(features), model.decoder.weight, model.decoder.bias, padding=1)
+    torch.testing.assert_close(model(clip), expected, rtol=0, atol=1e-12)
+    assert [f.colour_name for f in model.flows] == ["rgb", "yuv", "hsv"]
+
+
+@pytest.mark.parametrize(
+    "cell", [{"name": "convmgu"}, {"name": "convlstm"}, {"name": "conv3d"}, {"name": "convmgu_block"}]
+)
+def test_streaming_equals_the_clip_forward(cell):
+    model = small_dflow(cell=cell)
+    clip = torch.rand(1, 5, 3, 10, 12, dtype=torch.double)
+    per_frame, _ = model.forward_clip(clip)
+    state = None
+    for t in range(clip.shape[1]):
+        logits, state = model.step(clip[:, t], state)
+        torch.testing.assert_close(logits, per_frame[:, t], rtol=0, atol=1e-10)
+    torch.testing.assert_close(model(clip), per_frame[:, -1], rtol=0, atol=1e-10)
+
+
+def test_state_carries_across_calls():
+    model = small_dflow()
+    clip = torch.rand(1, 6, 3, 10, 12, dtype=torch.double)
+    _, state = model.encode(clip[:, :4])
+    torch.testing.assert_close(model(clip[:, 4:], state), model(clip), rtol=0, atol=1e-10)
+
+
+def test_any_resolution_and_one_logit_channel():
+    model = small_dflow()
+    for height, width in [(24, 32), (17, 29)]:
+        assert model(torch.rand(1, 2, 3, height, width, dtype=torch.double)).shape == (1, 1, height, width)
+
+
+def test_bad_compositions_are_explained():
+    with pytest.raises(ValueError, match="colours is empty"):
+        build_model("dflow", colours=[])
+    with pytest.raises(KeyError, match="unknown colour 'lab'"):
+        build_model("dflow", colours=["rgb", "lab"])
+    with pytest.raises(KeyError, match="unknown cell 'gru'"):
+        build_model("dflow", cell={"name": "gru"})
