@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from dflow.data.clips import BadSampleError
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.data.folder import SPLFolder, find_sequences, split_sequences
 
@@ -107,34 +108,115 @@ def test_missing_label_names_the_file(spl_root):
         find_sequences(spl_root)
 
 
+def test_label_without_frame_names_the_file(spl_root):
+    (spl_root / "seq_2" / "frames" / "00005.png").unlink()
+    with pytest.raises(FileNotFoundError, match=r"label .*seq_2/labels/00005.png has no frame"):
+        find_sequences(spl_root)
+
+
 def test_unreadable_frame_names_the_file(spl_root):
     bad = spl_root / "seq_0" / "frames" / "00002.png"
     bad.write_bytes(b"not a png")
     (spl_root / "splits.yaml").write_text("train: [seq_0]\nval: [seq_1]\ntest: [seq_2]\n")
-    with pytest.raises(ValueError, match=r"cannot read frame .*seq_0/frames/00002.png"):
+    with pytest.raises(BadSampleError, match=r"cannot read frame .*seq_0/frames/00002.png"):
         SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12)
+
+
+def folder_digest(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def corrupt(path: Path, how: str) -> None:
+    if how == "truncated":
+        path.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    elif how == "empty":
+        path.write_bytes(b"")
+    elif how == "colour label":
+        image = np.zeros((48, 64, 3), np.uint8)
+        image[..., 2] = 255
+        image[:10, :, 1] = 80
+        cv2.imwrite(str(path), image)
+    elif how == "16-bit label":
+        cv2.imwrite(str(path), np.full((48, 64), 1000, np.uint16))
+    elif how == "size mismatch":
+        cv2.imwrite(str(path), np.zeros((24, 32), np.uint8))
+
+
+BAD_CASES = [
+    ("frames", "truncated", r"truncated"),
+    ("frames", "empty", r"cannot read frame"),
+    ("labels", "truncated", r"truncated"),
+    ("labels", "colour label", r"colour image, not a mask"),
+    ("labels", "16-bit label", r"uint16.*8-bit mask"),
+    ("labels", "size mismatch", r"is 32x24 but its frame .* is 64x48"),
+]
+
+
+@pytest.mark.parametrize("folder, how, message", BAD_CASES, ids=[c[1] + " " + c[0] for c in BAD_CASES])
+def test_bad_files_are_named_or_skipped(spl_root, caplog, folder, how, message):
+    (spl_root / "splits.yaml").write_text("train: [seq_0]\nval: [seq_1]\ntest: [seq_2]\n")
+    bad = spl_root / "seq_0" / folder / "00002.png"
+    corrupt(bad, how)
+    before = folder_digest(spl_root)
+    with pytest.raises(BadSampleError, match=message) as err:
+        SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12)
+    assert str(bad) in str(err.value)
+    # skip: the bad pair is left out, the sequence split around it, and the log counts it
+    with caplog.at_level(logging.WARNING):
+        ds = SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12, on_bad_sample="skip")
+    assert ds.sequence_names == ["seq_0[0:2]", "seq_0[3:6]"]
+    assert len(ds) == 1 + 2  # clips of 2 frames never span the missing frame
+    assert ds.bad_samples.skipped and "1 bad sample(s) skipped" in caplog.text
+    assert folder_digest(spl_root) == before  # nothing in the data folder was touched
+
+
+def test_missing_or_empty_root(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        SPLFolder(tmp_path / "nowhere")
+    with pytest.raises(FileNotFoundError, match="no sequences under"):
+        SPLFolder(tmp_path)
+
+
+def test_short_sequence_gives_no_clip(spl_root, caplog):
+    write_sequence(spl_root, "seq_5", 2)
+    (spl_root / "splits.yaml").write_text("train: [seq_0, seq_5]\nval: [seq_1]\ntest: [seq_2]\n")
+    with caplog.at_level(logging.WARNING):
+        ds = SPLFolder(spl_root, split="train", clip_len=3, width=16, height=12)
+    assert ds.sequence_names == ["seq_0"] and "seq_5 has 2 frames, fewer than data.clip_len=3" in caplog.text
+
+
+def test_exact_labels_folder(spl_root):
+    for k in range(5):
+        (spl_root / f"seq_{k}" / "labels").rename(spl_root / f"seq_{k}" / "exact")
+    with pytest.raises(FileNotFoundError, match="has no label"):
+        SPLFolder(spl_root, split="train")
+    assert len(SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12, label_dir="exact")) > 0
+
+
+def test_disk_cache_decodes_once(spl_root, tmp_path, monkeypatch):
+    kwargs = dict(split="train", clip_len=2, width=16, height=12, cache="disk", cache_dir=tmp_path / "cache")
+    first = SPLFolder(spl_root, **kwargs)
+    assert list((tmp_path / "cache" / "decoded").glob("*.done"))
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("decoded again")
+
+    monkeypatch.setattr("dflow.data.folder._read_rgb", no_decoding)
+    second = SPLFolder(spl_root, **kwargs)
+    for i in range(len(first)):
+        torch.testing.assert_close(first[i][0], second[i][0])
+        torch.testing.assert_close(first[i][1], second[i][1])
+    # a changed file changes the key: that sequence is decoded again
+    frame = spl_root / second.sequence_names[0] / "frames" / "00000.png"
+    cv2.imwrite(str(frame), np.zeros((48, 64, 3), np.uint8))
+    with pytest.raises(AssertionError, match="decoded again"):
+        SPLFolder(spl_root, **kwargs)
 
 
 def test_too_few_sequences_for_a_split(tmp_path):
     write_sequence(tmp_path, "only", 4)
     with pytest.raises(ValueError, match="at least 3"):
         SPLFolder(tmp_path, split="train")
-
-
-def test_augmentation_is_clip_wide(spl_root):
-    torch.manual_seed(0)
-    ds = SPLFolder(spl_root, split="train", clip_len=3, width=32, height=24, augment=True)
-    plain = SPLFolder(spl_root, split="train", clip_len=3, width=32, height=24)
-    for i in range(6):
-        clip, mask = ds[i]
-        ref_clip, ref_mask = plain[i]
-        flipped = not torch.equal(mask, ref_mask)
-        if flipped:
-            torch.testing.assert_close(mask, ref_mask.flip(-1))
-            ref_clip = ref_clip.flip(-1)
-        # one gain for the whole clip: the ratio to the unaugmented clip is the same in every frame
-        ratio = clip[:, 2].mean(dim=(-1, -2)) / ref_clip[:, 2].mean(dim=(-1, -2))
-        assert torch.allclose(ratio, ratio[0].expand_as(ratio), atol=1e-4)
 
 
 def test_datamodule_uses_the_real_root(spl_root):
@@ -159,7 +241,7 @@ def test_datamodule_falls_back_to_synthetic_and_says_so(tmp_path, caplog):
     with caplog.at_level(logging.WARNING):
         dm.prepare_data()
     assert "SYNTHETIC" in caplog.text and str(tmp_path / "cache") in caplog.text
-    assert dm.data_root.parent == tmp_path / "cache"
+    assert dm.data_root.parent == tmp_path / "cache" and dm.data_root.name.startswith("synthetic_spl_v")
     assert len(find_sequences(dm.data_root)) == 3
     dm.setup("test")
     assert len(dm.test_dataloader().dataset) > 0

@@ -14,7 +14,17 @@ eval_clip_stride: 2
 val_fraction: 0.2      # used only without splits.yaml; the split is by sequence
 test_fraction: 0.2
 split_seed: 0
-augment: true          # clip-wide flip and lighting change, training split only
+label_dir: labels      # labels (weak, the paper's) | exact (the synthetic set's true field pixels)
+on_bad_sample: error   # error: stop at the first bad file | skip: leave it out and count it in the log
+cache: memory          # memory: decode once per run | disk: also keep decoded arrays in cache_dir
+# One random draw per clip, applied to every frame (training split only); augment=false turns it off.
+augment:
+  hflip: 0.5                # probability of a horizontal flip
+  scale: [0.8, 1.0]         # crop this fraction of the frame side, resized back
+  brightness: 0.3           # gain in [1 - b, 1 + b]
+  contrast: 0.3
+  gamma: [0.7, 1.4]
+  colour_temperature: 0.1   # red/blue white-balance shift
 synthetic:
   num_sequences: 12
   frames_per_sequence: 48

@@ -1,7 +1,7 @@
-"""The LightningDataModule: a data set's train/val/test splits as clip loaders.
+"""The LightningDataModule: a registered data set's train/val/test splits as clip loaders.
 
-When `root` holds no data set (unset, missing or without sequences) the built-in synthetic SPL
-benchmark is generated into the cache folder and used instead, and the log says so.
+When `root` holds no data set of that kind (unset, missing or empty), the data set's built-in
+synthetic stand-in is generated once into the cache folder and used instead, and the log says so.
 """
 
 from __future__ import annotations
@@ -13,28 +13,36 @@ from typing import Any
 import lightning as L
 from torch.utils.data import DataLoader
 
-from dflow.data.folder import find_sequences
+import dflow.data.folder  # noqa: F401  registers the built-in data sets
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
 
 
-def resolve_root(root: str | None, synthetic: dict[str, Any], cache_dir: str | Path) -> Path:
-    """`root` when it holds sequences; otherwise the synthetic SPL set, generated once into the cache."""
-    if root and find_sequences(root):
-        return Path(root)
-    from dflow.data.synthetic import SYNTHETIC_VERSION, generate_synthetic_spl
+def synthetic_folder(name: str, synthetic: dict[str, Any], cache_dir: str | Path) -> Path:
+    """Where the synthetic stand-in for data set `name` with these parameters is cached."""
+    dataset = DATASETS.get(name)
+    tag = "_".join(f"{k}{v}" for k, v in sorted(synthetic.items()))
+    return Path(cache_dir).expanduser() / f"synthetic_{name}_v{dataset.synthetic_version()}_{tag}"
 
-    params = {k: int(v) for k, v in synthetic.items()}
-    tag = "_".join(f"{k}{v}" for k, v in sorted(params.items()))
-    target = Path(cache_dir).expanduser() / f"synthetic_spl_v{SYNTHETIC_VERSION}_{tag}"
-    reason = "data.root is not set" if not root else f"data.root={root} holds no <sequence>/frames folders"
-    log.warning("%s: using the built-in SYNTHETIC SPL data set at %s", reason, target)
-    return generate_synthetic_spl(target, **params)
+
+def resolve_root(name: str, root: str | None, synthetic: dict[str, Any], cache_dir: str | Path) -> Path:
+    """`root` when it holds data set `name`; otherwise its synthetic stand-in, generated once."""
+    dataset = DATASETS.get(name)
+    if root and dataset.holds_data(root):
+        return Path(root)
+    target = synthetic_folder(name, synthetic, cache_dir)
+    reason = "data.root is not set" if not root else f"data.root={root} holds no {name} data set"
+    log.warning("%s: using the built-in SYNTHETIC %s data set at %s", reason, name, target)
+    return dataset.synthesize(target, **synthetic)
 
 
 class SegmentationDataModule(L.LightningDataModule):
-    """Train/val/test clip loaders for a registered data set (`name`, e.g. 'spl')."""
+    """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
+
+    Keys this class does not name (`label_dir`, `max_frames`, `on_bad_sample`, `cache`, ...) go to
+    the data set's constructor as they are.
+    """
 
     def __init__(
         self,
@@ -48,14 +56,13 @@ class SegmentationDataModule(L.LightningDataModule):
         num_workers: int = 0,
         clip_stride: int = 1,
         eval_clip_stride: int | None = None,
-        val_fraction: float = 0.2,
-        test_fraction: float = 0.2,
-        split_seed: int = 0,
-        augment: bool = True,
+        augment: bool | dict | None = True,
         synthetic: dict[str, Any] | None = None,
         cache_dir: str = "~/.cache/dflow",
+        **dataset_options: Any,
     ):
         super().__init__()
+        DATASETS.get(name)  # fail now, with the known names, on a typo
         self.name = name
         self.root = root
         self.clip_len = clip_len
@@ -65,21 +72,21 @@ class SegmentationDataModule(L.LightningDataModule):
         self.num_workers = num_workers
         self.clip_stride = clip_stride
         self.eval_clip_stride = eval_clip_stride or clip_stride
-        self.split_kwargs = dict(val_fraction=val_fraction, test_fraction=test_fraction, split_seed=split_seed)
         self.augment = augment
         self.synthetic = dict(synthetic or {})
         self.cache_dir = cache_dir
+        self.dataset_options = dataset_options
         self.data_root: Path | None = None
         self.datasets: dict[str, Any] = {}
 
     def prepare_data(self) -> None:
         if self.data_root is None:
-            self.data_root = resolve_root(self.root, self.synthetic, self.cache_dir)
+            self.data_root = resolve_root(self.name, self.root, self.synthetic, self.cache_dir)
 
-    def _dataset(self, split: str):
+    def dataset(self, split: str):
+        """The `split` data set (built on first use)."""
         if split not in self.datasets:
-            if self.data_root is None:
-                self.prepare_data()
+            self.prepare_data()
             self.datasets[split] = DATASETS.build(
                 self.name,
                 root=self.data_root,
@@ -88,34 +95,34 @@ class SegmentationDataModule(L.LightningDataModule):
                 width=self.width,
                 height=self.height,
                 clip_stride=self.clip_stride if split == "train" else self.eval_clip_stride,
-                augment=self.augment and split == "train",
-                **self.split_kwargs,
+                augment=self.augment if split == "train" else False,
+                cache_dir=self.cache_dir,
+                **self.dataset_options,
             )
             log.info("%s split: %d clips from %s", split, len(self.datasets[split]), self.data_root)
             if len(self.datasets[split]) == 0:
                 raise ValueError(
-                    f"the {split} split of {self.data_root} has no clip of clip_len={self.clip_len} frames; "
+                    f"the {split} split of {self.data_root} has no clip of data.clip_len={self.clip_len} frames; "
                     "lower data.clip_len or add longer sequences"
                 )
         return self.datasets[split]
 
     def setup(self, stage: str | None = None) -> None:
         if stage in ("fit", None):
-            self._dataset("train")
-            self._dataset("val")
-        if stage in ("validate",):
-            self._dataset("val")
+            self.dataset("train")
+            self.dataset("val")
+        if stage == "validate":
+            self.dataset("val")
         if stage in ("test", None):
-            self._dataset("test")
+            self.dataset("test")
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         return DataLoader(
-            self._dataset(split),
+            self.dataset(split),
             batch_size=self.batch_size if split == "train" else self.eval_batch_size,
             shuffle=shuffle,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
-            drop_last=False,
         )
 
     def train_dataloader(self) -> DataLoader:

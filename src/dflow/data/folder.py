@@ -19,11 +19,17 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
 import yaml
-from torch import Tensor
-from torch.utils.data import Dataset
 
+from dflow.data.clips import (
+    BadSampleError,
+    BadSamples,
+    ClipDataset,
+    DecodedSequence,
+    cached_arrays,
+    file_signature,
+    good_runs,
+)
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -43,8 +49,8 @@ def _natural_key(text: str) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
 
 
-def find_sequences(root: str | Path) -> dict[str, Sequence]:
-    """Every `<root>/<sequence>/frames` folder with its labels, frames in natural order."""
+def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Sequence]:
+    """Every `<root>/<sequence>/frames` folder with its labels (from `label_dir`), frames in natural order."""
     root = Path(root)
     sequences: dict[str, Sequence] = {}
     if not root.is_dir():
@@ -59,13 +65,20 @@ def find_sequences(root: str | Path) -> dict[str, Sequence]:
         )
         labels = []
         for frame in frames:
-            label = seq_dir / "labels" / f"{frame.stem}.png"
+            label = seq_dir / label_dir / f"{frame.stem}.png"
             if not label.is_file():
                 raise FileNotFoundError(
                     f"frame {frame} has no label: expected {label} (an 8-bit PNG, nonzero = target); "
                     "add it or remove the frame"
                 )
             labels.append(label)
+        stems = {p.stem for p in frames}
+        orphans = sorted(p for p in (seq_dir / label_dir).glob("*.png") if p.stem not in stems)
+        if orphans:
+            raise FileNotFoundError(
+                f"label {orphans[0]} has no frame in {frames_dir} ({len(orphans)} label(s) without a frame); "
+                "add the frames or remove the labels"
+            )
         if frames:
             sequences[seq_dir.name] = Sequence(seq_dir.name, tuple(frames), tuple(labels))
     return sequences
@@ -132,34 +145,91 @@ def _read_splits(path: Path, names: list[str]) -> dict[str, list[str]]:
 
 def read_frame(path: Path, width: int, height: int) -> np.ndarray:
     """An image file -> (height, width, 3) uint8 RGB."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ValueError(f"cannot read frame {path}: not an image OpenCV can decode; replace or remove it")
-    image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    if image.shape[:2] != (height, width):
-        image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-    return image
+    return _resize(_read_rgb(path), width, height, cv2.INTER_AREA)
 
 
 def read_label(path: Path, width: int, height: int) -> np.ndarray:
     """An 8-bit mask file -> (height, width) bool, nonzero = target."""
-    label = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if label is None:
-        raise ValueError(f"cannot read label {path}: not an image OpenCV can decode; replace or remove it")
+    return _resize(_read_mask(path), width, height, cv2.INTER_NEAREST) > 0
+
+
+def _resize(image: np.ndarray, width: int, height: int, interpolation: int) -> np.ndarray:
+    if image.shape[:2] == (height, width):
+        return image
+    return cv2.resize(image, (width, height), interpolation=interpolation)
+
+
+def _decode(path: Path, flags: int, what: str) -> np.ndarray:
+    data = np.fromfile(path, dtype=np.uint8)
+    image = cv2.imdecode(data, flags) if data.size else None
+    if image is None:
+        raise BadSampleError(
+            f"cannot read {what} {path}: empty, truncated or not an image OpenCV can decode; "
+            "replace or remove it"
+        )
+    if path.suffix.lower() == ".png" and not data[-12:].tobytes().endswith(b"IEND\xaeB`\x82"):
+        # OpenCV decodes a cut-off PNG without complaint, filling the missing rows with zeros
+        raise BadSampleError(f"{what} {path} is truncated (the PNG has no end chunk); replace it")
+    return image
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    """(H, W, 3) uint8 RGB at the file's own size."""
+    return cv2.cvtColor(_decode(path, cv2.IMREAD_COLOR, "frame"), cv2.COLOR_BGR2RGB)
+
+
+def _read_mask(path: Path) -> np.ndarray:
+    """(H, W) uint8 at the file's own size; refuses anything that is not a one-channel 8-bit mask."""
+    label = _decode(path, cv2.IMREAD_UNCHANGED, "label")
     if label.dtype != np.uint8:
-        raise ValueError(f"label {path} is {label.dtype}; labels must be 8-bit (nonzero = target)")
+        raise BadSampleError(f"label {path} is {label.dtype}; a label must be an 8-bit mask (nonzero = target)")
     if label.ndim == 3:
-        label = label.max(axis=2)
-    if label.shape != (height, width):
-        label = cv2.resize(label, (width, height), interpolation=cv2.INTER_NEAREST)
-    return label > 0
+        if label.shape[2] == 4:
+            label = label[..., :3]
+        if not (label == label[..., :1]).all():
+            raise BadSampleError(
+                f"label {path} is a colour image, not a mask; save it as one 8-bit channel (nonzero = target)"
+            )
+        label = label[..., 0]
+    return label
+
+
+def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """-> ((height, width, 3) uint8 RGB, (height, width) bool); BadSampleError names what is wrong."""
+    rgb, mask = _read_rgb(frame), _read_mask(label)
+    if rgb.shape[:2] != mask.shape:
+        raise BadSampleError(
+            f"label {label} is {mask.shape[1]}x{mask.shape[0]} but its frame {frame} is "
+            f"{rgb.shape[1]}x{rgb.shape[0]}; a label must have its frame's size"
+        )
+    return _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0
+
+
+def _decode_sequence(seq: Sequence, width: int, height: int) -> dict[str, np.ndarray]:
+    """Every frame and label of a sequence, decoded once: frames (N, H, W, 3) uint8, masks (N, H, W)
+    bool, good (N,) bool (False where the pair could not be used; its pixels are zeros)."""
+    n = len(seq.frames)
+    frames = np.zeros((n, height, width, 3), np.uint8)
+    masks = np.zeros((n, height, width), bool)
+    good = np.zeros(n, bool)
+    for i, (frame, label) in enumerate(zip(seq.frames, seq.labels, strict=True)):
+        try:
+            frames[i], masks[i] = _decode_pair(frame, label, width, height)
+            good[i] = True
+        except BadSampleError:
+            pass
+    return {"frames": frames, "masks": masks, "good": good}
 
 
 @DATASETS.register("spl")
-class SPLFolder(Dataset):
+class SPLFolder(ClipDataset):
     """Clips from the SPL folder layout.
 
     item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
+
+    `label_dir="exact"` reads the exact labels the synthetic set writes beside the weak ones.
+    With `on_bad_sample="skip"` a bad frame is left out and its sequence split there, so no clip
+    spans the gap.
     """
 
     def __init__(
@@ -173,56 +243,57 @@ class SPLFolder(Dataset):
         val_fraction: float = 0.2,
         test_fraction: float = 0.2,
         split_seed: int = 0,
-        augment: bool = False,
+        augment: bool | dict | None = False,
+        label_dir: str = "labels",
+        on_bad_sample: str = "error",
+        cache: str = "memory",
+        cache_dir: str | Path | None = None,
     ):
+        super().__init__(clip_len, clip_stride, augment)
         if split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-        if clip_len < 1 or clip_stride < 1:
-            raise ValueError(f"clip_len and clip_stride must be >= 1; got {clip_len} and {clip_stride}")
+        if cache not in ("memory", "disk"):
+            raise ValueError(f"data.cache must be 'memory' or 'disk'; got {cache!r}")
         self.root = Path(root)
         self.split = split
-        self.clip_len = clip_len
-        self.augment = augment
-        sequences = find_sequences(self.root)
+        if not self.root.is_dir():
+            raise FileNotFoundError(f"data.root={self.root} does not exist; point data.root at a folder of sequences")
+        sequences = find_sequences(self.root, label_dir)
         if not sequences:
-            raise FileNotFoundError(f"no sequences under {self.root}: expected <root>/<sequence>/frames/*.png|jpg")
-        names = split_sequences(self.root, list(sequences), val_fraction, test_fraction, split_seed)[split]
-        self.sequence_names = names
-        self.frames: list[np.ndarray] = []  # per sequence: (N, H, W, 3) uint8
-        self.labels: list[np.ndarray] = []  # per sequence: (N, H, W) bool
-        self.clips: list[tuple[int, int]] = []  # (sequence index, index of the clip's last frame)
-        for name in names:
+            raise FileNotFoundError(
+                f"no sequences under {self.root}: expected <root>/<sequence>/frames/*.png|jpg with labels in "
+                f"<root>/<sequence>/{label_dir}/"
+            )
+        self.bad_samples = BadSamples(on_bad_sample)
+        decode_cache = Path(cache_dir).expanduser() / "decoded" if cache == "disk" and cache_dir else None
+        for name in split_sequences(self.root, list(sequences), val_fraction, test_fraction, split_seed)[split]:
             seq = sequences[name]
-            if len(seq.frames) < clip_len:
-                log.warning(
-                    "sequence %s has %d frames, fewer than clip_len=%d: skipped", seq.name, len(seq.frames), clip_len
-                )
-                continue
-            index = len(self.frames)
-            self.frames.append(np.stack([read_frame(p, width, height) for p in seq.frames]))
-            self.labels.append(np.stack([read_label(p, width, height) for p in seq.labels]))
-            self.clips.extend((index, end) for end in range(clip_len - 1, len(seq.frames), clip_stride))
+            key = f"spl_{file_signature(seq.frames + seq.labels)}_{width}x{height}"
+            decoded = cached_arrays(key, lambda s=seq: _decode_sequence(s, width, height), decode_cache)
+            for i in np.flatnonzero(~np.asarray(decoded["good"])):
+                try:  # decode the bad pair again for its message: raises or counts it
+                    _decode_pair(seq.frames[i], seq.labels[i], width, height)
+                except BadSampleError as err:
+                    self.bad_samples(err)
+            runs = good_runs(np.asarray(decoded["good"]))
+            for start, stop in runs:
+                label = name if (start, stop) == (0, len(seq.frames)) else f"{name}[{start}:{stop}]"
+                frames, masks = decoded["frames"][start:stop], decoded["masks"][start:stop]
+                self.add_sequence(DecodedSequence(label, frames, masks))
+        self.bad_samples.report(f"{self.root} ({split})")
 
-    def __len__(self) -> int:
-        return len(self.clips)
+    @staticmethod
+    def holds_data(root: str | Path) -> bool:
+        return bool(root) and bool(find_sequences(root))
 
-    def __getitem__(self, i: int) -> tuple[Tensor, Tensor]:
-        seq, end = self.clips[i]
-        frames = torch.from_numpy(self.frames[seq][end - self.clip_len + 1 : end + 1])
-        clip = frames.permute(0, 3, 1, 2).float().div_(255)
-        mask = torch.from_numpy(self.labels[seq][end]).unsqueeze(0).float()
-        if self.augment:
-            clip, mask = augment_clip(clip, mask)
-        return clip, mask
+    @staticmethod
+    def synthesize(target: Path, **params) -> Path:
+        from dflow.data.synthetic import generate_synthetic_spl
 
+        return generate_synthetic_spl(target, **params)
 
-def augment_clip(clip: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
-    """One random flip and lighting change for the whole clip, so it stays temporally coherent.
+    @staticmethod
+    def synthetic_version() -> int:
+        from dflow.data.synthetic import SYNTHETIC_VERSION
 
-    clip: (T, 3, H, W) in [0, 1], mask: (1, H, W) -> the same shapes.
-    """
-    if torch.rand(()) < 0.5:
-        clip, mask = clip.flip(-1), mask.flip(-1)
-    gain = 0.7 + 0.6 * torch.rand(())
-    colour_cast = 1 + 0.1 * (torch.rand(3, 1, 1) - 0.5)
-    return (clip * gain * colour_cast).clamp_(0, 1), mask
+        return SYNTHETIC_VERSION

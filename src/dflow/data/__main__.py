@@ -1,0 +1,171 @@
+"""`python -m dflow.data {synth,stats,preview,dump} [options] [data=NAME data.key=value ...]`
+
+    synth    generate a data set's synthetic stand-in into a folder
+    stats    sequences, frames, clips, label coverage and loader speed per split
+    preview  a PNG contact sheet of frames with their labels overlaid
+    dump     the exact frames and masks a split feeds the model (resized, not augmented), as PNG,
+             in the SPL folder layout
+
+The trailing arguments are Hydra overrides of the training config, so a data set is chosen and
+configured exactly as for `python -m dflow.train`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
+from torch.utils.data import DataLoader
+
+from dflow.config import config_dir, plain
+from dflow.data.clips import ClipDataset
+from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
+from dflow.registry import DATASETS
+
+SPLITS = ("train", "val", "test")
+
+
+def data_config(overrides: list[str]) -> dict:
+    with initialize_config_dir(version_base="1.3", config_dir=str(config_dir())):
+        cfg = compose("train", overrides=overrides)
+    return plain(cfg.data)
+
+
+def datamodule(overrides: list[str]) -> SegmentationDataModule:
+    return SegmentationDataModule(**data_config(overrides))
+
+
+def overlay(frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB, (H, W) bool -> RGB with the target tinted and its outline drawn."""
+    tinted = frame.copy()
+    tinted[mask] = (0.55 * frame[mask] + 0.45 * np.array([255, 0, 255])).astype(np.uint8)
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(tinted, contours, -1, (255, 255, 0), 1)
+    return tinted
+
+
+def cmd_synth(args, overrides: list[str]) -> dict:
+    cfg = data_config(overrides)
+    target = Path(args.out) if args.out else synthetic_folder(cfg["name"], cfg["synthetic"], cfg["cache_dir"])
+    root = DATASETS.get(cfg["name"]).synthesize(target, **cfg["synthetic"])
+    return {"dataset": cfg["name"], "root": str(root), "synthetic": cfg["synthetic"]}
+
+
+def cmd_stats(args, overrides: list[str]) -> dict:
+    dm = datamodule(overrides)
+    dm.prepare_data()
+    result = {"dataset": dm.name, "root": str(dm.data_root), "splits": {}}
+    for split in SPLITS:
+        ds: ClipDataset = dm.dataset(split)
+        coverage = np.array([float(np.mean(s.masks)) for s in ds.sequences])
+        frames = [len(s.frames) for s in ds.sequences]
+        loader = DataLoader(ds, batch_size=dm.batch_size, shuffle=False, num_workers=0)
+        start, seen = time.perf_counter(), 0
+        for clip, _ in loader:
+            seen += clip.shape[0] * clip.shape[1]
+            if seen >= args.speed_frames:
+                break
+        seconds = time.perf_counter() - start
+        result["splits"][split] = {
+            "sequences": ds.sequence_names,
+            "frames": int(sum(frames)),
+            "clips": len(ds),
+            "label_coverage_mean": round(float(np.average(coverage, weights=frames)), 4) if frames else None,
+            "label_coverage_min": round(float(coverage.min()), 4) if frames else None,
+            "label_coverage_max": round(float(coverage.max()), 4) if frames else None,
+            "loader_frames_per_s": round(seen / seconds, 1) if seconds > 0 else None,
+        }
+        skipped = getattr(ds, "bad_samples", None)
+        result["splits"][split]["bad_samples_skipped"] = len(skipped.skipped) if skipped else 0
+    for split, s in result["splits"].items():
+        print(
+            f"{split:5s}: {len(s['sequences']):3d} sequences {s['frames']:6d} frames {s['clips']:6d} clips  "
+            f"target {s['label_coverage_mean']:.3f} "
+            f"(min {s['label_coverage_min']:.3f}, max {s['label_coverage_max']:.3f})  "
+            f"loader {s['loader_frames_per_s']} frames/s"
+        )
+    return result
+
+
+def cmd_preview(args, overrides: list[str]) -> dict:
+    dm = datamodule(overrides)
+    ds = dm.dataset(args.split)
+    picks = []
+    per_sequence = max(1, args.count // max(1, len(ds.sequences)))
+    for seq in ds.sequences:
+        for i in np.linspace(0, len(seq.frames) - 1, per_sequence).round().astype(int):
+            picks.append((seq.name, int(i), overlay(np.asarray(seq.frames[i]), np.asarray(seq.masks[i]))))
+    picks = picks[: args.count]
+    columns = min(args.columns, len(picks))
+    height, width = picks[0][2].shape[:2]
+    rows = -(-len(picks) // columns)
+    sheet = np.full((rows * (height + 14), columns * width, 3), 32, np.uint8)
+    for k, (name, i, image) in enumerate(picks):
+        top, left = (k // columns) * (height + 14), (k % columns) * width
+        sheet[top + 14 : top + 14 + height, left : left + width] = image
+        cv2.putText(sheet, f"{name} #{i}"[:40], (left + 2, top + 11), cv2.FONT_HERSHEY_PLAIN, 0.8, (230, 230, 230), 1)
+    out = Path(args.out or f"{dm.name}_{args.split}_preview.png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write {out}")
+    return {"preview": str(out), "frames": len(picks), "split": args.split}
+
+
+def cmd_dump(args, overrides: list[str]) -> dict:
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"--out {out} is not empty; choose a new folder so nothing is overwritten")
+    dm = datamodule(overrides + ["data.augment=false"])
+    ds = dm.dataset(args.split)
+    written = 0
+    for seq in ds.sequences:
+        folder = out / seq.name.replace("/", "_")
+        (folder / "frames").mkdir(parents=True, exist_ok=True)
+        (folder / "labels").mkdir(parents=True, exist_ok=True)
+        for i in range(len(seq.frames)):
+            cv2.imwrite(
+                str(folder / "frames" / f"{i:06d}.png"), cv2.cvtColor(np.asarray(seq.frames[i]), cv2.COLOR_RGB2BGR)
+            )
+            cv2.imwrite(str(folder / "labels" / f"{i:06d}.png"), np.asarray(seq.masks[i], np.uint8) * 255)
+            written += 1
+    return {"dump": str(out), "split": args.split, "sequences": ds.sequence_names, "frames": written}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m dflow.data", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    synth = sub.add_parser("synth", help="generate the synthetic stand-in of data=NAME")
+    synth.add_argument("--out", help="folder to write (default: the cache folder training uses)")
+    stats = sub.add_parser("stats", help="sequences, frames, label coverage, splits, loader speed")
+    stats.add_argument("--speed-frames", type=int, default=400, help="frames to time the loader on per split")
+    preview = sub.add_parser("preview", help="contact sheet of frames with label overlays")
+    preview.add_argument("--out", help="PNG path (default: <dataset>_<split>_preview.png)")
+    preview.add_argument("--split", choices=SPLITS, default="train")
+    preview.add_argument("--count", type=int, default=24)
+    preview.add_argument("--columns", type=int, default=6)
+    dump = sub.add_parser("dump", help="the frames and masks a split feeds the model, as PNG")
+    dump.add_argument("--out", required=True, help="a new or empty folder")
+    dump.add_argument("--split", choices=SPLITS, default="test")
+    args, overrides = parser.parse_known_args(argv)
+    unknown = [o for o in overrides if o.startswith("-")]
+    if unknown:
+        parser.error(f"unknown option(s) {' '.join(unknown)}; Hydra overrides look like data=smd data.root=PATH")
+    commands = {"synth": cmd_synth, "stats": cmd_stats, "preview": cmd_preview, "dump": cmd_dump}
+    try:
+        result = commands[args.command](args, overrides)
+    except (HydraException, KeyError, ValueError, FileNotFoundError, FileExistsError, OSError) as err:
+        print(f"python -m dflow.data {args.command}: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

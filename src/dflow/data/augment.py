@@ -1,0 +1,95 @@
+"""Clip-consistent augmentation: one draw of random parameters per clip, applied to every frame.
+
+A spatio-temporal model learns from how frames change; jittering each frame on its own would
+teach it flicker that is not there. So a clip gets one flip, one crop, one lighting change.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+
+def _range(name: str, value: Sequence[float], low: float, high: float) -> tuple[float, float]:
+    lo, hi = (float(v) for v in value)
+    if not low <= lo <= hi <= high:
+        raise ValueError(f"augment.{name} must be [min, max] with {low} <= min <= max <= {high}; got {list(value)}")
+    return lo, hi
+
+
+def _amount(name: str, value: float, high: float) -> float:
+    if not 0.0 <= float(value) <= high:
+        raise ValueError(f"augment.{name} must be in [0, {high}]; got {value}")
+    return float(value)
+
+
+class ClipAugment:
+    """Random flip, crop-and-resize, brightness, contrast, gamma and colour temperature per clip.
+
+    __call__(clip: (T, 3, H, W) in [0, 1], mask: (1, H, W)) -> the same shapes.
+    """
+
+    def __init__(
+        self,
+        hflip: float = 0.5,
+        scale: Sequence[float] = (0.8, 1.0),
+        brightness: float = 0.3,
+        contrast: float = 0.3,
+        gamma: Sequence[float] = (0.7, 1.4),
+        colour_temperature: float = 0.1,
+    ):
+        self.hflip = _amount("hflip", hflip, 1.0)
+        self.scale = _range("scale", scale, 0.05, 1.0)
+        self.brightness = _amount("brightness", brightness, 1.0)
+        self.contrast = _amount("contrast", contrast, 1.0)
+        self.gamma = _range("gamma", gamma, 0.05, 20.0)
+        self.colour_temperature = _amount("colour_temperature", colour_temperature, 1.0)
+
+    @staticmethod
+    def _uniform(lo: float, hi: float) -> float:
+        return lo + (hi - lo) * float(torch.rand(()))
+
+    def __call__(self, clip: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+        height, width = clip.shape[-2:]
+        if float(torch.rand(())) < self.hflip:
+            clip, mask = clip.flip(-1), mask.flip(-1)
+        side = self._uniform(*self.scale)
+        if side < 1.0:
+            crop_h, crop_w = max(1, round(side * height)), max(1, round(side * width))
+            top = int(torch.randint(0, height - crop_h + 1, ()))
+            left = int(torch.randint(0, width - crop_w + 1, ()))
+            clip = clip[..., top : top + crop_h, left : left + crop_w]
+            mask = mask[..., top : top + crop_h, left : left + crop_w]
+            clip = F.interpolate(clip, size=(height, width), mode="bilinear", align_corners=False)
+            mask = F.interpolate(mask[None], size=(height, width), mode="nearest-exact")[0]
+        gain = self._uniform(1 - self.brightness, 1 + self.brightness)
+        contrast = self._uniform(1 - self.contrast, 1 + self.contrast)
+        gamma = self._uniform(*self.gamma)
+        # warmer (more red, less blue) or cooler light, a white-balance error
+        shift = self._uniform(-self.colour_temperature, self.colour_temperature)
+        tint = torch.tensor([1 + shift, 1.0, 1 - shift], dtype=clip.dtype).view(3, 1, 1)
+        mean = clip.mean(dim=(-3, -2, -1), keepdim=True)
+        clip = (clip - mean) * contrast + mean
+        clip = (clip * gain * tint).clamp(0, 1) ** gamma
+        return clip.clamp_(0, 1), mask
+
+
+def build_augment(augment: bool | dict | None) -> ClipAugment | None:
+    """`data.augment`: false/None (off), true (the defaults), or a dict of ClipAugment's arguments
+    with an optional `enabled` key."""
+    if not augment:
+        return None
+    if augment is True:
+        return ClipAugment()
+    params = dict(augment)
+    if not params.pop("enabled", True):
+        return None
+    try:
+        return ClipAugment(**params)
+    except TypeError as err:
+        raise ValueError(
+            f"data.augment: {err}; allowed keys: enabled, hflip, scale, brightness, contrast, gamma, colour_temperature"
+        ) from None

@@ -1,0 +1,81 @@
+"""Clip-consistent augmentation: one draw per clip, geometry shared by frames and mask."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dflow.data.augment import ClipAugment, build_augment
+
+OFF = dict(hflip=0.0, scale=(1.0, 1.0), brightness=0.0, contrast=0.0, gamma=(1.0, 1.0), colour_temperature=0.0)
+
+
+def rectangle_clip(steps: int = 4, height: int = 24, width: int = 32) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every frame shows the mask itself (grey 0.8 on the target, 0.1 elsewhere)."""
+    mask = torch.zeros(1, height, width)
+    mask[:, 5:17, 3:13] = 1
+    frame = 0.1 + 0.7 * mask.expand(3, height, width)
+    return frame.expand(steps, 3, height, width).clone(), mask
+
+
+def test_all_off_is_identity():
+    clip, mask = rectangle_clip()
+    out_clip, out_mask = ClipAugment(**OFF)(clip, mask)
+    torch.testing.assert_close(out_clip, clip)
+    torch.testing.assert_close(out_mask, mask)
+
+
+def test_one_draw_for_the_whole_clip():
+    torch.manual_seed(0)
+    augment = ClipAugment()
+    for _ in range(10):
+        clip, mask = rectangle_clip()
+        out, _ = augment(clip, mask)
+        for t in range(1, out.shape[0]):  # identical input frames stay identical
+            torch.testing.assert_close(out[t], out[0], rtol=0, atol=0)
+
+
+def test_geometry_moves_frames_and_mask_together():
+    torch.manual_seed(1)
+    augment = ClipAugment(**{**OFF, "hflip": 0.5, "scale": (0.5, 0.9)})
+    flips = 0
+    for _ in range(20):
+        clip, mask = rectangle_clip()
+        out_clip, out_mask = augment(clip, mask)
+        # the frame's bright pixels are the mask's pixels, after any flip and crop
+        bright = (out_clip[0, 0] > 0.45).float()
+        assert (bright != out_mask[0]).float().mean() < 0.03
+        assert set(out_mask.unique().tolist()) <= {0.0, 1.0}
+        flips += int(out_mask[0, :, :16].sum() < out_mask[0, :, 16:].sum())
+    assert 0 < flips < 20  # both flipped and unflipped clips occur
+
+
+def test_brightness_range():
+    torch.manual_seed(2)
+    augment = ClipAugment(**{**OFF, "brightness": 0.3})
+    clip = torch.full((2, 3, 8, 8), 0.5)
+    means = [augment(clip, torch.zeros(1, 8, 8))[0].mean().item() for _ in range(200)]
+    assert 0.5 * 0.7 - 1e-6 <= min(means) < 0.4 and 0.6 < max(means) <= 0.5 * 1.3 + 1e-6
+
+
+def test_colour_temperature_shifts_red_against_blue():
+    torch.manual_seed(3)
+    augment = ClipAugment(**{**OFF, "colour_temperature": 0.2})
+    clip = torch.full((1, 3, 4, 4), 0.5)
+    for _ in range(20):
+        out, _ = augment(clip, torch.zeros(1, 4, 4))
+        red, green, blue = out[0, :, 0, 0].tolist()
+        assert green == pytest.approx(0.5) and red - 0.5 == pytest.approx(0.5 - blue, abs=1e-6)
+
+
+def test_build_augment():
+    assert build_augment(False) is None and build_augment(None) is None
+    assert isinstance(build_augment(True), ClipAugment)
+    assert build_augment({"enabled": False, "hflip": 0.2}) is None
+    assert build_augment({"hflip": 0.2}).hflip == 0.2
+    with pytest.raises(ValueError, match="allowed keys"):
+        build_augment({"rotate": 10})
+    with pytest.raises(ValueError, match=r"augment.scale"):
+        build_augment({"scale": [0.9, 0.5]})
+    with pytest.raises(ValueError, match=r"augment.hflip"):
+        build_augment({"hflip": 2})

@@ -1,0 +1,87 @@
+"""`python -m dflow.data`: synth, stats, preview and dump."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+
+from dflow.data.folder import SPLFolder
+from tests.conftest import run_module
+from tests.test_data import folder_digest, write_sequence
+
+
+def make_root(tmp_path):
+    root = tmp_path / "spl"
+    for k in range(5):
+        write_sequence(root, f"seq_{k}", n_frames=6)
+    (root / "splits.yaml").write_text("train: [seq_0, seq_1, seq_2]\nval: [seq_3]\ntest: [seq_4]\n")
+    return root
+
+
+def data_args(root, *extra):
+    return ["data=spl", f"data.root={root}", "data.width=32", "data.height=24", "data.clip_len=2", *extra]
+
+
+def last_json(result):
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_stats_counts_by_hand(tmp_path):
+    root = make_root(tmp_path)
+    stats = last_json(run_module("dflow.data", "stats", *data_args(root), cwd=tmp_path))
+    train = stats["splits"]["train"]
+    assert train["sequences"] == ["seq_0", "seq_1", "seq_2"] and train["frames"] == 18 and train["clips"] == 15
+    # frame i's label covers columns < 4 (i + 1) of 64: mean over i = 0..5 is 4 * 3.5 / 64
+    assert abs(stats["splits"]["test"]["label_coverage_mean"] - 14 / 64) < 1e-3
+    assert stats["splits"]["val"]["loader_frames_per_s"] > 0
+
+
+def test_dump_writes_what_the_loader_feeds(tmp_path):
+    root = make_root(tmp_path)
+    before = folder_digest(root)
+    out = tmp_path / "dump"
+    result = last_json(
+        run_module("dflow.data", "dump", "--out", str(out), "--split", "test", *data_args(root), cwd=tmp_path)
+    )
+    assert result["frames"] == 6 and result["sequences"] == ["seq_4"]
+    loaded = SPLFolder(root, split="test", clip_len=1, width=32, height=24)
+    for i in range(6):
+        frame = cv2.cvtColor(cv2.imread(str(out / "seq_4" / "frames" / f"{i:06d}.png")), cv2.COLOR_BGR2RGB)
+        label = cv2.imread(str(out / "seq_4" / "labels" / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE)
+        np.testing.assert_array_equal(frame, loaded.sequences[0].frames[i])
+        np.testing.assert_array_equal(label > 0, loaded.sequences[0].masks[i])
+        assert set(np.unique(label)) <= {0, 255}
+    assert folder_digest(root) == before
+    again = run_module("dflow.data", "dump", "--out", str(out), *data_args(root), cwd=tmp_path)
+    assert again.returncode == 2 and "not empty" in again.stderr
+
+
+def test_preview_png(tmp_path):
+    root = make_root(tmp_path)
+    out = tmp_path / "preview.png"
+    result = last_json(
+        run_module(
+            "dflow.data", "preview", "--out", str(out), "--count", "6", "--columns", "3", *data_args(root), cwd=tmp_path
+        )
+    )
+    sheet = cv2.imread(str(out))
+    assert result["frames"] == 6 and sheet.shape == (2 * (24 + 14), 3 * 32, 3)
+
+
+def test_synth_into_a_folder(tmp_path):
+    out = tmp_path / "synthetic"
+    result = last_json(run_module("dflow.data", "synth", "--out", str(out), "debug=smoke", cwd=tmp_path))
+    assert result["root"] == str(out) and (out / "dflow_synthetic.json").is_file()
+    assert len(SPLFolder(out, split="train", clip_len=2, width=16, height=12)) > 0
+
+
+def test_errors_are_one_line(tmp_path):
+    result = run_module(
+        "dflow.data", "stats", "data=spl", f"data.root={tmp_path}", "data.synthetic.seed=-1", cwd=tmp_path
+    )
+    assert result.returncode == 2 and "seed" in result.stderr and "Traceback" not in result.stderr
+    result = run_module("dflow.data", "stats", "data=nope", cwd=tmp_path)
+    assert result.returncode == 2 and "data" in result.stderr and "Traceback" not in result.stderr
