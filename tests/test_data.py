@@ -142,6 +142,19 @@ def corrupt(path: Path, how: str) -> None:
         cv2.imwrite(str(path), np.zeros((24, 32), np.uint8))
 
 
+def test_truncated_jpeg_frame(tmp_path):
+    for k in range(3):
+        write_sequence(tmp_path, f"seq_{k}", 4, ext=".jpg")
+    bad = tmp_path / "seq_1" / "frames" / "00001.jpg"
+    noise = np.random.default_rng(0).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    cv2.imwrite(str(bad), noise)
+    bad.write_bytes(bad.read_bytes()[: len(bad.read_bytes()) * 2 // 3])
+    assert cv2.imread(str(bad)) is not None  # OpenCV still returns an image (rows filled in)
+    (tmp_path / "splits.yaml").write_text("train: [seq_1]\nval: [seq_0]\ntest: [seq_2]\n")
+    with pytest.raises(BadSampleError, match=r"seq_1/frames/00001.jpg.*truncated"):
+        SPLFolder(tmp_path, split="train", clip_len=2, width=16, height=12)
+
+
 BAD_CASES = [
     ("frames", "truncated", r"truncated"),
     ("frames", "empty", r"cannot read frame"),

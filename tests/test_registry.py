@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+import dflow.cells  # noqa: F401  registers the built-in cells
 from dflow.registry import CELLS, COLOURS, DATASETS, LOSSES, MODELS, Registry
 
 

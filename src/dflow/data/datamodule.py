@@ -14,6 +14,7 @@ import lightning as L
 from torch.utils.data import DataLoader
 
 import dflow.data.folder  # noqa: F401  registers the built-in data sets
+import dflow.data.smd  # noqa: F401
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)

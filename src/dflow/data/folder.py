@@ -167,9 +167,12 @@ def _decode(path: Path, flags: int, what: str) -> np.ndarray:
             f"cannot read {what} {path}: empty, truncated or not an image OpenCV can decode; "
             "replace or remove it"
         )
-    if path.suffix.lower() == ".png" and not data[-12:].tobytes().endswith(b"IEND\xaeB`\x82"):
-        # OpenCV decodes a cut-off PNG without complaint, filling the missing rows with zeros
+    # OpenCV decodes a cut-off PNG or JPEG with at most a warning, filling the missing rows
+    suffix = path.suffix.lower()
+    if suffix == ".png" and not data[-12:].tobytes().endswith(b"IEND\xaeB`\x82"):
         raise BadSampleError(f"{what} {path} is truncated (the PNG has no end chunk); replace it")
+    if suffix in (".jpg", ".jpeg") and b"\xff\xd9" not in data[-16:].tobytes():
+        raise BadSampleError(f"{what} {path} is truncated (the JPEG has no end marker); replace it")
     return image
 
 

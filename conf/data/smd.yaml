@@ -1,0 +1,35 @@
+# Singapore Maritime Dataset, on-board subset, as distributed:
+#   <root>/VIS_Onboard/Videos/<stem>.avi, <root>/VIS_Onboard/HorizonGT/<stem>[_]HorizonGT.mat
+# (a doubled VIS_Onboard/VIS_Onboard/ works too). The target is the sea below the horizon line.
+# When root holds no SMD, a synthetic set in exactly that layout is generated into cache_dir.
+# The paper's split is 9 train / 2 test videos: write splits.yaml {train, val, test} next to Videos/.
+name: smd
+root: ${paths.data_dir}/smd
+clip_len: 4
+width: 320
+height: 240
+batch_size: 4
+eval_batch_size: 8
+num_workers: 0
+clip_stride: 1
+eval_clip_stride: 2
+max_frames: 300        # the paper's 300 frames per video; null for all
+val_fraction: 0.1      # without splits.yaml: by video, seeded; 11 videos give 8 / 1 / 2
+test_fraction: 0.2
+split_seed: 0
+on_bad_sample: skip    # SMD has known faults (frame counts off, empty fields): skip them, logged
+cache: memory
+augment:
+  hflip: 0.5
+  scale: [0.8, 1.0]
+  brightness: 0.3
+  contrast: 0.3
+  gamma: [0.7, 1.4]
+  colour_temperature: 0.1
+synthetic:
+  num_videos: 11
+  frames_per_video: 60
+  width: 640
+  height: 360
+  seed: 0
+cache_dir: ${paths.cache_dir}

@@ -1,0 +1,480 @@
+"""The Singapore Maritime Dataset (SMD), on-board videos: the sea below the horizon is the target.
+
+Layout as distributed (only the on-board subset is read; ObjectGT/ is not used):
+
+    VIS_Onboard/Videos/MVI_0788_VIS_OB.avi
+    VIS_Onboard/HorizonGT/MVI_0788_VIS_OB_HorizonGT.mat     some files lack the underscore:
+                                                            MVI_0788_VIS_OBHorizonGT.mat
+    VIS_Onboard/splits.yaml                                 optional: {train, val, test} lists of video stems
+
+`root` may be the folder holding VIS_Onboard, VIS_Onboard itself, or the VIS_Onboard/VIS_Onboard
+that some archives unpack to: the first of root, root/VIS_Onboard, root/VIS_Onboard/VIS_Onboard
+holding both Videos/ and HorizonGT/ is used. Videos and ground truths are matched by video stem.
+
+Horizon ground truth. `scipy.io.loadmat(path)["structXML"]` is a (1, N) MATLAB struct array, one
+entry per video frame, with fields X, Y, Nx, Ny (each a 1x1 double): a point (X, Y) on the horizon
+and the line's normal (Nx, Ny), in MATLAB's 1-based pixel coordinates of the 1920x1080 frame. The
+horizon is the line Nx * x + Ny * y = Nx * X + Ny * Y, and the target is the sea: every pixel on or
+below it (larger image y), whichever way the normal points.
+
+Pixel convention. Here pixel (row i, column j), 0-based, covers [j, j + 1) x [i, i + 1) of the
+continuous image plane and has its centre at (j + 0.5, i + 0.5); MATLAB's pixel k (1-based) has its
+centre at k, so a MATLAB coordinate c is c - 0.5 here. In these coordinates resizing a frame by
+(sx, sy) = (width / src_width, height / src_height) maps a point p to (sx * px, sy * py), exactly
+as cv2.resize samples, and so the normal to (Nx / sx, Ny / sy). A pixel is target when its centre
+is on or below the transformed line: masks are computed at the network's resolution, never
+rasterised at full size and downscaled.
+
+Samples are as in the SPL folder layout (dflow.data.folder): each video is one sequence (named by
+its stem), split by video, never by frame; only its first `max_frames` frames are used (the paper
+uses 300); a sample is a clip of `clip_len` consecutive frames labelled by its last frame's mask.
+
+Known faults of the distributed data and what happens to them (on_bad_sample="skip" leaves the
+file out and logs why, "error" raises a BadSampleError naming the file):
+
+* a video whose frame count differs from its ground truth's N, or that OpenCV cannot open or read
+  to the end of the used frames: the video is left out;
+* a frame whose entry has an empty field (e.g. X = []), or a value that is not one finite number, or
+  no usable normal: the frame is left out and its video split there, so no clip spans the gap;
+* a video without a ground truth, a ground truth without a video, or a malformed .mat (not a MAT
+  file, no structXML, missing fields, not a 1 x N struct array): that video is left out.
+
+Nothing is ever written into the data folder; with cache="disk" the decoded arrays go to
+`<cache_dir>/decoded/`.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass
+from numbers import Integral
+from pathlib import Path
+
+import cv2
+import numpy as np
+import scipy.io
+
+from dflow.data.clips import (
+    BadSampleError,
+    BadSamples,
+    ClipDataset,
+    DecodedSequence,
+    cached_arrays,
+    file_signature,
+    good_runs,
+)
+from dflow.data.folder import split_sequences
+from dflow.registry import DATASETS
+
+log = logging.getLogger(__name__)
+
+VIS_FOLDER = "VIS_Onboard"
+VIDEO_DIR = "Videos"
+HORIZON_DIR = "HorizonGT"
+VIDEO_SUFFIX = ".avi"
+# Longest first: "MVI_0788_VIS_OB_HorizonGT" must lose "_HorizonGT", not just "HorizonGT".
+HORIZON_SUFFIXES = ("_HorizonGT", "HorizonGT")
+STRUCT_NAME = "structXML"
+FIELDS = ("X", "Y", "Nx", "Ny")
+SPLITS = ("train", "val", "test")
+
+
+def _natural_key(text: str) -> list:
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
+
+
+# ---------------------------------------------------------------------------------------------
+# The horizon as a mask
+
+
+def horizon_mask(
+    X: float, Y: float, Nx: float, Ny: float, *, src_width: int, src_height: int, width: int, height: int
+) -> np.ndarray:
+    """The sea of one frame at the network's resolution: (height, width) bool, True on or below the horizon.
+
+    (X, Y) is a point on the horizon and (Nx, Ny) its normal, in MATLAB's 1-based pixel coordinates of
+    a src_width x src_height frame; the mask is for that frame resized to width x height. Raises
+    ValueError when a value is not finite, the normal is zero, or the line is vertical (Ny = 0:
+    'below' is undefined).
+    """
+    for name, value in (("src_width", src_width), ("src_height", src_height), ("width", width), ("height", height)):
+        if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
+            raise ValueError(f"{name} must be a positive integer; got {value!r}")
+    values = np.array([X, Y, Nx, Ny], dtype=np.float64)
+    if not np.isfinite(values).all():
+        raise ValueError(f"the horizon (X, Y, Nx, Ny) = {tuple(values.tolist())} has a value that is not finite")
+    if Ny == 0:
+        raise ValueError(
+            f"the horizon's normal (Nx, Ny) = ({Nx}, {Ny}) makes it vertical (or is zero): no side is below it"
+        )
+    sx, sy = width / src_width, height / src_height
+    # MATLAB pixel centres are at integers from 1, ours at half-integers from 0.5 (module docstring).
+    x0, y0 = (float(X) - 0.5) * sx, (float(Y) - 0.5) * sy
+    # Scaling x by sx and y by sy keeps the line a line; its normal scales by the inverse.
+    nx, ny = float(Nx) / sx, float(Ny) / sy
+    xs = np.arange(width, dtype=np.float64) + 0.5
+    ys = np.arange(height, dtype=np.float64) + 0.5
+    side = nx * (xs - x0)[None, :] + ny * (ys - y0)[:, None]  # (height, width), grows downwards when ny > 0
+    return side * np.sign(ny) >= 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Finding the files
+
+
+def find_smd_folder(root: str | Path) -> Path | None:
+    """The folder holding Videos/ and HorizonGT/: root, root/VIS_Onboard or root/VIS_Onboard/VIS_Onboard."""
+    root = Path(root)
+    for candidate in (root, root / VIS_FOLDER, root / VIS_FOLDER / VIS_FOLDER):
+        if (candidate / VIDEO_DIR).is_dir() and (candidate / HORIZON_DIR).is_dir():
+            return candidate
+    return None
+
+
+def _videos(folder: Path) -> list[Path]:
+    return sorted(
+        (p for p in (folder / VIDEO_DIR).iterdir() if p.is_file() and p.suffix.lower() == VIDEO_SUFFIX),
+        key=lambda p: _natural_key(p.stem),
+    )
+
+
+def _video_stem_of(mat: Path) -> str | None:
+    for suffix in HORIZON_SUFFIXES:
+        if mat.stem.endswith(suffix) and len(mat.stem) > len(suffix):
+            return mat.stem[: -len(suffix)]
+    return None
+
+
+def find_videos(folder: str | Path) -> tuple[dict[str, tuple[Path, Path]], list[BadSampleError]]:
+    """Video stem -> (video, horizon ground truth) in natural order, and what could not be matched.
+
+    `folder` holds Videos/ and HorizonGT/ (see find_smd_folder). The problems name the file: a video
+    without ground truth, a ground truth without video, a .mat not named <stem>[_]HorizonGT.mat,
+    or a video with both naming variants.
+    """
+    folder = Path(folder)
+    problems: list[BadSampleError] = []
+    truths: dict[str, list[Path]] = {}
+    for mat in sorted((folder / HORIZON_DIR).glob("*.mat"), key=lambda p: _natural_key(p.name)):
+        stem = _video_stem_of(mat)
+        if stem is None:
+            problems.append(
+                BadSampleError(
+                    f"horizon ground truth {mat} is not named <video stem>_HorizonGT.mat or "
+                    "<video stem>HorizonGT.mat, so it matches no video; rename or remove it"
+                )
+            )
+            continue
+        truths.setdefault(stem, []).append(mat)
+    videos = {video.stem: video for video in _videos(folder)}
+    pairs: dict[str, tuple[Path, Path]] = {}
+    for stem, video in videos.items():
+        mats = truths.get(stem, [])
+        if not mats:
+            problems.append(
+                BadSampleError(
+                    f"video {video} has no horizon ground truth: expected {folder / HORIZON_DIR / stem}_HorizonGT.mat "
+                    "(or without the underscore); the video is left out"
+                )
+            )
+        elif len(mats) > 1:
+            problems.append(
+                BadSampleError(
+                    f"video {video} has {len(mats)} horizon ground truths ({', '.join(str(m) for m in mats)}); "
+                    "keep one; the video is left out"
+                )
+            )
+        else:
+            pairs[stem] = (video, mats[0])
+    for stem, mats in truths.items():
+        if stem not in videos:
+            problems.extend(
+                BadSampleError(
+                    f"horizon ground truth {mat} has no video: expected {folder / VIDEO_DIR / stem}{VIDEO_SUFFIX}"
+                )
+                for mat in mats
+            )
+    return pairs, problems
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading the ground truth
+
+
+@dataclass(frozen=True)
+class HorizonGT:
+    """One video's horizon ground truth.
+
+    lines: (N, 4) float64 rows (X, Y, Nx, Ny) in MATLAB 1-based pixels, NaN where the entry is bad;
+    problems: per entry, None or why it cannot be used.
+    """
+
+    path: Path
+    lines: np.ndarray
+    problems: tuple[str | None, ...]
+
+    def __len__(self) -> int:
+        return len(self.problems)
+
+    @property
+    def good(self) -> np.ndarray:
+        """(N,) bool: True where the entry is usable."""
+        return np.array([p is None for p in self.problems], dtype=bool)
+
+
+def _scalar_field(entry: np.void, field: str) -> tuple[float, str | None]:
+    """One field of one struct entry as a float, or NaN and why it cannot be used."""
+    value = np.asarray(entry[field])
+    if value.dtype == object and value.size == 1:  # a field that scipy left nested one level deeper
+        value = np.asarray(value.item())
+    if value.size == 0:
+        return np.nan, f"field {field} is empty"
+    if value.dtype.kind not in "fiu":
+        return np.nan, f"field {field} is not a number (it holds {value.dtype} data)"
+    if value.size != 1:
+        return np.nan, f"field {field} holds {value.size} values, not one"
+    number = float(value.reshape(-1)[0])
+    if not np.isfinite(number):
+        return np.nan, f"field {field} is {number}"
+    return number, None
+
+
+def read_horizon_gt(path: str | Path) -> HorizonGT:
+    """Parse a HorizonGT .mat; BadSampleError (naming the file) when the file as a whole is unusable."""
+    path = Path(path)
+    try:
+        content = scipy.io.loadmat(path)
+    except NotImplementedError:  # scipy's answer to MATLAB's HDF5-based format
+        raise BadSampleError(
+            f"horizon ground truth {path} is a MATLAB v7.3 (HDF5) file, which scipy cannot read; "
+            "save it again with save(..., '-v7')"
+        ) from None
+    except Exception as err:  # scipy raises ValueError, MatReadError, OSError, ... on a damaged file
+        raise BadSampleError(
+            f"horizon ground truth {path} is not a MAT file scipy can read ({type(err).__name__}: {err}); replace it"
+        ) from None
+    if STRUCT_NAME not in content:
+        found = ", ".join(k for k in content if not k.startswith("__")) or "nothing"
+        raise BadSampleError(f"horizon ground truth {path} has no variable {STRUCT_NAME} (found: {found})")
+    struct = content[STRUCT_NAME]
+    names = getattr(getattr(struct, "dtype", None), "names", None)
+    if not isinstance(struct, np.ndarray) or names is None:
+        raise BadSampleError(
+            f"horizon ground truth {path}: {STRUCT_NAME} is not a struct array with fields {', '.join(FIELDS)}"
+        )
+    missing = [f for f in FIELDS if f not in names]
+    if missing:
+        raise BadSampleError(
+            f"horizon ground truth {path}: {STRUCT_NAME} lacks field(s) {', '.join(missing)} "
+            f"(has {', '.join(names)}); it needs {', '.join(FIELDS)}"
+        )
+    if struct.ndim != 2 or min(struct.shape) != 1:
+        shape = " x ".join(str(n) for n in struct.shape)
+        raise BadSampleError(
+            f"horizon ground truth {path}: {STRUCT_NAME} is a {shape} struct array; expected 1 x N, one entry per frame"
+        )
+    entries = struct.reshape(-1)
+    lines = np.full((len(entries), 4), np.nan)
+    problems: list[str | None] = []
+    for i, entry in enumerate(entries):
+        reasons = []
+        for k, field in enumerate(FIELDS):
+            lines[i, k], reason = _scalar_field(entry, field)
+            if reason:
+                reasons.append(reason)
+        if not reasons and lines[i, 3] == 0:
+            reasons.append(f"the normal (Nx, Ny) = ({lines[i, 2]:g}, {lines[i, 3]:g}) leaves no side below the line")
+        if reasons:
+            lines[i] = np.nan
+        problems.append("; ".join(reasons) or None)
+    return HorizonGT(path, lines, tuple(problems))
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading the video
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    frame_count: int
+    width: int
+    height: int
+
+
+def probe_video(path: Path) -> VideoInfo:
+    """Frame count and size from the container, without decoding; BadSampleError if OpenCV cannot open it."""
+    capture = cv2.VideoCapture(str(path))
+    try:
+        if not capture.isOpened():
+            raise BadSampleError(
+                f"cannot open video {path}: OpenCV has no decoder for it or the file is damaged; "
+                "re-encode it (e.g. ffmpeg -i in.avi -c:v mjpeg -q:v 2 out.avi) or remove it"
+            )
+        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        width, height = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        if count <= 0:  # no count in the container: count by demuxing (no colour conversion)
+            count = 0
+            while capture.grab():
+                count += 1
+    finally:
+        capture.release()
+    if count == 0 or width <= 0 or height <= 0:
+        raise BadSampleError(f"cannot read video {path}: OpenCV opens it but finds no frame; re-encode or remove it")
+    return VideoInfo(count, width, height)
+
+
+def _read_video(path: Path, num_frames: int, width: int, height: int) -> np.ndarray:
+    """The first num_frames frames of a video resized to width x height: (num_frames, height, width, 3)
+    uint8 RGB. BadSampleError when the video ends early."""
+    frames = np.empty((num_frames, height, width, 3), np.uint8)
+    capture = cv2.VideoCapture(str(path))
+    try:
+        for i in range(num_frames):
+            ok, bgr = capture.read() if capture.isOpened() else (False, None)
+            if not ok:
+                raise BadSampleError(
+                    f"cannot read video {path} to the end: frame {i + 1} of the {num_frames} used fails to "
+                    "decode; re-encode or remove it"
+                )
+            if bgr.shape[:2] != (height, width):
+                bgr = cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA)
+            cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB, dst=frames[i])
+    finally:
+        capture.release()
+    return frames
+
+
+def _decode_video(
+    video: Path, truth: HorizonGT, info: VideoInfo, num_frames: int, width: int, height: int
+) -> dict[str, np.ndarray]:
+    """frames (n, H, W, 3) uint8 RGB and masks (n, H, W) bool (all False where the entry is bad)."""
+    frames = _read_video(video, num_frames, width, height)
+    masks = np.zeros((num_frames, height, width), bool)
+    for i in np.flatnonzero(truth.good[:num_frames]):
+        X, Y, Nx, Ny = truth.lines[i]
+        masks[i] = horizon_mask(X, Y, Nx, Ny, src_width=info.width, src_height=info.height, width=width, height=height)
+    return {"frames": frames, "masks": masks}
+
+
+# ---------------------------------------------------------------------------------------------
+# The data set
+
+
+def _check_positive(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
+    return int(value)
+
+
+@DATASETS.register("smd")
+class SMDVideos(ClipDataset):
+    """Clips from the SMD on-board videos, the target being the sea below the horizon.
+
+    item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
+
+    `max_frames` frames from the start of each video (None: all). With on_bad_sample="skip" (the
+    default: the distributed data has known faults) bad videos and frames are left out and logged.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str = "train",
+        clip_len: int = 4,
+        width: int = 320,
+        height: int = 240,
+        clip_stride: int = 1,
+        val_fraction: float = 0.1,
+        test_fraction: float = 0.2,
+        split_seed: int = 0,
+        augment: bool | dict | None = False,
+        max_frames: int | None = 300,
+        on_bad_sample: str = "skip",
+        cache: str = "memory",
+        cache_dir: str | Path | None = None,
+    ):
+        super().__init__(clip_len, clip_stride, augment)
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
+        if cache not in ("memory", "disk"):
+            raise ValueError(f"data.cache must be 'memory' or 'disk'; got {cache!r}")
+        width, height = _check_positive("data.width", width), _check_positive("data.height", height)
+        if max_frames is not None:
+            max_frames = _check_positive("data.max_frames", max_frames)
+        self.root = Path(root)
+        self.split = split
+        self.max_frames = max_frames
+        if not self.root.is_dir():
+            raise FileNotFoundError(
+                f"data.root={self.root} does not exist; point data.root at the SMD folder holding {VIS_FOLDER}"
+            )
+        folder = find_smd_folder(self.root)
+        if folder is None:
+            raise FileNotFoundError(
+                f"no SMD on-board data under {self.root}: expected {VIDEO_DIR}/*.avi and {HORIZON_DIR}/*.mat in "
+                f"{self.root}, {self.root / VIS_FOLDER} or {self.root / VIS_FOLDER / VIS_FOLDER}"
+            )
+        self.folder = folder
+        self.bad_samples = BadSamples(on_bad_sample)
+        pairs, problems = find_videos(folder)
+        for problem in problems:
+            self.bad_samples(problem)
+        if not pairs:
+            raise FileNotFoundError(
+                f"no video in {folder / VIDEO_DIR} has a horizon ground truth in {folder / HORIZON_DIR}"
+            )
+        decode_cache = Path(cache_dir).expanduser() / "decoded" if cache == "disk" and cache_dir else None
+        for name in split_sequences(folder, list(pairs), val_fraction, test_fraction, split_seed)[split]:
+            self._add_video(name, *pairs[name], width, height, decode_cache)
+        self.bad_samples.report(f"{folder} ({split})")
+
+    def _add_video(self, name: str, video: Path, mat: Path, width: int, height: int, decode_cache: Path | None):
+        try:
+            truth = read_horizon_gt(mat)
+            info = probe_video(video)
+            if info.frame_count != len(truth):
+                raise BadSampleError(
+                    f"video {video} has {info.frame_count} frames but its horizon ground truth {mat} has "
+                    f"{len(truth)} entries (one per frame): they cannot be matched; the video is left out"
+                )
+        except BadSampleError as err:
+            self.bad_samples(err)
+            return
+        used = len(truth) if self.max_frames is None else min(len(truth), self.max_frames)
+        good = truth.good[:used]
+        for i in np.flatnonzero(~good):
+            self.bad_samples(
+                BadSampleError(
+                    f"horizon ground truth {mat}, frame {i + 1} (1-based): {truth.problems[i]}; "
+                    f"the frame is left out and video {name} split there"
+                )
+            )
+        key = f"smd_{file_signature([video, mat])}_{width}x{height}_f{self.max_frames or 'all'}"
+        try:
+            decoded = cached_arrays(key, lambda: _decode_video(video, truth, info, used, width, height), decode_cache)
+        except BadSampleError as err:
+            self.bad_samples(err)
+            return
+        for start, stop in good_runs(good):
+            label = name if (start, stop) == (0, used) else f"{name}[{start}:{stop}]"
+            self.add_sequence(DecodedSequence(label, decoded["frames"][start:stop], decoded["masks"][start:stop]))
+
+    @staticmethod
+    def holds_data(root: str | Path) -> bool:
+        if not root:
+            return False
+        folder = find_smd_folder(root)
+        return folder is not None and bool(_videos(folder))
+
+    @staticmethod
+    def synthesize(target: Path, **params) -> Path:
+        from dflow.data.synthetic_smd import generate_synthetic_smd
+
+        return generate_synthetic_smd(target, **params)
+
+    @staticmethod
+    def synthetic_version() -> int:
+        from dflow.data.synthetic_smd import SYNTHETIC_SMD_VERSION
+
+        return SYNTHETIC_SMD_VERSION
