@@ -242,7 +242,7 @@ def test_datamodule_uses_the_real_root(spl_root):
 
 
 def test_datamodule_falls_back_to_synthetic_and_says_so(tmp_path, caplog):
-    synthetic = {"num_sequences": 3, "frames_per_sequence": 4, "width": 32, "height": 24, "seed": 0}
+    synthetic = {"scale": 0.01, "width": 32, "height": 24, "seed": 0}
     dm = SegmentationDataModule(
         root=str(tmp_path / "nothing_here"),
         clip_len=2,
@@ -255,6 +255,6 @@ def test_datamodule_falls_back_to_synthetic_and_says_so(tmp_path, caplog):
         dm.prepare_data()
     assert "SYNTHETIC" in caplog.text and str(tmp_path / "cache") in caplog.text
     assert dm.data_root.parent == tmp_path / "cache" and dm.data_root.name.startswith("synthetic_spl_v")
-    assert len(find_sequences(dm.data_root)) == 3
+    assert len(find_sequences(dm.data_root)) == 20  # the paper's table
     dm.setup("test")
     assert len(dm.test_dataloader().dataset) > 0

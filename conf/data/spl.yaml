@@ -25,9 +25,10 @@ augment:
   contrast: 0.3
   gamma: [0.7, 1.4]
   colour_temperature: 0.1   # red/blue white-balance shift
+# The synthetic SPL benchmark: the 20 sequences of the paper's Table "Dataset Information" with
+# their lighting, motion and scenes; scale multiplies the frame counts (1.0: the table's 2,585).
 synthetic:
-  num_sequences: 12
-  frames_per_sequence: 48
+  scale: 0.25
   width: 320
   height: 240
   seed: 0

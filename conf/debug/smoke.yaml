@@ -8,8 +8,7 @@ data:
   batch_size: 2
   eval_batch_size: 4
   synthetic:
-    num_sequences: 4
-    frames_per_sequence: 6
+    scale: 0.01
     width: 64
     height: 48
 compile: false
