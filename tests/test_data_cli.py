@@ -85,3 +85,33 @@ def test_errors_are_one_line(tmp_path):
     assert result.returncode == 2 and "seed" in result.stderr and "Traceback" not in result.stderr
     result = run_module("dflow.data", "stats", "data=nope", cwd=tmp_path)
     assert result.returncode == 2 and "data" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_dump_of_an_smd_folder_matches_the_horizon_lines(tmp_path):
+    """The masks `dump` writes for an SMD-format folder are the sea below each frame's HorizonGT line,
+    evaluated here per pixel centre from the .mat file with scipy alone."""
+    import scipy.io
+
+    from dflow.data.synthetic_smd import generate_synthetic_smd
+
+    root = generate_synthetic_smd(tmp_path / "smd", num_videos=3, frames_per_video=6, width=96, height=54, seed=1)
+    out = tmp_path / "dump"
+    args = ["data=smd", f"data.root={root}", "data.width=48", "data.height=36", "data.clip_len=2"]
+    (videos_dir := root / "VIS_Onboard").joinpath("splits.yaml").write_text(
+        "train: [MVI_0788_VIS_OB]\nval: [MVI_0789_VIS_OB]\ntest: [MVI_0790_VIS_OB]\n"
+    )
+    result = last_json(run_module("dflow.data", "dump", "--out", str(out), "--split", "test", *args, cwd=tmp_path))
+    assert result["sequences"] == ["MVI_0790_VIS_OB"] and result["frames"] == 6
+    (mat,) = (videos_dir / "HorizonGT").glob("MVI_0790_VIS_OB*HorizonGT.mat")
+    entries = scipy.io.loadmat(mat)["structXML"][0]
+    sx, sy = 48 / 96, 36 / 54
+    ys, xs = np.mgrid[0:36, 0:48] + 0.5  # pixel centres of the resized frame
+    x_src, y_src = xs / sx + 0.5, ys / sy + 0.5  # back to 1-based source pixel coordinates
+    for i, entry in enumerate(entries):
+        X, Y, Nx, Ny = (float(np.squeeze(entry[f])) for f in ("X", "Y", "Nx", "Ny"))
+        offset = Nx * (x_src - X) + Ny * (y_src - Y)  # signed distance along the normal
+        below = offset * np.sign(Ny) > 0  # the side of larger y is the sea
+        mask = cv2.imread(str(out / "MVI_0790_VIS_OB" / "labels" / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE) > 0
+        near_line = np.abs(offset) / np.hypot(Nx, Ny) < 1.5 / min(sx, sy)
+        assert (mask != below)[~near_line].sum() == 0
+        assert 0.2 < mask.mean() < 0.9

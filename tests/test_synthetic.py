@@ -87,7 +87,9 @@ def test_scale_one_gives_the_table_counts():
 
 
 def test_layout_and_file_formats(dataset):
-    assert sorted(p.name for p in dataset.iterdir()) == sorted([*synthetic.SEQUENCE_NAMES, "dflow_synthetic.json"])
+    assert sorted(p.name for p in dataset.iterdir()) == sorted(
+        [*synthetic.SEQUENCE_NAMES, "dflow_synthetic.json", "splits.yaml"]
+    )
     for name, count in zip(synthetic.SEQUENCE_NAMES, synthetic.sequence_frame_counts(SMALL["scale"]), strict=True):
         seq = dataset / name
         stems = [f"{i:06d}" for i in range(count)]
@@ -101,7 +103,6 @@ def test_layout_and_file_formats(dataset):
                 mask = _read(seq / folder / f"{stem}.png")
                 assert mask.dtype == np.uint8 and mask.shape == (SMALL["height"], SMALL["width"])
                 assert set(np.unique(mask).tolist()) <= {0, 255}
-    assert not (dataset / "splits.yaml").exists()
 
 
 def test_metadata(dataset):
@@ -575,3 +576,16 @@ def test_minimum_sizes_work(tmp_path):
         assert len(list((root / name / "frames").glob("*.png"))) == min(synthetic.MIN_FRAMES, count)
     frame = _read(root / synthetic.SEQUENCE_NAMES[0] / "frames" / "000000.png")
     assert frame.shape == (16, 17, 3)
+
+
+def test_splits_hold_out_known_conditions(dataset):
+    import yaml
+
+    splits = yaml.safe_load((dataset / "splits.yaml").read_text())
+    assert sorted(sum(splits.values(), [])) == sorted(synthetic.SEQUENCE_NAMES)
+    table = dict(zip(synthetic.SEQUENCE_NAMES, synthetic.DATASET_TABLE, strict=True))
+    train_conditions = {(table[n].location, table[n].lighting) for n in splits["train"]}
+    for split in ("val", "test"):
+        assert len(splits[split]) == 4
+        for name in splits[split]:
+            assert (table[name].location, table[name].lighting) in train_conditions, name

@@ -73,7 +73,7 @@ from numbers import Integral, Real
 import cv2
 import numpy as np
 
-SYNTHETIC_VERSION = 2
+SYNTHETIC_VERSION = 3
 
 METADATA_FILE = "dflow_synthetic.json"
 FRAMES_DIR = "frames"
@@ -144,6 +144,16 @@ SEQUENCE_NAMES: tuple[str, ...] = tuple(
     f"seq_{i:02d}_{_LOCATION_SLUGS[s.location]}_{_LIGHTING_SLUGS[s.lighting]}_{s.motion.lower()}"
     for i, s in enumerate(DATASET_TABLE)
 )
+
+
+# The split written as splits.yaml (table rows). Each held-out sequence has a sibling of the same
+# location and lighting in training, and the table's one-of-a-kind rows (7, 14, 15) train, so val
+# and test measure generalisation to new recordings of known conditions, not to an unseen venue.
+SPLIT_ROWS: dict[str, tuple[int, ...]] = {
+    "train": (0, 3, 4, 5, 6, 7, 8, 9, 14, 15, 16, 19),
+    "val": (2, 11, 13, 18),
+    "test": (1, 10, 12, 17),
+}
 
 
 def sequence_frame_counts(scale: float = 0.25) -> tuple[int, ...]:
@@ -2425,6 +2435,10 @@ def generate_synthetic_spl(
             "sequences": sequences,
         }
         (staging / METADATA_FILE).write_text(json.dumps(metadata, indent=2) + "\n")
+        splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in SPLIT_ROWS.items()}
+        (staging / "splits.yaml").write_text(
+            "".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items())
+        )
         _move_into_place(staging, root, params)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
