@@ -190,12 +190,15 @@ def test_missing_or_empty_root(tmp_path):
         SPLFolder(tmp_path)
 
 
-def test_short_sequence_gives_no_clip(spl_root, caplog):
+def test_short_sequence_is_a_bad_sample(spl_root, caplog):
     write_sequence(spl_root, "seq_5", 2)
     (spl_root / "splits.yaml").write_text("train: [seq_0, seq_5]\nval: [seq_1]\ntest: [seq_2]\n")
+    with pytest.raises(BadSampleError, match="seq_5 has 2 frames, fewer than data.clip_len=3"):
+        SPLFolder(spl_root, split="train", clip_len=3, width=16, height=12)
     with caplog.at_level(logging.WARNING):
-        ds = SPLFolder(spl_root, split="train", clip_len=3, width=16, height=12)
-    assert ds.sequence_names == ["seq_0"] and "seq_5 has 2 frames, fewer than data.clip_len=3" in caplog.text
+        ds = SPLFolder(spl_root, split="train", clip_len=3, width=16, height=12, on_bad_sample="skip")
+    assert ds.sequence_names == ["seq_0"] and len(ds.bad_samples.skipped) == 1
+    assert "seq_5 has 2 frames" in caplog.text and "1 bad sample(s) skipped" in caplog.text
 
 
 def test_exact_labels_folder(spl_root):

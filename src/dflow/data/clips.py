@@ -135,19 +135,20 @@ class ClipDataset(Dataset):
     def sequence_names(self) -> list[str]:
         return [s.name for s in self.sequences]
 
-    def add_sequence(self, sequence: DecodedSequence) -> None:
+    def add_sequence(self, sequence: DecodedSequence, bad: BadSamples | None = None) -> None:
+        """Add a decoded sequence's clips; one shorter than clip_len is a bad sample (raised or
+        skipped and counted by `bad`)."""
         n = len(sequence.frames)
         if len(sequence.masks) != n:
             raise BadSampleError(
                 f"sequence {sequence.name} has {n} frames but {len(sequence.masks)} masks; each frame needs one"
             )
         if n < self.clip_len:
-            log.warning(
-                "sequence %s has %d frames, fewer than data.clip_len=%d: it gives no clip",
-                sequence.name,
-                n,
-                self.clip_len,
+            error = BadSampleError(
+                f"sequence {sequence.name} has {n} frames, fewer than data.clip_len={self.clip_len}, so it gives "
+                "no clip; lower data.clip_len, or set data.on_bad_sample=skip to leave it out"
             )
+            (bad or BadSamples("skip"))(error)
             return
         index = len(self.sequences)
         self.sequences.append(sequence)

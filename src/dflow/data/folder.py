@@ -164,8 +164,7 @@ def _decode(path: Path, flags: int, what: str) -> np.ndarray:
     image = cv2.imdecode(data, flags) if data.size else None
     if image is None:
         raise BadSampleError(
-            f"cannot read {what} {path}: empty, truncated or not an image OpenCV can decode; "
-            "replace or remove it"
+            f"cannot read {what} {path}: empty, truncated or not an image OpenCV can decode; replace or remove it"
         )
     # OpenCV decodes a cut-off PNG or JPEG with at most a warning, filling the missing rows
     suffix = path.suffix.lower()
@@ -282,7 +281,7 @@ class SPLFolder(ClipDataset):
             for start, stop in runs:
                 label = name if (start, stop) == (0, len(seq.frames)) else f"{name}[{start}:{stop}]"
                 frames, masks = decoded["frames"][start:stop], decoded["masks"][start:stop]
-                self.add_sequence(DecodedSequence(label, frames, masks))
+                self.add_sequence(DecodedSequence(label, frames, masks), self.bad_samples)
         self.bad_samples.report(f"{self.root} ({split})")
 
     @staticmethod

@@ -458,7 +458,9 @@ class SMDVideos(ClipDataset):
             return
         for start, stop in good_runs(good):
             label = name if (start, stop) == (0, used) else f"{name}[{start}:{stop}]"
-            self.add_sequence(DecodedSequence(label, decoded["frames"][start:stop], decoded["masks"][start:stop]))
+            self.add_sequence(
+                DecodedSequence(label, decoded["frames"][start:stop], decoded["masks"][start:stop]), self.bad_samples
+            )
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:
