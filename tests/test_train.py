@@ -132,3 +132,23 @@ def test_help_lists_groups():
     assert result.returncode == 0
     for group in ("model:", "cell:", "colour:", "loss:", "experiment:"):
         assert group in result.stdout
+
+
+def test_smd_trains_on_its_synthetic_stand_in(tmp_path):
+    result = run_module(
+        "dflow.train",
+        "data=smd",
+        "debug=smoke",
+        "callbacks=none",
+        "logger=csv",
+        f"paths.log_dir={tmp_path / 'logs'}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        f"paths.data_dir={tmp_path}",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "SYNTHETIC smd" in result.stderr + result.stdout
+    (run,) = (tmp_path / "logs" / "train" / "runs").iterdir()
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert 0.0 <= metrics["val/dice"] <= 1.0 and 0.0 <= metrics["test/dice"] <= 1.0
+    assert list((tmp_path / "cache").glob("synthetic_smd_v*/VIS_Onboard/Videos/*.avi"))

@@ -32,4 +32,11 @@ synthetic:
   width: 640
   height: 360
   seed: 0
+# the tiny synthetic set debug=smoke uses
+smoke_synthetic:
+  num_videos: 4
+  frames_per_video: 8
+  width: 96
+  height: 54
+  seed: 0
 cache_dir: ${paths.cache_dir}

@@ -32,4 +32,10 @@ synthetic:
   width: 320
   height: 240
   seed: 0
+# the tiny synthetic set debug=smoke uses
+smoke_synthetic:
+  scale: 0.01
+  width: 64
+  height: 48
+  seed: 0
 cache_dir: ${paths.cache_dir}

@@ -7,10 +7,7 @@ data:
   clip_len: 3
   batch_size: 2
   eval_batch_size: 4
-  synthetic:
-    scale: 0.01
-    width: 64
-    height: 48
+  synthetic: ${data.smoke_synthetic}   # each data set's own tiny synthetic stand-in
 compile: false
 trainer:
   max_epochs: 1

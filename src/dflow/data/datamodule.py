@@ -41,6 +41,7 @@ def resolve_root(name: str, root: str | None, synthetic: dict[str, Any], cache_d
 class SegmentationDataModule(L.LightningDataModule):
     """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
 
+    `smoke_synthetic` holds the tiny synthetic parameters that `debug=smoke` puts in `synthetic`.
     Keys this class does not name (`label_dir`, `max_frames`, `on_bad_sample`, `cache`, ...) go to
     the data set's constructor as they are.
     """
@@ -59,6 +60,7 @@ class SegmentationDataModule(L.LightningDataModule):
         eval_clip_stride: int | None = None,
         augment: bool | dict | None = True,
         synthetic: dict[str, Any] | None = None,
+        smoke_synthetic: dict[str, Any] | None = None,
         cache_dir: str = "~/.cache/dflow",
         **dataset_options: Any,
     ):

@@ -73,6 +73,8 @@ from numbers import Integral, Real
 import cv2
 import numpy as np
 
+from dflow.data.staging import move_into_place
+
 SYNTHETIC_VERSION = 3
 
 METADATA_FILE = "dflow_synthetic.json"
@@ -2439,29 +2441,11 @@ def generate_synthetic_spl(
         (staging / "splits.yaml").write_text(
             "".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items())
         )
-        _move_into_place(staging, root, params)
+        move_into_place(staging, root, lambda r: _is_current(r, params))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return root
-
-
-def _move_into_place(staging: pathlib.Path, root: pathlib.Path, params: dict) -> None:
-    """Rename the finished staging folder to root, replacing an outdated synthetic set there."""
-    try:
-        os.replace(staging, root)
-        return
-    except OSError:
-        if not root.is_dir():
-            raise
-    if _is_current(root, params):
-        # Another process finished the same data set first: keep theirs.
-        shutil.rmtree(staging, ignore_errors=True)
-        return
-    retired = pathlib.Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
-    os.replace(root, retired / "data")
-    os.replace(staging, root)
-    shutil.rmtree(retired, ignore_errors=True)
 
 
 __all__ = [

@@ -50,6 +50,8 @@ import cv2
 import numpy as np
 import scipy.io
 
+from dflow.data.staging import move_into_place
+
 SYNTHETIC_SMD_VERSION = 1
 
 METADATA_FILE = "dflow_synthetic.json"
@@ -763,29 +765,11 @@ def generate_synthetic_smd(
             "videos": videos,
         }
         (staging / METADATA_FILE).write_text(json.dumps(metadata, indent=2) + "\n")
-        _move_into_place(staging, root, params)
+        move_into_place(staging, root, lambda r: _is_current(r, params))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return root
-
-
-def _move_into_place(staging: pathlib.Path, root: pathlib.Path, params: dict) -> None:
-    """Rename the finished staging folder to root, replacing an outdated synthetic set there."""
-    try:
-        os.replace(staging, root)
-        return
-    except OSError:
-        if not root.is_dir():
-            raise
-    if _is_current(root, params):
-        # Another process finished the same data set first: keep theirs.
-        shutil.rmtree(staging, ignore_errors=True)
-        return
-    retired = pathlib.Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
-    os.replace(root, retired / "data")
-    os.replace(staging, root)
-    shutil.rmtree(retired, ignore_errors=True)
 
 
 __all__ = ["SYNTHETIC_SMD_VERSION", "generate_synthetic_smd"]
