@@ -1,12 +1,31 @@
-"""Atomic publication of a generated data set: render into a staging folder, then rename."""
+"""Generated data sets: their metadata file, and atomic publication (render into a staging
+folder, then rename)."""
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import shutil
 import tempfile
 from collections.abc import Callable
+
+METADATA_FILE = "dflow_synthetic.json"
+
+
+def read_metadata(root: pathlib.Path) -> dict | None:
+    """The generator's metadata at root, or None when there is none (or it is unreadable)."""
+    try:
+        metadata = json.loads((root / METADATA_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return metadata if isinstance(metadata, dict) else None
+
+
+def is_current(root: pathlib.Path, version: int, params: dict) -> bool:
+    """Whether root holds a set made by this generator version with these parameters."""
+    metadata = read_metadata(root)
+    return metadata is not None and metadata.get("version") == version and metadata.get("params") == params
 
 
 def move_into_place(staging: pathlib.Path, root: pathlib.Path, is_current: Callable[[pathlib.Path], bool]) -> None:

@@ -73,11 +73,10 @@ from numbers import Integral, Real
 import cv2
 import numpy as np
 
-from dflow.data.staging import move_into_place
+from dflow.data.staging import METADATA_FILE, is_current, move_into_place, read_metadata
 
 SYNTHETIC_VERSION = 3
 
-METADATA_FILE = "dflow_synthetic.json"
 FRAMES_DIR = "frames"
 LABELS_DIR = "labels"
 EXACT_DIR = "exact"
@@ -2358,19 +2357,6 @@ def _parameters(scale, width, height, seed) -> dict:
     }
 
 
-def _read_metadata(root: pathlib.Path) -> dict | None:
-    try:
-        metadata = json.loads((root / METADATA_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    return metadata if isinstance(metadata, dict) else None
-
-
-def _is_current(root: pathlib.Path, params: dict) -> bool:
-    metadata = _read_metadata(root)
-    return metadata is not None and metadata.get("version") == SYNTHETIC_VERSION and metadata.get("params") == params
-
-
 def generate_synthetic_spl(
     root: str | os.PathLike,
     *,
@@ -2397,11 +2383,11 @@ def generate_synthetic_spl(
     """
     params = _parameters(scale, width, height, seed)
     root = pathlib.Path(root)
-    if _is_current(root, params):
+    if is_current(root, SYNTHETIC_VERSION, params):
         return root
     if root.exists() and not root.is_dir():
         raise FileExistsError(f"{root} exists and is not a folder")
-    if root.is_dir() and any(root.iterdir()) and _read_metadata(root) is None:
+    if root.is_dir() and any(root.iterdir()) and read_metadata(root) is None:
         raise FileExistsError(f"{root} is a non-empty folder without {METADATA_FILE}; refusing to replace it")
     root.parent.mkdir(parents=True, exist_ok=True)
     staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
@@ -2441,7 +2427,7 @@ def generate_synthetic_spl(
         (staging / "splits.yaml").write_text(
             "".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items())
         )
-        move_into_place(staging, root, lambda r: _is_current(r, params))
+        move_into_place(staging, root, lambda r: is_current(r, SYNTHETIC_VERSION, params))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

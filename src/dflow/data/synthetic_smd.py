@@ -50,11 +50,10 @@ import cv2
 import numpy as np
 import scipy.io
 
-from dflow.data.staging import move_into_place
+from dflow.data.staging import METADATA_FILE, is_current, move_into_place, read_metadata
 
 SYNTHETIC_SMD_VERSION = 1
 
-METADATA_FILE = "dflow_synthetic.json"
 VIS_FOLDER = "VIS_Onboard"
 FPS = 15.0
 FIRST_VIDEO_NUMBER = 788  # MVI_0788, as the on-board videos of SMD start
@@ -706,21 +705,6 @@ def _parameters(num_videos, frames_per_video, width, height, seed) -> dict:
     }
 
 
-def _read_metadata(root: pathlib.Path) -> dict | None:
-    try:
-        metadata = json.loads((root / METADATA_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    return metadata if isinstance(metadata, dict) else None
-
-
-def _is_current(root: pathlib.Path, params: dict) -> bool:
-    metadata = _read_metadata(root)
-    return (
-        metadata is not None and metadata.get("version") == SYNTHETIC_SMD_VERSION and metadata.get("params") == params
-    )
-
-
 def generate_synthetic_smd(
     root: str | os.PathLike,
     *,
@@ -743,11 +727,11 @@ def generate_synthetic_smd(
     """
     params = _parameters(num_videos, frames_per_video, width, height, seed)
     root = pathlib.Path(root)
-    if _is_current(root, params):
+    if is_current(root, SYNTHETIC_SMD_VERSION, params):
         return root
     if root.exists() and not root.is_dir():
         raise FileExistsError(f"{root} exists and is not a folder")
-    if root.is_dir() and any(root.iterdir()) and _read_metadata(root) is None:
+    if root.is_dir() and any(root.iterdir()) and read_metadata(root) is None:
         raise FileExistsError(f"{root} is a non-empty folder without {METADATA_FILE}; refusing to replace it")
     root.parent.mkdir(parents=True, exist_ok=True)
     staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
@@ -765,7 +749,7 @@ def generate_synthetic_smd(
             "videos": videos,
         }
         (staging / METADATA_FILE).write_text(json.dumps(metadata, indent=2) + "\n")
-        move_into_place(staging, root, lambda r: _is_current(r, params))
+        move_into_place(staging, root, lambda r: is_current(r, SYNTHETIC_SMD_VERSION, params))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
