@@ -1,5 +1,5 @@
-"""Generated data sets: their metadata file, and atomic publication (render into a staging
-folder, then rename)."""
+"""Generated data sets: argument checks, their metadata file, and atomic publication (render
+into a staging folder, then rename)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,19 @@ import pathlib
 import shutil
 import tempfile
 from collections.abc import Callable
+from numbers import Integral
 
 METADATA_FILE = "dflow_synthetic.json"
+
+
+def check_int(name: str, value, minimum: int, maximum: int | None = None) -> int:
+    """A generator argument as int; ValueError naming it unless minimum <= value (<= maximum)."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if value < minimum or (maximum is not None and value > maximum):
+        bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise ValueError(f"{name} must be {bound}, got {value!r}")
+    return int(value)
 
 
 def read_metadata(root: pathlib.Path) -> dict | None:

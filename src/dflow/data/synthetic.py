@@ -68,12 +68,12 @@ import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from functools import lru_cache
-from numbers import Integral, Real
+from numbers import Real
 
 import cv2
 import numpy as np
 
-from dflow.data.staging import METADATA_FILE, is_current, move_into_place, read_metadata
+from dflow.data.staging import METADATA_FILE, check_int, is_current, move_into_place, read_metadata
 
 SYNTHETIC_VERSION = 3
 
@@ -2334,14 +2334,6 @@ def _render_all(
 # Public API
 
 
-def _check_int(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def _check_scale(value) -> float:
     if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) or value <= 0:
         raise ValueError(f"scale must be a positive finite number, got {value!r}")
@@ -2351,9 +2343,9 @@ def _check_scale(value) -> float:
 def _parameters(scale, width, height, seed) -> dict:
     return {
         "scale": _check_scale(scale),
-        "width": _check_int("width", width, 16),
-        "height": _check_int("height", height, 16),
-        "seed": _check_int("seed", seed, 0),
+        "width": check_int("width", width, 16),
+        "height": check_int("height", height, 16),
+        "seed": check_int("seed", seed, 0),
     }
 
 

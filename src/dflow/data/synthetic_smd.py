@@ -44,13 +44,12 @@ import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from numbers import Integral
 
 import cv2
 import numpy as np
 import scipy.io
 
-from dflow.data.staging import METADATA_FILE, is_current, move_into_place, read_metadata
+from dflow.data.staging import METADATA_FILE, check_int, is_current, move_into_place, read_metadata
 
 SYNTHETIC_SMD_VERSION = 1
 
@@ -686,22 +685,13 @@ def _render_all(params: dict, folder: pathlib.Path) -> list[dict]:
 # Public API
 
 
-def _check_int(name: str, value, minimum: int, maximum: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < minimum or (maximum is not None and value > maximum):
-        bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
-        raise ValueError(f"{name} must be {bound}, got {value!r}")
-    return int(value)
-
-
 def _parameters(num_videos, frames_per_video, width, height, seed) -> dict:
     return {
-        "num_videos": _check_int("num_videos", num_videos, 1, MAX_VIDEOS),
-        "frames_per_video": _check_int("frames_per_video", frames_per_video, 1),
-        "width": _check_int("width", width, 16, 8192),
-        "height": _check_int("height", height, 16, 8192),
-        "seed": _check_int("seed", seed, 0),
+        "num_videos": check_int("num_videos", num_videos, 1, MAX_VIDEOS),
+        "frames_per_video": check_int("frames_per_video", frames_per_video, 1),
+        "width": check_int("width", width, 16, 8192),
+        "height": check_int("height", height, 16, 8192),
+        "seed": check_int("seed", seed, 0),
     }
 
 
