@@ -15,22 +15,17 @@ from dflow.task import SegmentationTask
 from tests.conftest import REPO_ROOT, run_module
 
 
+def train_in(base, *overrides: str):
+    """`python -m dflow.train overrides...` with every path (logs, cache, data) under base."""
+    paths = [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
+    return run_module("dflow.train", *overrides, *paths, cwd=base)
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     """One short training run of the used-by command, shrunk by debug=smoke."""
     base = tmp_path_factory.mktemp("train")
-    result = run_module(
-        "dflow.train",
-        "model=dflow_small",
-        "data=spl",
-        "loss=focal",
-        "debug=smoke",
-        "trainer.max_epochs=2",
-        f"paths.log_dir={base / 'logs'}",
-        f"paths.cache_dir={base / 'cache'}",
-        f"paths.data_dir={base / 'data'}",
-        cwd=base,
-    )
+    result = train_in(base, "model=dflow_small", "data=spl", "loss=focal", "debug=smoke", "trainer.max_epochs=2")
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     runs = list((base / "logs" / "train" / "runs").iterdir())
     assert len(runs) == 1
@@ -96,18 +91,8 @@ def test_checkpoint_loads_weights_only_and_without_hydra(smoke_run):
 
 
 def test_multirun_sweeps_losses(tmp_path):
-    result = run_module(
-        "dflow.train",
-        "-m",
-        "loss=bce,focal",
-        "debug=smoke",
-        "test=false",
-        "callbacks=none",
-        "logger=csv",
-        f"paths.log_dir={tmp_path / 'logs'}",
-        f"paths.cache_dir={tmp_path / 'cache'}",
-        "data.root=null",
-        cwd=tmp_path,
+    result = train_in(
+        tmp_path, "-m", "loss=bce,focal", "debug=smoke", "test=false", "callbacks=none", "logger=csv", "data.root=null"
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     (sweep,) = (tmp_path / "logs" / "train" / "multiruns").iterdir()
@@ -135,17 +120,7 @@ def test_help_lists_groups():
 
 
 def test_smd_trains_on_its_synthetic_stand_in(tmp_path):
-    result = run_module(
-        "dflow.train",
-        "data=smd",
-        "debug=smoke",
-        "callbacks=none",
-        "logger=csv",
-        f"paths.log_dir={tmp_path / 'logs'}",
-        f"paths.cache_dir={tmp_path / 'cache'}",
-        f"paths.data_dir={tmp_path}",
-        cwd=tmp_path,
-    )
+    result = train_in(tmp_path, "data=smd", "debug=smoke", "callbacks=none", "logger=csv")
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "SYNTHETIC smd" in result.stderr + result.stdout
     (run,) = (tmp_path / "logs" / "train" / "runs").iterdir()
