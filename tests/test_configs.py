@@ -33,8 +33,8 @@ ALL_OPTIONS = [(group, option) for group in GROUPS for option in options(group)]
 def test_option_composes_and_builds(compose_config, group, option):
     cfg = compose_config([f"{group}={option}", "data.width=32", "data.height=24"])
     task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
-    logits = task(torch.rand(1, 2, 3, 24, 32))
-    assert logits.shape == (1, 1, 24, 32)
+    logits = task(torch.rand(2, 2, 3, 24, 32))
+    assert logits.shape == (2, 1, 24, 32)
     SegmentationDataModule(**plain(cfg.data))
     trainer = plain(cfg.trainer)
     assert resolve_precision(trainer.get("precision", "32-true"), trainer.get("accelerator", "auto"))

@@ -10,20 +10,15 @@ from __future__ import annotations
 import json
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 from rich.console import Console
 from rich.table import Table
 from torch import nn
-from torch.utils.flop_counter import FlopCounterMode
 
 from dflow.config import config_dir, plain
 from dflow.models import build_model
-
-
-def count_params(module: nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())
+from dflow.profiling import count_params, flops_per_frame
 
 
 def human_count(n: float) -> str:
@@ -33,17 +28,6 @@ def human_count(n: float) -> str:
     if n >= 1_000:
         return f"{n / 1e3:.0f}K"
     return str(int(n))
-
-
-def flops_per_frame(model: nn.Module, height: int, width: int) -> int:
-    """FLOPs to process one new (1, 3, height, width) frame."""
-    frame = torch.rand(1, 3, height, width)
-    with torch.no_grad(), FlopCounterMode(display=False) as counter:
-        if getattr(model, "recurrent", False):
-            model.step(frame, None)
-        else:
-            model(frame.unsqueeze(1))
-    return int(counter.get_total_flops())
 
 
 def module_rows(model: nn.Module, max_depth: int = 4) -> list[tuple[str, str, int]]:

@@ -1,5 +1,7 @@
-"""Models: flow compositions (D-Flow and its variants) registered by name."""
+"""Models registered by name: D-Flow and its variants, and the paper's baselines."""
 
-from dflow.models.dflow import DFlow, Flow, build_model
+from dflow.models import fastscnn, fcn_vgg, handcrafted  # noqa: F401  registers the baselines
+from dflow.models.build import build_model
+from dflow.models.dflow import DFlow, Flow
 
 __all__ = ["DFlow", "Flow", "build_model"]

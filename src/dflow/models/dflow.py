@@ -134,8 +134,3 @@ class DFlow(nn.Module):
             total = features if total is None else total + features
             new_state.append(s)
         return self.decoder(total), tuple(new_state)
-
-
-def build_model(name: str, **kwargs: Any) -> nn.Module:
-    """The registered model `name` built with keyword arguments from the model config."""
-    return MODELS.build(name, **kwargs)

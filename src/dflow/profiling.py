@@ -1,0 +1,106 @@
+"""Inference cost of a model at batch 1: milliseconds per frame, FLOPs and parameters.
+
+Two ways to segment a stream, both timed on the same frames after a warm-up, no data loading:
+
+    window     the paper's: the last `clip_len` frames through `forward` for every new frame
+    streaming  a recurrent model's `step`: one new frame and the carried state
+
+Single-frame models have one way: `forward` on one frame. Timing runs the model eagerly in its
+own dtype (fp32 unless cast), in inference mode, with the current torch thread count.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+
+def count_params(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def model_device(model: nn.Module) -> torch.device:
+    first = next(iter(model.parameters()), None)
+    return first.device if first is not None else torch.device("cpu")
+
+
+def flops_per_frame(model: nn.Module, height: int, width: int) -> int:
+    """FLOPs (a multiply-add counts as two) to process one new (1, 3, height, width) frame:
+    one recurrent step from a zero state for a recurrent model, a one-frame clip otherwise.
+    Handcrafted models run OpenCV, which the counter cannot see: they count 0."""
+    frame = torch.rand(1, 3, height, width, device=model_device(model))
+    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+        if getattr(model, "recurrent", False):
+            model.step(frame, None)
+        else:
+            model(frame.unsqueeze(1))
+    return int(counter.get_total_flops())
+
+
+def time_calls(fn: Callable[[], object], warmup: int, repeats: int, device: torch.device) -> list[float]:
+    """Milliseconds of each of `repeats` calls of fn() after `warmup` untimed ones."""
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    for _ in range(warmup):
+        fn()
+    sync()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        sync()
+        times.append((time.perf_counter() - start) * 1e3)
+    return times
+
+
+def eager(model: nn.Module) -> Callable:
+    """The model's forward without a `Module.compile()` wrapper (which would recompile for batch 1)."""
+    return model.forward
+
+
+@torch.inference_mode()
+def profile_model(
+    model: nn.Module, height: int, width: int, clip_len: int, frames: int = 30, warmup: int = 5
+) -> dict[str, float]:
+    """{ms_per_frame, ms_per_frame_p90, [ms_per_frame_window, ms_per_frame_streaming], params,
+    flops_per_frame} at batch 1; ms_per_frame is the deployment mode: streaming for a recurrent
+    model, a one-frame forward otherwise (medians over `frames` timed frames)."""
+    was_training = model.training
+    model.eval()
+    device = model_device(model)
+    dtype = next((p.dtype for p in model.parameters()), torch.float32)
+    stream = torch.rand(warmup + frames + clip_len, 3, height, width, device=device, dtype=dtype)
+    forward = eager(model)
+    result: dict[str, float] = {"params": count_params(model), "flops_per_frame": flops_per_frame(model, height, width)}
+    try:
+        if getattr(model, "recurrent", False):
+            position = iter(range(len(stream) - clip_len))
+
+            def window() -> None:
+                start = next(position)
+                forward(stream[start : start + clip_len].unsqueeze(0))
+
+            window_ms = time_calls(window, warmup, frames, device)
+            state = model.init_state(1, height, width, device=device, dtype=dtype)
+            index = iter(range(len(stream)))
+
+            def streaming() -> None:
+                nonlocal state
+                _, state = model.step(stream[next(index)].unsqueeze(0), state)
+
+            stream_ms = time_calls(streaming, warmup, frames, device)
+            result["ms_per_frame_window"] = statistics.median(window_ms)
+            result["ms_per_frame_streaming"] = statistics.median(stream_ms)
+            deployed = stream_ms
+        else:
+            index = iter(range(len(stream)))
+            deployed = time_calls(lambda: forward(stream[next(index)][None, None]), warmup, frames, device)
+        result["ms_per_frame"] = statistics.median(deployed)
+        result["ms_per_frame_p90"] = statistics.quantiles(deployed, n=10)[-1] if len(deployed) > 1 else deployed[0]
+    finally:
+        model.train(was_training)
+    return result
