@@ -17,6 +17,8 @@ defaults:
   - debug: null
 
 task_name: train
+# a name for this run in tables and figures (dflow.eval, dflow.report); experiments set it
+label: null
 seed: 42
 # torch.compile the network (fuses the cells' element-wise gate arithmetic; about 2x faster
 # training on CPU after a compile of under a minute); false for quick runs

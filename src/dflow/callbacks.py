@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
+import csv
+import logging
 import sys
+import time
+from pathlib import Path
 
-from lightning.pytorch.callbacks import ProgressBar, RichProgressBar, TQDMProgressBar
+import lightning as L
+import numpy as np
+import torch
+from lightning.pytorch.callbacks import Callback, ProgressBar, RichProgressBar, TQDMProgressBar
+from lightning.pytorch.loggers import TensorBoardLogger
+from torch import Tensor
+
+from dflow.figures import frame_to_uint8, overlay
+from dflow.metrics import SilhouetteScore, mask_agreement
+from dflow.profiling import profile_model
+
+log = logging.getLogger(__name__)
 
 
 def progress_bar(refresh_rate: int = 1, log_refresh_rate: int = 20) -> ProgressBar:
@@ -13,3 +28,240 @@ def progress_bar(refresh_rate: int = 1, log_refresh_rate: int = 20) -> ProgressB
     if sys.stdout.isatty():
         return RichProgressBar(refresh_rate=refresh_rate)
     return TQDMProgressBar(refresh_rate=log_refresh_rate)
+
+
+def _loggers_of(trainer: L.Trainer, kind: type) -> list:
+    return [logger for logger in trainer.loggers if isinstance(logger, kind)]
+
+
+def _stage(trainer: L.Trainer) -> str:
+    return "test" if trainer.testing else "val"
+
+
+class SegmentationQuality(Callback):
+    """At validation and test: IoU, the silhouette score, Dice against exact labels where the data
+    set has them, and temporal agreement, logged as `<split>/<name>`.
+
+    - iou: |P & T| / |P | T| pooled over the split's pixels, like Dice.
+    - silhouette: mean over images of the predicted mask's silhouette in `features` colour
+      space, on `sample_size` seeded pixels per image (`dflow.metrics`); images whose mask has
+      one class are counted in silhouette_one_class instead.
+    - dice_exact: Dice against the exact labels (the synthetic sets write them).
+    - temporal_agreement: mean fraction of pixels on which the predictions for two consecutive
+      clips of a sequence agree (clips `data.eval_clip_stride` frames apart), next to
+      label_temporal_agreement, the same figure for the labels.
+    """
+
+    def __init__(self, sample_size: int = 1024, features: str = "rgb", seed: int = 0):
+        self.silhouette = SilhouetteScore(sample_size, features, seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self.silhouette.reset()
+        self.counts = {"tp": 0, "fp": 0, "fn": 0, "exact_tp": 0, "exact_fp": 0, "exact_fn": 0}
+        self.has_exact = False
+        self.agreement = {"pred": 0.0, "label": 0.0, "pairs": 0}
+        self.previous: tuple[int, int, Tensor, Tensor] | None = None
+
+    def on_validation_epoch_start(self, trainer, pl_module) -> None:
+        self.reset()
+
+    on_test_epoch_start = on_validation_epoch_start
+
+    @torch.no_grad()
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        if not isinstance(outputs, dict) or "logits" not in outputs:
+            return
+        clip, mask = batch[0], batch[1]
+        info = batch[2] if len(batch) > 2 else {}
+        pred = outputs["logits"].float() > getattr(pl_module, "logit_threshold", 0.0)
+        target = mask.bool()
+        self._count(pred, target, "")
+        if "exact" in info:
+            self.has_exact = True
+            self._count(pred, info["exact"].bool(), "exact_")
+        self.silhouette.update(clip[:, -1], pred)
+        if "sequence" in info:
+            self._agreement(info["sequence"].tolist(), info["end"].tolist(), pred, target)
+
+    on_test_batch_end = on_validation_batch_end
+
+    def _count(self, pred: Tensor, target: Tensor, prefix: str) -> None:
+        self.counts[f"{prefix}tp"] += int((pred & target).sum())
+        self.counts[f"{prefix}fp"] += int((pred & ~target).sum())
+        self.counts[f"{prefix}fn"] += int((~pred & target).sum())
+
+    def _agreement(self, sequences: list[int], ends: list[int], pred: Tensor, target: Tensor) -> None:
+        for i, (sequence, end) in enumerate(zip(sequences, ends, strict=True)):
+            if self.previous is not None and self.previous[0] == sequence and self.previous[1] < end:
+                self.agreement["pred"] += float(mask_agreement(self.previous[2][None], pred[i][None]))
+                self.agreement["label"] += float(mask_agreement(self.previous[3][None], target[i][None]))
+                self.agreement["pairs"] += 1
+            self.previous = (sequence, end, pred[i], target[i])
+
+    def compute(self) -> dict[str, float]:
+        c = self.counts
+        union = c["tp"] + c["fp"] + c["fn"]
+        metrics = {"iou": c["tp"] / union if union else float("nan")}
+        metrics.update(self.silhouette.compute())
+        if self.has_exact:
+            denominator = 2 * c["exact_tp"] + c["exact_fp"] + c["exact_fn"]
+            metrics["dice_exact"] = 2 * c["exact_tp"] / denominator if denominator else float("nan")
+        pairs = self.agreement["pairs"]
+        if pairs:
+            metrics["temporal_agreement"] = self.agreement["pred"] / pairs
+            metrics["label_temporal_agreement"] = self.agreement["label"] / pairs
+        return metrics
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        if trainer.sanity_checking:
+            return
+        for name, value in self.compute().items():
+            pl_module.log(f"{_stage(trainer)}/{name}", float(value))
+
+    on_test_epoch_end = on_validation_epoch_end
+
+
+class InferenceProfiler(Callback):
+    """At the end of fit and of test: milliseconds per frame at batch 1 and the data resolution
+    (streaming and window modes for recurrent models), FLOPs per frame and parameters, as
+    `profile/*` in `self.metrics` (which dflow.train and dflow.eval write to metrics.json) and
+    to every logger. See `dflow.profiling` for how it is timed."""
+
+    def __init__(self, frames: int = 30, warmup: int = 5):
+        self.frames, self.warmup = int(frames), int(warmup)
+        self.metrics: dict[str, float] = {}
+
+    def profile(self, trainer, pl_module) -> None:
+        datamodule = trainer.datamodule
+        height, width = int(datamodule.height), int(datamodule.width)
+        clip_len = int(datamodule.clip_len)
+        result = profile_model(pl_module.net, height, width, clip_len, self.frames, self.warmup)
+        self.metrics = {f"profile/{k}": float(v) for k, v in result.items()}
+        self.metrics.update({"profile/height": height, "profile/width": width, "profile/clip_len": clip_len})
+        log.info(
+            "inference at batch 1, %dx%d: %.1f ms per frame, %.2f GFLOP per frame, %d parameters",
+            width,
+            height,
+            result["ms_per_frame"],
+            result["flops_per_frame"] / 1e9,
+            result["params"],
+        )
+        for logger in trainer.loggers:
+            logger.log_metrics(self.metrics, step=trainer.global_step)
+
+    def on_fit_end(self, trainer, pl_module) -> None:
+        if trainer.is_global_zero and not trainer.fast_dev_run:
+            self.profile(trainer, pl_module)
+
+    def on_test_end(self, trainer, pl_module) -> None:
+        if trainer.is_global_zero:
+            self.profile(trainer, pl_module)
+
+
+class ChosenClips(Callback):
+    """Collects frame, prediction and label of `clips` fixed clips of the evaluated split (evenly
+    spaced over it) from the evaluation pass's own outputs: `self.rows[index] = (frame uint8,
+    pred bool, label bool)`."""
+
+    def __init__(self, clips: int = 4):
+        self.clips = int(clips)
+        self.rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    @staticmethod
+    def evenly_spaced(total: int, count: int) -> list[int]:
+        count = min(count, total)
+        return sorted({round(i * (total - 1) / max(count - 1, 1)) for i in range(count)})
+
+    def on_validation_epoch_start(self, trainer, pl_module) -> None:
+        self.rows = {}
+
+    on_test_epoch_start = on_validation_epoch_start
+
+    @torch.no_grad()
+    def collect(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if trainer.sanity_checking or not isinstance(outputs, dict) or "logits" not in outputs:
+            return
+        loader = trainer.test_dataloaders if trainer.testing else trainer.val_dataloaders
+        first = batch_idx * loader.batch_size
+        for index in self.evenly_spaced(len(loader.dataset), self.clips):
+            j = index - first
+            if 0 <= j < len(batch[0]):
+                frame = frame_to_uint8(batch[0][j, -1])
+                pred = (outputs["logits"][j, 0].float() > pl_module.logit_threshold).cpu().numpy()
+                self.rows[index] = (frame, pred, batch[1][j, 0].bool().cpu().numpy())
+
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        self.collect(trainer, pl_module, outputs, batch, batch_idx)
+
+    on_test_batch_end = on_validation_batch_end
+
+
+class PredictionImages(ChosenClips):
+    """Logs prediction overlays for `clips` fixed validation clips to TensorBoard after every
+    validation epoch: the frame, and the frame with the predicted target tinted green and the
+    label's outline in red, one row per clip."""
+
+    def __init__(self, clips: int = 4, tag: str = "val/predictions"):
+        super().__init__(clips)
+        self.tag = tag
+
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        if _loggers_of(trainer, TensorBoardLogger):
+            self.collect(trainer, pl_module, outputs, batch, batch_idx)
+
+    def on_test_batch_end(self, *args, **kwargs) -> None:
+        pass
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        if not self.rows:
+            return
+        image = np.concatenate(
+            [
+                np.concatenate([f, overlay(f, p, label)], axis=1)
+                for f, p, label in (self.rows[i] for i in sorted(self.rows))
+            ],
+            axis=0,
+        )
+        for logger in _loggers_of(trainer, TensorBoardLogger):
+            logger.experiment.add_image(self.tag, image, trainer.current_epoch, dataformats="HWC")
+
+
+class EpochHistory(Callback):
+    """Writes `path` (CSV) after every epoch: epoch, step and every epoch-level metric (train and
+    val loss and Dice, ...), one row per epoch, whatever the loggers; dflow.report plots it."""
+
+    def __init__(self, path: str):
+        self.path = Path(path)
+        self.rows: list[dict[str, float]] = []
+        self.started = time.perf_counter()
+        self.elapsed_before = 0.0  # seconds of earlier sessions of a resumed run
+
+    def on_fit_start(self, trainer, pl_module) -> None:
+        self.started = time.perf_counter()
+
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        if trainer.sanity_checking or not trainer.is_global_zero:
+            return
+        elapsed_s = self.elapsed_before + time.perf_counter() - self.started
+        row: dict[str, float] = {"epoch": trainer.current_epoch, "step": trainer.global_step, "elapsed_s": elapsed_s}
+        for key, value in sorted(trainer.callback_metrics.items()):
+            if key.endswith("_step") or not (key.startswith("train/") or key.startswith("val/")):
+                continue
+            row[key.removesuffix("_epoch")] = float(value)
+        self.rows = [r for r in self.rows if r["epoch"] != row["epoch"]] + [row]
+        columns = list(dict.fromkeys(k for r in self.rows for k in r))
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=columns)
+            writer.writeheader()
+            writer.writerows(self.rows)
+        tmp.replace(self.path)
+
+    def state_dict(self) -> dict:
+        return {"rows": self.rows}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        self.rows = list(state_dict.get("rows", []))
+        self.elapsed_before = max((r.get("elapsed_s", 0.0) for r in self.rows), default=0.0)

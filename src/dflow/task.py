@@ -57,8 +57,8 @@ class SegmentationTask(L.LightningModule):
         """clip: (B, T, 3, H, W) RGB in [0, 1] -> logits of the last frame's mask: (B, 1, H, W)."""
         return self.net(clip)
 
-    def _shared_step(self, batch: tuple[Tensor, Tensor], split: str) -> Tensor:
-        clip, mask = batch
+    def _shared_step(self, batch: tuple[Tensor, ...], split: str) -> dict[str, Tensor]:
+        clip, mask = batch[0], batch[1]  # val and test batches also carry an info dict
         logits = self(clip)
         loss = self.loss_fn(logits, mask)
         dice = getattr(self, f"{split}_dice")
@@ -66,10 +66,11 @@ class SegmentationTask(L.LightningModule):
         on_step = split == "train"
         self.log(f"{split}/loss", loss, on_step=on_step, on_epoch=True, prog_bar=True, batch_size=clip.shape[0])
         self.log(f"{split}/dice", dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=clip.shape[0])
-        return loss
+        # the logits go to callbacks (on_*_batch_end's outputs): quality metrics, image logging
+        return {"loss": loss, "logits": logits.detach()}
 
     def training_step(self, batch, batch_idx):
-        return self._shared_step(batch, "train")
+        return self._shared_step(batch, "train")["loss"]
 
     def validation_step(self, batch, batch_idx):
         return self._shared_step(batch, "val")

@@ -52,11 +52,21 @@ def can_compile(accelerator: str) -> bool:
     return False
 
 
+def callback_metrics(callbacks: list) -> dict[str, float]:
+    """Figures callbacks measure outside Lightning's logging (the inference profile)."""
+    return {k: v for cb in callbacks for k, v in getattr(cb, "metrics", {}).items()}
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
     L.seed_everything(cfg.seed, workers=True)
-    datamodule = SegmentationDataModule(**plain(cfg.data))
     task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
+    if not getattr(task.net, "trainable", True):
+        raise ValueError(
+            f"model={cfg.model.name} is eval-only (it has nothing to train); "
+            f"evaluate it with: python -m dflow.eval model={cfg.model.name}"
+        )
+    datamodule = SegmentationDataModule(**plain(cfg.data))
     if cfg.get("compile") and can_compile(str(cfg.trainer.get("accelerator", "auto"))):
         # in place: parameter names, and so checkpoints, stay those of the plain model
         task.net.compile()
@@ -70,15 +80,19 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    metrics.update(callback_metrics(callbacks))
     if cfg.get("test") and not trainer.fast_dev_run:
         best = next((cb.best_model_path for cb in trainer.checkpoint_callbacks if cb.monitor), "")
         trainer.test(task, datamodule=datamodule, ckpt_path=best or None, weights_only=True)
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
+        metrics.update(callback_metrics(callbacks))
         if best:
             metrics["best_checkpoint"] = best  # type: ignore[assignment]
             best_score = next(cb.best_model_score for cb in trainer.checkpoint_callbacks if cb.monitor)
             metrics["best_val_dice"] = float(best_score)
 
+    if cfg.get("label"):
+        metrics["label"] = cfg.label  # type: ignore[assignment]
     output_dir = Path(cfg.paths.output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     (output_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")

@@ -68,7 +68,7 @@ def cmd_stats(args, overrides: list[str]) -> dict:
         frames = [len(s.frames) for s in ds.sequences]
         loader = DataLoader(ds, batch_size=dm.batch_size, shuffle=False, num_workers=0)
         start, seen = time.perf_counter(), 0
-        for clip, _ in loader:
+        for clip, *_ in loader:
             seen += clip.shape[0] * clip.shape[1]
             if seen >= args.speed_frames:
                 break

@@ -62,6 +62,7 @@ class DecodedSequence:
     name: str
     frames: np.ndarray  # (N, H, W, 3) uint8 RGB
     masks: np.ndarray  # (N, H, W) bool
+    exact: np.ndarray | None = None  # (N, H, W) bool: exact labels, where the data set has them
 
 
 def file_signature(paths: Iterable[Path]) -> str:
@@ -120,6 +121,11 @@ class ClipDataset(Dataset):
     """Clips over decoded sequences.
 
     item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
+
+    With `return_info` (the data module sets it for val and test) an item is (clip, mask, info),
+    info = {"sequence": index, "end": index of the clip's last frame in it, "exact": (1, H, W)
+    exact label where every sequence has one}: what the evaluation callbacks need to score
+    exact labels and agreement between consecutive frames.
     """
 
     def __init__(self, clip_len: int, clip_stride: int = 1, augment: bool | dict | None = False):
@@ -130,10 +136,16 @@ class ClipDataset(Dataset):
         self.augment = build_augment(augment)
         self.sequences: list[DecodedSequence] = []
         self.clips: list[tuple[int, int]] = []  # (sequence index, index of the clip's last frame)
+        self.return_info = False
 
     @property
     def sequence_names(self) -> list[str]:
         return [s.name for s in self.sequences]
+
+    @property
+    def has_exact(self) -> bool:
+        """Whether every sequence carries exact labels."""
+        return bool(self.sequences) and all(s.exact is not None for s in self.sequences)
 
     def add_sequence(self, sequence: DecodedSequence, bad: BadSamples | None = None) -> None:
         """Add a decoded sequence's clips; one shorter than clip_len is a bad sample (raised or
@@ -157,7 +169,7 @@ class ClipDataset(Dataset):
     def __len__(self) -> int:
         return len(self.clips)
 
-    def __getitem__(self, i: int) -> tuple[Tensor, Tensor]:
+    def __getitem__(self, i: int) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, dict[str, Tensor | int]]:
         seq_index, end = self.clips[i]
         sequence = self.sequences[seq_index]
         # np.array copies: the frames may be a read-only memory map
@@ -166,4 +178,9 @@ class ClipDataset(Dataset):
         mask = torch.from_numpy(np.asarray(sequence.masks[end], dtype=np.float32)).unsqueeze(0)
         if self.augment is not None:
             clip, mask = self.augment(clip, mask)
-        return clip, mask
+        if not self.return_info:
+            return clip, mask
+        info: dict[str, Tensor | int] = {"sequence": seq_index, "end": end}
+        if self.has_exact:
+            info["exact"] = torch.from_numpy(np.asarray(sequence.exact[end], dtype=np.float32)).unsqueeze(0)
+        return clip, mask, info

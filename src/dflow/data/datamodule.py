@@ -102,6 +102,8 @@ class SegmentationDataModule(L.LightningDataModule):
                 cache_dir=self.cache_dir,
                 **self.dataset_options,
             )
+            # val and test items carry the clip's place and any exact label, for the quality callback
+            self.datasets[split].return_info = split != "train"
             log.info("%s split: %d clips from %s", split, len(self.datasets[split]), self.data_root)
             if len(self.datasets[split]) == 0:
                 raise ValueError(

@@ -207,20 +207,39 @@ def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.
     return _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0
 
 
-def _decode_sequence(seq: Sequence, width: int, height: int) -> dict[str, np.ndarray]:
+def exact_labels(seq: Sequence, exact_dir: str | None) -> tuple[Path, ...] | None:
+    """The exact label of every frame of `seq` in `<sequence>/<exact_dir>/`, or None unless all exist."""
+    if not exact_dir:
+        return None
+    paths = tuple(p.parent.parent / exact_dir / p.name for p in seq.labels)
+    if paths == seq.labels or not all(p.is_file() for p in paths):
+        return None
+    return paths
+
+
+def _decode_sequence(
+    seq: Sequence, width: int, height: int, exact: tuple[Path, ...] | None = None
+) -> dict[str, np.ndarray]:
     """Every frame and label of a sequence, decoded once: frames (N, H, W, 3) uint8, masks (N, H, W)
-    bool, good (N,) bool (False where the pair could not be used; its pixels are zeros)."""
+    bool, good (N,) bool (False where the pair could not be used; its pixels are zeros), and with
+    `exact` label paths, exact (N, H, W) bool."""
     n = len(seq.frames)
     frames = np.zeros((n, height, width, 3), np.uint8)
     masks = np.zeros((n, height, width), bool)
+    exact_masks = np.zeros((n, height, width), bool)
     good = np.zeros(n, bool)
     for i, (frame, label) in enumerate(zip(seq.frames, seq.labels, strict=True)):
         try:
             frames[i], masks[i] = _decode_pair(frame, label, width, height)
+            if exact is not None:
+                exact_masks[i] = _decode_pair(frame, exact[i], width, height)[1]
             good[i] = True
         except BadSampleError:
             pass
-    return {"frames": frames, "masks": masks, "good": good}
+    arrays = {"frames": frames, "masks": masks, "good": good}
+    if exact is not None:
+        arrays["exact"] = exact_masks
+    return arrays
 
 
 @DATASETS.register("spl")
@@ -229,7 +248,9 @@ class SPLFolder(ClipDataset):
 
     item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
 
-    `label_dir="exact"` reads the exact labels the synthetic set writes beside the weak ones.
+    `label_dir="exact"` trains on the exact labels the synthetic set writes beside the weak ones;
+    otherwise, where every sequence of the split has them in `<sequence>/<exact_dir>/`, they are
+    read too and the evaluation scores Dice against them as well.
     With `on_bad_sample="skip"` a bad frame is left out and its sequence split there, so no clip
     spans the gap.
     """
@@ -247,6 +268,7 @@ class SPLFolder(ClipDataset):
         split_seed: int = 0,
         augment: bool | dict | None = False,
         label_dir: str = "labels",
+        exact_dir: str | None = "exact",
         on_bad_sample: str = "error",
         cache: str = "memory",
         cache_dir: str | Path | None = None,
@@ -268,20 +290,30 @@ class SPLFolder(ClipDataset):
             )
         self.bad_samples = BadSamples(on_bad_sample)
         decode_cache = Path(cache_dir).expanduser() / "decoded" if cache == "disk" and cache_dir else None
-        for name in split_sequences(self.root, list(sequences), val_fraction, test_fraction, split_seed)[split]:
+        names = split_sequences(self.root, list(sequences), val_fraction, test_fraction, split_seed)[split]
+        exact = {name: exact_labels(sequences[name], exact_dir) for name in names}
+        if not all(paths is not None for paths in exact.values()):
+            exact = dict.fromkeys(names)
+        for name in names:
             seq = sequences[name]
-            key = f"spl_{file_signature(seq.frames + seq.labels)}_{width}x{height}"
-            decoded = cached_arrays(key, lambda s=seq: _decode_sequence(s, width, height), decode_cache)
+            sources = seq.frames + seq.labels + (exact[name] or ())
+            key = f"spl_{file_signature(sources)}_{width}x{height}"
+            decoded = cached_arrays(
+                key, lambda s=seq, e=exact[name]: _decode_sequence(s, width, height, e), decode_cache
+            )
             for i in np.flatnonzero(~np.asarray(decoded["good"])):
                 try:  # decode the bad pair again for its message: raises or counts it
                     _decode_pair(seq.frames[i], seq.labels[i], width, height)
+                    if exact[name] is not None:
+                        _decode_pair(seq.frames[i], exact[name][i], width, height)
                 except BadSampleError as err:
                     self.bad_samples(err)
             runs = good_runs(np.asarray(decoded["good"]))
             for start, stop in runs:
                 label = name if (start, stop) == (0, len(seq.frames)) else f"{name}[{start}:{stop}]"
                 frames, masks = decoded["frames"][start:stop], decoded["masks"][start:stop]
-                self.add_sequence(DecodedSequence(label, frames, masks), self.bad_samples)
+                exact_masks = decoded["exact"][start:stop] if "exact" in decoded else None
+                self.add_sequence(DecodedSequence(label, frames, masks, exact_masks), self.bad_samples)
         self.bad_samples.report(f"{self.root} ({split})")
 
     @staticmethod

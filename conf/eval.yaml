@@ -1,0 +1,41 @@
+# python -m dflow.eval [ckpt_path=...] [runs=<run or sweep dir>] [models=[...]] [overrides]
+# Scores every model on the same clips of one split; writes metrics.json, results.md and
+# qualitative.png to the run folder.
+defaults:
+  - _self_
+  - data: spl
+  - model: dflow        # evaluated when neither ckpt_path, runs nor models is given (eval-only models)
+  - cell: convmgu
+  - colour: null
+  - loss: bce           # for the loss column only
+  - trainer: default
+  - paths: default
+  - hydra: default
+  - experiment: null
+  - debug: null
+
+task_name: eval
+seed: 42
+ckpt_path: null         # a checkpoint of dflow.train
+runs: null              # a run or sweep folder of dflow.train (or a list): each run's best checkpoint
+models: null            # eval-only models by config name, e.g. [adaptive_mean, adaptive_gaussian, distance_transform]
+split: test             # test | val
+figure_frames: 4        # rows of qualitative.png: evenly spaced clips of the split
+
+data:
+  eval_clip_stride: 1   # every frame: temporal agreement then compares consecutive frames
+
+trainer:
+  precision: 32-true    # reference numbers in fp32; precision=auto uses bf16 where the CPU has it
+
+quality:                # dflow.callbacks.SegmentationQuality
+  sample_size: 1024
+  features: rgb
+  seed: 0
+profile:                # dflow.callbacks.InferenceProfiler
+  frames: 30
+  warmup: 5
+progress_bar:
+  _target_: dflow.callbacks.progress_bar
+  refresh_rate: 1
+  log_refresh_rate: 20

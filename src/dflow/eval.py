@@ -1,0 +1,278 @@
+"""Evaluate trained and eval-only models on one split: `python -m dflow.eval ckpt_path=...`.
+
+    python -m dflow.eval ckpt_path=<run>/checkpoints/<best>.ckpt          one trained model
+    python -m dflow.eval model=adaptive_mean                               one eval-only model
+    python -m dflow.eval runs=<sweep dir> 'models=[adaptive_mean,distance_transform]'
+
+Every model is scored on the same clips of `split` (the test split by default) with the same
+callbacks as training's test: Dice, IoU, silhouette, Dice against exact labels where the data set
+has them, temporal agreement, and the inference profile at batch 1. The run folder gets
+
+    metrics.json     {"split", "data", "models": {label: {metric: value}}}  (also the last line printed)
+    results.md       the table, one row per model
+    qualitative.png  a row per test frame: the frame, its label, then each model's prediction
+
+A checkpoint's folder names it in tables (its run's `label`, else its overrides).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+import numpy as np
+import torch
+import yaml
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality
+from dflow.config import config_dir, plain
+from dflow.data.datamodule import SegmentationDataModule
+from dflow.figures import grid, mask_image, overlay, write_png
+from dflow.task import SegmentationTask
+from dflow.train import resolve_precision
+
+log = logging.getLogger(__name__)
+
+SPLITS = ("test", "val")
+# the columns of results.md: (metric key, heading, format)
+COLUMNS = (
+    ("dice", "Dice", "{:.3f}"),
+    ("dice_exact", "Dice (exact labels)", "{:.3f}"),
+    ("iou", "IoU", "{:.3f}"),
+    ("silhouette", "Silhouette", "{:.1%}"),
+    ("temporal_agreement", "Temporal agreement", "{:.3f}"),
+    ("ms_per_frame", "ms / frame", "{:.1f}"),
+    ("flops_per_frame", "GFLOP / frame", "{:.2f}"),
+    ("params", "Params", "{:,.0f}"),
+)
+
+
+class EvalError(ValueError):
+    """A mistake in what dflow.eval was asked to evaluate; the message says what to change."""
+
+
+def find_runs(folder: str | Path) -> list[Path]:
+    """Training run folders under `folder` (itself included): those with a metrics.json that
+    names a best checkpoint, in name order."""
+    folder = Path(folder).expanduser()
+    if not folder.is_dir():
+        raise EvalError(f"runs={folder} is not a folder; give a run or sweep folder of dflow.train")
+    found = []
+    for metrics_file in sorted(folder.rglob("metrics.json")):
+        try:
+            metrics = json.loads(metrics_file.read_text())
+        except (OSError, json.JSONDecodeError):
+            log.warning("skipping %s: not readable JSON", metrics_file)
+            continue
+        if isinstance(metrics, dict) and metrics.get("best_checkpoint"):
+            found.append(metrics_file.parent)
+    if not found:
+        raise EvalError(f"runs={folder} holds no finished dflow.train run (no metrics.json with a best_checkpoint)")
+    return found
+
+
+def run_label(run_dir: Path) -> str:
+    """The run's `label` (experiments set one), else its command-line overrides, else its folder name."""
+    metrics_file = run_dir / "metrics.json"
+    if metrics_file.is_file():
+        label = json.loads(metrics_file.read_text()).get("label")
+        if label:
+            return str(label)
+    overrides_file = run_dir / ".hydra" / "overrides.yaml"
+    if overrides_file.is_file():
+        overrides = yaml.safe_load(overrides_file.read_text()) or []
+        shown = [o for o in overrides if not o.startswith(("hydra.", "paths.", "debug="))]
+        if shown:
+            return " ".join(shown)
+    return run_dir.name
+
+
+def checkpoint_of(run_dir: Path) -> Path:
+    best = json.loads((run_dir / "metrics.json").read_text())["best_checkpoint"]
+    path = Path(best)
+    if not path.is_file():  # the run folder was moved: look for the file under it
+        moved = run_dir / "checkpoints" / path.name
+        if not moved.is_file():
+            raise EvalError(f"the best checkpoint of {run_dir} is missing: neither {path} nor {moved} exists")
+        path = moved
+    return path
+
+
+def check_run_data(run_dir: Path, data: dict[str, Any]) -> None:
+    """Warn when a run was trained on other data settings than those it is evaluated on."""
+    config_file = run_dir / ".hydra" / "config.yaml"
+    if not config_file.is_file():
+        return
+    trained = (yaml.safe_load(config_file.read_text()) or {}).get("data", {})
+    differ = [k for k in ("name", "width", "height", "clip_len") if k in trained and trained[k] != data.get(k)]
+    if differ:
+        shown = ", ".join(f"data.{k}={trained[k]} (here {data.get(k)})" for k in differ)
+        log.warning("%s was trained with %s; pass the same overrides to dflow.eval to match", run_dir, shown)
+
+
+def model_config(name: str) -> dict[str, Any]:
+    """conf/model/<name>.yaml as plain values."""
+    path = config_dir() / "model" / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in (config_dir() / "model").glob("*.yaml"))
+        raise EvalError(f"models: no model config {name!r} ({path}); known: {', '.join(known)}")
+    return plain(OmegaConf.load(path))
+
+
+def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
+    """(label, {"ckpt": path} or {"model": config}) for everything the config asks to evaluate."""
+    found: list[tuple[str, dict[str, Any]]] = []
+    runs = cfg.get("runs")
+    for folder in [runs] if isinstance(runs, str) else list(runs or []):
+        for run_dir in find_runs(folder):
+            check_run_data(run_dir, plain(cfg.data))
+            found.append((run_label(run_dir), {"ckpt": checkpoint_of(run_dir)}))
+    if cfg.get("ckpt_path"):
+        ckpt = Path(cfg.ckpt_path).expanduser()
+        if not ckpt.is_file():
+            raise EvalError(f"ckpt_path={ckpt} does not exist; point it at a .ckpt file of dflow.train")
+        run_dir = ckpt.parent.parent
+        found.append((run_label(run_dir) if (run_dir / "metrics.json").is_file() else ckpt.stem, {"ckpt": ckpt}))
+    for name in cfg.get("models") or []:
+        found.append((str(name), {"model": model_config(str(name))}))
+    if not found:
+        model = plain(cfg.model)
+        found.append((model["name"], {"model": model}))
+    labels: dict[str, int] = {}
+    unique = []
+    for label, source in found:
+        labels[label] = labels.get(label, 0) + 1
+        unique.append((label if labels[label] == 1 else f"{label} ({labels[label]})", source))
+    return unique
+
+
+def load_task(source: dict[str, Any], cfg: DictConfig) -> SegmentationTask:
+    if "ckpt" in source:
+        try:
+            return SegmentationTask.load_from_checkpoint(source["ckpt"], map_location="cpu", weights_only=True)
+        except Exception as err:
+            raise EvalError(f"cannot load checkpoint {source['ckpt']}: {err}") from err
+    task = SegmentationTask(model=source["model"], loss=plain(cfg.loss), optim={"name": "adam"})
+    if getattr(task.net, "trainable", True):
+        raise EvalError(
+            f"model={source['model']['name']} has weights to train and none are given; pass "
+            "ckpt_path=<run>/checkpoints/<best>.ckpt or runs=<run or sweep folder>, or train it with dflow.train"
+        )
+    return task
+
+
+def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple]]]:
+    """-> (the metrics.json content, {label: {clip index: (frame, prediction, label)}} for the figure)."""
+    split = str(cfg.get("split", "test"))
+    if split not in SPLITS:
+        raise EvalError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
+    todo = entries(cfg)
+    datamodule = SegmentationDataModule(**plain(cfg.data))
+    datamodule.setup("test" if split == "test" else "validate")
+    trainer_kwargs = plain(cfg.trainer)
+    trainer_kwargs["precision"] = resolve_precision(
+        trainer_kwargs.get("precision", "32-true"), str(trainer_kwargs.get("accelerator", "auto"))
+    )
+    results: dict[str, dict[str, float]] = {}
+    figure_rows: dict[str, dict[int, tuple]] = {}
+    for i, (label, source) in enumerate(todo, 1):
+        log.info("model %d/%d: %s", i, len(todo), label)
+        L.seed_everything(int(cfg.seed), workers=True)
+        task = load_task(source, cfg)
+        quality = SegmentationQuality(**plain(cfg.quality))
+        profiler = InferenceProfiler(**plain(cfg.profile))
+        chosen = ChosenClips(int(cfg.figure_frames))
+        callbacks = [quality, profiler, chosen, instantiate(cfg.progress_bar)]
+        trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=False)
+        run = trainer.test if split == "test" else trainer.validate
+        loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
+        with torch.no_grad():
+            run(task, dataloaders=loader, verbose=False)
+        if split == "val":  # validate() has no on_test_end: profile here
+            profiler.profile(trainer, task)
+        prefix = "test/" if split == "test" else "val/"
+        scores = {k.removeprefix(prefix): float(v) for k, v in trainer.callback_metrics.items() if k.startswith(prefix)}
+        scores.update({k.removeprefix("profile/"): v for k, v in profiler.metrics.items()})
+        if "ckpt" in source:
+            scores["checkpoint"] = str(source["ckpt"])  # type: ignore[assignment]
+        results[label] = scores
+        figure_rows[label] = chosen.rows
+    result = {
+        "split": split,
+        "data": {k: plain(cfg.data).get(k) for k in ("name", "root", "width", "height", "clip_len", "eval_clip_stride")},
+        "data_root": str(datamodule.data_root),
+        "precision": trainer_kwargs["precision"],
+        "models": results,
+    }
+    return result, figure_rows
+
+
+def markdown_table(result: dict[str, Any]) -> str:
+    models = result["models"]
+    columns = [c for c in COLUMNS if any(c[0] in m for m in models.values())]
+    lines = [
+        "| Method | " + " | ".join(heading for _, heading, _ in columns) + " |",
+        "|---|" + "---:|" * len(columns),
+    ]
+    for label, scores in models.items():
+        cells = []
+        for key, _, fmt in columns:
+            value = scores.get(key)
+            if key == "flops_per_frame" and value is not None:
+                value = value / 1e9
+            ok = value is not None and not (isinstance(value, float) and math.isnan(value))
+            cells.append(fmt.format(value) if ok else "n/a")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    first = next(iter(models.values()), {})
+    notes = [
+        f"{result['split']} split of {result['data']['name']} at {result['data']['width']}x{result['data']['height']}"
+        f" ({result['data_root']}); precision {result['precision']}.",
+        "ms / frame: batch 1, streaming step for recurrent models, one-frame forward otherwise, on this machine.",
+    ]
+    if "label_temporal_agreement" in first:
+        notes.append(f"Temporal agreement of the labels themselves: {first['label_temporal_agreement']:.3f}.")
+    return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
+
+
+def qualitative_figure(figure_rows: dict[str, dict[int, tuple]]) -> np.ndarray | None:
+    """A row per chosen frame: the frame, its label, then each model's prediction over the frame."""
+    labels = list(figure_rows)
+    indices = sorted(set.intersection(*(set(rows) for rows in figure_rows.values()))) if labels else []
+    if not indices:
+        return None
+    rows = []
+    for index in indices:
+        frame, _, label = figure_rows[labels[0]][index]
+        row = [frame, mask_image(label)]
+        row += [overlay(frame, figure_rows[name][index][1]) for name in labels]
+        rows.append(row)
+    return grid(rows, titles=["frame", "label", *labels])
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")
+def main(cfg: DictConfig) -> None:
+    output_dir = Path(cfg.paths.output_dir)
+    try:
+        result, figure_rows = evaluate(cfg)
+    except EvalError as err:
+        raise SystemExit(f"dflow.eval: {err}") from None
+    figure = qualitative_figure(figure_rows)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    (output_dir / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    (output_dir / "results.md").write_text(markdown_table(result))
+    if figure is not None:
+        write_png(output_dir / "qualitative.png", figure)
+    print(markdown_table(result))
+    log.info("wrote %s, %s and %s", output_dir / "metrics.json", output_dir / "results.md", output_dir / "qualitative.png")
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,76 @@
+"""Images of predictions: mask overlays, and grids of them with titles, drawn with OpenCV.
+
+All images are (H, W, 3) uint8 RGB; masks are (H, W) bool, True = target.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+from torch import Tensor
+
+TARGET_RGB = (40, 220, 60)
+LABEL_RGB = (255, 40, 40)
+
+
+def frame_to_uint8(frame: Tensor) -> np.ndarray:
+    """(3, H, W) float RGB in [0, 1] -> (H, W, 3) uint8."""
+    return frame.detach().float().clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
+
+
+def overlay(frame: np.ndarray, mask: np.ndarray, label: np.ndarray | None = None, alpha: float = 0.45) -> np.ndarray:
+    """The frame with the mask's pixels tinted green and the label's outline drawn in red."""
+    out = frame.astype(np.float32)
+    tint = np.asarray(TARGET_RGB, np.float32)
+    out[mask] = (1 - alpha) * out[mask] + alpha * tint
+    out = out.round().astype(np.uint8)
+    if label is not None:
+        contours, _ = cv2.findContours(label.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(out, contours, -1, LABEL_RGB, 1)
+    return out
+
+
+def mask_image(mask: np.ndarray) -> np.ndarray:
+    """A binary mask as a white-on-black RGB image."""
+    return np.repeat((mask.astype(np.uint8) * 255)[..., None], 3, axis=2)
+
+
+def titled(image: np.ndarray, title: str, bar_height: int = 18) -> np.ndarray:
+    """The image with a white title bar above it."""
+    bar = np.full((bar_height, image.shape[1], 3), 255, np.uint8)
+    scale = 0.4
+    cv2.putText(bar, title, (3, bar_height - 5), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.concatenate([bar, image], axis=0)
+
+
+def grid(rows: Sequence[Sequence[np.ndarray]], titles: Sequence[str] | None = None, gap: int = 2) -> np.ndarray:
+    """Images of one size in rows and columns, white gaps between, the column titles on top."""
+    if not rows or not rows[0]:
+        raise ValueError("a figure needs at least one row and one column")
+    height, width = rows[0][0].shape[:2]
+    columns = len(rows[0])
+    out_rows = []
+    for row in rows:
+        if len(row) != columns:
+            raise ValueError(f"every row needs {columns} images; got {len(row)}")
+        cells = []
+        for image in row:
+            cells.append(cv2.resize(image, (width, height), interpolation=cv2.INTER_NEAREST))
+            cells.append(np.full((height, gap, 3), 255, np.uint8))
+        out_rows.append(np.concatenate(cells[:-1], axis=1))
+        out_rows.append(np.full((gap, out_rows[-1].shape[1], 3), 255, np.uint8))
+    body = np.concatenate(out_rows[:-1], axis=0)
+    if titles is None:
+        return body
+    header = [titled(np.zeros((0, width, 3), np.uint8), t) for t in titles]
+    spacer = np.full((header[0].shape[0], gap, 3), 255, np.uint8)
+    header_row = np.concatenate([x for h in header for x in (h, spacer)][:-1], axis=1)
+    return np.concatenate([header_row, body], axis=0)
+
+
+def write_png(path, image: np.ndarray) -> None:
+    """Write an RGB image as PNG; raises naming the path when OpenCV cannot write it."""
+    if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write {path}; check that its folder exists and is writable")

@@ -1,0 +1,98 @@
+"""Segmentation measures beyond Dice: the silhouette score of a predicted mask, and temporal agreement.
+
+Silhouette (Rousseeuw 1987), the paper's model-free measure of segmentation consistency: the
+pixels of an image are two clusters, target and background, as the predicted mask says; each
+sampled pixel i has a(i), its mean colour distance to the other pixels of its own cluster, and
+b(i), its mean distance to the pixels of the other cluster, and
+
+    s(i) = (b(i) - a(i)) / max(a(i), b(i))        (0 for a pixel alone in its cluster)
+
+The image's score is the mean of s(i) over a fixed-size pixel sample, exactly what scikit-learn's
+`silhouette_score` gives on that sample. A mask of one class has no silhouette: it is counted,
+never averaged in as a number.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from dflow.colour import build_colour
+
+
+def sample_pixels(height: int, width: int, sample_size: int, generator: torch.Generator) -> Tensor:
+    """`sample_size` distinct flat pixel indices (all pixels when the image has fewer)."""
+    total = height * width
+    if sample_size >= total:
+        return torch.arange(total)
+    return torch.randperm(total, generator=generator)[:sample_size]
+
+
+def silhouette_scores(features: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]:
+    """Silhouette per image of samples clustered by a binary label, with euclidean distances.
+
+    features: (B, N, C) float, labels: (B, N) bool -> (scores: (B,) float64, valid: (B,) bool),
+    valid where both clusters are present (the score is 0 elsewhere and must not be averaged)."""
+    x = features.double()
+    target = labels.bool()
+    distance = torch.cdist(x, x)  # (B, N, N)
+    ones = target.double()
+    zeros = 1.0 - ones
+    to_target = (distance @ ones.unsqueeze(-1)).squeeze(-1)  # (B, N): summed distance to target pixels
+    to_background = (distance @ zeros.unsqueeze(-1)).squeeze(-1)
+    n_target = ones.sum(1, keepdim=True)
+    n_background = zeros.sum(1, keepdim=True)
+    own_sum = torch.where(target, to_target, to_background)
+    other_sum = torch.where(target, to_background, to_target)
+    own_n = torch.where(target, n_target, n_background)
+    other_n = torch.where(target, n_background, n_target)
+    a = own_sum / (own_n - 1).clamp(min=1)
+    b = other_sum / other_n.clamp(min=1)
+    denominator = torch.maximum(a, b)
+    s = torch.where(denominator > 0, (b - a) / denominator.clamp(min=torch.finfo(torch.float64).tiny), 0.0)
+    s = torch.where(own_n > 1, s, 0.0)  # scikit-learn: a sample alone in its cluster scores 0
+    valid = (n_target.squeeze(1) >= 1) & (n_background.squeeze(1) >= 1)
+    return torch.where(valid, s.mean(1), 0.0), valid
+
+
+class SilhouetteScore:
+    """Silhouette of predicted masks over colour features, on a seeded pixel sample per image.
+
+    update(frames: (B, 3, H, W) RGB in [0, 1], masks: (B, 1, H, W) or (B, H, W) bool);
+    compute() -> {"silhouette": mean over two-class images (nan if none), "silhouette_images": n,
+    "silhouette_one_class": images whose mask had one class}. `reset()` restarts the seed, so two
+    models evaluated on the same images are scored on the same pixels."""
+
+    def __init__(self, sample_size: int = 1024, features: str = "rgb", seed: int = 0):
+        if sample_size < 2:
+            raise ValueError(f"silhouette sample_size must be >= 2; got {sample_size}")
+        self.sample_size, self.seed = int(sample_size), int(seed)
+        self.features_name = features
+        self.features = build_colour(features)
+        self.reset()
+
+    def reset(self) -> None:
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.total, self.images, self.one_class = 0.0, 0, 0
+
+    @torch.no_grad()
+    def update(self, frames: Tensor, masks: Tensor) -> None:
+        batch, _, height, width = frames.shape
+        features = self.features(frames.float()).flatten(2).transpose(1, 2)  # (B, H*W, C)
+        flat_masks = masks.reshape(batch, height * width).bool()
+        index = torch.stack([sample_pixels(height, width, self.sample_size, self.generator) for _ in range(batch)])
+        index = index.to(frames.device)
+        sampled = torch.gather(features, 1, index.unsqueeze(-1).expand(-1, -1, features.shape[-1]))
+        scores, valid = silhouette_scores(sampled, torch.gather(flat_masks, 1, index))
+        self.total += float(scores[valid].sum())
+        self.images += int(valid.sum())
+        self.one_class += int((~valid).sum())
+
+    def compute(self) -> dict[str, float]:
+        mean = self.total / self.images if self.images else float("nan")
+        return {"silhouette": mean, "silhouette_images": self.images, "silhouette_one_class": self.one_class}
+
+
+def mask_agreement(previous: Tensor, current: Tensor) -> Tensor:
+    """Fraction of pixels on which two binary masks agree, per image: (B, ...) -> (B,)."""
+    return (previous.bool() == current.bool()).flatten(1).double().mean(1)
