@@ -2,7 +2,6 @@
 # Scores every model on the same clips of one split; writes metrics.json, results.md and
 # qualitative.png to the run folder.
 defaults:
-  - _self_
   - data: spl
   - model: dflow        # evaluated when neither ckpt_path, runs nor models is given (eval-only models)
   - cell: convmgu
@@ -13,6 +12,7 @@ defaults:
   - hydra: default
   - experiment: null
   - debug: null
+  - _self_              # last: the eval settings below win over the groups' own
 
 task_name: eval
 seed: 42

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -52,6 +54,28 @@ def test_val_dice_in_tensorboard(smoke_run):
         assert tag in scalars, scalars
     dice = [e.value for e in events.Scalars("val/dice")]
     assert len(dice) == 2 and all(0.0 <= d <= 1.0 for d in dice)
+
+
+def test_prediction_overlays_and_profile_in_tensorboard(smoke_run):
+    _, run_dir, _ = smoke_run
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"images": 0})
+    events.Reload()
+    images = events.Images("val/predictions")
+    assert [i.step for i in images] == [0, 1]  # one grid per epoch
+    grid = cv2.imdecode(np.frombuffer(images[0].encoded_image_string, np.uint8), cv2.IMREAD_COLOR)
+    assert grid.shape == (4 * 48, 2 * 64, 3)  # four fixed val clips, frame and overlay side by side at 64x48
+    assert "profile/ms_per_frame" in events.Tags()["scalars"]
+
+
+def test_metrics_json_holds_quality_and_profile(smoke_run):
+    _, run_dir, _ = smoke_run
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["profile/params"] == 44_981 and metrics["profile/width"] == 64
+    assert metrics["profile/ms_per_frame_window"] > 0 and metrics["profile/ms_per_frame_streaming"] > 0
+    assert metrics["profile/flops_per_frame"] > 0
+    for key in ("test/iou", "test/silhouette", "test/dice_exact", "test/temporal_agreement"):
+        assert key in metrics, key
+    assert 0 <= metrics["test/iou"] <= metrics["test/dice"] <= 1
 
 
 def test_metrics_json(smoke_run):

@@ -199,8 +199,8 @@ class ChosenClips(Callback):
 
 class PredictionImages(ChosenClips):
     """Logs prediction overlays for `clips` fixed validation clips to TensorBoard after every
-    validation epoch: the frame, and the frame with the predicted target tinted green and the
-    label's outline in red, one row per clip."""
+    validation epoch: the frame, and the frame with the predicted target tinted magenta and the
+    label's outline in yellow, one row per clip."""
 
     def __init__(self, clips: int = 4, tag: str = "val/predictions"):
         super().__init__(clips)

@@ -28,6 +28,7 @@ import lightning as L
 import numpy as np
 import torch
 import yaml
+from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
@@ -35,6 +36,7 @@ from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality
 from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.figures import grid, mask_image, overlay, write_png
+from dflow.profiling import describe_device, model_device
 from dflow.task import SegmentationTask
 from dflow.train import resolve_precision
 
@@ -126,6 +128,13 @@ def model_config(name: str) -> dict[str, Any]:
     return plain(OmegaConf.load(path))
 
 
+def model_choice(default: str) -> str:
+    """The model config chosen on the command line (`model=dflow_small`), else `default`."""
+    if HydraConfig.initialized():
+        return str(HydraConfig.get().runtime.choices.get("model") or default)
+    return default
+
+
 def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
     """(label, {"ckpt": path} or {"model": config}) for everything the config asks to evaluate."""
     found: list[tuple[str, dict[str, Any]]] = []
@@ -144,7 +153,7 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
         found.append((str(name), {"model": model_config(str(name))}))
     if not found:
         model = plain(cfg.model)
-        found.append((model["name"], {"model": model}))
+        found.append((model_choice(model["name"]), {"model": model}))
     labels: dict[str, int] = {}
     unique = []
     for label, source in found:
@@ -153,7 +162,7 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
     return unique
 
 
-def load_task(source: dict[str, Any], cfg: DictConfig) -> SegmentationTask:
+def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> SegmentationTask:
     if "ckpt" in source:
         try:
             return SegmentationTask.load_from_checkpoint(source["ckpt"], map_location="cpu", weights_only=True)
@@ -162,7 +171,7 @@ def load_task(source: dict[str, Any], cfg: DictConfig) -> SegmentationTask:
     task = SegmentationTask(model=source["model"], loss=plain(cfg.loss), optim={"name": "adam"})
     if getattr(task.net, "trainable", True):
         raise EvalError(
-            f"model={source['model']['name']} has weights to train and none are given; pass "
+            f"model={label} has weights to train and none are given; pass "
             "ckpt_path=<run>/checkpoints/<best>.ckpt or runs=<run or sweep folder>, or train it with dflow.train"
         )
     return task
@@ -185,16 +194,15 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     for i, (label, source) in enumerate(todo, 1):
         log.info("model %d/%d: %s", i, len(todo), label)
         L.seed_everything(int(cfg.seed), workers=True)
-        task = load_task(source, cfg)
+        task = load_task(label, source, cfg)
         quality = SegmentationQuality(**plain(cfg.quality))
         profiler = InferenceProfiler(**plain(cfg.profile))
         chosen = ChosenClips(int(cfg.figure_frames))
         callbacks = [quality, profiler, chosen, instantiate(cfg.progress_bar)]
         trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=False)
         run = trainer.test if split == "test" else trainer.validate
-        loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
         with torch.no_grad():
-            run(task, dataloaders=loader, verbose=False)
+            run(task, datamodule=datamodule, verbose=False)
         if split == "val":  # validate() has no on_test_end: profile here
             profiler.profile(trainer, task)
         prefix = "test/" if split == "test" else "val/"
@@ -206,9 +214,12 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         figure_rows[label] = chosen.rows
     result = {
         "split": split,
-        "data": {k: plain(cfg.data).get(k) for k in ("name", "root", "width", "height", "clip_len", "eval_clip_stride")},
+        "data": {
+            k: plain(cfg.data).get(k) for k in ("name", "root", "width", "height", "clip_len", "eval_clip_stride")
+        },
         "data_root": str(datamodule.data_root),
         "precision": trainer_kwargs["precision"],
+        "device": describe_device(model_device(task.net)),
         "models": results,
     }
     return result, figure_rows
@@ -234,7 +245,7 @@ def markdown_table(result: dict[str, Any]) -> str:
     notes = [
         f"{result['split']} split of {result['data']['name']} at {result['data']['width']}x{result['data']['height']}"
         f" ({result['data_root']}); precision {result['precision']}.",
-        "ms / frame: batch 1, streaming step for recurrent models, one-frame forward otherwise, on this machine.",
+        f"ms / frame: batch 1, streaming step for recurrent models, one-frame forward otherwise; {result['device']}.",
     ]
     if "label_temporal_agreement" in first:
         notes.append(f"Temporal agreement of the labels themselves: {first['label_temporal_agreement']:.3f}.")
@@ -270,7 +281,9 @@ def main(cfg: DictConfig) -> None:
     if figure is not None:
         write_png(output_dir / "qualitative.png", figure)
     print(markdown_table(result))
-    log.info("wrote %s, %s and %s", output_dir / "metrics.json", output_dir / "results.md", output_dir / "qualitative.png")
+    log.info(
+        "wrote %s, %s and %s", output_dir / "metrics.json", output_dir / "results.md", output_dir / "qualitative.png"
+    )
     print(json.dumps(result))
 
 

@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 from torch import Tensor
 
-TARGET_RGB = (40, 220, 60)
-LABEL_RGB = (255, 40, 40)
+TARGET_RGB = (255, 0, 200)  # magenta: it stands out on a green field and on the sea
+LABEL_RGB = (255, 230, 0)
 
 
 def frame_to_uint8(frame: Tensor) -> np.ndarray:
@@ -21,7 +21,7 @@ def frame_to_uint8(frame: Tensor) -> np.ndarray:
 
 
 def overlay(frame: np.ndarray, mask: np.ndarray, label: np.ndarray | None = None, alpha: float = 0.45) -> np.ndarray:
-    """The frame with the mask's pixels tinted green and the label's outline drawn in red."""
+    """The frame with the mask's pixels tinted magenta and the label's outline drawn in yellow."""
     out = frame.astype(np.float32)
     tint = np.asarray(TARGET_RGB, np.float32)
     out[mask] = (1 - alpha) * out[mask] + alpha * tint
@@ -45,11 +45,16 @@ def titled(image: np.ndarray, title: str, bar_height: int = 18) -> np.ndarray:
     return np.concatenate([bar, image], axis=0)
 
 
-def grid(rows: Sequence[Sequence[np.ndarray]], titles: Sequence[str] | None = None, gap: int = 2) -> np.ndarray:
-    """Images of one size in rows and columns, white gaps between, the column titles on top."""
+def grid(
+    rows: Sequence[Sequence[np.ndarray]], titles: Sequence[str] | None = None, gap: int = 2, min_width: int = 160
+) -> np.ndarray:
+    """Images of one size in rows and columns, white gaps between, the column titles on top;
+    images narrower than `min_width` are enlarged by a whole factor so titles fit."""
     if not rows or not rows[0]:
         raise ValueError("a figure needs at least one row and one column")
     height, width = rows[0][0].shape[:2]
+    factor = max(1, -(-min_width // width))
+    height, width = height * factor, width * factor
     columns = len(rows[0])
     out_rows = []
     for row in rows:

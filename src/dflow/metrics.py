@@ -35,7 +35,8 @@ def silhouette_scores(features: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]
     valid where both clusters are present (the score is 0 elsewhere and must not be averaged)."""
     x = features.double()
     target = labels.bool()
-    distance = torch.cdist(x, x)  # (B, N, N)
+    # the direct form: the matrix-product shortcut loses digits against scikit-learn
+    distance = torch.cdist(x, x, compute_mode="donot_use_mm_for_euclid_dist")  # (B, N, N)
     ones = target.double()
     zeros = 1.0 - ones
     to_target = (distance @ ones.unsqueeze(-1)).squeeze(-1)  # (B, N): summed distance to target pixels

@@ -11,13 +11,31 @@ own dtype (fp32 unless cast), in inference mode, with the current torch thread c
 
 from __future__ import annotations
 
+import platform
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
+
+
+def describe_device(device: torch.device | str = "cpu") -> str:
+    """The processor or GPU by name, with the thread count for a CPU: what timings are quoted on."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return f"cuda: {torch.cuda.get_device_name(device)}"
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"cpu: {name}, {torch.get_num_threads()} threads"
 
 
 def count_params(module: nn.Module) -> int:

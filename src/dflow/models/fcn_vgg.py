@@ -19,6 +19,7 @@ Upsampling is bilinear to the skip's own size, so any input size works (no crop 
 
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -84,7 +85,11 @@ class FCNVGG(nn.Module):
         for stage in self.stages:
             out = stage(out)
             features.append(out)
-        score = self.score_fc(self.fc(out))
+        fc_out = self.fc(out)
+        # fp32 for the 4096 -> 1 scoring conv: its bf16 backward on the CPU (oneDNN, torch 2.13)
+        # corrupts the heap when fewer than 16 output channels read 4096 input channels
+        with torch.autocast(frame.device.type, enabled=False):
+            score = self.score_fc(fc_out.float())
         for skip, scorer in ((features[3], self.score_pool4), (features[2], self.score_pool3)):
             if scorer is not None:
                 score = scorer(skip) + F.interpolate(score, size=skip.shape[-2:], mode="bilinear", align_corners=False)

@@ -1,0 +1,16 @@
+# @package _global_
+# The paper's colour-space ablation (appendix, Table "Experiment Settings"), on SMD, as one sweep:
+#   python -m dflow.train -m experiment=smd_colour_ablation
+#   python -m dflow.report <the sweep folder>      # the learning-curve figure
+# Single flow: RGB, HSV, YUV; double flow: RGB+YUV, RGB+HSV, HSV+YUV, RGB+YUV(Y only).
+defaults:
+  - override /data: smd
+  - override /model: dflow
+  - override /loss: bce
+label: ${hydra:runtime.choices.colour}
+trainer:
+  max_epochs: 100       # the paper compares the curves at the 100th epoch
+hydra:
+  sweeper:
+    params:
+      colour: rgb,hsv,yuv,rgb_yuv,rgb_hsv,hsv_yuv,rgb_y

@@ -1,0 +1,12 @@
+# @package _global_
+# The paper's FCN(VGG) baseline (single frame, 33.6M parameters against the paper's 32M):
+# python -m dflow.train experiment=spl_fcn_vgg. Trained from scratch (no ImageNet weights here).
+defaults:
+  - override /data: spl
+  - override /model: fcn_vgg
+  - override /loss: bce
+label: FCN(VGG)
+optim:
+  lr: 1.0e-4          # 33.6M weights from scratch: Adam at D-Flow's 1e-3 diverges in the first epoch
+trainer:
+  max_epochs: 20

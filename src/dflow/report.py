@@ -1,0 +1,192 @@
+"""Gather training runs into one table and plot their learning curves: `python -m dflow.report <dir>`.
+
+    python -m dflow.report logs/train/multiruns/<time>          a sweep
+    python -m dflow.report outputs/ablation --out reports/abl     any folder of runs
+
+Every folder under <dir> with a metrics.json of dflow.train is a run. Writes to --out (default
+<dir>): report.md and report.csv (one row per run: its label, overrides, parameters, epochs,
+train time, best val Dice, test metrics, inference profile) and learning_curves.png (train and
+val loss per epoch, one panel per run, from each run's history.csv), like the paper's appendix.
+The last line printed is a JSON object with the paths written and the rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dflow.eval import run_label
+
+# (column key, heading, format) of report.md; report.csv has the raw values of the same keys
+COLUMNS = (
+    ("label", "Run", "{}"),
+    ("overrides", "Overrides", "{}"),
+    ("params", "Params", "{:,.0f}"),
+    ("epochs", "Epochs", "{:.0f}"),
+    ("train_minutes", "Train min", "{:.1f}"),
+    ("best_val_dice", "Best val Dice", "{:.3f}"),
+    ("best_val_loss", "Best val loss", "{:.4f}"),
+    ("test_dice", "Test Dice", "{:.3f}"),
+    ("test_dice_exact", "Test Dice (exact)", "{:.3f}"),
+    ("test_iou", "Test IoU", "{:.3f}"),
+    ("test_silhouette", "Test silhouette", "{:.1%}"),
+    ("test_temporal_agreement", "Temporal agreement", "{:.3f}"),
+    ("ms_per_frame", "ms / frame", "{:.1f}"),
+)
+
+
+class ReportError(ValueError):
+    """The folder given to dflow.report holds nothing to report; the message says what is expected."""
+
+
+def read_history(run_dir: Path) -> list[dict[str, float]]:
+    path = run_dir / "history.csv"
+    if not path.is_file():
+        return []
+    with path.open(newline="") as handle:
+        return [{k: float(v) for k, v in row.items() if v not in ("", None)} for row in csv.DictReader(handle)]
+
+
+def overrides_of(run_dir: Path) -> str:
+    path = run_dir / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return ""
+    overrides = yaml.safe_load(path.read_text()) or []
+    return " ".join(o for o in overrides if not o.startswith(("hydra.", "paths.")))
+
+
+def run_row(run_dir: Path) -> dict[str, Any]:
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    history = read_history(run_dir)
+    val_losses = [r["val/loss"] for r in history if "val/loss" in r]
+    return {
+        "run": str(run_dir),
+        "label": run_label(run_dir),
+        "overrides": overrides_of(run_dir),
+        "params": metrics.get("profile/params"),
+        "epochs": len(history) or None,
+        "train_minutes": history[-1]["elapsed_s"] / 60 if history and "elapsed_s" in history[-1] else None,
+        "best_val_dice": metrics.get("best_val_dice", metrics.get("val/dice")),
+        "best_val_loss": min(val_losses) if val_losses else None,
+        "test_dice": metrics.get("test/dice"),
+        "test_dice_exact": metrics.get("test/dice_exact"),
+        "test_iou": metrics.get("test/iou"),
+        "test_silhouette": metrics.get("test/silhouette"),
+        "test_temporal_agreement": metrics.get("test/temporal_agreement"),
+        "ms_per_frame": metrics.get("profile/ms_per_frame"),
+        "history": history,
+    }
+
+
+def find_train_runs(folder: Path) -> list[Path]:
+    runs = []
+    for metrics_file in sorted(folder.rglob("metrics.json")):
+        try:
+            metrics = json.loads(metrics_file.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        # dflow.eval writes a metrics.json too, keyed by model: not a training run
+        if isinstance(metrics, dict) and "models" not in metrics:
+            runs.append(metrics_file.parent)
+    return runs
+
+
+def cell(value: Any, fmt: str) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    return fmt.format(value)
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    columns = [c for c in COLUMNS if any(r.get(c[0]) not in (None, "") for r in rows)]
+    lines = ["| " + " | ".join(h for _, h, _ in columns) + " |", "|" + "---|" * len(columns)]
+    for row in rows:
+        lines.append("| " + " | ".join(cell(row.get(k), fmt) for k, _, fmt in columns) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    keys = ["run"] + [k for k, _, _ in COLUMNS]
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=keys, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> None:
+    """One panel per run: train and val loss against epoch, on a shared loss axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = min(4, len(rows))
+    lines = math.ceil(len(rows) / columns)
+    figure, axes = plt.subplots(lines, columns, figsize=(3.2 * columns, 2.6 * lines), squeeze=False, sharey=True)
+    for ax, row in zip(axes.flat, rows, strict=False):
+        history = row["history"]
+        for key, style in (("train/loss", "-"), ("val/loss", "--")):
+            points = [(r["epoch"] + 1, r[key]) for r in history if key in r]
+            if points:
+                ax.plot(*zip(*points, strict=True), style, marker="o", markersize=3, label=key.split("/")[0])
+        ax.set_title(row["label"], fontsize=9)
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+        if not history:
+            ax.text(0.5, 0.5, "no history.csv", ha="center", va="center", transform=ax.transAxes)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("loss")
+    for ax in list(axes.flat)[len(rows) :]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
+    folder = Path(folder).expanduser()
+    if not folder.is_dir():
+        raise ReportError(f"{folder} is not a folder; give a run or sweep folder of dflow.train")
+    runs = find_train_runs(folder)
+    if not runs:
+        raise ReportError(f"{folder} holds no dflow.train run (a folder with metrics.json)")
+    rows = [run_row(r) for r in runs]
+    out_dir = Path(out).expanduser() if out else folder
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "markdown": out_dir / "report.md",
+        "csv": out_dir / "report.csv",
+        "curves": out_dir / "learning_curves.png",
+    }
+    paths["markdown"].write_text(markdown(rows))
+    write_csv(rows, paths["csv"])
+    plot_learning_curves(rows, paths["curves"])
+    return {
+        "written": {k: str(v) for k, v in paths.items()},
+        "rows": [{k: v for k, v in r.items() if k != "history"} for r in rows],
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m dflow.report", description=__doc__.split("\n\n")[0])
+    parser.add_argument("folder", help="a run or sweep folder of dflow.train")
+    parser.add_argument("--out", help="where to write report.md, report.csv and learning_curves.png (default: folder)")
+    args = parser.parse_args(argv)
+    try:
+        result = report(args.folder, args.out)
+    except ReportError as err:
+        sys.exit(f"python -m dflow.report: {err}")
+    print(markdown([{**r, "history": []} for r in result["rows"]]))
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

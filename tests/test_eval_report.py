@@ -1,0 +1,177 @@
+"""`python -m dflow.eval` and `python -m dflow.report` end to end on smoke-sized runs: the files
+they write, a handcrafted method's Dice against a direct OpenCV computation, and the colour
+ablation sweep with its learning-curve figure."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from dflow.config import plain
+from dflow.data.datamodule import SegmentationDataModule
+from tests.conftest import run_module
+
+HANDCRAFTED = ["adaptive_mean", "adaptive_gaussian", "distance_transform"]
+
+
+def paths_under(base):
+    return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
+
+
+def last_json(result) -> dict:
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def table_sweep(tmp_path_factory):
+    """Two of the SPL table's recipes trained for two epochs on the tiny synthetic set."""
+    base = tmp_path_factory.mktemp("table")
+    sweep = base / "sweep"
+    result = run_module(
+        "dflow.train",
+        "-m",
+        "experiment=spl_dflow_small_bce,spl_fastscnn",
+        "debug=smoke",
+        "trainer.max_epochs=2",
+        f"hydra.sweep.dir={sweep}",
+        *paths_under(base),
+        cwd=base,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return base, sweep
+
+
+@pytest.fixture(scope="module")
+def table_eval(table_sweep):
+    base, sweep = table_sweep
+    out = base / "eval"
+    result = run_module(
+        "dflow.eval",
+        f"runs={sweep}",
+        f"models=[{','.join(HANDCRAFTED)}]",
+        "debug=smoke",
+        "figure_frames=3",
+        f"hydra.run.dir={out}",
+        *paths_under(base),
+        cwd=base,
+    )
+    return base, out, last_json(result)
+
+
+def test_eval_scores_every_method_on_one_split(table_eval):
+    _, out, printed = table_eval
+    written = json.loads((out / "metrics.json").read_text())
+    assert written == printed
+    assert list(written["models"]) == ["D-Flow_small", "Fast-SCNN", *HANDCRAFTED]
+    for label, scores in written["models"].items():
+        for key in ("dice", "iou", "dice_exact", "temporal_agreement", "ms_per_frame", "params"):
+            assert key in scores, (label, key)
+        assert 0 <= scores["dice"] <= 1 and 0 <= scores["iou"] <= scores["dice"]
+    assert written["models"]["D-Flow_small"]["params"] == 44_981
+    assert written["models"]["adaptive_mean"]["params"] == 0
+    # every model saw the same frames: the labels' own agreement is one number
+    assert len({s["label_temporal_agreement"] for s in written["models"].values()}) == 1
+
+
+def test_eval_writes_the_table_and_the_figure(table_eval):
+    _, out, printed = table_eval
+    table = (out / "results.md").read_text()
+    for label in printed["models"]:
+        assert f"| {label} |" in table
+    figure = cv2.imread(str(out / "qualitative.png"))
+    height, width = printed["data"]["height"], printed["data"]["width"]
+    scale = -(-160 // width)  # small frames are enlarged so the column titles fit
+    columns = 2 + len(printed["models"])  # the frame, its label, one per model
+    assert figure.shape[1] == columns * width * scale + (columns - 1) * 2
+    assert figure.shape[0] > 3 * height * scale  # three rows of frames under a title bar
+
+
+def test_eval_dice_of_a_handcrafted_method_equals_opencv(table_eval, compose_config):
+    base, _, printed = table_eval
+    cfg = compose_config(["debug=smoke", *paths_under(base)], config_name="eval", return_hydra_config=False)
+    datamodule = SegmentationDataModule(**plain(cfg.data))
+    test = datamodule.dataset("test")
+    both = predicted = target = 0
+    for i in range(len(test)):
+        clip, mask = test[i][0], test[i][1]
+        frame = (clip[-1].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        y = cv2.cvtColor(frame, cv2.COLOR_RGB2YUV)[..., 0]
+        dark = cv2.GaussianBlur(y.astype(np.float32), (51, 51), 0, borderType=cv2.BORDER_REPLICATE) * 0.8
+        pred = y.astype(np.float32) <= dark
+        label = mask[0].numpy() > 0.5
+        both += int((pred & label).sum())
+        predicted += int(pred.sum())
+        target += int(label.sum())
+    assert printed["models"]["adaptive_gaussian"]["dice"] == pytest.approx(2 * both / (predicted + target), abs=1e-6)
+
+
+def test_eval_of_a_trainable_model_without_weights_says_what_to_pass(tmp_path):
+    result = run_module("dflow.eval", "model=dflow_small", "debug=smoke", *paths_under(tmp_path), cwd=tmp_path)
+    assert result.returncode != 0
+    assert "model=dflow_small has weights to train and none are given" in result.stderr
+    assert "ckpt_path=" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_eval_of_a_missing_checkpoint_names_it(tmp_path):
+    result = run_module("dflow.eval", f"ckpt_path={tmp_path / 'nope.ckpt'}", "debug=smoke", cwd=tmp_path)
+    assert result.returncode != 0 and f"ckpt_path={tmp_path / 'nope.ckpt'} does not exist" in result.stderr
+
+
+def test_report_gathers_the_sweep(table_sweep):
+    base, sweep = table_sweep
+    printed = last_json(run_module("dflow.report", str(sweep), "--out", str(base / "report"), cwd=base))
+    rows = list(csv.DictReader((base / "report" / "report.csv").open()))
+    assert [r["label"] for r in rows] == ["D-Flow_small", "Fast-SCNN"] == [r["label"] for r in printed["rows"]]
+    for row in rows:
+        assert row["epochs"] == "2" and 0 <= float(row["test_dice"]) <= 1
+        metrics = json.loads((sweep / row["run"].split("/")[-1] / "metrics.json").read_text())
+        assert float(row["test_dice"]) == pytest.approx(metrics["test/dice"])
+    assert "| D-Flow_small |" in (base / "report" / "report.md").read_text()
+    curves = cv2.imread(str(base / "report" / "learning_curves.png"))
+    assert curves is not None and curves.shape[1] > curves.shape[0]  # two panels side by side
+
+
+def test_history_has_one_row_per_epoch(table_sweep):
+    _, sweep = table_sweep
+    rows = list(csv.DictReader((sweep / "0" / "history.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [0, 1]
+    assert all(float(r["train/loss"]) > 0 and float(r["val/loss"]) > 0 for r in rows)
+    assert float(rows[1]["elapsed_s"]) > float(rows[0]["elapsed_s"])
+
+
+def test_report_of_a_folder_without_runs_says_so(tmp_path):
+    result = run_module("dflow.report", str(tmp_path), cwd=tmp_path)
+    assert result.returncode != 0 and "holds no dflow.train run" in result.stderr
+
+
+def test_colour_ablation_sweep_and_its_learning_curves(tmp_path):
+    sweep = tmp_path / "ablation"
+    result = run_module(
+        "dflow.train",
+        "-m",
+        "experiment=smd_colour_ablation",
+        "debug=smoke",
+        "trainer.max_epochs=2",
+        "test=false",
+        "callbacks.profiler.frames=2",
+        f"hydra.sweep.dir={sweep}",
+        *paths_under(tmp_path),
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    printed = last_json(run_module("dflow.report", str(sweep), cwd=tmp_path))
+    labels = [r["label"] for r in printed["rows"]]
+    assert sorted(labels) == sorted(["rgb", "hsv", "yuv", "rgb_yuv", "rgb_hsv", "hsv_yuv", "rgb_y"])
+    colours = {}
+    for run in sweep.iterdir():
+        if (run / ".hydra").is_dir():
+            config = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())
+            colours[json.loads((run / "metrics.json").read_text())["label"]] = config["model"]["colours"]
+    assert colours["rgb_y"] == ["rgb", "y"] and colours["hsv"] == ["hsv"]
+    assert cv2.imread(str(sweep / "learning_curves.png")) is not None
