@@ -3,6 +3,9 @@ handcrafted methods equal direct OpenCV calls."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import cv2
 import numpy as np
 import pytest
@@ -155,3 +158,21 @@ def test_handcrafted_models_are_eval_only(tmp_path):
     assert result.returncode != 0
     assert "model=adaptive_mean is eval-only" in result.stderr
     assert "python -m dflow.eval model=adaptive_mean" in result.stderr
+
+
+def test_fcn_vgg_trains_in_bf16_autocast_on_the_cpu(tmp_path):
+    # in a subprocess: the failure this guards against is a heap corruption that aborts Python
+    script = (
+        "import torch\n"
+        "from dflow.models import build_model\n"
+        "model = build_model('fcn_vgg')\n"
+        "x = torch.rand(4, 1, 3, 120, 160)\n"
+        "for _ in range(2):\n"
+        "    with torch.autocast('cpu', dtype=torch.bfloat16):\n"
+        "        logits = model(x)\n"
+        "    logits.float().mean().backward()\n"
+        "print('finite', bool(torch.isfinite(logits).all()))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "finite True" in result.stdout

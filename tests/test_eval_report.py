@@ -28,22 +28,20 @@ def last_json(result) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+def sweep_in(base, sweep, *overrides: str):
+    """`python -m dflow.train -m overrides...` into `sweep`, on the tiny synthetic sets, paths under base."""
+    result = run_module(
+        "dflow.train", "-m", "debug=smoke", *overrides, f"hydra.sweep.dir={sweep}", *paths_under(base), cwd=base
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+
+
 @pytest.fixture(scope="module")
 def table_sweep(tmp_path_factory):
     """Two of the SPL table's recipes trained for two epochs on the tiny synthetic set."""
     base = tmp_path_factory.mktemp("table")
     sweep = base / "sweep"
-    result = run_module(
-        "dflow.train",
-        "-m",
-        "experiment=spl_dflow_small_bce,spl_fastscnn",
-        "debug=smoke",
-        "trainer.max_epochs=2",
-        f"hydra.sweep.dir={sweep}",
-        *paths_under(base),
-        cwd=base,
-    )
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    sweep_in(base, sweep, "experiment=spl_dflow_small_bce,spl_fastscnn", "trainer.max_epochs=2")
     return base, sweep
 
 
@@ -152,19 +150,7 @@ def test_report_of_a_folder_without_runs_says_so(tmp_path):
 
 def test_colour_ablation_sweep_and_its_learning_curves(tmp_path):
     sweep = tmp_path / "ablation"
-    result = run_module(
-        "dflow.train",
-        "-m",
-        "experiment=smd_colour_ablation",
-        "debug=smoke",
-        "trainer.max_epochs=2",
-        "test=false",
-        "callbacks.profiler.frames=2",
-        f"hydra.sweep.dir={sweep}",
-        *paths_under(tmp_path),
-        cwd=tmp_path,
-    )
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    sweep_in(tmp_path, sweep, "experiment=smd_colour_ablation", "trainer.max_epochs=2", "test=false")
     printed = last_json(run_module("dflow.report", str(sweep), cwd=tmp_path))
     labels = [r["label"] for r in printed["rows"]]
     assert sorted(labels) == sorted(["rgb", "hsv", "yuv", "rgb_yuv", "rgb_hsv", "hsv_yuv", "rgb_y"])

@@ -75,3 +75,13 @@ def test_summary_at_another_resolution_and_cell():
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     assert summary["params"] == 2 * 177_440 + 361
     assert (summary["width"], summary["height"]) == (64, 48)
+
+
+def test_summary_profile_times_both_modes():
+    result = run_module(
+        "dflow.summary", "model=dflow_small", "profile=true", "data.width=64", "data.height=48", cwd=REPO_ROOT
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert summary["ms_per_frame"] == summary["ms_per_frame_streaming"] > 0
+    assert summary["ms_per_frame_window"] > 0 and summary["device"].startswith("cpu: ")

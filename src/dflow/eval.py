@@ -37,6 +37,7 @@ from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.figures import grid, mask_image, overlay, write_png
 from dflow.profiling import describe_device, model_device
+from dflow.runs import best_checkpoint, run_label, train_runs
 from dflow.task import SegmentationTask
 from dflow.train import resolve_precision
 
@@ -60,51 +61,21 @@ class EvalError(ValueError):
     """A mistake in what dflow.eval was asked to evaluate; the message says what to change."""
 
 
-def find_runs(folder: str | Path) -> list[Path]:
-    """Training run folders under `folder` (itself included): those with a metrics.json that
-    names a best checkpoint, in name order."""
+def find_runs(folder: str | Path) -> list[tuple[Path, Path]]:
+    """(run folder, best checkpoint) of every finished training run under `folder`."""
     folder = Path(folder).expanduser()
     if not folder.is_dir():
         raise EvalError(f"runs={folder} is not a folder; give a run or sweep folder of dflow.train")
     found = []
-    for metrics_file in sorted(folder.rglob("metrics.json")):
-        try:
-            metrics = json.loads(metrics_file.read_text())
-        except (OSError, json.JSONDecodeError):
-            log.warning("skipping %s: not readable JSON", metrics_file)
+    for run_dir in train_runs(folder):
+        ckpt = best_checkpoint(run_dir)
+        if ckpt is None:
+            log.warning("skipping %s: its metrics.json names no best checkpoint that exists", run_dir)
             continue
-        if isinstance(metrics, dict) and metrics.get("best_checkpoint"):
-            found.append(metrics_file.parent)
+        found.append((run_dir, ckpt))
     if not found:
-        raise EvalError(f"runs={folder} holds no finished dflow.train run (no metrics.json with a best_checkpoint)")
+        raise EvalError(f"runs={folder} holds no finished dflow.train run (no metrics.json with a best checkpoint)")
     return found
-
-
-def run_label(run_dir: Path) -> str:
-    """The run's `label` (experiments set one), else its command-line overrides, else its folder name."""
-    metrics_file = run_dir / "metrics.json"
-    if metrics_file.is_file():
-        label = json.loads(metrics_file.read_text()).get("label")
-        if label:
-            return str(label)
-    overrides_file = run_dir / ".hydra" / "overrides.yaml"
-    if overrides_file.is_file():
-        overrides = yaml.safe_load(overrides_file.read_text()) or []
-        shown = [o for o in overrides if not o.startswith(("hydra.", "paths.", "debug="))]
-        if shown:
-            return " ".join(shown)
-    return run_dir.name
-
-
-def checkpoint_of(run_dir: Path) -> Path:
-    best = json.loads((run_dir / "metrics.json").read_text())["best_checkpoint"]
-    path = Path(best)
-    if not path.is_file():  # the run folder was moved: look for the file under it
-        moved = run_dir / "checkpoints" / path.name
-        if not moved.is_file():
-            raise EvalError(f"the best checkpoint of {run_dir} is missing: neither {path} nor {moved} exists")
-        path = moved
-    return path
 
 
 def check_run_data(run_dir: Path, data: dict[str, Any]) -> None:
@@ -140,9 +111,9 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
     found: list[tuple[str, dict[str, Any]]] = []
     runs = cfg.get("runs")
     for folder in [runs] if isinstance(runs, str) else list(runs or []):
-        for run_dir in find_runs(folder):
+        for run_dir, ckpt in find_runs(folder):
             check_run_data(run_dir, plain(cfg.data))
-            found.append((run_label(run_dir), {"ckpt": checkpoint_of(run_dir)}))
+            found.append((run_label(run_dir), {"ckpt": ckpt}))
     if cfg.get("ckpt_path"):
         ckpt = Path(cfg.ckpt_path).expanduser()
         if not ckpt.is_file():

@@ -20,9 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from dflow.eval import run_label
+from dflow.runs import overrides_of, read_metrics, run_label, train_runs
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (
@@ -54,22 +52,14 @@ def read_history(run_dir: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items() if v not in ("", None)} for row in csv.DictReader(handle)]
 
 
-def overrides_of(run_dir: Path) -> str:
-    path = run_dir / ".hydra" / "overrides.yaml"
-    if not path.is_file():
-        return ""
-    overrides = yaml.safe_load(path.read_text()) or []
-    return " ".join(o for o in overrides if not o.startswith(("hydra.", "paths.")))
-
-
 def run_row(run_dir: Path) -> dict[str, Any]:
-    metrics = json.loads((run_dir / "metrics.json").read_text())
+    metrics = read_metrics(run_dir)
     history = read_history(run_dir)
     val_losses = [r["val/loss"] for r in history if "val/loss" in r]
     return {
         "run": str(run_dir),
         "label": run_label(run_dir),
-        "overrides": overrides_of(run_dir),
+        "overrides": " ".join(overrides_of(run_dir)),
         "params": metrics.get("profile/params"),
         "epochs": len(history) or None,
         "train_minutes": history[-1]["elapsed_s"] / 60 if history and "elapsed_s" in history[-1] else None,
@@ -83,19 +73,6 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         "ms_per_frame": metrics.get("profile/ms_per_frame"),
         "history": history,
     }
-
-
-def find_train_runs(folder: Path) -> list[Path]:
-    runs = []
-    for metrics_file in sorted(folder.rglob("metrics.json")):
-        try:
-            metrics = json.loads(metrics_file.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        # dflow.eval writes a metrics.json too, keyed by model: not a training run
-        if isinstance(metrics, dict) and "models" not in metrics:
-            runs.append(metrics_file.parent)
-    return runs
 
 
 def cell(value: Any, fmt: str) -> str:
@@ -155,7 +132,7 @@ def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
     folder = Path(folder).expanduser()
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; give a run or sweep folder of dflow.train")
-    runs = find_train_runs(folder)
+    runs = train_runs(folder)
     if not runs:
         raise ReportError(f"{folder} holds no dflow.train run (a folder with metrics.json)")
     rows = [run_row(r) for r in runs]

@@ -2,7 +2,8 @@
 
 FLOPs are counted by `torch.utils.flop_counter.FlopCounterMode` (a multiply-add counts as two)
 for one new frame at the data resolution: one recurrent step from a zero state for a recurrent
-model, a one-frame clip otherwise. The last line printed is a JSON object.
+model, a one-frame clip otherwise. With `profile=true` it also times the model at batch 1 (see
+`dflow.profiling`). The last line printed is a JSON object.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from torch import nn
 
 from dflow.config import config_dir, plain
 from dflow.models import build_model
-from dflow.profiling import count_params, flops_per_frame
+from dflow.profiling import count_params, describe_device, flops_per_frame, profile_model
 
 
 def human_count(n: float) -> str:
@@ -78,6 +79,14 @@ def main(cfg: DictConfig) -> None:
         "height": height,
         "width": width,
     }
+    if cfg.get("profile"):
+        timing = profile_model(model, height, width, int(cfg.data.clip_len))
+        summary.update({k: v for k, v in timing.items() if k.startswith("ms_")})
+        summary["device"] = describe_device()
+        console.print(
+            f"ms per frame at batch 1 ({summary['device']}): {timing['ms_per_frame']:.1f}"
+            + (f" streaming, {timing['ms_per_frame_window']:.1f} window" if "ms_per_frame_window" in timing else "")
+        )
     print(json.dumps(summary))
 
 

@@ -1,0 +1,64 @@
+"""Run folders of dflow.train, as dflow.eval and dflow.report find them.
+
+A run folder holds `metrics.json` (written at the end of a run), `history.csv`, `checkpoints/`
+and Hydra's `.hydra/` (the composed config and the command-line overrides).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import yaml
+
+log = logging.getLogger(__name__)
+
+
+def read_metrics(run_dir: Path) -> dict:
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+def train_runs(folder: Path) -> list[Path]:
+    """Folders under `folder` (itself included) whose metrics.json is a training run's, in name order.
+    (dflow.eval writes a metrics.json too, keyed by model: that is no training run.)"""
+    found = []
+    for metrics_file in sorted(Path(folder).rglob("metrics.json")):
+        try:
+            metrics = json.loads(metrics_file.read_text())
+        except (OSError, json.JSONDecodeError):
+            log.warning("skipping %s: not readable JSON", metrics_file)
+            continue
+        if isinstance(metrics, dict) and "models" not in metrics:
+            found.append(metrics_file.parent)
+    return found
+
+
+def overrides_of(run_dir: Path, leave_out: tuple[str, ...] = ("hydra.", "paths.")) -> list[str]:
+    """The run's command-line overrides (and a sweep's own), less those starting with `leave_out`."""
+    path = run_dir / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return []
+    return [o for o in (yaml.safe_load(path.read_text()) or []) if not o.startswith(leave_out)]
+
+
+def run_label(run_dir: Path) -> str:
+    """The run's `label` (experiments set one), else its command-line overrides, else its folder name."""
+    if (run_dir / "metrics.json").is_file():
+        label = read_metrics(run_dir).get("label")
+        if label:
+            return str(label)
+    shown = overrides_of(run_dir, ("hydra.", "paths.", "debug="))
+    return " ".join(shown) if shown else run_dir.name
+
+
+def best_checkpoint(run_dir: Path) -> Path | None:
+    """The run's best checkpoint (found under the run folder if the folder was moved), or None."""
+    best = read_metrics(run_dir).get("best_checkpoint")
+    if not best:
+        return None
+    path = Path(best)
+    if path.is_file():
+        return path
+    moved = run_dir / "checkpoints" / path.name
+    return moved if moved.is_file() else None
