@@ -261,3 +261,16 @@ def test_datamodule_falls_back_to_synthetic_and_says_so(tmp_path, caplog):
     assert len(find_sequences(dm.data_root)) == 20  # the paper's table
     dm.setup("test")
     assert len(dm.test_dataloader().dataset) > 0
+
+
+def test_train_loader_drops_a_last_batch_of_one_clip(compose_config, tmp_path):
+    from dflow.config import plain
+
+    cfg = compose_config(["debug=smoke", f"paths.cache_dir={tmp_path}"], return_hydra_config=False)
+    dm = SegmentationDataModule(**plain(cfg.data))
+    clips = len(dm.dataset("train"))
+    dm.batch_size = next(b for b in range(2, clips) if clips % b == 1)  # full batches and one clip over
+    full = clips // dm.batch_size
+    assert [len(c) for c, *_ in dm.train_dataloader()] == [dm.batch_size] * full
+    dm.eval_batch_size = dm.batch_size
+    assert sum(len(c) for c, *_ in dm.val_dataloader()) == len(dm.dataset("val"))  # eval keeps every clip

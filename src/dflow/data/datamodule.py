@@ -122,10 +122,15 @@ class SegmentationDataModule(L.LightningDataModule):
             self.dataset("test")
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        dataset = self.dataset(split)
+        batch_size = self.batch_size if split == "train" else self.eval_batch_size
         return DataLoader(
-            self.dataset(split),
-            batch_size=self.batch_size if split == "train" else self.eval_batch_size,
+            dataset,
+            batch_size=batch_size,
             shuffle=shuffle,
+            # a last training batch of one clip breaks batch norm over 1x1 maps (Fast-SCNN's
+            # pyramid pooling) and weighs a few clips as much as a full batch
+            drop_last=split == "train" and len(dataset) > batch_size,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
         )
