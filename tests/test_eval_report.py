@@ -109,6 +109,14 @@ def test_eval_dice_of_a_handcrafted_method_equals_opencv(table_eval, compose_con
     assert printed["models"]["adaptive_gaussian"]["dice"] == pytest.approx(2 * both / (predicted + target), abs=1e-6)
 
 
+def test_eval_on_the_val_split(tmp_path):
+    out = tmp_path / "eval"
+    args = ["models=[adaptive_mean]", "split=val", "debug=smoke", f"hydra.run.dir={out}", *paths_under(tmp_path)]
+    printed = last_json(run_module("dflow.eval", *args, cwd=tmp_path))
+    assert printed["split"] == "val" and printed["models"]["adaptive_mean"]["ms_per_frame"] > 0
+    assert 0 < printed["models"]["adaptive_mean"]["dice"] < 1
+
+
 def test_eval_of_a_trainable_model_without_weights_says_what_to_pass(tmp_path):
     result = run_module("dflow.eval", "model=dflow_small", "debug=smoke", *paths_under(tmp_path), cwd=tmp_path)
     assert result.returncode != 0
