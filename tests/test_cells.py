@@ -239,3 +239,16 @@ def test_cells_reject_even_kernels():
         with pytest.raises(ValueError, match="odd"):
             kw = {"shortcut_kernel_size": 2} if cls is ConvMGUBlock else {"kernel_size": 4}
             cls(3, 4, **kw)
+
+
+@pytest.mark.parametrize("name", ["conv3d", "convmgu_block"])
+def test_3d_convolutions_run_in_fp32_under_cpu_autocast(name):
+    # bf16 Conv3d has no fast CPU kernel: the cells keep their 3D convolution in fp32
+    cell = CELLS.build(name, in_channels=3, hidden_channels=4)
+    seen = []
+    conv = cell.conv if name == "conv3d" else cell.shortcut
+    conv.register_forward_hook(lambda module, inputs, output: seen.append((inputs[0].dtype, output.dtype)))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y, _ = cell(torch.rand(1, 3, 3, 8, 8))
+    assert seen == [(torch.float32, torch.float32)]
+    assert torch.isfinite(y.float()).all()

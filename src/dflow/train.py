@@ -68,6 +68,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
         )
     datamodule = SegmentationDataModule(**plain(cfg.data))
     if cfg.get("compile") and can_compile(str(cfg.trainer.get("accelerator", "auto"))):
+        # a sweep runs its jobs in one process: without a reset, the compiled graphs of earlier
+        # jobs' models count against dynamo's recompile limit and the third job runs eagerly
+        torch._dynamo.reset()
         # in place: parameter names, and so checkpoints, stay those of the plain model
         task.net.compile()
     callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State
+from dflow.cells.base import RecurrentCell, State, conv3d
 from dflow.registry import CELLS
 
 
@@ -45,7 +45,7 @@ class Conv3D(RecurrentCell):
 
     def _convolve(self, frames: Tensor) -> Tensor:
         """frames: (B, T + k - 1, C_in, H, W) -> (B, T, n, H, W)."""
-        y = self.conv(frames.transpose(1, 2))  # Conv3d wants (B, C, T, H, W)
+        y = conv3d(self.conv, frames.transpose(1, 2))  # Conv3d wants (B, C, T, H, W)
         return torch.relu(y).transpose(1, 2)
 
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
