@@ -131,11 +131,16 @@ class InferenceProfiler(Callback):
     def __init__(self, frames: int = 30, warmup: int = 5):
         self.frames, self.warmup = int(frames), int(warmup)
         self.metrics: dict[str, float] = {}
+        self.profiled: tuple | None = None  # (network, height, width, clip_len) last timed
 
     def profile(self, trainer, pl_module) -> None:
         datamodule = trainer.datamodule
         height, width = int(datamodule.height), int(datamodule.width)
         clip_len = int(datamodule.clip_len)
+        # fit then test the best checkpoint: the same network at the same size, timed once
+        if self.profiled == (id(pl_module.net), height, width, clip_len):
+            return
+        self.profiled = (id(pl_module.net), height, width, clip_len)
         result = profile_model(pl_module.net, height, width, clip_len, self.frames, self.warmup)
         self.metrics = {f"profile/{k}": float(v) for k, v in result.items()}
         self.metrics.update({"profile/height": height, "profile/width": width, "profile/clip_len": clip_len})

@@ -76,12 +76,3 @@ def zeros_state(
 ) -> Tensor:
     """A zero hidden state: (B, channels, H, W)."""
     return torch.zeros(batch_size, channels, height, width, device=device, dtype=dtype)
-
-
-def conv3d(conv: nn.Conv3d, x: Tensor) -> Tensor:
-    """conv(x), in fp32 under CPU autocast: torch 2.13 has no fast bf16 Conv3d on the CPU (one
-    training step of a conv3d D-Flow_small at 160x120 took minutes in bf16 against 1.7 s in fp32)."""
-    if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
-        with torch.autocast("cpu", enabled=False):
-            return conv(x.float())
-    return conv(x)

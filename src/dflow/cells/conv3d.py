@@ -14,7 +14,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, conv3d
+from dflow.cells.base import RecurrentCell, State
+from dflow.precision import fp32_on_cpu
 from dflow.registry import CELLS
 
 
@@ -45,7 +46,7 @@ class Conv3D(RecurrentCell):
 
     def _convolve(self, frames: Tensor) -> Tensor:
         """frames: (B, T + k - 1, C_in, H, W) -> (B, T, n, H, W)."""
-        y = conv3d(self.conv, frames.transpose(1, 2))  # Conv3d wants (B, C, T, H, W)
+        y = fp32_on_cpu(self.conv, frames.transpose(1, 2))  # Conv3d wants (B, C, T, H, W)
         return torch.relu(y).transpose(1, 2)
 
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:

@@ -21,8 +21,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, conv3d
+from dflow.cells.base import RecurrentCell, State
 from dflow.cells.convmgu import ConvMGU
+from dflow.precision import fp32_on_cpu
 from dflow.registry import CELLS
 
 
@@ -63,7 +64,7 @@ class ConvMGUBlock(RecurrentCell):
 
     def _shortcut(self, frames: Tensor) -> Tensor:
         """frames: (B, T + f - 1, C_in, H, W) -> (B, T, n, H, W)."""
-        return conv3d(self.shortcut, frames.transpose(1, 2)).transpose(1, 2)
+        return fp32_on_cpu(self.shortcut, frames.transpose(1, 2)).transpose(1, 2)
 
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
         h1, h2, buffer = state

@@ -19,10 +19,10 @@ Upsampling is bilinear to the skip's own size, so any input size works (no crop 
 
 from __future__ import annotations
 
-import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from dflow.precision import fp32_on_cpu
 from dflow.registry import MODELS
 
 VGG16_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
@@ -86,10 +86,7 @@ class FCNVGG(nn.Module):
             out = stage(out)
             features.append(out)
         fc_out = self.fc(out)
-        # fp32 for the 4096 -> 1 scoring conv: its bf16 backward on the CPU (oneDNN, torch 2.13)
-        # corrupts the heap when fewer than 16 output channels read 4096 input channels
-        with torch.autocast(frame.device.type, enabled=False):
-            score = self.score_fc(fc_out.float())
+        score = fp32_on_cpu(self.score_fc, fc_out)  # its bf16 CPU backward corrupts the heap
         for skip, scorer in ((features[3], self.score_pool4), (features[2], self.score_pool3)):
             if scorer is not None:
                 score = scorer(skip) + F.interpolate(score, size=skip.shape[-2:], mode="bilinear", align_corners=False)

@@ -1,0 +1,21 @@
+"""Keeping single layers out of CPU bf16 autocast where torch 2.13's CPU kernels fail them."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def fp32_on_cpu(module: nn.Module, x: Tensor) -> Tensor:
+    """module(x), run in fp32 when CPU autocast is on; as it is otherwise (CUDA, or no autocast).
+
+    Used for the layers whose bf16 CPU kernels are broken or pathologically slow:
+    - Conv3d (the conv3d cell, the ConvMGU block's shortcut): one training step of a conv3d
+      D-Flow_small at 160x120 took minutes in bf16 against 1.7 s in fp32;
+    - FCN's 4096 -> 1 scoring conv: its bf16 backward (oneDNN) corrupts the heap when fewer than
+      16 output channels read 4096 input channels.
+    """
+    if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+        with torch.autocast("cpu", enabled=False):
+            return module(x.float())
+    return module(x)
