@@ -21,6 +21,15 @@ def config_dir() -> Path:
     )
 
 
+def source_checkout() -> Path | None:
+    """The top of the dflow source checkout this package runs from, or None for an installed wheel."""
+    root = _PACKAGE_DIR.parents[1]
+    pyproject = root / "pyproject.toml"
+    if pyproject.is_file() and (root / "src" / "dflow").is_dir() and 'name = "dflow"' in pyproject.read_text():
+        return root
+    return None
+
+
 def plain(cfg: DictConfig | dict | None) -> dict[str, Any]:
     """A resolved config node as plain dicts, lists, strings and numbers (safe in checkpoints)."""
     if cfg is None:

@@ -36,7 +36,9 @@ from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality
 from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.figures import grid, mask_image, overlay, write_png
+from dflow.plugins import PluginError, check_names, config_options, find_config
 from dflow.profiling import describe_device, model_device
+from dflow.registry import RegistryError
 from dflow.runs import best_checkpoint, run_label, train_runs
 from dflow.task import SegmentationTask
 from dflow.train import resolve_precision
@@ -91,11 +93,13 @@ def check_run_data(run_dir: Path, data: dict[str, Any]) -> None:
 
 
 def model_config(name: str) -> dict[str, Any]:
-    """conf/model/<name>.yaml as plain values."""
-    path = config_dir() / "model" / f"{name}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in (config_dir() / "model").glob("*.yaml"))
-        raise EvalError(f"models: no model config {name!r} ({path}); known: {', '.join(known)}")
+    """conf/model/<name>.yaml (dflow's own, else a plugin's) as plain values."""
+    path = find_config("model", name)
+    if path is None:
+        raise EvalError(
+            f"models: no model config {name!r} in {config_dir() / 'model'} or the plugins' configs; "
+            f"known: {', '.join(config_options('model'))}"
+        )
     return plain(OmegaConf.load(path))
 
 
@@ -153,6 +157,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     split = str(cfg.get("split", "test"))
     if split not in SPLITS:
         raise EvalError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
+    check_names(cfg)
     todo = entries(cfg)
     datamodule = SegmentationDataModule(**plain(cfg.data))
     datamodule.setup("test" if split == "test" else "validate")
@@ -243,7 +248,7 @@ def main(cfg: DictConfig) -> None:
     output_dir = Path(cfg.paths.output_dir)
     try:
         result, figure_rows = evaluate(cfg)
-    except EvalError as err:
+    except (EvalError, PluginError, RegistryError) as err:
         raise SystemExit(f"dflow.eval: {err}") from None
     figure = qualitative_figure(figure_rows)
     output_dir.mkdir(parents=True, exist_ok=True)

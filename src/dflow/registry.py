@@ -9,13 +9,53 @@ class ConvMGU(RecurrentCell): ...
 CELLS.build("convmgu", in_channels=3, hidden_channels=40)
 CELLS.get("convmgx")  # KeyError: unknown cell 'convmgx'; known: conv3d, convlstm, convmgu, ...
 ```
+
+Items from plugins (installed packages' entry points, local plugin folders: `dflow.plugins`) are
+loaded the first time a registry is asked for a name it does not hold or for its list of names,
+so `CELLS.build("convgru", ...)` works in any script once the plugin is installed.
 """
 
 from __future__ import annotations
 
 import difflib
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from typing import Any
+
+# the origin that items registered while a plugin's modules import are recorded with
+_loading_origin: ContextVar[str | None] = ContextVar("dflow_plugin_origin", default=None)
+
+
+@contextmanager
+def registering_as(origin: str) -> Iterator[None]:
+    """Record everything registered inside the block as coming from `origin` (a plugin)."""
+    token = _loading_origin.set(origin)
+    try:
+        yield
+    finally:
+        _loading_origin.reset(token)
+
+
+def _load_plugins() -> None:
+    from dflow.plugins import load_plugins
+
+    load_plugins()
+
+
+class RegistryError(KeyError):
+    """A registry lookup or registration that cannot be done; its text says what to do."""
+
+    def __str__(self) -> str:  # KeyError's own str() quotes the message
+        return str(self.args[0])
+
+
+class NameClashError(RegistryError):
+    """Two items of one kind registered under the same name."""
+
+
+class UnknownNameError(RegistryError):
+    """A name no built-in item and no loaded plugin provides."""
 
 
 class Registry:
@@ -27,28 +67,54 @@ class Registry:
         self._items: dict[str, Callable[..., Any]] = {}
         self._origins: dict[str, str] = {}
 
-    def register(self, name: str, obj: Callable[..., Any] | None = None, *, origin: str = "built-in"):
-        """Register `obj` under `name`; usable as a decorator when `obj` is omitted."""
+    def register(self, name: str, obj: Callable[..., Any] | None = None, *, origin: str | None = None):
+        """Register `obj` under `name`; usable as a decorator when `obj` is omitted.
+
+        `origin` defaults to the plugin being loaded, else "built-in"."""
+        where = origin or _loading_origin.get() or "built-in"
 
         def add(item: Callable[..., Any]) -> Callable[..., Any]:
             if name in self._items and self._items[name] is not item:
-                raise KeyError(
-                    f"{self.kind} '{name}' is already registered (from {self._origins[name]}); "
-                    f"choose another name for {getattr(item, '__qualname__', item)!r}"
+                other = self._origins[name]
+                fix = f"register {getattr(item, '__qualname__', item)!r} under another name"
+                if other != "built-in":
+                    fix += ", or remove one of the two plugins"
+                raise NameClashError(
+                    f"{self.kind} '{name}' from {where} clashes with the {self.kind} '{name}' already "
+                    f"registered from {other}; {fix}"
                 )
             self._items[name] = item
-            self._origins[name] = origin
+            self._origins.setdefault(name, where)
             return item
 
         return add if obj is None else add(obj)
 
     def get(self, name: str) -> Callable[..., Any]:
+        if name not in self._items:
+            _load_plugins()
         try:
             return self._items[name]
         except KeyError:
-            close = difflib.get_close_matches(str(name), self._items, n=1)
-            hint = f" Did you mean '{close[0]}'?" if close else ""
-            raise KeyError(f"unknown {self.kind} '{name}'; known: {', '.join(sorted(self._items))}.{hint}") from None
+            raise UnknownNameError(self.unknown_message(name)) from None
+
+    def unknown_message(self, name: str) -> str:
+        """What to say about a name this registry does not hold: the known names, the closest one,
+        and the plugins that failed to load (one of them may have been meant to provide it)."""
+        from dflow.plugins import failed_plugins
+
+        close = difflib.get_close_matches(str(name), self._items, n=1)
+        message = (
+            f"unknown {self.kind} '{name}'; known: {', '.join(sorted(self._items))} "
+            "(python -m dflow.plugins lists them with their origins; plugins add more)."
+        )
+        if close:
+            message += f" Did you mean '{close[0]}'?"
+        failed = failed_plugins()
+        if failed:
+            message += " Plugins that failed to load: " + "; ".join(
+                f"{p.name} ({p.location}): {p.error}" for p in failed
+            )
+        return message
 
     def build(self, name: str, **kwargs: Any) -> Any:
         """Instantiate the item registered as `name` with keyword arguments."""
@@ -59,16 +125,26 @@ class Registry:
         return self._origins[name]
 
     def names(self) -> list[str]:
+        _load_plugins()
         return sorted(self._items)
 
+    def snapshot(self) -> tuple[dict[str, Callable[..., Any]], dict[str, str]]:
+        return dict(self._items), dict(self._origins)
+
+    def restore(self, snapshot: tuple[dict[str, Callable[..., Any]], dict[str, str]]) -> None:
+        """Undo every registration made since `snapshot()` (a plugin that failed half-way)."""
+        self._items, self._origins = dict(snapshot[0]), dict(snapshot[1])
+
     def __contains__(self, name: object) -> bool:
+        if name not in self._items:
+            _load_plugins()
         return name in self._items
 
     def __iter__(self) -> Iterator[str]:
         return iter(self.names())
 
     def __len__(self) -> int:
-        return len(self._items)
+        return len(self.names())
 
     def __repr__(self) -> str:
         return f"Registry({self.kind!r}: {', '.join(self.names())})"
@@ -76,6 +152,7 @@ class Registry:
 
 CELLS = Registry("cell")
 MODELS = Registry("model")
-LOSSES = Registry("loss")
+LOSSES = Registry("loss", entry_point_group="dflow.losses")
 DATASETS = Registry("dataset")
 COLOURS = Registry("colour")
+REGISTRIES = (CELLS, MODELS, LOSSES, DATASETS, COLOURS)

@@ -19,6 +19,7 @@ from torch import nn
 
 from dflow.config import config_dir, plain
 from dflow.models import build_model
+from dflow.plugins import PluginError, check_names
 from dflow.profiling import count_params, describe_device, flops_per_frame, profile_model
 
 
@@ -56,6 +57,10 @@ def summarise(model_cfg: dict, height: int, width: int) -> dict:
 def main(cfg: DictConfig) -> None:
     model_cfg = plain(cfg.model)
     height, width = int(cfg.data.height), int(cfg.data.width)
+    try:
+        check_names(cfg)
+    except PluginError as err:
+        raise SystemExit(f"dflow.summary: {err}") from None
     result = summarise(model_cfg, height, width)
     model = result.pop("model")
     choice = HydraConfig.get().runtime.choices.get("model", model_cfg["name"])

@@ -20,6 +20,8 @@ from omegaconf import DictConfig
 
 from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
+from dflow.plugins import PluginError, check_names
+from dflow.registry import RegistryError
 from dflow.task import SegmentationTask
 
 log = logging.getLogger(__name__)
@@ -59,6 +61,7 @@ def callback_metrics(callbacks: list) -> dict[str, float]:
 
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
+    check_names(cfg)  # a name no plugin provides fails here, before any work
     L.seed_everything(cfg.seed, workers=True)
     task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
     if not getattr(task.net, "trainable", True):
@@ -105,7 +108,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")
 def main(cfg: DictConfig) -> float | None:
-    metrics = train(cfg)
+    try:
+        metrics = train(cfg)
+    except (PluginError, RegistryError) as err:
+        raise SystemExit(f"dflow.train: {err}") from None
     return metrics.get("val/dice")
 
 

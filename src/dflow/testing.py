@@ -1,0 +1,347 @@
+"""Contract checks for plugin authors: does a cell behave as D-Flow and the deployment tools expect?
+
+```python
+from dflow.testing import check_cell
+
+def test_my_cell_keeps_the_contract():
+    check_cell("mycell")                    # a registered name, a class, or a built cell
+```
+
+`check_cell` builds the cell in float64 (so equalities hold to 1e-10), runs every check below and
+raises `CellContractError` listing each failed check with what to change; it returns the names of
+the checks that passed. The same checks run from the command line: `python -m dflow.plugins --check`.
+
+    interface        an nn.Module with in_channels, out_channels, init_state, step and forward
+    shapes           forward: (B, T, C_in, H, W) -> (B, T, C_out, H, W); step: (B, C_in, H, W) -> (B, C_out, H, W);
+                     the state is a tuple of tensors whose first dimension is the batch; any frame size
+    init_state       tuple of tensors in the dtype asked for; forward without a state starts from it
+    stepping         stepping frame by frame equals the clip forward (outputs and final state)
+    carried_state    two halves with the state carried over equal one pass over the whole clip
+    uses_state       a different initial state changes the output (the cell is recurrent)
+    no_in_place      neither the input nor the state passed in is modified
+    batch_independence  each clip's output depends on that clip alone (in eval mode)
+    wrong_input      a wrong channel count or a 4-D input raises ValueError
+    gradients        every trainable parameter and the input get finite, non-zero gradients
+    float32          it runs in float32 and returns float32
+    export           torch.export captures step() with the state as explicit inputs and outputs, and the
+                     exported program gives the eager result (what ONNX export and streaming need)
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+
+class CellContractError(AssertionError):
+    """The cell breaks the contract; the message lists each failed check and what to do."""
+
+
+def _build(cell: Any, in_channels: int, hidden_channels: int, kwargs: dict[str, Any]) -> nn.Module:
+    if isinstance(cell, nn.Module):
+        return cell
+    if isinstance(cell, str):
+        from dflow.registry import CELLS
+
+        cell = CELLS.get(cell)
+    if not callable(cell):
+        raise TypeError(f"check_cell takes a registered cell name, a cell class or a built cell; got {cell!r}")
+    return cell(in_channels=in_channels, hidden_channels=hidden_channels, **kwargs)
+
+
+def check_cell(
+    cell: str | type | Callable[..., nn.Module] | nn.Module,
+    *,
+    in_channels: int = 3,
+    hidden_channels: int = 6,
+    batch: int = 2,
+    steps: int = 4,
+    height: int = 9,
+    width: int = 11,
+    export: bool = True,
+    atol: float = 1e-10,
+    **cell_kwargs: Any,
+) -> list[str]:
+    """Run the cell contract on `cell` (see the module docstring); returns the passed checks' names.
+
+    A name or class is built with `in_channels`, `hidden_channels` and `cell_kwargs`; a built cell
+    is checked as it is (its own channel counts are used)."""
+    torch.manual_seed(0)
+    module = _build(cell, in_channels, hidden_channels, cell_kwargs)
+    label = type(module).__name__
+    checks = Checks(module, batch=batch, steps=steps, height=height, width=width, atol=atol)
+    names = [n for n in CHECK_ORDER if n != "export" or export]
+    passed, failed = [], []
+    for name in names:
+        if name != "interface" and "interface" in dict(failed):
+            break  # nothing else can run without the interface
+        try:
+            getattr(checks, name)()
+        except Exception as err:  # noqa: BLE001  every failure is reported, not just the first
+            failed.append((name, f"{type(err).__name__}: {err}" if not isinstance(err, _Broken) else str(err)))
+        else:
+            passed.append(name)
+    if failed:
+        lines = "\n".join(f"  {name}: {' '.join(why.split())}" for name, why in failed)
+        raise CellContractError(f"{label} fails {len(failed)} of {len(names)} contract checks:\n{lines}")
+    return passed
+
+
+CHECK_ORDER = [
+    "interface",
+    "shapes",
+    "init_state",
+    "stepping",
+    "carried_state",
+    "uses_state",
+    "no_in_place",
+    "batch_independence",
+    "wrong_input",
+    "gradients",
+    "float32",
+    "export",
+]
+
+
+class _Broken(AssertionError):
+    pass
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise _Broken(message)
+
+
+def _close(a: Tensor, b: Tensor, atol: float) -> float:
+    """The largest absolute difference; _Broken when shapes differ."""
+    _require(a.shape == b.shape, f"shapes differ: {tuple(a.shape)} vs {tuple(b.shape)}")
+    return float((a - b).detach().abs().max()) if a.numel() else 0.0
+
+
+class Checks:
+    """The contract's checks on one built cell; each method raises on a breach."""
+
+    def __init__(self, cell: nn.Module, *, batch: int, steps: int, height: int, width: int, atol: float):
+        self.cell = copy.deepcopy(cell).double()  # the caller's cell stays as it was
+        self.batch, self.steps, self.height, self.width, self.atol = batch, steps, height, width, atol
+        self.c_in = getattr(cell, "in_channels", None)
+
+    def clip(
+        self,
+        steps: int | None = None,
+        batch: int | None = None,
+        height: int | None = None,
+        width: int | None = None,
+        seed: int = 1,
+    ) -> Tensor:
+        g = torch.Generator().manual_seed(seed)
+        shape = (batch or self.batch, steps or self.steps, self.c_in, height or self.height, width or self.width)
+        return torch.rand(shape, generator=g, dtype=torch.double)
+
+    def state(self, batch: int | None = None, height: int | None = None, width: int | None = None, dtype=torch.double):
+        return self.cell.init_state(batch or self.batch, height or self.height, width or self.width, dtype=dtype)
+
+    def run_steps(self, x: Tensor, state) -> tuple[Tensor, tuple]:
+        outputs = []
+        for t in range(x.shape[1]):
+            y_t, state = self.cell.step(x[:, t], state)
+            outputs.append(y_t)
+        return torch.stack(outputs, 1), state
+
+    def interface(self) -> None:
+        cell = self.cell
+        _require(isinstance(cell, nn.Module), "the cell must be a torch.nn.Module (subclass dflow.cells.RecurrentCell)")
+        for attr in ("in_channels", "out_channels"):
+            _require(isinstance(getattr(cell, attr, None), int), f"the cell needs an int attribute {attr!r}")
+        for method in ("init_state", "step", "forward"):
+            _require(callable(getattr(cell, method, None)), f"the cell needs a method {method}()")
+        params = inspect.signature(cell.init_state).parameters
+        _require(
+            {"device", "dtype"} <= set(params),
+            "init_state(batch_size, height, width, *, device=None, dtype=None) must take device= and dtype=",
+        )
+
+    def shapes(self) -> None:
+        cell = self.cell.eval()
+        for height, width in ((self.height, self.width), (self.height + 3, self.width + 2)):
+            x = self.clip(height=height, width=width)
+            y, state = cell(x)
+            want = (self.batch, self.steps, cell.out_channels, height, width)
+            _require(tuple(y.shape) == want, f"forward on {tuple(x.shape)} gave {tuple(y.shape)}; want {want}")
+            _require(
+                isinstance(state, tuple) and all(isinstance(s, Tensor) for s in state),
+                f"the state must be a tuple of tensors; forward returned {type(state).__name__}",
+            )
+            _require(
+                all(s.shape[0] == self.batch for s in state),
+                f"every state tensor's first dimension must be the batch ({self.batch}); got "
+                f"{[tuple(s.shape) for s in state]}",
+            )
+            y_t, step_state = cell.step(x[:, 0], self.state(height=height, width=width))
+            want_t = (self.batch, cell.out_channels, height, width)
+            _require(
+                tuple(y_t.shape) == want_t, f"step on {tuple(x[:, 0].shape)} gave {tuple(y_t.shape)}; want {want_t}"
+            )
+            _require(
+                [tuple(s.shape) for s in step_state]
+                == [tuple(s.shape) for s in self.state(height=height, width=width)],
+                "step must return a state shaped like init_state's",
+            )
+
+    def init_state(self) -> None:
+        state = self.state()
+        _require(
+            isinstance(state, tuple) and all(isinstance(s, Tensor) for s in state),
+            "init_state must return a tuple of tensors",
+        )
+        _require(
+            all(s.dtype == torch.double for s in state), "init_state(dtype=torch.float64) must return float64 tensors"
+        )
+        cell = self.cell.eval()
+        x = self.clip()
+        default, _ = cell(x)
+        explicit, _ = cell(x, self.state())
+        diff = _close(default, explicit, 0)
+        _require(
+            diff == 0,
+            f"forward(x) differs from forward(x, init_state(...)) by {diff:.3g}: a missing state must mean init_state",
+        )
+
+    def stepping(self) -> None:
+        cell = self.cell.eval()
+        x = self.clip()
+        y_clip, state_clip = cell(x)
+        y_steps, state_steps = self.run_steps(x, self.state())
+        diff = _close(y_steps, y_clip, self.atol)
+        _require(
+            diff <= self.atol,
+            f"stepping frame by frame differs from the clip forward by {diff:.3g} (allowed {self.atol:g})",
+        )
+        for a, b in zip(state_steps, state_clip, strict=True):
+            diff = _close(a, b, self.atol)
+            _require(diff <= self.atol, f"the state after stepping differs from forward's by {diff:.3g}")
+
+    def carried_state(self) -> None:
+        cell = self.cell.eval()
+        x = self.clip()
+        whole, _ = cell(x)
+        cut = max(1, self.steps // 2)
+        first, state = cell(x[:, :cut])
+        second, _ = cell(x[:, cut:], state)
+        diff = _close(torch.cat([first, second], 1), whole, self.atol)
+        _require(diff <= self.atol, f"two halves with the state carried over differ from one pass by {diff:.3g}")
+
+    def uses_state(self) -> None:
+        cell = self.cell.eval()
+        x = self.clip()
+        default, _ = cell(x)
+        other = tuple(torch.full_like(s, 0.5) for s in self.state())
+        changed, _ = cell(x, other)
+        _require(
+            not torch.allclose(changed, default),
+            "a different initial state leaves the output unchanged: the cell ignores its state",
+        )
+
+    def no_in_place(self) -> None:
+        cell = self.cell.eval()
+        x = self.clip()
+        state = tuple(torch.rand_like(s) for s in self.state())
+        x_copy, state_copy = x.clone(), tuple(s.clone() for s in state)
+        cell(x, state)
+        cell.step(x[:, 0], state)
+        _require(torch.equal(x, x_copy), "the cell modified its input in place")
+        _require(
+            all(torch.equal(a, b) for a, b in zip(state, state_copy, strict=True)),
+            "the cell modified the state passed in, in place",
+        )
+
+    def batch_independence(self) -> None:
+        cell = self.cell.eval()
+        x = self.clip()
+        together, _ = cell(x)
+        alone, _ = cell(x[1:2], self.state(batch=1))
+        diff = _close(alone, together[1:2], self.atol)
+        _require(
+            diff <= self.atol,
+            f"clip 1's output changes by {diff:.3g} when run with clip 0 beside it: clips in a batch must not mix",
+        )
+
+    def wrong_input(self) -> None:
+        cell = self.cell
+        wrong = torch.rand(self.batch, self.steps, self.c_in + 1, self.height, self.width, dtype=torch.double)
+        for x, what in ((wrong, f"{self.c_in + 1} channels"), (wrong[:, 0, : self.c_in], "a 4-D frame to forward()")):
+            try:
+                cell(x)
+            except ValueError:
+                continue
+            except Exception as err:  # noqa: BLE001
+                raise _Broken(
+                    f"{what} raised {type(err).__name__}, not ValueError; check the input's shape first"
+                ) from None
+            raise _Broken(
+                f"{what} was accepted; raise ValueError naming the expected shape (RecurrentCell._state_for does)"
+            )
+
+    def gradients(self) -> None:
+        cell = self.cell.train()
+        cell.zero_grad(set_to_none=True)
+        x = self.clip().requires_grad_()
+        y, _ = cell(x)
+        y.square().mean().backward()
+        for name, p in cell.named_parameters():
+            if p.requires_grad:
+                _require(p.grad is not None and bool(p.grad.abs().sum() > 0), f"parameter {name} gets no gradient")
+                _require(bool(torch.isfinite(p.grad).all()), f"parameter {name} gets a non-finite gradient")
+        _require(x.grad is not None and bool(x.grad.abs().sum() > 0), "no gradient reaches the input")
+        cell.zero_grad(set_to_none=True)
+
+    def float32(self) -> None:
+        cell = copy.deepcopy(self.cell).float().eval()
+        x = self.clip().float()
+        y, state = cell(x)
+        _require(
+            y.dtype == torch.float32 and all(s.dtype == torch.float32 for s in state),
+            "float32 input must give float32 output and state",
+        )
+        _require(bool(torch.isfinite(y).all()), "float32 output is not finite")
+
+    def export(self) -> None:
+        cell = copy.deepcopy(self.cell).float().eval()
+        step = _Step(cell)
+        x_t = self.clip().float()[:, 0]
+        state = tuple(
+            torch.rand_like(s) for s in cell.init_state(self.batch, self.height, self.width, dtype=torch.float32)
+        )
+        try:
+            program = torch.export.export(step, (x_t, *state), strict=False)
+        except Exception as err:  # noqa: BLE001
+            first_line = (str(err).splitlines() or [""])[0]
+            raise _Broken(
+                f"torch.export cannot capture step(): {type(err).__name__}: {first_line}; "
+                "avoid Python-side data-dependent control flow and in-place updates of the state"
+            ) from None
+        x_new = torch.rand_like(x_t)
+        state_new = tuple(torch.rand_like(s) for s in state)
+        with torch.no_grad():
+            eager = step(x_new, *state_new)
+            exported = program.module()(x_new, *state_new)
+        for a, b in zip(eager, exported, strict=True):
+            diff = _close(a, b, 1e-5)
+            _require(diff <= 1e-5, f"the exported step differs from the eager one by {diff:.3g}")
+
+
+class _Step(nn.Module):
+    """step() with the state as explicit tensors: (x_t, *state) -> (y_t, *state)."""
+
+    def __init__(self, cell: nn.Module):
+        super().__init__()
+        self.cell = cell
+
+    def forward(self, x_t: Tensor, *state: Tensor) -> tuple[Tensor, ...]:
+        y_t, new_state = self.cell.step(x_t, tuple(state))
+        return (y_t, *new_state)
