@@ -55,3 +55,36 @@ def test_every_kind_has_its_registry():
         "dataset",
         "colour",
     ]
+
+
+def test_items_registered_while_a_plugin_loads_carry_its_origin():
+    from dflow.registry import registering_as
+
+    reg = Registry("widget")
+    reg.register("builtin_box", object)
+    with registering_as("local plugin /somewhere/boxes"):
+        reg.register("plugin_box", dict)
+    assert reg.origin("builtin_box") == "built-in"
+    assert reg.origin("plugin_box") == "local plugin /somewhere/boxes"
+
+
+def test_clash_message_names_both_origins_and_the_fix():
+    from dflow.registry import NameClashError, registering_as
+
+    reg = Registry("widget")
+    with registering_as("package boxes 1.0"):
+        reg.register("box", object)
+    with registering_as("local plugin /tmp/other"), pytest.raises(NameClashError) as err:
+        reg.register("box", dict)
+    message = str(err.value)
+    assert message.startswith("widget 'box' from local plugin /tmp/other clashes with the widget 'box'")
+    assert "registered from package boxes 1.0" in message and "under another name" in message
+
+
+def test_restore_undoes_registrations_since_a_snapshot():
+    reg = Registry("widget")
+    reg.register("kept", object)
+    snapshot = reg.snapshot()
+    reg.register("undone", dict)
+    reg.restore(snapshot)
+    assert reg.names() == ["kept"]

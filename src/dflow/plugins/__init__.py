@@ -279,17 +279,19 @@ def _package_plugins() -> list[Plugin]:
         try:
             plugin.config_dir = _package_folder(configs[0].value) if configs else None
         except (ImportError, ValueError) as err:
-            plugin.fail(f"its {CONFIGS_GROUP} entry {configs[0].value!r} does not name a folder: {err}")
+            plugin.fail(f"its {CONFIGS_GROUP} entry {configs[0].value!r} does not name a folder ({err}); fix the entry")
         found.append(plugin)
     return found
 
 
 def _package_folder(dotted: str) -> Path:
-    """The folder of a (namespace) package given by its dotted name."""
-    spec = importlib.util.find_spec(dotted)
+    """The folder a dotted name `package.sub.folder` points at, found without importing anything
+    (a plugin's code runs only in `_load`, where its failures are caught and rolled back)."""
+    top, *rest = dotted.strip().split(".")
+    spec = importlib.util.find_spec(top)
     if spec is None or not spec.submodule_search_locations:
-        raise ValueError(f"{dotted} is not a package folder")
-    return Path(list(spec.submodule_search_locations)[0])
+        raise ValueError(f"no installed package {top!r}")
+    return Path(list(spec.submodule_search_locations)[0]).joinpath(*rest)
 
 
 def _is_plugin_folder(folder: Path) -> bool:
