@@ -350,3 +350,71 @@ def test_unknown_name_without_a_config_lists_the_known_ones(broken):
     last = result.stderr.strip().splitlines()[-1]
     assert result.returncode != 0 and "unknown cell 'convmgx'" in last and "Did you mean 'convmgu'" in last
     assert "goodcell" in last and "importfail" in last  # known plugin cells, and the plugins that failed
+
+
+# --- other kinds: a flow composition, a colour space and a loss ---------------------------------
+
+EXTRAS = {
+    "extras/__init__.py": """
+        import torch
+        import torch.nn.functional as F
+        from torch import nn
+
+        from dflow.colour import ColourSpace
+        from dflow.models.dflow import DFlow
+        from dflow.registry import COLOURS, LOSSES, MODELS
+
+
+        @COLOURS.register("red_green")
+        class RedGreen(ColourSpace):
+            channels = 1
+
+            def forward(self, rgb):
+                return rgb[..., 0:1, :, :] - rgb[..., 1:2, :, :]
+
+
+        @LOSSES.register("l1_prob")
+        class L1Prob(nn.Module):
+            def __init__(self, from_logits=True, reduction="mean"):
+                super().__init__()
+                self.from_logits, self.reduction = from_logits, reduction
+
+            def forward(self, pred, target):
+                p = torch.sigmoid(pred) if self.from_logits else pred
+                return F.l1_loss(p, target.to(p.dtype), reduction=self.reduction)
+
+
+        @MODELS.register("dflow_max")
+        class DFlowMax(DFlow):
+            \"\"\"Flows combined by their element-wise maximum instead of their sum.\"\"\"
+
+            def encode(self, x, state=None):
+                outs = [flow(x, None if state is None else state[i]) for i, flow in enumerate(self.flows)]
+                return torch.stack([f for f, _ in outs]).amax(0), tuple(s for _, s in outs)
+    """,
+    "conf/model/dflow_max.yaml": "name: dflow_max\ncolours: [rgb, red_green]\nhidden_channels: [8, 8]\n",
+    "conf/loss/l1_prob.yaml": "name: l1_prob\nfrom_logits: true\nreduction: mean\n",
+}
+
+
+def test_a_flow_composition_colour_space_and_loss_from_a_plugin_train(tmp_path):
+    for name, text in EXTRAS.items():
+        write(tmp_path / "extras_plugin" / name, text)
+    env = with_plugins(tmp_path / "extras_plugin")
+    info, _ = listing(tmp_path, env)
+    origin = f"local plugin {tmp_path / 'extras_plugin'}"
+    registered = info["registered"]
+    assert registered["models"]["dflow_max"] == registered["colours"]["red_green"] == origin
+    assert registered["losses"]["l1_prob"] == origin
+    assert by_name(info, "extras_plugin")["configs"] == ["loss=l1_prob", "model=dflow_max"]
+    overrides = ["model=dflow_max", "loss=l1_prob", "debug=smoke", "test=false", "logger=csv", *paths_in(tmp_path)]
+    result = run("dflow.train", *overrides, cwd=tmp_path, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    import torch
+
+    (ckpt,) = (tmp_path / "logs" / "train" / "runs").glob("*/checkpoints/last.ckpt")
+    saved = torch.load(ckpt, weights_only=True)
+    assert saved["hyper_parameters"]["model"]["name"] == "dflow_max"
+    assert saved["hyper_parameters"]["loss"]["name"] == "l1_prob"
+    # the second flow's first cell reads the one red-green channel
+    assert saved["state_dict"]["net.flows.1.cells.0.input_conv.weight"].shape[1] == 1
