@@ -4,6 +4,7 @@ what to do, and leave commands that do not need it working."""
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import re
@@ -15,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import REPO_ROOT
+from tests.test_contract import RNN
 
 README = REPO_ROOT / "README.md"
 EXAMPLE_PLUGIN = REPO_ROOT / "plugins" / "convgru"
@@ -65,29 +67,15 @@ def readme_files(base: Path) -> list[Path]:
     return written
 
 
-RNN_CELL = """
-    import torch
-    from torch import nn
+# a plugin module: the contract tests' correct cell, registered under a name
+RNN_CELL = (
+    "import torch\nfrom torch import nn\n\nfrom dflow.cells.base import RecurrentCell, zeros_state\n"
+    'from dflow.registry import CELLS\n\n\n@CELLS.register("{name}")\n' + inspect.getsource(RNN)
+)
 
-    from dflow.cells.base import RecurrentCell, zeros_state
-    from dflow.registry import CELLS
 
-
-    @CELLS.register("{name}")
-    class Cell(RecurrentCell):
-        def __init__(self, in_channels, hidden_channels, kernel_size=3):
-            super().__init__()
-            self.in_channels, self.out_channels = in_channels, hidden_channels
-            self.w = nn.Conv2d(in_channels, hidden_channels, kernel_size, padding=kernel_size // 2)
-            self.u = nn.Conv2d(hidden_channels, hidden_channels, kernel_size, padding=kernel_size // 2)
-
-        def init_state(self, batch_size, height, width, *, device=None, dtype=None):
-            return (zeros_state(batch_size, self.out_channels, height, width, device, dtype),)
-
-        def step(self, x_t, state):
-            h = torch.tanh(self.w(x_t) + self.u(state[0]))
-            return h, (h,)
-"""
+def rnn_cell(name: str) -> str:
+    return RNN_CELL.replace("{name}", name)
 
 
 def cell_config(name: str, registered: str | None = None) -> str:
@@ -191,11 +179,11 @@ def test_installed_package_trains_through_its_entry_points(tmp_path):
     """A package on sys.path with a dflow.cells entry point (the class, no decorator) and a
     dflow.configs one: its cell trains with cell=<name>, and the listing names package and version."""
     site = tmp_path / "site"
-    write(site / "epcell" / "__init__.py", RNN_CELL.replace('    @CELLS.register("{name}")\n', ""))
+    write(site / "epcell" / "__init__.py", RNN_CELL.replace('@CELLS.register("{name}")\n', ""))
     write(site / "epcell" / "configs" / "cell" / "epcell.yaml", cell_config("epcell"))
     fake_distribution(
         site, "dflow-epcell", "2.3.1",
-        "[dflow.cells]\nepcell = epcell:Cell\n\n[dflow.configs]\nepcell = epcell.configs\n",
+        "[dflow.cells]\nepcell = epcell:RNN\n\n[dflow.configs]\nepcell = epcell.configs\n",
     )  # fmt: skip
     env = with_plugins(PYTHONPATH=str(site))
     info, _ = listing(tmp_path, env)
@@ -235,11 +223,11 @@ def test_plugin_configs_compose_through_hydras_api(compose_config):
     cfg = compose_config(["cell=convgru", "model=dflow_small"])
     assert cfg.model.cell.name == "convgru"
     from dflow.models import build_model
-    from dflow.plugins import plugins
+    from dflow.plugins import load_plugins
 
     model = build_model(**{k: v for k, v in cfg.model.items()})
     assert type(model.flows[0].cells[0]).__name__ == "ConvGRU"
-    (example,) = [p for p in plugins() if p.name == "dflow-convgru"]
+    (example,) = [p for p in load_plugins() if p.name == "dflow-convgru"]
     assert example.route == "local" and Path(example.location) == EXAMPLE_PLUGIN
     assert example.items == [("cell", "convgru")]
 
@@ -254,13 +242,13 @@ def broken(tmp_path_factory):
     write(base / "importfail" / "importfail.py", "import helper_that_is_not_installed\n")
     write(base / "importfail" / "conf" / "cell" / "importfail.yaml", cell_config("importfail"))
     # registers one good cell, then takes a built-in's name: the good one must be rolled back too
-    write(base / "clash" / "clash.py", RNN_CELL.format(name="clash_first") + RNN_CELL.format(name="convmgu"))
-    write(base / "good" / "goodcell.py", RNN_CELL.format(name="goodcell"))
+    write(base / "clash" / "clash.py", rnn_cell("clash_first") + rnn_cell("convmgu"))
+    write(base / "good" / "goodcell.py", rnn_cell("goodcell"))
     write(base / "good" / "conf" / "cell" / "goodcell.yaml", cell_config("goodcell"))
     write(base / "good" / "conf" / "cell" / "typo.yaml", cell_config("typo", registered="goodcel"))
-    write(base / "twin" / "twincell.py", RNN_CELL.format(name="twincell"))
+    write(base / "twin" / "twincell.py", rnn_cell("twincell"))
     write(base / "twin" / "conf" / "cell" / "goodcell.yaml", cell_config("goodcell"))
-    write(base / "noheader" / "nohead.py", RNN_CELL.format(name="nohead"))
+    write(base / "noheader" / "nohead.py", rnn_cell("nohead"))
     write(base / "noheader" / "conf" / "cell" / "nohead.yaml", "name: nohead\n")
     write(base / "badyaml" / "conf" / "loss" / "weird.yaml", "name: [unclosed\n")
     write(base / "taken" / "yaml.py", "raise RuntimeError('never imported')\n")

@@ -11,20 +11,21 @@ def test_my_cell_keeps_the_contract():
 raises `CellContractError` listing each failed check with what to change; it returns the names of
 the checks that passed. The same checks run from the command line: `python -m dflow.plugins --check`.
 
-    interface        an nn.Module with in_channels, out_channels, init_state, step and forward
-    shapes           forward: (B, T, C_in, H, W) -> (B, T, C_out, H, W); step: (B, C_in, H, W) -> (B, C_out, H, W);
-                     the state is a tuple of tensors whose first dimension is the batch; any frame size
-    init_state       tuple of tensors in the dtype asked for; forward without a state starts from it
-    stepping         stepping frame by frame equals the clip forward (outputs and final state)
-    carried_state    two halves with the state carried over equal one pass over the whole clip
-    uses_state       a different initial state changes the output (the cell is recurrent)
-    no_in_place      neither the input nor the state passed in is modified
+    interface           an nn.Module with in_channels, out_channels, init_state, step and forward
+    shapes              forward: (B, T, C_in, H, W) -> (B, T, C_out, H, W); step: (B, C_in, H, W) ->
+                        (B, C_out, H, W); the state is a tuple of tensors whose first dimension is the
+                        batch; at two frame sizes
+    init_state          a tuple of tensors in the dtype asked for; forward without a state starts from it
+    stepping            stepping frame by frame equals the clip forward (outputs and final state)
+    carried_state       two halves with the state carried over equal one pass over the whole clip
+    uses_state          a different initial state changes the output (the cell is recurrent)
+    no_in_place         neither the input nor the state passed in is modified
     batch_independence  each clip's output depends on that clip alone (in eval mode)
-    wrong_input      a wrong channel count or a 4-D input raises ValueError
-    gradients        every trainable parameter and the input get finite, non-zero gradients
-    float32          it runs in float32 and returns float32
-    export           torch.export captures step() with the state as explicit inputs and outputs, and the
-                     exported program gives the eager result (what ONNX export and streaming need)
+    wrong_input         a wrong channel count or a 4-D input raises ValueError
+    gradients           every trainable parameter and the input get finite, non-zero gradients
+    float32             it runs in float32 and returns float32
+    export              torch.export captures step() with the state as explicit inputs and outputs, and
+                        the exported program gives the eager result (what ONNX export and streaming need)
 """
 
 from __future__ import annotations

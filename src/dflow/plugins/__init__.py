@@ -136,10 +136,6 @@ def load_plugins(*, warn: bool = True) -> list[Plugin]:
     return _plugins
 
 
-def plugins() -> list[Plugin]:
-    return load_plugins()
-
-
 def failed_plugins() -> list[Plugin]:
     return [p for p in (_plugins or []) if p.status == "failed"]
 
