@@ -1,0 +1,197 @@
+"""Run a trained model over a video, an image folder or a camera, frame by frame.
+
+    python -m dflow.predict <checkpoint> <video file | image folder | camera index> [--out DIR]
+        [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
+        [--max-frames N] [--device cpu|cuda] [--overwrite]
+
+Writes `<out>/masks/<frame name>.png` (0 or 255, at the input's size; video and camera frames are
+numbered) and, with `--overlay`, `<out>/overlay.mp4`: the input with the predicted target area
+tinted magenta. Streaming mode (the default) carries the model's state from frame to frame.
+Prints frames per second at the end, for the model alone and end to end (reading and writing
+included), and the same figures as JSON on the last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+
+
+class PredictError(ValueError):
+    """Bad input to dflow.predict; the message names it and what would fix it."""
+
+
+def _natural(text: str) -> list:
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
+
+
+def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | None, float]:
+    """(frames as (name, BGR uint8 image), frame count or None, frames per second) of a video file,
+    an image folder or a camera index."""
+    path = Path(source).expanduser()
+    if source.isdigit() and not path.exists():
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message says it, once
+        return _capture(cv2.VideoCapture(int(source)), f"camera {source}", numbered="frame")
+    if path.is_dir():
+        images = sorted(
+            (p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: _natural(p.name)
+        )
+        if not images:
+            raise PredictError(f"{path} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))}); give a folder of frames")
+        return _images(images), len(images), 30.0
+    if path.is_file():
+        return _capture(cv2.VideoCapture(str(path)), str(path), numbered="frame")
+    raise PredictError(f"{source} is neither a video file, an image folder nor a camera index (0, 1, ...)")
+
+
+def _images(images: list[Path]) -> Iterator[tuple[str, np.ndarray]]:
+    for image in images:
+        frame = cv2.imread(str(image), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise PredictError(f"cannot decode image {image}; remove it or replace it with a readable file")
+        yield image.stem, frame
+
+
+def _capture(capture: cv2.VideoCapture, what: str, numbered: str):
+    if not capture.isOpened():
+        raise PredictError(f"{what} could not be opened; check the path (or the camera index) and its codec")
+    count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
+
+    def frames() -> Iterator[tuple[str, np.ndarray]]:
+        index = 0
+        try:
+            while True:
+                ok, frame = capture.read()
+                if not ok:
+                    return
+                yield f"{numbered}{index:06d}", frame
+                index += 1
+        finally:
+            capture.release()
+
+    return frames(), (count if count > 0 else None), float(fps)
+
+
+def parse_size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    match = re.fullmatch(r"(\d+)x(\d+)", text)
+    if not match:
+        raise PredictError(f"--size must be WIDTHxHEIGHT, e.g. 320x240; got {text!r}")
+    return int(match.group(1)), int(match.group(2))
+
+
+def predict(args: argparse.Namespace) -> dict:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from dflow.figures import overlay
+    from dflow.segmenter import Segmenter
+
+    if not args.masks and not args.overlay:
+        raise PredictError("nothing to write: --no-masks without --overlay; drop --no-masks or add --overlay")
+    out = Path(args.out or Path("outputs") / "predict" / (Path(args.source).stem or f"camera{args.source}"))
+    mask_dir = out / "masks"
+    if not args.overwrite and args.masks and mask_dir.is_dir() and any(mask_dir.iterdir()):
+        raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
+    try:
+        segmenter = Segmenter.from_checkpoint(
+            args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
+            colour_order="bgr", device=args.device,
+        )  # fmt: skip
+    except FileNotFoundError as err:
+        raise PredictError(str(err)) from None
+    except Exception as err:  # noqa: BLE001  a corrupt or foreign file, a missing plugin: say which file
+        raise PredictError(f"cannot load checkpoint {args.checkpoint}: {type(err).__name__}: {err}") from None
+    frames, count, fps = open_source(str(args.source))
+    if args.max_frames is not None:
+        count = min(count or args.max_frames, args.max_frames)
+
+    writer = None
+    model_s: list[float] = []
+    started = time.perf_counter()
+    n = 0
+    columns = [TextColumn("predict"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()]
+    with Progress(*columns, transient=False) as progress:
+        bar = progress.add_task("frames", total=count)
+        for name, frame in frames:
+            if args.max_frames is not None and n >= args.max_frames:
+                break
+            t0 = time.perf_counter()
+            mask, _ = segmenter.segment(frame)
+            model_s.append(time.perf_counter() - t0)
+            if args.masks:
+                mask_dir.mkdir(parents=True, exist_ok=True)
+                cv2.imwrite(str(mask_dir / f"{name}.png"), mask.astype(np.uint8) * 255)
+            if args.overlay:
+                if writer is None:
+                    out.mkdir(parents=True, exist_ok=True)
+                    height, width = frame.shape[:2]
+                    writer = cv2.VideoWriter(
+                        str(out / "overlay.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height)
+                    )
+                writer.write(overlay(frame, mask))  # magenta is the same in BGR and RGB
+            n += 1
+            progress.advance(bar)
+    if writer is not None:
+        writer.release()
+    elapsed = time.perf_counter() - started
+    if n == 0:
+        raise PredictError(f"{args.source} gave no frames")
+    model_total = sum(model_s)
+    return {
+        "frames": n,
+        "mode": segmenter.mode,
+        "size": list(segmenter.size),
+        "device": str(segmenter.device),
+        "model_fps": n / model_total,
+        "ms_per_frame_median": 1000 * float(np.median(model_s)),
+        "end_to_end_fps": n / elapsed,
+        "masks": str(mask_dir) if args.masks else None,
+        "overlay": str(out / "overlay.mp4") if args.overlay else None,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m dflow.predict", description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train")
+    parser.add_argument("source", help="a video file, a folder of images, or a camera index (0, 1, ...)")
+    parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
+    parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4")
+    parser.add_argument("--no-masks", dest="masks", action="store_false", help="do not write mask PNGs")
+    parser.add_argument("--mode", default="streaming", choices=["streaming", "window"])
+    parser.add_argument(
+        "--window", type=int, default=None, help="frames per window-mode prediction (default: clip_len)"
+    )
+    parser.add_argument("--size", help="WIDTHxHEIGHT the model runs at (default: the run's data size)")
+    parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames (cameras)")
+    parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
+    args = parser.parse_args(argv)
+    try:
+        result = predict(args)
+    except PredictError as err:
+        print(f"dflow.predict: {err}", file=sys.stderr)
+        return 2
+    width, height = result["size"]
+    print(
+        f"{result['frames']} frames, {result['mode']} at {width}x{height} on {result['device']}: "
+        f"model {result['model_fps']:.1f} frames/s ({result['ms_per_frame_median']:.1f} ms median), "
+        f"end to end {result['end_to_end_fps']:.1f} frames/s"
+    )
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,158 @@
+"""Frame-by-frame segmentation for deployment: `dflow.Segmenter`.
+
+```python
+from dflow import Segmenter
+
+seg = Segmenter.from_checkpoint("logs/train/runs/<run>/checkpoints/last.ckpt")
+for frame in camera:                      # (H, W, 3) uint8, RGB (colour_order="bgr" for OpenCV frames)
+    mask, prob = seg.segment(frame)       # (H, W) bool and float32 in [0, 1], at the frame's own size
+seg.reset()                               # between sequences
+```
+
+Streaming (the default) carries a recurrent model's state and runs one `step` per new frame, so a
+frame costs one frame's work. Window mode is the paper's: every prediction re-runs the model over
+the last `window` frames from a fresh state, which costs about `window` times as much. Models
+without a state (Fast-SCNN, FCN, the handcrafted methods) see only the newest frame in both modes.
+
+Frames are prepared as the data sets prepare them: resized with `cv2.INTER_AREA` to the size the
+model was trained at (read from the run's `.hydra/config.yaml` next to the checkpoint, or given),
+scaled to [0, 1]. Probabilities are resized back to the frame's size with linear interpolation and
+thresholded at `threshold`.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+import yaml
+from torch import Tensor, nn
+
+log = logging.getLogger(__name__)
+
+MODES = ("streaming", "window")
+DEFAULT_SIZE = (320, 240)
+
+
+class Segmenter:
+    """A trained model run one frame at a time (see the module docstring).
+
+    net: a dflow model (`forward(clip)`, and `step`/`init_state` when `net.recurrent`).
+    size: (width, height) the model runs at. window: frames per window-mode prediction (the
+    training clip length, by default).
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        *,
+        size: tuple[int, int] = DEFAULT_SIZE,
+        mode: str = "streaming",
+        window: int = 4,
+        threshold: float = 0.5,
+        colour_order: str = "rgb",
+        device: str | torch.device | None = None,
+    ):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
+        if colour_order not in ("rgb", "bgr"):
+            raise ValueError(f"colour_order must be 'rgb' or 'bgr'; got {colour_order!r}")
+        if int(window) < 1:
+            raise ValueError(f"window must be at least 1 frame; got {window}")
+        width, height = (int(v) for v in size)
+        if width < 1 or height < 1:
+            raise ValueError(f"size must be a positive (width, height); got {size}")
+        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        self.net = net.to(self.device).eval()
+        self.size = (width, height)
+        self.mode = mode
+        self.window = int(window)
+        self.threshold = float(threshold)
+        self.colour_order = colour_order
+        self.recurrent = bool(getattr(net, "recurrent", False))
+        self.reset()
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        *,
+        size: tuple[int, int] | None = None,
+        window: int | None = None,
+        **kwargs: Any,
+    ) -> Segmenter:
+        """A checkpoint of `dflow.train`; size and window default to the run's data config."""
+        from dflow.task import SegmentationTask
+
+        path = Path(path).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(f"checkpoint {path} does not exist; give a .ckpt file written by dflow.train")
+        task = SegmentationTask.load_from_checkpoint(path, map_location="cpu", weights_only=True)
+        data = run_data_config(path)
+        if size is None:
+            if isinstance(data.get("width"), int) and isinstance(data.get("height"), int):
+                size = (int(data["width"]), int(data["height"]))
+            else:
+                size = DEFAULT_SIZE
+                log.warning("no run config beside %s: running the model at %dx%d (pass size=)", path, *size)
+        if window is None:
+            window = data["clip_len"] if isinstance(data.get("clip_len"), int) else 4
+        return cls(task.net, size=size, window=window, threshold=float(task.hparams.get("threshold", 0.5)), **kwargs)
+
+    def reset(self) -> None:
+        """Forget the sequence: a fresh state (streaming) and an empty window."""
+        self.state: Any = None
+        self.frames: collections.deque[Tensor] = collections.deque(maxlen=self.window)
+
+    def prepare(self, frame: np.ndarray | Tensor) -> Tensor:
+        """(H, W, 3) uint8 image -> (1, 3, height, width) float in [0, 1] at the model's size.
+
+        A float tensor (3, H, W) in [0, 1], RGB, is taken as it is and resized."""
+        width, height = self.size
+        if isinstance(frame, Tensor):
+            if frame.dim() != 3 or frame.shape[0] != 3:
+                raise ValueError(f"a frame tensor must be (3, H, W) RGB in [0, 1]; got shape {tuple(frame.shape)}")
+            frame = frame.permute(1, 2, 0).detach().cpu().numpy()
+            frame = np.ascontiguousarray(frame, dtype=np.float32)
+        else:
+            if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+                raise ValueError(f"a frame must be an (H, W, 3) uint8 image; got {frame.dtype} of shape {frame.shape}")
+            if self.colour_order == "bgr":
+                frame = frame[..., ::-1]
+            frame = np.ascontiguousarray(frame)
+        # uint8 frames are resized before scaling, as the data sets do (dflow.data.folder.read_frame)
+        resized = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
+        x = torch.from_numpy(resized).permute(2, 0, 1)[None].float()
+        return (x.div_(255) if resized.dtype == np.uint8 else x).to(self.device)
+
+    @torch.no_grad()
+    def logits(self, x_t: Tensor) -> Tensor:
+        """(1, 3, height, width) prepared frame -> (1, 1, height, width) logits, advancing the state."""
+        if self.mode == "streaming" and self.recurrent:
+            logits, self.state = self.net.step(x_t, self.state)
+            return logits
+        if self.mode == "window" and self.recurrent:
+            self.frames.append(x_t)
+            return self.net(torch.stack(list(self.frames), dim=1))
+        return self.net(x_t[:, None])  # no state: the newest frame alone
+
+    def segment(self, frame: np.ndarray | Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """One new frame -> (mask: (H, W) bool, probability: (H, W) float32), at the frame's size."""
+        height, width = frame.shape[1:] if isinstance(frame, Tensor) else frame.shape[:2]
+        prob = torch.sigmoid(self.logits(self.prepare(frame)))[0, 0].float().cpu().numpy()
+        if prob.shape != (height, width):
+            prob = cv2.resize(prob, (int(width), int(height)), interpolation=cv2.INTER_LINEAR)
+        return prob > self.threshold, prob
+
+
+def run_data_config(ckpt: Path) -> dict[str, Any]:
+    """The `data` section of the run that wrote this checkpoint (<run>/checkpoints/x.ckpt), if any."""
+    config = ckpt.parent.parent / ".hydra" / "config.yaml"
+    if not config.is_file():
+        return {}
+    return (yaml.safe_load(config.read_text()) or {}).get("data") or {}

@@ -1,0 +1,109 @@
+"""python -m dflow.predict on an image folder, a video file and a camera index, from a trained
+checkpoint, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from dflow import Segmenter
+from tests.conftest import run_module
+from tests.test_train import train_in
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A D-Flow_small checkpoint from a smoke run, and one synthetic SPL sequence's frames."""
+    base = tmp_path_factory.mktemp("predict")
+    result = train_in(base, "model=dflow_small", "debug=smoke", "test=false", "logger=csv")
+    assert result.returncode == 0, result.stderr[-3000:]
+    (ckpt,) = (base / "logs" / "train" / "runs").glob("*/checkpoints/last.ckpt")
+    sequence = sorted((base / "cache").glob("synthetic_spl_*/*/frames"))[0]
+    images = sorted(sequence.glob("*.png"))[:9]
+    return base, ckpt, images
+
+
+def write_video(path, images, size):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, size)
+    for image in images:
+        writer.write(cv2.resize(cv2.imread(str(image)), size))
+    writer.release()
+
+
+def last_json(result) -> dict:
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_image_folder_gives_one_mask_per_frame_equal_to_the_streaming_api(trained, tmp_path):
+    base, ckpt, images = trained
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for image in images:
+        (folder / image.name).write_bytes(image.read_bytes())
+    result = run_module("dflow.predict", str(ckpt), str(folder), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = last_json(result)
+    assert summary["frames"] == len(images) and summary["mode"] == "streaming"
+    assert summary["size"] == [64, 48]  # read from the run's config: debug=smoke trains at 64x48
+    assert summary["model_fps"] > 0 and "frames/s" in result.stdout
+    segmenter = Segmenter.from_checkpoint(ckpt, colour_order="bgr", device="cpu")
+    for image in images:
+        frame = cv2.imread(str(image))
+        written = cv2.imread(str(tmp_path / "out" / "masks" / f"{image.stem}.png"), cv2.IMREAD_GRAYSCALE)
+        assert written.shape == frame.shape[:2]
+        np.testing.assert_array_equal(written > 127, segmenter.segment(frame)[0])
+
+
+def test_video_gives_an_overlay_video_at_the_input_size(trained, tmp_path):
+    _, ckpt, images = trained
+    video = tmp_path / "clip.mp4"
+    write_video(video, images, (96, 72))
+    args = [str(ckpt), str(video), "--out", str(tmp_path / "out"), "--overlay", "--no-masks", "--mode", "window"]
+    result = run_module("dflow.predict", *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert last_json(result)["frames"] == len(images) and last_json(result)["mode"] == "window"
+    assert not (tmp_path / "out" / "masks").exists()
+    capture = cv2.VideoCapture(str(tmp_path / "out" / "overlay.mp4"))
+    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == len(images)
+    ok, frame = capture.read()
+    assert ok and frame.shape == (72, 96, 3)
+
+
+@pytest.mark.parametrize(
+    ("source", "extra", "says"),
+    [
+        ("7", [], "camera 7 could not be opened"),
+        ("no_such_file.mp4", [], "neither a video file, an image folder nor a camera index"),
+        ("empty", [], "holds no images"),
+        ("frames", ["--no-masks"], "nothing to write"),
+    ],
+)
+def test_bad_inputs_fail_in_one_line(trained, tmp_path, source, extra, says):
+    _, ckpt, images = trained
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames" / images[0].name).write_bytes(images[0].read_bytes())
+    result = run_module(
+        "dflow.predict", str(ckpt), str(tmp_path / source) if source != "7" else "7", *extra, cwd=tmp_path
+    )
+    assert result.returncode == 2
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("dflow.predict: ") and says in last
+    assert "Traceback" not in result.stderr
+
+
+def test_existing_masks_are_not_written_over(trained, tmp_path):
+    _, ckpt, images = trained
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames" / images[0].name).write_bytes(images[0].read_bytes())
+    masks = tmp_path / "out" / "masks"
+    masks.mkdir(parents=True)
+    (masks / "keep.png").write_bytes(b"precious")
+    result = run_module(
+        "dflow.predict", str(ckpt), str(tmp_path / "frames"), "--out", str(tmp_path / "out"), cwd=tmp_path
+    )
+    assert result.returncode == 2 and "--overwrite" in result.stderr
+    assert (masks / "keep.png").read_bytes() == b"precious" and len(list(masks.iterdir())) == 1

@@ -1,0 +1,120 @@
+"""dflow.Segmenter: streaming equals the clip forward where the maths says it must, window mode is
+the paper's, reset restores a fresh state, and masks come back at the frame's own size."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from dflow import Segmenter
+from dflow.models import build_model
+
+W, H = 32, 24  # the model's size
+FRAME_W, FRAME_H = 45, 37  # the camera's
+
+
+def dflow_net():
+    torch.manual_seed(0)
+    return build_model("dflow", colours=["rgb", "yuv"], hidden_channels=[4, 4])
+
+
+def frames(n: int = 7, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 256, (FRAME_H, FRAME_W, 3), dtype=np.uint8) for _ in range(n)]
+
+
+def prepared(frame: np.ndarray) -> torch.Tensor:
+    """The data sets' preparation, written out: INTER_AREA on uint8, then [0, 1]."""
+    resized = cv2.resize(frame, (W, H), interpolation=cv2.INTER_AREA)
+    return torch.from_numpy(resized).permute(2, 0, 1).float().div(255)
+
+
+def model_probability(net, clip: list[np.ndarray]) -> np.ndarray:
+    """The clip forward from a zero state, its last frame's probability at the model's size."""
+    with torch.no_grad():
+        logits = net(torch.stack([prepared(f) for f in clip])[None])
+    return torch.sigmoid(logits)[0, 0].numpy()
+
+
+def test_streaming_equals_the_clip_forward_over_the_whole_history():
+    net = dflow_net()
+    seg = Segmenter(net, size=(W, H), device="cpu")
+    video = frames()
+    for t, frame in enumerate(video):
+        _, prob = seg.segment(frame)
+        want = cv2.resize(model_probability(net, video[: t + 1]), (FRAME_W, FRAME_H), interpolation=cv2.INTER_LINEAR)
+        np.testing.assert_allclose(prob, want, atol=2e-6)
+
+
+def test_window_mode_reruns_the_last_k_frames_from_a_fresh_state():
+    net = dflow_net()
+    window = Segmenter(net, size=(W, H), mode="window", window=3, device="cpu")
+    streaming = Segmenter(net, size=(W, H), device="cpu")
+    video = frames()
+    for t, frame in enumerate(video):
+        _, prob = window.segment(frame)
+        _, streamed = streaming.segment(frame)
+        want = cv2.resize(model_probability(net, video[max(0, t - 2) : t + 1]), (FRAME_W, FRAME_H))
+        np.testing.assert_allclose(prob, want, atol=2e-6)
+        if t < 3:  # the window still holds the whole history: the two modes agree
+            np.testing.assert_allclose(prob, streamed, atol=2e-6)
+    assert np.abs(prob - streamed).max() > 1e-4  # after it fills, they differ
+
+
+def test_reset_restores_a_fresh_state():
+    seg = Segmenter(dflow_net(), size=(W, H), device="cpu")
+    video = frames()
+    first = [seg.segment(f)[1] for f in video]
+    seg.reset()
+    again = [seg.segment(f)[1] for f in video]
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    # without the reset, the carried state changes the first frame's answer
+    assert np.abs(seg.segment(video[0])[1] - first[0]).max() > 1e-4
+
+
+def test_masks_come_back_at_the_frame_size_thresholded():
+    seg = Segmenter(dflow_net(), size=(W, H), threshold=0.5, device="cpu")
+    mask, prob = seg.segment(frames(1)[0])
+    assert mask.shape == prob.shape == (FRAME_H, FRAME_W) and mask.dtype == bool and prob.dtype == np.float32
+    np.testing.assert_array_equal(mask, prob > 0.5)
+    assert 0 <= prob.min() and prob.max() <= 1
+
+
+def test_bgr_frames_give_the_rgb_answer():
+    net = dflow_net()
+    frame = frames(1)[0]
+    rgb = Segmenter(net, size=(W, H), device="cpu").segment(frame)[1]
+    bgr = Segmenter(net, size=(W, H), colour_order="bgr", device="cpu").segment(frame[..., ::-1].copy())[1]
+    np.testing.assert_array_equal(rgb, bgr)
+
+
+def test_a_model_without_state_sees_the_newest_frame_only():
+    torch.manual_seed(0)
+    net = build_model("fastscnn")
+    seg = Segmenter(net, size=(64, 64), device="cpu")
+    video = [np.random.default_rng(i).integers(0, 256, (64, 64, 3), dtype=np.uint8) for i in range(3)]
+    for frame in video:
+        _, prob = seg.segment(frame)
+    with torch.no_grad():
+        want = torch.sigmoid(net.eval()(torch.from_numpy(video[-1]).permute(2, 0, 1).float().div(255)[None, None]))
+    np.testing.assert_allclose(prob, want[0, 0].numpy(), atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "says"),
+    [({"mode": "batch"}, "mode must be one of streaming, window"), ({"window": 0}, "window must be at least 1")],
+)
+def test_bad_settings_are_refused(kwargs, says):
+    with pytest.raises(ValueError, match=says):
+        Segmenter(dflow_net(), size=(W, H), device="cpu", **kwargs)
+
+
+def test_bad_frames_are_refused():
+    seg = Segmenter(dflow_net(), size=(W, H), device="cpu")
+    with pytest.raises(ValueError, match=r"\(H, W, 3\) uint8"):
+        seg.segment(np.zeros((10, 10), np.uint8))
+    with pytest.raises(ValueError, match=r"\(H, W, 3\) uint8"):
+        seg.segment(np.zeros((10, 10, 3), np.float64))
