@@ -1,6 +1,6 @@
 """Run a trained model over a video, an image folder or a camera, frame by frame.
 
-    python -m dflow.predict <checkpoint> <video file | image folder | camera index> [--out DIR]
+    python -m dflow.predict <checkpoint or .onnx> <video file | image folder | camera index> [--out DIR]
         [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
         [--max-frames N] [--device cpu|cuda] [--overwrite]
 
@@ -105,7 +105,7 @@ def predict(args: argparse.Namespace) -> dict:
     if not args.overwrite and args.masks and mask_dir.is_dir() and any(mask_dir.iterdir()):
         raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
     try:
-        segmenter = Segmenter.from_checkpoint(
+        segmenter = Segmenter.load(
             args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
             colour_order="bgr", device=args.device,
         )  # fmt: skip
@@ -164,12 +164,14 @@ def predict(args: argparse.Namespace) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.predict", description=__doc__.split("\n\n")[0])
-    parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train")
+    parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train, or a .onnx from dflow.export")
     parser.add_argument("source", help="a video file, a folder of images, or a camera index (0, 1, ...)")
     parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
     parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4")
     parser.add_argument("--no-masks", dest="masks", action="store_false", help="do not write mask PNGs")
-    parser.add_argument("--mode", default="streaming", choices=["streaming", "window"])
+    parser.add_argument(
+        "--mode", default=None, choices=["streaming", "window"], help="default: streaming (an ONNX model: its own)"
+    )
     parser.add_argument(
         "--window", type=int, default=None, help="frames per window-mode prediction (default: clip_len)"
     )

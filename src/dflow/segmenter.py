@@ -3,7 +3,7 @@
 ```python
 from dflow import Segmenter
 
-seg = Segmenter.from_checkpoint("logs/train/runs/<run>/checkpoints/last.ckpt")
+seg = Segmenter.load("logs/train/runs/<run>/checkpoints/last.ckpt")   # or a .onnx from dflow.export
 for frame in camera:                      # (H, W, 3) uint8, RGB (colour_order="bgr" for OpenCV frames)
     mask, prob = seg.segment(frame)       # (H, W) bool and float32 in [0, 1], at the frame's own size
 seg.reset()                               # between sequences
@@ -68,7 +68,7 @@ class Segmenter:
         if width < 1 or height < 1:
             raise ValueError(f"size must be a positive (width, height); got {size}")
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        self.net = net.to(self.device).eval()
+        self.net = net.to(self.device).eval()  # an nn.Module, or dflow.export.OnnxModel
         self.size = (width, height)
         self.mode = mode
         self.window = int(window)
@@ -89,6 +89,7 @@ class Segmenter:
         """A checkpoint of `dflow.train`; size and window default to the run's data config."""
         from dflow.task import SegmentationTask
 
+        kwargs = {k: v for k, v in kwargs.items() if v is not None}  # unset options keep their defaults
         path = Path(path).expanduser()
         if not path.is_file():
             raise FileNotFoundError(f"checkpoint {path} does not exist; give a .ckpt file written by dflow.train")
@@ -103,6 +104,33 @@ class Segmenter:
         if window is None:
             window = data["clip_len"] if isinstance(data.get("clip_len"), int) else 4
         return cls(task.net, size=size, window=window, threshold=float(task.hparams.get("threshold", 0.5)), **kwargs)
+
+    @classmethod
+    def from_onnx(cls, path: str | Path, **kwargs: Any) -> Segmenter:
+        """A model written by `python -m dflow.export`, run by onnxruntime; its size, window,
+        threshold and mode come from the export's metadata."""
+        from dflow.export import OnnxModel
+
+        path = Path(path).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(f"ONNX model {path} does not exist; write one with python -m dflow.export")
+        model = OnnxModel(path)
+        meta = model.meta
+        defaults = {
+            "size": tuple(meta["size"]),
+            "window": meta["window"],
+            "threshold": meta["threshold"],
+            "mode": "window" if meta["mode"] == "window" else "streaming",
+            "device": "cpu",
+        }
+        return cls(model, **{**defaults, **{k: v for k, v in kwargs.items() if v is not None}})
+
+    @classmethod
+    def load(cls, path: str | Path, **kwargs: Any) -> Segmenter:
+        """A checkpoint (.ckpt) or an exported model (.onnx)."""
+        if Path(path).suffix.lower() == ".onnx":
+            return cls.from_onnx(path, **kwargs)
+        return cls.from_checkpoint(path, **kwargs)
 
     def reset(self) -> None:
         """Forget the sequence: a fresh state (streaming) and an empty window."""

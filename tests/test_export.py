@@ -1,0 +1,122 @@
+"""ONNX export with the recurrent state as explicit inputs and outputs, checked against PyTorch by
+running the exported file with onnxruntime directly (the state fed back by hand, as a robot's
+runtime would)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from dflow import Segmenter
+from dflow.export import OPSET, export_onnx, read_metadata
+from dflow.models import build_model
+from tests.conftest import run_module
+from tests.test_predict import last_json, trained  # noqa: F401  the module's trained checkpoint
+
+W, H = 40, 32
+
+
+def dflow_net():
+    torch.manual_seed(0)
+    return build_model("dflow", colours=["rgb", "yuv"], hidden_channels=[6, 6]).eval()
+
+
+def test_streaming_export_streams_like_pytorch(tmp_path):
+    net = dflow_net()
+    meta = export_onnx(net, tmp_path / "step.onnx", size=(W, H))
+    assert not list(tmp_path.glob("*.partial"))
+    session = ort.InferenceSession(str(tmp_path / "step.onnx"), providers=["CPUExecutionProvider"])
+    names = [i.name for i in session.get_inputs()]
+    assert names == ["frame", *[f"state_in_{i}" for i in range(4)]]  # 2 flows x 2 ConvMGU cells
+    assert [o.name for o in session.get_outputs()] == ["logits", *[f"state_out_{i}" for i in range(4)]]
+    assert meta["opset"] == OPSET and read_metadata(tmp_path / "step.onnx") == meta
+    state = {s["input"]: np.zeros(s["shape"], np.float32) for s in meta["state"]}
+    torch_state = None
+    worst = 0.0
+    g = torch.Generator().manual_seed(3)
+    for _ in range(6):
+        frame = torch.rand(1, 3, H, W, generator=g)
+        logits, *new_state = session.run(None, {"frame": frame.numpy(), **state})
+        state = {s["input"]: value for s, value in zip(meta["state"], new_state, strict=True)}
+        with torch.no_grad():
+            want, torch_state = net.step(frame, torch_state)
+        worst = max(worst, float(np.abs(logits - want.numpy()).max()))
+    print(f"streaming ONNX vs PyTorch, 6 frames: max abs difference {worst:.3g}")
+    assert worst < 1e-4
+
+
+def test_window_export_equals_the_clip_forward(tmp_path):
+    net = dflow_net()
+    export_onnx(net, tmp_path / "window.onnx", size=(W, H), mode="window", window=3)
+    session = ort.InferenceSession(str(tmp_path / "window.onnx"), providers=["CPUExecutionProvider"])
+    clip = torch.rand(1, 3, 3, H, W, generator=torch.Generator().manual_seed(4))
+    (logits,) = session.run(None, {"clip": clip.numpy()})
+    with torch.no_grad():
+        want = net(clip)
+    assert np.abs(logits - want.numpy()).max() < 1e-4
+
+
+def test_fast_scnn_exports(tmp_path):
+    torch.manual_seed(0)
+    net = build_model("fastscnn").eval()
+    meta = export_onnx(net, tmp_path / "fastscnn.onnx", size=(128, 96))
+    assert meta["mode"] == "single_frame" and meta["state"] == []
+    session = ort.InferenceSession(str(tmp_path / "fastscnn.onnx"), providers=["CPUExecutionProvider"])
+    frame = torch.rand(1, 3, 96, 128, generator=torch.Generator().manual_seed(5))
+    (logits,) = session.run(None, {"frame": frame.numpy()})
+    with torch.no_grad():
+        want = net(frame[:, None])
+    assert np.abs(logits - want.numpy()).max() < 1e-4
+
+
+def test_cli_export_then_predict_gives_the_masks_of_the_checkpoint(trained, tmp_path):  # noqa: F811
+    _, ckpt, images = trained
+    onnx_path = tmp_path / "model.onnx"
+    result = run_module("dflow.export", str(ckpt), "--out", str(onnx_path), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = last_json(result)
+    assert summary["mode"] == "streaming" and summary["size"] == [64, 48] and summary["max_abs_diff"] < 1e-4
+    assert "max abs difference" in result.stdout
+    from_ckpt = Segmenter.load(ckpt, colour_order="bgr", device="cpu")
+    from_onnx = Segmenter.load(onnx_path, colour_order="bgr")
+    assert from_onnx.size == from_ckpt.size and from_onnx.window == from_ckpt.window
+    agree = []
+    for image in images:
+        frame = cv2.imread(str(image))
+        (mask_ckpt, prob_ckpt), (mask_onnx, prob_onnx) = from_ckpt.segment(frame), from_onnx.segment(frame)
+        assert np.abs(prob_ckpt - prob_onnx).max() < 1e-4
+        agree.append(float((mask_ckpt == mask_onnx).mean()))
+    assert min(agree) == 1.0, agree
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for image in images:
+        (folder / image.name).write_bytes(image.read_bytes())
+    out = run_module("dflow.predict", str(onnx_path), str(folder), "--out", str(tmp_path / "pred"), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1])["frames"] == len(images)
+    assert len(list((tmp_path / "pred" / "masks").glob("*.png"))) == len(images)
+
+
+def test_a_window_export_runs_in_the_segmenter_and_cannot_stream(tmp_path):
+    net = dflow_net()
+    export_onnx(net, tmp_path / "window.onnx", size=(W, H), mode="window", window=2)
+    seg = Segmenter.load(tmp_path / "window.onnx")
+    torch_seg = Segmenter(net, size=(W, H), mode="window", window=2, device="cpu")
+    assert seg.mode == "window" and seg.window == 2
+    rng = np.random.default_rng(0)
+    video = [rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in range(4)]
+    first = seg.segment(video[0])[1]
+    # one frame so far: the export's fixed window holds it twice, as PyTorch fed it twice would
+    doubled = Segmenter(net, size=(W, H), mode="window", window=2, device="cpu")
+    doubled.segment(video[0])
+    np.testing.assert_allclose(first, doubled.segment(video[0])[1], atol=1e-5)
+    torch_seg.segment(video[0])
+    for frame in video[1:]:  # full windows: the export equals PyTorch's window mode
+        np.testing.assert_allclose(seg.segment(frame)[1], torch_seg.segment(frame)[1], atol=1e-5)
+    with pytest.raises(ValueError, match="exported in window mode"):
+        Segmenter.load(tmp_path / "window.onnx", mode="streaming").segment(video[0])
