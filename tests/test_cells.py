@@ -252,3 +252,18 @@ def test_3d_convolutions_run_in_fp32_under_cpu_autocast(name):
         y, _ = cell(torch.rand(1, 3, 3, 8, 8))
     assert seen == [(torch.float32, torch.float32)]
     assert torch.isfinite(y.float()).all()
+
+
+@pytest.mark.parametrize("name", ["convmgu", "convlstm"])
+def test_channels_last_memory_gives_the_same_result(name):
+    """The deployment layout (channels-last, where a channel slice is strided) computes the same."""
+    cell = make(name)
+    x = clip()
+    want, _ = cell(x)
+    cell_cl = cell.to(memory_format=torch.channels_last)
+    state = tuple(s.contiguous(memory_format=torch.channels_last) for s in cell_cl.init_state(B, H, W, dtype=x.dtype))
+    outputs = []
+    for t in range(T):
+        y_t, state = cell_cl.step(x[:, t].contiguous(memory_format=torch.channels_last), state)
+        outputs.append(y_t)
+    torch.testing.assert_close(torch.stack(outputs, 1), want, rtol=0, atol=1e-12)

@@ -63,3 +63,45 @@ def test_bad_compositions_are_explained():
         build_model("dflow", colours=["rgb", "lab"])
     with pytest.raises(KeyError, match="unknown cell 'gru'"):
         build_model("dflow", cell={"name": "gru"})
+
+
+# --- D-Flow_fast: a strided stem before the flows -----------------------------------------------
+
+
+def fast_net(**kwargs):
+    torch.manual_seed(0)
+    return build_model("dflow", colours=["rgb", "y"], hidden_channels=[4, 4], stem_stride=2, stem_channels=5, **kwargs)
+
+
+def test_dflow_fast_predicts_at_the_frame_size_with_cells_at_the_stems():
+    net = fast_net().double()
+    clip = torch.rand(2, 3, 3, 37, 45, dtype=torch.double)
+    assert net(clip).shape == (2, 1, 37, 45)
+    (cell_state,) = net.init_state(2, 37, 45)[0][0]
+    assert cell_state.shape == (2, 4, 19, 23)  # ceil(37 / 2), ceil(45 / 2)
+
+
+def test_dflow_fast_streaming_equals_the_clip_forward():
+    net = fast_net().double().eval()
+    clip = torch.rand(1, 4, 3, 24, 32, dtype=torch.double)
+    state = None
+    for t in range(4):
+        logits, state = net.step(clip[:, t], state)
+        torch.testing.assert_close(logits, net(clip[:, : t + 1]), rtol=0, atol=1e-12)
+
+
+def test_dflow_fast_upsamples_the_low_resolution_logits_bilinearly():
+    net = fast_net().double().eval()
+    clip = torch.rand(1, 2, 3, 24, 32, dtype=torch.double)
+    features, _ = net.encode(clip)
+    low = net.decoder(features[:, -1])
+    assert low.shape[-2:] == (12, 16)
+    torch.testing.assert_close(net(clip), F.interpolate(low, size=(24, 32), mode="bilinear"), rtol=0, atol=0)
+
+
+def test_stem_parameters_counted_by_hand():
+    # stem per flow: (9 * C_colour + 1) * 5; the first ConvMGU then reads 5 channels
+    net = fast_net()
+    rgb_stem, y_stem = (9 * 3 + 1) * 5, (9 * 1 + 1) * 5
+    cells = 2 * (2 * (9 * (5 + 4) + 1) * 4 + 2 * (9 * (4 + 4) + 1) * 4)
+    assert sum(p.numel() for p in net.parameters()) == rgb_stem + y_stem + cells + (9 * 4 + 1)

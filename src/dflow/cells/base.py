@@ -76,3 +76,15 @@ def zeros_state(
 ) -> Tensor:
     """A zero hidden state: (B, channels, H, W)."""
     return torch.zeros(batch_size, channels, height, width, device=device, dtype=dtype)
+
+
+def dense_chunks(x: Tensor, chunks: int) -> tuple[Tensor, ...]:
+    """x.chunk(chunks, dim=1), each chunk dense in x's memory format.
+
+    In channels-last memory a channel slice is strided; element-wise ops on such slices take a
+    slow path (on a CPU at 320x240 they cost more than the convolutions), so copy them dense."""
+    parts = x.chunk(chunks, dim=1)
+    if x.is_contiguous():
+        return parts  # NCHW: channel slices are already dense
+    fmt = torch.channels_last if x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
+    return tuple(p.contiguous(memory_format=fmt) for p in parts)

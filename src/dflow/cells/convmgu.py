@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, zeros_state
+from dflow.cells.base import RecurrentCell, State, dense_chunks, zeros_state
 from dflow.registry import CELLS
 
 
@@ -45,10 +45,10 @@ class ConvMGU(RecurrentCell):
 
     def recur(self, x_proj: Tensor, h: Tensor) -> Tensor:
         """One update from the projected input x_proj = [W_f*x + b_f, W_h*x + b_h]: (B, 2n, H, W)."""
-        x_f, x_h = x_proj.chunk(2, dim=1)
+        x_f, x_h = dense_chunks(x_proj, 2)
         f = torch.sigmoid(x_f + self.u_f(h))  # eq. 1
         candidate = torch.tanh(x_h + self.u_h(f * h))  # eq. 2, inner term
-        return (1 - f) * h + f * candidate  # eq. 2
+        return h + f * (candidate - h)  # eq. 2: (1 - f) . h + f . candidate, one op fewer
 
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
         h = self.recur(self.input_conv(x_t), state[0])

@@ -6,6 +6,11 @@
 The network performs the paper's one-step prediction: from a clip of frames it predicts the
 target-area mask of the clip's last frame. Because every cell carries its state, the same weights
 also run one frame at a time (`step`), which is how a robot streams.
+
+With `stem_stride` s > 1 (`model=dflow_fast`), each flow first runs a strided 3x3 convolution
+(colour channels -> `stem_channels`, stride s, ReLU), so its cells work on 1/s^2 of the pixels;
+the logits are upsampled bilinearly back to the frame's size. That is the variant for CPUs
+without fast bf16 convolutions.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from dflow.cells.base import RecurrentCell, State
@@ -28,7 +34,15 @@ class Flow(nn.Module):
     forward(rgb: (B, T, 3, H, W), state=None) -> (features: (B, T, C_out, H, W), state)
     """
 
-    def __init__(self, colour: str, hidden_channels: Sequence[int], cell: dict[str, Any], kernel_size: int = 3):
+    def __init__(
+        self,
+        colour: str,
+        hidden_channels: Sequence[int],
+        cell: dict[str, Any],
+        kernel_size: int = 3,
+        stem_stride: int = 1,
+        stem_channels: int = 8,
+    ):
         super().__init__()
         if not hidden_channels:
             raise ValueError("a flow needs at least one cell: hidden_channels is empty")
@@ -38,6 +52,12 @@ class Flow(nn.Module):
         cell_name = cell_kwargs.pop("name")
         cells: list[RecurrentCell] = []
         in_channels = self.colour.channels
+        self.stem: nn.Module | None = None
+        if stem_stride > 1:
+            self.stem = nn.Sequential(
+                nn.Conv2d(in_channels, stem_channels, 3, stride=stem_stride, padding=1), nn.ReLU(inplace=True)
+            )
+            in_channels = stem_channels
         for width in hidden_channels:
             cells.append(
                 CELLS.build(
@@ -57,6 +77,8 @@ class Flow(nn.Module):
 
     def forward(self, rgb: Tensor, state: tuple[State, ...] | None = None) -> tuple[Tensor, tuple[State, ...]]:
         x = self.colour(rgb)
+        if self.stem is not None:
+            x = self.stem(x.flatten(0, 1)).unflatten(0, x.shape[:2])
         new_state = []
         for i, cell in enumerate(self.cells):
             x, s = cell(x, None if state is None else state[i])
@@ -64,8 +86,10 @@ class Flow(nn.Module):
         return x, tuple(new_state)
 
     def step(self, rgb_t: Tensor, state: tuple[State, ...]) -> tuple[Tensor, tuple[State, ...]]:
-        """rgb_t: (B, 3, H, W) -> (features: (B, C_out, H, W), state)."""
+        """rgb_t: (B, 3, H, W) -> (features: (B, C_out, H', W'), state); H' = H / stem_stride."""
         x = self.colour(rgb_t)
+        if self.stem is not None:
+            x = self.stem(x)
         new_state = []
         for cell, s in zip(self.cells, state, strict=False):
             x, s = cell.step(x, s)
@@ -90,12 +114,19 @@ class DFlow(nn.Module):
         cell: dict[str, Any] | None = None,
         kernel_size: int = 3,
         decoder_kernel_size: int = 3,
+        stem_stride: int = 1,
+        stem_channels: int = 8,
     ):
         super().__init__()
         if not colours:
             raise ValueError("D-Flow needs at least one flow: colours is empty")
+        if int(stem_stride) < 1:
+            raise ValueError(f"model.stem_stride must be 1 (no stem) or more; got {stem_stride}")
         cell = dict(cell or {"name": "convmgu"})
-        self.flows = nn.ModuleList(Flow(c, hidden_channels, cell, kernel_size) for c in colours)
+        self.stem_stride = int(stem_stride)
+        self.flows = nn.ModuleList(
+            Flow(c, hidden_channels, cell, kernel_size, self.stem_stride, stem_channels) for c in colours
+        )
         widths = {f.out_channels for f in self.flows}
         if len(widths) != 1:
             raise ValueError(f"flows must end with the same number of channels to be added; got {sorted(widths)}")
@@ -103,7 +134,19 @@ class DFlow(nn.Module):
         self.decoder = nn.Conv2d(self.feature_channels, 1, decoder_kernel_size, padding=decoder_kernel_size // 2)
 
     def init_state(self, batch_size: int, height: int, width: int, *, device=None, dtype=None) -> ModelState:
+        """The zero state for frames of height x width (the cells run at the stem's output size)."""
+        height, width = self.cell_size(height, width)
         return tuple(f.init_state(batch_size, height, width, device=device, dtype=dtype) for f in self.flows)
+
+    def cell_size(self, height: int, width: int) -> tuple[int, int]:
+        """The size the cells see for a frame of height x width: the stem's output (k 3, padding 1)."""
+        s = self.stem_stride
+        return (height - 1) // s + 1, (width - 1) // s + 1
+
+    def upsample(self, logits: Tensor, height: int, width: int) -> Tensor:
+        if self.stem_stride == 1:
+            return logits
+        return F.interpolate(logits, size=(height, width), mode="bilinear", align_corners=False)
 
     def encode(self, x: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
         """x: (B, T, 3, H, W) -> (summed features: (B, T, C, H, W), state)."""
@@ -116,13 +159,13 @@ class DFlow(nn.Module):
 
     def forward(self, x: Tensor, state: ModelState | None = None) -> Tensor:
         features, _ = self.encode(x, state)
-        return self.decoder(features[:, -1])
+        return self.upsample(self.decoder(features[:, -1]), *x.shape[-2:])
 
     def forward_clip(self, x: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
         """Logits for every frame of the clip: (B, T, 1, H, W), and the state after it."""
         features, state = self.encode(x, state)
-        logits = self.decoder(features.flatten(0, 1)).unflatten(0, features.shape[:2])
-        return logits, state
+        logits = self.upsample(self.decoder(features.flatten(0, 1)), *x.shape[-2:])
+        return logits.unflatten(0, features.shape[:2]), state
 
     def step(self, x_t: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
         if state is None:
@@ -133,4 +176,4 @@ class DFlow(nn.Module):
             features, s = flow.step(x_t, s)
             total = features if total is None else total + features
             new_state.append(s)
-        return self.decoder(total), tuple(new_state)
+        return self.upsample(self.decoder(total), *x_t.shape[-2:]), tuple(new_state)

@@ -1,0 +1,400 @@
+"""Inference and training speed at batch 1, with the speed targets: `python -m dflow.bench`.
+
+    python -m dflow.bench [--models dflow_small,dflow,dflow_fast,fastscnn,fcn_vgg] [--size 320x240]
+        [--frames 30] [--warmup 5] [--window 4] [--device cpu|cuda] [--threads 1,all]
+        [--precisions fp32,bf16] [--train-steps 3] [--out outputs/bench.json]
+
+For every model (a `conf/model/<name>.yaml`, a plugin's included) and every precision x thread
+count: per-frame latency, median and p90 over `--frames` frames after `--warmup`, on frames made
+in memory (no data loading, no reloads), in streaming mode (one recurrent step with the state
+carried) and window mode (the last `--window` frames through the model, the paper's way);
+parameters; FLOPs per streamed frame; achieved GFLOP/s and its ratio to a convolution peak
+measured in the same run (a 3x3, 64 -> 64 convolution at the same size, precision and threads);
+training throughput (frames/s through forward, loss, backward and an Adam step, at the
+training precision `precision=auto` picks). bf16 means bf16 autocast and is run only where the
+device computes bf16 natively. CPU runs use channels-last memory (`--no-channels-last` to compare).
+
+A table goes to the terminal, then the speed targets (D-Flow_small streaming <= 19 ms and D-Flow
+<= 41 ms per frame, the paper's GTX 1060 figures; the recurrent step at >= 50% of the convolution
+peak; window mode about `--window` times streaming), met or missed by how much; the whole result is
+written to `--out` and printed as JSON on the last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from torch import nn
+
+from dflow.config import plain
+from dflow.models import build_model
+from dflow.profiling import count_params, describe_device, flops_per_frame, time_calls
+
+DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
+# the paper's figures on a GTX 1060 (Table "Quantitative Results"): ms per frame
+TARGET_MS = {"dflow_small": 19.0, "dflow": 41.0}
+PEAK_SHARE_TARGET = 0.5
+
+
+class BenchError(ValueError):
+    """A bench setting that cannot be run; the message names it."""
+
+
+def model_from_config(name: str) -> nn.Module:
+    from dflow.plugins import config_options, find_config
+
+    path = find_config("model", name)
+    if path is None:
+        raise BenchError(f"no model config {name!r}; known: {', '.join(config_options('model'))}")
+    kwargs = plain(OmegaConf.load(path))
+    return build_model(kwargs.pop("name"), **kwargs)
+
+
+def bf16_native(device: torch.device) -> bool:
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    from dflow.train import cpu_has_native_bf16
+
+    return cpu_has_native_bf16()
+
+
+@contextlib.contextmanager
+def threads(count: int):
+    before = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def autocast(precision: str, device: torch.device):
+    if precision == "bf16":
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def laid_out(x: torch.Tensor, channels_last: bool) -> torch.Tensor:
+    return x.contiguous(memory_format=torch.channels_last) if channels_last and x.dim() == 4 else x
+
+
+def summary(times_ms: list[float]) -> dict[str, float]:
+    p90 = statistics.quantiles(times_ms, n=10)[-1] if len(times_ms) > 1 else times_ms[0]
+    return {"median_ms": statistics.median(times_ms), "p90_ms": p90}
+
+
+@torch.inference_mode()
+def conv_peak(size: tuple[int, int], precision: str, device: torch.device, channels_last: bool, repeats: int) -> float:
+    """GFLOP/s of a 3x3, 64 -> 64 convolution at this size: the yardstick for a cell's step."""
+    width, height = size
+    conv = nn.Conv2d(64, 64, 3, padding=1).to(device)
+    x = torch.rand(1, 64, height, width, device=device)
+    if channels_last:
+        conv, x = conv.to(memory_format=torch.channels_last), laid_out(x, True)
+    with autocast(precision, device):
+        ms = statistics.median(time_calls(lambda: conv(x), 3, repeats, device))
+    return 2 * 9 * 64 * 64 * height * width / ms / 1e6
+
+
+@torch.inference_mode()
+def latency(
+    net: nn.Module, size: tuple[int, int], mode: str, window: int, precision: str, device: torch.device,
+    channels_last: bool, frames: int, warmup: int,
+) -> dict[str, float]:  # fmt: skip
+    """Per-frame latency of one mode: frames made in memory, the state carried in streaming mode."""
+    width, height = size
+    stream = [
+        laid_out(torch.rand(1, 3, height, width, device=device), channels_last) for _ in range(frames + warmup + window)
+    ]
+    position = iter(range(len(stream)))
+    recurrent = getattr(net, "recurrent", False)
+    with autocast(precision, device):
+        if mode == "streaming" and recurrent:
+            state = net.init_state(1, height, width, device=device)
+            if channels_last:
+                state = _map(state, lambda t: laid_out(t, True))
+
+            def call() -> None:
+                nonlocal state
+                _, state = net.step(stream[next(position)], state)
+
+        elif mode == "window" and recurrent:
+
+            def call() -> None:
+                start = next(position)
+                net(torch.stack(stream[start : start + window], dim=1))
+
+        else:
+
+            def call() -> None:
+                net(stream[next(position)][:, None])
+
+        return summary(time_calls(call, warmup, frames, device))
+
+
+def _map(state: Any, fn) -> Any:
+    if isinstance(state, torch.Tensor):
+        return fn(state)
+    return tuple(_map(s, fn) for s in state)
+
+
+def training_throughput(
+    net: nn.Module, size: tuple[int, int], device: torch.device, steps: int, batch: int = 4, clip_len: int = 4
+) -> dict[str, Any]:
+    """Frames per second through forward, BCE loss, backward and an Adam step (the clips' frames)."""
+    from dflow.train import resolve_precision
+
+    precision = resolve_precision("auto", device.type)
+    width, height = size
+    net.train()
+    optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
+    clips = torch.rand(batch, clip_len, 3, height, width, device=device)
+    masks = (torch.rand(batch, 1, height, width, device=device) > 0.5).float()
+    use_bf16 = precision.startswith("bf16")
+
+    def step() -> None:
+        optimiser.zero_grad(set_to_none=True)
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_bf16):
+            logits = net(clips)
+        loss = nn.functional.binary_cross_entropy_with_logits(logits.float(), masks)
+        loss.backward()
+        optimiser.step()
+
+    ms = statistics.median(time_calls(step, 1, steps, device))
+    net.eval()
+    return {
+        "frames_per_s": batch * clip_len / ms * 1e3,
+        "ms_per_step": ms,
+        "batch": batch,
+        "clip_len": clip_len,
+        "precision": precision,
+    }
+
+
+def bench(args: argparse.Namespace) -> dict[str, Any]:
+    from dflow.predict import parse_size
+
+    device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    size = parse_size(args.size) or (320, 240)
+    channels_last = device.type == "cpu" and args.channels_last
+    all_threads = os.cpu_count() or 1
+    thread_counts = sorted({1 if t == "1" else all_threads if t == "all" else int(t) for t in args.threads.split(",")})
+    precisions = [p for p in args.precisions.split(",") if p]
+    for p in precisions:
+        if p not in ("fp32", "bf16"):
+            raise BenchError(f"--precisions takes fp32 and bf16; got {p!r}")
+    skipped = []
+    if "bf16" in precisions and not bf16_native(device):
+        precisions.remove("bf16")
+        skipped.append(f"bf16: {device.type} has no native bf16, so bf16 autocast would only emulate it")
+    if device.type == "cuda":
+        thread_counts = [torch.get_num_threads()]
+    result: dict[str, Any] = {
+        "device": describe_device(device).split(",")[0],
+        "size": list(size),
+        "window": args.window,
+        "frames": args.frames,
+        "warmup": args.warmup,
+        "channels_last": channels_last,
+        "threads": thread_counts,
+        "precisions": precisions,
+        "skipped": skipped,
+        "torch": torch.__version__,
+        "peak_gflops": {},
+        "models": {},
+    }
+    for count in thread_counts:
+        with threads(count) if device.type == "cpu" else contextlib.nullcontext():
+            for p in precisions:
+                result["peak_gflops"][f"{p}/{count}"] = conv_peak(size, p, device, channels_last, args.frames)
+    for name in args.models.split(","):
+        net = model_from_config(name).to(device).eval()
+        if channels_last:
+            net = net.to(memory_format=torch.channels_last)
+        flops = flops_per_frame(net, size[1], size[0])
+        entry: dict[str, Any] = {
+            "params": count_params(net),
+            "flops_per_frame": flops,
+            "recurrent": bool(getattr(net, "recurrent", False)),
+            "runs": [],
+        }
+        modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
+        for count in thread_counts:
+            with threads(count) if device.type == "cpu" else contextlib.nullcontext():
+                for p in precisions:
+                    for mode in modes:
+                        timing = latency(
+                            net, size, mode, args.window, p, device, channels_last, args.frames, args.warmup
+                        )
+                        run = {"mode": mode, "precision": p, "threads": count, **timing}
+                        if mode == "streaming":
+                            run["gflops"] = flops / timing["median_ms"] / 1e6
+                            run["share_of_peak"] = run["gflops"] / result["peak_gflops"][f"{p}/{count}"]
+                        entry["runs"].append(run)
+                    print(f"  {name}: {p}, {count} thread(s) done", file=sys.stderr, flush=True)
+        if args.train_steps > 0 and getattr(net, "trainable", True):
+            net = net.to(memory_format=torch.contiguous_format)
+            entry["training"] = training_throughput(net, size, device, args.train_steps)
+        result["models"][name] = entry
+    result["targets"] = targets(result)
+    result["ratios"] = ratios(result)
+    return result
+
+
+def best_streaming(entry: dict[str, Any]) -> dict[str, Any]:
+    return min((r for r in entry["runs"] if r["mode"] == "streaming"), key=lambda r: r["median_ms"])
+
+
+def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each speed target with the measured figure and whether it is met (and by how much not)."""
+    found = []
+    for name, limit in TARGET_MS.items():
+        if name in result["models"]:
+            best = best_streaming(result["models"][name])
+            found.append({
+                "target": f"{name} streaming <= {limit:g} ms/frame",
+                "measured": best["median_ms"],
+                "at": f"{best['precision']}, {best['threads']} thread(s)",
+                "met": best["median_ms"] <= limit,
+                "factor": best["median_ms"] / limit,
+            })  # fmt: skip
+    for name, entry in result["models"].items():
+        if not entry["recurrent"]:
+            continue
+        best = max((r for r in entry["runs"] if r["mode"] == "streaming"), key=lambda r: r["share_of_peak"])
+        found.append({
+            "target": f"{name} step >= {PEAK_SHARE_TARGET:.0%} of the convolution peak",
+            "measured": best["share_of_peak"],
+            "at": f"{best['precision']}, {best['threads']} thread(s)",
+            "met": best["share_of_peak"] >= PEAK_SHARE_TARGET,
+            "factor": PEAK_SHARE_TARGET / best["share_of_peak"],
+        })  # fmt: skip
+    return found
+
+
+def ratios(result: dict[str, Any]) -> dict[str, Any]:
+    """window / streaming per recurrent model, and each model's best streaming latency against
+    D-Flow_small's (or the first model's), from the same run."""
+    out: dict[str, Any] = {"window_over_streaming": {}, "latency_vs": {}}
+    for name, entry in result["models"].items():
+        if entry["recurrent"]:
+            pairs = {}
+            for r in entry["runs"]:
+                pairs.setdefault((r["precision"], r["threads"]), {})[r["mode"]] = r["median_ms"]
+            out["window_over_streaming"][name] = {
+                f"{p}/{t}": v["window"] / v["streaming"] for (p, t), v in pairs.items()
+            }
+    names = list(result["models"])
+    if names:
+        base = "dflow_small" if "dflow_small" in names else names[0]
+        base_ms = best_streaming(result["models"][base])["median_ms"]
+        out["latency_vs"] = {
+            "baseline": base,
+            **{n: best_streaming(result["models"][n])["median_ms"] / base_ms for n in names},
+        }
+    return out
+
+
+def render(result: dict[str, Any]) -> str:
+    from rich.console import Console
+    from rich.table import Table
+
+    width, height = result["size"]
+    table = Table(title=f"dflow.bench at {width}x{height}, batch 1, on {result['device']}", show_lines=False)
+    for column in (
+        "model",
+        "params",
+        "GFLOP/frame",
+        "precision",
+        "threads",
+        "mode",
+        "median ms",
+        "p90 ms",
+        "GFLOP/s",
+        "of peak",
+    ):
+        table.add_column(column, justify="left" if column in ("model", "precision", "mode") else "right")
+    for name, entry in result["models"].items():
+        for i, r in enumerate(entry["runs"]):
+            first = i == 0
+            table.add_row(
+                name if first else "",
+                f"{entry['params']:,}" if first else "",
+                f"{entry['flops_per_frame'] / 1e9:.2f}" if first else "",
+                r["precision"], str(r["threads"]), r["mode"], f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}",
+                f"{r['gflops']:.0f}" if "gflops" in r else "",
+                f"{r['share_of_peak']:.0%}" if "share_of_peak" in r else "",
+            )  # fmt: skip
+    console = Console(width=140, record=True, file=open(os.devnull, "w"))  # noqa: SIM115
+    console.print(table)
+    lines = [console.export_text()]
+    peaks = ", ".join(f"{k.replace('/', ', ')} thread(s): {v:.0f}" for k, v in result["peak_gflops"].items())
+    lines.append(f"convolution peak (3x3, 64 -> 64), GFLOP/s: {peaks}")
+    for name, entry in result["models"].items():
+        if "training" in entry:
+            t = entry["training"]
+            shape = f"batch {t['batch']} x {t['clip_len']} frames"
+            lines.append(f"training {name}: {t['frames_per_s']:.1f} frames/s ({t['precision']}, {shape})")
+    for name, by in result["ratios"]["window_over_streaming"].items():
+        lines.append(
+            f"window / streaming, {name}: "
+            + ", ".join(f"{k}: {v:.1f}x" for k, v in by.items())
+            + f" (window {result['window']})"
+        )
+    vs = dict(result["ratios"]["latency_vs"])
+    base = vs.pop("baseline", None)
+    if base:
+        lines.append(f"best streaming latency against {base}: " + ", ".join(f"{n} {v:.2f}x" for n, v in vs.items()))
+    for t in result["targets"]:
+        verdict = "met" if t["met"] else f"MISSED by {t['factor']:.1f}x"
+        shown = f"{t['measured']:.1f} ms" if "ms" in t["target"] else f"{t['measured']:.0%}"
+        lines.append(f"target {t['target']}: {shown} ({t['at']}): {verdict}")
+    lines += [f"skipped {s}" for s in result["skipped"]]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m dflow.bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--models", default=",".join(DEFAULT_MODELS))
+    parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
+    parser.add_argument("--frames", type=int, default=30, help="timed frames per measurement")
+    parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument("--window", type=int, default=4, help="frames per window-mode prediction")
+    parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    parser.add_argument("--threads", default="1,all", help="CPU thread counts: 1, all, or numbers")
+    parser.add_argument("--precisions", default="fp32,bf16")
+    parser.add_argument("--train-steps", type=int, default=3, help="timed training steps per model (0: none)")
+    parser.add_argument("--no-channels-last", dest="channels_last", action="store_false")
+    parser.add_argument("--out", default="outputs/bench.json")
+    args = parser.parse_args(argv)
+    if args.frames < 2 or args.warmup < 0 or args.window < 1:
+        print("dflow.bench: --frames must be at least 2, --warmup at least 0, --window at least 1", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    try:
+        result = bench(args)
+    except BenchError as err:
+        print(f"dflow.bench: {err}", file=sys.stderr)
+        return 2
+    result["bench_s"] = time.perf_counter() - started
+    print(render(result))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"written to {out}")
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
