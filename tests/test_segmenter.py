@@ -118,3 +118,12 @@ def test_bad_frames_are_refused():
         seg.segment(np.zeros((10, 10), np.uint8))
     with pytest.raises(ValueError, match=r"\(H, W, 3\) uint8"):
         seg.segment(np.zeros((10, 10, 3), np.float64))
+
+
+def test_bf16_autocast_stays_close_to_fp32():
+    net = dflow_net()
+    video = frames()
+    fp32 = Segmenter(net, size=(W, H), device="cpu")
+    bf16 = Segmenter(net, size=(W, H), device="cpu", precision="bf16")
+    worst = max(float(np.abs(fp32.segment(f)[1] - bf16.segment(f)[1]).max()) for f in video)
+    assert 0 < worst < 0.02  # bf16 really ran (not bit-equal), and stayed within bf16's precision

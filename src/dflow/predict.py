@@ -2,7 +2,7 @@
 
     python -m dflow.predict <checkpoint or .onnx> <video file | image folder | camera index> [--out DIR]
         [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
-        [--max-frames N] [--device cpu|cuda] [--overwrite]
+        [--max-frames N] [--device cpu|cuda] [--precision fp32|bf16] [--overwrite]
 
 Writes `<out>/masks/<frame name>.png` (0 or 255, at the input's size; video and camera frames are
 numbered) and, with `--overlay`, `<out>/overlay.mp4`: the input with the predicted target area
@@ -107,7 +107,7 @@ def predict(args: argparse.Namespace) -> dict:
     try:
         segmenter = Segmenter.load(
             args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
-            colour_order="bgr", device=args.device,
+            colour_order="bgr", device=args.device, precision=args.precision,
         )  # fmt: skip
     except FileNotFoundError as err:
         raise PredictError(str(err)) from None
@@ -178,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", help="WIDTHxHEIGHT the model runs at (default: the run's data size)")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames (cameras)")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    parser.add_argument("--precision", default=None, choices=["fp32", "bf16"], help="bf16: bf16 autocast (default fp32)")
     parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
     args = parser.parse_args(argv)
     try:

@@ -14,7 +14,9 @@ frame costs one frame's work. Window mode is the paper's: every prediction re-ru
 the last `window` frames from a fresh state, which costs about `window` times as much. Models
 without a state (Fast-SCNN, FCN, the handcrafted methods) see only the newest frame in both modes.
 
-Frames are prepared as the data sets prepare them: resized with `cv2.INTER_AREA` to the size the
+`precision="bf16"` runs the model under bf16 autocast (on CPUs with native bf16, AMX or
+AVX-512 BF16, about twice as fast; `python -m dflow.bench` measures it). Frames are prepared as
+the data sets prepare them: resized with `cv2.INTER_AREA` to the size the
 model was trained at (read from the run's `.hydra/config.yaml` next to the checkpoint, or given),
 scaled to [0, 1]. Probabilities are resized back to the frame's size with linear interpolation and
 thresholded at `threshold`.
@@ -57,11 +59,14 @@ class Segmenter:
         threshold: float = 0.5,
         colour_order: str = "rgb",
         device: str | torch.device | None = None,
+        precision: str = "fp32",
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
         if colour_order not in ("rgb", "bgr"):
             raise ValueError(f"colour_order must be 'rgb' or 'bgr'; got {colour_order!r}")
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16' (bf16 autocast); got {precision!r}")
         if int(window) < 1:
             raise ValueError(f"window must be at least 1 frame; got {window}")
         width, height = (int(v) for v in size)
@@ -75,6 +80,7 @@ class Segmenter:
         self.threshold = float(threshold)
         self.colour_order = colour_order
         self.recurrent = bool(getattr(net, "recurrent", False))
+        self.precision = precision
         self.reset()
 
     @classmethod
@@ -161,6 +167,11 @@ class Segmenter:
     @torch.no_grad()
     def logits(self, x_t: Tensor) -> Tensor:
         """(1, 3, height, width) prepared frame -> (1, 1, height, width) logits, advancing the state."""
+        bf16 = self.precision == "bf16" and isinstance(self.net, nn.Module)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
+            return self._logits(x_t).float()
+
+    def _logits(self, x_t: Tensor) -> Tensor:
         if self.mode == "streaming" and self.recurrent:
             logits, self.state = self.net.step(x_t, self.state)
             return logits
