@@ -178,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", help="WIDTHxHEIGHT the model runs at (default: the run's data size)")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames (cameras)")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
-    parser.add_argument("--precision", default=None, choices=["fp32", "bf16"], help="bf16: bf16 autocast (default fp32)")
+    parser.add_argument(
+        "--precision", default=None, choices=["fp32", "bf16"], help="bf16: bf16 autocast (default fp32)"
+    )
     parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
     args = parser.parse_args(argv)
     try:
