@@ -10,7 +10,7 @@ from tests.conftest import run_module
 def test_bench_measures_every_model_mode_and_setting(tmp_path):
     out = tmp_path / "bench.json"
     args = ["--models", "dflow_small,fastscnn", "--size", "32x24", "--frames", "3", "--warmup", "1"]
-    args += ["--threads", "1", "--precisions", "fp32", "--train-steps", "1", "--out", str(out)]
+    args += ["--threads", "1", "--precisions", "fp32", "--engines", "eager", "--train-steps", "1", "--out", str(out)]
     result = run_module("dflow.bench", *args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     printed = json.loads(result.stdout.strip().splitlines()[-1])
@@ -32,7 +32,8 @@ def test_bench_measures_every_model_mode_and_setting(tmp_path):
     assert abs(stream["share_of_peak"] - stream["gflops"] / printed["peak_gflops"]["fp32/1"]) < 1e-9
     window = next(r for r in small["runs"] if r["mode"] == "window")
     assert (
-        printed["ratios"]["window_over_streaming"]["dflow_small"]["fp32/1"] == window["median_ms"] / stream["median_ms"]
+        printed["ratios"]["window_over_streaming"]["dflow_small"]["eager fp32/1"]
+        == window["median_ms"] / stream["median_ms"]
     )
     assert small["training"]["frames_per_s"] > 0
     target = next(t for t in printed["targets"] if t["target"].startswith("dflow_small streaming"))

@@ -2,7 +2,7 @@
 
     python -m dflow.bench [--models dflow_small,dflow,dflow_fast,fastscnn,fcn_vgg] [--size 320x240]
         [--frames 30] [--warmup 5] [--window 4] [--device cpu|cuda] [--threads 1,all]
-        [--precisions fp32,bf16] [--train-steps 3] [--out outputs/bench.json]
+        [--precisions fp32,bf16] [--engines eager,compiled] [--train-steps 3] [--out outputs/bench.json]
 
 For every model (a `conf/model/<name>.yaml`, a plugin's included) and every precision x thread
 count: per-frame latency, median and p90 over `--frames` frames after `--warmup`, on frames made
@@ -11,8 +11,10 @@ carried) and window mode (the last `--window` frames through the model, the pape
 parameters; FLOPs per streamed frame; achieved GFLOP/s and its ratio to a convolution peak
 measured in the same run (a 3x3, 64 -> 64 convolution at the same size, precision and threads);
 training throughput (frames/s through forward, loss, backward and an Adam step, at the
-training precision `precision=auto` picks). bf16 means bf16 autocast and is run only where the
-device computes bf16 natively. CPU runs use channels-last memory (`--no-channels-last` to compare).
+training precision `precision=auto` picks). Each is timed eagerly and compiled (`torch.compile`,
+inductor, frozen weights; the compile happens in an untimed warm-up call). bf16 means bf16
+autocast and is run only where the device computes bf16 natively. CPU runs use channels-last
+memory (`--no-channels-last` to compare).
 
 A table goes to the terminal, then the speed targets (D-Flow_small streaming <= 19 ms and D-Flow
 <= 41 ms per frame, the paper's GTX 1060 figures; the recurrent step at >= 50% of the convolution
@@ -106,12 +108,39 @@ def conv_peak(size: tuple[int, int], precision: str, device: torch.device, chann
     return 2 * 9 * 64 * 64 * height * width / ms / 1e6
 
 
+@contextlib.contextmanager
+def engine(name: str):
+    """eager, or torch.compile (inductor) with frozen weights: constants folded, convolution
+    weights pre-packed, the cells' element-wise gate arithmetic fused into one kernel."""
+    if name == "eager":
+        yield lambda fn: fn
+        return
+    import torch._inductor.config as inductor
+
+    before = inductor.freezing
+    inductor.freezing = True
+    try:
+        yield torch.compile
+    finally:
+        inductor.freezing = before
+        torch._dynamo.reset()
+
+
 @torch.inference_mode()
 def latency(
     net: nn.Module, size: tuple[int, int], mode: str, window: int, precision: str, device: torch.device,
-    channels_last: bool, frames: int, warmup: int,
+    channels_last: bool, frames: int, warmup: int, engine_name: str = "eager",
 ) -> dict[str, float]:  # fmt: skip
-    """Per-frame latency of one mode: frames made in memory, the state carried in streaming mode."""
+    """Per-frame latency of one mode: frames made in memory, the state carried in streaming mode.
+    A compiled engine compiles in the first warm-up call, which is not timed."""
+    with engine(engine_name) as wrap:
+        step = wrap(net.step) if hasattr(net, "step") else None
+        forward = wrap(net.forward)
+        warmup = max(warmup, 1) if engine_name != "eager" else warmup
+        return _latency(net, step, forward, size, mode, window, precision, device, channels_last, frames, warmup)
+
+
+def _latency(net, step, forward, size, mode, window, precision, device, channels_last, frames, warmup):
     width, height = size
     stream = [
         laid_out(torch.rand(1, 3, height, width, device=device), channels_last) for _ in range(frames + warmup + window)
@@ -126,18 +155,18 @@ def latency(
 
             def call() -> None:
                 nonlocal state
-                _, state = net.step(stream[next(position)], state)
+                _, state = step(stream[next(position)], state)
 
         elif mode == "window" and recurrent:
 
             def call() -> None:
                 start = next(position)
-                net(torch.stack(stream[start : start + window], dim=1))
+                forward(torch.stack(stream[start : start + window], dim=1))
 
         else:
 
             def call() -> None:
-                net(stream[next(position)][:, None])
+                forward(stream[next(position)][:, None])
 
         return summary(time_calls(call, warmup, frames, device))
 
@@ -190,6 +219,10 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     all_threads = os.cpu_count() or 1
     thread_counts = sorted({1 if t == "1" else all_threads if t == "all" else int(t) for t in args.threads.split(",")})
     precisions = [p for p in args.precisions.split(",") if p]
+    engines = [e for e in args.engines.split(",") if e]
+    for e in engines:
+        if e not in ("eager", "compiled"):
+            raise BenchError(f"--engines takes eager and compiled; got {e!r}")
     for p in precisions:
         if p not in ("fp32", "bf16"):
             raise BenchError(f"--precisions takes fp32 and bf16; got {p!r}")
@@ -199,6 +232,12 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         skipped.append(f"bf16: {device.type} has no native bf16, so bf16 autocast would only emulate it")
     if device.type == "cuda":
         thread_counts = [torch.get_num_threads()]
+    if "compiled" in engines:
+        from dflow.train import can_compile
+
+        if not can_compile(device.type):
+            engines.remove("compiled")
+            skipped.append("compiled: torch.compile needs a C++ compiler on the CPU")
     result: dict[str, Any] = {
         "device": describe_device(device).split(",")[0],
         "size": list(size),
@@ -208,6 +247,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "channels_last": channels_last,
         "threads": thread_counts,
         "precisions": precisions,
+        "engines": engines,
         "skipped": skipped,
         "torch": torch.__version__,
         "peak_gflops": {},
@@ -231,17 +271,17 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
         for count in thread_counts:
             with threads(count) if device.type == "cpu" else contextlib.nullcontext():
-                for p in precisions:
+                for e, p in [(e, p) for e in engines for p in precisions]:
                     for mode in modes:
                         timing = latency(
-                            net, size, mode, args.window, p, device, channels_last, args.frames, args.warmup
+                            net, size, mode, args.window, p, device, channels_last, args.frames, args.warmup, e
                         )
-                        run = {"mode": mode, "precision": p, "threads": count, **timing}
+                        run = {"mode": mode, "precision": p, "engine": e, "threads": count, **timing}
                         if mode == "streaming":
                             run["gflops"] = flops / timing["median_ms"] / 1e6
                             run["share_of_peak"] = run["gflops"] / result["peak_gflops"][f"{p}/{count}"]
                         entry["runs"].append(run)
-                    print(f"  {name}: {p}, {count} thread(s) done", file=sys.stderr, flush=True)
+                    print(f"  {name}: {e} {p}, {count} thread(s) done", file=sys.stderr, flush=True)
         if args.train_steps > 0 and getattr(net, "trainable", True):
             net = net.to(memory_format=torch.contiguous_format)
             entry["training"] = training_throughput(net, size, device, args.train_steps)
@@ -264,7 +304,7 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
             found.append({
                 "target": f"{name} streaming <= {limit:g} ms/frame",
                 "measured": best["median_ms"],
-                "at": f"{best['precision']}, {best['threads']} thread(s)",
+                "at": f"{best['engine']} {best['precision']}, {best['threads']} thread(s)",
                 "met": best["median_ms"] <= limit,
                 "factor": best["median_ms"] / limit,
             })  # fmt: skip
@@ -275,7 +315,7 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
         found.append({
             "target": f"{name} step >= {PEAK_SHARE_TARGET:.0%} of the convolution peak",
             "measured": best["share_of_peak"],
-            "at": f"{best['precision']}, {best['threads']} thread(s)",
+            "at": f"{best['engine']} {best['precision']}, {best['threads']} thread(s)",
             "met": best["share_of_peak"] >= PEAK_SHARE_TARGET,
             "factor": PEAK_SHARE_TARGET / best["share_of_peak"],
         })  # fmt: skip
@@ -290,9 +330,9 @@ def ratios(result: dict[str, Any]) -> dict[str, Any]:
         if entry["recurrent"]:
             pairs = {}
             for r in entry["runs"]:
-                pairs.setdefault((r["precision"], r["threads"]), {})[r["mode"]] = r["median_ms"]
+                pairs.setdefault((r["engine"], r["precision"], r["threads"]), {})[r["mode"]] = r["median_ms"]
             out["window_over_streaming"][name] = {
-                f"{p}/{t}": v["window"] / v["streaming"] for (p, t), v in pairs.items()
+                f"{e} {p}/{t}": v["window"] / v["streaming"] for (e, p, t), v in pairs.items()
             }
     names = list(result["models"])
     if names:
@@ -315,6 +355,7 @@ def render(result: dict[str, Any]) -> str:
         "model",
         "params",
         "GFLOP/frame",
+        "engine",
         "precision",
         "threads",
         "mode",
@@ -323,7 +364,7 @@ def render(result: dict[str, Any]) -> str:
         "GFLOP/s",
         "of peak",
     ):
-        table.add_column(column, justify="left" if column in ("model", "precision", "mode") else "right")
+        table.add_column(column, justify="left" if column in ("model", "engine", "precision", "mode") else "right")
     for name, entry in result["models"].items():
         for i, r in enumerate(entry["runs"]):
             first = i == 0
@@ -331,7 +372,8 @@ def render(result: dict[str, Any]) -> str:
                 name if first else "",
                 f"{entry['params']:,}" if first else "",
                 f"{entry['flops_per_frame'] / 1e9:.2f}" if first else "",
-                r["precision"], str(r["threads"]), r["mode"], f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}",
+                r["engine"], r["precision"], str(r["threads"]), r["mode"],
+                f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}",
                 f"{r['gflops']:.0f}" if "gflops" in r else "",
                 f"{r['share_of_peak']:.0%}" if "share_of_peak" in r else "",
             )  # fmt: skip
@@ -373,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     parser.add_argument("--threads", default="1,all", help="CPU thread counts: 1, all, or numbers")
     parser.add_argument("--precisions", default="fp32,bf16")
+    parser.add_argument("--engines", default="eager,compiled", help="eager, compiled (torch.compile, frozen weights)")
     parser.add_argument("--train-steps", type=int, default=3, help="timed training steps per model (0: none)")
     parser.add_argument("--no-channels-last", dest="channels_last", action="store_false")
     parser.add_argument("--out", default="outputs/bench.json")
