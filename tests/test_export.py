@@ -120,3 +120,28 @@ def test_a_window_export_runs_in_the_segmenter_and_cannot_stream(tmp_path):
         np.testing.assert_allclose(seg.segment(frame)[1], torch_seg.segment(frame)[1], atol=1e-5)
     with pytest.raises(ValueError, match="exported in window mode"):
         Segmenter.load(tmp_path / "window.onnx", mode="streaming").segment(video[0])
+
+
+def test_the_readmes_onnxruntime_loop_streams_like_pytorch(tmp_path):
+    """The README's streaming loop, run as written on an export, against PyTorch's step."""
+    import re
+
+    from tests.conftest import REPO_ROOT
+
+    (loop,) = [
+        b
+        for b in re.findall(r"```python\n(.*?)```", (REPO_ROOT / "README.md").read_text(), flags=re.S)
+        if "custom_metadata_map" in b
+    ]
+    net = dflow_net()
+    export_onnx(net, tmp_path / "dflow_small.onnx", size=(W, H))
+    g = torch.Generator().manual_seed(6)
+    frames = [torch.rand(1, 3, H, W, generator=g) for _ in range(4)]
+    scope = {"frames": [f.numpy() for f in frames]}
+    exec(loop.replace('"dflow_small.onnx"', repr(str(tmp_path / "dflow_small.onnx"))), scope)  # noqa: S102
+    state = None
+    with torch.no_grad():
+        for frame in frames:
+            want, state = net.step(frame, state)
+    np.testing.assert_allclose(scope["logits"], want.numpy(), atol=1e-4)
+    np.testing.assert_array_equal(scope["mask"], want[0, 0].numpy() > 0)

@@ -9,7 +9,8 @@ count: per-frame latency, median and p90 over `--frames` frames after `--warmup`
 in memory (no data loading, no reloads), in streaming mode (one recurrent step with the state
 carried) and window mode (the last `--window` frames through the model, the paper's way);
 parameters; FLOPs per streamed frame; achieved GFLOP/s and its ratio to a convolution peak
-measured in the same run (a 3x3, 64 -> 64 convolution at the same size, precision and threads);
+measured in the same run (the faster of a 3x3 64 -> 64 convolution at the frame size and a 3x3
+256 -> 256 one at half of it, at the same precision and threads);
 training throughput (frames/s through forward, loss, backward and an Adam step, at the
 training precision `precision=auto` picks). Each is timed eagerly and compiled (`torch.compile`,
 inductor, frozen weights; the compile happens in an untimed warm-up call). bf16 means bf16
@@ -95,17 +96,25 @@ def summary(times_ms: list[float]) -> dict[str, float]:
     return {"median_ms": statistics.median(times_ms), "p90_ms": p90}
 
 
+# the yardstick convolutions, (channels, downscale of the frame): a 64-channel one at full size and
+# a 256-channel one at half size, where a CPU's convolution kernels run closest to their peak
+PEAK_CONVS = ((64, 1), (256, 2))
+
+
 @torch.inference_mode()
 def conv_peak(size: tuple[int, int], precision: str, device: torch.device, channels_last: bool, repeats: int) -> float:
-    """GFLOP/s of a 3x3, 64 -> 64 convolution at this size: the yardstick for a cell's step."""
-    width, height = size
-    conv = nn.Conv2d(64, 64, 3, padding=1).to(device)
-    x = torch.rand(1, 64, height, width, device=device)
-    if channels_last:
-        conv, x = conv.to(memory_format=torch.channels_last), laid_out(x, True)
-    with autocast(precision, device):
-        ms = statistics.median(time_calls(lambda: conv(x), 3, repeats, device))
-    return 2 * 9 * 64 * 64 * height * width / ms / 1e6
+    """GFLOP/s of the fastest of the 3x3 yardstick convolutions (PEAK_CONVS) at this precision."""
+    best = 0.0
+    for channels, down in PEAK_CONVS:
+        width, height = size[0] // down, size[1] // down
+        conv = nn.Conv2d(channels, channels, 3, padding=1).to(device)
+        x = torch.rand(1, channels, height, width, device=device)
+        if channels_last:
+            conv, x = conv.to(memory_format=torch.channels_last), laid_out(x, True)
+        with autocast(precision, device):
+            ms = statistics.median(time_calls(lambda: conv(x), 3, repeats, device))  # noqa: B023
+        best = max(best, 2 * 9 * channels * channels * height * width / ms / 1e6)
+    return best
 
 
 @contextlib.contextmanager
@@ -381,7 +390,7 @@ def render(result: dict[str, Any]) -> str:
     console.print(table)
     lines = [console.export_text()]
     peaks = ", ".join(f"{k.replace('/', ', ')} thread(s): {v:.0f}" for k, v in result["peak_gflops"].items())
-    lines.append(f"convolution peak (3x3, 64 -> 64), GFLOP/s: {peaks}")
+    lines.append(f"convolution peak (3x3, 64 ch at full size or 256 ch at half), GFLOP/s: {peaks}")
     for name, entry in result["models"].items():
         if "training" in entry:
             t = entry["training"]
