@@ -16,7 +16,7 @@ from dflow import Segmenter
 from dflow.export import OPSET, export_onnx, read_metadata
 from dflow.models import build_model
 from tests.conftest import run_module
-from tests.test_predict import last_json, trained  # noqa: F401  the module's trained checkpoint
+from tests.test_predict import copy_frames, last_json, trained  # noqa: F401  the module's trained checkpoint
 
 W, H = 40, 32
 
@@ -92,10 +92,7 @@ def test_cli_export_then_predict_gives_the_masks_of_the_checkpoint(trained, tmp_
         assert np.abs(prob_ckpt - prob_onnx).max() < 1e-4
         agree.append(float((mask_ckpt == mask_onnx).mean()))
     assert min(agree) == 1.0, agree
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for image in images:
-        (folder / image.name).write_bytes(image.read_bytes())
+    folder = copy_frames(images, tmp_path / "frames")
     out = run_module("dflow.predict", str(onnx_path), str(folder), "--out", str(tmp_path / "pred"), cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     assert json.loads(out.stdout.strip().splitlines()[-1])["frames"] == len(images)

@@ -26,6 +26,14 @@ def trained(tmp_path_factory):
     return base, ckpt, images
 
 
+def copy_frames(images, folder):
+    """The frames as an image folder of their own; returns the folder."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for image in images:
+        (folder / image.name).write_bytes(image.read_bytes())
+    return folder
+
+
 def write_video(path, images, size):
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, size)
     for image in images:
@@ -39,10 +47,7 @@ def last_json(result) -> dict:
 
 def test_image_folder_gives_one_mask_per_frame_equal_to_the_streaming_api(trained, tmp_path):
     base, ckpt, images = trained
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for image in images:
-        (folder / image.name).write_bytes(image.read_bytes())
+    folder = copy_frames(images, tmp_path / "frames")
     result = run_module("dflow.predict", str(ckpt), str(folder), "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = last_json(result)
@@ -84,8 +89,7 @@ def test_video_gives_an_overlay_video_at_the_input_size(trained, tmp_path):
 def test_bad_inputs_fail_in_one_line(trained, tmp_path, source, extra, says):
     _, ckpt, images = trained
     (tmp_path / "empty").mkdir()
-    (tmp_path / "frames").mkdir()
-    (tmp_path / "frames" / images[0].name).write_bytes(images[0].read_bytes())
+    copy_frames(images[:1], tmp_path / "frames")
     result = run_module(
         "dflow.predict", str(ckpt), str(tmp_path / source) if source != "7" else "7", *extra, cwd=tmp_path
     )
@@ -97,8 +101,7 @@ def test_bad_inputs_fail_in_one_line(trained, tmp_path, source, extra, says):
 
 def test_existing_masks_are_not_written_over(trained, tmp_path):
     _, ckpt, images = trained
-    (tmp_path / "frames").mkdir()
-    (tmp_path / "frames" / images[0].name).write_bytes(images[0].read_bytes())
+    copy_frames(images[:1], tmp_path / "frames")
     masks = tmp_path / "out" / "masks"
     masks.mkdir(parents=True)
     (masks / "keep.png").write_bytes(b"precious")
