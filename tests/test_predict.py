@@ -66,15 +66,28 @@ def test_video_gives_an_overlay_video_at_the_input_size(trained, tmp_path):
     _, ckpt, images = trained
     video = tmp_path / "clip.mp4"
     write_video(video, images, (96, 72))
-    args = [str(ckpt), str(video), "--out", str(tmp_path / "out"), "--overlay", "--no-masks", "--mode", "window"]
+    args = [str(ckpt), str(video), "--out", str(tmp_path / "out"), "--overlay", "--no-masks"]
     result = run_module("dflow.predict", *args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert last_json(result)["frames"] == len(images) and last_json(result)["mode"] == "window"
+    assert last_json(result)["frames"] == len(images) and last_json(result)["mode"] == "streaming"
     assert not (tmp_path / "out" / "masks").exists()
     capture = cv2.VideoCapture(str(tmp_path / "out" / "overlay.mp4"))
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == len(images)
     ok, frame = capture.read()
     assert ok and frame.shape == (72, 96, 3)
+
+
+def test_window_mode_gives_the_masks_of_the_window_api(trained, tmp_path):
+    _, ckpt, images = trained
+    folder = copy_frames(images[:5], tmp_path / "frames")
+    args = [str(ckpt), str(folder), "--out", str(tmp_path / "out"), "--mode", "window", "--window", "2"]
+    result = run_module("dflow.predict", *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert last_json(result)["mode"] == "window"
+    segmenter = Segmenter.from_checkpoint(ckpt, mode="window", window=2, colour_order="bgr", device="cpu")
+    for image in images[:5]:
+        written = cv2.imread(str(tmp_path / "out" / "masks" / f"{image.stem}.png"), cv2.IMREAD_GRAYSCALE)
+        np.testing.assert_array_equal(written > 127, segmenter.segment(cv2.imread(str(image)))[0])
 
 
 @pytest.mark.parametrize(
