@@ -151,3 +151,20 @@ def test_smd_trains_on_its_synthetic_stand_in(tmp_path):
     metrics = json.loads((run / "metrics.json").read_text())
     assert 0.0 <= metrics["val/dice"] <= 1.0 and 0.0 <= metrics["test/dice"] <= 1.0
     assert list((tmp_path / "cache").glob("synthetic_smd_v*/VIS_Onboard/Videos/*.avi"))
+
+
+def test_the_same_seed_trains_the_same_weights(tmp_path):
+    """seed= fixes initialisation, data order and augmentation: two runs end bit-equal; another seed differs."""
+    import torch
+
+    overrides = ["model=dflow_small", "debug=smoke", "test=false", "logger=csv", "trainer.deterministic=true"]
+    weights = {}
+    for name, seed in (("a", 42), ("b", 42), ("c", 43)):
+        (tmp_path / name).mkdir()
+        result = train_in(tmp_path / name, *overrides, f"seed={seed}", f"paths.cache_dir={tmp_path / 'cache'}")
+        assert result.returncode == 0, result.stderr[-3000:]
+        (ckpt,) = (tmp_path / name / "logs" / "train" / "runs").glob("*/checkpoints/last.ckpt")
+        weights[name] = torch.load(ckpt, weights_only=True)["state_dict"]
+    assert weights["a"].keys() == weights["b"].keys()
+    assert all(torch.equal(weights["a"][k], weights["b"][k]) for k in weights["a"])
+    assert any(not torch.equal(weights["a"][k], weights["c"][k]) for k in weights["a"])
