@@ -27,7 +27,6 @@ import hydra
 import lightning as L
 import numpy as np
 import torch
-import yaml
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
@@ -39,7 +38,7 @@ from dflow.figures import grid, mask_image, overlay, write_png
 from dflow.plugins import PluginError, check_names, config_options, find_config
 from dflow.profiling import describe_device, model_device
 from dflow.registry import RegistryError
-from dflow.runs import best_checkpoint, run_label, train_runs
+from dflow.runs import best_checkpoint, run_data_config, run_label, train_runs
 from dflow.task import SegmentationTask
 from dflow.train import resolve_precision
 
@@ -82,10 +81,7 @@ def find_runs(folder: str | Path) -> list[tuple[Path, Path]]:
 
 def check_run_data(run_dir: Path, data: dict[str, Any]) -> None:
     """Warn when a run was trained on other data settings than those it is evaluated on."""
-    config_file = run_dir / ".hydra" / "config.yaml"
-    if not config_file.is_file():
-        return
-    trained = (yaml.safe_load(config_file.read_text()) or {}).get("data", {})
+    trained = run_data_config(run_dir)
     differ = [k for k in ("name", "width", "height", "clip_len") if k in trained and trained[k] != data.get(k)]
     if differ:
         shown = ", ".join(f"data.{k}={trained[k]} (here {data.get(k)})" for k in differ)

@@ -24,15 +24,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from dflow.data.folder import natural_key
+
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 
 
 class PredictError(ValueError):
     """Bad input to dflow.predict; the message names it and what would fix it."""
-
-
-def _natural(text: str) -> list:
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
 
 
 def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | None, float]:
@@ -44,7 +42,7 @@ def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | No
         return _capture(cv2.VideoCapture(int(source)), f"camera {source}", numbered="frame")
     if path.is_dir():
         images = sorted(
-            (p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: _natural(p.name)
+            (p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: natural_key(p.name)
         )
         if not images:
             raise PredictError(f"{path} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))}); give a folder of frames")
@@ -117,6 +115,8 @@ def predict(args: argparse.Namespace) -> dict:
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
 
+    if args.masks:
+        mask_dir.mkdir(parents=True, exist_ok=True)
     writer = None
     model_s: list[float] = []
     started = time.perf_counter()
@@ -131,7 +131,6 @@ def predict(args: argparse.Namespace) -> dict:
             mask, _ = segmenter.segment(frame)
             model_s.append(time.perf_counter() - t0)
             if args.masks:
-                mask_dir.mkdir(parents=True, exist_ok=True)
                 cv2.imwrite(str(mask_dir / f"{name}.png"), mask.astype(np.uint8) * 255)
             if args.overlay:
                 if writer is None:

@@ -34,6 +34,14 @@ def train_runs(folder: Path) -> list[Path]:
     return found
 
 
+def run_data_config(run_dir: Path) -> dict:
+    """The `data` section of the config a dflow.train run composed (`.hydra/config.yaml`), or {}."""
+    path = Path(run_dir) / ".hydra" / "config.yaml"
+    if not path.is_file():
+        return {}
+    return (yaml.safe_load(path.read_text()) or {}).get("data") or {}
+
+
 def overrides_of(run_dir: Path, leave_out: tuple[str, ...] = ("hydra.", "paths.")) -> list[str]:
     """The run's command-line overrides (and a sweep's own), less those starting with `leave_out`."""
     path = run_dir / ".hydra" / "overrides.yaml"

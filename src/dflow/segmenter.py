@@ -32,7 +32,6 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-import yaml
 from torch import Tensor, nn
 
 log = logging.getLogger(__name__)
@@ -93,6 +92,7 @@ class Segmenter:
         **kwargs: Any,
     ) -> Segmenter:
         """A checkpoint of `dflow.train`; size and window default to the run's data config."""
+        from dflow.runs import run_data_config
         from dflow.task import SegmentationTask
 
         kwargs = {k: v for k, v in kwargs.items() if v is not None}  # unset options keep their defaults
@@ -100,7 +100,7 @@ class Segmenter:
         if not path.is_file():
             raise FileNotFoundError(f"checkpoint {path} does not exist; give a .ckpt file written by dflow.train")
         task = SegmentationTask.load_from_checkpoint(path, map_location="cpu", weights_only=True)
-        data = run_data_config(path)
+        data = run_data_config(path.parent.parent)  # <run>/checkpoints/<name>.ckpt
         if size is None:
             if isinstance(data.get("width"), int) and isinstance(data.get("height"), int):
                 size = (int(data["width"]), int(data["height"]))
@@ -183,15 +183,7 @@ class Segmenter:
     def segment(self, frame: np.ndarray | Tensor) -> tuple[np.ndarray, np.ndarray]:
         """One new frame -> (mask: (H, W) bool, probability: (H, W) float32), at the frame's size."""
         height, width = frame.shape[1:] if isinstance(frame, Tensor) else frame.shape[:2]
-        prob = torch.sigmoid(self.logits(self.prepare(frame)))[0, 0].float().cpu().numpy()
+        prob = torch.sigmoid(self.logits(self.prepare(frame)))[0, 0].cpu().numpy()
         if prob.shape != (height, width):
             prob = cv2.resize(prob, (int(width), int(height)), interpolation=cv2.INTER_LINEAR)
         return prob > self.threshold, prob
-
-
-def run_data_config(ckpt: Path) -> dict[str, Any]:
-    """The `data` section of the run that wrote this checkpoint (<run>/checkpoints/x.ckpt), if any."""
-    config = ckpt.parent.parent / ".hydra" / "config.yaml"
-    if not config.is_file():
-        return {}
-    return (yaml.safe_load(config.read_text()) or {}).get("data") or {}

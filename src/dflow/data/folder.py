@@ -45,7 +45,8 @@ class Sequence:
     labels: tuple[Path, ...]
 
 
-def _natural_key(text: str) -> list:
+def natural_key(text: str) -> list:
+    """Sort key that orders frame2 before frame10."""
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
 
 
@@ -55,13 +56,13 @@ def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Seq
     sequences: dict[str, Sequence] = {}
     if not root.is_dir():
         return sequences
-    for seq_dir in sorted(root.iterdir(), key=lambda p: _natural_key(p.name)):
+    for seq_dir in sorted(root.iterdir(), key=lambda p: natural_key(p.name)):
         frames_dir = seq_dir / "frames"
         if not frames_dir.is_dir():
             continue
         frames = sorted(
             (p for p in frames_dir.iterdir() if p.suffix.lower() in FRAME_SUFFIXES),
-            key=lambda p: _natural_key(p.stem),
+            key=lambda p: natural_key(p.stem),
         )
         labels = []
         for frame in frames:
@@ -96,7 +97,7 @@ def split_sequences(
             f"{root} has {len(names)} sequence(s); splitting by sequence needs at least 3 "
             f"(train, val, test), or write {splits_file} with keys train, val, test"
         )
-    order = sorted(names, key=_natural_key)
+    order = sorted(names, key=natural_key)
     random.Random(seed).shuffle(order)
     n_val = max(1, round(val_fraction * len(order)))
     n_test = max(1, round(test_fraction * len(order)))
@@ -106,9 +107,9 @@ def split_sequences(
             f"out of {len(order)} in {root}; lower them or write {splits_file}"
         )
     return {
-        "val": sorted(order[:n_val], key=_natural_key),
-        "test": sorted(order[n_val : n_val + n_test], key=_natural_key),
-        "train": sorted(order[n_val + n_test :], key=_natural_key),
+        "val": sorted(order[:n_val], key=natural_key),
+        "test": sorted(order[n_val : n_val + n_test], key=natural_key),
+        "train": sorted(order[n_val + n_test :], key=natural_key),
     }
 
 

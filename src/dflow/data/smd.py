@@ -46,7 +46,6 @@ Nothing is ever written into the data folder; with cache="disk" the decoded arra
 from __future__ import annotations
 
 import logging
-import re
 from dataclasses import dataclass
 from numbers import Integral
 from pathlib import Path
@@ -64,7 +63,7 @@ from dflow.data.clips import (
     file_signature,
     good_runs,
 )
-from dflow.data.folder import split_sequences
+from dflow.data.folder import natural_key, split_sequences
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -78,10 +77,6 @@ HORIZON_SUFFIXES = ("_HorizonGT", "HorizonGT")
 STRUCT_NAME = "structXML"
 FIELDS = ("X", "Y", "Nx", "Ny")
 SPLITS = ("train", "val", "test")
-
-
-def _natural_key(text: str) -> list:
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,7 +130,7 @@ def find_smd_folder(root: str | Path) -> Path | None:
 def _videos(folder: Path) -> list[Path]:
     return sorted(
         (p for p in (folder / VIDEO_DIR).iterdir() if p.is_file() and p.suffix.lower() == VIDEO_SUFFIX),
-        key=lambda p: _natural_key(p.stem),
+        key=lambda p: natural_key(p.stem),
     )
 
 
@@ -156,7 +151,7 @@ def find_videos(folder: str | Path) -> tuple[dict[str, tuple[Path, Path]], list[
     folder = Path(folder)
     problems: list[BadSampleError] = []
     truths: dict[str, list[Path]] = {}
-    for mat in sorted((folder / HORIZON_DIR).glob("*.mat"), key=lambda p: _natural_key(p.name)):
+    for mat in sorted((folder / HORIZON_DIR).glob("*.mat"), key=lambda p: natural_key(p.name)):
         stem = _video_stem_of(mat)
         if stem is None:
             problems.append(
