@@ -41,7 +41,7 @@ from torch import nn
 
 from dflow.config import plain
 from dflow.models import build_model
-from dflow.profiling import count_params, describe_device, flops_per_frame, time_calls
+from dflow.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 
 DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
 # the paper's figures on a GTX 1060 (Table "Quantitative Results"): ms per frame
@@ -87,10 +87,6 @@ def autocast(precision: str, device: torch.device):
     return contextlib.nullcontext()
 
 
-def laid_out(x: torch.Tensor, channels_last: bool) -> torch.Tensor:
-    return x.contiguous(memory_format=torch.channels_last) if channels_last and x.dim() == 4 else x
-
-
 def summary(times_ms: list[float]) -> dict[str, float]:
     p90 = statistics.quantiles(times_ms, n=10)[-1] if len(times_ms) > 1 else times_ms[0]
     return {"median_ms": statistics.median(times_ms), "p90_ms": p90}
@@ -110,7 +106,7 @@ def conv_peak(size: tuple[int, int], precision: str, device: torch.device, chann
         conv = nn.Conv2d(channels, channels, 3, padding=1).to(device)
         x = torch.rand(1, channels, height, width, device=device)
         if channels_last:
-            conv, x = conv.to(memory_format=torch.channels_last), laid_out(x, True)
+            conv, x = conv.to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
         with autocast(precision, device):
             ms = statistics.median(time_calls(lambda: conv(x), 3, repeats, device))  # noqa: B023
         best = max(best, 2 * 9 * channels * channels * height * width / ms / 1e6)
@@ -142,48 +138,15 @@ def latency(
 ) -> dict[str, float]:  # fmt: skip
     """Per-frame latency of one mode: frames made in memory, the state carried in streaming mode.
     A compiled engine compiles in the first warm-up call, which is not timed."""
-    with engine(engine_name) as wrap:
-        step = wrap(net.step) if hasattr(net, "step") else None
-        forward = wrap(net.forward)
-        warmup = max(warmup, 1) if engine_name != "eager" else warmup
-        return _latency(net, step, forward, size, mode, window, precision, device, channels_last, frames, warmup)
-
-
-def _latency(net, step, forward, size, mode, window, precision, device, channels_last, frames, warmup):
     width, height = size
-    stream = [
-        laid_out(torch.rand(1, 3, height, width, device=device), channels_last) for _ in range(frames + warmup + window)
-    ]
-    position = iter(range(len(stream)))
-    recurrent = getattr(net, "recurrent", False)
-    with autocast(precision, device):
-        if mode == "streaming" and recurrent:
-            state = net.init_state(1, height, width, device=device)
-            if channels_last:
-                state = _map(state, lambda t: laid_out(t, True))
-
-            def call() -> None:
-                nonlocal state
-                _, state = step(stream[next(position)], state)
-
-        elif mode == "window" and recurrent:
-
-            def call() -> None:
-                start = next(position)
-                forward(torch.stack(stream[start : start + window], dim=1))
-
-        else:
-
-            def call() -> None:
-                forward(stream[next(position)][:, None])
-
-        return summary(time_calls(call, warmup, frames, device))
-
-
-def _map(state: Any, fn) -> Any:
-    if isinstance(state, torch.Tensor):
-        return fn(state)
-    return tuple(_map(s, fn) for s in state)
+    with engine(engine_name) as wrap, autocast(precision, device):
+        times = frame_times(
+            net, height, width, mode, clip_len=window, frames=frames,
+            warmup=max(warmup, 1) if engine_name != "eager" else warmup,
+            step=wrap(net.step) if hasattr(net, "step") else None, forward=wrap(net.forward),
+            channels_last=channels_last,
+        )  # fmt: skip
+    return summary(times)
 
 
 def training_throughput(

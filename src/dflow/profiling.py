@@ -16,6 +16,7 @@ import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -80,6 +81,57 @@ def eager(model: nn.Module) -> Callable:
     return model.forward
 
 
+def map_tensors(tree: Any, fn: Callable[[torch.Tensor], torch.Tensor]) -> Any:
+    """fn on every tensor of a nested tuple (a model's state), keeping the nesting."""
+    if isinstance(tree, torch.Tensor):
+        return fn(tree)
+    return tuple(map_tensors(t, fn) for t in tree)
+
+
+def frame_times(
+    model: nn.Module, height: int, width: int, mode: str, *, clip_len: int, frames: int, warmup: int,
+    step: Callable | None = None, forward: Callable | None = None, channels_last: bool = False,
+) -> list[float]:  # fmt: skip
+    """Milliseconds per new frame at batch 1 on frames made in memory (no data loading), in one mode:
+
+        streaming  a recurrent model's `step`, the state carried from frame to frame
+        window     the last `clip_len` frames through `forward`, from a fresh state
+        (a model without state: `forward` on the newest frame, whatever the mode)
+
+    `step` and `forward` default to the model's own (eager); pass compiled ones to time those."""
+    device = model_device(model)
+    dtype = next((p.dtype for p in model.parameters()), torch.float32)
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    stream = torch.rand(warmup + frames + clip_len, 1, 3, height, width, device=device, dtype=dtype)
+    stream = [f.contiguous(memory_format=fmt) for f in stream]
+    if step is None and hasattr(model, "step"):
+        step = model.step
+    forward = forward or eager(model)
+    position = iter(range(len(stream)))
+    recurrent = getattr(model, "recurrent", False)
+    if mode == "streaming" and recurrent:
+        state = map_tensors(
+            model.init_state(1, height, width, device=device, dtype=dtype), lambda t: t.contiguous(memory_format=fmt)
+        )
+
+        def call() -> None:
+            nonlocal state
+            _, state = step(stream[next(position)], state)
+
+    elif mode == "window" and recurrent:
+
+        def call() -> None:
+            start = next(position)
+            forward(torch.stack(stream[start : start + clip_len], dim=1))
+
+    else:
+
+        def call() -> None:
+            forward(stream[next(position)][:, None])
+
+    return time_calls(call, warmup, frames, device)
+
+
 @torch.inference_mode()
 def profile_model(
     model: nn.Module, height: int, width: int, clip_len: int, frames: int = 30, warmup: int = 5
@@ -89,34 +141,17 @@ def profile_model(
     model, a one-frame forward otherwise (medians over `frames` timed frames)."""
     was_training = model.training
     model.eval()
-    device = model_device(model)
-    dtype = next((p.dtype for p in model.parameters()), torch.float32)
-    stream = torch.rand(warmup + frames + clip_len, 3, height, width, device=device, dtype=dtype)
-    forward = eager(model)
     result: dict[str, float] = {"params": count_params(model), "flops_per_frame": flops_per_frame(model, height, width)}
+    timing = {"clip_len": clip_len, "frames": frames, "warmup": warmup}
     try:
         if getattr(model, "recurrent", False):
-            position = iter(range(len(stream) - clip_len))
-
-            def window() -> None:
-                start = next(position)
-                forward(stream[start : start + clip_len].unsqueeze(0))
-
-            window_ms = time_calls(window, warmup, frames, device)
-            state = model.init_state(1, height, width, device=device, dtype=dtype)
-            index = iter(range(len(stream)))
-
-            def streaming() -> None:
-                nonlocal state
-                _, state = model.step(stream[next(index)].unsqueeze(0), state)
-
-            stream_ms = time_calls(streaming, warmup, frames, device)
+            window_ms = frame_times(model, height, width, "window", **timing)
+            stream_ms = frame_times(model, height, width, "streaming", **timing)
             result["ms_per_frame_window"] = statistics.median(window_ms)
             result["ms_per_frame_streaming"] = statistics.median(stream_ms)
             deployed = stream_ms
         else:
-            index = iter(range(len(stream)))
-            deployed = time_calls(lambda: forward(stream[next(index)][None, None]), warmup, frames, device)
+            deployed = frame_times(model, height, width, "streaming", **timing)
         result["ms_per_frame"] = statistics.median(deployed)
         result["ms_per_frame_p90"] = statistics.quantiles(deployed, n=10)[-1] if len(deployed) > 1 else deployed[0]
     finally:
