@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, zeros_state
+from dflow.cells.base import RecurrentCell, State, dense_chunks, zeros_state
 from dflow.registry import CELLS
 
 
@@ -50,7 +50,7 @@ class ConvLSTM(RecurrentCell):
         """One update from the projected input x_proj = W * x + b: (B, 4n, H, W)."""
         h, c = state
         gates = x_proj + self.state_conv(h)
-        i, f, o, g = gates.chunk(4, dim=1)
+        i, f, o, g = dense_chunks(gates, 4)
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
         h = torch.sigmoid(o) * torch.tanh(c)
         return h, c
