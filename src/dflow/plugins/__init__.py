@@ -401,14 +401,17 @@ def _load(plugin: Plugin, taken: dict[tuple[str, str], str]) -> None:
         plugin.fail(problem)
         return
     snapshots = [registry.snapshot() for registry in REGISTRIES]
-    before = {registry.kind: set(registry._items) for registry in REGISTRIES}
     try:
         with registering_as(plugin.origin):
             for module_name in plugin.modules:
                 _import_from(module_name, plugin.root)
             for group, name, value, load in plugin.entries:
                 _register_entry(GROUPS[group], group, name, value, load)
-        plugin.items = [(r.kind, n) for r in REGISTRIES for n in sorted(set(r._items) - before[r.kind])]
+        plugin.items = [
+            (r.kind, n)
+            for r, (items, _) in zip(REGISTRIES, snapshots, strict=True)
+            for n in sorted(r._items.keys() - items)
+        ]
         _check_kinds(plugin)
     except Exception as err:  # noqa: BLE001  any error in a plugin's code must not stop dflow
         for registry, snapshot in zip(REGISTRIES, snapshots, strict=True):
