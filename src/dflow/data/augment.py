@@ -48,28 +48,29 @@ class ClipAugment:
         self.gamma = _range("gamma", gamma, 0.05, 20.0)
         self.colour_temperature = _amount("colour_temperature", colour_temperature, 1.0)
 
-    @staticmethod
-    def _uniform(lo: float, hi: float) -> float:
-        return lo + (hi - lo) * float(torch.rand(()))
+    def __call__(self, clip: Tensor, mask: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+        """`generator`: where the clip's random draws come from (the global one when None)."""
 
-    def __call__(self, clip: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+        def uniform(lo: float, hi: float) -> float:
+            return lo + (hi - lo) * float(torch.rand((), generator=generator))
+
         height, width = clip.shape[-2:]
-        if float(torch.rand(())) < self.hflip:
+        if float(torch.rand((), generator=generator)) < self.hflip:
             clip, mask = clip.flip(-1), mask.flip(-1)
-        side = self._uniform(*self.scale)
+        side = uniform(*self.scale)
         if side < 1.0:
             crop_h, crop_w = max(1, round(side * height)), max(1, round(side * width))
-            top = int(torch.randint(0, height - crop_h + 1, ()))
-            left = int(torch.randint(0, width - crop_w + 1, ()))
+            top = int(torch.randint(0, height - crop_h + 1, (), generator=generator))
+            left = int(torch.randint(0, width - crop_w + 1, (), generator=generator))
             clip = clip[..., top : top + crop_h, left : left + crop_w]
             mask = mask[..., top : top + crop_h, left : left + crop_w]
             clip = F.interpolate(clip, size=(height, width), mode="bilinear", align_corners=False)
             mask = F.interpolate(mask[None], size=(height, width), mode="nearest-exact")[0]
-        gain = self._uniform(1 - self.brightness, 1 + self.brightness)
-        contrast = self._uniform(1 - self.contrast, 1 + self.contrast)
-        gamma = self._uniform(*self.gamma)
+        gain = uniform(1 - self.brightness, 1 + self.brightness)
+        contrast = uniform(1 - self.contrast, 1 + self.contrast)
+        gamma = uniform(*self.gamma)
         # warmer (more red, less blue) or cooler light, a white-balance error
-        shift = self._uniform(-self.colour_temperature, self.colour_temperature)
+        shift = uniform(-self.colour_temperature, self.colour_temperature)
         tint = torch.tensor([1 + shift, 1.0, 1 - shift], dtype=clip.dtype).view(3, 1, 1)
         mean = clip.mean(dim=(-3, -2, -1), keepdim=True)
         clip = (clip - mean) * contrast + mean

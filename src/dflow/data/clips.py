@@ -12,7 +12,9 @@ files, their sizes and times, and the resolution) and memory-mapped, so later ru
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import json
 import logging
 import os
 import tempfile
@@ -26,6 +28,7 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from dflow.data.augment import build_augment
+from dflow.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
 
@@ -33,8 +36,12 @@ BAD_SAMPLE_POLICIES = ("error", "skip")
 CACHE_MODES = ("memory", "disk")
 
 
-class BadSampleError(ValueError):
+class BadSampleError(DataError):
     """A file of a data set cannot be used as it is; the message names the file and the fix."""
+
+
+class MissingDataError(DataError, FileNotFoundError):
+    """A data folder or file that is not where data.root and the layout say it is."""
 
 
 class BadSamples:
@@ -42,7 +49,7 @@ class BadSamples:
 
     def __init__(self, policy: str = "error"):
         if policy not in BAD_SAMPLE_POLICIES:
-            raise ValueError(f"data.on_bad_sample must be one of {', '.join(BAD_SAMPLE_POLICIES)}; got {policy!r}")
+            raise ConfigError("data.on_bad_sample", f"must be one of {', '.join(BAD_SAMPLE_POLICIES)}; got {policy!r}")
         self.policy = policy
         self.skipped: list[str] = []
 
@@ -78,31 +85,58 @@ def cached_arrays(
     key: str, decode: Callable[[], dict[str, np.ndarray]], cache_dir: Path | None
 ) -> dict[str, np.ndarray]:
     """decode() once; with a cache_dir, keep each array as `<cache_dir>/<key>.<name>.npy`
-    (memory-mapped on later loads) and a `<key>.done` marker written last."""
+    (memory-mapped on later loads) and a `<key>.done` marker, written last, that lists each
+    array's name, shape and dtype. An entry that does not match its marker is decoded again."""
     if cache_dir is None:
         return decode()
     folder = Path(cache_dir).expanduser()
     done = folder / f"{key}.done"
     if done.is_file():
         try:
-            names = done.read_text().split()
-            return {name: np.load(folder / f"{key}.{name}.npy", mmap_mode="r") for name in names}
-        except (ValueError, OSError):
+            return _load_entry(folder, key, json.loads(done.read_text()))
+        except Exception:  # a damaged entry fails in many ways, and decoding again is always safe
             log.warning("decode cache %s is unreadable: decoding again", done)
     arrays = decode()
-    folder.mkdir(parents=True, exist_ok=True)
-    for name, array in arrays.items():
-        # write then rename, so a killed run never leaves a truncated cache file behind
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".npy.tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.save(handle, array)
-            os.replace(tmp, folder / f"{key}.{name}.npy")
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    done.write_text(" ".join(arrays))
-    return {name: np.load(folder / f"{key}.{name}.npy", mmap_mode="r") for name in arrays}
+    marker = {name: {"shape": list(a.shape), "dtype": a.dtype.str} for name, a in arrays.items()}
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, array in arrays.items():
+            _write_atomically(folder / f"{key}.{name}.npy", lambda handle, a=array: np.save(handle, a))
+        _write_atomically(done, lambda handle: handle.write(json.dumps(marker).encode()))
+    except BaseException as err:  # a full disk, or Ctrl-C: leave no half-written entry behind
+        for path in [done, *(folder / f"{key}.{name}.npy" for name in arrays)]:
+            with contextlib.suppress(OSError):
+                path.unlink(missing_ok=True)
+        if isinstance(err, OSError):
+            raise DataError(
+                f"cannot write the decode cache in {folder}: {err.strerror or err}; free space there, point "
+                "paths.cache_dir elsewhere, or set data.cache=memory"
+            ) from None
+        raise
+    return _load_entry(folder, key, marker)
+
+
+def _write_atomically(path: Path, write: Callable) -> None:
+    # write then rename, so a killed run never leaves a truncated cache file behind
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _load_entry(folder: Path, key: str, marker: dict) -> dict[str, np.ndarray]:
+    """The arrays a `.done` marker lists, memory-mapped; ValueError unless each has its listed shape and dtype."""
+    arrays = {}
+    for name, meta in marker.items():
+        array = np.load(folder / f"{key}.{name}.npy", mmap_mode="r")
+        if list(array.shape) != meta["shape"] or array.dtype.str != meta["dtype"]:
+            raise ValueError(f"{key}.{name}.npy is not the array its marker lists")
+        arrays[name] = array
+    return arrays
 
 
 def good_runs(good: np.ndarray) -> list[tuple[int, int]]:
@@ -129,8 +163,9 @@ class ClipDataset(Dataset):
     """
 
     def __init__(self, clip_len: int, clip_stride: int = 1, augment: bool | dict | None = False):
-        if clip_len < 1 or clip_stride < 1:
-            raise ValueError(f"data.clip_len and data.clip_stride must be >= 1; got {clip_len} and {clip_stride}")
+        for key, value in (("data.clip_len", clip_len), ("data.clip_stride", clip_stride)):
+            if value < 1:
+                raise ConfigError(key, f"must be >= 1; got {value}")
         self.clip_len = clip_len
         self.clip_stride = clip_stride
         self.augment = build_augment(augment)
@@ -169,7 +204,14 @@ class ClipDataset(Dataset):
     def __len__(self) -> int:
         return len(self.clips)
 
-    def __getitem__(self, i: int) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, dict[str, Tensor | int]]:
+    # the training sampler may give (index, draw seed): the clip's augmentation then depends on
+    # that seed alone, not on what else drew random numbers before (a resumed run, a worker)
+    takes_draw_seeds = True
+
+    def __getitem__(
+        self, item: int | tuple[int, int]
+    ) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, dict[str, Tensor | int]]:
+        i, draw_seed = item if isinstance(item, tuple) else (item, None)
         seq_index, end = self.clips[i]
         sequence = self.sequences[seq_index]
         # np.array copies: the frames may be a read-only memory map
@@ -177,7 +219,8 @@ class ClipDataset(Dataset):
         clip = frames.permute(0, 3, 1, 2).float().div_(255)
         mask = torch.from_numpy(np.asarray(sequence.masks[end], dtype=np.float32)).unsqueeze(0)
         if self.augment is not None:
-            clip, mask = self.augment(clip, mask)
+            generator = None if draw_seed is None else torch.Generator().manual_seed(draw_seed)
+            clip, mask = self.augment(clip, mask, generator)
         if not self.return_info:
             return clip, mask
         info: dict[str, Tensor | int] = {"sequence": seq_index, "end": end}

@@ -26,16 +26,22 @@ from dflow.data.clips import (
     BadSamples,
     ClipDataset,
     DecodedSequence,
+    MissingDataError,
     cached_arrays,
     file_signature,
     good_runs,
 )
+from dflow.errors import ConfigError, DataError
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
 
 FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
 SPLITS = ("train", "val", "test")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_END = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last bytes of every complete PNG
+JPEG_SIGNATURE = b"\xff\xd8\xff"
+JPEG_END = b"\xff\xd9"
 
 
 @dataclass(frozen=True)
@@ -61,14 +67,19 @@ def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Seq
         if not frames_dir.is_dir():
             continue
         frames = sorted(
-            (p for p in frames_dir.iterdir() if p.suffix.lower() in FRAME_SUFFIXES),
+            (p for p in frames_dir.iterdir() if p.suffix.lower() in FRAME_SUFFIXES and p.is_file()),
             key=lambda p: natural_key(p.stem),
         )
         labels = []
-        for frame in frames:
+        for previous, frame in zip([None, *frames], frames, strict=False):
+            if previous is not None and previous.stem == frame.stem:
+                raise DataError(
+                    f"frames {previous} and {frame} share the stem '{frame.stem}', so both would take the label "
+                    f"{seq_dir / label_dir / frame.stem}.png; keep one of them"
+                )
             label = seq_dir / label_dir / f"{frame.stem}.png"
             if not label.is_file():
-                raise FileNotFoundError(
+                raise MissingDataError(
                     f"frame {frame} has no label: expected {label} (an 8-bit PNG, nonzero = target); "
                     "add it or remove the frame"
                 )
@@ -76,7 +87,7 @@ def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Seq
         stems = {p.stem for p in frames}
         orphans = sorted(p for p in (seq_dir / label_dir).glob("*.png") if p.stem not in stems)
         if orphans:
-            raise FileNotFoundError(
+            raise MissingDataError(
                 f"label {orphans[0]} has no frame in {frames_dir} ({len(orphans)} label(s) without a frame); "
                 "add the frames or remove the labels"
             )
@@ -93,7 +104,7 @@ def split_sequences(
     if splits_file.is_file():
         return _read_splits(splits_file, names)
     if len(names) < 3:
-        raise ValueError(
+        raise DataError(
             f"{root} has {len(names)} sequence(s); splitting by sequence needs at least 3 "
             f"(train, val, test), or write {splits_file} with keys train, val, test"
         )
@@ -102,7 +113,7 @@ def split_sequences(
     n_val = max(1, round(val_fraction * len(order)))
     n_test = max(1, round(test_fraction * len(order)))
     if n_val + n_test >= len(order):
-        raise ValueError(
+        raise DataError(
             f"val_fraction={val_fraction} and test_fraction={test_fraction} leave no training sequence "
             f"out of {len(order)} in {root}; lower them or write {splits_file}"
         )
@@ -114,31 +125,48 @@ def split_sequences(
 
 
 def _read_splits(path: Path, names: list[str]) -> dict[str, list[str]]:
+    """{train, val, test} -> sequence names from a splits.yaml; DataError naming the file and what is wrong."""
+    example = "e.g. 'train: [seq_a, seq_b]' on one line, 'val: [seq_c]' and 'test: [seq_d]' on the next"
     try:
-        content = yaml.safe_load(path.read_text())
+        content = yaml.safe_load(path.read_bytes().decode("utf-8"))
+    except OSError as err:
+        raise DataError(f"cannot read {path}: {err.strerror}; make it readable or remove it") from None
+    except UnicodeDecodeError as err:
+        raise DataError(f"{path} is not UTF-8 text ({err.reason} at byte {err.start}); save it as UTF-8") from None
     except yaml.YAMLError as err:
-        raise ValueError(f"{path} is not valid YAML: {err}") from None
+        raise DataError(f"{path} is not valid YAML: {err}") from None
+    except RecursionError:  # PyYAML composes nested collections recursively
+        raise DataError(f"{path} nests lists or mappings too deeply to be a splits file; {example}") from None
     if not isinstance(content, dict):
-        raise ValueError(f"{path} must be a mapping with keys {', '.join(SPLITS)}; got {type(content).__name__}")
-    unknown_keys = set(content) - set(SPLITS)
+        held = "nothing" if content is None else f"a {type(content).__name__}"
+        raise DataError(f"{path} must be a mapping with keys {', '.join(SPLITS)}, {example}; it holds {held}")
+    unknown_keys = sorted(repr(k) for k in content if k not in SPLITS)
     if unknown_keys:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown_keys)}; allowed: {', '.join(SPLITS)}")
+        raise DataError(f"{path}: unknown key(s) [{', '.join(unknown_keys)}]; allowed: {', '.join(SPLITS)}")
     splits: dict[str, list[str]] = {}
     seen: dict[str, str] = {}
     for key in SPLITS:
-        listed = content.get(key) or []
-        if not isinstance(listed, list) or not all(isinstance(n, str) for n in listed):
-            raise ValueError(f"{path}: key '{key}' must be a list of sequence names")
+        listed = content.get(key)
+        if listed is None:  # absent, or the key with nothing after it
+            listed = []
+        if not isinstance(listed, list):
+            raise DataError(
+                f"{path}: '{key}' must be a list of sequence names, {example}; it is a {type(listed).__name__}"
+            )
         for name in listed:
+            if not isinstance(name, str):
+                raise DataError(
+                    f"{path}: '{key}' lists {name!r}, a {type(name).__name__}, not a sequence name; "
+                    "quote it if it is one (YAML reads 1, yes, null and 2020-01-01 as other types)"
+                )
             if name not in names:
-                raise ValueError(
+                raise DataError(
                     f"{path}: '{key}' lists sequence '{name}', which {path.parent} does not have; "
                     f"known: {', '.join(names)}"
                 )
             if name in seen:
-                raise ValueError(
-                    f"{path}: sequence '{name}' is in both '{seen[name]}' and '{key}'; a sequence belongs to one split"
-                )
+                where = f"listed twice in '{key}'" if seen[name] == key else f"in both '{seen[name]}' and '{key}'"
+                raise DataError(f"{path}: sequence '{name}' is {where}; a sequence belongs to one split, once")
             seen[name] = key
         splits[key] = list(listed)
     return splits
@@ -160,30 +188,56 @@ def _resize(image: np.ndarray, width: int, height: int, interpolation: int) -> n
     return cv2.resize(image, (width, height), interpolation=interpolation)
 
 
-def _decode(path: Path, flags: int, what: str) -> np.ndarray:
-    data = np.fromfile(path, dtype=np.uint8)
-    image = cv2.imdecode(data, flags) if data.size else None
+def _decode(path: Path, flags: int, what: str, formats: tuple[str, ...]) -> np.ndarray:
+    """An image file of one of `formats` ("PNG", "JPEG") decoded by OpenCV with `flags`;
+    BadSampleError naming the file when it cannot be read, is another format or is incomplete."""
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as err:
+        raise BadSampleError(f"cannot read {what} {path}: {err.strerror}; make it readable or remove it") from None
+    raw = data.tobytes()
+    kind = "PNG" if raw.startswith(PNG_SIGNATURE) else "JPEG" if raw.startswith(JPEG_SIGNATURE) else None
+    if kind not in formats:
+        found = "it is empty" if not raw else f"it is a {kind} file" if kind else f"it starts with {raw[:8]!r}"
+        raise BadSampleError(
+            f"cannot read {what} {path}: {what}s must be {' or '.join(formats)} files and {found}; "
+            f"replace it with a {formats[0]} or remove it"
+        )
+    # OpenCV decodes a cut-off PNG or JPEG with at most a warning, filling the missing rows. The end
+    # marker is looked for at the end only: a JPEG's EXIF thumbnail has one of its own.
+    if kind == "PNG" and not raw.endswith(PNG_END):
+        raise BadSampleError(
+            f"{what} {path} is truncated, or has other data after its end (the PNG does not end with its "
+            "IEND chunk); replace it"
+        )
+    if kind == "JPEG" and JPEG_END not in raw[-16:]:
+        raise BadSampleError(
+            f"{what} {path} is truncated, or has other data after its end (no JPEG end marker in its last "
+            "16 bytes); replace it"
+        )
+    try:
+        image = cv2.imdecode(data, flags)
+    except cv2.error as err:  # OpenCV asserts on a header it refuses, e.g. more than 2**30 pixels
+        raise BadSampleError(
+            f"cannot read {what} {path}: OpenCV refuses its {kind} header ({err.err}); the file is damaged "
+            "or its image too large; replace it"
+        ) from None
     if image is None:
         raise BadSampleError(
-            f"cannot read {what} {path}: empty, truncated or not an image OpenCV can decode; replace or remove it"
+            f"cannot read {what} {path}: its {kind} data is damaged and OpenCV cannot decode it; replace or remove it"
         )
-    # OpenCV decodes a cut-off PNG or JPEG with at most a warning, filling the missing rows
-    suffix = path.suffix.lower()
-    if suffix == ".png" and not data[-12:].tobytes().endswith(b"IEND\xaeB`\x82"):
-        raise BadSampleError(f"{what} {path} is truncated (the PNG has no end chunk); replace it")
-    if suffix in (".jpg", ".jpeg") and b"\xff\xd9" not in data[-16:].tobytes():
-        raise BadSampleError(f"{what} {path} is truncated (the JPEG has no end marker); replace it")
     return image
 
 
 def _read_rgb(path: Path) -> np.ndarray:
     """(H, W, 3) uint8 RGB at the file's own size."""
-    return cv2.cvtColor(_decode(path, cv2.IMREAD_COLOR, "frame"), cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(_decode(path, cv2.IMREAD_COLOR, "frame", ("PNG", "JPEG")), cv2.COLOR_BGR2RGB)
 
 
 def _read_mask(path: Path) -> np.ndarray:
     """(H, W) uint8 at the file's own size; refuses anything that is not a one-channel 8-bit mask."""
-    label = _decode(path, cv2.IMREAD_UNCHANGED, "label")
+    # PNG only: JPEG's compression noise would turn background pixels near edges into target
+    label = _decode(path, cv2.IMREAD_UNCHANGED, "label", ("PNG",))
     if label.dtype != np.uint8:
         raise BadSampleError(f"label {path} is {label.dtype}; a label must be an 8-bit mask (nonzero = target)")
     if label.ndim == 3:
@@ -278,14 +332,14 @@ class SPLFolder(ClipDataset):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
         if cache not in ("memory", "disk"):
-            raise ValueError(f"data.cache must be 'memory' or 'disk'; got {cache!r}")
+            raise ConfigError("data.cache", f"must be 'memory' or 'disk'; got {cache!r}")
         self.root = Path(root)
         self.split = split
         if not self.root.is_dir():
-            raise FileNotFoundError(f"data.root={self.root} does not exist; point data.root at a folder of sequences")
+            raise MissingDataError(f"data.root={self.root} does not exist; point data.root at a folder of sequences")
         sequences = find_sequences(self.root, label_dir)
         if not sequences:
-            raise FileNotFoundError(
+            raise MissingDataError(
                 f"no sequences under {self.root}: expected <root>/<sequence>/frames/*.png|jpg with labels in "
                 f"<root>/<sequence>/{label_dir}/"
             )

@@ -37,7 +37,8 @@ file out and logs why, "error" raises a BadSampleError naming the file):
 * a frame whose entry has an empty field (e.g. X = []), or a value that is not one finite number, or
   no usable normal: the frame is left out and its video split there, so no clip spans the gap;
 * a video without a ground truth, a ground truth without a video, or a malformed .mat (not a MAT
-  file, no structXML, missing fields, not a 1 x N struct array): that video is left out.
+  file, one that crashes scipy's reader, no structXML, missing fields, not a 1 x N struct array):
+  that video is left out.
 
 Nothing is ever written into the data folder; with cache="disk" the decoded arrays go to
 `<cache_dir>/decoded/`.
@@ -45,7 +46,12 @@ Nothing is ever written into the data folder; with cache="disk" the decoded arra
 
 from __future__ import annotations
 
+import faulthandler
 import logging
+import os
+import pickle
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Integral
 from pathlib import Path
@@ -59,11 +65,13 @@ from dflow.data.clips import (
     BadSamples,
     ClipDataset,
     DecodedSequence,
+    MissingDataError,
     cached_arrays,
     file_signature,
     good_runs,
 )
 from dflow.data.folder import natural_key, split_sequences
+from dflow.errors import ConfigError
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -76,6 +84,9 @@ VIDEO_SUFFIX = ".avi"
 HORIZON_SUFFIXES = ("_HorizonGT", "HorizonGT")
 STRUCT_NAME = "structXML"
 FIELDS = ("X", "Y", "Nx", "Ny")
+# A struct entry with 4 fields takes at least 4 * 8 bytes in a MAT file, and zlib compresses at most
+# 1032:1, so a file of n bytes holds at most n * 1032 // 32 entries: a header claiming more is damaged.
+MIN_ENTRY_BYTES, MAX_ZLIB_RATIO = 4 * 8, 1032
 SPLITS = ("train", "val", "test")
 
 
@@ -151,7 +162,8 @@ def find_videos(folder: str | Path) -> tuple[dict[str, tuple[Path, Path]], list[
     folder = Path(folder)
     problems: list[BadSampleError] = []
     truths: dict[str, list[Path]] = {}
-    for mat in sorted((folder / HORIZON_DIR).glob("*.mat"), key=lambda p: natural_key(p.name)):
+    mats = (p for p in (folder / HORIZON_DIR).glob("*.mat") if p.is_file())
+    for mat in sorted(mats, key=lambda p: natural_key(p.name)):
         stem = _video_stem_of(mat)
         if stem is None:
             problems.append(
@@ -235,11 +247,10 @@ def _scalar_field(entry: np.void, field: str) -> tuple[float, str | None]:
     return number, None
 
 
-def read_horizon_gt(path: str | Path) -> HorizonGT:
-    """Parse a HorizonGT .mat; BadSampleError (naming the file) when the file as a whole is unusable."""
-    path = Path(path)
+def _read_mat(path: Path, read: Callable):
+    """read(path) with scipy's errors on a file it cannot read turned into a BadSampleError naming it."""
     try:
-        content = scipy.io.loadmat(path)
+        return read(path)
     except NotImplementedError:  # scipy's answer to MATLAB's HDF5-based format
         raise BadSampleError(
             f"horizon ground truth {path} is a MATLAB v7.3 (HDF5) file, which scipy cannot read; "
@@ -249,10 +260,77 @@ def read_horizon_gt(path: str | Path) -> HorizonGT:
         raise BadSampleError(
             f"horizon ground truth {path} is not a MAT file scipy can read ({type(err).__name__}: {err}); replace it"
         ) from None
-    if STRUCT_NAME not in content:
-        found = ", ".join(k for k in content if not k.startswith("__")) or "nothing"
-        raise BadSampleError(f"horizon ground truth {path} has no variable {STRUCT_NAME} (found: {found})")
-    struct = content[STRUCT_NAME]
+
+
+def _read_struct(path: Path) -> np.ndarray:
+    """scipy's reading of the file's structXML, its header first: scipy allocates what a header
+    claims before it reads the data."""
+    shapes = {name: shape for name, shape, _ in _read_mat(path, scipy.io.whosmat)}
+    if STRUCT_NAME not in shapes:
+        raise BadSampleError(
+            f"horizon ground truth {path} has no variable {STRUCT_NAME} (found: {', '.join(shapes) or 'nothing'})"
+        )
+    size = path.stat().st_size
+    if np.prod(shapes[STRUCT_NAME], dtype=np.float64) > size * MAX_ZLIB_RATIO // MIN_ENTRY_BYTES:
+        raise BadSampleError(
+            f"horizon ground truth {path}: {STRUCT_NAME} claims {' x '.join(map(str, shapes[STRUCT_NAME]))} "
+            f"entries, more than a file of {size} bytes can hold; the file is damaged, replace it"
+        )
+    return _read_mat(path, lambda p: scipy.io.loadmat(p, variable_names=[STRUCT_NAME]))[STRUCT_NAME]
+
+
+class _ChildDied(Exception):
+    """The child process of `_in_child` ended without a result; the message says how."""
+
+
+def _in_child(function: Callable, *args):
+    """function(*args) in a forked child process: its result, or its exception raised here;
+    _ChildDied when the child dies without either. In this process where the platform cannot fork.
+
+    scipy's MAT reader is not hardened against damaged files: it indexes a table with a type code
+    read from the file unchecked (scipy/scipy#25349), so one wrong byte can kill the interpreter.
+    """
+    if not hasattr(os, "fork"):
+        return function(*args)
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: report, then leave without the parent's exit handlers
+        code = 1
+        try:
+            os.close(read_end)
+            faulthandler.disable()  # write nothing to the stderr it shares with the parent
+            warnings.simplefilter("ignore")
+            try:
+                outcome = pickle.dumps((True, function(*args)))
+            except Exception as err:
+                outcome = pickle.dumps((False, err))
+            with os.fdopen(write_end, "wb") as pipe:
+                pipe.write(outcome)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(write_end)
+    with os.fdopen(read_end, "rb") as pipe:
+        report = pipe.read()
+    code = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+    if not report:
+        raise _ChildDied(f"signal {-code}" if code < 0 else f"exit status {code}")
+    ok, value = pickle.loads(report)  # written by the child above, not read from the file
+    if not ok:
+        raise value
+    return value
+
+
+def read_horizon_gt(path: str | Path) -> HorizonGT:
+    """Parse a HorizonGT .mat; BadSampleError (naming the file) when the file as a whole is unusable."""
+    path = Path(path)
+    try:
+        struct = _in_child(_read_struct, path)
+    except _ChildDied as died:
+        raise BadSampleError(
+            f"horizon ground truth {path} crashes scipy's MAT reader (it died of {died}): the file is damaged; "
+            "replace it"
+        ) from None
     names = getattr(getattr(struct, "dtype", None), "names", None)
     if not isinstance(struct, np.ndarray) or names is None:
         raise BadSampleError(
@@ -358,7 +436,7 @@ def _decode_video(
 
 def _check_positive(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
+        raise ConfigError(name, f"must be an integer >= 1; got {value!r}")
     return int(value)
 
 
@@ -393,7 +471,7 @@ class SMDVideos(ClipDataset):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
         if cache not in ("memory", "disk"):
-            raise ValueError(f"data.cache must be 'memory' or 'disk'; got {cache!r}")
+            raise ConfigError("data.cache", f"must be 'memory' or 'disk'; got {cache!r}")
         width, height = _check_positive("data.width", width), _check_positive("data.height", height)
         if max_frames is not None:
             max_frames = _check_positive("data.max_frames", max_frames)
@@ -401,12 +479,12 @@ class SMDVideos(ClipDataset):
         self.split = split
         self.max_frames = max_frames
         if not self.root.is_dir():
-            raise FileNotFoundError(
+            raise MissingDataError(
                 f"data.root={self.root} does not exist; point data.root at the SMD folder holding {VIS_FOLDER}"
             )
         folder = find_smd_folder(self.root)
         if folder is None:
-            raise FileNotFoundError(
+            raise MissingDataError(
                 f"no SMD on-board data under {self.root}: expected {VIDEO_DIR}/*.avi and {HORIZON_DIR}/*.mat in "
                 f"{self.root}, {self.root / VIS_FOLDER} or {self.root / VIS_FOLDER / VIS_FOLDER}"
             )
@@ -416,7 +494,7 @@ class SMDVideos(ClipDataset):
         for problem in problems:
             self.bad_samples(problem)
         if not pairs:
-            raise FileNotFoundError(
+            raise MissingDataError(
                 f"no video in {folder / VIDEO_DIR} has a horizon ground truth in {folder / HORIZON_DIR}"
             )
         decode_cache = Path(cache_dir).expanduser() / "decoded" if cache == "disk" and cache_dir else None
