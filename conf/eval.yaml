@@ -15,6 +15,7 @@ defaults:
   - _self_              # last: the eval settings below win over the groups' own
 
 task_name: eval
+run_name: ${now:%Y-%m-%d}_${now:%H-%M-%S}   # the results folder: logs/eval/runs/<run_name>
 seed: 42
 ckpt_path: null         # a checkpoint of dflow.train
 runs: null              # a run or sweep folder of dflow.train (or a list): each run's best checkpoint

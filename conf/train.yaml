@@ -14,6 +14,8 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null
+  - launcher: null      # launcher=slurm | local_parallel: where a multirun's jobs run
+  - hparams_search: null  # e.g. hparams_search=spl_optuna: an Optuna search over a sweep
   - debug: null
 
 task_name: train
@@ -25,5 +27,11 @@ seed: 42
 compile: true
 # after fitting, test the best checkpoint (by val Dice) on the test split
 test: true
-# resume from this checkpoint
+# the run's folder name (logs/train/runs/<run_name>); the start time unless given
+run_name: ${now:%Y-%m-%d}_${now:%H-%M-%S}
+# resume: `last` is this run's own checkpoints/last.ckpt (a fresh start while there is none, so the
+# first launch and a restart after a kill are the same command), or a path to any .ckpt
 ckpt_path: null
+# a NaN or infinite loss or gradient: stop (before the optimiser step, keeping the weights and
+# checkpoints good) | skip (drop that batch's update and go on)
+on_nonfinite: stop

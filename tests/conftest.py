@@ -14,6 +14,8 @@ from hydra.core.global_hydra import GlobalHydra
 from dflow.config import config_dir
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+# for a subprocess whose config names a test callback (`+callbacks.x._target_=tests.helpers...`)
+WITH_TEST_HELPERS = {"PYTHONPATH": os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")])}
 
 
 @pytest.fixture

@@ -88,14 +88,14 @@ class FakeModule:
     def __init__(self):
         self.logged: dict[str, float] = {}
 
-    def log(self, name, value):
+    def log(self, name, value, **kwargs):
         self.logged[name] = value
 
 
 def test_quality_callback_against_sklearn_and_by_hand():
     g = torch.Generator().manual_seed(0)
     callback = SegmentationQuality(sample_size=32, seed=0)
-    trainer = SimpleNamespace(sanity_checking=False, testing=True)
+    trainer = SimpleNamespace(sanity_checking=False, testing=True, world_size=1)
     module = FakeModule()
     callback.on_test_epoch_start(trainer, module)
     preds, labels, exacts = [], [], []
@@ -120,3 +120,90 @@ def test_quality_callback_against_sklearn_and_by_hand():
     expected_labels = np.mean([(label[0] == label[1]).float().mean(), (label[1] == label[2]).float().mean()])
     assert module.logged["test/label_temporal_agreement"] == pytest.approx(float(expected_labels))
     assert module.logged["test/silhouette_images"] + module.logged["test/silhouette_one_class"] == 4
+
+
+class ThreadStrategy:
+    """Two 'processes' as two threads: all_gather and a summing reduce across them, as
+    torch.distributed would do."""
+
+    root_device = torch.device("cpu")
+
+    def __init__(self, rank: int, shared: dict):
+        self.rank, self.shared = rank, shared
+
+    def _exchange(self, tensor):
+        barrier, slots = self.shared["barrier"], self.shared["slots"]
+        slots[self.rank] = tensor.clone()
+        barrier.wait()
+        gathered = torch.stack([slots[r] for r in sorted(slots)])
+        barrier.wait()  # everyone has read before the next exchange writes
+        return gathered
+
+    def all_gather(self, tensor):
+        return self._exchange(tensor)
+
+    def reduce(self, tensor, reduce_op="sum"):
+        assert reduce_op == "sum"
+        return self._exchange(tensor).sum(0)
+
+
+def test_quality_over_two_processes_equals_one_process():
+    """The split's clips in two contiguous shares, scored by two callbacks that sync: the same
+    IoU, Dice against exact labels, silhouette (each frame scored on its own pixels) and temporal
+    agreement (the pair across the boundary included) as one callback over everything."""
+    import threading
+
+    g = torch.Generator().manual_seed(1)
+    batches = []
+    for sequences, ends in (([0, 0], [3, 4]), ([0, 0], [5, 6]), ([0, 1], [7, 3]), ([1, 1], [4, 5])):
+        clip = torch.rand(2, 4, 3, 12, 16, generator=g)
+        mask = (torch.rand(2, 1, 12, 16, generator=g) > 0.4).float()
+        exact = (torch.rand(2, 1, 12, 16, generator=g) > 0.4).float()
+        logits = torch.randn(2, 1, 12, 16, generator=g)
+        info = {"sequence": torch.tensor(sequences), "end": torch.tensor(ends), "exact": exact}
+        batches.append(({"logits": logits}, (clip, mask, info)))
+
+    def score(callback, trainer, module, share):
+        callback.on_test_epoch_start(trainer, module)
+        for outputs, batch in share:
+            callback.on_test_batch_end(trainer, module, outputs, batch, 0)
+        callback.on_test_epoch_end(trainer, module)
+
+    one = FakeModule()
+    score(
+        SegmentationQuality(sample_size=32, seed=0),
+        SimpleNamespace(sanity_checking=False, testing=True, world_size=1),
+        one,
+        batches,
+    )
+    shared = {"barrier": threading.Barrier(2), "slots": {}}
+    modules = [FakeModule(), FakeModule()]
+    threads = [
+        threading.Thread(
+            target=score,
+            args=(
+                SegmentationQuality(sample_size=32, seed=0),
+                SimpleNamespace(
+                    sanity_checking=False, testing=True, world_size=2, strategy=ThreadStrategy(rank, shared)
+                ),
+                modules[rank],
+                batches[2 * rank : 2 * rank + 2],  # the boundary falls inside sequence 0 (ends 6 | 7)
+            ),
+        )
+        for rank in range(2)
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    for rank in range(2):
+        assert modules[rank].logged.keys() == one.logged.keys()
+        for name, value in one.logged.items():
+            assert modules[rank].logged[name] == pytest.approx(value, rel=1e-12, abs=1e-12), name
+    assert one.logged["test/silhouette_images"] + one.logged["test/silhouette_one_class"] == 8
+    # the pairs by hand: sequence 0 ends 3-4, 4-5, 5-6, 6-7 (across the shares), sequence 1 3-4, 4-5
+    pred = torch.cat([outputs["logits"] > 0 for outputs, _ in batches])
+    pairs = [(0, 1), (1, 2), (2, 3), (3, 4), (5, 6), (6, 7)]
+    agreement = [float((pred[a] == pred[b]).float().mean()) for a, b in pairs]
+    assert one.logged["test/temporal_agreement"] == pytest.approx(np.mean(agreement))
+    assert np.mean(agreement) != pytest.approx(np.mean(agreement[:3] + agreement[4:]))  # the boundary counts

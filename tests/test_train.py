@@ -17,10 +17,10 @@ from dflow.task import SegmentationTask
 from tests.conftest import REPO_ROOT, run_module
 
 
-def train_in(base, *overrides: str):
+def train_in(base, *overrides: str, env: dict[str, str] | None = None):
     """`python -m dflow.train overrides...` with every path (logs, cache, data) under base."""
     paths = [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
-    return run_module("dflow.train", *overrides, *paths, cwd=base)
+    return run_module("dflow.train", *overrides, *paths, cwd=base, env=env)
 
 
 @pytest.fixture(scope="module")

@@ -32,8 +32,10 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality
+from dflow.cli import check_command_line
 from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
+from dflow.errors import UserError
 from dflow.figures import grid, mask_image, overlay, write_png
 from dflow.plugins import PluginError, check_names, config_options, find_config
 from dflow.profiling import describe_device, model_device
@@ -41,6 +43,7 @@ from dflow.registry import RegistryError
 from dflow.runs import best_checkpoint, run_data_config, run_label, train_runs
 from dflow.task import SegmentationTask
 from dflow.train import resolve_precision
+from dflow.validate import validate
 
 log = logging.getLogger(__name__)
 
@@ -154,6 +157,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     if split not in SPLITS:
         raise EvalError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
     check_names(cfg)
+    validate(cfg, "eval")
     todo = entries(cfg)
     datamodule = SegmentationDataModule(**plain(cfg.data))
     datamodule.setup("test" if split == "test" else "validate")
@@ -240,11 +244,11 @@ def qualitative_figure(figure_rows: dict[str, dict[int, tuple]]) -> np.ndarray |
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     output_dir = Path(cfg.paths.output_dir)
     try:
         result, figure_rows = evaluate(cfg)
-    except (EvalError, PluginError, RegistryError) as err:
+    except (EvalError, UserError, PluginError, RegistryError) as err:
         raise SystemExit(f"dflow.eval: {err}") from None
     figure = qualitative_figure(figure_rows)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -257,6 +261,11 @@ def main(cfg: DictConfig) -> None:
         "wrote %s, %s and %s", output_dir / "metrics.json", output_dir / "results.md", output_dir / "qualitative.png"
     )
     print(json.dumps(result))
+
+
+def main() -> None:
+    check_command_line("eval")  # a mistyped override: one line, before Hydra's own report
+    hydra_main()
 
 
 if __name__ == "__main__":

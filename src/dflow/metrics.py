@@ -59,10 +59,12 @@ def silhouette_scores(features: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]
 class SilhouetteScore:
     """Silhouette of predicted masks over colour features, on a seeded pixel sample per image.
 
-    update(frames: (B, 3, H, W) RGB in [0, 1], masks: (B, 1, H, W) or (B, H, W) bool);
-    compute() -> {"silhouette": mean over two-class images (nan if none), "silhouette_images": n,
-    "silhouette_one_class": images whose mask had one class}. `reset()` restarts the seed, so two
-    models evaluated on the same images are scored on the same pixels."""
+    update(frames: (B, 3, H, W) RGB in [0, 1], masks: (B, 1, H, W) or (B, H, W) bool, keys: (B,)
+    ints or None); compute() -> {"silhouette": mean over two-class images (nan if none),
+    "silhouette_images": n, "silhouette_one_class": images whose mask had one class}. With `keys`
+    (an image's place in its data set) an image's pixels are drawn from (seed, key) alone, so two
+    models, or the processes sharing a split, score each image on the same pixels; without them
+    the draws follow one another from the seed, which `reset()` restarts."""
 
     def __init__(self, sample_size: int = 1024, features: str = "rgb", seed: int = 0):
         if sample_size < 2:
@@ -76,12 +78,18 @@ class SilhouetteScore:
         self.generator = torch.Generator().manual_seed(self.seed)
         self.total, self.images, self.one_class = 0.0, 0, 0
 
+    def _generator_for(self, key: int | None) -> torch.Generator:
+        if key is None:
+            return self.generator
+        return torch.Generator().manual_seed((self.seed * 1_000_003 + int(key)) % (2**63))
+
     @torch.no_grad()
-    def update(self, frames: Tensor, masks: Tensor) -> None:
+    def update(self, frames: Tensor, masks: Tensor, keys: list[int] | None = None) -> None:
         batch, _, height, width = frames.shape
         features = self.features(frames.float()).flatten(2).transpose(1, 2)  # (B, H*W, C)
         flat_masks = masks.reshape(batch, height * width).bool()
-        index = torch.stack([sample_pixels(height, width, self.sample_size, self.generator) for _ in range(batch)])
+        generators = [self._generator_for(None if keys is None else keys[i]) for i in range(batch)]
+        index = torch.stack([sample_pixels(height, width, self.sample_size, g) for g in generators])
         index = index.to(frames.device)
         sampled = torch.gather(features, 1, index.unsqueeze(-1).expand(-1, -1, features.shape[-1]))
         scores, valid = silhouette_scores(sampled, torch.gather(flat_masks, 1, index))

@@ -7,19 +7,42 @@ no Hydra.
 
 from __future__ import annotations
 
+import logging
+import random
 import warnings
 from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torchmetrics.segmentation import DiceScore
 
 from dflow.losses import build_loss
 from dflow.models import build_model
+from dflow.optimizers import OPTIMIZERS, SCHEDULERS
 
-OPTIMIZERS = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW, "sgd": torch.optim.SGD}
-SCHEDULERS = ("cosine", "none")
+log = logging.getLogger(__name__)
+
+NONFINITE_POLICIES = ("stop", "skip")
+
+
+class NonFiniteLossError(RuntimeError):
+    """Training met a NaN or infinite loss or gradient and stopped before the optimiser step."""
+
+    def __init__(self, message: str, step: int, epoch: int):
+        super().__init__(message)
+        self.step, self.epoch = step, epoch
+
+
+def seed_epoch(seed: int, epoch: int) -> None:
+    """The global generators (torch, numpy, Python) at the start of an epoch's first batch, from
+    (seed, epoch) alone: what the model draws (dropout) is then the same in a run resumed at an
+    epoch boundary as in one never stopped, however many draws the loaders made before."""
+    value = (int(seed) * 1_000_003 + int(epoch)) % 2**32
+    torch.manual_seed(value)
+    np.random.seed(value)
+    random.seed(value)
 
 
 def dice_metric() -> DiceScore:
@@ -37,7 +60,19 @@ def dice_metric() -> DiceScore:
 class SegmentationTask(L.LightningModule):
     """Trains any registered model on clips (B, T, 3, H, W) -> last-frame mask logits (B, 1, H, W)."""
 
-    def __init__(self, model: dict[str, Any], loss: dict[str, Any], optim: dict[str, Any], threshold: float = 0.5):
+    def __init__(
+        self,
+        model: dict[str, Any],
+        loss: dict[str, Any],
+        optim: dict[str, Any],
+        threshold: float = 0.5,
+        on_nonfinite: str = "stop",
+        seed: int | None = None,
+    ):
+        """on_nonfinite: what a NaN or infinite loss or gradient does to training. `stop` raises
+        NonFiniteLossError before the optimiser step, so the weights (and the checkpoints) stay the
+        last good ones; `skip` drops that batch's update and goes on. seed: re-seeds the global
+        generators at every epoch's start from (seed, epoch) (see `seed_epoch`); None leaves them."""
         super().__init__()
         self.save_hyperparameters()
         model_kwargs = dict(model)
@@ -50,6 +85,13 @@ class SegmentationTask(L.LightningModule):
         if (optim.get("scheduler") or "none") not in SCHEDULERS:
             raise ValueError(f"unknown optim.scheduler {optim.get('scheduler')!r}; known: {', '.join(SCHEDULERS)}")
         self.optim = optim
+        if on_nonfinite not in NONFINITE_POLICIES:
+            raise ValueError(f"on_nonfinite must be one of {', '.join(NONFINITE_POLICIES)}; got {on_nonfinite!r}")
+        self.on_nonfinite = on_nonfinite
+        self.skipped_steps = 0  # batches whose update `skip` dropped, over the whole run
+        self._epoch_skipped = 0
+        self._loss: Tensor | None = None
+        self.seed = seed
         self.logit_threshold = float(torch.logit(torch.tensor(threshold)))
         self.train_dice, self.val_dice, self.test_dice = dice_metric(), dice_metric(), dice_metric()
 
@@ -64,13 +106,75 @@ class SegmentationTask(L.LightningModule):
         dice = getattr(self, f"{split}_dice")
         dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
         on_step = split == "train"
-        self.log(f"{split}/loss", loss, on_step=on_step, on_epoch=True, prog_bar=True, batch_size=clip.shape[0])
-        self.log(f"{split}/dice", dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=clip.shape[0])
+        # sync_dist: under DDP the epoch's loss is the mean over every process's clips
+        n_clips = clip.shape[0]
+        self.log(
+            f"{split}/loss", loss, on_step=on_step, on_epoch=True, prog_bar=True, batch_size=n_clips, sync_dist=True
+        )
+        self.log(f"{split}/dice", dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips)
         # the logits go to callbacks (on_*_batch_end's outputs): quality metrics, image logging
         return {"loss": loss, "logits": logits.detach()}
 
     def training_step(self, batch, batch_idx):
-        return self._shared_step(batch, "train")["loss"]
+        loss = self._shared_step(batch, "train")["loss"]
+        self._loss = loss.detach()
+        return loss
+
+    def on_before_optimizer_step(self, optimizer) -> None:
+        """After backward, before clipping and the step: a non-finite loss or gradient stops the
+        run or drops the update. In DDP the decision is taken over all processes together, so they
+        all stop or all skip."""
+        loss_finite = self._loss is None or bool(torch.isfinite(self._loss))
+        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        # with a 16-bit grad scaler, infinite gradients are its own signal to lower the scale
+        scaler = getattr(self.trainer.precision_plugin, "scaler", None)
+        grads_finite = scaler is not None or not grads or bool(torch.stack(torch._foreach_norm(grads)).isfinite().all())
+        bad = not (loss_finite and grads_finite)
+        if self.trainer.world_size > 1:
+            bad = self.trainer.strategy.reduce_boolean_decision(bad, all=False)
+        if not bad:
+            return
+        what = "loss" if not loss_finite else "gradient"
+        value = float(self._loss) if self._loss is not None else float("nan")
+        batch_idx = self.trainer.fit_loop.epoch_loop.batch_idx
+        where = f"step {self.global_step} (epoch {self.current_epoch}, batch {batch_idx})"
+        if self.on_nonfinite == "skip":
+            optimizer.zero_grad(set_to_none=True)  # no gradient, no update: optimisers skip such parameters
+            self.skipped_steps += 1
+            self._epoch_skipped += 1
+            log.warning("non-finite %s (loss %s) at %s: this batch's update is skipped", what, value, where)
+            return
+        raise NonFiniteLossError(
+            f"the training {what} was not finite (loss {value}) at {where}; stopped before the optimiser step, "
+            "so no weight was changed by it",
+            step=self.global_step,
+            epoch=self.current_epoch,
+        )
+
+    def on_train_batch_start(self, batch, batch_idx: int) -> None:
+        if batch_idx == 0 and self.seed is not None:
+            seed_epoch(self.seed, self.current_epoch)
+
+    def on_train_epoch_start(self) -> None:
+        self._epoch_skipped = 0
+
+    def on_train_epoch_end(self) -> None:
+        if self.on_nonfinite == "skip":
+            self.log("train/skipped_steps", float(self.skipped_steps), on_epoch=True, reduce_fx="max")
+            batches = self.trainer.num_training_batches
+            if self._epoch_skipped and self._epoch_skipped >= batches:
+                raise NonFiniteLossError(
+                    f"every update of epoch {self.current_epoch} ({batches} batches) was skipped for a non-finite "
+                    "loss or gradient; the data or the model gives NaN on every batch",
+                    step=self.global_step,
+                    epoch=self.current_epoch,
+                )
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["dflow"] = {"skipped_steps": self.skipped_steps}
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        self.skipped_steps = int((checkpoint.get("dflow") or {}).get("skipped_steps", 0))
 
     def validation_step(self, batch, batch_idx):
         return self._shared_step(batch, "val")

@@ -1,8 +1,10 @@
 """Train a segmentation model: `python -m dflow.train model=dflow_small data=spl loss=focal`.
 
-A thin task over Hydra's composed config: build the data module, the LightningModule, the
-callbacks and loggers, fit, test the best checkpoint, and write the final metrics to
-`<run dir>/metrics.json`. Returns val Dice, so sweepers can optimise it.
+A thin task over Hydra's composed config: check it, build the data module, the LightningModule,
+the callbacks and loggers, fit (or resume, `ckpt_path=last`), test the best checkpoint, and write
+the final metrics to `<run dir>/metrics.json`. Returns val Dice, so sweepers can optimise it.
+
+Lightning is imported only once the config has passed its checks: a typo fails in about a second.
 """
 
 from __future__ import annotations
@@ -13,16 +15,14 @@ import shutil
 from pathlib import Path
 
 import hydra
-import lightning as L
-import torch
-from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from dflow.cli import check_command_line
 from dflow.config import config_dir, plain
-from dflow.data.datamodule import SegmentationDataModule
+from dflow.errors import ConfigError, UserError
 from dflow.plugins import PluginError, check_names
 from dflow.registry import RegistryError
-from dflow.task import SegmentationTask
+from dflow.validate import validate
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +30,8 @@ log = logging.getLogger(__name__)
 def resolve_precision(precision: str, accelerator: str = "auto") -> str:
     """`auto`: bf16 autocast where the device computes bf16 natively (CPUs with AMX or AVX-512
     BF16, CUDA GPUs from Ampere on), 16-bit autocast on older GPUs, full fp32 otherwise."""
+    import torch
+
     if str(precision) != "auto":
         return str(precision)
     if accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available():
@@ -47,6 +49,8 @@ def cpu_has_native_bf16() -> bool:
 
 def can_compile(accelerator: str) -> bool:
     """torch.compile's CPU backend builds C++ kernels: without a compiler, say so and run eagerly."""
+    import torch
+
     on_cuda = accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
     if on_cuda or any(shutil.which(cc) for cc in ("c++", "g++", "clang++", "cl")):
         return True
@@ -59,32 +63,85 @@ def callback_metrics(callbacks: list) -> dict[str, float]:
     return {k: v for cb in callbacks for k, v in getattr(cb, "metrics", {}).items()}
 
 
+class TrainingStopped(UserError):
+    """Training stopped on a non-finite loss; the message says where and what was kept."""
+
+
+def checkpoint_dir(cfg: DictConfig) -> Path:
+    """Where this run's checkpoints go: the last-checkpoint callback's folder."""
+    for entry in (cfg.get("callbacks") or {}).values():
+        if entry is not None and entry.get("filename") == "last" and entry.get("dirpath"):
+            return Path(str(entry.dirpath))
+    return Path(cfg.paths.output_dir) / "checkpoints"
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
     check_names(cfg)  # a name no plugin provides fails here, before any work
+    validate(cfg, "train")
+    import lightning as L
+    import torch
+    from hydra.utils import instantiate
+
+    from dflow.checkpoints import AtomicCheckpointIO, check_resume, resolve_resume
+    from dflow.data.datamodule import SegmentationDataModule
+    from dflow.task import NonFiniteLossError, SegmentationTask
+
     L.seed_everything(cfg.seed, workers=True)
-    task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
+    task = SegmentationTask(
+        model=plain(cfg.model),
+        loss=plain(cfg.loss),
+        optim=plain(cfg.optim),
+        on_nonfinite=str(cfg.get("on_nonfinite", "stop")),
+        seed=int(cfg.seed),
+    )
     if not getattr(task.net, "trainable", True):
-        raise ValueError(
+        raise ConfigError(
+            "model",
             f"model={cfg.model.name} is eval-only (it has nothing to train); "
-            f"evaluate it with: python -m dflow.eval model={cfg.model.name}"
+            f"evaluate it with: python -m dflow.eval model={cfg.model.name}",
         )
-    datamodule = SegmentationDataModule(**plain(cfg.data))
-    if cfg.get("compile") and can_compile(str(cfg.trainer.get("accelerator", "auto"))):
+    checkpoints = checkpoint_dir(cfg)
+    resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
+    if resume is not None:
+        saved = check_resume(resume, dict(task.hparams), task.state_dict())
+        max_epochs = int(cfg.trainer.get("max_epochs") or -1)
+        log.info("resuming from %s (%d of %s epochs done)", resume, saved["epoch"] + 1, max_epochs)
+        if 0 < max_epochs <= saved["epoch"] + 1:
+            log.warning("%s already holds all %d epochs: nothing is left to train", resume, max_epochs)
+    datamodule = SegmentationDataModule(**plain(cfg.data), seed=int(cfg.seed))
+    trainer_kwargs = plain(cfg.trainer)
+    accelerator = str(trainer_kwargs.get("accelerator", "auto"))
+    if cfg.get("compile") and can_compile(accelerator):
         # a sweep runs its jobs in one process: without a reset, the compiled graphs of earlier
         # jobs' models count against dynamo's recompile limit and the third job runs eagerly
         torch._dynamo.reset()
         # in place: parameter names, and so checkpoints, stay those of the plain model
         task.net.compile()
-    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
-    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values()]
-    trainer_kwargs = plain(cfg.trainer)
-    trainer_kwargs["precision"] = resolve_precision(
-        trainer_kwargs.get("precision", "32-true"), str(trainer_kwargs.get("accelerator", "auto"))
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    trainer_kwargs["precision"] = resolve_precision(trainer_kwargs.get("precision", "32-true"), accelerator)
+    on_cuda = accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
+    if trainer_kwargs.get("sync_batchnorm") and not on_cuda:
+        log.info("trainer.sync_batchnorm needs CUDA: on CPUs each process normalises its own share of the batch")
+        trainer_kwargs["sync_batchnorm"] = False
+    trainer = L.Trainer(
+        **trainer_kwargs,
+        callbacks=callbacks,
+        logger=loggers or False,
+        plugins=[AtomicCheckpointIO()],
+        use_distributed_sampler=False,  # the data module shares the clips among processes itself
     )
-    trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=loggers or False)
 
-    trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    try:
+        trainer.fit(task, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
+    except NonFiniteLossError as err:
+        kept = sorted(p.name for p in checkpoints.glob("*.ckpt")) if checkpoints.is_dir() else []
+        where = f"kept in {checkpoints}: {', '.join(kept)}" if kept else "none was written yet"
+        raise TrainingStopped(
+            f"{err}. Checkpoints {where}; lower optim.lr or trainer.gradient_clip_val and resume with "
+            "ckpt_path=last, or set on_nonfinite=skip to skip such batches"
+        ) from None
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     metrics.update(callback_metrics(callbacks))
     if cfg.get("test") and not trainer.fast_dev_run:
@@ -95,24 +152,47 @@ def train(cfg: DictConfig) -> dict[str, float]:
         if best:
             metrics["best_checkpoint"] = best  # type: ignore[assignment]
             best_score = next(cb.best_model_score for cb in trainer.checkpoint_callbacks if cb.monitor)
-            metrics["best_val_dice"] = float(best_score)
+            if best_score is not None:  # None when a resumed run had nothing left to train
+                metrics["best_val_dice"] = float(best_score)
+    if task.on_nonfinite == "skip":
+        metrics["train/skipped_steps"] = float(task.skipped_steps)
 
     if cfg.get("label"):
         metrics["label"] = cfg.label  # type: ignore[assignment]
-    output_dir = Path(cfg.paths.output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    (output_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    log.info("metrics: %s (written to %s)", metrics, output_dir / "metrics.json")
+    if trainer.is_global_zero:  # one metrics.json per run, however many processes trained it
+        output_dir = Path(cfg.paths.output_dir)
+        output_dir.mkdir(parents=True, exist_ok=True)
+        (output_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+        log.info("metrics: %s (written to %s)", metrics, output_dir / "metrics.json")
     return metrics
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")
-def main(cfg: DictConfig) -> float | None:
+def hydra_main(cfg: DictConfig) -> float | None:
     try:
         metrics = train(cfg)
-    except (PluginError, RegistryError) as err:
+    except TrainingStopped as err:
+        if not in_multirun():
+            raise SystemExit(f"dflow.train: {err}") from None
+        # one diverged job of a sweep or search: its log says why, and the others go on (Optuna
+        # counts a NaN objective as a failed trial)
+        log.error("dflow.train: %s", err)
+        return float("nan")
+    except (UserError, PluginError, RegistryError) as err:
         raise SystemExit(f"dflow.train: {err}") from None
     return metrics.get("val/dice")
+
+
+def in_multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def main() -> None:
+    check_command_line("train")  # a mistyped override: one line, before Hydra's own report
+    hydra_main()
 
 
 if __name__ == "__main__":

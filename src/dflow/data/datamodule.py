@@ -11,10 +11,12 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-from torch.utils.data import DataLoader
+import torch
+from torch.utils.data import DataLoader, Sampler
 
 import dflow.data.folder  # noqa: F401  registers the built-in data sets
 import dflow.data.smd  # noqa: F401
+from dflow.errors import DataError
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -38,10 +40,60 @@ def resolve_root(name: str, root: str | None, synthetic: dict[str, Any], cache_d
     return dataset.synthesize(target, **synthetic)
 
 
+class EpochSampler(Sampler):
+    """Training order: a permutation drawn from (seed, epoch) alone, so a resumed run replays the
+    epochs an interrupted one would have seen, whatever else drew random numbers. Across
+    `world_size` processes, process `rank` takes every world_size-th index of that permutation
+    (the last `size % world_size` are left out of the epoch): the processes' batches together
+    are exactly the batches one process would see with the whole batch size.
+
+    With `draw_seeds` it yields (index, draw seed) pairs, the seed a function of (seed, epoch,
+    index), from which the data set draws the clip's augmentation."""
+
+    def __init__(self, size: int, seed: int = 0, rank: int = 0, world_size: int = 1, draw_seeds: bool = False):
+        self.size, self.seed, self.rank, self.world_size = int(size), int(seed), int(rank), int(world_size)
+        self.draw_seeds = draw_seeds
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:  # Lightning calls it before every epoch
+        self.epoch = int(epoch)
+
+    def __iter__(self):
+        generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        order = torch.randperm(self.size, generator=generator)
+        usable = self.size - self.size % self.world_size
+        indices = order[self.rank : usable : self.world_size].tolist()
+        if not self.draw_seeds:
+            return iter(indices)
+        base = (self.seed * 1_000_003 + self.epoch) * 1_000_003
+        return iter((i, (base + i) % 2**63) for i in indices)
+
+    def __len__(self) -> int:
+        return self.size // self.world_size
+
+
+class ShardSampler(Sampler[int]):
+    """Evaluation order: process `rank` of `world_size` takes one contiguous share of the split,
+    nothing repeated or left out, so metrics summed over processes are those of one process (and
+    consecutive clips stay together for temporal agreement)."""
+
+    def __init__(self, size: int, rank: int = 0, world_size: int = 1):
+        self.start = size * rank // world_size
+        self.stop = size * (rank + 1) // world_size
+
+    def __iter__(self):
+        return iter(range(self.start, self.stop))
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+
 class SegmentationDataModule(L.LightningDataModule):
     """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
 
     `smoke_synthetic` holds the tiny synthetic parameters that `debug=smoke` puts in `synthetic`.
+    `batch_size` is the training batch of one optimiser step: with N processes (DDP) each loads
+    batch_size / N clips; `eval_batch_size` is per process. `seed` orders the training clips.
     Keys this class does not name (`label_dir`, `max_frames`, `on_bad_sample`, `cache`, ...) go to
     the data set's constructor as they are.
     """
@@ -62,6 +114,7 @@ class SegmentationDataModule(L.LightningDataModule):
         synthetic: dict[str, Any] | None = None,
         smoke_synthetic: dict[str, Any] | None = None,
         cache_dir: str = "~/.cache/dflow",
+        seed: int = 0,
         **dataset_options: Any,
     ):
         super().__init__()
@@ -78,6 +131,7 @@ class SegmentationDataModule(L.LightningDataModule):
         self.augment = augment
         self.synthetic = dict(synthetic or {})
         self.cache_dir = cache_dir
+        self.seed = seed
         self.dataset_options = dataset_options
         self.data_root: Path | None = None
         self.datasets: dict[str, Any] = {}
@@ -106,7 +160,7 @@ class SegmentationDataModule(L.LightningDataModule):
             self.datasets[split].return_info = split != "train"
             log.info("%s split: %d clips from %s", split, len(self.datasets[split]), self.data_root)
             if len(self.datasets[split]) == 0:
-                raise ValueError(
+                raise DataError(
                     f"the {split} split of {self.data_root} has no clip of data.clip_len={self.clip_len} frames; "
                     "lower data.clip_len or add longer sequences"
                 )
@@ -121,25 +175,50 @@ class SegmentationDataModule(L.LightningDataModule):
         if stage in ("test", None):
             self.dataset("test")
 
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+    def _processes(self) -> tuple[int, int]:
+        """(rank, world size) of this process in the trainer it is attached to."""
+        trainer = getattr(self, "trainer", None)
+        if trainer is None:
+            return 0, 1
+        return int(trainer.global_rank), int(trainer.world_size)
+
+    def process_batch_size(self) -> int:
+        """Clips per training batch in this process: batch_size shared among the processes."""
+        _, world_size = self._processes()
+        if self.batch_size % world_size:
+            raise ValueError(
+                f"data.batch_size={self.batch_size} cannot be shared among {world_size} processes; "
+                f"make it a multiple of {world_size}"
+            )
+        return self.batch_size // world_size
+
+    def _loader(self, split: str) -> DataLoader:
         dataset = self.dataset(split)
-        batch_size = self.batch_size if split == "train" else self.eval_batch_size
+        rank, world_size = self._processes()
+        if split == "train":
+            batch_size = self.process_batch_size()
+            draw_seeds = bool(getattr(dataset, "takes_draw_seeds", False))
+            sampler: Sampler = EpochSampler(len(dataset), self.seed, rank, world_size, draw_seeds)
+            # a last training batch of one clip breaks batch norm over 1x1 maps (Fast-SCNN's
+            # pyramid pooling) and weighs a few clips as much as a full batch
+            drop_last = len(sampler) > batch_size
+        else:
+            batch_size, drop_last = self.eval_batch_size, False
+            sampler = ShardSampler(len(dataset), rank, world_size)
         return DataLoader(
             dataset,
             batch_size=batch_size,
-            shuffle=shuffle,
-            # a last training batch of one clip breaks batch norm over 1x1 maps (Fast-SCNN's
-            # pyramid pooling) and weighs a few clips as much as a full batch
-            drop_last=split == "train" and len(dataset) > batch_size,
+            sampler=sampler,
+            drop_last=drop_last,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
+        return self._loader("train")
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
+        return self._loader("val")
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
+        return self._loader("test")

@@ -102,6 +102,8 @@ class FastSCNN(nn.Module):
     """forward(x: (B, T, 3, H, W) RGB in [0, 1]) -> logits of the last frame: (B, 1, H, W)."""
 
     recurrent = False
+    # the pyramid's 1x1 pooling bin is batch-normalised over the batch: one clip has no variance
+    min_train_batch = 2
 
     def __init__(
         self,

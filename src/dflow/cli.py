@@ -1,0 +1,110 @@
+"""What dflow's Hydra commands share: a one-line message for a bad command line or config.
+
+Hydra reports a mistyped override in five lines after its own help text; `check_command_line`
+composes the command's config once first (a fraction of a second, before torch or Lightning is
+imported) and turns Hydra's complaint into one line naming the override, with the keys or
+options that exist and the closest one.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+import sys
+from collections.abc import Sequence
+
+from dflow.errors import ConfigError
+
+
+def _close(word: str, options: Sequence[str]) -> str:
+    found = difflib.get_close_matches(word, list(options), n=1)
+    return f"did you mean {found[0]}? " if found else ""
+
+
+def _keys_at(command: str, overrides: Sequence[str], dotted: str) -> list[str]:
+    """The keys under `dotted` (a.b) in the config composed without the override that failed."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from dflow.config import config_dir
+
+    try:
+        with initialize_config_dir(str(config_dir()), version_base="1.3"):
+            cfg = compose(command, overrides=list(overrides), return_hydra_config=dotted.startswith("hydra"))
+        node = OmegaConf.select(cfg, dotted) if dotted else cfg
+        return [str(k) for k in node] if node is not None and hasattr(node, "keys") else []
+    except Exception:
+        return []
+
+
+def _unparsable(overrides: Sequence[str]) -> str | None:
+    """The first override Hydra's grammar cannot parse on its own."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser = OverridesParser.create()
+    for override in overrides:
+        try:
+            parser.parse_override(override)
+        except Exception:
+            return override
+    return None
+
+
+def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
+    """Hydra's composition error for `overrides` as one line that says what would fix it."""
+    message = str(err)
+    first = message.strip().splitlines()[0] if message.strip() else type(err).__name__
+    missing = re.search(r"Could not find '([^']+)/([^']+)'", message)
+    if missing:
+        group, option = missing.groups()
+        listed = message.split(f"Available options in '{group}':", 1)
+        options = re.findall(r"^\t(\S+)$", listed[1].split("Config search path", 1)[0], re.M) if len(listed) > 1 else []
+        return str(
+            ConfigError(
+                f"{group}={option}",
+                f"no such {group} config; {_close(option, options)}options: {', '.join(options) or 'none'}",
+            )
+        )
+    override = re.search(r"Could not override '([^']+)'", message)
+    if override:
+        dotted = override.group(1)
+        parent, _, key = dotted.rpartition(".")
+        rest = [o for o in overrides if not o.lstrip("+~").startswith(f"{dotted}=")]
+        keys = _keys_at(command, rest, parent)
+        where = f"in {parent}" if parent else "at the top level"
+        shown = f"; its keys: {', '.join(sorted(keys))}" if keys else ""
+        value = next((o.split("=", 1)[1] for o in overrides if o.startswith(f"{dotted}=")), "...")
+        return str(
+            ConfigError(
+                dotted,
+                f"no such key {where}; {_close(key, keys)}(+{dotted}={value} adds a new key){shown}",
+            )
+        )
+    if "Ambiguous value for argument" in message:
+        argument = re.search(r"argument '([^']+)'", message)
+        shown = argument.group(1) if argument else first
+        return (
+            f"{shown}: a comma-separated value is a sweep: add --multirun (-m) to run one job per value, "
+            "or write a list as key=[a,b] or a string as key='a,b'"
+        )
+    if type(err).__name__ == "OverrideParseException":
+        bad = _unparsable(overrides)
+        return f"{bad or first}: not a valid override ({first}); write key=value, quoting values with spaces or symbols"
+    return " ".join(line.strip() for line in message.strip().splitlines()[:3])
+
+
+def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
+    """Compose `command`'s config with the command line's overrides; exit with one line if Hydra
+    cannot. Command lines with Hydra's own flags (--multirun, --help, --cfg, ...) are left to it."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if any(arg.startswith("-") for arg in argv):
+        return
+    from hydra import compose, initialize_config_dir
+
+    from dflow.config import config_dir
+
+    try:
+        with initialize_config_dir(str(config_dir()), version_base="1.3"):
+            compose(command, overrides=argv, return_hydra_config=True)
+    except Exception as err:  # Hydra's composition errors come in several classes
+        raise SystemExit(f"dflow.{command}: {explain(command, argv, err)}") from None

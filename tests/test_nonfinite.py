@@ -1,0 +1,135 @@
+"""A NaN loss stops training before it reaches the weights (or skips the batch, by config), and
+a checkpoint is never written with non-finite weights."""
+
+from __future__ import annotations
+
+import json
+
+import lightning as L
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from dflow.checkpoints import AtomicCheckpointIO
+from dflow.errors import CheckpointError
+from dflow.task import NonFiniteLossError, SegmentationTask
+from tests.conftest import WITH_TEST_HELPERS
+from tests.helpers import NaNBatch, WeightsAroundStep
+from tests.test_train import train_in
+
+RUN = [
+    "model=dflow_small",
+    "debug=smoke",
+    "trainer.max_epochs=2",
+    "+trainer.limit_train_batches=4",
+    "+trainer.limit_val_batches=2",
+    "callbacks.profiler=null",
+    "callbacks.images=null",
+    "logger=csv",
+    "run_name=badloss",
+    "+callbacks.nan._target_=tests.helpers.NaNBatch",
+    "+callbacks.nan.step=6",  # the third batch of the second epoch
+]
+
+
+def train(base, *extra):
+    return train_in(base, *RUN, *extra, env=WITH_TEST_HELPERS)
+
+
+def test_a_nan_loss_stops_training_naming_the_step_and_keeps_the_good_checkpoints(tmp_path):
+    result = train(tmp_path)
+    assert result.returncode == 1, result.stderr[-3000:]
+    assert "Traceback" not in result.stderr
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith("dflow.train: the training loss was not finite (loss nan) at step 6 (epoch 1, batch 2)")
+    assert "on_nonfinite=skip" in line and "ckpt_path=last" in line  # what to do next
+    folder = tmp_path / "logs" / "train" / "runs" / "badloss" / "checkpoints"
+    assert "last.ckpt" in line and str(folder) in line
+    last = torch.load(folder / "last.ckpt", weights_only=True)
+    assert last["epoch"] == 0 and last["global_step"] == 4  # the first epoch's, the last good one
+    assert all(torch.isfinite(v).all() for v in last["state_dict"].values())
+    assert not (folder.parent / "metrics.json").exists()
+
+
+def test_skip_drops_the_bad_batch_and_training_goes_on(tmp_path):
+    result = train(tmp_path, "on_nonfinite=skip", "test=false")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "non-finite loss (loss nan) at step 6" in result.stderr + result.stdout
+    run = tmp_path / "logs" / "train" / "runs" / "badloss"
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["train/skipped_steps"] == 1.0
+    last = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+    assert last["global_step"] == 8 and all(torch.isfinite(v).all() for v in last["state_dict"].values())
+
+
+def clips(n: int, frames: int = 2, size: int = 16):
+    generator = torch.Generator().manual_seed(0)
+    clip = torch.rand(n, frames, 3, size, size, generator=generator)
+    mask = (clip[:, -1, :1] > 0.5).float()
+    return list(zip(clip, mask, strict=True))
+
+
+def test_a_skipped_step_leaves_every_weight_as_it_was():
+    """In process: the weights after the poisoned batch are bit-equal to those before it, and
+    the steps around it do change them."""
+    task = SegmentationTask(
+        model={"name": "dflow", "colours": ["rgb"], "hidden_channels": [4], "cell": {"name": "convmgu"}},
+        loss={"name": "bce"},
+        optim={"name": "adam", "lr": 0.01, "scheduler": "none"},
+        on_nonfinite="skip",
+    )
+    around_bad, around_good = WeightsAroundStep(2), WeightsAroundStep(1)
+    trainer = L.Trainer(
+        max_steps=4,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[NaNBatch(2), around_bad, around_good],
+    )
+    trainer.fit(task, DataLoader(clips(8), batch_size=2))
+    assert task.skipped_steps == 1
+    assert all(torch.equal(around_bad.before[k], around_bad.after[k]) for k in around_bad.before)
+    assert any(not torch.equal(around_good.before[k], around_good.after[k]) for k in around_good.before)
+    assert all(torch.isfinite(p).all() for p in task.parameters())
+
+
+def test_stop_raises_before_the_optimiser_step():
+    task = SegmentationTask(
+        model={"name": "dflow", "colours": ["rgb"], "hidden_channels": [4], "cell": {"name": "convmgu"}},
+        loss={"name": "bce"},
+        optim={"name": "adam", "lr": 0.01, "scheduler": "none"},
+    )
+    trainer = L.Trainer(
+        max_steps=4,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[NaNBatch(1)],
+    )
+    before = None
+
+    def keep(module, *_):
+        nonlocal before
+        if trainer.global_step == 1 and before is None:
+            before = {k: v.detach().clone() for k, v in task.state_dict().items()}
+
+    task.register_forward_pre_hook(keep)
+    with pytest.raises(NonFiniteLossError, match="at step 1"):
+        trainer.fit(task, DataLoader(clips(8), batch_size=2))
+    assert before is not None
+    assert all(torch.equal(before[k], v) for k, v in task.state_dict().items())
+
+
+def test_non_finite_weights_are_never_written_over_a_checkpoint(tmp_path):
+    path = tmp_path / "last.ckpt"
+    io = AtomicCheckpointIO()
+    io.save_checkpoint({"state_dict": {"w": torch.ones(3)}, "epoch": 0}, path)
+    good = path.read_bytes()
+    with pytest.raises(CheckpointError, match="w are not finite"):
+        io.save_checkpoint({"state_dict": {"w": torch.tensor([1.0, float("nan"), 2.0])}, "epoch": 1}, path)
+    assert path.read_bytes() == good
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt"]  # no partial file left behind

@@ -1,0 +1,152 @@
+"""A kill costs nothing: a run killed with SIGKILL (mid-epoch, or halfway through writing a
+checkpoint) and restarted with the same command plus `ckpt_path=last` ends with the weights of a
+run that was never interrupted; damaged or foreign checkpoints get a one-line error."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.conftest import WITH_TEST_HELPERS
+from tests.test_train import train_in
+
+# deterministic smoke runs of three short epochs, fp32 so that nothing but the code decides the bits
+RUN = [
+    "model=dflow_small",
+    "debug=smoke",
+    "trainer.max_epochs=3",
+    "+trainer.limit_train_batches=6",
+    "+trainer.limit_val_batches=2",
+    "callbacks.profiler=null",
+    "trainer.deterministic=true",
+    "trainer.precision=32-true",
+    "test=false",
+    "logger=csv",
+    "seed=7",
+]
+
+
+def run(base: Path, name: str, *extra: str):
+    """The run named `name` under base, with this folder's test callbacks importable."""
+    return train_in(base, *RUN, f"run_name={name}", *extra, env=WITH_TEST_HELPERS)
+
+
+def checkpoints(base: Path, name: str) -> Path:
+    return base / "logs" / "train" / "runs" / name / "checkpoints"
+
+
+def weights(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, weights_only=True)["state_dict"]
+
+
+def assert_equal_weights(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
+    assert a.keys() == b.keys()
+    different = [k for k in a if not torch.equal(a[k], b[k])]
+    assert not different, f"weights differ: {different[:5]}"
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    base = tmp_path_factory.mktemp("resume")
+    result = run(base, "full")
+    assert result.returncode == 0, result.stderr[-3000:]
+    last = torch.load(checkpoints(base, "full") / "last.ckpt", weights_only=True)
+    steps_per_epoch = last["global_step"] // 3
+    assert last["epoch"] == 2 and steps_per_epoch >= 2, (last["epoch"], last["global_step"])
+    return base, last["state_dict"], steps_per_epoch
+
+
+def test_a_run_killed_mid_epoch_resumes_to_the_uninterrupted_weights(uninterrupted):
+    base, full, steps_per_epoch = uninterrupted
+    kill_at = steps_per_epoch + steps_per_epoch // 2  # in the middle of the second epoch
+    killed = run(base, "killed", "+callbacks.kill._target_=tests.helpers.KillAtStep", f"+callbacks.kill.step={kill_at}")
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    folder = checkpoints(base, "killed")
+    saved = torch.load(folder / "last.ckpt", weights_only=True)
+    assert saved["epoch"] == 0 and saved["global_step"] == steps_per_epoch  # the first epoch's end
+    assert not (base / "logs" / "train" / "runs" / "killed" / "metrics.json").exists()
+
+    resumed = run(base, "killed", "ckpt_path=last")  # the same command, plus ckpt_path=last
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resuming from" in resumed.stderr + resumed.stdout
+    assert_equal_weights(weights(folder / "last.ckpt"), full)
+    history = (base / "logs" / "train" / "runs" / "killed" / "history.csv").read_text().splitlines()
+    assert [row.split(",")[0] for row in history[1:]] == ["0", "1", "2"]  # every epoch once, in one file
+
+
+def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one_whole(uninterrupted):
+    base, full, steps_per_epoch = uninterrupted
+    killed = run(
+        base,
+        "torn",
+        "+callbacks.kill._target_=tests.helpers.KillDuringCheckpointWrite",
+        "+callbacks.kill.name=last",
+        "+callbacks.kill.nth=2",  # halfway through writing the second epoch's last.ckpt
+    )
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    folder = checkpoints(base, "torn")
+    partial = folder / "last.ckpt.partial"
+    assert partial.is_file() and partial.stat().st_size > 0  # the torn write is there, under its own name
+    with pytest.raises(Exception):  # noqa: B017  and it is no checkpoint
+        torch.load(partial, weights_only=True)
+    saved = torch.load(folder / "last.ckpt", weights_only=True)  # the one before it is whole
+    assert saved["epoch"] == 0 and saved["global_step"] == steps_per_epoch
+
+    resumed = run(base, "torn", "ckpt_path=last")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_equal_weights(weights(folder / "last.ckpt"), full)
+    assert not partial.exists()  # the next write of last.ckpt replaced it
+
+
+def one_line_error(result) -> str:
+    assert result.returncode not in (0, -signal.SIGKILL), result.stderr[-2000:]
+    assert "Traceback" not in result.stderr, result.stderr[-3000:]
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith("dflow.train: "), result.stderr[-2000:]
+    return line
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+@pytest.mark.parametrize("damage", ["truncated", "random bytes", "empty"])
+def test_a_damaged_checkpoint_is_refused_in_one_line_and_left_as_it_is(uninterrupted, tmp_path, damage):
+    base, _, _ = uninterrupted
+    folder = checkpoints(tmp_path, "damaged")
+    folder.mkdir(parents=True)
+    good = (checkpoints(base, "full") / "last.ckpt").read_bytes()
+    bad = {"truncated": good[: len(good) // 3], "random bytes": os.urandom(5000), "empty": b""}[damage]
+    (folder / "last.ckpt").write_bytes(bad)
+    before = snapshot(folder)
+    line = one_line_error(run(tmp_path, "damaged", "ckpt_path=last"))
+    assert line.startswith(f"dflow.train: {folder / 'last.ckpt'}: cannot be read as a checkpoint (")
+    assert "ckpt_path=null" in line  # and what to do about it
+    assert snapshot(folder) == before  # nothing removed, nothing written over it
+
+
+def test_a_checkpoint_of_another_model_is_refused(uninterrupted):
+    base, _, _ = uninterrupted
+    other = checkpoints(base, "full") / "last.ckpt"
+    line = one_line_error(run(base, "other", "model=dflow", f"ckpt_path={other}"))
+    assert line.startswith(f"dflow.train: {other}: was written by a different model (")
+    assert "model.hidden_channels=[20, 20]" in line  # what the checkpoint's model has
+
+
+def test_a_missing_checkpoint_is_named(tmp_path):
+    line = one_line_error(run(tmp_path, "missing", f"ckpt_path={tmp_path / 'nope.ckpt'}"))
+    assert line.startswith(f"dflow.train: ckpt_path: {tmp_path / 'nope.ckpt'} does not exist")
+
+
+def test_ckpt_path_last_without_a_checkpoint_starts_afresh(tmp_path):
+    """The first launch of a job a scheduler may requeue is the same command as its restarts."""
+    result = run(tmp_path, "first", "ckpt_path=last", "trainer.max_epochs=1")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "starts from the beginning" in result.stderr + result.stdout
+    metrics = json.loads((tmp_path / "logs" / "train" / "runs" / "first" / "metrics.json").read_text())
+    assert 0 <= metrics["val/dice"] <= 1

@@ -1,0 +1,298 @@
+"""Config mistakes fail before any work, in one line that names the key and what is allowed."""
+
+from __future__ import annotations
+
+import string
+import time
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from omegaconf import OmegaConf, open_dict
+
+from dflow.cli import explain
+from dflow.config import config_dir, plain
+from dflow.errors import ConfigError
+from dflow.optimizers import OPTIMIZERS
+from dflow.task import SegmentationTask
+from dflow.validate import validate
+from tests.test_train import train_in
+
+
+def composed(overrides: list[str], command: str = "train"):
+    """The job config the command would get (hydra node removed, interpolations resolvable)."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(version_base="1.3", config_dir=str(config_dir())):
+        cfg = compose(command, overrides=overrides, return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return cfg
+
+
+def error_of(overrides: list[str], command: str = "train") -> ConfigError:
+    with pytest.raises(ConfigError) as caught:
+        validate(composed(overrides, command), command)
+    message = str(caught.value)
+    assert "\n" not in message
+    return caught.value
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["debug=smoke"],
+        ["model=dflow_small", "data=spl", "loss=focal"],
+        ["model=fastscnn"],
+        ["model=fcn_vgg"],
+        ["model=dflow_fast"],
+        ["data=smd"],
+        ["cell=convlstm"],
+        ["cell=conv3d"],
+        ["colour=rgb_hsv"],
+        ["trainer=ddp", "trainer.devices=2", "trainer.accelerator=cpu"],
+        ["optim=sgd"],
+        ["optim=adamw"],
+        ["logger=many"],
+        ["callbacks=none"],
+    ],
+)
+def test_the_shipped_configs_pass(overrides):
+    validate(composed(overrides), "train")
+
+
+@pytest.mark.parametrize("experiment", sorted(p.stem for p in (config_dir() / "experiment").glob("*.yaml")))
+def test_every_experiment_passes(experiment):
+    validate(composed([f"experiment={experiment}"]), "train")
+
+
+def test_the_eval_config_passes():
+    validate(composed([], "eval"), "eval")
+    validate(composed(["model=adaptive_mean"], "eval"), "eval")
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key", "says"),
+    [
+        (["data.clip_len=0"], "data.clip_len", "integer >= 1"),
+        (["data.clip_len=abc"], "data.clip_len", "integer >= 1"),
+        (["data.clip_len=true"], "data.clip_len", "integer >= 1"),
+        (["optim.lr=-0.001"], "optim.lr", "> 0"),
+        (["optim.lr=nan"], "optim.lr", "> 0"),
+        (["data.batch_size=0"], "data.batch_size", "integer >= 1"),
+        (["data.width=-320"], "data.width", "integer >= 1"),
+        (["+data.clip_lenn=3"], "data.clip_lenn", "did you mean data.clip_len?"),
+        (["+model.hidden_channel=[3]"], "model.hidden_channel", "did you mean model.hidden_channels?"),
+        (["model.hidden_channels=[]"], "model.hidden_channels", "non-empty list"),
+        (["model.kernel_size=4"], "model.kernel_size", "odd integer"),
+        (["+trainer.max_epoch=3"], "trainer.max_epoch", "did you mean trainer.max_epochs?"),
+        (["trainer.max_epochs=0"], "trainer.max_epochs", ">= 1"),
+        (["trainer.precision=17"], "trainer.precision", "bf16-mixed"),
+        (["trainer.devices=0"], "trainer.devices", "auto"),
+        (["+max_epochs=3"], "max_epochs", "did you mean trainer.max_epochs?"),
+        (["loss=focal", "loss.alpha=2"], "loss.alpha", "<= 1"),
+        (["loss.reduction=avg"], "loss.reduction", "mean, sum, none"),
+        (["+loss.gama=2"], "loss.gama", "its keys: from_logits, pos_weight, reduction"),
+        (["data.on_bad_sample=ignore"], "data.on_bad_sample", "error, skip"),
+        (["data.augment.hflip=2"], "data.augment.hflip", "[0, 1.0]"),
+        (["+data.augment.hflipp=0.5"], "data.augment.hflipp", "did you mean data.augment.hflip?"),
+        (["data.val_fraction=0.6", "data.test_fraction=0.5"], "data.val_fraction", "sum must be < 1"),
+        (["seed=-1"], "seed", "integer >= 0"),
+        (["on_nonfinite=ignore"], "on_nonfinite", "stop, skip"),
+        (["optim.scheduler=step"], "optim.scheduler", "cosine, none"),
+        (["+optim.momentum=0.9"], "optim.momentum", "optim=adam takes no such key"),
+        (["cell=conv3d", "+model.cell.time_kernel=3"], "model.cell.time_kernel", "did you mean"),
+        (["+callbacks.quality.sample_sizee=5"], "callbacks.quality.sample_sizee", "did you mean"),
+        (["callbacks.quality.sample_size=1"], "callbacks.quality.sample_size", "integer >= 2"),
+        (["callbacks.quality._target_=dflow.callbacks.Quality"], "callbacks.quality._target_", "cannot be imported"),
+        (["trainer=ddp", "trainer.devices=3", "trainer.accelerator=cpu"], "data.batch_size", "multiple of 3"),
+        (["model=fastscnn", "trainer=ddp", "trainer.devices=4", "trainer.accelerator=cpu"], "data.batch_size", "2"),
+        (["+trainer.callbacks=[]"], "trainer.callbacks", "callbacks config group"),
+    ],
+)
+def test_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
+    err = error_of(overrides)
+    assert err.key == key
+    assert str(err).startswith(f"{key}: ") and says in str(err), str(err)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is there to use")
+def test_a_gpu_accelerator_without_a_gpu_is_refused():
+    err = error_of(["trainer=gpu"])
+    assert err.key == "trainer.accelerator" and "trainer=cpu" in str(err)
+
+
+def test_a_size_the_model_cannot_take_is_found_before_training(monkeypatch):
+    """The check runs the model on the meta device: a model that needs frames divisible by 8
+    fails at a size that is not, and only there."""
+    from dflow.models.dflow import DFlow
+
+    forward = DFlow.forward
+
+    def needs_multiples_of_8(self, clip):
+        if clip.shape[-1] % 8 or clip.shape[-2] % 8:
+            raise RuntimeError("Sizes of tensors must match except in dimension 1")
+        return forward(self, clip)
+
+    monkeypatch.setattr(DFlow, "forward", needs_multiples_of_8)
+    validate(composed(["data.width=64", "data.height=48"]), "train")
+    err = error_of(["data.width=63", "data.height=48"])
+    assert err.key == "data.width" and "cannot take 63x48 frames" in str(err)
+
+
+def test_the_check_builds_nothing_real():
+    """On the meta device: D-Flow at 4K checks in well under a second of work and no memory."""
+    started = time.process_time()
+    validate(composed(["data.width=3840", "data.height=2160"]), "train")
+    assert time.process_time() - started < 30  # a real forward at 4K on CPU would take minutes
+
+
+# -- the command line ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("override", "says"),
+    [
+        ("data.clip_lenn=3", "data.clip_lenn: no such key in data; did you mean clip_len? (+data.clip_lenn=3 adds"),
+        ("model=dflow_smal", "model=dflow_smal: no such model config; did you mean dflow_small? options: "),
+        ("trainer.max_epochs=1,2", "trainer.max_epochs=1,2: a comma-separated value is a sweep"),
+        ("data.clip_len=[", "data.clip_len=[: not a valid override"),
+        ("optim.lr=-1", "optim.lr: -1 is not allowed; it must be a number > 0"),
+        ("+data.clip_lenn=3", "data.clip_lenn: data=spl takes no such key; did you mean data.clip_len?"),
+    ],
+)
+def test_the_command_line_fails_in_one_line(tmp_path, override, says):
+    result = train_in(tmp_path, "debug=smoke", override)
+    assert result.returncode == 1, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr and "HYDRA_FULL_ERROR" not in result.stderr
+    lines = [line for line in result.stderr.strip().splitlines() if line.strip()]
+    assert lines[-1].startswith("dflow.train: " + says), result.stderr[-2000:]
+    assert not (tmp_path / "logs" / "train").exists() or not list((tmp_path / "logs" / "train").rglob("*.ckpt"))
+
+
+# -- random overrides ------------------------------------------------------------------------------
+
+
+def leaf_keys() -> list[str]:
+    cfg = OmegaConf.to_container(composed(["debug=smoke"]), resolve=False)
+    keys: list[str] = []
+
+    def walk(prefix: str, node) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        elif not prefix.startswith("paths"):
+            keys.append(prefix)
+
+    walk("", cfg)
+    return keys
+
+
+KEYS = leaf_keys()
+GROUPS = {
+    "model": ["dflow", "dflow_small", "dflow_fast", "fastscnn", "dflow_smal", "fcn"],
+    "loss": ["bce", "focal", "dice", "focall"],
+    "optim": ["adam", "sgd", "adamw", "rmsprop"],
+    "cell": ["convmgu", "convlstm", "conv3d", "convgru", "gru"],
+}
+plain_text = st.text(alphabet=string.ascii_letters + string.digits + "_-", min_size=0, max_size=6)
+values = st.one_of(
+    st.integers(-3, 1000).map(str),
+    st.floats(allow_nan=True, allow_infinity=True, width=32).map(lambda f: repr(float(f))),
+    st.booleans().map(lambda b: str(b).lower()),
+    st.just("null"),
+    plain_text.map(lambda t: f"'{t}'"),
+    st.lists(st.integers(-2, 64), max_size=3).map(lambda xs: "[" + ",".join(map(str, xs)) + "]"),
+)
+
+
+def typo(key: str, draw) -> str:
+    cut = draw(st.integers(0, len(key) - 1))
+    return key[:cut] + draw(st.sampled_from("aeiouxz_")) + key[cut + 1 :]
+
+
+@st.composite
+def overrides(draw):
+    chosen = []
+    for _ in range(draw(st.integers(1, 3))):
+        kind = draw(st.sampled_from(["value", "value", "group", "typo", "new"]))
+        if kind == "group":
+            group = draw(st.sampled_from(sorted(GROUPS)))
+            chosen.append(f"{group}={draw(st.sampled_from(GROUPS[group]))}")
+            continue
+        key = draw(st.sampled_from(KEYS))
+        if kind == "typo":
+            key = typo(key, draw)
+        prefix = "+" if kind in ("typo", "new") else ""
+        if kind == "new":
+            key = f"{key.rpartition('.')[0] or 'data'}.{draw(plain_text.filter(bool))}"
+        chosen.append(f"{prefix}{key}={draw(values)}")
+    return chosen
+
+
+def key_of(override: str) -> str:
+    return override.lstrip("+~").split("=", 1)[0]
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(overrides())
+def test_random_overrides_either_pass_or_fail_in_one_line_naming_a_key(chosen):
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(version_base="1.3", config_dir=str(config_dir())):
+            compose("train", overrides=["debug=smoke", *chosen], return_hydra_config=True)
+    except Exception as err:  # Hydra refused it: our one line for it names the override
+        message = explain("train", ["debug=smoke", *chosen], err)
+        assert "\n" not in message
+        assert any(key_of(o) in message or o in message for o in chosen), (chosen, message)
+        return
+    try:
+        validate(composed(["debug=smoke", *chosen]), "train")
+    except ConfigError as err:
+        message = str(err)
+        assert "\n" not in message and err.key, message
+        touched = {key_of(o).split(".")[0] for o in chosen} | {"data"}  # cross-checks land on data
+        assert err.key.split(".")[0].split("=")[0] in touched, (chosen, message)
+
+
+@st.composite
+def buildable(draw):
+    """Overrides of what decides whether the model builds and trains: sizes, widths, the loss."""
+    return [
+        f"model={draw(st.sampled_from(['dflow', 'dflow_small', 'dflow_fast', 'fastscnn']))}",
+        f"cell={draw(st.sampled_from(['convmgu', 'convlstm', 'conv3d']))}",
+        f"loss={draw(st.sampled_from(['bce', 'focal', 'dice']))}",
+        f"optim={draw(st.sampled_from(sorted(OPTIMIZERS)))}",
+        f"data.clip_len={draw(st.integers(-1, 4))}",
+        f"data.width={draw(st.integers(-2, 40))}",
+        f"data.height={draw(st.integers(-2, 40))}",
+        f"data.batch_size={draw(st.integers(0, 3))}",
+        f"++model.kernel_size={draw(st.integers(0, 5))}",
+    ]
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(buildable())
+def test_whatever_passes_validation_builds_and_trains_a_step(chosen):
+    cfg = composed(["debug=smoke", *chosen])
+    try:
+        validate(cfg, "train")
+    except ConfigError:
+        return
+    data = plain(cfg.data)
+    task = SegmentationTask(model=plain(cfg.model), loss=plain(cfg.loss), optim=plain(cfg.optim))
+    clip = torch.rand(data["batch_size"], data["clip_len"], 3, data["height"], data["width"])
+    mask = (clip[:, -1, :1] > 0.5).float()
+    task.train()
+    loss = task.loss_fn(task(clip), mask)
+    loss.backward()
+    optim = dict(plain(cfg.optim))
+    name = optim.pop("name")
+    optim.pop("scheduler", None)
+    OPTIMIZERS[name](task.parameters(), **optim).step()
+    assert torch.isfinite(loss)
