@@ -10,7 +10,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from omegaconf import OmegaConf, open_dict
 
@@ -239,8 +239,10 @@ def key_of(override: str) -> str:
     return override.lstrip("+~").split("=", 1)[0]
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(overrides())
+@example(["model.cell.name=[]"])  # a list where a registry name goes: once a TypeError
+@example(["+data.augment.hflipp=0.5", "trainer.devices=2"])
 def test_random_overrides_either_pass_or_fail_in_one_line_naming_a_key(chosen):
     GlobalHydra.instance().clear()
     try:

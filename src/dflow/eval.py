@@ -156,8 +156,8 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     split = str(cfg.get("split", "test"))
     if split not in SPLITS:
         raise EvalError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-    check_names(cfg)
     validate(cfg, "eval")
+    check_names(cfg)
     todo = entries(cfg)
     datamodule = SegmentationDataModule(**plain(cfg.data))
     datamodule.setup("test" if split == "test" else "validate")

@@ -77,8 +77,8 @@ def checkpoint_dir(cfg: DictConfig) -> Path:
 
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
-    check_names(cfg)  # a name no plugin provides fails here, before any work
     validate(cfg, "train")
+    check_names(cfg)  # a name no plugin provides fails here, before any work
     import lightning as L
     import torch
     from hydra.utils import instantiate

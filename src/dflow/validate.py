@@ -636,11 +636,32 @@ def _models():
 
 
 def top_level_keys(command: str) -> set[str]:
-    """The keys a command's primary config defines, and the config groups' sections."""
+    """The keys a command's primary config defines, the training config's (which the `_global_`
+    experiment and debug configs set for every command), and the config groups' sections."""
     from dflow.config import config_dir
 
-    primary = OmegaConf.load(config_dir() / f"{command}.yaml")
-    return {str(k) for k in primary if k != "defaults"} | set(SECTIONS)
+    keys = set(SECTIONS)
+    for name in {command, "train"}:
+        keys |= {str(k) for k in OmegaConf.load(config_dir() / f"{name}.yaml") if k != "defaults"}
+    return keys
+
+
+NAMED = (("model", "name"), ("model.cell", "name"), ("loss", "name"), ("data", "name"), ("optim", "name"))
+
+
+def check_names_are_names(values: Mapping[str, Any]) -> None:
+    """Registry names must be strings before anything looks them up."""
+    for section, key in NAMED:
+        node: Any = values
+        for part in section.split("."):
+            node = node.get(part) if isinstance(node, Mapping) else None
+        if isinstance(node, Mapping) and key in node and not (isinstance(node[key], str) and node[key]):
+            raise bad_value(f"{section}.{key}", node[key], "a name (a string)")
+    colours = (values.get("model") or {}).get("colours") if isinstance(values.get("model"), Mapping) else None
+    if isinstance(colours, Sequence) and not isinstance(colours, str):
+        for colour in colours:
+            if not (isinstance(colour, str) and colour):
+                raise bad_value("model.colours", colours, "a non-empty list of colour names (strings)")
 
 
 def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> None:
@@ -664,6 +685,7 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
     for section in SECTIONS:
         if section in values and values[section] is not None and not isinstance(values[section], Mapping):
             raise bad_value(section, values[section], f"a mapping (choose a {section}= config)")
+    check_names_are_names(values)
     data, model = values.get("data") or {}, values.get("model") or {}
     trainer = values.get("trainer") or {}
     if data:
