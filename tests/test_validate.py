@@ -298,3 +298,25 @@ def test_whatever_passes_validation_builds_and_trains_a_step(chosen):
     optim.pop("scheduler", None)
     OPTIMIZERS[name](task.parameters(), **optim).step()
     assert torch.isfinite(loss)
+
+
+def test_a_mistyped_override_is_reported_before_torch_is_imported(tmp_path):
+    """What makes a typo fail in well under a second: the command line is checked with the
+    plugins' config folders only, none of their code, torch or Lightning imported."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys\n"
+        "from dflow.cli import check_command_line\n"
+        "try:\n"
+        "    check_command_line('train', ['cell=convgruu'])\n"
+        "except SystemExit as err:\n"
+        "    print(err)\n"
+        "print(sorted(m for m in ('torch', 'lightning') if m in sys.modules))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    message, imported = result.stdout.strip().splitlines()
+    # the example plugin's option is listed: its configs were found without importing its code
+    assert message.startswith("dflow.train: cell=convgruu: no such cell config; did you mean convgru? options:")
+    assert imported == "[]"

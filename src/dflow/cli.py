@@ -102,9 +102,11 @@ def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
     from hydra import compose, initialize_config_dir
 
     from dflow.config import config_dir
+    from dflow.plugins import configs_only
 
-    try:
-        with initialize_config_dir(str(config_dir()), version_base="1.3"):
-            compose(command, overrides=argv, return_hydra_config=True)
-    except Exception as err:  # Hydra's composition errors come in several classes
-        raise SystemExit(f"dflow.{command}: {explain(command, argv, err)}") from None
+    with configs_only():  # the plugins' config folders, none of their code (nor torch) imported
+        try:
+            with initialize_config_dir(str(config_dir()), version_base="1.3"):
+                compose(command, overrides=argv, return_hydra_config=True)
+        except Exception as err:  # Hydra's composition errors come in several classes
+            raise SystemExit(f"dflow.{command}: {explain(command, argv, err)}") from None

@@ -40,7 +40,8 @@ import os
 import re
 import sys
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -140,9 +141,41 @@ def failed_plugins() -> list[Plugin]:
     return [p for p in (_plugins or []) if p.status == "failed"]
 
 
+_configs_only = False
+
+
+@contextmanager
+def configs_only() -> Iterator[None]:
+    """Within it, plugin_config_dirs() finds the plugins' config folders without importing their
+    code (or torch): `dflow.cli` checks a command line this way in a fraction of a second. The
+    folders are those loading would put on the search path, which keeps a plugin's configs there
+    even when its code fails to import."""
+    global _configs_only
+    before, _configs_only = _configs_only, True
+    try:
+        yield
+    finally:
+        _configs_only = before
+
+
 def plugin_config_dirs() -> list[tuple[str, Path]]:
     """(plugin name, folder) for each plugin whose configs go on Hydra's search path."""
+    if _plugins is None and _configs_only:
+        return [(p.name, p.config_dir) for p in _plugins_with_configs()]
     return [(p.name, p.config_dir) for p in load_plugins() if p.adds_configs and p.config_dir is not None]
+
+
+def _plugins_with_configs() -> list[Plugin]:
+    """The plugins found whose configs pass their checks, in loading order, none of them loaded."""
+    taken = builtin_configs()
+    packages = _package_plugins()
+    found = []
+    for plugin in [*packages, *_local_plugins({_normalise(p.name) for p in packages})]:
+        if plugin.status != "loaded" or plugin.config_dir is None or _check_configs(plugin, taken):
+            continue
+        taken.update({key: f"plugin {plugin.name} ({plugin.location})" for key in plugin.configs})
+        found.append(plugin)
+    return found
 
 
 def local_plugin_paths() -> list[Path]:
