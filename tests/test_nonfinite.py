@@ -62,6 +62,15 @@ def test_skip_drops_the_bad_batch_and_training_goes_on(tmp_path):
     assert last["global_step"] == 8 and all(torch.isfinite(v).all() for v in last["state_dict"].values())
 
 
+def test_in_a_sweep_a_diverged_job_is_logged_and_the_others_go_on(tmp_path):
+    result = train_in(tmp_path, "-m", *RUN, "seed=1,2", "test=false", env=WITH_TEST_HELPERS)
+    assert result.returncode == 0, result.stderr[-3000:]
+    jobs = sorted((tmp_path / "logs" / "train" / "multiruns" / "badloss").iterdir())
+    logs = [(job / "train.log").read_text() for job in jobs if job.is_dir() and (job / "train.log").exists()]
+    assert len(logs) == 2  # the second job ran after the first one stopped
+    assert all("dflow.train: the training loss was not finite (loss nan) at step 6" in log for log in logs)
+
+
 def clips(n: int, frames: int = 2, size: int = 16):
     generator = torch.Generator().manual_seed(0)
     clip = torch.rand(n, frames, 3, size, size, generator=generator)
@@ -69,25 +78,34 @@ def clips(n: int, frames: int = 2, size: int = 16):
     return list(zip(clip, mask, strict=True))
 
 
-def test_a_skipped_step_leaves_every_weight_as_it_was():
-    """In process: the weights after the poisoned batch are bit-equal to those before it, and
-    the steps around it do change them."""
-    task = SegmentationTask(
+def tiny_task(on_nonfinite: str) -> SegmentationTask:
+    return SegmentationTask(
         model={"name": "dflow", "colours": ["rgb"], "hidden_channels": [4], "cell": {"name": "convmgu"}},
         loss={"name": "bce"},
         optim={"name": "adam", "lr": 0.01, "scheduler": "none"},
-        on_nonfinite="skip",
+        on_nonfinite=on_nonfinite,
     )
-    around_bad, around_good = WeightsAroundStep(2), WeightsAroundStep(1)
-    trainer = L.Trainer(
+
+
+def quiet_trainer(*callbacks) -> L.Trainer:
+    """Four steps in process, nothing written."""
+    return L.Trainer(
         max_steps=4,
         accelerator="cpu",
         logger=False,
         enable_checkpointing=False,
         enable_progress_bar=False,
         enable_model_summary=False,
-        callbacks=[NaNBatch(2), around_bad, around_good],
+        callbacks=list(callbacks),
     )
+
+
+def test_a_skipped_step_leaves_every_weight_as_it_was():
+    """In process: the weights after the poisoned batch are bit-equal to those before it, and
+    the steps around it do change them."""
+    task = tiny_task("skip")
+    around_bad, around_good = WeightsAroundStep(2), WeightsAroundStep(1)
+    trainer = quiet_trainer(NaNBatch(2), around_bad, around_good)
     trainer.fit(task, DataLoader(clips(8), batch_size=2))
     assert task.skipped_steps == 1
     assert all(torch.equal(around_bad.before[k], around_bad.after[k]) for k in around_bad.before)
@@ -96,20 +114,8 @@ def test_a_skipped_step_leaves_every_weight_as_it_was():
 
 
 def test_stop_raises_before_the_optimiser_step():
-    task = SegmentationTask(
-        model={"name": "dflow", "colours": ["rgb"], "hidden_channels": [4], "cell": {"name": "convmgu"}},
-        loss={"name": "bce"},
-        optim={"name": "adam", "lr": 0.01, "scheduler": "none"},
-    )
-    trainer = L.Trainer(
-        max_steps=4,
-        accelerator="cpu",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        callbacks=[NaNBatch(1)],
-    )
+    task = tiny_task("stop")
+    trainer = quiet_trainer(NaNBatch(1))
     before = None
 
     def keep(module, *_):

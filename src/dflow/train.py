@@ -19,7 +19,7 @@ from omegaconf import DictConfig
 
 from dflow.cli import check_command_line
 from dflow.config import config_dir, plain
-from dflow.errors import ConfigError, UserError
+from dflow.errors import UserError
 from dflow.plugins import PluginError, check_names
 from dflow.registry import RegistryError
 from dflow.validate import validate
@@ -95,12 +95,6 @@ def train(cfg: DictConfig) -> dict[str, float]:
         on_nonfinite=str(cfg.get("on_nonfinite", "stop")),
         seed=int(cfg.seed),
     )
-    if not getattr(task.net, "trainable", True):
-        raise ConfigError(
-            "model",
-            f"model={cfg.model.name} is eval-only (it has nothing to train); "
-            f"evaluate it with: python -m dflow.eval model={cfg.model.name}",
-        )
     checkpoints = checkpoint_dir(cfg)
     resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
     if resume is not None:
