@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from dflow.data.datamodule import EpochSampler, ShardSampler
+from tests.conftest import run_module
 from tests.test_train import train_in
 
 RUN = [
@@ -69,6 +70,21 @@ def test_metrics_cover_the_whole_split_once(runs):
         for name in ("dice", "iou", "silhouette", "dice_exact", "temporal_agreement", "loss"):
             a, b = two[f"{split}/{name}"], one[f"{split}/{name}"]
             assert math.isclose(a, b, rel_tol=0, abs_tol=1e-4), (split, name, a, b)
+
+
+def test_torchrun_starts_the_same_training(runs, tmp_path):
+    """Processes started by torchrun (Lightning's torchelastic environment) instead of by
+    Lightning itself: the same shares of the data, the same weights as the 2-process run."""
+    base = runs["two"][1].parents[3]
+    paths = [f"paths.log_dir={tmp_path / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={tmp_path}"]
+    torchrun = ["torch.distributed.run", "--nnodes=1", "--nproc-per-node=2", "-m", "dflow.train"]
+    result = run_module(*torchrun, *RUN, *DDP, "run_name=torchrun", *paths, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-4000:]
+    two = torch.load(runs["two"][1] / "checkpoints" / "last.ckpt", weights_only=True)
+    started = torch.load(tmp_path / "logs/train/runs/torchrun/checkpoints/last.ckpt", weights_only=True)
+    assert started["global_step"] == two["global_step"]
+    worst = max(float((started["state_dict"][k] - two["state_dict"][k]).abs().max()) for k in two["state_dict"])
+    assert worst < 1e-5, worst
 
 
 def test_a_batch_the_processes_cannot_share_is_refused(tmp_path):
