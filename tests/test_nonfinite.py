@@ -4,6 +4,7 @@ a checkpoint is never written with non-finite weights."""
 from __future__ import annotations
 
 import json
+import math
 
 import lightning as L
 import pytest
@@ -58,6 +59,7 @@ def test_skip_drops_the_bad_batch_and_training_goes_on(tmp_path):
     run = tmp_path / "logs" / "train" / "runs" / "badloss"
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["train/skipped_steps"] == 1.0
+    assert math.isfinite(metrics["train/loss_epoch"])  # the skipped batch's NaN is not averaged in
     last = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     assert last["global_step"] == 8 and all(torch.isfinite(v).all() for v in last["state_dict"].values())
 

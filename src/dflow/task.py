@@ -103,6 +103,9 @@ class SegmentationTask(L.LightningModule):
         clip, mask = batch[0], batch[1]  # val and test batches also carry an info dict
         logits = self(clip)
         loss = self.loss_fn(logits, mask)
+        if split == "train" and self.on_nonfinite == "skip" and not bool(torch.isfinite(loss)):
+            # a batch whose update is skipped counts in neither the epoch's loss nor its Dice
+            return {"loss": loss, "logits": logits.detach()}
         dice = getattr(self, f"{split}_dice")
         dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
         on_step = split == "train"
