@@ -79,6 +79,25 @@ def test_a_run_killed_mid_epoch_resumes_to_the_uninterrupted_weights(uninterrupt
     assert [row.split(",")[0] for row in history[1:]] == ["0", "1", "2"]  # every epoch once, in one file
 
 
+def test_a_mid_epoch_checkpoint_resumes_with_the_rest_of_its_epoch(uninterrupted):
+    """Checkpoints every 4 steps as well: the kill at step 10 falls after the one written at step
+    8, in the middle of the second epoch; the resumed run trains that epoch's last batches only."""
+    base, full, steps_per_epoch = uninterrupted
+    every = ["callbacks.step_checkpoint.every_n_train_steps=4"]
+    kill = ["+callbacks.kill._target_=tests.helpers.KillAtStep", f"+callbacks.kill.step={steps_per_epoch + 4}"]
+    killed = run(base, "steps", *every, *kill)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    folder = checkpoints(base, "steps")
+    saved = torch.load(folder / "last.ckpt", weights_only=True)
+    assert saved["global_step"] == 8 and saved["global_step"] % steps_per_epoch != 0  # inside an epoch
+    resumed = run(base, "steps", *every, "ckpt_path=last")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "dataloader is not resumable" not in resumed.stderr  # Lightning's warning for a loader without state
+    final = torch.load(folder / "last.ckpt", weights_only=True)
+    assert final["global_step"] == 3 * steps_per_epoch
+    assert_equal_weights(final["state_dict"], full)
+
+
 def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one_whole(uninterrupted):
     base, full, steps_per_epoch = uninterrupted
     killed = run(

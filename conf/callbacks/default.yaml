@@ -17,6 +17,17 @@ last_checkpoint:
   save_top_k: 1
   every_n_epochs: 1
   enable_version_counter: false
+# last.ckpt within an epoch too, for long epochs: callbacks.step_checkpoint.every_n_train_steps=500
+# (0: off). A run resumed from such a checkpoint trains the rest of that epoch only.
+step_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: last
+  monitor: null
+  save_top_k: 1
+  every_n_train_steps: 0
+  every_n_epochs: 0
+  enable_version_counter: false
 progress_bar:
   _target_: dflow.callbacks.progress_bar   # rich in a terminal, tqdm lines in a log file
   refresh_rate: 1

@@ -35,11 +35,11 @@ class NonFiniteLossError(RuntimeError):
         self.step, self.epoch = step, epoch
 
 
-def seed_epoch(seed: int, epoch: int) -> None:
-    """The global generators (torch, numpy, Python) at the start of an epoch's first batch, from
-    (seed, epoch) alone: what the model draws (dropout) is then the same in a run resumed at an
-    epoch boundary as in one never stopped, however many draws the loaders made before."""
-    value = (int(seed) * 1_000_003 + int(epoch)) % 2**32
+def seed_batch(seed: int, epoch: int, batch_idx: int) -> None:
+    """The global generators (torch, numpy, Python) at the start of a training batch, from
+    (seed, epoch, batch) alone: what the model draws (dropout) is then the same in a resumed run
+    as in one never stopped, however many draws the loaders made before."""
+    value = ((int(seed) * 1_000_003 + int(epoch)) * 1_000_003 + int(batch_idx)) % 2**32
     torch.manual_seed(value)
     np.random.seed(value)
     random.seed(value)
@@ -72,7 +72,7 @@ class SegmentationTask(L.LightningModule):
         """on_nonfinite: what a NaN or infinite loss or gradient does to training. `stop` raises
         NonFiniteLossError before the optimiser step, so the weights (and the checkpoints) stay the
         last good ones; `skip` drops that batch's update and goes on. seed: re-seeds the global
-        generators at every epoch's start from (seed, epoch) (see `seed_epoch`); None leaves them."""
+        generators at every training batch from (seed, epoch, batch) (see `seed_batch`); None leaves them."""
         super().__init__()
         self.save_hyperparameters()
         model_kwargs = dict(model)
@@ -155,8 +155,8 @@ class SegmentationTask(L.LightningModule):
         )
 
     def on_train_batch_start(self, batch, batch_idx: int) -> None:
-        if batch_idx == 0 and self.seed is not None:
-            seed_epoch(self.seed, self.current_epoch)
+        if self.seed is not None:
+            seed_batch(self.seed, self.current_epoch, batch_idx)
 
     def on_train_epoch_start(self) -> None:
         self._epoch_skipped = 0

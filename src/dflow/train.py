@@ -19,7 +19,7 @@ from omegaconf import DictConfig
 
 from dflow.cli import check_command_line
 from dflow.config import config_dir, plain
-from dflow.errors import UserError
+from dflow.errors import ConfigError, UserError
 from dflow.plugins import PluginError, check_names
 from dflow.registry import RegistryError
 from dflow.validate import validate
@@ -75,13 +75,31 @@ def checkpoint_dir(cfg: DictConfig) -> Path:
     return Path(cfg.paths.output_dir) / "checkpoints"
 
 
+def built(section: str, entries: DictConfig | None) -> list:
+    """Each entry of callbacks.* or logger.* instantiated; a ConfigError naming the entry when
+    its class refuses its arguments (ModelCheckpoint's every_n_epochs with every_n_train_steps)."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    objects = []
+    for name, entry in (entries or {}).items():
+        if entry is None:
+            continue
+        try:
+            objects.append(instantiate(entry))
+        except InstantiationException as err:
+            cause = err.__cause__ or err
+            reason = " ".join(str(cause).split())
+            raise ConfigError(f"{section}.{name}", f"{entry._target_} refuses its settings: {reason}") from None
+    return objects
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
     validate(cfg, "train")
     check_names(cfg)  # a name no plugin provides fails here, before any work
     import lightning as L
     import torch
-    from hydra.utils import instantiate
 
     from dflow.checkpoints import AtomicCheckpointIO, check_resume, resolve_resume
     from dflow.data.datamodule import SegmentationDataModule
@@ -100,8 +118,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if resume is not None:
         saved = check_resume(resume, dict(task.hparams), task.state_dict())
         max_epochs = int(cfg.trainer.get("max_epochs") or -1)
-        log.info("resuming from %s (%d of %s epochs done)", resume, saved["epoch"] + 1, max_epochs)
-        if 0 < max_epochs <= saved["epoch"] + 1:
+        progress = saved.get("loops", {}).get("fit_loop", {}).get("epoch_progress", {}).get("current", {})
+        done = int(progress.get("completed", saved["epoch"] + 1))
+        log.info("resuming from %s (step %d, %d of %s epochs done)", resume, saved["global_step"], done, max_epochs)
+        if 0 < max_epochs <= done:
             log.warning("%s already holds all %d epochs: nothing is left to train", resume, max_epochs)
     datamodule = SegmentationDataModule(**plain(cfg.data), seed=int(cfg.seed))
     trainer_kwargs = plain(cfg.trainer)
@@ -112,8 +132,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
         torch._dynamo.reset()
         # in place: parameter names, and so checkpoints, stay those of the plain model
         task.net.compile()
-    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
-    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    callbacks = built("callbacks", cfg.get("callbacks"))
+    loggers = built("logger", cfg.get("logger"))
     trainer_kwargs["precision"] = resolve_precision(trainer_kwargs.get("precision", "32-true"), accelerator)
     on_cuda = accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
     if trainer_kwargs.get("sync_batchnorm") and not on_cuda:

@@ -7,6 +7,7 @@ synthetic stand-in is generated once into the cache folder and used instead, and
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +55,7 @@ class EpochSampler(Sampler):
         self.size, self.seed, self.rank, self.world_size = int(size), int(seed), int(rank), int(world_size)
         self.draw_seeds = draw_seeds
         self.epoch = 0
+        self.resume_at: tuple[int, int] | None = None  # (epoch, clips of it already trained on)
 
     def set_epoch(self, epoch: int) -> None:  # Lightning calls it before every epoch
         self.epoch = int(epoch)
@@ -63,6 +65,11 @@ class EpochSampler(Sampler):
         order = torch.randperm(self.size, generator=generator)
         usable = self.size - self.size % self.world_size
         indices = order[self.rank : usable : self.world_size].tolist()
+        if self.resume_at is not None:
+            epoch, done = self.resume_at
+            self.resume_at = None
+            if epoch == self.epoch:  # the rest of the epoch a mid-epoch checkpoint was written in
+                indices = indices[done:]
         if not self.draw_seeds:
             return iter(indices)
         base = (self.seed * 1_000_003 + self.epoch) * 1_000_003
@@ -70,6 +77,22 @@ class EpochSampler(Sampler):
 
     def __len__(self) -> int:
         return self.size // self.world_size
+
+
+class ResumableLoader(DataLoader):
+    """The training loader, with the state Lightning saves in a checkpoint written mid-epoch
+    (`callbacks.last_checkpoint.every_n_train_steps`): the epoch and how many of its batches were
+    trained on. Resumed from it, the loader yields the rest of that epoch only."""
+
+    def __init__(self, *args, batches_done: Callable[[], int] = lambda: 0, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.batches_done = batches_done
+
+    def state_dict(self) -> dict[str, int]:
+        return {"epoch": self.sampler.epoch, "batches_done": int(self.batches_done())}
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        self.sampler.resume_at = (int(state["epoch"]), int(state["batches_done"]) * int(self.batch_size))
 
 
 class ShardSampler(Sampler[int]):
@@ -205,14 +228,23 @@ class SegmentationDataModule(L.LightningDataModule):
         else:
             batch_size, drop_last = self.eval_batch_size, False
             sampler = ShardSampler(len(dataset), rank, world_size)
-        return DataLoader(
+        loader = ResumableLoader if split == "train" else DataLoader
+        extra = {"batches_done": self._batches_done} if split == "train" else {}
+        return loader(
             dataset,
             batch_size=batch_size,
             sampler=sampler,
             drop_last=drop_last,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
+            **extra,
         )
+
+    def _batches_done(self) -> int:
+        """Training batches of the current epoch done (counted before on_train_batch_end, where a
+        mid-epoch checkpoint is written)."""
+        trainer = getattr(self, "trainer", None)
+        return int(trainer.fit_loop.epoch_loop.batch_progress.current.processed) if trainer is not None else 0
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train")
