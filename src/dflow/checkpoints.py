@@ -102,7 +102,8 @@ def resolve_resume(ckpt_path: str | None, checkpoint_dir: Path) -> Path | None:
 def read_checkpoint(path: Path) -> dict[str, Any]:
     """The checkpoint at `path` as a dict, or a CheckpointError that says what is wrong with it."""
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+        # memory-mapped: Lightning reads the file again to resume, this check need not hold a copy
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
     except Exception as err:  # torch raises many kinds for a damaged file
         reason = str(err).strip().splitlines()[0].split(". ")[0] if str(err).strip() else type(err).__name__
         raise CheckpointError(

@@ -127,16 +127,17 @@ class SegmentationTask(L.LightningModule):
         """After backward, before clipping and the step: a non-finite loss or gradient stops the
         run or drops the update. In DDP the decision is taken over all processes together, so they
         all stop or all skip."""
-        loss_finite = self._loss is None or bool(torch.isfinite(self._loss))
-        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        checked = [self._loss.reshape(1).float()] if self._loss is not None else []
         # with a 16-bit grad scaler, infinite gradients are its own signal to lower the scale
-        scaler = getattr(self.trainer.precision_plugin, "scaler", None)
-        grads_finite = scaler is not None or not grads or bool(torch.stack(torch._foreach_norm(grads)).isfinite().all())
-        bad = not (loss_finite and grads_finite)
+        if getattr(self.trainer.precision_plugin, "scaler", None) is None:
+            grads = [p.grad for p in self.parameters() if p.grad is not None]
+            checked += [torch.stack(torch._foreach_norm(grads)).float()] if grads else []
+        bad = not bool(torch.cat(checked).isfinite().all()) if checked else False  # one device sync per step
         if self.trainer.world_size > 1:
             bad = self.trainer.strategy.reduce_boolean_decision(bad, all=False)
         if not bad:
             return
+        loss_finite = self._loss is None or bool(torch.isfinite(self._loss))
         what = "loss" if not loss_finite else "gradient"
         value = float(self._loss) if self._loss is not None else float("nan")
         batch_idx = self.trainer.fit_loop.epoch_loop.batch_idx

@@ -173,41 +173,60 @@ TOP_RULES: dict[str, Rule] = {
     "figure_frames": integer(1),
 }
 
-DATA_RULES: dict[str, Rule] = {
-    "name": text(),
-    "clip_len": integer(1, what="frames per clip"),
-    "width": integer(1, what="pixels"),
-    "height": integer(1, what="pixels"),
-    "batch_size": integer(1, what="clips per optimiser step"),
-    "eval_batch_size": integer(1, optional=True),
-    "num_workers": integer(0),
-    "clip_stride": integer(1, what="frames between clip ends"),
-    "eval_clip_stride": integer(1, optional=True),
-    "val_fraction": number(0, below=1),
-    "test_fraction": number(0, below=1),
-    "split_seed": integer(0),
-    "on_bad_sample": choice("error", "skip"),
-    "cache": choice("memory", "disk"),
-    "root": text(optional=True),
-    "cache_dir": text(),
-    "max_frames": integer(1, optional=True),
-}
+# The tables whose allowed values live in modules that import torch are built on first use, so
+# that importing this module (dflow.train does, before the command line is checked) stays light.
 
-OPTIM_RULES: dict[str, Rule] = {
-    "lr": number(above=0, what="the learning rate"),
-    "weight_decay": number(0),
-    "momentum": number(0, 1),
-    "scheduler": choice("cosine", "none", optional=True),
-}
 
-LOSS_RULES: dict[str, Rule] = {
-    "from_logits": boolean(),
-    "reduction": choice("mean", "sum", "none"),
-    "alpha": number(0, 1),
-    "gamma": number(0),
-    "smooth": number(0),
-    "pos_weight": number(above=0, optional=True),
-}
+@cache
+def data_rules() -> dict[str, Rule]:
+    from dflow.data.clips import BAD_SAMPLE_POLICIES, CACHE_MODES
+
+    return {
+        "name": text(),
+        "clip_len": integer(1, what="frames per clip"),
+        "width": integer(1, what="pixels"),
+        "height": integer(1, what="pixels"),
+        "batch_size": integer(1, what="clips per optimiser step"),
+        "eval_batch_size": integer(1, optional=True),
+        "num_workers": integer(0),
+        "clip_stride": integer(1, what="frames between clip ends"),
+        "eval_clip_stride": integer(1, optional=True),
+        "val_fraction": number(0, below=1),
+        "test_fraction": number(0, below=1),
+        "split_seed": integer(0),
+        "on_bad_sample": choice(*BAD_SAMPLE_POLICIES),
+        "cache": choice(*CACHE_MODES),
+        "root": text(optional=True),
+        "cache_dir": text(),
+        "max_frames": integer(1, optional=True),
+    }
+
+
+@cache
+def optim_rules() -> dict[str, Rule]:
+    from dflow.optimizers import SCHEDULERS
+
+    return {
+        "lr": number(above=0, what="the learning rate"),
+        "weight_decay": number(0),
+        "momentum": number(0, 1),
+        "scheduler": choice(*SCHEDULERS, optional=True),
+    }
+
+
+@cache
+def loss_rules() -> dict[str, Rule]:
+    from dflow.losses._reduce import REDUCTIONS
+
+    return {
+        "from_logits": boolean(),
+        "reduction": choice(*REDUCTIONS),
+        "alpha": number(0, 1),
+        "gamma": number(0),
+        "smooth": number(0),
+        "pos_weight": number(above=0, optional=True),
+    }
+
 
 MODEL_RULES: dict[str, Rule] = {
     "hidden_channels": int_list(1, what="channels per cell"),
@@ -473,7 +492,7 @@ def check_data(data: Mapping[str, Any]) -> None:
         signature = Signature({**dataset.params, **signature.params}, dataset.any_keyword)
     else:
         signature = Signature(signature.params, True)  # check_names reports the unknown data set
-    check_section("data", data, signature, DATA_RULES, f"data={name}", ignore=("augment", "synthetic"))
+    check_section("data", data, signature, data_rules(), f"data={name}", ignore=("augment", "synthetic"))
     if data.get("val_fraction", 0) + data.get("test_fraction", 0) >= 1:
         raise ConfigError(
             "data.val_fraction",
@@ -496,7 +515,7 @@ def check_data(data: Mapping[str, Any]) -> None:
         raise bad_value("data.synthetic", synthetic, "a mapping of the synthetic data set's settings")
 
 
-def check_model(model: Mapping[str, Any]) -> None:
+def check_model(model: Mapping[str, Any], to_train: bool = False) -> None:
     from dflow.models.build import takes_argument
     from dflow.registry import CELLS, MODELS
 
@@ -504,6 +523,11 @@ def check_model(model: Mapping[str, Any]) -> None:
     if name not in MODELS:
         return  # check_names says what is known
     builder = MODELS.get(name)
+    if to_train and not getattr(builder, "trainable", True):
+        raise ConfigError(
+            "model",
+            f"model={name} is eval-only (it has nothing to train); evaluate it with: python -m dflow.eval model={name}",
+        )
     check_section("model", model, Signature.of(builder), MODEL_RULES, f"model={name}", ignore=("name", "cell"))
     cell = model.get("cell")
     if isinstance(cell, Mapping) and takes_argument(builder, "cell") and cell.get("name") in CELLS:
@@ -517,7 +541,7 @@ def check_loss(loss: Mapping[str, Any]) -> None:
 
     name = loss.get("name")
     if name in LOSSES:
-        check_section("loss", loss, Signature.of(LOSSES.get(name)), LOSS_RULES, f"loss={name}", ignore=("name",))
+        check_section("loss", loss, Signature.of(LOSSES.get(name)), loss_rules(), f"loss={name}", ignore=("name",))
 
 
 def check_optim(optim: Mapping[str, Any]) -> None:
@@ -527,9 +551,10 @@ def check_optim(optim: Mapping[str, Any]) -> None:
     if name not in OPTIMIZERS:
         raise bad_value("optim.name", name, f"one of {', '.join(OPTIMIZERS)}")
     signature = Signature.of(OPTIMIZERS[name], skip=("params",))
-    check_section("optim", optim, signature, OPTIM_RULES, f"optim={name}", ignore=("name", "scheduler"))
-    if "scheduler" in optim and not OPTIM_RULES["scheduler"](optim["scheduler"]):
-        raise bad_value("optim.scheduler", optim["scheduler"], OPTIM_RULES["scheduler"].allowed)
+    rules = optim_rules()
+    check_section("optim", optim, signature, rules, f"optim={name}", ignore=("name", "scheduler"))
+    if "scheduler" in optim and not rules["scheduler"](optim["scheduler"]):  # dflow's key, not the optimiser's
+        raise bad_value("optim.scheduler", optim["scheduler"], rules["scheduler"].allowed)
 
 
 def check_trainer(trainer: Mapping[str, Any]) -> None:
@@ -629,12 +654,6 @@ def check_input_size(model: Mapping[str, Any], data: Mapping[str, Any]) -> None:
         )
 
 
-def _models():
-    from dflow.registry import MODELS
-
-    return MODELS
-
-
 def top_level_keys(command: str) -> set[str]:
     """The keys a command's primary config defines, the training config's (which the `_global_`
     experiment and debug configs set for every command), and the config groups' sections."""
@@ -691,7 +710,7 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
     if data:
         check_data(data)
     if model:
-        check_model(model)
+        check_model(model, to_train=command == "train")
     if values.get("loss"):
         check_loss(values["loss"])
     if values.get("optim"):
@@ -700,16 +719,6 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
         check_trainer(trainer)
     check_targets("callbacks", values.get("callbacks"))
     check_targets("logger", values.get("logger"))
-    if (
-        command == "train"
-        and model.get("name") in _models()
-        and not getattr(_models().get(model["name"]), "trainable", True)
-    ):
-        raise ConfigError(
-            "model",
-            f"model={model['name']} is eval-only (it has nothing to train); "
-            f"evaluate it with: python -m dflow.eval model={model['name']}",
-        )
     if data and model and trainer:
         check_processes(data, model, trainer)
     if data and model and all(_is_int(data.get(k)) for k in ("width", "height", "clip_len")):

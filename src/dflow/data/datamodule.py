@@ -17,7 +17,7 @@ from torch.utils.data import DataLoader, Sampler
 
 import dflow.data.folder  # noqa: F401  registers the built-in data sets
 import dflow.data.smd  # noqa: F401
-from dflow.errors import DataError
+from dflow.errors import ConfigError, DataError
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -209,9 +209,10 @@ class SegmentationDataModule(L.LightningDataModule):
         """Clips per training batch in this process: batch_size shared among the processes."""
         _, world_size = self._processes()
         if self.batch_size % world_size:
-            raise ValueError(
-                f"data.batch_size={self.batch_size} cannot be shared among {world_size} processes; "
-                f"make it a multiple of {world_size}"
+            raise ConfigError(
+                "data.batch_size",
+                f"{self.batch_size} clips per step cannot be shared among {world_size} processes; "
+                f"make it a multiple of {world_size}",
             )
         return self.batch_size // world_size
 

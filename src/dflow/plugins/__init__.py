@@ -121,13 +121,11 @@ def load_plugins(*, warn: bool = True) -> list[Plugin]:
     try:
         for module in BUILT_IN_MODULES:  # built-ins first: a clash is then blamed on the plugin
             importlib.import_module(module)
-        found: list[Plugin] = []
+        found = _discover()
         taken = builtin_configs()
-        packages = _package_plugins()
-        for plugin in [*packages, *_local_plugins({_normalise(p.name) for p in packages})]:
+        for plugin in found:
             if plugin.status == "loaded":
                 _load(plugin, taken)
-            found.append(plugin)
         _plugins = found
     finally:
         _loading = False
@@ -168,9 +166,8 @@ def plugin_config_dirs() -> list[tuple[str, Path]]:
 def _plugins_with_configs() -> list[Plugin]:
     """The plugins found whose configs pass their checks, in loading order, none of them loaded."""
     taken = builtin_configs()
-    packages = _package_plugins()
     found = []
-    for plugin in [*packages, *_local_plugins({_normalise(p.name) for p in packages})]:
+    for plugin in _discover():
         if plugin.status != "loaded" or plugin.config_dir is None or _check_configs(plugin, taken):
             continue
         taken.update({key: f"plugin {plugin.name} ({plugin.location})" for key in plugin.configs})
@@ -283,6 +280,12 @@ def _check_configs(plugin: Plugin, taken: dict[tuple[str, str], str]) -> str | N
 
 
 # --- discovery ------------------------------------------------------------------------------------
+
+
+def _discover() -> list[Plugin]:
+    """Every plugin found, installed packages first, in loading order; nothing imported."""
+    packages = _package_plugins()
+    return [*packages, *_local_plugins({_normalise(p.name) for p in packages})]
 
 
 def _normalise(name: str) -> str:
