@@ -29,14 +29,14 @@ data:
 trainer:
   precision: 32-true    # reference numbers in fp32; precision=auto uses bf16 where the CPU has it
 
-quality:                # dflow.callbacks.SegmentationQuality
+quality:                # dflow.callbacks.quality.SegmentationQuality
   sample_size: 1024
   features: rgb
   seed: 0
-profile:                # dflow.callbacks.InferenceProfiler
+profile:                # dflow.callbacks.profiler.InferenceProfiler
   frames: 30
   warmup: 5
 progress_bar:
-  _target_: dflow.callbacks.progress_bar
+  _target_: dflow.callbacks.progress.progress_bar
   refresh_rate: 1
   log_refresh_rate: 20

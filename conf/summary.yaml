@@ -10,7 +10,7 @@ defaults:
   - override hydra/job_logging: disabled
 
 task_name: summary
-profile: false   # also time ms per frame at batch 1 (dflow.profiling)
+profile: false   # also time ms per frame at batch 1 (dflow.evaluation.profiling)
 
 hydra:
   output_subdir: null

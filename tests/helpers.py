@@ -34,7 +34,7 @@ class KillDuringCheckpointWrite(Callback):
         self.name, self.nth, self.seen = name, int(nth), 0
 
     def setup(self, trainer, pl_module, stage: str) -> None:
-        import dflow.checkpoints
+        import dflow.training.checkpoints
 
         callback = self
 
@@ -62,7 +62,7 @@ class KillDuringCheckpointWrite(Callback):
             def __getattr__(self, attribute):
                 return getattr(self.handle, attribute)
 
-        dflow.checkpoints.open = HalfWriter  # the module's own name for open, the one its writer calls
+        dflow.training.checkpoints.open = HalfWriter  # the module's own name for open, the one its writer calls
 
 
 class NaNBatch(Callback):

@@ -13,11 +13,11 @@ import torch
 import torch.nn.functional as F
 
 from dflow.config import plain
+from dflow.evaluation.profiling import count_params
 from dflow.models import build_model
 from dflow.models.fastscnn import adaptive_avg_pool
 from dflow.models.handcrafted import LOGIT
-from dflow.profiling import count_params
-from dflow.task import SegmentationTask
+from dflow.training.task import SegmentationTask
 
 
 def conv_params(c_in: int, c_out: int, k: int, bias: bool = True, groups: int = 1) -> int:

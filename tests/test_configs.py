@@ -7,8 +7,8 @@ import torch
 
 from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
-from dflow.task import SegmentationTask
-from dflow.train import resolve_precision
+from dflow.training.precision import resolve_precision
+from dflow.training.task import SegmentationTask
 
 GROUPS = ["data", "model", "cell", "colour", "loss", "optim", "trainer", "callbacks", "logger", "experiment", "debug"]
 

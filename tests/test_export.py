@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from dflow import Segmenter
-from dflow.export import OPSET, export_onnx, read_metadata
+from dflow.deploy.onnx import OPSET, export_onnx, read_metadata
 from dflow.models import build_model
 from tests.conftest import run_module
 from tests.test_predict import copy_frames, last_json, trained  # noqa: F401  the module's trained checkpoint

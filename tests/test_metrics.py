@@ -11,7 +11,7 @@ import torch
 from sklearn.metrics import f1_score, jaccard_score, silhouette_score
 
 from dflow.callbacks import SegmentationQuality
-from dflow.metrics import SilhouetteScore, mask_agreement, sample_pixels, silhouette_scores
+from dflow.evaluation.metrics import SilhouetteScore, mask_agreement, sample_pixels, silhouette_scores
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -11,9 +11,9 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from dflow.checkpoints import AtomicCheckpointIO
 from dflow.errors import CheckpointError
-from dflow.task import NonFiniteLossError, SegmentationTask
+from dflow.training.checkpoints import AtomicCheckpointIO
+from dflow.training.task import NonFiniteLossError, SegmentationTask
 from tests.conftest import WITH_TEST_HELPERS
 from tests.helpers import NaNBatch, WeightsAroundStep
 from tests.test_train import train_in

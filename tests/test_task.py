@@ -7,7 +7,7 @@ import pytest
 import torch
 from sklearn.metrics import f1_score
 
-from dflow.task import SegmentationTask, dice_metric
+from dflow.training.task import SegmentationTask, dice_metric
 
 MODEL = {"name": "dflow", "colours": ["rgb"], "hidden_channels": [4]}
 LOSS = {"name": "bce"}

@@ -13,7 +13,7 @@ import torch
 import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from dflow.task import SegmentationTask
+from dflow.training.task import SegmentationTask
 from tests.conftest import REPO_ROOT, run_module
 
 

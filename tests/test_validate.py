@@ -14,12 +14,12 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from omegaconf import OmegaConf, open_dict
 
-from dflow.cli import explain
 from dflow.config import config_dir, plain
+from dflow.config.overrides import explain
+from dflow.config.validate import validate
 from dflow.errors import ConfigError
-from dflow.optimizers import OPTIMIZERS
-from dflow.task import SegmentationTask
-from dflow.validate import validate
+from dflow.training.optimizers import OPTIMIZERS
+from dflow.training.task import SegmentationTask
 from tests.test_train import train_in
 
 
@@ -308,7 +308,7 @@ def test_a_mistyped_override_is_reported_before_torch_is_imported(tmp_path):
 
     script = (
         "import sys\n"
-        "from dflow.cli import check_command_line\n"
+        "from dflow.config.overrides import check_command_line\n"
         "try:\n"
         "    check_command_line('train', ['cell=convgruu'])\n"
         "except SystemExit as err:\n"

@@ -29,25 +29,25 @@ step_checkpoint:
   every_n_epochs: 0
   enable_version_counter: false
 progress_bar:
-  _target_: dflow.callbacks.progress_bar   # rich in a terminal, tqdm lines in a log file
+  _target_: dflow.callbacks.progress.progress_bar   # rich in a terminal, tqdm lines in a log file
   refresh_rate: 1
   log_refresh_rate: 20
 # IoU, silhouette, Dice against exact labels and temporal agreement at validation and test
 quality:
-  _target_: dflow.callbacks.SegmentationQuality
+  _target_: dflow.callbacks.quality.SegmentationQuality
   sample_size: 1024      # pixels per image for the silhouette (seeded, the same for every model)
   features: rgb          # colour space of the silhouette's pixel features
   seed: 0
 # ms per frame at batch 1, FLOPs and parameters at the end of fit and test
 profiler:
-  _target_: dflow.callbacks.InferenceProfiler
+  _target_: dflow.callbacks.profiler.InferenceProfiler
   frames: 30
   warmup: 5
 # overlays of a few fixed validation clips in TensorBoard after every epoch
 images:
-  _target_: dflow.callbacks.PredictionImages
+  _target_: dflow.callbacks.prediction_images.PredictionImages
   clips: 4
 # <run dir>/history.csv: epoch-level train/val metrics (dflow.report plots its learning curves)
 history:
-  _target_: dflow.callbacks.EpochHistory
+  _target_: dflow.callbacks.history.EpochHistory
   path: ${paths.output_dir}/history.csv

@@ -8,7 +8,7 @@ __all__ = ["Segmenter", "__version__"]
 def __getattr__(name: str):
     # `from dflow import Segmenter` without importing torch for `import dflow` alone
     if name == "Segmenter":
-        from dflow.segmenter import Segmenter
+        from dflow.deploy.segmenter import Segmenter
 
         return Segmenter
     raise AttributeError(f"module 'dflow' has no attribute {name!r}")

@@ -40,8 +40,8 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from dflow.config import plain
+from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 from dflow.models import build_model
-from dflow.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 
 DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
 # the paper's figures on a GTX 1060 (Table "Quantitative Results"): ms per frame
@@ -66,7 +66,7 @@ def model_from_config(name: str) -> nn.Module:
 def bf16_native(device: torch.device) -> bool:
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
-    from dflow.train import cpu_has_native_bf16
+    from dflow.training.precision import cpu_has_native_bf16
 
     return cpu_has_native_bf16()
 
@@ -153,7 +153,7 @@ def training_throughput(
     net: nn.Module, size: tuple[int, int], device: torch.device, steps: int, batch: int = 4, clip_len: int = 4
 ) -> dict[str, Any]:
     """Frames per second through forward, BCE loss, backward and an Adam step (the clips' frames)."""
-    from dflow.train import resolve_precision
+    from dflow.training.precision import resolve_precision
 
     precision = resolve_precision("auto", device.type)
     width, height = size
@@ -183,7 +183,7 @@ def training_throughput(
 
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
-    from dflow.predict import parse_size
+    from dflow.deploy.sources import parse_size
 
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     size = parse_size(args.size) or (320, 240)
@@ -205,7 +205,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     if device.type == "cuda":
         thread_counts = [torch.get_num_threads()]
     if "compiled" in engines:
-        from dflow.train import can_compile
+        from dflow.training.precision import can_compile
 
         if not can_compile(device.type):
             engines.remove("compiled")

@@ -32,18 +32,18 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality
-from dflow.cli import check_command_line
 from dflow.config import config_dir, plain
+from dflow.config.overrides import check_command_line
+from dflow.config.validate import validate
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.errors import UserError
-from dflow.figures import grid, mask_image, overlay, write_png
+from dflow.evaluation.figures import grid, mask_image, overlay, write_png
+from dflow.evaluation.profiling import describe_device, model_device
+from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
 from dflow.plugins import PluginError, check_names, config_options, find_config
-from dflow.profiling import describe_device, model_device
 from dflow.registry import RegistryError
-from dflow.runs import best_checkpoint, run_data_config, run_label, train_runs
-from dflow.task import SegmentationTask
-from dflow.train import resolve_precision
-from dflow.validate import validate
+from dflow.training.precision import resolve_precision
+from dflow.training.task import SegmentationTask
 
 log = logging.getLogger(__name__)
 

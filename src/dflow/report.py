@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dflow.runs import overrides_of, read_metrics, run_label, train_runs
+from dflow.evaluation.runs import overrides_of, read_metrics, run_label, train_runs
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (

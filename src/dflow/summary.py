@@ -3,7 +3,7 @@
 FLOPs are counted by `torch.utils.flop_counter.FlopCounterMode` (a multiply-add counts as two)
 for one new frame at the data resolution: one recurrent step from a zero state for a recurrent
 model, a one-frame clip otherwise. With `profile=true` it also times the model at batch 1 (see
-`dflow.profiling`). The last line printed is a JSON object.
+`dflow.evaluation.profiling`). The last line printed is a JSON object.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from rich.table import Table
 from torch import nn
 
 from dflow.config import config_dir, plain
+from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, profile_model
 from dflow.models import build_model
 from dflow.plugins import PluginError, check_names
-from dflow.profiling import count_params, describe_device, flops_per_frame, profile_model
 
 
 def human_count(n: float) -> str:

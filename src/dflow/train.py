@@ -11,51 +11,20 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
-from dflow.cli import check_command_line
 from dflow.config import config_dir, plain
+from dflow.config.overrides import check_command_line
+from dflow.config.validate import validate
 from dflow.errors import ConfigError, UserError
 from dflow.plugins import PluginError, check_names
 from dflow.registry import RegistryError
-from dflow.validate import validate
+from dflow.training.precision import can_compile, resolve_precision
 
 log = logging.getLogger(__name__)
-
-
-def resolve_precision(precision: str, accelerator: str = "auto") -> str:
-    """`auto`: bf16 autocast where the device computes bf16 natively (CPUs with AMX or AVX-512
-    BF16, CUDA GPUs from Ampere on), 16-bit autocast on older GPUs, full fp32 otherwise."""
-    import torch
-
-    if str(precision) != "auto":
-        return str(precision)
-    if accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available():
-        return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
-    return "bf16-mixed" if cpu_has_native_bf16() else "32-true"
-
-
-def cpu_has_native_bf16() -> bool:
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return any(flag in flags.split() for flag in ("amx_bf16", "avx512_bf16"))
-
-
-def can_compile(accelerator: str) -> bool:
-    """torch.compile's CPU backend builds C++ kernels: without a compiler, say so and run eagerly."""
-    import torch
-
-    on_cuda = accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
-    if on_cuda or any(shutil.which(cc) for cc in ("c++", "g++", "clang++", "cl")):
-        return True
-    log.warning("compile=true but no C++ compiler was found for torch.compile on the CPU: running eagerly")
-    return False
 
 
 def callback_metrics(callbacks: list) -> dict[str, float]:
@@ -101,9 +70,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
     import lightning as L
     import torch
 
-    from dflow.checkpoints import AtomicCheckpointIO, check_resume, resolve_resume
     from dflow.data.datamodule import SegmentationDataModule
-    from dflow.task import NonFiniteLossError, SegmentationTask
+    from dflow.training.checkpoints import AtomicCheckpointIO, check_resume, resolve_resume
+    from dflow.training.task import NonFiniteLossError, SegmentationTask
 
     L.seed_everything(cfg.seed, workers=True)
     task = SegmentationTask(

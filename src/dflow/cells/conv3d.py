@@ -14,8 +14,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from dflow.cells.autocast import fp32_on_cpu
 from dflow.cells.base import RecurrentCell, State
-from dflow.precision import fp32_on_cpu
 from dflow.registry import CELLS
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dflow.precision import fp32_on_cpu
+from dflow.cells.autocast import fp32_on_cpu
 from dflow.registry import MODELS
 
 VGG16_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))

@@ -145,7 +145,7 @@ _configs_only = False
 @contextmanager
 def configs_only() -> Iterator[None]:
     """Within it, plugin_config_dirs() finds the plugins' config folders without importing their
-    code (or torch): `dflow.cli` checks a command line this way in a fraction of a second. The
+    code (or torch): `dflow.config.overrides` checks a command line this way in a fraction of a second. The
     folders are those loading would put on the search path, which keeps a plugin's configs there
     even when its code fails to import."""
     global _configs_only

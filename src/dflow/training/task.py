@@ -20,7 +20,7 @@ from torchmetrics.segmentation import DiceScore
 
 from dflow.losses import build_loss
 from dflow.models import build_model
-from dflow.optimizers import OPTIMIZERS, SCHEDULERS
+from dflow.training.optimizers import OPTIMIZERS, SCHEDULERS
 
 log = logging.getLogger(__name__)
 

@@ -204,7 +204,7 @@ def data_rules() -> dict[str, Rule]:
 
 @cache
 def optim_rules() -> dict[str, Rule]:
-    from dflow.optimizers import SCHEDULERS
+    from dflow.training.optimizers import SCHEDULERS
 
     return {
         "lr": number(above=0, what="the learning rate"),
@@ -545,7 +545,7 @@ def check_loss(loss: Mapping[str, Any]) -> None:
 
 
 def check_optim(optim: Mapping[str, Any]) -> None:
-    from dflow.optimizers import OPTIMIZERS
+    from dflow.training.optimizers import OPTIMIZERS
 
     name = optim.get("name")
     if name not in OPTIMIZERS:

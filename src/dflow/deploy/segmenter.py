@@ -72,7 +72,7 @@ class Segmenter:
         if width < 1 or height < 1:
             raise ValueError(f"size must be a positive (width, height); got {size}")
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        self.net = net.to(self.device).eval()  # an nn.Module, or dflow.export.OnnxModel
+        self.net = net.to(self.device).eval()  # an nn.Module, or dflow.deploy.onnx.OnnxModel
         self.size = (width, height)
         self.mode = mode
         self.window = int(window)
@@ -92,8 +92,8 @@ class Segmenter:
         **kwargs: Any,
     ) -> Segmenter:
         """A checkpoint of `dflow.train`; size and window default to the run's data config."""
-        from dflow.runs import run_data_config
-        from dflow.task import SegmentationTask
+        from dflow.evaluation.runs import run_data_config
+        from dflow.training.task import SegmentationTask
 
         kwargs = {k: v for k, v in kwargs.items() if v is not None}  # unset options keep their defaults
         path = Path(path).expanduser()
@@ -115,7 +115,7 @@ class Segmenter:
     def from_onnx(cls, path: str | Path, **kwargs: Any) -> Segmenter:
         """A model written by `python -m dflow.export`, run by onnxruntime; its size, window,
         threshold and mode come from the export's metadata."""
-        from dflow.export import OnnxModel
+        from dflow.deploy.onnx import OnnxModel
 
         path = Path(path).expanduser()
         if not path.is_file():

@@ -1,37 +1,13 @@
-"""Callbacks dflow adds to Lightning's."""
+"""SegmentationQuality: IoU, silhouette, Dice against exact labels and temporal agreement at validation and test."""
 
 from __future__ import annotations
 
-import csv
-import logging
-import sys
-import time
-from pathlib import Path
-
 import lightning as L
-import numpy as np
 import torch
-from lightning.pytorch.callbacks import Callback, ProgressBar, RichProgressBar, TQDMProgressBar
-from lightning.pytorch.loggers import TensorBoardLogger
+from lightning.pytorch.callbacks import Callback
 from torch import Tensor
 
-from dflow.figures import frame_to_uint8, overlay
-from dflow.metrics import SilhouetteScore, mask_agreement
-from dflow.profiling import profile_model
-
-log = logging.getLogger(__name__)
-
-
-def progress_bar(refresh_rate: int = 1, log_refresh_rate: int = 20) -> ProgressBar:
-    """A rich progress bar in a terminal; a plain tqdm bar that refreshes every `log_refresh_rate`
-    steps when output goes to a file or a cluster log, where a live display shows nothing."""
-    if sys.stdout.isatty():
-        return RichProgressBar(refresh_rate=refresh_rate)
-    return TQDMProgressBar(refresh_rate=log_refresh_rate)
-
-
-def _loggers_of(trainer: L.Trainer, kind: type) -> list:
-    return [logger for logger in trainer.loggers if isinstance(logger, kind)]
+from dflow.evaluation.metrics import SilhouetteScore, mask_agreement
 
 
 def _stage(trainer: L.Trainer) -> str:
@@ -44,7 +20,7 @@ class SegmentationQuality(Callback):
 
     - iou: |P & T| / |P | T| pooled over the split's pixels, like Dice.
     - silhouette: mean over images of the predicted mask's silhouette in `features` colour
-      space, on `sample_size` seeded pixels per image (`dflow.metrics`); images whose mask has
+      space, on `sample_size` seeded pixels per image (`dflow.evaluation.metrics`); images whose mask has
       one class are counted in silhouette_one_class instead.
     - dice_exact: Dice against the exact labels (the synthetic sets write them).
     - temporal_agreement: mean fraction of pixels on which the predictions for two consecutive
@@ -194,154 +170,3 @@ class SegmentationQuality(Callback):
             pl_module.log(f"{_stage(trainer)}/{name}", float(value), sync_dist=True)
 
     on_test_epoch_end = on_validation_epoch_end
-
-
-class InferenceProfiler(Callback):
-    """At the end of fit and of test: milliseconds per frame at batch 1 and the data resolution
-    (streaming and window modes for recurrent models), FLOPs per frame and parameters, as
-    `profile/*` in `self.metrics` (which dflow.train and dflow.eval write to metrics.json) and
-    to every logger. See `dflow.profiling` for how it is timed."""
-
-    def __init__(self, frames: int = 30, warmup: int = 5):
-        self.frames, self.warmup = int(frames), int(warmup)
-        self.metrics: dict[str, float] = {}
-        self.profiled: tuple | None = None  # (network, height, width, clip_len) last timed
-
-    def profile(self, trainer, pl_module) -> None:
-        datamodule = trainer.datamodule
-        height, width = int(datamodule.height), int(datamodule.width)
-        clip_len = int(datamodule.clip_len)
-        # fit then test the best checkpoint: the same network at the same size, timed once
-        if self.profiled == (id(pl_module.net), height, width, clip_len):
-            return
-        self.profiled = (id(pl_module.net), height, width, clip_len)
-        result = profile_model(pl_module.net, height, width, clip_len, self.frames, self.warmup)
-        self.metrics = {f"profile/{k}": float(v) for k, v in result.items()}
-        self.metrics.update({"profile/height": height, "profile/width": width, "profile/clip_len": clip_len})
-        log.info(
-            "inference at batch 1, %dx%d: %.1f ms per frame, %.2f GFLOP per frame, %d parameters",
-            width,
-            height,
-            result["ms_per_frame"],
-            result["flops_per_frame"] / 1e9,
-            result["params"],
-        )
-        for logger in trainer.loggers:
-            logger.log_metrics(self.metrics, step=trainer.global_step)
-
-    def on_fit_end(self, trainer, pl_module) -> None:
-        if trainer.is_global_zero and not trainer.fast_dev_run:
-            self.profile(trainer, pl_module)
-
-    def on_test_end(self, trainer, pl_module) -> None:
-        if trainer.is_global_zero:
-            self.profile(trainer, pl_module)
-
-
-class ChosenClips(Callback):
-    """Collects frame, prediction and label of `clips` fixed clips of the evaluated split (evenly
-    spaced over it) from the evaluation pass's own outputs: `self.rows[index] = (frame uint8,
-    pred bool, label bool)`."""
-
-    def __init__(self, clips: int = 4):
-        self.clips = int(clips)
-        self.rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-
-    @staticmethod
-    def evenly_spaced(total: int, count: int) -> list[int]:
-        count = min(count, total)
-        return sorted({round(i * (total - 1) / max(count - 1, 1)) for i in range(count)})
-
-    def on_validation_epoch_start(self, trainer, pl_module) -> None:
-        self.rows = {}
-
-    on_test_epoch_start = on_validation_epoch_start
-
-    @torch.no_grad()
-    def collect(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        if trainer.sanity_checking or not isinstance(outputs, dict) or "logits" not in outputs:
-            return
-        loader = trainer.test_dataloaders if trainer.testing else trainer.val_dataloaders
-        # under DDP this process's batches start at its share of the split
-        first = getattr(loader.sampler, "start", 0) + batch_idx * loader.batch_size
-        for index in self.evenly_spaced(len(loader.dataset), self.clips):
-            j = index - first
-            if 0 <= j < len(batch[0]):
-                frame = frame_to_uint8(batch[0][j, -1])
-                pred = (outputs["logits"][j, 0].float() > pl_module.logit_threshold).cpu().numpy()
-                self.rows[index] = (frame, pred, batch[1][j, 0].bool().cpu().numpy())
-
-    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
-        self.collect(trainer, pl_module, outputs, batch, batch_idx)
-
-    on_test_batch_end = on_validation_batch_end
-
-
-class PredictionImages(ChosenClips):
-    """Logs prediction overlays for `clips` fixed validation clips to TensorBoard after every
-    validation epoch: the frame, and the frame with the predicted target tinted magenta and the
-    label's outline in yellow, one row per clip."""
-
-    def __init__(self, clips: int = 4, tag: str = "val/predictions"):
-        super().__init__(clips)
-        self.tag = tag
-
-    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
-        if _loggers_of(trainer, TensorBoardLogger):
-            self.collect(trainer, pl_module, outputs, batch, batch_idx)
-
-    def on_test_batch_end(self, *args, **kwargs) -> None:
-        pass
-
-    def on_validation_epoch_end(self, trainer, pl_module) -> None:
-        if not self.rows:
-            return
-        image = np.concatenate(
-            [
-                np.concatenate([f, overlay(f, p, label)], axis=1)
-                for f, p, label in (self.rows[i] for i in sorted(self.rows))
-            ],
-            axis=0,
-        )
-        for logger in _loggers_of(trainer, TensorBoardLogger):
-            logger.experiment.add_image(self.tag, image, trainer.current_epoch, dataformats="HWC")
-
-
-class EpochHistory(Callback):
-    """Writes `path` (CSV) after every epoch: epoch, step and every epoch-level metric (train and
-    val loss and Dice, ...), one row per epoch, whatever the loggers; dflow.report plots it."""
-
-    def __init__(self, path: str):
-        self.path = Path(path)
-        self.rows: list[dict[str, float]] = []
-        self.started = time.perf_counter()
-        self.elapsed_before = 0.0  # seconds of earlier sessions of a resumed run
-
-    def on_fit_start(self, trainer, pl_module) -> None:
-        self.started = time.perf_counter()
-
-    def on_train_epoch_end(self, trainer, pl_module) -> None:
-        if trainer.sanity_checking or not trainer.is_global_zero:
-            return
-        elapsed_s = self.elapsed_before + time.perf_counter() - self.started
-        row: dict[str, float] = {"epoch": trainer.current_epoch, "step": trainer.global_step, "elapsed_s": elapsed_s}
-        for key, value in sorted(trainer.callback_metrics.items()):
-            if key.endswith("_step") or not (key.startswith("train/") or key.startswith("val/")):
-                continue
-            row[key.removesuffix("_epoch")] = float(value)
-        self.rows = [r for r in self.rows if r["epoch"] != row["epoch"]] + [row]
-        columns = list(dict.fromkeys(k for r in self.rows for k in r))
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=columns)
-            writer.writeheader()
-            writer.writerows(self.rows)
-        tmp.replace(self.path)
-
-    def state_dict(self) -> dict:
-        return {"rows": self.rows}
-
-    def load_state_dict(self, state_dict: dict) -> None:
-        self.rows = list(state_dict.get("rows", []))
-        self.elapsed_before = max((r.get("elapsed_s", 0.0) for r in self.rows), default=0.0)

@@ -1,0 +1,44 @@
+"""PredictionImages: the chosen clips' predictions as images in TensorBoard."""
+
+from __future__ import annotations
+
+import lightning as L
+import numpy as np
+from lightning.pytorch.loggers import TensorBoardLogger
+
+from dflow.callbacks.chosen_clips import ChosenClips
+from dflow.evaluation.figures import overlay
+
+
+def _loggers_of(trainer: L.Trainer, kind: type) -> list:
+    return [logger for logger in trainer.loggers if isinstance(logger, kind)]
+
+
+class PredictionImages(ChosenClips):
+    """Logs prediction overlays for `clips` fixed validation clips to TensorBoard after every
+    validation epoch: the frame, and the frame with the predicted target tinted magenta and the
+    label's outline in yellow, one row per clip."""
+
+    def __init__(self, clips: int = 4, tag: str = "val/predictions"):
+        super().__init__(clips)
+        self.tag = tag
+
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        if _loggers_of(trainer, TensorBoardLogger):
+            self.collect(trainer, pl_module, outputs, batch, batch_idx)
+
+    def on_test_batch_end(self, *args, **kwargs) -> None:
+        pass
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        if not self.rows:
+            return
+        image = np.concatenate(
+            [
+                np.concatenate([f, overlay(f, p, label)], axis=1)
+                for f, p, label in (self.rows[i] for i in sorted(self.rows))
+            ],
+            axis=0,
+        )
+        for logger in _loggers_of(trainer, TensorBoardLogger):
+            logger.experiment.add_image(self.tag, image, trainer.current_epoch, dataformats="HWC")

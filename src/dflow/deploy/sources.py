@@ -1,0 +1,77 @@
+"""Frame sources for streaming: a video file, a folder of images or a camera, read frame by frame,
+and the `WIDTHxHEIGHT` sizes the commands take."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dflow.data.folder import natural_key
+from dflow.errors import UserError
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+
+
+class SourceError(UserError, ValueError):
+    """A frame source or size that cannot be read; the message names it and what would fix it."""
+
+
+def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | None, float]:
+    """(frames as (name, BGR uint8 image), frame count or None, frames per second) of a video file,
+    an image folder or a camera index."""
+    path = Path(source).expanduser()
+    if source.isdigit() and not path.exists():
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message says it, once
+        return _capture(cv2.VideoCapture(int(source)), f"camera {source}", numbered="frame")
+    if path.is_dir():
+        images = sorted(
+            (p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: natural_key(p.name)
+        )
+        if not images:
+            raise SourceError(f"{path} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))}); give a folder of frames")
+        return _images(images), len(images), 30.0
+    if path.is_file():
+        return _capture(cv2.VideoCapture(str(path)), str(path), numbered="frame")
+    raise SourceError(f"{source} is neither a video file, an image folder nor a camera index (0, 1, ...)")
+
+
+def _images(images: list[Path]) -> Iterator[tuple[str, np.ndarray]]:
+    for image in images:
+        frame = cv2.imread(str(image), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise SourceError(f"cannot decode image {image}; remove it or replace it with a readable file")
+        yield image.stem, frame
+
+
+def _capture(capture: cv2.VideoCapture, what: str, numbered: str):
+    if not capture.isOpened():
+        raise SourceError(f"{what} could not be opened; check the path (or the camera index) and its codec")
+    count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
+
+    def frames() -> Iterator[tuple[str, np.ndarray]]:
+        index = 0
+        try:
+            while True:
+                ok, frame = capture.read()
+                if not ok:
+                    return
+                yield f"{numbered}{index:06d}", frame
+                index += 1
+        finally:
+            capture.release()
+
+    return frames(), (count if count > 0 else None), float(fps)
+
+
+def parse_size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    match = re.fullmatch(r"(\d+)x(\d+)", text)
+    if not match:
+        raise SourceError(f"--size must be WIDTHxHEIGHT, e.g. 320x240; got {text!r}")
+    return int(match.group(1)), int(match.group(2))
