@@ -92,7 +92,7 @@ def test_dump_of_an_smd_folder_matches_the_horizon_lines(tmp_path):
     evaluated here per pixel centre from the .mat file with scipy alone."""
     import scipy.io
 
-    from dflow.data.synthetic_smd import generate_synthetic_smd
+    from dflow.data.synthetic.smd import generate_synthetic_smd
 
     root = generate_synthetic_smd(tmp_path / "smd", num_videos=3, frames_per_video=6, width=96, height=54, seed=1)
     out = tmp_path / "dump"

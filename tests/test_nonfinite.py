@@ -39,7 +39,7 @@ def train(base, *extra):
 
 def test_a_nan_loss_stops_training_naming_the_step_and_keeps_the_good_checkpoints(tmp_path):
     result = train(tmp_path)
-    assert result.returncode == 1, result.stderr[-3000:]
+    assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr
     line = result.stderr.strip().splitlines()[-1]
     assert line.startswith("dflow.train: the training loss was not finite (loss nan) at step 6 (epoch 1, batch 2)")

@@ -18,10 +18,12 @@ import pytest
 import scipy.io
 import torch
 
-from dflow.data import smd, synthetic_smd
+from dflow.data import smd
 from dflow.data.clips import BadSampleError
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.data.smd import SMDVideos, find_smd_folder, horizon_mask, read_horizon_gt
+from dflow.data.synthetic import smd as synthetic_smd
+from dflow.data.synthetic.smd import write as synthetic_smd_write
 
 WIDTH, HEIGHT = 64, 36  # fixture videos
 NAMES = ["MVI_0788_VIS_OB", "MVI_0789_VIS_OB", "MVI_0790_VIS_OB", "MVI_0792_VIS_OB", "MVI_0794_VIS_OB"]
@@ -634,7 +636,7 @@ def test_synthetic_is_deterministic(synthetic, tmp_path):
 
 def test_synthetic_generation_is_atomic(tmp_path, monkeypatch):
     calls = {"n": 0}
-    real = synthetic_smd._render_frames
+    real = synthetic_smd_write._render_frames
 
     def failing(*args, **kwargs):
         for item in real(*args, **kwargs):
@@ -643,18 +645,18 @@ def test_synthetic_generation_is_atomic(tmp_path, monkeypatch):
                 raise RuntimeError("disk full")
             yield item
 
-    monkeypatch.setattr(synthetic_smd, "_render_frames", failing)
+    monkeypatch.setattr(synthetic_smd_write, "_render_frames", failing)
     with pytest.raises(RuntimeError, match="disk full"):
         synthetic_smd.generate_synthetic_smd(tmp_path / "data", **SMALL)
     assert list(tmp_path.iterdir()) == []  # no root, no staging folder
-    monkeypatch.setattr(synthetic_smd, "_render_frames", real)
+    monkeypatch.setattr(synthetic_smd_write, "_render_frames", real)
     root = synthetic_smd.generate_synthetic_smd(tmp_path / "data", **SMALL)
     stamp = (root / "dflow_synthetic.json").stat().st_mtime_ns
 
     def no_rendering(*args, **kwargs):
         raise AssertionError("rendered again")
 
-    monkeypatch.setattr(synthetic_smd, "_write_video", no_rendering)
+    monkeypatch.setattr(synthetic_smd_write, "_write_video", no_rendering)
     assert synthetic_smd.generate_synthetic_smd(tmp_path / "data", **SMALL) == root  # cached
     assert (root / "dflow_synthetic.json").stat().st_mtime_ns == stamp
     with pytest.raises(AssertionError, match="rendered again"):  # other parameters: a new set

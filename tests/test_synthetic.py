@@ -17,7 +17,14 @@ import cv2
 import numpy as np
 import pytest
 
-from dflow.data import synthetic
+from dflow.data.synthetic import spl as synthetic
+from dflow.data.synthetic.spl import camera as spl_camera
+from dflow.data.synthetic.spl import generate as spl_generate
+from dflow.data.synthetic.spl import light as spl_light
+from dflow.data.synthetic.spl import render as spl_render
+from dflow.data.synthetic.spl import scene as spl_scene
+from dflow.data.synthetic.spl import sensor as spl_sensor
+from dflow.data.synthetic.spl import venue as spl_venue
 
 SMALL = {"scale": 0.05, "width": 64, "height": 48, "seed": 3}
 TABLE_COUNTS = [19, 19, 19, 5, 6, 19, 7, 259, 199, 121, 271, 113, 68, 119, 298, 251, 210, 181, 213, 188]
@@ -152,14 +159,14 @@ def test_exact_label_oracle_the_frame_rendered_without_objects():
     # Objects (robots, people, ball, goals, nets) are exactly what changes a pixel's appearance
     # when they are removed, so weak minus exact must be the carpet pixels that change; without
     # objects (shadows are kept: they are drawn on the carpet) the two labels coincide.
-    camera = synthetic._pinhole_camera(80, 60)
+    camera = spl_camera._pinhole_camera(80, 60)
     strict = 0
     for index in (0, 6, 10, 18):  # multi-testing and game sequences
-        scene = synthetic._sample_scene(SMALL["seed"], index, 8)
+        scene = spl_scene._sample_scene(SMALL["seed"], index, 8)
         bare = _without_objects(scene)
         for frame in range(8):
-            radiance, weak, exact = synthetic._render_radiance(scene, frame, camera)
-            bare_radiance, bare_weak, bare_exact = synthetic._render_radiance(bare, frame, camera)
+            radiance, weak, exact = spl_render._render_radiance(scene, frame, camera)
+            bare_radiance, bare_weak, bare_exact = spl_render._render_radiance(bare, frame, camera)
             assert np.array_equal(bare_weak, weak) and np.array_equal(bare_exact, bare_weak)
             changed = np.any(radiance != bare_radiance, axis=-1)
             assert np.array_equal(weak & ~exact, weak & changed)
@@ -168,13 +175,13 @@ def test_exact_label_oracle_the_frame_rendered_without_objects():
 
 
 def test_a_robot_in_front_of_the_camera_is_cut_out_of_the_exact_label_only():
-    scene = synthetic._sample_scene(SMALL["seed"], 0, 8)
+    scene = spl_scene._sample_scene(SMALL["seed"], 0, 8)
     forward = scene.camera_rotation[0][:2, 2] / np.linalg.norm(scene.camera_rotation[0][:2, 2])
     centre = np.tile(scene.camera_position_m[0, :2] + 1.0 * forward, (8, 1))
     robot = dataclasses.replace(scene.boxes[0], centre_xy_m=centre)
     assert robot.kind == "robot"
     alone = dataclasses.replace(scene, boxes=[robot], box_corners_m=robot.corners_m()[:, None], ball=None)
-    _, weak, exact = synthetic._render_radiance(alone, 0, synthetic._pinhole_camera(64, 48))
+    _, weak, exact = spl_render._render_radiance(alone, 0, spl_camera._pinhole_camera(64, 48))
     hole = weak & ~exact
     assert 0.02 < hole.mean() < 0.5
     count, _ = cv2.connectedComponents(hole.astype(np.uint8))
@@ -184,7 +191,7 @@ def test_a_robot_in_front_of_the_camera_is_cut_out_of_the_exact_label_only():
 def _fixed_view(scene, position_m: np.ndarray, yaw_rad: float, pitch_rad: float):
     """The scene seen from one camera pose in every frame, without objects or their shadows."""
     frames = len(scene.camera_position_m)
-    rotation = synthetic._camera_rotation(yaw_rad, pitch_rad, 0.0)
+    rotation = spl_camera._camera_rotation(yaw_rad, pitch_rad, 0.0)
     return dataclasses.replace(
         _without_objects(scene),
         camera_position_m=np.tile(position_m, (frames, 1)),
@@ -198,19 +205,19 @@ def _fixed_view(scene, position_m: np.ndarray, yaw_rad: float, pitch_rad: float)
 
 def _ground_points(camera, position_m: np.ndarray, rotation: np.ndarray):
     """Ground x, y (H, W) of every pixel's ray, and whether the ray descends at all."""
-    ray_x, ray_y, ray_z = synthetic._world_rays(camera, rotation)
+    ray_x, ray_y, ray_z = spl_camera._world_rays(camera, rotation)
     t = -position_m[2] / np.minimum(ray_z, -1e-6)
     return position_m[0] + t * ray_x, position_m[1] + t * ray_y, ray_z < 0
 
 
 def test_mowing_stripes_are_bands_across_the_length_that_flip_with_the_view():
-    scene = synthetic._sample_scene(SMALL["seed"], 7, 8)  # constant light
-    camera = synthetic._pinhole_camera(160, 120)
+    scene = spl_scene._sample_scene(SMALL["seed"], 7, 8)  # constant light
+    camera = spl_camera._pinhole_camera(160, 120)
     contrast = {}
     for name, position, yaw in (("along +x", (-4.0, 0.0, 0.5), 0.0), ("along -x", (0.4, 0.0, 0.5), math.pi)):
         position = np.array(position)
         view = _fixed_view(scene, position, yaw, math.radians(15))
-        radiance, _, _ = synthetic._render_radiance(view, 0, camera)
+        radiance, _, _ = spl_render._render_radiance(view, 0, camera)
         luma = radiance @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
         ground_x, ground_y, down = _ground_points(camera, position, view.camera_rotation[0])
         # Line-free turf between the penalty area and the centre circle.
@@ -222,8 +229,8 @@ def test_mowing_stripes_are_bands_across_the_length_that_flip_with_the_view():
 
 
 def test_glare_is_white_light_peaking_where_the_ground_mirrors_a_lamp():
-    scene = synthetic._sample_scene(SMALL["seed"], 8, 8)  # night
-    camera = synthetic._pinhole_camera(160, 120)
+    scene = spl_scene._sample_scene(SMALL["seed"], 8, 8)  # night
+    camera = spl_camera._pinhole_camera(160, 120)
     position, lamp = np.array([-2.0, 0.0, 0.5]), np.array([8.0, 0.0, 2.0])
     # The mirror point is where the ground sees camera and lamp under equal angles.
     distance = (lamp[0] - position[0]) * position[2] / (position[2] + lamp[2])
@@ -232,8 +239,10 @@ def test_glare_is_white_light_peaking_where_the_ground_mirrors_a_lamp():
         view.light, lamp_position_m=lamp[None], lamp_glare=np.ones(1), sun_direction=None, sheen=0.0
     )
     unlit = dataclasses.replace(lit, lamp_glare=np.zeros(1))
-    with_glare, weak, exact = synthetic._render_radiance(dataclasses.replace(view, light=lit), 0, camera)
-    without, weak_without, exact_without = synthetic._render_radiance(dataclasses.replace(view, light=unlit), 0, camera)
+    with_glare, weak, exact = spl_render._render_radiance(dataclasses.replace(view, light=lit), 0, camera)
+    without, weak_without, exact_without = spl_render._render_radiance(
+        dataclasses.replace(view, light=unlit), 0, camera
+    )
     assert np.array_equal(weak, weak_without) and np.array_equal(exact, exact_without)
     added = with_glare - without
     assert added.min() >= -1e-6 and np.allclose(added, added[..., :1], atol=1e-5)  # white, never darkening
@@ -243,7 +252,7 @@ def test_glare_is_white_light_peaking_where_the_ground_mirrors_a_lamp():
 
 
 def test_auto_exposure_adapts_slowly_and_partly_to_the_view():
-    sensor = synthetic._Sensor(np.random.default_rng(0), 8, 8)
+    sensor = spl_sensor._Sensor(np.random.default_rng(0), 8, 8)
     dark, bright = np.full((8, 8, 3), 0.1, np.float32), np.full((8, 8, 3), 0.8, np.float32)
     gains = [sensor._auto_exposure(dark) for _ in range(10)] + [sensor._auto_exposure(bright) for _ in range(20)]
     # The view brightens at frame 10: the gain falls over several frames, not at once.
@@ -256,7 +265,7 @@ def test_auto_exposure_adapts_slowly_and_partly_to_the_view():
 
 
 def test_white_balance_wanders_slowly():
-    exposure = synthetic._plan_exposure(np.random.default_rng(1), synthetic.DATASET_TABLE[7], 200, np.zeros(200))
+    exposure = spl_light._plan_exposure(np.random.default_rng(1), synthetic.DATASET_TABLE[7], 200, np.zeros(200))
     temperature = np.log(exposure.white_balance_rgb[:, 0] / exposure.white_balance_rgb[:, 2])
     assert np.ptp(temperature) > 0.03
     assert np.abs(np.diff(temperature)).max() < 0.25 * np.ptp(temperature)
@@ -265,16 +274,16 @@ def test_white_balance_wanders_slowly():
 def test_motion_blur_smears_along_the_image_motion():
     image = np.zeros((31, 31, 3), np.float32)
     image[15, 15] = 1.0
-    horizontal = synthetic._motion_blur(image, (8.0, 0.0))[..., 0]
+    horizontal = spl_sensor._motion_blur(image, (8.0, 0.0))[..., 0]
     assert horizontal.sum() == pytest.approx(1.0, abs=1e-4)
     rows, cols = np.nonzero(horizontal > 1e-4)
     assert set(rows.tolist()) == {15} and np.ptp(cols) >= 7
-    rows, cols = np.nonzero(synthetic._motion_blur(image, (5.0, 5.0))[..., 0] > 1e-3)
+    rows, cols = np.nonzero(spl_sensor._motion_blur(image, (5.0, 5.0))[..., 0] > 1e-3)
     assert np.corrcoef(rows, cols)[0, 1] > 0.9
-    assert synthetic._motion_blur(image, (0.3, 0.2)) is image
+    assert spl_sensor._motion_blur(image, (0.3, 0.2)) is image
     # A head panning at 0.05 rad per frame moves the view about tan(0.05) sideways per frame.
     yaw = 0.05 * np.arange(10)
-    motion = synthetic._image_motion(np.stack([synthetic._camera_rotation(y, 0.2, 0.0) for y in yaw]))
+    motion = spl_camera._image_motion(np.stack([spl_camera._camera_rotation(y, 0.2, 0.0) for y in yaw]))
     assert np.abs(motion[:, 0]) == pytest.approx(math.tan(0.05), rel=0.1)
     assert np.all(np.abs(motion[:, 1]) < 0.2 * np.abs(motion[:, 0]))
 
@@ -321,7 +330,7 @@ def test_static_sequences_move_the_camera_less_than_dynamic_ones(dataset):
     assert label_change(static) < 0.5 * label_change(dynamic)
     # Also in the scene itself: a standing robot's camera hardly translates.
     for i in static:
-        positions = synthetic._sample_scene(SMALL["seed"], i, 8).camera_position_m
+        positions = spl_scene._sample_scene(SMALL["seed"], i, 8).camera_position_m
         assert np.ptp(positions[:, :2], axis=0).max() < 1e-9
         assert np.ptp(positions[:, 2]) < 0.005
 
@@ -338,9 +347,9 @@ def test_same_seed_same_bytes_other_seed_other_data(dataset, tmp_path):
         assert (dataset / name).read_bytes() == (again / name).read_bytes(), name
     # Another seed: rendered for a few sequences only, through the same private path.
     params = {**SMALL, "seed": SMALL["seed"] + 1}
-    camera = synthetic._pinhole_camera(SMALL["width"], SMALL["height"])
+    camera = spl_camera._pinhole_camera(SMALL["width"], SMALL["height"])
     (tmp_path / "other").mkdir()
-    synthetic._render_all(params, camera, tmp_path / "other", [0, 8, 16])
+    spl_generate._render_all(params, camera, tmp_path / "other", [0, 8, 16])
     third = _all_arrays(tmp_path / "other")
     assert third and third.keys() <= first.keys()
     frames = [name for name in third if "/frames/" in name.replace(os.sep, "/")]
@@ -349,9 +358,9 @@ def test_same_seed_same_bytes_other_seed_other_data(dataset, tmp_path):
 
 
 def test_a_sequence_depends_only_on_seed_and_index(dataset, tmp_path):
-    camera = synthetic._pinhole_camera(SMALL["width"], SMALL["height"])
-    synthetic._venue.cache_clear()  # the venue is rebuilt from its own stream, not reused
-    descriptions = synthetic._render_all(SMALL, camera, tmp_path, [15, 6])
+    camera = spl_camera._pinhole_camera(SMALL["width"], SMALL["height"])
+    spl_venue._venue.cache_clear()  # the venue is rebuilt from its own stream, not reused
+    descriptions = spl_generate._render_all(SMALL, camera, tmp_path, [15, 6])
     assert [d["name"] for d in descriptions] == [synthetic.SEQUENCE_NAMES[15], synthetic.SEQUENCE_NAMES[6]]
     arrays = _all_arrays(tmp_path)
     assert len(arrays) == 3 * (13 + 7)  # row 6 has 7 frames in the table, so it keeps 7
@@ -443,9 +452,11 @@ def test_label_geometry_matches_the_pinhole_oracle():
     # Camera 0.5 m above the field centre looking along +x: the carpet edge at x = 5.2 m must appear
     # in the centre column at row cy + fy * tan(atan(0.5 / 5.2)), fy from the 43.7 deg vertical FOV.
     width, height = 320, 240
-    camera = synthetic._pinhole_camera(width, height)
+    camera = spl_camera._pinhole_camera(width, height)
     position = np.array([0.0, 0.0, 0.5])
-    level = synthetic._carpet_mask(position, synthetic._world_rays(camera, synthetic._camera_rotation(0.0, 0.0, 0.0)))
+    level = spl_camera._carpet_mask(
+        position, spl_camera._world_rays(camera, spl_camera._camera_rotation(0.0, 0.0, 0.0))
+    )
     fy = (height / 2) / math.tan(math.radians(43.7) / 2)
     expected_row = height / 2 + fy * (0.5 / 5.2)
     column = level[:, width // 2]
@@ -455,21 +466,21 @@ def test_label_geometry_matches_the_pinhole_oracle():
     # Horizontal: at the bottom row, rays at +-28.15 deg hit the ground well inside the carpet.
     assert level[-1].all()
     # Looking 30 deg down, every ray lands within 3.5 m: the whole image is carpet.
-    down = synthetic._world_rays(camera, synthetic._camera_rotation(0.0, math.radians(30), 0.0))
-    assert synthetic._carpet_mask(position, down).all()
+    down = spl_camera._world_rays(camera, spl_camera._camera_rotation(0.0, math.radians(30), 0.0))
+    assert spl_camera._carpet_mask(position, down).all()
     # Looking out over the side line from its edge, straight ahead is all background.
     edge = np.array([0.0, 3.69, 0.5])
-    outward = synthetic._world_rays(camera, synthetic._camera_rotation(math.pi / 2, math.radians(5), 0.0))
-    assert not synthetic._carpet_mask(edge, outward)[: height // 2].any()
+    outward = spl_camera._world_rays(camera, spl_camera._camera_rotation(math.pi / 2, math.radians(5), 0.0))
+    assert not spl_camera._carpet_mask(edge, outward)[: height // 2].any()
 
 
 def test_the_rendered_weak_label_is_the_geometric_carpet_mask():
-    camera = synthetic._pinhole_camera(64, 48)
-    scene = synthetic._sample_scene(SMALL["seed"], 15, 8)
+    camera = spl_camera._pinhole_camera(64, 48)
+    scene = spl_scene._sample_scene(SMALL["seed"], 15, 8)
     for frame in (0, 7):
-        _, weak, _ = synthetic._render_radiance(scene, frame, camera)
-        rays = synthetic._world_rays(camera, scene.camera_rotation[frame])
-        assert np.array_equal(weak, synthetic._carpet_mask(scene.camera_position_m[frame], rays))
+        _, weak, _ = spl_render._render_radiance(scene, frame, camera)
+        rays = spl_camera._world_rays(camera, scene.camera_rotation[frame])
+        assert np.array_equal(weak, spl_camera._carpet_mask(scene.camera_position_m[frame], rays))
 
 
 def test_second_call_returns_the_cache_without_rendering(dataset, monkeypatch):
@@ -480,7 +491,7 @@ def test_second_call_returns_the_cache_without_rendering(dataset, monkeypatch):
     def must_not_render(*args, **kwargs):
         raise AssertionError("a matching data set was rendered again")
 
-    monkeypatch.setattr(synthetic, "_render_sequence", must_not_render)
+    monkeypatch.setattr(spl_generate, "_render_sequence", must_not_render)
     assert synthetic.generate_synthetic_spl(dataset, **SMALL) == dataset
     assert synthetic.generate_synthetic_spl(dataset, **{**SMALL, "scale": 0.05}) == dataset
     assert (metadata.stat().st_mtime_ns, frame.stat().st_mtime_ns) == before
@@ -488,7 +499,7 @@ def test_second_call_returns_the_cache_without_rendering(dataset, monkeypatch):
 
 @pytest.mark.parametrize("failing", ["_render_frame", "_write_png"])
 def test_a_failure_leaves_nothing_behind(tmp_path, monkeypatch, failing):
-    original = getattr(synthetic, failing)
+    original = getattr(spl_generate, failing)
     calls = []
 
     def fail_later(*args, **kwargs):
@@ -497,7 +508,7 @@ def test_a_failure_leaves_nothing_behind(tmp_path, monkeypatch, failing):
             raise RuntimeError("injected failure")
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(synthetic, failing, fail_later)
+    monkeypatch.setattr(spl_generate, failing, fail_later)
     with pytest.raises(RuntimeError, match="injected failure"):
         synthetic.generate_synthetic_spl(tmp_path / "data", **SMALL)
     assert len(calls) > 3
@@ -565,9 +576,9 @@ def test_the_old_arguments_are_gone(tmp_path):
 
 
 def test_an_integer_scale_is_the_same_data_set_as_a_float_one():
-    assert synthetic._parameters(1, 64, 48, 0) == synthetic._parameters(1.0, 64, 48, 0)
-    assert isinstance(synthetic._parameters(1, 64, 48, 0)["scale"], float)
-    assert synthetic._parameters(np.float64(0.25), 64, 48, 0)["scale"] == 0.25
+    assert spl_generate._parameters(1, 64, 48, 0) == spl_generate._parameters(1.0, 64, 48, 0)
+    assert isinstance(spl_generate._parameters(1, 64, 48, 0)["scale"], float)
+    assert spl_generate._parameters(np.float64(0.25), 64, 48, 0)["scale"] == 0.25
 
 
 def test_minimum_sizes_work(tmp_path):

@@ -168,7 +168,7 @@ def test_the_check_builds_nothing_real():
 )
 def test_the_command_line_fails_in_one_line(tmp_path, override, says):
     result = train_in(tmp_path, "debug=smoke", override)
-    assert result.returncode == 1, result.stderr[-2000:]
+    assert result.returncode == 2, result.stderr[-2000:]
     assert "Traceback" not in result.stderr and "HYDRA_FULL_ERROR" not in result.stderr
     lines = [line for line in result.stderr.strip().splitlines() if line.strip()]
     assert lines[-1].startswith("dflow.train: " + says), result.stderr[-2000:]

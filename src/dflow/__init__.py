@@ -1,8 +1,30 @@
-"""dflow: real-time spatio-temporal target-area segmentation (D-Flow and friends)."""
+"""dflow: real-time spatio-temporal target-area segmentation (D-Flow and friends).
+
+Importing the package connects the registries (`dflow.registry`) to the plugin loader
+(`dflow.plugins`), so a name no built-in provides is looked up among the plugins; neither module
+nor torch is imported until a registry is first asked.
+"""
+
+from dflow import registry as _registry
 
 __version__ = "0.1.0"
 
 __all__ = ["Segmenter", "__version__"]
+
+
+def _load_plugins() -> None:
+    from dflow.plugins import load_plugins
+
+    load_plugins()
+
+
+def _failed_plugins() -> list[str]:
+    from dflow.plugins import failed_plugins
+
+    return [f"{p.name} ({p.location}): {p.error}" for p in failed_plugins()]
+
+
+_registry.use_plugin_loader(_load_plugins, _failed_plugins)
 
 
 def __getattr__(name: str):

@@ -40,8 +40,10 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from dflow.config import plain
+from dflow.errors import UserError, user_errors
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 from dflow.models import build_model
+from dflow.models.base import SegmentationModel
 
 DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
 # the paper's figures on a GTX 1060 (Table "Quantitative Results"): ms per frame
@@ -49,11 +51,11 @@ TARGET_MS = {"dflow_small": 19.0, "dflow": 41.0}
 PEAK_SHARE_TARGET = 0.5
 
 
-class BenchError(ValueError):
+class BenchError(UserError, ValueError):
     """A bench setting that cannot be run; the message names it."""
 
 
-def model_from_config(name: str) -> nn.Module:
+def model_from_config(name: str) -> SegmentationModel:
     from dflow.plugins import config_options, find_config
 
     path = find_config("model", name)
@@ -133,7 +135,7 @@ def engine(name: str):
 
 @torch.inference_mode()
 def latency(
-    net: nn.Module, size: tuple[int, int], mode: str, window: int, precision: str, device: torch.device,
+    net: SegmentationModel, size: tuple[int, int], mode: str, window: int, precision: str, device: torch.device,
     channels_last: bool, frames: int, warmup: int, engine_name: str = "eager",
 ) -> dict[str, float]:  # fmt: skip
     """Per-frame latency of one mode: frames made in memory, the state carried in streaming mode.
@@ -143,14 +145,14 @@ def latency(
         times = frame_times(
             net, height, width, mode, clip_len=window, frames=frames,
             warmup=max(warmup, 1) if engine_name != "eager" else warmup,
-            step=wrap(net.step) if hasattr(net, "step") else None, forward=wrap(net.forward),
+            step=wrap(net.step) if net.recurrent else None, forward=wrap(net.forward),
             channels_last=channels_last,
         )  # fmt: skip
     return summary(times)
 
 
 def training_throughput(
-    net: nn.Module, size: tuple[int, int], device: torch.device, steps: int, batch: int = 4, clip_len: int = 4
+    net: SegmentationModel, size: tuple[int, int], device: torch.device, steps: int, batch: int = 4, clip_len: int = 4
 ) -> dict[str, Any]:
     """Frames per second through forward, BCE loss, backward and an Adam step (the clips' frames)."""
     from dflow.training.precision import resolve_precision
@@ -237,7 +239,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         entry: dict[str, Any] = {
             "params": count_params(net),
             "flops_per_frame": flops,
-            "recurrent": bool(getattr(net, "recurrent", False)),
+            "recurrent": net.recurrent,
             "runs": [],
         }
         modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
@@ -254,7 +256,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                             run["share_of_peak"] = run["gflops"] / result["peak_gflops"][f"{p}/{count}"]
                         entry["runs"].append(run)
                     print(f"  {name}: {e} {p}, {count} thread(s) done", file=sys.stderr, flush=True)
-        if args.train_steps > 0 and getattr(net, "trainable", True):
+        if args.train_steps > 0 and net.trainable:
             net = net.to(memory_format=torch.contiguous_format)
             entry["training"] = training_throughput(net, size, device, args.train_steps)
         result["models"][name] = entry
@@ -392,15 +394,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-channels-last", dest="channels_last", action="store_false")
     parser.add_argument("--out", default="outputs/bench.json")
     args = parser.parse_args(argv)
-    if args.frames < 2 or args.warmup < 0 or args.window < 1:
-        print("dflow.bench: --frames must be at least 2, --warmup at least 0, --window at least 1", file=sys.stderr)
-        return 2
     started = time.perf_counter()
-    try:
+    with user_errors("bench"):
+        if args.frames < 2 or args.warmup < 0 or args.window < 1:
+            raise BenchError("--frames must be at least 2, --warmup at least 0, --window at least 1")
         result = bench(args)
-    except BenchError as err:
-        print(f"dflow.bench: {err}", file=sys.stderr)
-        return 2
     result["bench_s"] = time.perf_counter() - started
     print(render(result))
     out = Path(args.out)

@@ -1,10 +1,19 @@
-"""The errors a user can cause (a config value, a file, a checkpoint) and fix.
+"""The errors a user can cause (a config value, a file, a checkpoint) and fix, and how every
+command reports them.
 
-dflow's commands print these as one line naming the key, the file or the value and what would
-fix it, with no traceback; anything else is a bug and keeps its traceback.
+dflow's commands print these as one line, `dflow.<command>: <what is wrong and what would fix
+it>`, on stderr and exit with code 2 (`user_errors`); anything else is a bug and keeps its
+traceback.
 """
 
 from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+# the exit code of a command that stopped on a UserError (argparse uses 2 for a bad command line too)
+USER_ERROR_EXIT = 2
 
 
 class UserError(Exception):
@@ -29,3 +38,25 @@ class CheckpointError(UserError, ValueError):
     def __init__(self, path: str, message: str):
         super().__init__(f"{path}: {message}")
         self.path = path
+
+
+class UserExit(SystemExit):
+    """The end of a command stopped by a UserError: `str()` is the line it printed, `code` is 2."""
+
+    def __init__(self, line: str):
+        super().__init__(line)
+        self.code = USER_ERROR_EXIT
+
+
+@contextmanager
+def user_errors(command: str) -> Iterator[None]:
+    """Run a command's work: a UserError ends it with one line on stderr,
+    `dflow.<command>: <message>`, and exit code 2; any other exception raises as it is, with its
+    traceback. Hydra commands use it inside their task function too, where Hydra would otherwise
+    print its own report of the exception."""
+    try:
+        yield
+    except UserError as err:
+        line = f"dflow.{command}: {' '.join(str(err).split())}"
+        print(line, file=sys.stderr, flush=True)
+        raise UserExit(line) from None

@@ -36,18 +36,18 @@ from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
 from dflow.data.datamodule import SegmentationDataModule
-from dflow.errors import UserError
+from dflow.errors import UserError, user_errors
 from dflow.evaluation.figures import grid, mask_image, overlay, write_png
 from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
-from dflow.plugins import PluginError, check_names, config_options, find_config
-from dflow.registry import RegistryError
+from dflow.plugins import check_names, config_options, find_config
+from dflow.registry import UnknownNameError
+from dflow.training.checkpoints import read_checkpoint
 from dflow.training.precision import resolve_precision
 from dflow.training.task import SegmentationTask
 
 log = logging.getLogger(__name__)
 
-SPLITS = ("test", "val")
 # the columns of results.md: (metric key, heading, format)
 COLUMNS = (
     ("dice", "Dice", "{:.3f}"),
@@ -61,7 +61,7 @@ COLUMNS = (
 )
 
 
-class EvalError(ValueError):
+class EvalError(UserError, ValueError):
     """A mistake in what dflow.eval was asked to evaluate; the message says what to change."""
 
 
@@ -138,12 +138,13 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
 
 def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> SegmentationTask:
     if "ckpt" in source:
+        read_checkpoint(Path(source["ckpt"]))  # a damaged or foreign file: one line that says so
         try:
             return SegmentationTask.load_from_checkpoint(source["ckpt"], map_location="cpu", weights_only=True)
-        except Exception as err:
-            raise EvalError(f"cannot load checkpoint {source['ckpt']}: {err}") from err
+        except UnknownNameError as err:  # a plugin's model, cell or loss that is not installed here
+            raise EvalError(f"cannot load checkpoint {source['ckpt']}: {err}") from None
     task = SegmentationTask(model=source["model"], loss=plain(cfg.loss), optim={"name": "adam"})
-    if getattr(task.net, "trainable", True):
+    if task.net.trainable:
         raise EvalError(
             f"model={label} has weights to train and none are given; pass "
             "ckpt_path=<run>/checkpoints/<best>.ckpt or runs=<run or sweep folder>, or train it with dflow.train"
@@ -153,10 +154,8 @@ def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> Segmentati
 
 def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple]]]:
     """-> (the metrics.json content, {label: {clip index: (frame, prediction, label)}} for the figure)."""
+    validate(cfg, "eval")  # split among the rest: one of dflow.data.clips.EVAL_SPLITS
     split = str(cfg.get("split", "test"))
-    if split not in SPLITS:
-        raise EvalError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-    validate(cfg, "eval")
     check_names(cfg)
     todo = entries(cfg)
     datamodule = SegmentationDataModule(**plain(cfg.data))
@@ -246,10 +245,8 @@ def qualitative_figure(figure_rows: dict[str, dict[int, tuple]]) -> np.ndarray |
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")
 def hydra_main(cfg: DictConfig) -> None:
     output_dir = Path(cfg.paths.output_dir)
-    try:
+    with user_errors("eval"):
         result, figure_rows = evaluate(cfg)
-    except (EvalError, UserError, PluginError, RegistryError) as err:
-        raise SystemExit(f"dflow.eval: {err}") from None
     figure = qualitative_figure(figure_rows)
     output_dir.mkdir(parents=True, exist_ok=True)
     (output_dir / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")

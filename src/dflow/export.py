@@ -15,9 +15,10 @@ import json
 import sys
 from pathlib import Path
 
-from dflow.deploy.onnx import OPSET, ExportError, export_onnx, verify
+from dflow.deploy.onnx import OPSET, export_onnx, verify
 from dflow.deploy.segmenter import Segmenter
 from dflow.deploy.sources import parse_size
+from dflow.errors import user_errors
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--opset", type=int, default=OPSET)
     parser.add_argument("--frames", type=int, default=8, help="frames to compare PyTorch and onnxruntime on")
     args = parser.parse_args(argv)
-    try:
+    with user_errors("export"):
         segmenter = Segmenter.from_checkpoint(
             args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu"
         )
@@ -46,9 +47,6 @@ def main(argv: list[str] | None = None) -> int:
             opset=args.opset,
         )
         diff = verify(segmenter.net, out, frames=args.frames)
-    except (ExportError, FileNotFoundError, ValueError) as err:
-        print(f"dflow.export: {err}", file=sys.stderr)
-        return 2
     width, height = meta["size"]
     states = len(meta["state"])
     print(f"wrote {out} ({meta['mode']}, {width}x{height}, opset {meta['opset']}, {states} state tensors)")

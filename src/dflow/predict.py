@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from dflow.deploy.sources import open_source, parse_size
-from dflow.errors import UserError
+from dflow.errors import UserError, user_errors
 
 
 class PredictError(UserError, ValueError):
@@ -42,15 +42,10 @@ def predict(args: argparse.Namespace) -> dict:
     mask_dir = out / "masks"
     if not args.overwrite and args.masks and mask_dir.is_dir() and any(mask_dir.iterdir()):
         raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
-    try:
-        segmenter = Segmenter.load(
-            args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
-            colour_order="bgr", device=args.device, precision=args.precision,
-        )  # fmt: skip
-    except FileNotFoundError as err:
-        raise PredictError(str(err)) from None
-    except Exception as err:  # noqa: BLE001  a corrupt or foreign file, a missing plugin: say which file
-        raise PredictError(f"cannot load checkpoint {args.checkpoint}: {type(err).__name__}: {err}") from None
+    segmenter = Segmenter.load(
+        args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
+        colour_order="bgr", device=args.device, precision=args.precision,
+    )  # fmt: skip
     frames, count, fps = open_source(str(args.source))
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
@@ -79,7 +74,9 @@ def predict(args: argparse.Namespace) -> dict:
                     writer = cv2.VideoWriter(
                         str(out / "overlay.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height)
                     )
-                writer.write(overlay(frame, mask))  # magenta is the same in BGR and RGB
+                # the overlay tints in RGB (as dflow.eval's figures do); the writer takes BGR
+                tinted = overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask)
+                writer.write(cv2.cvtColor(tinted, cv2.COLOR_RGB2BGR))
             n += 1
             progress.advance(bar)
     if writer is not None:
@@ -122,11 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
     args = parser.parse_args(argv)
-    try:
+    with user_errors("predict"):
         result = predict(args)
-    except PredictError as err:
-        print(f"dflow.predict: {err}", file=sys.stderr)
-        return 2
     width, height = result["size"]
     print(
         f"{result['frames']} frames, {result['mode']} at {width}x{height} on {result['device']}: "

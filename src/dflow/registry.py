@@ -13,6 +13,10 @@ CELLS.get("convmgx")  # KeyError: unknown cell 'convmgx'; known: conv3d, convlst
 Items from plugins (installed packages' entry points, local plugin folders: `dflow.plugins`) are
 loaded the first time a registry is asked for a name it does not hold or for its list of names,
 so `CELLS.build("convgru", ...)` works in any script once the plugin is installed.
+
+This module imports nothing from the rest of dflow: what finds and loads plugins is handed to it
+(`use_plugin_loader`, called by the package's `__init__`), so every part of dflow, and every
+plugin, can import the registries without an import cycle.
 """
 
 from __future__ import annotations
@@ -37,10 +41,25 @@ def registering_as(origin: str) -> Iterator[None]:
         _loading_origin.reset(token)
 
 
-def _load_plugins() -> None:
-    from dflow.plugins import load_plugins
+class PluginLoader:
+    """How the registries reach the plugins: `load()` finds and loads them all (once per process,
+    the built-ins first); `failures()` says, one line each, which plugins failed to load."""
 
-    load_plugins()
+    def __init__(self, load: Callable[[], object] = lambda: None, failures: Callable[[], list[str]] = list):
+        self.load, self.failures = load, failures
+
+
+_loader = PluginLoader()
+
+
+def use_plugin_loader(load: Callable[[], object], failures: Callable[[], list[str]]) -> None:
+    """Make every registry call `load` before it answers a name it does not hold."""
+    global _loader
+    _loader = PluginLoader(load, failures)
+
+
+def _load_plugins() -> None:
+    _loader.load()
 
 
 class RegistryError(KeyError):
@@ -100,8 +119,6 @@ class Registry:
     def unknown_message(self, name: str) -> str:
         """What to say about a name this registry does not hold: the known names, the closest one,
         and the plugins that failed to load (one of them may have been meant to provide it)."""
-        from dflow.plugins import failed_plugins
-
         close = difflib.get_close_matches(str(name), self._items, n=1)
         message = (
             f"unknown {self.kind} '{name}'; known: {', '.join(sorted(self._items))} "
@@ -109,11 +126,9 @@ class Registry:
         )
         if close:
             message += f" Did you mean '{close[0]}'?"
-        failed = failed_plugins()
+        failed = _loader.failures()
         if failed:
-            message += " Plugins that failed to load: " + "; ".join(
-                f"{p.name} ({p.location}): {p.error}" for p in failed
-            )
+            message += " Plugins that failed to load: " + "; ".join(failed)
         return message
 
     def build(self, name: str, **kwargs: Any) -> Any:

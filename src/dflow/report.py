@@ -16,10 +16,10 @@ import argparse
 import csv
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
+from dflow.errors import UserError, user_errors
 from dflow.evaluation.runs import overrides_of, read_metrics, run_label, train_runs
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
@@ -40,7 +40,7 @@ COLUMNS = (
 )
 
 
-class ReportError(ValueError):
+class ReportError(UserError, ValueError):
     """The folder given to dflow.report holds nothing to report; the message says what is expected."""
 
 
@@ -157,10 +157,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("folder", help="a run or sweep folder of dflow.train")
     parser.add_argument("--out", help="where to write report.md, report.csv and learning_curves.png (default: folder)")
     args = parser.parse_args(argv)
-    try:
+    with user_errors("report"):
         result = report(args.folder, args.out)
-    except ReportError as err:
-        sys.exit(f"python -m dflow.report: {err}")
     print(markdown([{**r, "history": []} for r in result["rows"]]))
     print(json.dumps(result))
 

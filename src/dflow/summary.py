@@ -18,9 +18,10 @@ from rich.table import Table
 from torch import nn
 
 from dflow.config import config_dir, plain
+from dflow.errors import user_errors
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, profile_model
 from dflow.models import build_model
-from dflow.plugins import PluginError, check_names
+from dflow.plugins import check_names
 
 
 def human_count(n: float) -> str:
@@ -54,13 +55,11 @@ def summarise(model_cfg: dict, height: int, width: int) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="summary")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     model_cfg = plain(cfg.model)
     height, width = int(cfg.data.height), int(cfg.data.width)
-    try:
+    with user_errors("summary"):
         check_names(cfg)
-    except PluginError as err:
-        raise SystemExit(f"dflow.summary: {err}") from None
     result = summarise(model_cfg, height, width)
     model = result.pop("model")
     choice = HydraConfig.get().runtime.choices.get("model", model_cfg["name"])
@@ -93,6 +92,10 @@ def main(cfg: DictConfig) -> None:
             + (f" streaming, {timing['ms_per_frame_window']:.1f} window" if "ms_per_frame_window" in timing else "")
         )
     print(json.dumps(summary))
+
+
+def main() -> None:
+    hydra_main()
 
 
 if __name__ == "__main__":

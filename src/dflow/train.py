@@ -19,9 +19,8 @@ from omegaconf import DictConfig
 from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
-from dflow.errors import ConfigError, UserError
-from dflow.plugins import PluginError, check_names
-from dflow.registry import RegistryError
+from dflow.errors import ConfigError, UserError, user_errors
+from dflow.plugins import check_names
 from dflow.training.precision import can_compile, resolve_precision
 
 log = logging.getLogger(__name__)
@@ -152,17 +151,16 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")
 def hydra_main(cfg: DictConfig) -> float | None:
-    try:
-        metrics = train(cfg)
-    except TrainingStopped as err:
-        if not in_multirun():
-            raise SystemExit(f"dflow.train: {err}") from None
-        # one diverged job of a sweep or search: its log says why, and the others go on (Optuna
-        # counts a NaN objective as a failed trial)
-        log.error("dflow.train: %s", err)
-        return float("nan")
-    except (UserError, PluginError, RegistryError) as err:
-        raise SystemExit(f"dflow.train: {err}") from None
+    with user_errors("train"):
+        try:
+            metrics = train(cfg)
+        except TrainingStopped as err:
+            if not in_multirun():
+                raise
+            # one diverged job of a sweep or search: its log says why, and the others go on (Optuna
+            # counts a NaN objective as a failed trial)
+            log.error("dflow.train: %s", err)
+            return float("nan")
     return metrics.get("val/dice")
 
 

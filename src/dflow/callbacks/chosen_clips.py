@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback
 
+from dflow.config.schema import Range
 from dflow.evaluation.figures import frame_to_uint8
 
 
@@ -14,7 +17,7 @@ class ChosenClips(Callback):
     spaced over it) from the evaluation pass's own outputs: `self.rows[index] = (frame uint8,
     pred bool, label bool)`."""
 
-    def __init__(self, clips: int = 4):
+    def __init__(self, clips: Annotated[int, Range(0)] = 4):
         self.clips = int(clips)
         self.rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 

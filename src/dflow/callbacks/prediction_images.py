@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import lightning as L
 import numpy as np
 from lightning.pytorch.loggers import TensorBoardLogger
 
 from dflow.callbacks.chosen_clips import ChosenClips
+from dflow.config.schema import Range
 from dflow.evaluation.figures import overlay
 
 
@@ -19,7 +22,7 @@ class PredictionImages(ChosenClips):
     validation epoch: the frame, and the frame with the predicted target tinted magenta and the
     label's outline in yellow, one row per clip."""
 
-    def __init__(self, clips: int = 4, tag: str = "val/predictions"):
+    def __init__(self, clips: Annotated[int, Range(0)] = 4, tag: str = "val/predictions"):
         super().__init__(clips)
         self.tag = tag
 

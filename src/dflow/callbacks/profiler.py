@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import logging
+from typing import Annotated
 
 from lightning.pytorch.callbacks import Callback
 
+from dflow.config.schema import Range
 from dflow.evaluation.profiling import profile_model
 
 log = logging.getLogger(__name__)
@@ -17,7 +19,7 @@ class InferenceProfiler(Callback):
     `profile/*` in `self.metrics` (which dflow.train and dflow.eval write to metrics.json) and
     to every logger. See `dflow.evaluation.profiling` for how it is timed."""
 
-    def __init__(self, frames: int = 30, warmup: int = 5):
+    def __init__(self, frames: Annotated[int, Range(1)] = 30, warmup: Annotated[int, Range(0)] = 5):
         self.frames, self.warmup = int(frames), int(warmup)
         self.metrics: dict[str, float] = {}
         self.profiled: tuple | None = None  # (network, height, width, clip_len) last timed

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback
 from torch import Tensor
 
+from dflow.config.schema import Range
 from dflow.evaluation.metrics import SilhouetteScore, mask_agreement
 
 
@@ -32,7 +35,9 @@ class SegmentationQuality(Callback):
     figures are those one process would give.
     """
 
-    def __init__(self, sample_size: int = 1024, features: str = "rgb", seed: int = 0):
+    def __init__(
+        self, sample_size: Annotated[int, Range(2)] = 1024, features: str = "rgb", seed: Annotated[int, Range(0)] = 0
+    ):
         self.silhouette = SilhouetteScore(sample_size, features, seed)
         self.reset()
 

@@ -13,7 +13,7 @@ import re
 import sys
 from collections.abc import Sequence
 
-from dflow.errors import ConfigError
+from dflow.errors import ConfigError, user_errors
 
 
 def _close(word: str, options: Sequence[str]) -> str:
@@ -94,8 +94,9 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
 
 
 def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
-    """Compose `command`'s config with the command line's overrides; exit with one line if Hydra
-    cannot. Command lines with Hydra's own flags (--multirun, --help, --cfg, ...) are left to it."""
+    """Compose `command`'s config with the command line's overrides; exit the way every command
+    reports a user error (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot.
+    Command lines with Hydra's own flags (--multirun, --help, --cfg, ...) are left to it."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(arg.startswith("-") for arg in argv):
         return
@@ -104,9 +105,9 @@ def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
     from dflow.config import config_dir
     from dflow.plugins import configs_only
 
-    with configs_only():  # the plugins' config folders, none of their code (nor torch) imported
+    with configs_only(), user_errors(command):  # the plugins' config folders, none of their code imported
         try:
             with initialize_config_dir(str(config_dir()), version_base="1.3"):
                 compose(command, overrides=argv, return_hydra_config=True)
         except Exception as err:  # Hydra's composition errors come in several classes
-            raise SystemExit(f"dflow.{command}: {explain(command, argv, err)}") from None
+            raise ConfigError("", explain(command, argv, err)) from None

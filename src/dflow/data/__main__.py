@@ -25,16 +25,21 @@ from hydra.errors import HydraException
 from torch.utils.data import DataLoader
 
 from dflow.config import config_dir, plain
-from dflow.data.clips import ClipDataset
+from dflow.config.overrides import explain
+from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
+from dflow.errors import ConfigError, DataError, user_errors
 from dflow.registry import DATASETS
-
-SPLITS = ("train", "val", "test")
 
 
 def data_config(overrides: list[str]) -> dict:
-    with initialize_config_dir(version_base="1.3", config_dir=str(config_dir())):
-        cfg = compose("train", overrides=overrides)
+    """The data section of the training config these overrides compose (a ConfigError in one
+    line, naming the override, when Hydra cannot compose it)."""
+    try:
+        with initialize_config_dir(version_base="1.3", config_dir=str(config_dir())):
+            cfg = compose("train", overrides=overrides)
+    except HydraException as err:
+        raise ConfigError("", explain("train", overrides, err)) from None
     return plain(cfg.data)
 
 
@@ -82,8 +87,7 @@ def cmd_stats(args, overrides: list[str]) -> dict:
             "label_coverage_max": round(float(coverage.max()), 4) if frames else None,
             "loader_frames_per_s": round(seen / seconds, 1) if seconds > 0 else None,
         }
-        skipped = getattr(ds, "bad_samples", None)
-        result["splits"][split]["bad_samples_skipped"] = len(skipped.skipped) if skipped else 0
+        result["splits"][split]["bad_samples_skipped"] = len(ds.bad_samples.skipped)
     for split, s in result["splits"].items():
         print(
             f"{split:5s}: {len(s['sequences']):3d} sequences {s['frames']:6d} frames {s['clips']:6d} clips  "
@@ -114,14 +118,14 @@ def cmd_preview(args, overrides: list[str]) -> dict:
     out = Path(args.out or f"{dm.name}_{args.split}_preview.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write {out}")
+        raise DataError(f"could not write {out}; check that its folder is writable and the name ends in .png")
     return {"preview": str(out), "frames": len(picks), "split": args.split}
 
 
 def cmd_dump(args, overrides: list[str]) -> dict:
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"--out {out} is not empty; choose a new folder so nothing is overwritten")
+        raise DataError(f"--out {out} is not empty; choose a new folder so nothing is overwritten")
     dm = datamodule(overrides + ["data.augment=false"])
     ds = dm.dataset(args.split)
     written = 0
@@ -158,11 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown option(s) {' '.join(unknown)}; Hydra overrides look like data=smd data.root=PATH")
     commands = {"synth": cmd_synth, "stats": cmd_stats, "preview": cmd_preview, "dump": cmd_dump}
-    try:
+    with user_errors(f"data {args.command}"):
         result = commands[args.command](args, overrides)
-    except (HydraException, KeyError, ValueError, FileNotFoundError, FileExistsError, OSError) as err:
-        print(f"python -m dflow.data {args.command}: {err}", file=sys.stderr)
-        return 2
     print(json.dumps(result))
     return 0
 

@@ -6,6 +6,8 @@ A data set decodes each sequence once into arrays at the network's resolution,
     frames: (N, H, W, 3) uint8 RGB      masks: (N, H, W) bool, True = target
 
 and `ClipDataset` serves clips of `clip_len` consecutive frames labelled by the last frame's mask.
+`ClipDataset` is also the contract of every data set registered in `DATASETS` (the built-in SPL
+folders and SMD videos, and plugins'): see its docstring.
 With `cache="disk"` the decoded arrays are also written under a cache folder (keyed by the source
 files, their sizes and times, and the resolution) and memory-mapped, so later runs skip decoding.
 """
@@ -21,19 +23,28 @@ import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from dflow.config.schema import Range, choices
 from dflow.data.augment import build_augment
 from dflow.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
 
-BAD_SAMPLE_POLICIES = ("error", "skip")
-CACHE_MODES = ("memory", "disk")
+# the splits a data set is built for, and those dflow.eval scores (the held-out ones)
+Split = Literal["train", "val", "test"]
+EvalSplit = Literal["val", "test"]
+SPLITS, EVAL_SPLITS = choices(Split), choices(EvalSplit)
+# what a data set's keys allow, declared once for every data set's signature
+BadSamplePolicy = Literal["error", "skip"]
+CacheMode = Literal["memory", "disk"]
+Fraction = Annotated[float, Range(0, below=1)]  # of a data set's sequences (val_fraction, test_fraction)
+BAD_SAMPLE_POLICIES, CACHE_MODES = choices(BadSamplePolicy), choices(CacheMode)
 
 
 class BadSampleError(DataError):
@@ -152,9 +163,18 @@ def good_runs(good: np.ndarray) -> list[tuple[int, int]]:
 
 
 class ClipDataset(Dataset):
-    """Clips over decoded sequences.
+    """Clips over decoded sequences, and the contract of a registered data set.
 
     item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
+
+    A registered data set subclasses it and provides
+    - `__init__(root, split, *, clip_len, width, height, clip_stride, augment, cache_dir, ...)`:
+      the data module passes these, and the data config's other keys as keywords; `split` is one of
+      SPLITS; it calls `add_sequence` for each decoded sequence of the split;
+    - `holds_data(root)`: whether a folder holds this data set (else its synthetic stand-in is used);
+    - `synthesize(target, **params)`: write that stand-in to `target` and return its root;
+    - `synthetic_version()`: the stand-in generator's version, part of its cache folder's name;
+    - `bad_samples`: the files skipped under `on_bad_sample=skip`, counted for `dflow.data`.
 
     With `return_info` (the data module sets it for val and test) an item is (clip, mask, info),
     info = {"sequence": index, "end": index of the clip's last frame in it, "exact": (1, H, W)
@@ -172,6 +192,22 @@ class ClipDataset(Dataset):
         self.sequences: list[DecodedSequence] = []
         self.clips: list[tuple[int, int]] = []  # (sequence index, index of the clip's last frame)
         self.return_info = False
+        self.bad_samples = BadSamples("error")
+
+    @staticmethod
+    def holds_data(root: str | Path) -> bool:
+        """Whether the folder `root` holds this data set's files."""
+        raise NotImplementedError
+
+    @staticmethod
+    def synthesize(target: Path, **params) -> Path:
+        """Write the synthetic stand-in with `params` (the data config's `synthetic`) under `target`."""
+        raise NotImplementedError
+
+    @staticmethod
+    def synthetic_version() -> int:
+        """The version of the synthetic stand-in's generator (a new one renders a new cache folder)."""
+        raise NotImplementedError
 
     @property
     def sequence_names(self) -> list[str]:
@@ -206,7 +242,7 @@ class ClipDataset(Dataset):
 
     # the training sampler may give (index, draw seed): the clip's augmentation then depends on
     # that seed alone, not on what else drew random numbers before (a resumed run, a worker)
-    takes_draw_seeds = True
+    takes_draw_seeds: ClassVar[bool] = True
 
     def __getitem__(
         self, item: int | tuple[int, int]

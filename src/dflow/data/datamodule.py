@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import lightning as L
 import torch
@@ -17,6 +17,7 @@ from torch.utils.data import DataLoader, Sampler
 
 import dflow.data.folder  # noqa: F401  registers the built-in data sets
 import dflow.data.smd  # noqa: F401
+from dflow.config.schema import NonEmpty, Note, Range
 from dflow.errors import ConfigError, DataError
 from dflow.registry import DATASETS
 
@@ -81,7 +82,7 @@ class EpochSampler(Sampler):
 
 class ResumableLoader(DataLoader):
     """The training loader, with the state Lightning saves in a checkpoint written mid-epoch
-    (`callbacks.last_checkpoint.every_n_train_steps`): the epoch and how many of its batches were
+    (`callbacks.step_checkpoint.every_n_train_steps`): the epoch and how many of its batches were
     trained on. Resumed from it, the loader yields the rest of that epoch only."""
 
     def __init__(self, *args, batches_done: Callable[[], int] = lambda: 0, **kwargs):
@@ -123,25 +124,26 @@ class SegmentationDataModule(L.LightningDataModule):
 
     def __init__(
         self,
-        name: str = "spl",
-        root: str | None = None,
-        clip_len: int = 4,
-        width: int = 320,
-        height: int = 240,
-        batch_size: int = 4,
-        eval_batch_size: int | None = None,
-        num_workers: int = 0,
-        clip_stride: int = 1,
-        eval_clip_stride: int | None = None,
+        name: Annotated[str, NonEmpty()] = "spl",
+        root: Annotated[str, NonEmpty()] | None = None,
+        clip_len: Annotated[int, Range(1), Note("frames per clip")] = 4,
+        width: Annotated[int, Range(1), Note("pixels")] = 320,
+        height: Annotated[int, Range(1), Note("pixels")] = 240,
+        batch_size: Annotated[int, Range(1), Note("clips per optimiser step")] = 4,
+        eval_batch_size: Annotated[int, Range(1)] | None = None,
+        num_workers: Annotated[int, Range(0)] = 0,
+        clip_stride: Annotated[int, Range(1), Note("frames between clip ends")] = 1,
+        eval_clip_stride: Annotated[int, Range(1)] | None = None,
         augment: bool | dict | None = True,
         synthetic: dict[str, Any] | None = None,
         smoke_synthetic: dict[str, Any] | None = None,
-        cache_dir: str = "~/.cache/dflow",
+        cache_dir: Annotated[str, NonEmpty()] = "~/.cache/dflow",
         seed: int = 0,
         **dataset_options: Any,
     ):
         super().__init__()
-        DATASETS.get(name)  # fail now, with the known names, on a typo
+        if name not in DATASETS:  # fail now, with the known names, on a typo
+            raise ConfigError("data.name", DATASETS.unknown_message(name))
         self.name = name
         self.root = root
         self.clip_len = clip_len
@@ -221,7 +223,7 @@ class SegmentationDataModule(L.LightningDataModule):
         rank, world_size = self._processes()
         if split == "train":
             batch_size = self.process_batch_size()
-            draw_seeds = bool(getattr(dataset, "takes_draw_seeds", False))
+            draw_seeds = dataset.takes_draw_seeds
             sampler: Sampler = EpochSampler(len(dataset), self.seed, rank, world_size, draw_seeds)
             # a last training batch of one clip breaks batch norm over 1x1 maps (Fast-SCNN's
             # pyramid pooling) and weighs a few clips as much as a full batch

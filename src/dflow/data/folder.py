@@ -16,17 +16,25 @@ import random
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import cv2
 import numpy as np
 import yaml
 
+from dflow.config.schema import Range
 from dflow.data.clips import (
+    CACHE_MODES,
+    SPLITS,
     BadSampleError,
+    BadSamplePolicy,
     BadSamples,
+    CacheMode,
     ClipDataset,
     DecodedSequence,
+    Fraction,
     MissingDataError,
+    Split,
     cached_arrays,
     file_signature,
     good_runs,
@@ -37,7 +45,6 @@ from dflow.registry import DATASETS
 log = logging.getLogger(__name__)
 
 FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
-SPLITS = ("train", "val", "test")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_END = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last bytes of every complete PNG
 JPEG_SIGNATURE = b"\xff\xd8\xff"
@@ -172,16 +179,6 @@ def _read_splits(path: Path, names: list[str]) -> dict[str, list[str]]:
     return splits
 
 
-def read_frame(path: Path, width: int, height: int) -> np.ndarray:
-    """An image file -> (height, width, 3) uint8 RGB."""
-    return _resize(_read_rgb(path), width, height, cv2.INTER_AREA)
-
-
-def read_label(path: Path, width: int, height: int) -> np.ndarray:
-    """An 8-bit mask file -> (height, width) bool, nonzero = target."""
-    return _resize(_read_mask(path), width, height, cv2.INTER_NEAREST) > 0
-
-
 def _resize(image: np.ndarray, width: int, height: int, interpolation: int) -> np.ndarray:
     if image.shape[:2] == (height, width):
         return image
@@ -313,26 +310,26 @@ class SPLFolder(ClipDataset):
     def __init__(
         self,
         root: str | Path,
-        split: str = "train",
+        split: Split = "train",
         clip_len: int = 4,
         width: int = 320,
         height: int = 240,
         clip_stride: int = 1,
-        val_fraction: float = 0.2,
-        test_fraction: float = 0.2,
-        split_seed: int = 0,
+        val_fraction: Fraction = 0.2,
+        test_fraction: Fraction = 0.2,
+        split_seed: Annotated[int, Range(0)] = 0,
         augment: bool | dict | None = False,
         label_dir: str = "labels",
         exact_dir: str | None = "exact",
-        on_bad_sample: str = "error",
-        cache: str = "memory",
+        on_bad_sample: BadSamplePolicy = "error",
+        cache: CacheMode = "memory",
         cache_dir: str | Path | None = None,
     ):
         super().__init__(clip_len, clip_stride, augment)
         if split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-        if cache not in ("memory", "disk"):
-            raise ConfigError("data.cache", f"must be 'memory' or 'disk'; got {cache!r}")
+        if cache not in CACHE_MODES:
+            raise ConfigError("data.cache", f"must be one of {', '.join(CACHE_MODES)}; got {cache!r}")
         self.root = Path(root)
         self.split = split
         if not self.root.is_dir():
@@ -377,12 +374,12 @@ class SPLFolder(ClipDataset):
 
     @staticmethod
     def synthesize(target: Path, **params) -> Path:
-        from dflow.data.synthetic import generate_synthetic_spl
+        from dflow.data.synthetic.spl import generate_synthetic_spl
 
         return generate_synthetic_spl(target, **params)
 
     @staticmethod
     def synthetic_version() -> int:
-        from dflow.data.synthetic import SYNTHETIC_VERSION
+        from dflow.data.synthetic.spl import SYNTHETIC_VERSION
 
         return SYNTHETIC_VERSION

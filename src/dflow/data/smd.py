@@ -55,17 +55,25 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Integral
 from pathlib import Path
+from typing import Annotated
 
 import cv2
 import numpy as np
 import scipy.io
 
+from dflow.config.schema import Range
 from dflow.data.clips import (
+    CACHE_MODES,
+    SPLITS,
     BadSampleError,
+    BadSamplePolicy,
     BadSamples,
+    CacheMode,
     ClipDataset,
     DecodedSequence,
+    Fraction,
     MissingDataError,
+    Split,
     cached_arrays,
     file_signature,
     good_runs,
@@ -87,9 +95,6 @@ FIELDS = ("X", "Y", "Nx", "Ny")
 # A struct entry with 4 fields takes at least 4 * 8 bytes in a MAT file, and zlib compresses at most
 # 1032:1, so a file of n bytes holds at most n * 1032 // 32 entries: a header claiming more is damaged.
 MIN_ENTRY_BYTES, MAX_ZLIB_RATIO = 4 * 8, 1032
-SPLITS = ("train", "val", "test")
-
-
 # ---------------------------------------------------------------------------------------------
 # The horizon as a mask
 
@@ -453,25 +458,25 @@ class SMDVideos(ClipDataset):
     def __init__(
         self,
         root: str | Path,
-        split: str = "train",
+        split: Split = "train",
         clip_len: int = 4,
         width: int = 320,
         height: int = 240,
         clip_stride: int = 1,
-        val_fraction: float = 0.1,
-        test_fraction: float = 0.2,
-        split_seed: int = 0,
+        val_fraction: Fraction = 0.1,
+        test_fraction: Fraction = 0.2,
+        split_seed: Annotated[int, Range(0)] = 0,
         augment: bool | dict | None = False,
-        max_frames: int | None = 300,
-        on_bad_sample: str = "skip",
-        cache: str = "memory",
+        max_frames: Annotated[int, Range(1)] | None = 300,
+        on_bad_sample: BadSamplePolicy = "skip",
+        cache: CacheMode = "memory",
         cache_dir: str | Path | None = None,
     ):
         super().__init__(clip_len, clip_stride, augment)
         if split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-        if cache not in ("memory", "disk"):
-            raise ConfigError("data.cache", f"must be 'memory' or 'disk'; got {cache!r}")
+        if cache not in CACHE_MODES:
+            raise ConfigError("data.cache", f"must be one of {', '.join(CACHE_MODES)}; got {cache!r}")
         width, height = _check_positive("data.width", width), _check_positive("data.height", height)
         if max_frames is not None:
             max_frames = _check_positive("data.max_frames", max_frames)
@@ -544,12 +549,12 @@ class SMDVideos(ClipDataset):
 
     @staticmethod
     def synthesize(target: Path, **params) -> Path:
-        from dflow.data.synthetic_smd import generate_synthetic_smd
+        from dflow.data.synthetic.smd import generate_synthetic_smd
 
         return generate_synthetic_smd(target, **params)
 
     @staticmethod
     def synthetic_version() -> int:
-        from dflow.data.synthetic_smd import SYNTHETIC_SMD_VERSION
+        from dflow.data.synthetic.smd import SYNTHETIC_SMD_VERSION
 
         return SYNTHETIC_SMD_VERSION

@@ -11,16 +11,19 @@ import tempfile
 from collections.abc import Callable
 from numbers import Integral
 
+from dflow.errors import ConfigError
+
 METADATA_FILE = "dflow_synthetic.json"
 
 
 def check_int(name: str, value, minimum: int, maximum: int | None = None) -> int:
-    """A generator argument as int; ValueError naming it unless minimum <= value (<= maximum)."""
+    """A generator argument as int; a ConfigError naming it (as the data config's
+    `data.synthetic.<name>`) unless minimum <= value (<= maximum)."""
     if isinstance(value, bool) or not isinstance(value, Integral):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+        raise ConfigError(f"data.synthetic.{name}", f"must be an integer, got {value!r}")
     if value < minimum or (maximum is not None and value > maximum):
         bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
-        raise ValueError(f"{name} must be {bound}, got {value!r}")
+        raise ConfigError(f"data.synthetic.{name}", f"must be {bound}, got {value!r}")
     return int(value)
 
 

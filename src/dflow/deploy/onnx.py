@@ -25,10 +25,13 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from dflow.errors import UserError
+from dflow.models.base import SegmentationModel
+
 OPSET = 18  # pinned: the opset every export is written and tested with
 
 
-class ExportError(ValueError):
+class ExportError(UserError, ValueError):
     """An export that cannot be done; the message says why and what to change."""
 
 
@@ -75,7 +78,7 @@ class SingleFrame(nn.Module):
 
 
 def export_onnx(
-    net: nn.Module,
+    net: SegmentationModel,
     out: str | Path,
     *,
     size: tuple[int, int],
@@ -89,7 +92,7 @@ def export_onnx(
 
     width, height = size
     net = net.eval().float().cpu()
-    recurrent = bool(getattr(net, "recurrent", False))
+    recurrent = net.recurrent
     if mode not in ("streaming", "window"):
         raise ExportError(f"mode must be streaming or window; got {mode!r}")
     frame = torch.rand(1, 3, height, width)
@@ -143,7 +146,10 @@ def export_onnx(
 def read_metadata(path: str | Path) -> dict[str, Any]:
     import onnx
 
-    model = onnx.load(str(path), load_external_data=False)
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as err:  # protobuf and onnx raise several kinds for a damaged file
+        raise ExportError(f"{path} cannot be read as an ONNX model ({type(err).__name__}); export it again") from None
     for entry in model.metadata_props:
         if entry.key == "dflow":
             return json.loads(entry.value)
@@ -200,7 +206,7 @@ class OnnxModel:
         return logits
 
 
-def verify(net: nn.Module, path: str | Path, frames: int = 8, seed: int = 0) -> float:
+def verify(net: SegmentationModel, path: str | Path, frames: int = 8, seed: int = 0) -> float:
     """The largest absolute difference between PyTorch and onnxruntime over `frames` frames, the
     state fed back at every step in streaming mode (logits and state both compared)."""
     onnx_model = OnnxModel(path)

@@ -34,6 +34,11 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from dflow.deploy.onnx import OnnxModel
+from dflow.errors import CheckpointError
+from dflow.models.base import SegmentationModel
+from dflow.registry import UnknownNameError
+
 log = logging.getLogger(__name__)
 
 MODES = ("streaming", "window")
@@ -50,7 +55,7 @@ class Segmenter:
 
     def __init__(
         self,
-        net: nn.Module,
+        net: SegmentationModel | OnnxModel,
         *,
         size: tuple[int, int] = DEFAULT_SIZE,
         mode: str = "streaming",
@@ -72,13 +77,13 @@ class Segmenter:
         if width < 1 or height < 1:
             raise ValueError(f"size must be a positive (width, height); got {size}")
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        self.net = net.to(self.device).eval()  # an nn.Module, or dflow.deploy.onnx.OnnxModel
+        self.net = net.to(self.device).eval()
         self.size = (width, height)
         self.mode = mode
         self.window = int(window)
         self.threshold = float(threshold)
         self.colour_order = colour_order
-        self.recurrent = bool(getattr(net, "recurrent", False))
+        self.recurrent = net.recurrent
         self.precision = precision
         self.reset()
 
@@ -93,13 +98,18 @@ class Segmenter:
     ) -> Segmenter:
         """A checkpoint of `dflow.train`; size and window default to the run's data config."""
         from dflow.evaluation.runs import run_data_config
+        from dflow.training.checkpoints import read_checkpoint
         from dflow.training.task import SegmentationTask
 
         kwargs = {k: v for k, v in kwargs.items() if v is not None}  # unset options keep their defaults
         path = Path(path).expanduser()
         if not path.is_file():
-            raise FileNotFoundError(f"checkpoint {path} does not exist; give a .ckpt file written by dflow.train")
-        task = SegmentationTask.load_from_checkpoint(path, map_location="cpu", weights_only=True)
+            raise CheckpointError(str(path), "does not exist; give a .ckpt file written by dflow.train")
+        read_checkpoint(path)  # a damaged or foreign file: one line that says so
+        try:
+            task = SegmentationTask.load_from_checkpoint(path, map_location="cpu", weights_only=True)
+        except UnknownNameError as err:  # a plugin's model, cell or loss that is not installed here
+            raise CheckpointError(str(path), f"was trained with an item this installation lacks: {err}") from None
         data = run_data_config(path.parent.parent)  # <run>/checkpoints/<name>.ckpt
         if size is None:
             if isinstance(data.get("width"), int) and isinstance(data.get("height"), int):
@@ -115,11 +125,10 @@ class Segmenter:
     def from_onnx(cls, path: str | Path, **kwargs: Any) -> Segmenter:
         """A model written by `python -m dflow.export`, run by onnxruntime; its size, window,
         threshold and mode come from the export's metadata."""
-        from dflow.deploy.onnx import OnnxModel
 
         path = Path(path).expanduser()
         if not path.is_file():
-            raise FileNotFoundError(f"ONNX model {path} does not exist; write one with python -m dflow.export")
+            raise CheckpointError(str(path), "does not exist; write an ONNX model with python -m dflow.export")
         model = OnnxModel(path)
         meta = model.meta
         defaults = {
@@ -159,7 +168,7 @@ class Segmenter:
             if self.colour_order == "bgr":
                 frame = frame[..., ::-1]
             frame = np.ascontiguousarray(frame)
-        # uint8 frames are resized before scaling, as the data sets do (dflow.data.folder.read_frame)
+        # uint8 frames are resized before scaling, as the data sets decode theirs (INTER_AREA on uint8)
         resized = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
         x = torch.from_numpy(resized).permute(2, 0, 1)[None].float()
         return (x.div_(255) if resized.dtype == np.uint8 else x).to(self.device)

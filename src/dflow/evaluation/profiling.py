@@ -22,6 +22,8 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
+from dflow.models.base import SegmentationModel
+
 
 def describe_device(device: torch.device | str = "cpu") -> str:
     """The processor or GPU by name, with the thread count for a CPU: what timings are quoted on."""
@@ -48,13 +50,13 @@ def model_device(model: nn.Module) -> torch.device:
     return first.device if first is not None else torch.device("cpu")
 
 
-def flops_per_frame(model: nn.Module, height: int, width: int) -> int:
+def flops_per_frame(model: SegmentationModel, height: int, width: int) -> int:
     """FLOPs (a multiply-add counts as two) to process one new (1, 3, height, width) frame:
     one recurrent step from a zero state for a recurrent model, a one-frame clip otherwise.
     Handcrafted models run OpenCV, which the counter cannot see: they count 0."""
     frame = torch.rand(1, 3, height, width, device=model_device(model))
     with torch.inference_mode(), FlopCounterMode(display=False) as counter:
-        if getattr(model, "recurrent", False):
+        if model.recurrent:
             model.step(frame, None)
         else:
             model(frame.unsqueeze(1))
@@ -89,7 +91,7 @@ def map_tensors(tree: Any, fn: Callable[[torch.Tensor], torch.Tensor]) -> Any:
 
 
 def frame_times(
-    model: nn.Module, height: int, width: int, mode: str, *, clip_len: int, frames: int, warmup: int,
+    model: SegmentationModel, height: int, width: int, mode: str, *, clip_len: int, frames: int, warmup: int,
     step: Callable | None = None, forward: Callable | None = None, channels_last: bool = False,
 ) -> list[float]:  # fmt: skip
     """Milliseconds per new frame at batch 1 on frames made in memory (no data loading), in one mode:
@@ -104,11 +106,11 @@ def frame_times(
     fmt = torch.channels_last if channels_last else torch.contiguous_format
     stream = torch.rand(warmup + frames + clip_len, 1, 3, height, width, device=device, dtype=dtype)
     stream = [f.contiguous(memory_format=fmt) for f in stream]
-    if step is None and hasattr(model, "step"):
+    if step is None and model.recurrent:
         step = model.step
     forward = forward or eager(model)
     position = iter(range(len(stream)))
-    recurrent = getattr(model, "recurrent", False)
+    recurrent = model.recurrent
     if mode == "streaming" and recurrent:
         state = map_tensors(
             model.init_state(1, height, width, device=device, dtype=dtype), lambda t: t.contiguous(memory_format=fmt)
@@ -134,7 +136,7 @@ def frame_times(
 
 @torch.inference_mode()
 def profile_model(
-    model: nn.Module, height: int, width: int, clip_len: int, frames: int = 30, warmup: int = 5
+    model: SegmentationModel, height: int, width: int, clip_len: int, frames: int = 30, warmup: int = 5
 ) -> dict[str, float]:
     """{ms_per_frame, ms_per_frame_p90, [ms_per_frame_window, ms_per_frame_streaming], params,
     flops_per_frame} at batch 1; ms_per_frame is the deployment mode: streaming for a recurrent
@@ -144,7 +146,7 @@ def profile_model(
     result: dict[str, float] = {"params": count_params(model), "flops_per_frame": flops_per_frame(model, height, width)}
     timing = {"clip_len": clip_len, "frames": frames, "warmup": warmup}
     try:
-        if getattr(model, "recurrent", False):
+        if model.recurrent:
             window_ms = frame_times(model, height, width, "window", **timing)
             stream_ms = frame_times(model, height, width, "streaming", **timing)
             result["ms_per_frame_window"] = statistics.median(window_ms)

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from torch import Tensor
 
-REDUCTIONS = ("mean", "sum", "none")
+from dflow.config.schema import choices
+
+Reduction = Literal["mean", "sum", "none"]
+REDUCTIONS = choices(Reduction)
 
 
 def check_reduction(reduction: str) -> str:

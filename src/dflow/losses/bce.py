@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dflow.losses._reduce import check_reduction, reduce
+from dflow.config.schema import Range
+from dflow.losses._reduce import Reduction, check_reduction, reduce
 from dflow.registry import LOSSES
 
 
@@ -17,7 +20,12 @@ class BCELoss(nn.Module):
     forward(pred: (B, 1, H, W) logits or probabilities, target: (B, 1, H, W) in {0, 1}) -> loss
     """
 
-    def __init__(self, from_logits: bool = True, reduction: str = "mean", pos_weight: float | None = None):
+    def __init__(
+        self,
+        from_logits: bool = True,
+        reduction: Reduction = "mean",
+        pos_weight: Annotated[float, Range(above=0)] | None = None,
+    ):
         super().__init__()
         self.from_logits = from_logits
         self.reduction = check_reduction(reduction)

@@ -5,10 +5,13 @@ Dice = (2 sum(p y) + smooth) / (sum(p) + sum(y) + smooth)
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import torch
 from torch import Tensor, nn
 
-from dflow.losses._reduce import check_reduction, reduce
+from dflow.config.schema import Range
+from dflow.losses._reduce import Reduction, check_reduction, reduce
 from dflow.registry import LOSSES
 
 
@@ -19,7 +22,9 @@ class DiceLoss(nn.Module):
     reduction="none" gives one value per image: (B,).
     """
 
-    def __init__(self, from_logits: bool = True, reduction: str = "mean", smooth: float = 1.0):
+    def __init__(
+        self, from_logits: bool = True, reduction: Reduction = "mean", smooth: Annotated[float, Range(0)] = 1.0
+    ):
         super().__init__()
         if smooth < 0:
             raise ValueError(f"dice loss smooth must be >= 0; got {smooth}")

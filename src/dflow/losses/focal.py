@@ -8,11 +8,14 @@ gamma = 0 and alpha = 0.5 give half the binary cross-entropy; alpha = None weigh
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dflow.losses._reduce import check_reduction, reduce
+from dflow.config.schema import Range
+from dflow.losses._reduce import Reduction, check_reduction, reduce
 from dflow.registry import LOSSES
 
 
@@ -21,7 +24,11 @@ class FocalLoss(nn.Module):
     """forward(pred: (B, 1, H, W) logits or probabilities, target: (B, 1, H, W) in {0, 1}) -> loss"""
 
     def __init__(
-        self, alpha: float | None = 0.25, gamma: float = 2.0, from_logits: bool = True, reduction: str = "mean"
+        self,
+        alpha: Annotated[float, Range(0, 1)] | None = 0.25,
+        gamma: Annotated[float, Range(0)] = 2.0,
+        from_logits: bool = True,
+        reduction: Reduction = "mean",
     ):
         super().__init__()
         if alpha is not None and not 0.0 <= alpha <= 1.0:

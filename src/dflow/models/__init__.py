@@ -1,7 +1,8 @@
 """Models registered by name: D-Flow and its variants, and the paper's baselines."""
 
 from dflow.models import fastscnn, fcn_vgg, handcrafted  # noqa: F401  registers the baselines
+from dflow.models.base import RecurrentModel, SegmentationModel
 from dflow.models.build import build_model
 from dflow.models.dflow import DFlow, Flow
 
-__all__ = ["DFlow", "Flow", "build_model"]
+__all__ = ["DFlow", "Flow", "RecurrentModel", "SegmentationModel", "build_model"]

@@ -16,13 +16,15 @@ without fast bf16 convolutions.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Annotated, Any
 
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from dflow.cells.base import RecurrentCell, State
 from dflow.colour import build_colour
+from dflow.config.schema import NonEmpty, Note, Odd, Range
+from dflow.models.base import RecurrentModel
 from dflow.registry import CELLS, MODELS
 
 ModelState = tuple[tuple[State, ...], ...]
@@ -91,31 +93,29 @@ class Flow(nn.Module):
         if self.stem is not None:
             x = self.stem(x)
         new_state = []
-        for cell, s in zip(self.cells, state, strict=False):
+        for cell, s in zip(self.cells, state, strict=True):
             x, s = cell.step(x, s)
             new_state.append(s)
         return x, tuple(new_state)
 
 
 @MODELS.register("dflow")
-class DFlow(nn.Module):
+class DFlow(RecurrentModel):
     """N colour flows whose features are added, then one Conv2d decoder to one logit channel.
 
     forward(x: (B, T, 3, H, W) RGB in [0, 1], state=None) -> logits of the last frame: (B, 1, H, W)
     step(x_t: (B, 3, H, W), state) -> (logits: (B, 1, H, W), state)
     """
 
-    recurrent = True
-
     def __init__(
         self,
-        colours: Sequence[str] = ("rgb", "yuv"),
-        hidden_channels: Sequence[int] = (40, 40),
+        colours: Annotated[Sequence[str], NonEmpty(), Note("colour space names")] = ("rgb", "yuv"),
+        hidden_channels: Annotated[Sequence[int], NonEmpty(), Range(1), Note("channels per cell")] = (40, 40),
         cell: dict[str, Any] | None = None,
-        kernel_size: int = 3,
-        decoder_kernel_size: int = 3,
-        stem_stride: int = 1,
-        stem_channels: int = 8,
+        kernel_size: Annotated[int, Odd(), Range(1), Note("keeps the frame size")] = 3,
+        decoder_kernel_size: Annotated[int, Odd(), Range(1), Note("keeps the frame size")] = 3,
+        stem_stride: Annotated[int, Range(1)] = 1,
+        stem_channels: Annotated[int, Range(1)] = 8,
     ):
         super().__init__()
         if not colours:
@@ -171,8 +171,13 @@ class DFlow(nn.Module):
         if state is None:
             batch, _, height, width = x_t.shape
             state = self.init_state(batch, height, width, device=x_t.device, dtype=x_t.dtype)
+        if len(state) != len(self.flows):
+            raise ValueError(
+                f"the state holds {len(state)} flow state(s) and this model has {len(self.flows)} flows; "
+                "pass the state its own step or init_state returned (None starts from zeros)"
+            )
         total, new_state = None, []
-        for flow, s in zip(self.flows, state, strict=False):
+        for flow, s in zip(self.flows, state, strict=True):
             features, s = flow.step(x_t, s)
             total = features if total is None else total + features
             new_state.append(s)

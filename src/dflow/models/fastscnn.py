@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from dflow.models.base import SegmentationModel
 from dflow.registry import MODELS
 
 
@@ -98,10 +99,9 @@ class PyramidPooling(nn.Module):
 
 
 @MODELS.register("fastscnn")
-class FastSCNN(nn.Module):
+class FastSCNN(SegmentationModel):
     """forward(x: (B, T, 3, H, W) RGB in [0, 1]) -> logits of the last frame: (B, 1, H, W)."""
 
-    recurrent = False
     # the pyramid's 1x1 pooling bin is batch-normalised over the batch: one clip has no variance
     min_train_batch = 2
 

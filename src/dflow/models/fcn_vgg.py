@@ -19,14 +19,19 @@ Upsampling is bilinear to the skip's own size, so any input size works (no crop 
 
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from dflow.cells.autocast import fp32_on_cpu
+from dflow.config.schema import Note, Odd, Range, choices
+from dflow.models.base import SegmentationModel
 from dflow.registry import MODELS
 
 VGG16_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
-HEADS = ("fcn32s", "fcn16s", "fcn8s")
+Head = Literal["fcn32s", "fcn16s", "fcn8s"]
+HEADS = choices(Head)
 
 
 def vgg_stage(c_in: int, widths: tuple[int, ...], batch_norm: bool) -> nn.Sequential:
@@ -42,16 +47,14 @@ def vgg_stage(c_in: int, widths: tuple[int, ...], batch_norm: bool) -> nn.Sequen
 
 
 @MODELS.register("fcn_vgg")
-class FCNVGG(nn.Module):
+class FCNVGG(SegmentationModel):
     """forward(x: (B, T, 3, H, W) RGB in [0, 1]) -> logits of the last frame: (B, 1, H, W)."""
-
-    recurrent = False
 
     def __init__(
         self,
-        head: str = "fcn8s",
-        fc_channels: int = 4096,
-        fc_kernel: int = 1,
+        head: Head = "fcn8s",
+        fc_channels: Annotated[int, Range(1)] = 4096,
+        fc_kernel: Annotated[int, Odd(), Range(1), Note("1 or 7")] = 1,
         batch_norm: bool = True,
         dropout: float = 0.5,
     ):

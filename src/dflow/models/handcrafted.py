@@ -21,8 +21,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
+from dflow.models.base import SegmentationModel
 from dflow.registry import MODELS
 
 LOGIT = 10.0
@@ -40,10 +41,9 @@ def to_uint8_frames(x: Tensor) -> np.ndarray:
     return array.cpu().numpy()
 
 
-class Handcrafted(nn.Module):
+class Handcrafted(SegmentationModel):
     """forward(x: (B, T, 3, H, W) RGB in [0, 1]) -> logits of the last frame: (B, 1, H, W)."""
 
-    recurrent = False
     trainable = False
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:

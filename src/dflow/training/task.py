@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import random
 import warnings
-from typing import Any
+from typing import Any, Literal
 
 import lightning as L
 import numpy as np
@@ -18,13 +18,16 @@ import torch
 from torch import Tensor, nn
 from torchmetrics.segmentation import DiceScore
 
+from dflow.config.schema import choices
 from dflow.losses import build_loss
 from dflow.models import build_model
 from dflow.training.optimizers import OPTIMIZERS, SCHEDULERS
 
 log = logging.getLogger(__name__)
 
-NONFINITE_POLICIES = ("stop", "skip")
+# what a NaN or infinite loss or gradient does to training (the top-level key on_nonfinite)
+NonFinitePolicy = Literal["stop", "skip"]
+NONFINITE_POLICIES = choices(NonFinitePolicy)
 
 
 class NonFiniteLossError(RuntimeError):
@@ -66,7 +69,7 @@ class SegmentationTask(L.LightningModule):
         loss: dict[str, Any],
         optim: dict[str, Any],
         threshold: float = 0.5,
-        on_nonfinite: str = "stop",
+        on_nonfinite: NonFinitePolicy = "stop",
         seed: int | None = None,
     ):
         """on_nonfinite: what a NaN or infinite loss or gradient does to training. `stop` raises

@@ -1,0 +1,238 @@
+"""Writing the data set: the sequences rendered in parallel threads into PNG frames and labels, the
+metadata and splits, and the public entry point generate_synthetic_spl."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import shutil
+import tempfile
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import asdict
+
+import cv2
+import numpy as np
+
+from dflow.data.staging import METADATA_FILE, check_int, is_current, move_into_place, read_metadata
+from dflow.data.synthetic.spl.camera import _pinhole_camera, _PinholeCamera
+from dflow.data.synthetic.spl.field import _field_line_texture
+from dflow.data.synthetic.spl.geometry import (
+    BORDER_STRIP_M,
+    CAMERA_HEIGHT_M,
+    FIELD_LENGTH_M,
+    FIELD_WIDTH_M,
+    HFOV_DEG,
+    LINE_WIDTH_M,
+    VFOV_DEG,
+)
+from dflow.data.synthetic.spl.render import _render_radiance
+from dflow.data.synthetic.spl.scene import _sample_scene, _Scene
+from dflow.data.synthetic.spl.sensor import _Sensor
+from dflow.data.synthetic.spl.table import (
+    DATASET_TABLE,
+    SEQUENCE_NAMES,
+    SPLIT_ROWS,
+    _check_scale,
+    sequence_frame_counts,
+)
+
+SYNTHETIC_VERSION = 3
+
+FRAMES_DIR = "frames"
+LABELS_DIR = "labels"
+EXACT_DIR = "exact"
+TARGET_VALUE = 255
+BACKGROUND_VALUE = 0
+
+
+_RENDER_THREADS = 2
+
+
+def _render_frame(
+    scene: _Scene, frame: int, camera: _PinholeCamera, sensor: _Sensor
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One camera frame: RGB image (H, W, 3) uint8, weak label and exact label (H, W) uint8 in {0, 255}."""
+    radiance, weak, exact = _render_radiance(scene, frame, camera)
+    image = sensor.expose(scene, frame, camera, radiance)
+    target, background = np.uint8(TARGET_VALUE), np.uint8(BACKGROUND_VALUE)
+    return image, np.where(weak, target, background), np.where(exact, target, background)
+
+
+def _write_png(path: pathlib.Path, image: np.ndarray) -> None:
+    """Write (H, W) or (H, W, 3) BGR uint8 as PNG, tuned for speed (sensor noise defeats deflate anyway)."""
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+    params += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+    if not cv2.imwrite(str(path), image, params):
+        raise OSError(f"could not write {path}")
+
+
+def _render_sequence(
+    seed: int,
+    index: int,
+    frames: int,
+    camera: _PinholeCamera,
+    out_dir: pathlib.Path,
+    writer: ThreadPoolExecutor,
+    stop: threading.Event,
+) -> tuple[dict, list[Future]]:
+    """Render sequence `index` into out_dir, handing the PNGs to `writer`; gives up once `stop` is set.
+
+    Returns the sequence's description for the metadata and the pending writes.
+    """
+    scene = _sample_scene(seed, index, frames)
+    sensor = _Sensor(np.random.default_rng([seed, index, 2]), camera.height_px, camera.width_px)
+    dirs = [out_dir / name for name in (FRAMES_DIR, LABELS_DIR, EXACT_DIR)]
+    for folder in dirs:
+        folder.mkdir(parents=True)
+    pending, weak_px, exact_px = [], 0, 0
+    for frame in range(frames):
+        if stop.is_set():
+            raise _Cancelled
+        image, weak, exact = _render_frame(scene, frame, camera, sensor)
+        stem = f"{frame:06d}"
+        for folder, array in zip(dirs, (cv2.cvtColor(image, cv2.COLOR_RGB2BGR), weak, exact), strict=True):
+            pending.append(writer.submit(_write_png, folder / f"{stem}.png", array))
+        weak_px += np.count_nonzero(weak)
+        exact_px += np.count_nonzero(exact)
+    pixels = frames * camera.width_px * camera.height_px
+    return {
+        "name": out_dir.name,
+        "table_row": asdict(scene.spec),
+        "num_frames": frames,
+        "target_fraction": round(weak_px / pixels, 4),
+        "exact_fraction": round(exact_px / pixels, 4),
+        **scene.description,
+    }, pending
+
+
+class _Cancelled(Exception):
+    """Raised in a render thread after another one failed."""
+
+
+def _render_all(
+    params: dict, camera: _PinholeCamera, staging: pathlib.Path, indices: list[int] | None = None
+) -> list[dict]:
+    """Render the sequences `indices` (default: the whole table) into staging; returns their descriptions in order.
+
+    Sequences are independent (own random streams), so they render in parallel threads (numpy and
+    OpenCV release the GIL) while another thread encodes the PNGs. The first failure stops the
+    others and is re-raised once every thread has finished, so nothing writes into staging after.
+    """
+    indices = list(range(len(DATASET_TABLE))) if indices is None else list(indices)
+    counts = sequence_frame_counts(params["scale"])
+    _field_line_texture()  # build the shared cache once, not in every thread
+    stop = threading.Event()
+    workers = max(1, min(_RENDER_THREADS, os.cpu_count() or 1, len(indices)))
+    with ThreadPoolExecutor(max_workers=1) as writer, ThreadPoolExecutor(max_workers=workers) as renderers:
+        futures = [
+            renderers.submit(
+                _render_sequence,
+                params["seed"],
+                index,
+                counts[index],
+                camera,
+                staging / SEQUENCE_NAMES[index],
+                writer,
+                stop,
+            )
+            for index in indices
+        ]
+        try:
+            results = [future.result() for future in futures]
+            for _, writes in results:
+                for write in writes:
+                    write.result()
+        except BaseException:
+            stop.set()
+            for future in futures:
+                future.cancel()
+            raise
+    return [description for description, _ in results]
+
+
+def _parameters(scale, width, height, seed) -> dict:
+    return {
+        "scale": _check_scale(scale),
+        "width": check_int("width", width, 16),
+        "height": check_int("height", height, 16),
+        "seed": check_int("seed", seed, 0),
+    }
+
+
+def generate_synthetic_spl(
+    root: str | os.PathLike,
+    *,
+    scale: float = 0.25,
+    width: int = 320,
+    height: int = 240,
+    seed: int = 0,
+) -> pathlib.Path:
+    """Write the data set (the 20 sequences of DATASET_TABLE) under root and return root.
+
+    Sequence i, named SEQUENCE_NAMES[i], gets sequence_frame_counts(scale)[i] frames:
+    max(MIN_FRAMES, round(table count * scale)); scale=1 gives the table's 2,585 frames.
+    Layout: `<root>/<sequence>/frames/NNNNNN.png` (8-bit RGB), `<root>/<sequence>/labels/NNNNNN.png`
+    (the weak label, 8-bit, 255 = the ray meets the carpet, 0 = background),
+    `<root>/<sequence>/exact/NNNNNN.png` (the exact label: 255 = the carpet itself is visible) and
+    `<root>/dflow_synthetic.json` (parameters, version, per-sequence table row and notes). A root
+    already holding this version with the same parameters is returned as is. Otherwise everything
+    is rendered into a temporary sibling folder that is then renamed to root, so root is never
+    half-written and a failure leaves nothing behind; an outdated synthetic set at root is
+    replaced, any other non-empty folder is refused with FileExistsError.
+
+    Raises ValueError naming the argument when scale is not a positive finite number (bools
+    refused), width or height is not an integer >= 16, or seed is not an integer >= 0.
+    """
+    params = _parameters(scale, width, height, seed)
+    root = pathlib.Path(root)
+    if is_current(root, SYNTHETIC_VERSION, params):
+        return root
+    if root.exists() and not root.is_dir():
+        raise FileExistsError(f"{root} exists and is not a folder")
+    if root.is_dir() and any(root.iterdir()) and read_metadata(root) is None:
+        raise FileExistsError(f"{root} is a non-empty folder without {METADATA_FILE}; refusing to replace it")
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
+    try:
+        camera = _pinhole_camera(params["width"], params["height"])
+        sequences = _render_all(params, camera, staging)
+        metadata = {
+            "generator": "dflow.data.synthetic.generate_synthetic_spl",
+            "version": SYNTHETIC_VERSION,
+            "params": params,
+            "num_frames": sum(s["num_frames"] for s in sequences),
+            "camera": {
+                "hfov_deg": HFOV_DEG,
+                "vfov_deg": VFOV_DEG,
+                "fx_px": camera.fx_px,
+                "fy_px": camera.fy_px,
+                "height_m": CAMERA_HEIGHT_M,
+            },
+            "label": {
+                "target": TARGET_VALUE,
+                "background": BACKGROUND_VALUE,
+                LABELS_DIR: "weak: the pixel's ray meets the carpet rectangle on the ground plane (objects ignored)",
+                EXACT_DIR: "exact: the visible surface is the carpet (lines and shadows included, objects excluded)",
+            },
+            "field": {
+                "length_m": FIELD_LENGTH_M,
+                "width_m": FIELD_WIDTH_M,
+                "border_strip_m": BORDER_STRIP_M,
+                "line_width_m": LINE_WIDTH_M,
+            },
+            "mean_target_fraction": round(float(np.mean([s["target_fraction"] for s in sequences])), 4),
+            "mean_exact_fraction": round(float(np.mean([s["exact_fraction"] for s in sequences])), 4),
+            "sequences": sequences,
+        }
+        (staging / METADATA_FILE).write_text(json.dumps(metadata, indent=2) + "\n")
+        splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in SPLIT_ROWS.items()}
+        (staging / "splits.yaml").write_text(
+            "".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items())
+        )
+        move_into_place(staging, root, lambda r: is_current(r, SYNTHETIC_VERSION, params))
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return root

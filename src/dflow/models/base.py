@@ -1,0 +1,55 @@
+"""The contract every registered model keeps, declared once: what a caller may rely on.
+
+    forward(clip: (B, T, 3, H, W) RGB in [0, 1]) -> logits of the last frame's mask: (B, 1, H, W)
+
+and three class-level facts the commands read instead of probing the object:
+
+    recurrent        it carries a state and streams one frame at a time (`RecurrentModel`)
+    trainable        it has weights to train (False: an eval-only method, e.g. a handcrafted one)
+    min_train_batch  the fewest clips per process it trains on (batch norm over the batch needs 2)
+
+A recurrent model also has
+
+    init_state(batch_size, height, width, *, device=None, dtype=None) -> state
+    step(x_t: (B, 3, H, W), state=None) -> (logits: (B, 1, H, W), state)
+
+where `step` from `init_state` (or None) over a clip's frames gives `forward`'s logits for its
+last frame. Models registered by plugins subclass one of the two classes.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import torch
+from torch import Tensor, nn
+
+
+class SegmentationModel(nn.Module):
+    """A model that maps a clip to the logits of its last frame's mask (see the module docstring)."""
+
+    recurrent: ClassVar[bool] = False
+    trainable: ClassVar[bool] = True
+    min_train_batch: ClassVar[int] = 1
+
+
+class RecurrentModel(SegmentationModel):
+    """A segmentation model with a state: it trains on clips and streams frame by frame."""
+
+    recurrent: ClassVar[bool] = True
+
+    def init_state(
+        self,
+        batch_size: int,
+        height: int,
+        width: int,
+        *,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
+    ) -> Any:
+        """The zero state for frames of height x width."""
+        raise NotImplementedError
+
+    def step(self, x_t: Tensor, state: Any = None) -> tuple[Tensor, Any]:
+        """x_t: (B, 3, H, W) -> (logits: (B, 1, H, W), the state after this frame)."""
+        raise NotImplementedError

@@ -1,0 +1,191 @@
+"""Loading plugins once per process, rolling back one that fails, and the config folders they add."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import logging
+import traceback
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from dflow.config import config_dir
+from dflow.plugins.configs import builtin_configs, check_configs
+from dflow.plugins.discovery import discover, import_from
+from dflow.plugins.plugin import BUILT_IN_MODULES, GROUPS, Plugin, PluginError
+from dflow.registry import REGISTRIES, NameClashError, Registry, registering_as
+
+log = logging.getLogger(__name__)
+
+_plugins: list[Plugin] | None = None
+_loading = False
+
+
+def load_plugins(*, warn: bool = True) -> list[Plugin]:
+    """Find and load every plugin, once per process; returns what was found (loaded or not)."""
+    global _plugins, _loading
+    if _plugins is not None or _loading:
+        return _plugins or []
+    _loading = True
+    try:
+        for module in BUILT_IN_MODULES:  # built-ins first: a clash is then blamed on the plugin
+            importlib.import_module(module)
+        found = discover()
+        taken = builtin_configs()
+        for plugin in found:
+            if plugin.status == "loaded":
+                _load(plugin, taken)
+        _plugins = found
+    finally:
+        _loading = False
+    if warn:
+        for plugin in failed_plugins():
+            log.warning("dflow plugin %s (%s) failed to load: %s", plugin.name, plugin.location, plugin.error)
+    return _plugins
+
+
+def failed_plugins() -> list[Plugin]:
+    return [p for p in (_plugins or []) if p.status == "failed"]
+
+
+_configs_only = False
+
+
+@contextmanager
+def configs_only() -> Iterator[None]:
+    """Within it, plugin_config_dirs() finds the plugins' config folders without importing their
+    code (or torch): `dflow.config.overrides` checks a command line this way in a fraction of a second. The
+    folders are those loading would put on the search path, which keeps a plugin's configs there
+    even when its code fails to import."""
+    global _configs_only
+    before, _configs_only = _configs_only, True
+    try:
+        yield
+    finally:
+        _configs_only = before
+
+
+def plugin_config_dirs() -> list[tuple[str, Path]]:
+    """(plugin name, folder) for each plugin whose configs go on Hydra's search path."""
+    if _plugins is None and _configs_only:
+        return [(p.name, p.config_dir) for p in _plugins_with_configs()]
+    return [(p.name, p.config_dir) for p in load_plugins() if p.adds_configs and p.config_dir is not None]
+
+
+def _plugins_with_configs() -> list[Plugin]:
+    """The plugins found whose configs pass their checks, in loading order, none of them loaded."""
+    taken = builtin_configs()
+    found = []
+    for plugin in discover():
+        if plugin.status != "loaded" or plugin.config_dir is None or check_configs(plugin, taken):
+            continue
+        taken.update({key: f"plugin {plugin.name} ({plugin.location})" for key in plugin.configs})
+        found.append(plugin)
+    return found
+
+
+def config_source(group: str, option: str) -> tuple[str, Plugin | None]:
+    """Where config `group=option` comes from: (description, the plugin that adds it or None)."""
+    for plugin in load_plugins():
+        if plugin.adds_configs and (group, option) in plugin.configs:
+            return f"plugin {plugin.name} ({plugin.config_dir / group / (option + '.yaml')})", plugin
+    return f"dflow's conf/{group}/{option}.yaml", None
+
+
+def find_config(group: str, option: str) -> Path | None:
+    """The file of config `group=option`, built-in first, then the plugins' (Hydra's order)."""
+    for folder in [config_dir()] + [path for _, path in plugin_config_dirs()]:
+        path = folder / group / f"{option}.yaml"
+        if path.is_file():
+            return path
+    return None
+
+
+def config_options(group: str) -> list[str]:
+    return sorted(
+        {
+            p.stem
+            for folder in [config_dir()] + [d for _, d in plugin_config_dirs()]
+            for p in (folder / group).glob("*.yaml")
+        }
+    )
+
+
+def _load(plugin: Plugin, taken: dict[tuple[str, str], str]) -> None:
+    """Import a plugin's code and register its items; on any failure, undo what it registered."""
+    problem = check_configs(plugin, taken)
+    if problem:
+        plugin.fail(problem)
+        return
+    snapshots = [registry.snapshot() for registry in REGISTRIES]
+    try:
+        with registering_as(plugin.origin):
+            for module_name in plugin.modules:
+                import_from(module_name, plugin.root)
+            for group, name, value, load in plugin.entries:
+                _register_entry(GROUPS[group], group, name, value, load)
+        plugin.items = [
+            (r.kind, n)
+            for r, (items, _) in zip(REGISTRIES, snapshots, strict=True)
+            for n in sorted(r._items.keys() - items)
+        ]
+        _check_kinds(plugin)
+    except Exception as err:  # noqa: BLE001  any error in a plugin's code must not stop dflow
+        for registry, snapshot in zip(REGISTRIES, snapshots, strict=True):
+            registry.restore(snapshot)
+        plugin.items = []
+        plugin.fail(_explain(err, plugin), traceback.format_exc())
+        # its configs still go on the search path: choosing one then says why its item is missing
+        plugin.adds_configs = plugin.config_dir is not None
+        return
+    plugin.adds_configs = plugin.config_dir is not None
+    if plugin.adds_configs:
+        taken.update({key: f"plugin {plugin.name} ({plugin.location})" for key in plugin.configs})
+
+
+def _register_entry(registry: Registry, group: str, name: str, value: str, load: Callable[[], Any]) -> None:
+    obj = load()
+    if inspect.ismodule(obj):
+        if name not in registry._items:
+            raise PluginError(
+                f"entry point {group}: {name} = {value!r} is a module that registers no {registry.kind} "
+                f"'{name}'; point it at the object ('module:Class') instead"
+            )
+        return
+    if registry._items.get(name) is not obj:
+        registry.register(name, obj)
+
+
+def _check_kinds(plugin: Plugin) -> None:
+    from dflow.cells.base import RecurrentCell
+    from dflow.data.clips import ClipDataset
+    from dflow.models.base import SegmentationModel
+
+    for kind, name in plugin.items:
+        obj = {r.kind: r for r in REGISTRIES}[kind]._items[name]
+        if kind == "cell" and inspect.isclass(obj) and not issubclass(obj, RecurrentCell):
+            raise PluginError(f"cell '{name}' ({obj.__qualname__}) must subclass dflow.cells.RecurrentCell")
+        if kind == "model" and not (inspect.isclass(obj) and issubclass(obj, SegmentationModel)):
+            what = obj.__qualname__ if hasattr(obj, "__qualname__") else repr(obj)
+            raise PluginError(
+                f"model '{name}' ({what}) must be a class that subclasses dflow.models.SegmentationModel "
+                "(or RecurrentModel for a model with a state), which declares the model contract"
+            )
+        if kind == "dataset" and not (inspect.isclass(obj) and issubclass(obj, ClipDataset)):
+            what = obj.__qualname__ if hasattr(obj, "__qualname__") else repr(obj)
+            raise PluginError(
+                f"data set '{name}' ({what}) must be a class that subclasses dflow.data.clips.ClipDataset, "
+                "which declares the data-set contract"
+            )
+
+
+def _explain(err: Exception, plugin: Plugin) -> str:
+    text = " ".join(str(err).split())
+    if isinstance(err, (NameClashError, PluginError)):
+        return text
+    frame = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ else None
+    at = f" at {frame.filename}:{frame.lineno}" if frame else ""
+    return f"{type(err).__name__}: {text}{at}; fix the plugin's code (python -m dflow.plugins --traceback shows it all)"
