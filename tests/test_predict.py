@@ -75,6 +75,19 @@ def test_video_gives_an_overlay_video_at_the_input_size(trained, tmp_path):
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == len(images)
     ok, frame = capture.read()
     assert ok and frame.shape == (72, 96, 3)
+    # the tint is the figures' magenta, RGB (255, 0, 200) at 45%: where the target is predicted,
+    # red rises against blue by 0.45 * (255 - 200) = 24.75 (a tint mixed up as BGR would lower it)
+    segmenter = Segmenter.from_checkpoint(ckpt, colour_order="bgr", device="cpu")
+    source, overlay = cv2.VideoCapture(str(video)), cv2.VideoCapture(str(tmp_path / "out" / "overlay.mp4"))
+    shifts = []
+    for _ in images:
+        (ok_in, bgr_in), (ok_out, bgr_out) = source.read(), overlay.read()
+        assert ok_in and ok_out
+        mask = segmenter.segment(bgr_in)[0]
+        red_minus_blue = [f[..., 2].astype(float) - f[..., 0].astype(float) for f in (bgr_in, bgr_out)]
+        shifts.append((red_minus_blue[1] - red_minus_blue[0])[mask])
+    shift = np.concatenate(shifts)
+    assert shift.size > 500 and abs(float(shift.mean()) - 24.75) < 8, (shift.size, float(shift.mean()))
 
 
 def test_window_mode_gives_the_masks_of_the_window_api(trained, tmp_path):

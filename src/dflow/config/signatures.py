@@ -89,13 +89,20 @@ def _parsed(module_name: str) -> tuple[Path, ast.Module] | None:
     return path, ast.parse(path.read_text(encoding="utf-8"))
 
 
-def _imported_from(node: ast.ImportFrom, module_name: str, path: Path) -> str:
-    """The absolute module name an `from X import ...` line in `module_name` reads from."""
-    if not node.level:
-        return node.module or ""
-    package = module_name if path.name == "__init__.py" else module_name.rpartition(".")[0]
-    base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
-    return ".".join(base + ([node.module] if node.module else []))
+def _reexported(node: ast.stmt, name: str, module_name: str, path: Path) -> str | None:
+    """Where `name` comes from ("package.module.Original") when `node`, a statement of module
+    `module_name`, is a `from X import ...` line that imports it; None otherwise."""
+    if not isinstance(node, ast.ImportFrom):
+        return None
+    original = next((a.name for a in node.names if (a.asname or a.name) == name), None)
+    if original is None:
+        return None
+    source = node.module or ""
+    if node.level:
+        package = module_name if path.name == "__init__.py" else module_name.rpartition(".")[0]
+        base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+        source = ".".join(base + ([node.module] if node.module else []))
+    return f"{source}.{original}"
 
 
 def _evaluate(node: ast.expr | None, names: dict[str, Any]) -> Any:
@@ -136,9 +143,9 @@ def alias(target: str, depth: int = 0) -> Any:
         if value is not None:
             found = _evaluate(value, _names(module_name, value, depth))
             return found if _declares_values(found) else Any
-        if isinstance(node, ast.ImportFrom) and any((a.asname or a.name) == name for a in node.names):
-            original = next(a.name for a in node.names if (a.asname or a.name) == name)
-            return alias(f"{_imported_from(node, module_name, path)}.{original}", depth + 1)
+        source = _reexported(node, name, module_name, path)
+        if source is not None:
+            return alias(source, depth + 1)
     return Any
 
 
@@ -176,9 +183,9 @@ def source_signature(target: str, depth: int = 0) -> Signature | None:
                 if a.arg not in ("self", "cls")
             }
             return Signature(params, args.kwarg is not None)
-        if isinstance(node, ast.ImportFrom) and any((a.asname or a.name) == name for a in node.names):
-            original = next(a.name for a in node.names if (a.asname or a.name) == name)
-            return source_signature(f"{_imported_from(node, module_name, path)}.{original}", depth + 1)
+        source = _reexported(node, name, module_name, path)
+        if source is not None:
+            return source_signature(source, depth + 1)
     return None
 
 

@@ -234,11 +234,8 @@ def check_trainer(trainer: Mapping[str, Any]) -> None:
         raise bad_value("trainer.precision", precision, f"one of {', '.join(OWN_PRECISIONS)}, {lightning}")
     if "devices" in trainer:
         _check_devices(trainer["devices"])
-    rest = {k: v for k, v in trainer.items() if k not in ("precision", "devices")}
+    rest = {k: v for k, v in trainer.items() if k not in ("precision", "devices")}  # both checked above
     check_section("trainer", rest, signature, "lightning.Trainer", limits=TRAINER_LIMITS)
-    for key in ("precision", "devices"):
-        if key in trainer and key not in signature.params and not signature.any_keyword:
-            raise unknown_key("trainer", key, list(signature.params), "lightning.Trainer")
     import torch
 
     accelerator = str(trainer.get("accelerator", "auto"))

@@ -29,6 +29,7 @@ from dflow.config.overrides import explain
 from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
 from dflow.errors import ConfigError, DataError, user_errors
+from dflow.evaluation.figures import overlay
 from dflow.registry import DATASETS
 
 
@@ -45,15 +46,6 @@ def data_config(overrides: list[str]) -> dict:
 
 def datamodule(overrides: list[str]) -> SegmentationDataModule:
     return SegmentationDataModule(**data_config(overrides))
-
-
-def overlay(frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 RGB, (H, W) bool -> RGB with the target tinted and its outline drawn."""
-    tinted = frame.copy()
-    tinted[mask] = (0.55 * frame[mask] + 0.45 * np.array([255, 0, 255])).astype(np.uint8)
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    cv2.drawContours(tinted, contours, -1, (255, 255, 0), 1)
-    return tinted
 
 
 def cmd_synth(args, overrides: list[str]) -> dict:
@@ -105,7 +97,8 @@ def cmd_preview(args, overrides: list[str]) -> dict:
     per_sequence = max(1, args.count // max(1, len(ds.sequences)))
     for seq in ds.sequences:
         for i in np.linspace(0, len(seq.frames) - 1, per_sequence).round().astype(int):
-            picks.append((seq.name, int(i), overlay(np.asarray(seq.frames[i]), np.asarray(seq.masks[i]))))
+            mask = np.asarray(seq.masks[i])  # tinted, with its outline: the figures' overlay
+            picks.append((seq.name, int(i), overlay(np.asarray(seq.frames[i]), mask, label=mask)))
     picks = picks[: args.count]
     columns = min(args.columns, len(picks))
     height, width = picks[0][2].shape[:2]

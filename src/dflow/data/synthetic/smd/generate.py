@@ -62,7 +62,7 @@ def generate_synthetic_smd(
     try:
         videos = _render_all(params, staging / VIS_FOLDER)
         metadata = {
-            "generator": "dflow.data.synthetic_smd.generate_synthetic_smd",
+            "generator": "dflow.data.synthetic.smd.generate_synthetic_smd",
             "version": SYNTHETIC_SMD_VERSION,
             "params": params,
             "fps": FPS,

@@ -18,9 +18,8 @@ from dflow.data.synthetic.smd.scene import FPS, _sample_video
 
 _RENDER_THREADS = 2
 _MAT_HEADER_TEXT_BYTES = 116
-# The MAT header text names the module that wrote the file as it was named before it became a
-# package, so that the files stay byte-identical.
-_MAT_WRITER = "dflow.data.synthetic_smd"
+# the MAT header's text names the package that wrote the file
+_MAT_WRITER = "dflow.data.synthetic.smd"
 
 
 def _struct_xml(horizons: list[_Horizon]) -> np.ndarray:

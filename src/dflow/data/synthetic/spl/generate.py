@@ -199,7 +199,7 @@ def generate_synthetic_spl(
         camera = _pinhole_camera(params["width"], params["height"])
         sequences = _render_all(params, camera, staging)
         metadata = {
-            "generator": "dflow.data.synthetic.generate_synthetic_spl",
+            "generator": "dflow.data.synthetic.spl.generate_synthetic_spl",
             "version": SYNTHETIC_VERSION,
             "params": params,
             "num_frames": sum(s["num_frames"] for s in sequences),

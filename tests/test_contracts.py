@@ -1,0 +1,89 @@
+"""The declared contracts: every registered model and data set keeps its base class's contract,
+a plugin that does not is refused by name, and every command reports a user error one way."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch import nn
+
+from dflow.data.clips import ClipDataset
+from dflow.errors import USER_ERROR_EXIT, DataError, user_errors
+from dflow.models import DFlow, RecurrentModel, SegmentationModel
+from dflow.plugins import Plugin, PluginError
+from dflow.plugins.loading import _check_kinds
+from dflow.registry import DATASETS, MODELS, REGISTRIES
+
+
+def test_every_registered_model_and_data_set_declares_its_contract():
+    models = {name: MODELS.get(name) for name in MODELS.names()}
+    assert all(isinstance(m, type) and issubclass(m, SegmentationModel) for m in models.values()), models
+    # what the commands read: recurrent models stream, eval-only ones are not trained, and the
+    # model whose batch norm pools to 1x1 trains on two clips per process at least
+    assert {n for n, m in models.items() if m.recurrent} == {
+        n for n, m in models.items() if issubclass(m, RecurrentModel)
+    }
+    assert models["dflow"].recurrent and not models["fastscnn"].recurrent
+    assert not models["adaptive_mean"].trainable and models["dflow"].trainable
+    assert models["fastscnn"].min_train_batch == 2 and models["dflow"].min_train_batch == 1
+    datasets = [DATASETS.get(name) for name in DATASETS.names()]
+    assert datasets and all(issubclass(d, ClipDataset) for d in datasets)
+
+
+def refused(kind: str, obj: object) -> str:
+    """The PluginError a plugin registering `obj` as a `kind` gets (its registration undone)."""
+    registry = {r.kind: r for r in REGISTRIES}[kind]
+    snapshot = registry.snapshot()
+    try:
+        registry.register("contract_probe", obj, origin="local plugin probe")
+        plugin = Plugin(name="probe", route="local", location="probe", items=[(kind, "contract_probe")])
+        with pytest.raises(PluginError) as caught:
+            _check_kinds(plugin)
+        return str(caught.value)
+    finally:
+        registry.restore(snapshot)
+
+
+def test_a_plugin_model_without_the_contract_is_refused():
+    class PlainModule(nn.Module):
+        def forward(self, clip):
+            return clip[:, -1, :1]
+
+    def builder(**kwargs):
+        return PlainModule()
+
+    for obj in (PlainModule, builder):
+        message = refused("model", obj)
+        assert "model 'contract_probe'" in message and "dflow.models.SegmentationModel" in message
+
+
+def test_a_plugin_data_set_without_the_contract_is_refused():
+    class Frames(torch.utils.data.Dataset):
+        pass
+
+    message = refused("dataset", Frames)
+    assert "data set 'contract_probe'" in message and "dflow.data.clips.ClipDataset" in message
+
+
+def test_a_state_of_another_model_is_refused_not_cut():
+    """A two-flow model given a one-flow state says so, rather than silently using part of it."""
+    net = DFlow(colours=("rgb", "yuv"), hidden_channels=(4,)).eval()
+    frame = torch.rand(1, 3, 8, 8)
+    _, state = net.step(frame)
+    with pytest.raises(ValueError, match=r"the state holds 1 flow state\(s\) and this model has 2 flows"):
+        net.step(frame, state[:1])
+
+
+def test_a_user_error_ends_a_command_in_one_line_with_exit_code_2(capsys):
+    with pytest.raises(SystemExit) as stop:
+        with user_errors("data stats"):
+            raise DataError("frames/0001.png cannot be decoded;\nreplace it")
+    line = "dflow.data stats: frames/0001.png cannot be decoded; replace it"
+    assert stop.value.code == USER_ERROR_EXIT == 2 and str(stop.value) == line
+    assert capsys.readouterr().err == line + "\n"
+
+
+def test_any_other_error_keeps_its_traceback():
+    with pytest.raises(KeyError, match="a bug"):
+        with user_errors("train"):
+            raise KeyError("a bug")
