@@ -186,7 +186,6 @@ def check_model(model: Mapping[str, Any], to_train: bool = False) -> None:
         check_section("model.cell", cell, signature, f"cell={cell['name']}", ignore=("name",))
 
 
-
 def check_loss(loss: Mapping[str, Any]) -> None:
     from dflow.registry import LOSSES
 
