@@ -187,11 +187,13 @@ def test_an_old_checkpoint_deploys_through_the_segmenter(old_checkpoint):
 
 def test_an_old_checkpoint_resumes_training(tmp_path, old_checkpoint):
     path, _ = old_checkpoint
-    result = train_in(tmp_path, *OVERRIDES, "trainer.max_epochs=2", f"ckpt_path={path}", "run_name=resumed")
+    # the second epoch cut to two batches: what is checked is that the old state is taken up
+    short = ["+trainer.limit_train_batches=2", "+trainer.limit_val_batches=1"]
+    result = train_in(tmp_path, *OVERRIDES, *short, "trainer.max_epochs=2", f"ckpt_path={path}", "run_name=resumed")
     assert result.returncode == 0, result.stderr[-3000:]
     run = tmp_path / "logs" / "train" / "runs" / "resumed"
     with (run / "history.csv").open() as handle:
         rows = list(csv.DictReader(handle))
     # the first row is the one the old checkpoint's EpochHistory carried, the second is new
     assert [int(r["epoch"]) for r in rows] == [0, 1]
-    assert float(rows[0]["val/dice"]) == HISTORY_ROW["val/dice"] and int(rows[1]["step"]) == 2 * STEPS
+    assert float(rows[0]["val/dice"]) == HISTORY_ROW["val/dice"] and int(rows[1]["step"]) == STEPS + 2

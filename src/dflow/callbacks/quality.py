@@ -60,7 +60,7 @@ class SegmentationQuality(Callback):
             return
         clip, mask = batch[0], batch[1]
         info = batch[2] if len(batch) > 2 else {}
-        pred = outputs["logits"].float() > getattr(pl_module, "logit_threshold", 0.0)
+        pred = outputs["logits"].float() > pl_module.logit_threshold  # SegmentationTask's threshold, as a logit
         target = mask.bool()
         self._count(pred, target, "")
         if "exact" in info:
