@@ -33,6 +33,8 @@ quality:                # dflow.callbacks.quality.SegmentationQuality
   sample_size: 1024
   features: rgb
   seed: 0
+streaming:              # dflow.callbacks.streaming.StreamingQuality
+  drift_frames: 10
 profile:                # dflow.callbacks.profiler.InferenceProfiler
   frames: 30
   warmup: 5

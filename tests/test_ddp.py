@@ -67,7 +67,8 @@ def test_metrics_cover_the_whole_split_once(runs):
         # every clip of the split is scored exactly once over the two processes
         counted = two[f"{split}/silhouette_images"] + two[f"{split}/silhouette_one_class"]
         assert counted == one[f"{split}/silhouette_images"] + one[f"{split}/silhouette_one_class"]
-        for name in ("dice", "iou", "silhouette", "dice_exact", "temporal_agreement", "loss"):
+        streamed = ("dice_stream", "iou_stream", "dice_exact_stream", "temporal_agreement_stream", "stream_frames")
+        for name in ("dice", "iou", "silhouette", "dice_exact", "temporal_agreement", "loss", *streamed):
             a, b = two[f"{split}/{name}"], one[f"{split}/{name}"]
             assert math.isclose(a, b, rel_tol=0, abs_tol=1e-4), (split, name, a, b)
 

@@ -68,8 +68,9 @@ def test_eval_scores_every_method_on_one_split(table_eval):
     assert written == printed
     assert list(written["models"]) == ["D-Flow_small", "Fast-SCNN", *HANDCRAFTED]
     for label, scores in written["models"].items():
-        for key in ("dice", "iou", "dice_exact", "temporal_agreement", "ms_per_frame", "params"):
+        for key in ("dice", "iou", "dice_exact", "temporal_agreement", "ms_per_frame", "params", "dice_stream"):
             assert key in scores, (label, key)
+        assert 0 <= scores["dice_stream_last"] <= 1 and 0 <= scores["iou_stream"] <= scores["dice_stream"]
         assert 0 <= scores["dice"] <= 1 and 0 <= scores["iou"] <= scores["dice"]
     assert written["models"]["D-Flow_small"]["params"] == 44_981
     assert written["models"]["adaptive_mean"]["params"] == 0
@@ -138,6 +139,8 @@ def test_report_gathers_the_sweep(table_sweep):
         assert row["epochs"] == "2" and 0 <= float(row["test_dice"]) <= 1
         metrics = json.loads((sweep / row["run"].split("/")[-1] / "metrics.json").read_text())
         assert float(row["test_dice"]) == pytest.approx(metrics["test/dice"])
+        assert float(row["test_dice_stream"]) == pytest.approx(metrics["test/dice_stream"])
+        assert float(row["best_val_dice_stream"]) == pytest.approx(metrics["best_val_dice_stream"])
     assert "| D-Flow_small |" in (base / "report" / "report.md").read_text()
     curves = cv2.imread(str(base / "report" / "learning_curves.png"))
     assert curves is not None and curves.shape[1] > curves.shape[0]  # two panels side by side

@@ -183,5 +183,6 @@ def test_optuna_search_keeps_the_best_trial(tmp_path, cache_dir):
     assert len({tuple(p.values()) for p, _ in trials}) == 3  # three different trials
     results = yaml.safe_load((folder / "optimization_results.yaml").read_text())
     best_params, best_dice = max(trials, key=lambda t: t[1])
-    assert results["best_value"] == pytest.approx(best_dice, rel=1e-9)  # maximised: dflow.train returns val/dice
+    # maximised: dflow.train returns val/dice where nothing streams (callbacks=none)
+    assert results["best_value"] == pytest.approx(best_dice, rel=1e-9)
     assert {k: str(v) for k, v in results["best_params"].items()} == best_params

@@ -50,7 +50,15 @@ def test_val_dice_in_tensorboard(smoke_run):
     events = EventAccumulator(str(run_dir / "tensorboard"))
     events.Reload()
     scalars = events.Tags()["scalars"]
-    for tag in ("val/dice", "val/loss", "train/dice", "train/loss_epoch", "test/dice"):
+    for tag in (
+        "val/dice",
+        "val/loss",
+        "train/dice",
+        "train/loss_epoch",
+        "test/dice",
+        "val/dice_stream",
+        "test/dice_stream",
+    ):
         assert tag in scalars, scalars
     dice = [e.value for e in events.Scalars("val/dice")]
     assert len(dice) == 2 and all(0.0 <= d <= 1.0 for d in dice)
@@ -85,17 +93,58 @@ def test_metrics_json(smoke_run):
     assert Path(metrics["best_checkpoint"]).is_file()
 
 
+def test_streaming_metrics_are_those_of_the_segmenter_run_frame_by_frame(smoke_run, compose_config):
+    """test/dice_stream and its drift pair, as dflow.train wrote them for the best checkpoint, equal
+    Dice counted here by hand over the masks `dflow.Segmenter` gives for each test sequence's
+    frames, one at a time, reset at every sequence start."""
+    from dflow import Segmenter
+    from dflow.config import plain
+    from dflow.data.datamodule import SegmentationDataModule
+
+    _, run_dir, base = smoke_run
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    cfg = compose_config(
+        ["model=dflow_small", "data=spl", "loss=focal", "debug=smoke", f"paths.cache_dir={base / 'cache'}"]
+    )
+    datamodule = SegmentationDataModule(**plain(cfg.data))
+    datamodule.setup("test")
+    sequences = [s for s in datamodule.dataset("test").sequences if len(s.frames) >= 2]
+    segmenter = Segmenter.from_checkpoint(metrics["best_checkpoint"], device="cpu")
+    counts = {part: np.zeros(3) for part in ("all", "first", "last")}  # |P & T|, |P|, |T|
+    for sequence in sequences:
+        segmenter.reset()
+        edge = min(10, len(sequence.frames) // 2)
+        for t, (frame, label) in enumerate(zip(sequence.frames, sequence.masks, strict=True)):
+            mask = segmenter.segment(np.asarray(frame))[0]
+            label = np.asarray(label, dtype=bool)
+            row = np.array([(mask & label).sum(), mask.sum(), label.sum()], dtype=float)
+            counts["all"] += row
+            counts["first"] += row if t < edge else 0
+            counts["last"] += row if t >= len(sequence.frames) - edge else 0
+    for part, key in (
+        ("all", "test/dice_stream"),
+        ("first", "test/dice_stream_first"),
+        ("last", "test/dice_stream_last"),
+    ):
+        both, predicted, target = counts[part]
+        assert metrics[key] == pytest.approx(2 * both / (predicted + target), abs=1e-6), key
+    assert metrics["test/stream_sequences"] == len(sequences) > 0
+    assert metrics["test/stream_frames"] == sum(len(s.frames) for s in sequences)
+    # the streaming Dice is the headline: it chose the best checkpoint
+    assert "val/dice_stream" in metrics and "best_val_dice_stream" in metrics
+
+
 def test_checkpoints_best_and_last(smoke_run):
     _, run_dir, _ = smoke_run
     names = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
     assert "last.ckpt" in names
-    (best,) = [n for n in names if n.startswith("epoch") and "val_dice" in n]
+    (best,) = [n for n in names if n.startswith("epoch") and "val_dice_stream" in n]
     # last.ckpt holds the final epoch (of 2), whichever epoch was best
     last = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True, map_location="cpu")
     assert last["epoch"] == 1 and last["global_step"] > 0
     best_epoch = torch.load(run_dir / "checkpoints" / best, weights_only=True, map_location="cpu")["epoch"]
-    best_dice = json.loads((run_dir / "metrics.json").read_text())["best_val_dice"]
-    assert best == f"epoch{best_epoch:03d}-val_dice{best_dice:.4f}.ckpt"
+    best_dice = json.loads((run_dir / "metrics.json").read_text())["best_val_dice_stream"]
+    assert best == f"epoch{best_epoch:03d}-val_dice_stream{best_dice:.4f}.ckpt"
 
 
 def test_checkpoint_loads_weights_only_and_without_hydra(smoke_run):

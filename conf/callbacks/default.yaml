@@ -1,11 +1,12 @@
-# Checkpoints: the best by val Dice, and last.ckpt rewritten after every epoch (ModelCheckpoint's
+# Checkpoints: the best by streaming val Dice (the split's sequences streamed with the state
+# carried, as the model is deployed: callbacks.streaming), and last.ckpt rewritten after every epoch (ModelCheckpoint's
 # own save_last only writes when a top-k checkpoint is written, so it would lag behind), and a
 # progress bar.
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
-  filename: "epoch{epoch:03d}-val_dice{val/dice:.4f}"
-  monitor: val/dice
+  filename: "epoch{epoch:03d}-val_dice_stream{val/dice_stream:.4f}"
+  monitor: val/dice_stream
   mode: max
   save_top_k: 1
   auto_insert_metric_name: false
@@ -38,6 +39,12 @@ quality:
   sample_size: 1024      # pixels per image for the silhouette (seeded, the same for every model)
   features: rgb          # colour space of the silhouette's pixel features
   seed: 0
+# every val and test sequence streamed from its first frame to its last, the state carried:
+# <split>/dice_stream (the headline), iou_stream, dice_exact_stream, temporal_agreement_stream, and
+# the drift pair dice_stream_first / dice_stream_last over each sequence's first and last frames
+streaming:
+  _target_: dflow.callbacks.streaming.StreamingQuality
+  drift_frames: 10
 # ms per frame at batch 1, FLOPs and parameters at the end of fit and test
 profiler:
   _target_: dflow.callbacks.profiler.InferenceProfiler

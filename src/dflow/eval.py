@@ -5,8 +5,11 @@
     python -m dflow.eval runs=<sweep dir> 'models=[adaptive_mean,distance_transform]'
 
 Every model is scored on the same clips of `split` (the test split by default) with the same
-callbacks as training's test: Dice, IoU, silhouette, Dice against exact labels where the data set
-has them, temporal agreement, and the inference profile at batch 1. The run folder gets
+callbacks as training's test: streamed over each whole sequence with the state carried, as it is
+deployed (Dice, IoU, exact-label Dice, temporal agreement, and Dice over each sequence's first and
+last frames), and in windows from a zero state (Dice, IoU, silhouette, Dice against exact labels
+where the data set has them, temporal agreement), and the inference profile at batch 1. The run
+folder gets
 
     metrics.json     {"split", "data", "models": {label: {metric: value}}}  (also the last line printed)
     results.md       the table, one row per model
@@ -31,7 +34,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality
+from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality, StreamingQuality
 from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
@@ -50,8 +53,12 @@ log = logging.getLogger(__name__)
 
 # the columns of results.md: (metric key, heading, format)
 COLUMNS = (
-    ("dice", "Dice", "{:.3f}"),
-    ("dice_exact", "Dice (exact labels)", "{:.3f}"),
+    ("dice_stream", "Dice (streaming)", "{:.3f}"),
+    ("dice_stream_first", "first frames", "{:.3f}"),
+    ("dice_stream_last", "last frames", "{:.3f}"),
+    ("dice", "Dice (window)", "{:.3f}"),
+    ("dice_exact_stream", "Dice, exact labels (streaming)", "{:.3f}"),
+    ("dice_exact", "Dice, exact labels (window)", "{:.3f}"),
     ("iou", "IoU", "{:.3f}"),
     ("silhouette", "Silhouette", "{:.1%}"),
     ("temporal_agreement", "Temporal agreement", "{:.3f}"),
@@ -173,7 +180,8 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         quality = SegmentationQuality(**plain(cfg.quality))
         profiler = InferenceProfiler(**plain(cfg.profile))
         chosen = ChosenClips(int(cfg.figure_frames))
-        callbacks = [quality, profiler, chosen, instantiate(cfg.progress_bar)]
+        streaming = StreamingQuality(**plain(cfg.streaming))
+        callbacks = [quality, streaming, profiler, chosen, instantiate(cfg.progress_bar)]
         trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=False)
         run = trainer.test if split == "test" else trainer.validate
         with torch.no_grad():

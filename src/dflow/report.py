@@ -29,9 +29,13 @@ COLUMNS = (
     ("params", "Params", "{:,.0f}"),
     ("epochs", "Epochs", "{:.0f}"),
     ("train_minutes", "Train min", "{:.1f}"),
-    ("best_val_dice", "Best val Dice", "{:.3f}"),
+    ("best_val_dice_stream", "Best val Dice (streaming)", "{:.3f}"),
+    ("best_val_dice", "Best val Dice (window)", "{:.3f}"),
     ("best_val_loss", "Best val loss", "{:.4f}"),
-    ("test_dice", "Test Dice", "{:.3f}"),
+    ("test_dice_stream", "Test Dice (streaming)", "{:.3f}"),
+    ("test_dice_stream_first", "first frames", "{:.3f}"),
+    ("test_dice_stream_last", "last frames", "{:.3f}"),
+    ("test_dice", "Test Dice (window)", "{:.3f}"),
     ("test_dice_exact", "Test Dice (exact)", "{:.3f}"),
     ("test_iou", "Test IoU", "{:.3f}"),
     ("test_silhouette", "Test silhouette", "{:.1%}"),
@@ -56,6 +60,7 @@ def run_row(run_dir: Path) -> dict[str, Any]:
     metrics = read_metrics(run_dir)
     history = read_history(run_dir)
     val_losses = [r["val/loss"] for r in history if "val/loss" in r]
+    streamed = "best_val_dice_stream" in metrics or "val/dice_stream" in metrics
     return {
         "run": str(run_dir),
         "label": run_label(run_dir),
@@ -63,8 +68,13 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         "params": metrics.get("profile/params"),
         "epochs": len(history) or None,
         "train_minutes": history[-1]["elapsed_s"] / 60 if history and "elapsed_s" in history[-1] else None,
-        "best_val_dice": metrics.get("best_val_dice", metrics.get("val/dice")),
+        "best_val_dice_stream": metrics.get("best_val_dice_stream", metrics.get("val/dice_stream")),
+        # runs whose checkpoint was chosen by window Dice (older runs, or that monitor) have this
+        "best_val_dice": metrics.get("best_val_dice", None if streamed else metrics.get("val/dice")),
         "best_val_loss": min(val_losses) if val_losses else None,
+        "test_dice_stream": metrics.get("test/dice_stream"),
+        "test_dice_stream_first": metrics.get("test/dice_stream_first"),
+        "test_dice_stream_last": metrics.get("test/dice_stream_last"),
         "test_dice": metrics.get("test/dice"),
         "test_dice_exact": metrics.get("test/dice_exact"),
         "test_iou": metrics.get("test/iou"),

@@ -2,7 +2,8 @@
 
 A thin task over Hydra's composed config: check it, build the data module, the LightningModule,
 the callbacks and loggers, fit (or resume, `ckpt_path=last`), test the best checkpoint, and write
-the final metrics to `<run dir>/metrics.json`. Returns val Dice, so sweepers can optimise it.
+the final metrics to `<run dir>/metrics.json`. Returns the streaming val Dice (`val/dice_stream`;
+the window-mode `val/dice` where nothing streams), so sweepers optimise what deployment sees.
 
 Lightning is imported only once the config has passed its checks: a typo fails in about a second.
 """
@@ -133,9 +134,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
         metrics.update(callback_metrics(callbacks))
         if best:
             metrics["best_checkpoint"] = best  # type: ignore[assignment]
-            best_score = next(cb.best_model_score for cb in trainer.checkpoint_callbacks if cb.monitor)
-            if best_score is not None:  # None when a resumed run had nothing left to train
-                metrics["best_val_dice"] = float(best_score)
+            chooser = next(cb for cb in trainer.checkpoint_callbacks if cb.monitor)
+            if chooser.best_model_score is not None:  # None when a resumed run had nothing left to train
+                # named after what chose it: best_val_dice_stream by default
+                metrics[f"best_{chooser.monitor.replace('/', '_')}"] = float(chooser.best_model_score)
     if task.on_nonfinite == "skip":
         metrics["train/skipped_steps"] = float(task.skipped_steps)
 
@@ -161,7 +163,7 @@ def hydra_main(cfg: DictConfig) -> float | None:
             # counts a NaN objective as a failed trial)
             log.error("dflow.train: %s", err)
             return float("nan")
-    return metrics.get("val/dice")
+    return metrics.get("val/dice_stream", metrics.get("val/dice"))
 
 
 def in_multirun() -> bool:

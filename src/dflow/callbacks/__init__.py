@@ -7,6 +7,7 @@ from dflow.callbacks.prediction_images import PredictionImages
 from dflow.callbacks.profiler import InferenceProfiler
 from dflow.callbacks.progress import progress_bar
 from dflow.callbacks.quality import SegmentationQuality
+from dflow.callbacks.streaming import StreamingQuality
 
 __all__ = [
     "ChosenClips",
@@ -14,5 +15,6 @@ __all__ = [
     "InferenceProfiler",
     "PredictionImages",
     "SegmentationQuality",
+    "StreamingQuality",
     "progress_bar",
 ]

@@ -261,6 +261,24 @@ def check_targets(section: str, entries: Mapping[str, Any] | None) -> None:
         check_section(where, entry, signature, target, ignore=("_target_",))
 
 
+def check_monitors(entries: Mapping[str, Any] | None) -> None:
+    """A checkpoint chosen by a streaming metric needs the callback that logs it."""
+    from dflow.callbacks.streaming import StreamingQuality
+
+    targets = {"dflow.callbacks.streaming.StreamingQuality", "dflow.callbacks.StreamingQuality"}
+    entries = {k: v for k, v in (entries or {}).items() if isinstance(v, Mapping)}
+    if any(str(entry.get("_target_")) in targets for entry in entries.values()):
+        return
+    for name, entry in entries.items():
+        monitor = entry.get("monitor")
+        if isinstance(monitor, str) and monitor.endswith(("_stream", "_stream_first", "_stream_last")):
+            raise ConfigError(
+                f"callbacks.{name}.monitor",
+                f"{monitor} is logged by {StreamingQuality.__module__}.StreamingQuality (callbacks.streaming), "
+                "which this config leaves out; keep callbacks.streaming or monitor val/dice",
+            )
+
+
 def check_processes(data: Mapping[str, Any], model: Mapping[str, Any], trainer: Mapping[str, Any]) -> None:
     """The training batch must be shared evenly among the DDP processes, and each share must be
     one the model can train on."""
@@ -391,6 +409,7 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
         check_trainer(trainer)
     check_targets("callbacks", values.get("callbacks"))
     check_targets("logger", values.get("logger"))
+    check_monitors(values.get("callbacks"))
     if data and model and trainer:
         check_processes(data, model, trainer)
     if data and model and all(_is_int(data.get(k)) for k in ("width", "height", "clip_len")):

@@ -1,0 +1,68 @@
+"""StreamingQuality: at validation and test, every sequence of the split streamed from its first
+frame to its last with the state carried, as the model is deployed; logged as `<split>/dice_stream`
+(the headline, which picks the best checkpoint), `iou_stream`, `dice_exact_stream`,
+`temporal_agreement_stream` and the drift pair `dice_stream_first` / `dice_stream_last`."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Annotated
+
+import lightning as L
+from lightning.pytorch.callbacks import Callback
+
+from dflow.config.schema import Note, Range
+from dflow.evaluation.streaming import StreamCounts, count_sequences
+
+log = logging.getLogger(__name__)
+
+
+class StreamingQuality(Callback):
+    """Streams the split's sequences at the end of each validation and test epoch.
+
+    Under DDP each process streams every `world_size`-th sequence and the counts are added up, so
+    the figures are those one process would give. A split without sequences of two frames or more
+    (single images) has nothing to stream: `dice_stream` is then the window-mode Dice, and a log
+    line says so.
+    """
+
+    def __init__(self, drift_frames: Annotated[int, Range(1), Note("frames at each end of a sequence")] = 10):
+        self.drift_frames = int(drift_frames)
+        self.last: dict[str, float] = {}  # the figures of the last split streamed
+        self.told: set[str] = set()  # the splits whose left-out sequences were logged
+
+    def _stream(self, trainer: L.Trainer, pl_module: L.LightningModule, split: str) -> None:
+        datamodule = trainer.datamodule
+        if datamodule is None:
+            log.warning("no data module: the %s split cannot be streamed, %s/dice_stream is not logged", split, split)
+            return
+        every = datamodule.dataset(split).sequences
+        sequences = [s for s in every if len(s.frames) >= 2]
+        short = [s.name for s in every if len(s.frames) < 2]
+        if short and split not in self.told:
+            log.info("streaming %s: %d one-frame sequence(s) left out: %s", split, len(short), ", ".join(short[:10]))
+            self.told.add(split)
+        rank, world_size = trainer.global_rank, trainer.world_size
+        counts = count_sequences(
+            pl_module.net, sequences[rank::world_size], pl_module.logit_threshold, self.drift_frames
+        )
+        if world_size > 1:
+            total = trainer.strategy.reduce(counts.to_tensor(pl_module.device), reduce_op="sum")
+            counts = StreamCounts.from_tensor(total.cpu())
+        found = counts.metrics()
+        if not counts.sequences:
+            window = float((pl_module.val_dice if split == "val" else pl_module.test_dice).compute())
+            log.info("the %s split has no sequence to stream: %s/dice_stream is its window-mode Dice", split, split)
+            found = {"dice_stream": window}
+        self.last = {f"{split}/{k}": v for k, v in found.items()}
+        for name, value in self.last.items():
+            if not math.isnan(value):
+                pl_module.log(name, float(value))  # every process logs the same sums
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        if not trainer.sanity_checking:
+            self._stream(trainer, pl_module, "val")
+
+    def on_test_epoch_end(self, trainer, pl_module) -> None:
+        self._stream(trainer, pl_module, "test")

@@ -1,0 +1,148 @@
+"""Scoring a model the way it is deployed: every sequence run from its first frame to its last,
+one frame at a time, the state carried, as `dflow.Segmenter` streams it on a robot.
+
+For each frame the model sees the frame alone (a recurrent model: `step` with the state of the
+frames before; a model without a state: its forward on that frame), in fp32 and eagerly, as the
+Segmenter's defaults do; the mask is `logits > logit_threshold`. The counts are pooled over every
+frame of every sequence, as the window-mode Dice is pooled over clips:
+
+    dice_stream                 2 |P & T| / (|P| + |T|)        over all frames
+    iou_stream                  |P & T| / |P | T|
+    dice_exact_stream           Dice against the exact labels, where every sequence has them
+    temporal_agreement_stream   the mean fraction of pixels on which consecutive frames' masks agree
+    dice_stream_first/_last     Dice over each sequence's first and last `drift_frames` frames (at
+                                most half of it each): how far the carried state drifts as it ages
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from dflow.data.clips import DecodedSequence
+from dflow.models.base import SegmentationModel
+
+
+@dataclass
+class StreamCounts:
+    """Pixel counts of a streamed split, which add up over sequences and over processes."""
+
+    tp: float = 0.0
+    fp: float = 0.0
+    fn: float = 0.0
+    exact_tp: float = 0.0
+    exact_fp: float = 0.0
+    exact_fn: float = 0.0
+    exact_sequences: float = 0.0
+    agreement: float = 0.0  # sum over consecutive pairs of the fraction of pixels that agree
+    pairs: float = 0.0
+    first_tp: float = 0.0
+    first_fp: float = 0.0
+    first_fn: float = 0.0
+    last_tp: float = 0.0
+    last_fp: float = 0.0
+    last_fn: float = 0.0
+    frames: float = 0.0
+    sequences: float = 0.0
+
+    def to_tensor(self, device: torch.device | str = "cpu") -> Tensor:
+        return torch.tensor([getattr(self, f.name) for f in fields(self)], dtype=torch.float64, device=device)
+
+    @classmethod
+    def from_tensor(cls, values: Tensor) -> StreamCounts:
+        return cls(*(float(v) for v in values.tolist()))
+
+    def metrics(self) -> dict[str, float]:
+        """The streaming figures (see the module docstring); NaN where nothing was counted."""
+
+        def dice(tp: float, fp: float, fn: float) -> float:
+            return 2 * tp / (2 * tp + fp + fn) if 2 * tp + fp + fn else float("nan")
+
+        union = self.tp + self.fp + self.fn
+        found = {
+            "dice_stream": dice(self.tp, self.fp, self.fn),
+            "iou_stream": self.tp / union if union else float("nan"),
+            "dice_stream_first": dice(self.first_tp, self.first_fp, self.first_fn),
+            "dice_stream_last": dice(self.last_tp, self.last_fp, self.last_fn),
+            "stream_frames": self.frames,
+            "stream_sequences": self.sequences,
+        }
+        if self.pairs:
+            found["temporal_agreement_stream"] = self.agreement / self.pairs
+        if self.sequences and self.exact_sequences == self.sequences:
+            found["dice_exact_stream"] = dice(self.exact_tp, self.exact_fp, self.exact_fn)
+        return found
+
+
+def frame_tensor(frame: np.ndarray, device: torch.device) -> Tensor:
+    """(H, W, 3) uint8 RGB -> (1, 3, H, W) float in [0, 1], as `Segmenter.prepare` makes it."""
+    return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255).to(device)
+
+
+@torch.no_grad()
+def stream_masks(
+    net: SegmentationModel, frames: Iterable[np.ndarray], logit_threshold: float = 0.0
+) -> Iterator[Tensor]:
+    """The predicted mask, (H, W) bool, of each frame of one sequence, the state carried from its
+    first frame (a fresh state, as after `Segmenter.reset()`)."""
+    device = next((p.device for p in net.parameters()), torch.device("cpu"))
+    state = None
+    for frame in frames:
+        x = frame_tensor(frame, device)
+        if net.recurrent:
+            logits, state = net.step(x, state)
+        else:
+            logits = net.forward(x[:, None])  # forward, not __call__: a compiled module stays eager here
+        yield (logits[0, 0].float() > logit_threshold).cpu()
+
+
+def _add(counts: StreamCounts, prefix: str, pred: Tensor, target: Tensor) -> None:
+    tp = float((pred & target).sum())
+    setattr(counts, f"{prefix}tp", getattr(counts, f"{prefix}tp") + tp)
+    setattr(counts, f"{prefix}fp", getattr(counts, f"{prefix}fp") + float(pred.sum()) - tp)
+    setattr(counts, f"{prefix}fn", getattr(counts, f"{prefix}fn") + float(target.sum()) - tp)
+
+
+def drift_window(frames: int, drift_frames: int) -> int:
+    """How many of a sequence's first (and last) frames count as its start (and end)."""
+    return min(drift_frames, frames // 2)
+
+
+def count_sequences(
+    net: SegmentationModel,
+    sequences: Sequence[DecodedSequence],
+    logit_threshold: float = 0.0,
+    drift_frames: int = 10,
+) -> StreamCounts:
+    """Stream every sequence and add up its counts (the model is put in eval mode meanwhile)."""
+    counts = StreamCounts()
+    training = net.training
+    net.eval()
+    try:
+        for sequence in sequences:
+            n = len(sequence.frames)
+            edge = drift_window(n, drift_frames)
+            previous = None
+            for t, pred in enumerate(stream_masks(net, sequence.frames, logit_threshold)):
+                target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
+                _add(counts, "", pred, target)
+                if sequence.exact is not None:
+                    _add(counts, "exact_", pred, torch.from_numpy(np.asarray(sequence.exact[t], dtype=bool)))
+                if t < edge:
+                    _add(counts, "first_", pred, target)
+                if t >= n - edge:
+                    _add(counts, "last_", pred, target)
+                if previous is not None:
+                    counts.agreement += float((previous == pred).float().mean())
+                    counts.pairs += 1
+                previous = pred
+            counts.frames += n
+            counts.sequences += 1
+            counts.exact_sequences += sequence.exact is not None
+    finally:
+        net.train(training)
+    return counts

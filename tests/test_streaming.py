@@ -1,0 +1,132 @@
+"""Streaming metrics on sequences built by hand, whose Dice, drift and agreement are worked out
+here: toy models with known outputs, a split of single images, sequences too short to stream."""
+
+from __future__ import annotations
+
+import logging
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from dflow.callbacks.streaming import StreamingQuality
+from dflow.data.clips import DecodedSequence
+from dflow.evaluation.streaming import count_sequences
+from dflow.models.base import RecurrentModel, SegmentationModel
+
+H, W = 4, 6
+
+
+class AllTarget(SegmentationModel):
+    """Predicts the target everywhere."""
+
+    def __init__(self):
+        super().__init__()
+        self.anchor = torch.nn.Parameter(torch.zeros(()))  # a device to run on
+
+    def forward(self, clip):
+        return torch.full((clip.shape[0], 1, *clip.shape[-2:]), 10.0)
+
+
+class Alternating(RecurrentModel):
+    """Target everywhere on the sequence's even frames, nowhere on its odd ones: the state counts."""
+
+    def __init__(self):
+        super().__init__()
+        self.anchor = torch.nn.Parameter(torch.zeros(()))
+
+    def init_state(self, batch_size, height, width, *, device=None, dtype=None):
+        return torch.zeros(batch_size)
+
+    def step(self, x_t, state=None):
+        state = self.init_state(x_t.shape[0], *x_t.shape[-2:]) if state is None else state
+        sign = 1.0 if int(state[0]) % 2 == 0 else -1.0
+        return torch.full((x_t.shape[0], 1, *x_t.shape[-2:]), 10.0 * sign), state + 1
+
+    def forward(self, clip, state=None):
+        logits = None
+        for t in range(clip.shape[1]):
+            logits, state = self.step(clip[:, t], state)
+        return logits
+
+
+def sequence(name: str, label_fractions: list[float]) -> DecodedSequence:
+    """Frames of noise; frame t's label covers the first label_fractions[t] of its pixels."""
+    n = len(label_fractions)
+    masks = np.zeros((n, H, W), bool)
+    for t, fraction in enumerate(label_fractions):
+        masks[t].flat[: round(fraction * H * W)] = True
+    frames = np.random.default_rng(0).integers(0, 256, (n, H, W, 3), dtype=np.uint8)
+    return DecodedSequence(name, frames, masks)
+
+
+def dice(tp: float, predicted: float, target: float) -> float:
+    return 2 * tp / (predicted + target)
+
+
+def test_dice_and_drift_of_a_model_that_predicts_the_target_everywhere():
+    # 6 frames: the first three half labelled, the last three a quarter; drift_frames=2 -> 2 each end
+    seq = sequence("s", [0.5, 0.5, 0.5, 0.25, 0.25, 0.25])
+    found = count_sequences(AllTarget(), [seq], drift_frames=2).metrics()
+    pixels = H * W
+    assert found["dice_stream"] == pytest.approx(dice(4.5 * pixels / 2, 6 * pixels, 4.5 * pixels / 2))
+    assert found["dice_stream_first"] == pytest.approx(dice(pixels, 2 * pixels, pixels))  # 2/3
+    assert found["dice_stream_last"] == pytest.approx(dice(pixels / 2, 2 * pixels, pixels / 2))  # 2/5
+    assert found["temporal_agreement_stream"] == 1.0
+    assert found["stream_frames"] == 6 and "dice_exact_stream" not in found
+
+
+def test_the_state_is_carried_within_a_sequence_and_fresh_at_the_next():
+    """The alternating model predicts frames 0, 2, 4 of each sequence: a state carried across a
+    sequence start would shift the second sequence's pattern."""
+    first, second = sequence("a", [1.0] * 3), sequence("b", [1.0] * 3)
+    found = count_sequences(Alternating(), [first, second], drift_frames=1).metrics()
+    # per sequence: frames 0 and 2 right (all pixels), frame 1 missed
+    pixels = H * W
+    assert found["dice_stream"] == pytest.approx(dice(4 * pixels, 4 * pixels, 6 * pixels))
+    assert found["dice_stream_first"] == pytest.approx(1.0)  # frame 0 of each: predicted
+    assert found["dice_stream_last"] == pytest.approx(1.0)  # frame 2 of each: predicted
+    assert found["temporal_agreement_stream"] == 0.0  # every consecutive pair disagrees everywhere
+
+
+class Logged:
+    """What a LightningModule gives the callback: its net, threshold, window Dice and log()."""
+
+    def __init__(self, net, window_dice: float):
+        self.net, self.logit_threshold, self.device = net, 0.0, torch.device("cpu")
+        self.val_dice = SimpleNamespace(compute=lambda: torch.tensor(window_dice))
+        self.logged: dict[str, float] = {}
+
+    def log(self, name, value):
+        self.logged[name] = value
+
+
+def trainer_over(sequences):
+    dataset = SimpleNamespace(sequences=sequences)
+    return SimpleNamespace(
+        datamodule=SimpleNamespace(dataset=lambda split: dataset),
+        global_rank=0,
+        world_size=1,
+        sanity_checking=False,
+    )
+
+
+def test_a_split_of_single_images_falls_back_to_window_dice_and_says_so(caplog):
+    module = Logged(AllTarget(), window_dice=0.7)
+    singles = [sequence(f"image{i}", [0.5]) for i in range(3)]
+    with caplog.at_level(logging.INFO, logger="dflow.callbacks.streaming"):
+        StreamingQuality().on_validation_epoch_end(trainer_over(singles), module)
+    assert module.logged == {"val/dice_stream": pytest.approx(0.7)}
+    assert "no sequence to stream" in caplog.text and "window-mode Dice" in caplog.text
+    assert "image0, image1, image2" in caplog.text  # the left-out sequences are named
+
+
+def test_short_sequences_are_named_and_left_out(caplog):
+    module = Logged(AllTarget(), window_dice=0.1)
+    split = [sequence("long", [0.5] * 4), sequence("lonely", [0.5])]
+    with caplog.at_level(logging.INFO, logger="dflow.callbacks.streaming"):
+        StreamingQuality().on_validation_epoch_end(trainer_over(split), module)
+    assert module.logged["val/stream_sequences"] == 1 and module.logged["val/stream_frames"] == 4
+    assert module.logged["val/dice_stream"] == pytest.approx(dice(2, 4, 2))
+    assert "1 one-frame sequence(s) left out: lonely" in caplog.text
