@@ -1,8 +1,20 @@
 # @package _global_
-# Overfit a few training batches: the loss should go towards zero if the model can learn.
+# Overfit a few training batches: a model that can learn drives their Dice above 0.95 in well
+# under a minute (tests/test_learning.py holds D-Flow_small to it); one whose output is constant,
+# or whose gradients never reach its cells, stays far below. Tiny synthetic frames at 64x48, no
+# augmentation, a fixed order of the same 4 batches every epoch.
+data:
+  root: null
+  width: 64
+  height: 48
+  clip_len: 3
+  batch_size: 2
+  eval_batch_size: 4
+  augment: false
+  synthetic: ${data.smoke_synthetic}
+compile: false
+test: false
 trainer:
   overfit_batches: 4
   max_epochs: 30
-data:
-  augment: false
-test: false
+  log_every_n_steps: 1

@@ -90,10 +90,13 @@ class ResumableLoader(DataLoader):
         self.batches_done = batches_done
 
     def state_dict(self) -> dict[str, int]:
+        if not isinstance(self.sampler, EpochSampler):  # Lightning put its own in (overfit_batches)
+            return {}
         return {"epoch": self.sampler.epoch, "batches_done": int(self.batches_done())}
 
     def load_state_dict(self, state: dict[str, int]) -> None:
-        self.sampler.resume_at = (int(state["epoch"]), int(state["batches_done"]) * int(self.batch_size))
+        if state and isinstance(self.sampler, EpochSampler):
+            self.sampler.resume_at = (int(state["epoch"]), int(state["batches_done"]) * int(self.batch_size))
 
 
 class ShardSampler(Sampler[int]):
