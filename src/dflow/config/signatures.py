@@ -89,6 +89,13 @@ def _parsed(module_name: str) -> tuple[Path, ast.Module] | None:
     return path, ast.parse(path.read_text(encoding="utf-8"))
 
 
+def _module_of(target: str, depth: int) -> tuple[str, str, Path, ast.Module] | None:
+    """(module name, the name in it, its file, its parsed source) of "package.module.Name"."""
+    module_name, _, name = target.rpartition(".")
+    parsed = _parsed(module_name) if module_name and depth <= _MAX_DEPTH else None
+    return None if parsed is None else (module_name, name, *parsed)
+
+
 def _reexported(node: ast.stmt, name: str, module_name: str, path: Path) -> str | None:
     """Where `name` comes from ("package.module.Original") when `node`, a statement of module
     `module_name`, is a `from X import ...` line that imports it; None otherwise."""
@@ -129,11 +136,10 @@ def alias(target: str, depth: int = 0) -> Any:
     values (`Reduction = Literal[...]`, Lightning's `_PRECISION_INPUT`), from source; Any when the
     source does not tell, or when the alias only names types (`_PATH = Union[str, Path]`: a config
     value may reach them through an interpolation the validator cannot judge)."""
-    module_name, _, name = target.rpartition(".")
-    parsed = _parsed(module_name) if module_name and depth <= _MAX_DEPTH else None
-    if parsed is None:
+    found_module = _module_of(target, depth)
+    if found_module is None:
         return Any
-    path, tree = parsed
+    module_name, name, path, tree = found_module
     for node in tree.body:
         value = None
         if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
@@ -161,11 +167,10 @@ def _names(module_name: str, expression: ast.expr, depth: int) -> dict[str, Any]
 def source_signature(target: str, depth: int = 0) -> Signature | None:
     """The parameters of the class or function `target` ("package.module.Name"), read from its
     source; None when the source does not tell."""
-    module_name, _, name = target.rpartition(".")
-    parsed = _parsed(module_name) if module_name and depth <= _MAX_DEPTH else None
-    if parsed is None:
+    found_module = _module_of(target, depth)
+    if found_module is None:
         return None
-    path, tree = parsed
+    module_name, name, path, tree = found_module
     for node in tree.body:
         function = None
         if isinstance(node, ast.ClassDef) and node.name == name:
