@@ -13,6 +13,9 @@ eval_batch_size: 8
 num_workers: 0
 clip_stride: 1
 eval_clip_stride: 2
+# windows: independent training clips, each from a zero state | streams: each batch slot
+# continues its sequence clip after clip, the state carried (truncated backprop through time)
+train_batches: windows
 max_frames: 300        # the paper's 300 frames per video; null for all
 val_fraction: 0.1      # without splits.yaml: by video, seeded; 11 videos give 8 / 1 / 2
 test_fraction: 0.2

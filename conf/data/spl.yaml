@@ -11,6 +11,9 @@ eval_batch_size: 8
 num_workers: 0
 clip_stride: 1         # one training clip ending at every frame
 eval_clip_stride: 2
+# windows: independent training clips, each from a zero state | streams: each batch slot
+# continues its sequence clip after clip, the state carried (truncated backprop through time)
+train_batches: windows
 val_fraction: 0.2      # used only without splits.yaml; the split is by sequence
 test_fraction: 0.2
 split_seed: 0

@@ -29,7 +29,8 @@ def _amount(name: str, value: float, high: float) -> float:
 class ClipAugment:
     """Random flip, crop-and-resize, brightness, contrast, gamma and colour temperature per clip.
 
-    __call__(clip: (T, 3, H, W) in [0, 1], mask: (1, H, W)) -> the same shapes.
+    __call__(clip: (T, 3, H, W) in [0, 1], mask: (1, H, W) or every frame's (T, 1, H, W)) -> the
+    same shapes.
     """
 
     def __init__(
@@ -65,7 +66,9 @@ class ClipAugment:
             clip = clip[..., top : top + crop_h, left : left + crop_w]
             mask = mask[..., top : top + crop_h, left : left + crop_w]
             clip = F.interpolate(clip, size=(height, width), mode="bilinear", align_corners=False)
-            mask = F.interpolate(mask[None], size=(height, width), mode="nearest-exact")[0]
+            masks = mask if mask.dim() == 4 else mask[None]
+            masks = F.interpolate(masks, size=(height, width), mode="nearest-exact")
+            mask = masks if mask.dim() == 4 else masks[0]
         gain = uniform(1 - self.brightness, 1 + self.brightness)
         contrast = uniform(1 - self.contrast, 1 + self.contrast)
         gamma = uniform(*self.gamma)

@@ -45,6 +45,9 @@ BadSamplePolicy = Literal["error", "skip"]
 CacheMode = Literal["memory", "disk"]
 Fraction = Annotated[float, Range(0, below=1)]  # of a data set's sequences (val_fraction, test_fraction)
 BAD_SAMPLE_POLICIES, CACHE_MODES = choices(BadSamplePolicy), choices(CacheMode)
+# which frames of a clip an item carries masks for: the last (the paper's one-step prediction) or
+# every frame (training on every frame, task.supervise=every)
+ClipMasks = Literal["last", "every"]
 
 
 class BadSampleError(DataError):
@@ -180,6 +183,12 @@ class ClipDataset(Dataset):
     info = {"sequence": index, "end": index of the clip's last frame in it, "exact": (1, H, W)
     exact label where every sequence has one}: what the evaluation callbacks need to score
     exact labels and agreement between consecutive frames.
+
+    With `clip_masks = "every"` (the data module sets it for training) the mask is every frame's:
+    (T, 1, H, W). An item asked for as (index, draw seed, starts) (the stream batches of
+    `dflow.data.streams`) is (clip, mask, {"start": starts, "first": index of the clip's first
+    frame in its sequence}): whether the clip begins its sequence (a carried state is reset
+    there), and where the sequence's warm-up frames are.
     """
 
     def __init__(self, clip_len: int, clip_stride: int = 1, augment: bool | dict | None = False):
@@ -192,6 +201,7 @@ class ClipDataset(Dataset):
         self.sequences: list[DecodedSequence] = []
         self.clips: list[tuple[int, int]] = []  # (sequence index, index of the clip's last frame)
         self.return_info = False
+        self.clip_masks: ClipMasks = "last"
         self.bad_samples = BadSamples("error")
 
     @staticmethod
@@ -245,18 +255,25 @@ class ClipDataset(Dataset):
     takes_draw_seeds: ClassVar[bool] = True
 
     def __getitem__(
-        self, item: int | tuple[int, int]
-    ) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, dict[str, Tensor | int]]:
-        i, draw_seed = item if isinstance(item, tuple) else (item, None)
+        self, item: int | tuple[int, int] | tuple[int, int, bool]
+    ) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, dict[str, Tensor | int | bool]]:
+        item = item if isinstance(item, tuple) else (item,)
+        i, draw_seed, starts = (*item, None, None)[:3]
         seq_index, end = self.clips[i]
         sequence = self.sequences[seq_index]
+        first = end - self.clip_len + 1
         # np.array copies: the frames may be a read-only memory map
-        frames = torch.from_numpy(np.array(sequence.frames[end - self.clip_len + 1 : end + 1]))
+        frames = torch.from_numpy(np.array(sequence.frames[first : end + 1]))
         clip = frames.permute(0, 3, 1, 2).float().div_(255)
-        mask = torch.from_numpy(np.asarray(sequence.masks[end], dtype=np.float32)).unsqueeze(0)
+        if self.clip_masks == "every":
+            mask = torch.from_numpy(np.asarray(sequence.masks[first : end + 1], dtype=np.float32)).unsqueeze(1)
+        else:
+            mask = torch.from_numpy(np.asarray(sequence.masks[end], dtype=np.float32)).unsqueeze(0)
         if self.augment is not None:
             generator = None if draw_seed is None else torch.Generator().manual_seed(draw_seed)
             clip, mask = self.augment(clip, mask, generator)
+        if starts is not None:
+            return clip, mask, {"start": bool(starts), "first": first}
         if not self.return_info:
             return clip, mask
         info: dict[str, Tensor | int] = {"sequence": seq_index, "end": end}

@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import lightning as L
 import torch
@@ -17,11 +17,18 @@ from torch.utils.data import DataLoader, Sampler
 
 import dflow.data.folder  # noqa: F401  registers the built-in data sets
 import dflow.data.smd  # noqa: F401
-from dflow.config.schema import NonEmpty, Note, Range
+from dflow.config.schema import NonEmpty, Note, Range, choices
+from dflow.data.clips import ClipMasks
+from dflow.data.streams import StreamBatchSampler
 from dflow.errors import ConfigError, DataError
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
+
+# how training clips are batched: independent windows from a zero state, or streams whose slots
+# continue their sequences batch after batch with the state carried (dflow.data.streams)
+TrainBatches = Literal["windows", "streams"]
+TRAIN_BATCHES = choices(TrainBatches)
 
 
 def synthetic_folder(name: str, synthetic: dict[str, Any], cache_dir: str | Path) -> Path:
@@ -89,14 +96,25 @@ class ResumableLoader(DataLoader):
         super().__init__(*args, **kwargs)
         self.batches_done = batches_done
 
+    def _order(self) -> EpochSampler | StreamBatchSampler | None:
+        """What orders the epoch; None where Lightning put its own sampler in (overfit_batches)."""
+        if isinstance(self.batch_sampler, StreamBatchSampler):
+            return self.batch_sampler
+        return self.sampler if isinstance(self.sampler, EpochSampler) else None
+
     def state_dict(self) -> dict[str, int]:
-        if not isinstance(self.sampler, EpochSampler):  # Lightning put its own in (overfit_batches)
+        order = self._order()
+        if order is None:
             return {}
-        return {"epoch": self.sampler.epoch, "batches_done": int(self.batches_done())}
+        return {"epoch": order.epoch, "batches_done": int(self.batches_done())}
 
     def load_state_dict(self, state: dict[str, int]) -> None:
-        if state and isinstance(self.sampler, EpochSampler):
-            self.sampler.resume_at = (int(state["epoch"]), int(state["batches_done"]) * int(self.batch_size))
+        order = self._order()
+        if not state or order is None:
+            return
+        epoch, done = int(state["epoch"]), int(state["batches_done"])
+        # a stream sampler counts batches, the window sampler clips
+        order.resume_at = (epoch, done if isinstance(order, StreamBatchSampler) else done * int(self.batch_size))
 
 
 class ShardSampler(Sampler[int]):
@@ -119,6 +137,11 @@ class SegmentationDataModule(L.LightningDataModule):
     """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
 
     `smoke_synthetic` holds the tiny synthetic parameters that `debug=smoke` puts in `synthetic`.
+    `train_batches`: `windows`, independent clips one `clip_stride` apart in a seeded order, or
+    `streams`, consecutive clips of clip_len frames whose batch slots continue their sequences
+    (`dflow.data.streams`; clip_stride is then clip_len). The attribute `train_masks` says whether
+    training items carry the last frame's mask or every frame's; `dflow.train` sets it from the
+    task's `supervise`.
     `batch_size` is the training batch of one optimiser step: with N processes (DDP) each loads
     batch_size / N clips; `eval_batch_size` is per process. `seed` orders the training clips.
     Keys this class does not name (`label_dir`, `max_frames`, `on_bad_sample`, `cache`, ...) go to
@@ -137,6 +160,7 @@ class SegmentationDataModule(L.LightningDataModule):
         num_workers: Annotated[int, Range(0)] = 0,
         clip_stride: Annotated[int, Range(1), Note("frames between clip ends")] = 1,
         eval_clip_stride: Annotated[int, Range(1)] | None = None,
+        train_batches: TrainBatches = "windows",
         augment: bool | dict | None = True,
         synthetic: dict[str, Any] | None = None,
         smoke_synthetic: dict[str, Any] | None = None,
@@ -154,7 +178,11 @@ class SegmentationDataModule(L.LightningDataModule):
         self.batch_size = batch_size
         self.eval_batch_size = eval_batch_size or batch_size
         self.num_workers = num_workers
-        self.clip_stride = clip_stride
+        if train_batches not in TRAIN_BATCHES:
+            raise ConfigError("data.train_batches", f"must be one of {', '.join(TRAIN_BATCHES)}; got {train_batches!r}")
+        self.train_batches = train_batches
+        self.train_masks: ClipMasks = "last"
+        self.clip_stride = clip_len if train_batches == "streams" else clip_stride
         self.eval_clip_stride = eval_clip_stride or clip_stride
         self.augment = augment
         self.synthetic = dict(synthetic or {})
@@ -186,6 +214,8 @@ class SegmentationDataModule(L.LightningDataModule):
             )
             # val and test items carry the clip's place and any exact label, for the quality callback
             self.datasets[split].return_info = split != "train"
+            if split == "train":
+                self.datasets[split].clip_masks = self.train_masks
             log.info("%s split: %d clips from %s", split, len(self.datasets[split]), self.data_root)
             if len(self.datasets[split]) == 0:
                 raise DataError(
@@ -224,6 +254,16 @@ class SegmentationDataModule(L.LightningDataModule):
     def _loader(self, split: str) -> DataLoader:
         dataset = self.dataset(split)
         rank, world_size = self._processes()
+        if split == "train" and self.train_batches == "streams":
+            self.process_batch_size()  # the slots must share evenly among the processes
+            streams = StreamBatchSampler(dataset.clips, self.batch_size, self.seed, rank, world_size)
+            return ResumableLoader(
+                dataset,
+                batch_sampler=streams,
+                num_workers=self.num_workers,
+                persistent_workers=self.num_workers > 0,
+                batches_done=self._batches_done,
+            )
         if split == "train":
             batch_size = self.process_batch_size()
             draw_seeds = dataset.takes_draw_seeds

@@ -1,6 +1,7 @@
 """The contract every registered model keeps, declared once: what a caller may rely on.
 
     forward(clip: (B, T, 3, H, W) RGB in [0, 1]) -> logits of the last frame's mask: (B, 1, H, W)
+    forward_clip(clip, state=None) -> (logits of every frame: (B, T, 1, H, W), state after the clip)
 
 and three class-level facts the commands read instead of probing the object:
 
@@ -14,7 +15,12 @@ A recurrent model also has
     step(x_t: (B, 3, H, W), state=None) -> (logits: (B, 1, H, W), state)
 
 where `step` from `init_state` (or None) over a clip's frames gives `forward`'s logits for its
-last frame. Models registered by plugins subclass one of the two classes.
+last frame. `forward_clip` is what training on every frame calls (`task.supervise=every`): a model
+without a state scores each frame on its own (the state is None), a recurrent one carries its
+state through the clip, starting from `state` (None: zeros), which is how stateful batches
+continue a sequence. The defaults here are correct for any model; a model may override them with
+a faster equivalent (D-Flow batches its input convolutions over the clip).
+Models registered by plugins subclass one of the two classes.
 """
 
 from __future__ import annotations
@@ -31,6 +37,12 @@ class SegmentationModel(nn.Module):
     recurrent: ClassVar[bool] = False
     trainable: ClassVar[bool] = True
     min_train_batch: ClassVar[int] = 1
+
+    def forward_clip(self, x: Tensor, state: Any = None) -> tuple[Tensor, Any]:
+        """x: (B, T, 3, H, W) -> (logits of each frame seen alone: (B, T, 1, H, W), None)."""
+        batch, steps = x.shape[:2]
+        logits = self.forward(x.flatten(0, 1).unsqueeze(1))
+        return logits.unflatten(0, (batch, steps)), None
 
 
 class RecurrentModel(SegmentationModel):
@@ -53,3 +65,12 @@ class RecurrentModel(SegmentationModel):
     def step(self, x_t: Tensor, state: Any = None) -> tuple[Tensor, Any]:
         """x_t: (B, 3, H, W) -> (logits: (B, 1, H, W), the state after this frame)."""
         raise NotImplementedError
+
+    def forward_clip(self, x: Tensor, state: Any = None) -> tuple[Tensor, Any]:
+        """x: (B, T, 3, H, W) -> (logits of every frame: (B, T, 1, H, W), the state after the clip),
+        by `step` frame after frame from `state` (None: zeros)."""
+        outputs = []
+        for x_t in x.unbind(dim=1):
+            logits, state = self.step(x_t, state)
+            outputs.append(logits)
+        return torch.stack(outputs, dim=1), state

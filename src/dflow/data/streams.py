@@ -1,0 +1,98 @@
+"""Stream batches: training batches whose slots each continue a sequence, for truncated
+backpropagation through time (`data.train_batches=streams`).
+
+Window batches (the default order, `EpochSampler`) are independent clips, each started from a zero
+state. In a stream batch, slot b of batch k+1 holds the clip that follows slot b's clip of batch k
+in the same sequence, so the model carries its state from one batch to the next (detached, so the
+gradient flows back over one clip only) and learns from states as old as the sequences are long,
+the way `dflow.Segmenter` runs. A slot that starts a new sequence is flagged, and the state of
+that slot is reset to zeros there.
+
+Each epoch the sequences are dealt out anew, from (seed, epoch) alone: in a seeded random order,
+each to the slot that has the fewest clips so far. An epoch has `total clips // batch size`
+batches, so every epoch is as long as the first; a slot that runs short continues with sequences
+from the start of the epoch's order again (a second, differently augmented pass), and the clips a
+slot has beyond that length wait for another epoch. Under DDP, process `rank` of `world_size` takes
+every world_size-th slot: the processes' batches together are exactly one process's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+
+import torch
+from torch.utils.data import Sampler
+
+from dflow.errors import ConfigError
+
+StreamItem = tuple[int, int, bool]  # (clip index, draw seed, whether the clip starts its sequence)
+
+
+class StreamBatchSampler(Sampler[list[StreamItem]]):
+    """Batches of `batch_size` slots (this process's share of them) over consecutive clips.
+
+    clips: the data set's (sequence index, index of the clip's last frame) list, built with
+    clip_stride = clip_len so that each sequence's clips follow one another without overlap.
+    Each item is (clip index, draw seed, starts): the draw seed is the same for every clip of one
+    pass over a sequence, so its augmentation (flip, crop, light) does not jump mid-sequence.
+    """
+
+    def __init__(
+        self,
+        clips: Sequence[tuple[int, int]],
+        batch_size: int,
+        seed: int = 0,
+        rank: int = 0,
+        world_size: int = 1,
+    ):
+        if batch_size % world_size:
+            raise ConfigError(
+                "data.batch_size", f"{batch_size} stream slots cannot be shared among {world_size} processes"
+            )
+        by_sequence: dict[int, list[int]] = {}
+        for index, (sequence, _end) in enumerate(clips):
+            by_sequence.setdefault(int(sequence), []).append(index)
+        self.sequences = [sorted(v, key=lambda i: clips[i][1]) for _, v in sorted(by_sequence.items())]
+        self.batch_size, self.seed = int(batch_size), int(seed)
+        self.rank, self.world_size = int(rank), int(world_size)
+        self.batches = len(clips) // self.batch_size
+        if self.batches == 0:
+            raise ConfigError(
+                "data.batch_size",
+                f"the training split has {len(clips)} clips, fewer than the {batch_size} stream slots of one "
+                "batch; lower data.batch_size or data.clip_len",
+            )
+        self.epoch = 0
+        self.resume_at: tuple[int, int] | None = None  # (epoch, batches of it already trained on)
+
+    def set_epoch(self, epoch: int) -> None:  # Lightning calls it before every epoch
+        self.epoch = int(epoch)
+
+    def slots(self, epoch: int) -> list[list[StreamItem]]:
+        """Every slot's clips for `epoch`, `self.batches` each."""
+        generator = torch.Generator().manual_seed(self.seed * 100_003 + epoch)
+        order = torch.randperm(len(self.sequences), generator=generator).tolist()
+        streams: list[list[StreamItem]] = [[] for _ in range(self.batch_size)]
+        base = (self.seed * 1_000_003 + epoch) * 1_000_003
+        dealt = 0
+        while min(len(s) for s in streams) < self.batches:
+            sequence = self.sequences[order[dealt % len(order)]]
+            slot = min(range(self.batch_size), key=lambda b: len(streams[b]))
+            draw_seed = (base + dealt) % 2**63
+            streams[slot].extend((clip, draw_seed, k == 0) for k, clip in enumerate(sequence))
+            dealt += 1
+        return [s[: self.batches] for s in streams]
+
+    def __iter__(self) -> Iterator[list[StreamItem]]:
+        mine = self.slots(self.epoch)[self.rank :: self.world_size]
+        start = 0
+        if self.resume_at is not None:
+            epoch, done = self.resume_at
+            self.resume_at = None
+            if epoch == self.epoch:  # the rest of the epoch a mid-epoch checkpoint was written in
+                start = done
+        for k in range(start, self.batches):
+            yield [slot[k] for slot in mine]
+
+    def __len__(self) -> int:
+        return self.batches
