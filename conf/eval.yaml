@@ -22,6 +22,7 @@ runs: null              # a run or sweep folder of dflow.train (or a list): each
 models: null            # eval-only models by config name, e.g. [adaptive_mean, adaptive_gaussian, distance_transform]
 split: test             # test | val
 figure_frames: 4        # rows of qualitative.png: evenly spaced clips of the split
+allocator: reuse        # reuse | system: see dflow.training.memory
 
 data:
   eval_clip_stride: 1   # every frame: temporal agreement then compares consecutive frames

@@ -22,9 +22,24 @@ task_name: train
 # a name for this run in tables and figures (dflow.eval, dflow.report); experiments set it
 label: null
 seed: 42
-# torch.compile the network (fuses the cells' element-wise gate arithmetic; about 2x faster
-# training on CPU after a compile of under a minute); false for quick runs
-compile: true
+# torch.compile the network (fuses the cells' element-wise gate arithmetic: a training step about
+# 2x faster on CPUs with and without AMX, after a compile of under a minute). auto: compile when
+# the run plans enough steps to pay the compile back (dflow.training.precision); true | false
+compile: auto
+# reuse: glibc keeps large freed blocks for the next step instead of unmapping them (a training
+# step at 320x240 then spends almost no system time on page faults; dflow.training.memory) | system
+allocator: reuse
+# the training task (dflow.training.task.SegmentationTask)
+task:
+  # the frames of a training clip the loss is taken on: every (each frame after the warm-up) |
+  # last (the paper's one-step prediction: the last frame's mask only)
+  supervise: every
+  # frames at the start of each sequence (window clips: of each clip) left unsupervised
+  warmup: 0
+  # progressive resizing: the first low_res_epochs epochs train on batches low_res_factor times
+  # smaller per side (about factor^2 times cheaper steps); the rest, val and test at full size
+  low_res_epochs: 4
+  low_res_factor: 2
 # after fitting, test the best checkpoint (by val Dice) on the test split
 test: true
 # the run's folder name (logs/train/runs/<run_name>); the start time unless given

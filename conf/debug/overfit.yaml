@@ -13,6 +13,8 @@ data:
   augment: false
   synthetic: ${data.smoke_synthetic}
 compile: false
+task:
+  low_res_epochs: 0   # the batches as they are: a learning test of the model at the data size
 test: false
 trainer:
   overfit_batches: 4

@@ -14,3 +14,9 @@ hydra:
   sweeper:
     params:
       colour: rgb,hsv,yuv,rgb_yuv,rgb_hsv,hsv_yuv,rgb_y
+# the paper's training: clips from a zero state, the loss on each clip's last frame only
+task:
+  supervise: last
+  low_res_epochs: 0   # every epoch at the data's resolution
+data:
+  train_batches: windows

@@ -12,3 +12,9 @@ hydra:
   sweeper:
     params:
       cell: convmgu,convlstm,conv3d,convmgu_block
+# the paper's training: clips from a zero state, the loss on each clip's last frame only
+task:
+  supervise: last
+  low_res_epochs: 0   # every epoch at the data's resolution
+data:
+  train_batches: windows

@@ -7,3 +7,9 @@ defaults:
 label: D-Flow_Focal
 trainer:
   max_epochs: 20
+# the paper's training: clips from a zero state, the loss on each clip's last frame only
+task:
+  supervise: last
+  low_res_epochs: 0   # every epoch at the data's resolution
+data:
+  train_batches: windows

@@ -10,3 +10,9 @@ optim:
   lr: 1.0e-4          # 33.6M weights from scratch: Adam at D-Flow's 1e-3 diverges in the first epoch
 trainer:
   max_epochs: 20
+# the paper's training: clips from a zero state, the loss on each clip's last frame only
+task:
+  supervise: last
+  low_res_epochs: 0   # every epoch at the data's resolution
+data:
+  train_batches: windows

@@ -22,7 +22,8 @@ from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
 from dflow.errors import ConfigError, UserError, user_errors
 from dflow.plugins import check_names
-from dflow.training.precision import can_compile, resolve_precision
+from dflow.training.memory import use_allocator
+from dflow.training.precision import resolve_compile, resolve_precision
 
 log = logging.getLogger(__name__)
 
@@ -63,10 +64,31 @@ def built(section: str, entries: DictConfig | None) -> list:
     return objects
 
 
+def planned_steps(datamodule, trainer: dict) -> int:
+    """About how many optimiser steps the run will take (what `compile=auto` weighs the compile
+    time against): trainer.max_steps, or max_epochs times the training batches of an epoch."""
+    if int(trainer.get("max_steps") or -1) > 0:
+        return int(trainer["max_steps"])
+    if trainer.get("fast_dev_run"):
+        return 1
+    datamodule.setup("fit")
+    batches = len(datamodule.train_dataloader())
+    limit = trainer.get("limit_train_batches")
+    if isinstance(limit, int) and not isinstance(limit, bool):
+        batches = min(batches, limit)
+    elif isinstance(limit, float):
+        batches = int(batches * limit)
+    accumulate = max(1, int(trainer.get("accumulate_grad_batches") or 1))
+    epochs = trainer.get("max_epochs")
+    epochs = 1000 if epochs in (None, -1) else int(epochs)
+    return epochs * max(1, batches // accumulate)
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
     validate(cfg, "train")
     check_names(cfg)  # a name no plugin provides fails here, before any work
+    use_allocator(str(cfg.get("allocator", "reuse")))  # before the first large tensor
     import lightning as L
     import torch
 
@@ -81,6 +103,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         optim=plain(cfg.optim),
         on_nonfinite=str(cfg.get("on_nonfinite", "stop")),
         seed=int(cfg.seed),
+        **plain(cfg.get("task") or {}),
     )
     checkpoints = checkpoint_dir(cfg)
     resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
@@ -93,14 +116,14 @@ def train(cfg: DictConfig) -> dict[str, float]:
         if 0 < max_epochs <= done:
             log.warning("%s already holds all %d epochs: nothing is left to train", resume, max_epochs)
     datamodule = SegmentationDataModule(**plain(cfg.data), seed=int(cfg.seed))
+    datamodule.train_masks = "every" if task.supervise == "every" else "last"
     trainer_kwargs = plain(cfg.trainer)
     accelerator = str(trainer_kwargs.get("accelerator", "auto"))
-    if cfg.get("compile") and can_compile(accelerator):
+    if resolve_compile(cfg.get("compile", "auto"), accelerator, task.net, planned_steps(datamodule, trainer_kwargs)):
         # a sweep runs its jobs in one process: without a reset, the compiled graphs of earlier
         # jobs' models count against dynamo's recompile limit and the third job runs eagerly
         torch._dynamo.reset()
-        # in place: parameter names, and so checkpoints, stay those of the plain model
-        task.net.compile()
+        task.compile_net()
     callbacks = built("callbacks", cfg.get("callbacks"))
     loggers = built("logger", cfg.get("logger"))
     trainer_kwargs["precision"] = resolve_precision(trainer_kwargs.get("precision", "32-true"), accelerator)

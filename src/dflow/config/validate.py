@@ -32,13 +32,15 @@ from dflow.config.signatures import Signature, alias, signature_of, source_signa
 from dflow.errors import ConfigError
 
 # the config groups that are top-level sections of a composed train or eval config
-SECTIONS = ("data", "model", "loss", "optim", "trainer", "callbacks", "logger", "paths")
+SECTIONS = ("data", "model", "loss", "optim", "trainer", "callbacks", "logger", "paths", "task")
+# the keys of the `task` section: SegmentationTask's training choices (the others come from elsewhere)
+TASK_KEYS = ("supervise", "warmup", "low_res_epochs", "low_res_factor")
 
 # The commands' own top-level keys. Where a class takes the value, its declaration is read instead
 # (OWNED_TOP_LEVEL), so the allowed values have one home.
 TOP_LEVEL: dict[str, Any] = {
     "seed": Annotated[int, Range(0, 2**32 - 1), Note("the random seed")],
-    "compile": bool,
+    "compile": bool | Literal["auto"],
     "test": bool,
     "label": Annotated[str, NonEmpty()] | None,
     "ckpt_path": Annotated[str, NonEmpty()] | None,
@@ -49,6 +51,7 @@ TOP_LEVEL: dict[str, Any] = {
 }
 OWNED_TOP_LEVEL = {
     "on_nonfinite": "dflow.training.task.NonFinitePolicy",  # SegmentationTask(on_nonfinite=...)
+    "allocator": "dflow.training.memory.Allocator",  # dflow.training.memory.use_allocator
     "split": "dflow.data.clips.EvalSplit",  # the held-out splits dflow.eval scores
 }
 
@@ -128,6 +131,25 @@ def _data_module_signature() -> Signature:
     module = source_signature("dflow.data.datamodule.SegmentationDataModule")
     assert module is not None, "the data module's source is part of dflow"
     return module.without("seed")  # seed: the top-level one
+
+
+def check_task(task: Mapping[str, Any], data: Mapping[str, Any]) -> None:
+    """task.supervise and task.warmup, as SegmentationTask declares them; a warm-up that leaves a
+    window clip no supervised frame is refused."""
+    signature = source_signature("dflow.training.task.SegmentationTask")
+    assert signature is not None, "the task's source is part of dflow"
+    allowed = Signature({k: signature.params[k] for k in TASK_KEYS}, any_keyword=False)
+    check_section("task", task, allowed, "the training task (dflow.training.task.SegmentationTask)")
+    warmup, clip_len = task.get("warmup", 0), data.get("clip_len")
+    windows = data.get("train_batches", "windows") == "windows"
+    every = task.get("supervise", "last") == "every"
+    if every and windows and _is_int(warmup) and _is_int(clip_len) and warmup >= clip_len:
+        raise bad_value(
+            "task.warmup",
+            warmup,
+            f"fewer than data.clip_len={clip_len} frames, or no frame of a window clip is supervised "
+            "(data.train_batches=streams counts the warm-up from each sequence's start instead)",
+        )
 
 
 def check_data(data: Mapping[str, Any]) -> None:
@@ -405,6 +427,8 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
         check_loss(values["loss"])
     if values.get("optim"):
         check_optim(values["optim"])
+    if values.get("task"):
+        check_task(values["task"], data)
     if trainer:
         check_trainer(trainer)
     check_targets("callbacks", values.get("callbacks"))

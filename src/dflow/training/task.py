@@ -10,15 +10,18 @@ from __future__ import annotations
 import logging
 import random
 import warnings
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import lightning as L
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.utils._pytree import tree_map
 from torchmetrics.segmentation import DiceScore
 
-from dflow.config.schema import choices
+from dflow.config.schema import Note, Range, choices
+from dflow.errors import DataError
 from dflow.losses import build_loss
 from dflow.models import build_model
 from dflow.training.optimizers import OPTIMIZERS, SCHEDULERS
@@ -28,6 +31,10 @@ log = logging.getLogger(__name__)
 # what a NaN or infinite loss or gradient does to training (the top-level key on_nonfinite)
 NonFinitePolicy = Literal["stop", "skip"]
 NONFINITE_POLICIES = choices(NonFinitePolicy)
+# which frames of a training clip the loss is taken on: the last (the paper's one-step
+# prediction) or every frame after the warm-up
+Supervision = Literal["last", "every"]
+SUPERVISIONS = choices(Supervision)
 
 
 class NonFiniteLossError(RuntimeError):
@@ -61,7 +68,16 @@ def dice_metric() -> DiceScore:
 
 
 class SegmentationTask(L.LightningModule):
-    """Trains any registered model on clips (B, T, 3, H, W) -> last-frame mask logits (B, 1, H, W)."""
+    """Trains any registered model on clips (B, T, 3, H, W) and scores its last-frame logits.
+
+    Training takes the loss on the last frame of each clip (`supervise="last"`, the paper's
+    one-step prediction) or on every frame (`supervise="every"`, through the model's
+    `forward_clip`) except each sequence's first `warmup` frames. Stream batches
+    (`data.train_batches=streams`, whose items carry {"start", "first"}) continue their sequences:
+    the state after one batch, detached, starts the next, reset to zeros in the slots whose clip
+    starts a sequence (truncated backpropagation through time). Validation and test score the
+    last frame of each window (and the streaming callback whole sequences).
+    """
 
     def __init__(
         self,
@@ -71,11 +87,23 @@ class SegmentationTask(L.LightningModule):
         threshold: float = 0.5,
         on_nonfinite: NonFinitePolicy = "stop",
         seed: int | None = None,
+        supervise: Supervision = "last",
+        warmup: Annotated[int, Range(0), Note("unsupervised frames at each sequence's start")] = 0,
+        low_res_epochs: Annotated[int, Range(0), Note("first epochs trained at a lower resolution")] = 0,
+        low_res_factor: Annotated[int, Range(1), Note("how many times smaller each side is then")] = 2,
     ):
         """on_nonfinite: what a NaN or infinite loss or gradient does to training. `stop` raises
         NonFiniteLossError before the optimiser step, so the weights (and the checkpoints) stay the
         last good ones; `skip` drops that batch's update and goes on. seed: re-seeds the global
-        generators at every training batch from (seed, epoch, batch) (see `seed_batch`); None leaves them."""
+        generators at every training batch from (seed, epoch, batch) (see `seed_batch`); None leaves them.
+        supervise, warmup: which frames the loss is taken on (see the class docstring). The
+        default here, `last`, is what a checkpoint saved before these keys existed was trained
+        with; dflow.train's config sets `every`.
+        low_res_epochs, low_res_factor: progressive resizing. The first `low_res_epochs` epochs
+        train on batches shrunk `low_res_factor` times per side (frames by area averaging, masks
+        by the majority of each block), about factor^2 times cheaper per step; the fully
+        convolutional cells then go on at full size. Validation, test and the saved model are
+        always at the data's own resolution."""
         super().__init__()
         self.save_hyperparameters()
         model_kwargs = dict(model)
@@ -91,6 +119,15 @@ class SegmentationTask(L.LightningModule):
         if on_nonfinite not in NONFINITE_POLICIES:
             raise ValueError(f"on_nonfinite must be one of {', '.join(NONFINITE_POLICIES)}; got {on_nonfinite!r}")
         self.on_nonfinite = on_nonfinite
+        if supervise not in SUPERVISIONS:
+            raise ValueError(f"task.supervise must be one of {', '.join(SUPERVISIONS)}; got {supervise!r}")
+        if int(warmup) < 0:
+            raise ValueError(f"task.warmup must be 0 or more frames; got {warmup}")
+        self.supervise, self.warmup = supervise, int(warmup)
+        self.low_res_epochs, self.low_res_factor = int(low_res_epochs), int(low_res_factor)
+        # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
+        self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
+        self.carried: Any = None  # the detached state a stream batch hands the next one
         self.skipped_steps = 0  # batches whose update `skip` dropped, over the whole run
         self._epoch_skipped = 0
         self._loss: Tensor | None = None
@@ -102,29 +139,100 @@ class SegmentationTask(L.LightningModule):
         """clip: (B, T, 3, H, W) RGB in [0, 1] -> logits of the last frame's mask: (B, 1, H, W)."""
         return self.net(clip)
 
+    def compile_net(self) -> None:
+        """torch.compile what a training step calls (forward_clip, and forward for last-frame
+        training). The module itself is left as it is: parameter names, and so checkpoints, stay
+        those of the plain model, and validation and test run eagerly, which in a run of a few
+        epochs is faster than compiling their graphs (one per batch size) at the full resolution."""
+        self.clip_fn = torch.compile(self.net.forward_clip)
+        self.last_fn = torch.compile(self.net.forward)
+
+    def _carry(self, start: Tensor, clip: Tensor) -> Any:
+        """The state a stream batch starts from: the last batch's, zeroed in slots that start a sequence."""
+        batch, _, _, height, width = clip.shape
+        zeros = self.net.init_state(batch, height, width, device=clip.device, dtype=torch.float32)
+        carried = self.carried
+        if carried is None or bool(start.all()):
+            return zeros
+        shapes = [tuple(t.shape) for t in torch.utils._pytree.tree_leaves(carried)]
+        if shapes != [tuple(t.shape) for t in torch.utils._pytree.tree_leaves(zeros)]:
+            return zeros
+        keep = (~start.bool()).to(torch.float32)
+        return tree_map(lambda t: t * keep.view(-1, *[1] * (t.dim() - 1)).to(t.dtype), carried)
+
+    def shrink(self, clip: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+        """The batch at 1/low_res_factor of its size, while the epoch is one of the first
+        low_res_epochs (else as it is)."""
+        factor = self.low_res_factor
+        if factor == 1 or self.current_epoch >= self.low_res_epochs:
+            return clip, mask
+
+        def area(x: Tensor) -> Tensor:
+            flat = x.flatten(0, x.dim() - 4)
+            return F.avg_pool2d(flat, factor, ceil_mode=True).unflatten(0, x.shape[:-3])
+
+        return area(clip), (area(mask) > 0.5).to(mask.dtype)
+
+    def _train_logits(self, batch: tuple[Tensor, ...]) -> tuple[Tensor, Tensor, Tensor | None]:
+        """(logits (B, T', 1, H, W), masks of the same shape, the (B, T') frames the loss is taken on
+        or None for all) of a training batch."""
+        clip, mask = self.shrink(batch[0], batch[1])
+        info = batch[2] if len(batch) > 2 else None
+        if info is None and self.supervise == "last":
+            logits = self.last_fn(clip)[:, None]  # the paper's: the last frame's prediction only
+            return logits, (mask[:, -1] if mask.dim() == 5 else mask)[:, None], None
+        if self.supervise == "every" and mask.dim() != 5:
+            raise DataError(
+                "task.supervise=every needs every frame's mask, and the training items carry the last frame's "
+                "only; a data set that overrides ClipDataset.__getitem__ must honour its clip_masks attribute, "
+                "or set task.supervise=last"
+            )
+        state = None
+        if info is not None and self.net.recurrent:
+            state = self._carry(info["start"], clip)
+        logits, state = self.clip_fn(clip, state)
+        if info is not None and self.net.recurrent:
+            self.carried = tree_map(lambda t: t.detach(), state)
+        if self.supervise == "last":
+            return logits[:, -1:], (mask[:, -1] if mask.dim() == 5 else mask)[:, None], None
+        steps = clip.shape[1]
+        first = info["first"] if info is not None else torch.zeros(clip.shape[0], dtype=torch.long)
+        position = first.to(clip.device).view(-1, 1) + torch.arange(steps, device=clip.device)
+        supervised = position >= self.warmup if self.warmup else None
+        return logits, mask, supervised
+
+    def training_step(self, batch, batch_idx):
+        logits, mask, supervised = self._train_logits(batch)
+        if supervised is not None:
+            logits, mask = logits[supervised], mask[supervised]  # (N, 1, H, W): the frames after the warm-up
+        else:
+            logits, mask = logits.flatten(0, 1), mask.flatten(0, 1)
+        n_clips = batch[0].shape[0]
+        if logits.shape[0] == 0:  # every slot of this stream batch is still warming up
+            loss = logits.sum() * 0.0  # no loss, and a gradient of zeros
+        else:
+            loss = self.loss_fn(logits, mask)
+        self._loss = loss.detach()
+        if self.on_nonfinite == "skip" and not bool(torch.isfinite(loss)):
+            return loss  # a batch whose update is skipped counts in neither the epoch's loss nor its Dice
+        if logits.shape[0]:
+            self.train_dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=n_clips, sync_dist=True)
+        self.log("train/dice", self.train_dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips)
+        return loss
+
     def _shared_step(self, batch: tuple[Tensor, ...], split: str) -> dict[str, Tensor]:
         clip, mask = batch[0], batch[1]  # val and test batches also carry an info dict
         logits = self(clip)
         loss = self.loss_fn(logits, mask)
-        if split == "train" and self.on_nonfinite == "skip" and not bool(torch.isfinite(loss)):
-            # a batch whose update is skipped counts in neither the epoch's loss nor its Dice
-            return {"loss": loss, "logits": logits.detach()}
         dice = getattr(self, f"{split}_dice")
         dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
-        on_step = split == "train"
         # sync_dist: under DDP the epoch's loss is the mean over every process's clips
         n_clips = clip.shape[0]
-        self.log(
-            f"{split}/loss", loss, on_step=on_step, on_epoch=True, prog_bar=True, batch_size=n_clips, sync_dist=True
-        )
+        self.log(f"{split}/loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips, sync_dist=True)
         self.log(f"{split}/dice", dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips)
         # the logits go to callbacks (on_*_batch_end's outputs): quality metrics, image logging
         return {"loss": loss, "logits": logits.detach()}
-
-    def training_step(self, batch, batch_idx):
-        loss = self._shared_step(batch, "train")["loss"]
-        self._loss = loss.detach()
-        return loss
 
     def on_before_optimizer_step(self, optimizer) -> None:
         """After backward, before clipping and the step: a non-finite loss or gradient stops the
@@ -179,9 +287,18 @@ class SegmentationTask(L.LightningModule):
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["dflow"] = {"skipped_steps": self.skipped_steps}
+        # within an epoch of stream batches, the state the next batch continues from (an epoch
+        # starts every slot afresh, so an end-of-epoch checkpoint needs none)
+        loop = self.trainer.fit_loop.epoch_loop if self._trainer is not None else None
+        if self.carried is not None and loop is not None:
+            done = int(loop.batch_progress.current.processed)
+            if 0 < done < int(self.trainer.num_training_batches):
+                checkpoint["dflow"]["carried_state"] = self.carried
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        self.skipped_steps = int((checkpoint.get("dflow") or {}).get("skipped_steps", 0))
+        saved = checkpoint.get("dflow") or {}
+        self.skipped_steps = int(saved.get("skipped_steps", 0))
+        self.carried = saved.get("carried_state")
 
     def validation_step(self, batch, batch_idx):
         return self._shared_step(batch, "val")
