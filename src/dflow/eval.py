@@ -14,6 +14,8 @@ folder gets
     metrics.json     {"split", "data", "models": {label: {metric: value}}}  (also the last line printed)
     results.md       the table, one row per model
     qualitative.png  a row per test frame: the frame, its label, then each model's prediction
+    stream_drift.csv streaming Dice and the state's RMS value by frame index, per model
+    stream_drift.png the same drawn: does accuracy fall, or the state grow, as the state ages?
 
 A checkpoint's folder names it in tables (its run's `label`, else its overrides).
 """
@@ -40,12 +42,13 @@ from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.errors import UserError, user_errors
-from dflow.evaluation.figures import grid, mask_image, overlay, write_png
+from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, write_png
 from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
 from dflow.plugins import check_names, config_options, find_config
 from dflow.registry import UnknownNameError
 from dflow.training.checkpoints import read_checkpoint
+from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_precision
 from dflow.training.task import SegmentationTask
 
@@ -159,9 +162,11 @@ def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> Segmentati
     return task
 
 
-def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple]]]:
-    """-> (the metrics.json content, {label: {clip index: (frame, prediction, label)}} for the figure)."""
+def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple]], dict[str, list[dict]]]:
+    """-> (the metrics.json content, {label: {clip index: (frame, prediction, label)}} for the
+    figure, {label: rows by frame index} for the drift curves)."""
     validate(cfg, "eval")  # split among the rest: one of dflow.data.clips.EVAL_SPLITS
+    use_allocator(str(cfg.get("allocator", "reuse")))
     split = str(cfg.get("split", "test"))
     check_names(cfg)
     todo = entries(cfg)
@@ -173,6 +178,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     )
     results: dict[str, dict[str, float]] = {}
     figure_rows: dict[str, dict[int, tuple]] = {}
+    drift: dict[str, list[dict]] = {}
     for i, (label, source) in enumerate(todo, 1):
         log.info("model %d/%d: %s", i, len(todo), label)
         L.seed_everything(int(cfg.seed), workers=True)
@@ -195,6 +201,8 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
             scores["checkpoint"] = str(source["ckpt"])  # type: ignore[assignment]
         results[label] = scores
         figure_rows[label] = chosen.rows
+        if split in streaming.curves:
+            drift[label] = streaming.curves[split].rows()
     result = {
         "split": split,
         "data": {
@@ -205,7 +213,21 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         "device": describe_device(model_device(task.net)),
         "models": results,
     }
-    return result, figure_rows
+    return result, figure_rows, drift
+
+
+def write_drift(drift: dict[str, list[dict]], output_dir: Path) -> None:
+    """stream_drift.csv (model, frame, dice, sequences, state_rms) and stream_drift.png."""
+    import csv
+
+    if not drift:
+        return
+    with (output_dir / "stream_drift.csv").open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=["model", "frame", "dice", "sequences", "state_rms"])
+        writer.writeheader()
+        for label, rows in drift.items():
+            writer.writerows({"model": label, **row} for row in rows)
+    plot_drift(drift, output_dir / "stream_drift.png")
 
 
 def markdown_table(result: dict[str, Any]) -> str:
@@ -254,16 +276,20 @@ def qualitative_figure(figure_rows: dict[str, dict[int, tuple]]) -> np.ndarray |
 def hydra_main(cfg: DictConfig) -> None:
     output_dir = Path(cfg.paths.output_dir)
     with user_errors("eval"):
-        result, figure_rows = evaluate(cfg)
+        result, figure_rows, drift = evaluate(cfg)
     figure = qualitative_figure(figure_rows)
     output_dir.mkdir(parents=True, exist_ok=True)
+    write_drift(drift, output_dir)
     (output_dir / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     (output_dir / "results.md").write_text(markdown_table(result))
     if figure is not None:
         write_png(output_dir / "qualitative.png", figure)
     print(markdown_table(result))
     log.info(
-        "wrote %s, %s and %s", output_dir / "metrics.json", output_dir / "results.md", output_dir / "qualitative.png"
+        "wrote %s, %s, %s and stream_drift.csv/.png",
+        output_dir / "metrics.json",
+        output_dir / "results.md",
+        output_dir / "qualitative.png",
     )
     print(json.dumps(result))
 

@@ -13,7 +13,7 @@ import lightning as L
 from lightning.pytorch.callbacks import Callback
 
 from dflow.config.schema import Note, Range
-from dflow.evaluation.streaming import StreamCounts, count_sequences
+from dflow.evaluation.streaming import FrameCurves, StreamCounts, count_sequences
 
 log = logging.getLogger(__name__)
 
@@ -24,12 +24,14 @@ class StreamingQuality(Callback):
     Under DDP each process streams every `world_size`-th sequence and the counts are added up, so
     the figures are those one process would give. A split without sequences of two frames or more
     (single images) has nothing to stream: `dice_stream` is then the window-mode Dice, and a log
-    line says so.
+    line says so. Sequences no longer than the task's warm-up (`task.warmup`) are named in the log
+    and left out. `curves[split]` keeps the counts by frame index (this process's sequences).
     """
 
     def __init__(self, drift_frames: Annotated[int, Range(1), Note("frames at each end of a sequence")] = 10):
         self.drift_frames = int(drift_frames)
         self.last: dict[str, float] = {}  # the figures of the last split streamed
+        self.curves: dict[str, FrameCurves] = {}  # by split: the counts by frame index (one process)
         self.told: set[str] = set()  # the splits whose left-out sequences were logged
 
     def _stream(self, trainer: L.Trainer, pl_module: L.LightningModule, split: str) -> None:
@@ -38,15 +40,21 @@ class StreamingQuality(Callback):
             log.warning("no data module: the %s split cannot be streamed, %s/dice_stream is not logged", split, split)
             return
         every = datamodule.dataset(split).sequences
-        sequences = [s for s in every if len(s.frames) >= 2]
-        short = [s.name for s in every if len(s.frames) < 2]
+        # a sequence must reach past the task's warm-up (the frames training leaves unsupervised)
+        warmup = int(getattr(pl_module, "warmup", 0))
+        fewest = max(2, warmup + 1)
+        sequences = [s for s in every if len(s.frames) >= fewest]
+        short = [s.name for s in every if len(s.frames) < fewest]
         if short and split not in self.told:
-            log.info("streaming %s: %d one-frame sequence(s) left out: %s", split, len(short), ", ".join(short[:10]))
+            why = "one-frame" if fewest == 2 else f"shorter than the warm-up + 1 (task.warmup={warmup})"
+            log.info("streaming %s: %d %s sequence(s) left out: %s", split, len(short), why, ", ".join(short[:10]))
             self.told.add(split)
         rank, world_size = trainer.global_rank, trainer.world_size
+        curves = FrameCurves()
         counts = count_sequences(
-            pl_module.net, sequences[rank::world_size], pl_module.logit_threshold, self.drift_frames
+            pl_module.net, sequences[rank::world_size], pl_module.logit_threshold, self.drift_frames, curves
         )
+        self.curves[split] = curves
         if world_size > 1:
             total = trainer.strategy.reduce(counts.to_tensor(pl_module.device), reduce_op="sum")
             counts = StreamCounts.from_tensor(total.cpu())

@@ -79,3 +79,42 @@ def write_png(path, image: np.ndarray) -> None:
     """Write an RGB image as PNG; raises naming the path when OpenCV cannot write it."""
     if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
         raise OSError(f"could not write {path}; check that its folder exists and is writable")
+
+
+def plot_drift(curves: dict[str, list[dict[str, float]]], path, smooth: int = 5) -> None:
+    """stream_drift.png: for each model, streaming Dice against frame index (the age of the
+    carried state; a running mean over `smooth` frames, with how many sequences reach each index
+    in the lower panel's caption) above the state's RMS value against frame index."""
+    import textwrap
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 5.2), sharex=True)
+    for name, rows in curves.items():
+        label = textwrap.fill(name, 90)  # a run named by its overrides: wrapped under the axes
+        frames = np.array([r["frame"] for r in rows], dtype=float)
+        dice = np.array([r["dice"] for r in rows], dtype=float)
+        if smooth > 1 and len(dice) >= smooth:
+            kernel = np.ones(smooth) / smooth
+            valid = np.convolve(np.nan_to_num(dice), kernel, mode="valid")
+            top.plot(frames[smooth - 1 :], valid, label=label)
+        else:
+            top.plot(frames, dice, label=label)
+        rms = np.array([r["state_rms"] for r in rows], dtype=float)
+        if not np.isnan(rms).all():
+            bottom.plot(frames, rms, label=label)
+    reach = next(iter(curves.values()), [])
+    longest = len(reach)
+    top.set_ylabel(f"streaming Dice ({smooth}-frame mean)" if smooth > 1 else "streaming Dice")
+    top.grid(alpha=0.3)
+    bottom.set_ylabel("state RMS")
+    bottom.set_xlabel(f"frame index (state age); {longest} frames in the longest sequence")
+    bottom.grid(alpha=0.3)
+    handles, labels = top.get_legend_handles_labels()
+    figure.tight_layout()
+    figure.legend(handles, labels, loc="upper left", bbox_to_anchor=(0.02, 0.0), fontsize=7, frameon=False)
+    figure.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(figure)

@@ -12,12 +12,17 @@ frame of every sequence, as the window-mode Dice is pooled over clips:
     temporal_agreement_stream   the mean fraction of pixels on which consecutive frames' masks agree
     dice_stream_first/_last     Dice over each sequence's first and last `drift_frames` frames (at
                                 most half of it each): how far the carried state drifts as it ages
+
+`FrameCurves` keeps the same counts by frame index, pooled over sequences, beside the state's
+root-mean-square value at that index: Dice against the age of the state, and whether the state
+grows with it (`dflow.eval` draws both in stream_drift.png).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import torch
@@ -78,6 +83,48 @@ class StreamCounts:
         return found
 
 
+@dataclass
+class FrameCurves:
+    """Counts by frame index t over a split's sequences (every list grows to the longest sequence)."""
+
+    tp: list[float] = field(default_factory=list)
+    fp: list[float] = field(default_factory=list)
+    fn: list[float] = field(default_factory=list)
+    sequences: list[int] = field(default_factory=list)  # how many sequences reach frame t
+    state_rms: list[float] = field(default_factory=list)  # summed over those sequences
+
+    def add(self, t: int, pred: Tensor, target: Tensor, rms: float) -> None:
+        while len(self.tp) <= t:
+            for values in (self.tp, self.fp, self.fn, self.sequences, self.state_rms):
+                values.append(0)
+        tp = float((pred & target).sum())
+        self.tp[t] += tp
+        self.fp[t] += float(pred.sum()) - tp
+        self.fn[t] += float(target.sum()) - tp
+        self.sequences[t] += 1
+        self.state_rms[t] += rms
+
+    def rows(self) -> list[dict[str, float]]:
+        """One row per frame index: frame, dice (NaN where no pixel is predicted or labelled),
+        sequences, state_rms (the mean over the sequences; NaN for a model without a state)."""
+        rows = []
+        for t, n in enumerate(self.sequences):
+            denominator = 2 * self.tp[t] + self.fp[t] + self.fn[t]
+            dice = 2 * self.tp[t] / denominator if denominator else float("nan")
+            rms = self.state_rms[t] / n if n and not math.isnan(self.state_rms[t]) else float("nan")
+            rows.append({"frame": t, "dice": dice, "sequences": n, "state_rms": rms})
+        return rows
+
+
+def state_rms(state) -> float:
+    """The root-mean-square value over every tensor of a (nested) state; NaN without one."""
+    leaves = [t for t in torch.utils._pytree.tree_leaves(state) if isinstance(t, Tensor) and t.numel()]
+    if not leaves:
+        return float("nan")
+    total = sum(float(t.double().pow(2).sum()) for t in leaves)
+    return math.sqrt(total / sum(t.numel() for t in leaves))
+
+
 def frame_tensor(frame: np.ndarray, device: torch.device) -> Tensor:
     """(H, W, 3) uint8 RGB -> (1, 3, H, W) float in [0, 1], as `Segmenter.prepare` makes it."""
     return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255).to(device)
@@ -85,10 +132,11 @@ def frame_tensor(frame: np.ndarray, device: torch.device) -> Tensor:
 
 @torch.no_grad()
 def stream_masks(
-    net: SegmentationModel, frames: Iterable[np.ndarray], logit_threshold: float = 0.0
+    net: SegmentationModel, frames: Iterable[np.ndarray], logit_threshold: float = 0.0, states: list | None = None
 ) -> Iterator[Tensor]:
     """The predicted mask, (H, W) bool, of each frame of one sequence, the state carried from its
-    first frame (a fresh state, as after `Segmenter.reset()`)."""
+    first frame (a fresh state, as after `Segmenter.reset()`). With `states`, the state's RMS
+    value after each frame is appended to it (NaN for a model without a state)."""
     device = next((p.device for p in net.parameters()), torch.device("cpu"))
     state = None
     for frame in frames:
@@ -97,6 +145,8 @@ def stream_masks(
             logits, state = net.step(x, state)
         else:
             logits = net.forward(x[:, None])  # forward, not __call__: a compiled module stays eager here
+        if states is not None:
+            states.append(state_rms(state))
         yield (logits[0, 0].float() > logit_threshold).cpu()
 
 
@@ -117,8 +167,10 @@ def count_sequences(
     sequences: Sequence[DecodedSequence],
     logit_threshold: float = 0.0,
     drift_frames: int = 10,
+    curves: FrameCurves | None = None,
 ) -> StreamCounts:
-    """Stream every sequence and add up its counts (the model is put in eval mode meanwhile)."""
+    """Stream every sequence and add up its counts (the model is put in eval mode meanwhile);
+    with `curves`, also by frame index."""
     counts = StreamCounts()
     training = net.training
     net.eval()
@@ -127,9 +179,12 @@ def count_sequences(
             n = len(sequence.frames)
             edge = drift_window(n, drift_frames)
             previous = None
-            for t, pred in enumerate(stream_masks(net, sequence.frames, logit_threshold)):
+            states: list[float] | None = [] if curves is not None else None
+            for t, pred in enumerate(stream_masks(net, sequence.frames, logit_threshold, states)):
                 target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
                 _add(counts, "", pred, target)
+                if curves is not None:
+                    curves.add(t, pred, target, states[-1])
                 if sequence.exact is not None:
                     _add(counts, "exact_", pred, torch.from_numpy(np.asarray(sequence.exact[t], dtype=bool)))
                 if t < edge:
