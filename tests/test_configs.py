@@ -67,3 +67,32 @@ def test_experiment_sets_the_recipe(compose_config):
 def test_auto_precision():
     assert resolve_precision("32-true") == "32-true"
     assert resolve_precision("auto", "cpu") in ("bf16-mixed", "32-true")
+
+
+def test_auto_compile_follows_its_rule(monkeypatch):
+    from dflow.models import build_model
+    from dflow.training import precision
+
+    net, handcrafted = build_model("dflow", hidden_channels=[4]), build_model("adaptive_mean")
+    many, few = precision.COMPILE_MIN_STEPS, precision.COMPILE_MIN_STEPS - 1
+    monkeypatch.setattr(precision.shutil, "which", lambda name: "/usr/bin/" + name)
+    assert precision.resolve_compile("auto", "cpu", net, many)
+    assert not precision.resolve_compile("auto", "cpu", net, few)  # too short to pay the compile back
+    assert not precision.resolve_compile("auto", "cpu", handcrafted, many)  # nothing to train
+    assert precision.resolve_compile(True, "cpu", net, 1) and not precision.resolve_compile(False, "cpu", net, many)
+    monkeypatch.setattr(precision.shutil, "which", lambda name: None)  # no C++ compiler for the CPU backend
+    assert not precision.resolve_compile("auto", "cpu", net, many) and not precision.resolve_compile(
+        True, "cpu", net, 1
+    )
+
+
+def test_planned_steps_count_the_runs_optimiser_steps(compose_config):
+    from dflow.train import planned_steps
+
+    cfg = compose_config(["debug=smoke"])
+    data = SegmentationDataModule(**plain(cfg.data))
+    batches = len(data.train_dataloader()) if data.setup("fit") is None else 0
+    assert planned_steps(data, {"max_epochs": 3}) == 3 * batches
+    assert planned_steps(data, {"max_epochs": 3, "max_steps": 7}) == 7
+    assert planned_steps(data, {"max_epochs": 2, "limit_train_batches": 2}) == 4
+    assert planned_steps(data, {"max_epochs": 2, "accumulate_grad_batches": 2}) == 2 * (batches // 2)

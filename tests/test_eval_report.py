@@ -172,3 +172,30 @@ def test_colour_ablation_sweep_and_its_learning_curves(tmp_path):
             colours[json.loads((run / "metrics.json").read_text())["label"]] = config["model"]["colours"]
     assert colours["rgb_y"] == ["rgb", "y"] and colours["hsv"] == ["hsv"]
     assert cv2.imread(str(sweep / "learning_curves.png")) is not None
+
+
+def test_eval_writes_the_drift_curves_by_frame_index(table_eval, compose_config):
+    """stream_drift.csv: per model and frame index, Dice over the sequences that reach it (checked
+    at frame 0 against OpenCV for a handcrafted method), how many do, and the state's RMS (none
+    for a method without a state); stream_drift.png draws them."""
+    base, out, printed = table_eval
+    with (out / "stream_drift.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert {r["model"] for r in rows} == set(printed["models"])
+    cfg = compose_config(["debug=smoke", *paths_under(base)], config_name="eval", return_hydra_config=False)
+    sequences = SegmentationDataModule(**plain(cfg.data)).dataset("test").sequences
+    lengths = [len(s.frames) for s in sequences]
+    gaussian = [r for r in rows if r["model"] == "adaptive_gaussian"]
+    assert [int(r["sequences"]) for r in gaussian] == [sum(n > t for n in lengths) for t in range(max(lengths))]
+    both = predicted = target = 0
+    for s in sequences:
+        y = cv2.cvtColor(np.ascontiguousarray(s.frames[0]), cv2.COLOR_RGB2YUV)[..., 0].astype(np.float32)
+        pred = y <= cv2.GaussianBlur(y, (51, 51), 0, borderType=cv2.BORDER_REPLICATE) * 0.8
+        label = np.asarray(s.masks[0], dtype=bool)
+        both, predicted, target = both + (pred & label).sum(), predicted + pred.sum(), target + label.sum()
+    assert float(gaussian[0]["dice"]) == pytest.approx(2 * both / (predicted + target), abs=1e-6)
+    assert all(r["state_rms"] == "nan" for r in gaussian)  # no state to measure
+    dflow_rms = [float(r["state_rms"]) for r in rows if r["model"] == "D-Flow_small"]
+    assert all(v > 0 for v in dflow_rms) and len(dflow_rms) == max(lengths)
+    figure = cv2.imread(str(out / "stream_drift.png"))
+    assert figure is not None and figure.shape[0] > 200

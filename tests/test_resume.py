@@ -169,3 +169,24 @@ def test_ckpt_path_last_without_a_checkpoint_starts_afresh(tmp_path):
     assert "starts from the beginning" in result.stderr + result.stdout
     metrics = json.loads((tmp_path / "logs" / "train" / "runs" / "first" / "metrics.json").read_text())
     assert 0 <= metrics["val/dice"] <= 1
+
+
+def test_stream_batches_resume_mid_epoch_with_their_carried_state(tmp_path):
+    """Stream batches carry the state from batch to batch: a checkpoint written mid-epoch keeps
+    it, so a run killed after it and resumed ends with the uninterrupted run's weights."""
+    streams = ["data.train_batches=streams", "callbacks.step_checkpoint.every_n_train_steps=4"]
+    full = run(tmp_path, "full", *streams)
+    assert full.returncode == 0, full.stderr[-3000:]
+    reference = torch.load(checkpoints(tmp_path, "full") / "last.ckpt", weights_only=True)
+    steps_per_epoch = reference["global_step"] // 3
+    kill = ["+callbacks.kill._target_=tests.helpers.KillAtStep", f"+callbacks.kill.step={steps_per_epoch + 4}"]
+    killed = run(tmp_path, "killed", *streams, *kill)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    saved = torch.load(checkpoints(tmp_path, "killed") / "last.ckpt", weights_only=True)
+    assert saved["global_step"] % steps_per_epoch != 0  # inside an epoch
+    assert "carried_state" in saved["dflow"]  # the state the next batch continues from
+    resumed = run(tmp_path, "killed", *streams, "ckpt_path=last")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_equal_weights(weights(checkpoints(tmp_path, "killed") / "last.ckpt"), reference["state_dict"])
+    end = torch.load(checkpoints(tmp_path, "full") / "last.ckpt", weights_only=True)
+    assert "carried_state" not in end["dflow"]  # an epoch's end needs none: the next starts afresh

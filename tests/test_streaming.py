@@ -130,3 +130,13 @@ def test_short_sequences_are_named_and_left_out(caplog):
     assert module.logged["val/stream_sequences"] == 1 and module.logged["val/stream_frames"] == 4
     assert module.logged["val/dice_stream"] == pytest.approx(dice(2, 4, 2))
     assert "1 one-frame sequence(s) left out: lonely" in caplog.text
+
+
+def test_sequences_that_end_within_the_warm_up_are_named_and_left_out(caplog):
+    module = Logged(AllTarget(), window_dice=0.1)
+    module.warmup = 3  # task.warmup: a sequence must reach past its first 3 frames
+    split = [sequence("long", [0.5] * 4), sequence("short", [0.5] * 3)]
+    with caplog.at_level(logging.INFO, logger="dflow.callbacks.streaming"):
+        StreamingQuality().on_validation_epoch_end(trainer_over(split), module)
+    assert module.logged["val/stream_sequences"] == 1 and module.logged["val/stream_frames"] == 4
+    assert "shorter than the warm-up + 1 (task.warmup=3)" in caplog.text and "short" in caplog.text

@@ -113,6 +113,12 @@ def test_the_eval_config_passes():
         (["trainer=ddp", "trainer.devices=3", "trainer.accelerator=cpu"], "data.batch_size", "multiple of 3"),
         (["model=fastscnn", "trainer=ddp", "trainer.devices=4", "trainer.accelerator=cpu"], "data.batch_size", "2"),
         (["+trainer.callbacks=[]"], "trainer.callbacks", "callbacks config group"),
+        (["task.supervise=first"], "task.supervise", "last, every"),
+        (["task.warmup=-1"], "task.warmup", "integer >= 0"),
+        (["task.warmup=4"], "task.warmup", "fewer than data.clip_len=4"),
+        (["+task.warmpu=2"], "task.warmpu", "did you mean task.warmup?"),
+        (["data.train_batches=stream"], "data.train_batches", "windows, streams"),
+        (["compile=sometimes"], "compile", "auto"),
     ],
 )
 def test_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
