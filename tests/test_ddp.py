@@ -135,3 +135,19 @@ def test_draw_seeds_depend_on_seed_epoch_and_clip_only():
     assert len(set(seeds.values())) == 10
     b.set_epoch(3)
     assert all(seeds[i] != s for i, s in b)
+
+
+def test_stream_batches_under_ddp_train_like_one_process(tmp_path):
+    """Stream batches under DDP: each process carries the state of its own slots, and the two
+    processes' steps are those of one process with every slot, so the weights agree to rounding."""
+    done = {}
+    for name, extra in (("two", DDP), ("one", [])):
+        result = train_in(tmp_path, *RUN, "data.train_batches=streams", *extra, f"run_name={name}")
+        assert result.returncode == 0, result.stderr[-4000:]
+        done[name] = torch.load(
+            tmp_path / "logs" / "train" / "runs" / name / "checkpoints" / "last.ckpt", weights_only=True
+        )
+    two, one = done["two"], done["one"]
+    assert two["global_step"] == one["global_step"] > 3
+    worst = max(float((two["state_dict"][k] - one["state_dict"][k]).abs().max()) for k in one["state_dict"])
+    assert worst < 1e-4, worst
