@@ -32,6 +32,17 @@ from dflow.data.clips import DecodedSequence
 from dflow.models.base import SegmentationModel
 
 
+def dice(tp: float, fp: float, fn: float) -> float:
+    """2 TP / (2 TP + FP + FN); NaN where no pixel is predicted or labelled."""
+    return 2 * tp / (2 * tp + fp + fn) if 2 * tp + fp + fn else float("nan")
+
+
+def confusion(pred: Tensor, target: Tensor) -> tuple[float, float, float]:
+    """(TP, FP, FN) pixel counts of a predicted mask against a target mask (both bool)."""
+    tp = float((pred & target).sum())
+    return tp, float(pred.sum()) - tp, float(target.sum()) - tp
+
+
 @dataclass
 class StreamCounts:
     """Pixel counts of a streamed split, which add up over sequences and over processes."""
@@ -63,10 +74,6 @@ class StreamCounts:
 
     def metrics(self) -> dict[str, float]:
         """The streaming figures (see the module docstring); NaN where nothing was counted."""
-
-        def dice(tp: float, fp: float, fn: float) -> float:
-            return 2 * tp / (2 * tp + fp + fn) if 2 * tp + fp + fn else float("nan")
-
         union = self.tp + self.fp + self.fn
         found = {
             "dice_stream": dice(self.tp, self.fp, self.fn),
@@ -97,10 +104,10 @@ class FrameCurves:
         while len(self.tp) <= t:
             for values in (self.tp, self.fp, self.fn, self.sequences, self.state_rms):
                 values.append(0)
-        tp = float((pred & target).sum())
+        tp, fp, fn = confusion(pred, target)
         self.tp[t] += tp
-        self.fp[t] += float(pred.sum()) - tp
-        self.fn[t] += float(target.sum()) - tp
+        self.fp[t] += fp
+        self.fn[t] += fn
         self.sequences[t] += 1
         self.state_rms[t] += rms
 
@@ -109,10 +116,10 @@ class FrameCurves:
         sequences, state_rms (the mean over the sequences; NaN for a model without a state)."""
         rows = []
         for t, n in enumerate(self.sequences):
-            denominator = 2 * self.tp[t] + self.fp[t] + self.fn[t]
-            dice = 2 * self.tp[t] / denominator if denominator else float("nan")
             rms = self.state_rms[t] / n if n and not math.isnan(self.state_rms[t]) else float("nan")
-            rows.append({"frame": t, "dice": dice, "sequences": n, "state_rms": rms})
+            rows.append(
+                {"frame": t, "dice": dice(self.tp[t], self.fp[t], self.fn[t]), "sequences": n, "state_rms": rms}
+            )
         return rows
 
 
@@ -151,10 +158,8 @@ def stream_masks(
 
 
 def _add(counts: StreamCounts, prefix: str, pred: Tensor, target: Tensor) -> None:
-    tp = float((pred & target).sum())
-    setattr(counts, f"{prefix}tp", getattr(counts, f"{prefix}tp") + tp)
-    setattr(counts, f"{prefix}fp", getattr(counts, f"{prefix}fp") + float(pred.sum()) - tp)
-    setattr(counts, f"{prefix}fn", getattr(counts, f"{prefix}fn") + float(target.sum()) - tp)
+    for name, value in zip(("tp", "fp", "fn"), confusion(pred, target), strict=True):
+        setattr(counts, f"{prefix}{name}", getattr(counts, f"{prefix}{name}") + value)
 
 
 def drift_window(frames: int, drift_frames: int) -> int:

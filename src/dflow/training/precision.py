@@ -55,7 +55,7 @@ def resolve_compile(setting: bool | str, accelerator: str, net, planned_steps: i
     by the rule in the module docstring (logged, with the reason)."""
     if str(setting) != "auto":
         return bool(setting) and can_compile(accelerator)
-    if not getattr(net, "trainable", True):
+    if not net.trainable:
         return False
     if planned_steps < COMPILE_MIN_STEPS:
         log.info(

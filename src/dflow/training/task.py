@@ -128,6 +128,7 @@ class SegmentationTask(L.LightningModule):
         # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
         self.carried: Any = None  # the detached state a stream batch hands the next one
+        self.carried_for: tuple[int, ...] = ()  # (batch, height, width) of the clips it came from
         self.skipped_steps = 0  # batches whose update `skip` dropped, over the whole run
         self._epoch_skipped = 0
         self._loss: Tensor | None = None
@@ -150,13 +151,10 @@ class SegmentationTask(L.LightningModule):
     def _carry(self, start: Tensor, clip: Tensor) -> Any:
         """The state a stream batch starts from: the last batch's, zeroed in slots that start a sequence."""
         batch, _, _, height, width = clip.shape
-        zeros = self.net.init_state(batch, height, width, device=clip.device, dtype=torch.float32)
         carried = self.carried
-        if carried is None or bool(start.all()):
-            return zeros
-        shapes = [tuple(t.shape) for t in torch.utils._pytree.tree_leaves(carried)]
-        if shapes != [tuple(t.shape) for t in torch.utils._pytree.tree_leaves(zeros)]:
-            return zeros
+        # a state from a batch of other clips' size (a new epoch at another resolution) is not continued
+        if carried is None or bool(start.all()) or self.carried_for != (batch, height, width):
+            return self.net.init_state(batch, height, width, device=clip.device, dtype=torch.float32)
         keep = (~start.bool()).to(torch.float32)
         return tree_map(lambda t: t * keep.view(-1, *[1] * (t.dim() - 1)).to(t.dtype), carried)
 
@@ -193,6 +191,7 @@ class SegmentationTask(L.LightningModule):
         logits, state = self.clip_fn(clip, state)
         if info is not None and self.net.recurrent:
             self.carried = tree_map(lambda t: t.detach(), state)
+            self.carried_for = (clip.shape[0], *clip.shape[-2:])
         if self.supervise == "last":
             return logits[:, -1:], (mask[:, -1] if mask.dim() == 5 else mask)[:, None], None
         steps = clip.shape[1]
@@ -294,11 +293,13 @@ class SegmentationTask(L.LightningModule):
             done = int(loop.batch_progress.current.processed)
             if 0 < done < int(self.trainer.num_training_batches):
                 checkpoint["dflow"]["carried_state"] = self.carried
+                checkpoint["dflow"]["carried_for"] = list(self.carried_for)
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         saved = checkpoint.get("dflow") or {}
         self.skipped_steps = int(saved.get("skipped_steps", 0))
         self.carried = saved.get("carried_state")
+        self.carried_for = tuple(saved.get("carried_for", ()))
 
     def validation_step(self, batch, batch_idx):
         return self._shared_step(batch, "val")
