@@ -136,3 +136,22 @@ def test_existing_masks_are_not_written_over(trained, tmp_path):
     )
     assert result.returncode == 2 and "--overwrite" in result.stderr
     assert (masks / "keep.png").read_bytes() == b"precious" and len(list(masks.iterdir())) == 1
+
+
+def test_the_overlay_draws_on_a_frame_of_any_memory_layout():
+    """A validation frame is a (3, H, W) tensor permuted to (H, W, 3): a strided array OpenCV cannot
+    draw into (a loader with workers hands such frames to the TensorBoard images). The overlay
+    copes, and its outline is where OpenCV's contour of the label runs."""
+    import torch
+
+    from dflow.evaluation.figures import LABEL_RGB, frame_to_uint8, overlay
+
+    frame = frame_to_uint8(torch.zeros(3, 12, 16))
+    assert not frame.flags["C_CONTIGUOUS"]
+    label = np.zeros((12, 16), bool)
+    label[3:9, 4:12] = True
+    out = overlay(frame, np.zeros_like(label), label)
+    outline = np.zeros((12, 16), np.uint8)
+    contours, _ = cv2.findContours(label.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(outline, contours, -1, 1, 1)
+    assert np.array_equal(np.all(out == LABEL_RGB, axis=-1), outline.astype(bool))

@@ -22,7 +22,7 @@ def frame_to_uint8(frame: Tensor) -> np.ndarray:
 
 def overlay(frame: np.ndarray, mask: np.ndarray, label: np.ndarray | None = None, alpha: float = 0.45) -> np.ndarray:
     """The frame with the mask's pixels tinted magenta and the label's outline drawn in yellow."""
-    out = frame.astype(np.float32)
+    out = np.ascontiguousarray(frame, dtype=np.float32)  # OpenCV draws into C-ordered arrays only
     tint = np.asarray(TARGET_RGB, np.float32)
     out[mask] = (1 - alpha) * out[mask] + alpha * tint
     out = out.round().astype(np.uint8)
