@@ -37,9 +37,13 @@ task:
   # frames at the start of each sequence (window clips: of each clip) left unsupervised
   warmup: 0
   # progressive resizing: the first low_res_epochs epochs train on batches low_res_factor times
-  # smaller per side (about factor^2 times cheaper steps); the rest, val and test at full size
+  # smaller per side (about factor^2 times cheaper steps); the rest and test at full size
   low_res_epochs: 4
   low_res_factor: 2
+  # validate the low-res epochs at their training size too (the logits scaled back to the
+  # frame's; about factor^2 times cheaper), so the best checkpoint is chosen among epochs that
+  # each ran as they trained; test is always at full size. false: every epoch at full size
+  low_res_val: true
 # after fitting, test the best checkpoint (by val Dice) on the test split
 test: true
 # the run's folder name (logs/train/runs/<run_name>); the start time unless given

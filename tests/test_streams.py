@@ -248,3 +248,46 @@ def test_a_compiled_task_trains_like_the_eager_one_and_keeps_its_parameter_names
     torch.testing.assert_close(compiled.training_step((clip, masks), 0), eager.training_step((clip, masks), 0))
     assert list(compiled.state_dict()) == list(eager.state_dict())
     assert compiled.net.forward.__func__ is type(compiled.net).forward  # the module itself is not wrapped
+
+
+def test_a_low_res_epoch_validates_the_model_at_its_training_size():
+    """task.low_res_val: a low-res epoch's validation (window batches and streamed sequences)
+    runs the model on frames shrunk as training shrinks them and scales its logits back to the
+    frame's size; test, and epochs past low_res_epochs, run at full size. Oracle: OpenCV's area
+    shrink and bilinear resize."""
+    import cv2
+    from types import SimpleNamespace
+
+    from dflow.evaluation.streaming import stream_masks
+
+    torch.manual_seed(0)
+    task = SegmentationTask(MODEL, LOSS, OPTIM, supervise="every", low_res_epochs=1, low_res_factor=2, low_res_val=True)
+    task.eval()
+    task.log = lambda *a, **k: None
+    task._trainer = SimpleNamespace(state=SimpleNamespace(fn="fit"), current_epoch=0)
+    frames = (np.random.default_rng(0).random((3, 12, 16, 3)) * 255).astype(np.uint8)
+    clip = torch.from_numpy(frames).permute(0, 3, 1, 2)[None].float() / 255  # (1, T, 3, H, W)
+
+    def small(frame: np.ndarray) -> torch.Tensor:
+        shrunk = cv2.resize(frame.astype(np.float32) / 255, (8, 6), interpolation=cv2.INTER_AREA)
+        return torch.from_numpy(shrunk).permute(2, 0, 1)[None]
+
+    def grown(logits: torch.Tensor) -> np.ndarray:
+        return cv2.resize(logits[0, 0].detach().numpy(), (16, 12), interpolation=cv2.INTER_LINEAR)
+
+    with torch.no_grad():
+        expected = grown(task.net(torch.stack([small(f) for f in frames], dim=1)))
+        out = task._shared_step((clip, torch.zeros(1, 1, 12, 16)), "val")
+        np.testing.assert_allclose(out["logits"][0, 0].numpy(), expected, atol=1e-5)
+        assert task.eval_factor() == 2
+        streamed = list(stream_masks(task.net, frames, 0.0, factor=task.eval_factor()))
+        state = None
+        for frame, mask in zip(frames, streamed, strict=True):
+            logits, state = task.net.step(small(frame), state)
+            assert mask.shape == (12, 16) and torch.equal(mask, torch.from_numpy(grown(logits) > 0))
+    task._trainer.current_epoch = 1  # past the low-res epochs: full size
+    assert task.eval_factor() == 1
+    task._trainer = SimpleNamespace(state=SimpleNamespace(fn="test"), current_epoch=0)
+    assert task.eval_factor() == 1  # test never shrinks
+    with torch.no_grad():
+        torch.testing.assert_close(task._shared_step((clip, torch.zeros(1, 1, 12, 16)), "test")["logits"], task(clip))

@@ -45,11 +45,12 @@ quality:
 streaming:
   _target_: dflow.callbacks.streaming.StreamingQuality
   drift_frames: 10
-# ms per frame at batch 1, FLOPs and parameters at the end of fit and test
+# ms per frame at batch 1, FLOPs and parameters of the trained model, once per run (dflow.bench
+# and dflow.eval time more frames)
 profiler:
   _target_: dflow.callbacks.profiler.InferenceProfiler
-  frames: 30
-  warmup: 5
+  frames: 10
+  warmup: 2
 # overlays of a few fixed validation clips in TensorBoard after every epoch
 images:
   _target_: dflow.callbacks.prediction_images.PredictionImages

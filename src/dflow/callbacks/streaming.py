@@ -51,8 +51,10 @@ class StreamingQuality(Callback):
             self.told.add(split)
         rank, world_size = trainer.global_rank, trainer.world_size
         curves = FrameCurves()
+        # a low-res epoch's validation streams at the training size too (SegmentationTask.eval_factor)
+        factor = int(pl_module.eval_factor()) if split == "val" and hasattr(pl_module, "eval_factor") else 1
         counts = count_sequences(
-            pl_module.net, sequences[rank::world_size], pl_module.logit_threshold, self.drift_frames, curves
+            pl_module.net, sequences[rank::world_size], pl_module.logit_threshold, self.drift_frames, curves, factor
         )
         self.curves[split] = curves
         if world_size > 1:

@@ -30,6 +30,7 @@ from torch import Tensor
 
 from dflow.data.clips import DecodedSequence
 from dflow.models.base import SegmentationModel
+from dflow.models.resolution import block_mean, logits_at
 
 
 def dice(tp: float, fp: float, fn: float) -> float:
@@ -139,19 +140,27 @@ def frame_tensor(frame: np.ndarray, device: torch.device) -> Tensor:
 
 @torch.no_grad()
 def stream_masks(
-    net: SegmentationModel, frames: Iterable[np.ndarray], logit_threshold: float = 0.0, states: list | None = None
+    net: SegmentationModel,
+    frames: Iterable[np.ndarray],
+    logit_threshold: float = 0.0,
+    states: list | None = None,
+    factor: int = 1,
 ) -> Iterator[Tensor]:
     """The predicted mask, (H, W) bool, of each frame of one sequence, the state carried from its
     first frame (a fresh state, as after `Segmenter.reset()`). With `states`, the state's RMS
-    value after each frame is appended to it (NaN for a model without a state)."""
+    value after each frame is appended to it (NaN for a model without a state). factor > 1 runs
+    the model on frames that many times smaller per side (block means) and scales its logits back
+    to the frame's size (`dflow.models.resolution`)."""
     device = next((p.device for p in net.parameters()), torch.device("cpu"))
     state = None
     for frame in frames:
         x = frame_tensor(frame, device)
+        small = block_mean(x, factor)
         if net.recurrent:
-            logits, state = net.step(x, state)
+            logits, state = net.step(small, state)
         else:
-            logits = net.forward(x[:, None])  # forward, not __call__: a compiled module stays eager here
+            logits = net.forward(small[:, None])  # forward, not __call__: a compiled module stays eager here
+        logits = logits_at(logits, *x.shape[-2:])
         if states is not None:
             states.append(state_rms(state))
         yield (logits[0, 0].float() > logit_threshold).cpu()
@@ -173,9 +182,10 @@ def count_sequences(
     logit_threshold: float = 0.0,
     drift_frames: int = 10,
     curves: FrameCurves | None = None,
+    factor: int = 1,
 ) -> StreamCounts:
     """Stream every sequence and add up its counts (the model is put in eval mode meanwhile);
-    with `curves`, also by frame index."""
+    with `curves`, also by frame index; factor: as in `stream_masks`."""
     counts = StreamCounts()
     training = net.training
     net.eval()
@@ -185,7 +195,7 @@ def count_sequences(
             edge = drift_window(n, drift_frames)
             previous = None
             states: list[float] | None = [] if curves is not None else None
-            for t, pred in enumerate(stream_masks(net, sequence.frames, logit_threshold, states)):
+            for t, pred in enumerate(stream_masks(net, sequence.frames, logit_threshold, states, factor)):
                 target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
                 _add(counts, "", pred, target)
                 if curves is not None:

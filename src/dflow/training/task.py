@@ -15,7 +15,6 @@ from typing import Annotated, Any, Literal
 import lightning as L
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.utils._pytree import tree_map
 from torchmetrics.segmentation import DiceScore
@@ -24,6 +23,7 @@ from dflow.config.schema import Note, Range, choices
 from dflow.errors import DataError
 from dflow.losses import build_loss
 from dflow.models import build_model
+from dflow.models.resolution import block_mean, logits_at
 from dflow.training.optimizers import OPTIMIZERS, SCHEDULERS
 
 log = logging.getLogger(__name__)
@@ -91,6 +91,7 @@ class SegmentationTask(L.LightningModule):
         warmup: Annotated[int, Range(0), Note("unsupervised frames at each sequence's start")] = 0,
         low_res_epochs: Annotated[int, Range(0), Note("first epochs trained at a lower resolution")] = 0,
         low_res_factor: Annotated[int, Range(1), Note("how many times smaller each side is then")] = 2,
+        low_res_val: Annotated[bool, Note("validate low-res epochs at their training size")] = False,
     ):
         """on_nonfinite: what a NaN or infinite loss or gradient does to training. `stop` raises
         NonFiniteLossError before the optimiser step, so the weights (and the checkpoints) stay the
@@ -102,8 +103,11 @@ class SegmentationTask(L.LightningModule):
         low_res_epochs, low_res_factor: progressive resizing. The first `low_res_epochs` epochs
         train on batches shrunk `low_res_factor` times per side (frames by area averaging, masks
         by the majority of each block), about factor^2 times cheaper per step; the fully
-        convolutional cells then go on at full size. Validation, test and the saved model are
-        always at the data's own resolution."""
+        convolutional cells then go on at full size. Test and the saved model are always at the
+        data's own resolution; so is validation, unless `low_res_val` is set: a low-res epoch then
+        validates (window and streaming) with the model run at its training size and the logits
+        scaled back bilinearly to the frame's, about factor^2 times cheaper. The best checkpoint is
+        chosen over all epochs' val Dice, so low-res and full-size epochs then compete as each ran."""
         super().__init__()
         self.save_hyperparameters()
         model_kwargs = dict(model)
@@ -125,6 +129,7 @@ class SegmentationTask(L.LightningModule):
             raise ValueError(f"task.warmup must be 0 or more frames; got {warmup}")
         self.supervise, self.warmup = supervise, int(warmup)
         self.low_res_epochs, self.low_res_factor = int(low_res_epochs), int(low_res_factor)
+        self.low_res_val = bool(low_res_val)
         # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
         self.carried: Any = None  # the detached state a stream batch hands the next one
@@ -164,12 +169,16 @@ class SegmentationTask(L.LightningModule):
         factor = self.low_res_factor
         if factor == 1 or self.current_epoch >= self.low_res_epochs:
             return clip, mask
+        return block_mean(clip, factor), (block_mean(mask, factor) > 0.5).to(mask.dtype)
 
-        def area(x: Tensor) -> Tensor:
-            flat = x.flatten(0, x.dim() - 4)
-            return F.avg_pool2d(flat, factor, ceil_mode=True).unflatten(0, x.shape[:-3])
-
-        return area(clip), (area(mask) > 0.5).to(mask.dtype)
+    def eval_factor(self) -> int:
+        """How many times smaller per side validation runs the model: low_res_factor during
+        fit's low-res epochs when low_res_val is set, else 1. Test, and validation outside fit
+        (dflow.eval), always run at the data's size."""
+        if not self.low_res_val or self.low_res_factor == 1 or self._trainer is None:
+            return 1
+        fitting = self.trainer.state.fn == "fit"
+        return self.low_res_factor if fitting and self.current_epoch < self.low_res_epochs else 1
 
     def _train_logits(self, batch: tuple[Tensor, ...]) -> tuple[Tensor, Tensor, Tensor | None]:
         """(logits (B, T', 1, H, W), masks of the same shape, the (B, T') frames the loss is taken on
@@ -222,7 +231,9 @@ class SegmentationTask(L.LightningModule):
 
     def _shared_step(self, batch: tuple[Tensor, ...], split: str) -> dict[str, Tensor]:
         clip, mask = batch[0], batch[1]  # val and test batches also carry an info dict
-        logits = self(clip)
+        factor = self.eval_factor() if split == "val" else 1
+        # a low-res epoch's validation: the model at its training size, the mask scaled to the frame's
+        logits = logits_at(self(block_mean(clip, factor)), *clip.shape[-2:]) if factor > 1 else self(clip)
         loss = self.loss_fn(logits, mask)
         dice = getattr(self, f"{split}_dice")
         dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
@@ -300,6 +311,16 @@ class SegmentationTask(L.LightningModule):
         self.skipped_steps = int(saved.get("skipped_steps", 0))
         self.carried = saved.get("carried_state")
         self.carried_for = tuple(saved.get("carried_for", ()))
+
+    def on_validation_epoch_start(self) -> None:
+        factor = self.eval_factor()
+        if factor > 1 and self.current_epoch == 0 and not self.trainer.sanity_checking:
+            log.info(
+                "task.low_res_val: epochs 0-%d validate with the model at 1/%d of the data's size per side "
+                "(their training size), the masks scaled back to the frame's; test runs at full size",
+                self.low_res_epochs - 1,
+                factor,
+            )
 
     def validation_step(self, batch, batch_idx):
         return self._shared_step(batch, "val")

@@ -1,0 +1,28 @@
+"""Running a fully convolutional model below the data's resolution (progressive resizing).
+
+A frame is shrunk by block means, as area interpolation does for a whole factor, and the
+logits found at the small size are scaled back to the frame's size bilinearly: the mask a
+robot gets from a model it runs at the smaller size.
+"""
+
+from __future__ import annotations
+
+import torch.nn.functional as F
+from torch import Tensor
+
+
+def block_mean(x: Tensor, factor: int) -> Tensor:
+    """(..., C, H, W) -> (..., C, ceil(H / factor), ceil(W / factor)): the mean of each
+    factor x factor block (a partial block at the edge: the mean of its pixels)."""
+    if factor == 1:
+        return x
+    flat = x.flatten(0, x.dim() - 4) if x.dim() > 4 else x
+    small = F.avg_pool2d(flat, factor, ceil_mode=True)
+    return small.unflatten(0, x.shape[:-3]) if x.dim() > 4 else small
+
+
+def logits_at(logits: Tensor, height: int, width: int) -> Tensor:
+    """(B, 1, h, w) logits -> (B, 1, height, width), bilinear (unchanged at that size already)."""
+    if tuple(logits.shape[-2:]) == (height, width):
+        return logits
+    return F.interpolate(logits, size=(height, width), mode="bilinear", align_corners=False)
