@@ -255,8 +255,9 @@ def test_a_low_res_epoch_validates_the_model_at_its_training_size():
     runs the model on frames shrunk as training shrinks them and scales its logits back to the
     frame's size; test, and epochs past low_res_epochs, run at full size. Oracle: OpenCV's area
     shrink and bilinear resize."""
-    import cv2
     from types import SimpleNamespace
+
+    import cv2
 
     from dflow.evaluation.streaming import stream_masks
 
