@@ -36,6 +36,7 @@ quality:                # dflow.callbacks.quality.SegmentationQuality
   seed: 0
 streaming:              # dflow.callbacks.streaming.StreamingQuality
   drift_frames: 10
+  window_drift: true    # window-mode Dice on the same first / last frames: drift against harder frames
 profile:                # dflow.callbacks.profiler.InferenceProfiler
   frames: 30
   warmup: 5

@@ -47,3 +47,60 @@ def test_bench_names_an_unknown_model(tmp_path):
     )
     assert result.returncode == 2 and "no model config 'dflow_smal'" in result.stderr and "dflow_small" in result.stderr
     assert not (tmp_path / "b.json").exists()
+
+
+def test_the_cpu_class_is_the_hardwares_capped_by_the_libraries_isa_settings():
+    """Flags as /proc/cpuinfo lists them (a Sapphire Rapids Xeon, a Skylake-SP Xeon without
+    bf16, a Haswell desktop, a Nao V6's Atom E3845), and the environment caps."""
+    from dflow.evaluation.cpu import bf16_native_here, cpu_class, cpu_flags, describe_class
+
+    spr = cpu_flags("processor: 0\nflags\t\t: fpu sse4_1 avx avx2 fma avx512f avx512_bf16 amx_bf16 amx_tile\n")
+    skx = {"sse4_1", "avx", "avx2", "fma", "avx512f"}
+    hsw = {"sse4_1", "avx", "avx2", "fma"}
+    atom = {"sse4_1", "sse4_2"}
+    assert [cpu_class(f, {}) for f in (spr, skx, hsw, atom)] == ["AMX-bf16", "AVX-512", "AVX2", "SSE"]
+    capped = {"ONEDNN_MAX_CPU_ISA": "AVX512_CORE", "ATEN_CPU_CAPABILITY": "avx512"}
+    assert cpu_class(spr, capped) == "AVX-512" and not bf16_native_here(spr, capped)
+    assert bf16_native_here(spr, {}) and not bf16_native_here(skx, {})
+    assert cpu_class(spr, {"ATEN_CPU_CAPABILITY": "default"}) == "SSE"  # either library caps the class
+    assert cpu_class(hsw, {"ONEDNN_MAX_CPU_ISA": "AVX512_CORE_AMX"}) == "AVX2"  # a cap never widens
+    assert describe_class(spr, capped) == (
+        "AVX-512, emulated on an AMX-bf16 CPU (ONEDNN_MAX_CPU_ISA=AVX512_CORE, ATEN_CPU_CAPABILITY=avx512)"
+    )
+    assert describe_class(atom, {}, robot=True) == "robot-class profile (SSE, 1 thread, fp32)"
+
+
+def test_the_robot_profile_runs_one_fp32_thread_at_sse_and_says_so(tmp_path):
+    """--profile robot restarts the bench capped at SSE4.1, on 1 thread, in fp32, and skips what
+    was asked beyond that with a note; the JSON and the table name the emulation."""
+    from dflow.evaluation.cpu import cpu_flags, hardware_class
+
+    out = tmp_path / "bench.json"
+    args = ["--models", "dflow_small", "--size", "32x24", "--frames", "2", "--warmup", "0", "--threads", "1,all"]
+    args += ["--precisions", "fp32,bf16", "--engines", "eager", "--train-steps", "0", "--out", str(out)]
+    result = run_module("dflow.bench", *args, "--profile", "robot", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    printed = json.loads(out.read_text())
+    assert printed["profile"] == "robot" and printed["cpu_class"].startswith("robot-class profile (SSE, 1 thread")
+    assert printed["threads"] == [1] and printed["precisions"] == ["fp32"]
+    assert any(s.startswith("bf16: the robot-class profile computes in fp32") for s in printed["skipped"])
+    if hardware_class(cpu_flags()) != "SSE":
+        assert "emulated on an" in printed["cpu_class"] and "ONEDNN_MAX_CPU_ISA=SSE41" in printed["cpu_class"]
+    assert {r["threads"] for r in printed["models"]["dflow_small"]["runs"]} == {1}
+    assert "CPU class: robot-class profile" in result.stdout
+
+
+def test_a_precision_the_cpu_lacks_is_skipped_with_a_note_not_a_crash(tmp_path):
+    """Only bf16 asked for, on a CPU class without it (AVX-512, emulated here): nothing is timed,
+    the note says why, and the bench ends normally."""
+    out = tmp_path / "bench.json"
+    args = ["--models", "dflow_small", "--size", "32x24", "--frames", "2", "--threads", "1", "--precisions", "bf16"]
+    args += ["--engines", "eager", "--train-steps", "0", "--out", str(out), "--cpu-class", "AVX-512"]
+    result = run_module("dflow.bench", *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    printed = json.loads(out.read_text())
+    assert printed["precisions"] == [] and printed["models"]["dflow_small"]["runs"] == []
+    assert any("no native bf16" in s for s in printed["skipped"]) and any(
+        "nothing is left" in s for s in printed["skipped"]
+    )
+    assert printed["cpu_class"].startswith("AVX") and printed["targets"] == []

@@ -90,6 +90,19 @@ def test_the_state_is_carried_within_a_sequence_and_fresh_at_the_next():
     assert found["temporal_agreement_stream"] == 0.0  # every consecutive pair disagrees everywhere
 
 
+def test_the_drift_frames_scored_in_window_mode_too():
+    """window=2: each drift frame's mask from the two frames up to it (one at frame 0), from a
+    zero state. The alternating model then predicts frame 0 only (a one-frame window) and misses
+    every two-frame window; streamed, it predicts frames 0, 2, 4. Worked out for 5 fully labelled
+    frames with drift_frames=2: first frames 0, 1 and last frames 3, 4."""
+    found = count_sequences(Alternating(), [sequence("a", [1.0] * 5)], drift_frames=2, window=2).metrics()
+    assert found["dice_stream_first"] == pytest.approx(2 / 3)  # frame 0 hit, frame 1 missed
+    assert found["dice_stream_last"] == pytest.approx(2 / 3)  # frame 3 missed, frame 4 hit
+    assert found["dice_window_first"] == pytest.approx(2 / 3)  # frame 0's one-frame window hit
+    assert found["dice_window_last"] == 0.0  # two-frame windows: always missed
+    assert "dice_window_first" not in count_sequences(Alternating(), [sequence("a", [1.0] * 5)]).metrics()
+
+
 class Logged:
     """What a LightningModule gives the callback: its net, threshold, window Dice and log()."""
 

@@ -3,6 +3,14 @@
     python -m dflow.bench [--models dflow_small,dflow,dflow_fast,fastscnn,fcn_vgg] [--size 320x240]
         [--frames 30] [--warmup 5] [--window 4] [--device cpu|cuda] [--threads 1,all]
         [--precisions fp32,bf16] [--engines eager,compiled] [--train-steps 3] [--out outputs/bench.json]
+        [--cpu-class AVX-512|AVX2|SSE] [--profile robot]
+
+Every result names the CPU class it ran in (`dflow.evaluation.cpu`: AMX-bf16, AVX-512, AVX2 or
+SSE). `--cpu-class` emulates a narrower class than the machine's by capping oneDNN and ATen
+(`ONEDNN_MAX_CPU_ISA`, `ATEN_CPU_CAPABILITY`; the bench restarts itself with them set).
+`--profile robot` is the robot-class profile: the SSE class, 1 thread, fp32, as a Nao V6's Atom
+computes; its output says it is an emulation. A precision or engine the machine (or the emulated
+class) lacks is skipped with a note.
 
 For every model (a `conf/model/<name>.yaml`, a plugin's included) and every precision x thread
 count: per-frame latency, median and p90 over `--frames` frames after `--warmup`, on frames made
@@ -41,6 +49,7 @@ from torch import nn
 
 from dflow.config import plain
 from dflow.errors import UserError, user_errors
+from dflow.evaluation.cpu import CPU_CLASSES, ROBOT_THREADS, bf16_native_here, describe_class, emulated_env
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 from dflow.models import build_model
 from dflow.models.base import SegmentationModel
@@ -68,9 +77,21 @@ def model_from_config(name: str) -> SegmentationModel:
 def bf16_native(device: torch.device) -> bool:
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
-    from dflow.training.precision import cpu_has_native_bf16
+    return bf16_native_here()  # the hardware's, unless ONEDNN_MAX_CPU_ISA caps it away
 
-    return cpu_has_native_bf16()
+
+# set in the restarted process's environment: the cap it was started with is in place
+CAPPED_MARK = "DFLOW_BENCH_CAPPED"
+
+
+def restart_capped(cpu: str, argv: list[str]) -> None:
+    """Start the bench again, in this process, with the environment of CPU class `cpu`: oneDNN and
+    ATen read their ISA caps once, at their first use, so only a fresh process takes them."""
+    env = emulated_env(cpu)
+    env[CAPPED_MARK] = cpu
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, [sys.executable, "-m", "dflow.bench", *argv], env)
 
 
 @contextlib.contextmanager
@@ -193,6 +214,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     all_threads = os.cpu_count() or 1
     thread_counts = sorted({1 if t == "1" else all_threads if t == "all" else int(t) for t in args.threads.split(",")})
     precisions = [p for p in args.precisions.split(",") if p]
+    robot = args.profile == "robot"
     engines = [e for e in args.engines.split(",") if e]
     for e in engines:
         if e not in ("eager", "compiled"):
@@ -201,9 +223,19 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         if p not in ("fp32", "bf16"):
             raise BenchError(f"--precisions takes fp32 and bf16; got {p!r}")
     skipped = []
+    if robot:
+        if device.type != "cpu":
+            raise BenchError("--profile robot emulates a robot's CPU core: it runs with --device cpu only")
+        if thread_counts != [ROBOT_THREADS]:
+            skipped.append(f"threads {','.join(map(str, thread_counts))}: the robot-class profile runs 1 thread")
+        thread_counts = [ROBOT_THREADS]
+        if "bf16" in precisions:
+            precisions.remove("bf16")
+            skipped.append("bf16: the robot-class profile computes in fp32 (a robot's Atom has no bf16)")
     if "bf16" in precisions and not bf16_native(device):
         precisions.remove("bf16")
-        skipped.append(f"bf16: {device.type} has no native bf16, so bf16 autocast would only emulate it")
+        why = "this CPU class" if device.type == "cpu" else device.type
+        skipped.append(f"bf16: {why} has no native bf16, so bf16 autocast would only emulate it")
     if device.type == "cuda":
         thread_counts = [torch.get_num_threads()]
     if "compiled" in engines:
@@ -212,8 +244,11 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         if not can_compile(device.type):
             engines.remove("compiled")
             skipped.append("compiled: torch.compile needs a C++ compiler on the CPU")
+    cpu = describe_class(robot=robot) if device.type == "cpu" else None
     result: dict[str, Any] = {
         "device": describe_device(device).split(",")[0],
+        "cpu_class": cpu,
+        "profile": args.profile,
         "size": list(size),
         "window": args.window,
         "frames": args.frames,
@@ -227,6 +262,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "peak_gflops": {},
         "models": {},
     }
+    if not precisions or not engines:
+        skipped.append("nothing is left to time: every precision or engine asked for was skipped")
     for count in thread_counts:
         with threads(count) if device.type == "cpu" else contextlib.nullcontext():
             for p in precisions:
@@ -265,16 +302,17 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
-def best_streaming(entry: dict[str, Any]) -> dict[str, Any]:
-    return min((r for r in entry["runs"] if r["mode"] == "streaming"), key=lambda r: r["median_ms"])
+def best_streaming(entry: dict[str, Any]) -> dict[str, Any] | None:
+    """The fastest streaming run of a model; None where nothing was timed."""
+    return min((r for r in entry["runs"] if r["mode"] == "streaming"), key=lambda r: r["median_ms"], default=None)
 
 
 def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
     """Each speed target with the measured figure and whether it is met (and by how much not)."""
     found = []
     for name, limit in TARGET_MS.items():
-        if name in result["models"]:
-            best = best_streaming(result["models"][name])
+        best = best_streaming(result["models"][name]) if name in result["models"] else None
+        if best is not None:
             found.append({
                 "target": f"{name} streaming <= {limit:g} ms/frame",
                 "measured": best["median_ms"],
@@ -283,9 +321,10 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
                 "factor": best["median_ms"] / limit,
             })  # fmt: skip
     for name, entry in result["models"].items():
-        if not entry["recurrent"]:
+        streamed = [r for r in entry["runs"] if r["mode"] == "streaming"]
+        if not entry["recurrent"] or not streamed:
             continue
-        best = max((r for r in entry["runs"] if r["mode"] == "streaming"), key=lambda r: r["share_of_peak"])
+        best = max(streamed, key=lambda r: r["share_of_peak"])
         found.append({
             "target": f"{name} step >= {PEAK_SHARE_TARGET:.0%} of the convolution peak",
             "measured": best["share_of_peak"],
@@ -308,14 +347,12 @@ def ratios(result: dict[str, Any]) -> dict[str, Any]:
             out["window_over_streaming"][name] = {
                 f"{e} {p}/{t}": v["window"] / v["streaming"] for (e, p, t), v in pairs.items()
             }
-    names = list(result["models"])
+    best = {n: best_streaming(e) for n, e in result["models"].items()}
+    names = [n for n, b in best.items() if b is not None]
     if names:
         base = "dflow_small" if "dflow_small" in names else names[0]
-        base_ms = best_streaming(result["models"][base])["median_ms"]
-        out["latency_vs"] = {
-            "baseline": base,
-            **{n: best_streaming(result["models"][n])["median_ms"] / base_ms for n in names},
-        }
+        base_ms = best[base]["median_ms"]
+        out["latency_vs"] = {"baseline": base, **{n: best[n]["median_ms"] / base_ms for n in names}}
     return out
 
 
@@ -324,7 +361,8 @@ def render(result: dict[str, Any]) -> str:
     from rich.table import Table
 
     width, height = result["size"]
-    table = Table(title=f"dflow.bench at {width}x{height}, batch 1, on {result['device']}", show_lines=False)
+    on = result["device"] + (f" ({result['cpu_class']})" if result.get("cpu_class") else "")
+    table = Table(title=f"dflow.bench at {width}x{height}, batch 1, on {on}", show_lines=False)
     for column in (
         "model",
         "params",
@@ -354,6 +392,8 @@ def render(result: dict[str, Any]) -> str:
     console = Console(width=140, record=True, file=open(os.devnull, "w"))  # noqa: SIM115
     console.print(table)
     lines = [console.export_text()]
+    if result.get("cpu_class"):
+        lines.append(f"CPU class: {result['cpu_class']}")
     peaks = ", ".join(f"{k.replace('/', ', ')} thread(s): {v:.0f}" for k, v in result["peak_gflops"].items())
     lines.append(f"convolution peak (3x3, 64 ch at full size or 256 ch at half), GFLOP/s: {peaks}")
     for name, entry in result["models"].items():
@@ -392,8 +432,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--engines", default="eager,compiled", help="eager, compiled (torch.compile, frozen weights)")
     parser.add_argument("--train-steps", type=int, default=3, help="timed training steps per model (0: none)")
     parser.add_argument("--no-channels-last", dest="channels_last", action="store_false")
+    parser.add_argument(
+        "--cpu-class", choices=[c for c in CPU_CLASSES if c != "AMX-bf16"], default=None,
+        help="emulate a narrower CPU class than this machine's (caps oneDNN's and ATen's vector ISA)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--profile", choices=["robot"], default=None,
+        help="robot: the robot-class profile, an SSE-class core on 1 thread in fp32 (a Nao V6's Atom)",
+    )  # fmt: skip
     parser.add_argument("--out", default="outputs/bench.json")
     args = parser.parse_args(argv)
+    wanted = "SSE" if args.profile == "robot" else args.cpu_class
+    if args.profile == "robot" and args.cpu_class not in (None, "SSE"):
+        parser.error(f"--profile robot is the SSE class; it cannot run as --cpu-class {args.cpu_class}")
+    if wanted and os.environ.get(CAPPED_MARK) != wanted:
+        restart_capped(wanted, list(sys.argv[1:] if argv is None else argv))
     started = time.perf_counter()
     with user_errors("bench"):
         if args.frames < 2 or args.warmup < 0 or args.window < 1:

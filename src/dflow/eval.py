@@ -60,6 +60,8 @@ COLUMNS = (
     ("dice_stream_first", "first frames", "{:.3f}"),
     ("dice_stream_last", "last frames", "{:.3f}"),
     ("dice", "Dice (window)", "{:.3f}"),
+    ("dice_window_first", "first frames, window", "{:.3f}"),
+    ("dice_window_last", "last frames, window", "{:.3f}"),
     ("dice_exact_stream", "Dice, exact labels (streaming)", "{:.3f}"),
     ("dice_exact", "Dice, exact labels (window)", "{:.3f}"),
     ("iou", "IoU", "{:.3f}"),

@@ -1,7 +1,8 @@
 """StreamingQuality: at validation and test, every sequence of the split streamed from its first
 frame to its last with the state carried, as the model is deployed; logged as `<split>/dice_stream`
 (the headline, which picks the best checkpoint), `iou_stream`, `dice_exact_stream`,
-`temporal_agreement_stream` and the drift pair `dice_stream_first` / `dice_stream_last`."""
+`temporal_agreement_stream` and the drift pair `dice_stream_first` / `dice_stream_last` (with
+`window_drift`, also their window-mode control `dice_window_first` / `dice_window_last`)."""
 
 from __future__ import annotations
 
@@ -28,8 +29,16 @@ class StreamingQuality(Callback):
     and left out. `curves[split]` keeps the counts by frame index (this process's sequences).
     """
 
-    def __init__(self, drift_frames: Annotated[int, Range(1), Note("frames at each end of a sequence")] = 10):
+    def __init__(
+        self,
+        drift_frames: Annotated[int, Range(1), Note("frames at each end of a sequence")] = 10,
+        window_drift: Annotated[bool, Note("also window-mode Dice on those frames")] = False,
+    ):
+        """window_drift: also score the drift frames in window mode (data.clip_len frames from a
+        zero state), `dice_window_first` / `_last`, the control for frames that are simply harder;
+        it costs 2 * drift_frames windows per sequence."""
         self.drift_frames = int(drift_frames)
+        self.window_drift = bool(window_drift)
         self.last: dict[str, float] = {}  # the figures of the last split streamed
         self.curves: dict[str, FrameCurves] = {}  # by split: the counts by frame index (one process)
         self.told: set[str] = set()  # the splits whose left-out sequences were logged
@@ -53,8 +62,15 @@ class StreamingQuality(Callback):
         curves = FrameCurves()
         # a low-res epoch's validation streams at the training size too (SegmentationTask.eval_factor)
         factor = int(pl_module.eval_factor()) if split == "val" and hasattr(pl_module, "eval_factor") else 1
+        window = int(datamodule.clip_len) if self.window_drift else 0
         counts = count_sequences(
-            pl_module.net, sequences[rank::world_size], pl_module.logit_threshold, self.drift_frames, curves, factor
+            pl_module.net,
+            sequences[rank::world_size],
+            pl_module.logit_threshold,
+            self.drift_frames,
+            curves,
+            factor,
+            window,
         )
         self.curves[split] = curves
         if world_size > 1:

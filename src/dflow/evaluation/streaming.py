@@ -12,6 +12,11 @@ frame of every sequence, as the window-mode Dice is pooled over clips:
     temporal_agreement_stream   the mean fraction of pixels on which consecutive frames' masks agree
     dice_stream_first/_last     Dice over each sequence's first and last `drift_frames` frames (at
                                 most half of it each): how far the carried state drifts as it ages
+    dice_window_first/_last     with `window`: window-mode Dice on those same frames (each frame's
+                                mask from the `window` frames up to it, from a zero state), the
+                                control that tells drift from frames that are simply harder: a
+                                state that drifts loses more against window mode at the end than
+                                at the start
 
 `FrameCurves` keeps the same counts by frame index, pooled over sequences, beside the state's
 root-mean-square value at that index: Dice against the age of the state, and whether the state
@@ -63,6 +68,12 @@ class StreamCounts:
     last_tp: float = 0.0
     last_fp: float = 0.0
     last_fn: float = 0.0
+    window_first_tp: float = 0.0
+    window_first_fp: float = 0.0
+    window_first_fn: float = 0.0
+    window_last_tp: float = 0.0
+    window_last_fp: float = 0.0
+    window_last_fn: float = 0.0
     frames: float = 0.0
     sequences: float = 0.0
 
@@ -84,6 +95,9 @@ class StreamCounts:
             "stream_frames": self.frames,
             "stream_sequences": self.sequences,
         }
+        if self.window_first_tp + self.window_first_fp + self.window_first_fn:
+            found["dice_window_first"] = dice(self.window_first_tp, self.window_first_fp, self.window_first_fn)
+            found["dice_window_last"] = dice(self.window_last_tp, self.window_last_fp, self.window_last_fn)
         if self.pairs:
             found["temporal_agreement_stream"] = self.agreement / self.pairs
         if self.sequences and self.exact_sequences == self.sequences:
@@ -166,6 +180,18 @@ def stream_masks(
         yield (logits[0, 0].float() > logit_threshold).cpu()
 
 
+@torch.no_grad()
+def window_mask(
+    net: SegmentationModel, frames: Sequence[np.ndarray], t: int, window: int, logit_threshold: float, factor: int = 1
+) -> Tensor:
+    """Frame t's window-mode mask, (H, W) bool: the model over the `window` frames up to t (fewer
+    at a sequence's start) from a zero state, as `Segmenter(mode="window")` gives it."""
+    device = next((p.device for p in net.parameters()), torch.device("cpu"))
+    clip = torch.cat([frame_tensor(frames[i], device) for i in range(max(0, t - window + 1), t + 1)])[None]
+    logits = logits_at(net.forward(block_mean(clip, factor)), *clip.shape[-2:])
+    return (logits[0, 0].float() > logit_threshold).cpu()
+
+
 def _add(counts: StreamCounts, prefix: str, pred: Tensor, target: Tensor) -> None:
     for name, value in zip(("tp", "fp", "fn"), confusion(pred, target), strict=True):
         setattr(counts, f"{prefix}{name}", getattr(counts, f"{prefix}{name}") + value)
@@ -183,9 +209,11 @@ def count_sequences(
     drift_frames: int = 10,
     curves: FrameCurves | None = None,
     factor: int = 1,
+    window: int = 0,
 ) -> StreamCounts:
     """Stream every sequence and add up its counts (the model is put in eval mode meanwhile);
-    with `curves`, also by frame index; factor: as in `stream_masks`."""
+    with `curves`, also by frame index; factor: as in `stream_masks`; window > 0: also the
+    window-mode counts on the drift frames (windows of that many frames)."""
     counts = StreamCounts()
     training = net.training
     net.eval()
@@ -202,10 +230,12 @@ def count_sequences(
                     curves.add(t, pred, target, states[-1])
                 if sequence.exact is not None:
                     _add(counts, "exact_", pred, torch.from_numpy(np.asarray(sequence.exact[t], dtype=bool)))
-                if t < edge:
-                    _add(counts, "first_", pred, target)
-                if t >= n - edge:
-                    _add(counts, "last_", pred, target)
+                for prefix, inside in (("first_", t < edge), ("last_", t >= n - edge)):
+                    if inside:
+                        _add(counts, prefix, pred, target)
+                        if window:
+                            shown = window_mask(net, sequence.frames, t, window, logit_threshold, factor)
+                            _add(counts, f"window_{prefix}", shown, target)
                 if previous is not None:
                     counts.agreement += float((previous == pred).float().mean())
                     counts.pairs += 1

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import logging
 import shutil
-from pathlib import Path
 
 log = logging.getLogger(__name__)
 
@@ -39,11 +38,11 @@ def resolve_precision(precision: str, accelerator: str = "auto") -> str:
 
 
 def cpu_has_native_bf16() -> bool:
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return any(flag in flags.split() for flag in ("amx_bf16", "avx512_bf16"))
+    """AMX or AVX512-BF16 in the processor, and not capped away by ONEDNN_MAX_CPU_ISA (an emulated
+    narrower CPU class computes bf16 the slow way, so precision=auto gives fp32 there)."""
+    from dflow.evaluation.cpu import bf16_native_here
+
+    return bf16_native_here()
 
 
 # the fewest planned optimiser steps for which compile=auto compiles (see the module docstring)

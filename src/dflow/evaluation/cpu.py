@@ -1,0 +1,141 @@
+"""CPU classes: which one a timing was measured on, and the robot-class profile that emulates a
+robot's core on any x86 machine.
+
+A CPU's class is the widest vector and matrix hardware PyTorch's kernels use on it:
+
+    AMX-bf16   AMX tiles (and AVX-512): bf16 matrix units, where bf16 autocast pays
+    AVX-512    512-bit vectors, fp32 (bf16 only emulated)
+    AVX2       256-bit vectors with FMA, fp32
+    SSE        128-bit vectors only, no AVX or FMA (an Atom such as a Nao V6's E3845)
+
+It is read from the processor's flags in /proc/cpuinfo, capped by what the two kernel libraries
+are told to use: oneDNN (convolutions) by `ONEDNN_MAX_CPU_ISA`, ATen and inductor's generated code
+(element-wise work) by `ATEN_CPU_CAPABILITY`. Both are read once, when the process starts using
+them, so a capped class needs a process started with them set (`emulated_env`).
+
+The robot-class profile is the SSE class on 1 thread in fp32: `ROBOT_ENV` caps both libraries
+at SSE4.1, and the bench then times one thread. On the same machine it is slower than a robot's
+own core by the clock ratio at most; it is an emulation, and every figure made under it says so.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+CPU_CLASSES = ("AMX-bf16", "AVX-512", "AVX2", "SSE")
+# the environment that caps a process at a class (None: the machine's own)
+CLASS_ENV: dict[str, dict[str, str]] = {
+    "AVX-512": {"ONEDNN_MAX_CPU_ISA": "AVX512_CORE", "ATEN_CPU_CAPABILITY": "avx512"},
+    "AVX2": {"ONEDNN_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"},
+    "SSE": {"ONEDNN_MAX_CPU_ISA": "SSE41", "ATEN_CPU_CAPABILITY": "default"},
+}
+ROBOT_ENV = CLASS_ENV["SSE"]
+ROBOT_THREADS = 1
+
+# oneDNN's ISA names, narrowest first, and the class each reaches (AMX from AVX512_CORE_AMX; AVX
+# without AVX2 has no FMA and counts with SSE)
+_ONEDNN_ORDER = (
+    ("SSE41", "SSE"),
+    ("AVX", "SSE"),
+    ("AVX2", "AVX2"),
+    ("AVX2_VNNI", "AVX2"),
+    ("AVX2_VNNI_2", "AVX2"),
+    ("AVX512_CORE", "AVX-512"),
+    ("AVX512_CORE_VNNI", "AVX-512"),
+    ("AVX512_CORE_BF16", "AVX-512"),
+    ("AVX10_1_512", "AVX-512"),
+    ("AVX512_CORE_FP16", "AVX-512"),
+    ("AVX10_1_512_AMX", "AMX-bf16"),
+    ("AVX512_CORE_AMX", "AMX-bf16"),
+    ("AVX10_1_512_AMX_FP16", "AMX-bf16"),
+    ("AVX512_CORE_AMX_FP16", "AMX-bf16"),
+    ("DEFAULT", "AMX-bf16"),
+)
+_ATEN_CLASS = {"default": "SSE", "avx2": "AVX2", "avx512": "AVX-512"}
+
+
+def cpu_flags(cpuinfo: str | None = None) -> set[str]:
+    """The processor's feature flags (the first `flags` line of /proc/cpuinfo); empty where unreadable."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return set()
+    for line in cpuinfo.splitlines():
+        if line.startswith("flags"):
+            return set(line.split(":", 1)[1].split())
+    return set()
+
+
+def hardware_class(flags: set[str]) -> str:
+    """The class the processor's own flags reach."""
+    if "amx_bf16" in flags and "amx_tile" in flags:
+        return "AMX-bf16"
+    if "avx512f" in flags:
+        return "AVX-512"
+    if "avx2" in flags and "fma" in flags:
+        return "AVX2"
+    return "SSE"
+
+
+def _narrower(a: str, b: str) -> str:
+    return max(a, b, key=CPU_CLASSES.index)
+
+
+def cpu_class(flags: set[str] | None = None, env: dict[str, str] | None = None) -> str:
+    """The class this process computes in: the hardware's, capped by ONEDNN_MAX_CPU_ISA and
+    ATEN_CPU_CAPABILITY where they are set (an unknown value caps nothing)."""
+    flags = cpu_flags() if flags is None else flags
+    env = dict(os.environ) if env is None else env
+    found = hardware_class(flags)
+    onednn = env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper()
+    reach = dict(_ONEDNN_ORDER).get(onednn)
+    if reach is not None:
+        found = _narrower(found, reach)
+    aten = _ATEN_CLASS.get(env.get("ATEN_CPU_CAPABILITY", "").strip().lower())
+    if aten is not None:
+        found = _narrower(found, aten)
+    return found
+
+
+def is_emulated(flags: set[str] | None = None, env: dict[str, str] | None = None) -> bool:
+    """Whether the environment caps this process below its hardware's class."""
+    flags = cpu_flags() if flags is None else flags
+    return cpu_class(flags, env) != hardware_class(flags)
+
+
+def describe_class(flags: set[str] | None = None, env: dict[str, str] | None = None, robot: bool = False) -> str:
+    """The class in words, as figures are labelled: e.g. 'AVX-512' or 'SSE, emulated on an AMX-bf16
+    CPU (ONEDNN_MAX_CPU_ISA=SSE41, ATEN_CPU_CAPABILITY=default)'; robot=True names the profile."""
+    flags = cpu_flags() if flags is None else flags
+    env = dict(os.environ) if env is None else env
+    found = cpu_class(flags, env)
+    text = f"robot-class profile ({found}, {ROBOT_THREADS} thread, fp32)" if robot else found
+    if is_emulated(flags, env):
+        caps = ", ".join(f"{k}={env[k]}" for k in ("ONEDNN_MAX_CPU_ISA", "ATEN_CPU_CAPABILITY") if k in env)
+        text += f", emulated on an {hardware_class(flags)} CPU ({caps})"
+    return text
+
+
+def bf16_native_here(flags: set[str] | None = None, env: dict[str, str] | None = None) -> bool:
+    """Whether bf16 runs natively in this process: AMX or AVX512-BF16 in the hardware and not
+    capped away by ONEDNN_MAX_CPU_ISA."""
+    flags = cpu_flags() if flags is None else flags
+    env = dict(os.environ) if env is None else env
+    if not ({"amx_bf16", "avx512_bf16"} & flags):
+        return False
+    onednn = env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper()
+    names = [name for name, _ in _ONEDNN_ORDER]
+    if onednn in names:
+        return names.index(onednn) >= names.index("AVX512_CORE_BF16")
+    return True
+
+
+def emulated_env(cpu: str, base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of a process capped at class `cpu` (one of CPU_CLASSES; AMX-bf16: uncapped)."""
+    if cpu not in CPU_CLASSES:
+        raise ValueError(f"unknown CPU class {cpu!r}; known: {', '.join(CPU_CLASSES)}")
+    env = dict(os.environ if base is None else base)
+    env.update(CLASS_ENV.get(cpu, {}))
+    return env
