@@ -199,3 +199,39 @@ def test_eval_writes_the_drift_curves_by_frame_index(table_eval, compose_config)
     assert all(v > 0 for v in dflow_rms) and len(dflow_rms) == max(lengths)
     figure = cv2.imread(str(out / "stream_drift.png"))
     assert figure is not None and figure.shape[0] > 200
+
+
+def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
+    """Three runs of one recipe (seed=1,2,3 among their overrides) and one of another: the group
+    has numpy's mean and sample standard deviation of each metric, n=3, and the lone run n=1."""
+    from dflow.report import report
+
+    values = {"1": 0.80, "2": 0.84, "3": 0.79}
+    for i, (seed, dice) in enumerate(values.items()):
+        run = tmp_path / "sweep" / str(i)
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["model=dflow_small", f"seed={seed}"]))
+        metrics = {"test/dice_stream": dice, "test/dice": dice - 0.01 * i, "profile/params": 44981.0}
+        (run / "metrics.json").write_text(json.dumps(metrics))
+    other = tmp_path / "sweep" / "3"
+    (other / ".hydra").mkdir(parents=True)
+    (other / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["model=fastscnn", "seed=1"]))
+    (other / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.9}))
+    result = report(tmp_path / "sweep")
+    groups = {g["label"]: g for g in result["groups"]}
+    assert set(groups) == {"model=dflow_small", "model=fastscnn"}
+    small = groups["model=dflow_small"]
+    assert small["n"] == 3 and len(small["runs"]) == 3
+    stream = np.array(list(values.values()))
+    window = stream - 0.01 * np.arange(3)
+    assert small["test_dice_stream"]["mean"] == pytest.approx(stream.mean())
+    assert small["test_dice_stream"]["std"] == pytest.approx(stream.std(ddof=1))
+    assert small["test_dice"]["std"] == pytest.approx(window.std(ddof=1))
+    assert small["params"] == {"mean": 44981.0, "std": 0.0, "n": 3}
+    assert groups["model=fastscnn"]["n"] == 1 and groups["model=fastscnn"]["test_dice_stream"]["std"] is None
+    text = (tmp_path / "sweep" / "report.md").read_text()
+    assert f"| model=dflow_small | 3 | 44,981 ± 0 | {stream.mean():.3f} ± {stream.std(ddof=1):.3f} |" in text
+    assert "| model=fastscnn | 1 |" not in text  # a lone run is no group to average
+    saved = list(csv.DictReader((tmp_path / "sweep" / "groups.csv").open()))
+    assert [r["n"] for r in saved] == ["3", "1"]
+    assert float(saved[0]["test_dice_stream_std"]) == pytest.approx(stream.std(ddof=1))

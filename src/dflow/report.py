@@ -7,7 +7,10 @@ Every folder under <dir> with a metrics.json of dflow.train is a run. Writes to 
 <dir>): report.md and report.csv (one row per run: its label, overrides, parameters, epochs,
 train time, best val Dice, test metrics, inference profile) and learning_curves.png (train and
 val loss per epoch, one panel per run, from each run's history.csv), like the paper's appendix.
-The last line printed is a JSON object with the paths written and the rows.
+Runs that differ only in their seed (a `-m seed=1,2,3` sweep, or runs sharing a `label`) form a
+group: report.md then ends with a table of each group's mean ± standard deviation (n - 1) and n
+for every metric, and groups.csv holds the same numbers. The last line printed is a JSON object
+with the paths written, the rows and the groups.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ import argparse
 import csv
 import json
 import math
+import re
+import statistics
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +47,72 @@ COLUMNS = (
     ("test_temporal_agreement", "Temporal agreement", "{:.3f}"),
     ("ms_per_frame", "ms / frame", "{:.1f}"),
 )
+
+
+# the columns that are a run's settings, not its measurements: never averaged
+SETTINGS = ("label", "overrides")
+_SEED = re.compile(r"(^|\s)seed=\S+")
+
+
+def group_label(row: dict[str, Any]) -> str:
+    """A run's label with any `seed=N` override taken out: the runs of one recipe share it."""
+    return " ".join(_SEED.sub(" ", str(row["label"])).split()) or str(row["label"])
+
+
+def group_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Runs grouped by `group_label`, in order of first appearance: for each group its label,
+    runs, n, and every measured column as {"mean", "std" (sample, None for one run), "n"}."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(group_label(row), []).append(row)
+    found = []
+    for label, members in groups.items():
+        entry: dict[str, Any] = {"label": label, "runs": [m["run"] for m in members], "n": len(members)}
+        for key, _, _ in COLUMNS:
+            if key in SETTINGS:
+                continue
+            values = [float(m[key]) for m in members if isinstance(m.get(key), int | float) and not math.isnan(m[key])]
+            if values:
+                std = statistics.stdev(values) if len(values) > 1 else None
+                entry[key] = {"mean": statistics.fmean(values), "std": std, "n": len(values)}
+        found.append(entry)
+    return found
+
+
+def groups_markdown(groups: list[dict[str, Any]]) -> str:
+    """Mean ± std (n) per group and column, for the groups of more than one run."""
+    shown = [g for g in groups if g["n"] > 1]
+    if not shown:
+        return ""
+    columns = [c for c in COLUMNS if c[0] not in SETTINGS and any(c[0] in g for g in shown)]
+    lines = ["| Label | n | " + " | ".join(h for _, h, _ in columns) + " |", "|" + "---|" * (len(columns) + 2)]
+    for group in shown:
+        cells = []
+        for key, _, fmt in columns:
+            stats = group.get(key)
+            if stats is None:
+                cells.append("n/a")
+            elif stats["std"] is None:
+                cells.append(f"{cell(stats['mean'], fmt)} (n=1)")
+            else:
+                text = f"{cell(stats['mean'], fmt)} ± {cell(stats['std'], fmt)}"
+                cells.append(text if stats["n"] == group["n"] else f"{text} (n={stats['n']})")
+        lines.append(f"| {group['label']} | {group['n']} | " + " | ".join(cells) + " |")
+    return "\n### By label, over seeds: mean ± standard deviation\n\n" + "\n".join(lines) + "\n"
+
+
+def write_groups_csv(groups: list[dict[str, Any]], path: Path) -> None:
+    keys = [k for k, _, _ in COLUMNS if k not in SETTINGS]
+    fields = ["label", "n"] + [f"{k}_{part}" for k in keys for part in ("mean", "std")]
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=fields)
+        writer.writeheader()
+        for group in groups:
+            row = {"label": group["label"], "n": group["n"]}
+            for key in keys:
+                if key in group:
+                    row[f"{key}_mean"], row[f"{key}_std"] = group[key]["mean"], group[key]["std"]
+            writer.writerow(row)
 
 
 class ReportError(UserError, ValueError):
@@ -132,7 +203,8 @@ def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> None:
         ax.set_ylabel("loss")
     for ax in list(axes.flat)[len(rows) :]:
         ax.set_visible(False)
-    axes.flat[0].legend(fontsize=8)
+    if axes.flat[0].get_legend_handles_labels()[0]:
+        axes.flat[0].legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
@@ -152,13 +224,17 @@ def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
         "markdown": out_dir / "report.md",
         "csv": out_dir / "report.csv",
         "curves": out_dir / "learning_curves.png",
+        "groups": out_dir / "groups.csv",
     }
-    paths["markdown"].write_text(markdown(rows))
+    groups = group_rows(rows)
+    paths["markdown"].write_text(markdown(rows) + groups_markdown(groups))
     write_csv(rows, paths["csv"])
+    write_groups_csv(groups, paths["groups"])
     plot_learning_curves(rows, paths["curves"])
     return {
         "written": {k: str(v) for k, v in paths.items()},
         "rows": [{k: v for k, v in r.items() if k != "history"} for r in rows],
+        "groups": groups,
     }
 
 
@@ -169,7 +245,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     with user_errors("report"):
         result = report(args.folder, args.out)
-    print(markdown([{**r, "history": []} for r in result["rows"]]))
+    print(markdown([{**r, "history": []} for r in result["rows"]]) + groups_markdown(result["groups"]))
     print(json.dumps(result))
 
 
