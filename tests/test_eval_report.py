@@ -217,9 +217,15 @@ def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
     (other / ".hydra").mkdir(parents=True)
     (other / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["model=fastscnn", "seed=1"]))
     (other / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.9}))
+    for seed in (4, 5):  # runs whose only override is the seed: the defaults, over seeds
+        run = tmp_path / "sweep" / f"defaults{seed}"
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"seed={seed}"]))
+        (run / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.7 + 0.1 * (seed - 4)}))
     result = report(tmp_path / "sweep")
     groups = {g["label"]: g for g in result["groups"]}
-    assert set(groups) == {"model=dflow_small", "model=fastscnn"}
+    assert set(groups) == {"model=dflow_small", "model=fastscnn", "defaults"}
+    assert groups["defaults"]["n"] == 2 and groups["defaults"]["test_dice_stream"]["mean"] == pytest.approx(0.75)
     small = groups["model=dflow_small"]
     assert small["n"] == 3 and len(small["runs"]) == 3
     stream = np.array(list(values.values()))
@@ -233,5 +239,5 @@ def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
     assert f"| model=dflow_small | 3 | 44,981 ± 0 | {stream.mean():.3f} ± {stream.std(ddof=1):.3f} |" in text
     assert "| model=fastscnn | 1 |" not in text  # a lone run is no group to average
     saved = list(csv.DictReader((tmp_path / "sweep" / "groups.csv").open()))
-    assert [r["n"] for r in saved] == ["3", "1"]
+    assert [r["n"] for r in saved] == ["3", "1", "2"]
     assert float(saved[0]["test_dice_stream_std"]) == pytest.approx(stream.std(ddof=1))

@@ -55,8 +55,9 @@ _SEED = re.compile(r"(^|\s)seed=\S+")
 
 
 def group_label(row: dict[str, Any]) -> str:
-    """A run's label with any `seed=N` override taken out: the runs of one recipe share it."""
-    return " ".join(_SEED.sub(" ", str(row["label"])).split()) or str(row["label"])
+    """A run's label with any `seed=N` override taken out: the runs of one recipe share it
+    (`defaults` for runs whose only override is the seed)."""
+    return " ".join(_SEED.sub(" ", str(row["label"])).split()) or "defaults"
 
 
 def group_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
