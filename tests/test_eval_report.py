@@ -142,6 +142,10 @@ def test_report_gathers_the_sweep(table_sweep):
         assert float(row["test_dice_stream"]) == pytest.approx(metrics["test/dice_stream"])
         assert float(row["best_val_dice_stream"]) == pytest.approx(metrics["best_val_dice_stream"])
     assert "| D-Flow_small |" in (base / "report" / "report.md").read_text()
+    history = list(csv.DictReader((sweep / "0" / "history.csv").open()))
+    drawn = printed["curves"]["D-Flow_small"]  # the Dice axis draws each epoch's val Dice
+    assert [v for _, v in drawn["val/dice_stream"]] == pytest.approx([float(r["val/dice_stream"]) for r in history])
+    assert [e for e, _ in drawn["val/dice"]] == [1, 2] and "train/loss" in drawn
     curves = cv2.imread(str(base / "report" / "learning_curves.png"))
     assert curves is not None and curves.shape[1] > curves.shape[0]  # two panels side by side
 
@@ -151,6 +155,8 @@ def test_history_has_one_row_per_epoch(table_sweep):
     rows = list(csv.DictReader((sweep / "0" / "history.csv").open()))
     assert [int(r["epoch"]) for r in rows] == [0, 1]
     assert all(float(r["train/loss"]) > 0 and float(r["val/loss"]) > 0 for r in rows)
+    # the learning rate of each epoch: Adam's 3e-3 annealed by a cosine over the 2 epochs, by hand
+    assert [float(r["train/lr"]) for r in rows] == pytest.approx([3e-3, 3e-3 * (1 + np.cos(np.pi / 2)) / 2])
     assert float(rows[1]["elapsed_s"]) > float(rows[0]["elapsed_s"])
 
 

@@ -6,7 +6,8 @@
 Every folder under <dir> with a metrics.json of dflow.train is a run. Writes to --out (default
 <dir>): report.md and report.csv (one row per run: its label, overrides, parameters, epochs,
 train time, best val Dice, test metrics, inference profile) and learning_curves.png (train and
-val loss per epoch, one panel per run, from each run's history.csv), like the paper's appendix.
+val loss and val Dice, streaming and window, per epoch, one panel per run, from each run's
+history.csv), like the paper's appendix.
 Runs that differ only in their seed (a `-m seed=1,2,3` sweep, or runs sharing a `label`) form a
 group: report.md then ends with a table of each group's mean ± standard deviation (n - 1) and n
 for every metric, and groups.csv holds the same numbers. The last line printed is a JSON object
@@ -179,8 +180,10 @@ def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
         writer.writerows(rows)
 
 
-def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> None:
-    """One panel per run: train and val loss against epoch, on a shared loss axis."""
+def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> dict[str, dict[str, list]]:
+    """One panel per run: train and val loss against epoch on a shared loss axis (left), and val
+    Dice, streaming and window, on a Dice axis (right). Returns what each panel drew: {run label:
+    {series: [(epoch, value), ...]}}."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -188,27 +191,44 @@ def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> None:
 
     columns = min(4, len(rows))
     lines = math.ceil(len(rows) / columns)
-    figure, axes = plt.subplots(lines, columns, figsize=(3.2 * columns, 2.6 * lines), squeeze=False, sharey=True)
+    figure, axes = plt.subplots(lines, columns, figsize=(3.4 * columns, 2.7 * lines), squeeze=False, sharey=True)
+    drawn: dict[str, dict[str, list]] = {}
+    handles: list = []
     for ax, row in zip(axes.flat, rows, strict=False):
         history = row["history"]
-        for key, style in (("train/loss", "-"), ("val/loss", "--")):
+        series: dict[str, list] = {}
+        dice_ax = ax.twinx()
+        dice_ax.set_ylim(0, 1)
+        for key, style, on in (
+            ("train/loss", "-", ax),
+            ("val/loss", "--", ax),
+            ("val/dice_stream", "-", dice_ax),
+            ("val/dice", ":", dice_ax),
+        ):
             points = [(r["epoch"] + 1, r[key]) for r in history if key in r]
             if points:
-                ax.plot(*zip(*points, strict=True), style, marker="o", markersize=3, label=key.split("/")[0])
+                colour = "tab:green" if on is dice_ax else None
+                on.plot(*zip(*points, strict=True), style, marker="o", markersize=3, label=key, color=colour)
+                series[key] = points
+        drawn[row["label"]] = series
+        if not handles:
+            handles = [h for a in (ax, dice_ax) for h in a.get_legend_handles_labels()[0]]
         ax.set_title(row["label"], fontsize=9)
         ax.set_xlabel("epoch")
         ax.grid(alpha=0.3)
+        dice_ax.set_ylabel("val Dice", fontsize=8)
         if not history:
             ax.text(0.5, 0.5, "no history.csv", ha="center", va="center", transform=ax.transAxes)
     for ax in axes[:, 0]:
         ax.set_ylabel("loss")
     for ax in list(axes.flat)[len(rows) :]:
         ax.set_visible(False)
-    if axes.flat[0].get_legend_handles_labels()[0]:
-        axes.flat[0].legend(fontsize=8)
+    if handles:
+        axes.flat[0].legend(handles=handles, fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
+    return drawn
 
 
 def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
@@ -231,8 +251,9 @@ def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
     paths["markdown"].write_text(markdown(rows) + groups_markdown(groups))
     write_csv(rows, paths["csv"])
     write_groups_csv(groups, paths["groups"])
-    plot_learning_curves(rows, paths["curves"])
+    curves = plot_learning_curves(rows, paths["curves"])
     return {
+        "curves": curves,
         "written": {k: str(v) for k, v in paths.items()},
         "rows": [{k: v for k, v in r.items() if k != "history"} for r in rows],
         "groups": groups,

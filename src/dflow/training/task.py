@@ -282,6 +282,11 @@ class SegmentationTask(L.LightningModule):
 
     def on_train_epoch_start(self) -> None:
         self._epoch_skipped = 0
+        if self._trainer is not None and self.trainer.optimizers:
+            # the learning rate this epoch trains at (the schedule steps per epoch): to every
+            # logger and to history.csv, with or without a logger
+            lr = float(self.trainer.optimizers[0].param_groups[0]["lr"])
+            self.log("train/lr", lr, on_step=False, on_epoch=True, batch_size=1)
 
     def on_train_epoch_end(self) -> None:
         if self.on_nonfinite == "skip":
