@@ -188,7 +188,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         quality = SegmentationQuality(**plain(cfg.quality))
         profiler = InferenceProfiler(**plain(cfg.profile))
         chosen = ChosenClips(int(cfg.figure_frames))
-        streaming = StreamingQuality(**plain(cfg.streaming))
+        streaming = StreamingQuality(**{**plain(cfg.streaming), "frame_curves": True})  # stream_drift.csv/.png
         callbacks = [quality, streaming, profiler, chosen, instantiate(cfg.progress_bar)]
         trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=False)
         run = trainer.test if split == "test" else trainer.validate

@@ -22,23 +22,28 @@ log = logging.getLogger(__name__)
 class StreamingQuality(Callback):
     """Streams the split's sequences at the end of each validation and test epoch.
 
-    Under DDP each process streams every `world_size`-th sequence and the counts are added up, so
-    the figures are those one process would give. A split without sequences of two frames or more
-    (single images) has nothing to stream: `dice_stream` is then the window-mode Dice, and a log
-    line says so. Sequences no longer than the task's warm-up (`task.warmup`) are named in the log
-    and left out. `curves[split]` keeps the counts by frame index (this process's sequences).
+        Under DDP each process streams every `world_size`-th sequence and the counts are added up, so
+        the figures are those one process would give. A split without sequences of two frames or more
+        (single images) has nothing to stream: `dice_stream` is then the window-mode Dice, and a log
+        line says so. Sequences no longer than the task's warm-up (`task.warmup`) are named in the log
+        and left out. With `frame_curves`, `curves[split]` keeps the counts by frame index (this
+    process's sequences).
     """
 
     def __init__(
         self,
         drift_frames: Annotated[int, Range(1), Note("frames at each end of a sequence")] = 10,
         window_drift: Annotated[bool, Note("also window-mode Dice on those frames")] = False,
+        frame_curves: Annotated[bool, Note("keep the counts and state RMS by frame index")] = False,
     ):
         """window_drift: also score the drift frames in window mode (data.clip_len frames from a
         zero state), `dice_window_first` / `_last`, the control for frames that are simply harder;
-        it costs 2 * drift_frames windows per sequence."""
+        it costs 2 * drift_frames windows per sequence. frame_curves: keep `curves[split]`, the
+        counts and the state's RMS by frame index (dflow.eval's drift figure; the RMS costs a pass
+        over the state every frame, so training leaves it off)."""
         self.drift_frames = int(drift_frames)
         self.window_drift = bool(window_drift)
+        self.frame_curves = bool(frame_curves)
         self.last: dict[str, float] = {}  # the figures of the last split streamed
         self.curves: dict[str, FrameCurves] = {}  # by split: the counts by frame index (one process)
         self.told: set[str] = set()  # the splits whose left-out sequences were logged
@@ -59,7 +64,7 @@ class StreamingQuality(Callback):
             log.info("streaming %s: %d %s sequence(s) left out: %s", split, len(short), why, ", ".join(short[:10]))
             self.told.add(split)
         rank, world_size = trainer.global_rank, trainer.world_size
-        curves = FrameCurves()
+        curves = FrameCurves() if self.frame_curves else None
         # a low-res epoch's validation streams at the training size too (SegmentationTask.eval_factor)
         factor = int(pl_module.eval_factor()) if split == "val" and hasattr(pl_module, "eval_factor") else 1
         window = int(datamodule.clip_len) if self.window_drift else 0
@@ -72,7 +77,8 @@ class StreamingQuality(Callback):
             factor,
             window,
         )
-        self.curves[split] = curves
+        if curves is not None:
+            self.curves[split] = curves
         if world_size > 1:
             total = trainer.strategy.reduce(counts.to_tensor(pl_module.device), reduce_op="sum")
             counts = StreamCounts.from_tensor(total.cpu())

@@ -99,12 +99,6 @@ def cpu_class(flags: set[str] | None = None, env: dict[str, str] | None = None) 
     return found
 
 
-def is_emulated(flags: set[str] | None = None, env: dict[str, str] | None = None) -> bool:
-    """Whether the environment caps this process below its hardware's class."""
-    flags = cpu_flags() if flags is None else flags
-    return cpu_class(flags, env) != hardware_class(flags)
-
-
 def describe_class(flags: set[str] | None = None, env: dict[str, str] | None = None, robot: bool = False) -> str:
     """The class in words, as figures are labelled: e.g. 'AVX-512' or 'SSE, emulated on an AMX-bf16
     CPU (ONEDNN_MAX_CPU_ISA=SSE41, ATEN_CPU_CAPABILITY=default)'; robot=True names the profile."""
@@ -112,7 +106,7 @@ def describe_class(flags: set[str] | None = None, env: dict[str, str] | None = N
     env = dict(os.environ) if env is None else env
     found = cpu_class(flags, env)
     text = f"robot-class profile ({found}, {ROBOT_THREADS} thread, fp32)" if robot else found
-    if is_emulated(flags, env):
+    if found != hardware_class(flags):  # emulated: capped below the hardware's class
         caps = ", ".join(f"{k}={env[k]}" for k in ("ONEDNN_MAX_CPU_ISA", "ATEN_CPU_CAPABILITY") if k in env)
         text += f", emulated on an {hardware_class(flags)} CPU ({caps})"
     return text

@@ -115,11 +115,12 @@ class FrameCurves:
     sequences: list[int] = field(default_factory=list)  # how many sequences reach frame t
     state_rms: list[float] = field(default_factory=list)  # summed over those sequences
 
-    def add(self, t: int, pred: Tensor, target: Tensor, rms: float) -> None:
+    def add(self, t: int, found: tuple[float, float, float], rms: float) -> None:
+        """Frame t of one sequence: its (TP, FP, FN) counts and its state's RMS value."""
         while len(self.tp) <= t:
             for values in (self.tp, self.fp, self.fn, self.sequences, self.state_rms):
                 values.append(0)
-        tp, fp, fn = confusion(pred, target)
+        tp, fp, fn = found
         self.tp[t] += tp
         self.fp[t] += fp
         self.fn[t] += fn
@@ -192,8 +193,8 @@ def window_mask(
     return (logits[0, 0].float() > logit_threshold).cpu()
 
 
-def _add(counts: StreamCounts, prefix: str, pred: Tensor, target: Tensor) -> None:
-    for name, value in zip(("tp", "fp", "fn"), confusion(pred, target), strict=True):
+def _add(counts: StreamCounts, prefix: str, found: tuple[float, float, float]) -> None:
+    for name, value in zip(("tp", "fp", "fn"), found, strict=True):
         setattr(counts, f"{prefix}{name}", getattr(counts, f"{prefix}{name}") + value)
 
 
@@ -225,17 +226,19 @@ def count_sequences(
             states: list[float] | None = [] if curves is not None else None
             for t, pred in enumerate(stream_masks(net, sequence.frames, logit_threshold, states, factor)):
                 target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
-                _add(counts, "", pred, target)
+                found = confusion(pred, target)  # counted once, added wherever frame t belongs
+                _add(counts, "", found)
                 if curves is not None:
-                    curves.add(t, pred, target, states[-1])
+                    curves.add(t, found, states[-1])
                 if sequence.exact is not None:
-                    _add(counts, "exact_", pred, torch.from_numpy(np.asarray(sequence.exact[t], dtype=bool)))
+                    exact = torch.from_numpy(np.asarray(sequence.exact[t], dtype=bool))
+                    _add(counts, "exact_", confusion(pred, exact))
                 for prefix, inside in (("first_", t < edge), ("last_", t >= n - edge)):
                     if inside:
-                        _add(counts, prefix, pred, target)
+                        _add(counts, prefix, found)
                         if window:
                             shown = window_mask(net, sequence.frames, t, window, logit_threshold, factor)
-                            _add(counts, f"window_{prefix}", shown, target)
+                            _add(counts, f"window_{prefix}", confusion(shown, target))
                 if previous is not None:
                     counts.agreement += float((previous == pred).float().mean())
                     counts.pairs += 1
