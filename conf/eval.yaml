@@ -23,6 +23,8 @@ models: null            # eval-only models by config name, e.g. [adaptive_mean, 
 split: test             # test | val
 figure_frames: 4        # rows of qualitative.png: evenly spaced clips of the split
 allocator: reuse        # reuse | system: see dflow.training.memory
+engines: []             # also stream each trained model in these engines: onnxruntime, openvino,
+                        # onnxruntime-int8, openvino-int8, openvino-bf16 (dflow.evaluation.engines)
 
 data:
   eval_clip_stride: 1   # every frame: temporal agreement then compares consecutive frames

@@ -77,13 +77,17 @@ def test_the_robot_profile_runs_one_fp32_thread_at_sse_and_says_so(tmp_path):
 
     out = tmp_path / "bench.json"
     args = ["--models", "dflow_small", "--size", "32x24", "--frames", "2", "--warmup", "0", "--threads", "1,all"]
-    args += ["--precisions", "fp32,bf16", "--engines", "eager", "--train-steps", "0", "--out", str(out)]
-    result = run_module("dflow.bench", *args, "--profile", "robot", cwd=tmp_path)
+    args += ["--precisions", "fp32,bf16", "--engines", "eager,onnxruntime,openvino", "--train-steps", "0"]
+    result = run_module("dflow.bench", *args, "--out", str(out), "--profile", "robot", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     printed = json.loads(out.read_text())
     assert printed["profile"] == "robot" and printed["cpu_class"].startswith("robot-class profile (SSE, 1 thread")
     assert printed["threads"] == [1] and printed["precisions"] == ["fp32"]
     assert any(s.startswith("bf16: the robot-class profile computes in fp32") for s in printed["skipped"])
+    # neither exported runtime can be capped to the robot's ISA here: skipped, each with its reason
+    assert printed["engines"] == ["eager"]
+    assert any(s.startswith("onnxruntime: its kernels pick their ISA") for s in printed["skipped"])
+    assert any(s.startswith("openvino: its CPU plugin does not start") for s in printed["skipped"])
     if hardware_class(cpu_flags()) != "SSE":
         assert "emulated on an" in printed["cpu_class"] and "ONEDNN_MAX_CPU_ISA=SSE41" in printed["cpu_class"]
     assert {r["threads"] for r in printed["models"]["dflow_small"]["runs"]} == {1}
@@ -104,3 +108,30 @@ def test_a_precision_the_cpu_lacks_is_skipped_with_a_note_not_a_crash(tmp_path):
         "nothing is left" in s for s in printed["skipped"]
     )
     assert printed["cpu_class"].startswith("AVX") and printed["targets"] == []
+
+
+def test_the_exported_engines_stream_in_fp32_and_int8(tmp_path):
+    """ONNX Runtime and OpenVINO, fp32 and int8, beside eager PyTorch: each pair an engine runs is
+    timed in streaming mode (window mode is PyTorch's), the pair it does not run is named."""
+    out = tmp_path / "bench.json"
+    args = ["--models", "dflow_small", "--size", "32x24", "--frames", "3", "--warmup", "1", "--threads", "1"]
+    args += ["--precisions", "fp32,int8", "--engines", "eager,onnxruntime,openvino", "--train-steps", "0"]
+    result = run_module("dflow.bench", *args, "--out", str(out), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    printed = json.loads(out.read_text())
+    runs = printed["models"]["dflow_small"]["runs"]
+    assert {(r["engine"], r["precision"], r["mode"]) for r in runs} == {
+        ("eager", "fp32", "streaming"),
+        ("eager", "fp32", "window"),
+        ("onnxruntime", "fp32", "streaming"),
+        ("onnxruntime", "int8", "streaming"),
+        ("openvino", "fp32", "streaming"),
+        ("openvino", "int8", "streaming"),
+    }
+    assert "int8 in eager: int8 runs in onnxruntime, openvino" in printed["skipped"]
+    flops = printed["models"]["dflow_small"]["flops_per_frame"]
+    for run in runs:
+        assert 0 < run["median_ms"] <= run["p90_ms"]
+        if run["mode"] == "streaming":  # int8 set against the fp32 convolution peak
+            assert abs(run["share_of_peak"] - flops / run["median_ms"] / 1e6 / printed["peak_gflops"]["fp32/1"]) < 1e-9
+    assert "onnxruntime" in result.stdout and "openvino" in result.stdout

@@ -142,3 +142,95 @@ def test_the_readmes_onnxruntime_loop_streams_like_pytorch(tmp_path):
             want, state = net.step(frame, state)
     np.testing.assert_allclose(scope["logits"], want.numpy(), atol=1e-4)
     np.testing.assert_array_equal(scope["mask"], want[0, 0].numpy() > 0)
+
+
+def test_cli_int8_and_openvino_export_calibrated_on_the_training_split(trained, tmp_path):  # noqa: F811
+    """--engine openvino --int8 --calibration train: the fp32 and int8 models as .onnx and as
+    OpenVINO IR, the int8 one calibrated on the run's training frames; each loads in the
+    Segmenter and gives the checkpoint's probabilities (int8: closely)."""
+    _, ckpt, images = trained
+    out = tmp_path / "model.onnx"
+    args = ["--out", str(out), "--engine", "openvino", "--int8", "--calibration", "train", "--calibration-frames", "8"]
+    result = run_module("dflow.export", str(ckpt), *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = last_json(result)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["model.bin", "model.int8.bin", "model.int8.onnx", "model.int8.xml", "model.onnx", "model.xml"]
+    assert summary["checks"][str(out)] < 1e-4 and summary["checks"][str(tmp_path / "model.xml")] < 1e-4
+    meta = read_metadata(tmp_path / "model.int8.onnx")
+    assert meta["precision"] == "int8" and meta["calibration"] == {"frames": 8, "sequences": 1, "source": "train"}
+    torch_seg = Segmenter.load(ckpt, colour_order="bgr", device="cpu")
+    for path, engine, tolerance in (
+        (tmp_path / "model.xml", "openvino", 1e-4),
+        (tmp_path / "model.int8.xml", "openvino", None),
+        (tmp_path / "model.int8.onnx", "onnxruntime", None),
+    ):
+        seg = Segmenter.load(path, colour_order="bgr")
+        assert seg.engine == engine and seg.size == torch_seg.size
+        assert seg.precision == ("int8" if ".int8." in path.name else "fp32")
+        torch_seg.reset()
+        got, want = [], []
+        for image in images:
+            frame = cv2.imread(str(image))
+            got.append(seg.segment(frame)[1])
+            want.append(torch_seg.segment(frame)[1])
+        got, want = np.stack(got), np.stack(want)
+        if tolerance is not None:
+            assert np.abs(got - want).max() < tolerance
+        else:  # int8: the same probabilities up to rounding, over the streamed sequence
+            print(f"{path.name}: correlation with PyTorch fp32 {np.corrcoef(got.ravel(), want.ravel())[0, 1]:.4f}")
+            assert np.corrcoef(got.ravel(), want.ravel())[0, 1] > 0.98 and np.abs(got - want).max() > 0
+
+
+def test_int8_without_calibration_stops_before_writing_anything(trained, tmp_path):  # noqa: F811
+    _, ckpt, _ = trained
+    result = run_module("dflow.export", str(ckpt), "--out", str(tmp_path / "m.onnx"), "--int8", cwd=tmp_path)
+    assert result.returncode != 0 and "--calibration" in result.stderr and "Traceback" not in result.stderr
+    assert not list(tmp_path.glob("m*"))
+
+
+def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tmp_path):  # noqa: F811
+    """Segmenter.load(ckpt, engine=...) exports on loading; predict --engine does the same."""
+    _, ckpt, images = trained
+    torch_seg = Segmenter.load(ckpt, colour_order="bgr", device="cpu")
+    engines = {e: Segmenter.load(ckpt, engine=e, colour_order="bgr", threads=1) for e in ("onnxruntime", "openvino")}
+    for frame in (cv2.imread(str(image)) for image in images):
+        want = torch_seg.segment(frame)[1]
+        for seg in engines.values():
+            assert np.abs(seg.segment(frame)[1] - want).max() < 1e-4
+    with pytest.raises(ValueError, match="--int8 --calibration train"):
+        Segmenter.load(ckpt, engine="onnxruntime", precision="int8")
+    folder = copy_frames(images, tmp_path / "frames")
+    args = [str(ckpt), str(folder), "--out", str(tmp_path / "pred"), "--engine", "openvino"]
+    result = run_module("dflow.predict", *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert last_json(result)["engine"] == "openvino" and "(openvino fp32)" in result.stdout
+    torch_seg.reset()
+    for image in images:
+        want = torch_seg.segment(cv2.imread(str(image)))[0]
+        found = cv2.imread(str(tmp_path / "pred" / "masks" / f"{image.stem}.png"), cv2.IMREAD_GRAYSCALE) > 0
+        assert (found == want).mean() > 0.999  # a probability exactly at the threshold may round either way
+
+
+def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):  # noqa: F811
+    """dflow.eval engines=[...]: a row per engine, its streaming Dice against PyTorch fp32's
+    (the fp32 engine within 0.005, the int8 drop stated), and the same counts as PyTorch's."""
+    base, ckpt, _ = trained
+    paths = [f"paths.log_dir={tmp_path / 'logs'}", f"paths.cache_dir={base / 'cache'}"]
+    paths.append(f"paths.data_dir={base / 'data'}")
+    args = [f"ckpt_path={ckpt}", "debug=smoke", "engines=[onnxruntime,openvino-int8]", "run_name=engines", *paths]
+    result = run_module("dflow.eval", *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    models = last_json(result)["models"]
+    (label,) = [k for k in models if "@" not in k]
+    torch_row, fp32, int8 = models[label], models[f"{label} @ onnxruntime"], models[f"{label} @ openvino-int8"]
+    assert fp32["engine"] == "onnxruntime" and int8["engine"] == "openvino-int8"
+    for row in (fp32, int8):
+        assert row["dice_stream_vs_torch"] == pytest.approx(row["dice_stream"] - torch_row["dice_stream"], abs=1e-12)
+        assert row["ms_per_frame"] > 0
+    assert abs(fp32["dice_stream_vs_torch"]) <= 0.005
+    assert fp32["dice_stream_first"] == pytest.approx(torch_row["dice_stream_first"], abs=0.005)
+    results = (tmp_path / "logs" / "eval" / "runs" / "engines" / "results.md").read_text()
+    assert "vs PyTorch fp32" in results and f"{label} @ openvino-int8" in results
+    bad = run_module("dflow.eval", f"ckpt_path={ckpt}", "debug=smoke", "engines=[tensorrt]", *paths, cwd=tmp_path)
+    assert bad.returncode != 0 and "'tensorrt' is not an engine" in bad.stderr and "onnxruntime" in bad.stderr

@@ -2,8 +2,8 @@
 
     python -m dflow.bench [--models dflow_small,dflow,dflow_fast,fastscnn,fcn_vgg] [--size 320x240]
         [--frames 30] [--warmup 5] [--window 4] [--device cpu|cuda] [--threads 1,all]
-        [--precisions fp32,bf16] [--engines eager,compiled] [--train-steps 3] [--out outputs/bench.json]
-        [--cpu-class AVX-512|AVX2|SSE] [--profile robot]
+        [--precisions fp32,bf16,int8] [--engines eager,compiled,onnxruntime,openvino] [--train-steps 3]
+        [--out outputs/bench.json] [--cpu-class AVX-512|AVX2|SSE] [--profile robot]
 
 Every result names the CPU class it ran in (`dflow.evaluation.cpu`: AMX-bf16, AVX-512, AVX2 or
 SSE). `--cpu-class` emulates a narrower class than the machine's by capping oneDNN and ATen
@@ -11,6 +11,16 @@ SSE). `--cpu-class` emulates a narrower class than the machine's by capping oneD
 `--profile robot` is the robot-class profile: the SSE class, 1 thread, fp32, as a Nao V6's Atom
 computes; its output says it is an emulation. A precision or engine the machine (or the emulated
 class) lacks is skipped with a note.
+
+Engines: eager PyTorch, compiled PyTorch (`torch.compile`), ONNX Runtime and OpenVINO
+(`dflow.deploy.runtimes`; the model exported once per model, streaming, at the bench size). The
+precisions an engine runs: PyTorch fp32 and bf16 autocast; ONNX Runtime fp32 and int8; OpenVINO
+fp32, bf16 and int8. int8 is the model quantized by `dflow.deploy.quantize`, calibrated here on
+random frames (the bench times speed; `dflow.eval engines=[...-int8]` scores a model calibrated
+on its training frames). Exported engines are timed in streaming mode only (their window mode is
+the same steps from a fresh state). Under an emulated class ONNX Runtime is skipped (its kernels
+pick their ISA from the CPU itself and take no cap, so it would be timed at this machine's
+class), and OpenVINO below AVX2 (its CPU plugin does not start with oneDNN capped at SSE).
 
 For every model (a `conf/model/<name>.yaml`, a plugin's included) and every precision x thread
 count: per-frame latency, median and p90 over `--frames` frames after `--warmup`, on frames made
@@ -35,10 +45,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import json
 import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -55,6 +67,15 @@ from dflow.models import build_model
 from dflow.models.base import SegmentationModel
 
 DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
+TORCH_ENGINES = ("eager", "compiled")
+EXPORTED_ENGINES = ("onnxruntime", "openvino")
+# the precisions each engine runs
+ENGINE_PRECISIONS = {
+    "eager": ("fp32", "bf16"),
+    "compiled": ("fp32", "bf16"),
+    "onnxruntime": ("fp32", "int8"),
+    "openvino": ("fp32", "bf16", "int8"),
+}
 # the paper's figures on a GTX 1060 (Table "Quantitative Results"): ms per frame
 TARGET_MS = {"dflow_small": 19.0, "dflow": 41.0}
 PEAK_SHARE_TARGET = 0.5
@@ -172,6 +193,58 @@ def latency(
     return summary(times)
 
 
+class ExportedFiles:
+    """A bench model exported once (streaming ONNX) and, when asked, quantized to int8 on random
+    frames, in a scratch folder; `open` gives it in an engine at a precision and thread count."""
+
+    def __init__(self, net: SegmentationModel, size: tuple[int, int], folder: Path):
+        self.net, self.size, self.folder = net, size, folder
+        self.fp32: Path | None = None
+        self.int8: Path | None = None
+
+    def path(self, precision: str) -> Path:
+        from dflow.deploy.onnx import export_onnx
+        from dflow.deploy.quantize import quantize
+
+        if self.fp32 is None:
+            self.fp32 = self.folder / "model.onnx"
+            plain_copy = copy.deepcopy(self.net).to(memory_format=torch.contiguous_format)  # the bench keeps its own
+            export_onnx(plain_copy, self.fp32, size=self.size)
+        if precision != "int8":
+            return self.fp32
+        if self.int8 is None:
+            width, height = self.size
+            g = torch.Generator().manual_seed(0)
+            sequences = [[torch.rand(1, 3, height, width, generator=g) for _ in range(8)] for _ in range(2)]
+            self.int8 = self.folder / "model.int8.onnx"
+            quantize(self.fp32, self.int8, sequences, frames=16, per_sequence=8, source="random frames")
+        return self.int8
+
+    def open(self, engine: str, precision: str, count: int):
+        from dflow.deploy.runtimes import open_model
+
+        return open_model(self.path(precision), engine, "fp32" if precision == "int8" else precision, count)
+
+
+def exported_latency(model: Any, size: tuple[int, int], frames: int, warmup: int) -> dict[str, float]:
+    """Streaming latency of an exported model: one step per frame, the state carried."""
+    width, height = size
+    g = torch.Generator().manual_seed(0)
+    video = [torch.rand(1, 3, height, width, generator=g) for _ in range(4)]
+    state = None
+    index = 0
+
+    def step() -> None:
+        nonlocal state, index
+        if model.recurrent:
+            _, state = model.step(video[index % len(video)], state)
+        else:
+            model(video[index % len(video)][:, None])
+        index += 1
+
+    return summary(time_calls(step, max(warmup, 1), frames, torch.device("cpu")))
+
+
 def training_throughput(
     net: SegmentationModel, size: tuple[int, int], device: torch.device, steps: int, batch: int = 4, clip_len: int = 4
 ) -> dict[str, Any]:
@@ -217,11 +290,11 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     robot = args.profile == "robot"
     engines = [e for e in args.engines.split(",") if e]
     for e in engines:
-        if e not in ("eager", "compiled"):
-            raise BenchError(f"--engines takes eager and compiled; got {e!r}")
+        if e not in ENGINE_PRECISIONS:
+            raise BenchError(f"--engines takes {', '.join(ENGINE_PRECISIONS)}; got {e!r}")
     for p in precisions:
-        if p not in ("fp32", "bf16"):
-            raise BenchError(f"--precisions takes fp32 and bf16; got {p!r}")
+        if p not in ("fp32", "bf16", "int8"):
+            raise BenchError(f"--precisions takes fp32, bf16 and int8; got {p!r}")
     skipped = []
     if robot:
         if device.type != "cpu":
@@ -238,12 +311,40 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         skipped.append(f"bf16: {why} has no native bf16, so bf16 autocast would only emulate it")
     if device.type == "cuda":
         thread_counts = [torch.get_num_threads()]
+    emulated = os.environ.get(CAPPED_MARK)
+    if device.type != "cpu":
+        for e in [e for e in engines if e in EXPORTED_ENGINES]:
+            engines.remove(e)
+            skipped.append(f"{e}: the exported engines are timed on the CPU (--device cpu)")
+    if "onnxruntime" in engines and emulated:
+        engines.remove("onnxruntime")
+        skipped.append(
+            f"onnxruntime: its kernels pick their ISA from the CPU and take no cap, so it cannot emulate {emulated}"
+        )
+    if "openvino" in engines:
+        import importlib.util
+
+        if importlib.util.find_spec("openvino") is None:
+            engines.remove("openvino")
+            skipped.append("openvino: not installed (pip install 'dflow[openvino]')")
+        elif emulated == "SSE":
+            engines.remove("openvino")
+            skipped.append("openvino: its CPU plugin does not start with oneDNN capped at SSE (the robot class)")
     if "compiled" in engines:
         from dflow.training.precision import can_compile
 
         if not can_compile(device.type):
             engines.remove("compiled")
             skipped.append("compiled: torch.compile needs a C++ compiler on the CPU")
+    if "int8" in precisions and not any(e in EXPORTED_ENGINES for e in engines):
+        precisions.remove("int8")
+        skipped.append("int8: it runs in onnxruntime or openvino, and neither is timed here")
+    pairs = [(e, p) for e in engines for p in precisions if p in ENGINE_PRECISIONS[e]]
+    for p in precisions:
+        without = [e for e in engines if p not in ENGINE_PRECISIONS[e]]
+        if without:
+            runs_it = [e for e, precisions_of in ENGINE_PRECISIONS.items() if p in precisions_of]
+            skipped.append(f"{p} in {', '.join(without)}: {p} runs in {', '.join(runs_it)}")
     cpu = describe_class(robot=robot) if device.type == "cpu" else None
     result: dict[str, Any] = {
         "device": describe_device(device).split(",")[0],
@@ -262,12 +363,13 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "peak_gflops": {},
         "models": {},
     }
-    if not precisions or not engines:
+    if not pairs:
         skipped.append("nothing is left to time: every precision or engine asked for was skipped")
     for count in thread_counts:
         with threads(count) if device.type == "cpu" else contextlib.nullcontext():
             for p in precisions:
-                result["peak_gflops"][f"{p}/{count}"] = conv_peak(size, p, device, channels_last, args.frames)
+                if p != "int8":  # the yardstick is a PyTorch convolution; int8 runs are set against fp32's
+                    result["peak_gflops"][f"{p}/{count}"] = conv_peak(size, p, device, channels_last, args.frames)
     for name in args.models.split(","):
         net = model_from_config(name).to(device).eval()
         if channels_last:
@@ -280,19 +382,34 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "runs": [],
         }
         modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
-        for count in thread_counts:
-            with threads(count) if device.type == "cpu" else contextlib.nullcontext():
-                for e, p in [(e, p) for e in engines for p in precisions]:
-                    for mode in modes:
-                        timing = latency(
-                            net, size, mode, args.window, p, device, channels_last, args.frames, args.warmup, e
-                        )
-                        run = {"mode": mode, "precision": p, "engine": e, "threads": count, **timing}
-                        if mode == "streaming":
-                            run["gflops"] = flops / timing["median_ms"] / 1e6
-                            run["share_of_peak"] = run["gflops"] / result["peak_gflops"][f"{p}/{count}"]
-                        entry["runs"].append(run)
-                    print(f"  {name}: {e} {p}, {count} thread(s) done", file=sys.stderr, flush=True)
+        with tempfile.TemporaryDirectory(prefix="dflow-bench-") as scratch:
+            exported = ExportedFiles(net, size, Path(scratch))
+            for count in thread_counts:
+                with threads(count) if device.type == "cpu" else contextlib.nullcontext():
+                    for e, p in pairs:
+                        if e in EXPORTED_ENGINES:
+                            model = exported.open(e, p, count)
+                            timing, these = exported_latency(model, size, args.frames, args.warmup), ["streaming"]
+                            timings = {"streaming": timing}
+                        else:
+                            these = modes
+                            timings = {
+                                mode: latency(
+                                    net, size, mode, args.window, p, device, channels_last, args.frames,
+                                    args.warmup, e,
+                                )
+                                for mode in modes
+                            }  # fmt: skip
+                        for mode in these:
+                            timing = timings[mode]
+                            run = {"mode": mode, "precision": p, "engine": e, "threads": count, **timing}
+                            if mode == "streaming":
+                                run["gflops"] = flops / timing["median_ms"] / 1e6
+                                peak = result["peak_gflops"].get(f"{'fp32' if p == 'int8' else p}/{count}")
+                                if peak:
+                                    run["share_of_peak"] = run["gflops"] / peak
+                            entry["runs"].append(run)
+                        print(f"  {name}: {e} {p}, {count} thread(s) done", file=sys.stderr, flush=True)
         if args.train_steps > 0 and net.trainable:
             net = net.to(memory_format=torch.contiguous_format)
             entry["training"] = training_throughput(net, size, device, args.train_steps)
@@ -321,7 +438,7 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
                 "factor": best["median_ms"] / limit,
             })  # fmt: skip
     for name, entry in result["models"].items():
-        streamed = [r for r in entry["runs"] if r["mode"] == "streaming"]
+        streamed = [r for r in entry["runs"] if r["mode"] == "streaming" and "share_of_peak" in r]
         if not entry["recurrent"] or not streamed:
             continue
         best = max(streamed, key=lambda r: r["share_of_peak"])
@@ -345,7 +462,7 @@ def ratios(result: dict[str, Any]) -> dict[str, Any]:
             for r in entry["runs"]:
                 pairs.setdefault((r["engine"], r["precision"], r["threads"]), {})[r["mode"]] = r["median_ms"]
             out["window_over_streaming"][name] = {
-                f"{e} {p}/{t}": v["window"] / v["streaming"] for (e, p, t), v in pairs.items()
+                f"{e} {p}/{t}": v["window"] / v["streaming"] for (e, p, t), v in pairs.items() if len(v) == 2
             }
     best = {n: best_streaming(e) for n, e in result["models"].items()}
     names = [n for n, b in best.items() if b is not None]
@@ -428,8 +545,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=int, default=4, help="frames per window-mode prediction")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     parser.add_argument("--threads", default="1,all", help="CPU thread counts: 1, all, or numbers")
-    parser.add_argument("--precisions", default="fp32,bf16")
-    parser.add_argument("--engines", default="eager,compiled", help="eager, compiled (torch.compile, frozen weights)")
+    parser.add_argument("--precisions", default="fp32,bf16,int8", help="fp32, bf16, int8 (each engine runs its own)")
+    parser.add_argument(
+        "--engines", default="eager,compiled,onnxruntime,openvino",
+        help="eager, compiled (torch.compile, frozen weights), onnxruntime, openvino",
+    )  # fmt: skip
     parser.add_argument("--train-steps", type=int, default=3, help="timed training steps per model (0: none)")
     parser.add_argument("--no-channels-last", dest="channels_last", action="store_false")
     parser.add_argument(

@@ -3,6 +3,7 @@
     python -m dflow.eval ckpt_path=<run>/checkpoints/<best>.ckpt          one trained model
     python -m dflow.eval model=adaptive_mean                               one eval-only model
     python -m dflow.eval runs=<sweep dir> 'models=[adaptive_mean,distance_transform]'
+    python -m dflow.eval ckpt_path=... 'engines=[onnxruntime,openvino,onnxruntime-int8]'
 
 Every model is scored on the same clips of `split` (the test split by default) with the same
 callbacks as training's test: streamed over each whole sequence with the state carried, as it is
@@ -17,7 +18,10 @@ folder gets
     stream_drift.csv streaming Dice and the state's RMS value by frame index, per model
     stream_drift.png the same drawn: does accuracy fall, or the state grow, as the state ages?
 
-A checkpoint's folder names it in tables (its run's `label`, else its overrides).
+A checkpoint's folder names it in tables (its run's `label`, else its overrides). With `engines`,
+each trained model is also exported and streamed in each deployment engine (ONNX Runtime,
+OpenVINO; fp32, bf16 or int8: `dflow.evaluation.engines`), a row per engine labelled
+`<model> @ <engine>`, with its streaming Dice against PyTorch fp32's and its own ms per frame.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.errors import UserError, user_errors
+from dflow.evaluation.engines import parse_engine, score_engines
 from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, write_png
 from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
@@ -59,6 +64,7 @@ COLUMNS = (
     ("dice_stream", "Dice (streaming)", "{:.3f}"),
     ("dice_stream_first", "first frames", "{:.3f}"),
     ("dice_stream_last", "last frames", "{:.3f}"),
+    ("dice_stream_vs_torch", "vs PyTorch fp32", "{:+.4f}"),
     ("dice", "Dice (window)", "{:.3f}"),
     ("dice_window_first", "first frames, window", "{:.3f}"),
     ("dice_window_last", "last frames, window", "{:.3f}"),
@@ -172,6 +178,9 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     split = str(cfg.get("split", "test"))
     check_names(cfg)
     todo = entries(cfg)
+    engines = [str(e) for e in (cfg.get("engines") or [])]
+    for spec in engines:  # a mistyped engine: one line, before any model is scored
+        parse_engine(spec)
     datamodule = SegmentationDataModule(**plain(cfg.data))
     datamodule.setup("test" if split == "test" else "validate")
     trainer_kwargs = plain(cfg.trainer)
@@ -202,6 +211,14 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         if "ckpt" in source:
             scores["checkpoint"] = str(source["ckpt"])  # type: ignore[assignment]
         results[label] = scores
+        if engines and "ckpt" in source:
+            rows = score_engines(
+                task.net, engines, datamodule, split, task.logit_threshold, float(task.hparams.get("threshold", 0.5)),
+                int(cfg.streaming.drift_frames), scores.get("dice_stream"),
+            )  # fmt: skip
+            results.update({f"{label} @ {spec}": {**row, "engine": spec} for spec, row in rows.items()})
+        elif engines:
+            log.info("engines: %s has no trained weights to export; scored in PyTorch only", label)
         figure_rows[label] = chosen.rows
         if split in streaming.curves:
             drift[label] = streaming.curves[split].rows()

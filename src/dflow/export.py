@@ -1,11 +1,19 @@
-"""Export a trained model to ONNX, with the recurrent state as explicit inputs and outputs.
+"""Export a trained model to ONNX (and OpenVINO IR), with the recurrent state as explicit inputs
+and outputs, optionally quantized to int8.
 
     python -m dflow.export <checkpoint> [--out model.onnx] [--mode streaming|window] [--size WxH]
-        [--window K] [--opset 18] [--frames 8]
+        [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino]
+        [--int8 --calibration train|<video or image folder> [--calibration-frames 48]]
 
 The exported contract (inputs, outputs, the state fed back, the `dflow` metadata) is described in
-`dflow.deploy.onnx`. After writing, the export is run with onnxruntime over `--frames` frames (the
-state fed back) beside PyTorch, and the largest absolute difference is printed.
+`dflow.deploy.onnx`. `--engine openvino` also writes the OpenVINO IR (`<name>.xml` and `.bin`)
+beside the .onnx. `--int8` writes `<name>.int8.onnx` too, quantized by ONNX Runtime's static
+quantization (`dflow.deploy.quantize`) and calibrated on `--calibration`: `train`, the frames of
+the run's own training split (its `.hydra/config.yaml` names it), or a video or image folder.
+
+After writing, every file is run in its engine over `--frames` random frames (the state fed back)
+beside PyTorch, and the largest absolute difference is printed (for int8 it measures the
+quantization, not a fault).
 """
 
 from __future__ import annotations
@@ -15,10 +23,28 @@ import json
 import sys
 from pathlib import Path
 
-from dflow.deploy.onnx import OPSET, export_onnx, verify
+from dflow.deploy.onnx import OPSET, export_onnx
+from dflow.deploy.quantize import DEFAULT_FRAMES, QuantizationError, quantize, source_sequences, split_sequences
+from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
 from dflow.deploy.segmenter import Segmenter
 from dflow.deploy.sources import parse_size
 from dflow.errors import user_errors
+
+
+def calibration(source: str, checkpoint: Path, size: tuple[int, int], frames: int) -> list:
+    """The calibration sequences `--calibration` names."""
+    if source != "train":
+        return source_sequences(source, size, frames)
+    from dflow.evaluation.runs import run_datamodule
+
+    run_dir = checkpoint.parent.parent  # <run>/checkpoints/<name>.ckpt
+    datamodule = run_datamodule(run_dir)
+    if datamodule is None:
+        raise QuantizationError(
+            f"--calibration train reads the run's training split from {run_dir}/.hydra/config.yaml, which is "
+            "not there; give --calibration <video or image folder> of frames like the deployment's"
+        )
+    return split_sequences(datamodule.dataset("train").sequences, size, frames)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,9 +55,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", help="WIDTHxHEIGHT (default: the run's data size)")
     parser.add_argument("--window", type=int, default=None, help="frames per window (default: the run's clip_len)")
     parser.add_argument("--opset", type=int, default=OPSET)
-    parser.add_argument("--frames", type=int, default=8, help="frames to compare PyTorch and onnxruntime on")
+    parser.add_argument("--frames", type=int, default=8, help="frames to compare each export with PyTorch on")
+    parser.add_argument(
+        "--engine", default="onnxruntime", choices=ENGINES, help="openvino: also write the OpenVINO IR (.xml, .bin)"
+    )
+    parser.add_argument("--int8", action="store_true", help="also write an int8 model (<name>.int8.onnx)")
+    parser.add_argument(
+        "--calibration", default=None, help="int8 calibration frames: train (the run's training split), or a video "
+        "or image folder",
+    )  # fmt: skip
+    parser.add_argument("--calibration-frames", type=int, default=DEFAULT_FRAMES)
     args = parser.parse_args(argv)
     with user_errors("export"):
+        if args.int8 and not args.calibration:  # before any work
+            raise QuantizationError("--int8 needs calibration frames: set --calibration train (or a video or folder)")
+        if args.calibration and not args.int8:
+            raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
         segmenter = Segmenter.from_checkpoint(
             args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu"
         )
@@ -46,12 +85,25 @@ def main(argv: list[str] | None = None) -> int:
             threshold=segmenter.threshold,
             opset=args.opset,
         )
-        diff = verify(segmenter.net, out, frames=args.frames)
+        written = [out]
+        if args.int8:
+            sequences = calibration(args.calibration, ckpt, segmenter.size, args.calibration_frames)
+            int8 = out.with_name(out.name.removesuffix(".onnx") + ".int8.onnx")
+            quantize(out, int8, sequences, frames=args.calibration_frames, source=args.calibration)
+            written.append(int8)
+        if args.engine == "openvino":
+            written += [save_ir(path, path.with_suffix(".xml")) for path in list(written)]
+        checks = {
+            str(path): verify(segmenter.net, open_model(path, args.engine), frames=args.frames) for path in written
+        }
     width, height = meta["size"]
     states = len(meta["state"])
     print(f"wrote {out} ({meta['mode']}, {width}x{height}, opset {meta['opset']}, {states} state tensors)")
-    print(f"onnxruntime vs PyTorch over {args.frames} frames: max abs difference {diff:.3g}")
-    print(json.dumps({"onnx": str(out), **meta, "max_abs_diff": diff}))
+    for path, diff in checks.items():
+        kind = "int8" if ".int8." in Path(path).name else "fp32"
+        print(f"{path} ({kind}) in {args.engine} vs PyTorch over {args.frames} frames: max abs difference {diff:.3g}")
+    diff = checks[str(out)]
+    print(json.dumps({"onnx": str(out), **meta, "max_abs_diff": diff, "engine": args.engine, "checks": checks}))
     return 0
 
 

@@ -1,14 +1,17 @@
 """Run a trained model over a video, an image folder or a camera, frame by frame.
 
-    python -m dflow.predict <checkpoint or .onnx> <video file | image folder | camera index> [--out DIR]
+    python -m dflow.predict <checkpoint, .onnx or .xml> <video file | image folder | camera index> [--out DIR]
         [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
         [--max-frames N] [--device cpu|cuda] [--precision fp32|bf16] [--overwrite]
+        [--engine torch|onnxruntime|openvino] [--threads N]
 
 Writes `<out>/masks/<frame name>.png` (0 or 255, at the input's size; video and camera frames are
 numbered) and, with `--overlay`, `<out>/overlay.mp4`: the input with the predicted target area
 tinted magenta. Streaming mode (the default) carries the model's state from frame to frame.
 Prints frames per second at the end, for the model alone and end to end (reading and writing
-included), and the same figures as JSON on the last line.
+included), and the same figures as JSON on the last line. `--engine` runs the model in ONNX
+Runtime or OpenVINO (a checkpoint is exported on loading; an int8 file runs in int8): see
+`dflow.Segmenter`.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ def predict(args: argparse.Namespace) -> dict:
         raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
     segmenter = Segmenter.load(
         args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
-        colour_order="bgr", device=args.device, precision=args.precision,
+        colour_order="bgr", device=args.device, precision=args.precision, engine=args.engine, threads=args.threads,
     )  # fmt: skip
     frames, count, fps = open_source(str(args.source))
     if args.max_frames is not None:
@@ -90,6 +93,8 @@ def predict(args: argparse.Namespace) -> dict:
         "mode": segmenter.mode,
         "size": list(segmenter.size),
         "device": str(segmenter.device),
+        "engine": segmenter.engine,
+        "precision": segmenter.precision,
         "model_fps": n / model_total,
         "ms_per_frame_median": 1000 * float(np.median(model_s)),
         "end_to_end_fps": n / elapsed,
@@ -100,7 +105,7 @@ def predict(args: argparse.Namespace) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.predict", description=__doc__.split("\n\n")[0])
-    parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train, or a .onnx from dflow.export")
+    parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train, or a .onnx or .xml from dflow.export")
     parser.add_argument("source", help="a video file, a folder of images, or a camera index (0, 1, ...)")
     parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
     parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4")
@@ -115,15 +120,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames (cameras)")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     parser.add_argument(
-        "--precision", default=None, choices=["fp32", "bf16"], help="bf16: bf16 autocast (default fp32)"
-    )
+        "--precision", default=None, choices=["fp32", "bf16"],
+        help="bf16: bf16 autocast, or OpenVINO's bf16 (default fp32; an int8 file: int8)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--engine", default=None, choices=["torch", "onnxruntime", "openvino"],
+        help="the runtime (default: torch for a checkpoint, onnxruntime for .onnx, openvino for .xml)",
+    )  # fmt: skip
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads the model runs on")
     parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
     args = parser.parse_args(argv)
     with user_errors("predict"):
         result = predict(args)
     width, height = result["size"]
     print(
-        f"{result['frames']} frames, {result['mode']} at {width}x{height} on {result['device']}: "
+        f"{result['frames']} frames, {result['mode']} at {width}x{height} on {result['device']} "
+        f"({result['engine']} {result['precision']}): "
         f"model {result['model_fps']:.1f} frames/s ({result['ms_per_frame_median']:.1f} ms median), "
         f"end to end {result['end_to_end_fps']:.1f} frames/s"
     )

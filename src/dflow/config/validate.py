@@ -48,6 +48,8 @@ TOP_LEVEL: dict[str, Any] = {
     "run_name": Annotated[str, NonEmpty()] | int | float,
     "task_name": Annotated[str, NonEmpty()],
     "figure_frames": Annotated[int, Range(1)],
+    # dflow.eval's deployment engines (dflow.evaluation.engines.parse_engine checks each name)
+    "engines": list[Annotated[str, NonEmpty()]] | None,
 }
 OWNED_TOP_LEVEL = {
     "on_nonfinite": "dflow.training.task.NonFinitePolicy",  # SegmentationTask(on_nonfinite=...)

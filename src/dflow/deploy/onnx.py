@@ -11,7 +11,8 @@ after a cut) gets zeros of the shapes listed in the model's metadata. Window mod
 paper's way: `clip (1, K, 3, H, W) -> logits` (K fixed; `OnnxModel` pads a sequence's first
 frames with copies of its first frame). A model without a state (Fast-SCNN, FCN) exports as
 `frame -> logits`. The metadata entry `dflow` holds the mode, size, window, threshold and state
-shapes as JSON. `verify` runs an export with onnxruntime beside PyTorch, the state fed back.
+shapes as JSON (an int8 file adds its precision and calibration). `dflow.deploy.runtimes` runs
+exports in ONNX Runtime or OpenVINO; its `verify` runs one beside PyTorch, the state fed back.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -88,7 +88,6 @@ def export_onnx(
     opset: int = OPSET,
 ) -> dict[str, Any]:
     """Write `net` as ONNX at batch 1 and `size` (width, height); returns the metadata written."""
-    import onnx
 
     width, height = size
     net = net.eval().float().cpu()
@@ -135,12 +134,22 @@ def export_onnx(
             verbose=False,
             external_data=False,
         )
-    model = onnx.load(str(partial))
-    entry = model.metadata_props.add()
-    entry.key, entry.value = "dflow", json.dumps(meta)
-    onnx.save(model, str(partial))
+    write_metadata(partial, meta)
     partial.replace(out)
     return meta
+
+
+def write_metadata(path: str | Path, meta: dict[str, Any]) -> None:
+    """Set the `dflow` metadata entry of an ONNX file in place."""
+    import onnx
+
+    model = onnx.load(str(path))
+    for entry in list(model.metadata_props):
+        if entry.key == "dflow":
+            model.metadata_props.remove(entry)
+    entry = model.metadata_props.add()
+    entry.key, entry.value = "dflow", json.dumps(meta)
+    onnx.save(model, str(path))
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
@@ -154,80 +163,3 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
         if entry.key == "dflow":
             return json.loads(entry.value)
     raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export")
-
-
-class OnnxModel:
-    """An exported model run by onnxruntime, with the interface `dflow.Segmenter` drives."""
-
-    def __init__(self, path: str | Path, providers: Sequence[str] | None = None):
-        import onnxruntime as ort
-
-        self.path = Path(path)
-        self.meta = read_metadata(self.path)
-        self.session = ort.InferenceSession(str(self.path), providers=list(providers or ["CPUExecutionProvider"]))
-        self.recurrent = self.meta["mode"] in ("streaming", "window")
-        self.streaming = self.meta["mode"] == "streaming"
-
-    def to(self, device: Any) -> OnnxModel:
-        return self
-
-    def eval(self) -> OnnxModel:
-        return self
-
-    def init_state(self) -> list[np.ndarray]:
-        return [np.zeros(s["shape"], np.float32) for s in self.meta["state"]]
-
-    def step(self, frame: Tensor, state: list[np.ndarray] | None) -> tuple[Tensor, list[np.ndarray]]:
-        if not self.streaming:
-            raise ExportError(
-                f"{self.path} was exported in {self.meta['mode']} mode; export with --mode streaming to stream"
-            )
-        state = self.init_state() if state is None else state
-        feeds = {"frame": frame.cpu().numpy().astype(np.float32)}
-        feeds.update({s["input"]: value for s, value in zip(self.meta["state"], state, strict=True)})
-        logits, *new_state = self.session.run(None, feeds)
-        return torch.from_numpy(logits), new_state
-
-    def __call__(self, clip: Tensor) -> Tensor:
-        """clip (1, T, 3, H, W) -> logits of its last frame.
-
-        A window-mode export takes exactly `window` frames: a shorter clip (the first frames of a
-        sequence) is padded at its start with copies of its first frame."""
-        if self.meta["mode"] == "window":
-            missing = self.meta["window"] - clip.shape[1]
-            if missing > 0:
-                clip = torch.cat([clip[:, :1].expand(-1, missing, -1, -1, -1), clip], dim=1)
-            return torch.from_numpy(self.session.run(None, {"clip": clip.cpu().numpy().astype(np.float32)})[0])
-        if self.meta["mode"] == "single_frame":
-            return torch.from_numpy(self.session.run(None, {"frame": clip[:, -1].cpu().numpy().astype(np.float32)})[0])
-        logits, state = None, None
-        for t in range(clip.shape[1]):
-            logits, state = self.step(clip[:, t], state)
-        return logits
-
-
-def verify(net: SegmentationModel, path: str | Path, frames: int = 8, seed: int = 0) -> float:
-    """The largest absolute difference between PyTorch and onnxruntime over `frames` frames, the
-    state fed back at every step in streaming mode (logits and state both compared)."""
-    onnx_model = OnnxModel(path)
-    meta = onnx_model.meta
-    width, height = meta["size"]
-    g = torch.Generator().manual_seed(seed)
-    video = torch.rand(frames, 1, 3, height, width, generator=g)
-    net = net.eval().float().cpu()
-    worst = 0.0
-    with torch.no_grad():
-        if meta["mode"] == "streaming":
-            state, ort_state = None, None
-            for frame in video:
-                logits, state = net.step(frame, state)
-                ort_logits, ort_state = onnx_model.step(frame, ort_state)
-                worst = max(worst, float((logits - ort_logits).abs().max()))
-                for a, b in zip(flatten_state(state), ort_state, strict=True):
-                    worst = max(worst, float(np.abs(a.numpy() - b).max()))
-        else:
-            k = meta["window"] if meta["mode"] == "window" else 1
-            for end in range(k, frames + 1):
-                clip = video[end - k : end, 0][None]
-                worst = max(worst, float((net(clip) - onnx_model(clip)).abs().max()))
-    return worst

@@ -3,7 +3,7 @@
 ```python
 from dflow import Segmenter
 
-seg = Segmenter.load("logs/train/runs/<run>/checkpoints/last.ckpt")   # or a .onnx from dflow.export
+seg = Segmenter.load("logs/train/runs/<run>/checkpoints/last.ckpt")   # or a .onnx / .xml from dflow.export
 for frame in camera:                      # (H, W, 3) uint8, RGB (colour_order="bgr" for OpenCV frames)
     mask, prob = seg.segment(frame)       # (H, W) bool and float32 in [0, 1], at the frame's own size
 seg.reset()                               # between sequences
@@ -14,8 +14,14 @@ frame costs one frame's work. Window mode is the paper's: every prediction re-ru
 the last `window` frames from a fresh state, which costs about `window` times as much. Models
 without a state (Fast-SCNN, FCN, the handcrafted methods) see only the newest frame in both modes.
 
-`precision="bf16"` runs the model under bf16 autocast (on CPUs with native bf16, AMX or
-AVX-512 BF16, about twice as fast; `python -m dflow.bench` measures it). Frames are prepared as
+`engine` picks the runtime: "torch" (a checkpoint's default), "onnxruntime" (an .onnx file's
+default) or "openvino" (an .xml IR's default; it runs .onnx files too). A checkpoint asked for
+another engine is exported to ONNX on loading (`dflow.deploy.onnx`). int8 models are files
+written by `dflow.export --int8`, as quantizing needs calibration frames.
+
+`precision="bf16"` runs the model under bf16 autocast (PyTorch) or OpenVINO's bf16 inference
+(on CPUs with native bf16, AMX or AVX-512 BF16, about twice as fast; `python -m dflow.bench`
+measures it). Frames are prepared as
 the data sets prepare them: resized with `cv2.INTER_AREA` to the size the
 model was trained at (read from the run's `.hydra/config.yaml` next to the checkpoint, or given),
 scaled to [0, 1]. Probabilities are resized back to the frame's size with linear interpolation and
@@ -34,7 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from dflow.deploy.onnx import OnnxModel
+from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
 from dflow.errors import CheckpointError
 from dflow.models.base import SegmentationModel
 from dflow.registry import UnknownNameError
@@ -42,6 +48,7 @@ from dflow.registry import UnknownNameError
 log = logging.getLogger(__name__)
 
 MODES = ("streaming", "window")
+PRECISIONS = ("fp32", "bf16", "int8")
 DEFAULT_SIZE = (320, 240)
 
 
@@ -55,7 +62,7 @@ class Segmenter:
 
     def __init__(
         self,
-        net: SegmentationModel | OnnxModel,
+        net: SegmentationModel | ExportedModel,
         *,
         size: tuple[int, int] = DEFAULT_SIZE,
         mode: str = "streaming",
@@ -69,8 +76,12 @@ class Segmenter:
             raise ValueError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
         if colour_order not in ("rgb", "bgr"):
             raise ValueError(f"colour_order must be 'rgb' or 'bgr'; got {colour_order!r}")
-        if precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be 'fp32' or 'bf16' (bf16 autocast); got {precision!r}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}; got {precision!r}")
+        if precision == "int8" and not (isinstance(net, ExportedModel) and net.precision == "int8"):
+            raise ValueError(
+                "int8 runs an int8 file: write one with python -m dflow.export <ckpt> --int8 --calibration train"
+            )
         if int(window) < 1:
             raise ValueError(f"window must be at least 1 frame; got {window}")
         width, height = (int(v) for v in size)
@@ -85,6 +96,7 @@ class Segmenter:
         self.colour_order = colour_order
         self.recurrent = net.recurrent
         self.precision = precision
+        self.engine = getattr(net, "engine", "torch")
         self.reset()
 
     @classmethod
@@ -122,14 +134,29 @@ class Segmenter:
         return cls(task.net, size=size, window=window, threshold=float(task.hparams.get("threshold", 0.5)), **kwargs)
 
     @classmethod
-    def from_onnx(cls, path: str | Path, **kwargs: Any) -> Segmenter:
-        """A model written by `python -m dflow.export`, run by onnxruntime; its size, window,
-        threshold and mode come from the export's metadata."""
+    def from_exported(
+        cls,
+        path: str | Path,
+        *,
+        engine: str | None = None,
+        precision: str | None = None,
+        threads: int | None = None,
+        **kwargs: Any,
+    ) -> Segmenter:
+        """A model written by `python -m dflow.export` (.onnx, or an OpenVINO .xml), run by
+        ONNX Runtime or OpenVINO; its size, window, threshold and mode come from its metadata."""
 
         path = Path(path).expanduser()
         if not path.is_file():
-            raise CheckpointError(str(path), "does not exist; write an ONNX model with python -m dflow.export")
-        model = OnnxModel(path)
+            raise CheckpointError(str(path), "does not exist; write a model with python -m dflow.export")
+        model = open_model(path, engine=engine, precision=precision or "fp32", threads=threads)
+        return cls.around(model, **kwargs)
+
+    from_onnx = from_exported
+
+    @classmethod
+    def around(cls, model: ExportedModel, **kwargs: Any) -> Segmenter:
+        """A Segmenter over an exported model, with its metadata's size, window, threshold and mode."""
         meta = model.meta
         defaults = {
             "size": tuple(meta["size"]),
@@ -137,15 +164,58 @@ class Segmenter:
             "threshold": meta["threshold"],
             "mode": "window" if meta["mode"] == "window" else "streaming",
             "device": "cpu",
+            "precision": model.precision,
         }
         return cls(model, **{**defaults, **{k: v for k, v in kwargs.items() if v is not None}})
 
     @classmethod
-    def load(cls, path: str | Path, **kwargs: Any) -> Segmenter:
-        """A checkpoint (.ckpt) or an exported model (.onnx)."""
-        if Path(path).suffix.lower() == ".onnx":
-            return cls.from_onnx(path, **kwargs)
-        return cls.from_checkpoint(path, **kwargs)
+    def load(
+        cls,
+        path: str | Path,
+        *,
+        engine: str | None = None,
+        precision: str | None = None,
+        threads: int | None = None,
+        **kwargs: Any,
+    ) -> Segmenter:
+        """A checkpoint (.ckpt) or an exported model (.onnx, .xml), in `engine` (see the module docstring)."""
+        if engine not in (None, "torch", *ENGINES):
+            raise ValueError(f"engine must be one of torch, {', '.join(ENGINES)}; got {engine!r}")
+        if Path(path).suffix.lower() in (".onnx", ".xml"):
+            if engine == "torch":
+                raise ValueError(f"{path} is an exported model: run it with engine=onnxruntime or openvino")
+            return cls.from_exported(path, engine=engine, precision=precision, threads=threads, **kwargs)
+        if engine in (None, "torch"):
+            if threads:
+                torch.set_num_threads(int(threads))
+            return cls.from_checkpoint(path, precision=precision, **kwargs)
+        return cls.exported_from_checkpoint(path, engine, precision, threads, **kwargs)
+
+    @classmethod
+    def exported_from_checkpoint(
+        cls, path: str | Path, engine: str, precision: str | None, threads: int | None, **kwargs: Any
+    ) -> Segmenter:
+        """A checkpoint exported to ONNX (streaming, or window with mode="window") in a scratch
+        folder and opened in `engine`; the runtime holds the model, so the folder is removed."""
+        import tempfile
+
+        from dflow.deploy.onnx import export_onnx
+
+        if precision == "int8":
+            raise ValueError(
+                "int8 needs calibration frames: write the int8 model with "
+                f"python -m dflow.export {path} --int8 --calibration train, then load that file"
+            )
+        mode = kwargs.get("mode") or "streaming"
+        torch_side = cls.from_checkpoint(path, **{k: v for k, v in kwargs.items() if k in ("size", "window")})
+        with tempfile.TemporaryDirectory(prefix="dflow-export-") as scratch:
+            out = Path(scratch) / "model.onnx"
+            export_onnx(
+                torch_side.net, out, size=torch_side.size, mode=mode, window=torch_side.window,
+                threshold=torch_side.threshold,
+            )  # fmt: skip
+            model = open_model(out, engine=engine, precision=precision or "fp32", threads=threads)
+        return cls.around(model, **{k: v for k, v in kwargs.items() if k not in ("size", "window")})
 
     def reset(self) -> None:
         """Forget the sequence: a fresh state (streaming) and an empty window."""
@@ -176,7 +246,7 @@ class Segmenter:
     @torch.no_grad()
     def logits(self, x_t: Tensor) -> Tensor:
         """(1, 3, height, width) prepared frame -> (1, 1, height, width) logits, advancing the state."""
-        bf16 = self.precision == "bf16" and isinstance(self.net, nn.Module)
+        bf16 = self.precision == "bf16" and isinstance(self.net, nn.Module)  # an exported model: its runtime's
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
             return self._logits(x_t).float()
 

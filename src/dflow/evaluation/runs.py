@@ -70,3 +70,19 @@ def best_checkpoint(run_dir: Path) -> Path | None:
         return path
     moved = run_dir / "checkpoints" / path.name
     return moved if moved.is_file() else None
+
+
+def run_datamodule(run_dir: Path):
+    """The data module of a dflow.train run, built from its `.hydra/config.yaml` (its paths
+    resolved here, relative to this working directory as the run's were); None without one."""
+    from omegaconf import OmegaConf
+
+    from dflow.data.datamodule import SegmentationDataModule
+
+    path = Path(run_dir) / ".hydra" / "config.yaml"
+    if not path.is_file():
+        return None
+    cfg = OmegaConf.load(path)
+    if "paths" in cfg:
+        cfg.paths.output_dir = str(run_dir)  # the only value that needs Hydra's runtime
+    return SegmentationDataModule(**OmegaConf.to_container(cfg.data, resolve=True))

@@ -1,0 +1,195 @@
+"""int8 post-training quantization of an exported model, calibrated on real frames with the
+state carried: ONNX Runtime's static quantization.
+
+    quantize("model.onnx", "model.int8.onnx", sequences)   # sequences: lists of (1, 3, H, W) frames
+
+Calibration streams the fp32 export over each calibration sequence, the state fed back, so every
+calibration sample is what the deployed model sees at that frame: the frame and the state the
+frames before it left. The ranges are min-max over those samples. Weights are int8 per output
+channel, activations uint8 (ONNX Runtime's recommended pairing on x86), as QDQ pairs around the
+convolutions only. The cells' gate arithmetic and the state stay fp32: the state is fed back as it
+was exported, so the int8 file streams with the same contract (inputs, outputs, metadata) and runs
+in ONNX Runtime and OpenVINO alike (both execute QDQ graphs in int8). The metadata gains
+`precision: int8` and what it was calibrated on.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from torch import Tensor
+
+from dflow.deploy.onnx import ExportError, read_metadata, write_metadata
+from dflow.errors import UserError
+
+DEFAULT_FRAMES = 48  # calibration frames: a few whole sequences' worth, spread over the split
+CHUNK = 4  # frames whose activations are held at once while the ranges are taken
+
+
+class QuantizationError(UserError, ValueError):
+    """A quantization that cannot be done; the message names the setting to change."""
+
+
+def spread(sequences: Sequence[Any], frames: int, per_sequence: int = 12) -> list[Any]:
+    """Up to frames // per_sequence sequences, evenly spaced over `sequences` (the calibration set
+    should see the split's variety, not its first sequences only)."""
+    wanted = max(1, -(-frames // per_sequence))
+    if len(sequences) <= wanted:
+        return list(sequences)
+    step = len(sequences) / wanted
+    return [sequences[int(i * step)] for i in range(wanted)]
+
+
+class StreamingCalibration:
+    """onnxruntime's CalibrationDataReader interface: the feeds of each calibration frame, made
+    by streaming the fp32 model with the state carried; one sequence in memory at a time."""
+
+    def __init__(self, model_path: Path, sequences: Sequence[Sequence[Tensor]], frames: int, per_sequence: int):
+        from dflow.deploy.runtimes import OnnxModel
+
+        self.model = OnnxModel(model_path)
+        self.sequences = sequences
+        self.per_sequence = per_sequence
+        available = sum(min(len(s), per_sequence) for s in sequences)
+        self.total = min(frames, available)
+        self.stride = min(CHUNK, self.total)
+        if self.stride:
+            self.total -= self.total % self.stride  # onnxruntime's strided calibration takes whole chunks
+        self.used = 0
+        self.used_sequences = 0
+        self.stop = self.total
+        self.feeds = self._feeds()
+
+    def __len__(self) -> int:
+        return self.total
+
+    def set_range(self, start_index: int, end_index: int) -> None:
+        """The next chunk onnxruntime asks for: the frames up to end_index (they come in order)."""
+        self.stop = end_index
+
+    def _feeds(self) -> Iterator[dict[str, np.ndarray]]:
+        meta = self.model.meta
+        for sequence in self.sequences:
+            state = None
+            for t, frame in enumerate(list(sequence)[: self.per_sequence]):
+                if self.used >= self.total:
+                    return
+                self.used_sequences += t == 0
+                array = frame.detach().cpu().float().numpy()
+                current = self.model.init_state() if state is None else state
+                yield {"frame": array, **{s["input"]: v for s, v in zip(meta["state"], current, strict=True)}}
+                self.used += 1
+                if meta["state"]:
+                    _, state = self.model.step(frame, state)
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        if self.used >= self.stop:
+            return None
+        return next(self.feeds, None)
+
+
+def quantize(
+    model_path: str | Path,
+    out: str | Path,
+    sequences: Sequence[Sequence[Tensor]],
+    *,
+    frames: int = DEFAULT_FRAMES,
+    per_sequence: int = 12,
+    source: str = "",
+    key: str = "--calibration",
+) -> dict[str, Any]:
+    """Write the int8 version of a streaming or single-frame fp32 export; returns its metadata.
+
+    sequences: calibration sequences, each a list of (1, 3, H, W) frames in [0, 1] at the model's
+    size; `frames` of them are used, `per_sequence` from each of evenly spaced sequences.
+    key: the setting that gives calibration data, named when there is none."""
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    model_path, out = Path(model_path), Path(out)
+    meta = read_metadata(model_path)
+    if not sequences or not any(len(s) for s in sequences):
+        raise QuantizationError(f"int8 needs calibration frames and none were given; set {key}")
+    if meta["mode"] == "window":
+        raise ExportError(f"{model_path} is a window-mode export; int8 quantizes streaming or single-frame exports")
+    if meta.get("precision") == "int8":
+        raise QuantizationError(f"{model_path} is already int8; quantize its fp32 export")
+    width, height = meta["size"]
+    for sequence in sequences:
+        for frame in sequence[:1]:
+            if tuple(frame.shape) != (1, 3, height, width):
+                shape = tuple(frame.shape)
+                raise QuantizationError(f"calibration frames must be (1, 3, {height}, {width}); got {shape}")
+    chosen = spread(sequences, frames, per_sequence)
+    reader = StreamingCalibration(model_path, chosen, frames, per_sequence)
+    if not reader.total:
+        raise QuantizationError(f"the calibration sequences held no frames; set {key}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(out.name + ".partial")  # never a half-written model under the real name
+    with tempfile.TemporaryDirectory() as scratch:
+        prepared = Path(scratch) / "prepared.onnx"
+        quant_pre_process(str(model_path), str(prepared), skip_symbolic_shape=True)
+        quantize_static(
+            str(prepared),
+            str(partial),
+            reader,
+            quant_format=QuantFormat.QDQ,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            per_channel=True,
+            op_types_to_quantize=["Conv"],
+            calibrate_method=CalibrationMethod.MinMax,
+            # ranges taken and merged CHUNK frames at a time: the activations of a few frames in memory, not all
+            extra_options={"CalibStridedMinMax": reader.stride},
+        )
+    meta = {
+        **meta,
+        "precision": "int8",
+        "calibration": {"frames": reader.used, "sequences": reader.used_sequences, "source": source},
+    }
+    write_metadata(partial, meta)
+    partial.replace(out)
+    return meta
+
+
+def frames_tensor(frame: np.ndarray, size: tuple[int, int], bgr: bool = False) -> Tensor:
+    """(H, W, 3) uint8 -> (1, 3, height, width) in [0, 1], as `Segmenter.prepare` makes it."""
+    import cv2
+    import torch
+
+    if bgr:
+        frame = frame[..., ::-1]
+    if frame.shape[1::-1] != tuple(size):
+        frame = cv2.resize(np.ascontiguousarray(frame), tuple(size), interpolation=cv2.INTER_AREA)
+    return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255)
+
+
+def split_sequences(
+    sequences: Sequence[Any], size: tuple[int, int], frames: int = DEFAULT_FRAMES, per_sequence: int = 12
+) -> list[list[Tensor]]:
+    """Calibration sequences from a data set's decoded sequences (RGB uint8 frames), evenly spaced
+    over it, the first `per_sequence` frames of each, at `size`."""
+    return [[frames_tensor(f, size) for f in s.frames[:per_sequence]] for s in spread(sequences, frames, per_sequence)]
+
+
+def source_sequences(
+    source: str, size: tuple[int, int], frames: int = DEFAULT_FRAMES, per_sequence: int = 12, most: int = 3000
+) -> list[list[Tensor]]:
+    """Calibration sequences from a video or an image folder (`dflow.deploy.sources`): its first
+    `most` frames cut into runs of `per_sequence`, of which evenly spaced ones are kept."""
+    from dflow.deploy.sources import open_source
+
+    stream, _, _ = open_source(source)
+    chunks: list[list[np.ndarray]] = [[]]
+    for index, (_, frame) in enumerate(stream):
+        if index >= most:
+            break
+        if len(chunks[-1]) == per_sequence:
+            chunks.append([])
+        chunks[-1].append(frame)
+    chosen = spread([c for c in chunks if c], frames, per_sequence)
+    return [[frames_tensor(f, size, bgr=True) for f in chunk] for chunk in chosen]

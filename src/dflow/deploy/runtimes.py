@@ -1,0 +1,310 @@
+"""Exported models run by ONNX Runtime or OpenVINO, with the interface `dflow.Segmenter` drives.
+
+    from dflow.deploy.runtimes import open_model
+    net = open_model("model.onnx")                                   # ONNX Runtime, fp32
+    net = open_model("model.onnx", engine="openvino", precision="bf16")
+    net = open_model("model.xml")                                    # an OpenVINO IR: OpenVINO
+    logits, state = net.step(frame, None)                            # frame (1, 3, H, W) in [0, 1]
+    logits, state = net.step(next_frame, state)                      # the state carried
+
+Both read the `dflow` metadata written by `dflow.export` (an ONNX metadata entry, or the IR's
+`rt_info`) and check the file's inputs and outputs against it before the first frame: a file
+whose state inputs differ from what its metadata declares is refused with the names and shapes
+expected and found.
+
+ONNX Runtime feeds the state back as arrays: each `state_out_i` becomes the next `state_in_i`.
+OpenVINO turns each (state_in_i, state_out_i) pair of a float model into an internal variable
+(its stateful-model API, `apply_make_stateful_transformation`): the state stays inside the
+runtime in the runtime's own layout and is never copied out, which measured 51 against 74 ms a
+frame for D-Flow_small in fp32 and 20 against 47 in bf16 on an AMX-bf16 Xeon (2 threads).
+`step(frame, None)` resets it, as `Segmenter.reset()` implies. An int8 (QDQ) model keeps the
+explicit state: OpenVINO 2026.5's low-precision pass fails on a stateful int8 graph.
+
+precision: fp32; bf16 (OpenVINO on a CPU with native bf16: its `INFERENCE_PRECISION_HINT`); an
+int8 file (`dflow.deploy.quantize`) runs in int8 in either runtime whatever is asked.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from dflow.deploy.onnx import ExportError, read_metadata
+
+ENGINES = ("onnxruntime", "openvino")
+PRECISIONS = ("fp32", "bf16")
+
+
+def engine_of(path: str | Path, engine: str | None) -> str:
+    """The runtime for a file: the one asked for, else OpenVINO for an IR (.xml), ONNX Runtime otherwise."""
+    suffix = Path(path).suffix.lower()
+    if engine is None:
+        return "openvino" if suffix == ".xml" else "onnxruntime"
+    if engine not in ENGINES:
+        raise ExportError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
+    if suffix == ".xml" and engine != "openvino":
+        raise ExportError(f"{path} is an OpenVINO IR: run it with engine=openvino, or export an .onnx for {engine}")
+    return engine
+
+
+def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], outputs: dict[str, list]) -> None:
+    """Refuse a file whose inputs or outputs are not the ones its metadata declares."""
+    size = meta["size"]
+    if meta["mode"] == "window":
+        want_in = {"clip": [1, meta["window"], 3, size[1], size[0]]}
+    else:
+        want_in = {"frame": [1, 3, size[1], size[0]]}
+    want_out = {"logits": [1, 1, size[1], size[0]]}
+    for s in meta.get("state", []):
+        want_in[s["input"]] = list(s["shape"])
+        want_out[s["output"]] = list(s["shape"])
+    for kind, want, found in (("inputs", want_in, inputs), ("outputs", want_out, outputs)):
+        if want != found:
+            show = lambda d: ", ".join(f"{k} {tuple(v)}" for k, v in d.items()) or "none"  # noqa: E731
+            raise ExportError(
+                f"{path}: its {kind} do not match its dflow metadata: expected {show(want)}; found {show(found)}. "
+                "Export the model again with python -m dflow.export"
+            )
+
+
+class ExportedModel:
+    """What Segmenter and the streaming scores need of a model: `recurrent`, `step`, a call on a
+    clip, and no-op `to`/`eval`/`train`. Subclasses run one set of feeds (`_run`)."""
+
+    engine = ""
+    training = False
+
+    def __init__(self, path: str | Path, meta: dict[str, Any], precision: str):
+        if precision == "int8" and meta.get("precision") != "int8":
+            raise ExportError(
+                f"{path} is an fp32 export; int8 runs an int8 file, written by "
+                "python -m dflow.export <ckpt> --int8 --calibration train"
+            )
+        self.path = Path(path)
+        self.meta = meta
+        self.precision = "int8" if meta.get("precision") == "int8" else precision  # an int8 file runs int8
+        self.recurrent = meta["mode"] in ("streaming", "window")
+        self.streaming = meta["mode"] == "streaming"
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({str(self.path)!r}, {self.meta['mode']}, {self.precision})"
+
+    def to(self, *args: Any, **kwargs: Any) -> ExportedModel:
+        return self
+
+    def eval(self) -> ExportedModel:
+        return self
+
+    def train(self, mode: bool = True) -> ExportedModel:
+        return self
+
+    def parameters(self) -> Iterator[Tensor]:  # none: the scores run it on CPU tensors
+        return iter(())
+
+    def init_state(self) -> list[np.ndarray]:
+        return [np.zeros(s["shape"], np.float32) for s in self.meta["state"]]
+
+    def _run(self, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    def step(self, frame: Tensor, state: Any) -> tuple[Tensor, Any]:
+        """One frame (1, 3, H, W) -> (logits (1, 1, H, W), the new state); state None: a fresh one."""
+        if not self.streaming:
+            raise ExportError(
+                f"{self.path} was exported in {self.meta['mode']} mode; export with --mode streaming to stream"
+            )
+        state = self.init_state() if state is None else state
+        feeds = {"frame": frame.detach().cpu().float().numpy()}
+        feeds.update({s["input"]: value for s, value in zip(self.meta["state"], state, strict=True)})
+        logits, *new_state = self._run(feeds)
+        return torch.from_numpy(np.asarray(logits)), new_state
+
+    def __call__(self, clip: Tensor) -> Tensor:
+        """clip (1, T, 3, H, W) -> logits of its last frame.
+
+        A window-mode export takes exactly `window` frames: a shorter clip (the first frames of a
+        sequence) is padded at its start with copies of its first frame. A streaming export runs
+        the clip from a fresh state."""
+        clip = clip.detach().cpu().float()
+        if self.meta["mode"] == "window":
+            missing = self.meta["window"] - clip.shape[1]
+            if missing > 0:
+                clip = torch.cat([clip[:, :1].expand(-1, missing, -1, -1, -1), clip], dim=1)
+            return torch.from_numpy(np.asarray(self._run({"clip": clip.numpy()})[0]))
+        if self.meta["mode"] == "single_frame":
+            return torch.from_numpy(np.asarray(self._run({"frame": clip[:, -1].numpy()})[0]))
+        logits, state = None, None
+        for t in range(clip.shape[1]):
+            logits, state = self.step(clip[:, t], state)
+        return logits
+
+    forward = __call__
+
+
+class OnnxModel(ExportedModel):
+    """An exported .onnx run by ONNX Runtime (CPU), the state fed back as arrays."""
+
+    engine = "onnxruntime"
+
+    def __init__(
+        self,
+        path: str | Path,
+        providers: Sequence[str] | None = None,
+        threads: int | None = None,
+        precision: str = "fp32",
+    ):
+        import onnxruntime as ort
+
+        if precision not in ("fp32", "int8"):
+            raise ExportError(f"ONNX Runtime runs fp32 (or an int8 file); got precision {precision!r}")
+        super().__init__(path, read_metadata(path), precision)
+        options = ort.SessionOptions()
+        if threads:
+            options.intra_op_num_threads = int(threads)
+        self.session = ort.InferenceSession(
+            str(self.path), options, providers=list(providers or ["CPUExecutionProvider"])
+        )
+        check_contract(
+            self.path,
+            self.meta,
+            {i.name: list(i.shape) for i in self.session.get_inputs()},
+            {o.name: list(o.shape) for o in self.session.get_outputs()},
+        )
+
+    def _run(self, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+        return self.session.run(None, feeds)
+
+
+def read_ir_metadata(model: Any, path: Path) -> dict[str, Any]:
+    if not model.has_rt_info(["dflow"]):
+        raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export --engine openvino")
+    return json.loads(model.get_rt_info(["dflow"]).astype(str))
+
+
+class OpenVinoModel(ExportedModel):
+    """An exported .onnx or OpenVINO IR (.xml) run by OpenVINO's CPU plugin; a float model keeps
+    its state inside the runtime (see the module docstring)."""
+
+    engine = "openvino"
+
+    def __init__(self, path: str | Path, threads: int | None = None, precision: str = "fp32"):
+        try:
+            import openvino as ov
+        except ImportError:
+            raise ExportError(
+                "engine=openvino needs OpenVINO: pip install 'dflow[openvino]' (or pip install openvino)"
+            ) from None
+        path = Path(path)
+        core = ov.Core()
+        model = core.read_model(str(path))
+        meta = read_ir_metadata(model, path) if path.suffix.lower() == ".xml" else read_metadata(path)
+        if precision not in PRECISIONS + ("int8",):
+            raise ExportError(f"OpenVINO runs fp32 or bf16 (or an int8 file); got precision {precision!r}")
+        super().__init__(path, meta, precision)
+
+        def shapes(ports: Any) -> dict[str, list]:
+            return {p.get_any_name(): [int(d) for d in p.get_partial_shape().to_shape()] for p in ports}
+
+        check_contract(path, meta, shapes(model.inputs), shapes(model.outputs))
+        self.stateful = self.streaming and bool(meta["state"]) and self.precision != "int8"
+        if self.stateful:
+            from openvino._offline_transformations import apply_make_stateful_transformation
+
+            apply_make_stateful_transformation(model, {s["input"]: s["output"] for s in meta["state"]})
+        config: dict[str, Any] = {
+            "PERFORMANCE_HINT": "LATENCY",
+            "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
+        }
+        if threads:
+            config["INFERENCE_NUM_THREADS"] = int(threads)
+        self.compiled = core.compile_model(model, "CPU", config)
+        self.request = self.compiled.create_infer_request()
+        self.outputs = [p.get_any_name() for p in self.compiled.outputs]
+
+    def _run(self, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+        result = self.request.infer(feeds)
+        return [result[name] for name in self.outputs]
+
+    def step(self, frame: Tensor, state: Any) -> tuple[Tensor, Any]:
+        if not self.stateful:
+            return super().step(frame, state)
+        if state is None:
+            self.request.reset_state()  # a fresh sequence: the variables back to zeros
+        (logits,) = self._run({"frame": frame.detach().cpu().float().numpy()})
+        return torch.from_numpy(np.array(logits)), OpenVinoState(self.request)
+
+
+class OpenVinoState:
+    """The state a stateful OpenVINO request holds; `arrays()` copies it out (for checks)."""
+
+    def __init__(self, request: Any):
+        self.request = request
+
+    def arrays(self) -> list[np.ndarray]:
+        found = {s.name: np.array(s.state.data) for s in self.request.query_state()}
+        return [found[name] for name in sorted(found, key=lambda n: int(n.rsplit("_", 1)[-1]))]
+
+
+def state_arrays(state: Any) -> list[np.ndarray]:
+    return state.arrays() if isinstance(state, OpenVinoState) else list(state)
+
+
+def open_model(
+    path: str | Path, engine: str | None = None, precision: str = "fp32", threads: int | None = None
+) -> ExportedModel:
+    """An exported model in the runtime `engine` (default: by the file, see `engine_of`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ExportError(f"{path} does not exist; write it with python -m dflow.export")
+    if engine_of(path, engine) == "openvino":
+        return OpenVinoModel(path, threads=threads, precision=precision)
+    return OnnxModel(path, threads=threads, precision=precision)
+
+
+def save_ir(onnx_path: str | Path, out: str | Path) -> Path:
+    """An ONNX export as an OpenVINO IR (`out`.xml and .bin) with its dflow metadata in `rt_info`;
+    written under a temporary name first, so a failure leaves no half-written IR."""
+    import openvino as ov
+
+    out = Path(out).with_suffix(".xml")
+    model = ov.Core().read_model(str(onnx_path))
+    model.set_rt_info(json.dumps(read_metadata(onnx_path)), ["dflow"])
+    partial = out.with_name(out.stem + ".partial.xml")
+    ov.save_model(model, str(partial), compress_to_fp16=False)
+    partial.with_suffix(".bin").replace(out.with_suffix(".bin"))
+    partial.replace(out)
+    return out
+
+
+def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) -> float:
+    """The largest absolute difference between PyTorch and an exported model over `frames`
+    frames, the state fed back at every step in streaming mode (logits and state both compared)."""
+    from dflow.deploy.onnx import flatten_state
+
+    meta = exported.meta
+    width, height = meta["size"]
+    g = torch.Generator().manual_seed(seed)
+    video = torch.rand(frames, 1, 3, height, width, generator=g)
+    net = net.eval().float().cpu()
+    worst = 0.0
+    with torch.no_grad():
+        if meta["mode"] == "streaming":
+            state, exported_state = None, None
+            for frame in video:
+                logits, state = net.step(frame, state)
+                exported_logits, exported_state = exported.step(frame, exported_state)
+                worst = max(worst, float((logits - exported_logits).abs().max()))
+                for a, b in zip(flatten_state(state), state_arrays(exported_state), strict=True):
+                    worst = max(worst, float(np.abs(a.numpy() - b).max()))
+        else:
+            k = meta["window"] if meta["mode"] == "window" else 1
+            for end in range(k, frames + 1):
+                clip = video[end - k : end, 0][None]
+                worst = max(worst, float((net(clip) - exported(clip)).abs().max()))
+    return worst

@@ -1,0 +1,126 @@
+"""A trained model's streaming scores in each deployment engine, beside PyTorch fp32:
+`dflow.eval engines=[onnxruntime,openvino,onnxruntime-int8,openvino-bf16]`.
+
+An engine is `<runtime>[-<precision>]`: runtime onnxruntime or openvino, precision fp32 (the
+default), bf16 (OpenVINO, where the CPU computes it natively) or int8 (either runtime; the model
+is quantized by `dflow.deploy.quantize`, calibrated on the training split's frames, never on the
+split scored). The model is exported once (streaming, at the data's size) into a scratch folder,
+and every engine streams the same sequences as the PyTorch row, the state carried, through
+`dflow.evaluation.streaming.count_sequences`. Each engine's row has the streaming metrics, the
+difference of its streaming Dice from PyTorch fp32's (`dice_stream_vs_torch`; the fp32 engines
+should be within 0.005, an int8 row states its drop), and its own ms per frame over those frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from dflow.deploy.runtimes import ENGINES
+from dflow.errors import UserError
+from dflow.evaluation.cpu import bf16_native_here
+from dflow.evaluation.streaming import count_sequences
+
+log = logging.getLogger(__name__)
+
+PRECISIONS = ("fp32", "bf16", "int8")
+FP32_TOLERANCE = 0.005  # |Dice(engine) - Dice(PyTorch)| an fp32 engine must stay within
+
+
+class EngineError(UserError, ValueError):
+    """An engine name that cannot be run; the message lists the ones that can."""
+
+
+def parse_engine(spec: str) -> tuple[str, str]:
+    """'openvino-int8' -> ('openvino', 'int8'); a bare runtime is fp32."""
+    runtime, _, precision = str(spec).partition("-")
+    precision = precision or "fp32"
+    if runtime not in ENGINES or precision not in PRECISIONS:
+        known = ", ".join(f"{r}[-{'|'.join(PRECISIONS)}]" for r in ENGINES)
+        raise EngineError(f"engines: {spec!r} is not an engine; use {known}")
+    if precision == "bf16" and runtime != "openvino":
+        raise EngineError(f"engines: {spec!r}: bf16 runs in openvino only (openvino-bf16)")
+    return runtime, precision
+
+
+class TimedModel:
+    """An exported model whose `step` calls are timed (the scores' own frames)."""
+
+    def __init__(self, model: Any):
+        self.model, self.seconds, self.steps = model, 0.0, 0
+        self.recurrent, self.training = model.recurrent, False
+
+    def step(self, frame, state):
+        started = time.perf_counter()
+        out = self.model.step(frame, state)
+        self.seconds += time.perf_counter() - started
+        self.steps += 1
+        return out
+
+    def forward(self, clip):
+        started = time.perf_counter()
+        out = self.model(clip)
+        self.seconds += time.perf_counter() - started
+        self.steps += 1
+        return out
+
+    def parameters(self):
+        return iter(())
+
+    def eval(self):
+        return self
+
+    def train(self, mode: bool = True):
+        return self
+
+
+def score_engines(
+    net: Any,
+    specs: list[str],
+    datamodule: Any,
+    split: str,
+    logit_threshold: float,
+    threshold: float,
+    drift_frames: int,
+    torch_dice: float | None,
+    calibration_frames: int = 48,
+) -> dict[str, dict[str, float]]:
+    """{engine spec: metrics} for one trained model (see the module docstring)."""
+    from dflow.deploy.onnx import export_onnx
+    from dflow.deploy.quantize import quantize, split_sequences
+    from dflow.deploy.runtimes import open_model
+
+    wanted = [(spec, *parse_engine(spec)) for spec in specs]  # every name checked before any work
+    size = (int(datamodule.width), int(datamodule.height))
+    sequences = [s for s in datamodule.dataset(split).sequences if len(s.frames) >= 2]
+    found: dict[str, dict[str, float]] = {}
+    with tempfile.TemporaryDirectory(prefix="dflow-engines-") as scratch:
+        fp32 = Path(scratch) / "model.onnx"
+        export_onnx(net, fp32, size=size, threshold=threshold)
+        int8 = None
+        for spec, runtime, precision in wanted:
+            if precision == "bf16" and not bf16_native_here():
+                log.info("engines: %s skipped: this CPU class has no native bf16", spec)
+                continue
+            if precision == "int8" and int8 is None:
+                int8 = Path(scratch) / "model.int8.onnx"
+                calibration = split_sequences(datamodule.dataset("train").sequences, size, calibration_frames)
+                log.info("engines: quantizing to int8 on %d training sequences", len(calibration))
+                quantize(fp32, int8, calibration, frames=calibration_frames, source="train split")
+            model = open_model(int8 if precision == "int8" else fp32, runtime, precision)
+            timed = TimedModel(model)
+            log.info("engines: streaming the %s split through %s", split, spec)
+            metrics = count_sequences(timed, sequences, logit_threshold, drift_frames).metrics()
+            metrics["ms_per_frame"] = 1000 * timed.seconds / max(timed.steps, 1)
+            if torch_dice is not None:
+                metrics["dice_stream_vs_torch"] = metrics["dice_stream"] - torch_dice
+                if precision == "fp32" and abs(metrics["dice_stream_vs_torch"]) > FP32_TOLERANCE:
+                    log.warning(
+                        "engines: %s differs from PyTorch fp32 by %.4f streaming Dice (more than %.3f)",
+                        spec, metrics["dice_stream_vs_torch"], FP32_TOLERANCE,
+                    )  # fmt: skip
+            found[spec] = metrics
+    return found

@@ -1,0 +1,136 @@
+"""Exported models in ONNX Runtime and OpenVINO, fp32 and int8, checked against the PyTorch model
+they came from, streamed with the state carried (`dflow.deploy.runtimes`, `dflow.deploy.quantize`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from dflow.deploy.onnx import ExportError, export_onnx, read_metadata, write_metadata
+from dflow.deploy.quantize import QuantizationError, quantize
+from dflow.deploy.runtimes import OpenVinoState, open_model, save_ir, state_arrays, verify
+from dflow.models import build_model
+
+W, H = 40, 32
+
+
+def small_dflow():
+    torch.manual_seed(0)
+    return build_model("dflow", colours=["rgb", "yuv"], hidden_channels=[6, 6]).eval()
+
+
+def frames(n: int, seed: int) -> list[torch.Tensor]:
+    """Frames with structure (a bright rectangle that moves) rather than noise alone."""
+    g = torch.Generator().manual_seed(seed)
+    out = []
+    for t in range(n):
+        frame = 0.2 * torch.rand(1, 3, H, W, generator=g)
+        frame[:, 1, 10 + t % 5 :, 4 + t : 30 + t] += 0.6
+        out.append(frame.clamp(0, 1))
+    return out
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("engines")
+    net = small_dflow()
+    export_onnx(net, folder / "model.onnx", size=(W, H))
+    return net, folder
+
+
+@pytest.mark.parametrize("engine", ["onnxruntime", "openvino"])
+def test_each_runtime_streams_the_state_like_pytorch(exported, engine):
+    net, folder = exported
+    model = open_model(folder / "model.onnx", engine)
+    assert model.engine == engine and model.recurrent and model.precision == "fp32"
+    worst = verify(net, model, frames=6)  # logits and every state tensor, the state fed back
+    print(f"{engine} vs PyTorch over 6 streamed frames: max abs difference {worst:.3g}")
+    assert worst < 1e-4
+    # a fresh state after a sequence: the first frame again gives the first frame's logits
+    video = frames(4, seed=1)
+    first, state = model.step(video[0], None)
+    for frame in video[1:]:
+        _, state = model.step(frame, state)
+    again, _ = model.step(video[0], None)
+    with torch.no_grad():
+        want, _ = net.step(video[0], None)
+    assert torch.allclose(first, want, atol=1e-4) and torch.allclose(again, want, atol=1e-4)
+
+
+def test_openvino_keeps_a_float_state_inside_and_an_ir_runs_the_same(exported, tmp_path):
+    net, folder = exported
+    model = open_model(folder / "model.onnx", "openvino")
+    _, state = model.step(frames(1, seed=2)[0], None)
+    assert isinstance(state, OpenVinoState) and model.stateful
+    with torch.no_grad():
+        _, want = net.step(frames(1, seed=2)[0], None)
+    from dflow.deploy.onnx import flatten_state
+
+    found = state_arrays(state)
+    assert [a.shape for a in found] == [tuple(t.shape) for t in flatten_state(want)]
+    assert max(float(np.abs(a - t.numpy()).max()) for a, t in zip(found, flatten_state(want), strict=True)) < 1e-4
+    ir = save_ir(folder / "model.onnx", tmp_path / "model.xml")
+    assert ir.is_file() and ir.with_suffix(".bin").is_file() and not list(tmp_path.glob("*.partial*"))
+    assert verify(net, open_model(ir), frames=5) < 1e-4  # an .xml opens in OpenVINO by default
+
+
+def test_a_file_whose_state_inputs_differ_from_its_metadata_is_refused(exported, tmp_path):
+    _, folder = exported
+    meta = read_metadata(folder / "model.onnx")
+    wrong = tmp_path / "wrong.onnx"
+    wrong.write_bytes((folder / "model.onnx").read_bytes())
+    meta["state"][1]["shape"] = [1, 7, H, W]  # the file's state_in_1 is (1, 6, H, W)
+    write_metadata(wrong, meta)
+    for engine in ("onnxruntime", "openvino"):
+        with pytest.raises(ExportError) as err:
+            open_model(wrong, engine)
+        says = str(err.value)
+        print(says)
+        assert str(wrong) in says and "state_in_1 (1, 7, 32, 40)" in says and "state_in_1 (1, 6, 32, 40)" in says
+    ir = save_ir(wrong, tmp_path / "wrong.xml")  # the IR carries the same (wrong) metadata
+    with pytest.raises(ExportError, match=r"expected .*state_in_1 \(1, 7, 32, 40\)"):
+        open_model(ir)
+
+
+def test_int8_is_quantized_streams_with_its_state_and_stays_close(exported, tmp_path):
+    net, folder = exported
+    calibration = [frames(5, seed=s) for s in range(3)]
+    meta = quantize(folder / "model.onnx", tmp_path / "model.int8.onnx", calibration, frames=10, per_sequence=5)
+    # 10 frames asked, 15 there, taken in whole chunks of 4: 8 frames, from the first 2 sequences
+    assert meta["precision"] == "int8" and meta["calibration"]["frames"] == 8
+    assert meta["calibration"]["sequences"] == 2
+    graph = onnx.load(str(tmp_path / "model.int8.onnx")).graph
+    ops = {node.op_type for node in graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear", "Conv"} <= ops
+    int8_weights = [t for t in graph.initializer if t.data_type == onnx.TensorProto.INT8]
+    assert len(int8_weights) >= 4  # every cell's convolutions carry int8 weights
+    fp32 = read_metadata(folder / "model.onnx")
+    assert [s["input"] for s in meta["state"]] == [s["input"] for s in fp32["state"]]
+    for engine in ("onnxruntime", "openvino"):
+        model = open_model(tmp_path / "model.int8.onnx", engine)
+        assert model.precision == "int8"
+        state, torch_state, corr, diff = None, None, [], []
+        for frame in frames(8, seed=9):
+            logits, state = model.step(frame, state)
+            with torch.no_grad():
+                want, torch_state = net.step(frame, torch_state)
+            corr.append(float(np.corrcoef(logits.numpy().ravel(), want.numpy().ravel())[0, 1]))
+            diff.append(float((logits - want).abs().max()))
+        assert len(state) == len(fp32["state"])  # the int8 model streams the explicit state back
+        print(f"{engine} int8 against PyTorch fp32, per frame: correlation {np.round(corr, 4)}, max |diff| {diff}")
+        assert min(corr) > 0.98  # the same logits, 8 frames into the sequence too
+        assert max(diff) > 1e-5  # and not the fp32 computation: int8 rounds
+
+
+def test_a_quantization_without_calibration_frames_stops_before_any_work(exported, tmp_path):
+    _, folder = exported
+    out = tmp_path / "model.int8.onnx"
+    with pytest.raises(QuantizationError, match="set --calibration"):
+        quantize(folder / "model.onnx", out, [])
+    with pytest.raises(QuantizationError, match="set engines"):
+        quantize(folder / "model.onnx", out, [[]], key="engines")
+    assert not list(tmp_path.iterdir())
+    with pytest.raises(ExportError, match="int8 runs an int8 file"):
+        open_model(folder / "model.onnx", "onnxruntime", precision="int8")
