@@ -250,6 +250,26 @@ def test_a_compiled_task_trains_like_the_eager_one_and_keeps_its_parameter_names
     assert compiled.net.forward.__func__ is type(compiled.net).forward  # the module itself is not wrapped
 
 
+def test_a_compiled_task_trains_on_after_the_frame_size_changes():
+    """Progressive resizing under compile=true: the step at full size after steps at the low size
+    (a stride-4 stem's sizes broke inductor's dynamic-shape graph) gives the eager step's loss."""
+    from dflow.training.precision import can_compile
+
+    if not can_compile("cpu", quiet=True):
+        pytest.skip("torch.compile needs a C++ compiler on the CPU")
+    model = {"name": "dflow", "colours": ["rgb", "y"], "hidden_channels": [4], "stem_stride": 4, "stem_channels": 4}
+    torch.manual_seed(0)
+    eager = SegmentationTask(model, LOSS, OPTIM, supervise="every")
+    compiled = SegmentationTask(model, LOSS, OPTIM, supervise="every")
+    compiled.load_state_dict(eager.state_dict())
+    compiled.compile_net()
+    for task in (eager, compiled):
+        task.log = lambda *a, **k: None
+    for height, width in ((8, 12), (16, 24)):
+        clip, masks = torch.rand(2, 3, 3, height, width), (torch.rand(2, 3, 1, height, width) > 0.5).float()
+        torch.testing.assert_close(compiled.training_step((clip, masks), 0), eager.training_step((clip, masks), 0))
+
+
 def test_a_low_res_epoch_validates_the_model_at_its_training_size():
     """task.low_res_val: a low-res epoch's validation (window batches and streamed sequences)
     runs the model on frames shrunk as training shrinks them and scales its logits back to the

@@ -149,9 +149,12 @@ class SegmentationTask(L.LightningModule):
         """torch.compile what a training step calls (forward_clip, and forward for last-frame
         training). The module itself is left as it is: parameter names, and so checkpoints, stay
         those of the plain model, and validation and test run eagerly, which in a run of a few
-        epochs is faster than compiling their graphs (one per batch size) at the full resolution."""
-        self.clip_fn = torch.compile(self.net.forward_clip)
-        self.last_fn = torch.compile(self.net.forward)
+        epochs is faster than compiling their graphs (one per batch size) at the full resolution.
+        Shapes are static: a new frame size (progressive resizing's switch to full resolution) or
+        batch size compiles a graph of its own, as inductor's dynamic-shape graph fails on a
+        strided stem's sizes (TypeError: cannot determine truth value of Relational)."""
+        self.clip_fn = torch.compile(self.net.forward_clip, dynamic=False)
+        self.last_fn = torch.compile(self.net.forward, dynamic=False)
 
     def _carry(self, start: Tensor, clip: Tensor) -> Any:
         """The state a stream batch starts from: the last batch's, zeroed in slots that start a sequence."""
