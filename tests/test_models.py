@@ -99,6 +99,21 @@ def test_dflow_fast_upsamples_the_low_resolution_logits_bilinearly():
     torch.testing.assert_close(net(clip), F.interpolate(low, size=(24, 32), mode="bilinear"), rtol=0, atol=0)
 
 
+def test_dflow_cpu_is_dflow_small_behind_a_stride_4_stem_counted_by_hand():
+    """conf/model/dflow_cpu.yaml: the parameters and FLOPs its derivation states, cells at 1/16
+    of the pixels."""
+    from dflow.bench import model_from_config
+    from dflow.evaluation.profiling import flops_per_frame
+
+    net = model_from_config("dflow_cpu")
+    assert sum(p.numel() for p in net.parameters()) == (224 + 10_120 + 14_440) + (80 + 10_120 + 14_440) + 181
+    assert [tuple(h.shape) for h in net.init_state(1, 240, 320)[0][0]] == [(1, 20, 60, 80)]
+    # multiply-adds per cell pixel (80 x 60): each flow's ConvMGUs 2 (9 * 28 * 20) + 2 (9 * 40 * 20),
+    # the decoder 9 * 20, the stems 8 * 27 and 8 * 9; the Y transform 3 per frame pixel
+    per_cell_pixel = 2 * (2 * 9 * 28 * 20 + 2 * 9 * 40 * 20) + 9 * 20 + 8 * 27 + 8 * 9
+    assert flops_per_frame(net, 240, 320) == 2 * (per_cell_pixel * 80 * 60 + 3 * 320 * 240) == 474_969_600
+
+
 def test_stem_parameters_counted_by_hand():
     # stem per flow: (9 * C_colour + 1) * 5; the first ConvMGU then reads 5 channels
     net = fast_net()

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import copy
 import json
 import os
 import statistics
@@ -62,6 +61,7 @@ from torch import nn
 from dflow.config import plain
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.cpu import CPU_CLASSES, ROBOT_THREADS, bf16_native_here, describe_class, emulated_env
+from dflow.evaluation.engines import ExportedFiles, exported_latency
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 from dflow.models import build_model
 from dflow.models.base import SegmentationModel
@@ -191,58 +191,6 @@ def latency(
             channels_last=channels_last,
         )  # fmt: skip
     return summary(times)
-
-
-class ExportedFiles:
-    """A bench model exported once (streaming ONNX) and, when asked, quantized to int8 on random
-    frames, in a scratch folder; `open` gives it in an engine at a precision and thread count."""
-
-    def __init__(self, net: SegmentationModel, size: tuple[int, int], folder: Path):
-        self.net, self.size, self.folder = net, size, folder
-        self.fp32: Path | None = None
-        self.int8: Path | None = None
-
-    def path(self, precision: str) -> Path:
-        from dflow.deploy.onnx import export_onnx
-        from dflow.deploy.quantize import quantize
-
-        if self.fp32 is None:
-            self.fp32 = self.folder / "model.onnx"
-            plain_copy = copy.deepcopy(self.net).to(memory_format=torch.contiguous_format)  # the bench keeps its own
-            export_onnx(plain_copy, self.fp32, size=self.size)
-        if precision != "int8":
-            return self.fp32
-        if self.int8 is None:
-            width, height = self.size
-            g = torch.Generator().manual_seed(0)
-            sequences = [[torch.rand(1, 3, height, width, generator=g) for _ in range(8)] for _ in range(2)]
-            self.int8 = self.folder / "model.int8.onnx"
-            quantize(self.fp32, self.int8, sequences, frames=16, per_sequence=8, source="random frames")
-        return self.int8
-
-    def open(self, engine: str, precision: str, count: int):
-        from dflow.deploy.runtimes import open_model
-
-        return open_model(self.path(precision), engine, "fp32" if precision == "int8" else precision, count)
-
-
-def exported_latency(model: Any, size: tuple[int, int], frames: int, warmup: int) -> dict[str, float]:
-    """Streaming latency of an exported model: one step per frame, the state carried."""
-    width, height = size
-    g = torch.Generator().manual_seed(0)
-    video = [torch.rand(1, 3, height, width, generator=g) for _ in range(4)]
-    state = None
-    index = 0
-
-    def step() -> None:
-        nonlocal state, index
-        if model.recurrent:
-            _, state = model.step(video[index % len(video)], state)
-        else:
-            model(video[index % len(video)][:, None])
-        index += 1
-
-    return summary(time_calls(step, max(warmup, 1), frames, torch.device("cpu")))
 
 
 def training_throughput(

@@ -1,4 +1,8 @@
-"""A trained model's streaming scores in each deployment engine, beside PyTorch fp32:
+"""Deployment engines in evaluation: a trained model's streaming scores in each, beside PyTorch
+fp32 (`score_engines`), and the bench's export and streaming latency (`ExportedFiles`,
+`exported_latency`).
+
+The scores: `dflow.eval engines=[onnxruntime,openvino,onnxruntime-int8,openvino-bf16]`.
 `dflow.eval engines=[onnxruntime,openvino,onnxruntime-int8,openvino-bf16]`.
 
 An engine is `<runtime>[-<precision>]`: runtime onnxruntime or openvino, precision fp32 (the
@@ -13,16 +17,22 @@ should be within 0.005, an int8 row states its drop), and its own ms per frame o
 
 from __future__ import annotations
 
+import copy
 import logging
+import statistics
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from dflow.deploy.runtimes import ENGINES
 from dflow.errors import UserError
 from dflow.evaluation.cpu import bf16_native_here
+from dflow.evaluation.profiling import time_calls
 from dflow.evaluation.streaming import count_sequences
+from dflow.models.base import SegmentationModel
 
 log = logging.getLogger(__name__)
 
@@ -124,3 +134,57 @@ def score_engines(
                     )  # fmt: skip
             found[spec] = metrics
     return found
+
+
+class ExportedFiles:
+    """A bench model exported once (streaming ONNX) and, when asked, quantized to int8 on random
+    frames, in a scratch folder; `open` gives it in an engine at a precision and thread count."""
+
+    def __init__(self, net: SegmentationModel, size: tuple[int, int], folder: Path):
+        self.net, self.size, self.folder = net, size, folder
+        self.fp32: Path | None = None
+        self.int8: Path | None = None
+
+    def path(self, precision: str) -> Path:
+        from dflow.deploy.onnx import export_onnx
+        from dflow.deploy.quantize import quantize
+
+        if self.fp32 is None:
+            self.fp32 = self.folder / "model.onnx"
+            plain_copy = copy.deepcopy(self.net).to(memory_format=torch.contiguous_format)  # the bench keeps its own
+            export_onnx(plain_copy, self.fp32, size=self.size)
+        if precision != "int8":
+            return self.fp32
+        if self.int8 is None:
+            width, height = self.size
+            g = torch.Generator().manual_seed(0)
+            sequences = [[torch.rand(1, 3, height, width, generator=g) for _ in range(8)] for _ in range(2)]
+            self.int8 = self.folder / "model.int8.onnx"
+            quantize(self.fp32, self.int8, sequences, frames=16, per_sequence=8, source="random frames")
+        return self.int8
+
+    def open(self, engine: str, precision: str, count: int):
+        from dflow.deploy.runtimes import open_model
+
+        return open_model(self.path(precision), engine, "fp32" if precision == "int8" else precision, count)
+
+
+def exported_latency(model: Any, size: tuple[int, int], frames: int, warmup: int) -> dict[str, float]:
+    """Streaming latency of an exported model: one step per frame, the state carried."""
+    width, height = size
+    g = torch.Generator().manual_seed(0)
+    video = [torch.rand(1, 3, height, width, generator=g) for _ in range(4)]
+    state = None
+    index = 0
+
+    def step() -> None:
+        nonlocal state, index
+        if model.recurrent:
+            _, state = model.step(video[index % len(video)], state)
+        else:
+            model(video[index % len(video)][:, None])
+        index += 1
+
+    times = time_calls(step, max(warmup, 1), frames, torch.device("cpu"))
+    p90 = statistics.quantiles(times, n=10)[-1] if len(times) > 1 else times[0]
+    return {"median_ms": statistics.median(times), "p90_ms": p90}
