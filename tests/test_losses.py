@@ -83,3 +83,27 @@ def test_losses_backpropagate():
 def test_bad_loss_arguments(name, kwargs, match):
     with pytest.raises(ValueError, match=match):
         build_loss(name, **kwargs)
+
+
+def test_combined_losses_are_the_weighted_sums_of_their_parts_by_hand(compose_config):
+    """loss=dice_focal and loss=dice_bce: Dice + focal and Dice + BCE on the two pixels above,
+    each part worked out by hand; other weights scale the parts."""
+    from dflow.config import plain
+
+    dice = 1 - (2 * 0.8 + 1) / (0.8 + 0.4 + 1 + 1)
+    focal = -(0.25 * 0.2**2 * math.log(0.8) + 0.75 * 0.4**2 * math.log(0.6)) / 2
+    bce = -(math.log(0.8) + math.log(0.6)) / 2
+    for config, expected in (("dice_focal", dice + focal), ("dice_bce", dice + bce)):
+        kwargs = plain(compose_config([f"loss={config}"]).loss)
+        loss = build_loss(kwargs.pop("name"), **kwargs)
+        assert loss(LOGITS, TARGET).item() == pytest.approx(expected, rel=1e-6)
+    weighted = build_loss("combined", terms=[{"name": "dice", "weight": 0.3}, {"name": "bce", "weight": 2.0}])
+    assert weighted(LOGITS, TARGET).item() == pytest.approx(0.3 * dice + 2.0 * bce, rel=1e-6)
+    on_probs = build_loss("combined", terms=[{"name": "dice"}, {"name": "bce"}], from_logits=False)
+    assert on_probs(PROBS, TARGET).item() == pytest.approx(dice + bce, rel=1e-6)
+    with pytest.raises(ValueError, match=r"loss.terms\[1\] names no loss"):
+        build_loss("combined", terms=[{"name": "dice"}, {"weight": 1.0}])
+    with pytest.raises(ValueError, match=r"terms\[0\] \(focal\) takes no key alpah; its keys: weight, alpha, gamma"):
+        build_loss("combined", terms=[{"name": "focal", "alpah": 0.5}])
+    with pytest.raises(ValueError, match="reduces each term to one value"):
+        build_loss("combined", terms=[{"name": "dice"}], reduction="none")

@@ -155,3 +155,37 @@ def test_the_overlay_draws_on_a_frame_of_any_memory_layout():
     contours, _ = cv2.findContours(label.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
     cv2.drawContours(outline, contours, -1, 1, 1)
     assert np.array_equal(np.all(out == LABEL_RGB, axis=-1), outline.astype(bool))
+
+
+def test_a_checkpoint_copied_alone_deploys_at_its_training_size(trained, tmp_path, caplog):
+    """The checkpoint carries the data settings a deployment needs: copied into an empty folder,
+    without its run's config, it loads at the size and window it was trained at, with no warning,
+    and segments as it does in its run folder."""
+    import logging
+    import shutil
+
+    import torch
+    import yaml
+
+    _, ckpt, images = trained
+    data = yaml.safe_load((ckpt.parent.parent / ".hydra" / "config.yaml").read_text())["data"]
+    alone = tmp_path / "robot" / "model.ckpt"
+    alone.parent.mkdir()
+    shutil.copy(ckpt, alone)
+    saved = torch.load(alone, map_location="cpu", weights_only=True)["dflow"]["deploy"]
+    assert saved == {
+        "frame_order": "rgb",
+        "threshold": 0.5,
+        "width": data["width"],
+        "height": data["height"],
+        "clip_len": data["clip_len"],
+        "data": data["name"],
+    }
+    with caplog.at_level(logging.WARNING, logger="dflow"):
+        seg = Segmenter.load(alone, colour_order="bgr", device="cpu")
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING], caplog.text
+    assert seg.size == (data["width"], data["height"]) == (64, 48) and seg.window == data["clip_len"]
+    home = Segmenter.load(ckpt, colour_order="bgr", device="cpu")
+    for image in images[:3]:
+        frame = cv2.imread(str(image))
+        np.testing.assert_array_equal(seg.segment(frame)[1], home.segment(frame)[1])

@@ -23,7 +23,8 @@ written by `dflow.export --int8`, as quantizing needs calibration frames.
 (on CPUs with native bf16, AMX or AVX-512 BF16, about twice as fast; `python -m dflow.bench`
 measures it). Frames are prepared as
 the data sets prepare them: resized with `cv2.INTER_AREA` to the size the
-model was trained at (read from the run's `.hydra/config.yaml` next to the checkpoint, or given),
+model was trained at (saved in the checkpoint; for a checkpoint written before that, read from
+the run's `.hydra/config.yaml` next to it; or given),
 scaled to [0, 1]. Probabilities are resized back to the frame's size with linear interpolation and
 thresholded at `threshold`.
 """
@@ -117,18 +118,20 @@ class Segmenter:
         path = Path(path).expanduser()
         if not path.is_file():
             raise CheckpointError(str(path), "does not exist; give a .ckpt file written by dflow.train")
-        read_checkpoint(path)  # a damaged or foreign file: one line that says so
+        checkpoint = read_checkpoint(path)  # a damaged or foreign file: one line that says so
         try:
             task = SegmentationTask.load_from_checkpoint(path, map_location="cpu", weights_only=True)
         except UnknownNameError as err:  # a plugin's model, cell or loss that is not installed here
             raise CheckpointError(str(path), f"was trained with an item this installation lacks: {err}") from None
-        data = run_data_config(path.parent.parent)  # <run>/checkpoints/<name>.ckpt
+        # the checkpoint's own deployment settings; a checkpoint written before them: the run's config
+        data = (checkpoint.get("dflow") or {}).get("deploy") or run_data_config(path.parent.parent)
         if size is None:
             if isinstance(data.get("width"), int) and isinstance(data.get("height"), int):
                 size = (int(data["width"]), int(data["height"]))
             else:
                 size = DEFAULT_SIZE
-                log.warning("no run config beside %s: running the model at %dx%d (pass size=)", path, *size)
+                log.warning("%s names no frame size and has no run config beside it: running the model at %dx%d "
+                            "(pass size=)", path, *size)  # fmt: skip
         if window is None:
             window = data["clip_len"] if isinstance(data.get("clip_len"), int) else 4
         return cls(task.net, size=size, window=window, threshold=float(task.hparams.get("threshold", 0.5)), **kwargs)

@@ -1,6 +1,7 @@
 """Losses on the target-area mask, one per file, all with `from_logits` and `reduction`."""
 
 from dflow.losses.bce import BCELoss
+from dflow.losses.combined import CombinedLoss
 from dflow.losses.dice import DiceLoss
 from dflow.losses.focal import FocalLoss
 from dflow.registry import LOSSES
@@ -11,4 +12,4 @@ def build_loss(name: str, **kwargs):
     return LOSSES.build(name, **kwargs)
 
 
-__all__ = ["BCELoss", "DiceLoss", "FocalLoss", "build_loss"]
+__all__ = ["BCELoss", "CombinedLoss", "DiceLoss", "FocalLoss", "build_loss"]

@@ -303,8 +303,20 @@ class SegmentationTask(L.LightningModule):
                     epoch=self.current_epoch,
                 )
 
+    def deploy_settings(self) -> dict[str, Any]:
+        """What a deployment needs beside the weights, from the run's data module: the frame size
+        and clip length the model was trained at, the channel order of its input frames and the
+        label threshold. Saved in every checkpoint, so a checkpoint copied alone deploys alone."""
+        settings: dict[str, Any] = {"frame_order": "rgb", "threshold": float(self.hparams.get("threshold", 0.5))}
+        datamodule = getattr(self._trainer, "datamodule", None) if self._trainer is not None else None
+        for key in ("width", "height", "clip_len", "name"):
+            value = getattr(datamodule, key, None)
+            if value is not None:
+                settings["data" if key == "name" else key] = value
+        return settings
+
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        checkpoint["dflow"] = {"skipped_steps": self.skipped_steps}
+        checkpoint["dflow"] = {"skipped_steps": self.skipped_steps, "deploy": self.deploy_settings()}
         # within an epoch of stream batches, the state the next batch continues from (an epoch
         # starts every slot afresh, so an end-of-epoch checkpoint needs none)
         loop = self.trainer.fit_loop.epoch_loop if self._trainer is not None else None

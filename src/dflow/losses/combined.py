@@ -1,0 +1,66 @@
+"""A weighted sum of registered losses: Dice + focal, Dice + BCE, or any mix.
+
+    L(pred, target) = sum_i w_i L_i(pred, target)
+
+Each term is a loss config of its own (`name` and its keys) with a `weight` (default 1). The
+terms share the combination's `from_logits`; each term reduces to one value (mean or sum), as
+its parts reduce differently (Dice per image, BCE and focal per pixel). `loss=dice_focal` and
+`loss=dice_bce` are the two segmentation users ask for most.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Annotated, Any, Literal
+
+from torch import Tensor, nn
+
+from dflow.config.schema import NonEmpty
+from dflow.registry import LOSSES
+
+
+@LOSSES.register("combined")
+class CombinedLoss(nn.Module):
+    """forward(pred: logits or probabilities, target in {0, 1}, same shape) -> the weighted sum"""
+
+    def __init__(
+        self,
+        terms: Annotated[list[dict[str, Any]], NonEmpty()],
+        from_logits: bool = True,
+        reduction: Literal["mean", "sum"] = "mean",
+    ):
+        super().__init__()
+        if not terms:
+            raise ValueError("a combined loss needs at least one term: loss.terms is empty")
+        if reduction not in ("mean", "sum"):
+            raise ValueError(f"a combined loss reduces each term to one value (mean or sum); got {reduction!r}")
+        self.losses = nn.ModuleList()
+        self.weights: list[float] = []
+        for i, term in enumerate(terms):
+            term = dict(term)
+            if "name" not in term:
+                raise ValueError(f"loss.terms[{i}] names no loss: give it name: dice, focal, bce, ...")
+            name = term.pop("name")
+            if name == "combined":
+                raise ValueError(f"loss.terms[{i}] is itself combined: list its terms here instead")
+            weight = float(term.pop("weight", 1.0))
+            if weight < 0:
+                raise ValueError(f"loss.terms[{i}].weight must be >= 0; got {weight}")
+            cls = LOSSES.get(name)  # an unknown name: the registry's message, with the known ones
+            known = set(inspect.signature(cls).parameters) - {"from_logits", "reduction", "self"}
+            unknown = sorted(set(term) - known)
+            if unknown:
+                raise ValueError(
+                    f"loss.terms[{i}] ({name}) takes no key {', '.join(unknown)}; its keys: "
+                    f"weight, {', '.join(sorted(known)) or '(none)'}"
+                )
+            self.losses.append(cls(from_logits=from_logits, reduction=reduction, **term))
+            self.weights.append(weight)
+        self.names = [str(t["name"]) for t in terms]
+
+    def forward(self, pred: Tensor, target: Tensor) -> Tensor:
+        total = None
+        for weight, loss in zip(self.weights, self.losses, strict=True):
+            value = weight * loss(pred, target)
+            total = value if total is None else total + value
+        return total

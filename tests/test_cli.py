@@ -1,0 +1,45 @@
+"""The `dflow` command: one entry point that runs each `python -m dflow.X` command as it is."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+from dflow.cli import COMMANDS
+from tests.conftest import run_module
+
+
+def test_dflow_help_lists_every_command_with_a_line_each(tmp_path):
+    result = run_module("dflow", "--help", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = result.stdout.splitlines()
+    for name in ("train", "eval", "predict", "export", "bench", "data", "plugins", "summary", "report"):
+        assert any(line.split()[:1] == [name] and len(line.split()) > 3 for line in lines), name
+    assert set(COMMANDS) == {"train", "eval", "predict", "export", "bench", "data", "plugins", "summary", "report"}
+
+
+def test_a_command_runs_as_its_module_does(tmp_path):
+    """`python -m dflow summary ...` prints what `python -m dflow.summary ...` prints (a Hydra
+    command), and `dflow bench --help` is bench's own usage (an argparse one)."""
+    args = ["model=dflow_small", "data.width=32", "data.height=24", f"paths.log_dir={tmp_path / 'logs'}"]
+    via_dflow = run_module("dflow", "summary", *args, cwd=tmp_path)
+    direct = run_module("dflow.summary", *args, cwd=tmp_path)
+    assert via_dflow.returncode == 0 == direct.returncode, via_dflow.stderr[-2000:]
+    first, second = (json.loads(r.stdout.strip().splitlines()[-1]) for r in (via_dflow, direct))
+    assert first == second and first["params"] == 44_981
+    usage = run_module("dflow", "bench", "--help", cwd=tmp_path)
+    assert usage.returncode == 0 and "--engines" in usage.stdout and "--profile" in usage.stdout
+
+
+def test_an_unknown_command_names_the_closest(tmp_path):
+    result = run_module("dflow", "trian", "model=dflow_small", cwd=tmp_path)
+    assert result.returncode == 2 and "no command 'trian'; did you mean train?" in result.stderr
+
+
+def test_the_console_script_is_installed():
+    script = shutil.which("dflow") or shutil.which("dflow", path=str(__import__("pathlib").Path(sys.executable).parent))
+    assert script, "the dflow console script is not on PATH: pip install -e . installs it"
+    result = subprocess.run([script, "--help"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and "usage: dflow <command>" in result.stdout
