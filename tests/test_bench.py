@@ -135,3 +135,4 @@ def test_the_exported_engines_stream_in_fp32_and_int8(tmp_path):
         if run["mode"] == "streaming":  # int8 set against the fp32 convolution peak
             assert abs(run["share_of_peak"] - flops / run["median_ms"] / 1e6 / printed["peak_gflops"]["fp32/1"]) < 1e-9
     assert "onnxruntime" in result.stdout and "openvino" in result.stdout
+    assert "bench: 5/5 runs (dflow_small: openvino int8, 1 thread(s))" in result.stderr  # the progress, in a log

@@ -43,3 +43,23 @@ def test_the_console_script_is_installed():
     assert script, "the dflow console script is not on PATH: pip install -e . installs it"
     result = subprocess.run([script, "--help"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0 and "usage: dflow <command>" in result.stdout
+
+
+def test_step_progress_in_a_log_says_how_far_at_every_tenth():
+    import io
+
+    from dflow.progress import StepProgress
+
+    log = io.StringIO()  # not a terminal: plain lines
+    with StepProgress("synthetic spl", 20, "sequences", stream=log) as progress:
+        for i in range(20):
+            progress.advance(f"seq_{i:02d}")
+    lines = log.getvalue().splitlines()
+    assert lines[0] == "synthetic spl: 1/20 sequences (seq_00)"  # the first step, then every tenth
+    assert lines[-1] == "synthetic spl: 20/20 sequences (seq_19)"
+    assert len(lines) == 11 and lines[1] == "synthetic spl: 2/20 sequences (seq_01)"
+    log = io.StringIO()
+    with StepProgress("bench", 3, "runs", stream=log) as progress:
+        for _ in range(3):
+            progress.advance()
+    assert log.getvalue().splitlines() == ["bench: 1/3 runs", "bench: 2/3 runs", "bench: 3/3 runs"]

@@ -71,14 +71,26 @@ def test_video_gives_an_overlay_video_at_the_input_size(trained, tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert last_json(result)["frames"] == len(images) and last_json(result)["mode"] == "streaming"
     assert not (tmp_path / "out" / "masks").exists()
-    capture = cv2.VideoCapture(str(tmp_path / "out" / "overlay.mp4"))
+    # the overlay is in the first browser codec this OpenCV build writes (H.264, else VP8)
+    probe = tmp_path / "probe"
+    probe.mkdir()
+    opens = {}
+    for codec, suffix in (("avc1", ".mp4"), ("VP80", ".webm")):
+        writer = cv2.VideoWriter(str(probe / f"p{suffix}"), cv2.VideoWriter_fourcc(*codec), 10, (96, 72))
+        opens[codec] = writer.isOpened()
+        writer.release()
+    expected = next((c for c in ("avc1", "VP80") if opens[c]), "mp4v")
+    written = last_json(result)["overlay"]
+    assert last_json(result)["overlay_codec"] == expected
+    assert written == str(tmp_path / "out" / ("overlay.webm" if expected == "VP80" else "overlay.mp4"))
+    capture = cv2.VideoCapture(written)
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == len(images)
     ok, frame = capture.read()
     assert ok and frame.shape == (72, 96, 3)
     # the tint is the figures' magenta, RGB (255, 0, 200) at 45%: where the target is predicted,
     # red rises against blue by 0.45 * (255 - 200) = 24.75 (a tint mixed up as BGR would lower it)
     segmenter = Segmenter.from_checkpoint(ckpt, colour_order="bgr", device="cpu")
-    source, overlay = cv2.VideoCapture(str(video)), cv2.VideoCapture(str(tmp_path / "out" / "overlay.mp4"))
+    source, overlay = cv2.VideoCapture(str(video)), cv2.VideoCapture(written)
     shifts = []
     for _ in images:
         (ok_in, bgr_in), (ok_out, bgr_out) = source.read(), overlay.read()
@@ -189,3 +201,14 @@ def test_a_checkpoint_copied_alone_deploys_at_its_training_size(trained, tmp_pat
     for image in images[:3]:
         frame = cv2.imread(str(image))
         np.testing.assert_array_equal(seg.segment(frame)[1], home.segment(frame)[1])
+
+
+def test_an_overlay_writer_that_no_codec_opens_names_the_codecs_and_paths(tmp_path):
+    from dflow.predict import PredictError, overlay_writer
+
+    writer, path, codec = overlay_writer(tmp_path, 10, (32, 24), codecs=(("XXXX", ".mp4"), ("mp4v", ".mp4")))
+    assert codec == "mp4v" and path == tmp_path / "overlay.mp4" and writer.isOpened()  # the fallback
+    writer.release()
+    with pytest.raises(PredictError) as err:
+        overlay_writer(tmp_path / "missing" / "folder", 10, (32, 24), codecs=(("mp4v", ".mp4"),))
+    assert f"mp4v ({tmp_path / 'missing' / 'folder' / 'overlay.mp4'})" in str(err.value)

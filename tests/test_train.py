@@ -38,6 +38,7 @@ def test_run_says_it_uses_synthetic_data(smoke_run):
     result, _, base = smoke_run
     log = result.stdout + result.stderr
     assert "SYNTHETIC" in log and str(base / "cache") in log
+    assert "synthetic spl: 20/20 sequences" in log  # its generation's progress, as a log shows it
 
 
 def test_run_shows_progress(smoke_run):

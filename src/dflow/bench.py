@@ -65,6 +65,7 @@ from dflow.evaluation.engines import ExportedFiles, exported_latency
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 from dflow.models import build_model
 from dflow.models.base import SegmentationModel
+from dflow.progress import StepProgress
 
 DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
 TORCH_ENGINES = ("eager", "compiled")
@@ -318,50 +319,53 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             for p in precisions:
                 if p != "int8":  # the yardstick is a PyTorch convolution; int8 runs are set against fp32's
                     result["peak_gflops"][f"{p}/{count}"] = conv_peak(size, p, device, channels_last, args.frames)
-    for name in args.models.split(","):
-        net = model_from_config(name).to(device).eval()
-        if channels_last:
-            net = net.to(memory_format=torch.channels_last)
-        flops = flops_per_frame(net, size[1], size[0])
-        entry: dict[str, Any] = {
-            "params": count_params(net),
-            "flops_per_frame": flops,
-            "recurrent": net.recurrent,
-            "runs": [],
-        }
-        modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
-        with tempfile.TemporaryDirectory(prefix="dflow-bench-") as scratch:
-            exported = ExportedFiles(net, size, Path(scratch))
-            for count in thread_counts:
-                with threads(count) if device.type == "cpu" else contextlib.nullcontext():
-                    for e, p in pairs:
-                        if e in EXPORTED_ENGINES:
-                            model = exported.open(e, p, count)
-                            timing, these = exported_latency(model, size, args.frames, args.warmup), ["streaming"]
-                            timings = {"streaming": timing}
-                        else:
-                            these = modes
-                            timings = {
-                                mode: latency(
-                                    net, size, mode, args.window, p, device, channels_last, args.frames,
-                                    args.warmup, e,
-                                )
-                                for mode in modes
-                            }  # fmt: skip
-                        for mode in these:
-                            timing = timings[mode]
-                            run = {"mode": mode, "precision": p, "engine": e, "threads": count, **timing}
-                            if mode == "streaming":
-                                run["gflops"] = flops / timing["median_ms"] / 1e6
-                                peak = result["peak_gflops"].get(f"{'fp32' if p == 'int8' else p}/{count}")
-                                if peak:
-                                    run["share_of_peak"] = run["gflops"] / peak
-                            entry["runs"].append(run)
-                        print(f"  {name}: {e} {p}, {count} thread(s) done", file=sys.stderr, flush=True)
-        if args.train_steps > 0 and net.trainable:
-            net = net.to(memory_format=torch.contiguous_format)
-            entry["training"] = training_throughput(net, size, device, args.train_steps)
-        result["models"][name] = entry
+    names = args.models.split(",")
+    total = len(names) * len(thread_counts) * len(pairs)
+    with StepProgress("bench", total, "runs") as progress:
+        for name in names:
+            net = model_from_config(name).to(device).eval()
+            if channels_last:
+                net = net.to(memory_format=torch.channels_last)
+            flops = flops_per_frame(net, size[1], size[0])
+            entry: dict[str, Any] = {
+                "params": count_params(net),
+                "flops_per_frame": flops,
+                "recurrent": net.recurrent,
+                "runs": [],
+            }
+            modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
+            with tempfile.TemporaryDirectory(prefix="dflow-bench-") as scratch:
+                exported = ExportedFiles(net, size, Path(scratch))
+                for count in thread_counts:
+                    with threads(count) if device.type == "cpu" else contextlib.nullcontext():
+                        for e, p in pairs:
+                            if e in EXPORTED_ENGINES:
+                                model = exported.open(e, p, count)
+                                timing, these = exported_latency(model, size, args.frames, args.warmup), ["streaming"]
+                                timings = {"streaming": timing}
+                            else:
+                                these = modes
+                                timings = {
+                                    mode: latency(
+                                        net, size, mode, args.window, p, device, channels_last, args.frames,
+                                        args.warmup, e,
+                                    )
+                                    for mode in modes
+                                }  # fmt: skip
+                            for mode in these:
+                                timing = timings[mode]
+                                run = {"mode": mode, "precision": p, "engine": e, "threads": count, **timing}
+                                if mode == "streaming":
+                                    run["gflops"] = flops / timing["median_ms"] / 1e6
+                                    peak = result["peak_gflops"].get(f"{'fp32' if p == 'int8' else p}/{count}")
+                                    if peak:
+                                        run["share_of_peak"] = run["gflops"] / peak
+                                entry["runs"].append(run)
+                            progress.advance(f"{name}: {e} {p}, {count} thread(s)")
+            if args.train_steps > 0 and net.trainable:
+                net = net.to(memory_format=torch.contiguous_format)
+                entry["training"] = training_throughput(net, size, device, args.train_steps)
+            result["models"][name] = entry
     result["targets"] = targets(result)
     result["ratios"] = ratios(result)
     return result

@@ -6,8 +6,9 @@
         [--engine torch|onnxruntime|openvino] [--threads N]
 
 Writes `<out>/masks/<frame name>.png` (0 or 255, at the input's size; video and camera frames are
-numbered) and, with `--overlay`, `<out>/overlay.mp4`: the input with the predicted target area
-tinted magenta. Streaming mode (the default) carries the model's state from frame to frame.
+numbered) and, with `--overlay`, `<out>/overlay.mp4` (H.264) or `overlay.webm` (VP8), the first
+a browser plays that this OpenCV build writes, else `overlay.mp4` in MPEG-4 Part 2: the input with
+the predicted target area tinted magenta. Streaming mode (the default) carries the model's state from frame to frame.
 Prints frames per second at the end, for the model alone and end to end (reading and writing
 included), and the same figures as JSON on the last line. `--engine` runs the model in ONNX
 Runtime or OpenVINO (a checkpoint is exported on loading; an int8 file runs in int8): see
@@ -33,6 +34,28 @@ class PredictError(UserError, ValueError):
     """Bad input to dflow.predict; the message names it and what would fix it."""
 
 
+# the overlay's codecs, first choice first: H.264 in MP4 and VP8 in WebM play in browsers; MPEG-4
+# Part 2 (mp4v) is the fallback every OpenCV build writes, which desktop players open
+OVERLAY_CODECS = (("avc1", ".mp4"), ("VP80", ".webm"), ("mp4v", ".mp4"))
+
+
+def overlay_writer(out: Path, fps: float, size: tuple[int, int], codecs=OVERLAY_CODECS):
+    """(writer, path, codec) of the first codec this OpenCV build opens, checked with isOpened()."""
+    tried = []
+    for codec, suffix in codecs:
+        path = out / f"overlay{suffix}"
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), fps, size)
+        if writer.isOpened():
+            return writer, path, codec
+        writer.release()
+        path.unlink(missing_ok=True)
+        tried.append(f"{codec} ({path})")
+    raise PredictError(
+        f"OpenCV could not open a video writer for the overlay with any codec: tried {', '.join(tried)}; "
+        "check that the folder is writable and that this OpenCV build has FFmpeg, or drop --overlay"
+    )
+
+
 def predict(args: argparse.Namespace) -> dict:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -55,7 +78,7 @@ def predict(args: argparse.Namespace) -> dict:
 
     if args.masks:
         mask_dir.mkdir(parents=True, exist_ok=True)
-    writer = None
+    writer, overlay_path, codec = None, None, None
     model_s: list[float] = []
     started = time.perf_counter()
     n = 0
@@ -74,9 +97,7 @@ def predict(args: argparse.Namespace) -> dict:
                 if writer is None:
                     out.mkdir(parents=True, exist_ok=True)
                     height, width = frame.shape[:2]
-                    writer = cv2.VideoWriter(
-                        str(out / "overlay.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height)
-                    )
+                    writer, overlay_path, codec = overlay_writer(out, fps, (width, height))
                 # the overlay tints in RGB (as dflow.eval's figures do); the writer takes BGR
                 tinted = overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask)
                 writer.write(cv2.cvtColor(tinted, cv2.COLOR_RGB2BGR))
@@ -99,7 +120,8 @@ def predict(args: argparse.Namespace) -> dict:
         "ms_per_frame_median": 1000 * float(np.median(model_s)),
         "end_to_end_fps": n / elapsed,
         "masks": str(mask_dir) if args.masks else None,
-        "overlay": str(out / "overlay.mp4") if args.overlay else None,
+        "overlay": str(overlay_path) if writer is not None else None,
+        "overlay_codec": codec if writer is not None else None,
     }
 
 
@@ -108,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train, or a .onnx or .xml from dflow.export")
     parser.add_argument("source", help="a video file, a folder of images, or a camera index (0, 1, ...)")
     parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
-    parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4")
+    parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4 or .webm")
     parser.add_argument("--no-masks", dest="masks", action="store_false", help="do not write mask PNGs")
     parser.add_argument(
         "--mode", default=None, choices=["streaming", "window"], help="default: streaming (an ONNX model: its own)"

@@ -9,7 +9,7 @@ import pathlib
 import shutil
 import tempfile
 import threading
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from dataclasses import asdict
 
 import cv2
@@ -37,6 +37,7 @@ from dflow.data.synthetic.spl.table import (
     _check_scale,
     sequence_frame_counts,
 )
+from dflow.progress import StepProgress
 
 SYNTHETIC_VERSION = 3
 
@@ -140,6 +141,9 @@ def _render_all(
             for index in indices
         ]
         try:
+            with StepProgress("synthetic spl", len(futures), "sequences") as progress:
+                for future in as_completed(futures):
+                    progress.advance(SEQUENCE_NAMES[indices[futures.index(future)]])
             results = [future.result() for future in futures]
             for _, writes in results:
                 for write in writes:
