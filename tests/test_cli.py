@@ -48,7 +48,7 @@ def test_the_console_script_is_installed():
 def test_step_progress_in_a_log_says_how_far_at_every_tenth():
     import io
 
-    from dflow.progress import StepProgress
+    from dflow.data.progress import StepProgress
 
     log = io.StringIO()  # not a terminal: plain lines
     with StepProgress("synthetic spl", 20, "sequences", stream=log) as progress:

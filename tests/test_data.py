@@ -209,16 +209,19 @@ def test_exact_labels_folder(spl_root):
     assert len(SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12, label_dir="exact")) > 0
 
 
-def test_disk_cache_decodes_once(spl_root, tmp_path, monkeypatch):
+def test_disk_cache_decodes_once(spl_root, tmp_path, monkeypatch, capsys):
     kwargs = dict(split="train", clip_len=2, width=16, height=12, cache="disk", cache_dir=tmp_path / "cache")
     first = SPLFolder(spl_root, **kwargs)
     assert list((tmp_path / "cache" / "decoded").glob("*.done"))
+    n = len(first.sequence_names)  # the first decode shows its progress; a cached one shows none
+    assert f"decoding {spl_root.name} (train): {n}/{n} sequences" in capsys.readouterr().err
 
     def no_decoding(*args, **kwargs):
         raise AssertionError("decoded again")
 
     monkeypatch.setattr("dflow.data.folder._read_rgb", no_decoding)
     second = SPLFolder(spl_root, **kwargs)
+    assert "decoding" not in capsys.readouterr().err
     for i in range(len(first)):
         torch.testing.assert_close(first[i][0], second[i][0])
         torch.testing.assert_close(first[i][1], second[i][1])

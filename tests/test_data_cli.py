@@ -43,10 +43,10 @@ def test_dump_writes_what_the_loader_feeds(tmp_path):
     root = make_root(tmp_path)
     before = folder_digest(root)
     out = tmp_path / "dump"
-    result = last_json(
-        run_module("dflow.data", "dump", "--out", str(out), "--split", "test", *data_args(root), cwd=tmp_path)
-    )
+    ran = run_module("dflow.data", "dump", "--out", str(out), "--split", "test", *data_args(root), cwd=tmp_path)
+    result = last_json(ran)
     assert result["frames"] == 6 and result["sequences"] == ["seq_4"]
+    assert "dump test: 6/6 frames (seq_4)" in ran.stderr  # its progress, as a log shows it
     loaded = SPLFolder(root, split="test", clip_len=1, width=32, height=24)
     for i in range(6):
         frame = cv2.cvtColor(cv2.imread(str(out / "seq_4" / "frames" / f"{i:06d}.png")), cv2.COLOR_BGR2RGB)

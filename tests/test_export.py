@@ -234,3 +234,14 @@ def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):  # noqa: F81
     assert "vs PyTorch fp32" in results and f"{label} @ openvino-int8" in results
     bad = run_module("dflow.eval", f"ckpt_path={ckpt}", "debug=smoke", "engines=[tensorrt]", *paths, cwd=tmp_path)
     assert bad.returncode != 0 and "'tensorrt' is not an engine" in bad.stderr and "onnxruntime" in bad.stderr
+
+
+def test_bench_times_a_checkpoint(trained, tmp_path):  # noqa: F811
+    _, ckpt, _ = trained
+    out = tmp_path / "bench.json"
+    args = ["--models", str(ckpt), "--size", "64x48", "--frames", "2", "--warmup", "0", "--threads", "1"]
+    args += ["--precisions", "fp32", "--engines", "eager", "--train-steps", "0", "--out", str(out)]
+    result = run_module("dflow.bench", *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    entry = json.loads(out.read_text())["models"][str(ckpt)]
+    assert entry["params"] == 44_981 and {r["mode"] for r in entry["runs"]} == {"streaming", "window"}

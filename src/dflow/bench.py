@@ -22,7 +22,8 @@ the same steps from a fresh state). Under an emulated class ONNX Runtime is skip
 pick their ISA from the CPU itself and take no cap, so it would be timed at this machine's
 class), and OpenVINO below AVX2 (its CPU plugin does not start with oneDNN capped at SSE).
 
-For every model (a `conf/model/<name>.yaml`, a plugin's included) and every precision x thread
+For every model (a `conf/model/<name>.yaml`, a plugin's included; a checkpoint of dflow.train; or
+Hydra overrides of the training config, `model=dflow cell=convlstm`) and every precision x thread
 count: per-frame latency, median and p90 over `--frames` frames after `--warmup`, on frames made
 in memory (no data loading, no reloads), in streaming mode (one recurrent step with the state
 carried) and window mode (the last `--window` frames through the model, the paper's way);
@@ -59,13 +60,13 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from dflow.config import plain
+from dflow.data.progress import StepProgress
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.cpu import CPU_CLASSES, ROBOT_THREADS, bf16_native_here, describe_class, emulated_env
 from dflow.evaluation.engines import ExportedFiles, exported_latency
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 from dflow.models import build_model
 from dflow.models.base import SegmentationModel
-from dflow.progress import StepProgress
 
 DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
 TORCH_ENGINES = ("eager", "compiled")
@@ -93,6 +94,45 @@ def model_from_config(name: str) -> SegmentationModel:
     if path is None:
         raise BenchError(f"no model config {name!r}; known: {', '.join(config_options('model'))}")
     kwargs = plain(OmegaConf.load(path))
+    return build_model(kwargs.pop("name"), **kwargs)
+
+
+def split_models(text: str) -> list[str]:
+    """--models split at the commas outside brackets: "dflow_small,model=dflow model.hidden_channels=[8,8]"."""
+    items, depth, current = [], 0, ""
+    for char in text:
+        depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            items.append(current)
+            current = ""
+        else:
+            current += char
+    return [item.strip() for item in [*items, current] if item.strip()]
+
+
+def model_from_spec(spec: str) -> SegmentationModel:
+    """A model to time: a config name (conf/model/<name>.yaml, a plugin's included), a checkpoint
+    written by dflow.train (.ckpt, its trained weights), or Hydra overrides of the training config
+    separated by spaces ("model=dflow cell=convlstm model.hidden_channels=[8,8]")."""
+    if spec.endswith(".ckpt"):
+        from dflow.deploy.segmenter import Segmenter
+
+        return Segmenter.from_checkpoint(spec, device="cpu").net
+    if "=" not in spec:
+        return model_from_config(spec)
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+
+    from dflow.config import config_dir
+    from dflow.config.overrides import explain
+
+    overrides = spec.split()
+    try:
+        with initialize_config_dir(str(config_dir()), version_base="1.3"):
+            cfg = compose("train", overrides=overrides)
+    except HydraException as err:
+        raise BenchError(f"--models {spec!r}: {explain('train', overrides, err)}") from None
+    kwargs = plain(cfg.model)
     return build_model(kwargs.pop("name"), **kwargs)
 
 
@@ -319,11 +359,11 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             for p in precisions:
                 if p != "int8":  # the yardstick is a PyTorch convolution; int8 runs are set against fp32's
                     result["peak_gflops"][f"{p}/{count}"] = conv_peak(size, p, device, channels_last, args.frames)
-    names = args.models.split(",")
+    names = split_models(args.models)
     total = len(names) * len(thread_counts) * len(pairs)
     with StepProgress("bench", total, "runs") as progress:
         for name in names:
-            net = model_from_config(name).to(device).eval()
+            net = model_from_spec(name).to(device).eval()
             if channels_last:
                 net = net.to(memory_format=torch.channels_last)
             flops = flops_per_frame(net, size[1], size[0])
@@ -490,7 +530,10 @@ def render(result: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--models", default=",".join(DEFAULT_MODELS))
+    parser.add_argument(
+        "--models", default=",".join(DEFAULT_MODELS),
+        help="comma-separated: config names, checkpoints (.ckpt), or Hydra overrides ('model=dflow cell=convlstm')",
+    )  # fmt: skip
     parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
     parser.add_argument("--frames", type=int, default=30, help="timed frames per measurement")
     parser.add_argument("--warmup", type=int, default=5)

@@ -28,6 +28,7 @@ from dflow.config import config_dir, plain
 from dflow.config.overrides import explain
 from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
+from dflow.data.progress import StepProgress
 from dflow.errors import ConfigError, DataError, user_errors
 from dflow.evaluation.figures import overlay
 from dflow.registry import DATASETS
@@ -121,6 +122,12 @@ def cmd_dump(args, overrides: list[str]) -> dict:
         raise DataError(f"--out {out} is not empty; choose a new folder so nothing is overwritten")
     dm = datamodule(overrides + ["data.augment=false"])
     ds = dm.dataset(args.split)
+    with StepProgress(f"dump {args.split}", sum(len(s.frames) for s in ds.sequences), "frames") as progress:
+        written = _dump(ds, out, progress)
+    return {"dump": str(out), "split": args.split, "sequences": ds.sequence_names, "frames": written}
+
+
+def _dump(ds, out: Path, progress: StepProgress) -> int:
     written = 0
     for seq in ds.sequences:
         folder = out / seq.name.replace("/", "_")
@@ -132,7 +139,8 @@ def cmd_dump(args, overrides: list[str]) -> dict:
             )
             cv2.imwrite(str(folder / "labels" / f"{i:06d}.png"), np.asarray(seq.masks[i], np.uint8) * 255)
             written += 1
-    return {"dump": str(out), "split": args.split, "sequences": ds.sequence_names, "frames": written}
+            progress.advance(seq.name)
+    return written
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,6 +39,7 @@ from dflow.data.clips import (
     file_signature,
     good_runs,
 )
+from dflow.data.progress import StepProgress
 from dflow.errors import ConfigError, DataError
 from dflow.registry import DATASETS
 
@@ -346,13 +347,16 @@ class SPLFolder(ClipDataset):
         exact = {name: exact_labels(sequences[name], exact_dir) for name in names}
         if not all(paths is not None for paths in exact.values()):
             exact = dict.fromkeys(names)
+        progress = StepProgress(f"decoding {self.root.name} ({split})", len(names), "sequences")
         for name in names:
             seq = sequences[name]
             sources = seq.frames + seq.labels + (exact[name] or ())
             key = f"spl_{file_signature(sources)}_{width}x{height}"
             decoded = cached_arrays(
-                key, lambda s=seq, e=exact[name]: _decode_sequence(s, width, height, e), decode_cache
-            )
+                key,
+                lambda s=seq, e=exact[name], n=name: progress.after(_decode_sequence(s, width, height, e), n),
+                decode_cache,
+            )  # progress only where a sequence is decoded, not where it comes from the cache
             for i in np.flatnonzero(~np.asarray(decoded["good"])):
                 try:  # decode the bad pair again for its message: raises or counts it
                     _decode_pair(seq.frames[i], seq.labels[i], width, height)
@@ -366,6 +370,7 @@ class SPLFolder(ClipDataset):
                 frames, masks = decoded["frames"][start:stop], decoded["masks"][start:stop]
                 exact_masks = decoded["exact"][start:stop] if "exact" in decoded else None
                 self.add_sequence(DecodedSequence(label, frames, masks, exact_masks), self.bad_samples)
+        progress.close()
         self.bad_samples.report(f"{self.root} ({split})")
 
     @staticmethod

@@ -15,6 +15,7 @@ from dataclasses import asdict
 import cv2
 import numpy as np
 
+from dflow.data.progress import StepProgress
 from dflow.data.staging import METADATA_FILE, check_int, is_current, move_into_place, read_metadata
 from dflow.data.synthetic.spl.camera import _pinhole_camera, _PinholeCamera
 from dflow.data.synthetic.spl.field import _field_line_texture
@@ -37,7 +38,6 @@ from dflow.data.synthetic.spl.table import (
     _check_scale,
     sequence_frame_counts,
 )
-from dflow.progress import StepProgress
 
 SYNTHETIC_VERSION = 3
 

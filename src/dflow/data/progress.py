@@ -1,5 +1,5 @@
-"""Progress of a long command outside training (dflow.bench, synthetic data, a first decode, a
-dump): a rich bar in a terminal, plain lines in a log. Training's own bar is
+"""Progress of a long step outside training (synthetic data, a first decode, a dump, dflow.bench's
+runs): a rich bar in a terminal, plain lines in a log. Training's own bar is
 `dflow.callbacks.progress`."""
 
 from __future__ import annotations
@@ -41,6 +41,18 @@ class StepProgress:
             detail = f" ({what})" if what else ""
             print(f"{self.description}: {self.done}/{self.total} {self.unit}{detail}", file=self.stream, flush=True)
 
+    def after(self, value, what: str = ""):
+        """`value`, once the step that made it is counted (for a step inside an expression); the
+        bar starts at the first step, so a run of steps that all come from a cache shows none."""
+        if self.done == 0 and self.live is None:
+            self.__enter__()
+        self.advance(what)
+        return value
+
+    def close(self) -> None:
+        self.__exit__()
+
     def __exit__(self, *exc) -> None:
         if self.live is not None:
             self.live.stop()
+            self.live = None
