@@ -120,14 +120,15 @@ def test_a_window_export_runs_in_the_segmenter_and_cannot_stream(tmp_path):
 
 
 def test_the_readmes_onnxruntime_loop_streams_like_pytorch(tmp_path):
-    """The README's streaming loop, run as written on an export, against PyTorch's step."""
+    """The deployment guide's streaming loop (docs/deploy.md), run as written on an export, against
+    PyTorch's step."""
     import re
 
     from tests.conftest import REPO_ROOT
 
     (loop,) = [
         b
-        for b in re.findall(r"```python\n(.*?)```", (REPO_ROOT / "README.md").read_text(), flags=re.S)
+        for b in re.findall(r"```python\n(.*?)```", (REPO_ROOT / "docs" / "deploy.md").read_text(), flags=re.S)
         if "custom_metadata_map" in b
     ]
     net = dflow_net()

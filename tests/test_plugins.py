@@ -18,7 +18,7 @@ import pytest
 from tests.conftest import REPO_ROOT
 from tests.test_contract import RNN
 
-README = REPO_ROOT / "README.md"
+PLUGIN_GUIDE = REPO_ROOT / "docs" / "plugins.md"  # the plugin walkthrough the README links to
 EXAMPLE_PLUGIN = REPO_ROOT / "plugins" / "convgru"
 SMOKE = ["debug=smoke", "model=dflow_small", "test=false", "callbacks=none", "logger=csv"]
 # the walkthrough's runs keep their checkpoints, for dflow.eval
@@ -57,9 +57,9 @@ def write(path: Path, text: str) -> Path:
 
 
 def readme_files(base: Path) -> list[Path]:
-    """Every README code block whose first line is `# mycells/<file>`, written under base."""
+    """Every code block of the plugin walkthrough whose first line is `# mycells/<file>`, written under base."""
     written = []
-    for block in re.findall(r"```(?:python|yaml)\n(.*?)```", README.read_text(), flags=re.S):
+    for block in re.findall(r"```(?:python|yaml)\n(.*?)```", PLUGIN_GUIDE.read_text(), flags=re.S):
         first, _, body = block.partition("\n")
         match = re.fullmatch(r"# (mycells/\S+)", first.strip())
         if match:
@@ -82,13 +82,13 @@ def cell_config(name: str, registered: str | None = None) -> str:
     return f"# @package model.cell\nname: {registered or name}\n"
 
 
-# --- the README walkthrough, in a folder outside the project -------------------------------------
+# --- the plugin walkthrough (docs/plugins.md), in a folder outside the project ---------------------
 
 
 @pytest.fixture(scope="module")
 def walkthrough(tmp_path_factory):
-    """The README's cell plugin written to a folder outside the project, trained in a sweep beside
-    the repository's example plugin (found in plugins/), as the README's commands run it."""
+    """The walkthrough's cell plugin written to a folder outside the project, trained in a sweep
+    beside the repository's example plugin (found in plugins/), as the walkthrough's commands run it."""
     base = tmp_path_factory.mktemp("walkthrough")
     files = readme_files(base)
     assert {p.relative_to(base).as_posix() for p in files} == {
