@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from dflow.cells import Conv3D, ConvLSTM, ConvMGU, ConvMGUBlock
 from dflow.registry import CELLS
@@ -267,3 +268,36 @@ def test_channels_last_memory_gives_the_same_result(name):
         y_t, state = cell_cl.step(x[:, t].contiguous(memory_format=torch.channels_last), state)
         outputs.append(y_t)
     torch.testing.assert_close(torch.stack(outputs, 1), want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["convmgu", "convlstm"])
+def test_a_channels_last_stream_from_a_zero_state_keeps_its_state_channels_last(name):
+    """A stream starts from init_state's NCHW zeros: on channels-last frames the first step turns
+    the state channels-last and every later one keeps it so, with the clip forward's result."""
+    from dflow.cells.base import is_channels_last
+
+    cell = make(name)
+    x = clip()
+    want, _ = cell(x)
+    cell_cl = cell.to(memory_format=torch.channels_last)
+    state = cell_cl.init_state(B, H, W, dtype=x.dtype)
+    assert not any(is_channels_last(s) for s in state)
+    outputs = []
+    for t in range(T):
+        y_t, state = cell_cl.step(x[:, t].contiguous(memory_format=torch.channels_last), state)
+        assert all(is_channels_last(s) for s in state) and is_channels_last(y_t)
+        outputs.append(y_t)
+    torch.testing.assert_close(torch.stack(outputs, 1), want, rtol=0, atol=1e-12)
+
+
+def test_split_conv_is_the_convolution_chunked_with_dense_outputs():
+    from dflow.cells.base import is_channels_last, split_conv
+
+    torch.manual_seed(0)
+    conv = nn.Conv2d(5, 6, 3, padding=1).double().to(memory_format=torch.channels_last)
+    x = torch.rand(2, 5, 7, 9, dtype=torch.double).contiguous(memory_format=torch.channels_last)
+    parts = split_conv(conv, x, 2)
+    for part, want in zip(parts, conv(x).chunk(2, dim=1), strict=True):
+        torch.testing.assert_close(part, want, rtol=0, atol=1e-12)
+        assert is_channels_last(part)  # a chunk of conv(x) is not: its channels are strided
+    assert not is_channels_last(conv(x).chunk(2, dim=1)[0])

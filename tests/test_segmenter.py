@@ -127,3 +127,23 @@ def test_bf16_autocast_stays_close_to_fp32():
     bf16 = Segmenter(net, size=(W, H), device="cpu", precision="bf16")
     worst = max(float(np.abs(fp32.segment(f)[1] - bf16.segment(f)[1]).max()) for f in video)
     assert 0 < worst < 0.02  # bf16 really ran (not bit-equal), and stayed within bf16's precision
+
+
+def test_on_a_cpu_it_streams_channels_last_with_the_models_own_result():
+    """On a CPU the Segmenter runs the fast layout: channels-last weights, frames and (from the
+    first step on) state; the probabilities are the NCHW clip forward's."""
+    import copy
+
+    from dflow.cells.base import is_channels_last
+
+    net = dflow_net().eval()
+    reference = copy.deepcopy(net)
+    seg = Segmenter(net, size=(W, H), device="cpu")
+    assert is_channels_last(seg.net.decoder.weight)
+    video = frames(4, seed=5)
+    for t, frame in enumerate(video):
+        assert is_channels_last(seg.prepare(frame))
+        want = model_probability(reference, video[: t + 1])
+        prob = cv2.resize(want, (FRAME_W, FRAME_H), interpolation=cv2.INTER_LINEAR)
+        np.testing.assert_allclose(seg.segment(frame)[1], prob, atol=1e-5)
+        assert all(is_channels_last(s) for s in torch.utils._pytree.tree_leaves(seg.state))

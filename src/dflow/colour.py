@@ -53,7 +53,10 @@ class _Linear(ColourSpace):
 
     def forward(self, rgb: Tensor) -> Tensor:
         out = torch.einsum("oc,...chw->...ohw", self.matrix.to(rgb.dtype), rgb)
-        return out + self.offset.to(rgb.dtype)[:, None, None]
+        out = out + self.offset.to(rgb.dtype)[:, None, None]
+        if rgb.dim() == 4 and rgb.is_contiguous(memory_format=torch.channels_last) and not rgb.is_contiguous():
+            out = out.contiguous(memory_format=torch.channels_last)  # a channels-last frame stays so
+        return out
 
 
 @COLOURS.register("yuv")

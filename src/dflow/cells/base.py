@@ -88,3 +88,35 @@ def dense_chunks(x: Tensor, chunks: int) -> tuple[Tensor, ...]:
         return parts  # NCHW: channel slices are already dense
     fmt = torch.channels_last if x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
     return tuple(p.contiguous(memory_format=fmt) for p in parts)
+
+
+def is_channels_last(x: Tensor) -> bool:
+    """A 4-D tensor laid out channels-last (and not also plain NCHW, as a 1x1 image is)."""
+    return x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+
+
+def in_memory_format_of(state: State, like: Tensor) -> State:
+    """The state in the memory format of `like`, the frame a step is given.
+
+    A zero state is made NCHW. Stepped on channels-last frames, it would then be converted inside
+    every state convolution and mix formats in every gate, frame after frame (for D-Flow_small at
+    320x240 on 2 CPU threads, about 15% of its eager step). Converted once here, it stays in the
+    frame's format."""
+    if not is_channels_last(like):
+        return state
+    return tuple(t if is_channels_last(t) else t.contiguous(memory_format=torch.channels_last) for t in state)
+
+
+def split_conv(conv: nn.Conv2d, x: Tensor, chunks: int) -> tuple[Tensor, ...]:
+    """conv(x).chunk(chunks, dim=1) as `chunks` convolutions over slices of its output channels.
+
+    The same numbers, but each output is dense in x's memory format: a channel slice of one
+    channels-last output is strided, and making it dense (`dense_chunks`) copies it."""
+    weights, biases = (
+        conv.weight.chunk(chunks, dim=0),
+        (conv.bias.chunk(chunks, dim=0) if conv.bias is not None else [None] * chunks),
+    )
+    return tuple(
+        nn.functional.conv2d(x, w, b, conv.stride, conv.padding, conv.dilation, conv.groups)
+        for w, b in zip(weights, biases, strict=True)
+    )

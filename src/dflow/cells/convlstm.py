@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, dense_chunks, zeros_state
+from dflow.cells.base import RecurrentCell, State, dense_chunks, in_memory_format_of, zeros_state
 from dflow.registry import CELLS
 
 
@@ -56,7 +56,7 @@ class ConvLSTM(RecurrentCell):
         return h, c
 
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
-        state = self.recur(self.input_conv(x_t), state)
+        state = self.recur(self.input_conv(x_t), in_memory_format_of(state, x_t))
         return state[0], state
 
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:

@@ -16,7 +16,15 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, dense_chunks, zeros_state
+from dflow.cells.base import (
+    RecurrentCell,
+    State,
+    dense_chunks,
+    in_memory_format_of,
+    is_channels_last,
+    split_conv,
+    zeros_state,
+)
 from dflow.registry import CELLS
 
 
@@ -45,13 +53,22 @@ class ConvMGU(RecurrentCell):
 
     def recur(self, x_proj: Tensor, h: Tensor) -> Tensor:
         """One update from the projected input x_proj = [W_f*x + b_f, W_h*x + b_h]: (B, 2n, H, W)."""
-        x_f, x_h = dense_chunks(x_proj, 2)
+        return self.gates(*dense_chunks(x_proj, 2), h)
+
+    def gates(self, x_f: Tensor, x_h: Tensor, h: Tensor) -> Tensor:
+        """Eq. 1-2 from the projected input's two halves, W_f*x + b_f and W_h*x + b_h."""
         f = torch.sigmoid(x_f + self.u_f(h))  # eq. 1
         candidate = torch.tanh(x_h + self.u_h(f * h))  # eq. 2, inner term
         return h + f * (candidate - h)  # eq. 2: (1 - f) . h + f . candidate, one op fewer
 
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
-        h = self.recur(self.input_conv(x_t), state[0])
+        """One frame. On channels-last frames (the CPU's fast layout) the state is kept channels-last
+        and W_f and W_h run as two convolutions, so no gate input is copied to make it dense."""
+        (h,) = in_memory_format_of(state, x_t)
+        if is_channels_last(x_t):
+            h = self.gates(*split_conv(self.input_conv, x_t, 2), h)
+        else:
+            h = self.recur(self.input_conv(x_t), h)
         return h, (h,)
 
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:

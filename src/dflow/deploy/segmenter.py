@@ -90,6 +90,11 @@ class Segmenter:
             raise ValueError(f"size must be a positive (width, height); got {size}")
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.net = net.to(self.device).eval()
+        # on a CPU the fast convolution layout is channels-last (dflow.bench measures in it): the
+        # weights here, the frames in `prepare`, the state in the cells' step (it follows the frame)
+        self.channels_last = self.device.type == "cpu" and isinstance(net, nn.Module)
+        if self.channels_last:
+            self.net = self.net.to(memory_format=torch.channels_last)
         self.size = (width, height)
         self.mode = mode
         self.window = int(window)
@@ -244,7 +249,8 @@ class Segmenter:
         # uint8 frames are resized before scaling, as the data sets decode theirs (INTER_AREA on uint8)
         resized = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
         x = torch.from_numpy(resized).permute(2, 0, 1)[None].float()
-        return (x.div_(255) if resized.dtype == np.uint8 else x).to(self.device)
+        x = (x.div_(255) if resized.dtype == np.uint8 else x).to(self.device)
+        return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x.contiguous()
 
     @torch.no_grad()
     def logits(self, x_t: Tensor) -> Tensor:
