@@ -160,6 +160,23 @@ def test_history_has_one_row_per_epoch(table_sweep):
     assert float(rows[1]["elapsed_s"]) > float(rows[0]["elapsed_s"])
 
 
+def test_the_learning_rate_of_every_step_goes_to_tensorboard(table_sweep):
+    """The default callbacks' learning-rate monitor: one lr-Adam point per optimiser step, the
+    epoch's cosine value (the schedule steps per epoch), read back from the event file."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    _, sweep = table_sweep
+    points = []
+    for events in sorted((sweep / "0" / "tensorboard").rglob("events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        if "lr-Adam" in accumulator.Tags()["scalars"]:
+            points += accumulator.Scalars("lr-Adam")
+    steps_per_epoch = len(points) // 2
+    assert len(points) == 2 * steps_per_epoch > 0 and [p.step for p in points] == list(range(len(points)))
+    assert [p.value for p in points] == pytest.approx([3e-3] * steps_per_epoch + [1.5e-3] * steps_per_epoch)
+
+
 def test_report_of_a_folder_without_runs_says_so(tmp_path):
     result = run_module("dflow.report", str(tmp_path), cwd=tmp_path)
     assert result.returncode != 0 and "holds no dflow.train run" in result.stderr

@@ -246,3 +246,23 @@ def test_bench_times_a_checkpoint(trained, tmp_path):  # noqa: F811
     assert result.returncode == 0, result.stderr[-3000:]
     entry = json.loads(out.read_text())["models"][str(ckpt)]
     assert entry["params"] == 44_981 and {r["mode"] for r in entry["runs"]} == {"streaming", "window"}
+
+
+def test_export_and_predict_take_hydra_overrides_as_bench_does(tmp_path):
+    """'model=... cell=...' instead of a checkpoint: the untrained model those overrides compose,
+    at the composed data size, said to be untrained; the export streams like that model."""
+    spec = "model=dflow_small cell=convlstm model.hidden_channels=[4,4] data.width=32 data.height=24"
+    out = tmp_path / "untrained.onnx"
+    result = run_module("dflow.export", spec, "--out", str(out), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = last_json(result)
+    assert summary["size"] == [32, 24] and summary["max_abs_diff"] < 1e-4 and "untrained weights" in result.stderr
+    assert [s["shape"] for s in summary["state"]] == [[1, 4, 24, 32]] * 8  # 2 flows x 2 ConvLSTMs x (h, c)
+    rng = np.random.default_rng(0)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), rng.integers(0, 256, (30, 40, 3), dtype=np.uint8))
+    ran = run_module("dflow.predict", spec, str(folder), "--out", str(tmp_path / "pred"), cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr[-3000:]
+    assert last_json(ran)["size"] == [32, 24] and len(list((tmp_path / "pred" / "masks").glob("*.png"))) == 3

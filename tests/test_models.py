@@ -102,7 +102,7 @@ def test_dflow_fast_upsamples_the_low_resolution_logits_bilinearly():
 def test_dflow_cpu_is_dflow_small_behind_a_stride_4_stem_counted_by_hand():
     """conf/model/dflow_cpu.yaml: the parameters and FLOPs its derivation states, cells at 1/16
     of the pixels."""
-    from dflow.bench import model_from_config
+    from dflow.deploy.specs import model_from_config
     from dflow.evaluation.profiling import flops_per_frame
 
     net = model_from_config("dflow_cpu")

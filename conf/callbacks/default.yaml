@@ -55,6 +55,10 @@ profiler:
 images:
   _target_: dflow.callbacks.prediction_images.PredictionImages
   clips: 4
+# the learning rate of every optimiser step in TensorBoard (lr-Adam); skipped with logger=none
+learning_rate:
+  _target_: dflow.callbacks.learning_rate.LearningRate
+  logging_interval: step
 # <run dir>/history.csv: epoch-level train/val metrics (dflow.report plots its learning curves)
 history:
   _target_: dflow.callbacks.history.EpochHistory

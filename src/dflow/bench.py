@@ -56,16 +56,14 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import OmegaConf
 from torch import nn
 
-from dflow.config import plain
 from dflow.data.progress import StepProgress
+from dflow.deploy.specs import model_from_spec
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.cpu import CPU_CLASSES, ROBOT_THREADS, bf16_native_here, describe_class, emulated_env
 from dflow.evaluation.engines import ExportedFiles, exported_latency
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
-from dflow.models import build_model
 from dflow.models.base import SegmentationModel
 
 DEFAULT_MODELS = ["dflow_small", "dflow", "dflow_fast", "fastscnn", "fcn_vgg"]
@@ -87,16 +85,6 @@ class BenchError(UserError, ValueError):
     """A bench setting that cannot be run; the message names it."""
 
 
-def model_from_config(name: str) -> SegmentationModel:
-    from dflow.plugins import config_options, find_config
-
-    path = find_config("model", name)
-    if path is None:
-        raise BenchError(f"no model config {name!r}; known: {', '.join(config_options('model'))}")
-    kwargs = plain(OmegaConf.load(path))
-    return build_model(kwargs.pop("name"), **kwargs)
-
-
 def split_models(text: str) -> list[str]:
     """--models split at the commas outside brackets: "dflow_small,model=dflow model.hidden_channels=[8,8]"."""
     items, depth, current = [], 0, ""
@@ -108,32 +96,6 @@ def split_models(text: str) -> list[str]:
         else:
             current += char
     return [item.strip() for item in [*items, current] if item.strip()]
-
-
-def model_from_spec(spec: str) -> SegmentationModel:
-    """A model to time: a config name (conf/model/<name>.yaml, a plugin's included), a checkpoint
-    written by dflow.train (.ckpt, its trained weights), or Hydra overrides of the training config
-    separated by spaces ("model=dflow cell=convlstm model.hidden_channels=[8,8]")."""
-    if spec.endswith(".ckpt"):
-        from dflow.deploy.segmenter import Segmenter
-
-        return Segmenter.from_checkpoint(spec, device="cpu").net
-    if "=" not in spec:
-        return model_from_config(spec)
-    from hydra import compose, initialize_config_dir
-    from hydra.errors import HydraException
-
-    from dflow.config import config_dir
-    from dflow.config.overrides import explain
-
-    overrides = spec.split()
-    try:
-        with initialize_config_dir(str(config_dir()), version_base="1.3"):
-            cfg = compose("train", overrides=overrides)
-    except HydraException as err:
-        raise BenchError(f"--models {spec!r}: {explain('train', overrides, err)}") from None
-    kwargs = plain(cfg.model)
-    return build_model(kwargs.pop("name"), **kwargs)
 
 
 def bf16_native(device: torch.device) -> bool:

@@ -1,7 +1,7 @@
 """Export a trained model to ONNX (and OpenVINO IR), with the recurrent state as explicit inputs
 and outputs, optionally quantized to int8.
 
-    python -m dflow.export <checkpoint> [--out model.onnx] [--mode streaming|window] [--size WxH]
+    python -m dflow.export <checkpoint | 'model=... cell=...'> [--out model.onnx] [--mode streaming|window] [--size WxH]
         [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino]
         [--int8 --calibration train|<video or image folder> [--calibration-frames 48]]
 
@@ -10,6 +10,8 @@ The exported contract (inputs, outputs, the state fed back, the `dflow` metadata
 beside the .onnx. `--int8` writes `<name>.int8.onnx` too, quantized by ONNX Runtime's static
 quantization (`dflow.deploy.quantize`) and calibrated on `--calibration`: `train`, the frames of
 the run's own training split (its `.hydra/config.yaml` names it), or a video or image folder.
+Hydra overrides instead of a checkpoint export that model untrained (default --out:
+outputs/export/model.<mode>.onnx), to try a runtime and the state contract before training.
 
 After writing, every file is run in its engine over `--frames` random frames (the state fed back)
 beside PyTorch, and the largest absolute difference is printed (for int8 it measures the
@@ -28,6 +30,7 @@ from dflow.deploy.quantize import DEFAULT_FRAMES, QuantizationError, quantize, s
 from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
 from dflow.deploy.segmenter import Segmenter
 from dflow.deploy.sources import parse_size
+from dflow.deploy.specs import is_overrides
 from dflow.errors import user_errors
 
 
@@ -49,7 +52,9 @@ def calibration(source: str, checkpoint: Path, size: tuple[int, int], frames: in
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.export", description=__doc__.split("\n\n")[0])
-    parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train")
+    parser.add_argument(
+        "checkpoint", help="a .ckpt of dflow.train, or Hydra overrides ('model=dflow cell=convlstm', untrained)",
+    )  # fmt: skip
     parser.add_argument("--out", help="the .onnx file (default: beside the checkpoint, <name>.<mode>.onnx)")
     parser.add_argument("--mode", default="streaming", choices=["streaming", "window"])
     parser.add_argument("--size", help="WIDTHxHEIGHT (default: the run's data size)")
@@ -71,11 +76,15 @@ def main(argv: list[str] | None = None) -> int:
             raise QuantizationError("--int8 needs calibration frames: set --calibration train (or a video or folder)")
         if args.calibration and not args.int8:
             raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
-        segmenter = Segmenter.from_checkpoint(
-            args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu"
-        )
+        opened = Segmenter.from_overrides if is_overrides(args.checkpoint) else Segmenter.from_checkpoint
+        segmenter = opened(args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu")
         ckpt = Path(args.checkpoint)
-        out = Path(args.out) if args.out else ckpt.with_name(f"{ckpt.stem}.{args.mode}.onnx")
+        if args.out:
+            out = Path(args.out)
+        elif is_overrides(args.checkpoint):
+            out = Path("outputs") / "export" / f"model.{args.mode}.onnx"
+        else:
+            out = ckpt.with_name(f"{ckpt.stem}.{args.mode}.onnx")
         meta = export_onnx(
             segmenter.net,
             out,

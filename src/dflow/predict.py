@@ -1,6 +1,6 @@
 """Run a trained model over a video, an image folder or a camera, frame by frame.
 
-    python -m dflow.predict <checkpoint, .onnx or .xml> <video file | image folder | camera index> [--out DIR]
+    python -m dflow.predict <checkpoint, .onnx, .xml or 'model=...'> <video | image folder | camera index> [--out DIR]
         [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
         [--max-frames N] [--device cpu|cuda] [--precision fp32|bf16] [--overwrite]
         [--engine torch|onnxruntime|openvino] [--threads N]
@@ -127,7 +127,10 @@ def predict(args: argparse.Namespace) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.predict", description=__doc__.split("\n\n")[0])
-    parser.add_argument("checkpoint", help="a .ckpt file written by dflow.train, or a .onnx or .xml from dflow.export")
+    parser.add_argument(
+        "checkpoint", help="a .ckpt file written by dflow.train, a .onnx or .xml from dflow.export, or Hydra "
+        "overrides ('model=dflow cell=convlstm': untrained weights, for timing)",
+    )  # fmt: skip
     parser.add_argument("source", help="a video file, a folder of images, or a camera index (0, 1, ...)")
     parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
     parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4 or .webm")

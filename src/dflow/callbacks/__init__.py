@@ -3,6 +3,7 @@
 
 from dflow.callbacks.chosen_clips import ChosenClips
 from dflow.callbacks.history import EpochHistory
+from dflow.callbacks.learning_rate import LearningRate
 from dflow.callbacks.prediction_images import PredictionImages
 from dflow.callbacks.profiler import InferenceProfiler
 from dflow.callbacks.progress import progress_bar
@@ -13,6 +14,7 @@ __all__ = [
     "ChosenClips",
     "EpochHistory",
     "InferenceProfiler",
+    "LearningRate",
     "PredictionImages",
     "SegmentationQuality",
     "StreamingQuality",

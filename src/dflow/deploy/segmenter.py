@@ -42,6 +42,7 @@ import torch
 from torch import Tensor, nn
 
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
+from dflow.deploy.specs import is_overrides
 from dflow.errors import CheckpointError
 from dflow.models.base import SegmentationModel
 from dflow.registry import UnknownNameError
@@ -142,6 +143,20 @@ class Segmenter:
         return cls(task.net, size=size, window=window, threshold=float(task.hparams.get("threshold", 0.5)), **kwargs)
 
     @classmethod
+    def from_overrides(cls, spec: str, *, size=None, window=None, **kwargs: Any) -> Segmenter:
+        """The untrained model that Hydra overrides of the training config compose
+        ("model=dflow cell=convlstm"), at the composed data size (`dflow.deploy.specs`): for
+        timing and for trying a runtime before a model is trained."""
+        from dflow.deploy.specs import model_from_overrides
+
+        net, data = model_from_overrides(spec)
+        log.warning("%s: untrained weights (overrides, not a checkpoint): its masks mean nothing", spec)
+        kwargs = {k: v for k, v in kwargs.items() if v is not None}
+        return cls(
+            net.eval(), size=size or (data["width"], data["height"]), window=window or data["clip_len"], **kwargs
+        )
+
+    @classmethod
     def from_exported(
         cls,
         path: str | Path,
@@ -186,7 +201,8 @@ class Segmenter:
         threads: int | None = None,
         **kwargs: Any,
     ) -> Segmenter:
-        """A checkpoint (.ckpt) or an exported model (.onnx, .xml), in `engine` (see the module docstring)."""
+        """A checkpoint (.ckpt), an exported model (.onnx, .xml), or Hydra overrides of the training
+        config (`from_overrides`), in `engine` (see the module docstring)."""
         if engine not in (None, "torch", *ENGINES):
             raise ValueError(f"engine must be one of torch, {', '.join(ENGINES)}; got {engine!r}")
         if Path(path).suffix.lower() in (".onnx", ".xml"):
@@ -196,6 +212,8 @@ class Segmenter:
         if engine in (None, "torch"):
             if threads:
                 torch.set_num_threads(int(threads))
+            if is_overrides(str(path)):
+                return cls.from_overrides(str(path), precision=precision, **kwargs)
             return cls.from_checkpoint(path, precision=precision, **kwargs)
         return cls.exported_from_checkpoint(path, engine, precision, threads, **kwargs)
 
@@ -215,7 +233,9 @@ class Segmenter:
                 f"python -m dflow.export {path} --int8 --calibration train, then load that file"
             )
         mode = kwargs.get("mode") or "streaming"
-        torch_side = cls.from_checkpoint(path, **{k: v for k, v in kwargs.items() if k in ("size", "window")})
+        sized = {k: v for k, v in kwargs.items() if k in ("size", "window")}
+        opened = cls.from_overrides if is_overrides(str(path)) else cls.from_checkpoint
+        torch_side = opened(path, **sized)
         with tempfile.TemporaryDirectory(prefix="dflow-export-") as scratch:
             out = Path(scratch) / "model.onnx"
             export_onnx(

@@ -1,0 +1,87 @@
+"""What the commands that take a model (predict, export, bench) are given, read one way:
+
+    a checkpoint of dflow.train          <run>/checkpoints/last.ckpt: its trained weights
+    Hydra overrides of the training      "model=dflow cell=convlstm model.hidden_channels=[8,8]":
+    config, space-separated              the model those overrides compose, freshly initialised
+                                         (seeded by `seed`), at the composed data size
+    a model config name (bench)          dflow_small: conf/model/dflow_small.yaml (a plugin's too)
+
+An overrides model has untrained weights: for timing, for trying a runtime or an export contract
+on the robot before a model is trained, never for masks that mean anything.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+
+from dflow.config import plain
+from dflow.errors import ConfigError
+from dflow.models import build_model
+from dflow.models.base import SegmentationModel
+
+log = logging.getLogger(__name__)
+
+
+def is_overrides(spec: str) -> bool:
+    """Whether a model argument is Hydra overrides rather than a path or a name."""
+    return "=" in str(spec)
+
+
+def compose_overrides(spec: str) -> Any:
+    """The training config the space-separated overrides in `spec` compose (ConfigError in one
+    line, naming the override, when Hydra cannot compose it)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+
+    from dflow.config import config_dir
+    from dflow.config.overrides import explain
+
+    overrides = str(spec).split()
+    try:
+        with initialize_config_dir(str(config_dir()), version_base="1.3"):
+            return compose("train", overrides=overrides)
+    except HydraException as err:
+        raise ConfigError("", f"{spec!r}: {explain('train', overrides, err)}") from None
+
+
+def model_from_overrides(spec: str) -> tuple[SegmentationModel, dict[str, Any]]:
+    """(the model the overrides compose, initialised with the config's seed; its data settings:
+    width, height, clip_len)."""
+    cfg = compose_overrides(spec)
+    kwargs = plain(cfg.model)
+    torch.manual_seed(int(cfg.get("seed", 0)))
+    net = build_model(kwargs.pop("name"), **kwargs)
+    data = {k: int(cfg.data[k]) for k in ("width", "height", "clip_len")}
+    return net, data
+
+
+def model_from_config(name: str) -> SegmentationModel:
+    """conf/model/<name>.yaml (dflow's own, else a plugin's), freshly initialised."""
+    from dflow.plugins import config_options, find_config
+
+    path = find_config("model", name)
+    if path is None:
+        raise ConfigError("model", f"no model config {name!r}; known: {', '.join(config_options('model'))}")
+    kwargs = plain(OmegaConf.load(path))
+    return build_model(kwargs.pop("name"), **kwargs)
+
+
+def model_from_spec(spec: str) -> SegmentationModel:
+    """Any of the three (see the module docstring), as dflow.bench times it."""
+    if spec.endswith(".ckpt"):
+        from dflow.errors import CheckpointError
+        from dflow.training.checkpoints import read_checkpoint
+        from dflow.training.task import SegmentationTask
+
+        if not Path(spec).expanduser().is_file():
+            raise CheckpointError(spec, "does not exist; give a .ckpt file written by dflow.train")
+        read_checkpoint(Path(spec).expanduser())  # a damaged or foreign file: one line that says so
+        return SegmentationTask.load_from_checkpoint(spec, map_location="cpu", weights_only=True).net
+    if is_overrides(spec):
+        return model_from_overrides(spec)[0]
+    return model_from_config(spec)
