@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tests.conftest import run_module
 
 
@@ -141,20 +143,24 @@ def test_the_exported_engines_stream_in_fp32_and_int8(tmp_path):
 def test_models_are_config_names_or_hydra_overrides(tmp_path, compose_config):
     """--models takes Hydra overrides of the training config as well as config names: a cell swap
     and a list value (its commas inside brackets) time the model those overrides compose."""
+    from dflow.bench import split_models
     from dflow.config import plain
+    from dflow.deploy.specs import model_from_spec
+    from dflow.errors import ConfigError
     from dflow.models import build_model
 
     spec = "model=dflow_small cell=convlstm model.hidden_channels=[6,6]"
+    assert split_models(f"fastscnn, {spec},dflow_cpu") == ["fastscnn", spec, "dflow_cpu"]
     out = tmp_path / "bench.json"
-    args = ["--models", f"fastscnn,{spec}", "--size", "32x24", "--frames", "2", "--warmup", "0", "--threads", "1"]
+    args = ["--models", spec, "--size", "32x24", "--frames", "2", "--warmup", "0", "--threads", "1"]
     args += ["--precisions", "fp32", "--engines", "eager", "--train-steps", "0", "--out", str(out)]
     result = run_module("dflow.bench", *args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     printed = json.loads(out.read_text())
-    assert list(printed["models"]) == ["fastscnn", spec]
+    assert list(printed["models"]) == [spec]
     kwargs = plain(compose_config(spec.split()).model)
     expected = build_model(kwargs.pop("name"), **kwargs)
     assert kwargs["cell"]["name"] == "convlstm"
     assert printed["models"][spec]["params"] == sum(p.numel() for p in expected.parameters())
-    bad = run_module("dflow.bench", "--models", "model=dflow cell=gru", "--out", str(out), cwd=tmp_path)
-    assert bad.returncode == 2 and "cell" in bad.stderr and "convlstm" in bad.stderr
+    with pytest.raises(ConfigError, match="convlstm"):  # a cell that does not exist: the known ones named
+        model_from_spec("model=dflow cell=gru")
