@@ -230,6 +230,18 @@ def test_progressive_resizing_shrinks_the_first_epochs_batches_by_block_means():
     assert task.shrink(clip, masks)[0] is clip
 
 
+def eager_and_compiled(model: dict) -> tuple[SegmentationTask, SegmentationTask]:
+    """Two tasks with the same weights, the second compiled (compile=true), neither logging."""
+    torch.manual_seed(0)
+    eager = SegmentationTask(model, LOSS, OPTIM, supervise="every")
+    compiled = SegmentationTask(model, LOSS, OPTIM, supervise="every")
+    compiled.load_state_dict(eager.state_dict())
+    compiled.compile_net()
+    for task in (eager, compiled):
+        task.log = lambda *a, **k: None
+    return eager, compiled
+
+
 def test_a_compiled_task_trains_like_the_eager_one_and_keeps_its_parameter_names():
     """compile=true compiles what a training step calls and leaves the module as it is: the same
     loss to float rounding, checkpoint keys without a compile wrapper's prefix, eager evaluation."""
@@ -237,13 +249,7 @@ def test_a_compiled_task_trains_like_the_eager_one_and_keeps_its_parameter_names
 
     if not can_compile("cpu", quiet=True):
         pytest.skip("torch.compile needs a C++ compiler on the CPU")
-    torch.manual_seed(0)
-    eager = SegmentationTask(MODEL, LOSS, OPTIM, supervise="every")
-    compiled = SegmentationTask(MODEL, LOSS, OPTIM, supervise="every")
-    compiled.load_state_dict(eager.state_dict())
-    compiled.compile_net()
-    for task in (eager, compiled):
-        task.log = lambda *a, **k: None
+    eager, compiled = eager_and_compiled(MODEL)
     clip, masks = torch.rand(2, 3, 3, 8, 8), (torch.rand(2, 3, 1, 8, 8) > 0.5).float()
     torch.testing.assert_close(compiled.training_step((clip, masks), 0), eager.training_step((clip, masks), 0))
     assert list(compiled.state_dict()) == list(eager.state_dict())
@@ -258,13 +264,7 @@ def test_a_compiled_task_trains_on_after_the_frame_size_changes():
     if not can_compile("cpu", quiet=True):
         pytest.skip("torch.compile needs a C++ compiler on the CPU")
     model = {"name": "dflow", "colours": ["rgb", "y"], "hidden_channels": [4], "stem_stride": 4, "stem_channels": 4}
-    torch.manual_seed(0)
-    eager = SegmentationTask(model, LOSS, OPTIM, supervise="every")
-    compiled = SegmentationTask(model, LOSS, OPTIM, supervise="every")
-    compiled.load_state_dict(eager.state_dict())
-    compiled.compile_net()
-    for task in (eager, compiled):
-        task.log = lambda *a, **k: None
+    eager, compiled = eager_and_compiled(model)
     for height, width in ((8, 12), (16, 24)):
         clip, masks = torch.rand(2, 3, 3, height, width), (torch.rand(2, 3, 1, height, width) > 0.5).float()
         torch.testing.assert_close(compiled.training_step((clip, masks), 0), eager.training_step((clip, masks), 0))

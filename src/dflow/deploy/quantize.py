@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from torch import Tensor
 
 from dflow.deploy.onnx import ExportError, read_metadata, write_metadata
@@ -159,13 +160,14 @@ def quantize(
 def frames_tensor(frame: np.ndarray, size: tuple[int, int], bgr: bool = False) -> Tensor:
     """(H, W, 3) uint8 -> (1, 3, height, width) in [0, 1], as `Segmenter.prepare` makes it."""
     import cv2
-    import torch
+
+    from dflow.evaluation.streaming import frame_tensor
 
     if bgr:
         frame = frame[..., ::-1]
     if frame.shape[1::-1] != tuple(size):
         frame = cv2.resize(np.ascontiguousarray(frame), tuple(size), interpolation=cv2.INTER_AREA)
-    return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255)
+    return frame_tensor(frame, torch.device("cpu"))
 
 
 def split_sequences(
