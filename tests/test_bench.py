@@ -13,7 +13,7 @@ def test_bench_measures_every_model_mode_and_setting(tmp_path):
     out = tmp_path / "bench.json"
     args = ["--models", "dflow_small,fastscnn", "--size", "32x24", "--frames", "3", "--warmup", "1"]
     args += ["--threads", "1", "--precisions", "fp32", "--engines", "eager", "--train-steps", "1", "--out", str(out)]
-    result = run_module("dflow.bench", *args, cwd=tmp_path)
+    result = run_module("dflow.bench", *args, "--folds", "none,flows", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     printed = json.loads(result.stdout.strip().splitlines()[-1])
     assert json.loads(out.read_text()) == printed
@@ -38,6 +38,15 @@ def test_bench_measures_every_model_mode_and_setting(tmp_path):
         == window["median_ms"] / stream["median_ms"]
     )
     assert small["training"]["frames_per_s"] > 0
+    # the flow fold is its own row: per pixel both flows' W_f, W_h on RGB (the Y flow's 1 input
+    # channel becomes 3) 2 * 9 * 3 * 40, the grouped U_f, U_h and second cell 3 * 2 * 9 * 20 * 40,
+    # the decoder over both flows 9 * 40, no Y transform; it is not trained, and Fast-SCNN has no flows
+    grouped = printed["models"]["dflow_small (flows fold)"]
+    assert grouped["fold"] == "flows" and small["fold"] == "none" and "training" not in grouped
+    assert grouped["flops_per_frame"] == 2 * (2 * 9 * 3 * 40 + 3 * 2 * 9 * 20 * 40 + 9 * 40) * 32 * 24
+    assert {(r["mode"], r["precision"]) for r in grouped["runs"]} == {("streaming", "fp32"), ("window", "fp32")}
+    assert "fastscnn (flows fold)" not in printed["models"]
+    assert any(s.startswith("fastscnn, flows fold:") and "no flows" in s for s in printed["skipped"])
     target = next(t for t in printed["targets"] if t["target"].startswith("dflow_small streaming"))
     assert target["measured"] == stream["median_ms"] and target["met"] == (stream["median_ms"] <= 19)
     assert "dflow_small streaming <= 19 ms/frame" in result.stdout and "convolution peak" in result.stdout

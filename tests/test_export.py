@@ -77,10 +77,13 @@ def test_fast_scnn_exports(tmp_path):
 def test_cli_export_then_predict_gives_the_masks_of_the_checkpoint(trained, tmp_path):  # noqa: F811
     _, ckpt, images = trained
     onnx_path = tmp_path / "model.onnx"
-    result = run_module("dflow.export", str(ckpt), "--out", str(onnx_path), cwd=tmp_path)
+    # exported after the flow fold (dflow.deploy.folds): one grouped network whose state is, per
+    # depth, both flows' 20 channels side by side; its masks must still be the checkpoint's
+    result = run_module("dflow.export", str(ckpt), "--out", str(onnx_path), "--fold", "flows", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = last_json(result)
     assert summary["mode"] == "streaming" and summary["size"] == [64, 48] and summary["max_abs_diff"] < 1e-4
+    assert [s["shape"] for s in summary["state"]] == [[1, 40, 48, 64]] * 2
     assert "max abs difference" in result.stdout
     from_ckpt = Segmenter.load(ckpt, colour_order="bgr", device="cpu")
     from_onnx = Segmenter.load(onnx_path, colour_order="bgr")

@@ -4,6 +4,7 @@
         [--frames 30] [--warmup 5] [--window 4] [--device cpu|cuda] [--threads 1,all]
         [--precisions fp32,bf16,int8] [--engines eager,compiled,onnxruntime,openvino] [--train-steps 3]
         [--out outputs/bench.json] [--cpu-class AVX-512|AVX2|SSE] [--profile robot]
+        [--folds none,colour,flows]
 
 Every result names the CPU class it ran in (`dflow.evaluation.cpu`: AMX-bf16, AVX-512, AVX2 or
 SSE). `--cpu-class` emulates a narrower class than the machine's by capping oneDNN and ATen
@@ -21,6 +22,10 @@ on its training frames). Exported engines are timed in streaming mode only (thei
 the same steps from a fresh state). Under an emulated class ONNX Runtime is skipped (its kernels
 pick their ISA from the CPU itself and take no cap, so it would be timed at this machine's
 class), and OpenVINO below AVX2 (its CPU plugin does not start with oneDNN capped at SSE).
+
+`--folds` times each model again after the rewrites of `dflow.deploy.folds` that change no
+result: `colour` folds each flow's colour transform into its first convolution, `flows` also runs
+the parallel flows as grouped convolutions; each is its own row, "<model> (<fold> fold)".
 
 For every model (a `conf/model/<name>.yaml`, a plugin's included; a checkpoint of dflow.train; or
 Hydra overrides of the training config, `model=dflow cell=convlstm`) and every precision x thread
@@ -59,6 +64,7 @@ import torch
 from torch import nn
 
 from dflow.data.progress import StepProgress
+from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.cpu import CPU_CLASSES, ROBOT_THREADS, bf16_native_here, describe_class, emulated_env
@@ -229,6 +235,47 @@ def training_throughput(
     }
 
 
+def measure(
+    net: SegmentationModel, name: str, args: argparse.Namespace, size: tuple[int, int], device: torch.device,
+    channels_last: bool, thread_counts: list[int], pairs: list[tuple[str, str]], result: dict[str, Any],
+    progress: StepProgress,
+) -> dict[str, Any]:  # fmt: skip
+    """One model's entry: its size, FLOPs and a run per thread count x engine x precision x mode."""
+    flops = flops_per_frame(net, size[1], size[0])
+    entry: dict[str, Any] = {
+        "params": count_params(net),
+        "flops_per_frame": flops,
+        "recurrent": net.recurrent,
+        "runs": [],
+    }
+    modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
+    with tempfile.TemporaryDirectory(prefix="dflow-bench-") as scratch:
+        exported = ExportedFiles(net, size, Path(scratch))
+        for count in thread_counts:
+            with threads(count) if device.type == "cpu" else contextlib.nullcontext():
+                for e, p in pairs:
+                    if e in EXPORTED_ENGINES:
+                        model = exported.open(e, p, count)
+                        timings = {"streaming": exported_latency(model, size, args.frames, args.warmup)}
+                    else:
+                        timings = {
+                            mode: latency(
+                                net, size, mode, args.window, p, device, channels_last, args.frames, args.warmup, e
+                            )
+                            for mode in modes
+                        }
+                    for mode, timing in timings.items():
+                        run = {"mode": mode, "precision": p, "engine": e, "threads": count, **timing}
+                        if mode == "streaming":
+                            run["gflops"] = flops / timing["median_ms"] / 1e6
+                            peak = result["peak_gflops"].get(f"{'fp32' if p == 'int8' else p}/{count}")
+                            if peak:
+                                run["share_of_peak"] = run["gflops"] / peak
+                        entry["runs"].append(run)
+                    progress.advance(f"{name}: {e} {p}, {count} thread(s)")
+    return entry
+
+
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     from dflow.deploy.sources import parse_size
 
@@ -322,49 +369,26 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 if p != "int8":  # the yardstick is a PyTorch convolution; int8 runs are set against fp32's
                     result["peak_gflops"][f"{p}/{count}"] = conv_peak(size, p, device, channels_last, args.frames)
     names = split_models(args.models)
-    total = len(names) * len(thread_counts) * len(pairs)
+    levels = [f for f in args.folds.split(",") if f]
+    for level in levels:
+        if level not in FOLDS:
+            raise BenchError(f"--folds takes {', '.join(FOLDS)}; got {level!r}")
+    variants = []
+    for name in names:
+        net = model_from_spec(name).to(device).eval()
+        for level in levels:
+            try:
+                variants.append((name if level == "none" else f"{name} ({level} fold)", fold(net, level), level))
+            except FoldError as err:
+                skipped.append(f"{name}, {level} fold: {err}")
+    total = len(variants) * len(thread_counts) * len(pairs)
     with StepProgress("bench", total, "runs") as progress:
-        for name in names:
-            net = model_from_spec(name).to(device).eval()
+        for name, net, level in variants:
             if channels_last:
                 net = net.to(memory_format=torch.channels_last)
-            flops = flops_per_frame(net, size[1], size[0])
-            entry: dict[str, Any] = {
-                "params": count_params(net),
-                "flops_per_frame": flops,
-                "recurrent": net.recurrent,
-                "runs": [],
-            }
-            modes = ["streaming", "window"] if entry["recurrent"] else ["streaming"]
-            with tempfile.TemporaryDirectory(prefix="dflow-bench-") as scratch:
-                exported = ExportedFiles(net, size, Path(scratch))
-                for count in thread_counts:
-                    with threads(count) if device.type == "cpu" else contextlib.nullcontext():
-                        for e, p in pairs:
-                            if e in EXPORTED_ENGINES:
-                                model = exported.open(e, p, count)
-                                timing, these = exported_latency(model, size, args.frames, args.warmup), ["streaming"]
-                                timings = {"streaming": timing}
-                            else:
-                                these = modes
-                                timings = {
-                                    mode: latency(
-                                        net, size, mode, args.window, p, device, channels_last, args.frames,
-                                        args.warmup, e,
-                                    )
-                                    for mode in modes
-                                }  # fmt: skip
-                            for mode in these:
-                                timing = timings[mode]
-                                run = {"mode": mode, "precision": p, "engine": e, "threads": count, **timing}
-                                if mode == "streaming":
-                                    run["gflops"] = flops / timing["median_ms"] / 1e6
-                                    peak = result["peak_gflops"].get(f"{'fp32' if p == 'int8' else p}/{count}")
-                                    if peak:
-                                        run["share_of_peak"] = run["gflops"] / peak
-                                entry["runs"].append(run)
-                            progress.advance(f"{name}: {e} {p}, {count} thread(s)")
-            if args.train_steps > 0 and net.trainable:
+            entry = measure(net, name, args, size, device, channels_last, thread_counts, pairs, result, progress)
+            entry["fold"] = level
+            if args.train_steps > 0 and net.trainable and level == "none":
                 net = net.to(memory_format=torch.contiguous_format)
                 entry["training"] = training_throughput(net, size, device, args.train_steps)
             result["models"][name] = entry
@@ -506,6 +530,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--engines", default="eager,compiled,onnxruntime,openvino",
         help="eager, compiled (torch.compile, frozen weights), onnxruntime, openvino",
+    )  # fmt: skip
+    parser.add_argument(
+        "--folds", default="none",
+        help="none, colour, flows: each model also timed after these rewrites (dflow.deploy.folds)",
     )  # fmt: skip
     parser.add_argument("--train-steps", type=int, default=3, help="timed training steps per model (0: none)")
     parser.add_argument("--no-channels-last", dest="channels_last", action="store_false")

@@ -2,7 +2,7 @@
 and outputs, optionally quantized to int8.
 
     python -m dflow.export <checkpoint | 'model=... cell=...'> [--out model.onnx] [--mode streaming|window] [--size WxH]
-        [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino]
+        [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino] [--fold none|colour|flows]
         [--int8 --calibration train|<video or image folder> [--calibration-frames 48]]
 
 The exported contract (inputs, outputs, the state fed back, the `dflow` metadata) is described in
@@ -64,6 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--engine", default="onnxruntime", choices=ENGINES, help="openvino: also write the OpenVINO IR (.xml, .bin)"
     )
+    parser.add_argument(
+        "--fold", default="none", choices=["none", "colour", "flows"],
+        help="export the D-Flow rewritten by dflow.deploy.folds: the same logits, a faster network",
+    )  # fmt: skip
     parser.add_argument("--int8", action="store_true", help="also write an int8 model (<name>.int8.onnx)")
     parser.add_argument(
         "--calibration", default=None, help="int8 calibration frames: train (the run's training split), or a video "
@@ -77,7 +81,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.calibration and not args.int8:
             raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
         opened = Segmenter.from_overrides if is_overrides(args.checkpoint) else Segmenter.from_checkpoint
-        segmenter = opened(args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu")
+        segmenter = opened(
+            args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu", fold=args.fold
+        )
         ckpt = Path(args.checkpoint)
         if args.out:
             out = Path(args.out)
