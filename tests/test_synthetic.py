@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
+from dflow.data.datamodule import SegmentationDataModule
 from dflow.data.synthetic import spl as synthetic
 from dflow.data.synthetic.spl import camera as spl_camera
 from dflow.data.synthetic.spl import generate as spl_generate
@@ -25,6 +26,7 @@ from dflow.data.synthetic.spl import render as spl_render
 from dflow.data.synthetic.spl import scene as spl_scene
 from dflow.data.synthetic.spl import sensor as spl_sensor
 from dflow.data.synthetic.spl import venue as spl_venue
+from dflow.errors import DataError
 
 SMALL = {"scale": 0.05, "width": 64, "height": 48, "seed": 3}
 TABLE_COUNTS = [19, 19, 19, 5, 6, 19, 7, 259, 199, 121, 271, 113, 68, 119, 298, 251, 210, 181, 213, 188]
@@ -600,3 +602,54 @@ def test_splits_hold_out_known_conditions(dataset):
         assert len(splits[split]) == 4
         for name in splits[split]:
             assert (table[name].location, table[name].lighting) in train_conditions, name
+
+
+def test_the_shifted_look_is_a_test_only_data_set_of_its_own_rendered_otherwise(dataset, tmp_path):
+    shifted = synthetic.generate_synthetic_spl(tmp_path / "shifted", **SMALL, look="shifted")
+    metadata = json.loads((shifted / "dflow_synthetic.json").read_text())
+    default = json.loads((dataset / "dflow_synthetic.json").read_text())
+    assert metadata["params"] == {**SMALL, "look": "shifted"} and default["params"] == SMALL
+    assert (metadata["look"], metadata["test_only"], default["test_only"]) == ("shifted", True, False)
+    # the wider lens, by the pinhole model: fx = (W / 2) / tan(hfov / 2), and a 4:3 frame's vfov
+    assert metadata["camera"]["hfov_deg"] == 65.0 and metadata["camera"]["height_m"] == 0.62
+    assert metadata["camera"]["fx_px"] == pytest.approx(32 / math.tan(math.radians(32.5)))
+    assert metadata["camera"]["vfov_deg"] == pytest.approx(
+        math.degrees(2 * math.atan(math.tan(math.radians(32.5)) * 0.75)), abs=0.05
+    )
+    splits = (shifted / "splits.yaml").read_text()
+    assert splits.startswith("train: []\nval: []\ntest: [") and all(name in splits for name in synthetic.SEQUENCE_NAMES)
+
+    def colours(root):
+        """OpenCV's median hue and saturation of the field's pixels, and the frames' mean R / B."""
+        hues, sats, red, blue = [], [], 0.0, 0.0
+        for name in synthetic.SEQUENCE_NAMES:
+            for frame_path in sorted((root / name / "frames").glob("*.png")):
+                bgr = cv2.imread(str(frame_path))
+                hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+                field = _read(root / name / "exact" / frame_path.name) > 0
+                hues.append(hsv[..., 0][field])
+                sats.append(hsv[..., 1][field])
+                red, blue = red + bgr[..., 2].mean(), blue + bgr[..., 0].mean()
+        return np.median(np.concatenate(hues)), np.median(np.concatenate(sats)), red / blue
+
+    (hue, sat, warmth), (hue0, sat0, warmth0) = colours(shifted), colours(dataset)
+    print(f"field hue {hue0:.0f} -> {hue:.0f} (OpenCV, 0-180), saturation {sat0:.0f} -> {sat:.0f}")
+    print(f"frames' mean R / B {warmth0:.2f} -> {warmth:.2f}")
+    assert hue < hue0 - 5  # yellower grass (and warm light)
+    assert sat < sat0  # paler grass
+    assert warmth > 1.2 * warmth0  # warm light
+
+
+def test_a_test_only_data_set_refuses_to_train_or_validate(tmp_path):
+    synthetic_args = {"scale": 0.01, "width": 32, "height": 24, "seed": 1, "look": "shifted"}
+    dm = SegmentationDataModule(
+        root=str(tmp_path / "nothing_here"), clip_len=2, width=32, height=24, synthetic=synthetic_args,
+        cache_dir=str(tmp_path / "cache"),
+    )  # fmt: skip
+    dm.setup("test")
+    assert len(dm.dataset("test").sequences) == 20  # every sequence is a test sequence
+    for stage in ("fit", "validate"):
+        with pytest.raises(DataError, match="test-only data set .*shifted look.*data=spl_shifted"):
+            dm.setup(stage)
+    with pytest.raises(ValueError, match="look must be one of default, shifted; got 'dark'"):
+        synthetic.generate_synthetic_spl(tmp_path / "x", **{**SMALL, "look": "dark"})

@@ -19,6 +19,7 @@ import dflow.data.folder  # noqa: F401  registers the built-in data sets
 import dflow.data.smd  # noqa: F401
 from dflow.config.schema import NonEmpty, Note, Range, choices
 from dflow.data.clips import ClipMasks
+from dflow.data.staging import read_metadata
 from dflow.data.streams import StreamBatchSampler
 from dflow.errors import ConfigError, DataError
 from dflow.registry import DATASETS
@@ -200,6 +201,8 @@ class SegmentationDataModule(L.LightningDataModule):
         """The `split` data set (built on first use)."""
         if split not in self.datasets:
             self.prepare_data()
+            if split != "test":
+                self.refuse_test_only(split)
             self.datasets[split] = DATASETS.build(
                 self.name,
                 root=self.data_root,
@@ -223,6 +226,17 @@ class SegmentationDataModule(L.LightningDataModule):
                     "lower data.clip_len or add longer sequences"
                 )
         return self.datasets[split]
+
+    def refuse_test_only(self, split: str) -> None:
+        """A test-only data set (its metadata says `test_only`: the synthetic SPL's shifted look)
+        never trains or selects a model."""
+        meta = read_metadata(self.data_root) or {}
+        if meta.get("test_only"):
+            raise DataError(
+                f"{self.data_root} is a test-only data set (the {meta.get('look', 'shifted')} look): it has no "
+                f"{split} split, so it never trains or selects a model. Score a trained model on it with "
+                "python -m dflow.eval runs=<run> data=spl_shifted (split=test), and train on data=spl"
+            )
 
     def setup(self, stage: str | None = None) -> None:
         if stage in ("fit", None):
@@ -253,6 +267,8 @@ class SegmentationDataModule(L.LightningDataModule):
 
     def _loader(self, split: str) -> DataLoader:
         dataset = self.dataset(split)
+        if split == "train":
+            dataset.clip_masks = self.train_masks  # as set now, also where the split was built before
         rank, world_size = self._processes()
         if split == "train" and self.train_batches == "streams":
             self.process_batch_size()  # the slots must share evenly among the processes

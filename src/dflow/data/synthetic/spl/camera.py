@@ -33,9 +33,11 @@ class _PinholeCamera:
 
 
 @lru_cache(maxsize=8)
-def _pinhole_camera(width_px: int, height_px: int) -> _PinholeCamera:
-    fx_px = (width_px / 2) / math.tan(math.radians(HFOV_DEG) / 2)
-    fy_px = (height_px / 2) / math.tan(math.radians(VFOV_DEG) / 2)
+def _pinhole_camera(
+    width_px: int, height_px: int, hfov_deg: float = HFOV_DEG, vfov_deg: float = VFOV_DEG
+) -> _PinholeCamera:
+    fx_px = (width_px / 2) / math.tan(math.radians(hfov_deg) / 2)
+    fy_px = (height_px / 2) / math.tan(math.radians(vfov_deg) / 2)
     u = ((np.arange(width_px, dtype=np.float32) + 0.5) - width_px / 2) / fx_px
     v = ((np.arange(height_px, dtype=np.float32) + 0.5) - height_px / 2) / fy_px
     xn, yn = np.meshgrid(u, v)

@@ -21,13 +21,11 @@ from dflow.data.synthetic.spl.camera import _pinhole_camera, _PinholeCamera
 from dflow.data.synthetic.spl.field import _field_line_texture
 from dflow.data.synthetic.spl.geometry import (
     BORDER_STRIP_M,
-    CAMERA_HEIGHT_M,
     FIELD_LENGTH_M,
     FIELD_WIDTH_M,
-    HFOV_DEG,
     LINE_WIDTH_M,
-    VFOV_DEG,
 )
+from dflow.data.synthetic.spl.look import DEFAULT, Look, look_named
 from dflow.data.synthetic.spl.render import _render_radiance
 from dflow.data.synthetic.spl.scene import _sample_scene, _Scene
 from dflow.data.synthetic.spl.sensor import _Sensor
@@ -56,6 +54,8 @@ def _render_frame(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One camera frame: RGB image (H, W, 3) uint8, weak label and exact label (H, W) uint8 in {0, 255}."""
     radiance, weak, exact = _render_radiance(scene, frame, camera)
+    if scene.look.light_rgb != (1.0, 1.0, 1.0):
+        radiance = radiance * np.asarray(scene.look.light_rgb, dtype=radiance.dtype)  # the light's colour
     image = sensor.expose(scene, frame, camera, radiance)
     target, background = np.uint8(TARGET_VALUE), np.uint8(BACKGROUND_VALUE)
     return image, np.where(weak, target, background), np.where(exact, target, background)
@@ -77,12 +77,13 @@ def _render_sequence(
     out_dir: pathlib.Path,
     writer: ThreadPoolExecutor,
     stop: threading.Event,
+    look: Look = DEFAULT,
 ) -> tuple[dict, list[Future]]:
     """Render sequence `index` into out_dir, handing the PNGs to `writer`; gives up once `stop` is set.
 
     Returns the sequence's description for the metadata and the pending writes.
     """
-    scene = _sample_scene(seed, index, frames)
+    scene = _sample_scene(seed, index, frames, look)
     sensor = _Sensor(np.random.default_rng([seed, index, 2]), camera.height_px, camera.width_px)
     dirs = [out_dir / name for name in (FRAMES_DIR, LABELS_DIR, EXACT_DIR)]
     for folder in dirs:
@@ -137,6 +138,7 @@ def _render_all(
                 staging / SEQUENCE_NAMES[index],
                 writer,
                 stop,
+                look_named(params.get("look", DEFAULT.name)),
             )
             for index in indices
         ]
@@ -156,13 +158,19 @@ def _render_all(
     return [description for description, _ in results]
 
 
-def _parameters(scale, width, height, seed) -> dict:
-    return {
+def _parameters(scale, width, height, seed, look=DEFAULT.name) -> dict:
+    params = {
         "scale": _check_scale(scale),
         "width": check_int("width", width, 16),
         "height": check_int("height", height, 16),
         "seed": check_int("seed", seed, 0),
     }
+    if not isinstance(look, str):
+        raise ValueError(f"look must be a look's name ({DEFAULT.name} or shifted); got {look!r}")
+    look_named(look)  # an unknown look: ValueError naming the known ones
+    if look != DEFAULT.name:  # the default look's data set keeps the parameters it always had
+        params["look"] = look
+    return params
 
 
 def generate_synthetic_spl(
@@ -172,6 +180,7 @@ def generate_synthetic_spl(
     width: int = 320,
     height: int = 240,
     seed: int = 0,
+    look: str = DEFAULT.name,
 ) -> pathlib.Path:
     """Write the data set (the 20 sequences of DATASET_TABLE) under root and return root.
 
@@ -186,10 +195,15 @@ def generate_synthetic_spl(
     half-written and a failure leaves nothing behind; an outdated synthetic set at root is
     replaced, any other non-empty folder is refused with FileExistsError.
 
+    `look` renders the world another way (`dflow.data.synthetic.spl.look`): "shifted" is the
+    domain-shifted test set, whose splits.yaml puts every sequence in test and whose metadata says
+    `test_only`, so the data module refuses to train or validate on it.
+
     Raises ValueError naming the argument when scale is not a positive finite number (bools
     refused), width or height is not an integer >= 16, or seed is not an integer >= 0.
     """
-    params = _parameters(scale, width, height, seed)
+    params = _parameters(scale, width, height, seed, look)
+    drawn = look_named(look)
     root = pathlib.Path(root)
     if is_current(root, SYNTHETIC_VERSION, params):
         return root
@@ -200,7 +214,7 @@ def generate_synthetic_spl(
     root.parent.mkdir(parents=True, exist_ok=True)
     staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
     try:
-        camera = _pinhole_camera(params["width"], params["height"])
+        camera = _pinhole_camera(params["width"], params["height"], drawn.hfov_deg, drawn.vfov_deg)
         sequences = _render_all(params, camera, staging)
         metadata = {
             "generator": "dflow.data.synthetic.spl.generate_synthetic_spl",
@@ -208,11 +222,11 @@ def generate_synthetic_spl(
             "params": params,
             "num_frames": sum(s["num_frames"] for s in sequences),
             "camera": {
-                "hfov_deg": HFOV_DEG,
-                "vfov_deg": VFOV_DEG,
+                "hfov_deg": drawn.hfov_deg,
+                "vfov_deg": drawn.vfov_deg,
                 "fx_px": camera.fx_px,
                 "fy_px": camera.fy_px,
-                "height_m": CAMERA_HEIGHT_M,
+                "height_m": drawn.camera_height_m,
             },
             "label": {
                 "target": TARGET_VALUE,
@@ -229,9 +243,14 @@ def generate_synthetic_spl(
             "mean_target_fraction": round(float(np.mean([s["target_fraction"] for s in sequences])), 4),
             "mean_exact_fraction": round(float(np.mean([s["exact_fraction"] for s in sequences])), 4),
             "sequences": sequences,
+            "look": drawn.name,
+            "test_only": drawn.test_only,
         }
         (staging / METADATA_FILE).write_text(json.dumps(metadata, indent=2) + "\n")
-        splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in SPLIT_ROWS.items()}
+        rows_of = (
+            SPLIT_ROWS if not drawn.test_only else {"train": (), "val": (), "test": tuple(range(len(DATASET_TABLE)))}
+        )
+        splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in rows_of.items()}
         (staging / "splits.yaml").write_text(
             "".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items())
         )

@@ -94,7 +94,11 @@ def _ball_motion(rng: np.random.Generator, frames: int, *, kicks: bool) -> _Ball
 
 
 def _plan_camera(
-    rng: np.random.Generator, frames: int, ball: _Ball | None, spec: SequenceSpec
+    rng: np.random.Generator,
+    frames: int,
+    ball: _Ball | None,
+    spec: SequenceSpec,
+    camera_height_m: float = CAMERA_HEIGHT_M,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """The robot's head camera: positions (F, 3), rotations (F, 3, 3), image motion (F, 2) and a description.
 
@@ -137,7 +141,7 @@ def _plan_camera(
         # Look at the ball within the head's joint limits, low-pass filtered like a tracking controller.
         offset = ball.centre_m[:, :2] - xy
         head_yaw = np.clip(np.unwrap(np.arctan2(offset[:, 1], offset[:, 0]) - heading), -2.0, 2.0)
-        pitch = np.clip(np.arctan2(CAMERA_HEIGHT_M, np.linalg.norm(offset, axis=1)), math.radians(2), math.radians(34))
+        pitch = np.clip(np.arctan2(camera_height_m, np.linalg.norm(offset, axis=1)), math.radians(2), math.radians(34))
         follow = 0.2 if static else 0.5
         for i in range(1, frames):
             head_yaw[i] = head_yaw[i - 1] + follow * (head_yaw[i] - head_yaw[i - 1])
@@ -145,7 +149,7 @@ def _plan_camera(
         head_yaw = head_yaw + _smooth_walk(rng, frames, 0.01 if static else 0.04, 2.0)
     pitch = pitch + _smooth_walk(rng, frames, 0.003 if static else 0.01, 2.0)
     step_phase = rng.uniform(0, 2 * np.pi) + t * rng.uniform(1.5, 2.8)
-    height = CAMERA_HEIGHT_M + rng.uniform(-0.02, 0.02)
+    height = camera_height_m + rng.uniform(-0.02, 0.02)
     if static:
         roll = _smooth_walk(rng, frames, 0.001, 2.0)
         height = height + 0.001 * np.sin(0.1 * step_phase)

@@ -77,9 +77,16 @@ def _bands(*pairs: tuple[float, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return tops, colours
 
 
-def _robot_box(centre_xy_m: np.ndarray, yaw_rad: np.ndarray, jersey_rgb: np.ndarray, rng: np.random.Generator) -> _Box:
-    """A Nao: white shell with grey parts, dark joints, the team jersey on the torso, dark eye band."""
-    white = _grey(rng.uniform(0.82, 0.95))
+def _robot_box(
+    centre_xy_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    jersey_rgb: np.ndarray,
+    rng: np.random.Generator,
+    shell_grey: tuple[float, float] = (0.82, 0.95),
+) -> _Box:
+    """A Nao: white shell with grey parts, dark joints, the team jersey on the torso, dark eye band
+    (`shell_grey` sets the shell's grey level: another robot's darker shell)."""
+    white = _grey(rng.uniform(*shell_grey))
     grey = _grey(rng.uniform(0.5, 0.65))
     dark = _grey(rng.uniform(0.12, 0.25))
     front = _bands(

@@ -16,6 +16,7 @@ from dflow.data.synthetic.spl.geometry import (
     FIELD_WIDTH_M,
 )
 from dflow.data.synthetic.spl.light import _Exposure, _light_carpet, _plan_exposure, _plan_light, _SceneLight
+from dflow.data.synthetic.spl.look import DEFAULT, Look
 from dflow.data.synthetic.spl.motion import _ball_motion, _plan_camera, _smooth_walk, _walk_on_field
 from dflow.data.synthetic.spl.objects import (
     _Ball,
@@ -49,6 +50,7 @@ class _Scene:
     """
 
     spec: SequenceSpec
+    look: Look
     venue: _Venue
     light: _SceneLight
     exposure: _Exposure
@@ -68,9 +70,9 @@ class _Scene:
     description: dict
 
 
-def _views_mix_field_and_background(positions: np.ndarray, rotations: np.ndarray) -> bool:
+def _views_mix_field_and_background(positions: np.ndarray, rotations: np.ndarray, look: Look = DEFAULT) -> bool:
     """Whether a camera path sees 25-75% carpet on average, and a field/background mix in half its frames."""
-    camera = _pinhole_camera(_PLAN_WIDTH_PX, _PLAN_HEIGHT_PX)
+    camera = _pinhole_camera(_PLAN_WIDTH_PX, _PLAN_HEIGHT_PX, look.hfov_deg, look.vfov_deg)
     fractions = np.array(
         [np.count_nonzero(_carpet_mask(p, _world_rays(camera, r))) for p, r in zip(positions, rotations, strict=True)]
     ) / (camera.width_px * camera.height_px)
@@ -103,6 +105,7 @@ def _sample_objects(
     venue: _Venue,
     camera_xy_m: np.ndarray,
     ball: _Ball | None,
+    look: Look = DEFAULT,
 ) -> tuple[list[_Box], dict]:
     """Robots on the field (by recording type), people and furniture around it, the two goals; and a description."""
     boxes: list[_Box] = []
@@ -140,7 +143,7 @@ def _sample_objects(
             wobble_rad=0.05 if speed_m_per_frame > 0 else 0.0,
             target_xy_m=target,
         )
-        boxes.append(_robot_box(xy, heading, jersey, rng))
+        boxes.append(_robot_box(xy, heading, jersey, rng, look.robot_shell_grey))
     near_half_length = min(venue.room_half_length_m, CARPET_HALF_LENGTH_M + 4.0)
     near_half_width = min(venue.room_half_width_m, CARPET_HALF_WIDTH_M + 4.0)
     for _ in range(int(rng.integers(*_PEOPLE_AROUND[spec.location]))):
@@ -189,17 +192,18 @@ _SURROUNDINGS = {
 }
 
 
-def _sample_scene(seed: int, index: int, frames: int) -> _Scene:
-    """The scene of sequence `index` (its table row) with `frames` frames, drawn from its own random streams."""
+def _sample_scene(seed: int, index: int, frames: int, look: Look = DEFAULT) -> _Scene:
+    """The scene of sequence `index` (its table row) with `frames` frames, drawn from its own random
+    streams, rendered in `look`."""
     spec = DATASET_TABLE[index]
-    venue = _venue(seed, spec.location)
+    venue = _venue(seed, spec.location, look)
     plan_rng = np.random.default_rng([seed, index, 0])
     rng = np.random.default_rng([seed, index, 1])
     has_ball = plan_rng.random() < {"Single-testing": 0.6, "Multi-testing": 0.8, "Game": 1.0}[spec.recording]
     for _ in range(_MAX_PLAN_ATTEMPTS):
         ball = _ball_motion(plan_rng, frames, kicks=spec.recording == "Game") if has_ball else None
-        positions, rotations, image_motion, motion = _plan_camera(plan_rng, frames, ball, spec)
-        if _views_mix_field_and_background(positions, rotations):
+        positions, rotations, image_motion, motion = _plan_camera(plan_rng, frames, ball, spec, look.camera_height_m)
+        if _views_mix_field_and_background(positions, rotations, look):
             break
     yaw = np.unwrap(np.arctan2(rotations[:, 1, 2], rotations[:, 0, 2]))
 
@@ -210,7 +214,7 @@ def _sample_scene(seed: int, index: int, frames: int) -> _Scene:
     walls = venue.wall_albedo * light.wall_light + venue.wall_emissive * light.window_light
     wall_atlas = np.dstack([walls, venue.wall_alpha]).astype(np.float32)
 
-    boxes, objects = _sample_objects(rng, frames, spec, venue, positions[0, :2], ball)
+    boxes, objects = _sample_objects(rng, frames, spec, venue, positions[0, :2], ball, look)
     casters = [
         (box.centre_xy_m, box.shadow_radius_m, light.shadow_strength) for box in boxes if box.shadow_radius_m > 0
     ]
@@ -241,6 +245,7 @@ def _sample_scene(seed: int, index: int, frames: int) -> _Scene:
     }
     return _Scene(
         spec=spec,
+        look=look,
         venue=venue,
         light=light,
         exposure=exposure,

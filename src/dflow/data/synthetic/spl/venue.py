@@ -9,6 +9,7 @@ from functools import lru_cache
 import numpy as np
 
 from dflow.data.synthetic.spl.geometry import CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M, FIELD_LENGTH_M
+from dflow.data.synthetic.spl.look import DEFAULT, Look
 from dflow.data.synthetic.spl.table import _LOCATIONS
 from dflow.data.synthetic.spl.textures import (
     INDOOR_WALL_TEXEL_M,
@@ -28,6 +29,9 @@ OUTDOOR_FLOOR_TEXEL_M = 0.08
 SKY_HEIGHT_M = 500.0
 # Random streams: sequence i draws from (seed, i, stream), venues from (seed, _VENUE_STREAM, location).
 _VENUE_STREAM = 1_000_000
+# a look's own draws (the wall tints) come from (seed, _LOOK_STREAM, location), so the default look's
+# venues draw what they always drew
+_LOOK_STREAM = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -61,8 +65,8 @@ class _Venue:
 
 
 @lru_cache(maxsize=8)
-def _venue(seed: int, location: str) -> _Venue:
-    """The venue at `location` for this seed (cached: its sequences share it; read-only arrays)."""
+def _venue(seed: int, location: str, look: Look = DEFAULT) -> _Venue:
+    """The venue at `location` for this seed and look (cached: its sequences share it; read-only arrays)."""
     rng = np.random.default_rng([seed, _VENUE_STREAM, _LOCATIONS.index(location)])
     outdoor = location.startswith("Outdoor")
     # Margins between carpet and walls (m) and ceiling heights: a big hall, a cramped lab, a huge venue.
@@ -75,7 +79,9 @@ def _venue(seed: int, location: str) -> _Venue:
     half_l = CARPET_HALF_LENGTH_M + rng.uniform(*margin_m)
     half_w = CARPET_HALF_WIDTH_M + rng.uniform(*margin_m)
     wall_height = rng.uniform(*height_m)
-    carpet_rgb = _hsv_rgb(rng.uniform(95, 150), rng.uniform(0.45, 0.85), rng.uniform(0.35, 0.6))
+    carpet_rgb = _hsv_rgb(
+        rng.uniform(*look.carpet_hue_deg), rng.uniform(*look.carpet_saturation), rng.uniform(*look.carpet_value)
+    )
     carpet = _make_carpet_albedo(rng, carpet_rgb)
     floor_texel = OUTDOOR_FLOOR_TEXEL_M if outdoor else INDOOR_FLOOR_TEXEL_M
     floor, floor_kind = _make_floor_albedo(rng, location, half_l, half_w, floor_texel)
@@ -88,6 +94,10 @@ def _venue(seed: int, location: str) -> _Venue:
         alpha = np.ones(walls.shape[:2], dtype=np.float32)
         ceiling_value = {"Indoor(UNSW)": (0.55, 0.75), "Indoor(Sydney)": (0.03, 0.08)}.get(location, (0.25, 0.5))
         ceiling = _grey(rng.uniform(*ceiling_value)) * _hsv_rgb(rng.uniform(0, 360), 0.1, 1.0)
+    if look.wall_tint_saturation > 0:
+        tint_rng = np.random.default_rng([seed, _LOOK_STREAM, _LOCATIONS.index(location)])
+        tint = _hsv_rgb(tint_rng.uniform(0, 360), look.wall_tint_saturation, 1.0)
+        walls = np.clip(walls * (tint / tint.mean()), 0, 1).astype(walls.dtype)
     green_floor = floor_kind in ("green sports floor", "lawn")
     greens = [name for name, on in (("floor", green_floor), ("poster", green_poster)) if on]
     if outdoor:
@@ -111,7 +121,7 @@ def _venue(seed: int, location: str) -> _Venue:
         wall_alpha=alpha,
         ceiling_rgb=ceiling,
         line_rgb=np.clip(_grey(rng.uniform(0.85, 0.97)) * 0.85 + 0.15 * carpet_rgb, 0, 1).astype(np.float32),
-        stripe_width_m=FIELD_LENGTH_M / int(rng.integers(9, 15)),
-        stripe_contrast=rng.uniform(0.14, 0.24),
+        stripe_width_m=FIELD_LENGTH_M / int(rng.integers(*look.stripes)),
+        stripe_contrast=rng.uniform(*look.stripe_contrast),
         green_distractors=tuple(greens),
     )

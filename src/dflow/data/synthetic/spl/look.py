@@ -1,0 +1,97 @@
+"""Looks: how the synthetic SPL benchmark renders its world. `default` is the benchmark that models
+train, select and test on. `shifted` renders the same table of sequences differently. It is a test
+set for generalisation only (`data=spl_shifted`; training or validating on it is refused).
+
+The shift changes what a model could have learnt by heart and keeps what defines the task (a
+green carpet with white lines, seen from a robot's head):
+
+- **grass**: older, yellower and paler artificial turf (hue 80-105 degrees against 95-150,
+  saturation 0.25-0.5 against 0.45-0.85), with 4-6 wide, faint mowing stripes against 9-14 clear ones;
+- **walls**: every venue's walls and backdrop tinted by a colour of its own (saturation 0.35);
+- **light**: warm halogen-like light, about 3,800 K against the benchmark's neutral light:
+  radiance scaled by (1.00, 0.90, 0.76) in R, G, B before the sensor, whose white-balance drift
+  does not undo it;
+- **camera**: mounted higher (0.62 m against the Nao V6's 0.5 m, as on a taller humanoid) behind
+  a wider lens (65 x 51 degrees against 56.3 x 43.7);
+- **robots**: dark-shelled (grey level 0.15-0.3 against the Nao's white 0.82-0.95).
+
+Each look is a frozen value, so venues (cached per seed, location and look) and scenes drawn
+from it are reproducible. The default look draws exactly the random numbers the benchmark always
+drew, so its data set is unchanged; the shifted look's extra draws (the wall tints) come from a
+stream of their own.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from dflow.data.synthetic.spl.geometry import CAMERA_HEIGHT_M, HFOV_DEG, VFOV_DEG
+
+
+@dataclass(frozen=True)
+class Look:
+    """How the world is rendered: ranges are (low, high) of a uniform draw per venue or object."""
+
+    name: str
+    carpet_hue_deg: tuple[float, float]
+    carpet_saturation: tuple[float, float]
+    carpet_value: tuple[float, float]
+    # mowing stripes along the field: integers(low, high) of them, and their contrast
+    stripes: tuple[int, int]
+    stripe_contrast: tuple[float, float]
+    # 0: walls as drawn; > 0: tinted by a random hue at this saturation
+    wall_tint_saturation: float
+    light_rgb: tuple[float, float, float]
+    camera_height_m: float
+    hfov_deg: float
+    vfov_deg: float
+    robot_shell_grey: tuple[float, float]
+    # a test-only data set refuses the train and val splits
+    test_only: bool
+
+
+def _vfov(hfov_deg: float, aspect: float = 4 / 3) -> float:
+    return math.degrees(2 * math.atan(math.tan(math.radians(hfov_deg) / 2) / aspect))
+
+
+DEFAULT = Look(
+    name="default",
+    carpet_hue_deg=(95, 150),
+    carpet_saturation=(0.45, 0.85),
+    carpet_value=(0.35, 0.6),
+    stripes=(9, 15),
+    stripe_contrast=(0.14, 0.24),
+    wall_tint_saturation=0.0,
+    light_rgb=(1.0, 1.0, 1.0),
+    camera_height_m=CAMERA_HEIGHT_M,
+    hfov_deg=HFOV_DEG,
+    vfov_deg=VFOV_DEG,
+    robot_shell_grey=(0.82, 0.95),
+    test_only=False,
+)
+
+SHIFTED = Look(
+    name="shifted",
+    carpet_hue_deg=(80, 105),
+    carpet_saturation=(0.25, 0.5),
+    carpet_value=(0.3, 0.5),
+    stripes=(4, 7),
+    stripe_contrast=(0.04, 0.1),
+    wall_tint_saturation=0.35,
+    light_rgb=(1.0, 0.9, 0.76),
+    camera_height_m=0.62,
+    hfov_deg=65.0,
+    vfov_deg=round(_vfov(65.0), 1),
+    robot_shell_grey=(0.15, 0.3),
+    test_only=True,
+)
+
+LOOKS = {look.name: look for look in (DEFAULT, SHIFTED)}
+
+
+def look_named(name: str) -> Look:
+    """The look called `name`; ValueError naming the known ones otherwise."""
+    if name not in LOOKS:
+        raise ValueError(f"look must be one of {', '.join(LOOKS)}; got {name!r}")
+    return LOOKS[name]
