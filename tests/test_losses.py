@@ -107,3 +107,39 @@ def test_combined_losses_are_the_weighted_sums_of_their_parts_by_hand(compose_co
         build_loss("combined", terms=[{"name": "focal", "alpah": 0.5}])
     with pytest.raises(ValueError, match="reduces each term to one value"):
         build_loss("combined", terms=[{"name": "dice"}], reduction="none")
+
+
+def test_a_class_balanced_focal_alpha_comes_from_the_training_labels():
+    """loss.alpha=balanced: 1 - the target's share of the training split's label pixels, worked out
+    by dflow.train (here on two hand-made sequences: 3 + 1 target pixels of 16), in a combined
+    loss's terms too; the loss itself takes only the number."""
+    import numpy as np
+
+    from dflow.config.validate import validate
+    from dflow.data.clips import DecodedSequence
+    from dflow.train import resolved_loss
+
+    masks_a, masks_b = np.zeros((2, 2, 2), bool), np.zeros((2, 2, 2), bool)
+    masks_a[0, 0, :] = True
+    masks_a[1, 0, 0] = True
+    masks_b[1, 1, 1] = True
+    frames = np.zeros((2, 2, 2, 3), np.uint8)
+
+    class TrainSplit:
+        sequences = [DecodedSequence("a", frames, masks_a), DecodedSequence("b", frames, masks_b)]
+
+    class Data:
+        def dataset(self, split):
+            assert split == "train"  # never val or test
+            return TrainSplit()
+
+    assert resolved_loss({"name": "focal", "alpha": "balanced", "gamma": 2.0}, Data())["alpha"] == 1 - 4 / 16
+    combined = {"name": "combined", "terms": [{"name": "dice"}, {"name": "focal", "alpha": "balanced"}]}
+    assert resolved_loss(combined, Data())["terms"] == [{"name": "dice"}, {"name": "focal", "alpha": 0.75}]
+    assert resolved_loss({"name": "focal", "alpha": 0.25}, None) == {"name": "focal", "alpha": 0.25}  # untouched
+    with pytest.raises(ValueError, match="worked out from the training labels by dflow.train"):
+        build_loss("focal", alpha="balanced")
+    from tests.test_validate import composed, error_of
+
+    validate(composed(["loss=focal", "loss.alpha=balanced"]), "train")  # a valid value of the key
+    assert error_of(["loss=focal", "loss.alpha=even"]).key == "loss.alpha"

@@ -84,6 +84,37 @@ def planned_steps(datamodule, trainer: dict) -> int:
     return epochs * max(1, batches // accumulate)
 
 
+def resolved_loss(loss: dict, datamodule) -> dict:
+    """The loss config with every `alpha: balanced` (a combined loss's terms too) replaced by its
+    number, worked out from the training split's labels."""
+
+    def wants(entry) -> bool:
+        return isinstance(entry, dict) and (
+            entry.get("alpha") == "balanced" or any(wants(t) for t in entry.get("terms") or [])
+        )
+
+    if not wants(loss):
+        return loss
+    from dflow.data.clips import target_fraction
+    from dflow.losses.focal import balanced_alpha
+
+    fraction = target_fraction(datamodule.dataset("train").sequences)
+    alpha = balanced_alpha(fraction)
+    log.info(
+        "loss alpha=balanced: %.4f (the target covers %.1f%% of the training labels' pixels)", alpha, 100 * fraction
+    )
+
+    def resolve(entry):
+        if not isinstance(entry, dict):
+            return entry
+        out = {**entry, "alpha": alpha} if entry.get("alpha") == "balanced" else dict(entry)
+        if entry.get("terms"):
+            out["terms"] = [resolve(t) for t in entry["terms"]]
+        return out
+
+    return resolve(loss)
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
     validate(cfg, "train")
@@ -97,9 +128,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
     from dflow.training.task import NonFiniteLossError, SegmentationTask
 
     L.seed_everything(cfg.seed, workers=True)
+    datamodule = SegmentationDataModule(**plain(cfg.data), seed=int(cfg.seed))
     task = SegmentationTask(
         model=plain(cfg.model),
-        loss=plain(cfg.loss),
+        loss=resolved_loss(plain(cfg.loss), datamodule),
         optim=plain(cfg.optim),
         on_nonfinite=str(cfg.get("on_nonfinite", "stop")),
         seed=int(cfg.seed),
@@ -115,7 +147,6 @@ def train(cfg: DictConfig) -> dict[str, float]:
         log.info("resuming from %s (step %d, %d of %s epochs done)", resume, saved["global_step"], done, max_epochs)
         if 0 < max_epochs <= done:
             log.warning("%s already holds all %d epochs: nothing is left to train", resume, max_epochs)
-    datamodule = SegmentationDataModule(**plain(cfg.data), seed=int(cfg.seed))
     datamodule.train_masks = "every" if task.supervise == "every" else "last"
     trainer_kwargs = plain(cfg.trainer)
     accelerator = str(trainer_kwargs.get("accelerator", "auto"))

@@ -86,6 +86,15 @@ class DecodedSequence:
     exact: np.ndarray | None = None  # (N, H, W) bool: exact labels, where the data set has them
 
 
+def target_fraction(sequences: Iterable[DecodedSequence]) -> float:
+    """The target's share of the label pixels over these sequences (0 where they hold none)."""
+    target = pixels = 0
+    for sequence in sequences:
+        target += int(np.count_nonzero(sequence.masks))
+        pixels += sequence.masks.size
+    return target / pixels if pixels else 0.0
+
+
 def file_signature(paths: Iterable[Path]) -> str:
     """A key that changes when any of the files changes (path, size, modification time)."""
     digest = hashlib.sha1()

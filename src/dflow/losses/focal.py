@@ -4,11 +4,14 @@
     p_t = p where y = 1, 1 - p where y = 0;  alpha_t = alpha where y = 1, 1 - alpha where y = 0
 
 gamma = 0 and alpha = 0.5 give half the binary cross-entropy; alpha = None weighs both classes 1.
+alpha = "balanced" is the class-balanced weight 1 - (the target's share of the training split's
+label pixels): `dflow.train` works it out from the labels before training and stores the number
+(`balanced_alpha`), so the loss itself always holds a number.
 """
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import torch
 import torch.nn.functional as F
@@ -25,12 +28,17 @@ class FocalLoss(nn.Module):
 
     def __init__(
         self,
-        alpha: Annotated[float, Range(0, 1)] | None = 0.25,
+        alpha: Annotated[float, Range(0, 1)] | Literal["balanced"] | None = 0.25,
         gamma: Annotated[float, Range(0)] = 2.0,
         from_logits: bool = True,
         reduction: Reduction = "mean",
     ):
         super().__init__()
+        if alpha == "balanced":
+            raise ValueError(
+                "focal loss alpha=balanced is worked out from the training labels by dflow.train; "
+                "here give the number itself (1 - the target's share of the label pixels)"
+            )
         if alpha is not None and not 0.0 <= alpha <= 1.0:
             raise ValueError(f"focal loss alpha must be in [0, 1] or null; got {alpha}")
         if gamma < 0:
@@ -51,3 +59,13 @@ class FocalLoss(nn.Module):
         if self.alpha is not None:
             loss = torch.where(target > 0.5, self.alpha, 1 - self.alpha) * loss
         return reduce(loss, self.reduction)
+
+
+def balanced_alpha(target_fraction: float) -> float:
+    """The class-balanced focal alpha for a target that covers `target_fraction` of the label
+    pixels: each class weighted by the other's share, so both classes weigh the same in sum."""
+    if not 0.0 < target_fraction < 1.0:
+        raise ValueError(
+            f"a class-balanced alpha needs both classes in the training labels; the target covers {target_fraction:.1%}"
+        )
+    return 1.0 - float(target_fraction)
