@@ -40,7 +40,7 @@ def test_convmgu_block_real_count():
     # the two layers plus the shortcut (f^3 gamma + 1) n = (27 * 3 + 1) * 40 = 3,280
     assert n_params(block.shortcut) == (3**3 * GAMMA + 1) * N == 3_280
     assert n_params(block) == 88_720 + 3_280
-    # the block is still about half a 2-layer ConvLSTM (the paper's estimates say 73% smaller)
+    # the block is still about half a 2-layer ConvLSTM (the paper's estimates say 72% smaller)
     assert 0.45 < 1 - n_params(block) / 177_440 < 0.5
 
 
@@ -85,3 +85,23 @@ def test_summary_profile_times_both_modes():
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     assert summary["ms_per_frame"] == summary["ms_per_frame_streaming"] > 0
     assert summary["ms_per_frame_window"] > 0 and summary["device"].startswith("cpu: ")
+
+
+def test_both_readings_of_dflow_small_are_configs_with_their_counts(compose_config):
+    """model=dflow_small (RGB + Y, 44,981 -> the paper's 45K) and model=dflow_small_yuv (D-Flow's
+    RGB + YUV at half width, 45,701), which is also dflow_small with colour=rgb_yuv."""
+    from dflow.models import build_model
+
+    def built(overrides):
+        cfg = compose_config(overrides).model
+        kwargs = {k: v for k, v in cfg.items() if k != "name"}
+        return build_model(cfg.name, **kwargs), list(cfg.colours)
+
+    (rgb_y, colours_y), (rgb_yuv, colours_yuv) = built(["model=dflow_small"]), built(["model=dflow_small_yuv"])
+    # RGB flow 2 (9 * 23 + 1) 20 + 2 (9 * 40 + 1) 20 = 22,760; Y flow 2 (9 * 21 + 1) 20 + 14,440 = 22,040;
+    # the decoder 9 * 20 + 1 = 181
+    assert (colours_y, n_params(rgb_y)) == (["rgb", "y"], 22_760 + 22_040 + 181)
+    assert (colours_yuv, n_params(rgb_yuv)) == (["rgb", "yuv"], 2 * 22_760 + 181)
+    assert human_count(n_params(rgb_yuv)) == "46K"
+    swapped, _ = built(["model=dflow_small", "colour=rgb_yuv"])
+    assert n_params(swapped) == 45_701
