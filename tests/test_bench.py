@@ -13,7 +13,7 @@ def test_bench_measures_every_model_mode_and_setting(tmp_path):
     out = tmp_path / "bench.json"
     args = ["--models", "dflow_small,fastscnn", "--size", "32x24", "--frames", "3", "--warmup", "1"]
     args += ["--threads", "1", "--precisions", "fp32", "--engines", "eager", "--train-steps", "1", "--out", str(out)]
-    result = run_module("dflow.bench", *args, "--folds", "none,flows", cwd=tmp_path)
+    result = run_module("dflow.bench", *args, "--folds", "none,flows", "--rounds", "2", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     printed = json.loads(result.stdout.strip().splitlines()[-1])
     assert json.loads(out.read_text()) == printed
@@ -47,6 +47,14 @@ def test_bench_measures_every_model_mode_and_setting(tmp_path):
     assert {(r["mode"], r["precision"]) for r in grouped["runs"]} == {("streaming", "fp32"), ("window", "fp32")}
     assert "fastscnn (flows fold)" not in printed["models"]
     assert any(s.startswith("fastscnn, flows fold:") and "no flows" in s for s in printed["skipped"])
+    # the folds streamed in turn: each fold's time over the unfolded model's, per engine setting
+    (setting,) = printed["fold_ratios"]["dflow_small"]
+    interleaved = printed["fold_ratios"]["dflow_small"][setting]
+    assert setting == "eager fp32/1" and set(interleaved) == {"ms", "flows"} and interleaved["ms"] > 0
+    assert 0 < interleaved["flows"] and "fastscnn" not in printed["fold_ratios"]
+    assert f"folds of dflow_small, eager fp32/1, interleaved over 2 rounds: flows {interleaved['flows']:.2f}x" in (
+        result.stdout
+    )
     target = next(t for t in printed["targets"] if t["target"].startswith("dflow_small streaming"))
     assert target["measured"] == stream["median_ms"] and target["met"] == (stream["median_ms"] <= 19)
     assert "dflow_small streaming <= 19 ms/frame" in result.stdout and "convolution peak" in result.stdout

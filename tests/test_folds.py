@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from dflow.colour import build_colour
-from dflow.deploy.folds import FoldError, GroupedDFlow, Shift, fold, group_state, unfolded_flows
+from dflow.deploy.folds import FoldError, GroupedDFlow, Shift, auto_fold, fold, group_state, unfolded_flows
 from dflow.deploy.onnx import export_onnx
 from dflow.deploy.runtimes import open_model
 from dflow.models import build_model
@@ -137,8 +137,17 @@ def test_a_segmenter_runs_the_folded_model_to_the_same_masks_and_refuses_a_file(
 
     net = trained_like(colours=["rgb", "y"], hidden_channels=[6, 6])
     frames = (np.random.default_rng(3).random((4, 30, 50, 3)) * 255).astype(np.uint8)
-    plain, folded = Segmenter(net, size=(W, H), device="cpu"), Segmenter(net, size=(W, H), device="cpu", fold="flows")
-    assert isinstance(folded.net, GroupedDFlow) and folded.fold == "flows"
+    plain = Segmenter(net, size=(W, H), device="cpu", fold="none")
+    folded = Segmenter(net, size=(W, H), device="cpu", fold="flows")
+    assert isinstance(folded.net, GroupedDFlow) and folded.fold == "flows" and plain.net is net
+    # by default the folds that measured faster: the colours of every D-Flow, also the flows behind
+    # a stride-4 stem (D-Flow_cpu); nothing for a model without flows or colours to fold
+    assert Segmenter(net, size=(W, H), device="cpu").fold == "colour"
+    behind_stem = trained_like(colours=["rgb", "y"], hidden_channels=[4], stem_stride=4)
+    assert auto_fold(behind_stem) == "flows" and auto_fold(behind_stem, exported=True) == "colour"
+    assert auto_fold(trained_like(colours=["rgb", "y"], hidden_channels=[4], stem_stride=2)) == "colour"
+    assert auto_fold(trained_like(colours=["rgb", "hsv"], hidden_channels=[4], stem_stride=4)) == "none"
+    assert auto_fold(build_model("fastscnn")) == "none"
     for frame in frames:
         (_, want), (_, got) = plain.segment(frame), folded.segment(frame)
         np.testing.assert_allclose(got, want, atol=1e-5)

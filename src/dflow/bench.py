@@ -25,7 +25,10 @@ class), and OpenVINO below AVX2 (its CPU plugin does not start with oneDNN cappe
 
 `--folds` times each model again after the rewrites of `dflow.deploy.folds` that change no
 result: `colour` folds each flow's colour transform into its first convolution, `flows` also runs
-the parallel flows as grouped convolutions; each is its own row, "<model> (<fold> fold)".
+the parallel flows as grouped convolutions; each is its own row, "<model> (<fold> fold)". With
+`--rounds N` each model's folds are also streamed in turn, N rounds of `--frames` frames, and
+their times over the unfolded model's are printed: ratios that hold on a noisy machine, where
+one row's median after another's does not.
 
 For every model (a `conf/model/<name>.yaml`, a plugin's included; a checkpoint of dflow.train; or
 Hydra overrides of the training config, `model=dflow cell=convlstm`) and every precision x thread
@@ -69,6 +72,7 @@ from dflow.deploy.specs import model_from_spec
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.cpu import CPU_CLASSES, ROBOT_THREADS, bf16_native_here, describe_class, emulated_env
 from dflow.evaluation.engines import ExportedFiles, exported_latency
+from dflow.evaluation.interleaved import fold_ratios
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
 from dflow.models.base import SegmentationModel
 
@@ -356,6 +360,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "threads": thread_counts,
         "precisions": precisions,
         "engines": engines,
+        "rounds": args.rounds,
         "skipped": skipped,
         "torch": torch.__version__,
         "peak_gflops": {},
@@ -374,11 +379,13 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         if level not in FOLDS:
             raise BenchError(f"--folds takes {', '.join(FOLDS)}; got {level!r}")
     variants = []
+    folded: dict[str, dict[str, nn.Module]] = {}
     for name in names:
         net = model_from_spec(name).to(device).eval()
         for level in levels:
             try:
                 variants.append((name if level == "none" else f"{name} ({level} fold)", fold(net, level), level))
+                folded.setdefault(name, {})[level] = variants[-1][1]
             except FoldError as err:
                 skipped.append(f"{name}, {level} fold: {err}")
     total = len(variants) * len(thread_counts) * len(pairs)
@@ -392,6 +399,15 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 net = net.to(memory_format=torch.contiguous_format)
                 entry["training"] = training_throughput(net, size, device, args.train_steps)
             result["models"][name] = entry
+    if args.rounds > 0 and device.type != "cpu":
+        skipped.append("--rounds: the interleaved fold ratios are measured on the CPU")
+    elif args.rounds > 0:
+        if any(e == "compiled" for e, _ in pairs):
+            skipped.append("compiled in --rounds: the interleaved fold ratios time eager and exported engines")
+        timed = [(e, p) for e, p in pairs if e != "compiled"]
+        result["fold_ratios"] = fold_ratios(
+            folded, size, timed, thread_counts, args.rounds, args.frames, args.warmup, channels_last
+        )
     result["targets"] = targets(result)
     result["ratios"] = ratios(result)
     return result
@@ -510,6 +526,12 @@ def render(result: dict[str, Any]) -> str:
         verdict = "met" if t["met"] else f"MISSED by {t['factor']:.1f}x"
         shown = f"{t['measured']:.1f} ms" if "ms" in t["target"] else f"{t['measured']:.0%}"
         lines.append(f"target {t['target']}: {shown} ({t['at']}): {verdict}")
+    for name, by in result.get("fold_ratios", {}).items():
+        for setting, r in by.items():
+            shown = ", ".join(f"{level} {v:.2f}x" for level, v in r.items() if level != "ms")
+            lines.append(
+                f"folds of {name}, {setting}, interleaved over {result['rounds']} rounds: {shown} of {r['ms']:.1f} ms"
+            )
     lines += [f"skipped {s}" for s in result["skipped"]]
     return "\n".join(lines)
 
@@ -534,6 +556,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--folds", default="none",
         help="none, colour, flows: each model also timed after these rewrites (dflow.deploy.folds)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rounds", type=int, default=0,
+        help="with --folds: also time each model's folds in turn over this many rounds of --frames frames, "
+        "for their speed ratios (dflow.evaluation.interleaved)",
     )  # fmt: skip
     parser.add_argument("--train-steps", type=int, default=3, help="timed training steps per model (0: none)")
     parser.add_argument("--no-channels-last", dest="channels_last", action="store_false")

@@ -2,7 +2,7 @@
 and outputs, optionally quantized to int8.
 
     python -m dflow.export <checkpoint | 'model=... cell=...'> [--out model.onnx] [--mode streaming|window] [--size WxH]
-        [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino] [--fold none|colour|flows]
+        [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino] [--fold auto|none|colour|flows]
         [--int8 --calibration train|<video or image folder> [--calibration-frames 48]]
 
 The exported contract (inputs, outputs, the state fed back, the `dflow` metadata) is described in
@@ -25,6 +25,7 @@ import json
 import sys
 from pathlib import Path
 
+from dflow.deploy.folds import auto_fold, fold
 from dflow.deploy.onnx import OPSET, export_onnx
 from dflow.deploy.quantize import DEFAULT_FRAMES, QuantizationError, quantize, source_sequences, split_sequences
 from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
@@ -65,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         "--engine", default="onnxruntime", choices=ENGINES, help="openvino: also write the OpenVINO IR (.xml, .bin)"
     )
     parser.add_argument(
-        "--fold", default="none", choices=["none", "colour", "flows"],
-        help="export the D-Flow rewritten by dflow.deploy.folds: the same logits, a faster network",
+        "--fold", default="auto", choices=["auto", "none", "colour", "flows"],
+        help="export the D-Flow rewritten by dflow.deploy.folds (the same logits): auto picks what measured faster",
     )  # fmt: skip
     parser.add_argument("--int8", action="store_true", help="also write an int8 model (<name>.int8.onnx)")
     parser.add_argument(
@@ -81,9 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.calibration and not args.int8:
             raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
         opened = Segmenter.from_overrides if is_overrides(args.checkpoint) else Segmenter.from_checkpoint
-        segmenter = opened(
-            args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu", fold=args.fold
-        )
+        segmenter = opened(args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu", fold="none")
+        # auto: the folds that measured faster in the runtimes (dflow.deploy.folds)
+        level = auto_fold(segmenter.net, exported=True) if args.fold == "auto" else args.fold
+        segmenter.net = fold(segmenter.net, level)
         ckpt = Path(args.checkpoint)
         if args.out:
             out = Path(args.out)

@@ -3,7 +3,7 @@
     python -m dflow.predict <checkpoint, .onnx, .xml or 'model=...'> <video | image folder | camera index> [--out DIR]
         [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
         [--max-frames N] [--device cpu|cuda] [--precision fp32|bf16] [--overwrite]
-        [--engine torch|onnxruntime|openvino] [--threads N] [--fold none|colour|flows]
+        [--engine torch|onnxruntime|openvino] [--threads N] [--fold auto|none|colour|flows]
 
 Writes `<out>/masks/<frame name>.png` (0 or 255, at the input's size; video and camera frames are
 numbered) and, with `--overlay`, `<out>/overlay.mp4` (H.264) or `overlay.webm` (VP8), the first
@@ -155,8 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     parser.add_argument("--threads", type=int, default=None, help="CPU threads the model runs on")
     parser.add_argument(
-        "--fold", default=None, choices=["none", "colour", "flows"],
-        help="run the D-Flow rewritten by dflow.deploy.folds (the same masks; a checkpoint or overrides)",
+        "--fold", default=None, choices=["auto", "none", "colour", "flows"],
+        help="the D-Flow rewritten by dflow.deploy.folds (the same masks; default auto: what measured faster)",
     )  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
     args = parser.parse_args(argv)

@@ -29,6 +29,20 @@ whose weight repeats the decoder's F times along its input:
 Both rewrites are exact up to floating-point rounding (tests/test_folds.py holds them to the
 unfolded model over streamed sequences). `dflow.bench --folds none,colour,flows` times them; a
 `Segmenter` and `dflow.export` take `fold=`.
+
+Where each pays (`auto`). Streaming step time over the unfolded model's at 320x240 on 2 threads,
+the variants streamed in turn (`dflow.bench --folds none,colour,flows --rounds 15`; docs/deploy.md
+has the tables), on a 2-core AMX Xeon and with its ISA capped to AVX-512:
+
+- the colour fold: D-Flow_small and D-Flow_cpu 0.81-0.93 in PyTorch and 0.90-1.00 in OpenVINO;
+  D-Flow 0.97-1.02, level;
+- the flow fold: D-Flow_cpu 0.70-0.86 in PyTorch, whose cells run at 80x60, where a step is bound
+  by its number of operations, but 0.90-1.06 in OpenVINO; D-Flow_small 0.83-1.10; D-Flow 1.01-1.09
+  (at 320x240 and 40 channels a grouped convolution is slower than two).
+
+So `auto` folds the colours of every D-Flow, and in PyTorch its flows too where a stem of stride 4
+or more puts the cells on 1/16 of the pixels or fewer. An exported file (`exported=True`) gets the
+colour fold only; `dflow.export --fold flows` asks for the other.
 """
 
 from __future__ import annotations
@@ -48,6 +62,8 @@ from dflow.models.base import RecurrentModel
 from dflow.models.dflow import DFlow
 
 FOLDS = ("none", "colour", "flows")
+# the stem stride from which `auto` also folds the flows (see the module docstring)
+AUTO_FLOWS_STEM_STRIDE = 4
 # cells whose input convolution is the only use of their input frame
 _INPUT_CONV_CELLS = (ConvMGU, ConvLSTM)
 
@@ -276,10 +292,28 @@ def group_state(state: Sequence[Sequence[Sequence[Tensor]]]) -> tuple[Tensor, ..
     return tuple(torch.cat([flow[i][0] for flow in state], dim=1) for i in range(len(state[0])))
 
 
+def auto_fold(model: nn.Module, exported: bool = False) -> str:
+    """The fold `auto` picks for `model` run in PyTorch, or exported to ONNX (module docstring):
+    none for a model without flows."""
+    if not isinstance(model, DFlow):
+        return "none"
+    if (
+        not exported
+        and model.stem_stride >= AUTO_FLOWS_STEM_STRIDE
+        and not any(_groupable(f, model.flows[0]) for f in fold_colour(model).flows)
+    ):
+        return "flows"
+    return (
+        "colour" if any(foldable_colour(f) is None and not isinstance(f.colour, RGB) for f in model.flows) else "none"
+    )
+
+
 def fold(model: nn.Module, level: str) -> nn.Module:
-    """`model` rewritten to `level`: none (itself), colour, or flows (module docstring)."""
+    """`model` rewritten to `level`: none (itself), colour, flows, or auto (module docstring)."""
+    if level == "auto":
+        level = auto_fold(model)
     if level not in FOLDS:
-        raise FoldError(f"fold must be one of {', '.join(FOLDS)}; got {level!r}")
+        raise FoldError(f"fold must be one of auto, {', '.join(FOLDS)}; got {level!r}")
     if level == "none":
         return model
     if not isinstance(model, DFlow):

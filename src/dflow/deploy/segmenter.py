@@ -17,9 +17,10 @@ without a state (Fast-SCNN, FCN, the handcrafted methods) see only the newest fr
 `engine` picks the runtime: "torch" (a checkpoint's default), "onnxruntime" (an .onnx file's
 default) or "openvino" (an .xml IR's default; it runs .onnx files too). A checkpoint asked for
 another engine is exported to ONNX on loading (`dflow.deploy.onnx`). int8 models are files
-written by `dflow.export --int8`, as quantizing needs calibration frames. `fold="colour"` or
-`"flows"` rewrites a D-Flow into the faster equivalent network of `dflow.deploy.folds` (the same
-logits up to float rounding) before it runs or is exported.
+written by `dflow.export --int8`, as quantizing needs calibration frames. `fold` rewrites a
+D-Flow into an equivalent network of `dflow.deploy.folds` (the same logits up to float rounding)
+before it runs or is exported: `auto` (the default) picks the folds that measured faster for the
+model, `none`, `colour` or `flows` ask for one.
 
 `precision="bf16"` runs the model under bf16 autocast (PyTorch) or OpenVINO's bf16 inference
 (on CPUs with native bf16, AMX or AVX-512 BF16, about twice as fast; `python -m dflow.bench`
@@ -43,6 +44,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
 from dflow.deploy.specs import is_overrides
@@ -76,7 +78,7 @@ class Segmenter:
         colour_order: str = "rgb",
         device: str | torch.device | None = None,
         precision: str = "fp32",
-        fold: str = "none",
+        fold: str = "auto",
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
@@ -93,13 +95,13 @@ class Segmenter:
         width, height = (int(v) for v in size)
         if width < 1 or height < 1:
             raise ValueError(f"size must be a positive (width, height); got {size}")
-        if fold != "none":
-            if not isinstance(net, nn.Module):
-                raise ValueError(
-                    f"fold={fold} rewrites a PyTorch model; export the folded one: dflow.export --fold {fold}"
-                )
-            net = fold_model(net, fold)  # the same logits, faster (dflow.deploy.folds)
-        self.fold = fold
+        if isinstance(net, nn.Module):
+            self.fold = auto_fold(net) if fold == "auto" else fold
+            net = fold_model(net, self.fold)  # the same logits, faster (dflow.deploy.folds)
+        elif fold not in ("auto", "none"):
+            raise ValueError(f"fold={fold} rewrites a PyTorch model; export the folded one: dflow.export --fold {fold}")
+        else:
+            self.fold = "none"  # an exported model is folded, or not, when it is exported
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.net = net.to(self.device).eval()
         # on a CPU the fast convolution layout is channels-last (dflow.bench measures in it): the
@@ -244,13 +246,15 @@ class Segmenter:
                 f"python -m dflow.export {path} --int8 --calibration train, then load that file"
             )
         mode = kwargs.get("mode") or "streaming"
-        sized = {k: v for k, v in kwargs.items() if k in ("size", "window", "fold")}
+        sized = {k: v for k, v in kwargs.items() if k in ("size", "window")}
         opened = cls.from_overrides if is_overrides(str(path)) else cls.from_checkpoint
-        torch_side = opened(path, **sized)
+        torch_side = opened(path, **sized, fold="none")
+        level = kwargs.get("fold") or "auto"
+        net = fold_model(torch_side.net, auto_fold(torch_side.net, exported=True) if level == "auto" else level)
         with tempfile.TemporaryDirectory(prefix="dflow-export-") as scratch:
             out = Path(scratch) / "model.onnx"
             export_onnx(
-                torch_side.net, out, size=torch_side.size, mode=mode, window=torch_side.window,
+                net, out, size=torch_side.size, mode=mode, window=torch_side.window,
                 threshold=torch_side.threshold,
             )  # fmt: skip
             model = open_model(out, engine=engine, precision=precision or "fp32", threads=threads)
