@@ -1,5 +1,8 @@
 # Focal loss (Lin et al. 2017), the paper's "D-Flow_Focal"
 name: focal
+# the field's weight (1 - alpha the background's); balanced: 1 - the field's share of the training
+# labels. 0.25, 0.5 and balanced are level on val for D-Flow_small, 0.75 is worse (docs/results.md
+# "Focal α"), so Lin et al.'s 0.25 stays
 alpha: 0.25
 gamma: 2.0
 from_logits: true
