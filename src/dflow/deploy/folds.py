@@ -214,11 +214,11 @@ class GroupedDFlow(RecurrentModel):
 
     def __init__(self, model: DFlow):
         super().__init__()
-        folded = fold_colour(model)
-        flows = list(folded.flows)
-        reasons = [f"{f.colour_name}: {why}" for f in flows if (why := _groupable(f, flows[0]))]
+        reasons = flow_fold_refusals(model)
         if reasons:
             raise FoldError("the flow fold needs ConvMGU flows of one shape with folded colours; " + "; ".join(reasons))
+        folded = fold_colour(model)
+        flows = list(folded.flows)
         self.num_flows = len(flows)
         self.stem_stride = folded.stem_stride
         shifts = [f.colour.r0.flatten() if isinstance(f.colour, Shift) else None for f in flows]
@@ -275,15 +275,19 @@ class GroupedDFlow(RecurrentModel):
         return logits[:, -1]
 
 
-def _groupable(flow: nn.Module, like: nn.Module) -> str | None:
-    if not isinstance(flow.colour, (RGB, Shift)):
-        return foldable_colour(flow) or "its colour is not folded"
-    if not all(type(c) is ConvMGU for c in flow.cells):
-        return "its cells are not all ConvMGU"
-    shape = [(c.in_channels, c.hidden_channels, c.u_f.kernel_size) for c in flow.cells]
-    if shape != [(c.in_channels, c.hidden_channels, c.u_f.kernel_size) for c in like.cells]:
-        return f"its cells {shape} differ from the first flow's"
-    return None
+def flow_fold_refusals(model: DFlow) -> list[str]:
+    """Why the flow fold cannot take `model` (none: it can): a colour the colour fold leaves, a
+    cell that is not a ConvMGU, or a flow whose cells differ from the first flow's."""
+    reasons = unfolded_flows(model)
+    shape_of = [
+        [(c.hidden_channels, c.u_f.kernel_size) if type(c) is ConvMGU else None for c in f.cells] for f in model.flows
+    ]
+    for flow, shape in zip(model.flows, shape_of, strict=True):
+        if None in shape:
+            reasons.append(f"{flow.colour_name}: its cells are not all ConvMGU")
+        elif shape != shape_of[0]:
+            reasons.append(f"{flow.colour_name}: its cells {shape} differ from the first flow's")
+    return reasons
 
 
 def group_state(state: Sequence[Sequence[Sequence[Tensor]]]) -> tuple[Tensor, ...]:
@@ -297,11 +301,7 @@ def auto_fold(model: nn.Module, exported: bool = False) -> str:
     none for a model without flows."""
     if not isinstance(model, DFlow):
         return "none"
-    if (
-        not exported
-        and model.stem_stride >= AUTO_FLOWS_STEM_STRIDE
-        and not any(_groupable(f, model.flows[0]) for f in fold_colour(model).flows)
-    ):
+    if not exported and model.stem_stride >= AUTO_FLOWS_STEM_STRIDE and not flow_fold_refusals(model):
         return "flows"
     return (
         "colour" if any(foldable_colour(f) is None and not isinstance(f.colour, RGB) for f in model.flows) else "none"
