@@ -283,6 +283,32 @@ def test_items_are_clips_with_the_last_frames_horizon(smd_folder):
         torch.testing.assert_close(mask[0], torch.from_numpy(expected_mask.astype(np.float32)))
 
 
+def test_rectangle_labels_train_and_the_exact_sea_is_kept_for_scoring(smd_folder):
+    only_train(smd_folder, [NAMES[0], NAMES[1]])
+    ds = SMDVideos(smd_folder, split="train", clip_len=1, label="rectangle", **SMALL_SIZE)
+    ds.return_info = True
+    assert ds.has_exact
+    sy = SMALL_SIZE["height"] / HEIGHT
+    for video in (0, 1):
+        for frame in range(FRAMES):
+            _, mask, info = ds[video * FRAMES + frame]
+            rectangle = mask[0].numpy().astype(bool)
+            # full rows from one row down: a rectangle over the sea as wide as the frame
+            top = int(np.argmax(rectangle.any(axis=1)))
+            assert rectangle[top:].all() and not rectangle[:top].any()
+            # by hand: the horizon passes the frame's centre at MATLAB y = 14 + frame, which is
+            # (14 + frame - 0.5) * sy in our coordinates; the tilt averages out over the columns
+            assert abs(top - (14 + frame - 0.5) * sy) <= 1.0
+            line = fixture_line(video, frame)
+            sea = horizon_mask(*line, src_width=WIDTH, src_height=HEIGHT, **SMALL_SIZE)
+            np.testing.assert_array_equal(info["exact"][0].numpy().astype(bool), sea)
+            assert not np.array_equal(rectangle, sea)  # the tilt makes the rectangle weak
+    plain = SMDVideos(smd_folder, split="train", clip_len=1, **SMALL_SIZE)
+    assert not plain.has_exact
+    with pytest.raises(ValueError, match=r"data\.label.*rectangle.*'box'"):
+        SMDVideos(smd_folder, label="box")
+
+
 def test_max_frames(smd_folder):
     only_train(smd_folder, [NAMES[0]])
     assert len(SMDVideos(smd_folder, clip_len=1, max_frames=3, **SMALL_SIZE)) == 3

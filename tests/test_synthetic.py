@@ -41,7 +41,7 @@ def _read(path) -> np.ndarray:
 
 
 def _masks(root, index: int, folder: str) -> list[np.ndarray]:
-    """The masks of sequence `index` in `folder` (labels or exact) as bool (H, W) arrays, in frame order."""
+    """The masks of sequence `index` in `folder` (labels, carpet or exact) as bool (H, W) arrays, in frame order."""
     seq = root / synthetic.SEQUENCE_NAMES[index]
     return [_read(p) > 0 for p in sorted((seq / folder).glob("*.png"))]
 
@@ -102,13 +102,13 @@ def test_layout_and_file_formats(dataset):
     for name, count in zip(synthetic.SEQUENCE_NAMES, synthetic.sequence_frame_counts(SMALL["scale"]), strict=True):
         seq = dataset / name
         stems = [f"{i:06d}" for i in range(count)]
-        assert sorted(p.name for p in seq.iterdir()) == ["exact", "frames", "labels"]
-        for folder in ("frames", "labels", "exact"):
+        assert sorted(p.name for p in seq.iterdir()) == ["carpet", "exact", "frames", "labels"]
+        for folder in ("frames", "labels", "carpet", "exact"):
             assert sorted(p.stem for p in (seq / folder).iterdir()) == stems, (name, folder)
         for stem in stems:
             frame = _read(seq / "frames" / f"{stem}.png")
             assert frame.dtype == np.uint8 and frame.shape == (SMALL["height"], SMALL["width"], 3)
-            for folder in ("labels", "exact"):
+            for folder in ("labels", "carpet", "exact"):
                 mask = _read(seq / folder / f"{stem}.png")
                 assert mask.dtype == np.uint8 and mask.shape == (SMALL["height"], SMALL["width"])
                 assert set(np.unique(mask).tolist()) <= {0, 255}
@@ -135,16 +135,17 @@ def test_metadata(dataset):
     assert metadata["camera"]["hfov_deg"] == pytest.approx(56.3)
     assert metadata["camera"]["vfov_deg"] == pytest.approx(43.7)
     # The recorded fractions agree with the label files.
-    for folder, key in (("labels", "target_fraction"), ("exact", "exact_fraction")):
+    for folder, key in (("labels", "target_fraction"), ("carpet", "carpet_fraction"), ("exact", "exact_fraction")):
         measured = [np.mean([m.mean() for m in _masks(dataset, i, folder)]) for i in range(20)]
         assert [s[key] for s in sequences] == pytest.approx(measured, abs=1e-3)
-        assert metadata[f"mean_{key}"] == pytest.approx(np.mean(measured), abs=1e-3)
+        if key != "carpet_fraction":
+            assert metadata[f"mean_{key}"] == pytest.approx(np.mean(measured), abs=1e-3)
 
 
-def test_exact_is_the_weak_label_minus_objects(dataset):
+def test_exact_is_the_carpet_label_minus_objects(dataset):
     strict_frames, equal_frames = 0, 0
     for i in range(20):
-        for weak, exact in zip(_masks(dataset, i, "labels"), _masks(dataset, i, "exact"), strict=True):
+        for weak, exact in zip(_masks(dataset, i, "carpet"), _masks(dataset, i, "exact"), strict=True):
             assert not (exact & ~weak).any()  # a subset
             strict_frames += bool((weak & ~exact).any())
             equal_frames += bool(np.array_equal(weak, exact))
@@ -324,7 +325,7 @@ def test_static_sequences_move_the_camera_less_than_dynamic_ones(dataset):
     def label_change(rows: list[int]) -> float:
         changes = []
         for i in rows:
-            masks = _masks(dataset, i, "labels")
+            masks = _masks(dataset, i, "carpet")
             changes += [np.mean(a != b) for a, b in zip(masks[:-1], masks[1:], strict=True)]
         return float(np.mean(changes))
 
@@ -365,13 +366,13 @@ def test_a_sequence_depends_only_on_seed_and_index(dataset, tmp_path):
     descriptions = spl_generate._render_all(SMALL, camera, tmp_path, [15, 6])
     assert [d["name"] for d in descriptions] == [synthetic.SEQUENCE_NAMES[15], synthetic.SEQUENCE_NAMES[6]]
     arrays = _all_arrays(tmp_path)
-    assert len(arrays) == 3 * (13 + 7)  # row 6 has 7 frames in the table, so it keeps 7
+    assert len(arrays) == 4 * (13 + 7)  # row 6 has 7 frames in the table, so it keeps 7
     for name, array in arrays.items():
         assert np.array_equal(array, _read(dataset / name)), name
 
 
 def test_labels_are_plausible(dataset):
-    fractions = [np.array([m.mean() for m in _masks(dataset, i, "labels")]) for i in range(20)]
+    fractions = [np.array([m.mean() for m in _masks(dataset, i, "carpet")]) for i in range(20)]
     assert 0.2 < np.mean(np.concatenate(fractions)) < 0.8
     for seq in fractions:
         assert not np.all(seq == 1.0) and not np.all(seq == 0.0)
@@ -386,10 +387,10 @@ def _is_one_run(line: np.ndarray) -> bool:
 
 def test_labels_are_images_of_a_convex_carpet(dataset):
     # The carpet is a convex polygon on a plane, and so is its perspective image clipped by the
-    # image: every row and column of the weak label meets it in one run, whatever the resolution,
+    # image: every row and column of the carpet label meets it in one run, whatever the resolution,
     # and the outline stays within a staircase of its convex hull.
     for i in range(20):
-        for mask in _masks(dataset, i, "labels"):
+        for mask in _masks(dataset, i, "carpet"):
             assert all(_is_one_run(row) for row in mask) and all(_is_one_run(col) for col in mask.T)
             if mask.sum() < 50 or mask.all():
                 continue
@@ -406,7 +407,7 @@ def test_the_field_is_green(dataset):
         for frame_path in sorted((seq / "frames").glob("*.png")):
             hsv = cv2.cvtColor(cv2.imread(str(frame_path)), cv2.COLOR_BGR2HSV)
             field = _read(seq / "exact" / frame_path.name) > 0
-            background = _read(seq / "labels" / frame_path.name) == 0
+            background = _read(seq / "carpet" / frame_path.name) == 0
             green = (hsv[..., 0] >= 30) & (hsv[..., 0] <= 90) & (hsv[..., 1] >= 40)
             if field.any():
                 inside.append(green[field].mean())
@@ -427,7 +428,7 @@ def test_frames_are_not_trivial(dataset):
 def test_temporal_coherence(dataset):
     consecutive, first_last = [], []
     for i in range(20):
-        seq = _masks(dataset, i, "labels")
+        seq = _masks(dataset, i, "carpet")
         consecutive += [_iou(a, b) for a, b in zip(seq[:-1], seq[1:], strict=True)]
         first_last.append(_iou(seq[0], seq[-1]))
     assert np.mean(consecutive) > 0.8

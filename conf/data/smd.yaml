@@ -17,6 +17,9 @@ eval_clip_stride: 2
 # continues its sequence clip after clip, the state carried (truncated backprop through time)
 train_batches: windows
 max_frames: 300        # the paper's 300 frames per video; null for all
+# horizon: train on the sea below the exact horizon line | rectangle: the paper's weak mask, a
+# rectangle from the horizon's mean height down; the exact sea is then scored too (dice_exact)
+label: horizon
 val_fraction: 0.1      # without splits.yaml: by video, seeded; 11 videos give 8 / 1 / 2
 test_fraction: 0.2
 split_seed: 0

@@ -55,7 +55,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Integral
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import cv2
 import numpy as np
@@ -128,6 +128,23 @@ def horizon_mask(
     ys = np.arange(height, dtype=np.float64) + 0.5
     side = nx * (xs - x0)[None, :] + ny * (ys - y0)[:, None]  # (height, width), grows downwards when ny > 0
     return side * np.sign(ny) >= 0
+
+
+Label = Literal["horizon", "rectangle"]
+
+
+def rectangle_mask(sea: np.ndarray) -> np.ndarray:
+    """The paper's weak SMD label ("we only put a rectangular mask as the target"): (H, W) bool.
+
+    The rectangle spans the frame's width from the horizon's mean height down: the top row is the
+    mean over columns of each column's first sea row (a column without sea counts as H), rounded.
+    Where the horizon tilts, it takes sky for sea on one side and leaves sea out on the other.
+    """
+    height = sea.shape[0]
+    first = np.where(sea.any(axis=0), sea.argmax(axis=0), height)
+    rectangle = np.zeros_like(sea, dtype=bool)
+    rectangle[int(np.round(first.mean())) :] = True
+    return rectangle
 
 
 # ---------------------------------------------------------------------------------------------
@@ -453,6 +470,9 @@ class SMDVideos(ClipDataset):
 
     `max_frames` frames from the start of each video (None: all). With on_bad_sample="skip" (the
     default: the distributed data has known faults) bad videos and frames are left out and logged.
+    `label="rectangle"` trains on the paper's weak rectangle (`rectangle_mask`) and keeps the
+    horizon's exact sea as the exact label, which the evaluation scores against as well;
+    `label="horizon"` (the default) trains on the exact sea.
     """
 
     def __init__(
@@ -468,6 +488,7 @@ class SMDVideos(ClipDataset):
         split_seed: Annotated[int, Range(0)] = 0,
         augment: bool | dict | None = False,
         max_frames: Annotated[int, Range(1)] | None = 300,
+        label: Label = "horizon",
         on_bad_sample: BadSamplePolicy = "skip",
         cache: CacheMode = "memory",
         cache_dir: str | Path | None = None,
@@ -483,6 +504,11 @@ class SMDVideos(ClipDataset):
         self.root = Path(root)
         self.split = split
         self.max_frames = max_frames
+        if label not in ("horizon", "rectangle"):
+            raise ConfigError(
+                "data.label", f"must be horizon (the exact sea) or rectangle (the paper's weak mask); got {label!r}"
+            )
+        self.label = label
         if not self.root.is_dir():
             raise MissingDataError(
                 f"data.root={self.root} does not exist; point data.root at the SMD folder holding {VIS_FOLDER}"
@@ -536,9 +562,12 @@ class SMDVideos(ClipDataset):
             return
         for start, stop in good_runs(good):
             label = name if (start, stop) == (0, used) else f"{name}[{start}:{stop}]"
-            self.add_sequence(
-                DecodedSequence(label, decoded["frames"][start:stop], decoded["masks"][start:stop]), self.bad_samples
-            )
+            frames, sea = decoded["frames"][start:stop], decoded["masks"][start:stop]
+            if self.label == "rectangle":
+                sequence = DecodedSequence(label, frames, np.stack([rectangle_mask(m) for m in sea]), sea)
+            else:
+                sequence = DecodedSequence(label, frames, sea)
+            self.add_sequence(sequence, self.bad_samples)
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:

@@ -1,4 +1,4 @@
-"""A procedural RoboCup SPL benchmark: a Nao's head-camera view of a soccer field, with weak and exact labels.
+"""A procedural RoboCup SPL benchmark: a Nao's head-camera view of a soccer field, with weak, carpet and exact labels.
 
 The real task (segmenting the field carpet in a walking robot's camera stream) has no freely
 redistributable data set, so this package renders a stand-in that mirrors the paper's data set and
@@ -41,13 +41,17 @@ exercises the same difficulties:
   optical blur, motion blur along the head's image motion (longer exposures in the dark), shot and
   read noise amplified by the gain, and the Nao's YUV422 chroma subsampling.
 
-Two labels per frame, both 0/255:
+Three labels per frame, all 0/255:
 
-* `labels/` is deliberately weak, as in the paper: 255 wherever a pixel's ray meets the carpet
+* `labels/` is weak, as the paper's hand labels are: what a person draws with a polygon tool on
+  the video (`dflow.data.synthetic.spl.annotator`): a few jittered vertices per field outline,
+  corners cut or overshot, drawn every few frames and carried between them while the camera moves,
+  the robots, ball, goals and people standing on the field included.
+* `carpet/` is the outline such a person aims at: 255 wherever a pixel's ray meets the carpet
   rectangle on the ground plane, i.e. the carpet polygon as the camera sees it, including the lines
-  and the robots, ball, goals and people standing in front of carpet.
+  and whatever stands in front of carpet.
 * `exact/` is the field actually visible: the pixels whose rendered surface is the carpet itself
-  (lines and shadows included, every object excluded, goal nets too). It is a subset of `labels/`
+  (lines and shadows included, every object excluded, goal nets too). It is a subset of `carpet/`
   and equal to it wherever nothing stands in front of the carpet.
 
 Everything is vectorised numpy/OpenCV and deterministic given the seed: sequence `i` depends only
@@ -59,6 +63,7 @@ from __future__ import annotations
 
 from dflow.data.synthetic.spl.generate import (
     BACKGROUND_VALUE,
+    CARPET_DIR,
     EXACT_DIR,
     FRAMES_DIR,
     LABELS_DIR,
@@ -77,6 +82,7 @@ from dflow.data.synthetic.spl.table import (
 
 __all__ = [
     "BACKGROUND_VALUE",
+    "CARPET_DIR",
     "DATASET_TABLE",
     "EXACT_DIR",
     "FRAMES_DIR",

@@ -17,6 +17,7 @@ import numpy as np
 
 from dflow.data.progress import StepProgress
 from dflow.data.staging import METADATA_FILE, check_int, is_current, move_into_place, read_metadata
+from dflow.data.synthetic.spl.annotator import ANNOTATOR, Agreement, _Labeller
 from dflow.data.synthetic.spl.camera import _pinhole_camera, _PinholeCamera
 from dflow.data.synthetic.spl.field import _field_line_texture
 from dflow.data.synthetic.spl.geometry import (
@@ -37,10 +38,11 @@ from dflow.data.synthetic.spl.table import (
     sequence_frame_counts,
 )
 
-SYNTHETIC_VERSION = 3
+SYNTHETIC_VERSION = 4
 
 FRAMES_DIR = "frames"
 LABELS_DIR = "labels"
+CARPET_DIR = "carpet"
 EXACT_DIR = "exact"
 TARGET_VALUE = 255
 BACKGROUND_VALUE = 0
@@ -52,13 +54,15 @@ _RENDER_THREADS = 2
 def _render_frame(
     scene: _Scene, frame: int, camera: _PinholeCamera, sensor: _Sensor
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One camera frame: RGB image (H, W, 3) uint8, weak label and exact label (H, W) uint8 in {0, 255}."""
-    radiance, weak, exact = _render_radiance(scene, frame, camera)
+    """One camera frame: RGB image (H, W, 3) uint8, and the carpet and exact labels (H, W) bool."""
+    radiance, carpet, exact = _render_radiance(scene, frame, camera)
     if scene.look.light_rgb != (1.0, 1.0, 1.0):
         radiance = radiance * np.asarray(scene.look.light_rgb, dtype=radiance.dtype)  # the light's colour
-    image = sensor.expose(scene, frame, camera, radiance)
-    target, background = np.uint8(TARGET_VALUE), np.uint8(BACKGROUND_VALUE)
-    return image, np.where(weak, target, background), np.where(exact, target, background)
+    return sensor.expose(scene, frame, camera, radiance), carpet, exact
+
+
+def _label_png(mask: np.ndarray) -> np.ndarray:
+    return np.where(mask, np.uint8(TARGET_VALUE), np.uint8(BACKGROUND_VALUE))
 
 
 def _write_png(path: pathlib.Path, image: np.ndarray) -> None:
@@ -81,32 +85,49 @@ def _render_sequence(
 ) -> tuple[dict, list[Future]]:
     """Render sequence `index` into out_dir, handing the PNGs to `writer`; gives up once `stop` is set.
 
-    Returns the sequence's description for the metadata and the pending writes.
+    Returns the sequence's description for the metadata (with the weak labels' Agreement under
+    "_agreement", for the split's totals) and the pending writes.
     """
     scene = _sample_scene(seed, index, frames, look)
     sensor = _Sensor(np.random.default_rng([seed, index, 2]), camera.height_px, camera.width_px)
-    dirs = [out_dir / name for name in (FRAMES_DIR, LABELS_DIR, EXACT_DIR)]
+    annotator = _Labeller(np.random.default_rng([seed, index, 3]), camera.height_px, camera.width_px)
+    dirs = [out_dir / name for name in (FRAMES_DIR, LABELS_DIR, CARPET_DIR, EXACT_DIR)]
     for folder in dirs:
         folder.mkdir(parents=True)
-    pending, weak_px, exact_px = [], 0, 0
+    pending, agreement, carpet_px, keyframes = [], Agreement(), 0, 0
     for frame in range(frames):
         if stop.is_set():
             raise _Cancelled
-        image, weak, exact = _render_frame(scene, frame, camera, sensor)
+        image, carpet, exact = _render_frame(scene, frame, camera, sensor)
+        carried = annotator.carried
+        weak = annotator.label(carpet)
+        keyframes += weak is not carried
+        agreement.add(weak, exact, carpet)
+        carpet_px += np.count_nonzero(carpet)
         stem = f"{frame:06d}"
-        for folder, array in zip(dirs, (cv2.cvtColor(image, cv2.COLOR_RGB2BGR), weak, exact), strict=True):
+        arrays = (cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _label_png(weak), _label_png(carpet), _label_png(exact))
+        for folder, array in zip(dirs, arrays, strict=True):
             pending.append(writer.submit(_write_png, folder / f"{stem}.png", array))
-        weak_px += np.count_nonzero(weak)
-        exact_px += np.count_nonzero(exact)
     pixels = frames * camera.width_px * camera.height_px
     return {
         "name": out_dir.name,
         "table_row": asdict(scene.spec),
         "num_frames": frames,
-        "target_fraction": round(weak_px / pixels, 4),
-        "exact_fraction": round(exact_px / pixels, 4),
+        "target_fraction": round(agreement.weak / pixels, 4),
+        "carpet_fraction": round(carpet_px / pixels, 4),
+        "exact_fraction": round(agreement.exact / pixels, 4),
+        "labelled_keyframes": keyframes,
+        **agreement.summary(),
         **scene.description,
+        "_agreement": agreement,
     }, pending
+
+
+def _pooled(agreements: list[Agreement]) -> Agreement:
+    total = Agreement()
+    for agreement in agreements:
+        total = total.merge(agreement)
+    return total
 
 
 class _Cancelled(Exception):
@@ -187,8 +208,10 @@ def generate_synthetic_spl(
     Sequence i, named SEQUENCE_NAMES[i], gets sequence_frame_counts(scale)[i] frames:
     max(MIN_FRAMES, round(table count * scale)); scale=1 gives the table's 2,585 frames.
     Layout: `<root>/<sequence>/frames/NNNNNN.png` (8-bit RGB), `<root>/<sequence>/labels/NNNNNN.png`
-    (the weak label, 8-bit, 255 = the ray meets the carpet, 0 = background),
-    `<root>/<sequence>/exact/NNNNNN.png` (the exact label: 255 = the carpet itself is visible) and
+    (the weak label as an annotator draws it, 8-bit, 255 = field, 0 = background:
+    `dflow.data.synthetic.spl.annotator`), `<root>/<sequence>/carpet/NNNNNN.png` (255 = the ray
+    meets the carpet, objects included), `<root>/<sequence>/exact/NNNNNN.png` (the exact label:
+    255 = the carpet itself is visible) and
     `<root>/dflow_synthetic.json` (parameters, version, per-sequence table row and notes). A root
     already holding this version with the same parameters is returned as is. Otherwise everything
     is rendered into a temporary sibling folder that is then renamed to root, so root is never
@@ -216,6 +239,11 @@ def generate_synthetic_spl(
     try:
         camera = _pinhole_camera(params["width"], params["height"], drawn.hfov_deg, drawn.vfov_deg)
         sequences = _render_all(params, camera, staging)
+        rows_of = (
+            SPLIT_ROWS if not drawn.test_only else {"train": (), "val": (), "test": tuple(range(len(DATASET_TABLE)))}
+        )
+        splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in rows_of.items()}
+        agreements = {s["name"]: s.pop("_agreement") for s in sequences}
         metadata = {
             "generator": "dflow.data.synthetic.spl.generate_synthetic_spl",
             "version": SYNTHETIC_VERSION,
@@ -231,8 +259,17 @@ def generate_synthetic_spl(
             "label": {
                 "target": TARGET_VALUE,
                 "background": BACKGROUND_VALUE,
-                LABELS_DIR: "weak: the pixel's ray meets the carpet rectangle on the ground plane (objects ignored)",
+                LABELS_DIR: "weak: a polygon of a few jittered vertices per field outline, drawn every few frames "
+                "and carried between them, objects included (dflow.data.synthetic.spl.annotator)",
+                CARPET_DIR: "the pixel's ray meets the carpet rectangle on the ground plane (objects included)",
                 EXACT_DIR: "exact: the visible surface is the carpet (lines and shadows included, objects excluded)",
+                "annotator": asdict(ANNOTATOR),
+            },
+            # Dice of labels/ against exact/ (pixels pooled) and labels/' mean distance to carpet/'s outline
+            "label_agreement": {
+                split: _pooled([agreements[name] for name in names]).summary()
+                for split, names in splits.items()
+                if names
             },
             "field": {
                 "length_m": FIELD_LENGTH_M,
@@ -247,10 +284,6 @@ def generate_synthetic_spl(
             "test_only": drawn.test_only,
         }
         (staging / METADATA_FILE).write_text(json.dumps(metadata, indent=2) + "\n")
-        rows_of = (
-            SPLIT_ROWS if not drawn.test_only else {"train": (), "val": (), "test": tuple(range(len(DATASET_TABLE)))}
-        )
-        splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in rows_of.items()}
         (staging / "splits.yaml").write_text(
             "".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items())
         )

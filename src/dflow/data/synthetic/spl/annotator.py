@@ -1,0 +1,179 @@
+"""Weak labels as a person draws them on video with a polygon tool, and how far they are from the truth.
+
+The synthetic SPL benchmark writes three labels per frame:
+
+- `carpet/`: every pixel whose ray meets the carpet, objects standing on it included: the outline a
+  perfect annotator would draw;
+- `exact/`: the pixels where the carpet itself is visible (objects excluded), the truth to score on;
+- `labels/`: the weak label the models train on, drawn from `carpet/` by `Annotator` below the way
+  a person labels a video with a polygon tool.
+
+How the annotator works, per sequence, frame by frame:
+
+1. **Keyframes.** A polygon is drawn on a keyframe and carried unchanged to the frames after it,
+   while the camera moves on. The next keyframe comes after `keyframe_every` frames, or sooner once
+   the carried polygon visibly no longer fits: when it disagrees with the carpet on more than
+   `redraw_fraction` of the frame's pixels (a person scrubbing through the video redraws then).
+2. **A few vertices.** The carpet's outline is traced and cut down to its corners with the
+   Douglas-Peucker algorithm (`cv2.approxPolyDP`, `vertex_tolerance_px`): a field seen through a
+   pinhole is a convex polygon clipped by the image, so 3 to 8 clicks outline it.
+3. **Clicks are imprecise.** Each vertex is moved by Gaussian jitter (a standard deviation drawn
+   per sequence from `jitter_px`, one annotator's care), and pushed along its corner's bisector by
+   up to `corner_px` in or out: corners are cut off or overshot into the wall. A vertex on the
+   image's edge stays on it (the tool snaps to the edge) and slides along it only.
+4. **Objects are included**: the polygon outlines the field, so robots, the ball and goal posts
+   standing on it are labelled field, as in the paper's hand labels.
+
+Why these levels, at 320x240 (every length in px scales with the frame's width over 320). The
+SPL camera's native 1280x960 frames are this size four times over.
+- Jitter of 0.7 to 1.8 px here is 3 to 7 px at the native size: what a click with a mouse on a
+  moving frame, zoomed to fit a screen, lands within.
+- Corners cut or overshot by up to 3 px (12 native px): a corner is clicked once, where the eye
+  puts it, and a field's far corners are small.
+- A keyframe every 5 frames (6 a second at 30 fps) with a redraw once a carried polygon is off by
+  more than 4% of the frame (a strip some 10 px wide along a side of the field): how
+  video-annotation tools (a polygon interpolated or copied between keyframes) are used when every
+  frame of a sequence needs a label. The carried polygon lags a
+  panning head by up to 4 frames, which is where most of the difference lies in dynamic sequences.
+
+The result, on the default data set (`dflow_synthetic.json` lists it per sequence and per split):
+weak against exact labels differ by a Dice of about 0.94, and the weak outline lies on average a
+couple of pixels from the carpet's (`boundary_px`), more in the sequences where the head moves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+_SUBPIXEL_BITS = 4  # cv2.fillPoly draws vertices at 1/16 px
+
+
+@dataclass(frozen=True)
+class Annotator:
+    """A person with a polygon tool; lengths in px at a frame 320 px wide (scaled to the frame's width)."""
+
+    keyframe_every: int = 5
+    redraw_fraction: float = 0.04
+    vertex_tolerance_px: float = 1.5
+    jitter_px: tuple[float, float] = (0.7, 1.8)
+    corner_px: float = 3.0
+    min_region_fraction: float = 0.002  # carpet specks smaller than this share of the frame are not drawn
+
+
+ANNOTATOR = Annotator()
+
+
+class _Labeller:
+    """One sequence's annotator: `label(carpet)` gives frame after frame's weak label, (H, W) bool."""
+
+    def __init__(self, rng: np.random.Generator, height: int, width: int, annotator: Annotator = ANNOTATOR):
+        self.rng, self.height, self.width, self.a = rng, height, width, annotator
+        self.px = width / 320.0
+        self.jitter = float(rng.uniform(*annotator.jitter_px)) * self.px
+        self.carried: np.ndarray | None = None
+        self.since_key = 0
+
+    def label(self, carpet: np.ndarray) -> np.ndarray:
+        """The weak label of the next frame, given its carpet mask (H, W) bool."""
+        a = self.a
+        if self.carried is not None and self.since_key < a.keyframe_every:
+            off = np.count_nonzero(self.carried != carpet) / carpet.size
+            if off <= a.redraw_fraction:
+                self.since_key += 1
+                return self.carried
+        self.carried = self._draw(carpet)
+        self.since_key = 1
+        return self.carried
+
+    def _draw(self, carpet: np.ndarray) -> np.ndarray:
+        """A polygon drawn on this frame: a few jittered vertices per carpet region, filled."""
+        out = np.zeros((self.height, self.width), np.uint8)
+        contours, _ = cv2.findContours(carpet.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        polygons = []
+        for contour in contours:
+            if cv2.contourArea(contour) < self.a.min_region_fraction * carpet.size:
+                continue
+            corners = cv2.approxPolyDP(contour, self.a.vertex_tolerance_px * self.px, True)[:, 0].astype(np.float64)
+            if len(corners) >= 3:
+                polygons.append(self._click(corners))
+        if polygons:
+            scale = 1 << _SUBPIXEL_BITS
+            cv2.fillPoly(out, [np.round(p * scale).astype(np.int32) for p in polygons], 1, cv2.LINE_8, _SUBPIXEL_BITS)
+        return out.astype(bool)
+
+    def _click(self, corners: np.ndarray) -> np.ndarray:
+        """The vertices (K, 2) in (x, y) as clicked: jittered, corners cut or overshot, edges snapped."""
+        k = len(corners)
+        centre = corners.mean(axis=0)
+        before, after = np.roll(corners, 1, axis=0), np.roll(corners, -1, axis=0)
+        bisector = (corners - before) / _norm(corners - before) + (corners - after) / _norm(corners - after)
+        outward = np.where(((corners - centre) * bisector).sum(axis=1, keepdims=True) < 0, -bisector, bisector)
+        outward /= _norm(outward)
+        push = self.rng.uniform(-self.a.corner_px, self.a.corner_px, size=(k, 1)) * self.px
+        clicked = corners + self.rng.normal(0.0, self.jitter, size=(k, 2)) + push * outward
+        right, bottom = self.width - 1, self.height - 1
+        on_left, on_right = corners[:, 0] <= 0, corners[:, 0] >= right
+        on_top, on_bottom = corners[:, 1] <= 0, corners[:, 1] >= bottom
+        clicked[on_left, 0], clicked[on_right, 0] = -0.5, right + 0.5
+        clicked[on_top, 1], clicked[on_bottom, 1] = -0.5, bottom + 0.5
+        return clicked
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    return np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
+
+
+# --- how far two labels are apart --------------------------------------------------------------
+
+
+def _outline(mask: np.ndarray) -> np.ndarray:
+    """The mask's boundary pixels inside the frame (the frame's own edge is not a boundary), bool."""
+    eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    return mask & ~eroded.astype(bool)
+
+
+def boundary_distance_px(mask: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
+    """Sum of the distances (px) from each outline pixel of either mask to the other's outline, and
+    the number of outline pixels: their ratio is the mean symmetric boundary distance."""
+    a, b = _outline(mask), _outline(truth)
+    if not a.any() and not b.any():
+        return 0.0, 0
+    if not a.any() or not b.any():
+        return float(math.hypot(*mask.shape)) * int(a.sum() + b.sum()), int(a.sum() + b.sum())
+    to_b = cv2.distanceTransform((~b).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    to_a = cv2.distanceTransform((~a).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return float(to_b[a].sum() + to_a[b].sum()), int(a.sum() + b.sum())
+
+
+@dataclass
+class Agreement:
+    """Running totals of how a weak label agrees with the exact and the carpet labels."""
+
+    both: int = 0  # pixels in weak and exact
+    weak: int = 0
+    exact: int = 0
+    distance_px: float = 0.0  # to the carpet's outline
+    outline_px: int = 0
+
+    def add(self, weak: np.ndarray, exact: np.ndarray, carpet: np.ndarray) -> None:
+        self.both += int(np.count_nonzero(weak & exact))
+        self.weak += int(np.count_nonzero(weak))
+        self.exact += int(np.count_nonzero(exact))
+        distance, count = boundary_distance_px(weak, carpet)
+        self.distance_px += distance
+        self.outline_px += count
+
+    def merge(self, other: Agreement) -> Agreement:
+        return Agreement(*(getattr(self, f) + getattr(other, f) for f in self.__dataclass_fields__))
+
+    def summary(self) -> dict:
+        """Dice of weak against exact (pixels pooled) and the mean boundary distance to the carpet, px."""
+        total = self.weak + self.exact
+        return {
+            "dice_weak_vs_exact": round(2 * self.both / total, 4) if total else 1.0,
+            "boundary_px": round(self.distance_px / self.outline_px, 3) if self.outline_px else 0.0,
+        }
