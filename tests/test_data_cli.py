@@ -31,12 +31,23 @@ def last_json(result):
 
 def test_stats_counts_by_hand(tmp_path):
     root = make_root(tmp_path)
-    stats = last_json(run_module("dflow.data", "stats", *data_args(root), cwd=tmp_path))
+    for k in range(5):  # exact labels 4 columns wider than the labels (2 at the network's 32 px)
+        (root / f"seq_{k}" / "exact").mkdir()
+        for i in range(6):
+            exact = np.zeros((48, 64), np.uint8)
+            exact[:, : 4 * (i + 1) + 4] = 255
+            cv2.imwrite(str(root / f"seq_{k}" / "exact" / f"{i:05d}.png"), exact)
+    ran = run_module("dflow.data", "stats", *data_args(root), cwd=tmp_path)
+    stats = last_json(ran)
     train = stats["splits"]["train"]
     assert train["sequences"] == ["seq_0", "seq_1", "seq_2"] and train["frames"] == 18 and train["clips"] == 15
     # frame i's label covers columns < 4 (i + 1) of 64: mean over i = 0..5 is 4 * 3.5 / 64
     assert abs(stats["splits"]["test"]["label_coverage_mean"] - 14 / 64) < 1e-3
     assert stats["splits"]["val"]["loader_frames_per_s"] > 0
+    # at 32 px, label columns < 2 (i + 1), exact < 2 (i + 1) + 2: Dice 2 * 42 / (42 + 54), and the
+    # outlines (the last column in each) 2 px apart in every row
+    assert stats["splits"]["test"]["labels"] == {"dice_vs_exact": 0.875, "boundary_px_vs_exact": 2.0}
+    assert "labels against exact: Dice 0.875, outlines 2.00 px apart" in ran.stdout
 
 
 def test_dump_writes_what_the_loader_feeds(tmp_path):

@@ -17,7 +17,9 @@ train_batches: windows
 val_fraction: 0.2      # used only without splits.yaml; the split is by sequence
 test_fraction: 0.2
 split_seed: 0
-label_dir: labels      # labels (weak, the paper's) | exact (the synthetic set's true field pixels)
+# labels: weak, drawn as an annotator would (the paper's kind) | the synthetic set's carpet (its exact
+# outline, objects included) or exact (the visible field, objects excluded; also scored as dice_exact)
+label_dir: labels
 on_bad_sample: error   # error: stop at the first bad file | skip: leave it out and count it in the log
 cache: memory          # memory: decode once per run | disk: also keep decoded arrays in cache_dir
 # One random draw per clip, applied to every frame (training split only); augment=false turns it off.

@@ -1,7 +1,8 @@
 """`python -m dflow.data {synth,stats,preview,dump} [options] [data=NAME data.key=value ...]`
 
     synth    generate a data set's synthetic stand-in into a folder
-    stats    sequences, frames, clips, label coverage and loader speed per split
+    stats    sequences, frames, clips, label coverage and loader speed per split, and how far the
+             labels lie from the exact ones where a data set has both
     preview  a PNG contact sheet of frames with their labels overlaid
     dump     the exact frames and masks a split feeds the model (resized, not augmented), as PNG,
              in the SPL folder layout
@@ -26,6 +27,7 @@ from torch.utils.data import DataLoader
 
 from dflow.config import config_dir, plain
 from dflow.config.overrides import explain
+from dflow.data.agreement import label_agreement
 from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
 from dflow.data.progress import StepProgress
@@ -81,12 +83,22 @@ def cmd_stats(args, overrides: list[str]) -> dict:
             "loader_frames_per_s": round(seen / seconds, 1) if seconds > 0 else None,
         }
         result["splits"][split]["bad_samples_skipped"] = len(ds.bad_samples.skipped)
+        if ds.has_exact:  # how weak the labels are: against the exact ones, per split
+            result["splits"][split]["labels"] = label_agreement(
+                (m for s in ds.sequences for m in s.masks), (e for s in ds.sequences for e in s.exact)
+            )
     for split, s in result["splits"].items():
         print(
             f"{split:5s}: {len(s['sequences']):3d} sequences {s['frames']:6d} frames {s['clips']:6d} clips  "
             f"target {s['label_coverage_mean']:.3f} "
             f"(min {s['label_coverage_min']:.3f}, max {s['label_coverage_max']:.3f})  "
             f"loader {s['loader_frames_per_s']} frames/s"
+            + (
+                f"  labels against exact: Dice {s['labels']['dice_vs_exact']:.3f}, "
+                f"outlines {s['labels']['boundary_px_vs_exact']:.2f} px apart"
+                if "labels" in s
+                else ""
+            )
         )
     return result
 

@@ -36,14 +36,15 @@ SPL camera's native 1280x960 frames are this size four times over.
   frame of a sequence needs a label. The carried polygon lags a
   panning head by up to 4 frames, which is where most of the difference lies in dynamic sequences.
 
-The result, on the default data set (`dflow_synthetic.json` lists it per sequence and per split):
-weak against exact labels differ by a Dice of about 0.94, and the weak outline lies on average a
-couple of pixels from the carpet's (`boundary_px`), more in the sequences where the head moves.
+The result, on the default data set (`dflow_synthetic.json` lists it per sequence and per split
+under `label_agreement`): weak against exact labels score a Dice of 0.978 on the training split,
+0.980 on val and 0.916 on test (whose seq_10 has robots over much of the field: 0.862), and the
+weak outline lies on average 4 to 5 px from the carpet's (`boundary_px`: 5.1, 3.9 and 4.1), up to
+9 px in the sequences where the head pans fast.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
@@ -125,55 +126,3 @@ class _Labeller:
 
 def _norm(v: np.ndarray) -> np.ndarray:
     return np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
-
-
-# --- how far two labels are apart --------------------------------------------------------------
-
-
-def _outline(mask: np.ndarray) -> np.ndarray:
-    """The mask's boundary pixels inside the frame (the frame's own edge is not a boundary), bool."""
-    eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
-    return mask & ~eroded.astype(bool)
-
-
-def boundary_distance_px(mask: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
-    """Sum of the distances (px) from each outline pixel of either mask to the other's outline, and
-    the number of outline pixels: their ratio is the mean symmetric boundary distance."""
-    a, b = _outline(mask), _outline(truth)
-    if not a.any() and not b.any():
-        return 0.0, 0
-    if not a.any() or not b.any():
-        return float(math.hypot(*mask.shape)) * int(a.sum() + b.sum()), int(a.sum() + b.sum())
-    to_b = cv2.distanceTransform((~b).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    to_a = cv2.distanceTransform((~a).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return float(to_b[a].sum() + to_a[b].sum()), int(a.sum() + b.sum())
-
-
-@dataclass
-class Agreement:
-    """Running totals of how a weak label agrees with the exact and the carpet labels."""
-
-    both: int = 0  # pixels in weak and exact
-    weak: int = 0
-    exact: int = 0
-    distance_px: float = 0.0  # to the carpet's outline
-    outline_px: int = 0
-
-    def add(self, weak: np.ndarray, exact: np.ndarray, carpet: np.ndarray) -> None:
-        self.both += int(np.count_nonzero(weak & exact))
-        self.weak += int(np.count_nonzero(weak))
-        self.exact += int(np.count_nonzero(exact))
-        distance, count = boundary_distance_px(weak, carpet)
-        self.distance_px += distance
-        self.outline_px += count
-
-    def merge(self, other: Agreement) -> Agreement:
-        return Agreement(*(getattr(self, f) + getattr(other, f) for f in self.__dataclass_fields__))
-
-    def summary(self) -> dict:
-        """Dice of weak against exact (pixels pooled) and the mean boundary distance to the carpet, px."""
-        total = self.weak + self.exact
-        return {
-            "dice_weak_vs_exact": round(2 * self.both / total, 4) if total else 1.0,
-            "boundary_px": round(self.distance_px / self.outline_px, 3) if self.outline_px else 0.0,
-        }

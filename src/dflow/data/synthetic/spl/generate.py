@@ -15,9 +15,10 @@ from dataclasses import asdict
 import cv2
 import numpy as np
 
+from dflow.data.agreement import Agreement
 from dflow.data.progress import StepProgress
 from dflow.data.staging import METADATA_FILE, check_int, is_current, move_into_place, read_metadata
-from dflow.data.synthetic.spl.annotator import ANNOTATOR, Agreement, _Labeller
+from dflow.data.synthetic.spl.annotator import ANNOTATOR, _Labeller
 from dflow.data.synthetic.spl.camera import _pinhole_camera, _PinholeCamera
 from dflow.data.synthetic.spl.field import _field_line_texture
 from dflow.data.synthetic.spl.geometry import (
