@@ -264,3 +264,40 @@ def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
     saved = list(csv.DictReader((tmp_path / "sweep" / "groups.csv").open()))
     assert [r["n"] for r in saved] == ["3", "1", "2"]
     assert float(saved[0]["test_dice_stream_std"]) == pytest.approx(stream.std(ddof=1))
+
+
+def test_report_adds_a_dflow_eval_of_its_runs_as_columns(tmp_path, capsys):
+    """--eval shifted=<folder>: each run's scores in that dflow.eval result (matched by its
+    checkpoint's run folder; engine rows and other runs' checkpoints left out), and their mean."""
+    from dflow.report import ReportError, main, report
+
+    shifted = {"0": 0.70, "1": 0.74, "2": 0.66}
+    models = {}
+    for i, (seed, dice) in enumerate(shifted.items()):
+        run = tmp_path / "sweep" / str(i)
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["model=dflow_small", f"seed={seed}"]))
+        (run / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.8}))
+        checkpoint = str(run / "checkpoints" / "epoch003.ckpt")
+        label = "D-Flow_small" if i == 0 else f"D-Flow_small ({i + 1})"
+        models[label] = {"checkpoint": checkpoint, "dice_stream": dice, "dice": dice + 0.01, "dice_exact_stream": dice}
+        models[f"{label} @ openvino"] = {"checkpoint": checkpoint, "dice_stream": 0.0, "engine": "openvino"}
+    models["elsewhere"] = {"checkpoint": str(tmp_path / "other" / "checkpoints" / "a.ckpt"), "dice_stream": 0.1}
+    (tmp_path / "eval").mkdir()
+    (tmp_path / "eval" / "metrics.json").write_text(json.dumps({"split": "test", "models": models}))
+    result = report(tmp_path / "sweep", evals={"shifted": tmp_path / "eval"})
+    assert [r["shifted_dice_stream"] for r in result["rows"]] == list(shifted.values())
+    assert [r["shifted_dice"] for r in result["rows"]] == pytest.approx([v + 0.01 for v in shifted.values()])
+    (group,) = result["groups"]
+    values = np.array(list(shifted.values()))
+    assert group["shifted_dice_stream"]["mean"] == pytest.approx(values.mean())
+    assert group["shifted_dice_stream"]["std"] == pytest.approx(values.std(ddof=1))
+    main([str(tmp_path / "sweep"), "--eval", f"shifted={tmp_path / 'eval'}"])
+    assert "shifted: Dice (streaming)" in capsys.readouterr().out
+    (tmp_path / "lone" / "r").mkdir(parents=True)
+    (tmp_path / "lone" / "r" / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.8}))
+    with pytest.raises(ReportError, match=r"--eval shifted=.*none of its checkpoints belongs to a run"):
+        report(tmp_path / "lone", evals={"shifted": tmp_path / "eval"})
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "sweep"), "--eval", "no-name"])
+    assert "expected NAME=FOLDER" in capsys.readouterr().err

@@ -8,6 +8,9 @@ Every folder under <dir> with a metrics.json of dflow.train is a run. Writes to 
 train time, best val Dice, test metrics, inference profile) and learning_curves.png (train and
 val loss and val Dice, streaming and window, per epoch, one panel per run, from each run's
 history.csv), like the paper's appendix.
+`--eval NAME=FOLDER` (repeatable) adds the scores a `dflow.eval runs=<dir> ...` result folder
+holds for these runs' checkpoints as columns `NAME: Dice (streaming)`, `(window)` and `exact
+(streaming)`: the same runs scored on another data set (a domain-shifted one) or split.
 Runs that differ only in their seed (a `-m seed=1,2,3` sweep, or runs sharing a `label`) form a
 group: report.md then ends with a table of each group's mean ± standard deviation (n - 1) and n
 for every metric, and groups.csv holds the same numbers. The last line printed is a JSON object
@@ -43,6 +46,7 @@ COLUMNS = (
     ("test_dice_stream_last", "last frames", "{:.3f}"),
     ("test_dice", "Test Dice (window)", "{:.3f}"),
     ("test_dice_exact", "Test Dice (exact)", "{:.3f}"),
+    ("test_dice_exact_stream", "Test Dice (exact, streaming)", "{:.3f}"),
     ("test_iou", "Test IoU", "{:.3f}"),
     ("test_silhouette", "Test silhouette", "{:.1%}"),
     ("test_temporal_agreement", "Temporal agreement", "{:.3f}"),
@@ -61,7 +65,7 @@ def group_label(row: dict[str, Any]) -> str:
     return " ".join(_SEED.sub(" ", str(row["label"])).split()) or "defaults"
 
 
-def group_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def group_rows(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> list[dict[str, Any]]:
     """Runs grouped by `group_label`, in order of first appearance: for each group its label,
     runs, n, and every measured column as {"mean", "std" (sample, None for one run), "n"}."""
     groups: dict[str, list[dict[str, Any]]] = {}
@@ -70,7 +74,7 @@ def group_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     found = []
     for label, members in groups.items():
         entry: dict[str, Any] = {"label": label, "runs": [m["run"] for m in members], "n": len(members)}
-        for key, _, _ in COLUMNS:
+        for key, _, _ in columns:
             if key in SETTINGS:
                 continue
             values = [float(m[key]) for m in members if isinstance(m.get(key), int | float) and not math.isnan(m[key])]
@@ -81,12 +85,12 @@ def group_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return found
 
 
-def groups_markdown(groups: list[dict[str, Any]]) -> str:
+def groups_markdown(groups: list[dict[str, Any]], columns: tuple = COLUMNS) -> str:
     """Mean ± std (n) per group and column, for the groups of more than one run."""
     shown = [g for g in groups if g["n"] > 1]
     if not shown:
         return ""
-    columns = [c for c in COLUMNS if c[0] not in SETTINGS and any(c[0] in g for g in shown)]
+    columns = [c for c in columns if c[0] not in SETTINGS and any(c[0] in g for g in shown)]
     lines = ["| Label | n | " + " | ".join(h for _, h, _ in columns) + " |", "|" + "---|" * (len(columns) + 2)]
     for group in shown:
         cells = []
@@ -103,8 +107,8 @@ def groups_markdown(groups: list[dict[str, Any]]) -> str:
     return "\n### By label, over seeds: mean ± standard deviation\n\n" + "\n".join(lines) + "\n"
 
 
-def write_groups_csv(groups: list[dict[str, Any]], path: Path) -> None:
-    keys = [k for k, _, _ in COLUMNS if k not in SETTINGS]
+def write_groups_csv(groups: list[dict[str, Any]], path: Path, columns: tuple = COLUMNS) -> None:
+    keys = [k for k, _, _ in columns if k not in SETTINGS]
     fields = ["label", "n"] + [f"{k}_{part}" for k in keys for part in ("mean", "std")]
     with path.open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields)
@@ -150,6 +154,7 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         "test_dice_stream_last": metrics.get("test/dice_stream_last"),
         "test_dice": metrics.get("test/dice"),
         "test_dice_exact": metrics.get("test/dice_exact"),
+        "test_dice_exact_stream": metrics.get("test/dice_exact_stream"),
         "test_iou": metrics.get("test/iou"),
         "test_silhouette": metrics.get("test/silhouette"),
         "test_temporal_agreement": metrics.get("test/temporal_agreement"),
@@ -164,16 +169,16 @@ def cell(value: Any, fmt: str) -> str:
     return fmt.format(value)
 
 
-def markdown(rows: list[dict[str, Any]]) -> str:
-    columns = [c for c in COLUMNS if any(r.get(c[0]) not in (None, "") for r in rows)]
+def markdown(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> str:
+    columns = [c for c in columns if any(r.get(c[0]) not in (None, "") for r in rows)]
     lines = ["| " + " | ".join(h for _, h, _ in columns) + " |", "|" + "---|" * len(columns)]
     for row in rows:
         lines.append("| " + " | ".join(cell(row.get(k), fmt) for k, _, fmt in columns) + " |")
     return "\n".join(lines) + "\n"
 
 
-def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
-    keys = ["run"] + [k for k, _, _ in COLUMNS]
+def write_csv(rows: list[dict[str, Any]], path: Path, columns: tuple = COLUMNS) -> None:
+    keys = ["run"] + [k for k, _, _ in columns]
     with path.open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=keys, extrasaction="ignore")
         writer.writeheader()
@@ -231,7 +236,47 @@ def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> dict[str, di
     return drawn
 
 
-def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
+# the scores a dflow.eval result adds per run, as (metric in its metrics.json, heading suffix)
+EVAL_SCORES = (
+    ("dice_stream", "Dice (streaming)"),
+    ("dice", "Dice (window)"),
+    ("dice_exact_stream", "exact (streaming)"),
+)
+
+
+def eval_columns(name: str, folder: str | Path, rows: list[dict[str, Any]]) -> tuple:
+    """Add the scores of the dflow.eval result in `folder` to the rows of the runs it scored
+    (matched by their checkpoint's run folder) as `<name>_<metric>`; returns the new columns."""
+    path = Path(folder).expanduser()
+    path = path / "metrics.json" if path.is_dir() else path
+    try:
+        result = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ReportError(
+            f"--eval {name}={folder}: {path} cannot be read ({err}); give a result folder of dflow.eval"
+        ) from None
+    if not isinstance(result, dict) or not isinstance(result.get("models"), dict):
+        raise ReportError(f"--eval {name}={folder}: {path} is not a dflow.eval result (no 'models')")
+    by_run = {}
+    for scores in result["models"].values():
+        checkpoint = scores.get("checkpoint") if isinstance(scores, dict) else None
+        if checkpoint and "engine" not in scores:
+            by_run[Path(checkpoint).expanduser().resolve().parent.parent] = scores
+    matched = 0
+    for row in rows:
+        scores = by_run.get(Path(row["run"]).resolve())
+        matched += scores is not None
+        for metric, _ in EVAL_SCORES:
+            row[f"{name}_{metric}"] = None if scores is None else scores.get(metric)
+    if not matched:
+        raise ReportError(
+            f"--eval {name}={folder}: none of its checkpoints belongs to a run under this folder; "
+            "give the result of dflow.eval runs=<this folder>"
+        )
+    return tuple((f"{name}_{metric}", f"{name}: {heading}", "{:.3f}") for metric, heading in EVAL_SCORES)
+
+
+def report(folder: str | Path, out: str | Path | None = None, evals: dict[str, str] | None = None) -> dict[str, Any]:
     folder = Path(folder).expanduser()
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; give a run or sweep folder of dflow.train")
@@ -239,6 +284,9 @@ def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
     if not runs:
         raise ReportError(f"{folder} holds no dflow.train run (a folder with metrics.json)")
     rows = [run_row(r) for r in runs]
+    columns = COLUMNS
+    for name, eval_folder in (evals or {}).items():
+        columns = columns + eval_columns(name, eval_folder, rows)
     out_dir = Path(out).expanduser() if out else folder
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {
@@ -247,27 +295,43 @@ def report(folder: str | Path, out: str | Path | None = None) -> dict[str, Any]:
         "curves": out_dir / "learning_curves.png",
         "groups": out_dir / "groups.csv",
     }
-    groups = group_rows(rows)
-    paths["markdown"].write_text(markdown(rows) + groups_markdown(groups))
-    write_csv(rows, paths["csv"])
-    write_groups_csv(groups, paths["groups"])
+    groups = group_rows(rows, columns)
+    paths["markdown"].write_text(markdown(rows, columns) + groups_markdown(groups, columns))
+    write_csv(rows, paths["csv"], columns)
+    write_groups_csv(groups, paths["groups"], columns)
     curves = plot_learning_curves(rows, paths["curves"])
     return {
         "curves": curves,
         "written": {k: str(v) for k, v in paths.items()},
         "rows": [{k: v for k, v in r.items() if k != "history"} for r in rows],
         "groups": groups,
+        "columns": [key for key, _, _ in columns],
     }
+
+
+def _named_folder(text: str) -> tuple[str, str]:
+    name, sep, folder = text.partition("=")
+    if not sep or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name) or not folder:
+        raise argparse.ArgumentTypeError(f"expected NAME=FOLDER (e.g. shifted=logs/eval/runs/<run>); got {text!r}")
+    return name, folder
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m dflow.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("folder", help="a run or sweep folder of dflow.train")
     parser.add_argument("--out", help="where to write report.md, report.csv and learning_curves.png (default: folder)")
+    parser.add_argument(
+        "--eval",
+        action="append",
+        type=_named_folder,
+        default=[],
+        metavar="NAME=FOLDER",
+        help="add the scores of a dflow.eval result folder of these runs as NAME columns (repeatable)",
+    )
     args = parser.parse_args(argv)
     with user_errors("report"):
-        result = report(args.folder, args.out)
-    print(markdown([{**r, "history": []} for r in result["rows"]]) + groups_markdown(result["groups"]))
+        result = report(args.folder, args.out, dict(args.eval))
+    print((Path(result["written"]["markdown"])).read_text())
     print(json.dumps(result))
 
 
