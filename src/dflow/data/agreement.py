@@ -54,6 +54,14 @@ class Agreement:
     def merge(self, other: Agreement) -> Agreement:
         return Agreement(*(getattr(self, f) + getattr(other, f) for f in self.__dataclass_fields__))
 
+    @classmethod
+    def pooled(cls, agreements) -> Agreement:
+        """The totals of several (the sequences of a split)."""
+        total = cls()
+        for agreement in agreements:
+            total = total.merge(agreement)
+        return total
+
     def summary(self) -> dict:
         """Dice of weak against exact (pixels pooled) and the mean boundary distance to the carpet, px."""
         total = self.weak + self.exact
@@ -66,14 +74,9 @@ class Agreement:
 def label_agreement(masks, exact) -> dict:
     """Dice of `masks` against `exact` (both (N, H, W) bool), pixels pooled, and the mean distance
     between their outlines in px."""
-    both = weak = truth = 0
-    distance, count = 0.0, 0
+    total = Agreement()
     for m, e in zip(masks, exact, strict=True):
-        m, e = np.asarray(m, bool), np.asarray(e, bool)
-        both, weak, truth = both + int(np.count_nonzero(m & e)), weak + int(m.sum()), truth + int(e.sum())
-        d, n = boundary_distance_px(m, e)
-        distance, count = distance + d, count + n
-    return {
-        "dice_vs_exact": round(2 * both / (weak + truth), 4) if weak + truth else 1.0,
-        "boundary_px_vs_exact": round(distance / count, 3) if count else 0.0,
-    }
+        e = np.asarray(e, bool)
+        total.add(np.asarray(m, bool), e, e)
+    summary = total.summary()
+    return {"dice_vs_exact": summary["dice_weak_vs_exact"], "boundary_px_vs_exact": summary["boundary_px"]}

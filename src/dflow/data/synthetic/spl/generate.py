@@ -124,13 +124,6 @@ def _render_sequence(
     }, pending
 
 
-def _pooled(agreements: list[Agreement]) -> Agreement:
-    total = Agreement()
-    for agreement in agreements:
-        total = total.merge(agreement)
-    return total
-
-
 class _Cancelled(Exception):
     """Raised in a render thread after another one failed."""
 
@@ -268,7 +261,7 @@ def generate_synthetic_spl(
             },
             # Dice of labels/ against exact/ (pixels pooled) and labels/' mean distance to carpet/'s outline
             "label_agreement": {
-                split: _pooled([agreements[name] for name in names]).summary()
+                split: Agreement.pooled(agreements[name] for name in names).summary()
                 for split, names in splits.items()
                 if names
             },
