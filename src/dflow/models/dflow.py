@@ -7,8 +7,10 @@ The network performs the paper's one-step prediction: from a clip of frames it p
 target-area mask of the clip's last frame. Because every cell carries its state, the same weights
 also run one frame at a time (`step`), which is how a robot streams.
 
-With `stem_stride` s > 1 (`model=dflow_fast`), each flow first runs a strided 3x3 convolution
-(colour channels -> `stem_channels`, stride s, ReLU), so its cells work on 1/s^2 of the pixels;
+With `stem_stride` s > 1 (`model=dflow_fast`), each flow first runs a strided k x k convolution
+(colour channels -> `stem_channels`, stride s, ReLU; k = `stem_kernel_size`, 3 by default), so its
+cells work on 1/s^2 of the pixels. A kernel narrower than its stride skips pixels: at stride 4 a
+3x3 kernel reads 9 of every 16, and from 7x7 on the kernels overlap and read every pixel;
 the logits are upsampled bilinearly back to the frame's size. That is the variant for CPUs
 without fast bf16 convolutions.
 """
@@ -44,6 +46,7 @@ class Flow(nn.Module):
         kernel_size: int = 3,
         stem_stride: int = 1,
         stem_channels: int = 8,
+        stem_kernel_size: int = 3,
     ):
         super().__init__()
         if not hidden_channels:
@@ -57,7 +60,8 @@ class Flow(nn.Module):
         self.stem: nn.Module | None = None
         if stem_stride > 1:
             self.stem = nn.Sequential(
-                nn.Conv2d(in_channels, stem_channels, 3, stride=stem_stride, padding=1), nn.ReLU(inplace=True)
+                nn.Conv2d(in_channels, stem_channels, stem_kernel_size, stride=stem_stride, padding=stem_kernel_size // 2),
+                nn.ReLU(inplace=True),
             )
             in_channels = stem_channels
         for width in hidden_channels:
@@ -116,16 +120,20 @@ class DFlow(RecurrentModel):
         decoder_kernel_size: Annotated[int, Odd(), Range(1), Note("keeps the frame size")] = 3,
         stem_stride: Annotated[int, Range(1)] = 1,
         stem_channels: Annotated[int, Range(1)] = 8,
+        stem_kernel_size: Annotated[int, Odd(), Range(1), Note("the stem's kernel; odd keeps the cell size")] = 3,
     ):
         super().__init__()
         if not colours:
             raise ValueError("D-Flow needs at least one flow: colours is empty")
         if int(stem_stride) < 1:
             raise ValueError(f"model.stem_stride must be 1 (no stem) or more; got {stem_stride}")
+        if int(stem_kernel_size) < 1 or int(stem_kernel_size) % 2 == 0:
+            raise ValueError(f"model.stem_kernel_size must be odd (3, 5, 7: padding k // 2 keeps the cell size); got {stem_kernel_size}")
         cell = dict(cell or {"name": "convmgu"})
         self.stem_stride = int(stem_stride)
         self.flows = nn.ModuleList(
-            Flow(c, hidden_channels, cell, kernel_size, self.stem_stride, stem_channels) for c in colours
+            Flow(c, hidden_channels, cell, kernel_size, self.stem_stride, stem_channels, int(stem_kernel_size))
+            for c in colours
         )
         widths = {f.out_channels for f in self.flows}
         if len(widths) != 1:
@@ -139,7 +147,7 @@ class DFlow(RecurrentModel):
         return tuple(f.init_state(batch_size, height, width, device=device, dtype=dtype) for f in self.flows)
 
     def cell_size(self, height: int, width: int) -> tuple[int, int]:
-        """The size the cells see for a frame of height x width: the stem's output (k 3, padding 1)."""
+        """The size the cells see for a frame of height x width: the stem's output (odd k, padding k // 2)."""
         s = self.stem_stride
         return (height - 1) // s + 1, (width - 1) // s + 1
 
