@@ -101,17 +101,37 @@ def test_dflow_fast_upsamples_the_low_resolution_logits_bilinearly():
 
 def test_dflow_cpu_is_dflow_small_behind_a_stride_4_stem_counted_by_hand():
     """conf/model/dflow_cpu.yaml: the parameters and FLOPs its derivation states, cells at 1/16
-    of the pixels."""
+    of the pixels behind 7x7 stems."""
     from dflow.deploy.specs import model_from_config
     from dflow.evaluation.profiling import flops_per_frame
 
     net = model_from_config("dflow_cpu")
-    assert sum(p.numel() for p in net.parameters()) == (224 + 10_120 + 14_440) + (80 + 10_120 + 14_440) + 181
+    assert sum(p.numel() for p in net.parameters()) == (1_184 + 10_120 + 14_440) + (400 + 10_120 + 14_440) + 181
     assert [tuple(h.shape) for h in net.init_state(1, 240, 320)[0][0]] == [(1, 20, 60, 80)]
     # multiply-adds per cell pixel (80 x 60): each flow's ConvMGUs 2 (9 * 28 * 20) + 2 (9 * 40 * 20),
-    # the decoder 9 * 20, the stems 8 * 27 and 8 * 9; the Y transform 3 per frame pixel
-    per_cell_pixel = 2 * (2 * 9 * 28 * 20 + 2 * 9 * 40 * 20) + 9 * 20 + 8 * 27 + 8 * 9
-    assert flops_per_frame(net, 240, 320) == 2 * (per_cell_pixel * 80 * 60 + 3 * 320 * 240) == 474_969_600
+    # the decoder 9 * 20, the stems 8 * 49 * 3 and 8 * 49; the Y transform 3 per frame pixel
+    per_cell_pixel = 2 * (2 * 9 * 28 * 20 + 2 * 9 * 40 * 20) + 9 * 20 + 8 * 147 + 8 * 49
+    assert flops_per_frame(net, 240, 320) == 2 * (per_cell_pixel * 80 * 60 + 3 * 320 * 240) == 487_257_600
+
+
+def test_a_stem_wider_than_its_stride_reads_every_pixel():
+    """At stride 4 over 16 rows (cells i = 0..3), a k x k stem with padding k // 2 reads rows
+    4i - k // 2 .. 4i + k // 2: for 3x3 never the rows 2 mod 4 nor the last (15); for 5x5 all but
+    row 15; for 7x7 all. Columns alike."""
+
+    def unread(kernel):
+        torch.manual_seed(0)
+        net = build_model("dflow", colours=["y"], hidden_channels=[2], stem_stride=4, stem_kernel_size=kernel).double()
+        frame = torch.rand(1, 1, 3, 16, 16, dtype=torch.double, requires_grad=True)
+        net(frame).sum().backward()
+        seen = frame.grad.abs().sum(dim=(0, 1, 2)) > 0
+        return sorted({int(r) for r in torch.nonzero(~seen.any(dim=1))}), seen.shape
+
+    assert unread(3) == ([2, 6, 10, 14, 15], (16, 16))
+    assert unread(5) == ([15], (16, 16))
+    assert unread(7) == ([], (16, 16))
+    with pytest.raises(ValueError, match="stem_kernel_size"):
+        build_model("dflow", stem_stride=4, stem_kernel_size=4)
 
 
 def test_stem_parameters_counted_by_hand():

@@ -60,7 +60,7 @@ class Flow(nn.Module):
         self.stem: nn.Module | None = None
         if stem_stride > 1:
             self.stem = nn.Sequential(
-                nn.Conv2d(in_channels, stem_channels, stem_kernel_size, stride=stem_stride, padding=stem_kernel_size // 2),
+                nn.Conv2d(in_channels, stem_channels, stem_kernel_size, stem_stride, padding=stem_kernel_size // 2),
                 nn.ReLU(inplace=True),
             )
             in_channels = stem_channels
@@ -128,7 +128,9 @@ class DFlow(RecurrentModel):
         if int(stem_stride) < 1:
             raise ValueError(f"model.stem_stride must be 1 (no stem) or more; got {stem_stride}")
         if int(stem_kernel_size) < 1 or int(stem_kernel_size) % 2 == 0:
-            raise ValueError(f"model.stem_kernel_size must be odd (3, 5, 7: padding k // 2 keeps the cell size); got {stem_kernel_size}")
+            raise ValueError(
+                f"model.stem_kernel_size must be odd (padding k // 2 keeps the cell size); got {stem_kernel_size}"
+            )
         cell = dict(cell or {"name": "convmgu"})
         self.stem_stride = int(stem_stride)
         self.flows = nn.ModuleList(
