@@ -224,6 +224,43 @@ def test_eval_writes_the_drift_curves_by_frame_index(table_eval, compose_config)
     assert figure is not None and figure.shape[0] > 200
 
 
+def test_eval_writes_each_sequences_streaming_dice(table_eval, compose_config):
+    """stream_sequences.csv: per model and sequence, Dice over all its frames, against the labels
+    and the exact labels, and the field's predicted and labelled share of its pixels, checked for
+    a handcrafted method against OpenCV and scikit-learn; the sequences pool to dice_stream."""
+    from sklearn.metrics import f1_score
+
+    base, out, printed = table_eval
+    with (out / "stream_sequences.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert {r["model"] for r in rows} == set(printed["models"])
+    cfg = compose_config(["debug=smoke", *paths_under(base)], config_name="eval", return_hydra_config=False)
+    sequences = SegmentationDataModule(**plain(cfg.data)).dataset("test").sequences
+    gaussian = {r["sequence"]: r for r in rows if r["model"] == "adaptive_gaussian"}
+    assert list(gaussian) == [s.name for s in sequences]
+    for s in sequences:
+        preds = []
+        for frame in s.frames:
+            y = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2YUV)[..., 0].astype(np.float32)
+            preds.append(y <= cv2.GaussianBlur(y, (51, 51), 0, borderType=cv2.BORDER_REPLICATE) * 0.8)
+        pred = np.stack(preds).ravel()
+        label = np.stack([np.asarray(m, dtype=bool) for m in s.masks]).ravel()
+        exact = np.stack([np.asarray(m, dtype=bool) for m in s.exact]).ravel()
+        row = gaussian[s.name]
+        assert int(row["frames"]) == len(s.frames)
+        assert float(row["dice"]) == pytest.approx(f1_score(label, pred), abs=1e-6)
+        assert float(row["dice_exact"]) == pytest.approx(f1_score(exact, pred), abs=1e-6)
+        assert float(row["field_predicted"]) == pytest.approx(pred.mean(), abs=1e-6)
+        assert float(row["field_labelled"]) == pytest.approx(label.mean(), abs=1e-6)
+    # the per-sequence counts pool to the split's figure: 2 TP / (2 TP + FP + FN) over all frames
+    height, width = sequences[0].frames[0].shape[:2]
+    both = total = 0.0
+    for r in (r for r in rows if r["model"] == "D-Flow_small"):
+        shares = (float(r["field_predicted"]) + float(r["field_labelled"])) * int(r["frames"]) * height * width
+        both, total = both + float(r["dice"]) * shares, total + shares  # dice * (2 TP + FP + FN) = 2 TP
+    assert both / total == pytest.approx(printed["models"]["D-Flow_small"]["dice_stream"], abs=1e-5)
+
+
 def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
     """Three runs of one recipe (seed=1,2,3 among their overrides) and one of another: the group
     has numpy's mean and sample standard deviation of each metric, n=3, and the lone run n=1."""

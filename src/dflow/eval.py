@@ -17,6 +17,8 @@ folder gets
     qualitative.png  a row per test frame: the frame, its label, then each model's prediction
     stream_drift.csv streaming Dice and the state's RMS value by frame index, per model
     stream_drift.png the same drawn: does accuracy fall, or the state grow, as the state ages?
+    stream_sequences.csv streaming Dice per model and sequence, with the field's predicted and
+                     labelled share of its pixels: which sequences fail, under- or over-segmented
 
 A checkpoint's folder names it in tables (its run's `label`, else its overrides). With `engines`,
 each trained model is also exported and streamed in each deployment engine (ONNX Runtime,
@@ -50,6 +52,7 @@ from dflow.evaluation.engines import parse_engine, score_engines
 from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, write_png
 from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
+from dflow.evaluation.streaming import FrameCurves
 from dflow.plugins import check_names, config_options, find_config
 from dflow.registry import UnknownNameError
 from dflow.training.checkpoints import read_checkpoint
@@ -170,9 +173,9 @@ def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> Segmentati
     return task
 
 
-def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple]], dict[str, list[dict]]]:
+def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple]], dict[str, FrameCurves]]:
     """-> (the metrics.json content, {label: {clip index: (frame, prediction, label)}} for the
-    figure, {label: rows by frame index} for the drift curves)."""
+    figure, {label: its streaming counts by frame index and by sequence})."""
     validate(cfg, "eval")  # split among the rest: one of dflow.data.clips.EVAL_SPLITS
     use_allocator(str(cfg.get("allocator", "reuse")))
     split = str(cfg.get("split", "test"))
@@ -189,7 +192,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     )
     results: dict[str, dict[str, float]] = {}
     figure_rows: dict[str, dict[int, tuple]] = {}
-    drift: dict[str, list[dict]] = {}
+    drift: dict[str, FrameCurves] = {}
     for i, (label, source) in enumerate(todo, 1):
         log.info("model %d/%d: %s", i, len(todo), label)
         L.seed_everything(int(cfg.seed), workers=True)
@@ -221,7 +224,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
             log.info("engines: %s has no trained weights to export; scored in PyTorch only", label)
         figure_rows[label] = chosen.rows
         if split in streaming.curves:
-            drift[label] = streaming.curves[split].rows()
+            drift[label] = streaming.curves[split]
     result = {
         "split": split,
         "data": {
@@ -235,18 +238,26 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     return result, figure_rows, drift
 
 
-def write_drift(drift: dict[str, list[dict]], output_dir: Path) -> None:
-    """stream_drift.csv (model, frame, dice, sequences, state_rms) and stream_drift.png."""
+def write_drift(drift: dict[str, FrameCurves], output_dir: Path) -> None:
+    """stream_drift.csv (model, frame, dice, sequences, state_rms), stream_drift.png and
+    stream_sequences.csv (model, sequence, frames, dice, dice_exact, field_predicted, field_labelled)."""
     import csv
 
     if not drift:
         return
+    by_frame = {label: curves.rows() for label, curves in drift.items()}
     with (output_dir / "stream_drift.csv").open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=["model", "frame", "dice", "sequences", "state_rms"])
         writer.writeheader()
-        for label, rows in drift.items():
+        for label, rows in by_frame.items():
             writer.writerows({"model": label, **row} for row in rows)
-    plot_drift(drift, output_dir / "stream_drift.png")
+    plot_drift(by_frame, output_dir / "stream_drift.png")
+    columns = ["model", "sequence", "frames", "dice", "dice_exact", "field_predicted", "field_labelled"]
+    with (output_dir / "stream_sequences.csv").open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        for label, curves in drift.items():
+            writer.writerows({"model": label, **row} for row in curves.sequence_rows())
 
 
 def markdown_table(result: dict[str, Any]) -> str:
@@ -305,7 +316,7 @@ def hydra_main(cfg: DictConfig) -> None:
         write_png(output_dir / "qualitative.png", figure)
     print(markdown_table(result))
     log.info(
-        "wrote %s, %s, %s and stream_drift.csv/.png",
+        "wrote %s, %s, %s, stream_drift.csv/.png and stream_sequences.csv",
         output_dir / "metrics.json",
         output_dir / "results.md",
         output_dir / "qualitative.png",

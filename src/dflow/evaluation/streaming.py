@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 import torch
@@ -107,13 +108,49 @@ class StreamCounts:
 
 @dataclass
 class FrameCurves:
-    """Counts by frame index t over a split's sequences (every list grows to the longest sequence)."""
+    """Counts by frame index t over a split's sequences (every list grows to the longest sequence),
+    and by sequence (`by_sequence`: which sequences a model fails on, and whether it under- or
+    over-segments them)."""
 
     tp: list[float] = field(default_factory=list)
     fp: list[float] = field(default_factory=list)
     fn: list[float] = field(default_factory=list)
     sequences: list[int] = field(default_factory=list)  # how many sequences reach frame t
     state_rms: list[float] = field(default_factory=list)  # summed over those sequences
+    # name -> [frames, pixels, tp, fp, fn, exact tp, exact fp, exact fn, frames with an exact label]
+    by_sequence: dict[str, list[float]] = field(default_factory=dict)
+
+    def add_to_sequence(
+        self, name: str, found: tuple[float, float, float], exact: tuple[float, float, float] | None, pixels: int
+    ) -> None:
+        """One frame of sequence `name`: its counts against the label and the exact label (or None)."""
+        counts = self.by_sequence.setdefault(name, [0.0] * 9)
+        counts[0] += 1
+        counts[1] += pixels
+        for i, value in enumerate(found):
+            counts[2 + i] += value
+        if exact is not None:
+            for i, value in enumerate(exact):
+                counts[5 + i] += value
+            counts[8] += 1
+
+    def sequence_rows(self) -> list[dict[str, Any]]:
+        """One row per sequence, in streaming order: sequence, frames, dice, dice_exact (NaN where
+        not every frame has an exact label), field_predicted and field_labelled (fractions of the
+        sequence's pixels)."""
+        rows = []
+        for name, (frames, pixels, tp, fp, fn, etp, efp, efn, exact) in self.by_sequence.items():
+            rows.append(
+                {
+                    "sequence": name,
+                    "frames": int(frames),
+                    "dice": dice(tp, fp, fn),
+                    "dice_exact": dice(etp, efp, efn) if exact == frames else float("nan"),
+                    "field_predicted": (tp + fp) / pixels,
+                    "field_labelled": (tp + fn) / pixels,
+                }
+            )
+        return rows
 
     def add(self, t: int, found: tuple[float, float, float], rms: float) -> None:
         """Frame t of one sequence: its (TP, FP, FN) counts and its state's RMS value."""
@@ -228,11 +265,14 @@ def count_sequences(
                 target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
                 found = confusion(pred, target)  # counted once, added wherever frame t belongs
                 _add(counts, "", found)
-                if curves is not None:
-                    curves.add(t, found, states[-1])
+                found_exact = None
                 if sequence.exact is not None:
                     exact = torch.from_numpy(np.asarray(sequence.exact[t], dtype=bool))
-                    _add(counts, "exact_", confusion(pred, exact))
+                    found_exact = confusion(pred, exact)
+                    _add(counts, "exact_", found_exact)
+                if curves is not None:
+                    curves.add(t, found, states[-1])
+                    curves.add_to_sequence(sequence.name, found, found_exact, pred.numel())
                 for prefix, inside in (("first_", t < edge), ("last_", t >= n - edge)):
                     if inside:
                         _add(counts, prefix, found)
