@@ -91,6 +91,23 @@ def test_eval_writes_the_table_and_the_figure(table_eval):
     assert figure.shape[0] > 3 * height * scale  # three rows of frames under a title bar
 
 
+def written_rows(out, name: str) -> list[dict]:
+    with (out / name).open() as handle:
+        return list(csv.DictReader(handle))
+
+
+def smoke_test_sequences(base, compose_config):
+    """The test split's decoded sequences of the tiny synthetic set dflow.eval scored."""
+    cfg = compose_config(["debug=smoke", *paths_under(base)], config_name="eval", return_hydra_config=False)
+    return SegmentationDataModule(**plain(cfg.data)).dataset("test").sequences
+
+
+def adaptive_gaussian_mask(frame) -> np.ndarray:
+    """The adaptive_gaussian method worked out with OpenCV: luma at most 0.8 of its 51x51 Gaussian mean."""
+    y = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2YUV)[..., 0].astype(np.float32)
+    return y <= cv2.GaussianBlur(y, (51, 51), 0, borderType=cv2.BORDER_REPLICATE) * 0.8
+
+
 def test_eval_dice_of_a_handcrafted_method_equals_opencv(table_eval, compose_config):
     base, _, printed = table_eval
     cfg = compose_config(["debug=smoke", *paths_under(base)], config_name="eval", return_hydra_config=False)
@@ -99,10 +116,7 @@ def test_eval_dice_of_a_handcrafted_method_equals_opencv(table_eval, compose_con
     both = predicted = target = 0
     for i in range(len(test)):
         clip, mask = test[i][0], test[i][1]
-        frame = (clip[-1].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-        y = cv2.cvtColor(frame, cv2.COLOR_RGB2YUV)[..., 0]
-        dark = cv2.GaussianBlur(y.astype(np.float32), (51, 51), 0, borderType=cv2.BORDER_REPLICATE) * 0.8
-        pred = y.astype(np.float32) <= dark
+        pred = adaptive_gaussian_mask((clip[-1].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
         label = mask[0].numpy() > 0.5
         both += int((pred & label).sum())
         predicted += int(pred.sum())
@@ -202,18 +216,15 @@ def test_eval_writes_the_drift_curves_by_frame_index(table_eval, compose_config)
     at frame 0 against OpenCV for a handcrafted method), how many do, and the state's RMS (none
     for a method without a state); stream_drift.png draws them."""
     base, out, printed = table_eval
-    with (out / "stream_drift.csv").open() as handle:
-        rows = list(csv.DictReader(handle))
+    rows = written_rows(out, "stream_drift.csv")
     assert {r["model"] for r in rows} == set(printed["models"])
-    cfg = compose_config(["debug=smoke", *paths_under(base)], config_name="eval", return_hydra_config=False)
-    sequences = SegmentationDataModule(**plain(cfg.data)).dataset("test").sequences
+    sequences = smoke_test_sequences(base, compose_config)
     lengths = [len(s.frames) for s in sequences]
     gaussian = [r for r in rows if r["model"] == "adaptive_gaussian"]
     assert [int(r["sequences"]) for r in gaussian] == [sum(n > t for n in lengths) for t in range(max(lengths))]
     both = predicted = target = 0
     for s in sequences:
-        y = cv2.cvtColor(np.ascontiguousarray(s.frames[0]), cv2.COLOR_RGB2YUV)[..., 0].astype(np.float32)
-        pred = y <= cv2.GaussianBlur(y, (51, 51), 0, borderType=cv2.BORDER_REPLICATE) * 0.8
+        pred = adaptive_gaussian_mask(s.frames[0])
         label = np.asarray(s.masks[0], dtype=bool)
         both, predicted, target = both + (pred & label).sum(), predicted + pred.sum(), target + label.sum()
     assert float(gaussian[0]["dice"]) == pytest.approx(2 * both / (predicted + target), abs=1e-6)
@@ -231,19 +242,13 @@ def test_eval_writes_each_sequences_streaming_dice(table_eval, compose_config):
     from sklearn.metrics import f1_score
 
     base, out, printed = table_eval
-    with (out / "stream_sequences.csv").open() as handle:
-        rows = list(csv.DictReader(handle))
+    rows = written_rows(out, "stream_sequences.csv")
     assert {r["model"] for r in rows} == set(printed["models"])
-    cfg = compose_config(["debug=smoke", *paths_under(base)], config_name="eval", return_hydra_config=False)
-    sequences = SegmentationDataModule(**plain(cfg.data)).dataset("test").sequences
+    sequences = smoke_test_sequences(base, compose_config)
     gaussian = {r["sequence"]: r for r in rows if r["model"] == "adaptive_gaussian"}
     assert list(gaussian) == [s.name for s in sequences]
     for s in sequences:
-        preds = []
-        for frame in s.frames:
-            y = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2YUV)[..., 0].astype(np.float32)
-            preds.append(y <= cv2.GaussianBlur(y, (51, 51), 0, borderType=cv2.BORDER_REPLICATE) * 0.8)
-        pred = np.stack(preds).ravel()
+        pred = np.stack([adaptive_gaussian_mask(frame) for frame in s.frames]).ravel()
         label = np.stack([np.asarray(m, dtype=bool) for m in s.masks]).ravel()
         exact = np.stack([np.asarray(m, dtype=bool) for m in s.exact]).ravel()
         row = gaussian[s.name]

@@ -238,7 +238,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     return result, figure_rows, drift
 
 
-def write_drift(drift: dict[str, FrameCurves], output_dir: Path) -> None:
+def write_streaming(drift: dict[str, FrameCurves], output_dir: Path) -> None:
     """stream_drift.csv (model, frame, dice, sequences, state_rms), stream_drift.png and
     stream_sequences.csv (model, sequence, frames, dice, dice_exact, field_predicted, field_labelled)."""
     import csv
@@ -309,7 +309,7 @@ def hydra_main(cfg: DictConfig) -> None:
         result, figure_rows, drift = evaluate(cfg)
     figure = qualitative_figure(figure_rows)
     output_dir.mkdir(parents=True, exist_ok=True)
-    write_drift(drift, output_dir)
+    write_streaming(drift, output_dir)
     (output_dir / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     (output_dir / "results.md").write_text(markdown_table(result))
     if figure is not None:
