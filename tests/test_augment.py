@@ -68,6 +68,41 @@ def test_colour_temperature_shifts_red_against_blue():
         assert green == pytest.approx(0.5) and red - 0.5 == pytest.approx(0.5 - blue, abs=1e-6)
 
 
+def test_local_illumination_is_a_smooth_gain_field_of_the_given_spread():
+    """One gain per pixel, the same in every frame and channel, near 1 on average, log-normal with
+    the configured spread at the field's control points (the frame's corners among them), smooth
+    between neighbours and independent between opposite corners."""
+    torch.manual_seed(4)
+    sigma = 0.3
+    augment = ClipAugment(**{**OFF, "illumination": sigma})
+    clip, mask = torch.full((3, 3, 30, 40), 0.25), torch.ones(1, 30, 40)
+    corners, steps = [], []
+    for _ in range(400):
+        out, out_mask = augment(clip, mask)
+        assert torch.equal(out_mask, mask)
+        log_gain = (out / 0.25).log()
+        torch.testing.assert_close(log_gain, log_gain[:1, :1].expand_as(log_gain), rtol=0, atol=1e-6)
+        field = log_gain[0, 0]
+        corners.append([field[0, 0].item(), field[-1, -1].item()])
+        steps.append((field[:, 1:] - field[:, :-1]).abs().mean().item())
+    corners = torch.tensor(corners)
+    assert corners.mean(0).abs().max() < 0.05
+    assert corners.std(0).sub(sigma).abs().max() < 0.04  # a normal draw's std over 400 draws: within 0.03
+    assert abs(torch.corrcoef(corners.T)[0, 1].item()) < 0.15
+    # 40 columns span 3 grid cells: the step to a neighbour is a small share of the difference
+    # between opposite corners (pure per-pixel noise would make the two alike)
+    corner_gap = (corners[:, 0] - corners[:, 1]).abs().mean().item()
+    assert sum(steps) / len(steps) < 0.1 * corner_gap
+
+
+def test_no_local_illumination_draws_nothing():
+    clip, mask = rectangle_clip()
+    plain, lit = ClipAugment(), ClipAugment(illumination=0.0)
+    first, second = (torch.Generator().manual_seed(5) for _ in range(2))
+    torch.testing.assert_close(plain(clip, mask, first)[0], lit(clip, mask, second)[0], rtol=0, atol=0)
+    assert torch.equal(first.get_state(), second.get_state())
+
+
 def test_build_augment():
     assert build_augment(False) is None and build_augment(None) is None
     assert isinstance(build_augment(True), ClipAugment)
@@ -79,3 +114,5 @@ def test_build_augment():
         build_augment({"scale": [0.9, 0.5]})
     with pytest.raises(ValueError, match=r"augment.hflip"):
         build_augment({"hflip": 2})
+    with pytest.raises(ValueError, match=r"augment.illumination"):
+        build_augment({"illumination": -0.1})

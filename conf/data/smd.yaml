@@ -9,7 +9,9 @@ clip_len: 4
 width: 320
 height: 240
 batch_size: 4
-eval_batch_size: 8
+# one clip per val/test batch: on a CPU a 320x240 window runs 1.7-2x faster per frame alone than
+# in a batch of 8, whose activations outgrow the caches (docs/training.md); raise it on a GPU
+eval_batch_size: 1
 num_workers: 0
 clip_stride: 1
 eval_clip_stride: 2

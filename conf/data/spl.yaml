@@ -7,7 +7,9 @@ clip_len: 4            # frames per sample; the label is the last frame's mask
 width: 320             # the paper's input: 1280x960 down-sampled four times
 height: 240
 batch_size: 4
-eval_batch_size: 8
+# one clip per val/test batch: on a CPU a 320x240 window runs 1.7-2x faster per frame alone than
+# in a batch of 8, whose activations outgrow the caches (docs/training.md); raise it on a GPU
+eval_batch_size: 1
 num_workers: 0
 clip_stride: 1         # one training clip ending at every frame
 eval_clip_stride: 2
@@ -30,6 +32,7 @@ augment:
   contrast: 0.3
   gamma: [0.7, 1.4]
   colour_temperature: 0.1   # red/blue white-balance shift
+  illumination: 0.3         # local light: a smooth random gain field, log-std 0.3 (pools of lamp light, shadows)
 # The synthetic SPL benchmark: the 20 sequences of the paper's Table "Dataset Information" with
 # their lighting, motion and scenes; scale multiplies the frame counts (1.0: the table's 2,585).
 synthetic:

@@ -2,6 +2,10 @@
 
 A spatio-temporal model learns from how frames change; jittering each frame on its own would
 teach it flicker that is not there. So a clip gets one flip, one crop, one lighting change.
+
+The lighting change is global (gain, contrast, gamma, white balance) and, with `illumination`,
+local: a smooth random gain field over the frame, the pools of lamp light and the shadows of an
+unevenly lit hall, in which a colour model must still see the turf as field.
 """
 
 from __future__ import annotations
@@ -11,6 +15,10 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+# The local gain field is drawn on this many control points per side and interpolated bicubically:
+# bright and dark regions about a quarter to a third of the frame across.
+ILLUMINATION_GRID = 4
 
 
 def _range(name: str, value: Sequence[float], low: float, high: float) -> tuple[float, float]:
@@ -27,7 +35,12 @@ def _amount(name: str, value: float, high: float) -> float:
 
 
 class ClipAugment:
-    """Random flip, crop-and-resize, brightness, contrast, gamma and colour temperature per clip.
+    """Random flip, crop-and-resize, local illumination, brightness, contrast, gamma and colour
+    temperature per clip.
+
+    illumination: the standard deviation of the local log-gain; each pixel's light is multiplied by
+    exp(f(x, y)), f a bicubic interpolation of ILLUMINATION_GRID x ILLUMINATION_GRID normal draws
+    (0.3: a gain of 0.55-1.8 at two standard deviations). 0 turns it off and draws nothing.
 
     __call__(clip: (T, 3, H, W) in [0, 1], mask: (1, H, W) or every frame's (T, 1, H, W)) -> the
     same shapes.
@@ -41,6 +54,7 @@ class ClipAugment:
         contrast: float = 0.3,
         gamma: Sequence[float] = (0.7, 1.4),
         colour_temperature: float = 0.1,
+        illumination: float = 0.0,
     ):
         self.hflip = _amount("hflip", hflip, 1.0)
         self.scale = _range("scale", scale, 0.05, 1.0)
@@ -48,6 +62,7 @@ class ClipAugment:
         self.contrast = _amount("contrast", contrast, 1.0)
         self.gamma = _range("gamma", gamma, 0.05, 20.0)
         self.colour_temperature = _amount("colour_temperature", colour_temperature, 1.0)
+        self.illumination = _amount("illumination", illumination, 2.0)
 
     def __call__(self, clip: Tensor, mask: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         """`generator`: where the clip's random draws come from (the global one when None)."""
@@ -75,10 +90,18 @@ class ClipAugment:
         # warmer (more red, less blue) or cooler light, a white-balance error
         shift = uniform(-self.colour_temperature, self.colour_temperature)
         tint = torch.tensor([1 + shift, 1.0, 1 - shift], dtype=clip.dtype).view(3, 1, 1)
+        if self.illumination > 0:
+            clip = clip * self.local_gain(height, width, generator).to(clip.dtype)
         mean = clip.mean(dim=(-3, -2, -1), keepdim=True)
         clip = (clip - mean) * contrast + mean
         clip = (clip * gain * tint).clamp(0, 1) ** gamma
         return clip.clamp_(0, 1), mask
+
+    def local_gain(self, height: int, width: int, generator: torch.Generator | None = None) -> Tensor:
+        """One draw of the local illumination's gain field, (1, H, W), the same for every frame and channel."""
+        points = torch.randn(1, 1, ILLUMINATION_GRID, ILLUMINATION_GRID, generator=generator) * self.illumination
+        field = F.interpolate(points, size=(height, width), mode="bicubic", align_corners=True)
+        return field[0].exp()
 
 
 def build_augment(augment: bool | dict | None) -> ClipAugment | None:
@@ -95,5 +118,5 @@ def build_augment(augment: bool | dict | None) -> ClipAugment | None:
         return ClipAugment(**params)
     except TypeError as err:
         raise ValueError(
-            f"data.augment: {err}; allowed keys: enabled, hflip, scale, brightness, contrast, gamma, colour_temperature"
+            f"data.augment: {err}; allowed keys: enabled, hflip, scale, brightness, contrast, gamma, colour_temperature, illumination"
         ) from None
