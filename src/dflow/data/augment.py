@@ -118,5 +118,6 @@ def build_augment(augment: bool | dict | None) -> ClipAugment | None:
         return ClipAugment(**params)
     except TypeError as err:
         raise ValueError(
-            f"data.augment: {err}; allowed keys: enabled, hflip, scale, brightness, contrast, gamma, colour_temperature, illumination"
+            f"data.augment: {err}; allowed keys: enabled, hflip, scale, brightness, contrast, gamma, "
+            "colour_temperature, illumination"
         ) from None
