@@ -8,9 +8,18 @@ not compute. `keep_freed_memory()` tells glibc to serve those blocks from its he
 what is freed for the next step (`mallopt`: no mmap, a trim threshold of 1 GiB), which is what a
 caching allocator (jemalloc, tcmalloc) would do, without a library to install or preload.
 
-`dflow.train` calls it when `allocator=reuse` (the default on Linux with glibc). The figures it
-was chosen by are in the README ("The default run, measured"); `allocator=system` keeps glibc's
-own behaviour.
+Kept memory is bounded. glibc puts small long-lived blocks (a metric's running sums, the next
+batch's tensors) into the hole a large freed block leaves, so that the next large block of the
+same size no longer fits and the heap grows by it again, on every batch, while the holes sit free.
+A test pass of the ConvMGU block at 160x120, whose fp32 3D convolution allocates a 25 MB column
+buffer per clip, grew to 20 GB this way. So `keep_freed_memory()` also starts a daemon thread that
+reads glibc's count of free heap bytes (`mallinfo2`) twice a second and, when more than
+`KEEP_BYTES` lie free, hands their pages back (`malloc_trim`): a pass where the holes are reused
+never trims, one where they are not stays at its working set plus `KEEP_BYTES`.
+
+`dflow.train` and `dflow.eval` call it when `allocator=reuse` (the default on Linux with glibc).
+The figures it was chosen by are in docs/training.md ("The allocator"); `allocator=system` keeps
+glibc's own behaviour.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ import ctypes
 import ctypes.util
 import logging
 import sys
+import threading
 from typing import Literal
 
 from dflow.config.schema import choices
@@ -31,21 +41,72 @@ ALLOCATORS = choices(Allocator)
 # mallopt parameters, from glibc's malloc.h
 M_TRIM_THRESHOLD = -1
 M_MMAP_MAX = -4
-KEEP_BYTES = 1 << 30  # freed memory at the top of the heap kept up to this much
+KEEP_BYTES = 1 << 30  # freed memory kept for reuse up to this much
+CHECK_SECONDS = 0.5  # how often the guard thread reads the free heap bytes
 
 
-def keep_freed_memory() -> bool:
-    """Make glibc keep large freed blocks for reuse (see the module docstring); False (and
-    nothing changed) where the C library is not glibc."""
+class _Mallinfo2(ctypes.Structure):
+    """glibc's `struct mallinfo2` (glibc >= 2.33): byte counts as size_t."""
+
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()
+    ]
+
+
+def _glibc() -> ctypes.CDLL | None:
+    """The C library when it is glibc with `mallopt`, `mallinfo2` and `malloc_trim`; else None."""
     if not sys.platform.startswith("linux"):
-        return False
+        return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
+        libc.mallopt.argtypes, libc.mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+        libc.mallinfo2.argtypes, libc.mallinfo2.restype = [], _Mallinfo2
+        libc.malloc_trim.argtypes, libc.malloc_trim.restype = [ctypes.c_size_t], ctypes.c_int
     except (OSError, AttributeError):
+        return None
+    return libc
+
+
+def freed_bytes() -> int | None:
+    """Bytes that lie free inside the malloc heap (kept, not returned to the system); None
+    where the C library is not glibc >= 2.33."""
+    libc = _glibc()
+    return None if libc is None else int(libc.mallinfo2().fordblks)
+
+
+def release_freed_memory(limit: int = KEEP_BYTES) -> bool:
+    """Return the pages of free heap blocks to the system when more than `limit` bytes lie free;
+    True when it did. The blocks stay the heap's, so a later allocation can still use them."""
+    libc = _glibc()
+    if libc is None or libc.mallinfo2().fordblks <= limit:
         return False
-    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    return bool(mallopt(M_MMAP_MAX, 0)) and bool(mallopt(M_TRIM_THRESHOLD, KEEP_BYTES))
+    libc.malloc_trim(0)
+    return True
+
+
+_guard: threading.Thread | None = None
+
+
+def _guard_loop(limit: int, every: float) -> None:
+    stop = threading.Event()  # never set: the thread ends with the process (daemon)
+    while not stop.wait(every):
+        release_freed_memory(limit)
+
+
+def keep_freed_memory(limit: int = KEEP_BYTES, every: float = CHECK_SECONDS) -> bool:
+    """Make glibc keep large freed blocks for reuse, and start the thread that bounds what is kept
+    (see the module docstring); False (and nothing changed) where the C library is not glibc >= 2.33."""
+    global _guard
+    libc = _glibc()
+    if libc is None:
+        return False
+    if not (libc.mallopt(M_MMAP_MAX, 0) and libc.mallopt(M_TRIM_THRESHOLD, KEEP_BYTES)):
+        return False
+    if _guard is None:
+        _guard = threading.Thread(target=_guard_loop, args=(limit, every), name="dflow-freed-memory", daemon=True)
+        _guard.start()
+    return True
 
 
 def use_allocator(setting: str) -> None:
@@ -53,4 +114,4 @@ def use_allocator(setting: str) -> None:
     if setting not in ALLOCATORS:
         raise ValueError(f"allocator must be one of {', '.join(ALLOCATORS)}; got {setting!r}")
     if setting == "reuse" and not keep_freed_memory():
-        log.info("allocator=reuse needs glibc's mallopt; the C library's own settings are kept")
+        log.info("allocator=reuse needs glibc >= 2.33 (mallopt, mallinfo2); the C library's own settings are kept")
