@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import logging
 import sys
 import threading
@@ -54,6 +55,7 @@ class _Mallinfo2(ctypes.Structure):
     ]
 
 
+@functools.cache
 def _glibc() -> ctypes.CDLL | None:
     """The C library when it is glibc with `mallopt`, `mallinfo2` and `malloc_trim`; else None."""
     if not sys.platform.startswith("linux"):
