@@ -159,14 +159,15 @@ def test_the_exported_engines_stream_in_fp32_and_int8(tmp_path):
 
 def test_models_are_config_names_or_hydra_overrides(tmp_path, compose_config):
     """--models takes Hydra overrides of the training config as well as config names: a cell swap
-    and a list value (its commas inside brackets) time the model those overrides compose."""
+    and a list value (its commas inside brackets) time the model those overrides compose. The cell
+    is the ConvMGU block, whose 5-D shortcut weight has no channels-last layout: the bench keeps it."""
     from dflow.bench import split_models
     from dflow.config import plain
     from dflow.deploy.specs import model_from_spec
     from dflow.errors import ConfigError
     from dflow.models import build_model
 
-    spec = "model=dflow_small cell=convlstm model.hidden_channels=[6,6]"
+    spec = "model=dflow_small cell=convmgu_block model.hidden_channels=[6,6]"
     assert split_models(f"fastscnn, {spec},dflow_cpu") == ["fastscnn", spec, "dflow_cpu"]
     out = tmp_path / "bench.json"
     args = ["--models", spec, "--size", "32x24", "--frames", "2", "--warmup", "0", "--threads", "1"]
@@ -177,7 +178,7 @@ def test_models_are_config_names_or_hydra_overrides(tmp_path, compose_config):
     assert list(printed["models"]) == [spec]
     kwargs = plain(compose_config(spec.split()).model)
     expected = build_model(kwargs.pop("name"), **kwargs)
-    assert kwargs["cell"]["name"] == "convlstm"
+    assert kwargs["cell"]["name"] == "convmgu_block"
     assert printed["models"][spec]["params"] == sum(p.numel() for p in expected.parameters())
     with pytest.raises(ConfigError, match="convlstm"):  # a cell that does not exist: the known ones named
         model_from_spec("model=dflow cell=gru")

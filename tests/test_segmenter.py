@@ -147,3 +147,25 @@ def test_on_a_cpu_it_streams_channels_last_with_the_models_own_result():
         prob = cv2.resize(want, (FRAME_W, FRAME_H), interpolation=cv2.INTER_LINEAR)
         np.testing.assert_allclose(seg.segment(frame)[1], prob, atol=1e-5)
         assert all(is_channels_last(s) for s in torch.utils._pytree.tree_leaves(seg.state))
+
+
+@pytest.mark.parametrize("cell", [{"name": "conv3d"}, {"name": "convmgu_block"}])
+def test_cells_with_3d_convolutions_stream_on_a_cpu(cell):
+    """The conv3d cell and the ConvMGU block hold 5-D weights (and a 5-D frame buffer as state),
+    which have no channels-last layout: the Segmenter keeps them as they are, turns the 2D
+    convolutions channels-last, and streams the NCHW clip forward's probabilities."""
+    import copy
+
+    from dflow.cells.base import is_channels_last
+
+    torch.manual_seed(0)
+    net = build_model("dflow", colours=["rgb", "yuv"], hidden_channels=[4, 4], cell=cell).eval()
+    reference = copy.deepcopy(net)
+    seg = Segmenter(net, size=(W, H), device="cpu")
+    assert is_channels_last(seg.net.decoder.weight)
+    assert any(p.dim() == 5 for p in seg.net.parameters())
+    video = frames(4, seed=3)
+    for t, frame in enumerate(video):
+        want = model_probability(reference, video[: t + 1])
+        want = cv2.resize(want, (FRAME_W, FRAME_H), interpolation=cv2.INTER_LINEAR)
+        np.testing.assert_allclose(seg.segment(frame)[1], want, atol=1e-5)

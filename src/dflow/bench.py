@@ -66,6 +66,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from dflow.cells.base import channels_last_weights
 from dflow.data.progress import StepProgress
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec
@@ -392,7 +393,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     with StepProgress("bench", total, "runs") as progress:
         for name, net, level in variants:
             if channels_last:
-                net = net.to(memory_format=torch.channels_last)
+                net = channels_last_weights(net)
             entry = measure(net, name, args, size, device, channels_last, thread_counts, pairs, result, progress)
             entry["fold"] = level
             if args.train_steps > 0 and net.trainable and level == "none":

@@ -104,7 +104,20 @@ def in_memory_format_of(state: State, like: Tensor) -> State:
     frame's format."""
     if not is_channels_last(like):
         return state
-    return tuple(t if is_channels_last(t) else t.contiguous(memory_format=torch.channels_last) for t in state)
+    return tuple(
+        t if t.dim() != 4 or is_channels_last(t) else t.contiguous(memory_format=torch.channels_last) for t in state
+    )  # a 3D convolution's frame buffer (B, k - 1, C, H, W) keeps its layout
+
+
+def channels_last_weights(module: nn.Module) -> nn.Module:
+    """`module`, its 4-D parameters and buffers made channels-last in place: the CPU's fast layout
+    for 2D convolutions. The 5-D weights of 3D convolutions (the conv3d cell, the ConvMGU block's
+    shortcut) keep theirs, where `module.to(memory_format=torch.channels_last)` refuses them."""
+    with torch.no_grad():
+        for tensor in [*module.parameters(), *module.buffers()]:
+            if tensor.dim() == 4:
+                tensor.data = tensor.data.contiguous(memory_format=torch.channels_last)
+    return module
 
 
 def split_conv(conv: nn.Conv2d, x: Tensor, chunks: int) -> tuple[Tensor, ...]:

@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from dflow.cells.base import channels_last_weights
 from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
@@ -108,7 +109,7 @@ class Segmenter:
         # weights here, the frames in `prepare`, the state in the cells' step (it follows the frame)
         self.channels_last = self.device.type == "cpu" and isinstance(net, nn.Module)
         if self.channels_last:
-            self.net = self.net.to(memory_format=torch.channels_last)
+            self.net = channels_last_weights(self.net)
         self.size = (width, height)
         self.mode = mode
         self.window = int(window)

@@ -113,7 +113,8 @@ def frame_times(
     recurrent = model.recurrent
     if mode == "streaming" and recurrent:
         state = map_tensors(
-            model.init_state(1, height, width, device=device, dtype=dtype), lambda t: t.contiguous(memory_format=fmt)
+            model.init_state(1, height, width, device=device, dtype=dtype),
+            lambda t: t.contiguous(memory_format=fmt) if t.dim() == 4 else t,  # a 3D conv's buffer: 5-D
         )
 
         def call() -> None:
