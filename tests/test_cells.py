@@ -301,3 +301,20 @@ def test_split_conv_is_the_convolution_chunked_with_dense_outputs():
         torch.testing.assert_close(part, want, rtol=0, atol=1e-12)
         assert is_channels_last(part)  # a chunk of conv(x) is not: its channels are strided
     assert not is_channels_last(conv(x).chunk(2, dim=1)[0])
+
+
+def test_the_streaming_steps_3d_convolution_is_torchs_conv3d():
+    """The step's one-frame 3D convolution, computed as a 2D convolution over the stacked frames,
+    is F.conv3d's output frame; a layer it cannot stand for is refused."""
+    from dflow.cells.base import last_frame_conv3d
+
+    torch.manual_seed(0)
+    for time_k, k, c_in in ((3, 3, 4), (2, 5, 3), (1, 3, 2)):
+        conv = torch.nn.Conv3d(c_in, 5, (time_k, k, k), padding=(0, k // 2, k // 2)).double()
+        frames = torch.rand(2, time_k, c_in, 7, 9, dtype=torch.float64)
+        want = torch.nn.functional.conv3d(frames.transpose(1, 2), conv.weight, conv.bias, padding=conv.padding)
+        torch.testing.assert_close(last_frame_conv3d(conv, frames), want[:, :, 0], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="3 frames"):
+        last_frame_conv3d(torch.nn.Conv3d(2, 2, 3, padding=(0, 1, 1)), torch.rand(1, 4, 2, 5, 5))
+    with pytest.raises(ValueError, match="stride 1"):
+        last_frame_conv3d(torch.nn.Conv3d(2, 2, 3, stride=2), torch.rand(1, 3, 2, 5, 5))

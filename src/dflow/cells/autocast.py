@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import Tensor, nn
 
 
-def fp32_on_cpu(module: nn.Module, x: Tensor) -> Tensor:
-    """module(x), run in fp32 when CPU autocast is on; as it is otherwise (CUDA, or no autocast).
+def fp32_on_cpu(module: nn.Module | Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
+    """module(x) (a layer, or a function of one tensor), run in fp32 when CPU autocast is on; as it
+    is otherwise (CUDA, or no autocast).
 
     Used for the layers whose bf16 CPU kernels are broken or pathologically slow:
     - Conv3d (the conv3d cell, the ConvMGU block's shortcut): one training step of a conv3d

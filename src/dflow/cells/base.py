@@ -15,6 +15,7 @@ whole clip as one convolution); the contract tests hold them to the frame-by-fra
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 State = tuple[Tensor, ...]
@@ -118,6 +119,23 @@ def channels_last_weights(module: nn.Module) -> nn.Module:
             if tensor.dim() == 4:
                 tensor.data = tensor.data.contiguous(memory_format=torch.channels_last)
     return module
+
+
+def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:
+    """conv over the k frames of `frames` (B, k, C_in, H, W), time unpadded: its one output frame,
+    (B, C_out, H, W), as one 2D convolution over the k frames stacked on the channels.
+
+    The same sum, sum_tau W[:, :, tau] * x_{t-k+1+tau} (equal to the 3D convolution within fp32
+    rounding), for the streaming step: at batch 1 torch 2.13 runs a CPU Conv3d through its slow
+    reference kernel (about 11 ms of D-Flow_small's 20 -> 20 conv3d layer at 160x120), a 2D
+    convolution through oneDNN."""
+    if conv.stride != (1, 1, 1) or conv.dilation != (1, 1, 1) or conv.padding[0] != 0 or conv.groups != 1:
+        raise ValueError(f"last_frame_conv3d needs stride 1, dilation 1, no time padding, one group; got {conv}")
+    batch, steps, channels, height, width = frames.shape
+    if steps != conv.kernel_size[0]:
+        raise ValueError(f"last_frame_conv3d needs the kernel's {conv.kernel_size[0]} frames; got {steps}")
+    weight = conv.weight.transpose(1, 2).reshape(conv.out_channels, steps * channels, *conv.kernel_size[1:])
+    return F.conv2d(frames.reshape(batch, steps * channels, height, width), weight, conv.bias, padding=conv.padding[1:])
 
 
 def split_conv(conv: nn.Conv2d, x: Tensor, chunks: int) -> tuple[Tensor, ...]:

@@ -15,7 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from dflow.cells.autocast import fp32_on_cpu
-from dflow.cells.base import RecurrentCell, State
+from dflow.cells.base import RecurrentCell, State, last_frame_conv3d
 from dflow.registry import CELLS
 
 
@@ -51,7 +51,8 @@ class Conv3D(RecurrentCell):
 
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
         frames = torch.cat([state[0], x_t.unsqueeze(1)], dim=1)
-        return self._convolve(frames)[:, 0], (frames[:, 1:],)
+        y_t = fp32_on_cpu(lambda f: last_frame_conv3d(self.conv, f), frames)  # one frame: a 2D convolution
+        return torch.relu(y_t), (frames[:, 1:],)
 
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
         """x: (B, T, C_in, H, W) -> (y: (B, T, n, H, W), (last k - 1 frames,)); one 3D convolution."""

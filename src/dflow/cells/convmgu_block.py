@@ -22,7 +22,7 @@ import torch
 from torch import Tensor, nn
 
 from dflow.cells.autocast import fp32_on_cpu
-from dflow.cells.base import RecurrentCell, State
+from dflow.cells.base import RecurrentCell, State, last_frame_conv3d
 from dflow.cells.convmgu import ConvMGU
 from dflow.registry import CELLS
 
@@ -71,7 +71,7 @@ class ConvMGUBlock(RecurrentCell):
         frames = torch.cat([buffer, x_t.unsqueeze(1)], dim=1)
         h1, _ = self.layer1.step(x_t, (h1,))
         h2, _ = self.layer2.step(h1, (h2,))
-        out = h2 + self._shortcut(frames)[:, 0]
+        out = h2 + fp32_on_cpu(lambda f: last_frame_conv3d(self.shortcut, f), frames)  # one frame: a 2D convolution
         return out, (h1, out if self.shortcut_in_state else h2, frames[:, 1:])
 
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
