@@ -30,6 +30,7 @@ import functools
 import logging
 import sys
 import threading
+import time
 from typing import Literal
 
 from dflow.config.schema import choices
@@ -91,8 +92,8 @@ _guard: threading.Thread | None = None
 
 
 def _guard_loop(limit: int, every: float) -> None:
-    stop = threading.Event()  # never set: the thread ends with the process (daemon)
-    while not stop.wait(every):
+    while True:  # a daemon thread: it ends with the process
+        time.sleep(every)
         release_freed_memory(limit)
 
 
