@@ -36,13 +36,17 @@ task:
   supervise: every
   # frames at the start of each sequence (window clips: of each clip) left unsupervised
   warmup: 0
-  # progressive resizing: the first low_res_epochs epochs train on batches low_res_factor times
-  # smaller per side (about factor^2 times cheaper steps); the rest and test at full size
+  # the first low_res_epochs epochs train on smaller batches, low_res_factor times smaller per
+  # side (about factor^2 times cheaper steps); the rest, test and the shipped model at full size.
+  # low_res_mode: crop (a random window of each clip at the data's own resolution: a fully
+  # convolutional cell learns at the scale it runs at) | resize (whole frames shrunk by block
+  # means: progressive resizing). docs/training.md measures both.
   low_res_epochs: 4
-  low_res_factor: 2
-  # validate the low-res epochs at their training size too (the logits scaled back to the
-  # frame's; about factor^2 times cheaper), so the best checkpoint is chosen among epochs that
-  # each ran as they trained; test is always at full size. false: every epoch at full size
+  low_res_factor: 4
+  low_res_mode: crop
+  # resize mode: validate the low-res epochs at their training size too (the logits scaled back to
+  # the frame's; about factor^2 times cheaper); crop-mode epochs validate at full size. false:
+  # every epoch at full size
   low_res_val: true
 # after fitting, test the best checkpoint (by val Dice) on the test split
 test: true

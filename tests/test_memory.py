@@ -71,25 +71,53 @@ def test_a_freed_block_is_kept_and_released_only_above_the_limit():
 def test_the_guard_bounds_a_heap_that_fragments():
     """The pattern that grew `dflow.eval` of the ConvMGU block to 20 GB: a 3D convolution in fp32
     (a 25 MB column buffer per call) on a fresh input each time, while a small tensor per call is
-    kept. Without the guard the resident memory grows by about the buffer per call; with it, it
-    stays within the guard's limit of the start."""
+    kept. Without the guard the resident memory grows by about the buffer per call; with the guard
+    thread's tick after each call, it stays within one and a half limits of the start."""
     loop = """
         import torch
         conv = torch.nn.Conv3d(3, 20, 3, padding=(0, 1, 1))
         kept, start = [], rss()
+        guard = memory.HeapGuard(limit=LIMIT)
         with torch.inference_mode():
             for _ in range(80):
                 conv(torch.randn(1, 3, 6, 120, 160))
                 kept.append(torch.randn(1000))
                 if GUARD:
-                    memory.release_freed_memory(limit=LIMIT)   # what the guard thread does
-        print(json.dumps(dict(growth=rss() - start)))
+                    guard.tick()
+        print(json.dumps(dict(growth=rss() - start, trims=guard.trims)))
         """
     settings = "memory.keep_freed_memory(every=3600)\nLIMIT = 128 << 20\n"
     unguarded = run(settings + "GUARD = False\n" + textwrap.dedent(loop))
     guarded = run(settings + "GUARD = True\n" + textwrap.dedent(loop))
     assert unguarded["growth"] > 1000 * MB, unguarded  # the premise: this heap fragments
-    assert guarded["growth"] < 128 * MB + 100 * MB, guarded
+    assert guarded["growth"] < 192 * MB + 100 * MB and guarded["trims"] >= 1, guarded
+
+
+def test_the_guard_keeps_a_working_set_that_is_freed_and_reused():
+    """What a training step does: a large working set is allocated, freed and allocated again.
+    The guard looks once, when the process grew, and trims nothing, although more than its limit
+    lies free between the two; a tick with no growth does not look at the heap at all."""
+    out = run(
+        """
+        memory.keep_freed_memory(every=3600)
+        guard = memory.HeapGuard(limit=128 << 20)
+        guard.tick()
+        quiet = guard.looks
+        size = 300 << 20
+        step = libc.malloc(size); libc.memset(step, 1, size)
+        pin = libc.malloc(4096); libc.memset(pin, 1, 4096)
+        guard.tick()                     # grown by 300 MB: one look, in use, nothing to trim
+        libc.free(step)                  # between two steps: 300 MB free, more than the limit
+        between = [guard.tick(), memory.freed_bytes()]
+        again = libc.malloc(size); libc.memset(again, 1, size)
+        guard.tick()
+        print(json.dumps(dict(quiet=quiet, looks=guard.looks, trims=guard.trims, between=between,
+                              resident=rss())))
+        """
+    )
+    assert out["quiet"] == 0
+    assert out["looks"] == 1 and out["trims"] == 0
+    assert out["between"][0] is False and out["between"][1] > 290 * MB  # kept while free
 
 
 def test_the_guard_thread_runs_where_reuse_is_on():

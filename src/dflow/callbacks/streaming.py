@@ -68,8 +68,9 @@ class StreamingQuality(Callback):
         # a low-res epoch's validation streams at the training size too (SegmentationTask.eval_factor)
         factor = int(pl_module.eval_factor()) if split == "val" and hasattr(pl_module, "eval_factor") else 1
         window = int(datamodule.clip_len) if self.window_drift else 0
+        net = pl_module.eval_net() if hasattr(pl_module, "eval_net") else pl_module.net
         counts = count_sequences(
-            pl_module.net,
+            net,
             sequences[rank::world_size],
             pl_module.logit_threshold,
             self.drift_frames,

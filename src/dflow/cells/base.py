@@ -14,6 +14,8 @@ whole clip as one convolution); the contract tests hold them to the frame-by-fra
 
 from __future__ import annotations
 
+import copy
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -119,6 +121,19 @@ def channels_last_weights(module: nn.Module) -> nn.Module:
             if tensor.dim() == 4:
                 tensor.data = tensor.data.contiguous(memory_format=torch.channels_last)
     return module
+
+
+def channels_last_copy(net: nn.Module) -> nn.Module:
+    """A copy of `net` in eval mode with its 4-D weights channels-last (`channels_last_weights`),
+    for a pass over channels-last frames on a CPU while `net` itself trains on in its own layout
+    (a compiled training graph is specialised to it). For D-Flow_small at 320x240 on 2 CPU threads
+    without AMX, such a step took 155-189 ms against 324-348 ms for NCHW frames and weights."""
+    return channels_last_weights(copy.deepcopy(net)).eval()
+
+
+def has_channels_last_weights(net: nn.Module) -> bool:
+    """Whether `net`'s 2D convolution weights are channels-last: its frames should be too."""
+    return any(is_channels_last(p) for p in net.parameters() if p.dim() == 4)
 
 
 def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:

@@ -34,7 +34,7 @@ from dflow.errors import ConfigError
 # the config groups that are top-level sections of a composed train or eval config
 SECTIONS = ("data", "model", "loss", "optim", "trainer", "callbacks", "logger", "paths", "task")
 # the keys of the `task` section: SegmentationTask's training choices (the others come from elsewhere)
-TASK_KEYS = ("supervise", "warmup", "low_res_epochs", "low_res_factor", "low_res_val")
+TASK_KEYS = ("supervise", "warmup", "low_res_epochs", "low_res_factor", "low_res_val", "low_res_mode")
 
 # The commands' own top-level keys. Where a class takes the value, its declaration is read instead
 # (OWNED_TOP_LEVEL), so the allowed values have one home.

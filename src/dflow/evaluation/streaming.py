@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from dflow.cells.base import has_channels_last_weights
 from dflow.data.clips import DecodedSequence
 from dflow.models.base import SegmentationModel
 from dflow.models.resolution import block_mean, logits_at
@@ -185,9 +186,11 @@ def state_rms(state) -> float:
     return math.sqrt(total / sum(t.numel() for t in leaves))
 
 
-def frame_tensor(frame: np.ndarray, device: torch.device) -> Tensor:
-    """(H, W, 3) uint8 RGB -> (1, 3, H, W) float in [0, 1], as `Segmenter.prepare` makes it."""
-    return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255).to(device)
+def frame_tensor(frame: np.ndarray, device: torch.device, channels_last: bool = False) -> Tensor:
+    """(H, W, 3) uint8 RGB -> (1, 3, H, W) float in [0, 1], as `Segmenter.prepare` makes it
+    (channels-last in memory with `channels_last`)."""
+    x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255).to(device)
+    return x.contiguous(memory_format=torch.channels_last) if channels_last else x
 
 
 @torch.no_grad()
@@ -202,11 +205,13 @@ def stream_masks(
     first frame (a fresh state, as after `Segmenter.reset()`). With `states`, the state's RMS
     value after each frame is appended to it (NaN for a model without a state). factor > 1 runs
     the model on frames that many times smaller per side (block means) and scales its logits back
-    to the frame's size (`dflow.models.resolution`)."""
+    to the frame's size (`dflow.models.resolution`). A net with channels-last weights
+    (`channels_last_copy`) is given channels-last frames."""
     device = next((p.device for p in net.parameters()), torch.device("cpu"))
+    channels_last = has_channels_last_weights(net)
     state = None
     for frame in frames:
-        x = frame_tensor(frame, device)
+        x = frame_tensor(frame, device, channels_last)
         small = block_mean(x, factor)
         if net.recurrent:
             logits, state = net.step(small, state)

@@ -7,6 +7,7 @@ robot gets from a model it runs at the smaller size.
 
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor
 
@@ -26,3 +27,16 @@ def logits_at(logits: Tensor, height: int, width: int) -> Tensor:
     if tuple(logits.shape[-2:]) == (height, width):
         return logits
     return F.interpolate(logits, size=(height, width), mode="bilinear", align_corners=False)
+
+
+def random_windows(clip: Tensor, mask: Tensor, factor: int) -> tuple[Tensor, Tensor]:
+    """A window 1/factor of each side (rounded up) of every clip of the batch at a random place,
+    the same for all its frames and its masks: clip (B, T, C, H, W), mask (B, [T,] 1, H, W). The
+    places come from torch's global generator (a training step's seeded draws)."""
+    height, width = clip.shape[-2:]
+    h, w = -(-height // factor), -(-width // factor)
+    tops = torch.randint(0, height - h + 1, (clip.shape[0],)).tolist()
+    lefts = torch.randint(0, width - w + 1, (clip.shape[0],)).tolist()
+    clips = [c[..., y : y + h, x : x + w] for c, y, x in zip(clip, tops, lefts, strict=True)]
+    masks = [m[..., y : y + h, x : x + w] for m, y, x in zip(mask, tops, lefts, strict=True)]
+    return torch.stack(clips), torch.stack(masks)

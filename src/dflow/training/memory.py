@@ -13,9 +13,13 @@ batch's tensors) into the hole a large freed block leaves, so that the next larg
 same size no longer fits and the heap grows by it again, on every batch, while the holes sit free.
 A test pass of the ConvMGU block at 160x120, whose fp32 3D convolution allocates a 25 MB column
 buffer per clip, grew to 20 GB this way. So `keep_freed_memory()` also starts a daemon thread that
-reads glibc's count of free heap bytes (`mallinfo2`) twice a second and, when more than
-`KEEP_BYTES` lie free, hands their pages back (`malloc_trim`): a pass where the holes are reused
-never trims, one where they are not stays at its working set plus `KEEP_BYTES`.
+reads the process's resident size twice a second (`/proc/self/statm`, a few microseconds) and,
+when it has grown, looks at the heap (`HeapGuard`): a heap larger than the most memory seen in use
+plus `KEEP_BYTES` has its free pages handed back (`malloc_trim`). A pass where the holes are
+reused never trims; one where they are not stays within about one and a half `KEEP_BYTES` of its
+working set. The free blocks of a training step are not trimmed, however many: in fp32 (a CPU
+without AMX) D-Flow_small's steps at 160x120 leave more than `KEEP_BYTES` free between them, and
+trimming those made each step fault them in again (204 s of system time in a 23-minute run).
 
 `dflow.train` and `dflow.eval` call it when `allocator=reuse` (the default on Linux with glibc).
 The figures it was chosen by are in docs/training.md ("The allocator"); `allocator=system` keeps
@@ -28,6 +32,7 @@ import ctypes
 import ctypes.util
 import functools
 import logging
+import os
 import sys
 import threading
 import time
@@ -44,7 +49,8 @@ ALLOCATORS = choices(Allocator)
 M_TRIM_THRESHOLD = -1
 M_MMAP_MAX = -4
 KEEP_BYTES = 1 << 30  # freed memory kept for reuse up to this much
-CHECK_SECONDS = 0.5  # how often the guard thread reads the free heap bytes
+_PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
+CHECK_SECONDS = 0.5  # how often the guard thread reads the resident size
 
 
 class _Mallinfo2(ctypes.Structure):
@@ -91,10 +97,53 @@ def release_freed_memory(limit: int = KEEP_BYTES) -> bool:
 _guard: threading.Thread | None = None
 
 
+def resident_bytes() -> int:
+    """The process's resident memory in bytes (the kernel's count, /proc/self/statm)."""
+    with open("/proc/self/statm", "rb") as statm:
+        return int(statm.read().split()[1]) * _PAGE_BYTES
+
+
+class HeapGuard:
+    """The guard thread's rule, one `tick` at a time.
+
+    A tick reads the resident size. Only when it has grown by more than half the limit since the
+    last look does the guard look at the heap (`mallinfo2`): it remembers the most memory it has
+    seen in use, and hands the free blocks' pages back (`malloc_trim`) when the heap holds more
+    than that plus the limit. A training step's heap, whose free blocks are the next step's
+    activations, stops growing and is left alone; a heap that fragments grows past any working
+    set and is trimmed back."""
+
+    def __init__(self, limit: int = KEEP_BYTES):
+        self.limit = int(limit)
+        self.floor = resident_bytes()  # the resident size at the last look
+        self.most_used = 0  # the most heap bytes in use at a look
+        self.looks = self.trims = 0
+
+    def tick(self) -> bool:
+        """One check; True when it trimmed."""
+        resident = resident_bytes()
+        if resident - self.floor <= self.limit // 2:
+            self.floor = min(self.floor, resident)
+            return False
+        libc = _glibc()
+        if libc is None:
+            return False
+        info = libc.mallinfo2()
+        self.looks += 1
+        self.most_used = max(self.most_used, int(info.uordblks))
+        trim = int(info.uordblks) + int(info.fordblks) > self.most_used + self.limit
+        if trim:
+            libc.malloc_trim(0)
+            self.trims += 1
+        self.floor = resident_bytes()
+        return trim
+
+
 def _guard_loop(limit: int, every: float) -> None:
+    guard = HeapGuard(limit)
     while True:  # a daemon thread: it ends with the process
         time.sleep(every)
-        release_freed_memory(limit)
+        guard.tick()
 
 
 def keep_freed_memory(limit: int = KEEP_BYTES, every: float = CHECK_SECONDS) -> bool:

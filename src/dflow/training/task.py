@@ -19,11 +19,12 @@ from torch import Tensor, nn
 from torch.utils._pytree import tree_map
 from torchmetrics.segmentation import DiceScore
 
+from dflow.cells.base import channels_last_copy
 from dflow.config.schema import Note, Range, choices
 from dflow.errors import DataError
 from dflow.losses import build_loss
 from dflow.models import build_model
-from dflow.models.resolution import block_mean, logits_at
+from dflow.models.resolution import block_mean, logits_at, random_windows
 from dflow.training.optimizers import OPTIMIZERS, SCHEDULERS
 
 log = logging.getLogger(__name__)
@@ -35,6 +36,10 @@ NONFINITE_POLICIES = choices(NonFinitePolicy)
 # prediction) or every frame after the warm-up
 Supervision = Literal["last", "every"]
 SUPERVISIONS = choices(Supervision)
+# how a low-res epoch makes its smaller batches: resize (block means of the whole frame) | crop
+# (a random window of each clip at the data's own resolution)
+LowResMode = Literal["resize", "crop"]
+LOW_RES_MODES = choices(LowResMode)
 
 
 class NonFiniteLossError(RuntimeError):
@@ -92,6 +97,7 @@ class SegmentationTask(L.LightningModule):
         low_res_epochs: Annotated[int, Range(0), Note("first epochs trained at a lower resolution")] = 0,
         low_res_factor: Annotated[int, Range(1), Note("how many times smaller each side is then")] = 2,
         low_res_val: Annotated[bool, Note("validate low-res epochs at their training size")] = False,
+        low_res_mode: LowResMode = "resize",
     ):
         """on_nonfinite: what a NaN or infinite loss or gradient does to training. `stop` raises
         NonFiniteLossError before the optimiser step, so the weights (and the checkpoints) stay the
@@ -130,10 +136,14 @@ class SegmentationTask(L.LightningModule):
         self.supervise, self.warmup = supervise, int(warmup)
         self.low_res_epochs, self.low_res_factor = int(low_res_epochs), int(low_res_factor)
         self.low_res_val = bool(low_res_val)
+        if low_res_mode not in LOW_RES_MODES:
+            raise ValueError(f"task.low_res_mode must be one of {', '.join(LOW_RES_MODES)}; got {low_res_mode!r}")
+        self.low_res_mode = low_res_mode
         # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
         self.carried: Any = None  # the detached state a stream batch hands the next one
         self.carried_for: tuple[int, ...] = ()  # (batch, height, width) of the clips it came from
+        self._eval_net: nn.Module | None = None  # val's and test's channels-last copy (eval_net)
         self.skipped_steps = 0  # batches whose update `skip` dropped, over the whole run
         self._epoch_skipped = 0
         self._loss: Tensor | None = None
@@ -172,13 +182,16 @@ class SegmentationTask(L.LightningModule):
         factor = self.low_res_factor
         if factor == 1 or self.current_epoch >= self.low_res_epochs:
             return clip, mask
+        if self.low_res_mode == "crop":
+            return random_windows(clip, mask, factor)
         return block_mean(clip, factor), (block_mean(mask, factor) > 0.5).to(mask.dtype)
 
     def eval_factor(self) -> int:
         """How many times smaller per side validation runs the model: low_res_factor during
-        fit's low-res epochs when low_res_val is set, else 1. Test, and validation outside fit
-        (dflow.eval), always run at the data's size."""
-        if not self.low_res_val or self.low_res_factor == 1 or self._trainer is None:
+        fit's low-res epochs when low_res_val is set, else 1. Crop-mode epochs train at the data's
+        own scale and validate at its size. Test, and validation outside fit (dflow.eval), always
+        run at the data's size."""
+        if not self.low_res_val or self.low_res_factor == 1 or self.low_res_mode == "crop" or self._trainer is None:
             return 1
         fitting = self.trainer.state.fn == "fit"
         return self.low_res_factor if fitting and self.current_epoch < self.low_res_epochs else 1
@@ -236,7 +249,7 @@ class SegmentationTask(L.LightningModule):
         clip, mask = batch[0], batch[1]  # val and test batches also carry an info dict
         factor = self.eval_factor() if split == "val" else 1
         # a low-res epoch's validation: the model at its training size, the mask scaled to the frame's
-        logits = logits_at(self(block_mean(clip, factor)), *clip.shape[-2:]) if factor > 1 else self(clip)
+        logits = logits_at(self._window_logits(block_mean(clip, factor)), *clip.shape[-2:])
         loss = self.loss_fn(logits, mask)
         dice = getattr(self, f"{split}_dice")
         dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
@@ -246,6 +259,17 @@ class SegmentationTask(L.LightningModule):
         self.log(f"{split}/dice", dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips)
         # the logits go to callbacks (on_*_batch_end's outputs): quality metrics, image logging
         return {"loss": loss, "logits": logits.detach()}
+
+    def _window_logits(self, clip: Tensor) -> Tensor:
+        """The last frame's logits of each val or test clip from a zero state: on the channels-last
+        copy, its frames stepped one by one in that layout (the same sums as `forward`)."""
+        net = self.eval_net()
+        if net is self.net:
+            return self(clip)
+        state = None
+        for frame in clip.unbind(dim=1):
+            logits, state = net.step(frame.contiguous(memory_format=torch.channels_last), state)
+        return logits
 
     def on_before_optimizer_step(self, optimizer) -> None:
         """After backward, before clipping and the step: a non-finite loss or gradient stops the
@@ -332,7 +356,24 @@ class SegmentationTask(L.LightningModule):
         self.carried = saved.get("carried_state")
         self.carried_for = tuple(saved.get("carried_for", ()))
 
+    def _refresh_eval_net(self) -> None:
+        """On a CPU, val and test run a recurrent net as it is deployed (`dflow.Segmenter`):
+        channels-last frames through a channels-last copy of the weights, made afresh for each
+        pass (`eval_net`). The trained module keeps its own layout, so a compiled training step
+        is not recompiled."""
+        net = self.net
+        fast = getattr(net, "recurrent", False) and next(net.parameters(), torch.empty(0)).device.type == "cpu"
+        self._eval_net = channels_last_copy(net) if fast else None
+
+    def eval_net(self) -> nn.Module:
+        """The net val and test run: the channels-last copy of this pass on a CPU, else `net`."""
+        return self._eval_net if self._eval_net is not None else self.net
+
+    def on_test_epoch_start(self) -> None:
+        self._refresh_eval_net()
+
     def on_validation_epoch_start(self) -> None:
+        self._refresh_eval_net()
         factor = self.eval_factor()
         if factor > 1 and self.current_epoch == 0 and not self.trainer.sanity_checking:
             log.info(
