@@ -333,3 +333,27 @@ def test_a_low_res_epoch_validates_the_model_at_its_training_size():
     assert task.eval_factor() == 1  # test never shrinks
     with torch.no_grad():
         torch.testing.assert_close(task._shared_step((clip, torch.zeros(1, 1, 12, 16)), "test")["logits"], task(clip))
+
+
+def test_val_and_test_run_a_channels_last_copy_with_the_forwards_logits():
+    """On a CPU the window and streaming passes run a channels-last copy of the weights (the
+    deployed layout): the same logits as the module's own forward and step, while the trained
+    module keeps its layout and the copy follows its weights at the next pass."""
+    from dflow.cells.base import has_channels_last_weights
+    from dflow.evaluation.streaming import stream_masks
+
+    torch.manual_seed(0)
+    task = SegmentationTask({"name": "dflow", "colours": ["rgb", "y"], "hidden_channels": [4, 4]}, LOSS, OPTIM)
+    clip = torch.rand(2, 4, 3, 12, 16)
+    task._refresh_eval_net()
+    copy = task.eval_net()
+    assert copy is not task.net and has_channels_last_weights(copy) and not has_channels_last_weights(task.net)
+    with torch.no_grad():
+        torch.testing.assert_close(task._window_logits(clip), task(clip), atol=1e-5, rtol=1e-5)
+    frames = (np.random.default_rng(1).random((5, 12, 16, 3)) * 255).astype(np.uint8)
+    assert all(torch.equal(a, b) for a, b in zip(stream_masks(copy, frames), stream_masks(task.net, frames), strict=True))
+    with torch.no_grad():
+        next(task.net.parameters()).add_(1.0)  # a training step changes the weights
+    task._refresh_eval_net()
+    with torch.no_grad():
+        torch.testing.assert_close(task._window_logits(clip), task(clip), atol=1e-5, rtol=1e-5)

@@ -25,9 +25,14 @@ def train_in(base, *overrides: str, env: dict[str, str] | None = None):
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
-    """One short training run of the used-by command, shrunk by debug=smoke."""
+    """One short training run of the used-by command, shrunk by debug=smoke, over 3 epochs that
+    validate every 2nd epoch: the 2nd, and the last all the same."""
     base = tmp_path_factory.mktemp("train")
-    result = train_in(base, "model=dflow_small", "data=spl", "loss=focal", "debug=smoke", "trainer.max_epochs=2")
+    result = train_in(
+        base,
+        *("model=dflow_small", "data=spl", "loss=focal", "debug=smoke"),
+        *("trainer.max_epochs=3", "trainer.check_val_every_n_epoch=2"),
+    )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     runs = list((base / "logs" / "train" / "runs").iterdir())
     assert len(runs) == 1
@@ -70,7 +75,7 @@ def test_prediction_overlays_and_profile_in_tensorboard(smoke_run):
     events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"images": 0})
     events.Reload()
     images = events.Images("val/predictions")
-    assert [i.step for i in images] == [0, 1]  # one grid per epoch
+    assert [i.step for i in images] == [1, 2]  # one grid per validated epoch: the 2nd and the last
     grid = cv2.imdecode(np.frombuffer(images[0].encoded_image_string, np.uint8), cv2.IMREAD_COLOR)
     assert grid.shape == (4 * 48, 2 * 64, 3)  # four fixed val clips, frame and overlay side by side at 64x48
     assert "profile/ms_per_frame" in events.Tags()["scalars"]
@@ -140,10 +145,11 @@ def test_checkpoints_best_and_last(smoke_run):
     names = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
     assert "last.ckpt" in names
     (best,) = [n for n in names if n.startswith("epoch") and "val_dice_stream" in n]
-    # last.ckpt holds the final epoch (of 2), whichever epoch was best
+    # last.ckpt holds the final epoch (of 3), whichever epoch was best
     last = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True, map_location="cpu")
-    assert last["epoch"] == 1 and last["global_step"] > 0
+    assert last["epoch"] == 2 and last["global_step"] > 0
     best_epoch = torch.load(run_dir / "checkpoints" / best, weights_only=True, map_location="cpu")["epoch"]
+    assert best_epoch in (1, 2)  # a validated epoch: the first is skipped by check_val_every_n_epoch=2
     best_dice = json.loads((run_dir / "metrics.json").read_text())["best_val_dice_stream"]
     assert best == f"epoch{best_epoch:03d}-val_dice_stream{best_dice:.4f}.ckpt"
 

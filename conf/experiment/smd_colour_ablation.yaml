@@ -9,6 +9,7 @@ defaults:
   - override /loss: bce
 label: ${hydra:runtime.choices.colour}
 trainer:
+  check_val_every_n_epoch: 1   # validate every epoch, as the paper's runs
   max_epochs: 100       # the paper compares the curves at the 100th epoch
 hydra:
   sweeper:

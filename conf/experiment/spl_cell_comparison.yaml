@@ -7,6 +7,7 @@ defaults:
   - override /loss: bce
 label: cell=${hydra:runtime.choices.cell}
 trainer:
+  check_val_every_n_epoch: 1   # validate every epoch, as the paper's runs
   max_epochs: 20
 hydra:
   sweeper:

@@ -7,6 +7,7 @@ defaults:
   - override /loss: bce
 label: Fast-SCNN
 trainer:
+  check_val_every_n_epoch: 1   # validate every epoch, as the paper's runs
   max_epochs: 20
 # the paper's training: clips from a zero state, the loss on each clip's last frame only
 task:

@@ -9,6 +9,7 @@ label: FCN(VGG)
 optim:
   lr: 1.0e-4          # 33.6M weights from scratch: Adam at D-Flow's 1e-3 diverges in the first epoch
 trainer:
+  check_val_every_n_epoch: 1   # validate every epoch, as the paper's runs
   max_epochs: 20
 # the paper's training: clips from a zero state, the loss on each clip's last frame only
 task:

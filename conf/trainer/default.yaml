@@ -6,7 +6,8 @@ precision: auto       # auto: bf16 autocast where the CPU/GPU has native bf16, e
 log_every_n_steps: 10
 gradient_clip_val: 1.0
 deterministic: false
-# validate (window and streaming, at full size) after every 2nd epoch: the best
-# checkpoint is chosen among those. A pass over the val split costs about as much as an epoch
-# of the default training on a 2-core CPU (docs/training.md)
-check_val_every_n_epoch: 2
+# validate (window and streaming, at full size) after every 4th epoch and after the last
+# (SegmentationTask): the best checkpoint is chosen among those. The default run's 4 epochs
+# validate once, at the end; a pass over the val split at 320x240 costs more than an epoch of its
+# training on a 2-core CPU (docs/training.md). The paper's experiment recipes validate every epoch
+check_val_every_n_epoch: 4

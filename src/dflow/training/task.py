@@ -309,6 +309,12 @@ class SegmentationTask(L.LightningModule):
 
     def on_train_epoch_start(self) -> None:
         self._epoch_skipped = 0
+        trainer = self._trainer
+        last = trainer is not None and (trainer.max_epochs or 0) > 0 and self.current_epoch == trainer.max_epochs - 1
+        if last and (trainer.check_val_every_n_epoch or 1) > 1:
+            # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same, so
+            # that the trained weights are always a candidate for the best checkpoint
+            trainer.check_val_every_n_epoch = 1
         if self._trainer is not None and self.trainer.optimizers:
             # the learning rate this epoch trains at (the schedule steps per epoch): to every
             # logger and to history.csv, with or without a logger
