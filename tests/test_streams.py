@@ -234,20 +234,26 @@ def test_crop_mode_trains_on_random_windows_at_the_datas_own_resolution():
     """task.low_res_mode=crop: each clip of the batch gives one window, 1/factor of each side
     (rounded up), at a place drawn from the seeded generator; the same place in all its frames
     and masks, its pixels those of the full-size clip."""
-    task = SegmentationTask(MODEL, LOSS, OPTIM, supervise="every", low_res_epochs=1, low_res_factor=2, low_res_mode="crop")
+    task = SegmentationTask(
+        MODEL, LOSS, OPTIM, supervise="every", low_res_epochs=1, low_res_factor=2, low_res_mode="crop"
+    )
     clip = torch.rand(3, 2, 3, 7, 10)
     masks = (torch.rand(3, 2, 1, 7, 10) > 0.5).float()
     torch.manual_seed(5)
     small, small_masks = task.shrink(clip, masks)
     assert small.shape == (3, 2, 3, 4, 5) and small_masks.shape == (3, 2, 1, 4, 5)
     for b in range(3):  # the oracle: the one place in the full clip where the window matches
-        places = [(y, x) for y in range(4) for x in range(6) if torch.equal(clip[b, ..., y : y + 4, x : x + 5], small[b])]
+        places = [
+            (y, x) for y in range(4) for x in range(6) if torch.equal(clip[b, ..., y : y + 4, x : x + 5], small[b])
+        ]
         assert len(places) == 1
-        (y, x), = places
+        ((y, x),) = places
         assert torch.equal(small_masks[b], masks[b, ..., y : y + 4, x : x + 5])
     torch.manual_seed(5)
     assert torch.equal(task.shrink(clip, masks)[0], small)  # the seeded draw: a resumed step crops the same
-    with pytest.raises(ValueError, match="low_res_mode must be one of crop, resize|low_res_mode must be one of resize, crop"):
+    with pytest.raises(
+        ValueError, match="low_res_mode must be one of crop, resize|low_res_mode must be one of resize, crop"
+    ):
         SegmentationTask(MODEL, LOSS, OPTIM, low_res_mode="shrink")
 
 
@@ -348,10 +354,13 @@ def test_val_and_test_run_a_channels_last_copy_with_the_forwards_logits():
     task._refresh_eval_net()
     copy = task.eval_net()
     assert copy is not task.net and has_channels_last_weights(copy) and not has_channels_last_weights(task.net)
+    assert all(name.startswith("net.") for name in task.state_dict())  # the copy is in no checkpoint
     with torch.no_grad():
         torch.testing.assert_close(task._window_logits(clip), task(clip), atol=1e-5, rtol=1e-5)
     frames = (np.random.default_rng(1).random((5, 12, 16, 3)) * 255).astype(np.uint8)
-    assert all(torch.equal(a, b) for a, b in zip(stream_masks(copy, frames), stream_masks(task.net, frames), strict=True))
+    assert all(
+        torch.equal(a, b) for a, b in zip(stream_masks(copy, frames), stream_masks(task.net, frames), strict=True)
+    )
     with torch.no_grad():
         next(task.net.parameters()).add_(1.0)  # a training step changes the weights
     task._refresh_eval_net()

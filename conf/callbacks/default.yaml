@@ -17,6 +17,8 @@ last_checkpoint:
   monitor: null
   save_top_k: 1
   every_n_epochs: 1
+  # after every training epoch, validated or not (trainer.check_val_every_n_epoch skips some)
+  save_on_train_epoch_end: true
   enable_version_counter: false
 # last.ckpt within an epoch too, for long epochs: callbacks.step_checkpoint.every_n_train_steps=500
 # (0: off). A run resumed from such a checkpoint trains the rest of that epoch only.

@@ -143,7 +143,9 @@ class SegmentationTask(L.LightningModule):
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
         self.carried: Any = None  # the detached state a stream batch hands the next one
         self.carried_for: tuple[int, ...] = ()  # (batch, height, width) of the clips it came from
-        self._eval_net: nn.Module | None = None  # val's and test's channels-last copy (eval_net)
+        # val's and test's channels-last copy (eval_net), in a list: not a submodule, so neither in
+        # the state dict nor in the parameters
+        self._eval_copy: list[nn.Module] = []
         self.skipped_steps = 0  # batches whose update `skip` dropped, over the whole run
         self._epoch_skipped = 0
         self._loss: Tensor | None = None
@@ -369,11 +371,11 @@ class SegmentationTask(L.LightningModule):
         is not recompiled."""
         net = self.net
         fast = getattr(net, "recurrent", False) and next(net.parameters(), torch.empty(0)).device.type == "cpu"
-        self._eval_net = channels_last_copy(net) if fast else None
+        self._eval_copy = [channels_last_copy(net)] if fast else []
 
     def eval_net(self) -> nn.Module:
         """The net val and test run: the channels-last copy of this pass on a CPU, else `net`."""
-        return self._eval_net if self._eval_net is not None else self.net
+        return self._eval_copy[0] if self._eval_copy else self.net
 
     def on_test_epoch_start(self) -> None:
         self._refresh_eval_net()
