@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from dflow.data.clips import ClipDataset, DecodedSequence
 from dflow.data.streams import StreamBatchSampler
 from dflow.errors import DataError
+from dflow.models.resolution import random_windows
 from dflow.training.task import SegmentationTask
 
 MODEL = {"name": "dflow", "colours": ["rgb"], "hidden_channels": [3]}
@@ -251,6 +252,15 @@ def test_crop_mode_trains_on_random_windows_at_the_datas_own_resolution():
         assert torch.equal(small_masks[b], masks[b, ..., y : y + 4, x : x + 5])
     torch.manual_seed(5)
     assert torch.equal(task.shrink(clip, masks)[0], small)  # the seeded draw: a resumed step crops the same
+    # under DDP, process r holds the clips r, r + 2, ... of the whole batch: each gets the window
+    # one process with the whole batch gives it
+    batch, batch_masks = torch.rand(4, 2, 3, 7, 10), torch.rand(4, 2, 1, 7, 10)
+    torch.manual_seed(6)
+    whole, whole_masks = random_windows(batch, batch_masks, 2)
+    for rank in (0, 1):
+        torch.manual_seed(6)
+        share, share_masks = random_windows(batch[rank::2], batch_masks[rank::2], 2, rank=rank, world_size=2)
+        assert torch.equal(share, whole[rank::2]) and torch.equal(share_masks, whole_masks[rank::2])
     with pytest.raises(
         ValueError, match="low_res_mode must be one of crop, resize|low_res_mode must be one of resize, crop"
     ):

@@ -29,14 +29,19 @@ def logits_at(logits: Tensor, height: int, width: int) -> Tensor:
     return F.interpolate(logits, size=(height, width), mode="bilinear", align_corners=False)
 
 
-def random_windows(clip: Tensor, mask: Tensor, factor: int) -> tuple[Tensor, Tensor]:
+def random_windows(
+    clip: Tensor, mask: Tensor, factor: int, rank: int = 0, world_size: int = 1
+) -> tuple[Tensor, Tensor]:
     """A window 1/factor of each side (rounded up) of every clip of the batch at a random place,
     the same for all its frames and its masks: clip (B, T, C, H, W), mask (B, [T,] 1, H, W). The
-    places come from torch's global generator (a training step's seeded draws)."""
+    places come from torch's global generator (a training step's seeded draws), drawn for the
+    whole batch of `world_size` processes: process `rank` holds its clips j * world_size + rank
+    (DDP's shares), so each clip gets the window one process with the whole batch gives it."""
     height, width = clip.shape[-2:]
     h, w = -(-height // factor), -(-width // factor)
-    tops = torch.randint(0, height - h + 1, (clip.shape[0],)).tolist()
-    lefts = torch.randint(0, width - w + 1, (clip.shape[0],)).tolist()
+    mine = slice(rank, clip.shape[0] * world_size, world_size)
+    tops = torch.randint(0, height - h + 1, (clip.shape[0] * world_size,))[mine].tolist()
+    lefts = torch.randint(0, width - w + 1, (clip.shape[0] * world_size,))[mine].tolist()
     clips = [c[..., y : y + h, x : x + w] for c, y, x in zip(clip, tops, lefts, strict=True)]
     masks = [m[..., y : y + h, x : x + w] for m, y, x in zip(mask, tops, lefts, strict=True)]
     return torch.stack(clips), torch.stack(masks)

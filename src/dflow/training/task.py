@@ -185,7 +185,9 @@ class SegmentationTask(L.LightningModule):
         if factor == 1 or self.current_epoch >= self.low_res_epochs:
             return clip, mask
         if self.low_res_mode == "crop":
-            return random_windows(clip, mask, factor)
+            trainer = self._trainer
+            share = (trainer.global_rank, trainer.world_size) if trainer is not None else (0, 1)
+            return random_windows(clip, mask, factor, *share)
         return block_mean(clip, factor), (block_mean(mask, factor) > 0.5).to(mask.dtype)
 
     def eval_factor(self) -> int:
