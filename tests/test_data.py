@@ -13,6 +13,7 @@ import torch
 from dflow.data.clips import BadSampleError
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.data.folder import SPLFolder, find_sequences, split_sequences
+from dflow.errors import DataError
 
 
 def write_sequence(root: Path, name: str, n_frames: int, width: int = 64, height: int = 48, ext: str = ".png"):
@@ -245,6 +246,30 @@ def test_datamodule_uses_the_real_root(spl_root):
     assert dm.data_root == spl_root
     clip, mask = next(iter(dm.train_dataloader()))
     assert clip.shape == (2, 2, 3, 24, 32) and mask.shape == (2, 1, 24, 32)
+
+
+def test_training_clips_can_be_longer_than_the_eval_window(spl_root, caplog):
+    write_sequence(spl_root, "seq_5", 3)  # long enough for a 2-frame window, not for a 4-frame training clip
+    (spl_root / "splits.yaml").write_text("train: [seq_0, seq_5]\nval: [seq_1]\ntest: [seq_2]\n")
+    dm = SegmentationDataModule(
+        root=str(spl_root), clip_len=2, train_clip_len=4, clip_stride=2, width=32, height=24, augment=False
+    )
+    dm.train_masks = "every"
+    with caplog.at_level(logging.WARNING):
+        dm.setup("fit")
+    assert "seq_5" in caplog.text and "data.train_clip_len=4" in caplog.text
+    train = dm.dataset("train")
+    assert train.clips == [(0, 3), (0, 5)]  # seq_0's 6 frames: clips ending at frames 3 and 5
+    clip, mask = train[1]
+    assert clip.shape == (4, 3, 24, 32) and mask.shape == (4, 1, 24, 32)
+    torch.testing.assert_close(clip[:, 0, 0, 0] * 255, torch.tensor([20.0, 30.0, 40.0, 50.0]), atol=0.5, rtol=0)
+    # frame i's label marks columns < 4 (i + 1) of 64, so 2 (i + 1) of 32
+    assert mask[:, 0].sum(dim=(1, 2)).tolist() == [2 * (i + 1) * 24 for i in range(2, 6)]
+    val_clip, *_ = dm.dataset("val")[0]
+    assert val_clip.shape[0] == 2  # validation windows keep data.clip_len
+    too_long = SegmentationDataModule(root=str(spl_root), clip_len=2, train_clip_len=7, width=32, height=24)
+    with pytest.raises(DataError, match="data.train_clip_len=7"):
+        too_long.setup("fit")
 
 
 def test_datamodule_falls_back_to_synthetic_and_says_so(tmp_path, caplog):

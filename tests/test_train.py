@@ -26,12 +26,13 @@ def train_in(base, *overrides: str, env: dict[str, str] | None = None):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     """One short training run of the used-by command, shrunk by debug=smoke, over 3 epochs that
-    validate every 2nd epoch: the 2nd, and the last all the same."""
+    validate every 2nd epoch: the 2nd, and the last all the same; its training clips are longer
+    than its 3-frame val windows, as the default run's are."""
     base = tmp_path_factory.mktemp("train")
     result = train_in(
         base,
         *("model=dflow_small", "data=spl", "loss=focal", "debug=smoke"),
-        *("trainer.max_epochs=3", "trainer.check_val_every_n_epoch=2"),
+        *("trainer.max_epochs=3", "trainer.check_val_every_n_epoch=2", "data.train_clip_len=5", "data.clip_stride=2"),
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     runs = list((base / "logs" / "train" / "runs").iterdir())

@@ -6,6 +6,7 @@
 name: smd
 root: ${paths.data_dir}/smd
 clip_len: 4
+train_clip_len: null   # frames per training clip (null: clip_len; data=spl trains on 8)
 width: 320
 height: 240
 batch_size: 4

@@ -3,7 +3,10 @@
 # synthetic SPL benchmark is generated into cache_dir and used (the log says so).
 name: spl
 root: ${paths.data_dir}/spl
-clip_len: 4            # frames per sample; the label is the last frame's mask
+clip_len: 4            # frames per val/test window (and deployed window); the label is the last frame's mask
+# frames per training clip (null: clip_len). 8: every frame supervised over a state up to 8 frames
+# old, so that it does not close its own update gate as it ages (docs/training.md)
+train_clip_len: 8
 width: 320             # the paper's input: 1280x960 down-sampled four times
 height: 240
 batch_size: 4
@@ -11,7 +14,7 @@ batch_size: 4
 # in a batch of 8, whose activations outgrow the caches (docs/training.md); raise it on a GPU
 eval_batch_size: 1
 num_workers: 0
-clip_stride: 1         # one training clip ending at every frame
+clip_stride: 2         # a training clip ending at every other frame (8-frame clips: each frame in 4)
 eval_clip_stride: 2
 # windows: independent training clips, each from a zero state | streams: each batch slot
 # continues its sequence clip after clip, the state carried (truncated backprop through time)

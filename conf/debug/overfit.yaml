@@ -8,6 +8,8 @@ data:
   width: 64
   height: 48
   clip_len: 3
+  train_clip_len: null   # training clips of clip_len frames, one ending at every frame
+  clip_stride: 1
   batch_size: 2
   eval_batch_size: 4
   augment: false

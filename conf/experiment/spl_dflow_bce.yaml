@@ -14,3 +14,5 @@ task:
   low_res_epochs: 0   # every epoch at the data's resolution
 data:
   train_batches: windows
+  train_clip_len: null   # 4-frame clips (data.clip_len), one ending at every frame
+  clip_stride: 1

@@ -256,6 +256,21 @@ class ClipDataset(Dataset):
         self.sequences.append(sequence)
         self.clips.extend((index, end) for end in range(self.clip_len - 1, n, self.clip_stride))
 
+    def lengthen_clips(self, clip_len: int, clip_stride: int) -> list[str]:
+        """Serve clips of clip_len frames, clip_stride apart, from the sequences added so far (the
+        data module's `data.train_clip_len` for training); returns the names of the sequences now too
+        short to give one."""
+        for key, value in (("data.train_clip_len", clip_len), ("data.clip_stride", clip_stride)):
+            if value < 1:
+                raise ConfigError(key, f"must be >= 1; got {value}")
+        self.clip_len, self.clip_stride = clip_len, clip_stride
+        self.clips = [
+            (index, end)
+            for index, sequence in enumerate(self.sequences)
+            for end in range(clip_len - 1, len(sequence.frames), clip_stride)
+        ]
+        return [s.name for s in self.sequences if len(s.frames) < clip_len]
+
     def __len__(self) -> int:
         return len(self.clips)
 

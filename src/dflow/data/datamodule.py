@@ -138,9 +138,12 @@ class SegmentationDataModule(L.LightningDataModule):
     """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
 
     `smoke_synthetic` holds the tiny synthetic parameters that `debug=smoke` puts in `synthetic`.
+    `clip_len` is the frames of a val or test window (and of a deployed window); training clips
+    have `train_clip_len` frames (None: clip_len), so that the recurrent state is trained at ages
+    beyond a window's.
     `train_batches`: `windows`, independent clips one `clip_stride` apart in a seeded order, or
-    `streams`, consecutive clips of clip_len frames whose batch slots continue their sequences
-    (`dflow.data.streams`; clip_stride is then clip_len). The attribute `train_masks` says whether
+    `streams`, consecutive clips of train_clip_len frames whose batch slots continue their
+    sequences (`dflow.data.streams`; clip_stride is then train_clip_len). The attribute `train_masks` says whether
     training items carry the last frame's mask or every frame's; `dflow.train` sets it from the
     task's `supervise`.
     `batch_size` is the training batch of one optimiser step: with N processes (DDP) each loads
@@ -154,6 +157,7 @@ class SegmentationDataModule(L.LightningDataModule):
         name: Annotated[str, NonEmpty()] = "spl",
         root: Annotated[str, NonEmpty()] | None = None,
         clip_len: Annotated[int, Range(1), Note("frames per clip")] = 4,
+        train_clip_len: Annotated[int, Range(1), Note("frames per training clip; null: clip_len")] | None = None,
         width: Annotated[int, Range(1), Note("pixels")] = 320,
         height: Annotated[int, Range(1), Note("pixels")] = 240,
         batch_size: Annotated[int, Range(1), Note("clips per optimiser step")] = 4,
@@ -175,6 +179,7 @@ class SegmentationDataModule(L.LightningDataModule):
         self.name = name
         self.root = root
         self.clip_len = clip_len
+        self.train_clip_len = train_clip_len or clip_len
         self.width, self.height = width, height
         self.batch_size = batch_size
         self.eval_batch_size = eval_batch_size or batch_size
@@ -183,7 +188,7 @@ class SegmentationDataModule(L.LightningDataModule):
             raise ConfigError("data.train_batches", f"must be one of {', '.join(TRAIN_BATCHES)}; got {train_batches!r}")
         self.train_batches = train_batches
         self.train_masks: ClipMasks = "last"
-        self.clip_stride = clip_len if train_batches == "streams" else clip_stride
+        self.clip_stride = self.train_clip_len if train_batches == "streams" else clip_stride
         self.eval_clip_stride = eval_clip_stride or clip_stride
         self.augment = augment
         self.synthetic = dict(synthetic or {})
@@ -217,13 +222,23 @@ class SegmentationDataModule(L.LightningDataModule):
             )
             # val and test items carry the clip's place and any exact label, for the quality callback
             self.datasets[split].return_info = split != "train"
+            key, clip_len = "data.clip_len", self.clip_len
             if split == "train":
                 self.datasets[split].clip_masks = self.train_masks
+                if self.train_clip_len != self.clip_len:
+                    key, clip_len = "data.train_clip_len", self.train_clip_len
+                    short = self.datasets[split].lengthen_clips(clip_len, self.clip_stride)
+                    if short:
+                        log.warning(
+                            "train split: %d sequence(s) shorter than %s=%d give no training clip: %s; lower "
+                            "data.train_clip_len to train on them",
+                            len(short), key, clip_len, ", ".join(short),
+                        )  # fmt: skip
             log.info("%s split: %d clips from %s", split, len(self.datasets[split]), self.data_root)
             if len(self.datasets[split]) == 0:
                 raise DataError(
-                    f"the {split} split of {self.data_root} has no clip of data.clip_len={self.clip_len} frames; "
-                    "lower data.clip_len or add longer sequences"
+                    f"the {split} split of {self.data_root} has no clip of {key}={clip_len} frames; "
+                    f"lower {key} or add longer sequences"
                 )
         return self.datasets[split]
 
