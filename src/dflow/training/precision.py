@@ -11,9 +11,10 @@ rule and its measurement (D-Flow_small at 320x240, a training step of 4 clips x 
 
 so on both classes a compiled step saves 2.3 to 4.6 s, and the compile (the first step, plus the
 validation graph) is paid back after about 20 to 40 steps. The default run's steps (4 crops of
-4 frames at 80x60) on a 2-core Xeon at 2.0 GHz with AVX-512 and no AMX: 1.1 s eager, 0.61 s
-compiled, after a cold compile of about 75 s, so its 376 steps take about 5:05 compiled against
-6:55 eager. `auto` therefore compiles where there is
+8 frames at 80x60) on a 2-core Xeon at 2.0 GHz with AVX-512 and no AMX: about 2.1 s eager, 1.15 s
+compiled, after a cold compile of about 2 min, so its 168 steps take about 5:15 compiled against
+5:55 eager (4 crops of 4 frames: 1.1 s eager, 0.61 s compiled, a 75 s compile, 376 steps in
+5:05 against 6:55). `auto` therefore compiles where there is
 a compiler (CUDA, or a C++ compiler for the CPU backend), the model has weights to train, and the
 run plans at least COMPILE_MIN_STEPS optimiser steps; a short or debugging run stays eager. An
 explicit `compile=true` or `false` always wins. Streaming inference (`dflow.bench`,
