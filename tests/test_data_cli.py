@@ -21,7 +21,10 @@ def make_root(tmp_path):
 
 
 def data_args(root, *extra):
-    return ["data=spl", f"data.root={root}", "data.width=32", "data.height=24", "data.clip_len=2", *extra]
+    return [
+        *("data=spl", f"data.root={root}", "data.width=32", "data.height=24", "data.clip_len=2"),
+        *("data.train_clip_len=null", "data.clip_stride=1", *extra),  # training clips as long as the windows
+    ]
 
 
 def last_json(result):
@@ -37,10 +40,12 @@ def test_stats_counts_by_hand(tmp_path):
             exact = np.zeros((48, 64), np.uint8)
             exact[:, : 4 * (i + 1) + 4] = 255
             cv2.imwrite(str(root / f"seq_{k}" / "exact" / f"{i:05d}.png"), exact)
-    ran = run_module("dflow.data", "stats", *data_args(root), cwd=tmp_path)
+    ran = run_module("dflow.data", "stats", *data_args(root, "data.train_clip_len=3"), cwd=tmp_path)
     stats = last_json(ran)
     train = stats["splits"]["train"]
-    assert train["sequences"] == ["seq_0", "seq_1", "seq_2"] and train["frames"] == 18 and train["clips"] == 15
+    # 3-frame training clips ending at frames 2..5 of each 6-frame sequence; 2-frame val windows at 1, 3, 5
+    assert train["sequences"] == ["seq_0", "seq_1", "seq_2"] and train["frames"] == 18 and train["clips"] == 12
+    assert stats["splits"]["val"]["clips"] == 3
     # frame i's label covers columns < 4 (i + 1) of 64: mean over i = 0..5 is 4 * 3.5 / 64
     assert abs(stats["splits"]["test"]["label_coverage_mean"] - 14 / 64) < 1e-3
     assert stats["splits"]["val"]["loader_frames_per_s"] > 0
