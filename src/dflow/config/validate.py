@@ -142,15 +142,16 @@ def check_task(task: Mapping[str, Any], data: Mapping[str, Any]) -> None:
     assert signature is not None, "the task's source is part of dflow"
     allowed = Signature({k: signature.params[k] for k in TASK_KEYS}, any_keyword=False)
     check_section("task", task, allowed, "the training task (dflow.training.task.SegmentationTask)")
-    key = "data.train_clip_len" if data.get("train_clip_len") is not None else "data.clip_len"
-    warmup, clip_len = task.get("warmup", 0), data.get(key.removeprefix("data."))
+    # the warm-up is counted in training clips: data.train_clip_len frames where set
+    key = "train_clip_len" if data.get("train_clip_len") is not None else "clip_len"
+    warmup, clip_len = task.get("warmup", 0), data.get(key)
     windows = data.get("train_batches", "windows") == "windows"
     every = task.get("supervise", "last") == "every"
     if every and windows and _is_int(warmup) and _is_int(clip_len) and warmup >= clip_len:
         raise bad_value(
             "task.warmup",
             warmup,
-            f"fewer than {key}={clip_len} frames, or no frame of a window clip is supervised "
+            f"fewer than data.{key}={clip_len} frames, or no frame of a window clip is supervised "
             "(data.train_batches=streams counts the warm-up from each sequence's start instead)",
         )
 

@@ -254,7 +254,11 @@ class ClipDataset(Dataset):
             return
         index = len(self.sequences)
         self.sequences.append(sequence)
-        self.clips.extend((index, end) for end in range(self.clip_len - 1, n, self.clip_stride))
+        self.clips.extend((index, end) for end in self._clip_ends(n))
+
+    def _clip_ends(self, n: int) -> range:
+        """The last frames of a sequence's clips: one every clip_stride frames from the first full clip."""
+        return range(self.clip_len - 1, n, self.clip_stride)
 
     def lengthen_clips(self, clip_len: int, clip_stride: int) -> list[str]:
         """Serve clips of clip_len frames, clip_stride apart, from the sequences added so far (the
@@ -264,11 +268,7 @@ class ClipDataset(Dataset):
             if value < 1:
                 raise ConfigError(key, f"must be >= 1; got {value}")
         self.clip_len, self.clip_stride = clip_len, clip_stride
-        self.clips = [
-            (index, end)
-            for index, sequence in enumerate(self.sequences)
-            for end in range(clip_len - 1, len(sequence.frames), clip_stride)
-        ]
+        self.clips = [(i, end) for i, s in enumerate(self.sequences) for end in self._clip_ends(len(s.frames))]
         return [s.name for s in self.sequences if len(s.frames) < clip_len]
 
     def __len__(self) -> int:
