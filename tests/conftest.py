@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -10,12 +11,46 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
 
-from dflow.config import config_dir
+from dflow.config import config_dir, plain
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 # for a subprocess whose config names a test callback (`+callbacks.x._target_=tests.helpers...`)
 WITH_TEST_HELPERS = {"PYTHONPATH": os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")])}
+
+
+_SMOKE_CACHE: dict[str, Path] = {}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _smoke_cache_home(tmp_path_factory):
+    """Where smoke_cache() generates its set: this session's pytest temporary folder."""
+    _SMOKE_CACHE["home"] = tmp_path_factory.mktemp("smoke-cache")
+    yield
+    _SMOKE_CACHE.clear()
+
+
+def smoke_cache() -> Path:
+    """A cache folder holding the tiny synthetic SPL set that debug=smoke trains on
+    (conf/data/spl.yaml's smoke_synthetic), generated in this process once per test session."""
+    if "spl" not in _SMOKE_CACHE:
+        from dflow.data.datamodule import resolve_root
+
+        synthetic = plain(OmegaConf.load(config_dir() / "data" / "spl.yaml").smoke_synthetic)
+        resolve_root("spl", None, synthetic, _SMOKE_CACHE["home"])
+        _SMOKE_CACHE["spl"] = _SMOKE_CACHE["home"]
+    return _SMOKE_CACHE["spl"]
+
+
+def seed_cache(cache_dir: Path) -> Path:
+    """cache_dir with a copy of smoke_cache()'s set unless it has one: a command pointed at it finds
+    the set already generated, as every run after a data set's first does. The copy is the
+    command's own to change. Returns cache_dir."""
+    for folder in smoke_cache().iterdir():
+        if not (Path(cache_dir) / folder.name).exists():
+            shutil.copytree(folder, Path(cache_dir) / folder.name)
+    return Path(cache_dir)
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from dflow.data.datamodule import EpochSampler, ShardSampler
-from tests.conftest import run_module
+from tests.conftest import run_module, seed_cache
 from tests.test_train import train_in
 
 RUN = [
@@ -73,21 +73,6 @@ def test_metrics_cover_the_whole_split_once(runs):
             assert math.isclose(a, b, rel_tol=0, abs_tol=1e-4), (split, name, a, b)
 
 
-def test_torchrun_starts_the_same_training(runs, tmp_path):
-    """Processes started by torchrun (Lightning's torchelastic environment) instead of by
-    Lightning itself: the same shares of the data, the same weights as the 2-process run."""
-    base = runs["two"][1].parents[3]
-    paths = [f"paths.log_dir={tmp_path / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={tmp_path}"]
-    torchrun = ["torch.distributed.run", "--nnodes=1", "--nproc-per-node=2", "-m", "dflow.train"]
-    result = run_module(*torchrun, *RUN, *DDP, "run_name=torchrun", *paths, cwd=tmp_path)
-    assert result.returncode == 0, result.stderr[-4000:]
-    two = torch.load(runs["two"][1] / "checkpoints" / "last.ckpt", weights_only=True)
-    started = torch.load(tmp_path / "logs/train/runs/torchrun/checkpoints/last.ckpt", weights_only=True)
-    assert started["global_step"] == two["global_step"]
-    worst = max(float((started["state_dict"][k] - two["state_dict"][k]).abs().max()) for k in two["state_dict"])
-    assert worst < 1e-5, worst
-
-
 def test_a_batch_the_processes_cannot_share_is_refused(tmp_path):
     result = train_in(tmp_path, *RUN, *DDP, "data.batch_size=3")
     assert result.returncode != 0 and "Traceback" not in result.stderr
@@ -137,17 +122,21 @@ def test_draw_seeds_depend_on_seed_epoch_and_clip_only():
     assert all(seeds[i] != s for i, s in b)
 
 
-def test_stream_batches_under_ddp_train_like_one_process(tmp_path):
-    """Stream batches under DDP: each process carries the state of its own slots, and the two
+def test_torchrun_processes_on_stream_batches_train_like_one_process(tmp_path):
+    """Processes started by torchrun (Lightning's torchelastic environment) instead of by Lightning
+    itself, on stream batches: each process carries the state of its own slots, and the two
     processes' steps are those of one process with every slot, so the weights agree to rounding."""
-    done = {}
-    for name, extra in (("two", DDP), ("one", [])):
-        result = train_in(tmp_path, *RUN, "data.train_batches=streams", *extra, f"run_name={name}")
-        assert result.returncode == 0, result.stderr[-4000:]
-        done[name] = torch.load(
-            tmp_path / "logs" / "train" / "runs" / name / "checkpoints" / "last.ckpt", weights_only=True
-        )
-    two, one = done["two"], done["one"]
+    paths = [f"paths.log_dir={tmp_path / 'logs'}", f"paths.cache_dir={seed_cache(tmp_path / 'cache')}"]
+    torchrun = ["torch.distributed.run", "--nnodes=1", "--nproc-per-node=2", "-m", "dflow.train"]
+    streams = [*RUN, "data.train_batches=streams"]
+    result = run_module(*torchrun, *streams, *DDP, "run_name=two", *paths, f"paths.data_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-4000:]
+    result = train_in(tmp_path, *streams, "run_name=one")
+    assert result.returncode == 0, result.stderr[-4000:]
+    two, one = (
+        torch.load(tmp_path / "logs" / "train" / "runs" / name / "checkpoints" / "last.ckpt", weights_only=True)
+        for name in ("two", "one")
+    )
     assert two["global_step"] == one["global_step"] > 3
     worst = max(float((two["state_dict"][k] - one["state_dict"][k]).abs().max()) for k in one["state_dict"])
     assert worst < 1e-4, worst

@@ -14,12 +14,14 @@ import yaml
 
 from dflow.config import plain
 from dflow.data.datamodule import SegmentationDataModule
-from tests.conftest import run_module
+from tests.conftest import run_module, seed_cache
 
 HANDCRAFTED = ["adaptive_mean", "adaptive_gaussian", "distance_transform"]
 
 
 def paths_under(base):
+    """Every path under base; the cache starts with the smoke set already generated."""
+    seed_cache(base / "cache")
     return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
 
 

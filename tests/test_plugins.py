@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, seed_cache
 from tests.test_contract import RNN
 
 PLUGIN_GUIDE = REPO_ROOT / "docs" / "plugins.md"  # the plugin walkthrough the README links to
@@ -26,6 +26,8 @@ WALKTHROUGH = ["debug=smoke", "model=dflow_small", "test=false", "logger=csv"]
 
 
 def paths_in(base: Path) -> list[str]:
+    """Every path under base; the cache starts with the smoke set already generated."""
+    seed_cache(base / "cache")
     return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
 
 

@@ -17,8 +17,7 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from dflow.config import plain
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, seed_cache
 
 FAST = ["debug=smoke", "test=false", "callbacks=none", "logger=csv"]
 # the probe reports the pids and torch threads of the process that fitted a job (tests/helpers.py)
@@ -32,16 +31,7 @@ TWO_NODES_OF_FOUR = ["trainer.devices=4", "++trainer.num_nodes=2", "hydra.launch
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory) -> Path:
     """One synthetic smoke set for every sweep here, generated before the parallel jobs need it."""
-    from hydra import compose, initialize_config_dir
-
-    from dflow.config import config_dir
-    from dflow.data.datamodule import resolve_root
-
-    cache = tmp_path_factory.mktemp("cache")
-    with initialize_config_dir(version_base="1.3", config_dir=str(config_dir())):
-        data = compose("train", overrides=["debug=smoke"]).data
-    resolve_root(data.name, None, plain(data.synthetic), cache)
-    return cache
+    return seed_cache(tmp_path_factory.mktemp("cache"))
 
 
 def sweep(base: Path, cache: Path, *overrides: str, env: dict | None = None, unset: tuple = (), timeout: int = 600):

@@ -14,12 +14,15 @@ import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from dflow.training.task import SegmentationTask
-from tests.conftest import REPO_ROOT, run_module
+from tests.conftest import REPO_ROOT, run_module, seed_cache
 
 
-def train_in(base, *overrides: str, env: dict[str, str] | None = None):
-    """`python -m dflow.train overrides...` with every path (logs, cache, data) under base."""
+def train_in(base, *overrides: str, env: dict[str, str] | None = None, fresh_data: bool = False):
+    """`python -m dflow.train overrides...` with every path (logs, cache, data) under base; the
+    cache starts with the smoke set already generated unless fresh_data."""
     paths = [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
+    if not fresh_data:
+        seed_cache(Path(base) / "cache")
     return run_module("dflow.train", *overrides, *paths, cwd=base, env=env)
 
 
@@ -33,6 +36,7 @@ def smoke_run(tmp_path_factory):
         base,
         *("model=dflow_small", "data=spl", "loss=focal", "debug=smoke"),
         *("trainer.max_epochs=3", "trainer.check_val_every_n_epoch=2", "data.train_clip_len=5", "data.clip_stride=2"),
+        fresh_data=True,  # its log shows the set's generation
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     runs = list((base / "logs" / "train" / "runs").iterdir())
