@@ -111,7 +111,11 @@ def test_the_eval_config_passes():
         (["callbacks.quality.sample_size=1"], "callbacks.quality.sample_size", "integer >= 2"),
         (["callbacks.quality._target_=dflow.callbacks.Quality"], "callbacks.quality._target_", "cannot be imported"),
         (["trainer=ddp", "trainer.devices=3", "trainer.accelerator=cpu"], "data.batch_size", "multiple of 3"),
-        (["model=fastscnn", "trainer=ddp", "trainer.devices=4", "trainer.accelerator=cpu"], "data.batch_size", "2"),
+        (
+            ["model=fastscnn", "data.batch_size=4", "trainer=ddp", "trainer.devices=4", "trainer.accelerator=cpu"],
+            "data.batch_size",
+            "at least 2 per process",
+        ),
         (["+trainer.callbacks=[]"], "trainer.callbacks", "callbacks config group"),
         (["task.supervise=first"], "task.supervise", "last, every"),
         (["task.warmup=-1"], "task.warmup", "integer >= 0"),

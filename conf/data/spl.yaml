@@ -9,7 +9,9 @@ clip_len: 4            # frames per val/test window (and deployed window); the l
 train_clip_len: 8
 width: 320             # the paper's input: 1280x960 down-sampled four times
 height: 240
-batch_size: 4
+# clips per optimiser step. 2 clips of 8 frames: as many frames per step as 4 clips of 4, and
+# twice the steps of 4 per epoch (docs/training.md measures both)
+batch_size: 2
 # one clip per val/test batch: on a CPU a 320x240 window runs 1.7-2x faster per frame alone than
 # in a batch of 8, whose activations outgrow the caches (docs/training.md); raise it on a GPU
 eval_batch_size: 1

@@ -19,3 +19,4 @@ data:
   train_batches: windows
   train_clip_len: null   # 4-frame clips (data.clip_len), one ending at every frame
   clip_stride: 1
+  batch_size: 4
