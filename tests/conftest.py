@@ -20,37 +20,36 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 WITH_TEST_HELPERS = {"PYTHONPATH": os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")])}
 
 
-_SMOKE_CACHE: dict[str, Path] = {}
+_SMOKE_HOME: list[Path] = []  # this session's folder for the smoke set (set by the fixture below)
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _smoke_cache_home(tmp_path_factory):
-    """Where smoke_cache() generates its set: this session's pytest temporary folder."""
-    _SMOKE_CACHE["home"] = tmp_path_factory.mktemp("smoke-cache")
+def _smoke_home(tmp_path_factory):
+    _SMOKE_HOME[:] = [tmp_path_factory.mktemp("smoke-cache")]
     yield
-    _SMOKE_CACHE.clear()
-
-
-def smoke_cache() -> Path:
-    """A cache folder holding the tiny synthetic SPL set that debug=smoke trains on
-    (conf/data/spl.yaml's smoke_synthetic), generated in this process once per test session."""
-    if "spl" not in _SMOKE_CACHE:
-        from dflow.data.datamodule import resolve_root
-
-        synthetic = plain(OmegaConf.load(config_dir() / "data" / "spl.yaml").smoke_synthetic)
-        resolve_root("spl", None, synthetic, _SMOKE_CACHE["home"])
-        _SMOKE_CACHE["spl"] = _SMOKE_CACHE["home"]
-    return _SMOKE_CACHE["spl"]
+    _SMOKE_HOME.clear()
 
 
 def seed_cache(cache_dir: Path) -> Path:
-    """cache_dir with a copy of smoke_cache()'s set unless it has one: a command pointed at it finds
-    the set already generated, as every run after a data set's first does. The copy is the
-    command's own to change. Returns cache_dir."""
-    for folder in smoke_cache().iterdir():
-        if not (Path(cache_dir) / folder.name).exists():
-            shutil.copytree(folder, Path(cache_dir) / folder.name)
+    """cache_dir with a copy of the tiny synthetic SPL set that debug=smoke trains on
+    (conf/data/spl.yaml's smoke_synthetic; generated in this process once per session) unless it
+    has one: a command pointed at it finds the set already generated, as every run after a data
+    set's first does. The copy is the command's own to change. Returns cache_dir."""
+    from dflow.data.datamodule import resolve_root
+
+    synthetic = plain(OmegaConf.load(config_dir() / "data" / "spl.yaml").smoke_synthetic)
+    source = resolve_root("spl", None, synthetic, _SMOKE_HOME[0])
+    if not (Path(cache_dir) / source.name).exists():
+        shutil.copytree(source, Path(cache_dir) / source.name)
     return Path(cache_dir)
+
+
+def paths_under(base: Path, *, fresh_data: bool = False) -> list[str]:
+    """The overrides that put a command's logs, cache and data under base; the cache starts with
+    the smoke set already generated unless fresh_data."""
+    if not fresh_data:
+        seed_cache(Path(base) / "cache")
+    return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
 
 
 @pytest.fixture

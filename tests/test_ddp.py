@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from dflow.data.datamodule import EpochSampler, ShardSampler
-from tests.conftest import run_module, seed_cache
+from tests.conftest import paths_under, run_module
 from tests.test_train import train_in
 
 RUN = [
@@ -33,7 +33,7 @@ def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("ddp")
     done = {}
     for name, extra in (("two", DDP), ("one", [])):
-        result = train_in(base, *RUN, *extra, f"run_name={name}", f"paths.cache_dir={base / 'cache'}")
+        result = train_in(base, *RUN, *extra, f"run_name={name}")
         assert result.returncode == 0, result.stderr[-4000:]
         folder = base / "logs" / "train" / "runs" / name
         done[name] = (result, folder)
@@ -126,10 +126,9 @@ def test_torchrun_processes_on_stream_batches_train_like_one_process(tmp_path):
     """Processes started by torchrun (Lightning's torchelastic environment) instead of by Lightning
     itself, on stream batches: each process carries the state of its own slots, and the two
     processes' steps are those of one process with every slot, so the weights agree to rounding."""
-    paths = [f"paths.log_dir={tmp_path / 'logs'}", f"paths.cache_dir={seed_cache(tmp_path / 'cache')}"]
     torchrun = ["torch.distributed.run", "--nnodes=1", "--nproc-per-node=2", "-m", "dflow.train"]
     streams = [*RUN, "data.train_batches=streams"]
-    result = run_module(*torchrun, *streams, *DDP, "run_name=two", *paths, f"paths.data_dir={tmp_path}", cwd=tmp_path)
+    result = run_module(*torchrun, *streams, *DDP, "run_name=two", *paths_under(tmp_path), cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-4000:]
     result = train_in(tmp_path, *streams, "run_name=one")
     assert result.returncode == 0, result.stderr[-4000:]

@@ -14,15 +14,9 @@ import yaml
 
 from dflow.config import plain
 from dflow.data.datamodule import SegmentationDataModule
-from tests.conftest import run_module, seed_cache
+from tests.conftest import paths_under, run_module
 
 HANDCRAFTED = ["adaptive_mean", "adaptive_gaussian", "distance_transform"]
-
-
-def paths_under(base):
-    """Every path under base; the cache starts with the smoke set already generated."""
-    seed_cache(base / "cache")
-    return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
 
 
 def last_json(result) -> dict:

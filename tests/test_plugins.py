@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO_ROOT, seed_cache
+from tests.conftest import REPO_ROOT, paths_under
 from tests.test_contract import RNN
 
 PLUGIN_GUIDE = REPO_ROOT / "docs" / "plugins.md"  # the plugin walkthrough the README links to
@@ -23,12 +23,6 @@ EXAMPLE_PLUGIN = REPO_ROOT / "plugins" / "convgru"
 SMOKE = ["debug=smoke", "model=dflow_small", "test=false", "callbacks=none", "logger=csv"]
 # the walkthrough's runs keep their checkpoints, for dflow.eval
 WALKTHROUGH = ["debug=smoke", "model=dflow_small", "test=false", "logger=csv"]
-
-
-def paths_in(base: Path) -> list[str]:
-    """Every path under base; the cache starts with the smoke set already generated."""
-    seed_cache(base / "cache")
-    return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
 
 
 def with_plugins(*folders: Path, **extra: str) -> dict[str, str]:
@@ -100,7 +94,7 @@ def walkthrough(tmp_path_factory):
     }
     env = with_plugins(base / "mycells")
     sweep = run(
-        "dflow.train", "-m", "cell=convrnn,convgru", *WALKTHROUGH, *paths_in(base), "trainer.max_epochs=1",
+        "dflow.train", "-m", "cell=convrnn,convgru", *WALKTHROUGH, *paths_under(base), "trainer.max_epochs=1",
         cwd=base, env=env,
     )  # fmt: skip
     assert sweep.returncode == 0, sweep.stdout[-2000:] + sweep.stderr[-3000:]
@@ -156,7 +150,7 @@ def test_walkthrough_test_file_runs_under_pytest(walkthrough):
 def test_a_plugin_checkpoint_evaluates_with_the_plugin_and_says_what_is_missing_without(walkthrough):
     base, env, _ = walkthrough
     ckpt = sweep_runs(base)["convrnn"] / "checkpoints" / "last.ckpt"
-    args = [f"ckpt_path={ckpt}", "debug=smoke", *paths_in(base), f"hydra.run.dir={base / 'eval'}"]
+    args = [f"ckpt_path={ckpt}", "debug=smoke", *paths_under(base), f"hydra.run.dir={base / 'eval'}"]
     ok = run("dflow.eval", *args, cwd=base, env=env)
     assert ok.returncode == 0, ok.stderr[-3000:]
     (scores,) = json.loads(ok.stdout.strip().splitlines()[-1])["models"].values()
@@ -193,7 +187,7 @@ def test_installed_package_trains_through_its_entry_points(tmp_path):
     plugin = by_name(info, "dflow-epcell")
     assert plugin["route"] == "package" and plugin["status"] == "loaded" and plugin["location"] == str(site)
     assert plugin["items"] == ["cell epcell"] and plugin["configs"] == ["cell=epcell"]
-    result = run("dflow.train", "cell=epcell", *SMOKE, *paths_in(tmp_path), cwd=tmp_path, env=env)
+    result = run("dflow.train", "cell=epcell", *SMOKE, *paths_under(tmp_path), cwd=tmp_path, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     (config,) = (tmp_path / "logs" / "train" / "runs").glob("*/.hydra/config.yaml")
     assert "name: epcell" in config.read_text()
@@ -307,7 +301,7 @@ def test_config_clash_no_header_bad_yaml_and_taken_module_names(broken):
 def test_broken_plugins_leave_other_commands_working(broken):
     """The working plugin still trains beside the broken ones; each broken one warns in one line."""
     base, env, _, _ = broken
-    result = run("dflow.train", "cell=goodcell", *SMOKE, *paths_in(base), cwd=base, env=env)
+    result = run("dflow.train", "cell=goodcell", *SMOKE, *paths_under(base), cwd=base, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     warnings = [line for line in result.stderr.splitlines() if "failed to load" in line]
     assert any(line.startswith("dflow plugin importfail ") for line in warnings), result.stderr[-3000:]
@@ -315,7 +309,7 @@ def test_broken_plugins_leave_other_commands_working(broken):
 
 def test_config_of_a_plugin_that_failed_says_why(broken):
     base, env, _, _ = broken
-    result = run("dflow.train", "cell=importfail", *SMOKE, *paths_in(base / "failing"), cwd=base, env=env)
+    result = run("dflow.train", "cell=importfail", *SMOKE, *paths_under(base / "failing"), cwd=base, env=env)
     assert result.returncode != 0
     last = result.stderr.strip().splitlines()[-1]
     assert last.startswith("dflow.train: cell 'importfail' is not registered"), last
@@ -327,7 +321,7 @@ def test_config_of_a_plugin_that_failed_says_why(broken):
 
 def test_config_naming_a_missing_item_says_what_the_plugin_registers(broken):
     base, env, _, _ = broken
-    result = run("dflow.train", "cell=typo", *SMOKE, *paths_in(base), cwd=base, env=env)
+    result = run("dflow.train", "cell=typo", *SMOKE, *paths_under(base), cwd=base, env=env)
     assert result.returncode != 0
     last = result.stderr.strip().splitlines()[-1]
     assert "cell 'goodcel' is not registered" in last and "config cell=typo" in last
@@ -336,7 +330,7 @@ def test_config_naming_a_missing_item_says_what_the_plugin_registers(broken):
 
 def test_unknown_name_without_a_config_lists_the_known_ones(broken):
     base, env, _, _ = broken
-    result = run("dflow.train", "model.cell.name=convmgx", *SMOKE, *paths_in(base), cwd=base, env=env)
+    result = run("dflow.train", "model.cell.name=convmgx", *SMOKE, *paths_under(base), cwd=base, env=env)
     last = result.stderr.strip().splitlines()[-1]
     assert result.returncode != 0 and "unknown cell 'convmgx'" in last and "Did you mean 'convmgu'" in last
     assert "goodcell" in last and "importfail" in last  # known plugin cells, and the plugins that failed
@@ -397,7 +391,7 @@ def test_a_flow_composition_colour_space_and_loss_from_a_plugin_train(tmp_path):
     assert registered["models"]["dflow_max"] == registered["colours"]["red_green"] == origin
     assert registered["losses"]["l1_prob"] == origin
     assert by_name(info, "extras_plugin")["configs"] == ["loss=l1_prob", "model=dflow_max"]
-    overrides = ["model=dflow_max", "loss=l1_prob", "debug=smoke", "test=false", "logger=csv", *paths_in(tmp_path)]
+    overrides = ["model=dflow_max", "loss=l1_prob", "debug=smoke", "test=false", "logger=csv", *paths_under(tmp_path)]
     result = run("dflow.train", *overrides, cwd=tmp_path, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     import torch

@@ -14,16 +14,13 @@ import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from dflow.training.task import SegmentationTask
-from tests.conftest import REPO_ROOT, run_module, seed_cache
+from tests.conftest import REPO_ROOT, paths_under, run_module
 
 
 def train_in(base, *overrides: str, env: dict[str, str] | None = None, fresh_data: bool = False):
     """`python -m dflow.train overrides...` with every path (logs, cache, data) under base; the
     cache starts with the smoke set already generated unless fresh_data."""
-    paths = [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
-    if not fresh_data:
-        seed_cache(Path(base) / "cache")
-    return run_module("dflow.train", *overrides, *paths, cwd=base, env=env)
+    return run_module("dflow.train", *overrides, *paths_under(base, fresh_data=fresh_data), cwd=base, env=env)
 
 
 @pytest.fixture(scope="module")
