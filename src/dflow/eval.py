@@ -53,9 +53,9 @@ from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, writ
 from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
+from dflow.models.checkpoint import read_checkpoint
 from dflow.plugins import check_names, config_options, find_config
 from dflow.registry import UnknownNameError
-from dflow.training.checkpoints import read_checkpoint
 from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_precision
 from dflow.training.task import SegmentationTask

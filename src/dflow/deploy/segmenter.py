@@ -51,7 +51,6 @@ from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
 from dflow.deploy.specs import is_overrides
 from dflow.errors import CheckpointError
 from dflow.models.base import SegmentationModel
-from dflow.registry import UnknownNameError
 
 log = logging.getLogger(__name__)
 
@@ -131,18 +130,12 @@ class Segmenter:
     ) -> Segmenter:
         """A checkpoint of `dflow.train`; size and window default to the run's data config."""
         from dflow.evaluation.runs import run_data_config
-        from dflow.training.checkpoints import read_checkpoint
-        from dflow.training.task import SegmentationTask
+        from dflow.models.checkpoint import net_from_checkpoint
 
         kwargs = {k: v for k, v in kwargs.items() if v is not None}  # unset options keep their defaults
         path = Path(path).expanduser()
-        if not path.is_file():
-            raise CheckpointError(str(path), "does not exist; give a .ckpt file written by dflow.train")
-        checkpoint = read_checkpoint(path)  # a damaged or foreign file: one line that says so
-        try:
-            task = SegmentationTask.load_from_checkpoint(path, map_location="cpu", weights_only=True)
-        except UnknownNameError as err:  # a plugin's model, cell or loss that is not installed here
-            raise CheckpointError(str(path), f"was trained with an item this installation lacks: {err}") from None
+        # without Lightning; a missing, damaged or foreign file: one line that says so
+        net, checkpoint = net_from_checkpoint(path)
         # the checkpoint's own deployment settings; a checkpoint written before them: the run's config
         data = (checkpoint.get("dflow") or {}).get("deploy") or run_data_config(path.parent.parent)
         if size is None:
@@ -154,7 +147,8 @@ class Segmenter:
                             "(pass size=)", path, *size)  # fmt: skip
         if window is None:
             window = data["clip_len"] if isinstance(data.get("clip_len"), int) else 4
-        return cls(task.net, size=size, window=window, threshold=float(task.hparams.get("threshold", 0.5)), **kwargs)
+        threshold = float(checkpoint["hyper_parameters"].get("threshold", 0.5))
+        return cls(net, size=size, window=window, threshold=threshold, **kwargs)
 
     @classmethod
     def from_overrides(cls, spec: str, *, size=None, window=None, **kwargs: Any) -> Segmenter:

@@ -13,7 +13,6 @@ on the robot before a model is trained, never for masks that mean anything.
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -74,14 +73,9 @@ def model_from_config(name: str) -> SegmentationModel:
 def model_from_spec(spec: str) -> SegmentationModel:
     """Any of the three (see the module docstring), as dflow.bench times it."""
     if spec.endswith(".ckpt"):
-        from dflow.errors import CheckpointError
-        from dflow.training.checkpoints import read_checkpoint
-        from dflow.training.task import SegmentationTask
+        from dflow.models.checkpoint import net_from_checkpoint
 
-        if not Path(spec).expanduser().is_file():
-            raise CheckpointError(spec, "does not exist; give a .ckpt file written by dflow.train")
-        read_checkpoint(Path(spec).expanduser())  # a damaged or foreign file: one line that says so
-        return SegmentationTask.load_from_checkpoint(spec, map_location="cpu", weights_only=True).net
+        return net_from_checkpoint(spec)[0]  # a missing, damaged or foreign file: one line that says so
     if is_overrides(spec):
         return model_from_overrides(spec)[0]
     return model_from_config(spec)

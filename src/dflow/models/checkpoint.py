@@ -1,0 +1,77 @@
+"""A trained network from a `dflow.train` checkpoint, without the training stack.
+
+A checkpoint holds the model's config (`hyper_parameters["model"]`, plain values) and its
+weights (`state_dict`, under `net.`). `net_from_checkpoint` builds the registered model from the
+one and loads the other, so deploying, exporting or timing a checkpoint (`dflow.Segmenter`,
+`dflow.predict`, `dflow.export`, `dflow.bench`) imports neither Lightning nor torchmetrics: on a
+2-core CPU those two take about 7 s to import, more than a robot's whole start-up should.
+`SegmentationTask.load_from_checkpoint` builds the same network (`tests/test_segmenter.py`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from dflow.errors import CheckpointError
+from dflow.models.build import build_model
+from dflow.registry import UnknownNameError
+
+# the task's attribute the network is, so the prefix of its weights in the state dict
+NET_PREFIX = "net."
+
+
+def read_checkpoint(path: Path) -> dict[str, Any]:
+    """The checkpoint at `path` as a dict, or a CheckpointError that says what is wrong with it."""
+    try:
+        # memory-mapped: Lightning reads the file again to resume, this check need not hold a copy
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except Exception as err:  # torch raises many kinds for a damaged file
+        reason = str(err).strip().splitlines()[0].split(". ")[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(
+            str(path),
+            f"cannot be read as a checkpoint ({reason[:160]}); it is damaged or not a .ckpt written by dflow.train: "
+            "move it away and pass another checkpoint, or ckpt_path=null to start afresh",
+        ) from None
+    missing = (
+        [k for k in ("state_dict", "hyper_parameters", "epoch", "global_step") if k not in checkpoint]
+        if isinstance(checkpoint, dict)
+        else []
+    )
+    if not isinstance(checkpoint, dict) or missing:
+        raise CheckpointError(
+            str(path),
+            f"is not a dflow training checkpoint (it lacks {', '.join(missing) or 'a dict'}); "
+            "pass a .ckpt written by dflow.train",
+        )
+    return checkpoint
+
+
+def net_from_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
+    """The trained network of the checkpoint at `path`, in eval mode on the CPU, and the
+    checkpoint itself; a CheckpointError names the file when it is damaged, foreign, or was
+    trained with a model or cell this installation lacks."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise CheckpointError(str(path), "does not exist; give a .ckpt file written by dflow.train")
+    checkpoint = read_checkpoint(path)
+    config = checkpoint["hyper_parameters"].get("model")
+    if not isinstance(config, dict) or "name" not in config:
+        raise CheckpointError(str(path), "names no model in its hyper_parameters; pass a .ckpt written by dflow.train")
+    config = dict(config)
+    try:
+        net = build_model(config.pop("name"), **config)
+    except UnknownNameError as err:  # a plugin's model or cell that is not installed here
+        raise CheckpointError(str(path), f"was trained with an item this installation lacks: {err}") from None
+    weights = {k[len(NET_PREFIX) :]: v for k, v in checkpoint["state_dict"].items() if k.startswith(NET_PREFIX)}
+    try:
+        net.load_state_dict(weights)
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()[0]
+        raise CheckpointError(
+            str(path), f"holds weights that do not fit its own model config ({first[:160]}); it is damaged"
+        ) from None
+    return net.eval(), checkpoint
