@@ -12,7 +12,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from dflow.errors import CheckpointError
-from dflow.training.checkpoints import AtomicCheckpointIO
+from dflow.training.checkpoint_io import AtomicCheckpointIO
 from dflow.training.task import NonFiniteLossError, SegmentationTask
 from tests.conftest import WITH_TEST_HELPERS
 from tests.helpers import NaNBatch, WeightsAroundStep

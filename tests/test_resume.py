@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from dflow.errors import CheckpointError
+from dflow.training.checkpoints import check_resume
 from tests.conftest import WITH_TEST_HELPERS
 from tests.test_train import train_in
 
@@ -134,19 +136,27 @@ def snapshot(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
 
-@pytest.mark.parametrize("damage", ["truncated", "random bytes", "empty"])
-def test_a_damaged_checkpoint_is_refused_in_one_line_and_left_as_it_is(uninterrupted, tmp_path, damage):
+def test_a_damaged_checkpoint_is_refused_in_one_line_and_left_as_it_is(uninterrupted, tmp_path):
+    """dflow.train refuses a truncated last.ckpt in one line before any work; random bytes and an
+    empty file get the same line from the same check (in this process: one run is enough)."""
     base, _, _ = uninterrupted
+    good = (checkpoints(base, "full") / "last.ckpt").read_bytes()
+    damaged = {"truncated": good[: len(good) // 3], "random bytes": os.urandom(5000), "empty": b""}
     folder = checkpoints(tmp_path, "damaged")
     folder.mkdir(parents=True)
-    good = (checkpoints(base, "full") / "last.ckpt").read_bytes()
-    bad = {"truncated": good[: len(good) // 3], "random bytes": os.urandom(5000), "empty": b""}[damage]
-    (folder / "last.ckpt").write_bytes(bad)
+    (folder / "last.ckpt").write_bytes(damaged["truncated"])
     before = snapshot(folder)
     line = one_line_error(run(tmp_path, "damaged", "ckpt_path=last"))
     assert line.startswith(f"dflow.train: {folder / 'last.ckpt'}: cannot be read as a checkpoint (")
     assert "ckpt_path=null" in line  # and what to do about it
     assert snapshot(folder) == before  # nothing removed, nothing written over it
+    for damage, data in damaged.items():
+        path = tmp_path / f"{damage}.ckpt"
+        path.write_bytes(data)
+        with pytest.raises(CheckpointError) as refused:
+            check_resume(path, {}, {})
+        assert str(refused.value).startswith(f"{path}: cannot be read as a checkpoint ("), damage
+        assert "ckpt_path=null" in str(refused.value) and path.read_bytes() == data
 
 
 def test_a_checkpoint_of_another_model_is_refused(uninterrupted):

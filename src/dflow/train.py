@@ -22,6 +22,7 @@ from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
 from dflow.errors import ConfigError, UserError, user_errors
 from dflow.plugins import check_names
+from dflow.training.checkpoints import check_resume, resolve_resume
 from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_compile, resolve_precision
 
@@ -120,11 +121,15 @@ def train(cfg: DictConfig) -> dict[str, float]:
     validate(cfg, "train")
     check_names(cfg)  # a name no plugin provides fails here, before any work
     use_allocator(str(cfg.get("allocator", "reuse")))  # before the first large tensor
+    checkpoints = checkpoint_dir(cfg)
+    resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
+    if resume is not None:  # missing, damaged or another model's: said before the imports below
+        check_resume(resume, {"model": plain(cfg.model)})
     import lightning as L
     import torch
 
     from dflow.data.datamodule import SegmentationDataModule
-    from dflow.training.checkpoints import AtomicCheckpointIO, check_resume, resolve_resume
+    from dflow.training.checkpoint_io import AtomicCheckpointIO
     from dflow.training.task import NonFiniteLossError, SegmentationTask
 
     L.seed_everything(cfg.seed, workers=True)
@@ -137,8 +142,6 @@ def train(cfg: DictConfig) -> dict[str, float]:
         seed=int(cfg.seed),
         **plain(cfg.get("task") or {}),
     )
-    checkpoints = checkpoint_dir(cfg)
-    resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
     if resume is not None:
         saved = check_resume(resume, dict(task.hparams), task.state_dict())
         max_epochs = int(cfg.trainer.get("max_epochs") or -1)

@@ -1,26 +1,29 @@
 """Checkpoints that survive a kill: written atomically, checked before a resume.
 
-- `AtomicCheckpointIO` writes `<name>.ckpt.partial` beside the target, syncs it to disk and
-  renames it over the target, so a kill at any moment leaves either the old checkpoint or the new
-  one, never half of one; and it refuses to write weights that are not finite.
+- `atomic_write` writes `<name>.ckpt.partial` beside the target, syncs it to disk and renames it
+  over the target, so a kill at any moment leaves either the old checkpoint or the new one, never
+  half of one (`dflow.training.checkpoint_io.AtomicCheckpointIO` is Lightning's writer through it,
+  which also refuses weights that are not finite).
 - `resolve_resume(ckpt_path, checkpoint_dir)` turns `ckpt_path=last` into the run's own
   `last.ckpt` (or None when the run has none yet: a first launch and a requeued one are the same
-  command), and `check_resume(path, hparams)` reads the checkpoint once to say, before any work,
+  command), and `check_resume(path, hparams)` reads the checkpoint to say, before any work,
   whether it is readable and was written by a run of the same model.
+
+Nothing here imports Lightning, so dflow.train checks a resume before it imports the training
+stack: a missing or damaged checkpoint fails in about a second.
 """
 
 from __future__ import annotations
 
-import io
 import logging
 import os
 from pathlib import Path
 from typing import Any
 
 import torch
-from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 
 from dflow.errors import CheckpointError
+from dflow.models.checkpoint import read_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -58,24 +61,6 @@ def atomic_write(data: bytes, path: Path) -> None:
         os.close(folder)
 
 
-class AtomicCheckpointIO(TorchCheckpointIO):
-    """Lightning's torch checkpoint IO with a temporary-file-then-rename write and a finite check."""
-
-    def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Any | None = None) -> None:
-        if storage_options is not None:
-            raise TypeError(f"{type(self).__name__} takes no storage_options")
-        bad = non_finite_tensors(checkpoint.get("state_dict", {}))
-        if bad:
-            raise CheckpointError(
-                str(path),
-                f"not written: the weights {', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''} are not finite; "
-                "the checkpoint already there is kept",
-            )
-        buffer = io.BytesIO()
-        torch.save(checkpoint, buffer)
-        atomic_write(buffer.getvalue(), Path(path))
-
-
 def resolve_resume(ckpt_path: str | None, checkpoint_dir: Path) -> Path | None:
     """The checkpoint to resume from: `last` is `<checkpoint_dir>/last.ckpt` when there is one
     (None, a fresh start, when there is not); any other value is a path that must exist."""
@@ -99,31 +84,12 @@ def resolve_resume(ckpt_path: str | None, checkpoint_dir: Path) -> Path | None:
     return path
 
 
-def read_checkpoint(path: Path) -> dict[str, Any]:
-    """The checkpoint at `path` as a dict, or a CheckpointError that says what is wrong with it."""
-    try:
-        # memory-mapped: Lightning reads the file again to resume, this check need not hold a copy
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
-    except Exception as err:  # torch raises many kinds for a damaged file
-        reason = str(err).strip().splitlines()[0].split(". ")[0] if str(err).strip() else type(err).__name__
-        raise CheckpointError(
-            str(path),
-            f"cannot be read as a checkpoint ({reason[:160]}); it is damaged or not a .ckpt written by dflow.train: "
-            "move it away and pass another checkpoint, or ckpt_path=null to start afresh",
-        ) from None
-    missing = [k for k in ("state_dict", "hyper_parameters", "epoch", "global_step") if k not in checkpoint]
-    if not isinstance(checkpoint, dict) or missing:
-        raise CheckpointError(
-            str(path),
-            f"is not a dflow training checkpoint (it lacks {', '.join(missing) or 'a dict'}); "
-            "pass a .ckpt written by dflow.train",
-        )
-    return checkpoint
-
-
-def check_resume(path: Path, hparams: dict[str, Any], state_dict: dict[str, torch.Tensor]) -> dict[str, Any]:
+def check_resume(
+    path: Path, hparams: dict[str, Any], state_dict: dict[str, torch.Tensor] | None = None
+) -> dict[str, Any]:
     """Check that the checkpoint at `path` can resume a run of the task with `hparams` whose
-    weights are `state_dict`: readable, the same model and weights of the same shapes."""
+    weights are `state_dict`: readable, the same model and weights of the same shapes (with no
+    `state_dict`: readable, the same model, finite weights)."""
     checkpoint = read_checkpoint(path)
     saved_model = checkpoint["hyper_parameters"].get("model")
     if saved_model != hparams.get("model"):
@@ -139,8 +105,9 @@ def check_resume(path: Path, hparams: dict[str, Any], state_dict: dict[str, torc
             "or start a new run (another run_name)",
         )
     saved = checkpoint["state_dict"]
-    mismatched = [k for k, v in state_dict.items() if k not in saved or tuple(saved[k].shape) != tuple(v.shape)]
-    unexpected = [k for k in saved if k not in state_dict]
+    ours = saved if state_dict is None else state_dict
+    mismatched = [k for k, v in ours.items() if k not in saved or tuple(saved[k].shape) != tuple(v.shape)]
+    unexpected = [k for k in saved if k not in ours]
     if mismatched or unexpected:
         names = ", ".join((mismatched + unexpected)[:4])
         raise CheckpointError(
