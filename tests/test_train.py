@@ -4,6 +4,8 @@ multirun, and the used-by command (on the smoke-sized synthetic set)."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -13,6 +15,9 @@ import torch
 import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from dflow import Segmenter
+from dflow.errors import CheckpointError
+from dflow.models.checkpoint import net_from_checkpoint
 from dflow.training.task import SegmentationTask
 from tests.conftest import REPO_ROOT, paths_under, run_module
 
@@ -105,7 +110,6 @@ def test_streaming_metrics_are_those_of_the_segmenter_run_frame_by_frame(smoke_r
     """test/dice_stream and its drift pair, as dflow.train wrote them for the best checkpoint, equal
     Dice counted here by hand over the masks `dflow.Segmenter` gives for each test sequence's
     frames, one at a time, reset at every sequence start."""
-    from dflow import Segmenter
     from dflow.config import plain
     from dflow.data.datamodule import SegmentationDataModule
 
@@ -170,6 +174,32 @@ def test_checkpoint_loads_weights_only_and_without_hydra(smoke_run):
         fresh = SegmentationTask(**hparams).eval()
         fresh.load_state_dict(checkpoint["state_dict"])
         torch.testing.assert_close(a, fresh(clip))
+        net, _ = net_from_checkpoint(path)  # what deployment builds, without Lightning
+        torch.testing.assert_close(net(clip), a)
+    # a process that deploys the checkpoint never imports the training stack
+    probe = (
+        "import sys; from dflow import Segmenter; "
+        f"s = Segmenter.from_checkpoint({str(path)!r}); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'lightning', 'torchmetrics', 'hydra'}))"
+    )
+    ran = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=run_dir, timeout=300)
+    assert ran.returncode == 0, ran.stderr[-3000:]
+    assert ran.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_a_checkpoint_whose_weights_or_model_do_not_fit_is_named(smoke_run, tmp_path):
+    _, run_dir, _ = smoke_run
+    checkpoint = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True, map_location="cpu")
+    wider = tmp_path / "wider.ckpt"  # its config says 24 hidden channels, its weights hold 20
+    checkpoint["hyper_parameters"]["model"]["hidden_channels"] = [24, 24]
+    torch.save(checkpoint, wider)
+    nameless = tmp_path / "nameless.ckpt"
+    checkpoint["hyper_parameters"]["model"] = None
+    torch.save(checkpoint, nameless)
+    for path, says in ((wider, "do not fit its own model config"), (nameless, "names no model")):
+        with pytest.raises(CheckpointError, match=says) as raised:
+            Segmenter.from_checkpoint(path)
+        assert str(path) in str(raised.value)
 
 
 def test_multirun_sweeps_losses(tmp_path):
@@ -212,17 +242,18 @@ def test_smd_trains_on_its_synthetic_stand_in(tmp_path):
 
 
 def test_the_same_seed_trains_the_same_weights(tmp_path):
-    """seed= fixes initialisation, data order and augmentation: two runs end bit-equal; another seed differs."""
-    import torch
-
-    overrides = ["model=dflow_small", "debug=smoke", "test=false", "logger=csv", "trainer.deterministic=true"]
-    weights = {}
-    for name, seed in (("a", 42), ("b", 42), ("c", 43)):
-        (tmp_path / name).mkdir()
-        result = train_in(tmp_path / name, *overrides, f"seed={seed}", f"paths.cache_dir={tmp_path / 'cache'}")
-        assert result.returncode == 0, result.stderr[-3000:]
-        (ckpt,) = (tmp_path / name / "logs" / "train" / "runs").glob("*/checkpoints/last.ckpt")
-        weights[name] = torch.load(ckpt, weights_only=True)["state_dict"]
-    assert weights["a"].keys() == weights["b"].keys()
-    assert all(torch.equal(weights["a"][k], weights["b"][k]) for k in weights["a"])
-    assert any(not torch.equal(weights["a"][k], weights["c"][k]) for k in weights["a"])
+    """seed= fixes initialisation, data order and augmentation: in a sweep whose jobs share one
+    process, the third job (seed 42 again, after a job of seed 43) ends bit-equal to the first,
+    so nothing of one job leaks into the next; the other seed differs. (Separate processes end
+    bit-equal too: tests/test_resume.py.)"""
+    overrides = ["-m", "seed=42,43,42", "model=dflow_small", "debug=smoke", "test=false", "logger=csv"]
+    result = train_in(tmp_path, *overrides, "trainer.deterministic=true", "callbacks.profiler=null")
+    assert result.returncode == 0, result.stderr[-3000:]
+    (sweep,) = (tmp_path / "logs" / "train" / "multiruns").iterdir()
+    weights = [
+        torch.load(sweep / str(job) / "checkpoints" / "last.ckpt", weights_only=True)["state_dict"] for job in range(3)
+    ]
+    first, other, again = weights
+    assert first.keys() == again.keys()
+    assert all(torch.equal(first[k], again[k]) for k in first)
+    assert any(not torch.equal(first[k], other[k]) for k in first)
