@@ -24,6 +24,10 @@ def last_json(result) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+# what these sweeps' tests read (labels, configs, metrics and curves per epoch) needs no more
+LIMITS = ("+trainer.limit_train_batches=2", "+trainer.limit_val_batches=2", "callbacks.profiler=null")
+
+
 def sweep_in(base, sweep, *overrides: str):
     """`python -m dflow.train -m overrides...` into `sweep`, on the tiny synthetic sets, paths under base."""
     result = run_module(
@@ -37,7 +41,7 @@ def table_sweep(tmp_path_factory):
     """Two of the SPL table's recipes trained for two epochs on the tiny synthetic set."""
     base = tmp_path_factory.mktemp("table")
     sweep = base / "sweep"
-    sweep_in(base, sweep, "experiment=spl_dflow_small_bce,spl_fastscnn", "trainer.max_epochs=2")
+    sweep_in(base, sweep, "experiment=spl_dflow_small_bce,spl_fastscnn", "trainer.max_epochs=2", *LIMITS)
     return base, sweep
 
 
@@ -194,7 +198,7 @@ def test_report_of_a_folder_without_runs_says_so(tmp_path):
 
 def test_colour_ablation_sweep_and_its_learning_curves(tmp_path):
     sweep = tmp_path / "ablation"
-    sweep_in(tmp_path, sweep, "experiment=smd_colour_ablation", "trainer.max_epochs=2", "test=false")
+    sweep_in(tmp_path, sweep, "experiment=smd_colour_ablation", "trainer.max_epochs=2", "test=false", *LIMITS)
     printed = last_json(run_module("dflow.report", str(sweep), cwd=tmp_path))
     labels = [r["label"] for r in printed["rows"]]
     assert sorted(labels) == sorted(["rgb", "hsv", "yuv", "rgb_yuv", "rgb_hsv", "hsv_yuv", "rgb_y"])

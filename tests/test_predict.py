@@ -124,17 +124,22 @@ def test_window_mode_gives_the_masks_of_the_window_api(trained, tmp_path):
         ("frames", ["--no-masks"], "nothing to write"),
     ],
 )
-def test_bad_inputs_fail_in_one_line(trained, tmp_path, source, extra, says):
+def test_bad_inputs_fail_in_one_line(trained, tmp_path, monkeypatch, capsys, source, extra, says):
+    """In this process, through the command's own main (the exit code and stderr of a real
+    process: `test_existing_masks_are_not_written_over`)."""
+    from dflow.predict import main
+
     _, ckpt, images = trained
     (tmp_path / "empty").mkdir()
     copy_frames(images[:1], tmp_path / "frames")
-    result = run_module(
-        "dflow.predict", str(ckpt), str(tmp_path / source) if source != "7" else "7", *extra, cwd=tmp_path
-    )
-    assert result.returncode == 2
-    last = result.stderr.strip().splitlines()[-1]
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as stopped:
+        main([str(ckpt), str(tmp_path / source) if source != "7" else "7", *extra])
+    assert stopped.value.code == 2
+    stderr = capsys.readouterr().err
+    last = stderr.strip().splitlines()[-1]
     assert last.startswith("dflow.predict: ") and says in last
-    assert "Traceback" not in result.stderr
+    assert "Traceback" not in stderr
 
 
 def test_existing_masks_are_not_written_over(trained, tmp_path):
