@@ -20,9 +20,11 @@ from tests.test_contract import RNN
 
 PLUGIN_GUIDE = REPO_ROOT / "docs" / "plugins.md"  # the plugin walkthrough the README links to
 EXAMPLE_PLUGIN = REPO_ROOT / "plugins" / "convgru"
-SMOKE = ["debug=smoke", "model=dflow_small", "test=false", "callbacks=none", "logger=csv"]
+# a plugin's item in a training run: a couple of steps show it trains
+LIMITS = ["+trainer.limit_train_batches=2", "+trainer.limit_val_batches=2"]
+SMOKE = ["debug=smoke", "model=dflow_small", "test=false", "callbacks=none", "logger=csv", *LIMITS]
 # the walkthrough's runs keep their checkpoints, for dflow.eval
-WALKTHROUGH = ["debug=smoke", "model=dflow_small", "test=false", "logger=csv"]
+WALKTHROUGH = ["debug=smoke", "model=dflow_small", "test=false", "logger=csv", "callbacks.profiler=null", *LIMITS]
 
 
 def with_plugins(*folders: Path, **extra: str) -> dict[str, str]:
@@ -391,7 +393,8 @@ def test_a_flow_composition_colour_space_and_loss_from_a_plugin_train(tmp_path):
     assert registered["models"]["dflow_max"] == registered["colours"]["red_green"] == origin
     assert registered["losses"]["l1_prob"] == origin
     assert by_name(info, "extras_plugin")["configs"] == ["loss=l1_prob", "model=dflow_max"]
-    overrides = ["model=dflow_max", "loss=l1_prob", "debug=smoke", "test=false", "logger=csv", *paths_under(tmp_path)]
+    overrides = ["model=dflow_max", "loss=l1_prob", "debug=smoke", "test=false", "logger=csv", *LIMITS]
+    overrides += ["callbacks.profiler=null", *paths_under(tmp_path)]
     result = run("dflow.train", *overrides, cwd=tmp_path, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     import torch
