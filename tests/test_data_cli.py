@@ -6,6 +6,7 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from dflow.data.folder import SPLFolder
 from tests.conftest import run_module
@@ -94,13 +95,21 @@ def test_synth_into_a_folder(tmp_path):
     assert len(SPLFolder(out, split="train", clip_len=2, width=16, height=12)) > 0
 
 
-def test_errors_are_one_line(tmp_path):
-    result = run_module(
-        "dflow.data", "stats", "data=spl", f"data.root={tmp_path}", "data.synthetic.seed=-1", cwd=tmp_path
-    )
-    assert result.returncode == 2 and "seed" in result.stderr and "Traceback" not in result.stderr
-    result = run_module("dflow.data", "stats", "data=nope", cwd=tmp_path)
-    assert result.returncode == 2 and "data" in result.stderr and "Traceback" not in result.stderr
+def test_errors_are_one_line(tmp_path, monkeypatch, capsys):
+    """A bad value and an unknown data set, through the command's main in this process."""
+    from dflow.data.__main__ import main
+
+    monkeypatch.chdir(tmp_path)
+    for argv, says in (
+        (["stats", "data=spl", f"data.root={tmp_path}", "data.synthetic.seed=-1"], "data.synthetic.seed"),
+        (["stats", "data=nope"], "data"),
+    ):
+        with pytest.raises(SystemExit) as stopped:
+            main(argv)
+        err = capsys.readouterr().err
+        assert stopped.value.code == 2 and "Traceback" not in err, err
+        (line,) = err.strip().splitlines()
+        assert line.startswith("dflow.data stats: ") and says in line, line
 
 
 def test_dump_of_an_smd_folder_matches_the_horizon_lines(tmp_path):

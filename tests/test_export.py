@@ -14,6 +14,7 @@ import torch
 
 from dflow import Segmenter
 from dflow.deploy.onnx import OPSET, export_onnx, read_metadata
+from dflow.evaluation.engines import EngineError, parse_engine
 from dflow.models import build_model
 from tests.conftest import run_module
 from tests.test_predict import copy_frames, last_json, trained  # noqa: F401  the module's trained checkpoint
@@ -236,8 +237,11 @@ def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):  # noqa: F81
     assert fp32["dice_stream_first"] == pytest.approx(torch_row["dice_stream_first"], abs=0.005)
     results = (tmp_path / "logs" / "eval" / "runs" / "engines" / "results.md").read_text()
     assert "vs PyTorch fp32" in results and f"{label} @ openvino-int8" in results
-    bad = run_module("dflow.eval", f"ckpt_path={ckpt}", "debug=smoke", "engines=[tensorrt]", *paths, cwd=tmp_path)
-    assert bad.returncode != 0 and "'tensorrt' is not an engine" in bad.stderr and "onnxruntime" in bad.stderr
+    # what engines=[tensorrt] or engines=[onnxruntime-bf16] stop dflow.eval with, before any work
+    with pytest.raises(EngineError, match="'tensorrt' is not an engine; use onnxruntime"):
+        parse_engine("tensorrt")
+    with pytest.raises(EngineError, match="bf16 runs in openvino only"):
+        parse_engine("onnxruntime-bf16")
 
 
 def test_bench_times_a_checkpoint(trained, tmp_path):  # noqa: F811
