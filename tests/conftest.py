@@ -76,3 +76,17 @@ def run_module(module: str, *args: str, cwd: Path, env: dict[str, str] | None = 
         text=True,
         timeout=timeout,
     )
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    """A D-Flow_small checkpoint of a smoke run and the first 9 frames of one synthetic SPL
+    sequence, (base folder, checkpoint, frame paths): what predict, export and bench deploy."""
+    base = tmp_path_factory.mktemp("predict")
+    result = run_module(
+        "dflow.train", "model=dflow_small", "debug=smoke", "test=false", "logger=csv", *paths_under(base), cwd=base
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    (ckpt,) = (base / "logs" / "train" / "runs").glob("*/checkpoints/last.ckpt")
+    sequence = sorted((base / "cache").glob("synthetic_spl_*/*/frames"))[0]
+    return base, ckpt, sorted(sequence.glob("*.png"))[:9]

@@ -17,7 +17,7 @@ from dflow.deploy.onnx import OPSET, export_onnx, read_metadata
 from dflow.evaluation.engines import EngineError, parse_engine
 from dflow.models import build_model
 from tests.conftest import run_module
-from tests.test_predict import copy_frames, last_json, trained  # noqa: F401  the module's trained checkpoint
+from tests.test_predict import copy_frames, last_json
 
 W, H = 40, 32
 
@@ -75,7 +75,7 @@ def test_fast_scnn_exports(tmp_path):
     assert np.abs(logits - want.numpy()).max() < 1e-4
 
 
-def test_cli_export_then_predict_gives_the_masks_of_the_checkpoint(trained, tmp_path):  # noqa: F811
+def test_cli_export_then_predict_gives_the_masks_of_the_checkpoint(trained, tmp_path):
     _, ckpt, images = trained
     onnx_path = tmp_path / "model.onnx"
     # exported after the flow fold (dflow.deploy.folds): one grouped network whose state is, per
@@ -149,7 +149,7 @@ def test_the_readmes_onnxruntime_loop_streams_like_pytorch(tmp_path):
     np.testing.assert_array_equal(scope["mask"], want[0, 0].numpy() > 0)
 
 
-def test_cli_int8_and_openvino_export_calibrated_on_the_training_split(trained, tmp_path):  # noqa: F811
+def test_cli_int8_and_openvino_export_calibrated_on_the_training_split(trained, tmp_path):
     """--engine openvino --int8 --calibration train: the fp32 and int8 models as .onnx and as
     OpenVINO IR, the int8 one calibrated on the run's training frames; each loads in the
     Segmenter and gives the checkpoint's probabilities (int8: closely)."""
@@ -187,14 +187,14 @@ def test_cli_int8_and_openvino_export_calibrated_on_the_training_split(trained, 
             assert np.corrcoef(got.ravel(), want.ravel())[0, 1] > 0.98 and np.abs(got - want).max() > 0
 
 
-def test_int8_without_calibration_stops_before_writing_anything(trained, tmp_path):  # noqa: F811
+def test_int8_without_calibration_stops_before_writing_anything(trained, tmp_path):
     _, ckpt, _ = trained
     result = run_module("dflow.export", str(ckpt), "--out", str(tmp_path / "m.onnx"), "--int8", cwd=tmp_path)
     assert result.returncode != 0 and "--calibration" in result.stderr and "Traceback" not in result.stderr
     assert not list(tmp_path.glob("m*"))
 
 
-def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tmp_path):  # noqa: F811
+def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tmp_path):
     """Segmenter.load(ckpt, engine=...) exports on loading; predict --engine does the same."""
     _, ckpt, images = trained
     torch_seg = Segmenter.load(ckpt, colour_order="bgr", device="cpu")
@@ -217,7 +217,7 @@ def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tm
         assert (found == want).mean() > 0.999  # a probability exactly at the threshold may round either way
 
 
-def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):  # noqa: F811
+def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):
     """dflow.eval engines=[...]: a row per engine, its streaming Dice against PyTorch fp32's
     (the fp32 engine within 0.005, the int8 drop stated), and the same counts as PyTorch's."""
     base, ckpt, _ = trained
@@ -244,7 +244,7 @@ def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):  # noqa: F81
         parse_engine("onnxruntime-bf16")
 
 
-def test_bench_times_a_checkpoint(trained, tmp_path):  # noqa: F811
+def test_bench_times_a_checkpoint(trained, tmp_path):
     _, ckpt, _ = trained
     out = tmp_path / "bench.json"
     args = ["--models", str(ckpt), "--size", "64x48", "--frames", "2", "--warmup", "0", "--threads", "1"]

@@ -11,19 +11,6 @@ import pytest
 
 from dflow import Segmenter
 from tests.conftest import run_module
-from tests.test_train import train_in
-
-
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    """A D-Flow_small checkpoint from a smoke run, and one synthetic SPL sequence's frames."""
-    base = tmp_path_factory.mktemp("predict")
-    result = train_in(base, "model=dflow_small", "debug=smoke", "test=false", "logger=csv")
-    assert result.returncode == 0, result.stderr[-3000:]
-    (ckpt,) = (base / "logs" / "train" / "runs").glob("*/checkpoints/last.ckpt")
-    sequence = sorted((base / "cache").glob("synthetic_spl_*/*/frames"))[0]
-    images = sorted(sequence.glob("*.png"))[:9]
-    return base, ckpt, images
 
 
 def copy_frames(images, folder):
