@@ -193,10 +193,17 @@ def test_a_checkpoint_whose_weights_or_model_do_not_fit_is_named(smoke_run, tmp_
     wider = tmp_path / "wider.ckpt"  # its config says 24 hidden channels, its weights hold 20
     checkpoint["hyper_parameters"]["model"]["hidden_channels"] = [24, 24]
     torch.save(checkpoint, wider)
+    foreign = tmp_path / "foreign.ckpt"  # a plugin's cell that is not installed here
+    checkpoint["hyper_parameters"]["model"]["cell"] = {"name": "convrnn"}
+    torch.save(checkpoint, foreign)
     nameless = tmp_path / "nameless.ckpt"
     checkpoint["hyper_parameters"]["model"] = None
     torch.save(checkpoint, nameless)
-    for path, says in ((wider, "do not fit its own model config"), (nameless, "names no model")):
+    for path, says in (
+        (wider, "do not fit its own model config"),
+        (foreign, "was trained with an item this installation lacks: unknown cell 'convrnn'"),
+        (nameless, "names no model"),
+    ):
         with pytest.raises(CheckpointError, match=says) as raised:
             Segmenter.from_checkpoint(path)
         assert str(path) in str(raised.value)
