@@ -154,7 +154,7 @@ def test_a_damaged_checkpoint_is_refused_in_one_line_and_left_as_it_is(uninterru
         path = tmp_path / f"{damage}.ckpt"
         path.write_bytes(data)
         with pytest.raises(CheckpointError) as refused:
-            check_resume(path, {}, {})
+            check_resume(path, {})
         assert str(refused.value).startswith(f"{path}: cannot be read as a checkpoint ("), damage
         assert "ckpt_path=null" in str(refused.value) and path.read_bytes() == data
 

@@ -22,7 +22,7 @@ from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
 from dflow.errors import ConfigError, UserError, user_errors
 from dflow.plugins import check_names
-from dflow.training.checkpoints import check_resume, resolve_resume
+from dflow.training.checkpoints import check_fit, check_resume, resolve_resume
 from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_compile, resolve_precision
 
@@ -123,8 +123,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     use_allocator(str(cfg.get("allocator", "reuse")))  # before the first large tensor
     checkpoints = checkpoint_dir(cfg)
     resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
-    if resume is not None:  # missing, damaged or another model's: said before the imports below
-        check_resume(resume, {"model": plain(cfg.model)})
+    # missing, damaged or another model's: said before the imports below
+    saved = check_resume(resume, plain(cfg.model)) if resume is not None else None
     import lightning as L
     import torch
 
@@ -143,7 +143,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         **plain(cfg.get("task") or {}),
     )
     if resume is not None:
-        saved = check_resume(resume, dict(task.hparams), task.state_dict())
+        check_fit(resume, saved, task.state_dict())
         max_epochs = int(cfg.trainer.get("max_epochs") or -1)
         progress = saved.get("loops", {}).get("fit_loop", {}).get("epoch_progress", {}).get("current", {})
         done = int(progress.get("completed", saved["epoch"] + 1))

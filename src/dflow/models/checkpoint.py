@@ -5,7 +5,7 @@ weights (`state_dict`, under `net.`). `net_from_checkpoint` builds the registere
 one and loads the other, so deploying, exporting or timing a checkpoint (`dflow.Segmenter`,
 `dflow.predict`, `dflow.export`, `dflow.bench`) imports neither Lightning nor torchmetrics: on a
 2-core CPU those two take about 7 s to import, more than a robot's whole start-up should.
-`SegmentationTask.load_from_checkpoint` builds the same network (`tests/test_segmenter.py`).
+`SegmentationTask.load_from_checkpoint` builds the same network (`tests/test_train.py`).
 """
 
 from __future__ import annotations
@@ -36,16 +36,12 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
             f"cannot be read as a checkpoint ({reason[:160]}); it is damaged or not a .ckpt written by dflow.train: "
             "move it away and pass another checkpoint, or ckpt_path=null to start afresh",
         ) from None
-    missing = (
-        [k for k in ("state_dict", "hyper_parameters", "epoch", "global_step") if k not in checkpoint]
-        if isinstance(checkpoint, dict)
-        else []
-    )
-    if not isinstance(checkpoint, dict) or missing:
+    keys = ("state_dict", "hyper_parameters", "epoch", "global_step")
+    missing = [k for k in keys if k not in checkpoint] if isinstance(checkpoint, dict) else ["a dict"]
+    if missing:
         raise CheckpointError(
             str(path),
-            f"is not a dflow training checkpoint (it lacks {', '.join(missing) or 'a dict'}); "
-            "pass a .ckpt written by dflow.train",
+            f"is not a dflow training checkpoint (it lacks {', '.join(missing)}); pass a .ckpt written by dflow.train",
         )
     return checkpoint
 

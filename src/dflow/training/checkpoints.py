@@ -6,11 +6,12 @@
   which also refuses weights that are not finite).
 - `resolve_resume(ckpt_path, checkpoint_dir)` turns `ckpt_path=last` into the run's own
   `last.ckpt` (or None when the run has none yet: a first launch and a requeued one are the same
-  command), and `check_resume(path, hparams)` reads the checkpoint to say, before any work,
-  whether it is readable and was written by a run of the same model.
+  command), and `check_resume(path, model)` reads the checkpoint once to say, before any work,
+  whether it is readable and was written by a run of the same model; `check_fit` compares its
+  weights with the built task's.
 
 Nothing here imports Lightning, so dflow.train checks a resume before it imports the training
-stack: a missing or damaged checkpoint fails in about a second.
+stack or builds the data module and the model.
 """
 
 from __future__ import annotations
@@ -84,19 +85,17 @@ def resolve_resume(ckpt_path: str | None, checkpoint_dir: Path) -> Path | None:
     return path
 
 
-def check_resume(
-    path: Path, hparams: dict[str, Any], state_dict: dict[str, torch.Tensor] | None = None
-) -> dict[str, Any]:
-    """Check that the checkpoint at `path` can resume a run of the task with `hparams` whose
-    weights are `state_dict`: readable, the same model and weights of the same shapes (with no
-    `state_dict`: readable, the same model, finite weights)."""
+def check_resume(path: Path, model: dict[str, Any]) -> dict[str, Any]:
+    """The checkpoint at `path` if it can resume a run of `model` (the run's model config):
+    readable, written by the same model, with finite weights. Needs no built model, so dflow.train
+    calls it before the training stack is imported; `check_fit` then compares the weights' shapes."""
     checkpoint = read_checkpoint(path)
     saved_model = checkpoint["hyper_parameters"].get("model")
-    if saved_model != hparams.get("model"):
+    if saved_model != model:
         differing = sorted(
             key
-            for key in set(saved_model or {}) | set(hparams.get("model") or {})
-            if (saved_model or {}).get(key) != (hparams.get("model") or {}).get(key)
+            for key in set(saved_model or {}) | set(model or {})
+            if (saved_model or {}).get(key) != (model or {}).get(key)
         )
         shown = ", ".join(f"model.{k}={(saved_model or {}).get(k)!r}" for k in differing[:4])
         raise CheckpointError(
@@ -104,18 +103,22 @@ def check_resume(
             f"was written by a different model ({shown}); resume with the model config it was trained with, "
             "or start a new run (another run_name)",
         )
-    saved = checkpoint["state_dict"]
-    ours = saved if state_dict is None else state_dict
-    mismatched = [k for k, v in ours.items() if k not in saved or tuple(saved[k].shape) != tuple(v.shape)]
-    unexpected = [k for k in saved if k not in ours]
-    if mismatched or unexpected:
-        names = ", ".join((mismatched + unexpected)[:4])
-        raise CheckpointError(
-            str(path), f"does not fit this model (weights {names} differ); resume with the config it was trained with"
-        )
-    bad = non_finite_tensors(saved)
+    bad = non_finite_tensors(checkpoint["state_dict"])
     if bad:
         raise CheckpointError(
             str(path), f"holds non-finite weights ({', '.join(bad[:3])}); resume from another checkpoint"
         )
     return checkpoint
+
+
+def check_fit(path: Path, checkpoint: dict[str, Any], state_dict: dict[str, torch.Tensor]) -> None:
+    """A CheckpointError unless the weights of `checkpoint` (read from `path` by `check_resume`)
+    have the names and shapes of the task's `state_dict`."""
+    saved = checkpoint["state_dict"]
+    mismatched = [k for k, v in state_dict.items() if k not in saved or tuple(saved[k].shape) != tuple(v.shape)]
+    unexpected = [k for k in saved if k not in state_dict]
+    if mismatched or unexpected:
+        names = ", ".join((mismatched + unexpected)[:4])
+        raise CheckpointError(
+            str(path), f"does not fit this model (weights {names} differ); resume with the config it was trained with"
+        )
