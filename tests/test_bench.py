@@ -114,11 +114,11 @@ def test_the_robot_profile_runs_one_fp32_thread_at_sse_and_says_so(tmp_path):
 
 
 def test_a_precision_the_cpu_lacks_is_skipped_with_a_note_not_a_crash(tmp_path):
-    """Only bf16 asked for, on a CPU class without it (AVX-512, emulated here): nothing is timed,
-    the note says why, and the bench ends normally."""
+    """Only bf16 asked for, in a CPU class without it (SSE, which any x86 machine can be capped
+    to): nothing is timed, the note says why, and the bench ends normally."""
     out = tmp_path / "bench.json"
     args = ["--models", "dflow_small", "--size", "32x24", "--frames", "2", "--threads", "1", "--precisions", "bf16"]
-    args += ["--engines", "eager", "--train-steps", "0", "--out", str(out), "--cpu-class", "AVX-512"]
+    args += ["--engines", "eager", "--train-steps", "0", "--out", str(out), "--cpu-class", "SSE"]
     result = run_module("dflow.bench", *args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     printed = json.loads(out.read_text())
@@ -126,7 +126,42 @@ def test_a_precision_the_cpu_lacks_is_skipped_with_a_note_not_a_crash(tmp_path):
     assert any("no native bf16" in s for s in printed["skipped"]) and any(
         "nothing is left" in s for s in printed["skipped"]
     )
-    assert printed["cpu_class"].startswith("AVX") and printed["targets"] == []
+    assert printed["cpu_class"].startswith("SSE") and printed["targets"] == []
+
+
+@pytest.mark.parametrize(
+    ("flags", "cap", "refused"),
+    [
+        ({"avx", "avx2", "fma"}, "AVX-512", True),
+        ({"avx", "avx2", "fma"}, "AVX2", False),
+        ({"sse4_1"}, "AVX2", True),
+        ({"avx2", "fma", "avx512f", "avx512_bf16"}, "AMX-bf16", True),
+        ({"avx2", "fma", "avx512f", "avx512_bf16"}, "AVX2", False),
+        ({"avx2", "fma", "avx512f", "amx_bf16", "amx_tile"}, "AVX-512", False),
+    ],
+)
+def test_a_cap_wider_than_the_cpu_is_refused_in_one_line_naming_both_classes(monkeypatch, capsys, flags, cap, refused):
+    """On an AVX2 CPU, --cpu-class AVX-512 would run AVX-512 kernels (SIGILL): the bench refuses it
+    before restarting, in one line naming the CPU's class and the cap; a narrower cap goes on."""
+    import dflow.bench
+    import dflow.evaluation.cpu
+    from dflow.evaluation.cpu import check_cap, hardware_class
+
+    monkeypatch.setattr(dflow.evaluation.cpu, "cpu_flags", lambda cpuinfo=None: set(flags))
+    if not refused:
+        check_cap(cap)
+        return
+    if cap == "AMX-bf16":  # not a --cpu-class choice (nothing is wider), but the check says it too
+        with pytest.raises(ValueError, match="AVX-512 class"):
+            check_cap(cap)
+        return
+    restarted = []
+    monkeypatch.setattr(dflow.bench, "restart_capped", lambda *a: restarted.append(a))
+    with pytest.raises(SystemExit) as exit_:
+        dflow.bench.main(["--models", "dflow_small", "--frames", "2", "--cpu-class", cap])
+    err = capsys.readouterr().err.strip()
+    assert exit_.value.code == 2 and not restarted and len(err.splitlines()) == 1
+    assert err.startswith(f"dflow.bench: --cpu-class {cap}:") and hardware_class(set(flags)) in err
 
 
 def test_the_exported_engines_stream_in_fp32_and_int8(tmp_path):

@@ -71,7 +71,14 @@ from dflow.data.progress import StepProgress
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec
 from dflow.errors import UserError, user_errors
-from dflow.evaluation.cpu import CPU_CLASSES, ROBOT_THREADS, bf16_native_here, describe_class, emulated_env
+from dflow.evaluation.cpu import (
+    CPU_CLASSES,
+    ROBOT_THREADS,
+    bf16_native_here,
+    check_cap,
+    describe_class,
+    emulated_env,
+)
 from dflow.evaluation.engines import ExportedFiles, exported_latency
 from dflow.evaluation.interleaved import fold_ratios
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, frame_times, time_calls
@@ -578,10 +585,15 @@ def main(argv: list[str] | None = None) -> int:
     wanted = "SSE" if args.profile == "robot" else args.cpu_class
     if args.profile == "robot" and args.cpu_class not in (None, "SSE"):
         parser.error(f"--profile robot is the SSE class; it cannot run as --cpu-class {args.cpu_class}")
-    if wanted and os.environ.get(CAPPED_MARK) != wanted:
-        restart_capped(wanted, list(sys.argv[1:] if argv is None else argv))
     started = time.perf_counter()
     with user_errors("bench"):
+        if wanted:
+            try:
+                check_cap(wanted)
+            except ValueError as err:
+                raise BenchError(f"--cpu-class {wanted}: {err}") from None
+            if os.environ.get(CAPPED_MARK) != wanted:
+                restart_capped(wanted, list(sys.argv[1:] if argv is None else argv))
         if args.frames < 2 or args.warmup < 0 or args.window < 1:
             raise BenchError("--frames must be at least 2, --warmup at least 0, --window at least 1")
         result = bench(args)

@@ -126,6 +126,18 @@ def bf16_native_here(flags: set[str] | None = None, env: dict[str, str] | None =
     return True
 
 
+def check_cap(cpu: str, flags: set[str] | None = None) -> None:
+    """Refuse a cap wider than the processor: its kernels would run instructions the CPU lacks
+    (SIGILL), not emulate anything."""
+    found = hardware_class(cpu_flags() if flags is None else flags)
+    if CPU_CLASSES.index(cpu) < CPU_CLASSES.index(found):
+        narrower = [c for c in CPU_CLASSES[CPU_CLASSES.index(found) :] if c != "AMX-bf16"]
+        raise ValueError(
+            f"this CPU is of the {found} class and cannot run as {cpu}, a wider one: a cap can only narrow it; "
+            f"choose {' or '.join(narrower)}"
+        )
+
+
 def emulated_env(cpu: str, base: dict[str, str] | None = None) -> dict[str, str]:
     """The environment of a process capped at class `cpu` (one of CPU_CLASSES; AMX-bf16: uncapped)."""
     if cpu not in CPU_CLASSES:
