@@ -308,6 +308,27 @@ def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
     assert float(saved[0]["test_dice_stream_std"]) == pytest.approx(stream.std(ddof=1))
 
 
+def test_report_marks_a_dead_run_and_the_group_it_belongs_to(tmp_path):
+    """A run whose metrics.json holds dflow.train's `degenerate` verdict: its row says why, the
+    column appears only then, and its group's label counts it."""
+    from dflow.report import report
+
+    for seed, verdict in ((1, None), (2, "predicts no target on every val frame of all 4 validation(s)")):
+        run = tmp_path / "sweep" / str(seed)
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["model=dflow_cpu", f"seed={seed}"]))
+        metrics = {"test/dice_stream": 0.0 if verdict else 0.8, **({"degenerate": verdict} if verdict else {})}
+        (run / "metrics.json").write_text(json.dumps(metrics))
+    result = report(tmp_path / "sweep")
+    assert [r["degenerate"] for r in result["rows"]] == [None, verdict]
+    text = (tmp_path / "sweep" / "report.md").read_text()
+    assert "| Dead model |" in text and f"| {verdict} |" in text
+    assert "| model=dflow_cpu (1 dead) | 2 |" in text
+    (tmp_path / "sweep" / "2").rename(tmp_path / "two")  # the live run alone: no such column
+    report(tmp_path / "sweep")
+    assert "Dead model" not in (tmp_path / "sweep" / "report.md").read_text()
+
+
 def test_report_adds_a_dflow_eval_of_its_runs_as_columns(tmp_path, capsys):
     """--eval shifted=<folder>: each run's scores in that dflow.eval result (matched by its
     checkpoint's run folder; engine rows and other runs' checkpoints left out), and their mean."""

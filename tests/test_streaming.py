@@ -29,6 +29,13 @@ class AllTarget(SegmentationModel):
         return torch.full((clip.shape[0], 1, *clip.shape[-2:]), 10.0)
 
 
+class NoTarget(AllTarget):
+    """Predicts the target nowhere: a dead model."""
+
+    def forward(self, clip):
+        return -super().forward(clip)
+
+
 class Alternating(RecurrentModel):
     """Target everywhere on the sequence's even frames, nowhere on its odd ones: the state counts."""
 
@@ -122,6 +129,7 @@ def trainer_over(sequences):
         global_rank=0,
         world_size=1,
         sanity_checking=False,
+        current_epoch=0,
     )
 
 
@@ -153,3 +161,33 @@ def test_sequences_that_end_within_the_warm_up_are_named_and_left_out(caplog):
         StreamingQuality().on_validation_epoch_end(trainer_over(split), module)
     assert module.logged["val/stream_sequences"] == 1 and module.logged["val/stream_frames"] == 4
     assert "shorter than the warm-up + 1 (task.warmup=3)" in caplog.text and "short" in caplog.text
+
+
+def test_a_model_that_predicts_one_class_on_every_pixel_is_called_dead():
+    """The fraction of pixels predicted as the target, by hand: 1 for AllTarget, 0 for NoTarget,
+    half the frames for Alternating; only the first two are dead."""
+    split = [sequence("a", [0.5] * 4), sequence("b", [0.25] * 3)]
+    counted = {m: count_sequences(m(), split) for m in (AllTarget, NoTarget, Alternating)}
+    assert counted[AllTarget].metrics()["target_predicted_stream"] == 1.0
+    assert counted[NoTarget].metrics()["target_predicted_stream"] == 0.0
+    assert counted[Alternating].metrics()["target_predicted_stream"] == pytest.approx((2 + 2) / 7)
+    assert counted[AllTarget].degenerate() == "only target" and counted[NoTarget].degenerate() == "no target"
+    assert counted[Alternating].degenerate() is None
+
+
+def test_a_run_whose_every_validation_is_dead_is_named_so_and_one_live_validation_clears_it(caplog):
+    """Every validation of NoTarget is dead: the log says so at each, and the callback's verdict
+    (what dflow.train writes to metrics.json) names it; a live validation or test clears it."""
+    split = [sequence("a", [0.5] * 4)]
+    dead = StreamingQuality()
+    with caplog.at_level(logging.WARNING, logger="dflow.callbacks.streaming"):
+        for _ in range(2):
+            dead.on_validation_epoch_end(trainer_over(split), Logged(NoTarget(), window_dice=0.0))
+    assert "val: the model predicts no target on every pixel of all 4 frames streamed" in caplog.text
+    assert dead.metrics == {"degenerate": "predicts no target on every val frame of all 2 validation(s)"}
+    revived = StreamingQuality()
+    revived.on_validation_epoch_end(trainer_over(split), Logged(NoTarget(), window_dice=0.0))
+    revived.on_validation_epoch_end(trainer_over(split), Logged(Alternating(), window_dice=0.5))
+    assert revived.metrics == {}
+    revived.on_test_epoch_end(trainer_over(split), Logged(AllTarget(), window_dice=0.5))
+    assert revived.metrics == {"degenerate": "the chosen checkpoint predicts only target on every test frame"}

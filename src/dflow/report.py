@@ -5,7 +5,7 @@
 
 Every folder under <dir> with a metrics.json of dflow.train is a run. Writes to --out (default
 <dir>): report.md and report.csv (one row per run: its label, overrides, parameters, epochs,
-train time, best val Dice, test metrics, inference profile) and learning_curves.png (train and
+train time, best val Dice, test metrics, inference profile, and a dead model's verdict) and learning_curves.png (train and
 val loss and val Dice, streaming and window, per epoch, one panel per run, from each run's
 history.csv), like the paper's appendix.
 `--eval NAME=FOLDER` (repeatable) adds the scores a `dflow.eval runs=<dir> ...` result folder
@@ -35,6 +35,7 @@ from dflow.evaluation.runs import overrides_of, read_metrics, run_label, train_r
 COLUMNS = (
     ("label", "Run", "{}"),
     ("overrides", "Overrides", "{}"),
+    ("degenerate", "Dead model", "{}"),
     ("params", "Params", "{:,.0f}"),
     ("epochs", "Epochs", "{:.0f}"),
     ("train_minutes", "Train min", "{:.1f}"),
@@ -55,7 +56,7 @@ COLUMNS = (
 
 
 # the columns that are a run's settings, not its measurements: never averaged
-SETTINGS = ("label", "overrides")
+SETTINGS = ("label", "overrides", "degenerate")
 _SEED = re.compile(r"(^|\s)seed=\S+")
 
 
@@ -74,6 +75,7 @@ def group_rows(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> list[dic
     found = []
     for label, members in groups.items():
         entry: dict[str, Any] = {"label": label, "runs": [m["run"] for m in members], "n": len(members)}
+        entry["dead"] = sum(1 for m in members if m.get("degenerate"))
         for key, _, _ in columns:
             if key in SETTINGS:
                 continue
@@ -103,7 +105,8 @@ def groups_markdown(groups: list[dict[str, Any]], columns: tuple = COLUMNS) -> s
             else:
                 text = f"{cell(stats['mean'], fmt)} ± {cell(stats['std'], fmt)}"
                 cells.append(text if stats["n"] == group["n"] else f"{text} (n={stats['n']})")
-        lines.append(f"| {group['label']} | {group['n']} | " + " | ".join(cells) + " |")
+        dead = f" ({group['dead']} dead)" if group.get("dead") else ""
+        lines.append(f"| {group['label']}{dead} | {group['n']} | " + " | ".join(cells) + " |")
     return "\n### By label, over seeds: mean ± standard deviation\n\n" + "\n".join(lines) + "\n"
 
 
@@ -142,6 +145,7 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         "run": str(run_dir),
         "label": run_label(run_dir),
         "overrides": " ".join(overrides_of(run_dir)),
+        "degenerate": metrics.get("degenerate"),  # what dflow.train found dead, else None
         "params": metrics.get("profile/params"),
         "epochs": len(history) or None,
         "train_minutes": history[-1]["elapsed_s"] / 60 if history and "elapsed_s" in history[-1] else None,

@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 
 def callback_metrics(callbacks: list) -> dict[str, float]:
-    """Figures callbacks measure outside Lightning's logging (the inference profile)."""
+    """Figures callbacks measure outside Lightning's logging (the inference profile, a dead model's verdict)."""
     return {k: v for cb in callbacks for k, v in getattr(cb, "metrics", {}).items()}
 
 
@@ -198,6 +198,13 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if task.on_nonfinite == "skip":
         metrics["train/skipped_steps"] = float(task.skipped_steps)
 
+    if "degenerate" in metrics:
+        log.warning(
+            "dflow.train: this run trained a dead model: it %s, so its figures say nothing; a lower optim.lr, "
+            "loss=dice_focal or the recipes of docs/training.md may train model.name=%s",
+            metrics["degenerate"],
+            cfg.model.name,
+        )
     if cfg.get("label"):
         metrics["label"] = cfg.label  # type: ignore[assignment]
     if trainer.is_global_zero:  # one metrics.json per run, however many processes trained it

@@ -1,7 +1,7 @@
 """StreamingQuality: at validation and test, every sequence of the split streamed from its first
 frame to its last with the state carried, as the model is deployed; logged as `<split>/dice_stream`
 (the headline, which picks the best checkpoint), `iou_stream`, `dice_exact_stream`,
-`temporal_agreement_stream` and the drift pair `dice_stream_first` / `dice_stream_last` (with
+`temporal_agreement_stream`, `target_predicted_stream` and the drift pair `dice_stream_first` / `dice_stream_last` (with
 `window_drift`, also their window-mode control `dice_window_first` / `dice_window_last`)."""
 
 from __future__ import annotations
@@ -47,6 +47,8 @@ class StreamingQuality(Callback):
         self.last: dict[str, float] = {}  # the figures of the last split streamed
         self.curves: dict[str, FrameCurves] = {}  # by split: the counts by frame index (one process)
         self.told: set[str] = set()  # the splits whose left-out sequences were logged
+        # by split, per pass: 'no target' / 'only target' where the model predicted it everywhere
+        self.verdicts: dict[str, list[str | None]] = {}
 
     def _stream(self, trainer: L.Trainer, pl_module: L.LightningModule, split: str) -> None:
         datamodule = trainer.datamodule
@@ -84,6 +86,16 @@ class StreamingQuality(Callback):
             total = trainer.strategy.reduce(counts.to_tensor(pl_module.device), reduce_op="sum")
             counts = StreamCounts.from_tensor(total.cpu())
         found = counts.metrics()
+        verdict = counts.degenerate()
+        self.verdicts.setdefault(split, []).append(verdict)
+        if verdict:
+            log.warning(
+                "%s: the model predicts %s on every pixel of all %d frames streamed (epoch %d): it is dead so far",
+                split,
+                verdict,
+                int(counts.frames),
+                trainer.current_epoch,
+            )
         if not counts.sequences:
             window = float((pl_module.val_dice if split == "val" else pl_module.test_dice).compute())
             log.info("the %s split has no sequence to stream: %s/dice_stream is its window-mode Dice", split, split)
@@ -92,6 +104,17 @@ class StreamingQuality(Callback):
         for name, value in self.last.items():
             if not math.isnan(value):
                 pl_module.log(name, float(value))  # every process logs the same sums
+
+    @property
+    def metrics(self) -> dict[str, str]:
+        """{"degenerate": why} where the model of the run is dead: every validation, or the test of
+        the chosen checkpoint, predicted no target (or only target) anywhere; else {}."""
+        val, test = self.verdicts.get("val", []), self.verdicts.get("test", [])
+        if val and all(val):
+            return {"degenerate": f"predicts {val[-1]} on every val frame of all {len(val)} validation(s)"}
+        if test and test[-1]:
+            return {"degenerate": f"the chosen checkpoint predicts {test[-1]} on every test frame"}
+        return {}
 
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
         if not trainer.sanity_checking:

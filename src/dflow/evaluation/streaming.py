@@ -10,6 +10,8 @@ frame of every sequence, as the window-mode Dice is pooled over clips:
     iou_stream                  |P & T| / |P | T|
     dice_exact_stream           Dice against the exact labels, where every sequence has them
     temporal_agreement_stream   the mean fraction of pixels on which consecutive frames' masks agree
+    target_predicted_stream     the fraction of all pixels predicted as the target (0 or 1: a
+                                dead model, which predicts one class everywhere)
     dice_stream_first/_last     Dice over each sequence's first and last `drift_frames` frames (at
                                 most half of it each): how far the carried state drifts as it ages
     dice_window_first/_last     with `window`: window-mode Dice on those same frames (each frame's
@@ -78,6 +80,7 @@ class StreamCounts:
     window_last_fn: float = 0.0
     frames: float = 0.0
     sequences: float = 0.0
+    pixels: float = 0.0
 
     def to_tensor(self, device: torch.device | str = "cpu") -> Tensor:
         return torch.tensor([getattr(self, f.name) for f in fields(self)], dtype=torch.float64, device=device)
@@ -85,6 +88,14 @@ class StreamCounts:
     @classmethod
     def from_tensor(cls, values: Tensor) -> StreamCounts:
         return cls(*(float(v) for v in values.tolist()))
+
+    def degenerate(self) -> str | None:
+        """'no target' or 'only target' where the model predicted that on every pixel of every
+        frame streamed (a dead model: its Dice says little of why), else None."""
+        predicted = self.tp + self.fp
+        if not self.pixels or 0 < predicted < self.pixels:
+            return None
+        return "no target" if predicted == 0 else "only target"
 
     def metrics(self) -> dict[str, float]:
         """The streaming figures (see the module docstring); NaN where nothing was counted."""
@@ -97,6 +108,8 @@ class StreamCounts:
             "stream_frames": self.frames,
             "stream_sequences": self.sequences,
         }
+        if self.pixels:
+            found["target_predicted_stream"] = (self.tp + self.fp) / self.pixels
         if self.window_first_tp + self.window_first_fp + self.window_first_fn:
             found["dice_window_first"] = dice(self.window_first_tp, self.window_first_fp, self.window_first_fn)
             found["dice_window_last"] = dice(self.window_last_tp, self.window_last_fp, self.window_last_fn)
@@ -289,6 +302,7 @@ def count_sequences(
                     counts.pairs += 1
                 previous = pred
             counts.frames += n
+            counts.pixels += n * sequence.masks[0].size
             counts.sequences += 1
             counts.exact_sequences += sequence.exact is not None
     finally:
