@@ -5,9 +5,9 @@
 
 Every folder under <dir> with a metrics.json of dflow.train is a run. Writes to --out (default
 <dir>): report.md and report.csv (one row per run: its label, overrides, parameters, epochs,
-train time, best val Dice, test metrics, inference profile, and a dead model's verdict) and learning_curves.png (train and
-val loss and val Dice, streaming and window, per epoch, one panel per run, from each run's
-history.csv), like the paper's appendix.
+train time, best val Dice, test metrics, inference profile, and a dead model's verdict) and
+learning_curves.png (train and val loss and val Dice, streaming and window, per epoch, one panel
+per run, from each run's history.csv), like the paper's appendix.
 `--eval NAME=FOLDER` (repeatable) adds the scores a `dflow.eval runs=<dir> ...` result folder
 holds for these runs' checkpoints as columns `NAME: Dice (streaming)`, `(window)` and `exact
 (streaming)`: the same runs scored on another data set (a domain-shifted one) or split.
