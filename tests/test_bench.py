@@ -105,7 +105,7 @@ def test_the_robot_profile_runs_one_fp32_thread_at_sse_and_says_so(tmp_path):
     assert any(s.startswith("bf16: the robot-class profile computes in fp32") for s in printed["skipped"])
     # neither exported runtime can be capped to the robot's ISA here: skipped, each with its reason
     assert printed["engines"] == ["eager"]
-    assert any(s.startswith("onnxruntime: its kernels pick their ISA") for s in printed["skipped"])
+    assert any(s.startswith("onnxruntime: its kernels (MLAS) pick their ISA") for s in printed["skipped"])
     assert any(s.startswith("openvino: its CPU plugin does not start") for s in printed["skipped"])
     if hardware_class(cpu_flags()) != "SSE":
         assert "emulated on an" in printed["cpu_class"] and "ONEDNN_MAX_CPU_ISA=SSE41" in printed["cpu_class"]
@@ -189,7 +189,7 @@ def test_the_exported_engines_stream_in_fp32_and_int8(tmp_path):
         if run["mode"] == "streaming":  # int8 set against the fp32 convolution peak
             assert abs(run["share_of_peak"] - flops / run["median_ms"] / 1e6 / printed["peak_gflops"]["fp32/1"]) < 1e-9
     assert "onnxruntime" in result.stdout and "openvino" in result.stdout
-    assert "bench: 5/5 runs (dflow_small: openvino int8, 1 thread(s))" in result.stderr  # the progress, in a log
+    assert "bench: 11/11 steps (round 5 of 5)" in result.stderr  # the progress, in a log
 
 
 def test_models_are_config_names_or_hydra_overrides(tmp_path, compose_config):

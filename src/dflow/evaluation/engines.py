@@ -1,6 +1,5 @@
 """Deployment engines in evaluation: a trained model's streaming scores in each, beside PyTorch
-fp32 (`score_engines`), and the bench's export and streaming latency (`ExportedFiles`,
-`exported_latency`).
+fp32 (`score_engines`), and the bench's exports (`ExportedFiles`).
 
 The scores: `dflow.eval engines=[onnxruntime,openvino,onnxruntime-int8,openvino-bf16]`.
 `dflow.eval engines=[onnxruntime,openvino,onnxruntime-int8,openvino-bf16]`.
@@ -19,7 +18,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -30,7 +28,6 @@ import torch
 from dflow.deploy.runtimes import ENGINES
 from dflow.errors import UserError
 from dflow.evaluation.cpu import bf16_native_here
-from dflow.evaluation.profiling import time_calls
 from dflow.evaluation.streaming import count_sequences
 from dflow.models.base import SegmentationModel
 
@@ -167,24 +164,3 @@ class ExportedFiles:
         from dflow.deploy.runtimes import open_model
 
         return open_model(self.path(precision), engine, "fp32" if precision == "int8" else precision, count)
-
-
-def exported_latency(model: Any, size: tuple[int, int], frames: int, warmup: int) -> dict[str, float]:
-    """Streaming latency of an exported model: one step per frame, the state carried."""
-    width, height = size
-    g = torch.Generator().manual_seed(0)
-    video = [torch.rand(1, 3, height, width, generator=g) for _ in range(4)]
-    state = None
-    index = 0
-
-    def step() -> None:
-        nonlocal state, index
-        if model.recurrent:
-            _, state = model.step(video[index % len(video)], state)
-        else:
-            model(video[index % len(video)][:, None])
-        index += 1
-
-    times = time_calls(step, max(warmup, 1), frames, torch.device("cpu"))
-    p90 = statistics.quantiles(times, n=10)[-1] if len(times) > 1 else times[0]
-    return {"median_ms": statistics.median(times), "p90_ms": p90}
