@@ -329,6 +329,62 @@ def test_report_marks_a_dead_run_and_the_group_it_belongs_to(tmp_path):
     assert "Dead model" not in (tmp_path / "sweep" / "report.md").read_text()
 
 
+def test_the_race_table_gathers_seeds_benches_and_the_shifted_scores_of_each_model(tmp_path):
+    """Two models, two seeds each, a bench per CPU class and a dflow.eval on shifted data: one
+    row per model with the bench's fastest deployable ms and ratio, and the mean ± sample std of
+    each Dice over the seeds (worked out here with numpy); a model no bench timed has no row."""
+    from dflow.report import main
+
+    dice = {("context_flow", 1): 0.90, ("context_flow", 2): 0.86, ("fastscnn", 1): 0.88, ("fastscnn", 2): 0.84}
+    models = {}
+    for (model, seed), value in dice.items():
+        run = tmp_path / "runs" / f"{model}_{seed}"
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"model={model}", f"seed={seed}"]))
+        hydra = {"hydra": {"runtime": {"choices": {"model": model}}}}
+        (run / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump(hydra))
+        metrics = {"test/dice_stream": value, "test/dice_exact_stream": value + 0.01}
+        metrics["test/temporal_agreement_stream"] = 0.95
+        (run / "metrics.json").write_text(json.dumps(metrics))
+        (run / "history.csv").write_text(f"epoch,elapsed_s\n0,{60 * seed}\n")
+        models[f"{model}_{seed}"] = {"checkpoint": str(run / "checkpoints" / "best.ckpt"), "dice_stream": value - 0.1}
+    other = tmp_path / "runs" / "dflow_small_1"  # no bench timed it: no row
+    (other / ".hydra").mkdir(parents=True)
+    (other / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"runtime": {"choices": {"model": "x"}}}}))
+    (other / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.5}))
+    (tmp_path / "shifted").mkdir()
+    (tmp_path / "shifted" / "metrics.json").write_text(json.dumps({"split": "test", "models": models}))
+    benches = []
+    for name, ms in (("AVX-512", 3.0), ("robot", 21.0)):
+        race = {"baseline": "fastscnn", "rounds": 5, "models": {}}
+        race["models"]["context_flow"] = {"engine": "onnxruntime", "precision": "fp32", "threads": 2, "ms": ms}
+        race["models"]["context_flow"].update(ratio=0.6, ratio_low=0.5, ratio_high=0.7)
+        race["models"]["fastscnn"] = {"engine": "openvino", "precision": "int8", "threads": 2, "ms": ms / 0.6}
+        race["models"]["fastscnn"].update(ratio=1.0, ratio_low=1.0, ratio_high=1.0)
+        sizes = {"context_flow": {"params": 217329, "flops_per_frame": 0.23e9}, "fastscnn": {"params": 1135473}}
+        bench = {"cpu_class": f"{name} class", "race": race, "models": sizes}
+        (tmp_path / f"{name}.json").write_text(json.dumps(bench))
+        benches += ["--bench", f"{name}={tmp_path / f'{name}.json'}"]
+    main([str(tmp_path / "runs"), "--eval", f"shifted={tmp_path / 'shifted'}", *benches])
+    text = (tmp_path / "runs" / "race.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| context_flow") or line.startswith("| fastscnn")]
+    assert len(rows) == 2 and "| x |" not in text
+    flow = np.array([0.90, 0.86])
+    cells = rows[0].split(" | ")
+    assert cells[2:4] == ["217,329", "0.23"]
+    assert (
+        cells[4] == "3.0 (onnxruntime fp32; 0.60x (0.50-0.70))"
+        and cells[5] == "21.0 (onnxruntime fp32; 0.60x (0.50-0.70))"
+    )
+    assert cells[6] == f"{flow.mean():.3f} ± {flow.std(ddof=1):.3f}"
+    assert cells[7] == f"{flow.mean() + 0.01:.3f} ± {flow.std(ddof=1):.3f}"
+    assert cells[8] == f"{flow.mean() - 0.1:.3f} ± {flow.std(ddof=1):.3f}"
+    assert cells[10].rstrip(" |") == f"{1.5:.1f} ± {np.std([1, 2], ddof=1):.1f}"  # minutes of seeds 1 and 2
+    assert (
+        "- AVX-512: AVX-512 class, 5 rounds" in text and "### The race" in (tmp_path / "runs" / "report.md").read_text()
+    )
+
+
 def test_report_adds_a_dflow_eval_of_its_runs_as_columns(tmp_path, capsys):
     """--eval shifted=<folder>: each run's scores in that dflow.eval result (matched by its
     checkpoint's run folder; engine rows and other runs' checkpoints left out), and their mean."""

@@ -11,6 +11,10 @@ per run, from each run's history.csv), like the paper's appendix.
 `--eval NAME=FOLDER` (repeatable) adds the scores a `dflow.eval runs=<dir> ...` result folder
 holds for these runs' checkpoints as columns `NAME: Dice (streaming)`, `(window)` and `exact
 (streaming)`: the same runs scored on another data set (a domain-shifted one) or split.
+`--bench NAME=FILE` (repeatable, one per CPU class) adds the race table (race.md, and at the end of
+report.md): one row per model whose seeds are among the runs and which every bench timed, with its
+fastest deployable ms per bench against Fast-SCNN's, its streaming Dice (in-domain, exact labels,
+each --eval) and temporal agreement over seeds, and its training minutes.
 Runs that differ only in their seed (a `-m seed=1,2,3` sweep, or runs sharing a `label`) form a
 group: report.md then ends with a table of each group's mean ± standard deviation (n - 1) and n
 for every metric, and groups.csv holds the same numbers. The last line printed is a JSON object
@@ -29,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from dflow.errors import UserError, user_errors
-from dflow.evaluation.runs import overrides_of, read_metrics, run_label, train_runs
+from dflow.evaluation.runs import overrides_of, read_metrics, run_label, run_model, train_runs
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (
@@ -51,6 +55,7 @@ COLUMNS = (
     ("test_iou", "Test IoU", "{:.3f}"),
     ("test_silhouette", "Test silhouette", "{:.1%}"),
     ("test_temporal_agreement", "Temporal agreement", "{:.3f}"),
+    ("test_temporal_agreement_stream", "Temporal agreement (streaming)", "{:.3f}"),
     ("ms_per_frame", "ms / frame", "{:.1f}"),
 )
 
@@ -144,6 +149,7 @@ def run_row(run_dir: Path) -> dict[str, Any]:
     return {
         "run": str(run_dir),
         "label": run_label(run_dir),
+        "model": run_model(run_dir),
         "overrides": " ".join(overrides_of(run_dir)),
         "degenerate": metrics.get("degenerate"),  # what dflow.train found dead, else None
         "params": metrics.get("profile/params"),
@@ -162,6 +168,7 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         "test_iou": metrics.get("test/iou"),
         "test_silhouette": metrics.get("test/silhouette"),
         "test_temporal_agreement": metrics.get("test/temporal_agreement"),
+        "test_temporal_agreement_stream": metrics.get("test/temporal_agreement_stream"),
         "ms_per_frame": metrics.get("profile/ms_per_frame"),
         "history": history,
     }
@@ -280,7 +287,72 @@ def eval_columns(name: str, folder: str | Path, rows: list[dict[str, Any]]) -> t
     return tuple((f"{name}_{metric}", f"{name}: {heading}", "{:.3f}") for metric, heading in EVAL_SCORES)
 
 
-def report(folder: str | Path, out: str | Path | None = None, evals: dict[str, str] | None = None) -> dict[str, Any]:
+def read_bench(name: str, path: str | Path) -> dict[str, Any]:
+    """A dflow.bench result with a race (its JSON file), for the race table's column `name`."""
+    path = Path(path).expanduser()
+    try:
+        result = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ReportError(f"--bench {name}={path}: cannot be read ({err}); give an outputs/bench.json") from None
+    if not isinstance(result, dict) or not (result.get("race") or {}).get("models"):
+        raise ReportError(f"--bench {name}={path} holds no race: run dflow.bench with fastscnn among its --models")
+    return result
+
+
+def mean_std(stats: dict[str, Any] | None, fmt: str = "{:.3f}") -> str:
+    if not stats:
+        return "n/a"
+    if stats["std"] is None:
+        return f"{fmt.format(stats['mean'])} (n=1)"
+    return f"{fmt.format(stats['mean'])} ± {fmt.format(stats['std'])}"
+
+
+def race_table(groups: list[dict[str, Any]], rows: list[dict[str, Any]], benches: dict[str, dict], evals: list[str]):
+    """The race: one row per group of runs (seeds of one model) whose model every bench timed, with
+    its size, its fastest deployable ms per bench (its engine, and its ratio to Fast-SCNN's as the
+    median over interleaved rounds), and its streaming Dice (in-domain, exact labels, each --eval)
+    and temporal agreement as mean ± std over seeds, and its training minutes."""
+    model_of = {r["run"]: r.get("model") for r in rows}
+    columns = [("model", "Model", "{}"), ("runs", "Seeds", "{}"), ("params", "Params", "{:,.0f}")]
+    columns += [("gflops", "GFLOP/frame", "{:.2f}")]
+    columns += [(f"ms_{n}", f"{n}: ms (engine; x Fast-SCNN)", "{}") for n in benches]
+    columns += [("test", "Test Dice, streaming", "{}"), ("exact", "exact labels, streaming", "{}")]
+    columns += [(f"eval_{n}", f"{n}, streaming", "{}") for n in evals]
+    columns += [("agreement", "Temporal agreement, streaming", "{}"), ("train", "Training min", "{}")]
+    table = []
+    for group in groups:
+        models = {model_of.get(run) for run in group["runs"]}
+        model = models.pop() if len(models) == 1 else None
+        if model is None or not all(model in b["race"]["models"] for b in benches.values()):
+            continue
+        first = next(iter(benches.values()))["models"].get(model, {})
+        row: dict[str, Any] = {"model": model, "runs": group["n"], "params": first.get("params")}
+        row["gflops"] = first["flops_per_frame"] / 1e9 if "flops_per_frame" in first else None
+        for name, bench in benches.items():
+            r = bench["race"]["models"][model]
+            ratio = f"{r['ratio']:.2f}x ({r['ratio_low']:.2f}-{r['ratio_high']:.2f})"
+            row[f"ms_{name}"] = f"{r['ms']:.1f} ({r['engine']} {r['precision']}; {ratio})"
+        row["test"] = mean_std(group.get("test_dice_stream"))
+        row["exact"] = mean_std(group.get("test_dice_exact_stream"))
+        for name in evals:
+            row[f"eval_{name}"] = mean_std(group.get(f"{name}_dice_stream"))
+        row["agreement"] = mean_std(group.get("test_temporal_agreement_stream"))
+        row["train"] = mean_std(group.get("train_minutes"), "{:.1f}")
+        table.append(row)
+    if not table:
+        return ""
+    classes = [
+        f"- {n}: {b.get('cpu_class') or b.get('device')}, {b['race']['rounds']} rounds" for n, b in benches.items()
+    ]
+    return "\n".join(["### The race", "", markdown(table, tuple(columns)).rstrip(), "", *classes]) + "\n"
+
+
+def report(
+    folder: str | Path,
+    out: str | Path | None = None,
+    evals: dict[str, str] | None = None,
+    benches: dict[str, str] | None = None,
+) -> dict[str, Any]:
     folder = Path(folder).expanduser()
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; give a run or sweep folder of dflow.train")
@@ -300,7 +372,12 @@ def report(folder: str | Path, out: str | Path | None = None, evals: dict[str, s
         "groups": out_dir / "groups.csv",
     }
     groups = group_rows(rows, columns)
-    paths["markdown"].write_text(markdown(rows, columns) + groups_markdown(groups, columns))
+    read = {name: read_bench(name, path) for name, path in (benches or {}).items()}
+    race = race_table(groups, rows, read, list(evals or {})) if read else ""
+    paths["markdown"].write_text(markdown(rows, columns) + groups_markdown(groups, columns) + race)
+    if race:
+        paths["race"] = out_dir / "race.md"
+        paths["race"].write_text(race)
     write_csv(rows, paths["csv"], columns)
     write_groups_csv(groups, paths["groups"], columns)
     curves = plot_learning_curves(rows, paths["curves"])
@@ -315,7 +392,7 @@ def report(folder: str | Path, out: str | Path | None = None, evals: dict[str, s
 
 def _named_folder(text: str) -> tuple[str, str]:
     name, sep, folder = text.partition("=")
-    if not sep or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name) or not folder:
+    if not sep or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", name) or not folder:
         raise argparse.ArgumentTypeError(f"expected NAME=FOLDER (e.g. shifted=logs/eval/runs/<run>); got {text!r}")
     return name, folder
 
@@ -332,9 +409,18 @@ def main(argv: list[str] | None = None) -> None:
         metavar="NAME=FOLDER",
         help="add the scores of a dflow.eval result folder of these runs as NAME columns (repeatable)",
     )
+    parser.add_argument(
+        "--bench",
+        action="append",
+        type=_named_folder,
+        default=[],
+        metavar="NAME=FILE",
+        help="a dflow.bench result (bench.json) with a race, as the race table's NAME column (repeatable: one "
+        "per CPU class)",
+    )
     args = parser.parse_args(argv)
     with user_errors("report"):
-        result = report(args.folder, args.out, dict(args.eval))
+        result = report(args.folder, args.out, dict(args.eval), dict(args.bench))
     print((Path(result["written"]["markdown"])).read_text())
     print(json.dumps(result))
 

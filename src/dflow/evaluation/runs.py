@@ -50,6 +50,15 @@ def overrides_of(run_dir: Path, leave_out: tuple[str, ...] = ("hydra.", "paths."
     return [o for o in (yaml.safe_load(path.read_text()) or []) if not o.startswith(leave_out)]
 
 
+def run_model(run_dir: Path) -> str | None:
+    """The model config a dflow.train run chose (`model=<name>`, Hydra's runtime choice), or None."""
+    path = Path(run_dir) / ".hydra" / "hydra.yaml"
+    if not path.is_file():
+        return None
+    hydra = (yaml.safe_load(path.read_text()) or {}).get("hydra") or {}
+    return ((hydra.get("runtime") or {}).get("choices") or {}).get("model")
+
+
 def run_label(run_dir: Path) -> str:
     """The run's `label` (experiments set one), else its command-line overrides, else its folder name."""
     if (run_dir / "metrics.json").is_file():
