@@ -1,6 +1,6 @@
 """Models registered by name: D-Flow and its variants, and the paper's baselines."""
 
-from dflow.models import fastscnn, fcn_vgg, handcrafted  # noqa: F401  registers the baselines
+from dflow.models import context_flow, fastscnn, fcn_vgg, handcrafted  # noqa: F401  registers them
 from dflow.models.base import RecurrentModel, SegmentationModel
 from dflow.models.build import build_model
 from dflow.models.dflow import DFlow, Flow

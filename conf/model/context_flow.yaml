@@ -1,0 +1,11 @@
+# ContextFlow: a context cell at 1/16 and a fine cell at 1/8, both ConvMGU (dflow.models.context_flow).
+name: context_flow
+colours: [rgb, y]
+stem_channels: 16
+stem_kernel_size: 7
+fine_channels: 32
+context_channels: 64
+kernel_size: 3
+global_context: true
+context_layers: 2
+batch_norm: false

@@ -1,0 +1,159 @@
+"""ContextFlow: a two-scale recurrent model for a robot's CPU, its coarse state carrying the scene's context.
+
+    stem      k x k conv / 4 (colours -> stem_channels), ReLU; 3x3 conv / 2 (-> fine_channels), ReLU   1/8
+    context   3x3 conv / 2 (-> context_channels), ReLU; a cell at 1/16; plus a 1x1 conv of the
+              cell's image-wide mean (what the whole frame looks like)                              1/16
+    fine      a cell at 1/8 over the stem's features plus a 1x1 conv of the context, upsampled x2   1/8
+    decoder   3x3 conv (fine_channels -> 1), the logits upsampled bilinearly to the frame
+
+Both cells carry their state from frame to frame: the coarse one integrates what earlier frames
+showed of the scene (a frame-by-frame model recomputes that context every frame, with a deep
+encoder), the fine one the field's outline. Every convolution of a frame runs at 1/4 of its side
+or less, so a 320x240 frame costs about a quarter of a GFLOP. Not a paper model: D-Flow's cells
+and colour inputs, arranged for a CPU (`conf/model/context_flow.yaml` has the derivation).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Annotated, Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from dflow.cells.base import RecurrentCell, State
+from dflow.colour import build_colour
+from dflow.config.schema import NonEmpty, Note, Odd, Range
+from dflow.models.base import RecurrentModel
+from dflow.registry import CELLS, MODELS
+
+ContextState = tuple[State, State]  # (the context cell's, the fine cell's)
+# how many times smaller per side the fine and the context cells run than the frame
+FINE_STRIDE, CONTEXT_STRIDE = 8, 16
+
+
+def cells_size(height: int, width: int, stride: int) -> tuple[int, int]:
+    """The size a map reaches after stride-2 convolutions (odd k, padding k // 2) down to 1/stride."""
+    return -(-height // stride), -(-width // stride)
+
+
+def upsample(x: Tensor, size: Sequence[int]) -> Tensor:
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False)
+
+
+def over_frames(module: nn.Module, x: Tensor) -> Tensor:
+    """module over every frame of a clip at once: (B, T, C, H, W) -> (B, T, C', H', W')."""
+    return module(x.flatten(0, 1)).unflatten(0, x.shape[:2])
+
+
+@MODELS.register("context_flow")
+class ContextFlow(RecurrentModel):
+    """A context cell at 1/16 and a fine cell at 1/8 of the frame, both carrying their state.
+
+    forward(x: (B, T, 3, H, W) RGB in [0, 1], state=None) -> logits of the last frame: (B, 1, H, W)
+    step(x_t: (B, 3, H, W), state) -> (logits: (B, 1, H, W), state)
+    """
+
+    def __init__(
+        self,
+        colours: Annotated[Sequence[str], NonEmpty(), Note("colour spaces stacked at the input")] = ("rgb", "y"),
+        stem_channels: Annotated[int, Range(1)] = 16,
+        stem_kernel_size: Annotated[int, Odd(), Range(3), Note("the stride-4 stem's kernel")] = 7,
+        fine_channels: Annotated[int, Range(1), Note("the 1/8 cell's width")] = 32,
+        context_channels: Annotated[int, Range(1), Note("the 1/16 cell's width")] = 64,
+        cell: dict[str, Any] | None = None,
+        kernel_size: Annotated[int, Odd(), Range(1), Note("the cells' kernel")] = 3,
+        global_context: Annotated[bool, Note("add the context's image-wide mean")] = True,
+        context_layers: Annotated[int, Range(0), Note("3x3 conv + ReLU layers before the context cell")] = 0,
+        batch_norm: Annotated[bool, Note("batch norm after the stem's and the context's convolutions")] = False,
+    ):
+        super().__init__()
+        cell = dict(cell or {"name": "convmgu"})
+        cell_name = cell.pop("name")
+        self.colours = nn.ModuleList(build_colour(c) for c in colours)
+        in_channels = sum(c.channels for c in self.colours)
+        k = int(stem_kernel_size)
+
+        def conv(c_in: int, c_out: int, kernel: int, stride: int) -> list[nn.Module]:
+            layers = [nn.Conv2d(c_in, c_out, kernel, stride, padding=kernel // 2, bias=not batch_norm)]
+            return layers + ([nn.BatchNorm2d(c_out)] if batch_norm else []) + [nn.ReLU(inplace=True)]
+
+        self.stem = nn.Sequential(*conv(in_channels, stem_channels, k, 4), *conv(stem_channels, fine_channels, 3, 2))
+        down = conv(fine_channels, context_channels, 3, 2)
+        for _ in range(int(context_layers)):
+            down += conv(context_channels, context_channels, 3, 1)
+        self.down = nn.Sequential(*down)
+        self.context_cell: RecurrentCell = CELLS.build(
+            cell_name, in_channels=context_channels, hidden_channels=context_channels, kernel_size=kernel_size, **cell
+        )
+        context_out = self.context_cell.out_channels
+        self.global_proj = nn.Conv2d(context_out, context_out, 1) if global_context else None
+        self.context_proj = nn.Conv2d(context_out, fine_channels, 1)
+        self.fine_cell: RecurrentCell = CELLS.build(
+            cell_name, in_channels=fine_channels, hidden_channels=fine_channels, kernel_size=kernel_size, **cell
+        )
+        self.decoder = nn.Conv2d(self.fine_cell.out_channels, 1, 3, padding=1)
+
+    def init_state(self, batch_size: int, height: int, width: int, *, device=None, dtype=None) -> ContextState:
+        """The zero state for frames of height x width (the cells run at 1/16 and 1/8 of that)."""
+        context = self.context_cell.init_state(
+            batch_size, *cells_size(height, width, CONTEXT_STRIDE), device=device, dtype=dtype
+        )
+        fine = self.fine_cell.init_state(
+            batch_size, *cells_size(height, width, FINE_STRIDE), device=device, dtype=dtype
+        )
+        return context, fine
+
+    def colour(self, rgb: Tensor) -> Tensor:
+        if len(self.colours) == 1:
+            return self.colours[0](rgb)
+        return torch.cat([c(rgb) for c in self.colours], dim=-3)
+
+    def context(self, features: Tensor) -> Tensor:
+        """The context cell's output (..., C, h, w) -> what it adds to the fine cell's input, at (h, w)."""
+        if self.global_proj is not None:
+            features = features + self.global_proj(features.mean(dim=(-2, -1), keepdim=True))
+        return self.context_proj(features)
+
+    def check_state(self, state: ContextState, height: int, width: int) -> None:
+        """A state from frames of another size is refused by name (a cell would fail deep inside)."""
+        expected = (cells_size(height, width, CONTEXT_STRIDE), cells_size(height, width, FINE_STRIDE))
+        found = tuple(tuple(part[0].shape[-2:]) for part in state)
+        if found != expected:
+            raise ValueError(
+                f"the state is for frames of another size: its cells are {found[1][1]}x{found[1][0]} (fine) and "
+                f"{found[0][1]}x{found[0][0]} (context), a {width}x{height} frame needs {expected[1][1]}x"
+                f"{expected[1][0]} and {expected[0][1]}x{expected[0][0]}; start from None (or init_state) at this size"
+            )
+
+    def forward_clip(self, x: Tensor, state: ContextState | None = None) -> tuple[Tensor, ContextState]:
+        """Logits for every frame of the clip: (B, T, 1, H, W), and the state after it. The
+        convolutions that need no state run over all frames at once."""
+        batch, steps, _, height, width = x.shape
+        if state is None:
+            state = self.init_state(batch, height, width, device=x.device, dtype=x.dtype)
+        self.check_state(state, height, width)
+        fine_in = over_frames(self.stem, self.colour(x))
+        context, context_state = self.context_cell(over_frames(self.down, fine_in), state[0])
+        added = over_frames(self.context, context)
+        fine_in = fine_in + upsample(added.flatten(0, 1), fine_in.shape[-2:]).unflatten(0, (batch, steps))
+        fine, fine_state = self.fine_cell(fine_in, state[1])
+        logits = upsample(over_frames(self.decoder, fine).flatten(0, 1), (height, width))
+        return logits.unflatten(0, (batch, steps)), (context_state, fine_state)
+
+    def forward(self, x: Tensor, state: ContextState | None = None) -> Tensor:
+        return self.forward_clip(x, state)[0][:, -1]
+
+    def step(self, x_t: Tensor, state: ContextState | None = None) -> tuple[Tensor, ContextState]:
+        batch, _, height, width = x_t.shape
+        if state is None:
+            state = self.init_state(batch, height, width, device=x_t.device, dtype=x_t.dtype)
+        self.check_state(state, height, width)
+        fine_in = self.stem(self.colour(x_t))
+        context, context_state = self.context_cell.step(self.down(fine_in), state[0])
+        fine_in = fine_in + upsample(self.context(context), fine_in.shape[-2:])
+        fine, fine_state = self.fine_cell.step(fine_in, state[1])
+        return upsample(self.decoder(fine), (height, width)), (context_state, fine_state)
