@@ -96,7 +96,7 @@ def test_dflow_fast_upsamples_the_low_resolution_logits_bilinearly():
     features, _ = net.encode(clip)
     low = net.decoder(features[:, -1])
     assert low.shape[-2:] == (12, 16)
-    torch.testing.assert_close(net(clip), F.interpolate(low, size=(24, 32), mode="bilinear"), rtol=0, atol=0)
+    torch.testing.assert_close(net(clip), F.interpolate(low, size=(24, 32), mode="bilinear"), rtol=0, atol=1e-12)
 
 
 def test_dflow_cpu_is_dflow_small_behind_a_stride_4_stem_counted_by_hand():
@@ -109,9 +109,11 @@ def test_dflow_cpu_is_dflow_small_behind_a_stride_4_stem_counted_by_hand():
     assert sum(p.numel() for p in net.parameters()) == (1_184 + 10_120 + 14_440) + (400 + 10_120 + 14_440) + 181
     assert [tuple(h.shape) for h in net.init_state(1, 240, 320)[0][0]] == [(1, 20, 60, 80)]
     # multiply-adds per cell pixel (80 x 60): each flow's ConvMGUs 2 (9 * 28 * 20) + 2 (9 * 40 * 20),
-    # the decoder 9 * 20, the stems 8 * 49 * 3 and 8 * 49; the Y transform 3 per frame pixel
+    # the decoder 9 * 20, the stems 8 * 49 * 3 and 8 * 49; the Y transform 3 per frame pixel; the
+    # bilinear upsampling as two matrix products, rows (240 x 60 @ 60 x 80) then columns (240 x 80 @ 80 x 320)
     per_cell_pixel = 2 * (2 * 9 * 28 * 20 + 2 * 9 * 40 * 20) + 9 * 20 + 8 * 147 + 8 * 49
-    assert flops_per_frame(net, 240, 320) == 2 * (per_cell_pixel * 80 * 60 + 3 * 320 * 240) == 487_257_600
+    upsampling = 240 * 60 * 80 + 240 * 80 * 320
+    assert flops_per_frame(net, 240, 320) == 2 * (per_cell_pixel * 80 * 60 + 3 * 320 * 240 + upsampling) == 501_849_600
 
 
 def test_a_stem_wider_than_its_stride_reads_every_pixel():

@@ -13,7 +13,8 @@
 #             ConvMGU 40 -> 20: 2 (9 * 40 + 1) 20 = 14,440; together 25,744
 #   Y flow:   stem Conv2d(1 -> 8, 7x7) = 8 (49 + 1) = 400; the same two cells: 24,960
 #   decoder Conv2d(20 -> 1, 3x3) = 181
-#   total 50,885 parameters, 0.487 GFLOP per 320x240 frame
+#   total 50,885 parameters, 0.502 GFLOP per 320x240 frame (0.015 of it the bilinear upsampling to
+#   the frame, two matrix products)
 # A 4x larger receptive field per frame pixel than D-Flow_small's. README "Deploy on a robot" has
 # its Dice (3 seeds, at D-Flow_small's training time) and its latency per CPU class and engine.
 name: dflow

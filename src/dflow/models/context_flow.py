@@ -26,6 +26,7 @@ from dflow.cells.base import RecurrentCell, State
 from dflow.colour import build_colour
 from dflow.config.schema import NonEmpty, Note, Odd, Range
 from dflow.models.base import RecurrentModel
+from dflow.models.resolution import upsample_logits
 from dflow.registry import CELLS, MODELS
 
 ContextState = tuple[State, State]  # (the context cell's, the fine cell's)
@@ -141,7 +142,7 @@ class ContextFlow(RecurrentModel):
         added = over_frames(self.context, context)
         fine_in = fine_in + upsample(added.flatten(0, 1), fine_in.shape[-2:]).unflatten(0, (batch, steps))
         fine, fine_state = self.fine_cell(fine_in, state[1])
-        logits = upsample(over_frames(self.decoder, fine).flatten(0, 1), (height, width))
+        logits = upsample_logits(over_frames(self.decoder, fine).flatten(0, 1), (height, width))
         return logits.unflatten(0, (batch, steps)), (context_state, fine_state)
 
     def forward(self, x: Tensor, state: ContextState | None = None) -> Tensor:
@@ -156,4 +157,4 @@ class ContextFlow(RecurrentModel):
         context, context_state = self.context_cell.step(self.down(fine_in), state[0])
         fine_in = fine_in + upsample(self.context(context), fine_in.shape[-2:])
         fine, fine_state = self.fine_cell.step(fine_in, state[1])
-        return upsample(self.decoder(fine), (height, width)), (context_state, fine_state)
+        return upsample_logits(self.decoder(fine), (height, width)), (context_state, fine_state)

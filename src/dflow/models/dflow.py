@@ -20,13 +20,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Annotated, Any
 
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from dflow.cells.base import RecurrentCell, State
 from dflow.colour import build_colour
 from dflow.config.schema import NonEmpty, Note, Odd, Range
 from dflow.models.base import RecurrentModel
+from dflow.models.resolution import upsample_logits
 from dflow.registry import CELLS, MODELS
 
 ModelState = tuple[tuple[State, ...], ...]
@@ -156,7 +156,7 @@ class DFlow(RecurrentModel):
     def upsample(self, logits: Tensor, height: int, width: int) -> Tensor:
         if self.stem_stride == 1:
             return logits
-        return F.interpolate(logits, size=(height, width), mode="bilinear", align_corners=False)
+        return upsample_logits(logits, (height, width))
 
     def encode(self, x: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
         """x: (B, T, 3, H, W) -> (summed features: (B, T, C, H, W), state)."""

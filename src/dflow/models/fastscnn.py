@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from dflow.models.base import SegmentationModel
+from dflow.models.resolution import upsample_logits
 from dflow.registry import MODELS
 
 
@@ -142,4 +143,4 @@ class FastSCNN(SegmentationModel):
         low = self.global_features(high)
         low = F.interpolate(low, size=high.shape[-2:], mode="bilinear", align_corners=True)
         fused = F.relu(self.fuse_high(high) + self.fuse_low(low))
-        return F.interpolate(self.classifier(fused), size=size, mode="bilinear", align_corners=True)
+        return upsample_logits(self.classifier(fused), size, align_corners=True)

@@ -29,6 +29,24 @@ def logits_at(logits: Tensor, height: int, width: int) -> Tensor:
     return F.interpolate(logits, size=(height, width), mode="bilinear", align_corners=False)
 
 
+def interpolation_matrix(size: int, source: int, like: Tensor, align_corners: bool = False) -> Tensor:
+    """(size, source): the weights bilinear interpolation gives each output row over the source
+    rows, PyTorch's own (an identity interpolated along one axis)."""
+    eye = torch.eye(source, device=like.device, dtype=like.dtype)[None, None]
+    return F.interpolate(eye, size=(size, source), mode="bilinear", align_corners=align_corners)[0, 0]
+
+
+def upsample_logits(logits: Tensor, size: tuple[int, int], align_corners: bool = False) -> Tensor:
+    """(B, 1, h, w) -> (B, 1, H, W), bilinear as F.interpolate gives it, as two matrix products
+    (rows, then columns): the same numbers within rounding, and an exported runtime runs matrix
+    products where its resize works in a blocked layout that pads the one channel to 8 or 16."""
+    if tuple(logits.shape[-2:]) == tuple(size):
+        return logits
+    rows = interpolation_matrix(size[0], logits.shape[-2], logits, align_corners)
+    cols = interpolation_matrix(size[1], logits.shape[-1], logits, align_corners)
+    return rows @ logits @ cols.transpose(0, 1)
+
+
 def random_windows(
     clip: Tensor, mask: Tensor, factor: int, rank: int = 0, world_size: int = 1
 ) -> tuple[Tensor, Tensor]:
