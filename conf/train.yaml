@@ -3,12 +3,12 @@
 defaults:
   - _self_
   - data: spl
+  - trainer: default    # before the model: a model's recipe (conf/recipe) may set trainer keys
   - model: dflow
   - cell: convmgu
   - colour: null        # null: the model's own colours; e.g. colour=rgb_hsv swaps them
   - loss: bce
   - optim: adam
-  - trainer: default
   - callbacks: default
   - logger: tensorboard
   - paths: default

@@ -17,6 +17,10 @@
 #   the frame, two matrix products)
 # A 4x larger receptive field per frame pixel than D-Flow_small's. README "Deploy on a robot" has
 # its Dice (3 seeds, at D-Flow_small's training time) and its latency per CPU class and engine.
+defaults:
+  - /recipe@_global_: whole_frames_half   # the training keys this model trains best with (conf/recipe)
+  - _self_
+
 name: dflow
 colours: [rgb, y]
 hidden_channels: [20, 20]

@@ -40,13 +40,14 @@ import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality, StreamingQuality
 from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line
 from dflow.config.validate import validate
 from dflow.data.datamodule import SegmentationDataModule
+from dflow.deploy.specs import model_config as model_config_values
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.engines import parse_engine, score_engines
 from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, write_png
@@ -54,7 +55,7 @@ from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
 from dflow.models.checkpoint import read_checkpoint
-from dflow.plugins import check_names, config_options, find_config
+from dflow.plugins import check_names, config_options
 from dflow.registry import UnknownNameError
 from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_precision
@@ -114,13 +115,13 @@ def check_run_data(run_dir: Path, data: dict[str, Any]) -> None:
 
 def model_config(name: str) -> dict[str, Any]:
     """conf/model/<name>.yaml (dflow's own, else a plugin's) as plain values."""
-    path = find_config("model", name)
-    if path is None:
+    values = model_config_values(name)
+    if values is None:
         raise EvalError(
             f"models: no model config {name!r} in {config_dir() / 'model'} or the plugins' configs; "
             f"known: {', '.join(config_options('model'))}"
         )
-    return plain(OmegaConf.load(path))
+    return values
 
 
 def model_choice(default: str) -> str:

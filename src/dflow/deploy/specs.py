@@ -59,14 +59,26 @@ def model_from_overrides(spec: str) -> tuple[SegmentationModel, dict[str, Any]]:
     return net, data
 
 
-def model_from_config(name: str) -> SegmentationModel:
-    """conf/model/<name>.yaml (dflow's own, else a plugin's), freshly initialised."""
-    from dflow.plugins import config_options, find_config
+def model_config(name: str) -> dict[str, Any] | None:
+    """conf/model/<name>.yaml (dflow's own, else a plugin's) as plain values, without its defaults
+    list (the training recipe it composes); None where there is no such config."""
+    from dflow.plugins import find_config
 
     path = find_config("model", name)
     if path is None:
+        return None
+    values = plain(OmegaConf.load(path))
+    values.pop("defaults", None)
+    return values
+
+
+def model_from_config(name: str) -> SegmentationModel:
+    """conf/model/<name>.yaml (dflow's own, else a plugin's), freshly initialised."""
+    from dflow.plugins import config_options
+
+    kwargs = model_config(name)
+    if kwargs is None:
         raise ConfigError("model", f"no model config {name!r}; known: {', '.join(config_options('model'))}")
-    kwargs = plain(OmegaConf.load(path))
     return build_model(kwargs.pop("name"), **kwargs)
 
 
