@@ -21,19 +21,23 @@ def test_the_shipped_config_counted_by_hand():
     """conf/model/context_flow.yaml: parameters and FLOPs by hand, layer by layer (ConvMGU with n
     channels over C inputs: 2 (9 (C + n) + 1) n weights), at 320x240 with cells at 40x30 and 20x15."""
     net = model_from_config("context_flow")
-    c_in, k, s, f, c, layers = 4, net.stem[0].kernel_size[0], net.stem[0].out_channels, 32, 64, 2
+    c_in, k, s, f, c, layers = 4, 7, 16, 32, 64, 2
+    assert (net.stem[0].in_channels, net.stem[0].kernel_size[0], net.stem[0].out_channels) == (c_in, k, s)  # RGB + Y
     assert (net.fine_cell.hidden_channels, net.context_cell.hidden_channels) == (f, c)
-    params = (c_in * k * k + 1) * s + (9 * s + 1) * f  # the stem: k x k / 4, 3x3 / 2
-    params += (9 * f + 1) * c + layers * (9 * c + 1) * c  # the context's 3x3 / 2 and its layers
+    # the four batch-normed convolutions (the stem's two, the context's and its layers') have no
+    # bias and 2 parameters per channel in their batch norm
+    params = c_in * k * k * s + 2 * s + 9 * s * f + 2 * f  # the stem: k x k / 4, 3x3 / 2
+    params += 9 * f * c + 2 * c + layers * (9 * c * c + 2 * c)  # the context's 3x3 / 2 and its layers
     params += 2 * (9 * 2 * c + 1) * c + (c + 1) * c + (c + 1) * f  # its cell, the mean's and the fine 1x1
     params += 2 * (9 * 2 * f + 1) * f + 9 * f + 1  # the fine cell and the decoder
     assert sum(p.numel() for p in net.parameters()) == params
-    # multiply-adds per pixel of each map: the Y transform (3) at 320x240, the stem's first conv at
-    # 80x60, its second at 40x30, the context at 20x15 (its convs, cell and 1x1), the mean's 1x1
-    # once, the fine cell and the decoder at 40x30
-    macs = 3 * 320 * 240 + c_in * k * k * s * 80 * 60 + s * 9 * f * 40 * 30
+    # multiply-adds: the Y transform folded into the first conv's weight (W M: s x 4 x k x k by 4 x 3), then
+    # per pixel of each map: the stem's first conv over RGB at 80x60, its second at 40x30, the
+    # context at 20x15 (its convs, cell and 1x1), the mean's 1x1 once, the fine cell and the decoder
+    # at 40x30, and the bilinear upsampling as two matrix products (240 x 30 @ 30 x 40, 240 x 40 @ 40 x 320)
+    macs = s * c_in * k * k * 3 + 3 * k * k * s * 80 * 60 + s * 9 * f * 40 * 30
     macs += (f * 9 * c + layers * c * 9 * c + c * 9 * 2 * c + 2 * c * 9 * c + c * f) * 20 * 15 + c * c
-    macs += (f * 9 * 2 * f + 2 * f * 9 * f + f * 9) * 40 * 30
+    macs += (f * 9 * 2 * f + 2 * f * 9 * f + f * 9) * 40 * 30 + 240 * 30 * 40 + 240 * 40 * 320
     assert flops_per_frame(net, 240, 320) == 2 * macs
     assert [tuple(t.shape) for part in net.init_state(1, 240, 320) for t in part] == [(1, c, 15, 20), (1, f, 30, 40)]
 
@@ -55,6 +59,24 @@ def test_streaming_equals_the_clip_forward(kwargs):
     for a, b in zip([t for part in state for t in part], [t for part in carried for t in part], strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-10)
     torch.testing.assert_close(net(clip), logits[:, -1], rtol=0, atol=1e-10)
+
+
+def test_linear_colour_spaces_are_folded_into_the_first_weight_and_others_stacked():
+    """rgb + y: conv(W, [x; Y x]) computed as conv(W M, x), within rounding of the stacked
+    convolution; hsv (not linear) is computed and stacked."""
+    import torch.nn.functional as F
+
+    from dflow.colour import build_colour
+    from dflow.models.context_flow import ColourConv
+
+    frame = torch.rand(2, 3, 45, 70, dtype=torch.double)
+    for colours, folded in ((["rgb", "y"], True), (["rgb", "hsv"], False)):
+        torch.manual_seed(0)
+        conv = ColourConv(colours, 5, 7, 4, bias=True).double()
+        stacked = torch.cat([build_colour(c).double()(frame) for c in colours], dim=1)
+        want = F.conv2d(stacked, conv.weight, conv.bias, stride=4, padding=3)
+        assert (conv.matrix is not None) == folded
+        torch.testing.assert_close(conv(frame), want, rtol=0, atol=1e-12)
 
 
 def test_the_image_wide_mean_reaches_the_far_corner_in_one_frame():

@@ -1,6 +1,7 @@
 """ContextFlow: a two-scale recurrent model for a robot's CPU, its coarse state carrying the scene's context.
 
-    stem      k x k conv / 4 (colours -> stem_channels), ReLU; 3x3 conv / 2 (-> fine_channels), ReLU   1/8
+    stem      k x k conv / 4 (stacked colour spaces -> stem_channels), ReLU; 3x3 conv / 2
+              (-> fine_channels), ReLU (each conv batch-normed with batch_norm)                      1/8
     context   3x3 conv / 2 (-> context_channels), ReLU; a cell at 1/16; plus a 1x1 conv of the
               cell's image-wide mean (what the whole frame looks like)                              1/16
     fine      a cell at 1/8 over the stem's features plus a 1x1 conv of the context, upsampled x2   1/8
@@ -22,8 +23,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State
-from dflow.colour import build_colour
+from dflow.cells.base import RecurrentCell, State, is_channels_last
+from dflow.colour import RGB, build_colour
+from dflow.colour import _Linear as LinearColour
 from dflow.config.schema import NonEmpty, Note, Odd, Range
 from dflow.models.base import RecurrentModel
 from dflow.models.resolution import upsample_logits
@@ -50,6 +52,46 @@ def over_frames(module: nn.Module, x: Tensor) -> Tensor:
     return module(x.flatten(0, 1)).unflatten(0, x.shape[:2])
 
 
+class ColourConv(nn.Conv2d):
+    """A k x k convolution over the colour spaces of an RGB frame, stacked: (B, 3, H, W) -> (B, C', H', W').
+
+    Where every colour space is a linear map of RGB without an offset (rgb, y), its matrix M is
+    folded into the weight, conv(W, M x) = conv(W M, x): the same numbers, trained the same way,
+    and no colour pass over the frame (the product of the weights is a constant an exported model
+    folds). Other colour spaces (hsv, yuv's offset) are computed and stacked."""
+
+    def __init__(self, colours: Sequence[str], out_channels: int, kernel_size: int, stride: int, bias: bool):
+        spaces = [build_colour(c) for c in colours]
+        super().__init__(
+            sum(c.channels for c in spaces), out_channels, kernel_size, stride, kernel_size // 2, bias=bias
+        )
+        self.spaces = nn.ModuleList(spaces)
+        matrices = [linear_matrix(c) for c in spaces]
+        folded = torch.cat(matrices) if all(m is not None for m in matrices) else None
+        self.register_buffer("matrix", folded, persistent=False)  # (C, 3), or None: stacked
+
+    def forward(self, rgb: Tensor) -> Tensor:
+        if self.matrix is None:
+            stacked = torch.cat([c(rgb) for c in self.spaces], dim=-3)
+            return super().forward(stacked.contiguous(memory_format=memory_format_of(rgb)))
+        weight = torch.einsum("ockl,cd->odkl", self.weight, self.matrix.to(self.weight.dtype))
+        weight = weight.contiguous(memory_format=memory_format_of(rgb))
+        return F.conv2d(rgb, weight, self.bias, self.stride, self.padding)
+
+
+def linear_matrix(colour: nn.Module) -> Tensor | None:
+    """The (C, 3) matrix of a colour space that is a linear map of RGB with no offset, else None."""
+    if isinstance(colour, RGB):
+        return torch.eye(3)
+    if isinstance(colour, LinearColour) and not bool(colour.offset.any()):
+        return colour.matrix.clone()
+    return None
+
+
+def memory_format_of(x: Tensor) -> torch.memory_format:
+    return torch.channels_last if is_channels_last(x) else torch.contiguous_format
+
+
 @MODELS.register("context_flow")
 class ContextFlow(RecurrentModel):
     """A context cell at 1/16 and a fine cell at 1/8 of the frame, both carrying their state.
@@ -68,24 +110,24 @@ class ContextFlow(RecurrentModel):
         cell: dict[str, Any] | None = None,
         kernel_size: Annotated[int, Odd(), Range(1), Note("the cells' kernel")] = 3,
         global_context: Annotated[bool, Note("add the context's image-wide mean")] = True,
-        context_layers: Annotated[int, Range(0), Note("3x3 conv + ReLU layers before the context cell")] = 0,
-        batch_norm: Annotated[bool, Note("batch norm after the stem's and the context's convolutions")] = False,
+        context_layers: Annotated[int, Range(0), Note("3x3 conv + ReLU layers before the context cell")] = 2,
+        batch_norm: Annotated[bool, Note("batch norm after the stem's and the context's convolutions")] = True,
     ):
         super().__init__()
         cell = dict(cell or {"name": "convmgu"})
         cell_name = cell.pop("name")
-        self.colours = nn.ModuleList(build_colour(c) for c in colours)
-        in_channels = sum(c.channels for c in self.colours)
-        k = int(stem_kernel_size)
 
-        def conv(c_in: int, c_out: int, kernel: int, stride: int) -> list[nn.Module]:
-            layers = [nn.Conv2d(c_in, c_out, kernel, stride, padding=kernel // 2, bias=not batch_norm)]
-            return layers + ([nn.BatchNorm2d(c_out)] if batch_norm else []) + [nn.ReLU(inplace=True)]
+        def normed(layer: nn.Conv2d) -> list[nn.Module]:
+            return [layer, *([nn.BatchNorm2d(layer.out_channels)] if batch_norm else []), nn.ReLU(inplace=True)]
 
-        self.stem = nn.Sequential(*conv(in_channels, stem_channels, k, 4), *conv(stem_channels, fine_channels, 3, 2))
-        down = conv(fine_channels, context_channels, 3, 2)
+        def conv(c_in: int, c_out: int, stride: int) -> list[nn.Module]:
+            return normed(nn.Conv2d(c_in, c_out, 3, stride, padding=1, bias=not batch_norm))
+
+        first = ColourConv(colours, stem_channels, int(stem_kernel_size), 4, bias=not batch_norm)
+        self.stem = nn.Sequential(*normed(first), *conv(stem_channels, fine_channels, 2))
+        down = conv(fine_channels, context_channels, 2)
         for _ in range(int(context_layers)):
-            down += conv(context_channels, context_channels, 3, 1)
+            down += conv(context_channels, context_channels, 1)
         self.down = nn.Sequential(*down)
         self.context_cell: RecurrentCell = CELLS.build(
             cell_name, in_channels=context_channels, hidden_channels=context_channels, kernel_size=kernel_size, **cell
@@ -107,11 +149,6 @@ class ContextFlow(RecurrentModel):
             batch_size, *cells_size(height, width, FINE_STRIDE), device=device, dtype=dtype
         )
         return context, fine
-
-    def colour(self, rgb: Tensor) -> Tensor:
-        if len(self.colours) == 1:
-            return self.colours[0](rgb)
-        return torch.cat([c(rgb) for c in self.colours], dim=-3)
 
     def context(self, features: Tensor) -> Tensor:
         """The context cell's output (..., C, h, w) -> what it adds to the fine cell's input, at (h, w)."""
@@ -137,7 +174,7 @@ class ContextFlow(RecurrentModel):
         if state is None:
             state = self.init_state(batch, height, width, device=x.device, dtype=x.dtype)
         self.check_state(state, height, width)
-        fine_in = over_frames(self.stem, self.colour(x))
+        fine_in = over_frames(self.stem, x)
         context, context_state = self.context_cell(over_frames(self.down, fine_in), state[0])
         added = over_frames(self.context, context)
         fine_in = fine_in + upsample(added.flatten(0, 1), fine_in.shape[-2:]).unflatten(0, (batch, steps))
@@ -153,7 +190,7 @@ class ContextFlow(RecurrentModel):
         if state is None:
             state = self.init_state(batch, height, width, device=x_t.device, dtype=x_t.dtype)
         self.check_state(state, height, width)
-        fine_in = self.stem(self.colour(x_t))
+        fine_in = self.stem(x_t)
         context, context_state = self.context_cell.step(self.down(fine_in), state[0])
         fine_in = fine_in + upsample(self.context(context), fine_in.shape[-2:])
         fine, fine_state = self.fine_cell.step(fine_in, state[1])
