@@ -125,6 +125,9 @@ def test_the_eval_config_passes():
         (["+task.warmpu=2"], "task.warmpu", "did you mean task.warmup?"),
         (["data.train_batches=stream"], "data.train_batches", "windows, streams"),
         (["compile=sometimes"], "compile", "auto"),
+        (["model=context_flow", "model.context_layers=-1"], "model.context_layers", "integer >= 0"),
+        (["model=context_flow", "model.stem_kernel_size=6"], "model.stem_kernel_size", "odd integer >= 3"),
+        (["model=context_flow", "model.fine_channels=0"], "model.fine_channels", "integer >= 1"),
     ],
 )
 def test_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
