@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
+import torch
 
 from tests.conftest import run_module
 
@@ -87,6 +91,23 @@ def test_the_cpu_class_is_the_hardwares_capped_by_the_libraries_isa_settings():
         "AVX-512, emulated on an AMX-bf16 CPU (ONEDNN_MAX_CPU_ISA=AVX512_CORE, ATEN_CPU_CAPABILITY=avx512)"
     )
     assert describe_class(atom, {}, robot=True) == "robot-class profile (SSE, 1 thread, fp32)"
+
+
+@pytest.mark.skipif(not torch.backends.mkl.is_available(), reason="this torch has no MKL")
+def test_the_sse_cap_reaches_mkl_whose_gemm_serves_1x1_convolutions():
+    """MKL picks its code path from the CPU itself; under the SSE cap its own verbose log reports
+    the compatible (SSE2) path it was told to take, and without the cap it does not."""
+    from dflow.evaluation.cpu import emulated_env
+
+    gemm = "import torch; a = torch.rand(64, 64); a @ a"
+    logs = []
+    for env in (emulated_env("SSE"), {k: v for k, v in os.environ.items() if not k.startswith("MKL_CBWR")}):
+        env["MKL_VERBOSE"] = "1"
+        done = subprocess.run([sys.executable, "-c", gemm], env=env, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr[-2000:]
+        logs.append(done.stdout + done.stderr)
+    assert "SGEMM" in logs[0] and "CNR:COMPATIBLE" in logs[0]
+    assert "SGEMM" in logs[1] and "CNR:COMPATIBLE" not in logs[1]
 
 
 def test_the_robot_profile_runs_one_fp32_thread_at_sse_and_says_so(tmp_path):

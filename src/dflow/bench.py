@@ -132,9 +132,9 @@ def threads(count: int):
         torch.set_num_threads(before)
 
 
-# the yardstick convolutions, (channels, downscale of the frame): a 64-channel one at full size and
-# a 256-channel one at half size, where a CPU's convolution kernels run closest to their peak
-PEAK_CONVS = ((64, 1), (256, 2))
+# the yardstick convolutions, (channels, downscale of the frame): a CPU's convolution kernels run
+# closest to their peak at one of these; narrow (SSE) kernels only at the cache-sized 1/8 map
+PEAK_CONVS = ((64, 1), (256, 2), (64, 8))
 
 
 @torch.inference_mode()
@@ -379,7 +379,7 @@ def render(result: dict[str, Any]) -> str:
     if result.get("cpu_class"):
         lines.append(f"CPU class: {result['cpu_class']}")
     peaks = ", ".join(f"{k.replace('/', ', ')} thread(s): {v:.0f}" for k, v in result["peak_gflops"].items())
-    lines.append(f"convolution peak (3x3, 64 ch at full size or 256 ch at half), GFLOP/s: {peaks}")
+    lines.append(f"convolution peak (3x3: 64 ch at full size, 256 at 1/2, 64 at 1/8), GFLOP/s: {peaks}")
     if result.get("race"):
         race_ = result["race"]
         lines.append(

@@ -8,13 +8,15 @@ A CPU's class is the widest vector and matrix hardware PyTorch's kernels use on 
     AVX2       256-bit vectors with FMA, fp32
     SSE        128-bit vectors only, no AVX or FMA (an Atom such as a Nao V6's E3845)
 
-It is read from the processor's flags in /proc/cpuinfo, capped by what the two kernel libraries
-are told to use: oneDNN (convolutions) by `ONEDNN_MAX_CPU_ISA`, ATen and inductor's generated code
-(element-wise work) by `ATEN_CPU_CAPABILITY`. Both are read once, when the process starts using
-them, so a capped class needs a process started with them set (`emulated_env`).
+It is read from the processor's flags in /proc/cpuinfo, capped by what the kernel libraries are
+told to use: oneDNN (convolutions) by `ONEDNN_MAX_CPU_ISA`, ATen and inductor's generated code
+(element-wise work) by `ATEN_CPU_CAPABILITY`, and MKL (the GEMM under 1x1 convolutions and matrix
+products) by `MKL_ENABLE_INSTRUCTIONS`, or at SSE by `MKL_CBWR=COMPATIBLE`, its SSE2 path, the
+only setting it honours on AMD CPUs. All are read once, when the process starts using them, so a
+capped class needs a process started with them set (`emulated_env`).
 
-The robot-class profile is the SSE class on 1 thread in fp32: `ROBOT_ENV` caps both libraries
-at SSE4.1, and the bench then times one thread. On the same machine it is slower than a robot's
+The robot-class profile is the SSE class on 1 thread in fp32: `ROBOT_ENV` caps the libraries at
+SSE, and the bench then times one thread. On the same machine it is slower than a robot's
 own core by the clock ratio at most; it is an emulation, and every figure made under it says so.
 """
 
@@ -26,9 +28,18 @@ from pathlib import Path
 CPU_CLASSES = ("AMX-bf16", "AVX-512", "AVX2", "SSE")
 # the environment that caps a process at a class (None: the machine's own)
 CLASS_ENV: dict[str, dict[str, str]] = {
-    "AVX-512": {"ONEDNN_MAX_CPU_ISA": "AVX512_CORE", "ATEN_CPU_CAPABILITY": "avx512"},
-    "AVX2": {"ONEDNN_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"},
-    "SSE": {"ONEDNN_MAX_CPU_ISA": "SSE41", "ATEN_CPU_CAPABILITY": "default"},
+    "AVX-512": {
+        "ONEDNN_MAX_CPU_ISA": "AVX512_CORE",
+        "ATEN_CPU_CAPABILITY": "avx512",
+        "MKL_ENABLE_INSTRUCTIONS": "AVX512",
+    },
+    "AVX2": {"ONEDNN_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"},
+    "SSE": {
+        "ONEDNN_MAX_CPU_ISA": "SSE41",
+        "ATEN_CPU_CAPABILITY": "default",
+        "MKL_ENABLE_INSTRUCTIONS": "SSE4_2",
+        "MKL_CBWR": "COMPATIBLE",
+    },
 }
 ROBOT_ENV = CLASS_ENV["SSE"]
 ROBOT_THREADS = 1
@@ -107,7 +118,7 @@ def describe_class(flags: set[str] | None = None, env: dict[str, str] | None = N
     found = cpu_class(flags, env)
     text = f"robot-class profile ({found}, {ROBOT_THREADS} thread, fp32)" if robot else found
     if found != hardware_class(flags):  # emulated: capped below the hardware's class
-        caps = ", ".join(f"{k}={env[k]}" for k in ("ONEDNN_MAX_CPU_ISA", "ATEN_CPU_CAPABILITY") if k in env)
+        caps = ", ".join(f"{k}={env[k]}" for k in CLASS_ENV["SSE"] if k in env)
         text += f", emulated on an {hardware_class(flags)} CPU ({caps})"
     return text
 
