@@ -41,6 +41,8 @@ CLASS_ENV: dict[str, dict[str, str]] = {
         "MKL_CBWR": "COMPATIBLE",
     },
 }
+# every setting a cap may set, in the order a description names them
+CAP_KEYS = tuple(dict.fromkeys(key for env in CLASS_ENV.values() for key in env))
 ROBOT_ENV = CLASS_ENV["SSE"]
 ROBOT_THREADS = 1
 
@@ -118,7 +120,7 @@ def describe_class(flags: set[str] | None = None, env: dict[str, str] | None = N
     found = cpu_class(flags, env)
     text = f"robot-class profile ({found}, {ROBOT_THREADS} thread, fp32)" if robot else found
     if found != hardware_class(flags):  # emulated: capped below the hardware's class
-        caps = ", ".join(f"{k}={env[k]}" for k in CLASS_ENV["SSE"] if k in env)
+        caps = ", ".join(f"{k}={env[k]}" for k in CAP_KEYS if k in env)
         text += f", emulated on an {hardware_class(flags)} CPU ({caps})"
     return text
 
