@@ -15,9 +15,10 @@ def test_dflow_help_lists_every_command_with_a_line_each(tmp_path):
     result = run_module("dflow", "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     lines = result.stdout.splitlines()
-    for name in ("train", "eval", "predict", "export", "bench", "data", "plugins", "summary", "report"):
+    names = {"train", "eval", "predict", "export", "runtime", "bench", "data", "plugins", "summary", "report"}
+    for name in names:
         assert any(line.split()[:1] == [name] and len(line.split()) > 3 for line in lines), name
-    assert set(COMMANDS) == {"train", "eval", "predict", "export", "bench", "data", "plugins", "summary", "report"}
+    assert set(COMMANDS) == names
 
 
 def test_a_command_runs_as_its_module_does(tmp_path):

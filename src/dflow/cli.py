@@ -20,6 +20,7 @@ COMMANDS = {
     "eval": ("dflow.eval", "score checkpoints and eval-only models on one split, streaming and in windows"),
     "predict": ("dflow.predict", "run a model over a video, an image folder or a camera; masks and an overlay"),
     "export": ("dflow.export", "export a checkpoint to ONNX and OpenVINO IR, the state as inputs; optionally int8"),
+    "runtime": ("dflow.runtime", "the C++ runtime: build it, time it against Python, stream a match without a reset"),
     "bench": ("dflow.bench", "latency per model, engine, precision and CPU class, and training throughput"),
     "data": ("dflow.data.__main__", "synthetic data sets, split statistics, previews and dumps"),
     "plugins": ("dflow.plugins.__main__", "what is registered, from which plugin; --check runs the cell contract"),

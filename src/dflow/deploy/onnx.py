@@ -10,9 +10,10 @@ Feed each `state_out_i` back as `state_in_i` for the next frame; the first frame
 after a cut) gets zeros of the shapes listed in the model's metadata. Window mode exports the
 paper's way: `clip (1, K, 3, H, W) -> logits` (K fixed; `OnnxModel` pads a sequence's first
 frames with copies of its first frame). A model without a state (Fast-SCNN, FCN) exports as
-`frame -> logits`. The metadata entry `dflow` holds the mode, size, window, threshold and state
-shapes as JSON (an int8 file adds its precision and calibration). `dflow.deploy.runtimes` runs
-exports in ONNX Runtime or OpenVINO; its `verify` runs one beside PyTorch, the state fed back.
+`frame -> logits`. The metadata entry `dflow` holds the mode, size, window, threshold, state
+shapes and `input` (the preprocessing contract of docs/deploy.md) as JSON; an int8 file adds its
+precision and calibration. `dflow.deploy.runtimes` runs exports in ONNX Runtime or OpenVINO; its
+`verify` runs one beside PyTorch, the state fed back. `runtime/` runs them in C++.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from dflow.errors import UserError
 from dflow.models.base import SegmentationModel
 
 OPSET = 18  # pinned: the opset every export is written and tested with
+# the preprocessing contract (docs/deploy.md): what a runtime feeds `frame`, as dflow.Segmenter prepares it
+INPUT = {"colour_order": "rgb", "layout": "nchw", "scale": 255, "resize": "area"}
 
 
 class ExportError(UserError, ValueError):
@@ -101,6 +104,7 @@ def export_onnx(
         "window": int(window),
         "threshold": float(threshold),
         "opset": opset,
+        "input": INPUT,
         "state": [],
     }
     if not recurrent:

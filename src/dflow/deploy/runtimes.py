@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dflow.deploy.onnx import ExportError, read_metadata
+from dflow.deploy.onnx import INPUT, ExportError, read_metadata
 
 ENGINES = ("onnxruntime", "openvino")
 PRECISIONS = ("fp32", "bf16")
@@ -54,7 +54,10 @@ def engine_of(path: str | Path, engine: str | None) -> str:
 
 
 def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], outputs: dict[str, list]) -> None:
-    """Refuse a file whose inputs or outputs are not the ones its metadata declares."""
+    """Refuse a file whose inputs or outputs are not the ones its metadata declares, or whose
+    preprocessing is not the contract's (a file written before the contract was recorded has none)."""
+    if meta.get("input", INPUT) != INPUT:
+        raise ExportError(f"{path}: its input is {meta['input']}; dflow prepares frames as {INPUT}")
     size = meta["size"]
     if meta["mode"] == "window":
         want_in = {"clip": [1, meta["window"], 3, size[1], size[0]]}

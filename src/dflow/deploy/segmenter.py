@@ -4,7 +4,7 @@
 from dflow import Segmenter
 
 seg = Segmenter.load("logs/train/runs/<run>/checkpoints/last.ckpt")   # or a .onnx / .xml from dflow.export
-for frame in camera:                      # (H, W, 3) uint8, RGB (colour_order="bgr" for OpenCV frames)
+for frame in camera:                      # (H, W, 3) uint8 RGB; colour_order "bgr" (OpenCV), "yuyv" (H, W, 2)
     mask, prob = seg.segment(frame)       # (H, W) bool and float32 in [0, 1], at the frame's own size
 seg.reset()                               # between sequences
 ```
@@ -23,13 +23,13 @@ before it runs or is exported: `auto` (the default) picks the folds that measure
 model, `none`, `colour` or `flows` ask for one.
 
 `precision="bf16"` runs the model under bf16 autocast (PyTorch) or OpenVINO's bf16 inference
-(on CPUs with native bf16, AMX or AVX-512 BF16, about twice as fast; `python -m dflow.bench`
-measures it). Frames are prepared as
-the data sets prepare them: resized with `cv2.INTER_AREA` to the size the
-model was trained at (saved in the checkpoint; for a checkpoint written before that, read from
-the run's `.hydra/config.yaml` next to it; or given),
-scaled to [0, 1]. Probabilities are resized back to the frame's size with linear interpolation and
-thresholded at `threshold`.
+(on CPUs with native bf16, AMX or AVX-512 BF16; `python -m dflow.bench` measures it). Frames are
+prepared by the preprocessing contract of docs/deploy.md, which the C++ runtime (`runtime/`)
+follows too: YUYV converted as `cv2.COLOR_YUV2RGB_YUYV`, resized with `cv2.INTER_AREA` on 8-bit RGB
+to the size the model was trained at (saved in the checkpoint; for a checkpoint written before
+that, read from the run's `.hydra/config.yaml` next to it; or given), scaled to [0, 1].
+Probabilities are resized back to the frame's size with `cv2.INTER_LINEAR` and thresholded at
+`threshold`.
 """
 
 from __future__ import annotations
@@ -55,6 +55,7 @@ from dflow.models.base import SegmentationModel
 log = logging.getLogger(__name__)
 
 MODES = ("streaming", "window")
+COLOUR_ORDERS = ("rgb", "bgr", "yuyv")
 PRECISIONS = ("fp32", "bf16", "int8")
 DEFAULT_SIZE = (320, 240)
 
@@ -82,8 +83,8 @@ class Segmenter:
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
-        if colour_order not in ("rgb", "bgr"):
-            raise ValueError(f"colour_order must be 'rgb' or 'bgr'; got {colour_order!r}")
+        if colour_order not in COLOUR_ORDERS:
+            raise ValueError(f"colour_order must be one of {', '.join(COLOUR_ORDERS)}; got {colour_order!r}")
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}; got {precision!r}")
         if precision == "int8" and not (isinstance(net, ExportedModel) and net.precision == "int8"):
@@ -261,7 +262,8 @@ class Segmenter:
         self.frames: collections.deque[Tensor] = collections.deque(maxlen=self.window)
 
     def prepare(self, frame: np.ndarray | Tensor) -> Tensor:
-        """(H, W, 3) uint8 image -> (1, 3, height, width) float in [0, 1] at the model's size.
+        """(H, W, 3) uint8 image ((H, W, 2) for YUYV) -> (1, 3, height, width) float in [0, 1] at
+        the model's size.
 
         A float tensor (3, H, W) in [0, 1], RGB, is taken as it is and resized."""
         width, height = self.size
@@ -270,6 +272,12 @@ class Segmenter:
                 raise ValueError(f"a frame tensor must be (3, H, W) RGB in [0, 1]; got shape {tuple(frame.shape)}")
             frame = frame.permute(1, 2, 0).detach().cpu().numpy()
             frame = np.ascontiguousarray(frame, dtype=np.float32)
+        elif self.colour_order == "yuyv":
+            if frame.ndim != 3 or frame.shape[2] != 2 or frame.dtype != np.uint8 or frame.shape[1] % 2:
+                raise ValueError(
+                    f"a YUYV frame must be (H, W, 2) uint8 with an even W; got {frame.dtype} of shape {frame.shape}"
+                )
+            frame = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_YUV2RGB_YUYV)
         else:
             if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
                 raise ValueError(f"a frame must be an (H, W, 3) uint8 image; got {frame.dtype} of shape {frame.shape}")

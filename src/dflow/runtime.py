@@ -1,0 +1,294 @@
+"""The C++ streaming runtime (`runtime/`): build it, run its Python twin, time both, stream a match.
+
+    dflow runtime config [--cmake | --source]      the OpenVINO CMake folder and the runtime's sources
+    dflow runtime build [--out build/runtime]      CMake + the C++ compiler, against the openvino wheel
+    dflow runtime segment MODEL --input FRAMES --size WxH [--format yuyv]    dflow-stream's twin, in Python
+    dflow runtime bench [--models dflow_cpu,fastscnn] [--camera 640x480] [--classes own,AVX2] [--threads 2,1]
+    dflow runtime match CKPT [--frames 36000]      a match without a reset: C++ and Segmenter, flat or not
+
+`segment` streams the frames `dflow-stream` streams (a raw file or a folder of raw frames) through
+`dflow.Segmenter` on OpenVINO and prints the same summary, so the two runtimes are compared on one
+model, engine and input. `bench` times both (median ms per frame over interleaved rounds, and the
+resident memory of each process) per model, CPU class and thread count. `match` chains the test
+sequences of a checkpoint's run, cuts included, to `--frames` frames without a reset and reports
+whether memory, time and each sequence's Dice stay flat, and how many frames the state needs to
+recover after a cut.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dflow.deploy.native import (
+    NativeError,
+    binary,
+    build,
+    export_ir,
+    memory_kb,
+    openvino_cmake_dir,
+    source_dir,
+    stream,
+    summary_of,
+    synthetic_camera,
+)
+from dflow.deploy.sources import parse_size
+from dflow.errors import user_errors
+from dflow.evaluation.tables import markdown_table
+
+FORMATS = ("yuyv", "rgb", "bgr")
+CHANNELS = {"yuyv": 2, "rgb": 3, "bgr": 3}
+DEFAULT_BUILD = "build/runtime"
+
+
+def read_frames(path: Path, size: tuple[int, int], fmt: str) -> np.ndarray:
+    """The raw frames of a file (back to back) or a folder (one per file, name order): (N, H, W, C) uint8."""
+    width, height = size
+    shape = (height, width, CHANNELS[fmt])
+    frame = math.prod(shape)
+    files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
+    if not path.exists():
+        raise NativeError(f"{path} does not exist: give a raw frame file or a folder of raw frames")
+    data = [np.fromfile(f, np.uint8) for f in files]
+    for f, d in zip(files, data, strict=True):
+        if d.size == 0 or d.size % frame:
+            raise NativeError(
+                f"{f} is {d.size} bytes, not a whole number of {frame}-byte {fmt} frames of {width}x{height}"
+            )
+    return np.concatenate(data).reshape(-1, *shape)
+
+
+def python_stream(args: argparse.Namespace) -> dict[str, Any]:
+    """Stream the frames through Segmenter (OpenVINO) as dflow-stream streams them through C++."""
+    from dflow.deploy.segmenter import Segmenter
+
+    size = parse_size(args.size)
+    frames = read_frames(Path(args.input), size, args.format)
+    seg = Segmenter.load(
+        args.model, engine="openvino", precision=args.precision, threads=args.threads or None, colour_order=args.format
+    )
+    outs = {key: open(getattr(args, key), "wb") if getattr(args, key) else None for key in ("masks", "probs", "times")}  # noqa: SIM115
+    ms, rss = [], []
+    total = len(frames) * args.repeat
+    for n in range(total):
+        start = time.perf_counter()
+        mask, prob = seg.segment(frames[n % len(frames)])
+        took = (time.perf_counter() - start) * 1000
+        ms.append(took)
+        if n % args.rss_every == 0:
+            rss.append(memory_kb()[0])
+        if outs["masks"]:
+            outs["masks"].write((mask.astype(np.uint8) * 255).tobytes())
+        if outs["probs"]:
+            outs["probs"].write(prob.astype(np.float32).tobytes())
+        if outs["times"]:
+            outs["times"].write(np.float32(took).tobytes())
+    for f in outs.values():
+        if f:
+            f.close()
+    now, peak = memory_kb()
+    return {
+        "frames": total,
+        "median_ms": statistics.median(ms),
+        "p90_ms": float(np.quantile(ms, 0.9)),
+        "rss_kb": now,
+        "peak_rss_kb": peak,
+        "precision": seg.precision,
+        "rss_kb_every": rss,
+    }
+
+
+def python_command(
+    model: Path, frames: Path, size: tuple[int, int], fmt: str, threads: int, precision: str
+) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "dflow",
+        "runtime",
+        "segment",
+        str(model),
+        "--input",
+        str(frames),
+        "--size",
+        f"{size[0]}x{size[1]}",
+        "--format",
+        fmt,
+        "--threads",
+        str(threads),
+        "--precision",
+        precision,
+    ]
+
+
+def bench(args: argparse.Namespace) -> dict[str, Any]:
+    """C++ against Python per model, class and thread count, in interleaved rounds."""
+    from dflow.evaluation.cpu import check_cap, cpu_class, emulated_env
+
+    build_dir = Path(args.build)
+    binary(build_dir)
+    camera = parse_size(args.camera)
+    classes = [c.strip() for c in args.classes.split(",") if c.strip()]
+    own = cpu_class()
+    for c in classes:
+        if c != "own":
+            check_cap(c)
+    threads = [int(t) for t in args.threads.split(",")]
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="dflow-runtime-bench-") as scratch:
+        folder = Path(scratch)
+        frames = folder / f"frames.{args.format}"
+        synthetic_camera(camera, args.frames, args.format).tofile(frames)
+        models = {m: export_ir(m, folder) for m in args.models.split(",")}
+        settings = [(m, c, t) for m in models for c in classes for t in threads]
+        results: dict[tuple, dict[str, list]] = {s: {"cpp": [], "python": []} for s in settings}
+        for round_ in range(args.rounds):
+            for m, c, t in settings:
+                env = dict(os.environ) if c in ("own", own) else emulated_env(c)
+                results[(m, c, t)]["cpp"].append(
+                    stream(
+                        build_dir, models[m], frames, camera, args.format, env=env, threads=t, precision=args.precision
+                    )
+                )
+                done = subprocess.run(
+                    python_command(models[m], frames, camera, args.format, t, args.precision),
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                )
+                if done.returncode != 0:
+                    raise NativeError(f"dflow runtime segment failed: {done.stderr.strip()[-1500:]}")
+                results[(m, c, t)]["python"].append(summary_of(done.stdout))
+            print(f"round {round_ + 1}/{args.rounds} done", file=sys.stderr)
+    for (m, c, t), got in results.items():
+        ratios = [a["median_ms"] / b["median_ms"] for a, b in zip(got["cpp"], got["python"], strict=True)]
+        rows.append(
+            {
+                "model": m,
+                "class": own if c == "own" else f"{c} (capped)",
+                "threads": t,
+                "cpp_ms": statistics.median(r["median_ms"] for r in got["cpp"]),
+                "cpp_p90_ms": statistics.median(r["p90_ms"] for r in got["cpp"]),
+                "python_ms": statistics.median(r["median_ms"] for r in got["python"]),
+                "python_p90_ms": statistics.median(r["p90_ms"] for r in got["python"]),
+                "ratio": statistics.median(ratios),
+                "ratio_range": [min(ratios), max(ratios)],
+                "cpp_peak_mib": max(r["peak_rss_kb"] for r in got["cpp"]) / 1024,
+                "python_peak_mib": max(r["peak_rss_kb"] for r in got["python"]) / 1024,
+            }
+        )
+    return {
+        "camera": list(camera),
+        "format": args.format,
+        "frames": args.frames,
+        "rounds": args.rounds,
+        "precision": args.precision,
+        "machine_class": own,
+        "rows": rows,
+    }
+
+
+def bench_table(result: dict[str, Any]) -> str:
+    head = ["model", "class", "threads", "C++ ms (p90)", "Python ms (p90)", "C++ / Python", "C++ MiB", "Python MiB"]
+    body = [
+        [
+            r["model"],
+            r["class"],
+            r["threads"],
+            f"{r['cpp_ms']:.2f} ({r['cpp_p90_ms']:.2f})",
+            f"{r['python_ms']:.2f} ({r['python_p90_ms']:.2f})",
+            f"{r['ratio']:.2f}x ({r['ratio_range'][0]:.2f}-{r['ratio_range'][1]:.2f})",
+            f"{r['cpp_peak_mib']:.0f}",
+            f"{r['python_peak_mib']:.0f}",
+        ]
+        for r in result["rows"]
+    ]
+    return markdown_table(head, body)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="dflow runtime", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    config = sub.add_parser("config", help="the OpenVINO CMake folder and the runtime's sources")
+    config.add_argument("--cmake", action="store_true", help="print only the OpenVINO CMake folder")
+    config.add_argument("--source", action="store_true", help="print only the runtime's source folder")
+    built = sub.add_parser("build", help="build the runtime with CMake against the openvino wheel")
+    built.add_argument("--out", default=DEFAULT_BUILD)
+    built.add_argument("--checks", action="store_true", help="also build dflow-runtime-checks (the tests run it)")
+    seg = sub.add_parser("segment", help="dflow-stream's twin: the same frames through dflow.Segmenter")
+    seg.add_argument("model")
+    seg.add_argument("--input", required=True)
+    seg.add_argument("--size", required=True)
+    seg.add_argument("--format", default="yuyv", choices=FORMATS)
+    seg.add_argument("--masks")
+    seg.add_argument("--probs")
+    seg.add_argument("--times")
+    seg.add_argument("--threads", type=int, default=0)
+    seg.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    seg.add_argument("--repeat", type=int, default=1)
+    seg.add_argument("--rss-every", type=int, default=1000)
+    ben = sub.add_parser("bench", help="C++ against Python: ms per frame and resident memory")
+    ben.add_argument("--models", default="dflow_cpu,fastscnn", help="names, checkpoints or .xml files")
+    ben.add_argument("--camera", default="640x480")
+    ben.add_argument("--format", default="yuyv", choices=FORMATS)
+    ben.add_argument("--frames", type=int, default=300)
+    ben.add_argument("--rounds", type=int, default=3)
+    ben.add_argument("--classes", default="own,AVX2", help="own (the machine's), or classes to cap OpenVINO at")
+    ben.add_argument("--threads", default="2,1")
+    ben.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    ben.add_argument("--build", default=DEFAULT_BUILD)
+    ben.add_argument("--out", default="outputs/runtime/bench.json")
+    mat = sub.add_parser("match", help="a match without a reset, C++ and Segmenter: flat or not")
+    mat.add_argument("checkpoint", help="a .ckpt of dflow.train (its run's test split is streamed)")
+    mat.add_argument("--frames", type=int, default=36000)
+    mat.add_argument("--threads", type=int, default=2)
+    mat.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    mat.add_argument("--agree", type=float, default=0.95, help="mask agreement with a fresh state that ends recovery")
+    mat.add_argument("--build", default=DEFAULT_BUILD)
+    mat.add_argument("--out", default="outputs/runtime/match.json")
+    args = parser.parse_args(argv)
+    with user_errors("runtime"):
+        if args.command == "config":
+            if args.cmake or args.source:
+                print(openvino_cmake_dir() if args.cmake else source_dir())
+                return 0
+            cmake = openvino_cmake_dir()
+            print(f"runtime sources: {source_dir()}\nOpenVINO CMake:  {cmake}")
+            print(f"build: cmake -S {source_dir()} -B {DEFAULT_BUILD} -DOpenVINO_DIR={cmake}")
+            print(f"       cmake --build {DEFAULT_BUILD}")
+            return 0
+        if args.command == "build":
+            out = build(args.out, checks=args.checks)
+            print(f"built {binary(out)}")
+            return 0
+        if args.command == "segment":
+            print(json.dumps(python_stream(args)))
+            return 0
+        if args.command == "bench":
+            result = bench(args)
+            print(bench_table(result))
+        else:
+            from dflow.evaluation.match import match, match_table
+
+            result = match(args)
+            print(match_table(result))
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=1))
+        print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

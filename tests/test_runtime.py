@@ -1,0 +1,238 @@
+"""The C++ runtime (`runtime/`): built here with CMake against the openvino wheel, and held to
+`dflow.Segmenter` on the same exported model, with OpenCV as the oracle of its frame preparation."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from dflow.deploy import native
+from dflow.deploy.native import NativeError, synthetic_camera
+from dflow.deploy.onnx import export_onnx, read_metadata, write_metadata
+from dflow.deploy.runtimes import save_ir
+from dflow.deploy.segmenter import Segmenter
+from dflow.deploy.specs import model_from_overrides
+
+W, H = 64, 48  # the models' size
+CAMERA = (128, 96)  # the camera's: twice the model's
+FRAMES = 32
+
+
+@pytest.fixture(scope="module")
+def runtime(tmp_path_factory):
+    """The built runtime and two exported models: D-Flow_cpu (a state) and Fast-SCNN (none)."""
+    base = tmp_path_factory.mktemp("runtime")
+    build = native.build(base / "build", checks=True)
+    models = {}
+    for name in ("dflow_cpu", "fastscnn"):
+        torch.manual_seed(0)
+        net, _ = model_from_overrides(f"model={name}")
+        export_onnx(net.eval(), base / f"{name}.onnx", size=(W, H))
+        models[name] = save_ir(base / f"{name}.onnx", base / f"{name}.xml")
+    return build, models, base
+
+
+def cpp(build, model, frames: np.ndarray, fmt: str, tmp_path, **options) -> dict[str, np.ndarray]:
+    """Stream `frames` (N, H, W, C) through dflow-stream; its masks, probabilities and prepared frames."""
+    n, height, width = frames.shape[:3]
+    raw = tmp_path / f"frames.{fmt}"
+    frames.tofile(raw)
+    outs = {key: tmp_path / f"{key}.raw" for key in ("masks", "probs", "prepared")}
+    summary = native.stream(build, model, raw, (width, height), fmt, threads=2, **outs, **options)
+    assert summary["frames"] == n
+    return {
+        "masks": np.fromfile(outs["masks"], np.uint8).reshape(n, height, width) > 0,
+        "probs": np.fromfile(outs["probs"], np.float32).reshape(n, height, width),
+        "prepared": np.fromfile(outs["prepared"], np.uint8).reshape(n, H, W, 3),
+    }
+
+
+def python(model, frames: np.ndarray, fmt: str) -> tuple[np.ndarray, np.ndarray]:
+    seg = Segmenter.load(model, engine="openvino", threads=2, colour_order=fmt)
+    masks, probs = zip(*[seg.segment(frame) for frame in frames], strict=True)
+    return np.stack(masks), np.stack(probs)
+
+
+@pytest.mark.parametrize(
+    ("name", "fmt", "camera"),
+    [("dflow_cpu", "rgb", CAMERA), ("dflow_cpu", "bgr", (100, 75)), ("fastscnn", "rgb", CAMERA)],
+)
+def test_the_runtime_streams_as_the_segmenter_does(runtime, tmp_path, name, fmt, camera):
+    build, models, _ = runtime
+    frames = synthetic_camera(camera, FRAMES, fmt)
+    got = cpp(build, models[name], frames, fmt, tmp_path)
+    masks, probs = python(models[name], frames, fmt)
+    assert (got["masks"] == masks).mean() >= 0.999
+    assert np.abs(got["probs"] - probs).max() <= 1e-4
+    if name == "dflow_cpu":  # the state is carried: a reset before every frame gives other probabilities
+        alone = cpp(build, models[name], frames, fmt, tmp_path, reset_every=1)
+        assert np.abs(alone["probs"][1:] - probs[1:]).max() > 1e-3
+
+
+@pytest.mark.parametrize("camera", [CAMERA, (100, 75), (334, 250), (W, H), (256, 192)])
+def test_frames_are_prepared_as_opencv_prepares_them(runtime, tmp_path, camera):
+    build, models, _ = runtime
+    frames = synthetic_camera(camera, 2, "yuyv", seed=3)
+    got = cpp(build, models["fastscnn"], frames, "yuyv", tmp_path)
+    rgb = [cv2.cvtColor(frame, cv2.COLOR_YUV2RGB_YUYV) for frame in frames]
+    want = np.stack([cv2.resize(frame, (W, H), interpolation=cv2.INTER_AREA) for frame in rgb])
+    assert np.array_equal(got["prepared"], want)
+
+
+def test_yuyv_streams_as_the_rgb_opencv_decodes_from_it(runtime, tmp_path):
+    build, models, _ = runtime
+    yuyv = synthetic_camera(CAMERA, FRAMES, "yuyv")
+    rgb = np.stack([cv2.cvtColor(frame, cv2.COLOR_YUV2RGB_YUYV) for frame in yuyv])
+    (tmp_path / "yuyv").mkdir()
+    from_yuyv = cpp(build, models["dflow_cpu"], yuyv, "yuyv", tmp_path / "yuyv")
+    from_rgb = cpp(build, models["dflow_cpu"], rgb, "rgb", tmp_path)
+    assert np.array_equal(from_yuyv["prepared"], from_rgb["prepared"])
+    assert np.abs(from_yuyv["probs"] - from_rgb["probs"]).max() <= 1e-6
+    masks, probs = python(models["dflow_cpu"], yuyv, "yuyv")  # the Segmenter takes YUYV too
+    assert (from_yuyv["masks"] == masks).mean() >= 0.999
+    assert np.abs(from_yuyv["probs"] - probs).max() <= 1e-4
+
+
+def test_a_reset_between_sequences_equals_two_fresh_streams(runtime, tmp_path):
+    build, models, _ = runtime
+    a, b = synthetic_camera(CAMERA, 16, "rgb", seed=1), synthetic_camera(CAMERA, 16, "rgb", seed=2)[::-1]
+    (tmp_path / "alone").mkdir()
+    chained = cpp(build, models["dflow_cpu"], np.concatenate([a, b]), "rgb", tmp_path, reset_every=16)
+    first = cpp(build, models["dflow_cpu"], a, "rgb", tmp_path / "alone")
+    second = cpp(build, models["dflow_cpu"], b, "rgb", tmp_path / "alone")
+    assert np.abs(chained["probs"] - np.concatenate([first["probs"], second["probs"]])).max() <= 1e-6
+    carried = cpp(build, models["dflow_cpu"], np.concatenate([a, b]), "rgb", tmp_path)
+    assert np.abs(carried["probs"][16:] - second["probs"]).max() > 1e-3  # without the reset it differs
+
+
+def test_two_streams_interleaved_equal_each_stream_alone(runtime, tmp_path):
+    build, models, _ = runtime
+    a, b = synthetic_camera(CAMERA, 12, "yuyv", seed=1), synthetic_camera(CAMERA, 12, "yuyv", seed=2)
+    interleaved = np.stack([frame for pair in zip(a, b, strict=True) for frame in pair])
+    (tmp_path / "alone").mkdir()
+    both = cpp(build, models["dflow_cpu"], interleaved, "yuyv", tmp_path, streams=2)
+    first = cpp(build, models["dflow_cpu"], a, "yuyv", tmp_path / "alone")
+    second = cpp(build, models["dflow_cpu"], b, "yuyv", tmp_path / "alone")
+    assert np.abs(both["probs"][0::2] - first["probs"]).max() <= 1e-6
+    assert np.abs(both["probs"][1::2] - second["probs"]).max() <= 1e-6
+
+
+def test_bad_frames_are_errors_naming_what_was_expected(runtime):
+    build, models, _ = runtime
+    done = subprocess.run(
+        [str(native.binary(build, native.CHECKS)), str(models["dflow_cpu"])], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    said = dict(line.split(": ", 1) for line in done.stdout.strip().splitlines())
+    assert "null" in said["null"] and "RGB" in said["null"]
+    assert f"{W * H * 3} bytes; got {W * H * 3 - 1}" in said["short"]
+    assert "width must be even" in said["odd_yuyv"] and str(W + 1) in said["odd_yuyv"]
+    assert "smaller than the model's 64x48" in said["smaller"]
+    assert "positive" in said["zero_size"]
+    assert "nv12" in said["format"] and "yuyv" in said["format"]
+    assert "fp16" in said["precision"] and "fp32" in said["precision"]
+    assert said["after"] == f"{W * H} pixels"  # the stream still streams after refusing bad frames
+
+
+def refused(build, model, tmp_path, size=CAMERA, fmt="rgb", frames=None) -> str:
+    raw = tmp_path / "frames.raw"
+    (frames if frames is not None else synthetic_camera(size, 2, fmt)).tofile(raw)
+    done = subprocess.run(native.stream_command(build, model, raw, size, fmt), capture_output=True, text=True)
+    assert done.returncode == 2, done.stdout
+    return done.stderr
+
+
+def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtime, tmp_path):
+    build, models, base = runtime
+    onnx_file = base / "dflow_cpu.onnx"
+    meta = read_metadata(onnx_file)
+    bare = onnx.load(str(onnx_file))
+    del bare.metadata_props[:]
+    onnx.save(bare, str(tmp_path / "bare.onnx"))
+    assert "bare.onnx has no dflow metadata" in refused(build, tmp_path / "bare.onnx", tmp_path)
+    cases = {
+        "state": {**meta, "state": [{**meta["state"][0], "shape": [1, 7, 12, 16]}, *meta["state"][1:]]},
+        "window": {**meta, "mode": "window"},
+        "input": {**meta, "input": {**meta["input"], "colour_order": "bgr"}},
+        "old": {k: v for k, v in meta.items() if k != "input"},
+    }
+    for name, changed in cases.items():
+        path = tmp_path / f"{name}.onnx"
+        path.write_bytes(onnx_file.read_bytes())
+        write_metadata(path, changed)
+        said = refused(build, path, tmp_path)
+        assert str(path) in said
+        if name == "state":
+            assert "expected" in said and "state_in_0 (1, 7, 12, 16)" in said and "state_in_0 (1, 20, 12, 16)" in said
+    assert "export with --mode streaming" in refused(build, tmp_path / "window.onnx", tmp_path)
+    assert "rgb, nchw, area resize, 1/255" in refused(build, tmp_path / "input.onnx", tmp_path)
+    assert "no valid 'input' entry" in refused(build, tmp_path / "old.onnx", tmp_path)
+    # the frames: not a whole number of frames of the size given
+    assert "not a whole number of" in refused(build, models["fastscnn"], tmp_path, frames=np.zeros(1000, np.uint8))
+
+
+def test_the_build_stops_naming_what_to_install(runtime, tmp_path, monkeypatch):
+    source = native.source_dir()
+    no_openvino = subprocess.run(
+        ["cmake", "-S", str(source), "-B", str(tmp_path / "a"), f"-DOpenVINO_DIR={tmp_path}"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert no_openvino.returncode != 0 and "pip install openvino" in no_openvino.stderr.replace("\n", " ")
+    no_compiler = subprocess.run(
+        ["cmake", "-S", str(source), "-B", str(tmp_path / "b")],
+        capture_output=True, text=True, env={**os.environ, "CXX": str(tmp_path / "no-such-c++")},
+    )  # fmt: skip
+    assert no_compiler.returncode != 0 and "apt install g++" in no_compiler.stderr.replace("\n", " ")
+    monkeypatch.setattr(native.shutil, "which", lambda name: None)
+    with pytest.raises(NativeError, match="pip install cmake"):
+        native.build(tmp_path / "c")
+
+
+def test_the_readme_example_feeds_a_camera_buffer_and_reads_the_mask(runtime, tmp_path):
+    build, models, _ = runtime
+    frames = synthetic_camera(CAMERA, 5, "yuyv")
+    frames.tofile(tmp_path / "camera.yuyv")
+    example = native.binary(build, "dflow-camera-example")
+    done = subprocess.run(
+        [str(example), str(models["dflow_cpu"]), str(tmp_path / "camera.yuyv"), *map(str, CAMERA)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.strip().splitlines()
+    assert len(lines) == 5 and all("target pixels" in line for line in lines)
+
+
+def test_runtime_config_names_the_openvino_cmake_folder():
+    done = subprocess.run(
+        [sys.executable, "-m", "dflow", "runtime", "config", "--cmake"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert (native.Path(done.stdout.strip()) / "OpenVINOConfig.cmake").is_file()
+
+
+def test_a_short_match_streams_without_a_reset_and_stays_flat(runtime, trained, tmp_path):
+    build, _, _ = runtime
+    base, ckpt, _ = trained
+    out = tmp_path / "match.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "dflow", "runtime", "match", str(ckpt), "--frames", "300", "--build", str(build),
+         "--out", str(out)],
+        capture_output=True, text=True, cwd=base,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(out.read_text())
+    assert result["cpp"]["frames"] >= 300 and result["cpp"]["passes"] >= 2
+    assert result["cpp_python_mask_agreement"] >= 0.999
+    for side in ("cpp", "python"):
+        assert result[side]["dice_drift_max"] <= 0.005
+        assert abs(result[side]["rss_mib"]["ratio"] - 1) <= 0.05
+        assert all(0 <= s["recovery_frames"] <= s["frames"] for s in result[side]["sequences"])
+    assert "| C++ |" in done.stdout
