@@ -55,8 +55,8 @@ def cpp(build, model, frames: np.ndarray, fmt: str, tmp_path, **options) -> dict
     }
 
 
-def python(model, frames: np.ndarray, fmt: str) -> tuple[np.ndarray, np.ndarray]:
-    seg = Segmenter.load(model, engine="openvino", threads=2, colour_order=fmt)
+def python(model, frames: np.ndarray, fmt: str, precision: str = "fp32") -> tuple[np.ndarray, np.ndarray]:
+    seg = Segmenter.load(model, engine="openvino", threads=2, colour_order=fmt, precision=precision)
     masks, probs = zip(*[seg.segment(frame) for frame in frames], strict=True)
     return np.stack(masks), np.stack(probs)
 
@@ -75,6 +75,21 @@ def test_the_runtime_streams_as_the_segmenter_does(runtime, tmp_path, name, fmt,
     if name == "dflow_cpu":  # the state is carried: a reset before every frame gives other probabilities
         alone = cpp(build, models[name], frames, fmt, tmp_path, reset_every=1)
         assert np.abs(alone["probs"][1:] - probs[1:]).max() > 1e-3
+
+
+def test_bf16_runs_as_the_segmenters_bf16_where_the_cpu_has_it(runtime, tmp_path):
+    import openvino as ov
+
+    build, models, _ = runtime
+    frames = synthetic_camera(CAMERA, 8, "rgb")
+    if "BF16" not in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"):
+        said = refused(build, models["dflow_cpu"], tmp_path, frames=frames, precision="bf16")
+        assert "native bf16" in said and "run fp32" in said
+        return
+    got = cpp(build, models["dflow_cpu"], frames, "rgb", tmp_path, precision="bf16")
+    masks, probs = python(models["dflow_cpu"], frames, "rgb", precision="bf16")
+    assert (got["masks"] == masks).mean() >= 0.999
+    assert np.abs(got["probs"] - probs).max() <= 1e-4
 
 
 @pytest.mark.parametrize("camera", [CAMERA, (100, 75), (334, 250), (W, H), (256, 192)])
@@ -142,10 +157,11 @@ def test_bad_frames_are_errors_naming_what_was_expected(runtime):
     assert said["after"] == f"{W * H} pixels"  # the stream still streams after refusing bad frames
 
 
-def refused(build, model, tmp_path, size=CAMERA, fmt="rgb", frames=None) -> str:
+def refused(build, model, tmp_path, size=CAMERA, fmt="rgb", frames=None, **options) -> str:
     raw = tmp_path / "frames.raw"
     (frames if frames is not None else synthetic_camera(size, 2, fmt)).tofile(raw)
-    done = subprocess.run(native.stream_command(build, model, raw, size, fmt), capture_output=True, text=True)
+    command = native.stream_command(build, model, raw, size, fmt, **options)
+    done = subprocess.run(command, capture_output=True, text=True)
     assert done.returncode == 2, done.stdout
     return done.stderr
 
@@ -183,13 +199,16 @@ def test_the_build_stops_naming_what_to_install(runtime, tmp_path, monkeypatch):
     source = native.source_dir()
     no_openvino = subprocess.run(
         ["cmake", "-S", str(source), "-B", str(tmp_path / "a"), f"-DOpenVINO_DIR={tmp_path}"],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
     assert no_openvino.returncode != 0 and "pip install openvino" in no_openvino.stderr.replace("\n", " ")
     no_compiler = subprocess.run(
         ["cmake", "-S", str(source), "-B", str(tmp_path / "b")],
-        capture_output=True, text=True, env={**os.environ, "CXX": str(tmp_path / "no-such-c++")},
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CXX": str(tmp_path / "no-such-c++")},
+    )
     assert no_compiler.returncode != 0 and "apt install g++" in no_compiler.stderr.replace("\n", " ")
     monkeypatch.setattr(native.shutil, "which", lambda name: None)
     with pytest.raises(NativeError, match="pip install cmake"):
@@ -203,8 +222,9 @@ def test_the_readme_example_feeds_a_camera_buffer_and_reads_the_mask(runtime, tm
     example = native.binary(build, "dflow-camera-example")
     done = subprocess.run(
         [str(example), str(models["dflow_cpu"]), str(tmp_path / "camera.yuyv"), *map(str, CAMERA)],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
     assert len(lines) == 5 and all("target pixels" in line for line in lines)
@@ -223,10 +243,24 @@ def test_a_short_match_streams_without_a_reset_and_stays_flat(runtime, trained, 
     base, ckpt, _ = trained
     out = tmp_path / "match.json"
     done = subprocess.run(
-        [sys.executable, "-m", "dflow", "runtime", "match", str(ckpt), "--frames", "300", "--build", str(build),
-         "--out", str(out)],
-        capture_output=True, text=True, cwd=base,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "dflow",
+            "runtime",
+            "match",
+            str(ckpt),
+            "--frames",
+            "300",
+            "--build",
+            str(build),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=base,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads(out.read_text())
     assert result["cpp"]["frames"] >= 300 and result["cpp"]["passes"] >= 2
@@ -236,3 +270,45 @@ def test_a_short_match_streams_without_a_reset_and_stays_flat(runtime, trained, 
         assert abs(result[side]["rss_mib"]["ratio"] - 1) <= 0.05
         assert all(0 <= s["recovery_frames"] <= s["frames"] for s in result[side]["sequences"])
     assert "| C++ |" in done.stdout
+
+
+def test_the_readmes_cpp_compiles_against_the_header():
+    readme = (native.source_dir().parent / "README.md").read_text()
+    (snippet,) = [block.split("```", 1)[0] for block in readme.split("```cpp\n")[1:]]
+    done = subprocess.run(
+        [
+            native.compiler(),
+            "-std=c++17",
+            "-fsyntax-only",
+            "-Wall",
+            "-Werror",
+            "-I",
+            str(native.source_dir() / "include"),
+            "-x",
+            "c++",
+            "-",
+        ],
+        input=snippet,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+
+
+def test_the_torch_free_python_path_streams_as_the_cpp_runtime(runtime, tmp_path):
+    build, models, _ = runtime
+    frames = synthetic_camera(CAMERA, 12, "yuyv")
+    got = cpp(build, models["dflow_cpu"], frames, "yuyv", tmp_path)
+    np.save(tmp_path / "frames.npy", frames)
+    script = f"""
+import sys, numpy as np
+from dflow.deploy.lite import Model
+stream = Model({str(models["dflow_cpu"])!r}, threads=2).stream("yuyv")
+probs = [stream.segment(frame)[1] for frame in np.load({str(tmp_path / "frames.npy")!r})]
+np.save({str(tmp_path / "probs.npy")!r}, np.stack(probs))
+print("torch imported" if "torch" in sys.modules else "no torch")
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "no torch"
+    assert np.abs(np.load(tmp_path / "probs.npy") - got["probs"]).max() <= 1e-4

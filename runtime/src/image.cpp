@@ -36,18 +36,32 @@ std::vector<Tap> area_taps(int ssize, int dsize, int cn, double scale) {
 }  // namespace
 
 void yuyv_to_rgb(const std::uint8_t* src, int width, int height, std::uint8_t* rgb) {
+  // OpenCV's per-pixel products, tabulated once: a table lookup per term, the same integers
+  struct Tables {
+    int y[256], rv[256], gu[256], gv[256], bu[256];
+    std::uint8_t clamp[1536];  // (value >> 20) + 512 -> saturated byte; the sums span -259 to 536
+    Tables() {
+      for (int i = 0; i < 256; i++) {
+        y[i] = std::max(0, i - 16) * kCY;
+        rv[i] = (1 << (kShift - 1)) + kCVR * (i - 128);
+        gu[i] = kCUG * (i - 128);
+        gv[i] = (1 << (kShift - 1)) + kCVG * (i - 128);
+        bu[i] = (1 << (kShift - 1)) + kCUB * (i - 128);
+      }
+      for (int i = 0; i < 1536; i++) clamp[i] = saturate(i - 512);
+    }
+  };
+  static const Tables t;
   const std::size_t pairs = static_cast<std::size_t>(width / 2) * height;
   for (std::size_t i = 0; i < pairs; i++, src += 4, rgb += 6) {
-    const int u = src[1] - 128, v = src[3] - 128;
-    const int ruv = (1 << (kShift - 1)) + kCVR * v;
-    const int guv = (1 << (kShift - 1)) + kCVG * v + kCUG * u;
-    const int buv = (1 << (kShift - 1)) + kCUB * u;
-    for (int k = 0; k < 2; k++) {
-      const int y = std::max(0, src[2 * k] - 16) * kCY;
-      rgb[3 * k] = saturate((y + ruv) >> kShift);
-      rgb[3 * k + 1] = saturate((y + guv) >> kShift);
-      rgb[3 * k + 2] = saturate((y + buv) >> kShift);
-    }
+    const int ruv = t.rv[src[3]], guv = t.gu[src[1]] + t.gv[src[3]], buv = t.bu[src[1]];
+    const int y0 = t.y[src[0]], y1 = t.y[src[2]];
+    rgb[0] = t.clamp[((y0 + ruv) >> kShift) + 512];
+    rgb[1] = t.clamp[((y0 + guv) >> kShift) + 512];
+    rgb[2] = t.clamp[((y0 + buv) >> kShift) + 512];
+    rgb[3] = t.clamp[((y1 + ruv) >> kShift) + 512];
+    rgb[4] = t.clamp[((y1 + guv) >> kShift) + 512];
+    rgb[5] = t.clamp[((y1 + buv) >> kShift) + 512];
   }
 }
 
@@ -152,14 +166,30 @@ LinearResize::LinearResize(int sw, int sh, int dw, int dh)
 }
 
 void LinearResize::operator()(const float* src, float* dst) const {
+  // each source row is resampled across once and kept while the next destination rows use it
   float* r[2] = {rows_.data(), rows_.data() + dw_};
+  int held[2] = {-1, -1};
+  auto across = [&](int sy, float* out) {
+    const float* s = src + static_cast<std::size_t>(sy) * sw_;
+    int dx = 0;
+    for (; dx < xmax_; dx++) out[dx] = s[xofs_[dx]] * alpha_[2 * dx] + s[xofs_[dx] + 1] * alpha_[2 * dx + 1];
+    for (; dx < dw_; dx++) out[dx] = s[xofs_[dx]];
+  };
   for (int dy = 0; dy < dh_; dy++) {
-    for (int k = 0; k < 2; k++) {
-      const float* s = src + static_cast<std::size_t>(std::clamp(yofs_[dy] + k, 0, sh_ - 1)) * sw_;
-      int dx = 0;
-      for (; dx < xmax_; dx++) r[k][dx] = s[xofs_[dx]] * alpha_[2 * dx] + s[xofs_[dx] + 1] * alpha_[2 * dx + 1];
-      for (; dx < dw_; dx++) r[k][dx] = s[xofs_[dx]];
+    const int want[2] = {std::clamp(yofs_[dy], 0, sh_ - 1), std::clamp(yofs_[dy] + 1, 0, sh_ - 1)};
+    if (held[0] != want[0] && held[1] == want[0]) {  // moved down one row: reuse the lower as the upper
+      std::swap(r[0], r[1]);
+      std::swap(held[0], held[1]);
     }
+    for (int k = 0; k < 2; k++)
+      if (held[k] != want[k]) {
+        if (k == 1 && want[1] == want[0]) {
+          std::copy(r[0], r[0] + dw_, r[1]);
+        } else {
+          across(want[k], r[k]);
+        }
+        held[k] = want[k];
+      }
     const float b0 = beta_[2 * dy], b1 = beta_[2 * dy + 1];
     float* d = dst + static_cast<std::size_t>(dy) * dw_;
     for (int dx = 0; dx < dw_; dx++) d[dx] = r[0][dx] * b0 + r[1][dx] * b1;

@@ -1,6 +1,7 @@
 #include "dflow/runtime.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <cmath>
 #include <filesystem>
@@ -226,9 +227,14 @@ struct Stream::Impl {
     small.resize(plane * 3);
     (*area)(rgb_frame, small.data());
 
+    static const std::array<float, 256> scaled = [] {  // byte / 255 in float, as the contract divides
+      std::array<float, 256> t{};
+      for (int i = 0; i < 256; i++) t[i] = static_cast<float>(i) / 255.f;
+      return t;
+    }();
     float* input = request.get_tensor("frame").data<float>();
     for (std::size_t i = 0; i < plane; i++)
-      for (int c = 0; c < 3; c++) input[c * plane + i] = static_cast<float>(small[3 * i + c]) / 255.f;
+      for (int c = 0; c < 3; c++) input[c * plane + i] = scaled[small[3 * i + c]];
     request.infer();
     if (!model->stateful)  // an explicit state (an int8 file): each state_out becomes the next state_in
       for (const StateSpec& s : m.state) {

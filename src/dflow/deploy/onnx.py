@@ -18,7 +18,6 @@ precision and calibration. `dflow.deploy.runtimes` runs exports in ONNX Runtime 
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,16 +25,12 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from dflow.errors import UserError
+from dflow.deploy.contract import INPUT, ExportError, read_metadata, write_metadata
 from dflow.models.base import SegmentationModel
 
+__all__ = ["INPUT", "OPSET", "ExportError", "export_onnx", "read_metadata", "write_metadata"]
+
 OPSET = 18  # pinned: the opset every export is written and tested with
-# the preprocessing contract (docs/deploy.md): what a runtime feeds `frame`, as dflow.Segmenter prepares it
-INPUT = {"colour_order": "rgb", "layout": "nchw", "scale": 255, "resize": "area"}
-
-
-class ExportError(UserError, ValueError):
-    """An export that cannot be done; the message says why and what to change."""
 
 
 def flatten_state(state: Any) -> list[Tensor]:
@@ -141,29 +136,3 @@ def export_onnx(
     write_metadata(partial, meta)
     partial.replace(out)
     return meta
-
-
-def write_metadata(path: str | Path, meta: dict[str, Any]) -> None:
-    """Set the `dflow` metadata entry of an ONNX file in place."""
-    import onnx
-
-    model = onnx.load(str(path))
-    for entry in list(model.metadata_props):
-        if entry.key == "dflow":
-            model.metadata_props.remove(entry)
-    entry = model.metadata_props.add()
-    entry.key, entry.value = "dflow", json.dumps(meta)
-    onnx.save(model, str(path))
-
-
-def read_metadata(path: str | Path) -> dict[str, Any]:
-    import onnx
-
-    try:
-        model = onnx.load(str(path), load_external_data=False)
-    except Exception as err:  # protobuf and onnx raise several kinds for a damaged file
-        raise ExportError(f"{path} cannot be read as an ONNX model ({type(err).__name__}); export it again") from None
-    for entry in model.metadata_props:
-        if entry.key == "dflow":
-            return json.loads(entry.value)
-    raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export")

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dflow.deploy.onnx import INPUT, ExportError, read_metadata
+from dflow.deploy.contract import ExportError, check_contract, read_ir_metadata, read_metadata
 
 ENGINES = ("onnxruntime", "openvino")
 PRECISIONS = ("fp32", "bf16")
@@ -51,29 +51,6 @@ def engine_of(path: str | Path, engine: str | None) -> str:
     if suffix == ".xml" and engine != "openvino":
         raise ExportError(f"{path} is an OpenVINO IR: run it with engine=openvino, or export an .onnx for {engine}")
     return engine
-
-
-def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], outputs: dict[str, list]) -> None:
-    """Refuse a file whose inputs or outputs are not the ones its metadata declares, or whose
-    preprocessing is not the contract's (a file written before the contract was recorded has none)."""
-    if meta.get("input", INPUT) != INPUT:
-        raise ExportError(f"{path}: its input is {meta['input']}; dflow prepares frames as {INPUT}")
-    size = meta["size"]
-    if meta["mode"] == "window":
-        want_in = {"clip": [1, meta["window"], 3, size[1], size[0]]}
-    else:
-        want_in = {"frame": [1, 3, size[1], size[0]]}
-    want_out = {"logits": [1, 1, size[1], size[0]]}
-    for s in meta.get("state", []):
-        want_in[s["input"]] = list(s["shape"])
-        want_out[s["output"]] = list(s["shape"])
-    for kind, want, found in (("inputs", want_in, inputs), ("outputs", want_out, outputs)):
-        if want != found:
-            show = lambda d: ", ".join(f"{k} {tuple(v)}" for k, v in d.items()) or "none"  # noqa: E731
-            raise ExportError(
-                f"{path}: its {kind} do not match its dflow metadata: expected {show(want)}; found {show(found)}. "
-                "Export the model again with python -m dflow.export"
-            )
 
 
 class ExportedModel:
@@ -184,12 +161,6 @@ class OnnxModel(ExportedModel):
         return self.session.run(None, feeds)
 
 
-def read_ir_metadata(model: Any, path: Path) -> dict[str, Any]:
-    if not model.has_rt_info(["dflow"]):
-        raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export --engine openvino")
-    return json.loads(model.get_rt_info(["dflow"]).astype(str))
-
-
 class OpenVinoModel(ExportedModel):
     """An exported .onnx or OpenVINO IR (.xml) run by OpenVINO's CPU plugin; a float model keeps
     its state inside the runtime (see the module docstring)."""
@@ -206,7 +177,7 @@ class OpenVinoModel(ExportedModel):
         path = Path(path)
         core = ov.Core()
         model = core.read_model(str(path))
-        meta = read_ir_metadata(model, path) if path.suffix.lower() == ".xml" else read_metadata(path)
+        meta = read_ir_metadata(model, path)
         if precision not in PRECISIONS + ("int8",):
             raise ExportError(f"OpenVINO runs fp32 or bf16 (or an int8 file); got precision {precision!r}")
         super().__init__(path, meta, precision)

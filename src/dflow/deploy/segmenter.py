@@ -39,12 +39,12 @@ import logging
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from torch import Tensor, nn
 
 from dflow.cells.base import channels_last_weights
+from dflow.deploy.contract import COLOUR_ORDERS, at_frame_size, resize_area, to_rgb
 from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
@@ -55,7 +55,6 @@ from dflow.models.base import SegmentationModel
 log = logging.getLogger(__name__)
 
 MODES = ("streaming", "window")
-COLOUR_ORDERS = ("rgb", "bgr", "yuyv")
 PRECISIONS = ("fp32", "bf16", "int8")
 DEFAULT_SIZE = (320, 240)
 
@@ -272,20 +271,10 @@ class Segmenter:
                 raise ValueError(f"a frame tensor must be (3, H, W) RGB in [0, 1]; got shape {tuple(frame.shape)}")
             frame = frame.permute(1, 2, 0).detach().cpu().numpy()
             frame = np.ascontiguousarray(frame, dtype=np.float32)
-        elif self.colour_order == "yuyv":
-            if frame.ndim != 3 or frame.shape[2] != 2 or frame.dtype != np.uint8 or frame.shape[1] % 2:
-                raise ValueError(
-                    f"a YUYV frame must be (H, W, 2) uint8 with an even W; got {frame.dtype} of shape {frame.shape}"
-                )
-            frame = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_YUV2RGB_YUYV)
         else:
-            if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-                raise ValueError(f"a frame must be an (H, W, 3) uint8 image; got {frame.dtype} of shape {frame.shape}")
-            if self.colour_order == "bgr":
-                frame = frame[..., ::-1]
-            frame = np.ascontiguousarray(frame)
+            frame = to_rgb(frame, self.colour_order)
         # uint8 frames are resized before scaling, as the data sets decode theirs (INTER_AREA on uint8)
-        resized = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
+        resized = resize_area(frame, (width, height))
         x = torch.from_numpy(resized).permute(2, 0, 1)[None].float()
         x = (x.div_(255) if resized.dtype == np.uint8 else x).to(self.device)
         return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x.contiguous()
@@ -309,7 +298,5 @@ class Segmenter:
     def segment(self, frame: np.ndarray | Tensor) -> tuple[np.ndarray, np.ndarray]:
         """One new frame -> (mask: (H, W) bool, probability: (H, W) float32), at the frame's size."""
         height, width = frame.shape[1:] if isinstance(frame, Tensor) else frame.shape[:2]
-        prob = torch.sigmoid(self.logits(self.prepare(frame)))[0, 0].cpu().numpy()
-        if prob.shape != (height, width):
-            prob = cv2.resize(prob, (int(width), int(height)), interpolation=cv2.INTER_LINEAR)
+        prob = at_frame_size(torch.sigmoid(self.logits(self.prepare(frame)))[0, 0].cpu().numpy(), height, width)
         return prob > self.threshold, prob

@@ -1,0 +1,107 @@
+"""The contract of an exported model, without torch: its `dflow` metadata, the inputs and outputs
+it declares, and the preprocessing contract of docs/deploy.md (what `frame` expects, and what a
+runtime does to a camera frame before and after the model). `dflow.Segmenter`, `dflow.deploy.lite`
+and the C++ runtime (`runtime/`) all follow it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from dflow.errors import UserError
+
+# what a runtime feeds `frame`; every export records it in its metadata as "input"
+INPUT = {"colour_order": "rgb", "layout": "nchw", "scale": 255, "resize": "area"}
+COLOUR_ORDERS = ("rgb", "bgr", "yuyv")
+
+
+class ExportError(UserError, ValueError):
+    """An export that cannot be done or run; the message says why and what to change."""
+
+
+def write_metadata(path: str | Path, meta: dict[str, Any]) -> None:
+    """Set the `dflow` metadata entry of an ONNX file in place."""
+    import onnx
+
+    model = onnx.load(str(path))
+    for entry in list(model.metadata_props):
+        if entry.key == "dflow":
+            model.metadata_props.remove(entry)
+    entry = model.metadata_props.add()
+    entry.key, entry.value = "dflow", json.dumps(meta)
+    onnx.save(model, str(path))
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    """The `dflow` metadata entry of an ONNX file."""
+    import onnx
+
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as err:  # protobuf and onnx raise several kinds for a damaged file
+        raise ExportError(f"{path} cannot be read as an ONNX model ({type(err).__name__}); export it again") from None
+    for entry in model.metadata_props:
+        if entry.key == "dflow":
+            return json.loads(entry.value)
+    raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export")
+
+
+def read_ir_metadata(model: Any, path: Path) -> dict[str, Any]:
+    """The `dflow` metadata of an OpenVINO model read from an IR (its rt_info) or an .onnx."""
+    if path.suffix.lower() != ".xml":
+        return read_metadata(path)
+    if not model.has_rt_info(["dflow"]):
+        raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export --engine openvino")
+    return json.loads(model.get_rt_info(["dflow"]).astype(str))
+
+
+def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], outputs: dict[str, list]) -> None:
+    """Refuse a file whose inputs or outputs are not the ones its metadata declares, or whose
+    preprocessing is not the contract's (a file written before the contract was recorded has none)."""
+    if meta.get("input", INPUT) != INPUT:
+        raise ExportError(f"{path}: its input is {meta['input']}; dflow prepares frames as {INPUT}")
+    size = meta["size"]
+    if meta["mode"] == "window":
+        want_in = {"clip": [1, meta["window"], 3, size[1], size[0]]}
+    else:
+        want_in = {"frame": [1, 3, size[1], size[0]]}
+    want_out = {"logits": [1, 1, size[1], size[0]]}
+    for s in meta.get("state", []):
+        want_in[s["input"]] = list(s["shape"])
+        want_out[s["output"]] = list(s["shape"])
+    for kind, want, found in (("inputs", want_in, inputs), ("outputs", want_out, outputs)):
+        if want != found:
+            show = lambda d: ", ".join(f"{k} {tuple(v)}" for k, v in d.items()) or "none"  # noqa: E731
+            raise ExportError(
+                f"{path}: its {kind} do not match its dflow metadata: expected {show(want)}; found {show(found)}. "
+                "Export the model again with python -m dflow.export"
+            )
+
+
+def to_rgb(frame: np.ndarray, colour_order: str) -> np.ndarray:
+    """A camera frame as contiguous 8-bit RGB: (H, W, 3) RGB or BGR, or (H, W, 2) YUYV 4:2:2."""
+    if colour_order == "yuyv":
+        if frame.ndim != 3 or frame.shape[2] != 2 or frame.dtype != np.uint8 or frame.shape[1] % 2:
+            raise ValueError(
+                f"a YUYV frame must be (H, W, 2) uint8 with an even W; got {frame.dtype} of shape {frame.shape}"
+            )
+        return cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_YUV2RGB_YUYV)
+    if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+        raise ValueError(f"a frame must be an (H, W, 3) uint8 image; got {frame.dtype} of shape {frame.shape}")
+    return np.ascontiguousarray(frame[..., ::-1] if colour_order == "bgr" else frame)
+
+
+def resize_area(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The model-size frame: OpenCV's INTER_AREA on the 8-bit frame (as the data sets decode theirs)."""
+    return cv2.resize(rgb, tuple(size), interpolation=cv2.INTER_AREA)
+
+
+def at_frame_size(prob: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Model-size probabilities at the frame's size: OpenCV's INTER_LINEAR on float."""
+    if prob.shape == (height, width):
+        return prob
+    return cv2.resize(prob, (int(width), int(height)), interpolation=cv2.INTER_LINEAR)

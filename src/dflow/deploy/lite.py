@@ -1,0 +1,103 @@
+"""An exported model streamed from Python without torch: numpy, OpenCV and OpenVINO only.
+
+    from dflow.deploy.lite import Model
+    model = Model("last.streaming.xml", threads=2)          # or the .onnx
+    top, bottom = model.stream("yuyv"), model.stream("yuyv")  # one per camera, each its own state
+    mask, prob = top.segment(frame)                          # (H, W, 2) uint8 YUYV -> (H, W) bool, float32
+    top.reset()                                              # after a cut
+
+It needs `pip install openvino opencv-python-headless numpy` (and `onnx` to open an .onnx file)
+beside dflow's own modules; nothing here imports torch. Frames are prepared by the preprocessing
+contract (`dflow.deploy.contract`), so a stream gives what `dflow.Segmenter` with engine
+"openvino" gives, and what the C++ runtime gives; the state stays inside OpenVINO as there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dflow.deploy.contract import (
+    COLOUR_ORDERS,
+    ExportError,
+    at_frame_size,
+    check_contract,
+    read_ir_metadata,
+    resize_area,
+    to_rgb,
+)
+
+
+class Model:
+    """An exported streaming or single-frame model, read, checked and compiled once."""
+
+    def __init__(self, path: str | Path, *, threads: int | None = None, precision: str = "fp32"):
+        import openvino as ov
+        from openvino._offline_transformations import apply_make_stateful_transformation
+
+        path = Path(path)
+        if not path.is_file():
+            raise ExportError(f"{path} does not exist; write it with python -m dflow.export")
+        if precision not in ("fp32", "bf16"):
+            raise ExportError(f"precision must be fp32 or bf16; got {precision!r}")
+        core = ov.Core()
+        model = core.read_model(str(path))
+        self.path, self.meta = path, read_ir_metadata(model, path)
+        if self.meta["mode"] == "window":
+            raise ExportError(f"{path} was exported in window mode; export with --mode streaming to stream")
+
+        def shapes(ports: Any) -> dict[str, list]:
+            return {p.get_any_name(): [int(d) for d in p.get_partial_shape().to_shape()] for p in ports}
+
+        check_contract(path, self.meta, shapes(model.inputs), shapes(model.outputs))
+        self.stateful = bool(self.meta["state"]) and self.meta.get("precision") != "int8"
+        if self.stateful:
+            apply_make_stateful_transformation(model, {s["input"]: s["output"] for s in self.meta["state"]})
+        config: dict[str, Any] = {
+            "PERFORMANCE_HINT": "LATENCY",
+            "INFERENCE_PRECISION_HINT": "bf16" if precision == "bf16" else "f32",
+        }
+        if threads:
+            config["INFERENCE_NUM_THREADS"] = int(threads)
+        self.compiled = core.compile_model(model, "CPU", config)
+        self.size = tuple(self.meta["size"])
+        self.threshold = float(self.meta["threshold"])
+
+    def stream(self, colour_order: str = "rgb") -> Stream:
+        """A new stream (one camera) from a fresh state; frames in `colour_order` (rgb, bgr, yuyv)."""
+        if colour_order not in COLOUR_ORDERS:
+            raise ValueError(f"colour_order must be one of {', '.join(COLOUR_ORDERS)}; got {colour_order!r}")
+        return Stream(self, colour_order)
+
+
+class Stream:
+    """One camera's sequence on a `Model`: its own OpenVINO request and state."""
+
+    def __init__(self, model: Model, colour_order: str):
+        self.model, self.colour_order = model, colour_order
+        self.request = model.compiled.create_infer_request()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the sequence: the state back to zeros."""
+        if self.model.stateful:
+            self.request.reset_state()
+        self.state = [np.zeros(s["shape"], np.float32) for s in self.model.meta["state"]]
+
+    def segment(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One camera frame -> (mask (H, W) bool, probability (H, W) float32) at the frame's size."""
+        height, width = frame.shape[:2]
+        rgb = resize_area(to_rgb(frame, self.colour_order), self.model.size)
+        feeds = {"frame": (rgb.transpose(2, 0, 1)[None].astype(np.float32) / np.float32(255))}
+        specs = self.model.meta["state"]
+        if not self.model.stateful:  # an explicit state (an int8 file) is fed back as arrays
+            feeds.update({s["input"]: value for s, value in zip(specs, self.state, strict=True)})
+        result = self.request.infer(feeds)
+        outputs = [result[port] for port in self.model.compiled.outputs]
+        if not self.model.stateful and specs:
+            self.state = [np.array(v) for v in outputs[1:]]
+        logits = np.asarray(outputs[0], np.float32)[0, 0]
+        prob = at_frame_size((1 / (1 + np.exp(-logits))).astype(np.float32), height, width)
+        return prob > self.model.threshold, prob
