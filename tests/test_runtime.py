@@ -312,3 +312,18 @@ print("torch imported" if "torch" in sys.modules else "no torch")
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip() == "no torch"
     assert np.abs(np.load(tmp_path / "probs.npy") - got["probs"]).max() <= 1e-4
+
+
+def test_a_folder_of_raw_frames_streams_as_one_file_of_them(runtime, tmp_path):
+    build, models, _ = runtime
+    frames = synthetic_camera(CAMERA, 6, "yuyv")
+    folder = tmp_path / "capture"
+    folder.mkdir()
+    for i, frame in enumerate(frames):
+        frame.tofile(folder / f"frame_{i:04d}.yuyv")
+    (tmp_path / "file").mkdir()
+    from_file = cpp(build, models["dflow_cpu"], frames, "yuyv", tmp_path / "file")
+    probs = tmp_path / "folder.probs"
+    summary = native.stream(build, models["dflow_cpu"], folder, CAMERA, "yuyv", probs=probs, threads=2)
+    assert summary["frames"] == 6
+    assert np.array_equal(np.fromfile(probs, np.float32).reshape(from_file["probs"].shape), from_file["probs"])

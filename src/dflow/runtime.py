@@ -36,6 +36,7 @@ from dflow.deploy.native import (
     binary,
     build,
     export_ir,
+    limit_threads,
     memory_kb,
     openvino_cmake_dir,
     source_dir,
@@ -75,6 +76,7 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
 
     size = parse_size(args.size)
     frames = read_frames(Path(args.input), size, args.format)
+    limit_threads(args.threads)
     seg = Segmenter.load(
         args.model, engine="openvino", precision=args.precision, threads=args.threads or None, colour_order=args.format
     )

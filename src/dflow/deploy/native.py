@@ -133,6 +133,16 @@ def stream(
     return summary_of(done.stdout)
 
 
+def limit_threads(threads: int | None) -> None:
+    """A Python process compared with dflow-stream on `threads` threads: OpenCV's and torch's too."""
+    if threads:
+        import cv2
+        import torch
+
+        cv2.setNumThreads(int(threads))
+        torch.set_num_threads(int(threads))
+
+
 def memory_kb() -> tuple[int, int]:
     """This process's resident and peak resident memory in kB (Linux /proc), as dflow-stream reads its own."""
     found = {}

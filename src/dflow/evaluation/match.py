@@ -23,7 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from dflow.deploy.native import NativeError, binary, export_ir, memory_kb, stream, stream_command, summary_of
+from dflow.deploy.native import (
+    NativeError,
+    binary,
+    export_ir,
+    limit_threads,
+    memory_kb,
+    stream,
+    stream_command,
+    summary_of,
+)
 from dflow.evaluation.tables import markdown_table
 
 WINDOW = 1000  # frames at each end compared for flatness (a quarter of a shorter match)
@@ -99,22 +108,23 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
                 "sequence": s,
                 "frames": b - a,
                 "dice_fresh": dice(fresh_counts),
-                "dice_first_pass": first,
+                "dice_second_pass": first,
                 "dice_last_pass": last,
                 "recovery_frames": recovery(agrees, agree),
                 "agreement_after_cut": {k: float(agrees[k]) for k in OFFSETS if k < b - a},
             }
         )
-    drift = max(abs(s["dice_last_pass"] - s["dice_first_pass"]) for s in per_sequence)
+    drift = max(abs(s["dice_last_pass"] - s["dice_second_pass"]) for s in per_sequence)
     recoveries = [s["recovery_frames"] for s in per_sequence]
     return {
         "frames": rec.total,
         "passes": passes,
         "window": window,
         "ms": flat(float(np.median(ms[:window])), float(np.median(ms[-window:]))),
+        "ms_per_window": [float(np.median(ms[i : i + window])) for i in range(0, len(ms) - window + 1, window)],
         "rss_mib": flat(statistics.mean(rss_kb[:per_window]) / 1024, statistics.mean(rss_kb[-per_window:]) / 1024),
         "dice_fresh": statistics.mean(s["dice_fresh"] for s in per_sequence),
-        "dice_first_pass": statistics.mean(s["dice_first_pass"] for s in per_sequence),
+        "dice_second_pass": statistics.mean(s["dice_second_pass"] for s in per_sequence),
         "dice_last_pass": statistics.mean(s["dice_last_pass"] for s in per_sequence),
         "dice_drift_max": drift,
         "dice_steady": drift <= DICE_DRIFT,
@@ -172,6 +182,7 @@ def run_cpp(args, model: Path, folder: Path, frames: np.ndarray, labels: np.ndar
 def run_python(args, model: Path, frames: np.ndarray, labels: np.ndarray, repeat: int, starts: list[int]):
     from dflow.deploy.segmenter import Segmenter
 
+    limit_threads(args.threads)
     seg = Segmenter.load(model, engine="openvino", precision=args.precision, threads=args.threads)
     rec = Recorder(labels, len(frames) * repeat)
     ms, rss, every = np.zeros(rec.total), [], window_and_every(rec.total)[1]
@@ -228,7 +239,7 @@ def match_table(result: dict[str, Any]) -> str:
         "frames",
         "ms first / last window",
         "RSS MiB first / last",
-        "Dice first / last pass",
+        "Dice pass 2 / last",
         "max per-sequence drift",
         "Dice from a fresh state",
         "recovery frames mean / max",
@@ -242,7 +253,7 @@ def match_table(result: dict[str, Any]) -> str:
                 r["frames"],
                 f"{r['ms']['first']:.2f} / {r['ms']['last']:.2f} ({r['ms']['ratio']:.3f}x)",
                 f"{r['rss_mib']['first']:.1f} / {r['rss_mib']['last']:.1f} ({r['rss_mib']['ratio']:.3f}x)",
-                f"{r['dice_first_pass']:.4f} / {r['dice_last_pass']:.4f}",
+                f"{r['dice_second_pass']:.4f} / {r['dice_last_pass']:.4f}",
                 f"{r['dice_drift_max']:.4f}",
                 f"{r['dice_fresh']:.4f}",
                 f"{r['recovery_mean']:.1f} / {r['recovery_max']}",
