@@ -112,6 +112,8 @@ def test_yuyv_streams_as_the_rgb_opencv_decodes_from_it(runtime, tmp_path):
     assert np.array_equal(from_yuyv["prepared"], from_rgb["prepared"])
     assert np.abs(from_yuyv["probs"] - from_rgb["probs"]).max() <= 1e-6
     masks, probs = python(models["dflow_cpu"], yuyv, "yuyv")  # the Segmenter takes YUYV too
+    with pytest.raises(ValueError, match="YUYV frame must be"):
+        Segmenter.load(models["dflow_cpu"], engine="openvino", colour_order="yuyv").segment(rgb[0])
     assert (from_yuyv["masks"] == masks).mean() >= 0.999
     assert np.abs(from_yuyv["probs"] - probs).max() <= 1e-4
 
