@@ -21,6 +21,7 @@ ckpt_path: null         # a checkpoint of dflow.train
 runs: null              # a run or sweep folder of dflow.train (or a list): each run's best checkpoint
 models: null            # eval-only models by config name, e.g. [adaptive_mean, adaptive_gaussian, distance_transform]
 split: test             # test | val
+allow_other_data: false # true: score runs on other data than they trained on (data=spl_shifted, another root)
 figure_frames: 4        # rows of qualitative.png: evenly spaced clips of the split
 allocator: reuse        # reuse | system: see dflow.training.memory
 engines: []             # also stream each trained model in these engines: onnxruntime, openvino,

@@ -49,7 +49,7 @@ def paths_under(base: Path, *, fresh_data: bool = False) -> list[str]:
     the smoke set already generated unless fresh_data."""
     if not fresh_data:
         seed_cache(Path(base) / "cache")
-    return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}", f"paths.data_dir={base / 'data'}"]
+    return [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={base / 'cache'}"]
 
 
 @pytest.fixture

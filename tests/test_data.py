@@ -272,10 +272,24 @@ def test_training_clips_can_be_longer_than_the_eval_window(spl_root, caplog):
         too_long.setup("fit")
 
 
-def test_datamodule_falls_back_to_synthetic_and_says_so(tmp_path, caplog):
+def test_a_root_without_the_data_set_stops_naming_the_path_the_layout_and_what_is_there(tmp_path):
+    root = tmp_path / "recording"
+    (root / "seq_a" / "images").mkdir(parents=True)  # frames in images/ instead of frames/
+    (root / "seq_a" / "labels").mkdir()
+    for given, found in ((root, "seq_a/ (images/, labels/)"), (tmp_path / "typo", "no such folder")):
+        dm = SegmentationDataModule(root=str(given), clip_len=2, width=32, height=24, cache_dir=str(tmp_path / "c"))
+        with pytest.raises(DataError) as stopped:
+            dm.prepare_data()
+        said = str(stopped.value)
+        assert f"data.root={given} holds no spl data set" in said and "<sequence>/frames/" in said, said
+        assert "<sequence>/labels/" in said and f"found {found}" in said and "\n" not in said
+    assert not (tmp_path / "c").exists()  # nothing synthesized in its place
+
+
+def test_without_a_root_the_synthetic_set_is_used_and_says_so(tmp_path, caplog):
     synthetic = {"scale": 0.01, "width": 32, "height": 24, "seed": 0}
     dm = SegmentationDataModule(
-        root=str(tmp_path / "nothing_here"),
+        root=None,
         clip_len=2,
         width=32,
         height=24,

@@ -101,7 +101,7 @@ def test_errors_are_one_line(tmp_path, monkeypatch, capsys):
 
     monkeypatch.chdir(tmp_path)
     for argv, says in (
-        (["stats", "data=spl", f"data.root={tmp_path}", "data.synthetic.seed=-1"], "data.synthetic.seed"),
+        (["stats", "data=spl", "data.root=null", "data.synthetic.seed=-1"], "data.synthetic.seed"),
         (["stats", "data=nope"], "data"),
     ):
         with pytest.raises(SystemExit) as stopped:

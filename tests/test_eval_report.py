@@ -420,3 +420,27 @@ def test_report_adds_a_dflow_eval_of_its_runs_as_columns(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(tmp_path / "sweep"), "--eval", "no-name"])
     assert "expected NAME=FOLDER" in capsys.readouterr().err
+
+
+def test_eval_refuses_to_score_a_run_on_other_data_unless_asked(table_sweep):
+    base, sweep = table_sweep
+    other = ("debug=smoke", "data.smoke_synthetic.seed=7", *paths_under(base))
+    result = run_module("dflow.eval", f"runs={sweep}", *other, cwd=base)
+    assert result.returncode == 2, result.stderr[-2000:]
+    line = result.stderr.strip().splitlines()[-1]
+    assert "was trained on the synthetic spl set" in line and "seed0" in line and "seed7" in line, line
+    assert "allow_other_data=true" in line and "Traceback" not in result.stderr
+
+
+def test_report_refuses_runs_of_two_data_sets_in_one_table_unless_asked(tmp_path):
+    from dflow.report import ReportError, report
+
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        run = tmp_path / "sweep" / name
+        (run / ".hydra").mkdir(parents=True)
+        data = {"name": "spl", "root": None, "synthetic": {"scale": 0.01, "seed": seed}}
+        (run / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"data": data}))
+        (run / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.8}))
+    with pytest.raises(ReportError, match="2 data sets .*seed0.*seed1.*--allow-other-data"):
+        report(tmp_path / "sweep")
+    assert len(report(tmp_path / "sweep", allow_other_data=True)["rows"]) == 3

@@ -222,7 +222,6 @@ def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):
     (the fp32 engine within 0.005, the int8 drop stated), and the same counts as PyTorch's."""
     base, ckpt, _ = trained
     paths = [f"paths.log_dir={tmp_path / 'logs'}", f"paths.cache_dir={base / 'cache'}"]
-    paths.append(f"paths.data_dir={base / 'data'}")
     args = [f"ckpt_path={ckpt}", "debug=smoke", "engines=[onnxruntime,openvino-int8]", "run_name=engines", *paths]
     result = run_module("dflow.eval", *args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -726,7 +726,7 @@ def test_synthetic_rejects_bad_arguments(tmp_path, override, name):
 def test_datamodule_falls_back_to_the_synthetic_smd(tmp_path, caplog):
     dm = SegmentationDataModule(
         name="smd",
-        root=str(tmp_path / "not_here"),
+        root=None,
         clip_len=2,
         width=32,
         height=24,

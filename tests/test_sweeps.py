@@ -40,7 +40,7 @@ def sweep(base: Path, cache: Path, *overrides: str, env: dict | None = None, uns
 
     One torch thread per process unless unset: on a busy machine, torch's default of one thread per
     core makes a smoke job ten times slower."""
-    paths = [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={cache}", f"paths.data_dir={base / 'data'}"]
+    paths = [f"paths.log_dir={base / 'logs'}", f"paths.cache_dir={cache}"]
     args = [sys.executable, "-m", "dflow.train", "-m", *overrides, *paths]
     python_path = os.pathsep.join(p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH")) if p)
     full_env = {**os.environ, "PYTHONPATH": python_path, "OMP_NUM_THREADS": "1", **(env or {})}

@@ -644,7 +644,7 @@ def test_the_shifted_look_is_a_test_only_data_set_of_its_own_rendered_otherwise(
 def test_a_test_only_data_set_refuses_to_train_or_validate(tmp_path):
     synthetic_args = {"scale": 0.01, "width": 32, "height": 24, "seed": 1, "look": "shifted"}
     dm = SegmentationDataModule(
-        root=str(tmp_path / "nothing_here"), clip_len=2, width=32, height=24, synthetic=synthetic_args,
+        root=None, clip_len=2, width=32, height=24, synthetic=synthetic_args,
         cache_dir=str(tmp_path / "cache"),
     )  # fmt: skip
     dm.setup("test")

@@ -1,10 +1,11 @@
 # Singapore Maritime Dataset, on-board subset, as distributed:
 #   <root>/VIS_Onboard/Videos/<stem>.avi, <root>/VIS_Onboard/HorizonGT/<stem>[_]HorizonGT.mat
 # (a doubled VIS_Onboard/VIS_Onboard/ works too). The target is the sea below the horizon line.
-# When root holds no SMD, a synthetic set in exactly that layout is generated into cache_dir.
+# root unset (null): a synthetic set in exactly that layout, generated into cache_dir; a root that
+# holds no SMD stops the run.
 # The paper's split is 9 train / 2 test videos: write splits.yaml {train, val, test} next to Videos/.
 name: smd
-root: ${paths.data_dir}/smd
+root: null
 clip_len: 4
 train_clip_len: null   # frames per training clip (null: clip_len; data=spl trains on 8)
 width: 320

@@ -1,8 +1,8 @@
 # RoboCup SPL layout: <root>/<sequence>/frames/<stem>.png|jpg, <root>/<sequence>/labels/<stem>.png,
-# optional <root>/splits.yaml {train, val, test}. When root holds no data set, the built-in
-# synthetic SPL benchmark is generated into cache_dir and used (the log says so).
+# optional <root>/splits.yaml {train, val, test}. root unset (null): the built-in synthetic SPL
+# benchmark, generated once into cache_dir (the log says so); a root that holds no SPL set stops the run.
 name: spl
-root: ${paths.data_dir}/spl
+root: null
 clip_len: 4            # frames per val/test window (and deployed window); the label is the last frame's mask
 # frames per training clip (null: clip_len). 8: every frame supervised over a state up to 8 frames
 # old, so that it does not close its own update gate as it ages (docs/training.md)

@@ -7,7 +7,7 @@ defaults:
   - spl
   - _self_
 
-root: ${paths.data_dir}/spl_shifted   # a folder of real frames here would be used instead
+root: null             # the synthetic shifted set; data.root=<folder> scores real frames instead
 synthetic:
   look: shifted
   seed: 1

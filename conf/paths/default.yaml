@@ -1,5 +1,4 @@
 # Where things go. Override with the environment variables or on the command line.
 log_dir: ${oc.env:DFLOW_LOG_DIR,logs}
-data_dir: ${oc.env:DFLOW_DATA_DIR,data}
 cache_dir: ${oc.env:DFLOW_CACHE_DIR,'~/.cache/dflow'}
 output_dir: ${hydra:runtime.output_dir}

@@ -203,7 +203,7 @@ def variants_of(names: list[str], levels: list[str], device: torch.device, skipp
 
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
-    from dflow.deploy.sources import parse_size
+    from dflow.data.sources import parse_size
 
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     size = parse_size(args.size) or (320, 240)

@@ -104,9 +104,20 @@ def find_runs(folder: str | Path) -> list[tuple[Path, Path]]:
     return found
 
 
-def check_run_data(run_dir: Path, data: dict[str, Any]) -> None:
-    """Warn when a run was trained on other data settings than those it is evaluated on."""
+def check_run_data(run_dir: Path, data: dict[str, Any], allow_other_data: bool = False) -> None:
+    """Refuse a run trained on other data than it is asked to be scored on, unless that is asked for
+    (`allow_other_data`); warn when its data settings (size, clip length) differ."""
+    from dflow.data.datamodule import data_identity
+    from dflow.evaluation.runs import resolved_run_data
+
     trained = run_data_config(run_dir)
+    if trained and not allow_other_data:
+        ran, here = data_identity(resolved_run_data(run_dir)), data_identity(data)
+        if ran != here:
+            raise EvalError(
+                f"{run_dir} was trained on {ran}, and this evaluation scores {here}: give the run's data "
+                "(data=..., data.root=...), or allow_other_data=true to score it on other data on purpose"
+            )
     differ = [k for k in ("name", "width", "height", "clip_len") if k in trained and trained[k] != data.get(k)]
     if differ:
         shown = ", ".join(f"data.{k}={trained[k]} (here {data.get(k)})" for k in differ)
@@ -137,13 +148,14 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
     runs = cfg.get("runs")
     for folder in [runs] if isinstance(runs, str) else list(runs or []):
         for run_dir, ckpt in find_runs(folder):
-            check_run_data(run_dir, plain(cfg.data))
+            check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")))
             found.append((run_label(run_dir), {"ckpt": ckpt}))
     if cfg.get("ckpt_path"):
         ckpt = Path(cfg.ckpt_path).expanduser()
         if not ckpt.is_file():
             raise EvalError(f"ckpt_path={ckpt} does not exist; point it at a .ckpt file of dflow.train")
         run_dir = ckpt.parent.parent
+        check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")))
         found.append((run_label(run_dir) if (run_dir / "metrics.json").is_file() else ckpt.stem, {"ckpt": ckpt}))
     for name in cfg.get("models") or []:
         found.append((str(name), {"model": model_config(str(name))}))

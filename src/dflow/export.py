@@ -25,12 +25,12 @@ import json
 import sys
 from pathlib import Path
 
+from dflow.data.sources import parse_size
 from dflow.deploy.folds import auto_fold, fold
 from dflow.deploy.onnx import OPSET, export_onnx
 from dflow.deploy.quantize import DEFAULT_FRAMES, QuantizationError, quantize, source_sequences, split_sequences
 from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
 from dflow.deploy.segmenter import Segmenter
-from dflow.deploy.sources import parse_size
 from dflow.deploy.specs import is_overrides
 from dflow.errors import user_errors
 

@@ -3,14 +3,17 @@
     python -m dflow.predict <checkpoint, .onnx, .xml or 'model=...'> <video | image folder | camera index> [--out DIR]
         [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
         [--max-frames N] [--device cpu|cuda] [--precision fp32|bf16] [--overwrite]
-        [--engine torch|onnxruntime|openvino] [--threads N] [--fold auto|none|colour|flows]
+        [--engine torch|onnxruntime|openvino] [--threads N] [--fold auto|none|colour|flows] [--as-labels]
 
 Writes `<out>/masks/<frame name>.png` (0 or 255, at the input's size; video and camera frames are
 numbered) and, with `--overlay`, `<out>/overlay.mp4` (H.264) or `overlay.webm` (VP8), the first
 a browser plays that this OpenCV build writes, else `overlay.mp4` in MPEG-4 Part 2: the input with
 the predicted target area tinted magenta. Streaming mode (the default) carries the model's state from frame to frame.
 Prints frames per second at the end, for the model alone and end to end (reading and writing
-included), and the same figures as JSON on the last line. `--engine` runs the model in ONNX
+included), and the same figures as JSON on the last line. `--as-labels` writes the masks as draft
+labels to correct in a labelling tool: `<sequence>/labels/<frame>.png` beside a `<sequence>/frames`
+source (dflow's label format: 8-bit, 0 and 255), and `cvat_segmentation_mask.zip` beside them in
+CVAT's Segmentation Mask layout (its import, label `target`). `--engine` runs the model in ONNX
 Runtime or OpenVINO (a checkpoint is exported on loading; an int8 file runs in int8): see
 `dflow.Segmenter`.
 """
@@ -26,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dflow.deploy.sources import open_source, parse_size
+from dflow.data.sources import open_source, parse_size
 from dflow.errors import UserError, user_errors
 
 
@@ -56,6 +59,24 @@ def overlay_writer(out: Path, fps: float, size: tuple[int, int], codecs=OVERLAY_
     )
 
 
+def write_cvat_masks(labels: Path, archive: Path) -> None:
+    """The draft labels as CVAT's Segmentation Mask import (labelmap.txt, ImageSets/Segmentation/default.txt,
+    SegmentationClass/<frame>.png in the label's colour), to correct there and export back."""
+    import zipfile
+
+    names = sorted(p.stem for p in labels.glob("*.png"))
+    partial = archive.with_name(archive.name + ".partial")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("labelmap.txt", "# label:color_rgb:parts:actions\nbackground:0,0,0::\ntarget:250,50,83::\n")
+        z.writestr("ImageSets/Segmentation/default.txt", "".join(f"{name}\n" for name in names))
+        for name in names:
+            mask = cv2.imread(str(labels / f"{name}.png"), cv2.IMREAD_GRAYSCALE) > 0
+            colour = np.zeros((*mask.shape, 3), np.uint8)
+            colour[mask] = (83, 50, 250)  # BGR of the label map's 250,50,83
+            z.writestr(f"SegmentationClass/{name}.png", cv2.imencode(".png", colour)[1].tobytes())
+    partial.replace(archive)
+
+
 def predict(args: argparse.Namespace) -> dict:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -64,10 +85,16 @@ def predict(args: argparse.Namespace) -> dict:
 
     if not args.masks and not args.overlay:
         raise PredictError("nothing to write: --no-masks without --overlay; drop --no-masks or add --overlay")
-    out = Path(args.out or Path("outputs") / "predict" / (Path(args.source).stem or f"camera{args.source}"))
-    mask_dir = out / "masks"
+    source = Path(args.source)
+    if args.as_labels and not args.out and source.name == "frames":  # a sequence's frames: labels/ beside them
+        out = source.parent
+    else:
+        out = Path(args.out or Path("outputs") / "predict" / (source.stem or f"camera{args.source}"))
+    mask_dir = out / ("labels" if args.as_labels else "masks")
     if not args.overwrite and args.masks and mask_dir.is_dir() and any(mask_dir.iterdir()):
         raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
+    if args.as_labels and not args.masks:
+        raise PredictError("--as-labels writes the masks as labels; drop --no-masks")
     segmenter = Segmenter.load(
         args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
         colour_order="bgr", device=args.device, precision=args.precision, engine=args.engine, threads=args.threads,
@@ -106,6 +133,8 @@ def predict(args: argparse.Namespace) -> dict:
             progress.advance(bar)
     if writer is not None:
         writer.release()
+    if args.as_labels and n:
+        write_cvat_masks(mask_dir, out / "cvat_segmentation_mask.zip")
     elapsed = time.perf_counter() - started
     if n == 0:
         raise PredictError(f"{args.source} gave no frames")
@@ -159,6 +188,12 @@ def main(argv: list[str] | None = None) -> int:
         help="the D-Flow rewritten by dflow.deploy.folds (the same masks; default auto: what measured faster)",
     )  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
+    parser.add_argument(
+        "--as-labels",
+        action="store_true",
+        help="write the masks as draft labels: <sequence>/labels/ beside a <sequence>/frames source (or <out>/labels), "
+        "and cvat_segmentation_mask.zip for CVAT",
+    )
     args = parser.parse_args(argv)
     with user_errors("predict"):
         result = predict(args)

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from dflow.errors import UserError, user_errors
-from dflow.evaluation.runs import overrides_of, read_metrics, run_label, run_model, train_runs
+from dflow.evaluation.runs import overrides_of, read_metrics, resolved_run_data, run_label, run_model, train_runs
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (
@@ -347,11 +347,27 @@ def race_table(groups: list[dict[str, Any]], rows: list[dict[str, Any]], benches
     return "\n".join(["### The race", "", markdown(table, tuple(columns)).rstrip(), "", *classes]) + "\n"
 
 
+def check_one_data_set(runs: list[Path]) -> None:
+    """Refuse runs trained on different data in one table (a typo'd root among a sweep's runs)."""
+    from dflow.data.datamodule import data_identity
+
+    seen: dict[str, Path] = {}
+    for run_dir in runs:
+        seen.setdefault(data_identity(resolved_run_data(run_dir)), run_dir)
+    if len(seen) > 1:
+        shown = "; ".join(f"{run_dir} on {data}" for data, run_dir in seen.items())
+        raise ReportError(
+            f"these runs trained on {len(seen)} data sets ({shown}): report them apart, or pass --allow-other-data "
+            "to put them in one table on purpose"
+        )
+
+
 def report(
     folder: str | Path,
     out: str | Path | None = None,
     evals: dict[str, str] | None = None,
     benches: dict[str, str] | None = None,
+    allow_other_data: bool = False,
 ) -> dict[str, Any]:
     folder = Path(folder).expanduser()
     if not folder.is_dir():
@@ -359,6 +375,8 @@ def report(
     runs = train_runs(folder)
     if not runs:
         raise ReportError(f"{folder} holds no dflow.train run (a folder with metrics.json)")
+    if not allow_other_data:
+        check_one_data_set(runs)
     rows = [run_row(r) for r in runs]
     columns = COLUMNS
     for name, eval_folder in (evals or {}).items():
@@ -418,9 +436,12 @@ def main(argv: list[str] | None = None) -> None:
         help="a dflow.bench result (bench.json) with a race, as the race table's NAME column (repeatable: one "
         "per CPU class)",
     )
+    parser.add_argument(
+        "--allow-other-data", action="store_true", help="gather runs trained on different data sets in one table"
+    )
     args = parser.parse_args(argv)
     with user_errors("report"):
-        result = report(args.folder, args.out, dict(args.eval), dict(args.bench))
+        result = report(args.folder, args.out, dict(args.eval), dict(args.bench), args.allow_other_data)
     print((Path(result["written"]["markdown"])).read_text())
     print(json.dumps(result))
 

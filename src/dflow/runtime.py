@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from dflow.data.sources import parse_size
 from dflow.deploy.native import (
     NativeError,
     binary,
@@ -44,7 +45,6 @@ from dflow.deploy.native import (
     summary_of,
     synthetic_camera,
 )
-from dflow.deploy.sources import parse_size
 from dflow.errors import user_errors
 from dflow.evaluation.tables import markdown_table
 

@@ -1,5 +1,8 @@
-"""`python -m dflow.data {synth,stats,preview,dump} [options] [data=NAME data.key=value ...]`
+"""`python -m dflow.data {import,check,synth,stats,preview,dump} [options] [data=NAME data.key=value ...]`
 
+    import   a video's or an image folder's frames as a sequence in the SPL folder layout
+    check    a root's sequences (frames, labelled frames, sizes, label values, split) and every
+             problem with its fix, before anything trains
     synth    generate a data set's synthetic stand-in into a folder
     stats    sequences, frames, clips, label coverage and loader speed per split, and how far the
              labels lie from the exact ones where a data set has both
@@ -8,7 +11,8 @@
              in the SPL folder layout
 
 The trailing arguments are Hydra overrides of the training config, so a data set is chosen and
-configured exactly as for `python -m dflow.train`.
+configured exactly as for `python -m dflow.train` (for `check`: data.label_dir, data.clip_len and
+the split settings).
 """
 
 from __future__ import annotations
@@ -128,6 +132,46 @@ def cmd_preview(args, overrides: list[str]) -> dict:
     return {"preview": str(out), "frames": len(picks), "split": args.split}
 
 
+def cmd_import(args, overrides: list[str]) -> dict:
+    from dflow.data.own import import_recording
+    from dflow.data.sources import parse_size
+
+    if overrides:
+        raise ConfigError("", f"data import takes no overrides; got {' '.join(overrides)}")
+    return import_recording(
+        args.source, args.out, every=args.every, size=parse_size(args.size), max_frames=args.max_frames
+    )
+
+
+def cmd_check(args, overrides: list[str]) -> dict:
+    from dflow.data.own import CHECK_HEAD, check_root, check_rows
+    from dflow.evaluation.tables import markdown_table
+
+    cfg = data_config(["data=spl", f"data.root={args.root}", *overrides])
+    keys = ("label_dir", "clip_len", "val_fraction", "test_fraction", "split_seed")
+    reports, root_problems = check_root(args.root, **{k: cfg[k] for k in keys})
+    numeric = [False, True, True, False, False, False, True]
+    print(markdown_table(CHECK_HEAD, check_rows(reports), numeric))
+    problems = [f"- {r.name}: {p}" for r in reports for p in r.problems] + [f"- the root: {p}" for p in root_problems]
+    print("\n".join(["", "Problems, each with its fix:", *problems]) if problems else "\nNo problems found.")
+    return {
+        "root": args.root,
+        "problems": len(problems),
+        "sequences": [
+            {
+                "name": r.name,
+                "frames": r.frames,
+                "labelled": r.labelled,
+                "split": r.split,
+                "sizes": sorted(r.sizes),
+                "values": sorted(r.values),
+                "problems": r.problems,
+            }
+            for r in reports
+        ],
+    }
+
+
 def cmd_dump(args, overrides: list[str]) -> dict:
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
@@ -158,6 +202,14 @@ def _dump(ds, out: Path, progress: StepProgress) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.data", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    imported = sub.add_parser("import", help="a video's or image folder's frames as a sequence (SPL layout)")
+    imported.add_argument("source", help="a video file or a folder of images")
+    imported.add_argument("--out", required=True, help="the sequence folder: <root>/<sequence>")
+    imported.add_argument("--every", type=int, default=1, help="keep every N-th frame")
+    imported.add_argument("--size", help="WIDTHxHEIGHT to resize to (INTER_AREA); default: the source's")
+    imported.add_argument("--max-frames", type=int, help="stop after this many frames written")
+    check = sub.add_parser("check", help="a root's sequences and every problem with its fix, before training")
+    check.add_argument("root", help="the folder of sequence folders (data.root)")
     synth = sub.add_parser("synth", help="generate the synthetic stand-in of data=NAME")
     synth.add_argument("--out", help="folder to write (default: the cache folder training uses)")
     stats = sub.add_parser("stats", help="sequences, frames, label coverage, splits, loader speed")
@@ -174,11 +226,18 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [o for o in overrides if o.startswith("-")]
     if unknown:
         parser.error(f"unknown option(s) {' '.join(unknown)}; Hydra overrides look like data=smd data.root=PATH")
-    commands = {"synth": cmd_synth, "stats": cmd_stats, "preview": cmd_preview, "dump": cmd_dump}
+    commands = {
+        "import": cmd_import,
+        "check": cmd_check,
+        "synth": cmd_synth,
+        "stats": cmd_stats,
+        "preview": cmd_preview,
+        "dump": cmd_dump,
+    }
     with user_errors(f"data {args.command}"):
         result = commands[args.command](args, overrides)
     print(json.dumps(result))
-    return 0
+    return 1 if result.get("problems") else 0
 
 
 if __name__ == "__main__":

@@ -213,6 +213,8 @@ class ClipDataset(Dataset):
         self.clip_masks: ClipMasks = "last"
         self.bad_samples = BadSamples("error")
 
+    layout: ClassVar[str] = "the data set's files"  # what `holds_data` looks for, for the error without them
+
     @staticmethod
     def holds_data(root: str | Path) -> bool:
         """Whether the folder `root` holds this data set's files."""

@@ -1,7 +1,8 @@
 """The LightningDataModule: a registered data set's train/val/test splits as clip loaders.
 
-When `root` holds no data set of that kind (unset, missing or empty), the data set's built-in
-synthetic stand-in is generated once into the cache folder and used instead, and the log says so.
+Without a `root`, the data set's built-in synthetic stand-in is generated once into the cache
+folder and used, and the log says so. A `root` that holds no data set of that kind stops the run
+with one line naming the path, the layout expected and what is there.
 """
 
 from __future__ import annotations
@@ -39,15 +40,53 @@ def synthetic_folder(name: str, synthetic: dict[str, Any], cache_dir: str | Path
     return Path(cache_dir).expanduser() / f"synthetic_{name}_v{dataset.synthetic_version()}_{tag}"
 
 
+def what_is_in(root: Path, shown: int = 4) -> str:
+    """A folder's first entries, and what the first subfolders hold, for an error message."""
+    if not root.exists():
+        return "no such folder"
+    if not root.is_dir():
+        return "a file, not a folder"
+    entries = sorted(root.iterdir())
+    if not entries:
+        return "an empty folder"
+
+    def name(path: Path) -> str:
+        if not path.is_dir():
+            return path.name
+        inside = sorted(p.name + ("/" if p.is_dir() else "") for p in path.iterdir())
+        more = f", ... ({len(inside)})" if len(inside) > shown else ""
+        return f"{path.name}/ ({', '.join(inside[:shown])}{more})" if inside else f"{path.name}/ (empty)"
+
+    more = f", ... ({len(entries)} entries)" if len(entries) > shown else ""
+    return ", ".join(name(p) for p in entries[:shown]) + more
+
+
 def resolve_root(name: str, root: str | None, synthetic: dict[str, Any], cache_dir: str | Path) -> Path:
-    """`root` when it holds data set `name`; otherwise its synthetic stand-in, generated once."""
+    """`root` when it holds data set `name`; its synthetic stand-in, generated once, when no root
+    is given; a root without the data set stops with one line (`DataError`)."""
     dataset = DATASETS.get(name)
-    if root and dataset.holds_data(root):
-        return Path(root)
+    if root:
+        if dataset.holds_data(root):
+            return Path(root)
+        raise DataError(
+            f"data.root={root} holds no {name} data set: expected {dataset.layout}; found {what_is_in(Path(root))}. "
+            "Fix the path, or leave data.root unset for the built-in synthetic set"
+        )
     target = synthetic_folder(name, synthetic, cache_dir)
-    reason = "data.root is not set" if not root else f"data.root={root} holds no {name} data set"
-    log.warning("%s: using the built-in SYNTHETIC %s data set at %s", reason, name, target)
+    log.warning("data.root is not set: using the built-in SYNTHETIC %s data set at %s", name, target)
     return dataset.synthesize(target, **synthetic)
+
+
+def data_identity(data: dict[str, Any]) -> str:
+    """Which data a data config reads, for comparing a run's with an evaluation's: the folder a
+    root that holds the data set names, else the synthetic stand-in (by its cache folder's name,
+    which holds its parameters). A root without the data set, as a run from before such a root
+    stopped it, trained on the synthetic stand-in and is named as it."""
+    name = str(data.get("name") or "spl")
+    root = data.get("root")
+    if root and DATASETS.get(name).holds_data(root):
+        return f"{name} at {Path(root).expanduser().resolve()}"
+    return f"the synthetic {name} set {synthetic_folder(name, dict(data.get('synthetic') or {}), '').name}"
 
 
 class EpochSampler(Sampler):

@@ -308,6 +308,8 @@ class SPLFolder(ClipDataset):
     spans the gap.
     """
 
+    layout = "<root>/<sequence>/frames/*.png|jpg with <root>/<sequence>/labels/<stem>.png"
+
     def __init__(
         self,
         root: str | Path,

@@ -475,6 +475,10 @@ class SMDVideos(ClipDataset):
     `label="horizon"` (the default) trains on the exact sea.
     """
 
+    layout = (
+        f"<root>[/{VIS_FOLDER}]/{VIDEO_DIR}/*{VIDEO_SUFFIX} with {HORIZON_DIR}/<stem>_HorizonGT.mat beside {VIDEO_DIR}/"
+    )
+
     def __init__(
         self,
         root: str | Path,

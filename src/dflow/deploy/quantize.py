@@ -186,9 +186,9 @@ def split_sequences(
 def source_sequences(
     source: str, size: tuple[int, int], frames: int = DEFAULT_FRAMES, per_sequence: int = 12, most: int = 3000
 ) -> list[list[Tensor]]:
-    """Calibration sequences from a video or an image folder (`dflow.deploy.sources`): its first
+    """Calibration sequences from a video or an image folder (`dflow.data.sources`): its first
     `most` frames cut into runs of `per_sequence`, of which evenly spaced ones are kept."""
-    from dflow.deploy.sources import open_source
+    from dflow.data.sources import open_source
 
     stream, _, _ = open_source(source)
     chunks: list[list[np.ndarray]] = [[]]

@@ -42,6 +42,20 @@ def run_data_config(run_dir: Path) -> dict:
     return (yaml.safe_load(path.read_text()) or {}).get("data") or {}
 
 
+def resolved_run_data(run_dir: Path) -> dict:
+    """The run's `data` section with its interpolations resolved (`${data.smoke_synthetic}`,
+    `${paths.cache_dir}`), as the run itself read them; {} without a config."""
+    from omegaconf import OmegaConf
+
+    path = Path(run_dir) / ".hydra" / "config.yaml"
+    if not path.is_file():
+        return {}
+    cfg = OmegaConf.load(path)
+    if "paths" in cfg:
+        cfg.paths.output_dir = str(run_dir)  # the only value that needs Hydra's runtime
+    return OmegaConf.to_container(cfg.data, resolve=True) if "data" in cfg else {}
+
+
 def overrides_of(run_dir: Path, leave_out: tuple[str, ...] = ("hydra.", "paths.")) -> list[str]:
     """The run's command-line overrides (and a sweep's own), less those starting with `leave_out`."""
     path = run_dir / ".hydra" / "overrides.yaml"

@@ -1,0 +1,201 @@
+"""One's own recordings in the SPL folder layout: `dflow data import` writes a video's or a folder's
+frames as a sequence, and `dflow data check` reports a root's sequences and every problem with its
+fix before anything trains.
+
+    dflow data import match.mp4 --out data/mine/match1 --every 5 --size 640x480
+    dflow data check data/mine
+
+A sequence is `<root>/<sequence>/frames/<stem>.png|jpg` with `<root>/<sequence>/labels/<stem>.png`
+(8-bit, 0 and 255, or 0 and 1). `import` leaves `labels/` empty for a labelling tool to fill, or for
+`dflow predict <ckpt> <root>/<sequence>/frames --as-labels` to draft.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from dflow.data.folder import FRAME_SUFFIXES, natural_key, split_sequences
+from dflow.data.sources import open_source
+from dflow.errors import DataError
+
+MASK_VALUES = ({0, 255}, {0, 1})  # what a label holds: either pair, or one of its values
+
+
+def import_recording(
+    source: str, out: str | Path, *, every: int = 1, size: tuple[int, int] | None = None, max_frames: int | None = None
+) -> dict[str, Any]:
+    """Every `every`-th frame of a video or image folder as `<out>/frames/<index>.png` (its index in
+    the source), resized with INTER_AREA to `size` when given; `<out>/labels/` made empty. The
+    frames are written to a staging folder first, so a failure leaves nothing behind."""
+    out = Path(out).expanduser()
+    frames_dir = out / "frames"
+    if every < 1:
+        raise DataError(f"--every takes a whole number of frames, 1 or more; got {every}")
+    if frames_dir.is_dir() and any(frames_dir.iterdir()):
+        raise DataError(
+            f"{frames_dir} already holds frames; import into a new sequence folder so nothing is overwritten"
+        )
+    frames, _, fps = open_source(source)
+    staging = out / "frames.partial"
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir(parents=True)
+    written, shape = 0, None
+    try:
+        for index, (_, bgr) in enumerate(frames):
+            if index % every:
+                continue
+            if size is not None:
+                bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+            if not cv2.imwrite(str(staging / f"{index:06d}.png"), bgr):
+                raise DataError(f"could not write {staging / f'{index:06d}.png'}; check the disk and the folder")
+            shape, written = bgr.shape, written + 1
+            if max_frames and written >= max_frames:
+                break
+        if written == 0:
+            raise DataError(f"{source} gave no frames; check that it plays")
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if frames_dir.is_dir():
+        frames_dir.rmdir()  # empty: checked above
+    staging.rename(frames_dir)
+    (out / "labels").mkdir(exist_ok=True)
+    return {
+        "source": str(source),
+        "sequence": str(out),
+        "frames": written,
+        "every": every,
+        "size": [int(shape[1]), int(shape[0])],
+        "source_fps": fps,
+    }
+
+
+@dataclass
+class SequenceReport:
+    name: str
+    frames: int = 0
+    labelled: int = 0
+    sizes: set[tuple[int, int]] = field(default_factory=set)
+    values: set[int] = field(default_factory=set)
+    split: str = ""
+    problems: list[str] = field(default_factory=list)  # each: what is wrong, and what fixes it
+
+
+def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceReport:
+    """One sequence folder's frames and labels, and every problem found in them."""
+    report = SequenceReport(folder.name)
+    frames_dir, labels_dir = folder / "frames", folder / label_dir
+    if not frames_dir.is_dir():
+        inside = ", ".join(sorted(p.name for p in folder.iterdir())) or "nothing"
+        report.problems.append(f"no frames/ folder (it holds {inside}): put the frames in {frames_dir}")
+        return report
+    frames = sorted(
+        (p for p in frames_dir.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
+        key=lambda p: natural_key(p.stem),
+    )
+    report.frames = len(frames)
+    if not frames:
+        report.problems.append(f"{frames_dir} holds no .png or .jpg frames: import some (dflow data import)")
+        return report
+    stems = {p.stem for p in frames}
+    labels = {p.stem: p for p in labels_dir.glob("*.png")} if labels_dir.is_dir() else {}
+    unlabelled = [p for p in frames if p.stem not in labels]
+    orphans = sorted(stem for stem in labels if stem not in stems)
+    resized: list[str] = []
+    for frame in frames:
+        image = cv2.imread(str(frame), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            report.problems.append(f"{frame} cannot be decoded: replace or remove it")
+            continue
+        report.sizes.add((image.shape[1], image.shape[0]))
+        label_path = labels.get(frame.stem)
+        if label_path is None:
+            continue
+        report.labelled += 1
+        label = cv2.imread(str(label_path), cv2.IMREAD_UNCHANGED)
+        if label is None or label.dtype != np.uint8 or label.ndim != 2:
+            kind = "cannot be decoded" if label is None else f"is {label.dtype} with shape {label.shape}"
+            report.problems.append(f"{label_path} {kind}: a label is an 8-bit one-channel PNG")
+            continue
+        if label.shape != image.shape[:2]:
+            resized.append(
+                f"{label_path} is {label.shape[1]}x{label.shape[0]}, its frame {image.shape[1]}x{image.shape[0]}"
+            )
+        report.values.update(int(v) for v in np.unique(label))
+    if resized:
+        report.problems.append(
+            f"{len(resized)} label(s) of another size than their frames (first: {resized[0]}): save each label at "
+            "its frame's size"
+        )
+    if unlabelled:
+        report.problems.append(
+            f"{len(unlabelled)} of {len(frames)} frames have no label in {labels_dir} (first: {unlabelled[0].name}): "
+            "label them, or draft them with dflow predict <ckpt> <frames> --as-labels"
+        )
+    if orphans:
+        report.problems.append(f"{len(orphans)} label(s) without a frame (first: {orphans[0]}.png): remove them")
+    if report.values and not any(report.values <= allowed for allowed in MASK_VALUES):
+        shown = ", ".join(str(v) for v in sorted(report.values)[:6]) + (", ..." if len(report.values) > 6 else "")
+        report.problems.append(
+            f"labels hold the values {shown}: a mask holds 0 and 255 (or 0 and 1); any nonzero value is read as "
+            "target, so save the masks without anti-aliasing"
+        )
+    if 0 < report.frames < clip_len:
+        report.problems.append(f"{report.frames} frames, fewer than data.clip_len={clip_len}: it gives no clip")
+    return report
+
+
+def check_root(
+    root: str | Path,
+    *,
+    label_dir: str = "labels",
+    clip_len: int = 4,
+    val_fraction: float = 0.2,
+    test_fraction: float = 0.2,
+    split_seed: int = 0,
+) -> tuple[list[SequenceReport], list[str]]:
+    """Every sequence folder under `root` with its split (splits.yaml, or the seeded split a run
+    makes), and the problems of the root as a whole (a split it cannot make)."""
+    root = Path(root).expanduser()
+    if not root.is_dir():
+        raise DataError(f"{root} is not a folder; give the root that holds one folder per sequence")
+    folders = sorted((p for p in root.iterdir() if p.is_dir()), key=lambda p: natural_key(p.name))
+    if not folders:
+        raise DataError(f"{root} holds no sequence folder: import one (dflow data import <video> --out {root}/<name>)")
+    reports = [check_sequence(folder, label_dir, clip_len) for folder in folders]
+    usable = [r.name for r in reports if r.frames]
+    problems = []
+    try:
+        splits = split_sequences(root, usable, val_fraction, test_fraction, split_seed) if usable else {}
+    except DataError as err:  # too few sequences, or a splits.yaml naming others: the run would stop on it
+        problems.append(str(err))
+        splits = {}
+    for r in reports:
+        r.split = next((split for split, names in splits.items() if r.name in names), "")
+    return reports, problems
+
+
+CHECK_HEAD = ("sequence", "frames", "labelled", "size", "label values", "split", "problems")
+
+
+def check_rows(reports: list[SequenceReport]) -> list[list[Any]]:
+    """One row per sequence under CHECK_HEAD."""
+    return [
+        [
+            r.name,
+            r.frames,
+            r.labelled,
+            ", ".join(f"{w}x{h}" for w, h in sorted(r.sizes)) or "-",
+            " ".join(map(str, sorted(r.values))) or "-",
+            r.split or "-",
+            len(r.problems),
+        ]
+        for r in reports
+    ]

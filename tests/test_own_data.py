@@ -1,0 +1,165 @@
+"""One's own recordings: `dflow data import` into the SPL layout, `dflow data check` before a run,
+draft labels from `dflow predict --as-labels`, and a root without a data set stopping a run."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import zipfile
+
+import cv2
+import numpy as np
+import pytest
+
+from dflow.data.__main__ import main as data_main
+from tests.conftest import run_module
+
+
+def write_video(path, frames: int = 10, size=(64, 48)) -> list[np.ndarray]:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, size)
+    assert writer.isOpened()
+    images = []
+    for t in range(frames):
+        image = np.full((size[1], size[0], 3), 40, np.uint8)
+        image[size[1] // 2 :, :, 1] = 160 + 5 * t
+        writer.write(image)
+        images.append(image)
+    writer.release()
+    return images
+
+
+def data(capsys, *argv: str) -> tuple[int, dict, str]:
+    code = data_main(list(argv))
+    out = capsys.readouterr().out
+    return code, json.loads(out.strip().splitlines()[-1]), out
+
+
+def test_import_writes_every_nth_frame_of_a_video_in_the_spl_layout(tmp_path, capsys):
+    write_video(tmp_path / "match.avi")
+    code, result, _ = data(
+        capsys,
+        "import",
+        str(tmp_path / "match.avi"),
+        "--out",
+        str(tmp_path / "root" / "m1"),
+        "--every",
+        "3",
+        "--size",
+        "32x24",
+    )
+    frames = sorted(p.name for p in (tmp_path / "root" / "m1" / "frames").iterdir())
+    assert code == 0 and result["frames"] == 4 and frames == ["000000.png", "000003.png", "000006.png", "000009.png"]
+    assert cv2.imread(str(tmp_path / "root" / "m1" / "frames" / "000003.png")).shape == (24, 32, 3)
+    assert (tmp_path / "root" / "m1" / "labels").is_dir() and not (tmp_path / "root" / "m1" / "frames.partial").exists()
+
+
+def test_import_overwrites_nothing_and_names_a_source_it_cannot_read(tmp_path, capsys):
+    write_video(tmp_path / "match.avi", frames=3)
+    out = tmp_path / "root" / "m1"
+    assert data(capsys, "import", str(tmp_path / "match.avi"), "--out", str(out))[0] == 0
+    before = {p.name: p.read_bytes() for p in (out / "frames").iterdir()}
+    for source, says in (
+        (tmp_path / "match.avi", "already holds frames"),
+        (tmp_path / "broken.avi", "could not be opened"),
+        (tmp_path / "empty", "holds no images"),
+    ):
+        (tmp_path / "broken.avi").write_bytes(b"not a video")
+        (tmp_path / "empty").mkdir(exist_ok=True)
+        target = out if "already" in says else tmp_path / "root" / source.stem
+        with pytest.raises(SystemExit) as stopped:
+            data_main(["import", str(source), "--out", str(target)])
+        err = capsys.readouterr().err
+        named = out / "frames" if "already" in says else source
+        assert stopped.value.code == 2 and says in err and str(named) in err and "\n" not in err.strip(), err
+    assert {p.name: p.read_bytes() for p in (out / "frames").iterdir()} == before
+    assert not (tmp_path / "root" / "broken").exists() or not any((tmp_path / "root" / "broken").rglob("*.png"))
+
+
+def make_sequence(folder, n: int, size=(32, 24), label_size=None, value: int = 255, unlabelled: int = 0):
+    (folder / "frames").mkdir(parents=True)
+    (folder / "labels").mkdir()
+    for i in range(n):
+        cv2.imwrite(str(folder / "frames" / f"{i:04d}.png"), np.full((size[1], size[0], 3), 90, np.uint8))
+        if i >= n - unlabelled:
+            continue
+        w, h = label_size or size
+        label = np.zeros((h, w), np.uint8)
+        label[h // 2 :] = value
+        cv2.imwrite(str(folder / "labels" / f"{i:04d}.png"), label)
+
+
+def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, capsys):
+    root = tmp_path / "root"
+    make_sequence(root / "good", 6)
+    make_sequence(root / "resized", 5, label_size=(16, 12))
+    make_sequence(root / "soft", 5, value=128)
+    make_sequence(root / "sparse", 6, unlabelled=2)
+    (root / "images_instead" / "images").mkdir(parents=True)
+    (root / "splits.yaml").write_text("train: [good, resized, soft]\nval: [sparse]\ntest: []\n")
+    code, result, printed = data(capsys, "check", str(root))
+    seqs = {s["name"]: s for s in result["sequences"]}
+    assert code == 1 and result["problems"] == 4
+    assert seqs["good"] == {
+        **seqs["good"],
+        "frames": 6,
+        "labelled": 6,
+        "split": "train",
+        "values": [0, 255],
+        "problems": [],
+    }
+    assert seqs["resized"]["problems"] == [
+        f"5 label(s) of another size than their frames (first: {root / 'resized' / 'labels' / '0000.png'} is 16x12, "
+        "its frame 32x24): save each label at its frame's size"
+    ]
+    assert "values 0, 128" in seqs["soft"]["problems"][0] and "0 and 255" in seqs["soft"]["problems"][0]
+    assert seqs["sparse"]["labelled"] == 4 and "2 of 6 frames have no label" in seqs["sparse"]["problems"][0]
+    assert seqs["sparse"]["split"] == "val"
+    assert "no frames/ folder (it holds images)" in seqs["images_instead"]["problems"][0]
+    assert "| good | 6 | 6 | 32x24 | 0 255 | train | 0 |" in printed
+    shutil.rmtree(root / "resized"), shutil.rmtree(root / "soft"), shutil.rmtree(root / "sparse")
+    shutil.rmtree(root / "images_instead")
+    (root / "splits.yaml").unlink()
+    code, result, printed = data(capsys, "check", str(root))  # one sequence: a run could not split it
+    assert code == 1 and "the root: " in printed and "needs at least 3" in printed
+    make_sequence(root / "second", 4)
+    make_sequence(root / "third", 4)
+    code, result, printed = data(capsys, "check", str(root))
+    assert code == 0 and result["problems"] == 0 and "No problems found." in printed
+
+
+def test_draft_labels_from_a_model_are_a_sequence_that_checks_clean(trained, tmp_path, capsys):
+    base, ckpt, frame_paths = trained
+    sequence = tmp_path / "root" / "seq1"
+    (sequence / "frames").mkdir(parents=True)
+    for path in frame_paths[:4]:
+        shutil.copy(path, sequence / "frames" / path.name)
+    result = run_module("dflow.predict", str(ckpt), str(sequence / "frames"), "--as-labels", cwd=base)
+    assert result.returncode == 0, result.stderr[-2000:]
+    labels = sorted((sequence / "labels").glob("*.png"))
+    assert [p.stem for p in labels] == [p.stem for p in frame_paths[:4]]
+    assert set(np.unique(cv2.imread(str(labels[0]), cv2.IMREAD_UNCHANGED))) <= {0, 255}
+    with zipfile.ZipFile(sequence / "cvat_segmentation_mask.zip") as archive:
+        names = set(archive.namelist())
+        assert {"labelmap.txt", "ImageSets/Segmentation/default.txt"} <= names
+        assert {f"SegmentationClass/{p.stem}.png" for p in frame_paths[:4]} <= names
+        assert "target:250,50,83" in archive.read("labelmap.txt").decode()
+    _, checked, _ = data(capsys, "check", str(tmp_path / "root"), "data.clip_len=2")
+    (drafted,) = checked["sequences"]  # the root's one problem: one sequence cannot be split three ways
+    assert drafted["labelled"] == 4 and drafted["problems"] == [] and checked["problems"] == 1
+
+
+def test_a_run_on_a_root_without_the_data_set_stops_in_one_line(tmp_path):
+    (tmp_path / "mine" / "seq" / "images").mkdir(parents=True)
+    result = run_module(
+        "dflow.train",
+        "debug=smoke",
+        f"data.root={tmp_path / 'mine'}",
+        "logger=csv",
+        f"paths.log_dir={tmp_path / 'logs'}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 2, result.stderr[-2000:]
+    line = result.stderr.strip().splitlines()[-1]
+    assert f"data.root={tmp_path / 'mine'} holds no spl data set" in line and "seq/ (images/)" in line, line
+    assert not (tmp_path / "cache").exists()
