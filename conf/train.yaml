@@ -55,6 +55,8 @@ run_name: ${now:%Y-%m-%d}_${now:%H-%M-%S}
 # resume: `last` is this run's own checkpoints/last.ckpt (a fresh start while there is none, so the
 # first launch and a restart after a kill are the same command), or a path to any .ckpt
 ckpt_path: null
+# fine-tune: start from the weights of a checkpoint of the same model (pretrained:<name>, or a .ckpt)
+init: null
 # a NaN or infinite loss or gradient: stop (before the optimiser step, keeping the weights and
 # checkpoints good) | skip (drop that batch's update and go on)
 on_nonfinite: stop

@@ -151,7 +151,9 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
             check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")))
             found.append((run_label(run_dir), {"ckpt": ckpt}))
     if cfg.get("ckpt_path"):
-        ckpt = Path(cfg.ckpt_path).expanduser()
+        from dflow.models.pretrained import resolve
+
+        ckpt = resolve(cfg.ckpt_path)  # pretrained:<name>, or a path
         if not ckpt.is_file():
             raise EvalError(f"ckpt_path={ckpt} does not exist; point it at a .ckpt file of dflow.train")
         run_dir = ckpt.parent.parent

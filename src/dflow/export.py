@@ -4,6 +4,7 @@ and outputs, optionally quantized to int8.
     python -m dflow.export <checkpoint | 'model=... cell=...'> [--out model.onnx] [--mode streaming|window] [--size WxH]
         [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino] [--fold auto|none|colour|flows]
         [--int8 --calibration train|<video or image folder> [--calibration-frames 48]]
+    python -m dflow.export <checkpoint> --weights-only <out.ckpt>
 
 The exported contract (inputs, outputs, the state fed back, the `dflow` metadata) is described in
 `dflow.deploy.onnx`. `--engine openvino` also writes the OpenVINO IR (`<name>.xml` and `.bin`)
@@ -12,6 +13,9 @@ quantization (`dflow.deploy.quantize`) and calibrated on `--calibration`: `train
 the run's own training split (its `.hydra/config.yaml` names it), or a video or image folder.
 Hydra overrides instead of a checkpoint export that model untrained (default --out:
 outputs/export/model.<mode>.onnx), to try a runtime and the state contract before training.
+
+`--weights-only` writes the checkpoint less its optimiser and loop states instead (what a robot,
+a fine-tune's `init=` or a pretrained model in `dflow/models/weights/` needs), and exports nothing.
 
 After writing, every file is run in its engine over `--frames` random frames (the state fed back)
 beside PyTorch, and the largest absolute difference is printed (for int8 it measures the
@@ -32,7 +36,7 @@ from dflow.deploy.quantize import DEFAULT_FRAMES, QuantizationError, quantize, s
 from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
 from dflow.deploy.segmenter import Segmenter
 from dflow.deploy.specs import is_overrides
-from dflow.errors import user_errors
+from dflow.errors import CheckpointError, user_errors
 
 
 def calibration(source: str, checkpoint: Path, size: tuple[int, int], frames: int) -> list:
@@ -49,6 +53,25 @@ def calibration(source: str, checkpoint: Path, size: tuple[int, int], frames: in
             "not there; give --calibration <video or image folder> of frames like the deployment's"
         )
     return split_sequences(datamodule.dataset("train").sequences, size, frames)
+
+
+def write_weights_only(checkpoint: str, out: Path) -> int:
+    import torch
+
+    from dflow.models.checkpoint import read_checkpoint
+    from dflow.models.pretrained import resolve, weights_only
+
+    source = resolve(checkpoint)
+    if not source.is_file():
+        raise CheckpointError(str(source), "does not exist; give a .ckpt written by dflow.train")
+    slim = weights_only(read_checkpoint(source))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(out.name + ".partial")
+    torch.save(slim, partial)
+    partial.replace(out)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB; {source.stat().st_size / 1e6:.2f} MB with its optimiser)")
+    print(json.dumps({"weights_only": str(out), "bytes": out.stat().st_size, "source": str(source)}))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,8 +98,13 @@ def main(argv: list[str] | None = None) -> int:
         "or image folder",
     )  # fmt: skip
     parser.add_argument("--calibration-frames", type=int, default=DEFAULT_FRAMES)
+    parser.add_argument(
+        "--weights-only", metavar="OUT", help="write the checkpoint without its optimiser state; no export"
+    )
     args = parser.parse_args(argv)
     with user_errors("export"):
+        if args.weights_only:
+            return write_weights_only(args.checkpoint, Path(args.weights_only))
         if args.int8 and not args.calibration:  # before any work
             raise QuantizationError("--int8 needs calibration frames: set --calibration train (or a video or folder)")
         if args.calibration and not args.int8:
@@ -91,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             out = Path(args.out)
         elif is_overrides(args.checkpoint):
             out = Path("outputs") / "export" / f"model.{args.mode}.onnx"
+        elif args.checkpoint.startswith("pretrained:"):
+            out = Path("outputs") / "export" / f"{args.checkpoint.split(':', 1)[1]}.{args.mode}.onnx"
         else:
             out = ckpt.with_name(f"{ckpt.stem}.{args.mode}.onnx")
         meta = export_onnx(

@@ -142,6 +142,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
         seed=int(cfg.seed),
         **plain(cfg.get("task") or {}),
     )
+    if cfg.get("init") and resume is None:  # a resumed run has its own weights
+        from dflow.models.pretrained import init_from
+
+        log.info("starting from the weights of %s", init_from(task.net, str(cfg.init), plain(cfg.model)))
     if resume is not None:
         check_fit(resume, saved, task.state_dict())
         max_epochs = int(cfg.trainer.get("max_epochs") or -1)

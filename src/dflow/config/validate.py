@@ -44,6 +44,8 @@ TOP_LEVEL: dict[str, Any] = {
     "test": bool,
     "label": Annotated[str, NonEmpty()] | None,
     "ckpt_path": Annotated[str, NonEmpty()] | None,
+    "init": Annotated[str, NonEmpty()] | None,
+    "allow_other_data": bool,
     # a folder name: Hydra reads run_name=2024 as a number, which names a folder as well
     "run_name": Annotated[str, NonEmpty()] | int | float,
     "task_name": Annotated[str, NonEmpty()],

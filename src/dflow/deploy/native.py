@@ -187,11 +187,12 @@ def export_ir(spec: str, folder: Path) -> Path:
 
     if Path(spec).suffix.lower() in (".xml", ".onnx"):
         return Path(spec)
-    spec = spec if (Path(spec).suffix == ".ckpt" or is_overrides(spec)) else f"model={spec}"
+    known = Path(spec).suffix == ".ckpt" or is_overrides(spec) or spec.startswith("pretrained:")
+    spec = spec if known else f"model={spec}"
     opened = Segmenter.from_overrides if is_overrides(spec) else Segmenter.from_checkpoint
     seg = opened(spec, device="cpu", fold="none")
     net = fold(seg.net, auto_fold(seg.net, exported=True))
-    name = Path(spec).stem if Path(spec).suffix == ".ckpt" else spec.split("=", 1)[-1].split()[0]
+    name = Path(spec).stem if Path(spec).suffix == ".ckpt" else spec.replace(":", "=").split("=", 1)[-1].split()[0]
     onnx = folder / f"{name}.onnx"
     export_onnx(net, onnx, size=seg.size, window=seg.window, threshold=seg.threshold)
     return save_ir(onnx, onnx.with_suffix(".xml"))

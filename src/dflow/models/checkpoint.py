@@ -22,6 +22,25 @@ from dflow.registry import UnknownNameError
 
 # the task's attribute the network is, so the prefix of its weights in the state dict
 NET_PREFIX = "net."
+# pretrained:<name> names dflow/models/weights/<name>.ckpt (dflow.models.pretrained)
+PREFIX = "pretrained:"
+FOLDER = Path(__file__).parent / "weights"
+
+
+def names() -> list[str]:
+    return sorted(p.stem for p in FOLDER.glob("*.ckpt"))
+
+
+def resolve(spec: str | Path) -> Path:
+    """The file of `pretrained:<name>`; any other checkpoint path as it is."""
+    text = str(spec)
+    if not text.startswith(PREFIX):
+        return Path(text).expanduser()
+    path = FOLDER / f"{text[len(PREFIX) :]}.ckpt"
+    if not path.is_file():
+        shown = ", ".join(f"{PREFIX}{n}" for n in names()) or "none"
+        raise CheckpointError(text, f"is not a pretrained model of this installation; there are: {shown}")
+    return path
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
@@ -50,7 +69,7 @@ def net_from_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     """The trained network of the checkpoint at `path`, in eval mode on the CPU, and the
     checkpoint itself; a CheckpointError names the file when it is damaged, foreign, or was
     trained with a model or cell this installation lacks."""
-    path = Path(path).expanduser()
+    path = resolve(path)  # pretrained:<name>, or a path
     if not path.is_file():
         raise CheckpointError(str(path), "does not exist; give a .ckpt file written by dflow.train")
     checkpoint = read_checkpoint(path)
