@@ -199,20 +199,21 @@ def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtim
 
 def test_the_build_stops_naming_what_to_install(runtime, tmp_path, monkeypatch):
     source = native.source_dir()
+    cmake = native.tool("cmake")
     no_openvino = subprocess.run(
-        ["cmake", "-S", str(source), "-B", str(tmp_path / "a"), f"-DOpenVINO_DIR={tmp_path}"],
+        [cmake, "-S", str(source), "-B", str(tmp_path / "a"), f"-DOpenVINO_DIR={tmp_path}"],
         capture_output=True,
         text=True,
     )
     assert no_openvino.returncode != 0 and "pip install openvino" in no_openvino.stderr.replace("\n", " ")
     no_compiler = subprocess.run(
-        ["cmake", "-S", str(source), "-B", str(tmp_path / "b")],
+        [cmake, "-S", str(source), "-B", str(tmp_path / "b")],
         capture_output=True,
         text=True,
         env={**os.environ, "CXX": str(tmp_path / "no-such-c++")},
     )
     assert no_compiler.returncode != 0 and "apt install g++" in no_compiler.stderr.replace("\n", " ")
-    monkeypatch.setattr(native.shutil, "which", lambda name: None)
+    monkeypatch.setattr(native.shutil, "which", lambda name, path=None: None)
     with pytest.raises(NativeError, match="pip install cmake"):
         native.build(tmp_path / "c")
 

@@ -17,6 +17,7 @@ import math
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,15 @@ def openvino_cmake_dir() -> Path:
     return folder
 
 
+def tool_path() -> str:
+    """PATH with this Python's own bin folder first: where `pip install cmake ninja` puts them."""
+    return os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+
+
+def tool(name: str) -> str | None:
+    return shutil.which(name, path=tool_path())
+
+
 def compiler() -> str | None:
     """The C++ compiler CMake would find: $CXX, else c++, g++ or clang++ on PATH."""
     if os.environ.get("CXX"):
@@ -65,17 +75,17 @@ def compiler() -> str | None:
 def build(out: str | Path, *, checks: bool = False, build_type: str = "Release") -> Path:
     """Configure and build the runtime in `out`; returns the folder holding `dflow-stream`."""
     out = Path(out).expanduser().resolve()
-    cmake = shutil.which("cmake")
+    cmake = tool("cmake")
     if cmake is None:
         raise NativeError("CMake is not installed: pip install cmake (or apt install cmake)")
     if compiler() is None:
         raise NativeError("no C++ compiler found: install one with C++17 (apt install g++, or clang), or set CXX")
     configure = [cmake, "-S", str(source_dir()), "-B", str(out), f"-DCMAKE_BUILD_TYPE={build_type}"]
     configure += [f"-DOpenVINO_DIR={openvino_cmake_dir()}", f"-DDFLOW_RUNTIME_CHECKS={'ON' if checks else 'OFF'}"]
-    if shutil.which("ninja") and not (out / "CMakeCache.txt").is_file():
+    if tool("ninja") and not (out / "CMakeCache.txt").is_file():
         configure += ["-G", "Ninja"]
     for step in (configure, [cmake, "--build", str(out), "--parallel"]):
-        done = subprocess.run(step, capture_output=True, text=True)
+        done = subprocess.run(step, capture_output=True, text=True, env={**os.environ, "PATH": tool_path()})
         if done.returncode != 0:
             tail = "\n".join((done.stdout + done.stderr).strip().splitlines()[-15:])
             raise NativeError(f"building the C++ runtime failed ({' '.join(step[:3])} ...):\n{tail}")
