@@ -174,6 +174,8 @@ bool Model::stateful() const { return impl_->stateful; }
 struct Stream::Impl {
   std::shared_ptr<Model::Impl> model;
   ov::InferRequest request;
+  ov::Tensor input, logits;  // the request's own tensors, looked up once
+  std::vector<ov::Tensor> state_in, state_out;
   std::vector<std::uint8_t> rgb, small;
   std::vector<float> prob;
   std::unique_ptr<image::AreaResize> area;
@@ -186,10 +188,7 @@ struct Stream::Impl {
       request.reset_state();
       return;
     }
-    for (const StateSpec& s : model->meta.state) {
-      ov::Tensor t = request.get_tensor(s.input);
-      std::fill_n(t.data<float>(), t.get_size(), 0.f);
-    }
+    for (ov::Tensor& t : state_in) std::fill_n(t.data<float>(), t.get_size(), 0.f);
   }
 
   void check(const Frame& f) const {
@@ -232,19 +231,16 @@ struct Stream::Impl {
       for (int i = 0; i < 256; i++) t[i] = static_cast<float>(i) / 255.f;
       return t;
     }();
-    float* input = request.get_tensor("frame").data<float>();
+    float* x = input.data<float>();
     for (std::size_t i = 0; i < plane; i++)
-      for (int c = 0; c < 3; c++) input[c * plane + i] = scaled[small[3 * i + c]];
+      for (int c = 0; c < 3; c++) x[c * plane + i] = scaled[small[3 * i + c]];
     request.infer();
-    if (!model->stateful)  // an explicit state (an int8 file): each state_out becomes the next state_in
-      for (const StateSpec& s : m.state) {
-        ov::Tensor in = request.get_tensor(s.input);
-        request.get_tensor(s.output).copy_to(in);
-      }
+    // an explicit state (an int8 file): each state_out becomes the next state_in
+    for (std::size_t k = 0; k < state_in.size(); k++) state_out[k].copy_to(state_in[k]);
 
-    const float* logits = request.get_tensor("logits").data<const float>();
+    const float* y = logits.data<const float>();
     prob.resize(plane);
-    for (std::size_t i = 0; i < plane; i++) prob[i] = 1.f / (1.f + std::exp(-logits[i]));
+    for (std::size_t i = 0; i < plane; i++) prob[i] = 1.f / (1.f + std::exp(-y[i]));
     result.width = f.width;
     result.height = f.height;
     result.probability.resize(pixels);
@@ -268,6 +264,13 @@ Stream Model::stream() const {
   auto s = std::make_shared<Stream::Impl>();
   s->model = impl_;
   s->request = impl_->compiled.create_infer_request();
+  s->input = s->request.get_tensor("frame");
+  s->logits = s->request.get_tensor("logits");
+  if (!impl_->stateful)
+    for (const StateSpec& spec : impl_->meta.state) {
+      s->state_in.push_back(s->request.get_tensor(spec.input));
+      s->state_out.push_back(s->request.get_tensor(spec.output));
+    }
   s->reset();
   return Stream(s);
 }

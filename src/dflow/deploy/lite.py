@@ -30,38 +30,52 @@ from dflow.deploy.contract import (
 )
 
 
+def compile_openvino(path: Path, *, threads: int | None = None, precision: str = "fp32") -> tuple[Any, dict, bool]:
+    """(compiled model, dflow metadata, stateful) of an exported file on OpenVINO's CPU plugin: the
+    file checked against its metadata, and a float streaming model's state pairs made variables
+    (`apply_make_stateful_transformation`), so the state stays inside the runtime."""
+    try:
+        import openvino as ov
+        from openvino._offline_transformations import apply_make_stateful_transformation
+    except ImportError:
+        raise ExportError(
+            "engine=openvino needs OpenVINO: pip install 'dflow[openvino]' (or pip install openvino)"
+        ) from None
+    core = ov.Core()
+    model = core.read_model(str(path))
+    meta = read_ir_metadata(model, path)
+
+    def shapes(ports: Any) -> dict[str, list]:
+        return {p.get_any_name(): [int(d) for d in p.get_partial_shape().to_shape()] for p in ports}
+
+    check_contract(path, meta, shapes(model.inputs), shapes(model.outputs))
+    runs = "int8" if meta.get("precision") == "int8" else precision  # an int8 file runs int8
+    # OpenVINO's low-precision pass fails on a stateful int8 graph: an int8 file feeds its state back
+    stateful = meta["mode"] == "streaming" and bool(meta["state"]) and runs != "int8"
+    if stateful:
+        apply_make_stateful_transformation(model, {s["input"]: s["output"] for s in meta["state"]})
+    config: dict[str, Any] = {
+        "PERFORMANCE_HINT": "LATENCY",
+        "INFERENCE_PRECISION_HINT": "bf16" if runs == "bf16" else "f32",
+    }
+    if threads:
+        config["INFERENCE_NUM_THREADS"] = int(threads)
+    return core.compile_model(model, "CPU", config), meta, stateful
+
+
 class Model:
     """An exported streaming or single-frame model, read, checked and compiled once."""
 
     def __init__(self, path: str | Path, *, threads: int | None = None, precision: str = "fp32"):
-        import openvino as ov
-        from openvino._offline_transformations import apply_make_stateful_transformation
-
         path = Path(path)
         if not path.is_file():
             raise ExportError(f"{path} does not exist; write it with python -m dflow.export")
         if precision not in ("fp32", "bf16"):
             raise ExportError(f"precision must be fp32 or bf16; got {precision!r}")
-        core = ov.Core()
-        model = core.read_model(str(path))
-        self.path, self.meta = path, read_ir_metadata(model, path)
+        self.compiled, self.meta, self.stateful = compile_openvino(path, threads=threads, precision=precision)
+        self.path = path
         if self.meta["mode"] == "window":
             raise ExportError(f"{path} was exported in window mode; export with --mode streaming to stream")
-
-        def shapes(ports: Any) -> dict[str, list]:
-            return {p.get_any_name(): [int(d) for d in p.get_partial_shape().to_shape()] for p in ports}
-
-        check_contract(path, self.meta, shapes(model.inputs), shapes(model.outputs))
-        self.stateful = bool(self.meta["state"]) and self.meta.get("precision") != "int8"
-        if self.stateful:
-            apply_make_stateful_transformation(model, {s["input"]: s["output"] for s in self.meta["state"]})
-        config: dict[str, Any] = {
-            "PERFORMANCE_HINT": "LATENCY",
-            "INFERENCE_PRECISION_HINT": "bf16" if precision == "bf16" else "f32",
-        }
-        if threads:
-            config["INFERENCE_NUM_THREADS"] = int(threads)
-        self.compiled = core.compile_model(model, "CPU", config)
         self.size = tuple(self.meta["size"])
         self.threshold = float(self.meta["threshold"])
 

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dflow.deploy.contract import ExportError, check_contract, read_ir_metadata, read_metadata
+from dflow.deploy.contract import ExportError, check_contract, read_metadata
 
 ENGINES = ("onnxruntime", "openvino")
 PRECISIONS = ("fp32", "bf16")
@@ -168,36 +168,13 @@ class OpenVinoModel(ExportedModel):
     engine = "openvino"
 
     def __init__(self, path: str | Path, threads: int | None = None, precision: str = "fp32"):
-        try:
-            import openvino as ov
-        except ImportError:
-            raise ExportError(
-                "engine=openvino needs OpenVINO: pip install 'dflow[openvino]' (or pip install openvino)"
-            ) from None
-        path = Path(path)
-        core = ov.Core()
-        model = core.read_model(str(path))
-        meta = read_ir_metadata(model, path)
+        from dflow.deploy.lite import compile_openvino
+
         if precision not in PRECISIONS + ("int8",):
             raise ExportError(f"OpenVINO runs fp32 or bf16 (or an int8 file); got precision {precision!r}")
+        path = Path(path)
+        self.compiled, meta, self.stateful = compile_openvino(path, threads=threads, precision=precision)
         super().__init__(path, meta, precision)
-
-        def shapes(ports: Any) -> dict[str, list]:
-            return {p.get_any_name(): [int(d) for d in p.get_partial_shape().to_shape()] for p in ports}
-
-        check_contract(path, meta, shapes(model.inputs), shapes(model.outputs))
-        self.stateful = self.streaming and bool(meta["state"]) and self.precision != "int8"
-        if self.stateful:
-            from openvino._offline_transformations import apply_make_stateful_transformation
-
-            apply_make_stateful_transformation(model, {s["input"]: s["output"] for s in meta["state"]})
-        config: dict[str, Any] = {
-            "PERFORMANCE_HINT": "LATENCY",
-            "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
-        }
-        if threads:
-            config["INFERENCE_NUM_THREADS"] = int(threads)
-        self.compiled = core.compile_model(model, "CPU", config)
         self.request = self.compiled.create_infer_request()
         self.outputs = [p.get_any_name() for p in self.compiled.outputs]
 

@@ -98,14 +98,7 @@ def best_checkpoint(run_dir: Path) -> Path | None:
 def run_datamodule(run_dir: Path):
     """The data module of a dflow.train run, built from its `.hydra/config.yaml` (its paths
     resolved here, relative to this working directory as the run's were); None without one."""
-    from omegaconf import OmegaConf
-
     from dflow.data.datamodule import SegmentationDataModule
 
-    path = Path(run_dir) / ".hydra" / "config.yaml"
-    if not path.is_file():
-        return None
-    cfg = OmegaConf.load(path)
-    if "paths" in cfg:
-        cfg.paths.output_dir = str(run_dir)  # the only value that needs Hydra's runtime
-    return SegmentationDataModule(**OmegaConf.to_container(cfg.data, resolve=True))
+    data = resolved_run_data(run_dir)
+    return SegmentationDataModule(**data) if data else None
