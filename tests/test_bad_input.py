@@ -401,8 +401,8 @@ def make_entries(folder: Path, entries: list[tuple[str, bool]], suffixes: list[s
 )
 def test_find_sequences_pairs_frames_and_labels_or_names_the_file(frames, labels):
     """Folder entries named <stem><suffix>; labels None for one label file per frame file. The
-    oracle is the layout's rule: every frame file (.png, .jpg, .jpeg) has the label <stem>.png,
-    every label a frame, and no two frames a stem."""
+    oracle is the layout's rule: a frame file (.png, .jpg, .jpeg) has the label <stem>.png or
+    none, a sequence's frames one label at least, every label a frame, and no two frames a stem."""
     with workdir() as tmp:
         seq = tmp / "data" / "seq"
         make_entries(seq / "frames", [e for e, _ in frames], [x for _, x in frames])
@@ -415,7 +415,8 @@ def test_find_sequences_pairs_frames_and_labels_or_names_the_file(frames, labels
         make_entries(seq / "labels", [e for e, _ in labels], [x for _, x in labels])
         label_files = {p.stem for p in (seq / "labels").iterdir() if p.is_file() and p.suffix == ".png"}
         label_entries = {p.stem for p in (seq / "labels").glob("*.png")}
-        valid = len(set(stems)) == len(stems) and set(stems) <= label_files and label_entries <= set(stems)
+        labelled = not frame_files or bool(set(stems) & label_files)
+        valid = len(set(stems)) == len(stems) and labelled and label_entries <= set(stems)
         before = tree_state(tmp)
         try:
             sequences = find_sequences(tmp / "data")
@@ -426,7 +427,8 @@ def test_find_sequences_pairs_frames_and_labels_or_names_the_file(frames, labels
             assert valid, f"frames {frame_files} and labels {sorted(label_entries)} were accepted"
             if frame_files:
                 assert [p.name for p in sequences["seq"].frames] == frame_files
-                assert [p.name for p in sequences["seq"].labels] == [f"{s}.png" for s in stems]
+                expected = [f"{s}.png" if s in label_files else None for s in stems]
+                assert [p and p.name for p in sequences["seq"].labels] == expected
             else:
                 assert sequences == {}
         assert tree_state(tmp) == before

@@ -102,10 +102,13 @@ def test_splits_yaml_is_honoured_and_checked(spl_root):
         SPLFolder(spl_root, split="train")
 
 
-def test_missing_label_names_the_file(spl_root):
-    missing = spl_root / "seq_1" / "labels" / "00003.png"
-    missing.unlink()
-    with pytest.raises(FileNotFoundError, match="00003.png"):
+def test_a_frame_without_a_label_is_unlabelled_and_a_sequence_without_any_names_its_folder(spl_root):
+    (spl_root / "seq_1" / "labels" / "00003.png").unlink()
+    labels = find_sequences(spl_root)["seq_1"].labels
+    assert [label is None for label in labels] == [False, False, False, True, False, False]
+    for label in (spl_root / "seq_2" / "labels").glob("*.png"):
+        label.unlink()
+    with pytest.raises(FileNotFoundError, match=r"sequence .*seq_2 has no labelled frame: expected .*seq_2/labels/"):
         find_sequences(spl_root)
 
 

@@ -57,8 +57,10 @@ def test_any_resolution_and_one_logit_channel():
 
 
 def test_bad_compositions_are_explained():
-    with pytest.raises(ValueError, match="colours is empty"):
+    with pytest.raises(ValueError, match=r"^model.colours: \[\] is not allowed; it must be a non-empty list"):
         build_model("dflow", colours=[])
+    with pytest.raises(ValueError, match="^model.stem_kernel_size: 4 is not allowed; it must be an odd integer >= 1"):
+        build_model("dflow", stem_kernel_size=4)
     with pytest.raises(KeyError, match="unknown colour 'lab'"):
         build_model("dflow", colours=["rgb", "lab"])
     with pytest.raises(KeyError, match="unknown cell 'gru'"):

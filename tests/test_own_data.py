@@ -94,8 +94,9 @@ def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, ca
     make_sequence(root / "resized", 5, label_size=(16, 12))
     make_sequence(root / "soft", 5, value=128)
     make_sequence(root / "sparse", 6, unlabelled=2)
+    make_sequence(root / "unlabelled", 5, unlabelled=5)
     (root / "images_instead" / "images").mkdir(parents=True)
-    (root / "splits.yaml").write_text("train: [good, resized, soft]\nval: [sparse]\ntest: []\n")
+    (root / "splits.yaml").write_text("train: [good, resized, soft, unlabelled]\nval: [sparse]\ntest: []\n")
     code, result, printed = data(capsys, "check", str(root))
     seqs = {s["name"]: s for s in result["sequences"]}
     assert code == 1 and result["problems"] == 4
@@ -112,11 +113,13 @@ def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, ca
         "its frame 32x24): save each label at its frame's size"
     ]
     assert "values 0, 128" in seqs["soft"]["problems"][0] and "0 and 255" in seqs["soft"]["problems"][0]
-    assert seqs["sparse"]["labelled"] == 4 and "2 of 6 frames have no label" in seqs["sparse"]["problems"][0]
+    assert seqs["sparse"]["labelled"] == 4 and seqs["sparse"]["problems"] == []  # streamed through, not a problem
+    assert seqs["unlabelled"]["labelled"] == 0 and "none of its 5 frames has a label" in seqs["unlabelled"]["problems"][0]
     assert seqs["sparse"]["split"] == "val"
     assert "no frames/ folder (it holds images)" in seqs["images_instead"]["problems"][0]
     assert "| good | 6 | 6 | 32x24 | 0 255 | train | 0 |" in printed
     shutil.rmtree(root / "resized"), shutil.rmtree(root / "soft"), shutil.rmtree(root / "sparse")
+    shutil.rmtree(root / "unlabelled")
     shutil.rmtree(root / "images_instead")
     (root / "splits.yaml").unlink()
     code, result, printed = data(capsys, "check", str(root))  # one sequence: a run could not split it

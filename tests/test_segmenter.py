@@ -105,7 +105,11 @@ def test_a_model_without_state_sees_the_newest_frame_only():
 
 @pytest.mark.parametrize(
     ("kwargs", "says"),
-    [({"mode": "batch"}, "mode must be one of streaming, window"), ({"window": 0}, "window must be at least 1")],
+    [
+        ({"mode": "batch"}, "^mode: 'batch' is not allowed; it must be one of streaming, window$"),
+        ({"window": 0}, r"^window: 0 is not allowed; it must be an integer >= 1 \(frames\)$"),
+        ({"colour_order": "yuv"}, "^colour_order: 'yuv' is not allowed; it must be one of rgb, bgr, yuyv$"),
+    ],
 )
 def test_bad_settings_are_refused(kwargs, says):
     with pytest.raises(ValueError, match=says):

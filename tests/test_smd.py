@@ -305,7 +305,7 @@ def test_rectangle_labels_train_and_the_exact_sea_is_kept_for_scoring(smd_folder
             assert not np.array_equal(rectangle, sea)  # the tilt makes the rectangle weak
     plain = SMDVideos(smd_folder, split="train", clip_len=1, **SMALL_SIZE)
     assert not plain.has_exact
-    with pytest.raises(ValueError, match=r"data\.label.*rectangle.*'box'"):
+    with pytest.raises(ValueError, match=r"^data\.label: 'box' is not allowed; it must be one of horizon, rectangle$"):
         SMDVideos(smd_folder, label="box")
 
 
@@ -518,7 +518,7 @@ def test_disk_cache_decodes_once(smd_folder, tmp_path, monkeypatch):
 
 
 def test_argument_checks(smd_folder):
-    with pytest.raises(ValueError, match="split must be one of"):
+    with pytest.raises(ValueError, match="^split: .* is not allowed; it must be one of train, val, test$"):
         SMDVideos(smd_folder, split="training")
     with pytest.raises(ValueError, match="data.cache"):
         SMDVideos(smd_folder, cache="ram")

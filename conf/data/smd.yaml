@@ -11,8 +11,8 @@ train_clip_len: null   # frames per training clip (null: clip_len; data=spl trai
 width: 320
 height: 240
 batch_size: 4
-# one clip per val/test batch: on a CPU a 320x240 window runs 1.7-2x faster per frame alone than
-# in a batch of 8, whose activations outgrow the caches (docs/training.md); raise it on a GPU
+# one clip per val/test batch: on a CPU a 320x240 window runs faster per frame alone than in a
+# batch of 8, whose activations outgrow the caches; raise it on a GPU
 eval_batch_size: 1
 num_workers: 0
 clip_stride: 1
@@ -20,6 +20,9 @@ eval_clip_stride: 2
 # windows: independent training clips, each from a zero state | streams: each batch slot
 # continues its sequence clip after clip, the state carried (truncated backprop through time)
 train_batches: windows
+# keep the label of every N-th training frame only (1: all): what sparse labelling costs;
+# a recording labelled sparsely just leaves frames without a label (docs/data.md#sparse-labels)
+train_label_every: 1
 max_frames: 300        # the paper's 300 frames per video; null for all
 # horizon: train on the sea below the exact horizon line | rectangle: the paper's weak mask, a
 # rectangle from the horizon's mean height down; the exact sea is then scored too (dice_exact)

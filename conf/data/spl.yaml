@@ -5,15 +5,15 @@ name: spl
 root: null
 clip_len: 4            # frames per val/test window (and deployed window); the label is the last frame's mask
 # frames per training clip (null: clip_len). 8: every frame supervised over a state up to 8 frames
-# old, so that it does not close its own update gate as it ages (docs/training.md)
+# old, so that it does not close its own update gate as it ages (docs/training.md#the-default-recipe)
 train_clip_len: 8
 width: 320             # the paper's input: 1280x960 down-sampled four times
 height: 240
 # clips per optimiser step. 2 clips of 8 frames: as many frames per step as 4 clips of 4, and
-# twice the steps of 4 per epoch (docs/training.md measures both)
+# twice the steps of 4 per epoch
 batch_size: 2
-# one clip per val/test batch: on a CPU a 320x240 window runs 1.7-2x faster per frame alone than
-# in a batch of 8, whose activations outgrow the caches (docs/training.md); raise it on a GPU
+# one clip per val/test batch: on a CPU a 320x240 window runs faster per frame alone than in a
+# batch of 8, whose activations outgrow the caches; raise it on a GPU
 eval_batch_size: 1
 num_workers: 0
 clip_stride: 2         # a training clip ending at every other frame (8-frame clips: each frame in 4)
@@ -21,6 +21,9 @@ eval_clip_stride: 2
 # windows: independent training clips, each from a zero state | streams: each batch slot
 # continues its sequence clip after clip, the state carried (truncated backprop through time)
 train_batches: windows
+# keep the label of every N-th training frame only (1: all): what sparse labelling costs;
+# a recording labelled sparsely just leaves frames without a label (docs/data.md#sparse-labels)
+train_label_every: 1
 val_fraction: 0.2      # used only without splits.yaml; the split is by sequence
 test_fraction: 0.2
 split_seed: 0

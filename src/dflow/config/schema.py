@@ -17,7 +17,10 @@ class FocalLoss(nn.Module):
 the class lives in a module that imports Lightning) and reports a bad value in one line:
 `loss.alpha: 2 is not allowed; it must be a number >= 0 and <= 1 or null`.
 
-This module imports nothing from dflow, nor torch: every class can use it.
+The owner checks its own arguments against the same declaration with `check_arguments`, so a
+rule is written once, in the signature, whether the value comes from a config or from code.
+
+This module imports nothing from dflow but its errors, nor torch: every class can use it.
 """
 
 from __future__ import annotations
@@ -27,8 +30,11 @@ import types
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Annotated, Any, Literal
+
+from dflow.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -232,3 +238,31 @@ def choices(hint: Any) -> tuple[Any, ...]:
     code checks against, e.g. `NONFINITE_POLICIES = choices(NonFinitePolicy)`."""
     base, _ = _split(hint)
     return typing.get_args(base)
+
+
+def bad_value(key: str, value: Any, allowed: str) -> ConfigError:
+    return ConfigError(key, f"{_shown(value)} is not allowed; it must be {allowed}")
+
+
+def _shown(value: Any) -> str:
+    shown = repr(value)
+    return shown if len(shown) <= 60 else shown[:57] + "..."
+
+
+def check_value(key: str, value: Any, hint: Any) -> None:
+    if not fits(value, hint):
+        raise bad_value(key, value, describe(hint))
+
+
+@cache
+def _hints(function: Any) -> dict[str, Any]:
+    return typing.get_type_hints(function, include_extras=True)
+
+
+def check_arguments(function: Any, prefix: str = "", **values: Any) -> None:
+    """Each of `values` against what the parameter of that name declares in `function`'s signature
+    (`SegmentationTask.__init__`, say): ConfigError `<prefix><name>: <value> is not allowed; it
+    must be ...`, the validator's own line."""
+    hints = _hints(function)
+    for name, value in values.items():
+        check_value(prefix + name, value, hints[name])

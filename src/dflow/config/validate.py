@@ -27,7 +27,7 @@ from typing import Annotated, Any, Literal
 
 from omegaconf import DictConfig, OmegaConf
 
-from dflow.config.schema import NonEmpty, Note, Range, describe, fits
+from dflow.config.schema import NonEmpty, Note, Range, bad_value, check_value, describe, fits
 from dflow.config.signatures import Signature, alias, signature_of, source_signature
 from dflow.errors import ConfigError
 
@@ -84,20 +84,6 @@ def unknown_key(prefix: str, key: str, known: Sequence[str], owner: str) -> Conf
     close = difflib.get_close_matches(key, list(known), n=1)
     hint = f"did you mean {prefix}.{close[0]}? " if close else ""
     return ConfigError(f"{prefix}.{key}", f"{owner} takes no such key; {hint}its keys: {', '.join(sorted(known))}")
-
-
-def bad_value(key: str, value: Any, allowed: str) -> ConfigError:
-    return ConfigError(key, f"{_shown(value)} is not allowed; it must be {allowed}")
-
-
-def _shown(value: Any) -> str:
-    shown = repr(value)
-    return shown if len(shown) <= 60 else shown[:57] + "..."
-
-
-def check_value(key: str, value: Any, hint: Any) -> None:
-    if not fits(value, hint):
-        raise bad_value(key, value, describe(hint))
 
 
 def check_section(

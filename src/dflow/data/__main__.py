@@ -68,8 +68,10 @@ def cmd_stats(args, overrides: list[str]) -> dict:
     result = {"dataset": dm.name, "root": str(dm.data_root), "splits": {}}
     for split in SPLITS:
         ds: ClipDataset = dm.dataset(split)
-        coverage = np.array([float(np.mean(s.masks)) for s in ds.sequences])
+        # over the labelled frames: an unlabelled frame's mask is empty, not background
+        coverage = np.array([float(np.mean(s.masks[s.is_labelled])) for s in ds.sequences])
         frames = [len(s.frames) for s in ds.sequences]
+        labelled = [int(s.is_labelled.sum()) for s in ds.sequences]
         loader = DataLoader(ds, batch_size=dm.batch_size, shuffle=False, num_workers=0)
         start, seen = time.perf_counter(), 0
         for clip, *_ in loader:
@@ -80,8 +82,9 @@ def cmd_stats(args, overrides: list[str]) -> dict:
         result["splits"][split] = {
             "sequences": ds.sequence_names,
             "frames": int(sum(frames)),
+            "labelled_frames": int(sum(labelled)),
             "clips": len(ds),
-            "label_coverage_mean": round(float(np.average(coverage, weights=frames)), 4) if frames else None,
+            "label_coverage_mean": round(float(np.average(coverage, weights=labelled)), 4) if frames else None,
             "label_coverage_min": round(float(coverage.min()), 4) if frames else None,
             "label_coverage_max": round(float(coverage.max()), 4) if frames else None,
             "loader_frames_per_s": round(seen / seconds, 1) if seconds > 0 else None,
@@ -89,7 +92,8 @@ def cmd_stats(args, overrides: list[str]) -> dict:
         result["splits"][split]["bad_samples_skipped"] = len(ds.bad_samples.skipped)
         if ds.has_exact:  # how weak the labels are: against the exact ones, per split
             result["splits"][split]["labels"] = label_agreement(
-                (m for s in ds.sequences for m in s.masks), (e for s in ds.sequences for e in s.exact)
+                (s.masks[i] for s in ds.sequences for i in np.flatnonzero(s.is_labelled)),
+                (s.exact[i] for s in ds.sequences for i in np.flatnonzero(s.is_labelled)),
             )
     for split, s in result["splits"].items():
         print(
@@ -113,7 +117,8 @@ def cmd_preview(args, overrides: list[str]) -> dict:
     picks = []
     per_sequence = max(1, args.count // max(1, len(ds.sequences)))
     for seq in ds.sequences:
-        for i in np.linspace(0, len(seq.frames) - 1, per_sequence).round().astype(int):
+        labelled = np.flatnonzero(seq.is_labelled)
+        for i in labelled[np.linspace(0, len(labelled) - 1, per_sequence).round().astype(int)]:
             mask = np.asarray(seq.masks[i])  # tinted, with its outline: the figures' overlay
             picks.append((seq.name, int(i), overlay(np.asarray(seq.frames[i]), mask, label=mask)))
     picks = picks[: args.count]
@@ -193,7 +198,8 @@ def _dump(ds, out: Path, progress: StepProgress) -> int:
             cv2.imwrite(
                 str(folder / "frames" / f"{i:06d}.png"), cv2.cvtColor(np.asarray(seq.frames[i]), cv2.COLOR_RGB2BGR)
             )
-            cv2.imwrite(str(folder / "labels" / f"{i:06d}.png"), np.asarray(seq.masks[i], np.uint8) * 255)
+            if seq.is_labelled[i]:
+                cv2.imwrite(str(folder / "labels" / f"{i:06d}.png"), np.asarray(seq.masks[i], np.uint8) * 255)
             written += 1
             progress.advance(seq.name)
     return written

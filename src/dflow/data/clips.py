@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from dflow.config.schema import Range, choices
+from dflow.config.schema import Range, check_value, choices
 from dflow.data.augment import build_augment
 from dflow.errors import ConfigError, DataError
 
@@ -44,7 +44,6 @@ SPLITS, EVAL_SPLITS = choices(Split), choices(EvalSplit)
 BadSamplePolicy = Literal["error", "skip"]
 CacheMode = Literal["memory", "disk"]
 Fraction = Annotated[float, Range(0, below=1)]  # of a data set's sequences (val_fraction, test_fraction)
-BAD_SAMPLE_POLICIES, CACHE_MODES = choices(BadSamplePolicy), choices(CacheMode)
 # which frames of a clip an item carries masks for: the last (the paper's one-step prediction) or
 # every frame (training on every frame, task.supervise=every)
 ClipMasks = Literal["last", "every"]
@@ -62,8 +61,7 @@ class BadSamples:
     """Applies `data.on_bad_sample`: raise at the first bad file, or skip it and count it."""
 
     def __init__(self, policy: str = "error"):
-        if policy not in BAD_SAMPLE_POLICIES:
-            raise ConfigError("data.on_bad_sample", f"must be one of {', '.join(BAD_SAMPLE_POLICIES)}; got {policy!r}")
+        check_value("data.on_bad_sample", policy, BadSamplePolicy)
         self.policy = policy
         self.skipped: list[str] = []
 
@@ -84,14 +82,21 @@ class DecodedSequence:
     frames: np.ndarray  # (N, H, W, 3) uint8 RGB
     masks: np.ndarray  # (N, H, W) bool
     exact: np.ndarray | None = None  # (N, H, W) bool: exact labels, where the data set has them
+    labelled: np.ndarray | None = None  # (N,) bool: frames that carry a label (None: every frame)
+
+    @property
+    def is_labelled(self) -> np.ndarray:
+        """(N,) bool: which frames carry a label (their masks and exact labels count)."""
+        return np.ones(len(self.frames), bool) if self.labelled is None else np.asarray(self.labelled, bool)
 
 
 def target_fraction(sequences: Iterable[DecodedSequence]) -> float:
-    """The target's share of the label pixels over these sequences (0 where they hold none)."""
+    """The target's share of the labelled frames' pixels over these sequences (0 where they hold none)."""
     target = pixels = 0
     for sequence in sequences:
-        target += int(np.count_nonzero(sequence.masks))
-        pixels += sequence.masks.size
+        labelled = sequence.is_labelled
+        target += int(sum(np.count_nonzero(sequence.masks[i]) for i in np.flatnonzero(labelled)))
+        pixels += int(labelled.sum()) * sequence.masks[0].size
     return target / pixels if pixels else 0.0
 
 
@@ -195,9 +200,14 @@ class ClipDataset(Dataset):
 
     With `clip_masks = "every"` (the data module sets it for training) the mask is every frame's:
     (T, 1, H, W). An item asked for as (index, draw seed, starts) (the stream batches of
-    `dflow.data.streams`) is (clip, mask, {"start": starts, "first": index of the clip's first
-    frame in its sequence}): whether the clip begins its sequence (a carried state is reset
-    there), and where the sequence's warm-up frames are.
+    `dflow.data.streams`, where the data module sets `streamed`) is (clip, mask, {"start": starts,
+    "first": index of the clip's first frame in its sequence}): whether the clip begins its
+    sequence (a carried state is reset there), and where the sequence's warm-up frames are.
+
+    Sparse labels (a sequence's `labelled` flags): a clip scored by its last frame ends on a
+    labelled frame; a training clip with every frame's mask needs one labelled frame (a streamed
+    one none: the state runs through it). Training items then carry {"labelled": (T,) or (1,)
+    bool}, the frames of `mask` the loss may be taken on.
     """
 
     def __init__(self, clip_len: int, clip_stride: int = 1, augment: bool | dict | None = False):
@@ -210,7 +220,9 @@ class ClipDataset(Dataset):
         self.sequences: list[DecodedSequence] = []
         self.clips: list[tuple[int, int]] = []  # (sequence index, index of the clip's last frame)
         self.return_info = False
-        self.clip_masks: ClipMasks = "last"
+        self._clip_masks: ClipMasks = "last"
+        self._streamed = False
+        self._sparse = False
         self.bad_samples = BadSamples("error")
 
     layout: ClassVar[str] = "the data set's files"  # what `holds_data` looks for, for the error without them
@@ -239,6 +251,39 @@ class ClipDataset(Dataset):
         """Whether every sequence carries exact labels."""
         return bool(self.sequences) and all(s.exact is not None for s in self.sequences)
 
+    @property
+    def sparse(self) -> bool:
+        """Whether some frame of some sequence has no label."""
+        return self._sparse
+
+    @property
+    def clip_masks(self) -> ClipMasks:
+        return self._clip_masks
+
+    @clip_masks.setter
+    def clip_masks(self, value: ClipMasks) -> None:
+        self._clip_masks = value
+        self._build_clips()
+
+    @property
+    def streamed(self) -> bool:
+        """Whether the clips are served as stream batches (every clip kept, labelled or not)."""
+        return self._streamed
+
+    @streamed.setter
+    def streamed(self, value: bool) -> None:
+        self._streamed = bool(value)
+        self._build_clips()
+
+    def keep_labels_every(self, every: int) -> None:
+        """Keep the labels of every `every`-th frame of each sequence only (from its first), as a
+        recording labelled that sparsely would have them."""
+        if every < 1:
+            raise ConfigError("data.train_label_every", f"must be >= 1; got {every}")
+        for sequence in self.sequences:
+            sequence.labelled = sequence.is_labelled & (np.arange(len(sequence.frames)) % every == 0)
+        self._build_clips()
+
     def add_sequence(self, sequence: DecodedSequence, bad: BadSamples | None = None) -> None:
         """Add a decoded sequence's clips; one shorter than clip_len is a bad sample (raised or
         skipped and counted by `bad`)."""
@@ -256,11 +301,27 @@ class ClipDataset(Dataset):
             return
         index = len(self.sequences)
         self.sequences.append(sequence)
-        self.clips.extend((index, end) for end in self._clip_ends(n))
+        self.clips.extend((index, end) for end in self._clip_ends(sequence))
+        self._sparse = self._sparse or not sequence.is_labelled.all()
 
-    def _clip_ends(self, n: int) -> range:
-        """The last frames of a sequence's clips: one every clip_stride frames from the first full clip."""
-        return range(self.clip_len - 1, n, self.clip_stride)
+    def _clip_ends(self, sequence: DecodedSequence) -> list[int]:
+        """The last frames of a sequence's clips: one every clip_stride frames from the first full
+        clip, those of them that can be scored where frames are unlabelled (see the class docstring)."""
+        ends = range(self.clip_len - 1, len(sequence.frames), self.clip_stride)
+        labelled = sequence.is_labelled
+        if self._streamed or labelled.all():
+            return list(ends)
+        if self._clip_masks == "every":
+            return [end for end in ends if labelled[end - self.clip_len + 1 : end + 1].any()]
+        kept: list[int] = []  # labelled ends, at least clip_stride frames apart
+        for end in np.flatnonzero(labelled[self.clip_len - 1 :]) + self.clip_len - 1:
+            if not kept or end - kept[-1] >= self.clip_stride:
+                kept.append(int(end))
+        return kept
+
+    def _build_clips(self) -> None:
+        self._sparse = any(not s.is_labelled.all() for s in self.sequences)
+        self.clips = [(i, end) for i, s in enumerate(self.sequences) for end in self._clip_ends(s)]
 
     def lengthen_clips(self, clip_len: int, clip_stride: int) -> list[str]:
         """Serve clips of clip_len frames, clip_stride apart, from the sequences added so far (the
@@ -270,7 +331,7 @@ class ClipDataset(Dataset):
             if value < 1:
                 raise ConfigError(key, f"must be >= 1; got {value}")
         self.clip_len, self.clip_stride = clip_len, clip_stride
-        self.clips = [(i, end) for i, s in enumerate(self.sequences) for end in self._clip_ends(len(s.frames))]
+        self._build_clips()
         return [s.name for s in self.sequences if len(s.frames) < clip_len]
 
     def __len__(self) -> int:
@@ -298,10 +359,15 @@ class ClipDataset(Dataset):
         if self.augment is not None:
             generator = None if draw_seed is None else torch.Generator().manual_seed(draw_seed)
             clip, mask = self.augment(clip, mask, generator)
+        labelled = None
+        if self._sparse and not self.return_info:  # which frames of `mask` the loss may be taken on
+            frames = slice(first, end + 1) if self.clip_masks == "every" else slice(end, end + 1)
+            labelled = torch.from_numpy(np.array(sequence.is_labelled[frames], dtype=bool))
         if starts is not None:
-            return clip, mask, {"start": bool(starts), "first": first}
+            info = {"start": bool(starts), "first": first}
+            return clip, mask, info if labelled is None else {**info, "labelled": labelled}
         if not self.return_info:
-            return clip, mask
+            return (clip, mask) if labelled is None else (clip, mask, {"labelled": labelled})
         info: dict[str, Tensor | int] = {"sequence": seq_index, "end": end}
         if self.has_exact:
             info["exact"] = torch.from_numpy(np.asarray(sequence.exact[end], dtype=np.float32)).unsqueeze(0)

@@ -18,7 +18,7 @@ from torch.utils.data import DataLoader, Sampler
 
 import dflow.data.folder  # noqa: F401  registers the built-in data sets
 import dflow.data.smd  # noqa: F401
-from dflow.config.schema import NonEmpty, Note, Range, choices
+from dflow.config.schema import NonEmpty, Note, Range, check_arguments
 from dflow.data.clips import ClipMasks
 from dflow.data.staging import read_metadata
 from dflow.data.streams import StreamBatchSampler
@@ -30,7 +30,6 @@ log = logging.getLogger(__name__)
 # how training clips are batched: independent windows from a zero state, or streams whose slots
 # continue their sequences batch after batch with the state carried (dflow.data.streams)
 TrainBatches = Literal["windows", "streams"]
-TRAIN_BATCHES = choices(TrainBatches)
 
 
 def synthetic_folder(name: str, synthetic: dict[str, Any], cache_dir: str | Path) -> Path:
@@ -185,6 +184,8 @@ class SegmentationDataModule(L.LightningDataModule):
     sequences (`dflow.data.streams`; clip_stride is then train_clip_len). The attribute `train_masks` says whether
     training items carry the last frame's mask or every frame's; `dflow.train` sets it from the
     task's `supervise`.
+    `train_label_every` keeps the label of every N-th frame of each training sequence only, to
+    measure what sparser labelling costs (docs/data.md#sparse-labels); val and test keep theirs.
     `batch_size` is the training batch of one optimiser step: with N processes (DDP) each loads
     batch_size / N clips; `eval_batch_size` is per process. `seed` orders the training clips.
     Keys this class does not name (`label_dir`, `max_frames`, `on_bad_sample`, `cache`, ...) go to
@@ -205,6 +206,7 @@ class SegmentationDataModule(L.LightningDataModule):
         clip_stride: Annotated[int, Range(1), Note("frames between clip ends")] = 1,
         eval_clip_stride: Annotated[int, Range(1)] | None = None,
         train_batches: TrainBatches = "windows",
+        train_label_every: Annotated[int, Range(1), Note("keep every N-th frame's training label")] = 1,
         augment: bool | dict | None = True,
         synthetic: dict[str, Any] | None = None,
         smoke_synthetic: dict[str, Any] | None = None,
@@ -223,9 +225,17 @@ class SegmentationDataModule(L.LightningDataModule):
         self.batch_size = batch_size
         self.eval_batch_size = eval_batch_size or batch_size
         self.num_workers = num_workers
-        if train_batches not in TRAIN_BATCHES:
-            raise ConfigError("data.train_batches", f"must be one of {', '.join(TRAIN_BATCHES)}; got {train_batches!r}")
+        check_arguments(
+            SegmentationDataModule.__init__,
+            "data.",
+            clip_len=clip_len,
+            train_clip_len=train_clip_len,
+            batch_size=batch_size,
+            train_batches=train_batches,
+            train_label_every=train_label_every,
+        )
         self.train_batches = train_batches
+        self.train_label_every = train_label_every
         self.train_masks: ClipMasks = "last"
         self.clip_stride = self.train_clip_len if train_batches == "streams" else clip_stride
         self.eval_clip_stride = eval_clip_stride or clip_stride
@@ -264,6 +274,9 @@ class SegmentationDataModule(L.LightningDataModule):
             key, clip_len = "data.clip_len", self.clip_len
             if split == "train":
                 self.datasets[split].clip_masks = self.train_masks
+                self.datasets[split].streamed = self.train_batches == "streams"
+                if self.train_label_every > 1:
+                    self.datasets[split].keep_labels_every(self.train_label_every)
                 if self.train_clip_len != self.clip_len:
                     key, clip_len = "data.train_clip_len", self.train_clip_len
                     short = self.datasets[split].lengthen_clips(clip_len, self.clip_stride)

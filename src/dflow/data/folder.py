@@ -1,12 +1,14 @@
 """The SPL folder layout: sequences of frames with one 8-bit mask per frame.
 
     <root>/<sequence>/frames/<stem>.png|jpg
-    <root>/<sequence>/labels/<stem>.png        8-bit, nonzero = target
+    <root>/<sequence>/labels/<stem>.png        8-bit, nonzero = target; may be left out for some frames
     <root>/splits.yaml                         optional: {train: [...], val: [...], test: [...]}
 
 Without splits.yaml the sequences are split deterministically, by sequence and never by frame,
 so no test frame has a near-duplicate neighbour in training. A sample is a clip of `clip_len`
 consecutive frames labelled by the mask of its last frame, resized to the network's input.
+A frame may have no label: it is streamed through (training carries the state over it) and never
+scored; each sequence needs one labelled frame at least.
 """
 
 from __future__ import annotations
@@ -22,9 +24,8 @@ import cv2
 import numpy as np
 import yaml
 
-from dflow.config.schema import Range
+from dflow.config.schema import Range, check_arguments
 from dflow.data.clips import (
-    CACHE_MODES,
     SPLITS,
     BadSampleError,
     BadSamplePolicy,
@@ -40,7 +41,7 @@ from dflow.data.clips import (
     good_runs,
 )
 from dflow.data.progress import StepProgress
-from dflow.errors import ConfigError, DataError
+from dflow.errors import DataError
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -56,7 +57,7 @@ JPEG_END = b"\xff\xd9"
 class Sequence:
     name: str
     frames: tuple[Path, ...]
-    labels: tuple[Path, ...]
+    labels: tuple[Path | None, ...]  # None: the frame is unlabelled (streamed through, not scored)
 
 
 def natural_key(text: str) -> list:
@@ -65,7 +66,8 @@ def natural_key(text: str) -> list:
 
 
 def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Sequence]:
-    """Every `<root>/<sequence>/frames` folder with its labels (from `label_dir`), frames in natural order."""
+    """Every `<root>/<sequence>/frames` folder with its labels (from `label_dir`; None for a frame
+    without one), frames in natural order. A sequence needs at least one labelled frame."""
     root = Path(root)
     sequences: dict[str, Sequence] = {}
     if not root.is_dir():
@@ -86,18 +88,18 @@ def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Seq
                     f"{seq_dir / label_dir / frame.stem}.png; keep one of them"
                 )
             label = seq_dir / label_dir / f"{frame.stem}.png"
-            if not label.is_file():
-                raise MissingDataError(
-                    f"frame {frame} has no label: expected {label} (an 8-bit PNG, nonzero = target); "
-                    "add it or remove the frame"
-                )
-            labels.append(label)
+            labels.append(label if label.is_file() else None)
         stems = {p.stem for p in frames}
         orphans = sorted(p for p in (seq_dir / label_dir).glob("*.png") if p.stem not in stems)
         if orphans:
             raise MissingDataError(
                 f"label {orphans[0]} has no frame in {frames_dir} ({len(orphans)} label(s) without a frame); "
                 "add the frames or remove the labels"
+            )
+        if frames and not any(labels):
+            raise MissingDataError(
+                f"sequence {seq_dir} has no labelled frame: expected {seq_dir / label_dir}/<frame stem>.png (an 8-bit "
+                "PNG, nonzero = target) for some of its frames; label some, or move the sequence out of the root"
             )
         if frames:
             sequences[seq_dir.name] = Sequence(seq_dir.name, tuple(frames), tuple(labels))
@@ -260,36 +262,42 @@ def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.
     return _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0
 
 
-def exact_labels(seq: Sequence, exact_dir: str | None) -> tuple[Path, ...] | None:
-    """The exact label of every frame of `seq` in `<sequence>/<exact_dir>/`, or None unless all exist."""
+def exact_labels(seq: Sequence, exact_dir: str | None) -> tuple[Path | None, ...] | None:
+    """The exact label of every labelled frame of `seq` in `<sequence>/<exact_dir>/` (None for an
+    unlabelled frame), or None unless all exist."""
     if not exact_dir:
         return None
-    paths = tuple(p.parent.parent / exact_dir / p.name for p in seq.labels)
-    if paths == seq.labels or not all(p.is_file() for p in paths):
+    paths = tuple(None if p is None else p.parent.parent / exact_dir / p.name for p in seq.labels)
+    if paths == seq.labels or not all(p.is_file() for p in paths if p is not None):
         return None
     return paths
 
 
 def _decode_sequence(
-    seq: Sequence, width: int, height: int, exact: tuple[Path, ...] | None = None
+    seq: Sequence, width: int, height: int, exact: tuple[Path | None, ...] | None = None
 ) -> dict[str, np.ndarray]:
     """Every frame and label of a sequence, decoded once: frames (N, H, W, 3) uint8, masks (N, H, W)
-    bool, good (N,) bool (False where the pair could not be used; its pixels are zeros), and with
-    `exact` label paths, exact (N, H, W) bool."""
+    bool, labelled (N,) bool (False where a frame has no label; its mask is zeros), good (N,) bool
+    (False where the pair could not be used; its pixels are zeros), and with `exact` label paths,
+    exact (N, H, W) bool."""
     n = len(seq.frames)
     frames = np.zeros((n, height, width, 3), np.uint8)
     masks = np.zeros((n, height, width), bool)
     exact_masks = np.zeros((n, height, width), bool)
     good = np.zeros(n, bool)
+    labelled = np.array([label is not None for label in seq.labels], bool)
     for i, (frame, label) in enumerate(zip(seq.frames, seq.labels, strict=True)):
         try:
-            frames[i], masks[i] = _decode_pair(frame, label, width, height)
-            if exact is not None:
-                exact_masks[i] = _decode_pair(frame, exact[i], width, height)[1]
+            if label is None:
+                frames[i] = _resize(_read_rgb(frame), width, height, cv2.INTER_AREA)
+            else:
+                frames[i], masks[i] = _decode_pair(frame, label, width, height)
+                if exact is not None:
+                    exact_masks[i] = _decode_pair(frame, exact[i], width, height)[1]
             good[i] = True
         except BadSampleError:
             pass
-    arrays = {"frames": frames, "masks": masks, "good": good}
+    arrays = {"frames": frames, "masks": masks, "labelled": labelled, "good": good}
     if exact is not None:
         arrays["exact"] = exact_masks
     return arrays
@@ -329,10 +337,16 @@ class SPLFolder(ClipDataset):
         cache_dir: str | Path | None = None,
     ):
         super().__init__(clip_len, clip_stride, augment)
-        if split not in SPLITS:
-            raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-        if cache not in CACHE_MODES:
-            raise ConfigError("data.cache", f"must be one of {', '.join(CACHE_MODES)}; got {cache!r}")
+        check_arguments(SPLFolder.__init__, split=split)
+        check_arguments(
+            SPLFolder.__init__,
+            "data.",
+            val_fraction=val_fraction,
+            test_fraction=test_fraction,
+            split_seed=split_seed,
+            on_bad_sample=on_bad_sample,
+            cache=cache,
+        )
         self.root = Path(root)
         self.split = split
         if not self.root.is_dir():
@@ -352,7 +366,7 @@ class SPLFolder(ClipDataset):
         progress = StepProgress(f"decoding {self.root.name} ({split})", len(names), "sequences")
         for name in names:
             seq = sequences[name]
-            sources = seq.frames + seq.labels + (exact[name] or ())
+            sources = [p for p in seq.frames + seq.labels + (exact[name] or ()) if p is not None]
             key = f"spl_{file_signature(sources)}_{width}x{height}"
             decoded = cached_arrays(
                 key,
@@ -361,9 +375,12 @@ class SPLFolder(ClipDataset):
             )  # progress only where a sequence is decoded, not where it comes from the cache
             for i in np.flatnonzero(~np.asarray(decoded["good"])):
                 try:  # decode the bad pair again for its message: raises or counts it
-                    _decode_pair(seq.frames[i], seq.labels[i], width, height)
-                    if exact[name] is not None:
-                        _decode_pair(seq.frames[i], exact[name][i], width, height)
+                    if seq.labels[i] is None:
+                        _read_rgb(seq.frames[i])
+                    else:
+                        _decode_pair(seq.frames[i], seq.labels[i], width, height)
+                        if exact[name] is not None:
+                            _decode_pair(seq.frames[i], exact[name][i], width, height)
                 except BadSampleError as err:
                     self.bad_samples(err)
             runs = good_runs(np.asarray(decoded["good"]))
@@ -371,7 +388,9 @@ class SPLFolder(ClipDataset):
                 label = name if (start, stop) == (0, len(seq.frames)) else f"{name}[{start}:{stop}]"
                 frames, masks = decoded["frames"][start:stop], decoded["masks"][start:stop]
                 exact_masks = decoded["exact"][start:stop] if "exact" in decoded else None
-                self.add_sequence(DecodedSequence(label, frames, masks, exact_masks), self.bad_samples)
+                labelled = np.asarray(decoded["labelled"][start:stop]) if "labelled" in decoded else None
+                sequence = DecodedSequence(label, frames, masks, exact_masks, labelled)
+                self.add_sequence(sequence, self.bad_samples)
         progress.close()
         self.bad_samples.report(f"{self.root} ({split})")
 

@@ -6,7 +6,8 @@ fix before anything trains.
     dflow data check data/mine
 
 A sequence is `<root>/<sequence>/frames/<stem>.png|jpg` with `<root>/<sequence>/labels/<stem>.png`
-(8-bit, 0 and 255, or 0 and 1). `import` leaves `labels/` empty for a labelling tool to fill, or for
+(8-bit, 0 and 255, or 0 and 1) for the frames that are labelled (some may be left out). `import`
+leaves `labels/` empty for a labelling tool to fill, or for
 `dflow predict <ckpt> <root>/<sequence>/frames --as-labels` to draft.
 """
 
@@ -134,10 +135,10 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
             f"{len(resized)} label(s) of another size than their frames (first: {resized[0]}): save each label at "
             "its frame's size"
         )
-    if unlabelled:
+    if len(unlabelled) == len(frames):  # some unlabelled frames are fine: they are streamed through
         report.problems.append(
-            f"{len(unlabelled)} of {len(frames)} frames have no label in {labels_dir} (first: {unlabelled[0].name}): "
-            "label them, or draft them with dflow predict <ckpt> <frames> --as-labels"
+            f"none of its {len(frames)} frames has a label in {labels_dir}: label some (every 5th or 10th frame is "
+            "enough to start), or draft them with dflow predict <ckpt> <frames> --as-labels"
         )
     if orphans:
         report.problems.append(f"{len(orphans)} label(s) without a frame (first: {orphans[0]}.png): remove them")

@@ -61,10 +61,8 @@ import cv2
 import numpy as np
 import scipy.io
 
-from dflow.config.schema import Range
+from dflow.config.schema import Note, Range, check_arguments
 from dflow.data.clips import (
-    CACHE_MODES,
-    SPLITS,
     BadSampleError,
     BadSamplePolicy,
     BadSamples,
@@ -79,7 +77,6 @@ from dflow.data.clips import (
     good_runs,
 )
 from dflow.data.folder import natural_key, split_sequences
-from dflow.errors import ConfigError
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -130,6 +127,7 @@ def horizon_mask(
     return side * np.sign(ny) >= 0
 
 
+# horizon: the sea below the exact horizon line | rectangle: the paper's weak mask
 Label = Literal["horizon", "rectangle"]
 
 
@@ -456,12 +454,6 @@ def _decode_video(
 # The data set
 
 
-def _check_positive(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
-        raise ConfigError(name, f"must be an integer >= 1; got {value!r}")
-    return int(value)
-
-
 @DATASETS.register("smd")
 class SMDVideos(ClipDataset):
     """Clips from the SMD on-board videos, the target being the sea below the horizon.
@@ -484,8 +476,8 @@ class SMDVideos(ClipDataset):
         root: str | Path,
         split: Split = "train",
         clip_len: int = 4,
-        width: int = 320,
-        height: int = 240,
+        width: Annotated[int, Range(1), Note("pixels")] = 320,
+        height: Annotated[int, Range(1), Note("pixels")] = 240,
         clip_stride: int = 1,
         val_fraction: Fraction = 0.1,
         test_fraction: Fraction = 0.2,
@@ -498,20 +490,20 @@ class SMDVideos(ClipDataset):
         cache_dir: str | Path | None = None,
     ):
         super().__init__(clip_len, clip_stride, augment)
-        if split not in SPLITS:
-            raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-        if cache not in CACHE_MODES:
-            raise ConfigError("data.cache", f"must be one of {', '.join(CACHE_MODES)}; got {cache!r}")
-        width, height = _check_positive("data.width", width), _check_positive("data.height", height)
-        if max_frames is not None:
-            max_frames = _check_positive("data.max_frames", max_frames)
+        check_arguments(SMDVideos.__init__, split=split)
+        check_arguments(
+            SMDVideos.__init__,
+            "data.",
+            width=width,
+            height=height,
+            max_frames=max_frames,
+            label=label,
+            on_bad_sample=on_bad_sample,
+            cache=cache,
+        )
         self.root = Path(root)
         self.split = split
         self.max_frames = max_frames
-        if label not in ("horizon", "rectangle"):
-            raise ConfigError(
-                "data.label", f"must be horizon (the exact sea) or rectangle (the paper's weak mask); got {label!r}"
-            )
         self.label = label
         if not self.root.is_dir():
             raise MissingDataError(

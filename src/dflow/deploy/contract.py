@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
@@ -16,7 +16,11 @@ from dflow.errors import UserError
 
 # what a runtime feeds `frame`; every export records it in its metadata as "input"
 INPUT = {"colour_order": "rgb", "layout": "nchw", "scale": 255, "resize": "area"}
-COLOUR_ORDERS = ("rgb", "bgr", "yuyv")
+ColourOrder = Literal["rgb", "bgr", "yuyv"]
+COLOUR_ORDERS = get_args(ColourOrder)
+# the number formats a model runs in (int8: an int8 export)
+Precision = Literal["fp32", "bf16", "int8"]
+PRECISIONS = get_args(Precision)
 
 
 class ExportError(UserError, ValueError):

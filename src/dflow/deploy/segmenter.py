@@ -37,14 +37,15 @@ from __future__ import annotations
 import collections
 import logging
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
 from dflow.cells.base import channels_last_weights
-from dflow.deploy.contract import COLOUR_ORDERS, at_frame_size, resize_area, to_rgb
+from dflow.config.schema import Note, Range, check_arguments
+from dflow.deploy.contract import ColourOrder, Precision, at_frame_size, resize_area, to_rgb
 from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
@@ -54,8 +55,7 @@ from dflow.models.base import SegmentationModel
 
 log = logging.getLogger(__name__)
 
-MODES = ("streaming", "window")
-PRECISIONS = ("fp32", "bf16", "int8")
+Mode = Literal["streaming", "window"]
 DEFAULT_SIZE = (320, 240)
 
 
@@ -72,26 +72,19 @@ class Segmenter:
         net: SegmentationModel | ExportedModel,
         *,
         size: tuple[int, int] = DEFAULT_SIZE,
-        mode: str = "streaming",
-        window: int = 4,
+        mode: Mode = "streaming",
+        window: Annotated[int, Range(1), Note("frames")] = 4,
         threshold: float = 0.5,
-        colour_order: str = "rgb",
+        colour_order: ColourOrder = "rgb",
         device: str | torch.device | None = None,
-        precision: str = "fp32",
+        precision: Precision = "fp32",
         fold: str = "auto",
     ):
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
-        if colour_order not in COLOUR_ORDERS:
-            raise ValueError(f"colour_order must be one of {', '.join(COLOUR_ORDERS)}; got {colour_order!r}")
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}; got {precision!r}")
+        check_arguments(Segmenter.__init__, mode=mode, window=window, colour_order=colour_order, precision=precision)
         if precision == "int8" and not (isinstance(net, ExportedModel) and net.precision == "int8"):
             raise ValueError(
                 "int8 runs an int8 file: write one with python -m dflow.export <ckpt> --int8 --calibration train"
             )
-        if int(window) < 1:
-            raise ValueError(f"window must be at least 1 frame; got {window}")
         width, height = (int(v) for v in size)
         if width < 1 or height < 1:
             raise ValueError(f"size must be a positive (width, height); got {size}")

@@ -35,7 +35,6 @@ TORCH_ENGINES = ("eager", "compiled")
 EXPORTED_ENGINES = ("onnxruntime", "openvino")
 ENGINES = TORCH_ENGINES + EXPORTED_ENGINES
 DEPLOYABLE = ("eager", "onnxruntime", "openvino")
-PRECISIONS = ("fp32", "bf16", "int8")
 # the precisions each engine runs
 ENGINE_PRECISIONS = {
     "eager": ("fp32", "bf16"),

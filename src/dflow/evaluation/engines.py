@@ -25,6 +25,7 @@ from typing import Any
 
 import torch
 
+from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.runtimes import ENGINES
 from dflow.errors import UserError
 from dflow.evaluation.cpu import bf16_native_here
@@ -33,7 +34,6 @@ from dflow.models.base import SegmentationModel
 
 log = logging.getLogger(__name__)
 
-PRECISIONS = ("fp32", "bf16", "int8")
 FP32_TOLERANCE = 0.005  # |Dice(engine) - Dice(PyTorch)| an fp32 engine must stay within
 
 

@@ -69,15 +69,18 @@ class Recorder:
     """What one runtime's pass over the chained frames gives: counts per frame, times, memory, and
     the masks of the first and the last pass."""
 
-    def __init__(self, labels: np.ndarray, total: int):
+    def __init__(self, labels: np.ndarray, total: int, labelled: np.ndarray | None = None):
         self.labels, self.total, self.length = labels, total, len(labels)
+        # an unlabelled frame (sparse labels) is streamed and counts nothing
+        self.labelled = np.ones(len(labels), bool) if labelled is None else labelled
         self.counts = np.zeros((total, 3), np.int64)
         self.last = np.zeros(labels.shape, bool)
         self.last_start = (total // self.length - 1) * self.length
 
     def add(self, n: int, mask: np.ndarray) -> None:
         i = n % self.length
-        self.counts[n] = frame_counts(mask, self.labels[i])
+        if self.labelled[i]:
+            self.counts[n] = frame_counts(mask, self.labels[i])
         if n >= self.last_start:
             self.last[i] = mask
 
@@ -101,7 +104,14 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
     for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
         first = dice(rec.counts[rec.length + a : rec.length + b])  # the second pass: every sequence after a cut
         last = dice(rec.counts[rec.last_start + a : rec.last_start + b])
-        fresh_counts = np.array([frame_counts(m, lab) for m, lab in zip(fresh[a:b], rec.labels[a:b], strict=True)])
+        fresh_counts = np.array(
+            [
+                frame_counts(m, lab)
+                for m, lab, k in zip(fresh[a:b], rec.labels[a:b], rec.labelled[a:b], strict=True)
+                if k
+            ],
+            np.int64,
+        ).reshape(-1, 3)
         agrees = agreement(rec.last[a:b], fresh[a:b])
         per_sequence.append(
             {
@@ -140,11 +150,20 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
     }
 
 
-def run_cpp(args, model: Path, folder: Path, frames: np.ndarray, labels: np.ndarray, repeat: int, starts: list[int]):
+def run_cpp(
+    args,
+    model: Path,
+    folder: Path,
+    frames: np.ndarray,
+    labels: np.ndarray,
+    repeat: int,
+    starts: list[int],
+    labelled: np.ndarray,
+):
     height, width = frames.shape[1:3]
     chained = folder / "pass.rgb"
     frames.tofile(chained)
-    rec = Recorder(labels, len(frames) * repeat)
+    rec = Recorder(labels, len(frames) * repeat, labelled)
     every = window_and_every(rec.total)[1]
     options = {"threads": args.threads, "precision": args.precision, "repeat": repeat, "rss_every": every}
     command = stream_command(
@@ -179,12 +198,14 @@ def run_cpp(args, model: Path, folder: Path, frames: np.ndarray, labels: np.ndar
     return rec, ms, summary["rss_kb_every"], np.concatenate(fresh)
 
 
-def run_python(args, model: Path, frames: np.ndarray, labels: np.ndarray, repeat: int, starts: list[int]):
+def run_python(
+    args, model: Path, frames: np.ndarray, labels: np.ndarray, repeat: int, starts: list[int], labelled: np.ndarray
+):
     from dflow.deploy.segmenter import Segmenter
 
     limit_threads(args.threads)
     seg = Segmenter.load(model, engine="openvino", precision=args.precision, threads=args.threads)
-    rec = Recorder(labels, len(frames) * repeat)
+    rec = Recorder(labels, len(frames) * repeat, labelled)
     ms, rss, every = np.zeros(rec.total), [], window_and_every(rec.total)[1]
     for n in range(rec.total):
         start = time.perf_counter()
@@ -211,13 +232,14 @@ def match(args) -> dict[str, Any]:
     sequences = datamodule.dataset("test").sequences
     frames = np.concatenate([s.frames for s in sequences])
     labels = np.concatenate([s.masks for s in sequences]).astype(bool)
+    labelled = np.concatenate([s.is_labelled for s in sequences])
     starts = [int(v) for v in np.cumsum([0] + [len(s.frames) for s in sequences[:-1]])]
     repeat = max(2, math.ceil(args.frames / len(frames)))
     with tempfile.TemporaryDirectory(prefix="dflow-match-") as scratch:
         folder = Path(scratch)
         model = export_ir(str(ckpt), folder)
-        cpp = run_cpp(args, model, folder, frames, labels, repeat, starts)
-        python = run_python(args, model, frames, labels, repeat, starts)
+        cpp = run_cpp(args, model, folder, frames, labels, repeat, starts, labelled)
+        python = run_python(args, model, frames, labels, repeat, starts, labelled)
     result = {
         "checkpoint": str(ckpt),
         "size": [int(frames.shape[2]), int(frames.shape[1])],

@@ -4,7 +4,8 @@ one frame at a time, the state carried, as `dflow.Segmenter` streams it on a rob
 For each frame the model sees the frame alone (a recurrent model: `step` with the state of the
 frames before; a model without a state: its forward on that frame), in fp32 and eagerly, as the
 Segmenter's defaults do; the mask is `logits > logit_threshold`. The counts are pooled over every
-frame of every sequence, as the window-mode Dice is pooled over clips:
+labelled frame of every sequence (an unlabelled one is streamed through and not scored), as the
+window-mode Dice is pooled over clips:
 
     dice_stream                 2 |P & T| / (|P| + |T|)        over all frames
     iou_stream                  |P & T| / |P | T|
@@ -279,7 +280,14 @@ def count_sequences(
             edge = drift_window(n, drift_frames)
             previous = None
             states: list[float] | None = [] if curves is not None else None
+            labelled = sequence.is_labelled
             for t, pred in enumerate(stream_masks(net, sequence.frames, logit_threshold, states, factor)):
+                if previous is not None:  # agreement needs no label: every consecutive pair counts
+                    counts.agreement += float((previous == pred).float().mean())
+                    counts.pairs += 1
+                previous = pred
+                if not labelled[t]:  # streamed through, the state carried, and not scored
+                    continue
                 target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
                 found = confusion(pred, target)  # counted once, added wherever frame t belongs
                 _add(counts, "", found)
@@ -297,12 +305,8 @@ def count_sequences(
                         if window:
                             shown = window_mask(net, sequence.frames, t, window, logit_threshold, factor)
                             _add(counts, f"window_{prefix}", confusion(shown, target))
-                if previous is not None:
-                    counts.agreement += float((previous == pred).float().mean())
-                    counts.pairs += 1
-                previous = pred
             counts.frames += n
-            counts.pixels += n * sequence.masks[0].size
+            counts.pixels += int(labelled.sum()) * sequence.masks[0].size
             counts.sequences += 1
             counts.exact_sequences += sequence.exact is not None
     finally:

@@ -6,15 +6,13 @@ from typing import Literal
 
 from torch import Tensor
 
-from dflow.config.schema import choices
+from dflow.config.schema import check_value
 
 Reduction = Literal["mean", "sum", "none"]
-REDUCTIONS = choices(Reduction)
 
 
 def check_reduction(reduction: str) -> str:
-    if reduction not in REDUCTIONS:
-        raise ValueError(f"reduction must be one of {', '.join(REDUCTIONS)}; got {reduction!r}")
+    check_value("loss.reduction", reduction, Reduction)
     return reduction
 
 

@@ -24,7 +24,7 @@ from torch import Tensor, nn
 
 from dflow.cells.base import RecurrentCell, State
 from dflow.colour import build_colour
-from dflow.config.schema import NonEmpty, Note, Odd, Range
+from dflow.config.schema import NonEmpty, Note, Odd, Range, check_arguments
 from dflow.models.base import RecurrentModel
 from dflow.models.resolution import upsample_logits
 from dflow.registry import CELLS, MODELS
@@ -123,14 +123,17 @@ class DFlow(RecurrentModel):
         stem_kernel_size: Annotated[int, Odd(), Range(1), Note("the stem's kernel; odd keeps the cell size")] = 3,
     ):
         super().__init__()
-        if not colours:
-            raise ValueError("D-Flow needs at least one flow: colours is empty")
-        if int(stem_stride) < 1:
-            raise ValueError(f"model.stem_stride must be 1 (no stem) or more; got {stem_stride}")
-        if int(stem_kernel_size) < 1 or int(stem_kernel_size) % 2 == 0:
-            raise ValueError(
-                f"model.stem_kernel_size must be odd (padding k // 2 keeps the cell size); got {stem_kernel_size}"
-            )
+        check_arguments(
+            DFlow.__init__,
+            "model.",
+            colours=list(colours),
+            hidden_channels=list(hidden_channels),
+            kernel_size=kernel_size,
+            decoder_kernel_size=decoder_kernel_size,
+            stem_stride=stem_stride,
+            stem_channels=stem_channels,
+            stem_kernel_size=stem_kernel_size,
+        )
         cell = dict(cell or {"name": "convmgu"})
         self.stem_stride = int(stem_stride)
         self.flows = nn.ModuleList(

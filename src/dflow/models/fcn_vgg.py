@@ -25,13 +25,12 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from dflow.cells.autocast import fp32_on_cpu
-from dflow.config.schema import Note, Odd, Range, choices
+from dflow.config.schema import Note, Odd, Range, check_arguments
 from dflow.models.base import SegmentationModel
 from dflow.registry import MODELS
 
 VGG16_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
 Head = Literal["fcn32s", "fcn16s", "fcn8s"]
-HEADS = choices(Head)
 
 
 def vgg_stage(c_in: int, widths: tuple[int, ...], batch_norm: bool) -> nn.Sequential:
@@ -59,10 +58,7 @@ class FCNVGG(SegmentationModel):
         dropout: float = 0.5,
     ):
         super().__init__()
-        if head not in HEADS:
-            raise ValueError(f"model.head must be one of {', '.join(HEADS)}; got {head!r}")
-        if fc_kernel < 1 or fc_kernel % 2 == 0:
-            raise ValueError(f"model.fc_kernel must be an odd size >= 1 (1 or 7); got {fc_kernel}")
+        check_arguments(FCNVGG.__init__, "model.", head=head, fc_channels=fc_channels, fc_kernel=fc_kernel)
         self.head = head
         stages, c_in = [], 3
         for widths in VGG16_STAGES:

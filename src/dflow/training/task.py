@@ -20,7 +20,7 @@ from torch.utils._pytree import tree_map
 from torchmetrics.segmentation import DiceScore
 
 from dflow.cells.base import channels_last_copy
-from dflow.config.schema import Note, Range, choices
+from dflow.config.schema import Note, Range, check_arguments
 from dflow.errors import DataError
 from dflow.losses import build_loss
 from dflow.models import build_model
@@ -31,15 +31,12 @@ log = logging.getLogger(__name__)
 
 # what a NaN or infinite loss or gradient does to training (the top-level key on_nonfinite)
 NonFinitePolicy = Literal["stop", "skip"]
-NONFINITE_POLICIES = choices(NonFinitePolicy)
 # which frames of a training clip the loss is taken on: the last (the paper's one-step
 # prediction) or every frame after the warm-up
 Supervision = Literal["last", "every"]
-SUPERVISIONS = choices(Supervision)
 # how a low-res epoch makes its smaller batches: resize (block means of the whole frame) | crop
 # (a random window of each clip at the data's own resolution)
 LowResMode = Literal["resize", "crop"]
-LOW_RES_MODES = choices(LowResMode)
 
 
 class NonFiniteLossError(RuntimeError):
@@ -77,7 +74,8 @@ class SegmentationTask(L.LightningModule):
 
     Training takes the loss on the last frame of each clip (`supervise="last"`, the paper's
     one-step prediction) or on every frame (`supervise="every"`, through the model's
-    `forward_clip`) except each sequence's first `warmup` frames. Stream batches
+    `forward_clip`) except each sequence's first `warmup` frames and the frames without a label
+    (sparse labels: the items carry {"labelled"}; the state still runs through them). Stream batches
     (`data.train_batches=streams`, whose items carry {"start", "first"}) continue their sequences:
     the state after one batch, detached, starts the next, reset to zeros in the slots whose clip
     starts a sequence (truncated backpropagation through time). Validation and test score the
@@ -126,18 +124,21 @@ class SegmentationTask(L.LightningModule):
         if (optim.get("scheduler") or "none") not in SCHEDULERS:
             raise ValueError(f"unknown optim.scheduler {optim.get('scheduler')!r}; known: {', '.join(SCHEDULERS)}")
         self.optim = optim
-        if on_nonfinite not in NONFINITE_POLICIES:
-            raise ValueError(f"on_nonfinite must be one of {', '.join(NONFINITE_POLICIES)}; got {on_nonfinite!r}")
+        check_arguments(SegmentationTask.__init__, on_nonfinite=on_nonfinite)
+        check_arguments(
+            SegmentationTask.__init__,
+            "task.",
+            supervise=supervise,
+            warmup=warmup,
+            low_res_epochs=low_res_epochs,
+            low_res_factor=low_res_factor,
+            low_res_val=low_res_val,
+            low_res_mode=low_res_mode,
+        )
         self.on_nonfinite = on_nonfinite
-        if supervise not in SUPERVISIONS:
-            raise ValueError(f"task.supervise must be one of {', '.join(SUPERVISIONS)}; got {supervise!r}")
-        if int(warmup) < 0:
-            raise ValueError(f"task.warmup must be 0 or more frames; got {warmup}")
         self.supervise, self.warmup = supervise, int(warmup)
         self.low_res_epochs, self.low_res_factor = int(low_res_epochs), int(low_res_factor)
         self.low_res_val = bool(low_res_val)
-        if low_res_mode not in LOW_RES_MODES:
-            raise ValueError(f"task.low_res_mode must be one of {', '.join(LOW_RES_MODES)}; got {low_res_mode!r}")
         self.low_res_mode = low_res_mode
         # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
@@ -204,9 +205,12 @@ class SegmentationTask(L.LightningModule):
         """(logits (B, T', 1, H, W), masks of the same shape, the (B, T') frames the loss is taken on
         or None for all) of a training batch."""
         clip, mask = self.shrink(batch[0], batch[1])
-        info = batch[2] if len(batch) > 2 else None
-        if info is None and self.supervise == "last":
-            logits = self.last_fn(clip)[:, None]  # the paper's: the last frame's prediction only
+        info = batch[2] if len(batch) > 2 else {}
+        stream = "start" in info  # a stream batch: its slots continue their sequences
+        labelled = info.get("labelled")  # sparse labels: (B, T) or (B, 1), the frames that carry one
+        if not stream and self.supervise == "last":
+            # the paper's: the last frame's prediction only (a window clip ends on a labelled frame)
+            logits = self.last_fn(clip)[:, None]
             return logits, (mask[:, -1] if mask.dim() == 5 else mask)[:, None], None
         if self.supervise == "every" and mask.dim() != 5:
             raise DataError(
@@ -215,28 +219,32 @@ class SegmentationTask(L.LightningModule):
                 "or set task.supervise=last"
             )
         state = None
-        if info is not None and self.net.recurrent:
+        if stream and self.net.recurrent:
             state = self._carry(info["start"], clip)
         logits, state = self.clip_fn(clip, state)
-        if info is not None and self.net.recurrent:
+        if stream and self.net.recurrent:
             self.carried = tree_map(lambda t: t.detach(), state)
             self.carried_for = (clip.shape[0], *clip.shape[-2:])
+        if labelled is not None:
+            labelled = labelled.to(clip.device)
         if self.supervise == "last":
-            return logits[:, -1:], (mask[:, -1] if mask.dim() == 5 else mask)[:, None], None
+            return logits[:, -1:], (mask[:, -1] if mask.dim() == 5 else mask)[:, None], labelled
         steps = clip.shape[1]
-        first = info["first"] if info is not None else torch.zeros(clip.shape[0], dtype=torch.long)
+        first = info["first"] if "first" in info else torch.zeros(clip.shape[0], dtype=torch.long)
         position = first.to(clip.device).view(-1, 1) + torch.arange(steps, device=clip.device)
         supervised = position >= self.warmup if self.warmup else None
+        if labelled is not None:
+            supervised = labelled if supervised is None else supervised & labelled
         return logits, mask, supervised
 
     def training_step(self, batch, batch_idx):
         logits, mask, supervised = self._train_logits(batch)
         if supervised is not None:
-            logits, mask = logits[supervised], mask[supervised]  # (N, 1, H, W): the frames after the warm-up
+            logits, mask = logits[supervised], mask[supervised]  # (N, 1, H, W): the labelled frames after the warm-up
         else:
             logits, mask = logits.flatten(0, 1), mask.flatten(0, 1)
         n_clips = batch[0].shape[0]
-        if logits.shape[0] == 0:  # every slot of this stream batch is still warming up
+        if logits.shape[0] == 0:  # no frame of this batch is supervised (warming up, or unlabelled)
             loss = logits.sum() * 0.0  # no loss, and a gradient of zeros
         else:
             loss = self.loss_fn(logits, mask)

@@ -1,0 +1,127 @@
+"""Sparse labels: a frame without a label is streamed through with the state carried and never
+scored; training takes its loss on the labelled frames only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from dflow.data.clips import ClipDataset, DecodedSequence
+from dflow.data.folder import SPLFolder
+from dflow.errors import ConfigError
+from dflow.evaluation.streaming import count_sequences, stream_masks
+from dflow.models import build_model
+from dflow.training.task import SegmentationTask
+from tests.test_data import write_sequence
+
+MODEL = {"name": "dflow", "colours": ["rgb"], "hidden_channels": [3]}
+LOSS = {"name": "bce"}
+OPTIM = {"name": "adam", "lr": 0.01}
+
+
+class Frames(ClipDataset):
+    def __init__(self, sequences, clip_len, clip_stride=1):
+        super().__init__(clip_len, clip_stride)
+        for s in sequences:
+            self.add_sequence(s)
+
+
+def sequence(n: int, labelled: list[int] | None, seed: int = 0, size=(6, 8)) -> DecodedSequence:
+    rng = np.random.default_rng(seed)
+    flags = None if labelled is None else np.isin(np.arange(n), labelled)
+    frames = rng.integers(0, 255, (n, *size, 3), dtype=np.uint8)
+    return DecodedSequence("s", frames, rng.random((n, *size)) < 0.5, labelled=flags)
+
+
+def test_clips_end_where_they_can_be_scored_and_streams_keep_every_clip():
+    data = Frames([sequence(12, [0, 5, 10])], clip_len=3)
+    assert data.sparse
+    assert [end for _, end in data.clips] == [5, 10]  # a window is scored by its last frame
+    data.clip_stride = 3
+    data.clip_masks = "every"  # rebuilt: those of the ends 2, 5, 8, 11 whose clip holds a labelled frame
+    assert [end for _, end in data.clips] == [2, 5, 11]
+    data.lengthen_clips(3, 1)
+    assert [end for _, end in data.clips] == [2, 5, 6, 7, 10, 11]
+    clip, mask, info = data[1]  # frames 3..5: only the last carries a label
+    assert mask.shape == (3, 1, 6, 8) and info["labelled"].tolist() == [False, False, True]
+    data.streamed = True  # stream batches run through every frame, labelled or not
+    assert [end for _, end in data.clips] == list(range(2, 12))
+    _, _, info = data[(0, 7, True)]
+    assert info == {"start": True, "first": 0, "labelled": info["labelled"]}
+    assert info["labelled"].tolist() == [True, False, False]
+    full = Frames([sequence(12, None)], clip_len=3)
+    assert not full.sparse and len(full[0]) == 2  # fully labelled items keep their shape
+
+
+def test_keeping_every_nth_label_thins_each_sequence_from_its_first_frame():
+    data = Frames([sequence(12, None), sequence(7, None, seed=1)], clip_len=2)
+    data.keep_labels_every(5)
+    assert np.flatnonzero(data.sequences[0].is_labelled).tolist() == [0, 5, 10]
+    assert np.flatnonzero(data.sequences[1].is_labelled).tolist() == [0, 5]
+    assert [(s, end) for s, end in data.clips] == [(0, 5), (0, 10), (1, 5)]
+    with pytest.raises(ConfigError, match="data.train_label_every.*>= 1"):
+        data.keep_labels_every(0)
+
+
+def test_the_loss_is_taken_on_the_labelled_frames_only():
+    torch.manual_seed(0)
+    task = SegmentationTask(MODEL, LOSS, OPTIM, supervise="every")
+    task.log = lambda *a, **k: None  # no trainer to log to
+    clip, masks = torch.rand(2, 4, 3, 5, 7), (torch.rand(2, 4, 1, 5, 7) > 0.5).float()
+    labelled = torch.tensor([[False, True, False, True], [True, False, False, False]])
+    loss = task.training_step((clip, masks, {"labelled": labelled}), 0)
+    logits, _ = task.net.forward_clip(clip)
+    torch.testing.assert_close(loss, F.binary_cross_entropy_with_logits(logits[labelled], masks[labelled]))
+    other = torch.where(labelled[..., None, None, None], masks, 1 - masks)  # what an unlabelled frame holds
+    torch.testing.assert_close(task.training_step((clip, other, {"labelled": labelled}), 0), loss)
+    nothing = task.training_step((clip, masks, {"labelled": torch.zeros_like(labelled)}), 0)
+    nothing.backward()
+    grads = [p.grad for p in task.net.parameters()]
+    assert nothing.item() == 0.0 and all(g is not None and not g.any() for g in grads)
+    # a stream batch: the warm-up and the labels both rule a frame out
+    warm = SegmentationTask(MODEL, LOSS, OPTIM, supervise="every", warmup=2)
+    info = {"start": torch.tensor([True, False]), "first": torch.tensor([0, 4]), "labelled": labelled}
+    with torch.no_grad():
+        _, _, supervised = warm._train_logits((clip, masks, info))
+    assert supervised.tolist() == [[False, False, False, True], [True, False, False, False]]
+
+
+def test_streaming_scores_the_labelled_frames_with_the_state_run_through_the_others():
+    """Oracle: the masks streamed over the whole sequence, scored by hand on its labelled frames.
+    The same frames scored as a sequence of their own (the unlabelled ones cut out) differ: the
+    state did run through the frames in between."""
+    torch.manual_seed(0)
+    net = build_model(**MODEL)
+    with torch.no_grad():
+        net.decoder.bias.fill_(0.3)  # a mask neither empty nor full, so the Dice is not degenerate
+    full = sequence(16, None, size=(12, 16))
+    keep = [2, 7, 11, 15]
+    sparse = DecodedSequence("s", full.frames, full.masks, labelled=np.isin(np.arange(16), keep))
+    counts = count_sequences(net, [sparse])
+    preds = torch.stack(list(stream_masks(net, full.frames))).numpy()
+    target = np.asarray(full.masks)[keep]
+    tp = float((preds[keep] & target).sum())
+    expected = 2 * tp / (preds[keep].sum() + target.sum())
+    assert counts.metrics()["dice_stream"] == pytest.approx(expected)
+    assert counts.pairs == 15  # agreement needs no label: every consecutive pair
+    assert counts.pixels == len(keep) * 12 * 16
+    cut = DecodedSequence("s", full.frames[keep], full.masks[keep])
+    assert count_sequences(net, [cut]).metrics()["dice_stream"] != pytest.approx(expected)
+
+
+def test_an_spl_folder_with_unlabelled_frames_decodes_them_and_scores_the_labelled(tmp_path):
+    root = tmp_path / "spl"
+    for k in range(5):
+        write_sequence(root, f"seq_{k}", n_frames=8)
+    for k in range(5):
+        for i in (1, 2, 3, 5, 6):
+            (root / f"seq_{k}" / "labels" / f"{i:05d}.png").unlink()
+    for cache in ("memory", "disk"):
+        val = SPLFolder(root, split="val", clip_len=2, width=64, height=48, cache=cache, cache_dir=tmp_path / "c")
+        seq = val.sequences[0]
+        assert np.flatnonzero(seq.is_labelled).tolist() == [0, 4, 7]
+        assert [end for _, end in val.clips] == [4, 7]
+        assert not seq.masks[1].any() and seq.masks[4][:, : 4 * 5].all()  # frame 4's label: columns < 20
+        assert (seq.frames[2] != 0).all()  # an unlabelled frame is decoded all the same
