@@ -54,6 +54,7 @@ from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, writ
 from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
+from dflow.evaluation.tables import markdown_table
 from dflow.models.checkpoint import read_checkpoint
 from dflow.plugins import check_names, config_options
 from dflow.registry import UnknownNameError
@@ -275,22 +276,20 @@ def write_streaming(drift: dict[str, FrameCurves], output_dir: Path) -> None:
             writer.writerows({"model": label, **row} for row in curves.sequence_rows())
 
 
-def markdown_table(result: dict[str, Any]) -> str:
+def results_table(result: dict[str, Any]) -> str:
     models = result["models"]
     columns = [c for c in COLUMNS if any(c[0] in m for m in models.values())]
-    lines = [
-        "| Method | " + " | ".join(heading for _, heading, _ in columns) + " |",
-        "|---|" + "---:|" * len(columns),
-    ]
+    rows = []
     for label, scores in models.items():
-        cells = []
+        cells = [label]
         for key, _, fmt in columns:
             value = scores.get(key)
             if key == "flops_per_frame" and value is not None:
                 value = value / 1e9
             ok = value is not None and not (isinstance(value, float) and math.isnan(value))
             cells.append(fmt.format(value) if ok else "n/a")
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        rows.append(cells)
+    lines = [markdown_table(["Method", *(heading for _, heading, _ in columns)], rows)]
     first = next(iter(models.values()), {})
     notes = [
         f"{result['split']} split of {result['data']['name']} at {result['data']['width']}x{result['data']['height']}"
@@ -326,10 +325,10 @@ def hydra_main(cfg: DictConfig) -> None:
     output_dir.mkdir(parents=True, exist_ok=True)
     write_streaming(drift, output_dir)
     (output_dir / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
-    (output_dir / "results.md").write_text(markdown_table(result))
+    (output_dir / "results.md").write_text(results_table(result))
     if figure is not None:
         write_png(output_dir / "qualitative.png", figure)
-    print(markdown_table(result))
+    print(results_table(result))
     log.info(
         "wrote %s, %s, %s, stream_drift.csv/.png and stream_sequences.csv",
         output_dir / "metrics.json",

@@ -34,6 +34,7 @@ from typing import Any
 
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.runs import overrides_of, read_metrics, resolved_run_data, run_label, run_model, train_runs
+from dflow.evaluation.tables import markdown_table
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (
@@ -98,7 +99,7 @@ def groups_markdown(groups: list[dict[str, Any]], columns: tuple = COLUMNS) -> s
     if not shown:
         return ""
     columns = [c for c in columns if c[0] not in SETTINGS and any(c[0] in g for g in shown)]
-    lines = ["| Label | n | " + " | ".join(h for _, h, _ in columns) + " |", "|" + "---|" * (len(columns) + 2)]
+    rows = []
     for group in shown:
         cells = []
         for key, _, fmt in columns:
@@ -111,8 +112,9 @@ def groups_markdown(groups: list[dict[str, Any]], columns: tuple = COLUMNS) -> s
                 text = f"{cell(stats['mean'], fmt)} ± {cell(stats['std'], fmt)}"
                 cells.append(text if stats["n"] == group["n"] else f"{text} (n={stats['n']})")
         dead = f" ({group['dead']} dead)" if group.get("dead") else ""
-        lines.append(f"| {group['label']}{dead} | {group['n']} | " + " | ".join(cells) + " |")
-    return "\n### By label, over seeds: mean ± standard deviation\n\n" + "\n".join(lines) + "\n"
+        rows.append([f"{group['label']}{dead}", group["n"], *cells])
+    table = markdown_table(["Label", "n", *(h for _, h, _ in columns)], rows)
+    return "\n### By label, over seeds: mean ± standard deviation\n\n" + table + "\n"
 
 
 def write_groups_csv(groups: list[dict[str, Any]], path: Path, columns: tuple = COLUMNS) -> None:
@@ -182,10 +184,8 @@ def cell(value: Any, fmt: str) -> str:
 
 def markdown(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> str:
     columns = [c for c in columns if any(r.get(c[0]) not in (None, "") for r in rows)]
-    lines = ["| " + " | ".join(h for _, h, _ in columns) + " |", "|" + "---|" * len(columns)]
-    for row in rows:
-        lines.append("| " + " | ".join(cell(row.get(k), fmt) for k, _, fmt in columns) + " |")
-    return "\n".join(lines) + "\n"
+    body = [[cell(row.get(k), fmt) for k, _, fmt in columns] for row in rows]
+    return markdown_table([h for _, h, _ in columns], body) + "\n"
 
 
 def write_csv(rows: list[dict[str, Any]], path: Path, columns: tuple = COLUMNS) -> None:
