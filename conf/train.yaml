@@ -22,9 +22,9 @@ task_name: train
 # a name for this run in tables and figures (dflow.eval, dflow.report); experiments set it
 label: null
 seed: 42
-# torch.compile the network (fuses the cells' element-wise gate arithmetic: a training step about
-# 2x faster on CPUs with and without AMX, after a compile of under a minute). auto: compile when
-# the run plans enough steps to pay the compile back (dflow.training.precision); true | false
+# torch.compile the network (fuses the cells' element-wise gate arithmetic, so a training step
+# runs faster once compiled). auto: compile when the run plans enough steps to pay the compile
+# back (dflow.training.precision); true | false
 compile: auto
 # reuse: glibc keeps large freed blocks for the next step instead of unmapping them (a training
 # step at 320x240 then spends almost no system time on page faults; dflow.training.memory) | system
@@ -40,7 +40,7 @@ task:
   # side (about factor^2 times cheaper steps); the rest, test and the shipped model at full size.
   # low_res_mode: crop (a random window of each clip at the data's own resolution: a fully
   # convolutional cell learns at the scale it runs at) | resize (whole frames shrunk by block
-  # means: progressive resizing). docs/training.md measures both.
+  # means: progressive resizing).
   low_res_epochs: 4
   low_res_factor: 4
   low_res_mode: crop

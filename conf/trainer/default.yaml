@@ -8,6 +8,6 @@ gradient_clip_val: 1.0
 deterministic: false
 # validate (window and streaming, at full size) after every 4th epoch and after the last
 # (SegmentationTask): the best checkpoint is chosen among those. The default run's 4 epochs
-# validate once, at the end; a pass over the val split at 320x240 costs more than an epoch of its
-# training on a 2-core CPU (docs/training.md). The paper's experiment recipes validate every epoch
+# validate once, at the end: on a CPU a pass over the val split at 320x240 costs more than an
+# epoch of its training. The paper's experiment recipes validate every epoch
 check_val_every_n_epoch: 4
