@@ -1,4 +1,4 @@
-"""The cell contract, and each cell against its equations computed independently with F.conv*."""
+"""Each cell against its equations computed independently with F.conv*, and its memory layouts."""
 
 from __future__ import annotations
 
@@ -31,72 +31,8 @@ def test_registry_has_the_built_in_cells():
     assert set(ALL_CELLS) <= set(CELLS.names())
 
 
-@pytest.mark.parametrize("name", ALL_CELLS)
-def test_clip_forward_shapes(name):
-    cell = make(name)
-    y, state = cell(clip())
-    assert y.shape == (B, T, HIDDEN, H, W)
-    assert isinstance(state, tuple) and all(isinstance(s, torch.Tensor) for s in state)
-    assert cell.out_channels == HIDDEN
-
-
-@pytest.mark.parametrize("name", ALL_CELLS)
-def test_stepping_equals_clip_forward(name):
-    cell = make(name)
-    x = clip()
-    y_clip, state_clip = cell(x)
-    state = cell.init_state(B, H, W, dtype=x.dtype)
-    steps = []
-    for t in range(T):
-        y_t, state = cell.step(x[:, t], state)
-        steps.append(y_t)
-    torch.testing.assert_close(torch.stack(steps, 1), y_clip, rtol=0, atol=1e-12)
-    for a, b in zip(state, state_clip, strict=False):
-        torch.testing.assert_close(a, b, rtol=0, atol=1e-12)
-
-
-@pytest.mark.parametrize("name", ALL_CELLS)
-def test_carried_state_continues_the_sequence(name):
-    """Two halves with the state carried over equal one pass over the whole clip."""
-    cell = make(name)
-    x = clip()
-    whole, _ = cell(x)
-    first, state = cell(x[:, :2])
-    second, _ = cell(x[:, 2:], state)
-    torch.testing.assert_close(torch.cat([first, second], 1), whole, rtol=0, atol=1e-12)
-
-
-@pytest.mark.parametrize("name", ALL_CELLS)
-def test_zero_init_state_is_the_default(name):
-    cell = make(name)
-    x = clip()
-    default, _ = cell(x)
-    explicit, _ = cell(x, cell.init_state(B, H, W, dtype=x.dtype))
-    torch.testing.assert_close(default, explicit, rtol=0, atol=0)
-    # and a different initial state changes the output
-    other = tuple(torch.full_like(s, 0.5) for s in cell.init_state(B, H, W, dtype=x.dtype))
-    changed, _ = cell(x, other)
-    assert not torch.allclose(changed, default)
-
-
-@pytest.mark.parametrize("name", ALL_CELLS)
-def test_gradients_reach_every_parameter(name):
-    cell = make(name)
-    x = clip().requires_grad_()
-    y, _ = cell(x)
-    y[:, -1].square().sum().backward()
-    for pname, p in cell.named_parameters():
-        assert p.grad is not None and p.grad.abs().sum() > 0, pname
-    assert x.grad.abs().sum() > 0
-
-
-@pytest.mark.parametrize("name", ALL_CELLS)
-def test_rejects_wrong_input(name):
-    cell = make(name)
-    with pytest.raises(ValueError, match="input channels"):
-        cell(torch.rand(B, T, C_IN + 1, H, W, dtype=torch.double))
-    with pytest.raises(ValueError, match=r"\(B, T, C, H, W\)"):
-        cell(torch.rand(B, C_IN, H, W, dtype=torch.double))
+# The contract every cell keeps (shapes, stepping, carried state, gradients, bad input):
+# tests/test_cell_contract.py, through dflow.testing.check_cell.
 
 
 # --- ConvMGU: paper eq. 1-2 --------------------------------------------------------------------

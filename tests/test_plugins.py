@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import REPO_ROOT, paths_under
-from tests.test_contract import RNN
+from tests.test_cell_contract import RNN
 
 PLUGIN_GUIDE = REPO_ROOT / "docs" / "plugins.md"  # the plugin walkthrough the README links to
 EXAMPLE_PLUGIN = REPO_ROOT / "plugins" / "convgru"

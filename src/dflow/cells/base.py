@@ -69,6 +69,34 @@ class RecurrentCell(nn.Module):
         return f"in_channels={self.in_channels}, out_channels={self.out_channels}"
 
 
+class ProjectedCell(RecurrentCell):
+    """A cell whose input reaches its state through one convolution, `input_conv`, and whose update
+    is `recur(x_proj, state) -> state` (its output: the new state's first tensor). `forward` runs
+    the input convolution of the whole clip as one batched convolution and only `recur` frame by
+    frame: the state-to-state work is all that must wait for the previous frame."""
+
+    input_conv: nn.Conv2d
+
+    def recur(self, x_proj: Tensor, state: State) -> State:
+        """One update from the projected input `input_conv(x_t)`."""
+        raise NotImplementedError
+
+    def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
+        state = self.recur(self.input_conv(x_t), in_memory_format_of(state, x_t))
+        return state[0], state
+
+    def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
+        """x: (B, T, C_in, H, W) -> (y: (B, T, n, H, W), state after the last frame)."""
+        state = self._state_for(x, state)
+        batch, steps = x.shape[:2]
+        x_proj = self.input_conv(x.flatten(0, 1)).unflatten(0, (batch, steps))
+        outputs = []
+        for x_t in x_proj.unbind(dim=1):  # unbind, not x_proj[:, t]: its backward allocates no zeros
+            state = self.recur(x_t, state)
+            outputs.append(state[0])
+        return torch.stack(outputs, dim=1), state
+
+
 def zeros_state(
     batch_size: int,
     channels: int,

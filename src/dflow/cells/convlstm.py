@@ -19,12 +19,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, dense_chunks, in_memory_format_of, zeros_state
+from dflow.cells.base import ProjectedCell, State, dense_chunks, zeros_state
 from dflow.registry import CELLS
 
 
 @CELLS.register("convlstm")
-class ConvLSTM(RecurrentCell):
+class ConvLSTM(ProjectedCell):
     """Convolutional LSTM cell.
 
     step(x_t: (B, C_in, H, W), (h, c): 2 x (B, n, H, W)) -> (h_t: (B, n, H, W), (h_t, c_t))
@@ -54,18 +54,3 @@ class ConvLSTM(RecurrentCell):
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
         h = torch.sigmoid(o) * torch.tanh(c)
         return h, c
-
-    def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
-        state = self.recur(self.input_conv(x_t), in_memory_format_of(state, x_t))
-        return state[0], state
-
-    def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
-        """x: (B, T, C_in, H, W) -> (h: (B, T, n, H, W), (h_T, c_T)); input convolutions batched."""
-        state = self._state_for(x, state)
-        batch, steps = x.shape[:2]
-        x_proj = self.input_conv(x.flatten(0, 1)).unflatten(0, (batch, steps))
-        outputs = []
-        for x_t in x_proj.unbind(dim=1):  # unbind, not x_proj[:, t]: its backward allocates no zeros
-            state = self.recur(x_t, state)
-            outputs.append(state[0])
-        return torch.stack(outputs, dim=1), state

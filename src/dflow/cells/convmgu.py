@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from dflow.cells.base import (
-    RecurrentCell,
+    ProjectedCell,
     State,
     dense_chunks,
     in_memory_format_of,
@@ -29,7 +29,7 @@ from dflow.registry import CELLS
 
 
 @CELLS.register("convmgu")
-class ConvMGU(RecurrentCell):
+class ConvMGU(ProjectedCell):
     """Convolutional minimal gated unit (paper eq. 1-2).
 
     step(x_t: (B, C_in, H, W), (h,): (B, n, H, W)) -> (h_t: (B, n, H, W), (h_t,))
@@ -51,9 +51,9 @@ class ConvMGU(RecurrentCell):
     def init_state(self, batch_size, height, width, *, device=None, dtype=None) -> State:
         return (zeros_state(batch_size, self.hidden_channels, height, width, device, dtype),)
 
-    def recur(self, x_proj: Tensor, h: Tensor) -> Tensor:
+    def recur(self, x_proj: Tensor, state: State) -> State:
         """One update from the projected input x_proj = [W_f*x + b_f, W_h*x + b_h]: (B, 2n, H, W)."""
-        return self.gates(*dense_chunks(x_proj, 2), h)
+        return (self.gates(*dense_chunks(x_proj, 2), state[0]),)
 
     def gates(self, x_f: Tensor, x_h: Tensor, h: Tensor) -> Tensor:
         """Eq. 1-2 from the projected input's two halves, W_f*x + b_f and W_h*x + b_h."""
@@ -68,20 +68,5 @@ class ConvMGU(RecurrentCell):
         if is_channels_last(x_t):
             h = self.gates(*split_conv(self.input_conv, x_t, 2), h)
         else:
-            h = self.recur(self.input_conv(x_t), h)
+            (h,) = self.recur(self.input_conv(x_t), (h,))
         return h, (h,)
-
-    def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
-        """x: (B, T, C_in, H, W) -> (h: (B, T, n, H, W), (h_T,)).
-
-        The input convolutions of all T frames run as one batched convolution; only the
-        state-to-state convolutions run frame by frame.
-        """
-        (h,) = self._state_for(x, state)
-        batch, steps = x.shape[:2]
-        x_proj = self.input_conv(x.flatten(0, 1)).unflatten(0, (batch, steps))
-        outputs = []
-        for x_t in x_proj.unbind(dim=1):  # unbind, not x_proj[:, t]: its backward allocates no zeros
-            h = self.recur(x_t, h)
-            outputs.append(h)
-        return torch.stack(outputs, dim=1), (h,)

@@ -84,7 +84,7 @@ class ConvMGUBlock(RecurrentCell):
         x_proj = self.layer2.input_conv(layer1_out.flatten(0, 1)).unflatten(0, (batch, steps))
         outputs = []
         for x_t, shortcut_t in zip(x_proj.unbind(dim=1), shortcut.unbind(dim=1), strict=False):
-            h2 = self.layer2.recur(x_t, h2)
+            (h2,) = self.layer2.recur(x_t, (h2,))
             out = h2 + shortcut_t
             outputs.append(out)
             if self.shortcut_in_state:

@@ -17,10 +17,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, zeros_state
+from dflow.cells.base import ProjectedCell, State, zeros_state
 
 
-class ConvGRU(RecurrentCell):
+class ConvGRU(ProjectedCell):
     """Convolutional GRU (Ballas et al. 2016).
 
     step(x_t: (B, C_in, H, W), (h,): (B, n, H, W)) -> (h_t: (B, n, H, W), (h_t,))
@@ -43,27 +43,12 @@ class ConvGRU(RecurrentCell):
     def init_state(self, batch_size, height, width, *, device=None, dtype=None) -> State:
         return (zeros_state(batch_size, self.hidden_channels, height, width, device, dtype),)
 
-    def recur(self, x_proj: Tensor, h: Tensor) -> Tensor:
+    def recur(self, x_proj: Tensor, state: State) -> State:
         """One update from the projected input x_proj = [W_z*x + b_z, W_r*x + b_r, W_c*x + b_c]."""
+        (h,) = state
         x_z, x_r, x_c = x_proj.chunk(3, dim=1)
         h_z, h_r = self.u_zr(h).chunk(2, dim=1)
         z = torch.sigmoid(x_z + h_z)  # update gate
         r = torch.sigmoid(x_r + h_r)  # reset gate
         candidate = torch.tanh(x_c + self.u_c(r * h))
-        return (1 - z) * h + z * candidate
-
-    def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
-        h = self.recur(self.input_conv(x_t), state[0])
-        return h, (h,)
-
-    def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
-        """x: (B, T, C_in, H, W) -> (h: (B, T, n, H, W), (h_T,)); the input convolutions of the
-        whole clip run as one batched convolution."""
-        (h,) = self._state_for(x, state)
-        batch, steps = x.shape[:2]
-        x_proj = self.input_conv(x.flatten(0, 1)).unflatten(0, (batch, steps))
-        outputs = []
-        for x_t in x_proj.unbind(dim=1):
-            h = self.recur(x_t, h)
-            outputs.append(h)
-        return torch.stack(outputs, dim=1), (h,)
+        return ((1 - z) * h + z * candidate,)
