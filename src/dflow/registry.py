@@ -143,6 +143,11 @@ class Registry:
         _load_plugins()
         return sorted(self._items)
 
+    def held(self) -> dict[str, Callable[..., Any]]:
+        """The items registered so far (a copy), without loading any plugin: what the plugin
+        loader compares before and after a plugin's import."""
+        return dict(self._items)
+
     def snapshot(self) -> tuple[dict[str, Callable[..., Any]], dict[str, str]]:
         return dict(self._items), dict(self._origins)
 

@@ -130,7 +130,7 @@ def _load(plugin: Plugin, taken: dict[tuple[str, str], str]) -> None:
         plugin.items = [
             (r.kind, n)
             for r, (items, _) in zip(REGISTRIES, snapshots, strict=True)
-            for n in sorted(r._items.keys() - items)
+            for n in sorted(r.held().keys() - items)
         ]
         _check_kinds(plugin)
     except Exception as err:  # noqa: BLE001  any error in a plugin's code must not stop dflow
@@ -149,13 +149,13 @@ def _load(plugin: Plugin, taken: dict[tuple[str, str], str]) -> None:
 def _register_entry(registry: Registry, group: str, name: str, value: str, load: Callable[[], Any]) -> None:
     obj = load()
     if inspect.ismodule(obj):
-        if name not in registry._items:
+        if name not in registry.held():
             raise PluginError(
                 f"entry point {group}: {name} = {value!r} is a module that registers no {registry.kind} "
                 f"'{name}'; point it at the object ('module:Class') instead"
             )
         return
-    if registry._items.get(name) is not obj:
+    if registry.held().get(name) is not obj:
         registry.register(name, obj)
 
 
@@ -165,7 +165,7 @@ def _check_kinds(plugin: Plugin) -> None:
     from dflow.models.base import SegmentationModel
 
     for kind, name in plugin.items:
-        obj = {r.kind: r for r in REGISTRIES}[kind]._items[name]
+        obj = {r.kind: r for r in REGISTRIES}[kind].held()[name]
         if kind == "cell" and inspect.isclass(obj) and not issubclass(obj, RecurrentCell):
             raise PluginError(f"cell '{name}' ({obj.__qualname__}) must subclass dflow.cells.RecurrentCell")
         if kind == "model" and not (inspect.isclass(obj) and issubclass(obj, SegmentationModel)):

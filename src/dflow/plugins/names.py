@@ -37,7 +37,7 @@ def check_names(cfg: Any) -> None:
     if cfg.get("data") and cfg.data.get("name"):
         wanted.append((DATASETS, cfg.data.name, "data"))
     for registry, name, group in wanted:
-        if name is None or name in registry._items:
+        if name is None or name in registry.held():
             continue
         option = _chosen(group) or (str(name) if group != "colour" else None)
         path = find_config(group, option) if option is not None else None
