@@ -1,6 +1,6 @@
 """Callbacks the tests add to a training run (`+callbacks.<name>._target_=tests.helpers...`, with
 the checkout on PYTHONPATH: `tests.conftest.WITH_TEST_HELPERS`): kill it or feed it a bad batch at
-a chosen point, record weights, or report which process trained it."""
+a chosen point, record weights, or report which process trained it and from which step."""
 
 from __future__ import annotations
 
@@ -106,3 +106,25 @@ class ProcessProbe(Callback):
             "probe/parent_pid": os.getppid(),
             "probe/torch_threads": torch.get_num_threads(),
         }
+
+
+class InitialWeights(Callback):
+    """Saves the weights the fit starts from to `path` (the first process's, before any step)."""
+
+    def __init__(self, path: str):
+        self.path = path
+
+    def on_fit_start(self, trainer, pl_module) -> None:
+        if trainer.is_global_zero:
+            torch.save({k: v.detach().clone() for k, v in pl_module.state_dict().items()}, self.path)
+
+
+class FirstStep(Callback):
+    """The global step of the first batch this process trains, as `probe/first_step` in
+    `self.metrics` (in metrics.json): where a resumed run really began."""
+
+    def __init__(self) -> None:
+        self.metrics: dict[str, int] = {}
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        self.metrics.setdefault("probe/first_step", trainer.global_step)

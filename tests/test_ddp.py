@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from dflow.data.datamodule import EpochSampler, ShardSampler
-from tests.conftest import paths_under, run_module
+from tests.conftest import WITH_TEST_HELPERS, paths_under, run_module
 from tests.test_train import train_in
 
 RUN = [
@@ -26,17 +26,23 @@ RUN = [
     "callbacks.profiler=null",
 ]
 DDP = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2"]
+# plain SGD, unclipped: its step is proportional to the gradient, so gradients summed over the
+# processes instead of averaged (twice the step) change the weights; Adam's step and a clipped
+# gradient's would not show it
+SGD = ["optim=sgd", "trainer.gradient_clip_val=null"]
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("ddp")
     done = {}
-    for name, extra in (("two", DDP), ("one", [])):
-        result = train_in(base, *RUN, *extra, f"run_name={name}")
+    start = ["+callbacks.start._target_=tests.helpers.InitialWeights", f"+callbacks.start.path={base / 'start.pt'}"]
+    for name, extra in (("two", DDP), ("one", start)):
+        result = train_in(base, *RUN, *SGD, *extra, f"run_name={name}", env=WITH_TEST_HELPERS)
         assert result.returncode == 0, result.stderr[-4000:]
         folder = base / "logs" / "train" / "runs" / name
         done[name] = (result, folder)
+    done["start"] = torch.load(base / "start.pt", weights_only=True)
     return done
 
 
@@ -50,14 +56,16 @@ def test_two_processes_ran(runs):
 def test_the_batch_is_shared_so_training_matches_one_process(runs):
     """batch_size 4 is 2 clips per process: as many optimiser steps as one process with 4, and
     the same batches, so the weights agree to float rounding (the gradient all-reduce sums in
-    another order)."""
+    another order). SGD: a gradient scaled by the number of processes would show."""
     two = torch.load(runs["two"][1] / "checkpoints" / "last.ckpt", weights_only=True)
     one = torch.load(runs["one"][1] / "checkpoints" / "last.ckpt", weights_only=True)
     assert two["global_step"] == one["global_step"] > 5
     worst = max(float((two["state_dict"][k] - one["state_dict"][k]).abs().max()) for k in one["state_dict"])
     assert worst < 1e-4, worst
-    # and a real difference would show: a single step of training moves weights by far more
-    assert any(float(v.abs().max()) > 1e-2 for v in one["state_dict"].values())
+    # and a real difference would show: training moved the weights from where they started by far
+    # more than the tolerance, so twice the step (a sum for a mean) would land far outside it
+    moved = max(float((one["state_dict"][k] - runs["start"][k]).abs().max()) for k in one["state_dict"])
+    assert moved > 100 * 1e-4, moved
 
 
 def test_metrics_cover_the_whole_split_once(runs):

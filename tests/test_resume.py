@@ -42,6 +42,15 @@ def checkpoints(base: Path, name: str) -> Path:
     return base / "logs" / "train" / "runs" / name / "checkpoints"
 
 
+# the resumed process reports the global step of the first batch it trains (tests/helpers.py): a
+# resume that silently started afresh would end with the same bits, the runs being deterministic
+FIRST_STEP = "+callbacks.first._target_=tests.helpers.FirstStep"
+
+
+def first_step(base: Path, name: str) -> int:
+    return json.loads((base / "logs" / "train" / "runs" / name / "metrics.json").read_text())["probe/first_step"]
+
+
 def weights(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path, weights_only=True)["state_dict"]
 
@@ -73,9 +82,10 @@ def test_a_run_killed_mid_epoch_resumes_to_the_uninterrupted_weights(uninterrupt
     assert saved["epoch"] == 0 and saved["global_step"] == steps_per_epoch  # the first epoch's end
     assert not (base / "logs" / "train" / "runs" / "killed" / "metrics.json").exists()
 
-    resumed = run(base, "killed", "ckpt_path=last")  # the same command, plus ckpt_path=last
+    resumed = run(base, "killed", "ckpt_path=last", FIRST_STEP)  # the same command, plus ckpt_path=last
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resuming from" in resumed.stderr + resumed.stdout
+    assert first_step(base, "killed") == steps_per_epoch  # it trained on from the second epoch
     assert_equal_weights(weights(folder / "last.ckpt"), full)
     history = (base / "logs" / "train" / "runs" / "killed" / "history.csv").read_text().splitlines()
     assert [row.split(",")[0] for row in history[1:]] == ["0", "1", "2"]  # every epoch once, in one file
@@ -92,8 +102,9 @@ def test_a_mid_epoch_checkpoint_resumes_with_the_rest_of_its_epoch(uninterrupted
     folder = checkpoints(base, "steps")
     saved = torch.load(folder / "last.ckpt", weights_only=True)
     assert saved["global_step"] == 8 and saved["global_step"] % steps_per_epoch != 0  # inside an epoch
-    resumed = run(base, "steps", *every, "ckpt_path=last")
+    resumed = run(base, "steps", *every, "ckpt_path=last", FIRST_STEP)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert first_step(base, "steps") == 8  # the first step the checkpoint had not taken
     assert "dataloader is not resumable" not in resumed.stderr  # Lightning's warning for a loader without state
     final = torch.load(folder / "last.ckpt", weights_only=True)
     assert final["global_step"] == 3 * steps_per_epoch
@@ -118,8 +129,9 @@ def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one_whole(uninter
     saved = torch.load(folder / "last.ckpt", weights_only=True)  # the one before it is whole
     assert saved["epoch"] == 0 and saved["global_step"] == steps_per_epoch
 
-    resumed = run(base, "torn", "ckpt_path=last")
+    resumed = run(base, "torn", "ckpt_path=last", FIRST_STEP)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert first_step(base, "torn") == steps_per_epoch  # from the whole checkpoint, the first epoch's end
     assert_equal_weights(weights(folder / "last.ckpt"), full)
     assert not partial.exists()  # the next write of last.ckpt replaced it
 
@@ -195,8 +207,9 @@ def test_stream_batches_resume_mid_epoch_with_their_carried_state(tmp_path):
     saved = torch.load(checkpoints(tmp_path, "killed") / "last.ckpt", weights_only=True)
     assert saved["global_step"] % steps_per_epoch != 0  # inside an epoch
     assert "carried_state" in saved["dflow"]  # the state the next batch continues from
-    resumed = run(tmp_path, "killed", *streams, "ckpt_path=last")
+    resumed = run(tmp_path, "killed", *streams, "ckpt_path=last", FIRST_STEP)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert first_step(tmp_path, "killed") == saved["global_step"]  # on from the mid-epoch checkpoint
     assert_equal_weights(weights(checkpoints(tmp_path, "killed") / "last.ckpt"), reference["state_dict"])
     end = torch.load(checkpoints(tmp_path, "full") / "last.ckpt", weights_only=True)
     assert "carried_state" not in end["dflow"]  # an epoch's end needs none: the next starts afresh
