@@ -2,10 +2,11 @@
 on SLURM (launcher=slurm: the resolved resources and the sbatch script submitit writes) and through
 submitit's local executor end to end, and an Optuna search (hparams_search=spl_optuna), each on the
 smoke-sized synthetic set. The launchers and the sweeper are optional extras (dflow[launchers],
-dflow[optuna]): a test whose plugin is not installed is skipped."""
+dflow[optuna]) that the dev extra installs: a test whose plugin is missing or broken fails."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import re
@@ -55,6 +56,12 @@ def sweep(base: Path, cache: Path, *overrides: str, env: dict | None = None, uns
     return p.pid, subprocess.CompletedProcess(args, p.returncode, out, err)
 
 
+def plugin(name: str) -> None:
+    """Import the Hydra plugin hydra_plugins.<name>, which the dev extra installs: a missing or
+    broken one fails the test instead of skipping it."""
+    importlib.import_module(f"hydra_plugins.{name}")
+
+
 def sweep_dir(base: Path) -> Path:
     (folder,) = (base / "logs" / "train" / "multiruns").iterdir()
     return folder
@@ -73,7 +80,7 @@ def report(result) -> str:
 
 
 def test_local_parallel_runs_each_job_in_a_worker_process_of_its_own(tmp_path, cache_dir):
-    pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
+    plugin("hydra_joblib_launcher")
     from joblib import cpu_count
 
     # without thread variables in the shell, joblib's own share of the cores applies
@@ -94,7 +101,7 @@ def test_local_parallel_runs_each_job_in_a_worker_process_of_its_own(tmp_path, c
 
 
 def test_slurm_launcher_asks_for_one_task_per_device_on_each_node(compose_config):
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    plugin("hydra_submitit_launcher")
     cfg = compose_config(["launcher=slurm", *TWO_NODES_OF_FOUR])
     launcher = OmegaConf.to_container(cfg.hydra.launcher, resolve=True)
     assert launcher["_target_"].endswith("SlurmLauncher")
@@ -109,7 +116,7 @@ def test_slurm_launcher_asks_for_one_task_per_device_on_each_node(compose_config
 
 def test_slurm_sbatch_script_as_submitted(tmp_path, cache_dir):
     """The script submitit hands to sbatch, caught by a stand-in sbatch that submits nothing."""
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    plugin("hydra_submitit_launcher")
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     captured = tmp_path / "sbatch_script.sh"
@@ -138,7 +145,7 @@ def test_slurm_sbatch_script_as_submitted(tmp_path, cache_dir):
 
 
 def test_submitit_local_runs_a_job_end_to_end(tmp_path, cache_dir):
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    plugin("hydra_submitit_launcher")
     pid, result = sweep(tmp_path, cache_dir, "hydra/launcher=submitit_local", "loss=focal", *FAST, PROBE)
     assert result.returncode == 0, report(result)
     folder = sweep_dir(tmp_path)
@@ -153,7 +160,7 @@ def test_submitit_local_runs_a_job_end_to_end(tmp_path, cache_dir):
 
 
 def test_optuna_search_keeps_the_best_trial(tmp_path, cache_dir):
-    pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
+    plugin("hydra_optuna_sweeper")
     _, result = sweep(tmp_path, cache_dir, "hparams_search=spl_optuna", "hydra.sweeper.n_trials=3", *FAST)
     assert result.returncode == 0, report(result)
     folder = sweep_dir(tmp_path)
