@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,31 @@ WITH_TEST_HELPERS = {"PYTHONPATH": os.pathsep.join([str(REPO_ROOT), os.environ.g
 
 
 _SMOKE_HOME: list[Path] = []  # this session's folder for the smoke set (set by the fixture below)
+_SCRATCH: list[Path] = []  # this session's folder for what would go to the user's caches (below)
+_SCRATCH_VARIABLES = ("DFLOW_CACHE_DIR", "HYPOTHESIS_STORAGE_DIRECTORY")
+_OUTER_VALUES: dict[str, str | None] = {}
+
+
+def pytest_configure(config):
+    """The tests write only under temporary folders: paths.cache_dir's default (DFLOW_CACHE_DIR,
+    else ~/.cache/dflow) and Hypothesis's storage (its example database and the constants it
+    caches, else .hypothesis/ in the working folder) go to a folder of this session's, removed at
+    its end; the commands the tests start inherit both."""
+    _SCRATCH[:] = [Path(tempfile.mkdtemp(prefix="dflow-tests-"))]
+    for variable, folder in zip(_SCRATCH_VARIABLES, ("cache", "hypothesis"), strict=True):
+        _OUTER_VALUES[variable] = os.environ.get(variable)
+        os.environ[variable] = str(_SCRATCH[0] / folder)
+
+
+def pytest_unconfigure(config):
+    for variable, value in _OUTER_VALUES.items():
+        if value is None:
+            os.environ.pop(variable, None)
+        else:
+            os.environ[variable] = value
+    for folder in _SCRATCH:
+        shutil.rmtree(folder, ignore_errors=True)
+    _SCRATCH.clear()
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -9,6 +9,7 @@ from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.training.precision import resolve_precision
 from dflow.training.task import SegmentationTask
+from tests.conftest import seed_cache
 
 GROUPS = ["data", "model", "cell", "colour", "loss", "optim", "trainer", "callbacks", "logger", "experiment", "debug"]
 
@@ -69,6 +70,12 @@ def test_auto_precision():
     assert resolve_precision("auto", "cpu") in ("bf16-mixed", "32-true")
 
 
+@pytest.mark.parametrize("debug", ["smoke", "overfit"])
+def test_the_test_runs_are_fp32_on_every_cpu(compose_config, debug):
+    """auto would be bf16 on CPUs with AMX and fp32 elsewhere: one numeric path for the tests."""
+    assert compose_config([f"debug={debug}"], return_hydra_config=False).trainer.precision == "32-true"
+
+
 def test_auto_compile_follows_its_rule(monkeypatch):
     from dflow.models import build_model
     from dflow.training import precision
@@ -86,10 +93,10 @@ def test_auto_compile_follows_its_rule(monkeypatch):
     )
 
 
-def test_planned_steps_count_the_runs_optimiser_steps(compose_config):
+def test_planned_steps_count_the_runs_optimiser_steps(compose_config, tmp_path):
     from dflow.train import planned_steps
 
-    cfg = compose_config(["debug=smoke"])
+    cfg = compose_config(["debug=smoke", f"paths.cache_dir={seed_cache(tmp_path)}"])  # not the user's cache
     data = SegmentationDataModule(**plain(cfg.data))
     batches = len(data.train_dataloader()) if data.setup("fit") is None else 0
     assert planned_steps(data, {"max_epochs": 3}) == 3 * batches

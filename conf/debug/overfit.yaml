@@ -22,3 +22,5 @@ trainer:
   overfit_batches: 4
   max_epochs: 30
   log_every_n_steps: 1
+  # fp32 on every machine (auto is bf16 on CPUs with AMX): the tests take one numeric path
+  precision: 32-true

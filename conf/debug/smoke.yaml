@@ -14,3 +14,5 @@ compile: false
 trainer:
   max_epochs: 1
   log_every_n_steps: 1
+  # fp32 on every machine (auto is bf16 on CPUs with AMX): the tests take one numeric path
+  precision: 32-true
