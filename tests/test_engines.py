@@ -104,8 +104,16 @@ def test_int8_is_quantized_streams_with_its_state_and_stays_close(exported, tmp_
     graph = onnx.load(str(tmp_path / "model.int8.onnx")).graph
     ops = {node.op_type for node in graph.node}
     assert {"QuantizeLinear", "DequantizeLinear", "Conv"} <= ops
-    int8_weights = [t for t in graph.initializer if t.data_type == onnx.TensorProto.INT8]
-    assert len(int8_weights) >= 4  # every cell's convolutions carry int8 weights
+    # every convolution (what int8 quantizes: each cell's, the decoder's) takes int8 weights
+    convs = [node for node in graph.node if node.op_type == "Conv"]
+    made_by = {out: node for node in graph.node for out in node.output}
+    int8 = {t.name for t in graph.initializer if t.data_type == onnx.TensorProto.INT8}
+    fp32_convs = [node for node in onnx.load(str(folder / "model.onnx")).graph.node if node.op_type == "Conv"]
+    assert len(convs) == len(fp32_convs) > 0  # here 13: 2 flows x 2 cells x 3, and the decoder
+    weights = {conv.name: made_by.get(conv.input[1]) for conv in convs}
+    dequantized = {n for n, w in weights.items() if w and w.op_type == "DequantizeLinear" and w.input[0] in int8}
+    float_weights = [n for n in weights if n not in dequantized]
+    assert not float_weights, f"convolutions whose weights are not int8: {float_weights}"
     fp32 = read_metadata(folder / "model.onnx")
     assert [s["input"] for s in meta["state"]] == [s["input"] for s in fp32["state"]]
     for engine in ("onnxruntime", "openvino"):

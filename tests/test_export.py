@@ -219,7 +219,7 @@ def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tm
 
 def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):
     """dflow.eval engines=[...]: a row per engine, its streaming Dice against PyTorch fp32's
-    (the fp32 engine within 0.005, the int8 drop stated), and the same counts as PyTorch's."""
+    (the fp32 engine within 0.005, int8 within 0.02), and the same counts as PyTorch's."""
     base, ckpt, _ = trained
     paths = [f"paths.log_dir={tmp_path / 'logs'}", f"paths.cache_dir={base / 'cache'}"]
     args = [f"ckpt_path={ckpt}", "debug=smoke", "engines=[onnxruntime,openvino-int8]", "run_name=engines", *paths]
@@ -233,6 +233,8 @@ def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):
         assert row["dice_stream_vs_torch"] == pytest.approx(row["dice_stream"] - torch_row["dice_stream"], abs=1e-12)
         assert row["ms_per_frame"] > 0
     assert abs(fp32["dice_stream_vs_torch"]) <= 0.005
+    # int8 flips only pixels near the threshold (a few thousandths of Dice); 0.02: room for other CPUs' int8 kernels
+    assert abs(int8["dice_stream_vs_torch"]) <= 0.02
     assert fp32["dice_stream_first"] == pytest.approx(torch_row["dice_stream_first"], abs=0.005)
     results = (tmp_path / "logs" / "eval" / "runs" / "engines" / "results.md").read_text()
     assert "vs PyTorch fp32" in results and f"{label} @ openvino-int8" in results
