@@ -26,17 +26,17 @@ Every run is timed interleaved (`dflow.evaluation.benchmark`): `--rounds` rounds
 every model x engine x precision x threads x mode streams `--frames` frames in turn, so all of them
 see the same drift of a shared machine. Per run: median and p90 ms per frame, and each round's
 median; parameters; FLOPs per streamed frame; GFLOP/s and its share of a convolution peak measured
-in the same run (the faster of a 3x3 64 -> 64 convolution at the frame size and a 3x3 256 -> 256
-one at half of it). With Fast-SCNN among the models, the race: each model's fastest deployable
-streaming run over Fast-SCNN's, per round, as the median ratio over rounds and its range.
+in the same run (the fastest of the 3x3 yardstick convolutions, `PEAK_CONVS`). With Fast-SCNN
+among the models, the race: each model's fastest deployable streaming run over Fast-SCNN's, per
+round, as the median ratio over rounds and its range.
 `--train-steps N` adds training throughput (forward, loss, backward and an Adam step at the
 precision `precision=auto` picks). `--folds` times each model again after the rewrites of
 `dflow.deploy.folds` (each its own row, "<model> (<fold> fold)"), with their time ratios per round.
 
-A table goes to the terminal, then the race, the speed targets (D-Flow_small streaming <= 19 ms
-and D-Flow <= 41 ms per frame, the paper's GTX 1060 figures; the recurrent step at >= 50% of the
-convolution peak) and the ratios; the whole result is written to `--out` and printed as JSON on
-the last line.
+A table goes to the terminal, then the race, the speed targets (`TARGET_MS`: the paper's per-frame
+times of D-Flow_small and D-Flow, streaming; `PEAK_SHARE_TARGET`: the recurrent step's share of
+the convolution peak) and the ratios; the whole result is written to `--out` and printed as JSON
+on the last line. Figures: docs/results.md.
 """
 
 from __future__ import annotations

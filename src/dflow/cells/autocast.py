@@ -13,8 +13,8 @@ def fp32_on_cpu(module: nn.Module | Callable[[Tensor], Tensor], x: Tensor) -> Te
     is otherwise (CUDA, or no autocast).
 
     Used for the layers whose bf16 CPU kernels are broken or pathologically slow:
-    - Conv3d (the conv3d cell, the ConvMGU block's shortcut): one training step of a conv3d
-      D-Flow_small at 160x120 took minutes in bf16 against 1.7 s in fp32;
+    - Conv3d (the conv3d cell, the ConvMGU block's shortcut): its bf16 CPU kernels make a training
+      step orders of magnitude slower than in fp32;
     - FCN's 4096 -> 1 scoring conv: its bf16 backward (oneDNN) corrupts the heap when fewer than
       16 output channels read 4096 input channels.
     """

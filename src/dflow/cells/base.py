@@ -130,9 +130,8 @@ def in_memory_format_of(state: State, like: Tensor) -> State:
     """The state in the memory format of `like`, the frame a step is given.
 
     A zero state is made NCHW. Stepped on channels-last frames, it would then be converted inside
-    every state convolution and mix formats in every gate, frame after frame (for D-Flow_small at
-    320x240 on 2 CPU threads, about 15% of its eager step). Converted once here, it stays in the
-    frame's format."""
+    every state convolution and mix formats in every gate, frame after frame, a cost paid on every
+    step. Converted once here, it stays in the frame's format."""
     if not is_channels_last(like):
         return state
     return tuple(
@@ -154,8 +153,8 @@ def channels_last_weights(module: nn.Module) -> nn.Module:
 def channels_last_copy(net: nn.Module) -> nn.Module:
     """A copy of `net` in eval mode with its 4-D weights channels-last (`channels_last_weights`),
     for a pass over channels-last frames on a CPU while `net` itself trains on in its own layout
-    (a compiled training graph is specialised to it). For D-Flow_small at 320x240 on 2 CPU threads
-    without AMX, such a step took 155-189 ms against 324-348 ms for NCHW frames and weights."""
+    (a compiled training graph is specialised to it): on a CPU such a pass runs much faster than
+    with NCHW frames and weights."""
     return channels_last_weights(copy.deepcopy(net)).eval()
 
 
@@ -170,8 +169,7 @@ def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:
 
     The same sum, sum_tau W[:, :, tau] * x_{t-k+1+tau} (equal to the 3D convolution within fp32
     rounding), for the streaming step: at batch 1 torch 2.13 runs a CPU Conv3d through its slow
-    reference kernel (about 11 ms of D-Flow_small's 20 -> 20 conv3d layer at 160x120), a 2D
-    convolution through oneDNN."""
+    reference kernel, a 2D convolution through oneDNN."""
     if conv.stride != (1, 1, 1) or conv.dilation != (1, 1, 1) or conv.padding[0] != 0 or conv.groups != 1:
         raise ValueError(f"last_frame_conv3d needs stride 1, dilation 1, no time padding, one group; got {conv}")
     batch, steps, channels, height, width = frames.shape

@@ -30,15 +30,10 @@ Both rewrites are exact up to floating-point rounding (tests/test_folds.py holds
 unfolded model over streamed sequences). `dflow.bench --folds none,colour,flows` times them; a
 `Segmenter` and `dflow.export` take `fold=`.
 
-Where each pays (`auto`). Streaming step time over the unfolded model's at 320x240 on 2 threads,
-the variants streamed in turn (`dflow.bench --folds none,colour,flows --rounds 15`; docs/deploy.md
-has the tables), on a 2-core AMX Xeon and with its ISA capped to AVX-512:
-
-- the colour fold: D-Flow_small and D-Flow_cpu 0.81-0.93 in PyTorch and 0.90-1.00 in OpenVINO;
-  D-Flow 0.97-1.02, level;
-- the flow fold: D-Flow_cpu 0.70-0.86 in PyTorch, whose cells run at 80x60, where a step is bound
-  by its number of operations, but 0.90-1.06 in OpenVINO; D-Flow_small 0.83-1.10; D-Flow 1.01-1.09
-  (at 320x240 and 40 channels a grouped convolution is slower than two).
+Where each pays (`auto`), the variants streamed in turn: the colour fold speeds up the small
+D-Flows and leaves D-Flow level; the flow fold pays in PyTorch only where the cells run on few
+pixels (a step there is bound by its number of operations), not in OpenVINO, and at full size
+with many channels a grouped convolution is slower than two. Figures: docs/deploy.md ("Folds").
 
 So `auto` folds the colours of every D-Flow, and in PyTorch its flows too where a stem of stride 4
 or more puts the cells on 1/16 of the pixels or fewer. An exported file (`exported=True`) gets the

@@ -142,10 +142,8 @@ def quantize(
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             per_channel=True,
-            # 7-bit weights: x86 CPUs without VNNI (a robot's Atom, AVX-512 Xeons before Cascade
-            # Lake) multiply u8 by s8 in 16-bit pairs that saturate with full-range weights. On a
-            # 2-core AVX-512 Xeon without VNNI, tests/test_engines.py's int8 logits correlated
-            # 0.894-0.976 with fp32's per frame without it, 0.997-0.9996 with it
+            # 7-bit weights: x86 CPUs without VNNI (a robot's Atom) multiply u8 by s8 in 16-bit pairs
+            # that saturate with full-range weights (figures: docs/deploy.md, "Engines")
             reduce_range=True,
             op_types_to_quantize=["Conv"],
             calibrate_method=CalibrationMethod.MinMax,

@@ -15,8 +15,8 @@ expected and found.
 ONNX Runtime feeds the state back as arrays: each `state_out_i` becomes the next `state_in_i`.
 OpenVINO turns each (state_in_i, state_out_i) pair of a float model into an internal variable
 (its stateful-model API, `apply_make_stateful_transformation`): the state stays inside the
-runtime in the runtime's own layout and is never copied out, which measured 51 against 74 ms a
-frame for D-Flow_small in fp32 and 20 against 47 in bf16 on an AMX-bf16 Xeon (2 threads).
+runtime in the runtime's own layout and is never copied out, which saves a conversion and a copy
+of every state tensor each frame, in fp32 and more so in bf16 (figures: docs/deploy.md, "Engines").
 `step(frame, None)` resets it, as `Segmenter.reset()` implies. An int8 (QDQ) model keeps the
 explicit state: OpenVINO 2026.5's low-precision pass fails on a stateful int8 graph.
 

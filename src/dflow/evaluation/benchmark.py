@@ -4,10 +4,10 @@ A plan is the list of (engine, precision) pairs and thread counts that can run h
 for each one asked for that cannot (a precision the CPU class lacks, an engine that cannot be
 capped to an emulated class). The runner makes one caller per model x engine x precision x
 threads x mode and times them round by round: in each of `rounds` rounds every caller streams
-`frames` frames in turn. On a shared machine the speed drifts by tens of percent over minutes,
-more than two models or engines differ by; interleaved, every caller sees the same drift, so the
-ratios of their times hold where one median after another's does not (the race's ratios are
-per round, then their median).
+`frames` frames in turn. On a shared machine the speed drifts over minutes, often by more than
+two models or engines differ by; interleaved, every caller sees the same drift, so the ratios of
+their times hold where one median after another's does not (the race's ratios are per round, then
+their median).
 
 A run is *deployable* when its engine is one that `dflow.Segmenter`, `dflow predict` and
 `dflow export` run: eager PyTorch, ONNX Runtime and OpenVINO. Compiled PyTorch is timed beside

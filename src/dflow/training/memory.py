@@ -1,29 +1,27 @@
 """How the C allocator treats the large, short-lived tensors of a CPU training step.
 
-A D-Flow training step at 320x240 allocates and frees activations of tens to hundreds of MB
-(the input projections of 16 frames at 40 channels are 196 MB in fp32). glibc's malloc serves
-every block above its mmap threshold (at most 32 MB) with a fresh `mmap` and returns it with
+A D-Flow training step at full size allocates and frees activations far larger than glibc's
+mmap threshold. glibc's malloc serves every block above it with a fresh `mmap` and returns it with
 `munmap` when freed, so each step faults the same memory in again, page by page: system time,
 not compute. `keep_freed_memory()` tells glibc to serve those blocks from its heap too and to keep
-what is freed for the next step (`mallopt`: no mmap, a trim threshold of 1 GiB), which is what a
-caching allocator (jemalloc, tcmalloc) would do, without a library to install or preload.
+what is freed for the next step (`mallopt`: no mmap, a trim threshold of `KEEP_BYTES`), which is
+what a caching allocator (jemalloc, tcmalloc) would do, without a library to install or preload.
 
 Kept memory is bounded. glibc puts small long-lived blocks (a metric's running sums, the next
 batch's tensors) into the hole a large freed block leaves, so that the next large block of the
-same size no longer fits and the heap grows by it again, on every batch, while the holes sit free.
-A test pass of the ConvMGU block at 160x120, whose fp32 3D convolution allocates a 25 MB column
-buffer per clip, grew to 20 GB this way. So `keep_freed_memory()` also starts a daemon thread that
-reads the process's resident size twice a second (`/proc/self/statm`, a few microseconds) and,
-when it has grown, looks at the heap (`HeapGuard`): a heap larger than the most memory seen in use
-plus `KEEP_BYTES` has its free pages handed back (`malloc_trim`). A pass where the holes are
-reused never trims; one where they are not stays within about one and a half `KEEP_BYTES` of its
-working set. The free blocks of a training step are not trimmed, however many: in fp32 (a CPU
-without AMX) D-Flow_small's steps at 160x120 leave more than `KEEP_BYTES` free between them, and
-trimming those made each step fault them in again (204 s of system time in a 23-minute run).
+same size no longer fits and the heap grows by it again, on every batch, while the holes sit
+free (a test pass of the ConvMGU block, whose 3D convolution allocates a large column buffer per
+clip, grew far past its working set this way). So `keep_freed_memory()` also starts a daemon
+thread that reads the process's resident size every `CHECK_SECONDS` (`/proc/self/statm`, cheap)
+and, when it has grown, looks at the heap (`HeapGuard`): a heap larger than the most memory seen
+in use plus `KEEP_BYTES` has its free pages handed back (`malloc_trim`). A pass where the holes
+are reused never trims; one where they are not stays within about one and a half `KEEP_BYTES` of
+its working set. The free blocks of a training step are not trimmed, however many: a step may
+leave more than `KEEP_BYTES` free before the next, and trimming those would fault them in again
+every step.
 
-`dflow.train` and `dflow.eval` call it when `allocator=reuse` (the default on Linux with glibc).
-The figures it was chosen by are in docs/training.md ("The allocator"); `allocator=system` keeps
-glibc's own behaviour.
+`dflow.train` and `dflow.eval` call it when `allocator=reuse` (the default on Linux with glibc);
+`allocator=system` keeps glibc's own behaviour. Figures: docs/training.md ("The allocator").
 """
 
 from __future__ import annotations

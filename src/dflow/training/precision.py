@@ -2,24 +2,14 @@
 `compile=auto` mean on this device, whether the CPU computes bf16 natively, and whether
 `torch.compile` can run here.
 
-`compile=auto` compiles a training run when the compile time is paid back within the run. The
-rule and its measurement (D-Flow_small at 320x240, a training step of 4 clips x 4 frames, 2 cores):
-
-    CPU class                       eager s/step   compiled s/step   first compiled step
-    AMX-bf16 (bf16 autocast)        4.40           2.13              45.7 s
-    AVX-512 without AMX (fp32)      7.75           3.13              29.1 s
-
-so on both classes a compiled step saves 2.3 to 4.6 s, and the compile (the first step, plus the
-validation graph) is paid back after about 20 to 40 steps. The default run's steps (2 crops of
-8 frames at 80x60) on a 2-core Xeon at 2.0 GHz with AVX-512 and no AMX: about 1.1 s eager (40
-steps in 44 s), 0.65 s compiled (85 steps an epoch in 54-56 s), after a cold compile of about
-2 min, so its 340 steps take about 5:40 compiled against 6:15 eager (4 crops of 8 frames: 2.1 s
-eager, 1.15 s compiled, 168 steps in 5:15 against 5:55; 4 crops of 4 frames: 1.1 s eager, 0.61 s
-compiled, a 75 s compile, 376 steps in 5:05 against 6:55). `auto` therefore compiles where there is
-a compiler (CUDA, or a C++ compiler for the CPU backend), the model has weights to train, and the
-run plans at least COMPILE_MIN_STEPS optimiser steps; a short or debugging run stays eager. An
-explicit `compile=true` or `false` always wins. Streaming inference (`dflow.bench`,
-`dflow.Segmenter`) is a different trade, measured per engine by `dflow.bench`.
+`compile=auto` compiles a training run when the compile time is paid back within the run: a
+compiled step is much cheaper than an eager one (the cells' element-wise gate arithmetic is
+fused), but the first compiled step pays a cold compile, so a short run is faster eager. `auto`
+therefore compiles where there is a compiler (CUDA, or a C++ compiler for the CPU backend), the
+model has weights to train, and the run plans at least COMPILE_MIN_STEPS optimiser steps; a short
+or debugging run stays eager. An explicit `compile=true` or `false` always wins. Streaming
+inference (`dflow.bench`, `dflow.Segmenter`) is a different trade, measured per engine by
+`dflow.bench`. Figures: docs/training.md ("On a CPU").
 """
 
 from __future__ import annotations
