@@ -114,7 +114,8 @@ def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, ca
     ]
     assert "values 0, 128" in seqs["soft"]["problems"][0] and "0 and 255" in seqs["soft"]["problems"][0]
     assert seqs["sparse"]["labelled"] == 4 and seqs["sparse"]["problems"] == []  # streamed through, not a problem
-    assert seqs["unlabelled"]["labelled"] == 0 and "none of its 5 frames has a label" in seqs["unlabelled"]["problems"][0]
+    assert seqs["unlabelled"]["labelled"] == 0
+    assert "none of its 5 frames has a label" in seqs["unlabelled"]["problems"][0]
     assert seqs["sparse"]["split"] == "val"
     assert "no frames/ folder (it holds images)" in seqs["images_instead"]["problems"][0]
     assert "| good | 6 | 6 | 32x24 | 0 255 | train | 0 |" in printed

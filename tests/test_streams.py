@@ -261,9 +261,7 @@ def test_crop_mode_trains_on_random_windows_at_the_datas_own_resolution():
         torch.manual_seed(6)
         share, share_masks = random_windows(batch[rank::2], batch_masks[rank::2], 2, rank=rank, world_size=2)
         assert torch.equal(share, whole[rank::2]) and torch.equal(share_masks, whole_masks[rank::2])
-    with pytest.raises(
-        ValueError, match="task.low_res_mode: .shrink. is not allowed; it must be one of resize, crop"
-    ):
+    with pytest.raises(ValueError, match="task.low_res_mode: .shrink. is not allowed; it must be one of resize, crop"):
         SegmentationTask(MODEL, LOSS, OPTIM, low_res_mode="shrink")
 
 

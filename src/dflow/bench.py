@@ -57,12 +57,12 @@ from torch import nn
 
 from dflow.cells.base import channels_last_weights
 from dflow.data.progress import StepProgress
+from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec
 from dflow.errors import user_errors
 from dflow.evaluation.benchmark import (
     ENGINES,
-    PRECISIONS,
     BenchError,
     autocast,
     fold_ratios,

@@ -235,7 +235,7 @@ def describe(hint: Any) -> str:
 
 def choices(hint: Any) -> tuple[Any, ...]:
     """The values a Literal hint (or a Literal inside Annotated) allows: the tuple the owner's
-    code checks against, e.g. `NONFINITE_POLICIES = choices(NonFinitePolicy)`."""
+    code iterates, e.g. `SPLITS = choices(Split)`."""
     base, _ = _split(hint)
     return typing.get_args(base)
 
