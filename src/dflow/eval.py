@@ -52,10 +52,10 @@ from dflow.errors import UserError, user_errors
 from dflow.evaluation.engines import parse_engine, score_engines
 from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, write_png
 from dflow.evaluation.profiling import describe_device, model_device
-from dflow.evaluation.runs import best_checkpoint, run_data_config, run_label, train_runs
+from dflow.evaluation.runs import best_checkpoint, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
 from dflow.evaluation.tables import markdown_table
-from dflow.models.checkpoint import read_checkpoint
+from dflow.models.checkpoint import read_checkpoint, run_data_config
 from dflow.plugins import check_names, config_options
 from dflow.registry import UnknownNameError
 from dflow.training.memory import use_allocator

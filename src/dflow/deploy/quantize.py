@@ -164,7 +164,7 @@ def frames_tensor(frame: np.ndarray, size: tuple[int, int], bgr: bool = False) -
     """(H, W, 3) uint8 -> (1, 3, height, width) in [0, 1], as `Segmenter.prepare` makes it."""
     import cv2
 
-    from dflow.evaluation.streaming import frame_tensor
+    from dflow.models.resolution import frame_tensor
 
     if bgr:
         frame = frame[..., ::-1]

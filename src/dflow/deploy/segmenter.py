@@ -122,8 +122,7 @@ class Segmenter:
         **kwargs: Any,
     ) -> Segmenter:
         """A checkpoint of `dflow.train`; size and window default to the run's data config."""
-        from dflow.evaluation.runs import run_data_config
-        from dflow.models.checkpoint import net_from_checkpoint
+        from dflow.models.checkpoint import net_from_checkpoint, run_data_config
 
         kwargs = {k: v for k, v in kwargs.items() if v is not None}  # unset options keep their defaults
         path = Path(path).expanduser()

@@ -34,14 +34,6 @@ def train_runs(folder: Path) -> list[Path]:
     return found
 
 
-def run_data_config(run_dir: Path) -> dict:
-    """The `data` section of the config a dflow.train run composed (`.hydra/config.yaml`), or {}."""
-    path = Path(run_dir) / ".hydra" / "config.yaml"
-    if not path.is_file():
-        return {}
-    return (yaml.safe_load(path.read_text()) or {}).get("data") or {}
-
-
 def resolved_run_data(run_dir: Path) -> dict:
     """The run's `data` section with its interpolations resolved (`${data.smoke_synthetic}`,
     `${paths.cache_dir}`), as the run itself read them; {} without a config."""

@@ -40,7 +40,7 @@ from torch import Tensor
 from dflow.cells.base import has_channels_last_weights
 from dflow.data.clips import DecodedSequence
 from dflow.models.base import SegmentationModel
-from dflow.models.resolution import block_mean, logits_at
+from dflow.models.resolution import block_mean, frame_tensor, logits_at
 
 
 def dice(tp: float, fp: float, fn: float) -> float:
@@ -198,13 +198,6 @@ def state_rms(state) -> float:
         return float("nan")
     total = sum(float(t.double().pow(2).sum()) for t in leaves)
     return math.sqrt(total / sum(t.numel() for t in leaves))
-
-
-def frame_tensor(frame: np.ndarray, device: torch.device, channels_last: bool = False) -> Tensor:
-    """(H, W, 3) uint8 RGB -> (1, 3, H, W) float in [0, 1], as `Segmenter.prepare` makes it
-    (channels-last in memory with `channels_last`)."""
-    x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255).to(device)
-    return x.contiguous(memory_format=torch.channels_last) if channels_last else x
 
 
 @torch.no_grad()

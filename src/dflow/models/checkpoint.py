@@ -90,3 +90,13 @@ def net_from_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
             str(path), f"holds weights that do not fit its own model config ({first[:160]}); it is damaged"
         ) from None
     return net.eval(), checkpoint
+
+
+def run_data_config(run_dir: Path) -> dict:
+    """The `data` section of the config a dflow.train run composed (`.hydra/config.yaml`), or {}."""
+    import yaml
+
+    path = Path(run_dir) / ".hydra" / "config.yaml"
+    if not path.is_file():
+        return {}
+    return (yaml.safe_load(path.read_text()) or {}).get("data") or {}

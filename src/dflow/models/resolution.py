@@ -7,6 +7,7 @@ robot gets from a model it runs at the smaller size.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -63,3 +64,10 @@ def random_windows(
     clips = [c[..., y : y + h, x : x + w] for c, y, x in zip(clip, tops, lefts, strict=True)]
     masks = [m[..., y : y + h, x : x + w] for m, y, x in zip(mask, tops, lefts, strict=True)]
     return torch.stack(clips), torch.stack(masks)
+
+
+def frame_tensor(frame: np.ndarray, device: torch.device, channels_last: bool = False) -> Tensor:
+    """(H, W, 3) uint8 RGB -> (1, 3, H, W) float in [0, 1], as `Segmenter.prepare` makes it
+    (channels-last in memory with `channels_last`)."""
+    x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float().div_(255).to(device)
+    return x.contiguous(memory_format=torch.channels_last) if channels_last else x
