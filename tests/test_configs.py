@@ -94,7 +94,7 @@ def test_auto_compile_follows_its_rule(monkeypatch):
 
 
 def test_planned_steps_count_the_runs_optimiser_steps(compose_config, tmp_path):
-    from dflow.train import planned_steps
+    from dflow.training.plan import planned_steps
 
     cfg = compose_config(["debug=smoke", f"paths.cache_dir={seed_cache(tmp_path)}"])  # not the user's cache
     data = SegmentationDataModule(**plain(cfg.data))

@@ -117,7 +117,7 @@ def test_a_class_balanced_focal_alpha_comes_from_the_training_labels():
 
     from dflow.config.validate import validate
     from dflow.data.clips import DecodedSequence
-    from dflow.train import resolved_loss
+    from dflow.training.plan import resolved_loss
 
     masks_a, masks_b = np.zeros((2, 2, 2), bool), np.zeros((2, 2, 2), bool)
     masks_a[0, 0, :] = True

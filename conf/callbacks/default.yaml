@@ -4,7 +4,7 @@
 # progress bar.
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
-  dirpath: ${paths.output_dir}/checkpoints
+  dirpath: ${paths.checkpoint_dir}
   filename: "epoch{epoch:03d}-val_dice_stream{val/dice_stream:.4f}"
   monitor: val/dice_stream
   mode: max
@@ -12,7 +12,7 @@ model_checkpoint:
   auto_insert_metric_name: false
 last_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
-  dirpath: ${paths.output_dir}/checkpoints
+  dirpath: ${paths.checkpoint_dir}
   filename: last
   monitor: null
   save_top_k: 1
@@ -24,7 +24,7 @@ last_checkpoint:
 # (0: off). A run resumed from such a checkpoint trains the rest of that epoch only.
 step_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
-  dirpath: ${paths.output_dir}/checkpoints
+  dirpath: ${paths.checkpoint_dir}
   filename: last
   monitor: null
   save_top_k: 1

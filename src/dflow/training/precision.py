@@ -27,9 +27,16 @@ def resolve_precision(precision: str, accelerator: str = "auto") -> str:
 
     if str(precision) != "auto":
         return str(precision)
-    if accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available():
+    if on_cuda(accelerator):
         return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
     return "bf16-mixed" if cpu_has_native_bf16() else "32-true"
+
+
+def on_cuda(accelerator: str) -> bool:
+    """Whether `trainer.accelerator` puts the run on a CUDA GPU here."""
+    import torch
+
+    return accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
 
 
 def cpu_has_native_bf16() -> bool:
@@ -67,10 +74,7 @@ def resolve_compile(setting: bool | str, accelerator: str, net, planned_steps: i
 
 def can_compile(accelerator: str, quiet: bool = False) -> bool:
     """torch.compile's CPU backend builds C++ kernels: without a compiler, say so and run eagerly."""
-    import torch
-
-    on_cuda = accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
-    if on_cuda or any(shutil.which(cc) for cc in ("c++", "g++", "clang++", "cl")):
+    if on_cuda(accelerator) or any(shutil.which(cc) for cc in ("c++", "g++", "clang++", "cl")):
         return True
     if not quiet:
         log.warning("compile=true but no C++ compiler was found for torch.compile on the CPU: running eagerly")
