@@ -36,12 +36,11 @@ import threading
 import time
 from typing import Literal
 
-from dflow.config.schema import choices
+from dflow.config.schema import check_value
 
 log = logging.getLogger(__name__)
 
 Allocator = Literal["reuse", "system"]
-ALLOCATORS = choices(Allocator)
 
 # mallopt parameters, from glibc's malloc.h
 M_TRIM_THRESHOLD = -1
@@ -161,7 +160,6 @@ def keep_freed_memory(limit: int = KEEP_BYTES, every: float = CHECK_SECONDS) -> 
 
 def use_allocator(setting: str) -> None:
     """Apply the top-level `allocator` setting (see the module docstring)."""
-    if setting not in ALLOCATORS:
-        raise ValueError(f"allocator must be one of {', '.join(ALLOCATORS)}; got {setting!r}")
+    check_value("allocator", setting, Allocator)
     if setting == "reuse" and not keep_freed_memory():
         log.info("allocator=reuse needs glibc >= 2.33 (mallopt, mallinfo2); the C library's own settings are kept")
