@@ -8,6 +8,7 @@ import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback
 from torch import Tensor
+from torchmetrics import Metric
 
 from dflow.config.schema import Range
 from dflow.evaluation.metrics import SilhouetteScore, mask_agreement
@@ -15,6 +16,38 @@ from dflow.evaluation.metrics import SilhouetteScore, mask_agreement
 
 def _stage(trainer: L.Trainer) -> str:
     return "test" if trainer.testing else "val"
+
+
+def _pair(earlier: tuple, later: tuple) -> dict[str, float]:
+    """Two clips' agreement sums, where the later one follows the earlier in its sequence."""
+    if earlier[0] == later[0] and earlier[1] < later[1]:
+        agreement = float(mask_agreement(earlier[2][None], later[2][None]))
+        return {
+            "agreement": agreement,
+            "label_agreement": float(mask_agreement(earlier[3][None], later[3][None])),
+            "pairs": 1,
+        }
+    return {}
+
+
+class QualitySums(Metric):
+    """The sums the quality figures are made of; torchmetrics adds them up over the processes."""
+
+    full_state_update = False
+    NAMES = ("tp", "fp", "fn", "exact_tp", "exact_fp", "exact_fn", "exact_clips", "agreement", "label_agreement")
+    NAMES += ("pairs", "silhouette_total", "silhouette_images", "silhouette_one_class")
+
+    def __init__(self):
+        super().__init__()
+        for name in self.NAMES:
+            self.add_state(name, default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, **values: float) -> None:
+        for name, value in values.items():
+            setattr(self, name, getattr(self, name) + float(value))
+
+    def compute(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in self.NAMES}
 
 
 class SegmentationQuality(Callback):
@@ -30,24 +63,24 @@ class SegmentationQuality(Callback):
       clips of a sequence agree (clips `data.eval_clip_stride` frames apart), next to
       label_temporal_agreement, the same figure for the labels.
 
-    Under DDP each process sees one contiguous share of the split; the sums are added up over the
-    processes, and the pair of clips at each boundary between two shares is counted too, so the
-    figures are those one process would give.
+    Under DDP each process sees one contiguous share of the split; the sums (`QualitySums`) are
+    added up over the processes, and the pair of clips at each boundary between two shares is
+    counted too, so the figures are those one process would give.
     """
 
     def __init__(
         self, sample_size: Annotated[int, Range(2)] = 1024, features: str = "rgb", seed: Annotated[int, Range(0)] = 0
     ):
         self.silhouette = SilhouetteScore(sample_size, features, seed)
+        self.sums = QualitySums()
         self.reset()
 
     def reset(self) -> None:
         self.silhouette.reset()
-        self.counts = {"tp": 0, "fp": 0, "fn": 0, "exact_tp": 0, "exact_fp": 0, "exact_fn": 0}
-        self.has_exact = False
-        self.agreement = {"pred": 0.0, "label": 0.0, "pairs": 0}
+        self.sums.reset()
         self.first: tuple[int, int, Tensor, Tensor] | None = None  # this process's first clip
         self.previous: tuple[int, int, Tensor, Tensor] | None = None
+        self.totals: dict[str, float] = {}
 
     def on_validation_epoch_start(self, trainer, pl_module) -> None:
         self.reset()
@@ -64,7 +97,7 @@ class SegmentationQuality(Callback):
         target = mask.bool()
         self._count(pred, target, "")
         if "exact" in info:
-            self.has_exact = True
+            self.sums.update(exact_clips=pred.shape[0])
             self._count(pred, info["exact"].bool(), "exact_")
         keys = None
         if "sequence" in info:  # the frame's place in the data set picks its silhouette pixels
@@ -76,41 +109,44 @@ class SegmentationQuality(Callback):
     on_test_batch_end = on_validation_batch_end
 
     def _count(self, pred: Tensor, target: Tensor, prefix: str) -> None:
-        self.counts[f"{prefix}tp"] += int((pred & target).sum())
-        self.counts[f"{prefix}fp"] += int((pred & ~target).sum())
-        self.counts[f"{prefix}fn"] += int((~pred & target).sum())
+        found = {"tp": (pred & target).sum(), "fp": (pred & ~target).sum(), "fn": (~pred & target).sum()}
+        self.sums.update(**{f"{prefix}{k}": int(v) for k, v in found.items()})
 
     def _agreement(self, sequences: list[int], ends: list[int], pred: Tensor, target: Tensor) -> None:
         for i, (sequence, end) in enumerate(zip(sequences, ends, strict=True)):
-            if self.previous is not None and self.previous[0] == sequence and self.previous[1] < end:
-                self.agreement["pred"] += float(mask_agreement(self.previous[2][None], pred[i][None]))
-                self.agreement["label"] += float(mask_agreement(self.previous[3][None], target[i][None]))
-                self.agreement["pairs"] += 1
-            self.previous = (sequence, end, pred[i], target[i])
+            item = (sequence, end, pred[i], target[i])
+            if self.previous is not None:
+                self.sums.update(**_pair(self.previous, item))
+            self.previous = item
             if self.first is None:
-                self.first = self.previous
-
-    def _pair(self, earlier: tuple, later: tuple) -> tuple[float, float, int]:
-        if earlier[0] == later[0] and earlier[1] < later[1]:
-            pred = float(mask_agreement(earlier[2][None], later[2][None]))
-            return pred, float(mask_agreement(earlier[3][None], later[3][None])), 1
-        return 0.0, 0.0, 0
+                self.first = item
 
     def sync(self, trainer) -> None:
-        """Add up the other processes' sums, and count the clip pairs that straddle two shares."""
+        """The split's sums over every process (torchmetrics), with the clip pairs that straddle
+        two processes' shares."""
+        self.sums.update(
+            silhouette_total=self.silhouette.total,
+            silhouette_images=self.silhouette.images,
+            silhouette_one_class=self.silhouette.one_class,
+        )
         if trainer is None or trainer.world_size <= 1:
+            self.totals = self.sums.compute()
             return
         strategy = trainer.strategy
-        names = list(self.counts)
-        sums = torch.tensor(
-            [float(self.counts[k]) for k in names]
-            + [self.agreement["pred"], self.agreement["label"], float(self.agreement["pairs"])]
-            + [self.silhouette.total, float(self.silhouette.images), float(self.silhouette.one_class)]
-            + [float(self.has_exact)],
-            dtype=torch.float64,
-            device=strategy.root_device,
-        )
-        # the first and last clip of each share, gathered in rank order, give the boundary pairs
+        boundary = self._boundary_pairs(strategy, trainer.world_size)
+        self.sums.to(strategy.root_device)
+
+        def gather(tensor, group=None):
+            return list(strategy.all_gather(tensor).unbind(0))
+
+        with self.sums.sync_context(dist_sync_fn=gather, distributed_available=lambda: True):
+            self.totals = {name: float(getattr(self.sums, name)) for name in QualitySums.NAMES}
+        for name, value in boundary.items():
+            self.totals[name] += value
+
+    def _boundary_pairs(self, strategy, world_size: int) -> dict[str, float]:
+        """The agreement of the clip pairs that straddle two shares (the same in every process).
+        Hand-written: such a pair needs the neighbours' masks, which no sum holds."""
         ends = []
         for item in (self.first, self.previous):
             if item is None:
@@ -130,39 +166,29 @@ class SegmentationQuality(Callback):
 
         places = strategy.all_gather(torch.stack([e[0] for e in ends]).to(strategy.root_device)).cpu()
         masks = strategy.all_gather(torch.stack([packed(e) for e in ends]).to(strategy.root_device)).cpu()
-        total = strategy.reduce(sums, reduce_op="sum").cpu()
-        extra = [0.0, 0.0, 0]
-        for rank in range(trainer.world_size - 1):
+        found = {"agreement": 0.0, "label_agreement": 0.0, "pairs": 0.0}
+        for rank in range(world_size - 1):
             last, first = places[rank, 1], places[rank + 1, 0]
-            if last[0] < 0 or first[0] < 0:
-                continue
-            earlier = (int(last[0]), int(last[1]), masks[rank, 1, 0].bool(), masks[rank, 1, 1].bool())
-            later = (int(first[0]), int(first[1]), masks[rank + 1, 0, 0].bool(), masks[rank + 1, 0, 1].bool())
-            for j, value in enumerate(self._pair(earlier, later)):
-                extra[j] += value
-        values = total.tolist()
-        self.counts = {k: int(round(v)) for k, v in zip(names, values[: len(names)], strict=True)}
-        rest = values[len(names) :]
-        self.agreement = {
-            "pred": rest[0] + extra[0],
-            "label": rest[1] + extra[1],
-            "pairs": int(round(rest[2])) + extra[2],
-        }
-        self.silhouette.total, self.silhouette.images, self.silhouette.one_class = rest[3], int(rest[4]), int(rest[5])
-        self.has_exact = rest[6] > 0
+            if last[0] >= 0 and first[0] >= 0:
+                earlier = (int(last[0]), int(last[1]), masks[rank, 1, 0].bool(), masks[rank, 1, 1].bool())
+                later = (int(first[0]), int(first[1]), masks[rank + 1, 0, 0].bool(), masks[rank + 1, 0, 1].bool())
+                for name, value in _pair(earlier, later).items():
+                    found[name] += value
+        return found
 
     def compute(self) -> dict[str, float]:
-        c = self.counts
+        c = self.totals or self.sums.compute()
         union = c["tp"] + c["fp"] + c["fn"]
         metrics = {"iou": c["tp"] / union if union else float("nan")}
-        metrics.update(self.silhouette.compute())
-        if self.has_exact:
+        images = int(c["silhouette_images"])
+        metrics["silhouette"] = c["silhouette_total"] / images if images else float("nan")
+        metrics["silhouette_images"], metrics["silhouette_one_class"] = images, int(c["silhouette_one_class"])
+        if c["exact_clips"] > 0:
             denominator = 2 * c["exact_tp"] + c["exact_fp"] + c["exact_fn"]
             metrics["dice_exact"] = 2 * c["exact_tp"] / denominator if denominator else float("nan")
-        pairs = self.agreement["pairs"]
-        if pairs:
-            metrics["temporal_agreement"] = self.agreement["pred"] / pairs
-            metrics["label_temporal_agreement"] = self.agreement["label"] / pairs
+        if c["pairs"]:
+            metrics["temporal_agreement"] = c["agreement"] / c["pairs"]
+            metrics["label_temporal_agreement"] = c["label_agreement"] / c["pairs"]
         return metrics
 
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
