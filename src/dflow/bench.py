@@ -74,6 +74,7 @@ from dflow.evaluation.benchmark import (
 )
 from dflow.evaluation.cpu import CPU_CLASSES, check_cap, describe_class, emulated_env
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, time_calls
+from dflow.evaluation.tables import markdown_table
 from dflow.models.base import SegmentationModel
 
 DEFAULT_MODELS = ["context_flow", "dflow_cpu", "dflow_small", "fastscnn"]
@@ -346,36 +347,36 @@ TABLE = ("model", "params", "GFLOP/frame", "engine", "precision", "threads", "mo
 TABLE += ("median ms", "p90 ms", "GFLOP/s", "of peak")
 
 
-def render(result: dict[str, Any]) -> str:
-    from rich.console import Console
-    from rich.table import Table
-
+def runs_table(result: dict[str, Any]) -> str:
+    """One markdown row per timed run (model, engine, precision, threads, mode), under TABLE."""
     width, height = result["size"]
     on = result["device"] + (f" ({result['cpu_class']})" if result.get("cpu_class") else "")
-    table = Table(title=f"dflow.bench at {width}x{height}, batch 1, on {on}", show_lines=False)
-    for column in TABLE:
-        left = column in ("model", "engine", "precision", "mode", "deployable")
-        table.add_column(column, justify="left" if left else "right")
+    rows = []
     for name, entry in result["models"].items():
         for i, r in enumerate(entry["runs"]):
             first = i == 0
-            table.add_row(
-                name if first else "",
-                f"{entry['params']:,}" if first else "",
-                f"{entry['flops_per_frame'] / 1e9:.2f}" if first else "",
-                r["engine"],
-                r["precision"],
-                str(r["threads"]),
-                r["mode"],
-                "yes" if r["deployable"] else "bench only",
-                f"{r['median_ms']:.1f}",
-                f"{r['p90_ms']:.1f}",
-                f"{r['gflops']:.0f}" if "gflops" in r else "",
-                f"{r['share_of_peak']:.0%}" if "share_of_peak" in r else "",
+            rows.append(
+                [
+                    name if first else "",
+                    f"{entry['params']:,}" if first else "",
+                    f"{entry['flops_per_frame'] / 1e9:.2f}" if first else "",
+                    r["engine"],
+                    r["precision"],
+                    r["threads"],
+                    r["mode"],
+                    "yes" if r["deployable"] else "bench only",
+                    f"{r['median_ms']:.1f}",
+                    f"{r['p90_ms']:.1f}",
+                    f"{r['gflops']:.0f}" if "gflops" in r else "",
+                    f"{r['share_of_peak']:.0%}" if "share_of_peak" in r else "",
+                ]
             )
-    console = Console(width=150, record=True, file=open(os.devnull, "w"))  # noqa: SIM115
-    console.print(table)
-    lines = [console.export_text()]
+    numeric = [c not in ("model", "engine", "precision", "mode", "deployable") for c in TABLE]
+    return f"dflow.bench at {width}x{height}, batch 1, on {on}\n\n" + markdown_table(TABLE, rows, numeric) + "\n"
+
+
+def render(result: dict[str, Any]) -> str:
+    lines = [runs_table(result)]
     if result.get("cpu_class"):
         lines.append(f"CPU class: {result['cpu_class']}")
     peaks = ", ".join(f"{k.replace('/', ', ')} thread(s): {v:.0f}" for k, v in result["peak_gflops"].items())
