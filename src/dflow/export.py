@@ -28,9 +28,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from dflow.data.sources import parse_size
-from dflow.deploy.folds import auto_fold, fold
+from dflow.deploy.folds import FOLDS, auto_fold, fold
 from dflow.deploy.onnx import OPSET, export_onnx
 from dflow.deploy.quantize import DEFAULT_FRAMES, QuantizationError, quantize, source_sequences, split_sequences
 from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
@@ -74,75 +75,78 @@ def write_weights_only(checkpoint: str, out: Path) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m dflow.export", description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "checkpoint", help="a .ckpt of dflow.train, or Hydra overrides ('model=dflow cell=convlstm', untrained)",
-    )  # fmt: skip
+    model_help = "a .ckpt of dflow.train, or Hydra overrides ('model=dflow cell=convlstm', untrained)"
+    parser.add_argument("checkpoint", help=model_help)
     parser.add_argument("--out", help="the .onnx file (default: beside the checkpoint, <name>.<mode>.onnx)")
     parser.add_argument("--mode", default="streaming", choices=["streaming", "window"])
     parser.add_argument("--size", help="WIDTHxHEIGHT (default: the run's data size)")
     parser.add_argument("--window", type=int, default=None, help="frames per window (default: the run's clip_len)")
     parser.add_argument("--opset", type=int, default=OPSET)
     parser.add_argument("--frames", type=int, default=8, help="frames to compare each export with PyTorch on")
-    parser.add_argument(
-        "--engine", default="onnxruntime", choices=ENGINES, help="openvino: also write the OpenVINO IR (.xml, .bin)"
-    )
-    parser.add_argument(
-        "--fold", default="auto", choices=["auto", "none", "colour", "flows"],
-        help="export the D-Flow rewritten by dflow.deploy.folds (the same logits): auto picks what measured faster",
-    )  # fmt: skip
+    engine_help = "openvino: also write the OpenVINO IR (.xml, .bin)"
+    parser.add_argument("--engine", default="onnxruntime", choices=ENGINES, help=engine_help)
+    fold_help = "export the D-Flow rewritten by dflow.deploy.folds (the same logits): auto picks what measured faster"
+    parser.add_argument("--fold", default="auto", choices=["auto", *FOLDS], help=fold_help)
     parser.add_argument("--int8", action="store_true", help="also write an int8 model (<name>.int8.onnx)")
-    parser.add_argument(
-        "--calibration", default=None, help="int8 calibration frames: train (the run's training split), or a video "
-        "or image folder",
-    )  # fmt: skip
+    calibration_help = "int8 calibration frames: train (the run's training split), or a video or image folder"
+    parser.add_argument("--calibration", default=None, help=calibration_help)
     parser.add_argument("--calibration-frames", type=int, default=DEFAULT_FRAMES)
-    parser.add_argument(
-        "--weights-only", metavar="OUT", help="write the checkpoint without its optimiser state; no export"
+    weights_help = "write the checkpoint without its optimiser state; no export"
+    parser.add_argument("--weights-only", metavar="OUT", help=weights_help)
+    return parser
+
+
+def default_out(checkpoint: str, mode: str) -> Path:
+    """Beside a checkpoint; under outputs/export/ for overrides or a pretrained model."""
+    if is_overrides(checkpoint):
+        return Path("outputs") / "export" / f"model.{mode}.onnx"
+    if checkpoint.startswith("pretrained:"):
+        return Path("outputs") / "export" / f"{checkpoint.split(':', 1)[1]}.{mode}.onnx"
+    ckpt = Path(checkpoint)
+    return ckpt.with_name(f"{ckpt.stem}.{mode}.onnx")
+
+
+def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, float]]:
+    """Write the exports `args` asks for; (the .onnx, its metadata, each file's difference from PyTorch)."""
+    if args.int8 and not args.calibration:  # before any work
+        raise QuantizationError("--int8 needs calibration frames: set --calibration train (or a video or folder)")
+    if args.calibration and not args.int8:
+        raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
+    opened = Segmenter.from_overrides if is_overrides(args.checkpoint) else Segmenter.from_checkpoint
+    segmenter = opened(args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu", fold="none")
+    # auto: the folds that measured faster in the runtimes (dflow.deploy.folds)
+    level = auto_fold(segmenter.net, exported=True) if args.fold == "auto" else args.fold
+    segmenter.net = fold(segmenter.net, level)
+    out = Path(args.out) if args.out else default_out(args.checkpoint, args.mode)
+    meta = export_onnx(
+        segmenter.net,
+        out,
+        size=segmenter.size,
+        mode=args.mode,
+        window=segmenter.window,
+        threshold=segmenter.threshold,
+        opset=args.opset,
     )
-    args = parser.parse_args(argv)
+    written = [out]
+    if args.int8:
+        sequences = calibration(args.calibration, Path(args.checkpoint), segmenter.size, args.calibration_frames)
+        int8 = out.with_name(out.name.removesuffix(".onnx") + ".int8.onnx")
+        quantize(out, int8, sequences, frames=args.calibration_frames, source=args.calibration)
+        written.append(int8)
+    if args.engine == "openvino":
+        written += [save_ir(path, path.with_suffix(".xml")) for path in list(written)]
+    checks = {str(path): verify(segmenter.net, open_model(path, args.engine), frames=args.frames) for path in written}
+    return out, meta, checks
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
     with user_errors("export"):
         if args.weights_only:
             return write_weights_only(args.checkpoint, Path(args.weights_only))
-        if args.int8 and not args.calibration:  # before any work
-            raise QuantizationError("--int8 needs calibration frames: set --calibration train (or a video or folder)")
-        if args.calibration and not args.int8:
-            raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
-        opened = Segmenter.from_overrides if is_overrides(args.checkpoint) else Segmenter.from_checkpoint
-        segmenter = opened(args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu", fold="none")
-        # auto: the folds that measured faster in the runtimes (dflow.deploy.folds)
-        level = auto_fold(segmenter.net, exported=True) if args.fold == "auto" else args.fold
-        segmenter.net = fold(segmenter.net, level)
-        ckpt = Path(args.checkpoint)
-        if args.out:
-            out = Path(args.out)
-        elif is_overrides(args.checkpoint):
-            out = Path("outputs") / "export" / f"model.{args.mode}.onnx"
-        elif args.checkpoint.startswith("pretrained:"):
-            out = Path("outputs") / "export" / f"{args.checkpoint.split(':', 1)[1]}.{args.mode}.onnx"
-        else:
-            out = ckpt.with_name(f"{ckpt.stem}.{args.mode}.onnx")
-        meta = export_onnx(
-            segmenter.net,
-            out,
-            size=segmenter.size,
-            mode=args.mode,
-            window=segmenter.window,
-            threshold=segmenter.threshold,
-            opset=args.opset,
-        )
-        written = [out]
-        if args.int8:
-            sequences = calibration(args.calibration, ckpt, segmenter.size, args.calibration_frames)
-            int8 = out.with_name(out.name.removesuffix(".onnx") + ".int8.onnx")
-            quantize(out, int8, sequences, frames=args.calibration_frames, source=args.calibration)
-            written.append(int8)
-        if args.engine == "openvino":
-            written += [save_ir(path, path.with_suffix(".xml")) for path in list(written)]
-        checks = {
-            str(path): verify(segmenter.net, open_model(path, args.engine), frames=args.frames) for path in written
-        }
+        out, meta, checks = export(args)
     width, height = meta["size"]
     states = len(meta["state"])
     print(f"wrote {out} ({meta['mode']}, {width}x{height}, opset {meta['opset']}, {states} state tensors)")
