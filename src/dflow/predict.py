@@ -77,12 +77,9 @@ def write_cvat_masks(labels: Path, archive: Path) -> None:
     partial.replace(archive)
 
 
-def predict(args: argparse.Namespace) -> dict:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    from dflow.deploy.segmenter import Segmenter
-    from dflow.evaluation.figures import overlay
-
+def output_folders(args: argparse.Namespace) -> tuple[Path, Path]:
+    """(the output folder, the folder the masks go to), refused before any model loads where
+    they would overwrite masks or write nothing."""
     if not args.masks and not args.overlay:
         raise PredictError("nothing to write: --no-masks without --overlay; drop --no-masks or add --overlay")
     source = Path(args.source)
@@ -95,11 +92,19 @@ def predict(args: argparse.Namespace) -> dict:
         raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
     if args.as_labels and not args.masks:
         raise PredictError("--as-labels writes the masks as labels; drop --no-masks")
-    segmenter = Segmenter.load(
-        args.checkpoint, size=parse_size(args.size), window=args.window, mode=args.mode,
-        colour_order="bgr", device=args.device, precision=args.precision, engine=args.engine, threads=args.threads,
-        fold=args.fold,
-    )  # fmt: skip
+    return out, mask_dir
+
+
+def predict(args: argparse.Namespace) -> dict:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from dflow.deploy.segmenter import Segmenter
+    from dflow.evaluation.figures import overlay
+
+    out, mask_dir = output_folders(args)
+    options = {"size": parse_size(args.size), "window": args.window, "mode": args.mode, "device": args.device}
+    options.update(precision=args.precision, engine=args.engine, threads=args.threads, fold=args.fold)
+    segmenter = Segmenter.load(args.checkpoint, colour_order="bgr", **options)
     frames, count, fps = open_source(str(args.source))
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
@@ -138,21 +143,12 @@ def predict(args: argparse.Namespace) -> dict:
     elapsed = time.perf_counter() - started
     if n == 0:
         raise PredictError(f"{args.source} gave no frames")
-    model_total = sum(model_s)
-    return {
-        "frames": n,
-        "mode": segmenter.mode,
-        "size": list(segmenter.size),
-        "device": str(segmenter.device),
-        "engine": segmenter.engine,
-        "precision": segmenter.precision,
-        "model_fps": n / model_total,
-        "ms_per_frame_median": 1000 * float(np.median(model_s)),
-        "end_to_end_fps": n / elapsed,
-        "masks": str(mask_dir) if args.masks else None,
-        "overlay": str(overlay_path) if writer is not None else None,
-        "overlay_codec": codec if writer is not None else None,
-    }
+    found = {"frames": n, "mode": segmenter.mode, "size": list(segmenter.size), "device": str(segmenter.device)}
+    found.update(engine=segmenter.engine, precision=segmenter.precision, model_fps=n / sum(model_s))
+    found.update(ms_per_frame_median=1000 * float(np.median(model_s)), end_to_end_fps=n / elapsed)
+    found["masks"] = str(mask_dir) if args.masks else None
+    found["overlay"], found["overlay_codec"] = (str(overlay_path), codec) if writer is not None else (None, None)
+    return found
 
 
 def main(argv: list[str] | None = None) -> int:
