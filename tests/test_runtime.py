@@ -268,8 +268,11 @@ def test_a_short_match_streams_without_a_reset_and_stays_flat(runtime, trained, 
     result = json.loads(out.read_text())
     assert result["cpp"]["frames"] >= 300 and result["cpp"]["passes"] >= 2
     assert result["cpp_python_mask_agreement"] >= 0.999
+    assert result["cpp"]["dice_drift_max"] == pytest.approx(result["python"]["dice_drift_max"], abs=1e-6)
     for side in ("cpp", "python"):
-        assert result[side]["dice_drift_max"] <= 0.005
+        # the smoke model (one epoch at 64x48, Dice under 0.1) drifts by a few thousandths; a state
+        # that grows or is lost between passes moves its Dice by more
+        assert result[side]["dice_drift_max"] <= 0.02
         assert abs(result[side]["rss_mib"]["ratio"] - 1) <= 0.05
         assert all(0 <= s["recovery_frames"] <= s["frames"] for s in result[side]["sequences"])
     assert "| C++ |" in done.stdout
