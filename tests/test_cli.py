@@ -29,7 +29,7 @@ def test_a_command_runs_as_its_module_does(tmp_path):
     direct = run_module("dflow.summary", *args, cwd=tmp_path)
     assert via_dflow.returncode == 0 == direct.returncode, via_dflow.stderr[-2000:]
     first, second = (json.loads(r.stdout.strip().splitlines()[-1]) for r in (via_dflow, direct))
-    assert first == second and first["params"] == 44_981
+    assert first == second and first["model"] == "dflow_small"
     usage = run_module("dflow", "bench", "--help", cwd=tmp_path)
     assert usage.returncode == 0 and "--engines" in usage.stdout and "--profile" in usage.stdout
 

@@ -8,7 +8,7 @@ import onnx
 import pytest
 import torch
 
-from dflow.deploy.onnx import ExportError, export_onnx, read_metadata, write_metadata
+from dflow.deploy.onnx import OPSET, ExportError, export_onnx, read_metadata, write_metadata
 from dflow.deploy.quantize import QuantizationError, quantize
 from dflow.deploy.runtimes import OpenVinoState, open_model, save_ir, state_arrays, verify
 from dflow.models import build_model
@@ -36,8 +36,23 @@ def frames(n: int, seed: int) -> list[torch.Tensor]:
 def exported(tmp_path_factory):
     folder = tmp_path_factory.mktemp("engines")
     net = small_dflow()
-    export_onnx(net, folder / "model.onnx", size=(W, H))
+    meta = export_onnx(net, folder / "model.onnx", size=(W, H))
+    assert sorted(p.name for p in folder.iterdir()) == ["model.onnx"]  # no .partial left behind
+    assert meta["opset"] == OPSET and read_metadata(folder / "model.onnx") == meta
     return net, folder
+
+
+def test_the_streaming_export_takes_and_gives_the_state_by_name(exported):
+    """The frame and one state_in_i per state tensor in, the logits and the state_out_i out, in the
+    order of the metadata's state entries (here 2 flows x 2 ConvMGU cells)."""
+    import onnxruntime as ort
+
+    _, folder = exported
+    session = ort.InferenceSession(str(folder / "model.onnx"), providers=["CPUExecutionProvider"])
+    states = read_metadata(folder / "model.onnx")["state"]
+    assert [(s["input"], s["output"]) for s in states] == [(f"state_in_{i}", f"state_out_{i}") for i in range(4)]
+    assert [i.name for i in session.get_inputs()] == ["frame", *[f"state_in_{i}" for i in range(4)]]
+    assert [o.name for o in session.get_outputs()] == ["logits", *[f"state_out_{i}" for i in range(4)]]
 
 
 @pytest.mark.parametrize("engine", ["onnxruntime", "openvino"])

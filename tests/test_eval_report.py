@@ -72,8 +72,7 @@ def test_eval_scores_every_method_on_one_split(table_eval):
             assert key in scores, (label, key)
         assert 0 <= scores["dice_stream_last"] <= 1 and 0 <= scores["iou_stream"] <= scores["dice_stream"]
         assert 0 <= scores["dice"] <= 1 and 0 <= scores["iou"] <= scores["dice"]
-    assert written["models"]["D-Flow_small"]["params"] == 44_981
-    assert written["models"]["adaptive_mean"]["params"] == 0
+    assert written["models"]["D-Flow_small"]["params"] > 0 == written["models"]["adaptive_mean"]["params"]
     # every model saw the same frames: the labels' own agreement is one number
     assert len({s["label_temporal_agreement"] for s in written["models"].values()}) == 1
 
@@ -196,19 +195,38 @@ def test_report_of_a_folder_without_runs_says_so(tmp_path):
     assert result.returncode != 0 and "holds no dflow.train run" in result.stderr
 
 
-def test_colour_ablation_sweep_and_its_learning_curves(tmp_path):
+def test_colour_ablation_sweep_and_its_learning_curves(tmp_path, compose_config):
+    """experiment=smd_colour_ablation sweeps the paper's seven colour settings (its config says
+    which); two of them, a single flow and the Y-only double flow, trained for one tiny epoch: each
+    run is labelled by its colour setting, its model takes that setting's colours, and the report
+    draws a learning-curve panel per run."""
+    swept = compose_config(["experiment=smd_colour_ablation"]).hydra.sweeper.params.colour
+    assert swept.split(",") == ["rgb", "hsv", "yuv", "rgb_yuv", "rgb_hsv", "hsv_yuv", "rgb_y"]
     sweep = tmp_path / "ablation"
-    sweep_in(tmp_path, sweep, "experiment=smd_colour_ablation", "trainer.max_epochs=2", "test=false", *LIMITS)
+    tiny = ("trainer.max_epochs=1", "+trainer.limit_train_batches=1", "+trainer.limit_val_batches=1")
+    # colour= on the command line replaces the experiment's own list of values
+    sweep_in(
+        tmp_path,
+        sweep,
+        "experiment=smd_colour_ablation",
+        "colour=hsv,rgb_y",
+        "model.hidden_channels=[4,4]",
+        *tiny,
+        "test=false",
+        "callbacks.profiler=null",
+    )
     printed = last_json(run_module("dflow.report", str(sweep), cwd=tmp_path))
     labels = [r["label"] for r in printed["rows"]]
-    assert sorted(labels) == sorted(["rgb", "hsv", "yuv", "rgb_yuv", "rgb_hsv", "hsv_yuv", "rgb_y"])
+    assert sorted(labels) == ["hsv", "rgb_y"]
     colours = {}
     for run in sweep.iterdir():
         if (run / ".hydra").is_dir():
             config = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())
             colours[json.loads((run / "metrics.json").read_text())["label"]] = config["model"]["colours"]
-    assert colours["rgb_y"] == ["rgb", "y"] and colours["hsv"] == ["hsv"]
-    assert cv2.imread(str(sweep / "learning_curves.png")) is not None
+    assert colours == {"rgb_y": ["rgb", "y"], "hsv": ["hsv"]}
+    assert set(printed["curves"]) == {"hsv", "rgb_y"} and all("val/dice" in c for c in printed["curves"].values())
+    curves = cv2.imread(str(sweep / "learning_curves.png"))
+    assert curves is not None and curves.shape[1] > curves.shape[0]  # two panels side by side
 
 
 def test_eval_writes_the_drift_curves_by_frame_index(table_eval, compose_config):

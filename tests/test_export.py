@@ -1,6 +1,8 @@
 """ONNX export with the recurrent state as explicit inputs and outputs, checked against PyTorch by
-running the exported file with onnxruntime directly (the state fed back by hand, as a robot's
-runtime would)."""
+running the exported file with onnxruntime directly (the deployment guide's loop, the state fed
+back by hand, as a robot's runtime would), and the commands that export, predict, evaluate and
+bench a checkpoint. The state's names and the streamed logits and state of every engine against
+PyTorch: tests/test_engines.py."""
 
 from __future__ import annotations
 
@@ -13,9 +15,10 @@ import pytest
 import torch
 
 from dflow import Segmenter
-from dflow.deploy.onnx import OPSET, export_onnx, read_metadata
+from dflow.deploy.onnx import export_onnx, read_metadata
 from dflow.evaluation.engines import EngineError, parse_engine
 from dflow.models import build_model
+from dflow.models.checkpoint import net_from_checkpoint
 from tests.conftest import run_module
 from tests.test_predict import copy_frames, last_json
 
@@ -25,30 +28,6 @@ W, H = 40, 32
 def dflow_net():
     torch.manual_seed(0)
     return build_model("dflow", colours=["rgb", "yuv"], hidden_channels=[6, 6]).eval()
-
-
-def test_streaming_export_streams_like_pytorch(tmp_path):
-    net = dflow_net()
-    meta = export_onnx(net, tmp_path / "step.onnx", size=(W, H))
-    assert not list(tmp_path.glob("*.partial"))
-    session = ort.InferenceSession(str(tmp_path / "step.onnx"), providers=["CPUExecutionProvider"])
-    names = [i.name for i in session.get_inputs()]
-    assert names == ["frame", *[f"state_in_{i}" for i in range(4)]]  # 2 flows x 2 ConvMGU cells
-    assert [o.name for o in session.get_outputs()] == ["logits", *[f"state_out_{i}" for i in range(4)]]
-    assert meta["opset"] == OPSET and read_metadata(tmp_path / "step.onnx") == meta
-    state = {s["input"]: np.zeros(s["shape"], np.float32) for s in meta["state"]}
-    torch_state = None
-    worst = 0.0
-    g = torch.Generator().manual_seed(3)
-    for _ in range(6):
-        frame = torch.rand(1, 3, H, W, generator=g)
-        logits, *new_state = session.run(None, {"frame": frame.numpy(), **state})
-        state = {s["input"]: value for s, value in zip(meta["state"], new_state, strict=True)}
-        with torch.no_grad():
-            want, torch_state = net.step(frame, torch_state)
-        worst = max(worst, float(np.abs(logits - want.numpy()).max()))
-    print(f"streaming ONNX vs PyTorch, 6 frames: max abs difference {worst:.3g}")
-    assert worst < 1e-4
 
 
 def test_window_export_equals_the_clip_forward(tmp_path):
@@ -253,7 +232,9 @@ def test_bench_times_a_checkpoint(trained, tmp_path):
     result = run_module("dflow.bench", *args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     entry = json.loads(out.read_text())["models"][str(ckpt)]
-    assert entry["params"] == 44_981 and {r["mode"] for r in entry["runs"]} == {"streaming", "window"}
+    net, _ = net_from_checkpoint(ckpt)  # the checkpoint's own model was timed
+    assert entry["params"] == sum(p.numel() for p in net.parameters())
+    assert {r["mode"] for r in entry["runs"]} == {"streaming", "window"}
 
 
 def test_export_and_predict_take_hydra_overrides_as_bench_does(tmp_path):
