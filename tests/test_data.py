@@ -319,3 +319,14 @@ def test_train_loader_drops_a_last_batch_of_one_clip(compose_config, tmp_path):
     assert [len(c) for c, *_ in dm.train_dataloader()] == [dm.batch_size] * full
     dm.eval_batch_size = dm.batch_size
     assert sum(len(c) for c, *_ in dm.val_dataloader()) == len(dm.dataset("val"))  # eval keeps every clip
+
+
+def test_a_label_with_values_beside_0_and_255_is_named_when_training_reads_it(spl_root, caplog):
+    """write_sequence's labels hold 1, 7 or 255: 0 and 1 or 0 and 255 are masks, 0 and 7 is not."""
+    with caplog.at_level(logging.WARNING, logger="dflow.data.folder"):
+        data = SPLFolder(spl_root, split="train", clip_len=2, width=64, height=48)
+    first = data.sequence_names[0]
+    (line,) = [r.getMessage() for r in caplog.records if "values beside 0 and 255" in r.getMessage()]
+    assert f"{len(data.sequences) * 2} label(s)" in line  # frames 1 and 4 of each 6-frame sequence
+    assert f"{first}/labels/00001.png" in line and "anti-aliasing" in line
+    assert data.sequences[0].masks[1].any()  # still read as target: nonzero = target

@@ -51,6 +51,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_END = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last bytes of every complete PNG
 JPEG_SIGNATURE = b"\xff\xd8\xff"
 JPEG_END = b"\xff\xd9"
+MASK_VALUES = ({0, 255}, {0, 1})  # what a label holds: either pair, or one of its values
 
 
 @dataclass(frozen=True)
@@ -278,13 +279,14 @@ def _decode_sequence(
 ) -> dict[str, np.ndarray]:
     """Every frame and label of a sequence, decoded once: frames (N, H, W, 3) uint8, masks (N, H, W)
     bool, labelled (N,) bool (False where a frame has no label; its mask is zeros), good (N,) bool
-    (False where the pair could not be used; its pixels are zeros), and with `exact` label paths,
-    exact (N, H, W) bool."""
+    (False where the pair could not be used; its pixels are zeros), soft (N,) bool (a label with
+    values beside 0 and 255, or 0 and 1: anti-aliased), and with `exact` label paths, exact
+    (N, H, W) bool."""
     n = len(seq.frames)
     frames = np.zeros((n, height, width, 3), np.uint8)
     masks = np.zeros((n, height, width), bool)
     exact_masks = np.zeros((n, height, width), bool)
-    good = np.zeros(n, bool)
+    good, soft = np.zeros(n, bool), np.zeros(n, bool)
     labelled = np.array([label is not None for label in seq.labels], bool)
     for i, (frame, label) in enumerate(zip(seq.frames, seq.labels, strict=True)):
         try:
@@ -292,12 +294,14 @@ def _decode_sequence(
                 frames[i] = _resize(_read_rgb(frame), width, height, cv2.INTER_AREA)
             else:
                 frames[i], masks[i] = _decode_pair(frame, label, width, height)
+                values = set(np.unique(_read_mask(label)).tolist())
+                soft[i] = not any(values <= allowed for allowed in MASK_VALUES)
                 if exact is not None:
                     exact_masks[i] = _decode_pair(frame, exact[i], width, height)[1]
             good[i] = True
         except BadSampleError:
             pass
-    arrays = {"frames": frames, "masks": masks, "labelled": labelled, "good": good}
+    arrays = {"frames": frames, "masks": masks, "labelled": labelled, "good": good, "soft": soft}
     if exact is not None:
         arrays["exact"] = exact_masks
     return arrays
@@ -364,6 +368,7 @@ class SPLFolder(ClipDataset):
         if not all(paths is not None for paths in exact.values()):
             exact = dict.fromkeys(names)
         progress = StepProgress(f"decoding {self.root.name} ({split})", len(names), "sequences")
+        soft: list[Path] = []  # labels with values beside 0 and 255 (or 0 and 1)
         for name in names:
             seq = sequences[name]
             sources = [p for p in seq.frames + seq.labels + (exact[name] or ()) if p is not None]
@@ -383,6 +388,7 @@ class SPLFolder(ClipDataset):
                             _decode_pair(seq.frames[i], exact[name][i], width, height)
                 except BadSampleError as err:
                     self.bad_samples(err)
+            soft += [seq.labels[i] for i in np.flatnonzero(np.asarray(decoded.get("soft", [])))]
             runs = good_runs(np.asarray(decoded["good"]))
             for start, stop in runs:
                 label = name if (start, stop) == (0, len(seq.frames)) else f"{name}[{start}:{stop}]"
@@ -393,6 +399,15 @@ class SPLFolder(ClipDataset):
                 self.add_sequence(sequence, self.bad_samples)
         progress.close()
         self.bad_samples.report(f"{self.root} ({split})")
+        if soft:
+            log.warning(
+                "%s (%s): %d label(s) hold values beside 0 and 255 (or 0 and 1), the first %s; any nonzero value "
+                "is read as target, so save the masks without anti-aliasing (dflow data check lists them)",
+                self.root,
+                split,
+                len(soft),
+                soft[0],
+            )
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:

@@ -21,11 +21,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dflow.data.folder import FRAME_SUFFIXES, natural_key, split_sequences
+from dflow.data.folder import FRAME_SUFFIXES, MASK_VALUES, natural_key, split_sequences
 from dflow.data.sources import open_source
 from dflow.errors import DataError
-
-MASK_VALUES = ({0, 255}, {0, 1})  # what a label holds: either pair, or one of its values
 
 
 def import_recording(
