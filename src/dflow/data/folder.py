@@ -252,15 +252,18 @@ def _read_mask(path: Path) -> np.ndarray:
     return label
 
 
-def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """-> ((height, width, 3) uint8 RGB, (height, width) bool); BadSampleError names what is wrong."""
+def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label holds values beside
+    0 and 255, or 0 and 1: anti-aliased); BadSampleError names what is wrong."""
     rgb, mask = _read_rgb(frame), _read_mask(label)
+    values = set(np.unique(mask).tolist())
+    soft = not any(values <= allowed for allowed in MASK_VALUES)
     if rgb.shape[:2] != mask.shape:
         raise BadSampleError(
             f"label {label} is {mask.shape[1]}x{mask.shape[0]} but its frame {frame} is "
             f"{rgb.shape[1]}x{rgb.shape[0]}; a label must have its frame's size"
         )
-    return _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0
+    return _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0, soft
 
 
 def exact_labels(seq: Sequence, exact_dir: str | None) -> tuple[Path | None, ...] | None:
@@ -293,9 +296,7 @@ def _decode_sequence(
             if label is None:
                 frames[i] = _resize(_read_rgb(frame), width, height, cv2.INTER_AREA)
             else:
-                frames[i], masks[i] = _decode_pair(frame, label, width, height)
-                values = set(np.unique(_read_mask(label)).tolist())
-                soft[i] = not any(values <= allowed for allowed in MASK_VALUES)
+                frames[i], masks[i], soft[i] = _decode_pair(frame, label, width, height)
                 if exact is not None:
                     exact_masks[i] = _decode_pair(frame, exact[i], width, height)[1]
             good[i] = True
