@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from dflow.config.schema import Range, check_value, choices
+from dflow.config.schema import Note, Range, check_value, choices
 from dflow.data.augment import build_augment
 from dflow.errors import ConfigError, DataError
 
@@ -42,6 +42,7 @@ EvalSplit = Literal["val", "test"]
 SPLITS, EVAL_SPLITS = choices(Split), choices(EvalSplit)
 # what a data set's keys allow, declared once for every data set's signature
 BadSamplePolicy = Literal["error", "skip"]
+LabelEvery = Annotated[int, Range(1), Note("keep every N-th frame's training label")]  # data.train_label_every
 CacheMode = Literal["memory", "disk"]
 Fraction = Annotated[float, Range(0, below=1)]  # of a data set's sequences (val_fraction, test_fraction)
 # which frames of a clip an item carries masks for: the last (the paper's one-step prediction) or
@@ -95,7 +96,8 @@ def target_fraction(sequences: Iterable[DecodedSequence]) -> float:
     target = pixels = 0
     for sequence in sequences:
         labelled = sequence.is_labelled
-        target += int(sum(np.count_nonzero(sequence.masks[i]) for i in np.flatnonzero(labelled)))
+        masks = sequence.masks if labelled.all() else np.asarray(sequence.masks)[labelled]
+        target += int(np.count_nonzero(masks))
         pixels += int(labelled.sum()) * sequence.masks[0].size
     return target / pixels if pixels else 0.0
 
@@ -278,8 +280,7 @@ class ClipDataset(Dataset):
     def keep_labels_every(self, every: int) -> None:
         """Keep the labels of every `every`-th frame of each sequence only (from its first), as a
         recording labelled that sparsely would have them."""
-        if every < 1:
-            raise ConfigError("data.train_label_every", f"must be >= 1; got {every}")
+        check_value("data.train_label_every", every, LabelEvery)
         for sequence in self.sequences:
             sequence.labelled = sequence.is_labelled & (np.arange(len(sequence.frames)) % every == 0)
         self._build_clips()

@@ -19,7 +19,7 @@ from torch.utils.data import DataLoader, Sampler
 import dflow.data.folder  # noqa: F401  registers the built-in data sets
 import dflow.data.smd  # noqa: F401
 from dflow.config.schema import NonEmpty, Note, Range, check_arguments
-from dflow.data.clips import ClipMasks
+from dflow.data.clips import ClipMasks, LabelEvery
 from dflow.data.staging import read_metadata
 from dflow.data.streams import StreamBatchSampler
 from dflow.errors import ConfigError, DataError
@@ -206,7 +206,7 @@ class SegmentationDataModule(L.LightningDataModule):
         clip_stride: Annotated[int, Range(1), Note("frames between clip ends")] = 1,
         eval_clip_stride: Annotated[int, Range(1)] | None = None,
         train_batches: TrainBatches = "windows",
-        train_label_every: Annotated[int, Range(1), Note("keep every N-th frame's training label")] = 1,
+        train_label_every: LabelEvery = 1,
         augment: bool | dict | None = True,
         synthetic: dict[str, Any] | None = None,
         smoke_synthetic: dict[str, Any] | None = None,
