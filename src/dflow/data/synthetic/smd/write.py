@@ -4,19 +4,18 @@ the videos in parallel threads."""
 from __future__ import annotations
 
 import io
-import os
 import pathlib
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 
 import cv2
 import numpy as np
 import scipy.io
 
+from dflow.data.synthetic.publish import Cancelled, render_in_threads
 from dflow.data.synthetic.smd.render import _Horizon, _render_frames
 from dflow.data.synthetic.smd.scene import FPS, _sample_video
 
-_RENDER_THREADS = 2
 _MAT_HEADER_TEXT_BYTES = 116
 # the MAT header's text names the package that wrote the file
 _MAT_WRITER = "dflow.data.synthetic.smd"
@@ -43,10 +42,6 @@ def _write_mat(path: pathlib.Path, struct: np.ndarray) -> None:
     path.write_bytes(bytes(data))
 
 
-class _Cancelled(Exception):
-    """Raised in a render thread after another one failed."""
-
-
 def _write_video(
     seed: int, index: int, frames: int, width: int, height: int, folder: pathlib.Path, stop: threading.Event
 ) -> dict:
@@ -62,7 +57,7 @@ def _write_video(
     try:
         for image, horizon in _render_frames(video, width, height, seed, index):
             if stop.is_set():
-                raise _Cancelled
+                raise Cancelled
             writer.write(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
             horizons.append(horizon)
     finally:
@@ -87,29 +82,12 @@ def _write_video(
 
 
 def _render_all(params: dict, folder: pathlib.Path) -> list[dict]:
-    """Render every video into folder in parallel threads; the first failure stops the others."""
+    """Render every video into folder, in parallel threads; returns their descriptions in order."""
     (folder / "Videos").mkdir(parents=True)
     (folder / "HorizonGT").mkdir()
-    stop = threading.Event()
-    workers = max(1, min(_RENDER_THREADS, os.cpu_count() or 1, params["num_videos"]))
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [
-            pool.submit(
-                _write_video,
-                params["seed"],
-                index,
-                params["frames_per_video"],
-                params["width"],
-                params["height"],
-                folder,
-                stop,
-            )
-            for index in range(params["num_videos"])
-        ]
-        try:
-            return [future.result() for future in futures]
-        except BaseException:
-            stop.set()
-            for future in futures:
-                future.cancel()
-            raise
+    size = (params["width"], params["height"])
+    jobs = [
+        partial(_write_video, params["seed"], index, params["frames_per_video"], *size, folder)
+        for index in range(params["num_videos"])
+    ]
+    return render_in_threads(jobs)

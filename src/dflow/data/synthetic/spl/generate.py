@@ -3,21 +3,20 @@ metadata and splits, and the public entry point generate_synthetic_spl."""
 
 from __future__ import annotations
 
-import json
 import os
 import pathlib
-import shutil
-import tempfile
 import threading
-from concurrent.futures import Future, ThreadPoolExecutor, as_completed
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict
+from functools import partial
 
 import cv2
 import numpy as np
 
 from dflow.data.agreement import Agreement
 from dflow.data.progress import StepProgress
-from dflow.data.staging import METADATA_FILE, check_int, is_current, move_into_place, read_metadata
+from dflow.data.staging import check_int
+from dflow.data.synthetic.publish import Cancelled, publish, render_in_threads
 from dflow.data.synthetic.spl.annotator import ANNOTATOR, _Labeller
 from dflow.data.synthetic.spl.camera import _pinhole_camera, _PinholeCamera
 from dflow.data.synthetic.spl.field import _field_line_texture
@@ -47,9 +46,6 @@ CARPET_DIR = "carpet"
 EXACT_DIR = "exact"
 TARGET_VALUE = 255
 BACKGROUND_VALUE = 0
-
-
-_RENDER_THREADS = 2
 
 
 def _render_frame(
@@ -98,17 +94,16 @@ def _render_sequence(
     pending, agreement, carpet_px, keyframes = [], Agreement(), 0, 0
     for frame in range(frames):
         if stop.is_set():
-            raise _Cancelled
+            raise Cancelled
         image, carpet, exact = _render_frame(scene, frame, camera, sensor)
         carried = annotator.carried
         weak = annotator.label(carpet)
         keyframes += weak is not carried
         agreement.add(weak, exact, carpet)
         carpet_px += np.count_nonzero(carpet)
-        stem = f"{frame:06d}"
         arrays = (cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _label_png(weak), _label_png(carpet), _label_png(exact))
         for folder, array in zip(dirs, arrays, strict=True):
-            pending.append(writer.submit(_write_png, folder / f"{stem}.png", array))
+            pending.append(writer.submit(_write_png, folder / f"{frame:06d}.png", array))
     pixels = frames * camera.width_px * camera.height_px
     return {
         "name": out_dir.name,
@@ -124,52 +119,32 @@ def _render_sequence(
     }, pending
 
 
-class _Cancelled(Exception):
-    """Raised in a render thread after another one failed."""
-
-
 def _render_all(
     params: dict, camera: _PinholeCamera, staging: pathlib.Path, indices: list[int] | None = None
 ) -> list[dict]:
     """Render the sequences `indices` (default: the whole table) into staging; returns their descriptions in order.
 
-    Sequences are independent (own random streams), so they render in parallel threads (numpy and
-    OpenCV release the GIL) while another thread encodes the PNGs. The first failure stops the
-    others and is re-raised once every thread has finished, so nothing writes into staging after.
+    Sequences are independent (own random streams), so they render in parallel threads while
+    another thread encodes the PNGs.
     """
     indices = list(range(len(DATASET_TABLE))) if indices is None else list(indices)
     counts = sequence_frame_counts(params["scale"])
+    look = look_named(params.get("look", DEFAULT.name))
     _field_line_texture()  # build the shared cache once, not in every thread
-    stop = threading.Event()
-    workers = max(1, min(_RENDER_THREADS, os.cpu_count() or 1, len(indices)))
-    with ThreadPoolExecutor(max_workers=1) as writer, ThreadPoolExecutor(max_workers=workers) as renderers:
-        futures = [
-            renderers.submit(
-                _render_sequence,
-                params["seed"],
-                index,
-                counts[index],
-                camera,
-                staging / SEQUENCE_NAMES[index],
-                writer,
-                stop,
-                look_named(params.get("look", DEFAULT.name)),
+    with (
+        ThreadPoolExecutor(max_workers=1) as writer,
+        StepProgress("synthetic spl", len(indices), "sequences") as progress,
+    ):
+        jobs = [
+            partial(
+                _render_sequence, params["seed"], i, counts[i], camera, staging / SEQUENCE_NAMES[i], writer, look=look
             )
-            for index in indices
+            for i in indices
         ]
-        try:
-            with StepProgress("synthetic spl", len(futures), "sequences") as progress:
-                for future in as_completed(futures):
-                    progress.advance(SEQUENCE_NAMES[indices[futures.index(future)]])
-            results = [future.result() for future in futures]
-            for _, writes in results:
-                for write in writes:
-                    write.result()
-        except BaseException:
-            stop.set()
-            for future in futures:
-                future.cancel()
-            raise
+        results = render_in_threads(jobs, lambda k: progress.advance(SEQUENCE_NAMES[indices[k]]))
+        for _, writes in results:
+            for write in writes:
+                write.result()
     return [description for description, _ in results]
 
 
@@ -188,6 +163,56 @@ def _parameters(scale, width, height, seed, look=DEFAULT.name) -> dict:
     return params
 
 
+# What each label folder holds, for the metadata.
+_LABEL_NOTES = {
+    "target": TARGET_VALUE,
+    "background": BACKGROUND_VALUE,
+    LABELS_DIR: "weak: a polygon of a few jittered vertices per field outline, drawn every few frames "
+    "and carried between them, objects included (dflow.data.synthetic.spl.annotator)",
+    CARPET_DIR: "the pixel's ray meets the carpet rectangle on the ground plane (objects included)",
+    EXACT_DIR: "exact: the visible surface is the carpet (lines and shadows included, objects excluded)",
+}
+_FIELD = {
+    "length_m": FIELD_LENGTH_M,
+    "width_m": FIELD_WIDTH_M,
+    "border_strip_m": BORDER_STRIP_M,
+    "line_width_m": LINE_WIDTH_M,
+}
+
+
+def _write_set(staging: pathlib.Path, params: dict, look: Look) -> dict:
+    """Render every sequence and write splits.yaml into staging; returns the metadata."""
+    camera = _pinhole_camera(params["width"], params["height"], look.hfov_deg, look.vfov_deg)
+    sequences = _render_all(params, camera, staging)
+    rows_of = SPLIT_ROWS if not look.test_only else {"train": (), "val": (), "test": tuple(range(len(DATASET_TABLE)))}
+    splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in rows_of.items()}
+    (staging / "splits.yaml").write_text("".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items()))
+    agreements = {s["name"]: s.pop("_agreement") for s in sequences}
+    return {
+        "num_frames": sum(s["num_frames"] for s in sequences),
+        "camera": {
+            "hfov_deg": look.hfov_deg,
+            "vfov_deg": look.vfov_deg,
+            "fx_px": camera.fx_px,
+            "fy_px": camera.fy_px,
+            "height_m": look.camera_height_m,
+        },
+        "label": {**_LABEL_NOTES, "annotator": asdict(ANNOTATOR)},
+        # Dice of labels/ against exact/ (pixels pooled) and labels/' mean distance to carpet/'s outline
+        "label_agreement": {
+            split: Agreement.pooled(agreements[name] for name in names).summary()
+            for split, names in splits.items()
+            if names
+        },
+        "field": _FIELD,
+        "mean_target_fraction": round(float(np.mean([s["target_fraction"] for s in sequences])), 4),
+        "mean_exact_fraction": round(float(np.mean([s["exact_fraction"] for s in sequences])), 4),
+        "sequences": sequences,
+        "look": look.name,
+        "test_only": look.test_only,
+    }
+
+
 def generate_synthetic_spl(
     root: str | os.PathLike,
     *,
@@ -199,18 +224,12 @@ def generate_synthetic_spl(
 ) -> pathlib.Path:
     """Write the data set (the 20 sequences of DATASET_TABLE) under root and return root.
 
-    Sequence i, named SEQUENCE_NAMES[i], gets sequence_frame_counts(scale)[i] frames:
-    max(MIN_FRAMES, round(table count * scale)); scale=1 gives the table's 2,585 frames.
-    Layout: `<root>/<sequence>/frames/NNNNNN.png` (8-bit RGB), `<root>/<sequence>/labels/NNNNNN.png`
-    (the weak label as an annotator draws it, 8-bit, 255 = field, 0 = background:
-    `dflow.data.synthetic.spl.annotator`), `<root>/<sequence>/carpet/NNNNNN.png` (255 = the ray
-    meets the carpet, objects included), `<root>/<sequence>/exact/NNNNNN.png` (the exact label:
-    255 = the carpet itself is visible) and
-    `<root>/dflow_synthetic.json` (parameters, version, per-sequence table row and notes). A root
-    already holding this version with the same parameters is returned as is. Otherwise everything
-    is rendered into a temporary sibling folder that is then renamed to root, so root is never
-    half-written and a failure leaves nothing behind; an outdated synthetic set at root is
-    replaced, any other non-empty folder is refused with FileExistsError.
+    Sequence i, named SEQUENCE_NAMES[i], gets sequence_frame_counts(scale)[i] frames. Per frame
+    `<root>/<sequence>/frames/NNNNNN.png` (8-bit RGB) and three labels, 255 = field, 0 = background:
+    `labels/` (weak, as an annotator draws it: `dflow.data.synthetic.spl.annotator`), `carpet/` (the
+    ray meets the carpet, objects included) and `exact/` (the carpet itself is visible); beside them
+    `<root>/dflow_synthetic.json` (parameters, version, per-sequence table row and notes) and
+    splits.yaml. Published atomically, a current set at root kept (`dflow.data.synthetic.publish`).
 
     `look` renders the world another way (`dflow.data.synthetic.spl.look`): "shifted" is the
     domain-shifted test set, whose splits.yaml puts every sequence in test and whose metadata says
@@ -220,69 +239,7 @@ def generate_synthetic_spl(
     refused), width or height is not an integer >= 16, or seed is not an integer >= 0.
     """
     params = _parameters(scale, width, height, seed, look)
-    drawn = look_named(look)
-    root = pathlib.Path(root)
-    if is_current(root, SYNTHETIC_VERSION, params):
-        return root
-    if root.exists() and not root.is_dir():
-        raise FileExistsError(f"{root} exists and is not a folder")
-    if root.is_dir() and any(root.iterdir()) and read_metadata(root) is None:
-        raise FileExistsError(f"{root} is a non-empty folder without {METADATA_FILE}; refusing to replace it")
-    root.parent.mkdir(parents=True, exist_ok=True)
-    staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
-    try:
-        camera = _pinhole_camera(params["width"], params["height"], drawn.hfov_deg, drawn.vfov_deg)
-        sequences = _render_all(params, camera, staging)
-        rows_of = (
-            SPLIT_ROWS if not drawn.test_only else {"train": (), "val": (), "test": tuple(range(len(DATASET_TABLE)))}
-        )
-        splits = {split: [SEQUENCE_NAMES[i] for i in rows] for split, rows in rows_of.items()}
-        agreements = {s["name"]: s.pop("_agreement") for s in sequences}
-        metadata = {
-            "generator": "dflow.data.synthetic.spl.generate_synthetic_spl",
-            "version": SYNTHETIC_VERSION,
-            "params": params,
-            "num_frames": sum(s["num_frames"] for s in sequences),
-            "camera": {
-                "hfov_deg": drawn.hfov_deg,
-                "vfov_deg": drawn.vfov_deg,
-                "fx_px": camera.fx_px,
-                "fy_px": camera.fy_px,
-                "height_m": drawn.camera_height_m,
-            },
-            "label": {
-                "target": TARGET_VALUE,
-                "background": BACKGROUND_VALUE,
-                LABELS_DIR: "weak: a polygon of a few jittered vertices per field outline, drawn every few frames "
-                "and carried between them, objects included (dflow.data.synthetic.spl.annotator)",
-                CARPET_DIR: "the pixel's ray meets the carpet rectangle on the ground plane (objects included)",
-                EXACT_DIR: "exact: the visible surface is the carpet (lines and shadows included, objects excluded)",
-                "annotator": asdict(ANNOTATOR),
-            },
-            # Dice of labels/ against exact/ (pixels pooled) and labels/' mean distance to carpet/'s outline
-            "label_agreement": {
-                split: Agreement.pooled(agreements[name] for name in names).summary()
-                for split, names in splits.items()
-                if names
-            },
-            "field": {
-                "length_m": FIELD_LENGTH_M,
-                "width_m": FIELD_WIDTH_M,
-                "border_strip_m": BORDER_STRIP_M,
-                "line_width_m": LINE_WIDTH_M,
-            },
-            "mean_target_fraction": round(float(np.mean([s["target_fraction"] for s in sequences])), 4),
-            "mean_exact_fraction": round(float(np.mean([s["exact_fraction"] for s in sequences])), 4),
-            "sequences": sequences,
-            "look": drawn.name,
-            "test_only": drawn.test_only,
-        }
-        (staging / METADATA_FILE).write_text(json.dumps(metadata, indent=2) + "\n")
-        (staging / "splits.yaml").write_text(
-            "".join(f"{split}: [{', '.join(names)}]\n" for split, names in splits.items())
-        )
-        move_into_place(staging, root, lambda r: is_current(r, SYNTHETIC_VERSION, params))
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return root
+    generator = "dflow.data.synthetic.spl.generate_synthetic_spl"
+    return publish(
+        root, generator, SYNTHETIC_VERSION, params, lambda staging: _write_set(staging, params, look_named(look))
+    )
