@@ -1,6 +1,7 @@
 """The house rules, held from the code's own imports (AST, every import, function-level ones too):
 no import cycles inside dflow, no command importing another command, library code never
-importing a command, no source file over 600 lines, a registry that imports nothing else from
+importing a command, no folder importing a folder that imports it back, no source file over
+600 lines, a registry that imports nothing else from
 dflow, and a package root that holds only the commands and the few names users import."""
 
 from __future__ import annotations
@@ -97,6 +98,24 @@ def command_of(name: str, path: Path) -> str:
     return name.removesuffix(".__main__") if path.name == "__main__.py" else name
 
 
+def folder_of(name: str, known: dict[str, Path], package: str) -> str | None:
+    """The folder (subpackage of `package`) a module lies in; None at the package root."""
+    parts = name.split(".")
+    top = ".".join(parts[:2])
+    return top if len(parts) >= 2 and known.get(top, Path()).name == "__init__.py" else None
+
+
+def folder_knots(known: dict[str, Path], edges: dict[str, set[str]], package: str) -> list[str]:
+    """Pairs of folders that import each other, each with one import either way."""
+    between: dict[tuple[str, str], str] = {}
+    for a, targets in edges.items():
+        for b in targets:
+            fa, fb = folder_of(a, known, package), folder_of(b, known, package)
+            if fa and fb and fa != fb:
+                between.setdefault((fa, fb), f"{a} -> {b}")
+    return sorted(f"{between[(fa, fb)]}; {between[(fb, fa)]}" for fa, fb in between if fa < fb and (fb, fa) in between)
+
+
 def violations(src: Path, package: str) -> dict[str, list[str]]:
     known, edges = graph(src, package)
     commands = {name: command_of(name, path) for name, path in known.items() if is_command(path)}
@@ -110,6 +129,7 @@ def violations(src: Path, package: str) -> dict[str, list[str]]:
     found["library importing a command"] = sorted(
         f"{a} -> {b}" for a in known if a not in commands for b in edges[a] if b in commands
     )
+    found["folders importing each other"] = folder_knots(known, edges, package)
     found["files over 600 lines"] = sorted(
         f"{path.relative_to(src)}: {n}"
         for path in known.values()
@@ -160,12 +180,18 @@ def test_the_checks_find_what_they_look_for(tmp_path):
             "pkg/tool/__init__.py": "",
             "pkg/tool/__main__.py": "from pkg.tool import core\n",  # its own package: allowed
             "pkg/tool/core.py": "x = 1\n" * (MAX_LINES + 1),
+            "pkg/low/__init__.py": "",
+            "pkg/low/a.py": "from pkg.high import b\n",  # folders that import each other,
+            "pkg/high/__init__.py": "",
+            "pkg/high/b.py": "from pkg.low import c\n",  # through different modules (no cycle)
+            "pkg/low/c.py": "",
         },
     )
     found = violations(tmp_path, "pkg")
     assert found["cycles"] == ["pkg.helpers -> pkg.registry"]
     assert found["commands importing commands"] == ["pkg.bench -> pkg.train"]
     assert found["library importing a command"] == ["pkg.lib.use -> pkg.bench"]
+    assert found["folders importing each other"] == ["pkg.high.b -> pkg.low.c; pkg.low.a -> pkg.high.b"]
     assert found["files over 600 lines"] == [f"{Path('pkg/tool/core.py')}: {MAX_LINES + 1}"]
     assert found["registry importing dflow"] == ["pkg.helpers"]
 

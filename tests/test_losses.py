@@ -115,9 +115,9 @@ def test_a_class_balanced_focal_alpha_comes_from_the_training_labels():
     loss's terms too; the loss itself takes only the number."""
     import numpy as np
 
-    from dflow.config.validate import validate
     from dflow.data.clips import DecodedSequence
     from dflow.training.plan import resolved_loss
+    from dflow.training.validate import validate
 
     masks_a, masks_b = np.zeros((2, 2, 2), bool), np.zeros((2, 2, 2), bool)
     masks_a[0, 0, :] = True

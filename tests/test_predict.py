@@ -148,7 +148,7 @@ def test_the_overlay_draws_on_a_frame_of_any_memory_layout():
     copes, and its outline is where OpenCV's contour of the label runs."""
     import torch
 
-    from dflow.evaluation.figures import LABEL_RGB, frame_to_uint8, overlay
+    from dflow.output.figures import LABEL_RGB, frame_to_uint8, overlay
 
     frame = frame_to_uint8(torch.zeros(3, 12, 16))
     assert not frame.flags["C_CONTIGUOUS"]

@@ -14,8 +14,8 @@ import pytest
 
 from dflow.config.schema import NonEmpty, Note, Odd, Range, choices, describe, fits
 from dflow.config.signatures import Signature, alias, signature_of, source_signature
-from dflow.config.validate import check_section
 from dflow.errors import ConfigError
+from dflow.training.validate import check_section
 
 
 @pytest.mark.parametrize(

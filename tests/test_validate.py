@@ -16,10 +16,10 @@ from omegaconf import OmegaConf, open_dict
 
 from dflow.config import config_dir, plain
 from dflow.config.overrides import explain
-from dflow.config.validate import validate
 from dflow.errors import ConfigError
 from dflow.training.optimizers import OPTIMIZERS
 from dflow.training.task import SegmentationTask
+from dflow.training.validate import validate
 from tests.test_train import train_in
 
 

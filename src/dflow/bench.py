@@ -64,6 +64,7 @@ from dflow.errors import user_errors
 from dflow.evaluation.benchmark import (
     ENGINES,
     BenchError,
+    Plan,
     autocast,
     fold_ratios,
     frozen_compile,
@@ -74,8 +75,8 @@ from dflow.evaluation.benchmark import (
 )
 from dflow.evaluation.cpu import CPU_CLASSES, check_cap, describe_class, emulated_env
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, time_calls
-from dflow.evaluation.tables import markdown_table
 from dflow.models.base import SegmentationModel
+from dflow.output.tables import markdown_table
 
 DEFAULT_MODELS = ["context_flow", "dflow_cpu", "dflow_small", "fastscnn"]
 # the paper's figures on a GTX 1060 (Table "Quantitative Results"): ms per frame
@@ -204,25 +205,49 @@ def variants_of(names: list[str], levels: list[str], device: torch.device, skipp
 
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
+    """Plan what can run here, time every model's runs interleaved, then sum them up."""
     from dflow.data.sources import parse_size
 
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    size = parse_size(args.size) or (320, 240)
-    channels_last = device.type == "cpu" and args.channels_last
     all_threads = os.cpu_count() or 1
-    thread_counts = sorted({1 if t == "1" else all_threads if t == "all" else int(t) for t in args.threads.split(",")})
+    asked = Plan(
+        device,
+        sorted({1 if t == "1" else all_threads if t == "all" else int(t) for t in args.threads.split(",")}),
+        args.precisions,
+        args.engines,
+        size=parse_size(args.size) or (320, 240),
+        window=args.window,
+        channels_last=device.type == "cpu" and args.channels_last,
+    )
+    plan = make_plan(asked, args.profile == "robot", os.environ.get(CAPPED_MARK))
+    result = header(args, plan)
+    variants, folded = variants_of(split_models(args.models), args.folds, device, plan.skipped)
+    with tempfile.TemporaryDirectory(prefix="dflow-bench-") as scratch, frozen_compile():
+        runs = prepare(variants, plan, args.train_steps, result, Path(scratch))
+        with StepProgress("bench", len(runs) + (args.rounds if runs else 0), "steps") as progress:
+            time_rounds(runs, args.rounds, args.frames, args.warmup, progress)
+    summarise(runs, result)
+    if any(len(v) > 1 for v in folded.values()):
+        result["fold_ratios"] = fold_ratios(runs, folded)
+    result["race"] = race(runs)
+    result["targets"] = targets(result)
+    result["ratios"] = ratios(result)
+    return result
+
+
+def header(args: argparse.Namespace, plan: Plan) -> dict[str, Any]:
+    """The result's settings, and the convolution peak each precision is measured against."""
     robot = args.profile == "robot"
-    plan = make_plan(device, thread_counts, args.precisions, args.engines, robot, os.environ.get(CAPPED_MARK))
     result: dict[str, Any] = {
-        "device": describe_device(device).split(",")[0],
-        "cpu_class": describe_class(robot=robot) if device.type == "cpu" else None,
+        "device": describe_device(plan.device).split(",")[0],
+        "cpu_class": describe_class(robot=robot) if plan.device.type == "cpu" else None,
         "profile": args.profile,
-        "size": list(size),
-        "window": args.window,
+        "size": list(plan.size),
+        "window": plan.window,
         "frames": args.frames,
         "rounds": args.rounds,
         "warmup": args.warmup,
-        "channels_last": channels_last,
+        "channels_last": plan.channels_last,
         "threads": plan.threads,
         "precisions": plan.precisions,
         "engines": plan.engines,
@@ -232,32 +257,39 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "models": {},
     }
     for count in plan.threads:
-        with threads(count) if device.type == "cpu" else contextlib.nullcontext():
+        with threads(count) if plan.device.type == "cpu" else contextlib.nullcontext():
             for p in plan.precisions:
                 if p != "int8":  # the yardstick is a PyTorch convolution; int8 runs are set against fp32's
-                    result["peak_gflops"][f"{p}/{count}"] = conv_peak(size, p, device, channels_last, args.frames)
-    variants, folded = variants_of(split_models(args.models), args.folds, device, plan.skipped)
+                    peak = conv_peak(plan.size, p, plan.device, plan.channels_last, args.frames)
+                    result["peak_gflops"][f"{p}/{count}"] = peak
+    return result
+
+
+def prepare(variants: list, plan: Plan, train_steps: int, result: dict[str, Any], scratch: Path) -> list:
+    """Each model's entry in `result` (and its training throughput), and its runs to time."""
     runs = []
-    with tempfile.TemporaryDirectory(prefix="dflow-bench-") as scratch, frozen_compile():
-        for i, (name, net, level) in enumerate(variants):
-            if channels_last:
-                net = channels_last_weights(net)
-            result["models"][name] = {
-                "params": count_params(net),
-                "flops_per_frame": flops_per_frame(net, size[1], size[0]),
-                "recurrent": net.recurrent,
-                "fold": level,
-                "runs": [],
-            }
-            folder = Path(scratch) / str(i)
-            folder.mkdir()
-            print(f"bench: preparing {name}", file=sys.stderr, flush=True)
-            runs += model_runs(name, net, plan, size, args.window, channels_last, folder)
-            if args.train_steps > 0 and net.trainable and level == "none":
-                trained = net.to(memory_format=torch.contiguous_format)
-                result["models"][name]["training"] = training_throughput(trained, size, device, args.train_steps)
-        with StepProgress("bench", len(runs) + (args.rounds if runs else 0), "steps") as progress:
-            time_rounds(runs, args.rounds, args.frames, args.warmup, progress)
+    for i, (name, net, level) in enumerate(variants):
+        if plan.channels_last:
+            net = channels_last_weights(net)
+        result["models"][name] = {
+            "params": count_params(net),
+            "flops_per_frame": flops_per_frame(net, plan.size[1], plan.size[0]),
+            "recurrent": net.recurrent,
+            "fold": level,
+            "runs": [],
+        }
+        folder = scratch / str(i)
+        folder.mkdir()
+        print(f"bench: preparing {name}", file=sys.stderr, flush=True)
+        runs += model_runs(name, net, plan, folder)
+        if train_steps > 0 and net.trainable and level == "none":
+            trained = net.to(memory_format=torch.contiguous_format)
+            result["models"][name]["training"] = training_throughput(trained, plan.size, plan.device, train_steps)
+    return runs
+
+
+def summarise(runs: list, result: dict[str, Any]) -> None:
+    """Each run's summary under its model, with its GFLOP/s and share of the convolution peak."""
     for run in runs:
         entry = result["models"][run.model]
         summary = run.summary()
@@ -267,12 +299,6 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             if peak:
                 summary["share_of_peak"] = summary["gflops"] / peak
         entry["runs"].append(summary)
-    if any(len(v) > 1 for v in folded.values()):
-        result["fold_ratios"] = fold_ratios(runs, folded)
-    result["race"] = race(runs)
-    result["targets"] = targets(result)
-    result["ratios"] = ratios(result)
-    return result
 
 
 def best_streaming(entry: dict[str, Any]) -> dict[str, Any] | None:

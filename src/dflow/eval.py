@@ -45,22 +45,22 @@ from omegaconf import DictConfig
 from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality, StreamingQuality
 from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line
-from dflow.config.validate import validate
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.deploy.specs import model_config as model_config_values
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.engines import parse_engine, score_engines
-from dflow.evaluation.figures import grid, mask_image, overlay, plot_drift, write_png
 from dflow.evaluation.profiling import describe_device, model_device
 from dflow.evaluation.runs import best_checkpoint, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
-from dflow.evaluation.tables import markdown_table
 from dflow.models.checkpoint import read_checkpoint, run_data_config
+from dflow.output.figures import grid, mask_image, overlay, plot_drift, write_png
+from dflow.output.tables import markdown_table
 from dflow.plugins import check_names, config_options
 from dflow.registry import UnknownNameError
 from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_precision
 from dflow.training.task import SegmentationTask
+from dflow.training.validate import validate
 
 log = logging.getLogger(__name__)
 
@@ -213,28 +213,15 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         log.info("model %d/%d: %s", i, len(todo), label)
         L.seed_everything(int(cfg.seed), workers=True)
         task = load_task(label, source, cfg)
-        quality = SegmentationQuality(**plain(cfg.quality))
-        profiler = InferenceProfiler(**plain(cfg.profile))
-        chosen = ChosenClips(int(cfg.figure_frames))
-        streaming = StreamingQuality(**{**plain(cfg.streaming), "frame_curves": True})  # stream_drift.csv/.png
-        callbacks = [quality, streaming, profiler, chosen, instantiate(cfg.progress_bar)]
-        trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=False)
-        run = trainer.test if split == "test" else trainer.validate
-        with torch.no_grad():
-            run(task, datamodule=datamodule, verbose=False)
-        if split == "val":  # validate() has no on_test_end: profile here
-            profiler.profile(trainer, task)
-        prefix = "test/" if split == "test" else "val/"
-        scores = {k.removeprefix(prefix): float(v) for k, v in trainer.callback_metrics.items() if k.startswith(prefix)}
-        scores.update({k.removeprefix("profile/"): v for k, v in profiler.metrics.items()})
+        scores, chosen, streaming = score(task, cfg, datamodule, trainer_kwargs, split)
         if "ckpt" in source:
             scores["checkpoint"] = str(source["ckpt"])  # type: ignore[assignment]
         results[label] = scores
         if engines and "ckpt" in source:
-            rows = score_engines(
-                task.net, engines, datamodule, split, task.logit_threshold, float(task.hparams.get("threshold", 0.5)),
-                int(cfg.streaming.drift_frames), scores.get("dice_stream"),
-            )  # fmt: skip
+            threshold = float(task.hparams.get("threshold", 0.5))
+            drift_frames = int(cfg.streaming.drift_frames)
+            args = (task.logit_threshold, threshold, drift_frames, scores.get("dice_stream"))
+            rows = score_engines(task.net, engines, datamodule, split, *args)
             results.update({f"{label} @ {spec}": {**row, "engine": spec} for spec, row in rows.items()})
         elif engines:
             log.info("engines: %s has no trained weights to export; scored in PyTorch only", label)
@@ -252,6 +239,28 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         "models": results,
     }
     return result, figure_rows, drift
+
+
+def score(
+    task: SegmentationTask, cfg: DictConfig, datamodule: SegmentationDataModule, trainer_kwargs: dict, split: str
+) -> tuple[dict[str, Any], ChosenClips, StreamingQuality]:
+    """One model over the split: its scores and profile, the clips chosen for the figure, and its
+    streaming counts by frame."""
+    quality = SegmentationQuality(**plain(cfg.quality))
+    profiler = InferenceProfiler(**plain(cfg.profile))
+    chosen = ChosenClips(int(cfg.figure_frames))
+    streaming = StreamingQuality(**{**plain(cfg.streaming), "frame_curves": True})  # stream_drift.csv/.png
+    callbacks = [quality, streaming, profiler, chosen, instantiate(cfg.progress_bar)]
+    trainer = L.Trainer(**trainer_kwargs, callbacks=callbacks, logger=False)
+    run = trainer.test if split == "test" else trainer.validate
+    with torch.no_grad():
+        run(task, datamodule=datamodule, verbose=False)
+    if split == "val":  # validate() has no on_test_end: profile here
+        profiler.profile(trainer, task)
+    prefix = "test/" if split == "test" else "val/"
+    scores = {k.removeprefix(prefix): float(v) for k, v in trainer.callback_metrics.items() if k.startswith(prefix)}
+    scores.update({k.removeprefix("profile/"): v for k, v in profiler.metrics.items()})
+    return scores, chosen, streaming
 
 
 def write_streaming(drift: dict[str, FrameCurves], output_dir: Path) -> None:

@@ -99,7 +99,7 @@ def predict(args: argparse.Namespace) -> dict:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from dflow.deploy.segmenter import Segmenter
-    from dflow.evaluation.figures import overlay
+    from dflow.output.figures import overlay
 
     out, mask_dir = output_folders(args)
     options = {"size": parse_size(args.size), "window": args.window, "mode": args.mode, "device": args.device}
@@ -154,9 +154,10 @@ def predict(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.predict", description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "checkpoint", help="a .ckpt file written by dflow.train, a .onnx or .xml from dflow.export, or Hydra "
+        "checkpoint",
+        help="a .ckpt file written by dflow.train, a .onnx or .xml from dflow.export, or Hydra "
         "overrides ('model=dflow cell=convlstm': untrained weights, for timing)",
-    )  # fmt: skip
+    )
     parser.add_argument("source", help="a video file, a folder of images, or a camera index (0, 1, ...)")
     parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
     parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4 or .webm")
@@ -171,18 +172,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames (cameras)")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     parser.add_argument(
-        "--precision", default=None, choices=["fp32", "bf16"],
+        "--precision",
+        default=None,
+        choices=["fp32", "bf16"],
         help="bf16: bf16 autocast, or OpenVINO's bf16 (default fp32; an int8 file: int8)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--engine", default=None, choices=["torch", "onnxruntime", "openvino"],
+        "--engine",
+        default=None,
+        choices=["torch", "onnxruntime", "openvino"],
         help="the runtime (default: torch for a checkpoint, onnxruntime for .onnx, openvino for .xml)",
-    )  # fmt: skip
+    )
     parser.add_argument("--threads", type=int, default=None, help="CPU threads the model runs on")
     parser.add_argument(
-        "--fold", default=None, choices=["auto", "none", "colour", "flows"],
+        "--fold",
+        default=None,
+        choices=["auto", "none", "colour", "flows"],
         help="the D-Flow rewritten by dflow.deploy.folds (the same masks; default auto: what measured faster)",
-    )  # fmt: skip
+    )
     parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
     parser.add_argument(
         "--as-labels",

@@ -34,7 +34,7 @@ from typing import Any
 
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.runs import overrides_of, read_metrics, resolved_run_data, run_label, run_model, train_runs
-from dflow.evaluation.tables import markdown_table
+from dflow.output.tables import markdown_table
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (

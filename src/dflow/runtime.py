@@ -46,7 +46,7 @@ from dflow.deploy.native import (
     synthetic_camera,
 )
 from dflow.errors import user_errors
-from dflow.evaluation.tables import markdown_table
+from dflow.output.tables import markdown_table
 
 FORMATS = ("yuyv", "rgb", "bgr")
 CHANNELS = {"yuyv": 2, "rgb": 3, "bgr": 3}
@@ -136,60 +136,24 @@ def python_command(
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     """C++ against Python per model, class and thread count, in interleaved rounds."""
-    from dflow.evaluation.cpu import check_cap, cpu_class, emulated_env
+    from dflow.evaluation.cpu import check_cap, cpu_class
 
     build_dir = Path(args.build)
     binary(build_dir)
     camera = parse_size(args.camera)
     classes = [c.strip() for c in args.classes.split(",") if c.strip()]
-    own = cpu_class()
     for c in classes:
         if c != "own":
             check_cap(c)
     threads = [int(t) for t in args.threads.split(",")]
-    rows: list[dict[str, Any]] = []
+    own = cpu_class()
     with tempfile.TemporaryDirectory(prefix="dflow-runtime-bench-") as scratch:
         folder = Path(scratch)
         frames = folder / f"frames.{args.format}"
         synthetic_camera(camera, args.frames, args.format).tofile(frames)
         models = {m: export_ir(m, folder) for m in args.models.split(",")}
         settings = [(m, c, t) for m in models for c in classes for t in threads]
-        results: dict[tuple, dict[str, list]] = {s: {"cpp": [], "python": []} for s in settings}
-        for round_ in range(args.rounds):
-            for m, c, t in settings:
-                env = dict(os.environ) if c in ("own", own) else emulated_env(c)
-                results[(m, c, t)]["cpp"].append(
-                    stream(
-                        build_dir, models[m], frames, camera, args.format, env=env, threads=t, precision=args.precision
-                    )
-                )
-                done = subprocess.run(
-                    python_command(models[m], frames, camera, args.format, t, args.precision),
-                    capture_output=True,
-                    text=True,
-                    env=env,
-                )
-                if done.returncode != 0:
-                    raise NativeError(f"dflow runtime segment failed: {done.stderr.strip()[-1500:]}")
-                results[(m, c, t)]["python"].append(summary_of(done.stdout))
-            print(f"round {round_ + 1}/{args.rounds} done", file=sys.stderr)
-    for (m, c, t), got in results.items():
-        ratios = [a["median_ms"] / b["median_ms"] for a, b in zip(got["cpp"], got["python"], strict=True)]
-        rows.append(
-            {
-                "model": m,
-                "class": own if c == "own" else f"{c} (capped)",
-                "threads": t,
-                "cpp_ms": statistics.median(r["median_ms"] for r in got["cpp"]),
-                "cpp_p90_ms": statistics.median(r["p90_ms"] for r in got["cpp"]),
-                "python_ms": statistics.median(r["median_ms"] for r in got["python"]),
-                "python_p90_ms": statistics.median(r["p90_ms"] for r in got["python"]),
-                "ratio": statistics.median(ratios),
-                "ratio_range": [min(ratios), max(ratios)],
-                "cpp_peak_mib": max(r["peak_rss_kb"] for r in got["cpp"]) / 1024,
-                "python_peak_mib": max(r["peak_rss_kb"] for r in got["python"]) / 1024,
-            }
-        )
+        results = time_both(args, build_dir, models, settings, frames, camera, own)
     return {
         "camera": list(camera),
         "format": args.format,
@@ -197,7 +161,53 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "rounds": args.rounds,
         "precision": args.precision,
         "machine_class": own,
-        "rows": rows,
+        "rows": [bench_row(m, own if c == "own" else f"{c} (capped)", t, got) for (m, c, t), got in results.items()],
+    }
+
+
+def time_both(
+    args: argparse.Namespace, build_dir: Path, models: dict, settings: list, frames: Path, camera, own: str
+) -> dict[tuple, dict[str, list]]:
+    """Each (model, class, threads) streamed by dflow-stream and by `dflow runtime segment` in
+    turn, round after round, so both see the same drift of a shared machine."""
+    from dflow.evaluation.cpu import emulated_env
+
+    results: dict[tuple, dict[str, list]] = {s: {"cpp": [], "python": []} for s in settings}
+    for round_ in range(args.rounds):
+        for m, c, t in settings:
+            env = dict(os.environ) if c in ("own", own) else emulated_env(c)
+            cpp = stream(
+                build_dir, models[m], frames, camera, args.format, env=env, threads=t, precision=args.precision
+            )
+            results[(m, c, t)]["cpp"].append(cpp)
+            done = subprocess.run(
+                python_command(models[m], frames, camera, args.format, t, args.precision),
+                capture_output=True,
+                text=True,
+                env=env,
+            )
+            if done.returncode != 0:
+                raise NativeError(f"dflow runtime segment failed: {done.stderr.strip()[-1500:]}")
+            results[(m, c, t)]["python"].append(summary_of(done.stdout))
+        print(f"round {round_ + 1}/{args.rounds} done", file=sys.stderr)
+    return results
+
+
+def bench_row(model: str, cpu: str, threads: int, got: dict[str, list]) -> dict[str, Any]:
+    """One setting's medians over rounds, and the per-round C++ / Python ratio with its range."""
+    ratios = [a["median_ms"] / b["median_ms"] for a, b in zip(got["cpp"], got["python"], strict=True)]
+    return {
+        "model": model,
+        "class": cpu,
+        "threads": threads,
+        "cpp_ms": statistics.median(r["median_ms"] for r in got["cpp"]),
+        "cpp_p90_ms": statistics.median(r["p90_ms"] for r in got["cpp"]),
+        "python_ms": statistics.median(r["median_ms"] for r in got["python"]),
+        "python_p90_ms": statistics.median(r["p90_ms"] for r in got["python"]),
+        "ratio": statistics.median(ratios),
+        "ratio_range": [min(ratios), max(ratios)],
+        "cpp_peak_mib": max(r["peak_rss_kb"] for r in got["cpp"]) / 1024,
+        "python_peak_mib": max(r["peak_rss_kb"] for r in got["python"]) / 1024,
     }
 
 
@@ -219,7 +229,7 @@ def bench_table(result: dict[str, Any]) -> str:
     return markdown_table(head, body)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dflow runtime", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     config = sub.add_parser("config", help="the OpenVINO CMake folder and the runtime's sources")
@@ -259,36 +269,46 @@ def main(argv: list[str] | None = None) -> int:
     mat.add_argument("--agree", type=float, default=0.95, help="mask agreement with a fresh state that ends recovery")
     mat.add_argument("--build", default=DEFAULT_BUILD)
     mat.add_argument("--out", default="outputs/runtime/match.json")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def show_config(args: argparse.Namespace) -> None:
+    if args.cmake or args.source:
+        print(openvino_cmake_dir() if args.cmake else source_dir())
+        return
+    cmake = openvino_cmake_dir()
+    print(f"runtime sources: {source_dir()}\nOpenVINO CMake:  {cmake}")
+    print(f"build: cmake -S {source_dir()} -B {DEFAULT_BUILD} -DOpenVINO_DIR={cmake}")
+    print(f"       cmake --build {DEFAULT_BUILD}")
+
+
+def measured(args: argparse.Namespace) -> None:
+    """`bench` or `match`: its table on stdout, its result as JSON in --out and on stdout."""
+    if args.command == "bench":
+        result = bench(args)
+        print(bench_table(result))
+    else:
+        from dflow.evaluation.match import match, match_table
+
+        result = match(args)
+        print(match_table(result))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    print(json.dumps(result))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
     with user_errors("runtime"):
         if args.command == "config":
-            if args.cmake or args.source:
-                print(openvino_cmake_dir() if args.cmake else source_dir())
-                return 0
-            cmake = openvino_cmake_dir()
-            print(f"runtime sources: {source_dir()}\nOpenVINO CMake:  {cmake}")
-            print(f"build: cmake -S {source_dir()} -B {DEFAULT_BUILD} -DOpenVINO_DIR={cmake}")
-            print(f"       cmake --build {DEFAULT_BUILD}")
-            return 0
-        if args.command == "build":
-            out = build(args.out, checks=args.checks)
-            print(f"built {binary(out)}")
-            return 0
-        if args.command == "segment":
+            show_config(args)
+        elif args.command == "build":
+            print(f"built {binary(build(args.out, checks=args.checks))}")
+        elif args.command == "segment":
             print(json.dumps(python_stream(args)))
-            return 0
-        if args.command == "bench":
-            result = bench(args)
-            print(bench_table(result))
         else:
-            from dflow.evaluation.match import match, match_table
-
-            result = match(args)
-            print(match_table(result))
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1))
-        print(json.dumps(result))
+            measured(args)
     return 0
 
 

@@ -20,9 +20,9 @@ from omegaconf import DictConfig
 
 from dflow.config import config_dir
 from dflow.config.overrides import check_command_line
-from dflow.config.validate import validate
 from dflow.errors import UserError, user_errors
 from dflow.plugins import check_names
+from dflow.training.validate import validate
 
 log = logging.getLogger(__name__)
 

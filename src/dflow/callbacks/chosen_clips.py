@@ -9,7 +9,7 @@ import torch
 from lightning.pytorch.callbacks import Callback
 
 from dflow.config.schema import Range
-from dflow.evaluation.figures import frame_to_uint8
+from dflow.output.figures import frame_to_uint8
 
 
 class ChosenClips(Callback):

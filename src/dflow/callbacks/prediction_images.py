@@ -10,7 +10,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 
 from dflow.callbacks.chosen_clips import ChosenClips
 from dflow.config.schema import Range
-from dflow.evaluation.figures import overlay
+from dflow.output.figures import overlay
 
 
 def _loggers_of(trainer: L.Trainer, kind: type) -> list:

@@ -1,10 +1,6 @@
-"""Configuration: where the Hydra configs live, command-line overrides, and checking a composed config.
+"""Configuration, the lowest layer: where the Hydra configs live, the value schema and a mistyped
+override as one line; `dflow.training.validate` checks a composed config against its owners."""
 
-- `paths`: the `conf/` folder (`config_dir`) and composed configs as plain values (`plain`);
-- `overrides`: a mistyped command-line override as one line, before torch is imported;
-- `validate`: a composed config checked against the classes that take it, before any work.
-"""
+from dflow.config.paths import config_dir, configs_only, plain, reading_configs_only, source_checkout
 
-from dflow.config.paths import config_dir, plain, source_checkout
-
-__all__ = ["config_dir", "plain", "source_checkout"]
+__all__ = ["config_dir", "configs_only", "plain", "reading_configs_only", "source_checkout"]

@@ -102,8 +102,7 @@ def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
         return
     from hydra import compose, initialize_config_dir
 
-    from dflow.config import config_dir
-    from dflow.plugins import configs_only
+    from dflow.config import config_dir, configs_only
 
     with configs_only(), user_errors(command):  # the plugins' config folders, none of their code imported
         try:

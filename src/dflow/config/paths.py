@@ -2,12 +2,31 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
 _PACKAGE_DIR = Path(__file__).resolve().parents[1]  # src/dflow, or dflow/ in an installed wheel
+_configs_only: ContextVar[bool] = ContextVar("dflow_configs_only", default=False)
+
+
+@contextmanager
+def configs_only() -> Iterator[None]:
+    """Within it, the plugins' config folders are found without importing their code (or torch),
+    so a command line is checked in a fraction of a second (`dflow.config.overrides`)."""
+    token = _configs_only.set(True)
+    try:
+        yield
+    finally:
+        _configs_only.reset(token)
+
+
+def reading_configs_only() -> bool:
+    return _configs_only.get()
 
 
 def config_dir() -> Path:

@@ -13,7 +13,7 @@ class FocalLoss(nn.Module):
     ): ...
 ```
 
-`dflow.config.validate` reads these hints (from the source, without importing the class, where
+`dflow.training.validate` reads these hints (from the source, without importing the class, where
 the class lives in a module that imports Lightning) and reports a bad value in one line:
 `loss.alpha: 2 is not allowed; it must be a number >= 0 and <= 1 or null`.
 

@@ -36,7 +36,7 @@ from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
 from dflow.data.progress import StepProgress
 from dflow.errors import ConfigError, DataError, user_errors
-from dflow.evaluation.figures import overlay
+from dflow.output.figures import overlay
 from dflow.registry import DATASETS
 
 
@@ -150,7 +150,7 @@ def cmd_import(args, overrides: list[str]) -> dict:
 
 def cmd_check(args, overrides: list[str]) -> dict:
     from dflow.data.own import CHECK_HEAD, check_root, check_rows
-    from dflow.evaluation.tables import markdown_table
+    from dflow.output.tables import markdown_table
 
     cfg = data_config(["data=spl", f"data.root={args.root}", *overrides])
     keys = ("label_dir", "clip_len", "val_fraction", "test_fraction", "split_seed")

@@ -27,7 +27,7 @@ from typing import Any
 import torch
 
 from dflow.errors import UserError
-from dflow.evaluation.cpu import ROBOT_THREADS, bf16_native_here
+from dflow.evaluation.cpu import ROBOT_THREADS, bf16_native_here, can_compile
 from dflow.evaluation.engines import ExportedFiles
 from dflow.models.base import SegmentationModel
 
@@ -52,18 +52,27 @@ class BenchError(UserError, ValueError):
 
 @dataclass
 class Plan:
-    """What a bench run times: every (engine, precision) of `pairs` at every thread count, and
-    why each one asked for and left out was left out."""
+    """What a bench run times: every (engine, precision) of `pairs` at every thread count, each
+    model at `size` (and `window` frames in window mode), and why each setting asked for and left
+    out was left out."""
 
     device: torch.device
     threads: list[int]
     precisions: list[str]
     engines: list[str]
+    size: tuple[int, int] = (320, 240)
+    window: int = 8
+    channels_last: bool = False
     skipped: list[str] = field(default_factory=list)
 
     @property
     def pairs(self) -> list[tuple[str, str]]:
         return [(e, p) for e in self.engines for p in self.precisions if p in ENGINE_PRECISIONS[e]]
+
+    def drop(self, kind: list[str], item: str, why: str) -> None:
+        if item in kind:
+            kind.remove(item)
+            self.skipped.append(why)
 
 
 def bf16_native(device: torch.device) -> bool:
@@ -72,41 +81,40 @@ def bf16_native(device: torch.device) -> bool:
     return bf16_native_here()  # the hardware's, unless ONEDNN_MAX_CPU_ISA caps it away
 
 
-def make_plan(
-    device: torch.device,
-    threads: list[int],
-    precisions: list[str],
-    engines: list[str],
-    robot: bool,
-    emulated: str | None,
-) -> Plan:
-    """The pairs and thread counts that can run on this device (in the class `emulated` caps it
-    to, or the robot-class profile), each one left out named with its reason."""
-    plan = Plan(device, list(threads), list(precisions), list(engines))
-    skipped = plan.skipped
+def make_plan(asked: Plan, robot: bool, emulated: str | None) -> Plan:
+    """What of `asked` can run on its device (in the class `emulated` caps it to, or the
+    robot-class profile), each setting left out named with its reason."""
+    plan = Plan(**{**asked.__dict__, "skipped": list(asked.skipped)})
+    plan.threads, plan.precisions, plan.engines = list(plan.threads), list(plan.precisions), list(plan.engines)
+    _fit_precisions(plan, robot)
+    _fit_engines(plan, emulated)
+    _note_what_is_left_out(plan)
+    return plan
 
-    def drop(kind: list[str], item: str, why: str) -> None:
-        if item in kind:
-            kind.remove(item)
-            skipped.append(why)
 
+def _fit_precisions(plan: Plan, robot: bool) -> None:
     if robot:
-        if device.type != "cpu":
+        if plan.device.type != "cpu":
             raise BenchError("--profile robot emulates a robot's CPU core: it runs with --device cpu only")
         if plan.threads != [ROBOT_THREADS]:
-            skipped.append(f"threads {','.join(map(str, plan.threads))}: the robot-class profile runs 1 thread")
+            plan.skipped.append(f"threads {','.join(map(str, plan.threads))}: the robot-class profile runs 1 thread")
         plan.threads = [ROBOT_THREADS]
-        drop(plan.precisions, "bf16", "bf16: the robot-class profile computes in fp32 (a robot's Atom has no bf16)")
-    if "bf16" in plan.precisions and not bf16_native(device):
-        why = "this CPU class" if device.type == "cpu" else device.type
-        drop(plan.precisions, "bf16", f"bf16: {why} has no native bf16, so bf16 autocast would only emulate it")
-    if device.type == "cuda":
+        plan.drop(
+            plan.precisions, "bf16", "bf16: the robot-class profile computes in fp32 (a robot's Atom has no bf16)"
+        )
+    if "bf16" in plan.precisions and not bf16_native(plan.device):
+        why = "this CPU class" if plan.device.type == "cpu" else plan.device.type
+        plan.drop(plan.precisions, "bf16", f"bf16: {why} has no native bf16, so bf16 autocast would only emulate it")
+    if plan.device.type == "cuda":
         plan.threads = [torch.get_num_threads()]
-    if device.type != "cpu":
+
+
+def _fit_engines(plan: Plan, emulated: str | None) -> None:
+    if plan.device.type != "cpu":
         for e in EXPORTED_ENGINES:
-            drop(plan.engines, e, f"{e}: the exported engines are timed on the CPU (--device cpu)")
+            plan.drop(plan.engines, e, f"{e}: the exported engines are timed on the CPU (--device cpu)")
     if emulated:
-        drop(
+        plan.drop(
             plan.engines,
             "onnxruntime",
             "onnxruntime: its kernels (MLAS) pick their ISA from the CPU's own flags and take no cap, "
@@ -116,28 +124,27 @@ def make_plan(
         import importlib.util
 
         if importlib.util.find_spec("openvino") is None:
-            drop(plan.engines, "openvino", "openvino: not installed (pip install 'dflow[openvino]')")
+            plan.drop(plan.engines, "openvino", "openvino: not installed (pip install 'dflow[openvino]')")
         elif emulated == "SSE":
-            drop(
+            plan.drop(
                 plan.engines,
                 "openvino",
                 "openvino: its CPU plugin does not start with oneDNN capped at SSE (the robot class)",
             )
-    if "compiled" in plan.engines:
-        from dflow.training.precision import can_compile
+    if "compiled" in plan.engines and not can_compile(plan.device.type):
+        plan.drop(plan.engines, "compiled", "compiled: torch.compile needs a C++ compiler on the CPU")
 
-        if not can_compile(device.type):
-            drop(plan.engines, "compiled", "compiled: torch.compile needs a C++ compiler on the CPU")
+
+def _note_what_is_left_out(plan: Plan) -> None:
     if "int8" in plan.precisions and not any(e in EXPORTED_ENGINES for e in plan.engines):
-        drop(plan.precisions, "int8", "int8: it runs in onnxruntime or openvino, and neither is timed here")
+        plan.drop(plan.precisions, "int8", "int8: it runs in onnxruntime or openvino, and neither is timed here")
     for p in plan.precisions:
         without = [e for e in plan.engines if p not in ENGINE_PRECISIONS[e]]
         if without:
             runs_it = [e for e, precisions_of in ENGINE_PRECISIONS.items() if p in precisions_of]
-            skipped.append(f"{p} in {', '.join(without)}: {p} runs in {', '.join(runs_it)}")
+            plan.skipped.append(f"{p} in {', '.join(without)}: {p} runs in {', '.join(runs_it)}")
     if not plan.pairs:
-        skipped.append("nothing is left to time: every precision or engine asked for was skipped")
-    return plan
+        plan.skipped.append("nothing is left to time: every precision or engine asked for was skipped")
 
 
 @dataclass
@@ -200,22 +207,13 @@ def frozen_compile():
         torch._dynamo.reset()
 
 
-def torch_caller(
-    net: SegmentationModel,
-    size: tuple[int, int],
-    mode: str,
-    window: int,
-    precision: str,
-    device: torch.device,
-    channels_last: bool,
-    compiled: bool,
-) -> Callable[[], None]:
+def torch_caller(net: SegmentationModel, plan: Plan, mode: str, precision: str, compiled: bool) -> Callable[[], None]:
     """One new frame per call: streaming, a recurrent step with the state carried (a model without
     a state: its forward on the frame); window, the last `window` frames through forward from a
     fresh state. Compiled, the first call compiles (the warm-up, untimed)."""
-    width, height = size
+    (width, height), window, device = plan.size, plan.window, plan.device
     g = torch.Generator().manual_seed(0)
-    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    fmt = torch.channels_last if plan.channels_last else torch.contiguous_format
     frames = max(4, window)
     video = [
         torch.rand(1, 3, height, width, generator=g).to(device).contiguous(memory_format=fmt) for _ in range(frames)
@@ -263,30 +261,20 @@ def exported_caller(model: Any, size: tuple[int, int]) -> Callable[[], None]:
     return call
 
 
-def model_runs(
-    name: str,
-    net: SegmentationModel,
-    plan: Plan,
-    size: tuple[int, int],
-    window: int,
-    channels_last: bool,
-    scratch: Path,
-) -> list[Run]:
+def model_runs(name: str, net: SegmentationModel, plan: Plan, scratch: Path) -> list[Run]:
     """Every run of one model the plan asks for (exported once into `scratch` where an exported
     engine is timed)."""
-    exported = ExportedFiles(net, size, scratch)
+    exported = ExportedFiles(net, plan.size, scratch)
     modes = ["streaming", "window"] if net.recurrent else ["streaming"]
     runs = []
     for count in plan.threads:
         for engine, precision in plan.pairs:
             if engine in EXPORTED_ENGINES:
-                call = exported_caller(exported.open(engine, precision, count), size)
+                call = exported_caller(exported.open(engine, precision, count), plan.size)
                 runs.append(Run(name, engine, precision, count, "streaming", call))
                 continue
             for mode in modes:
-                call = torch_caller(
-                    net, size, mode, window, precision, plan.device, channels_last, compiled=engine == "compiled"
-                )
+                call = torch_caller(net, plan, mode, precision, compiled=engine == "compiled")
                 runs.append(Run(name, engine, precision, count, mode, call))
     return runs
 

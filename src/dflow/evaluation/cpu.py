@@ -1,5 +1,6 @@
-"""CPU classes: which one a timing was measured on, and the robot-class profile that emulates a
-robot's core on any x86 machine.
+"""What this machine computes with: its CPU class (which one a timing was measured on), the
+robot-class profile that emulates a robot's core on any x86 machine, and whether torch.compile
+can build kernels here.
 
 A CPU's class is the widest vector and matrix hardware PyTorch's kernels use on it:
 
@@ -22,8 +23,12 @@ own core by the clock ratio at most; it is an emulation, and every figure made u
 
 from __future__ import annotations
 
+import logging
 import os
+import shutil
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 CPU_CLASSES = ("AMX-bf16", "AVX-512", "AVX2", "SSE")
 # the environment that caps a process at a class (None: the machine's own)
@@ -158,3 +163,19 @@ def emulated_env(cpu: str, base: dict[str, str] | None = None) -> dict[str, str]
     env = dict(os.environ if base is None else base)
     env.update(CLASS_ENV.get(cpu, {}))
     return env
+
+
+def on_cuda(accelerator: str) -> bool:
+    """Whether `trainer.accelerator` puts the run on a CUDA GPU here."""
+    import torch
+
+    return accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available()
+
+
+def can_compile(accelerator: str, quiet: bool = False) -> bool:
+    """torch.compile's CPU backend builds C++ kernels: without a compiler, say so and run eagerly."""
+    if on_cuda(accelerator) or any(shutil.which(cc) for cc in ("c++", "g++", "clang++", "cl")):
+        return True
+    if not quiet:
+        log.warning("compile=true but no C++ compiler was found for torch.compile on the CPU: running eagerly")
+    return False

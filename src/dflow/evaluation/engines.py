@@ -127,8 +127,10 @@ def score_engines(
                 if precision == "fp32" and abs(metrics["dice_stream_vs_torch"]) > FP32_TOLERANCE:
                     log.warning(
                         "engines: %s differs from PyTorch fp32 by %.4f streaming Dice (more than %.3f)",
-                        spec, metrics["dice_stream_vs_torch"], FP32_TOLERANCE,
-                    )  # fmt: skip
+                        spec,
+                        metrics["dice_stream_vs_torch"],
+                        FP32_TOLERANCE,
+                    )
             found[spec] = metrics
     return found
 

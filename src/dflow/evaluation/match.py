@@ -33,7 +33,7 @@ from dflow.deploy.native import (
     stream_command,
     summary_of,
 )
-from dflow.evaluation.tables import markdown_table
+from dflow.output.tables import markdown_table
 
 WINDOW = 1000  # frames at each end compared for flatness (a quarter of a shorter match)
 FLAT = 0.05

@@ -91,9 +91,18 @@ def map_tensors(tree: Any, fn: Callable[[torch.Tensor], torch.Tensor]) -> Any:
 
 
 def frame_times(
-    model: SegmentationModel, height: int, width: int, mode: str, *, clip_len: int, frames: int, warmup: int,
-    step: Callable | None = None, forward: Callable | None = None, channels_last: bool = False,
-) -> list[float]:  # fmt: skip
+    model: SegmentationModel,
+    height: int,
+    width: int,
+    mode: str,
+    *,
+    clip_len: int,
+    frames: int,
+    warmup: int,
+    step: Callable | None = None,
+    forward: Callable | None = None,
+    channels_last: bool = False,
+) -> list[float]:
     """Milliseconds per new frame at batch 1 on frames made in memory (no data loading), in one mode:
 
         streaming  a recurrent model's `step`, the state carried from frame to frame

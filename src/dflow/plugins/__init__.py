@@ -32,7 +32,6 @@ with where it was found and what to do, and does not stop commands that do not n
 from dflow.plugins.loading import (
     config_options,
     config_source,
-    configs_only,
     failed_plugins,
     find_config,
     load_plugins,
@@ -48,7 +47,6 @@ __all__ = [
     "check_names",
     "config_options",
     "config_source",
-    "configs_only",
     "describe",
     "failed_plugins",
     "find_config",

@@ -7,12 +7,11 @@ import importlib.util
 import inspect
 import logging
 import traceback
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from dflow.config import config_dir
+from dflow.config import config_dir, reading_configs_only
 from dflow.plugins.configs import builtin_configs, check_configs
 from dflow.plugins.discovery import discover, import_from
 from dflow.plugins.plugin import BUILT_IN_MODULES, GROUPS, Plugin, PluginError
@@ -51,26 +50,9 @@ def failed_plugins() -> list[Plugin]:
     return [p for p in (_plugins or []) if p.status == "failed"]
 
 
-_configs_only = False
-
-
-@contextmanager
-def configs_only() -> Iterator[None]:
-    """Within it, plugin_config_dirs() finds the plugins' config folders without importing their
-    code (or torch): `dflow.config.overrides` checks a command line this way in a fraction of a second. The
-    folders are those loading would put on the search path, which keeps a plugin's configs there
-    even when its code fails to import."""
-    global _configs_only
-    before, _configs_only = _configs_only, True
-    try:
-        yield
-    finally:
-        _configs_only = before
-
-
 def plugin_config_dirs() -> list[tuple[str, Path]]:
     """(plugin name, folder) for each plugin whose configs go on Hydra's search path."""
-    if _plugins is None and _configs_only:
+    if _plugins is None and reading_configs_only():
         return [(p.name, p.config_dir) for p in _plugins_with_configs()]
     return [(p.name, p.config_dir) for p in load_plugins() if p.adds_configs and p.config_dir is not None]
 

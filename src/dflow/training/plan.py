@@ -17,9 +17,10 @@ from omegaconf import DictConfig
 
 from dflow.config import plain
 from dflow.errors import ConfigError
+from dflow.evaluation.cpu import on_cuda
 from dflow.training.checkpoints import check_fit, check_resume, resolve_resume
 from dflow.training.memory import use_allocator
-from dflow.training.precision import on_cuda, resolve_compile, resolve_precision
+from dflow.training.precision import resolve_compile, resolve_precision
 
 log = logging.getLogger(__name__)
 

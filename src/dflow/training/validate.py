@@ -145,9 +145,7 @@ def check_task(task: Mapping[str, Any], data: Mapping[str, Any]) -> None:
 
 
 def check_data(data: Mapping[str, Any]) -> None:
-    import dflow.data.folder  # noqa: F401  registers the built-in data sets
-    import dflow.data.smd  # noqa: F401
-    from dflow.registry import DATASETS
+    from dflow.registry import DATASETS  # its first lookup registers the built-ins (dflow.plugins)
 
     name = data.get("name", "spl")
     signature = _data_module_signature()
