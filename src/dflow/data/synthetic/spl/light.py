@@ -4,7 +4,7 @@ lighting row, and per frame the light level, white balance and light gradient th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -123,144 +123,194 @@ def _window_light_quads(rng: np.random.Generator, venue: _Venue) -> tuple[list[n
     return quads, towards_sun
 
 
-def _plan_light(rng: np.random.Generator, lighting: str, venue: _Venue) -> _SceneLight:
-    """The lighting of one sequence from its table row's lighting: illuminance, glare sources, sky."""
-    texel = ILLUMINANCE_TEXEL_M
-    half_l, half_w = venue.room_half_length_m + texel, venue.room_half_width_m + texel
-    grid_x, grid_y = _texel_grid_m(half_l, half_w, texel)
-    rows, cols = grid_x.shape
-    light = np.zeros((rows, cols), dtype=np.float32)
-    sun_light = np.zeros((rows, cols), dtype=np.float32)
-    lamps: list[tuple[float, float, float, float]] = []  # x, y, z of a lamp and its glare
-    lamp_z = min(venue.room_height_m - 0.3, 12.0)
+@dataclass
+class _LightGrid:
+    """Light on the ground while a lighting plan builds it, on ILLUMINANCE_TEXEL_M texels over the
+    room and one texel beyond: lamp pools and ambient light in `light`, direct sunlight in `sun_light`."""
 
-    def pool(cx: float, cy: float, radius_m: float, strength: float) -> None:
-        light[...] += strength * np.exp(((grid_x - cx) ** 2 + (grid_y - cy) ** 2) * (-0.5 / radius_m**2))
+    grid_x: np.ndarray
+    grid_y: np.ndarray
+    origin_xy_m: tuple[float, float]
+    light: np.ndarray
+    sun_light: np.ndarray
+    lamp_z: float
+    lamps: list[tuple[float, float, float, float]] = field(default_factory=list)  # x, y, z and glare
 
-    sun_direction, sun_glare = None, 0.0
-    light_direction = np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), 1.0])
-    ambient = rng.uniform(0.45, 0.65)
-    shadow_offset, shadow_scale, shadow_strength = np.zeros(2), 1.0, 0.45
-    wall_light, window_light, sky = 1.0, rng.uniform(0.8, 1.1), None
-    sheen = rng.uniform(0.04, 0.12)
-    description: dict = {}
-    if lighting.startswith("Constant"):
-        # Regular rows of hall lamps, their pools so wide and weak that the field looks evenly lit.
-        light += 1.0
-        for cx in (-3.5, 0.0, 3.5):
-            for cy in (-2.0, 2.0):
-                x, y = cx + rng.uniform(-0.5, 0.5), cy + rng.uniform(-0.5, 0.5)
-                pool(x, y, rng.uniform(2.5, 4.0), rng.uniform(0.04, 0.1))
-                lamps.append((x, y, lamp_z, rng.uniform(0.15, 0.35)))
-        light *= 1 + 0.02 * _smooth_noise(rng, rows, cols, 20)
-    elif lighting == "Uneven(medium)":
-        light += rng.uniform(0.3, 0.45)
-        for _ in range(int(rng.integers(3, 7))):
+    @classmethod
+    def over(cls, venue: _Venue) -> _LightGrid:
+        half_l, half_w = venue.room_half_length_m + ILLUMINANCE_TEXEL_M, venue.room_half_width_m + ILLUMINANCE_TEXEL_M
+        grid_x, grid_y = _texel_grid_m(half_l, half_w, ILLUMINANCE_TEXEL_M)
+        zeros = np.zeros(grid_x.shape, dtype=np.float32)
+        return cls(grid_x, grid_y, (-half_l, -half_w), zeros, zeros.copy(), min(venue.room_height_m - 0.3, 12.0))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.grid_x.shape
+
+    def pool(self, cx: float, cy: float, radius_m: float, strength: float) -> None:
+        self.light += strength * np.exp(((self.grid_x - cx) ** 2 + (self.grid_y - cy) ** 2) * (-0.5 / radius_m**2))
+
+    def spot_lamps(self, rng: np.random.Generator, count, radius_m, strength, glare) -> None:
+        """Lamps over random points of the carpet, each lighting a pool; all arguments are (low, high)."""
+        for _ in range(int(rng.integers(*count))):
             x, y = rng.uniform(-1, 1, size=2) * (CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M)
-            pool(x, y, rng.uniform(1.2, 2.5), rng.uniform(0.6, 1.2))
-            lamps.append((x, y, lamp_z, rng.uniform(0.35, 0.7)))
-        light *= 1 + 0.12 * _smooth_noise(rng, rows, cols, 30)
-        window_light = rng.uniform(1.0, 1.3)
-    elif lighting == "Extremely uneven":
-        # A dim lab lit by a few spot lamps, and the sun falling through the windows in bright panes.
-        light += rng.uniform(0.15, 0.25)
-        for _ in range(int(rng.integers(3, 6))):
-            x, y = rng.uniform(-1, 1, size=2) * (CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M)
-            pool(x, y, rng.uniform(0.8, 1.6), rng.uniform(0.8, 1.6))
-            lamps.append((x, y, lamp_z, rng.uniform(0.3, 0.5)))
-        quads, sun_direction = _window_light_quads(rng, venue)
-        mask = np.zeros((rows, cols), dtype=np.float32)
-        for quad in quads:
-            # Sub-texel corners: fillConvexPoly takes fixed-point coordinates with `shift` fraction bits.
-            px = np.column_stack([(quad[:, 0] + half_l) / texel - 0.5, (quad[:, 1] + half_w) / texel - 0.5])
-            cv2.fillConvexPoly(mask, np.round(px * 16).astype(np.int32), 1.0, cv2.LINE_AA, 4)
-        sun_light += cv2.GaussianBlur(np.clip(mask, 0, 1), (0, 0), 0.7) * rng.uniform(1.5, 2.2)
-        sun_glare = rng.uniform(0.6, 1.2)
-        light_direction = sun_direction + np.array([0.0, 0.0, 1.0])
-        ambient = rng.uniform(0.35, 0.45)
-        window_light = rng.uniform(1.8, 2.5)
-        description["window_panes"] = len(quads)
-    elif lighting == "Night":
-        # Four floodlight masts outside the corners, each lighting a pool on its quarter of the field.
-        light += rng.uniform(0.03, 0.06)
-        for sx in (-1.0, 1.0):
-            for sy in (-1.0, 1.0):
-                mast_x = sx * (CARPET_HALF_LENGTH_M + rng.uniform(1.0, 2.5))
-                mast_y = sy * (CARPET_HALF_WIDTH_M + rng.uniform(1.0, 2.5))
-                towards_centre = rng.uniform(0.25, 0.4)
-                pool(
-                    mast_x * (1 - towards_centre),
-                    mast_y * (1 - towards_centre),
-                    rng.uniform(2.5, 3.5),
-                    rng.uniform(0.8, 1.3),
-                )
-                lamps.append((mast_x, mast_y, rng.uniform(8.0, 12.0), rng.uniform(0.8, 1.4)))
-        light *= 1 + 0.04 * _smooth_noise(rng, rows, cols, 20)
-        light_direction = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), 0.8])
-        wall_light, window_light = 0.05, 1.0
-        sky = _Sky(
+            self.pool(x, y, rng.uniform(*radius_m), rng.uniform(*strength))
+            self.lamps.append((x, y, self.lamp_z, rng.uniform(*glare)))
+
+    def illuminance(self) -> tuple[_Illuminance, float]:
+        """The light relative to its mean over the carpet, and its spread (std) there."""
+        total = self.light + self.sun_light
+        on_carpet = (np.abs(self.grid_x) <= CARPET_HALF_LENGTH_M) & (np.abs(self.grid_y) <= CARPET_HALF_WIDTH_M)
+        scale = 1.0 / float(total[on_carpet].mean())
+        grid = np.dstack([total * scale, self.sun_light / np.maximum(total, 1e-6)]).astype(np.float32)
+        return _Illuminance(grid, self.origin_xy_m), round(float(grid[..., 0][on_carpet].std()), 3)
+
+
+# Each lighting row's plan lights the grid and returns the _SceneLight settings it changes.
+def _hall_lamps(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> dict:
+    """Regular rows of hall lamps, their pools so wide and weak that the field looks evenly lit."""
+    grid.light += 1.0
+    for cx in (-3.5, 0.0, 3.5):
+        for cy in (-2.0, 2.0):
+            x, y = cx + rng.uniform(-0.5, 0.5), cy + rng.uniform(-0.5, 0.5)
+            grid.pool(x, y, rng.uniform(2.5, 4.0), rng.uniform(0.04, 0.1))
+            grid.lamps.append((x, y, grid.lamp_z, rng.uniform(0.15, 0.35)))
+    grid.light *= 1 + 0.02 * _smooth_noise(rng, *grid.shape, 20)
+    return {}
+
+
+def _uneven_lamps(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> dict:
+    """A few lamps over the field, each lighting a bright pool of its own."""
+    grid.light += rng.uniform(0.3, 0.45)
+    grid.spot_lamps(rng, (3, 7), (1.2, 2.5), (0.6, 1.2), (0.35, 0.7))
+    grid.light *= 1 + 0.12 * _smooth_noise(rng, *grid.shape, 30)
+    return {"window_light": rng.uniform(1.0, 1.3)}
+
+
+def _sun_through_windows(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> dict:
+    """A dim lab lit by a few spot lamps, and the sun falling through the windows in bright panes."""
+    grid.light += rng.uniform(0.15, 0.25)
+    grid.spot_lamps(rng, (3, 6), (0.8, 1.6), (0.8, 1.6), (0.3, 0.5))
+    quads, sun_direction = _window_light_quads(rng, venue)
+    mask = np.zeros(grid.shape, dtype=np.float32)
+    for quad in quads:
+        # Sub-texel corners: fillConvexPoly takes fixed-point coordinates with `shift` fraction bits.
+        px = (quad - grid.origin_xy_m) / ILLUMINANCE_TEXEL_M - 0.5
+        cv2.fillConvexPoly(mask, np.round(px * 16).astype(np.int32), 1.0, cv2.LINE_AA, 4)
+    grid.sun_light += cv2.GaussianBlur(np.clip(mask, 0, 1), (0, 0), 0.7) * rng.uniform(1.5, 2.2)
+    return {
+        "sun_direction": sun_direction,
+        "sun_glare": rng.uniform(0.6, 1.2),
+        "light_direction": sun_direction + np.array([0.0, 0.0, 1.0]),
+        "ambient": rng.uniform(0.35, 0.45),
+        "window_light": rng.uniform(1.8, 2.5),
+        "description": {"window_panes": len(quads)},
+    }
+
+
+def _floodlights(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> dict:
+    """Four floodlight masts outside the corners, each lighting a pool on its quarter of the field."""
+    grid.light += rng.uniform(0.03, 0.06)
+    for sx in (-1.0, 1.0):
+        for sy in (-1.0, 1.0):
+            mast_x = sx * (CARPET_HALF_LENGTH_M + rng.uniform(1.0, 2.5))
+            mast_y = sy * (CARPET_HALF_WIDTH_M + rng.uniform(1.0, 2.5))
+            towards_centre = rng.uniform(0.25, 0.4)
+            pool_x, pool_y = mast_x * (1 - towards_centre), mast_y * (1 - towards_centre)
+            grid.pool(pool_x, pool_y, rng.uniform(2.5, 3.5), rng.uniform(0.8, 1.3))
+            grid.lamps.append((mast_x, mast_y, rng.uniform(8.0, 12.0), rng.uniform(0.8, 1.4)))
+    grid.light *= 1 + 0.04 * _smooth_noise(rng, *grid.shape, 20)
+    return {
+        "light_direction": np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), 0.8]),
+        "wall_light": 0.05,
+        "window_light": 1.0,
+        "sky": _Sky(
             horizon_rgb=np.array([0.09, 0.06, 0.045]) * rng.uniform(0.7, 1.3),
             zenith_rgb=np.array([0.01, 0.012, 0.025]),
             sun_direction=None,
             sun_rgb=np.zeros(3),
-        )
-    elif lighting == "Morning(uneven)":
-        # A low sun: a brightness gradient towards it, the ragged shadow of the tree line on its
-        # side, single trees' shadows elsewhere, and strong glare on the grass looking into it.
-        azimuth = rng.uniform(0, 2 * np.pi)
-        elevation = math.radians(rng.uniform(12, 28))
-        cos_a, sin_a = math.cos(azimuth), math.sin(azimuth)
-        s = grid_x * cos_a + grid_y * sin_a
-        s_edge = abs(CARPET_HALF_LENGTH_M * cos_a) + abs(CARPET_HALF_WIDTH_M * sin_a)
-        edge = s_edge * (1 - 2 * rng.uniform(0.15, 0.4))
-        shaded = s > edge + 0.8 * _smooth_noise(rng, rows, cols, 15)
-        # Single trees in front of the tree line: blotches of shade just beyond its shadow's edge.
-        tree_shadows = (_smooth_noise(rng, rows, cols, 10) > 1.0) & (s > edge - 3.0)
-        direct = np.where(shaded | tree_shadows, 0.0, 1.0).astype(np.float32)
-        direct = cv2.GaussianBlur(direct, (0, 0), 1.5)
-        sun_light += direct * (1 + rng.uniform(0.2, 0.35) * np.clip(s / s_edge, -1.0, 1.0))
-        light += rng.uniform(0.25, 0.35)
-        sun_direction = np.array([math.cos(elevation) * cos_a, math.cos(elevation) * sin_a, math.sin(elevation)])
-        sun_glare = rng.uniform(0.6, 1.0)
-        light_direction = sun_direction
-        ambient = rng.uniform(0.3, 0.4)
-        shadow_offset = -np.array([cos_a, sin_a]) * rng.uniform(0.25, 0.4)
-        shadow_scale, shadow_strength = 1.5, 0.6
-        wall_light, window_light = 1.1, 0.0
-        sheen = rng.uniform(0.1, 0.2)
-        sky = _Sky(
+        ),
+    }
+
+
+def _low_sun(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> dict:
+    """A low sun: a brightness gradient towards it, the ragged shadow of the tree line on its side,
+    single trees' shadows elsewhere, and strong glare on the grass looking into it."""
+    azimuth = rng.uniform(0, 2 * np.pi)
+    elevation = math.radians(rng.uniform(12, 28))
+    cos_a, sin_a = math.cos(azimuth), math.sin(azimuth)
+    s = grid.grid_x * cos_a + grid.grid_y * sin_a
+    s_edge = abs(CARPET_HALF_LENGTH_M * cos_a) + abs(CARPET_HALF_WIDTH_M * sin_a)
+    edge = s_edge * (1 - 2 * rng.uniform(0.15, 0.4))
+    shaded = s > edge + 0.8 * _smooth_noise(rng, *grid.shape, 15)
+    # Single trees in front of the tree line: blotches of shade just beyond its shadow's edge.
+    tree_shadows = (_smooth_noise(rng, *grid.shape, 10) > 1.0) & (s > edge - 3.0)
+    direct = cv2.GaussianBlur(np.where(shaded | tree_shadows, 0.0, 1.0).astype(np.float32), (0, 0), 1.5)
+    grid.sun_light += direct * (1 + rng.uniform(0.2, 0.35) * np.clip(s / s_edge, -1.0, 1.0))
+    grid.light += rng.uniform(0.25, 0.35)
+    sun_direction = np.array([math.cos(elevation) * cos_a, math.cos(elevation) * sin_a, math.sin(elevation)])
+    return {
+        "sun_direction": sun_direction,
+        "sun_glare": rng.uniform(0.6, 1.0),
+        "light_direction": sun_direction,
+        "ambient": rng.uniform(0.3, 0.4),
+        "shadow_offset_xy_m": -np.array([cos_a, sin_a]) * rng.uniform(0.25, 0.4),
+        "shadow_scale": 1.5,
+        "shadow_strength": 0.6,
+        "wall_light": 1.1,
+        "window_light": 0.0,
+        "sheen": rng.uniform(0.1, 0.2),
+        "sky": _Sky(
             horizon_rgb=np.array([1.05, 1.1, 1.2]) * rng.uniform(0.9, 1.1),
             zenith_rgb=np.array([0.35, 0.55, 1.0]) * rng.uniform(0.9, 1.1),
             sun_direction=sun_direction.astype(np.float32),
             sun_rgb=np.array([1.0, 0.9, 0.7]),
-        )
-        description["sun_elevation_deg"] = round(math.degrees(elevation), 1)
-    else:
+        ),
+        "description": {"sun_elevation_deg": round(math.degrees(elevation), 1)},
+    }
+
+
+_LIGHTING_PLANS = {
+    "Constant": _hall_lamps,
+    "Uneven(medium)": _uneven_lamps,
+    "Extremely uneven": _sun_through_windows,
+    "Night": _floodlights,
+    "Morning(uneven)": _low_sun,
+}
+
+
+def _plan_light(rng: np.random.Generator, lighting: str, venue: _Venue) -> _SceneLight:
+    """The lighting of one sequence from its table row's lighting: illuminance, glare sources, sky."""
+    plan = _LIGHTING_PLANS.get("Constant" if lighting.startswith("Constant") else lighting)
+    if plan is None:
         raise ValueError(f"unknown lighting {lighting!r}")
-    total = light + sun_light
-    on_carpet = (np.abs(grid_x) <= CARPET_HALF_LENGTH_M) & (np.abs(grid_y) <= CARPET_HALF_WIDTH_M)
-    scale = 1.0 / float(total[on_carpet].mean())
-    grid = np.dstack([total * scale, sun_light / np.maximum(total, 1e-6)]).astype(np.float32)
-    illuminance = _Illuminance(grid, (-half_l, -half_w))
-    carpet_light = grid[..., 0][on_carpet]
-    description["illuminance_spread"] = round(float(carpet_light.std()), 3)
-    lamp_array = np.array(lamps, dtype=np.float64).reshape(-1, 4)
+    grid = _LightGrid.over(venue)
+    settings = {
+        "light_direction": np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), 1.0]),
+        "ambient": rng.uniform(0.45, 0.65),
+        "window_light": rng.uniform(0.8, 1.1),
+        "sheen": rng.uniform(0.04, 0.12),
+        "sun_direction": None,
+        "sun_glare": 0.0,
+        "shadow_offset_xy_m": np.zeros(2),
+        "shadow_scale": 1.0,
+        "shadow_strength": 0.45,
+        "wall_light": 1.0,
+        "sky": None,
+        "description": {},
+    }
+    settings.update(plan(rng, grid, venue))
+    illuminance, spread = grid.illuminance()
+    lamps = np.array(grid.lamps, dtype=np.float64).reshape(-1, 4)
+    direction, sun = settings.pop("light_direction"), settings.pop("sun_direction")
     return _SceneLight(
         illuminance=illuminance,
-        lamp_position_m=lamp_array[:, :3],
-        lamp_glare=lamp_array[:, 3],
-        sun_direction=None if sun_direction is None else np.asarray(sun_direction, dtype=np.float64),
-        sun_glare=sun_glare,
-        sheen=sheen,
-        light_direction=(light_direction / np.linalg.norm(light_direction)).astype(np.float32),
-        ambient=ambient,
-        shadow_offset_xy_m=shadow_offset,
-        shadow_scale=shadow_scale,
-        shadow_strength=shadow_strength,
-        wall_light=wall_light,
-        window_light=window_light,
-        sky=sky,
-        description=description,
+        lamp_position_m=lamps[:, :3],
+        lamp_glare=lamps[:, 3],
+        sun_direction=None if sun is None else np.asarray(sun, dtype=np.float64),
+        light_direction=(direction / np.linalg.norm(direction)).astype(np.float32),
+        description={**settings.pop("description"), "illuminance_spread": spread},
+        **settings,
     )
 
 
