@@ -98,29 +98,26 @@ _PEOPLE_AROUND = {
 _FURNITURE = {"Indoor(Germany)": (1, 6), "Indoor(UNSW)": (2, 7), "Indoor(Sydney)": (1, 5), "Outdoor(Sydney)": (0, 4)}
 
 
-def _sample_objects(
-    rng: np.random.Generator,
-    frames: int,
-    spec: SequenceSpec,
-    venue: _Venue,
-    camera_xy_m: np.ndarray,
-    ball: _Ball | None,
-    look: Look = DEFAULT,
-) -> tuple[list[_Box], dict]:
-    """Robots on the field (by recording type), people and furniture around it, the two goals; and a description."""
-    boxes: list[_Box] = []
-    field_limit = (FIELD_LENGTH_M / 2 + 0.3, FIELD_WIDTH_M / 2 + 0.3)
+def _robot_jerseys(rng: np.random.Generator, recording: str) -> list[np.ndarray]:
+    """The jerseys of the robots on the field besides the camera's own."""
     own, other = _team_jerseys(rng)
-    game = spec.recording == "Game"
-    if game:
-        # Five a side: the camera's four team mates and five opponents.
-        jerseys = [own] * 4 + [other] * 5
-    elif spec.recording == "Multi-testing":
-        jerseys = [own if rng.random() < 0.6 else other for _ in range(int(rng.integers(2, 6)))]
-    else:
-        jerseys = []
+    if recording == "Game":
+        return [own] * 4 + [other] * 5  # five a side: the camera's four team mates and five opponents
+    if recording == "Multi-testing":
+        return [own if rng.random() < 0.6 else other for _ in range(int(rng.integers(2, 6)))]
+    return []
+
+
+def _sample_robots(
+    rng: np.random.Generator, frames: int, recording: str, camera_xy_m: np.ndarray, ball: _Ball | None, look: Look
+) -> list[_Box]:
+    """Robots apart from each other on the field: in a game they run, some after the ball; in tests
+    half of them stroll."""
+    game = recording == "Game"
+    field_limit = (FIELD_LENGTH_M / 2 + 0.3, FIELD_WIDTH_M / 2 + 0.3)
     placed = [np.asarray(camera_xy_m, dtype=float)]
-    for jersey in jerseys:
+    robots = []
+    for jersey in _robot_jerseys(rng, recording):
         for _attempt in range(20):
             start = rng.uniform(-1, 1, size=2) * field_limit
             if min(float(np.linalg.norm(start - p)) for p in placed) > 0.6:
@@ -143,45 +140,80 @@ def _sample_objects(
             wobble_rad=0.05 if speed_m_per_frame > 0 else 0.0,
             target_xy_m=target,
         )
-        boxes.append(_robot_box(xy, heading, jersey, rng, look.robot_shell_grey))
-    near_half_length = min(venue.room_half_length_m, CARPET_HALF_LENGTH_M + 4.0)
-    near_half_width = min(venue.room_half_width_m, CARPET_HALF_WIDTH_M + 4.0)
-    for _ in range(int(rng.integers(*_PEOPLE_AROUND[spec.location]))):
-        xy = _sample_off_carpet_xy(rng, near_half_length, near_half_width)
+        robots.append(_robot_box(xy, heading, jersey, rng, look.robot_shell_grey))
+    return robots
+
+
+def _people_around(
+    rng: np.random.Generator, frames: int, location: str, near_half_m: tuple[float, float]
+) -> list[_Box]:
+    """People standing between the carpet and the walls, shifting a little."""
+    people = []
+    for _ in range(int(rng.integers(*_PEOPLE_AROUND[location]))):
+        xy = _sample_off_carpet_xy(rng, *near_half_m)
         drift = _smooth_walk(rng, frames, 0.02, 4.0)[:, None] * np.array([[1.0, 0.6]])
-        boxes.append(_person_box(xy + drift, np.full(frames, rng.uniform(-np.pi, np.pi)), rng))
-    people_on_carpet = 0
-    if game:
-        # Referees walk along the touch lines on the border strip, following play.
-        for side in rng.choice([-1.0, 1.0], size=int(rng.integers(1, 3)), replace=False):
-            play_x = 0.8 * (ball.centre_m[:, 0] if ball is not None else np.zeros(frames))
-            x = np.empty(frames)
-            x[0] = play_x[0]
-            for i in range(1, frames):
-                x[i] = x[i - 1] + 0.1 * (play_x[i] - x[i - 1])
-            y = side * (FIELD_WIDTH_M / 2 + rng.uniform(0.3, 0.5)) + _smooth_walk(rng, frames, 0.01, 3.0)
-            boxes.append(_person_box(np.column_stack([x, y]), np.full(frames, -side * np.pi / 2), rng))
-            people_on_carpet += 1
-    elif rng.random() < 0.3:
-        # A team member stands on the border strip, watching the test.
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        xy = np.array([rng.uniform(-4.0, 4.0), side * (FIELD_WIDTH_M / 2 + rng.uniform(0.3, 0.55))])
-        drift = _smooth_walk(rng, frames, 0.01, 4.0)[:, None] * np.array([[1.0, 0.3]])
-        boxes.append(_person_box(xy + drift, np.full(frames, -side * np.pi / 2 + rng.normal(0, 0.3)), rng))
-        people_on_carpet += 1
+        people.append(_person_box(xy + drift, np.full(frames, rng.uniform(-np.pi, np.pi)), rng))
+    return people
+
+
+def _referees(rng: np.random.Generator, frames: int, ball: _Ball | None) -> list[_Box]:
+    """One or two referees walking along the touch lines on the border strip, following play."""
+    play_x = 0.8 * (ball.centre_m[:, 0] if ball is not None else np.zeros(frames))
+    x = np.empty(frames)
+    x[0] = play_x[0]
+    for i in range(1, frames):
+        x[i] = x[i - 1] + 0.1 * (play_x[i] - x[i - 1])
+    referees = []
+    for side in rng.choice([-1.0, 1.0], size=int(rng.integers(1, 3)), replace=False):
+        y = side * (FIELD_WIDTH_M / 2 + rng.uniform(0.3, 0.5)) + _smooth_walk(rng, frames, 0.01, 3.0)
+        referees.append(_person_box(np.column_stack([x, y]), np.full(frames, -side * np.pi / 2), rng))
+    return referees
+
+
+def _watching_team_member(rng: np.random.Generator, frames: int) -> list[_Box]:
+    """Sometimes a team member stands on the border strip, watching the test."""
+    if rng.random() >= 0.3:
+        return []
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    xy = np.array([rng.uniform(-4.0, 4.0), side * (FIELD_WIDTH_M / 2 + rng.uniform(0.3, 0.55))])
+    drift = _smooth_walk(rng, frames, 0.01, 4.0)[:, None] * np.array([[1.0, 0.3]])
+    return [_person_box(xy + drift, np.full(frames, -side * np.pi / 2 + rng.normal(0, 0.3)), rng)]
+
+
+def _furniture(
+    rng: np.random.Generator, frames: int, location: str, near_half_m: tuple[float, float]
+) -> tuple[list[_Box], bool]:
+    """Benches, tables and cases off the carpet, and whether the first is a green bench."""
     green_bench = rng.random() < 0.5
-    for i in range(int(rng.integers(*_FURNITURE[spec.location]))):
-        xy = np.tile(_sample_off_carpet_xy(rng, near_half_length, near_half_width), (frames, 1))
+    furniture = []
+    for i in range(int(rng.integers(*_FURNITURE[location]))):
+        xy = np.tile(_sample_off_carpet_xy(rng, *near_half_m), (frames, 1))
         yaw = np.full(frames, rng.choice([0.0, np.pi / 2]) + rng.normal(0, 0.1))
-        boxes.append(_furniture_box(xy, yaw, rng, green=green_bench and i == 0))
-    for side in (-1.0, 1.0):
-        boxes += _goal_boxes(side, frames, _grey(rng.uniform(0.7, 0.9)))
-    description = {
-        "num_robots": len(jerseys),
-        "people_on_carpet": people_on_carpet,
-        "green_bench": bool(green_bench and any(box.kind == "furniture" for box in boxes)),
-    }
-    return boxes, description
+        furniture.append(_furniture_box(xy, yaw, rng, green=green_bench and i == 0))
+    return furniture, bool(green_bench and furniture)
+
+
+def _sample_objects(
+    rng: np.random.Generator,
+    frames: int,
+    spec: SequenceSpec,
+    venue: _Venue,
+    camera_xy_m: np.ndarray,
+    ball: _Ball | None,
+    look: Look = DEFAULT,
+) -> tuple[list[_Box], dict]:
+    """Robots on the field (by recording type), people and furniture around it, the two goals; and a description."""
+    robots = _sample_robots(rng, frames, spec.recording, camera_xy_m, ball, look)
+    near_half_m = (
+        min(venue.room_half_length_m, CARPET_HALF_LENGTH_M + 4.0),
+        min(venue.room_half_width_m, CARPET_HALF_WIDTH_M + 4.0),
+    )
+    around = _people_around(rng, frames, spec.location, near_half_m)
+    on_carpet = _referees(rng, frames, ball) if spec.recording == "Game" else _watching_team_member(rng, frames)
+    furniture, green_bench = _furniture(rng, frames, spec.location, near_half_m)
+    goals = [box for side in (-1.0, 1.0) for box in _goal_boxes(side, frames, _grey(rng.uniform(0.7, 0.9)))]
+    description = {"num_robots": len(robots), "people_on_carpet": len(on_carpet), "green_bench": green_bench}
+    return robots + around + on_carpet + furniture + goals, description
 
 
 _SURROUNDINGS = {
@@ -192,46 +224,66 @@ _SURROUNDINGS = {
 }
 
 
-def _sample_scene(seed: int, index: int, frames: int, look: Look = DEFAULT) -> _Scene:
-    """The scene of sequence `index` (its table row) with `frames` frames, drawn from its own random
-    streams, rendered in `look`."""
-    spec = DATASET_TABLE[index]
-    venue = _venue(seed, spec.location, look)
-    plan_rng = np.random.default_rng([seed, index, 0])
-    rng = np.random.default_rng([seed, index, 1])
-    has_ball = plan_rng.random() < {"Single-testing": 0.6, "Multi-testing": 0.8, "Game": 1.0}[spec.recording]
+def _plan_views(
+    rng: np.random.Generator, frames: int, spec: SequenceSpec, look: Look
+) -> tuple[_Ball | None, np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The ball and the camera path (positions, rotations, image motion, description), drawn again
+    until the views mix field and background."""
+    has_ball = rng.random() < {"Single-testing": 0.6, "Multi-testing": 0.8, "Game": 1.0}[spec.recording]
     for _ in range(_MAX_PLAN_ATTEMPTS):
-        ball = _ball_motion(plan_rng, frames, kicks=spec.recording == "Game") if has_ball else None
-        positions, rotations, image_motion, motion = _plan_camera(plan_rng, frames, ball, spec, look.camera_height_m)
+        ball = _ball_motion(rng, frames, kicks=spec.recording == "Game") if has_ball else None
+        positions, rotations, image_motion, motion = _plan_camera(rng, frames, ball, spec, look.camera_height_m)
         if _views_mix_field_and_background(positions, rotations, look):
             break
-    yaw = np.unwrap(np.arctan2(rotations[:, 1, 2], rotations[:, 0, 2]))
+    return ball, positions, rotations, image_motion, motion
 
-    light = _plan_light(rng, spec.lighting, venue)
+
+def _lit_surfaces(venue: _Venue, light: _SceneLight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The venue's carpet, floor and wall atlas as this sequence's light falls on them (see _Scene)."""
     carpet = _light_carpet(venue.carpet_albedo, light.illuminance)
     floor_x, floor_y = _texel_grid_m(venue.room_half_length_m, venue.room_half_width_m, venue.floor_texel_m)
     floor = venue.floor_albedo * light.illuminance.at(floor_x, floor_y)[..., :1]
     walls = venue.wall_albedo * light.wall_light + venue.wall_emissive * light.window_light
-    wall_atlas = np.dstack([walls, venue.wall_alpha]).astype(np.float32)
+    return carpet, floor.astype(np.float32), np.dstack([walls, venue.wall_alpha]).astype(np.float32)
 
-    boxes, objects = _sample_objects(rng, frames, spec, venue, positions[0, :2], ball, look)
+
+def _shadows(
+    boxes: list[_Box], ball: _Ball | None, light: _SceneLight, frames: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Soft shadows of the boxes that cast one and of the ball: centres (F, S, 2), radii and
+    strengths (S,), and the corners (F, S, 4, 3) of the floor squares that bound them."""
     casters = [
         (box.centre_xy_m, box.shadow_radius_m, light.shadow_strength) for box in boxes if box.shadow_radius_m > 0
     ]
     if ball is not None:
         casters.append((ball.centre_m[:, :2], BALL_RADIUS_M * 1.2, 0.5))
     # A low sun throws shadows away from it, longer for taller (wider) objects.
-    shadow_centres = (
+    centres = (
         np.stack([centre + light.shadow_offset_xy_m * (radius / 0.2) for centre, radius, _ in casters], axis=1)
         if casters
         else np.zeros((frames, 0, 2))
     )
-    shadow_radius = np.array([radius for _, radius, _ in casters], dtype=float) * light.shadow_scale
+    radius = np.array([radius for _, radius, _ in casters], dtype=float) * light.shadow_scale
+    strength = np.array([strength for _, _, strength in casters], dtype=float)
     square = np.array([[-1, -1, 0], [-1, 1, 0], [1, -1, 0], [1, 1, 0]], dtype=float)
-    shadow_corners = np.concatenate([shadow_centres, np.zeros_like(shadow_centres[..., :1])], axis=-1)[:, :, None, :]
-    shadow_corners = shadow_corners + 3 * shadow_radius[None, :, None, None] * square[None, None]
+    corners = np.concatenate([centres, np.zeros_like(centres[..., :1])], axis=-1)[:, :, None, :]
+    return centres, radius, strength, corners + 3 * radius[None, :, None, None] * square[None, None]
 
-    exposure = _plan_exposure(rng, spec, frames, yaw)
+
+def _sample_scene(seed: int, index: int, frames: int, look: Look = DEFAULT) -> _Scene:
+    """The scene of sequence `index` (its table row) with `frames` frames, drawn from its own random
+    streams, rendered in `look`."""
+    spec = DATASET_TABLE[index]
+    venue = _venue(seed, spec.location, look)
+    ball, positions, rotations, image_motion, motion = _plan_views(
+        np.random.default_rng([seed, index, 0]), frames, spec, look
+    )
+    rng = np.random.default_rng([seed, index, 1])
+    light = _plan_light(rng, spec.lighting, venue)
+    carpet, floor, wall_atlas = _lit_surfaces(venue, light)
+    boxes, objects = _sample_objects(rng, frames, spec, venue, positions[0, :2], ball, look)
+    shadow_centres, shadow_radius, shadow_strength, shadow_corners = _shadows(boxes, ball, light, frames)
+    exposure = _plan_exposure(rng, spec, frames, np.unwrap(np.arctan2(rotations[:, 1, 2], rotations[:, 0, 2])))
     greens = list(venue.green_distractors) + (["bench"] if objects.pop("green_bench") else [])
     description = {
         "surroundings": _SURROUNDINGS[spec.location],
@@ -250,7 +302,7 @@ def _sample_scene(seed: int, index: int, frames: int, look: Look = DEFAULT) -> _
         light=light,
         exposure=exposure,
         carpet_texture=carpet,
-        floor_texture=floor.astype(np.float32),
+        floor_texture=floor,
         wall_atlas=wall_atlas,
         camera_position_m=positions,
         camera_rotation=rotations,
@@ -260,7 +312,7 @@ def _sample_scene(seed: int, index: int, frames: int, look: Look = DEFAULT) -> _
         ball=ball,
         shadow_centre_xy_m=shadow_centres,
         shadow_radius_m=shadow_radius,
-        shadow_strength=np.array([strength for _, _, strength in casters], dtype=float),
+        shadow_strength=shadow_strength,
         shadow_corners_m=shadow_corners,
         description=description,
     )
