@@ -1,22 +1,15 @@
-"""A tiny name -> builder registry, one instance per kind of plugin.
+"""Name -> builder registries, one per kind of plugin (cell, model, loss, data set, colour).
 
 ```python
-CELLS = Registry("cell")
-
 @CELLS.register("convmgu")
 class ConvMGU(RecurrentCell): ...
 
 CELLS.build("convmgu", in_channels=3, hidden_channels=40)
-CELLS.get("convmgx")  # KeyError: unknown cell 'convmgx'; known: conv3d, convlstm, convmgu, ...
 ```
 
-Items from plugins (installed packages' entry points, local plugin folders: `dflow.plugins`) are
-loaded the first time a registry is asked for a name it does not hold or for its list of names,
-so `CELLS.build("convgru", ...)` works in any script once the plugin is installed.
-
-This module imports nothing from the rest of dflow: what finds and loads plugins is handed to it
-(`use_plugin_loader`, called by the package's `__init__`), so every part of dflow, and every
-plugin, can import the registries without an import cycle.
+A name a registry does not hold loads the plugins once (built-ins first), so a plugin's name works
+in any script. The loader is handed in by the package root (`use_plugin_loader`): the registry
+imports nothing from dflow, so every folder and every plugin can import it without a cycle.
 """
 
 from __future__ import annotations

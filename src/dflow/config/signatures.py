@@ -1,12 +1,10 @@
-"""What a class or function takes, with the hints its owner declared, read without importing it
-where its module would import Lightning (seconds; a typo in a config should fail faster).
+"""What a class or function takes, with its declared hints, read from its source where importing
+it would import Lightning: a config mistake then fails in a fraction of the time (figures:
+docs/results.md#the-config-check-and-the-allocator).
 
-`signature_of("lightning.pytorch.trainer.trainer.Trainer")` parses the module's source: the
-class's own `__init__`, a re-export followed to where it is defined, and the module-level type
-aliases its annotations use (`Reduction = Literal[...]`, `_PRECISION_INPUT = Union[...]`), followed
-through `from ... import` lines to the module that defines them. Annotations are evaluated with
-the names of `dflow.config.schema.ANNOTATION_NAMES` only; anything else counts as "any type".
-A class whose source does not tell (no file, no `__init__` of its own) is imported instead.
+Re-exports and module-level aliases (`Reduction = Literal[...]`) are followed to their
+definitions; annotations are evaluated with `dflow.config.schema.ANNOTATION_NAMES` only (anything
+else counts as any type). A class whose source does not tell is imported instead.
 """
 
 from __future__ import annotations

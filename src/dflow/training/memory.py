@@ -1,27 +1,11 @@
-"""How the C allocator treats the large, short-lived tensors of a CPU training step.
+"""`allocator=reuse`: glibc keeps the large freed blocks of a CPU training step for the next one.
 
-A D-Flow training step at full size allocates and frees activations far larger than glibc's
-mmap threshold. glibc's malloc serves every block above it with a fresh `mmap` and returns it with
-`munmap` when freed, so each step faults the same memory in again, page by page: system time,
-not compute. `keep_freed_memory()` tells glibc to serve those blocks from its heap too and to keep
-what is freed for the next step (`mallopt`: no mmap, a trim threshold of `KEEP_BYTES`), which is
-what a caching allocator (jemalloc, tcmalloc) would do, without a library to install or preload.
-
-Kept memory is bounded. glibc puts small long-lived blocks (a metric's running sums, the next
-batch's tensors) into the hole a large freed block leaves, so that the next large block of the
-same size no longer fits and the heap grows by it again, on every batch, while the holes sit
-free (a test pass of the ConvMGU block, whose 3D convolution allocates a large column buffer per
-clip, grew far past its working set this way). So `keep_freed_memory()` also starts a daemon
-thread that reads the process's resident size every `CHECK_SECONDS` (`/proc/self/statm`, cheap)
-and, when it has grown, looks at the heap (`HeapGuard`): a heap larger than the most memory seen
-in use plus `KEEP_BYTES` has its free pages handed back (`malloc_trim`). A pass where the holes
-are reused never trims; one where they are not stays within about one and a half `KEEP_BYTES` of
-its working set. The free blocks of a training step are not trimmed, however many: a step may
-leave more than `KEEP_BYTES` free before the next, and trimming those would fault them in again
-every step.
-
-`dflow.train` and `dflow.eval` call it when `allocator=reuse` (the default on Linux with glibc);
-`allocator=system` keeps glibc's own behaviour. Figures: docs/training.md ("The allocator").
+By default glibc serves blocks above its mmap threshold with `mmap` and unmaps them on free, so
+every step faults its activations in again (system time). `keep_freed_memory()` turns that off
+(`mallopt`) and starts a thread (`HeapGuard`) that trims the heap back when it outgrows the most
+memory seen in use by `KEEP_BYTES`: small long-lived blocks left in the holes of freed large ones
+would otherwise grow it on every batch. Kept hand-written because no allocator pip can install
+holds the same; a preloaded tcmalloc does (figures: docs/results.md#the-config-check-and-the-allocator).
 """
 
 from __future__ import annotations
@@ -101,14 +85,10 @@ def resident_bytes() -> int:
 
 
 class HeapGuard:
-    """The guard thread's rule, one `tick` at a time.
-
-    A tick reads the resident size. Only when it has grown by more than half the limit since the
-    last look does the guard look at the heap (`mallinfo2`): it remembers the most memory it has
-    seen in use, and hands the free blocks' pages back (`malloc_trim`) when the heap holds more
-    than that plus the limit. A training step's heap, whose free blocks are the next step's
-    activations, stops growing and is left alone; a heap that fragments grows past any working
-    set and is trimmed back."""
+    """The guard thread's rule, one `tick` at a time: when the resident size grew by half the
+    limit, trim (`malloc_trim`) a heap larger than the most memory seen in use plus the limit. A
+    training step's free blocks (the next step's activations) never pass that; a fragmenting heap
+    does."""
 
     def __init__(self, limit: int = KEEP_BYTES):
         self.limit = int(limit)

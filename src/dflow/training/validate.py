@@ -1,21 +1,11 @@
-"""Checking a composed config before any work is done.
+"""A composed config checked before any work: `validate(cfg, command)` raises one line naming the
+key, the value and what is allowed.
 
-`validate(cfg, command)` raises a one-line `ConfigError` naming the key, the value and what is
-allowed, for:
-
-- keys nothing reads: a top-level key the command does not know, or a key of `data`, `model`,
-  `model.cell`, `loss`, `optim`, `trainer`, `callbacks.*` or `logger.*` that the class it is
-  given to does not take (the class is the registered model, cell, loss or data set, the
-  optimiser, `lightning.Trainer`, or a callback's `_target_`), with "did you mean";
-- values those classes do not allow, as they declare it in their own signatures
-  (`typing.Annotated` with `dflow.config.schema`'s Range, Odd, NonEmpty; `Literal` choices;
-  Lightning's own precision list), read by `dflow.config.signatures`;
-- impossible combinations: a batch that the processes cannot share, fractions that leave nothing
-  to train on, a GPU accelerator without a GPU, a resolution the model cannot take (the model is
-  run once at the data's size on PyTorch's meta device, which computes shapes only).
-
-Registry names (model, cell, colours, loss, data set) are checked by `dflow.plugins.check_names`,
-which knows where each config came from.
+It refuses keys nothing reads (against the signature of the class each section is given to, with
+"did you mean"), values those classes' own `Annotated`/`Literal` hints do not allow, and
+combinations that cannot run (a batch the processes cannot share, a resolution the model cannot
+take: the model runs once on PyTorch's meta device, which computes shapes only). Registry names
+are `dflow.plugins.check_names`' part, which knows where each config came from.
 """
 
 from __future__ import annotations
