@@ -93,20 +93,11 @@ def _ball_motion(rng: np.random.Generator, frames: int, *, kicks: bool) -> _Ball
     return _Ball(centres, orientations)
 
 
-def _plan_camera(
-    rng: np.random.Generator,
-    frames: int,
-    ball: _Ball | None,
-    spec: SequenceSpec,
-    camera_height_m: float = CAMERA_HEIGHT_M,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """The robot's head camera: positions (F, 3), rotations (F, 3, 3), image motion (F, 2) and a description.
-
-    Static: the robot stands and its head pans and tilts slowly (or follows the ball sluggishly),
-    with only servo jitter. Dynamic: it walks, swaying, bobbing and nodding at the step rhythm,
-    while the head scans faster or tracks the ball; in a game it often walks after the ball.
-    """
-    static = spec.motion == "Static"
+def _walk_path(
+    rng: np.random.Generator, frames: int, ball: _Ball | None, spec: SequenceSpec, static: bool
+) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """Where the robot stands or walks: positions (F, 2), headings (F,), its speed and whether it
+    walks after the ball (only in a game)."""
     limit = (CARPET_HALF_LENGTH_M - 0.25, CARPET_HALF_WIDTH_M - 0.25)
     start = rng.uniform(-1, 1, size=2) * limit
     heading0 = rng.uniform(-math.pi, math.pi)
@@ -123,42 +114,78 @@ def _plan_camera(
         wobble_rad=0.004 if static else 0.05,
         target_xy_m=ball.centre_m[:, :2] if chase else None,
     )
+    return xy, heading, speed_m_per_frame, chase
+
+
+def _scan_head(rng: np.random.Generator, frames: int, static: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Head yaw and pitch down (F,) of a head panning and tilting in slow sinusoids, faster while walking."""
     t = np.arange(frames)
-    mode = "track ball" if ball is not None and rng.random() < (0.7 if spec.recording == "Game" else 0.25) else "scan"
-    if mode == "scan":
-        if static:
-            pan_deg, pan_period, tilt_deg, tilt_period = (15, 50), (100, 260), (0, 5), (90, 220)
-        else:
-            pan_deg, pan_period, tilt_deg, tilt_period = (25, 65), (50, 120), (0, 12), (30, 100)
-        pan_amp = math.radians(rng.uniform(*pan_deg))
-        head_yaw = pan_amp * np.sin(2 * np.pi * t / rng.uniform(*pan_period) + rng.uniform(0, 2 * np.pi))
-        head_yaw += math.radians(rng.uniform(-25, 25))
-        tilt_amp = math.radians(rng.uniform(*tilt_deg))
-        pitch = math.radians(rng.uniform(2, 32)) + tilt_amp * np.sin(
-            2 * np.pi * t / rng.uniform(*tilt_period) + rng.uniform(0, 6.3)
-        )
+    if static:
+        pan_deg, pan_period, tilt_deg, tilt_period = (15, 50), (100, 260), (0, 5), (90, 220)
     else:
-        # Look at the ball within the head's joint limits, low-pass filtered like a tracking controller.
-        offset = ball.centre_m[:, :2] - xy
-        head_yaw = np.clip(np.unwrap(np.arctan2(offset[:, 1], offset[:, 0]) - heading), -2.0, 2.0)
-        pitch = np.clip(np.arctan2(camera_height_m, np.linalg.norm(offset, axis=1)), math.radians(2), math.radians(34))
-        follow = 0.2 if static else 0.5
-        for i in range(1, frames):
-            head_yaw[i] = head_yaw[i - 1] + follow * (head_yaw[i] - head_yaw[i - 1])
-            pitch[i] = pitch[i - 1] + follow * (pitch[i] - pitch[i - 1])
-        head_yaw = head_yaw + _smooth_walk(rng, frames, 0.01 if static else 0.04, 2.0)
-    pitch = pitch + _smooth_walk(rng, frames, 0.003 if static else 0.01, 2.0)
-    step_phase = rng.uniform(0, 2 * np.pi) + t * rng.uniform(1.5, 2.8)
+        pan_deg, pan_period, tilt_deg, tilt_period = (25, 65), (50, 120), (0, 12), (30, 100)
+    pan_amp = math.radians(rng.uniform(*pan_deg))
+    head_yaw = pan_amp * np.sin(2 * np.pi * t / rng.uniform(*pan_period) + rng.uniform(0, 2 * np.pi))
+    head_yaw += math.radians(rng.uniform(-25, 25))
+    tilt_amp = math.radians(rng.uniform(*tilt_deg))
+    pitch = math.radians(rng.uniform(2, 32)) + tilt_amp * np.sin(
+        2 * np.pi * t / rng.uniform(*tilt_period) + rng.uniform(0, 6.3)
+    )
+    return head_yaw, pitch
+
+
+def _track_ball(
+    rng: np.random.Generator, ball: _Ball, xy: np.ndarray, heading: np.ndarray, camera_height_m: float, static: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Head yaw and pitch down (F,) looking at the ball within the head's joint limits, low-pass
+    filtered like a tracking controller."""
+    offset = ball.centre_m[:, :2] - xy
+    head_yaw = np.clip(np.unwrap(np.arctan2(offset[:, 1], offset[:, 0]) - heading), -2.0, 2.0)
+    pitch = np.clip(np.arctan2(camera_height_m, np.linalg.norm(offset, axis=1)), math.radians(2), math.radians(34))
+    follow = 0.2 if static else 0.5
+    for i in range(1, len(xy)):
+        head_yaw[i] = head_yaw[i - 1] + follow * (head_yaw[i] - head_yaw[i - 1])
+        pitch[i] = pitch[i - 1] + follow * (pitch[i] - pitch[i - 1])
+    return head_yaw + _smooth_walk(rng, len(xy), 0.01 if static else 0.04, 2.0), pitch
+
+
+def _body_motion(
+    rng: np.random.Generator, frames: int, static: bool, pitch: np.ndarray, camera_height_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Roll, camera height and pitch (F,): a standing robot keeps still but for servo jitter; walking
+    sways the torso sideways, bobs it and nods the head at the step frequency (aliased by the frame rate)."""
+    step_phase = rng.uniform(0, 2 * np.pi) + np.arange(frames) * rng.uniform(1.5, 2.8)
     height = camera_height_m + rng.uniform(-0.02, 0.02)
     if static:
         roll = _smooth_walk(rng, frames, 0.001, 2.0)
-        height = height + 0.001 * np.sin(0.1 * step_phase)
+        return roll, height + 0.001 * np.sin(0.1 * step_phase), pitch
+    roll = math.radians(rng.uniform(1.5, 3.5)) * np.sin(step_phase) + _smooth_walk(rng, frames, 0.004, 2.0)
+    height = height + rng.uniform(0.008, 0.014) * np.cos(2 * step_phase)
+    return roll, height, pitch + math.radians(rng.uniform(0.5, 1.2)) * np.sin(2 * step_phase + 0.5)
+
+
+def _plan_camera(
+    rng: np.random.Generator,
+    frames: int,
+    ball: _Ball | None,
+    spec: SequenceSpec,
+    camera_height_m: float = CAMERA_HEIGHT_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The robot's head camera: positions (F, 3), rotations (F, 3, 3), image motion (F, 2) and a description.
+
+    Static: the robot stands and its head pans and tilts slowly (or follows the ball sluggishly).
+    Dynamic: it walks while the head scans faster or tracks the ball; in a game it often walks
+    after the ball.
+    """
+    static = spec.motion == "Static"
+    xy, heading, speed_m_per_frame, chase = _walk_path(rng, frames, ball, spec, static)
+    mode = "track ball" if ball is not None and rng.random() < (0.7 if spec.recording == "Game" else 0.25) else "scan"
+    if mode == "scan":
+        head_yaw, pitch = _scan_head(rng, frames, static)
     else:
-        # Walking sways the torso sideways, bobs it and nods the head at the step frequency
-        # (aliased by the frame rate).
-        roll = math.radians(rng.uniform(1.5, 3.5)) * np.sin(step_phase) + _smooth_walk(rng, frames, 0.004, 2.0)
-        height = height + rng.uniform(0.008, 0.014) * np.cos(2 * step_phase)
-        pitch = pitch + math.radians(rng.uniform(0.5, 1.2)) * np.sin(2 * step_phase + 0.5)
+        head_yaw, pitch = _track_ball(rng, ball, xy, heading, camera_height_m, static)
+    pitch = pitch + _smooth_walk(rng, frames, 0.003 if static else 0.01, 2.0)
+    roll, height, pitch = _body_motion(rng, frames, static, pitch, camera_height_m)
     yaw = heading + head_yaw
     positions = np.column_stack([xy, np.broadcast_to(height, (frames,))])
     rotations = np.stack([_camera_rotation(y, p, r) for y, p, r in zip(yaw, pitch, roll, strict=True)])
