@@ -19,10 +19,42 @@ from dflow.data.synthetic.spl.textures import (
     _planes,
     _sample_texture,
 )
+from dflow.data.synthetic.spl.venue import _Venue
 
 # Glare lobe of the grass: angular spread in azimuth (rad) and in the sine of the elevation.
 _GLARE_AZIMUTH_RAD = math.radians(7)
 _GLARE_ELEVATION = 0.25
+
+
+def _footprint_metric(
+    scene: _Scene, frame: int, camera: _PinholeCamera, rows: slice, rays, t_ground: np.ndarray, on_floor: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """g_xx, g_yy, g_xy (h, W): the metric of a pixel's ground footprint, J J^T of the Jacobian of the
+    ground point w.r.t. pixel (u, v). With the unnormalised ray d(u, v) = R (x/fx, y/fy, 1),
+    dg/du = t' (R[:, 0]/fx - d R[2, 0]/(fx d_z))."""
+    ray_x, ray_y, ray_z = rays
+    rotation = scene.camera_rotation[frame]
+    du = [float(c) for c in rotation[:, 0] / camera.fx_px]
+    dv = [float(c) for c in rotation[:, 1] / camera.fy_px]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = t_ground / camera.ray_norm[rows]
+        slope_x = np.where(on_floor, ray_x / ray_z, 0.0).astype(np.float32)
+        slope_y = np.where(on_floor, ray_y / ray_z, 0.0).astype(np.float32)
+    jxu, jyu = scale * (du[0] - slope_x * du[2]), scale * (du[1] - slope_y * du[2])
+    jxv, jyv = scale * (dv[0] - slope_x * dv[2]), scale * (dv[1] - slope_y * dv[2])
+    return jxu * jxu + jxv * jxv, jyu * jyu + jyv * jyv, jxu * jyu + jxv * jyv
+
+
+def _mowing_stripes(
+    venue: _Venue, ground_x: np.ndarray, ray_x: np.ndarray, ray_y: np.ndarray, footprint_x: np.ndarray
+) -> np.ndarray:
+    """Brightness factor (h, W) of the mowing stripes: alternate bands across the length have their
+    pile leaning towards +x and -x, so a band looks lighter seen along its lean and darker against
+    it (and alike from the side); where a footprint spans a band they average out instead of aliasing."""
+    along_x = ray_x / (np.sqrt(ray_x * ray_x + ray_y * ray_y) + 1e-6)
+    band = np.clip(np.cos(ground_x * (np.pi / venue.stripe_width_m)) * 6.0, -1.0, 1.0)
+    fade = np.clip(1.0 - footprint_x * (1.0 / venue.stripe_width_m), 0.0, 1.0)
+    return 1.0 + venue.stripe_contrast * band * fade * (0.3 + 0.7 * along_x)
 
 
 def _render_ground(
@@ -34,24 +66,11 @@ def _render_ground(
     """
     venue = scene.venue
     ray_x, ray_y, ray_z = (ray[rows] for ray in rays)
-    px, py, pz = (float(c) for c in scene.camera_position_m[frame])
+    px, py = (float(c) for c in scene.camera_position_m[frame][:2])
     t_ground = np.where(on_floor, t_floor, 0.0).astype(np.float32)
     ground_x, ground_y = px + t_ground * ray_x, py + t_ground * ray_y
     on_carpet = on_floor & (np.abs(ground_x) <= CARPET_HALF_LENGTH_M) & (np.abs(ground_y) <= CARPET_HALF_WIDTH_M)
-
-    # A pixel's ground footprint: the Jacobian of the ground point w.r.t. pixel (u, v). With the
-    # unnormalised ray d(u, v) = R (x/fx, y/fy, 1), dg/du = t' (R[:, 0]/fx - d R[2, 0]/(fx d_z)).
-    rotation = scene.camera_rotation[frame]
-    du = [float(c) for c in rotation[:, 0] / camera.fx_px]
-    dv = [float(c) for c in rotation[:, 1] / camera.fy_px]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = t_ground / camera.ray_norm[rows]
-        slope_x = np.where(on_floor, ray_x / ray_z, 0.0).astype(np.float32)
-        slope_y = np.where(on_floor, ray_y / ray_z, 0.0).astype(np.float32)
-    jxu, jyu = scale * (du[0] - slope_x * du[2]), scale * (du[1] - slope_y * du[2])
-    jxv, jyv = scale * (dv[0] - slope_x * dv[2]), scale * (dv[1] - slope_y * dv[2])
-    g_xx, g_yy, g_xy = jxu * jxu + jxv * jxv, jyu * jyu + jyv * jyv, jxu * jyu + jxv * jyv
-
+    g_xx, g_yy, g_xy = _footprint_metric(scene, frame, camera, rows, (ray_x, ray_y, ray_z), t_ground, on_floor)
     carpet_origin = (-CARPET_HALF_LENGTH_M, -CARPET_HALF_WIDTH_M)
     line_dist, n_xx, n_yy, n_xy = _planes(
         _sample_texture(
@@ -65,16 +84,8 @@ def _render_ground(
         ground_y, CARPET_HALF_WIDTH_M, np.sqrt(g_yy)
     )
     shadow = _shadow_factor(scene, frame, camera, rows, ground_x, ground_y)
-
-    # Mowing stripes: alternate bands across the length have their pile leaning towards +x and -x,
-    # so a band looks lighter seen along its lean and darker against it (and alike from the side);
-    # where a pixel's footprint spans a band the stripes average out instead of aliasing.
-    along_x = ray_x / (np.sqrt(ray_x * ray_x + ray_y * ray_y) + 1e-6)
-    band = np.clip(np.cos(ground_x * (np.pi / venue.stripe_width_m)) * 6.0, -1.0, 1.0)
-    fade = np.clip(1.0 - footprint_x * (1.0 / venue.stripe_width_m), 0.0, 1.0)
-    stripes = 1.0 + venue.stripe_contrast * band * fade * (0.3 + 0.7 * along_x)
-
-    # Blend per colour plane: contiguous planes are several times faster than broadcasting.
+    stripes = _mowing_stripes(venue, ground_x, ray_x, ray_y, footprint_x)
+    # Blend per colour plane: contiguous planes are faster than broadcasting over channels.
     *carpet_rgb, light = _planes(
         _sample_texture(scene.carpet_texture, ground_x, ground_y, _CARPET_TEXTURE_ORIGIN_M, CARPET_TEXEL_M)
     )
