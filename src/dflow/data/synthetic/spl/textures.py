@@ -252,10 +252,20 @@ def _paint_audience(atlas: np.ndarray, rng: np.random.Generator, start_m: float,
         s += rng.uniform(0.45, 2.5)
 
 
-def _wall_layout_m(half_length_m: float, half_width_m: float) -> tuple[list[float], np.ndarray]:
-    """Lengths (4,) of the walls x=+L, y=+W, x=-L, y=-W and their starts (5,) along the unrolled atlas."""
+def _wall_layout_m(
+    half_length_m: float, half_width_m: float, height_m: float, texel_m: float
+) -> tuple[list[float], np.ndarray, tuple[int, int]]:
+    """Lengths (4,) of the walls x=+L, y=+W, x=-L, y=-W, their starts (5,) along the unrolled atlas
+    and its (rows, cols) at texel_m."""
     lengths_m = [2 * half_width_m, 2 * half_length_m, 2 * half_width_m, 2 * half_length_m]
-    return lengths_m, np.concatenate([[0.0], np.cumsum(lengths_m)])
+    starts_m = np.concatenate([[0.0], np.cumsum(lengths_m)])
+    return lengths_m, starts_m, (int(math.ceil(height_m / texel_m)), int(math.ceil(starts_m[-1] / texel_m)) + 1)
+
+
+def _wall_facing(rng: np.random.Generator, low: float, starts_m: np.ndarray, cols: int, texel_m: float) -> np.ndarray:
+    """A shade (1, cols, 1) per wall of the atlas: each wall faces the lights differently."""
+    wall_of_col = np.searchsorted(starts_m[1:], np.arange(cols) * texel_m, side="right").clip(0, 3)
+    return rng.uniform(low, 1.1, size=4).astype(np.float32)[wall_of_col][None, :, None]
 
 
 def _make_wall_atlas(
@@ -273,9 +283,7 @@ def _make_wall_atlas(
     _wall_coordinate_m); row 0 is the top of the wall. The albedo already carries the room's
     fixed shading (darker towards the ceiling, each wall facing the lights differently).
     """
-    lengths_m, starts_m = _wall_layout_m(half_length_m, half_width_m)
-    cols = int(math.ceil(starts_m[-1] / INDOOR_WALL_TEXEL_M)) + 1
-    rows = int(math.ceil(height_m / INDOOR_WALL_TEXEL_M))
+    lengths_m, starts_m, (rows, cols) = _wall_layout_m(half_length_m, half_width_m, height_m, INDOOR_WALL_TEXEL_M)
     atlas = np.zeros((rows, cols, 3), dtype=np.float32)
     emissive = np.zeros((rows, cols, 3), dtype=np.float32)
     if location == "Indoor(UNSW)":
@@ -312,71 +320,83 @@ def _make_wall_atlas(
         atlas *= folds.astype(np.float32)[None, :, None]
     # Lit from above: walls darken towards the ceiling; each wall faces the lights differently.
     vertical = np.linspace(rng.uniform(0.55, 0.9), 1.0, rows, dtype=np.float32)[:, None, None]
-    wall_of_col = np.searchsorted(starts_m[1:], np.arange(cols) * INDOOR_WALL_TEXEL_M, side="right").clip(0, 3)
-    facing = rng.uniform(0.7, 1.1, size=4).astype(np.float32)[wall_of_col][None, :, None]
+    facing = _wall_facing(rng, 0.7, starts_m, cols, INDOOR_WALL_TEXEL_M)
     noise = 1.0 + 0.03 * rng.standard_normal((rows, cols, 1)).astype(np.float32)
     atlas = cv2.GaussianBlur(atlas * vertical * facing * noise, (0, 0), 0.7)
     return atlas, cv2.GaussianBlur(emissive, (0, 0), 0.7)
 
 
+class _BackdropLayers:
+    """The outdoor surroundings being painted at OUTDOOR_WALL_TEXEL_M: albedo and emissive (rows,
+    cols, 3) (windows lit at night) and alpha (rows, cols), 1 where something hides the sky."""
+
+    def __init__(self, rows: int, cols: int, height_m: float):
+        self.albedo = np.zeros((rows, cols, 3), dtype=np.float32)
+        self.emissive = np.zeros((rows, cols, 3), dtype=np.float32)
+        self.alpha = np.zeros((rows, cols), dtype=np.float32)
+        self.height_m = height_m
+
+    def solid(self, left_m: float, bottom_m: float, width_m: float, tall_m: float, rgb) -> None:
+        _paint_rect(self.albedo, left_m, bottom_m, width_m, tall_m, rgb, OUTDOOR_WALL_TEXEL_M)
+        _paint_rect(self.alpha, left_m, bottom_m, width_m, tall_m, 1.0, OUTDOOR_WALL_TEXEL_M)
+
+    def building(self, rng: np.random.Generator, left_m: float, width_m: float) -> None:
+        """A building with storeys of windows, some of them lit."""
+        texel = OUTDOOR_WALL_TEXEL_M
+        tall = rng.uniform(5.0, 14.0)
+        self.solid(left_m, 0.0, width_m, tall, _grey(rng.uniform(0.35, 0.8)) * _hsv_rgb(rng.uniform(15, 45), 0.25, 1.0))
+        pitch_m = rng.uniform(1.5, 2.5)
+        for floor_z in np.arange(1.0, tall - 1.5, 3.0):
+            for left in np.arange(left_m + 0.4, left_m + width_m - 1.0, pitch_m):
+                _paint_rect(self.albedo, left, floor_z, 0.9, 1.3, _hsv_rgb(210, 0.3, 0.3), texel)
+                if rng.random() < 0.35:
+                    lit = _hsv_rgb(rng.uniform(30, 50), rng.uniform(0.2, 0.5), rng.uniform(0.7, 1.2))
+                    _paint_rect(self.emissive, left, floor_z, 0.9, 1.3, lit, texel)
+
+    def trees(self, rng: np.random.Generator, left_m: float, width_m: float) -> None:
+        """One to three trees: a trunk and an elliptic crown."""
+        texel = OUTDOOR_WALL_TEXEL_M
+        for _ in range(int(rng.integers(1, 4))):
+            centre_s, centre_z = left_m + rng.uniform(0, width_m), rng.uniform(3.0, 7.0)
+            radius_s, radius_z = rng.uniform(1.5, 3.5), rng.uniform(1.5, 3.0)
+            self.solid(centre_s - 0.15, 0.0, 0.3, centre_z, _hsv_rgb(25, 0.5, 0.25))
+            crown = _hsv_rgb(rng.uniform(80, 130), rng.uniform(0.4, 0.7), rng.uniform(0.15, 0.35))
+            centre_px = (int(round(centre_s / texel)), int(round((self.height_m - centre_z) / texel)))
+            axes_px = (int(round(radius_s / texel)), int(round(radius_z / texel)))
+            cv2.ellipse(self.albedo, centre_px, axes_px, 0, 0, 360, tuple(float(c) for c in crown), -1)
+            cv2.ellipse(self.alpha, centre_px, axes_px, 0, 0, 360, 1.0, -1)
+
+
 def _make_backdrop_atlas(
     rng: np.random.Generator, half_length_m: float, half_width_m: float, height_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The outdoor surroundings unrolled like the walls, at OUTDOOR_WALL_TEXEL_M.
+    """The outdoor surroundings unrolled like the walls: albedo, emissive and alpha (see _BackdropLayers).
 
-    Returns albedo (rows, cols, 3), emissive (rows, cols, 3) (windows lit at night) and alpha
-    (rows, cols): 1 where trees, buildings, hedges or fences stand, 0 where the sky shows.
+    Trees, buildings or open stretches stand along every side, a hedge or a fence in front of them.
     """
     texel = OUTDOOR_WALL_TEXEL_M
-    lengths_m, starts_m = _wall_layout_m(half_length_m, half_width_m)
-    cols = int(math.ceil(starts_m[-1] / texel)) + 1
-    rows = int(math.ceil(height_m / texel))
-    albedo = np.zeros((rows, cols, 3), dtype=np.float32)
-    emissive = np.zeros((rows, cols, 3), dtype=np.float32)
-    alpha = np.zeros((rows, cols), dtype=np.float32)
-
-    def solid(left_m: float, bottom_m: float, width_m: float, tall_m: float, rgb) -> None:
-        _paint_rect(albedo, left_m, bottom_m, width_m, tall_m, rgb, texel)
-        _paint_rect(alpha, left_m, bottom_m, width_m, tall_m, 1.0, texel)
-
+    lengths_m, starts_m, (rows, cols) = _wall_layout_m(half_length_m, half_width_m, height_m, texel)
+    layers = _BackdropLayers(rows, cols, height_m)
     for start_m, length_m in zip(starts_m[:-1], lengths_m, strict=True):
         s = start_m
         while s < start_m + length_m:
             width = min(rng.uniform(3.0, 12.0), start_m + length_m - s)
             kind = rng.choice(["trees", "building", "open"], p=[0.5, 0.3, 0.2])
             if kind == "building":
-                tall = rng.uniform(5.0, 14.0)
-                solid(s, 0.0, width, tall, _grey(rng.uniform(0.35, 0.8)) * _hsv_rgb(rng.uniform(15, 45), 0.25, 1.0))
-                pitch_m = rng.uniform(1.5, 2.5)
-                for floor_z in np.arange(1.0, tall - 1.5, 3.0):
-                    for left in np.arange(s + 0.4, s + width - 1.0, pitch_m):
-                        _paint_rect(albedo, left, floor_z, 0.9, 1.3, _hsv_rgb(210, 0.3, 0.3), texel)
-                        if rng.random() < 0.35:
-                            lit = _hsv_rgb(rng.uniform(30, 50), rng.uniform(0.2, 0.5), rng.uniform(0.7, 1.2))
-                            _paint_rect(emissive, left, floor_z, 0.9, 1.3, lit, texel)
+                layers.building(rng, s, width)
             elif kind == "trees":
-                for _ in range(int(rng.integers(1, 4))):
-                    centre_s, centre_z = s + rng.uniform(0, width), rng.uniform(3.0, 7.0)
-                    radius_s, radius_z = rng.uniform(1.5, 3.5), rng.uniform(1.5, 3.0)
-                    solid(centre_s - 0.15, 0.0, 0.3, centre_z, _hsv_rgb(25, 0.5, 0.25))
-                    crown = _hsv_rgb(rng.uniform(80, 130), rng.uniform(0.4, 0.7), rng.uniform(0.15, 0.35))
-                    centre_px = (int(round(centre_s / texel)), int(round((height_m - centre_z) / texel)))
-                    axes_px = (int(round(radius_s / texel)), int(round(radius_z / texel)))
-                    cv2.ellipse(albedo, centre_px, axes_px, 0, 0, 360, tuple(float(c) for c in crown), -1)
-                    cv2.ellipse(alpha, centre_px, axes_px, 0, 0, 360, 1.0, -1)
-            # Along the bottom a hedge or a fence closes the view.
+                layers.trees(rng, s, width)
             if rng.random() < 0.5:
                 hedge = _hsv_rgb(rng.uniform(80, 120), rng.uniform(0.4, 0.6), rng.uniform(0.15, 0.3))
-                solid(s, 0.0, width, rng.uniform(0.6, 1.6), hedge)
+                layers.solid(s, 0.0, width, rng.uniform(0.6, 1.6), hedge)
             else:
-                solid(s, 0.0, width, rng.uniform(1.2, 2.0), _grey(rng.uniform(0.3, 0.5)))
+                layers.solid(s, 0.0, width, rng.uniform(1.2, 2.0), _grey(rng.uniform(0.3, 0.5)))
             s += width
-    facing = rng.uniform(0.6, 1.1, size=4).astype(np.float32)
-    wall_of_col = np.searchsorted(starts_m[1:], np.arange(cols) * texel, side="right").clip(0, 3)
+    facing = _wall_facing(rng, 0.6, starts_m, cols, texel)
     leaves = 1.0 + 0.15 * _smooth_noise(rng, rows, cols, 2) + 0.05 * rng.standard_normal((rows, cols))
-    albedo = albedo * (leaves[..., None] * facing[wall_of_col][None, :, None])
+    albedo = layers.albedo * (leaves[..., None] * facing)
     return (
         cv2.GaussianBlur(np.clip(albedo, 0, 1).astype(np.float32), (0, 0), 0.7),
-        cv2.GaussianBlur(emissive, (0, 0), 0.7),
-        cv2.GaussianBlur(alpha, (0, 0), 0.7),
+        cv2.GaussianBlur(layers.emissive, (0, 0), 0.7),
+        cv2.GaussianBlur(layers.alpha, (0, 0), 0.7),
     )
