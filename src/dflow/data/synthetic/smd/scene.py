@@ -4,7 +4,7 @@ heading, the coast, the boats, and the wave and cloud textures."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -71,8 +71,8 @@ class _Video:
     vignette: float
     coast: np.ndarray | None  # (COAST_SAMPLES,) elevation of the land's top in radians, by azimuth
     coast_rgb: np.ndarray
-    boats: list[_Boat] = field(default_factory=list)
-    coast_haze: float = 0.5
+    boats: list[_Boat]
+    coast_haze: float
     swell_levels: np.ndarray | None = None  # (_SEA_LEVELS, SEA_TEXELS, SEA_TEXELS) wave height, per level
     chop_levels: np.ndarray | None = None  # the same for the chop, which moves on its own
     cloud_atlas: np.ndarray | None = None  # cloud density in [0, 1], every level (see _mip_atlas)
@@ -154,14 +154,9 @@ def _sample_boats(rng: np.random.Generator, hfov_rad: float, camera_height_m: fl
     return boats
 
 
-def _sample_video(seed: int, index: int, frames: int) -> _Video:
-    """Everything random about video `index`, independent of the frame size and of other videos."""
-    rng = np.random.default_rng([seed, index, 0])
-    weather = WEATHERS[int(rng.integers(len(WEATHERS)))] if index >= len(WEATHERS) else WEATHERS[index]
-    hfov_deg = float(rng.uniform(45, 65))
-    hfov_rad = math.radians(hfov_deg)
-    camera_height_m = float(rng.uniform(6, 16))
-    sea_state = float(rng.uniform(0.4, 1.0))
+def _weather(rng: np.random.Generator, weather: str) -> tuple[dict, dict]:
+    """The weather's colours as {_Video field: (base colour, jitter)}, and the _Video fields of its
+    sun, cloud cover, haze and exposure."""
     if weather == "bright":
         zenith, horizon, haze = (0.16, 0.36, 0.72), (0.62, 0.76, 0.9), (0.8, 0.85, 0.9)
         sea_deep, sea_far = (0.03, 0.12, 0.22), (0.35, 0.5, 0.62)
@@ -181,61 +176,97 @@ def _sample_video(seed: int, index: int, frames: int) -> _Video:
         cloud, shadow = (0.9, 0.55, 0.45), (0.3, 0.22, 0.3)
         sun, sun_elev, sun_strength, glint = (1.0, 0.75, 0.4), rng.uniform(0.01, 0.06), 1.0, rng.uniform(0.7, 1.0)
         cover, haze_elev, exposure = rng.uniform(0.2, 0.6), rng.uniform(0.02, 0.05), rng.uniform(0.85, 1.0)
+    colours = {
+        "zenith_rgb": (zenith, 0.08),
+        "horizon_rgb": (horizon, 0.06),
+        "haze_rgb": (haze, 0.05),
+        "sea_deep_rgb": (sea_deep, 0.2),
+        "sea_far_rgb": (sea_far, 0.1),
+        "cloud_rgb": (cloud, 0.03),
+        "cloud_shadow_rgb": (shadow, 0.08),
+    }
+    return colours, {
+        "sun_rgb": np.asarray(sun, np.float32).reshape(3, 1, 1),
+        "sun_elevation_rad": float(sun_elev),
+        "sun_strength": float(sun_strength),
+        "glint_strength": float(glint),
+        "cloud_cover": float(cover),
+        "haze_elevation_rad": float(haze_elev),
+        "exposure": float(exposure),
+    }
+
+
+def _vessel_motion(
+    rng: np.random.Generator, frames: int, sea_state: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Roll and pitch in degrees of a vessel in a swell, and its drifting heading in radians; (frames,) each."""
     roll = rng.uniform(1.0, 4.5) * sea_state * _motion(rng, frames, 1.0, (6.0, 12.0)) + rng.uniform(-1.5, 1.5)
     pitch = rng.uniform(0.3, 1.2) * sea_state * _motion(rng, frames, 1.0, (4.0, 8.0))
     yaw = rng.uniform(-0.3, 0.3) + rng.uniform(-0.01, 0.01) * np.arange(frames) / FPS
     yaw = yaw + math.radians(rng.uniform(0.3, 1.5)) * _motion(rng, frames, 1.0, (8.0, 16.0))
-    wave_speed = 0.6 + 1.6 * sea_state  # texels per frame
+    return roll, pitch, yaw
+
+
+def _wave_velocity(rng: np.random.Generator, sea_state: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Texels per frame of the swell and of the chop, which runs slower and a little across it."""
+    wave_speed = 0.6 + 1.6 * sea_state
     angle = rng.uniform(0, 2 * np.pi)
-    layer_velocity = (
+    return (
         (wave_speed * math.cos(angle), wave_speed * math.sin(angle)),
         (0.6 * wave_speed * math.cos(angle + 0.8), 0.6 * wave_speed * math.sin(angle + 0.8)),
     )
+
+
+def _sea_and_cloud_textures(rng: np.random.Generator, cloud_cover: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The swell's and the chop's pre-filtered levels and the cloud atlas (see _Video)."""
+    # Swell (long crests across the view) and chop; both tile, so the water can scroll forever.
+    swell = _periodic_noise(rng, (SEA_TEXELS, SEA_TEXELS), 1.4, (1.0, 2.5), low_cut=3.0)
+    chop = _periodic_noise(rng, (SEA_TEXELS, SEA_TEXELS), 0.9, (1.0, 1.5), low_cut=10.0)
+    density = _periodic_noise(rng, CLOUD_TEXELS, 1.6, (1.0, 1.8), low_cut=1.5)
+    density += 0.25 * _periodic_noise(rng, CLOUD_TEXELS, 0.8, (1.0, 1.0), low_cut=20.0)
+    # Cover c leaves the cloud-free fraction 1 - c of the sky, with soft edges.
+    threshold = float(np.quantile(density, 1 - cloud_cover))
+    clouds = _smoothstep(threshold - 0.4, threshold + 0.9, density)
+    cloud_atlas = _mip_atlas(list(_levels(clouds, _CLOUD_LEVELS)))
+    return _levels(swell, _SEA_LEVELS), _levels(0.6 * chop, _SEA_LEVELS), cloud_atlas
+
+
+def _sample_video(seed: int, index: int, frames: int) -> _Video:
+    """Everything random about video `index`, independent of the frame size and of other videos."""
+    rng = np.random.default_rng([seed, index, 0])
+    weather = WEATHERS[int(rng.integers(len(WEATHERS)))] if index >= len(WEATHERS) else WEATHERS[index]
+    hfov_deg = float(rng.uniform(45, 65))
+    hfov_rad = math.radians(hfov_deg)
+    camera_height_m = float(rng.uniform(6, 16))
+    sea_state = float(rng.uniform(0.4, 1.0))
+    colours, sun_and_sky = _weather(rng, weather)
+    roll, pitch, yaw = _vessel_motion(rng, frames, sea_state)
+    wave_velocity = _wave_velocity(rng, sea_state)
+    horizon_row_fraction = float(rng.uniform(0.35, 0.6))
+    jittered = {name: _jitter(rng, rgb, amount) for name, (rgb, amount) in colours.items()}
     video = _Video(
         name=f"MVI_{FIRST_VIDEO_NUMBER + index:04d}_VIS_OB",
         gt_name=f"MVI_{FIRST_VIDEO_NUMBER + index:04d}_VIS_OB{'_' if index % 2 == 0 else ''}HorizonGT",
         weather=weather,
         hfov_deg=hfov_deg,
         camera_height_m=camera_height_m,
-        horizon_row_fraction=float(rng.uniform(0.35, 0.6)),
+        horizon_row_fraction=horizon_row_fraction,
         roll_deg=roll,
         pitch_deg=pitch,
         yaw_rad=yaw,
-        zenith_rgb=_jitter(rng, zenith, 0.08),
-        horizon_rgb=_jitter(rng, horizon, 0.06),
-        haze_rgb=_jitter(rng, haze, 0.05),
-        sea_deep_rgb=_jitter(rng, sea_deep, 0.2),
-        sea_far_rgb=_jitter(rng, sea_far, 0.1),
-        cloud_rgb=_jitter(rng, cloud, 0.03),
-        cloud_shadow_rgb=_jitter(rng, shadow, 0.08),
-        sun_rgb=np.asarray(sun, np.float32).reshape(3, 1, 1),
+        **jittered,
+        **sun_and_sky,
         sun_azimuth_rad=float(rng.uniform(-0.4, 0.4) * hfov_rad),
-        sun_elevation_rad=float(sun_elev),
-        sun_strength=float(sun_strength),
-        glint_strength=float(glint),
-        cloud_cover=float(cover),
-        haze_elevation_rad=float(haze_elev),
         wave_contrast=float(0.25 + 0.35 * sea_state),
         wind_m_s=(float(rng.uniform(-15, 15)), float(rng.uniform(-5, 5))),
-        wave_velocity_texels=layer_velocity,
-        exposure=float(exposure),
+        wave_velocity_texels=wave_velocity,
         noise_sigma=float(rng.uniform(0.008, 0.02) * (1.6 if weather == "dusk" else 1.0)),
         blur_px_at_640=float(rng.uniform(0.4, 0.9)),
         vignette=float(rng.uniform(0.1, 0.3)),
         coast=_coast_profile(rng, hfov_rad) if rng.random() < 0.5 else None,
         coast_rgb=_jitter(rng, (0.22, 0.26, 0.24) if weather != "dusk" else (0.12, 0.1, 0.14), 0.2),
+        boats=_sample_boats(rng, hfov_rad, camera_height_m, frames),
+        coast_haze=float(rng.uniform(0.35, 0.65)),
     )
-    video.boats = _sample_boats(rng, hfov_rad, camera_height_m, frames)
-    video.coast_haze = float(rng.uniform(0.35, 0.65))
-    # Swell (long crests across the view) and chop; both tile, so the water can scroll forever.
-    swell = _periodic_noise(rng, (SEA_TEXELS, SEA_TEXELS), 1.4, (1.0, 2.5), low_cut=3.0)
-    chop = _periodic_noise(rng, (SEA_TEXELS, SEA_TEXELS), 0.9, (1.0, 1.5), low_cut=10.0)
-    video.swell_levels = _levels(swell, _SEA_LEVELS)
-    video.chop_levels = _levels(0.6 * chop, _SEA_LEVELS)
-    density = _periodic_noise(rng, CLOUD_TEXELS, 1.6, (1.0, 1.8), low_cut=1.5)
-    density += 0.25 * _periodic_noise(rng, CLOUD_TEXELS, 0.8, (1.0, 1.0), low_cut=20.0)
-    # Cover c leaves the cloud-free fraction 1 - c of the sky, with soft edges.
-    threshold = float(np.quantile(density, 1 - video.cloud_cover))
-    clouds = _smoothstep(threshold - 0.4, threshold + 0.9, density)
-    video.cloud_atlas = _mip_atlas(list(_levels(clouds, _CLOUD_LEVELS)))
+    video.swell_levels, video.chop_levels, video.cloud_atlas = _sea_and_cloud_textures(rng, video.cloud_cover)
     return video
