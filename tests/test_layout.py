@@ -1,7 +1,7 @@
 """The house rules, held from the code's own imports (AST, every import, function-level ones too):
 no import cycles inside dflow, no command importing another command, library code never
 importing a command, no folder importing a folder that imports it back, no source file over
-600 lines, a registry that imports nothing else from
+600 lines, no function over 60 lines without its reason, a registry that imports nothing else from
 dflow, and a package root that holds only the commands and the few names users import."""
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from tests.conftest import REPO_ROOT
 
 SRC = REPO_ROOT / "src"
 MAX_LINES = 600
+MAX_FUNCTION_LINES = 60
+LONG_REASON = "Kept whole because"  # what a longer function's docstring says, with its reason
 # the library modules a user imports by name, kept at the package root beside the commands
 ROOT_LIBRARY = {"dflow", "dflow.registry", "dflow.errors", "dflow.testing", "dflow.colour"}
 
@@ -116,6 +118,17 @@ def folder_knots(known: dict[str, Path], edges: dict[str, set[str]], package: st
     return sorted(f"{between[(fa, fb)]}; {between[(fb, fa)]}" for fa, fb in between if fa < fb and (fb, fa) in between)
 
 
+def long_functions(path: Path, src: Path) -> list[str]:
+    """The functions of a file over MAX_FUNCTION_LINES lines whose docstring gives no reason."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            lines = node.end_lineno - node.lineno + 1
+            if lines > MAX_FUNCTION_LINES and LONG_REASON not in (ast.get_docstring(node) or ""):
+                found.append(f"{path.relative_to(src)}::{node.name}: {lines}")
+    return found
+
+
 def violations(src: Path, package: str) -> dict[str, list[str]]:
     known, edges = graph(src, package)
     commands = {name: command_of(name, path) for name, path in known.items() if is_command(path)}
@@ -135,6 +148,7 @@ def violations(src: Path, package: str) -> dict[str, list[str]]:
         for path in known.values()
         if (n := len(path.read_text().splitlines())) > MAX_LINES
     )
+    found["functions over 60 lines"] = sorted(f for path in known.values() for f in long_functions(path, src))
     registry = f"{package}.registry"
     found["registry importing dflow"] = sorted(edges.get(registry, set()))
     return found
@@ -180,6 +194,10 @@ def test_the_checks_find_what_they_look_for(tmp_path):
             "pkg/tool/__init__.py": "",
             "pkg/tool/__main__.py": "from pkg.tool import core\n",  # its own package: allowed
             "pkg/tool/core.py": "x = 1\n" * (MAX_LINES + 1),
+            "pkg/tool/long.py": "def long():\n"
+            + "    x = 1\n" * MAX_FUNCTION_LINES
+            + f'def kept():\n    """{LONG_REASON} it is one table."""\n'
+            + "    x = 1\n" * MAX_FUNCTION_LINES,
             "pkg/low/__init__.py": "",
             "pkg/low/a.py": "from pkg.high import b\n",  # folders that import each other,
             "pkg/high/__init__.py": "",
@@ -194,6 +212,7 @@ def test_the_checks_find_what_they_look_for(tmp_path):
     assert found["folders importing each other"] == ["pkg.high.b -> pkg.low.c; pkg.low.a -> pkg.high.b"]
     assert found["files over 600 lines"] == [f"{Path('pkg/tool/core.py')}: {MAX_LINES + 1}"]
     assert found["registry importing dflow"] == ["pkg.helpers"]
+    assert found["functions over 60 lines"] == [f"{Path('pkg/tool/long.py')}::long: {MAX_FUNCTION_LINES + 1}"]
 
 
 def test_the_readme_names_every_folder_of_the_package():
