@@ -1,46 +1,25 @@
-"""Weak labels as a person draws them on video with a polygon tool, and how far they are from the truth.
+"""Weak labels (`labels/`) drawn from the carpet mask as a person draws them on video with a polygon tool.
 
-The synthetic SPL benchmark writes three labels per frame:
+Per sequence, frame by frame:
 
-- `carpet/`: every pixel whose ray meets the carpet, objects standing on it included: the outline a
-  perfect annotator would draw;
-- `exact/`: the pixels where the carpet itself is visible (objects excluded), the truth to score on;
-- `labels/`: the weak label the models train on, drawn from `carpet/` by `Annotator` below the way
-  a person labels a video with a polygon tool.
+1. Keyframes. A polygon drawn on a keyframe is carried unchanged while the camera moves on, until
+   `keyframe_every` frames have passed or it disagrees with the carpet on more than
+   `redraw_fraction` of the frame (where a person scrubbing through the video redraws).
+2. A few vertices. The carpet's outline is cut down to its corners (Douglas-Peucker,
+   `vertex_tolerance_px`): a field seen through a pinhole is a convex polygon clipped by the image.
+3. Imprecise clicks. Each vertex gets Gaussian jitter (its standard deviation drawn per sequence
+   from `jitter_px`: one annotator's care) and is pushed along its corner's bisector by up to
+   `corner_px`, cutting the corner off or overshooting it. A vertex on the image's edge stays on it
+   (the tool snaps to the edge).
+4. Objects are included: robots, the ball and goal posts standing on the field are labelled
+   field, as in the paper's hand labels.
 
-How the annotator works, per sequence, frame by frame:
-
-1. **Keyframes.** A polygon is drawn on a keyframe and carried unchanged to the frames after it,
-   while the camera moves on. The next keyframe comes after `keyframe_every` frames, or sooner once
-   the carried polygon visibly no longer fits: when it disagrees with the carpet on more than
-   `redraw_fraction` of the frame's pixels (a person scrubbing through the video redraws then).
-2. **A few vertices.** The carpet's outline is traced and cut down to its corners with the
-   Douglas-Peucker algorithm (`cv2.approxPolyDP`, `vertex_tolerance_px`): a field seen through a
-   pinhole is a convex polygon clipped by the image, so 3 to 8 clicks outline it.
-3. **Clicks are imprecise.** Each vertex is moved by Gaussian jitter (a standard deviation drawn
-   per sequence from `jitter_px`, one annotator's care), and pushed along its corner's bisector by
-   up to `corner_px` in or out: corners are cut off or overshot into the wall. A vertex on the
-   image's edge stays on it (the tool snaps to the edge) and slides along it only.
-4. **Objects are included**: the polygon outlines the field, so robots, the ball and goal posts
-   standing on it are labelled field, as in the paper's hand labels.
-
-Why these levels, at 320x240 (every length in px scales with the frame's width over 320). The
-SPL camera's native 1280x960 frames are this size four times over.
-- Jitter of 0.7 to 1.8 px here is 3 to 7 px at the native size: what a click with a mouse on a
-  moving frame, zoomed to fit a screen, lands within.
-- Corners cut or overshot by up to 3 px (12 native px): a corner is clicked once, where the eye
-  puts it, and a field's far corners are small.
-- A keyframe every 5 frames (6 a second at 30 fps) with a redraw once a carried polygon is off by
-  more than 4% of the frame (a strip some 10 px wide along a side of the field): how
-  video-annotation tools (a polygon interpolated or copied between keyframes) are used when every
-  frame of a sequence needs a label. The carried polygon lags a
-  panning head by up to 4 frames, which is where most of the difference lies in dynamic sequences.
-
-The result, on the default data set (`dflow_synthetic.json` lists it per sequence and per split
-under `label_agreement`): weak against exact labels score a Dice of 0.978 on the training split,
-0.980 on val and 0.916 on test (whose seq_10 has robots over much of the field: 0.862), and the
-weak outline lies on average 4 to 5 px from the carpet's (`boundary_px`: 5.1, 3.9 and 4.1), up to
-9 px in the sequences where the head pans fast.
+Lengths are px at a frame 320 wide (scaled with the width); the camera's native 1280x960 is four
+times that. Jitter of 0.7-1.8 px (3-7 native px) is where a mouse click on a moving frame, zoomed to
+fit a screen, lands; a corner is clicked once, where the eye puts it, so far corners are cut or
+overshot by up to 3 px; a keyframe every 5 frames, redrawn once the carried polygon is off by 4% of
+the frame, is how video-annotation tools are used when every frame needs a label. How far the weak
+labels lie from the exact ones is `label_agreement` in `dflow_synthetic.json`.
 """
 
 from __future__ import annotations

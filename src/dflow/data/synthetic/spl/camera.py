@@ -121,19 +121,12 @@ def _screen_rects(corners_m: np.ndarray, position_m: np.ndarray, rotation: np.nd
     safe_depth = np.where(usable, np.maximum(points[..., 2], near_m), 1.0)
     u = camera.fx_px * points[..., 0] / safe_depth + camera.width_px / 2
     v = camera.fy_px * points[..., 1] / safe_depth + camera.height_px / 2
-    big = 1e9
+    big, rows, cols = 1e9, camera.height_px, camera.width_px
     col0 = np.floor(np.where(usable, u, big).min(axis=1)) - 1
     col1 = np.ceil(np.where(usable, u, -big).max(axis=1)) + 1
     row0 = np.floor(np.where(usable, v, big).min(axis=1)) - 1
     row1 = np.ceil(np.where(usable, v, -big).max(axis=1)) + 1
-    rects = np.stack(
-        [
-            row0.clip(0, camera.height_px),
-            row1.clip(0, camera.height_px),
-            col0.clip(0, camera.width_px),
-            col1.clip(0, camera.width_px),
-        ],
-        axis=1,
-    ).astype(int)
+    bounds = [row0.clip(0, rows), row1.clip(0, rows), col0.clip(0, cols), col1.clip(0, cols)]
+    rects = np.stack(bounds, axis=1).astype(int)
     visible = front.any(axis=1) & (rects[:, 0] < rects[:, 1]) & (rects[:, 2] < rects[:, 3])
     return rects, visible

@@ -63,30 +63,30 @@ class _Sky:
 
 @dataclass(frozen=True)
 class _SceneLight:
-    """How one sequence's scene is lit (fixed over the sequence).
+    """How one sequence's scene is lit (fixed over the sequence); the defaults are a hall's, without sun.
 
     Lamps at lamp_position_m (K, 3) and the sun (sun_direction (3,), towards it, or None) are
-    reflected by the grass as glare: lamp_glare (K,) and sun_glare are peak radiances. sheen
-    brightens the grass at grazing angles. Objects are shaded from light_direction (3,) with
-    `ambient`; their shadows shift by shadow_offset_xy_m (2,) and grow by shadow_scale. wall_light
-    and window_light scale the walls' albedo and emissive layers.
+    reflected by the grass as glare of peak radiance lamp_glare (K,) and sun_glare; sheen brightens
+    the grass at grazing angles. Objects are shaded from light_direction (3,) with `ambient`; their
+    shadows shift by shadow_offset_xy_m (2,) and grow by shadow_scale. wall_light and window_light
+    scale the walls' albedo and emissive layers.
     """
 
     illuminance: _Illuminance
     lamp_position_m: np.ndarray
     lamp_glare: np.ndarray
-    sun_direction: np.ndarray | None
-    sun_glare: float
-    sheen: float
     light_direction: np.ndarray
     ambient: float
-    shadow_offset_xy_m: np.ndarray
-    shadow_scale: float
-    shadow_strength: float
-    wall_light: float
     window_light: float
-    sky: _Sky | None
+    sheen: float
     description: dict
+    sun_direction: np.ndarray | None = None
+    sun_glare: float = 0.0
+    shadow_offset_xy_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    shadow_scale: float = 1.0
+    shadow_strength: float = 0.45
+    wall_light: float = 1.0
+    sky: _Sky | None = None
 
 
 def _window_light_quads(rng: np.random.Generator, venue: _Venue) -> tuple[list[np.ndarray], np.ndarray]:
@@ -166,7 +166,7 @@ class _LightGrid:
         return _Illuminance(grid, self.origin_xy_m), round(float(grid[..., 0][on_carpet].std()), 3)
 
 
-# Each lighting row's plan lights the grid and returns the _SceneLight settings it changes.
+# Each lighting row's plan lights the grid and returns the _SceneLight fields it sets.
 def _hall_lamps(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> dict:
     """Regular rows of hall lamps, their pools so wide and weak that the field looks evenly lit."""
     grid.light += 1.0
@@ -285,31 +285,23 @@ def _plan_light(rng: np.random.Generator, lighting: str, venue: _Venue) -> _Scen
     if plan is None:
         raise ValueError(f"unknown lighting {lighting!r}")
     grid = _LightGrid.over(venue)
-    settings = {
+    drawn = {  # every lighting row draws these; its plan may replace them
         "light_direction": np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), 1.0]),
         "ambient": rng.uniform(0.45, 0.65),
         "window_light": rng.uniform(0.8, 1.1),
         "sheen": rng.uniform(0.04, 0.12),
-        "sun_direction": None,
-        "sun_glare": 0.0,
-        "shadow_offset_xy_m": np.zeros(2),
-        "shadow_scale": 1.0,
-        "shadow_strength": 0.45,
-        "wall_light": 1.0,
-        "sky": None,
-        "description": {},
     }
-    settings.update(plan(rng, grid, venue))
+    settings = {**drawn, **plan(rng, grid, venue)}
     illuminance, spread = grid.illuminance()
     lamps = np.array(grid.lamps, dtype=np.float64).reshape(-1, 4)
-    direction, sun = settings.pop("light_direction"), settings.pop("sun_direction")
+    direction, sun = settings.pop("light_direction"), settings.pop("sun_direction", None)
     return _SceneLight(
         illuminance=illuminance,
         lamp_position_m=lamps[:, :3],
         lamp_glare=lamps[:, 3],
         sun_direction=None if sun is None else np.asarray(sun, dtype=np.float64),
         light_direction=(direction / np.linalg.norm(direction)).astype(np.float32),
-        description={**settings.pop("description"), "illuminance_spread": spread},
+        description={**settings.pop("description", {}), "illuminance_spread": spread},
         **settings,
     )
 

@@ -1,24 +1,16 @@
 """Looks: how the synthetic SPL benchmark renders its world. `default` is the benchmark that models
-train, select and test on. `shifted` renders the same table of sequences differently. It is a test
-set for generalisation only (`data=spl_shifted`; training or validating on it is refused).
+train, select and test on; `shifted` renders the same table of sequences differently, a test set for
+generalisation only (`data=spl_shifted`; training or validating on it is refused).
 
-The shift changes what a model could have learnt by heart and keeps what defines the task (a
-green carpet with white lines, seen from a robot's head):
+The shift changes what a model could have learnt by heart and keeps what defines the task (a green
+carpet with white lines, seen from a robot's head): older, yellower and paler turf with a few faint
+mowing stripes; walls and backdrops tinted by a colour per venue; warm halogen-like light (about
+3,800 K) that the white-balance drift does not undo; a camera mounted higher behind a wider lens,
+as on a taller humanoid; dark-shelled robots.
 
-- **grass**: older, yellower and paler artificial turf (hue 80-105 degrees against 95-150,
-  saturation 0.25-0.5 against 0.45-0.85), with 4-6 wide, faint mowing stripes against 9-14 clear ones;
-- **walls**: every venue's walls and backdrop tinted by a colour of its own (saturation 0.35);
-- **light**: warm halogen-like light, about 3,800 K against the benchmark's neutral light:
-  radiance scaled by (1.00, 0.90, 0.76) in R, G, B before the sensor, whose white-balance drift
-  does not undo it;
-- **camera**: mounted higher (0.62 m against the Nao V6's 0.5 m, as on a taller humanoid) behind
-  a wider lens (65 x 51 degrees against 56.3 x 43.7);
-- **robots**: dark-shelled (grey level 0.15-0.3 against the Nao's white 0.82-0.95).
-
-Each look is a frozen value, so venues (cached per seed, location and look) and scenes drawn
-from it are reproducible. The default look draws exactly the random numbers the benchmark always
-drew, so its data set is unchanged; the shifted look's extra draws (the wall tints) come from a
-stream of their own.
+Looks are frozen values, so venues (cached per seed, location and look) and scenes drawn in them are
+reproducible. The default look draws exactly the random numbers the benchmark always drew; the
+shifted look's extra draws (the wall tints) come from a stream of their own.
 """
 
 from __future__ import annotations
