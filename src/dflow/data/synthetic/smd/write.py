@@ -16,9 +16,8 @@ from dflow.data.synthetic.publish import Cancelled, render_in_threads
 from dflow.data.synthetic.smd.render import _Horizon, _render_frames
 from dflow.data.synthetic.smd.scene import FPS, _sample_video
 
-_MAT_HEADER_TEXT_BYTES = 116
-# the MAT header's text names the package that wrote the file
-_MAT_WRITER = "dflow.data.synthetic.smd"
+# A MAT 5 file starts with 116 bytes of free text: scipy's names the creation time, ours the writer.
+_MAT_HEADER_TEXT = b"MATLAB 5.0 MAT-file, written by dflow.data.synthetic.smd".ljust(116)
 
 
 def _struct_xml(horizons: list[_Horizon]) -> np.ndarray:
@@ -31,15 +30,10 @@ def _struct_xml(horizons: list[_Horizon]) -> np.ndarray:
 
 
 def _write_mat(path: pathlib.Path, struct: np.ndarray) -> None:
-    """savemat, but with a fixed header text: scipy's names the creation time, which would make the
-    files differ from run to run. (A MAT 5 file starts with 116 bytes of free text.)"""
+    """savemat with a fixed header text, so that the files do not differ from run to run."""
     buffer = io.BytesIO()
     scipy.io.savemat(buffer, {"structXML": struct})
-    data = bytearray(buffer.getvalue())
-    data[:_MAT_HEADER_TEXT_BYTES] = f"MATLAB 5.0 MAT-file, written by {_MAT_WRITER}".encode().ljust(
-        _MAT_HEADER_TEXT_BYTES
-    )
-    path.write_bytes(bytes(data))
+    path.write_bytes(_MAT_HEADER_TEXT + buffer.getvalue()[len(_MAT_HEADER_TEXT) :])
 
 
 def _write_video(

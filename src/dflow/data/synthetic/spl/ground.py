@@ -72,11 +72,9 @@ def _render_ground(
     on_carpet = on_floor & (np.abs(ground_x) <= CARPET_HALF_LENGTH_M) & (np.abs(ground_y) <= CARPET_HALF_WIDTH_M)
     g_xx, g_yy, g_xy = _footprint_metric(scene, frame, camera, rows, (ray_x, ray_y, ray_z), t_ground, on_floor)
     carpet_origin = (-CARPET_HALF_LENGTH_M, -CARPET_HALF_WIDTH_M)
-    line_dist, n_xx, n_yy, n_xy = _planes(
-        _sample_texture(
-            _field_line_texture(), ground_x, ground_y, carpet_origin, LINE_TEXEL_M, (_LINE_FIELD_CAP_M, 1, 0, 0)
-        )
-    )
+    far_from_lines = (_LINE_FIELD_CAP_M, 1, 0, 0)
+    lines = _sample_texture(_field_line_texture(), ground_x, ground_y, carpet_origin, LINE_TEXEL_M, far_from_lines)
+    line_dist, n_xx, n_yy, n_xy = _planes(lines)
     line_footprint = np.sqrt(np.maximum(n_xx * g_xx + n_yy * g_yy + 2 * n_xy * g_xy, 0.0))
     line_cover = _box_coverage(line_dist, LINE_WIDTH_M / 2, line_footprint)
     footprint_x = np.sqrt(g_xx)
@@ -86,9 +84,8 @@ def _render_ground(
     shadow = _shadow_factor(scene, frame, camera, rows, ground_x, ground_y)
     stripes = _mowing_stripes(venue, ground_x, ray_x, ray_y, footprint_x)
     # Blend per colour plane: contiguous planes are faster than broadcasting over channels.
-    *carpet_rgb, light = _planes(
-        _sample_texture(scene.carpet_texture, ground_x, ground_y, _CARPET_TEXTURE_ORIGIN_M, CARPET_TEXEL_M)
-    )
+    carpet = _sample_texture(scene.carpet_texture, ground_x, ground_y, _CARPET_TEXTURE_ORIGIN_M, CARPET_TEXEL_M)
+    *carpet_rgb, light = _planes(carpet)
     floor_origin = (-venue.room_half_length_m, -venue.room_half_width_m)
     floor_rgb = _planes(_sample_texture(scene.floor_texture, ground_x, ground_y, floor_origin, venue.floor_texel_m))
     # Glare is white light added on top of the colour: bright spots wash out to white.

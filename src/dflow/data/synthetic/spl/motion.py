@@ -103,16 +103,11 @@ def _walk_path(
     heading0 = rng.uniform(-math.pi, math.pi)
     speed_m_per_frame = 0.0 if static else rng.uniform(0.015, 0.05)
     chase = spec.recording == "Game" and ball is not None and not static and rng.random() < 0.6
+    turn = 0.0 if static else rng.normal(0, 0.02)
+    target = ball.centre_m[:, :2] if chase else None
+    wobble = 0.004 if static else 0.05
     xy, heading = _walk_on_field(
-        rng,
-        frames,
-        start,
-        heading0,
-        speed_m_per_frame,
-        0.0 if static else rng.normal(0, 0.02),
-        limit,
-        wobble_rad=0.004 if static else 0.05,
-        target_xy_m=ball.centre_m[:, :2] if chase else None,
+        rng, frames, start, heading0, speed_m_per_frame, turn, limit, wobble_rad=wobble, target_xy_m=target
     )
     return xy, heading, speed_m_per_frame, chase
 

@@ -129,16 +129,10 @@ def _sample_robots(
         else:
             speed_m_per_frame = rng.uniform(0.005, 0.02) if rng.random() < 0.5 else 0.0
             target = None
+        heading0, turn = rng.uniform(-np.pi, np.pi), rng.normal(0, 0.03)
+        wobble = 0.05 if speed_m_per_frame > 0 else 0.0
         xy, heading = _walk_on_field(
-            rng,
-            frames,
-            start,
-            rng.uniform(-np.pi, np.pi),
-            speed_m_per_frame,
-            rng.normal(0, 0.03),
-            field_limit,
-            wobble_rad=0.05 if speed_m_per_frame > 0 else 0.0,
-            target_xy_m=target,
+            rng, frames, start, heading0, speed_m_per_frame, turn, field_limit, wobble_rad=wobble, target_xy_m=target
         )
         robots.append(_robot_box(xy, heading, jersey, rng, look.robot_shell_grey))
     return robots

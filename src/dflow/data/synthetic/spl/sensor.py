@@ -98,12 +98,8 @@ class _Sensor:
         luma, red_diff, blue_diff = _planes(cv2.cvtColor(image, cv2.COLOR_RGB2YCrCb))
         pair_size = (max(camera.width_px // 2, 1), camera.height_px)
         full_size = (camera.width_px, camera.height_px)
-        shared = [
-            cv2.resize(
-                cv2.resize(diff, pair_size, interpolation=cv2.INTER_AREA), full_size, interpolation=cv2.INTER_NEAREST
-            )
-            for diff in (red_diff, blue_diff)
-        ]
+        halved = [cv2.resize(diff, pair_size, interpolation=cv2.INTER_AREA) for diff in (red_diff, blue_diff)]
+        shared = [cv2.resize(diff, full_size, interpolation=cv2.INTER_NEAREST) for diff in halved]
         image = cv2.cvtColor(cv2.merge([luma, *shared]), cv2.COLOR_YCrCb2RGB)
         np.clip(image, 0.0, 1.0, out=image)
         return cv2.convertScaleAbs(image, alpha=255.0)

@@ -43,8 +43,6 @@ class _Venue:
     wall_height_m. room_height_m is the ceiling (SKY_HEIGHT_M outdoors, where ceiling_rgb is None).
     """
 
-    location: str
-    outdoor: bool
     room_half_length_m: float
     room_half_width_m: float
     room_height_m: float
@@ -105,8 +103,6 @@ def _venue(seed: int, location: str, look: Look = DEFAULT) -> _Venue:
     for shared in (carpet, floor, walls, emissive, alpha):
         shared.setflags(write=False)  # every sequence at this location reads the same arrays
     return _Venue(
-        location=location,
-        outdoor=outdoor,
         room_half_length_m=half_l,
         room_half_width_m=half_w,
         room_height_m=SKY_HEIGHT_M if outdoor else wall_height,
