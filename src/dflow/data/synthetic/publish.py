@@ -26,11 +26,10 @@ class Cancelled(Exception):
 def render_in_threads(
     jobs: Sequence[Callable[[threading.Event], T]], finished: Callable[[int], None] | None = None
 ) -> list[T]:
-    """Run the jobs in threads (numpy and OpenCV release the GIL) and return their results in order.
+    """Run the jobs in threads (numpy and OpenCV release the GIL); their results in order.
 
-    Each job gets a stop event and raises Cancelled once it is set; `finished(k)` is called as job k
-    ends. The first failure stops the others and is re-raised once every thread has finished, so
-    nothing writes into the staging folder after.
+    Each job gets a stop event, set at the first failure, which is re-raised once every thread has
+    finished (so nothing writes into staging after); `finished(k)` is called as job k ends.
     """
     stop = threading.Event()
     workers = max(1, min(RENDER_THREADS, os.cpu_count() or 1, len(jobs)))
@@ -52,12 +51,11 @@ def render_in_threads(
 def publish(
     root: str | os.PathLike, generator: str, version: int, params: dict, render: Callable[[pathlib.Path], dict]
 ) -> pathlib.Path:
-    """Return root as is if it holds this version made with these parameters; otherwise write the set.
+    """Root as is if it holds this version made with these params; otherwise render it there.
 
-    render(staging) fills a temporary sibling folder and returns the metadata saved after the
-    generator, version and params; the folder is then renamed to root, so root is never
-    half-written and a failure leaves nothing behind. An outdated generated set at root is
-    replaced; any other non-empty folder is refused with FileExistsError.
+    render(staging) fills a temporary sibling folder and returns the metadata to save; the folder is
+    then renamed to root, so root is never half-written and a failure leaves nothing behind. An
+    outdated generated set at root is replaced; any other non-empty folder is refused (FileExistsError).
     """
     root = pathlib.Path(root)
     if is_current(root, version, params):

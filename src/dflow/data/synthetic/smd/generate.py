@@ -40,8 +40,7 @@ def generate_synthetic_smd(
     height: int = 360,
     seed: int = 0,
 ) -> pathlib.Path:
-    """Write the synthetic SMD under root and return root, published atomically with a current set at
-    root kept (`dflow.data.synthetic.publish`).
+    """Write the synthetic SMD under root and return root (as `dflow.data.synthetic.publish.publish` does).
 
     Raises ValueError naming the argument when a count is not a positive integer (num_videos at most
     MAX_VIDEOS, so names keep four digits), width or height is below 16, or seed is negative; OSError

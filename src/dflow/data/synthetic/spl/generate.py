@@ -20,12 +20,7 @@ from dflow.data.synthetic.publish import Cancelled, publish, render_in_threads
 from dflow.data.synthetic.spl.annotator import ANNOTATOR, _Labeller
 from dflow.data.synthetic.spl.camera import _pinhole_camera, _PinholeCamera
 from dflow.data.synthetic.spl.field import _field_line_texture
-from dflow.data.synthetic.spl.geometry import (
-    BORDER_STRIP_M,
-    FIELD_LENGTH_M,
-    FIELD_WIDTH_M,
-    LINE_WIDTH_M,
-)
+from dflow.data.synthetic.spl.geometry import BORDER_STRIP_M, FIELD_LENGTH_M, FIELD_WIDTH_M, LINE_WIDTH_M
 from dflow.data.synthetic.spl.look import DEFAULT, Look, look_named
 from dflow.data.synthetic.spl.render import _render_radiance
 from dflow.data.synthetic.spl.scene import _sample_scene, _Scene
@@ -122,10 +117,9 @@ def _render_sequence(
 def _render_all(
     params: dict, camera: _PinholeCamera, staging: pathlib.Path, indices: list[int] | None = None
 ) -> list[dict]:
-    """Render the sequences `indices` (default: the whole table) into staging; returns their descriptions in order.
+    """Render the sequences `indices` (default: all) into staging; their descriptions in order.
 
-    Sequences are independent (own random streams), so they render in parallel threads while
-    another thread encodes the PNGs.
+    Sequences have their own random streams, so they render in parallel while a thread encodes PNGs.
     """
     indices = list(range(len(DATASET_TABLE))) if indices is None else list(indices)
     counts = sequence_frame_counts(params["scale"])
@@ -224,16 +218,12 @@ def generate_synthetic_spl(
 ) -> pathlib.Path:
     """Write the data set (the 20 sequences of DATASET_TABLE) under root and return root.
 
-    Sequence i, named SEQUENCE_NAMES[i], gets sequence_frame_counts(scale)[i] frames. Per frame
-    `<root>/<sequence>/frames/NNNNNN.png` (8-bit RGB) and three labels, 255 = field, 0 = background:
-    `labels/` (weak, as an annotator draws it: `dflow.data.synthetic.spl.annotator`), `carpet/` (the
-    ray meets the carpet, objects included) and `exact/` (the carpet itself is visible); beside them
-    `<root>/dflow_synthetic.json` (parameters, version, per-sequence table row and notes) and
-    splits.yaml. Published atomically, a current set at root kept (`dflow.data.synthetic.publish`).
-
-    `look` renders the world another way (`dflow.data.synthetic.spl.look`): "shifted" is the
-    domain-shifted test set, whose splits.yaml puts every sequence in test and whose metadata says
-    `test_only`, so the data module refuses to train or validate on it.
+    Sequence i, SEQUENCE_NAMES[i], gets sequence_frame_counts(scale)[i] frames: per frame
+    `<root>/<sequence>/frames/NNNNNN.png` (RGB) and the labels `labels/`, `carpet/` and `exact/`
+    (255 = field, see the package docstring); beside them dflow_synthetic.json (parameters, version,
+    per-sequence notes) and splits.yaml, published as `dflow.data.synthetic.publish.publish` does.
+    `look="shifted"` renders the domain-shifted test set (`dflow.data.synthetic.spl.look`): every
+    sequence in test and `test_only` in the metadata, so the data module refuses to train on it.
 
     Raises ValueError naming the argument when scale is not a positive finite number (bools
     refused), width or height is not an integer >= 16, or seed is not an integer >= 0.

@@ -65,11 +65,10 @@ class _Sky:
 class _SceneLight:
     """How one sequence's scene is lit (fixed over the sequence); the defaults are a hall's, without sun.
 
-    Lamps at lamp_position_m (K, 3) and the sun (sun_direction (3,), towards it, or None) are
-    reflected by the grass as glare of peak radiance lamp_glare (K,) and sun_glare; sheen brightens
-    the grass at grazing angles. Objects are shaded from light_direction (3,) with `ambient`; their
-    shadows shift by shadow_offset_xy_m (2,) and grow by shadow_scale. wall_light and window_light
-    scale the walls' albedo and emissive layers.
+    Lamps at lamp_position_m (K, 3) and the sun (sun_direction (3,), towards it) glare off the grass
+    with peak radiance lamp_glare (K,) and sun_glare; sheen brightens it at grazing angles. Objects
+    are shaded from light_direction (3,) with `ambient`, their shadows shifted by shadow_offset_xy_m
+    and grown by shadow_scale; wall_light and window_light scale the walls' albedo and emissive layers.
     """
 
     illuminance: _Illuminance
@@ -143,10 +142,6 @@ class _LightGrid:
         zeros = np.zeros(grid_x.shape, dtype=np.float32)
         return cls(grid_x, grid_y, (-half_l, -half_w), zeros, zeros.copy(), min(venue.room_height_m - 0.3, 12.0))
 
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.grid_x.shape
-
     def pool(self, cx: float, cy: float, radius_m: float, strength: float) -> None:
         self.light += strength * np.exp(((self.grid_x - cx) ** 2 + (self.grid_y - cy) ** 2) * (-0.5 / radius_m**2))
 
@@ -175,7 +170,7 @@ def _hall_lamps(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> di
             x, y = cx + rng.uniform(-0.5, 0.5), cy + rng.uniform(-0.5, 0.5)
             grid.pool(x, y, rng.uniform(2.5, 4.0), rng.uniform(0.04, 0.1))
             grid.lamps.append((x, y, grid.lamp_z, rng.uniform(0.15, 0.35)))
-    grid.light *= 1 + 0.02 * _smooth_noise(rng, *grid.shape, 20)
+    grid.light *= 1 + 0.02 * _smooth_noise(rng, *grid.light.shape, 20)
     return {}
 
 
@@ -183,7 +178,7 @@ def _uneven_lamps(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> 
     """A few lamps over the field, each lighting a bright pool of its own."""
     grid.light += rng.uniform(0.3, 0.45)
     grid.spot_lamps(rng, (3, 7), (1.2, 2.5), (0.6, 1.2), (0.35, 0.7))
-    grid.light *= 1 + 0.12 * _smooth_noise(rng, *grid.shape, 30)
+    grid.light *= 1 + 0.12 * _smooth_noise(rng, *grid.light.shape, 30)
     return {"window_light": rng.uniform(1.0, 1.3)}
 
 
@@ -192,7 +187,7 @@ def _sun_through_windows(rng: np.random.Generator, grid: _LightGrid, venue: _Ven
     grid.light += rng.uniform(0.15, 0.25)
     grid.spot_lamps(rng, (3, 6), (0.8, 1.6), (0.8, 1.6), (0.3, 0.5))
     quads, sun_direction = _window_light_quads(rng, venue)
-    mask = np.zeros(grid.shape, dtype=np.float32)
+    mask = np.zeros(grid.light.shape, dtype=np.float32)
     for quad in quads:
         # Sub-texel corners: fillConvexPoly takes fixed-point coordinates with `shift` fraction bits.
         px = (quad - grid.origin_xy_m) / ILLUMINANCE_TEXEL_M - 0.5
@@ -219,7 +214,7 @@ def _floodlights(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> d
             pool_x, pool_y = mast_x * (1 - towards_centre), mast_y * (1 - towards_centre)
             grid.pool(pool_x, pool_y, rng.uniform(2.5, 3.5), rng.uniform(0.8, 1.3))
             grid.lamps.append((mast_x, mast_y, rng.uniform(8.0, 12.0), rng.uniform(0.8, 1.4)))
-    grid.light *= 1 + 0.04 * _smooth_noise(rng, *grid.shape, 20)
+    grid.light *= 1 + 0.04 * _smooth_noise(rng, *grid.light.shape, 20)
     return {
         "light_direction": np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), 0.8]),
         "wall_light": 0.05,
@@ -242,9 +237,9 @@ def _low_sun(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> dict:
     s = grid.grid_x * cos_a + grid.grid_y * sin_a
     s_edge = abs(CARPET_HALF_LENGTH_M * cos_a) + abs(CARPET_HALF_WIDTH_M * sin_a)
     edge = s_edge * (1 - 2 * rng.uniform(0.15, 0.4))
-    shaded = s > edge + 0.8 * _smooth_noise(rng, *grid.shape, 15)
+    shaded = s > edge + 0.8 * _smooth_noise(rng, *grid.light.shape, 15)
     # Single trees in front of the tree line: blotches of shade just beyond its shadow's edge.
-    tree_shadows = (_smooth_noise(rng, *grid.shape, 10) > 1.0) & (s > edge - 3.0)
+    tree_shadows = (_smooth_noise(rng, *grid.light.shape, 10) > 1.0) & (s > edge - 3.0)
     direct = cv2.GaussianBlur(np.where(shaded | tree_shadows, 0.0, 1.0).astype(np.float32), (0, 0), 1.5)
     grid.sun_light += direct * (1 + rng.uniform(0.2, 0.35) * np.clip(s / s_edge, -1.0, 1.0))
     grid.light += rng.uniform(0.25, 0.35)

@@ -82,10 +82,10 @@ def _robot_box(
     yaw_rad: np.ndarray,
     jersey_rgb: np.ndarray,
     rng: np.random.Generator,
-    shell_grey: tuple[float, float] = (0.82, 0.95),
+    shell_grey: tuple[float, float],
 ) -> _Box:
-    """A Nao: white shell with grey parts, dark joints, the team jersey on the torso, dark eye band
-    (`shell_grey` sets the shell's grey level: another robot's darker shell)."""
+    """A Nao: a shell of grey level `shell_grey` (low, high) with grey parts, dark joints, the team
+    jersey on the torso and a dark eye band."""
     white = _grey(rng.uniform(*shell_grey))
     grey = _grey(rng.uniform(0.5, 0.65))
     dark = _grey(rng.uniform(0.12, 0.25))

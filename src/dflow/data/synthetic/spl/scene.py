@@ -31,8 +31,8 @@ from dflow.data.synthetic.spl.table import DATASET_TABLE, SequenceSpec
 from dflow.data.synthetic.spl.textures import _grey, _texel_grid_m
 from dflow.data.synthetic.spl.venue import _Venue, _venue
 
-# Sequences are re-drawn until their views mix field and background; judged on a coarse raster
-# so that the accepted scene does not depend on the requested resolution.
+# Camera paths are drawn again until their views mix field and background, judged on a coarse
+# raster so that the accepted scene does not depend on the resolution.
 _PLAN_WIDTH_PX = 64
 _PLAN_HEIGHT_PX = 48
 _MAX_PLAN_ATTEMPTS = 200
@@ -42,11 +42,9 @@ _MAX_PLAN_ATTEMPTS = 200
 class _Scene:
     """Everything needed to render one sequence; arrays with a leading F are per frame.
 
-    carpet_texture (see _light_carpet), floor_texture (rows, cols, 3) at venue.floor_texel_m and
-    wall_atlas (rows, cols, 4) (lit colour and alpha) at venue.wall_texel_m are lit for this
-    sequence. box_corners_m (F, N, 8, 3) bound the N boxes; shadow_corners_m (F, S, 4, 3) bound the
-    S shadows on the floor, centred at shadow_centre_xy_m (F, S, 2) with shadow_radius_m and
-    shadow_strength (S,). image_motion (F, 2) is the view's motion per frame (see _image_motion).
+    carpet_texture (see _light_carpet), floor_texture (rows, cols, 3) and wall_atlas (rows, cols, 4:
+    colour and alpha) are the venue's, lit. box_corners_m (F, N, 8, 3) bound the N boxes and the
+    shadow fields describe S soft shadows (see _shadows); image_motion (F, 2) is from _image_motion.
     """
 
     spec: SequenceSpec
@@ -70,7 +68,7 @@ class _Scene:
     description: dict
 
 
-def _views_mix_field_and_background(positions: np.ndarray, rotations: np.ndarray, look: Look = DEFAULT) -> bool:
+def _views_mix_field_and_background(positions: np.ndarray, rotations: np.ndarray, look: Look) -> bool:
     """Whether a camera path sees 25-75% carpet on average, and a field/background mix in half its frames."""
     camera = _pinhole_camera(_PLAN_WIDTH_PX, _PLAN_HEIGHT_PX, look.hfov_deg, look.vfov_deg)
     fractions = np.array(
@@ -194,7 +192,7 @@ def _sample_objects(
     venue: _Venue,
     camera_xy_m: np.ndarray,
     ball: _Ball | None,
-    look: Look = DEFAULT,
+    look: Look,
 ) -> tuple[list[_Box], dict]:
     """Robots on the field (by recording type), people and furniture around it, the two goals; and a description."""
     robots = _sample_robots(rng, frames, spec.recording, camera_xy_m, ball, look)
