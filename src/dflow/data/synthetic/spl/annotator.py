@@ -5,21 +5,18 @@ Per sequence, frame by frame:
 1. Keyframes. A polygon drawn on a keyframe is carried unchanged while the camera moves on, until
    `keyframe_every` frames have passed or it disagrees with the carpet on more than
    `redraw_fraction` of the frame (where a person scrubbing through the video redraws).
-2. A few vertices. The carpet's outline is cut down to its corners (Douglas-Peucker,
-   `vertex_tolerance_px`): a field seen through a pinhole is a convex polygon clipped by the image.
-3. Imprecise clicks. Each vertex gets Gaussian jitter (its standard deviation drawn per sequence
-   from `jitter_px`: one annotator's care) and is pushed along its corner's bisector by up to
-   `corner_px`, cutting the corner off or overshooting it. A vertex on the image's edge stays on it
-   (the tool snaps to the edge).
-4. Objects are included: robots, the ball and goal posts standing on the field are labelled
-   field, as in the paper's hand labels.
+2. A few vertices: the carpet's outline cut down to its corners (Douglas-Peucker), since a field
+   seen through a pinhole is a convex polygon clipped by the image.
+3. Imprecise clicks: Gaussian jitter per vertex (its spread drawn per sequence: one annotator's
+   care), and a push along the corner's bisector that cuts the corner off or overshoots it. A
+   vertex on the image's edge stays on it (the tool snaps to the edge).
+4. Objects standing on the field are labelled field, as in the paper's hand labels.
 
-Lengths are px at a frame 320 wide (scaled with the width); the camera's native 1280x960 is four
-times that. Jitter of 0.7-1.8 px (3-7 native px) is where a mouse click on a moving frame, zoomed to
-fit a screen, lands; a corner is clicked once, where the eye puts it, so far corners are cut or
-overshot by up to 3 px; a keyframe every 5 frames, redrawn once the carried polygon is off by 4% of
-the frame, is how video-annotation tools are used when every frame needs a label. How far the weak
-labels lie from the exact ones is `label_agreement` in `dflow_synthetic.json`.
+Lengths are px at a frame 320 wide (a quarter of the camera's native 1280). Jitter of 0.7-1.8 px
+(3-7 native px) is where a mouse click on a moving frame, zoomed to fit a screen, lands; a corner
+is clicked once, so far corners are cut or overshot by up to 3 px; a keyframe every 5 frames with a
+redraw past 4% of the frame is how video-annotation tools are used when every frame needs a label.
+How far the weak labels lie from the exact ones: `label_agreement` in `dflow_synthetic.json`.
 """
 
 from __future__ import annotations

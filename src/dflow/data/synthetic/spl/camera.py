@@ -65,15 +65,10 @@ def _world_rays(camera: _PinholeCamera, rotation: np.ndarray) -> tuple[np.ndarra
     return tuple(r[i, 0] * camera.ray_x + r[i, 1] * camera.ray_y + r[i, 2] * camera.ray_z for i in range(3))
 
 
-def _ground_hit_m(position_m: np.ndarray, ray_z: np.ndarray) -> np.ndarray:
-    """Distance along each unit ray to the plane z=0, inf for rays that do not descend; (H, W)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(ray_z < -1e-6, -position_m[2] / ray_z, np.inf).astype(np.float32)
-
-
 def _carpet_mask(position_m: np.ndarray, rays: tuple[np.ndarray, ...]) -> np.ndarray:
     """The weak label: rays whose ground hit lies on the carpet rectangle; (H, W) bool."""
-    t_m = _ground_hit_m(position_m, rays[2])
+    with np.errstate(divide="ignore", invalid="ignore"):  # rays that do not descend never hit (inf)
+        t_m = np.where(rays[2] < -1e-6, -position_m[2] / rays[2], np.inf).astype(np.float32)
     finite = np.isfinite(t_m)
     t_m = np.where(finite, t_m, 0.0)
     ground_x = position_m[0] + t_m * rays[0]

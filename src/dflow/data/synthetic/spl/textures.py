@@ -62,8 +62,7 @@ def _sample_texture(
 ) -> np.ndarray:
     """Bilinear lookup in a texture laid out in metres: texture (rows, cols[, C]), x_m/y_m (H, W) -> (H, W[, C]).
 
-    origin_xy_m is the texture's corner; points off the texture read the constant `outside` (OpenCV's
-    constant border is also by far its fastest).
+    origin_xy_m is the texture's corner; points off the texture read the constant `outside`.
     """
     map_x = ((x_m - origin_xy_m[0]) * (1 / texel_m) - 0.5).astype(np.float32, copy=False)
     map_y = ((y_m - origin_xy_m[1]) * (1 / texel_m) - 0.5).astype(np.float32, copy=False)
@@ -279,9 +278,8 @@ def _make_wall_atlas(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The four indoor walls unrolled side by side at INDOOR_WALL_TEXEL_M: albedo and emissive, (rows, cols, 3) each.
 
-    Column s (in metres) runs along the walls in the order x=+L, y=+W, x=-L, y=-W (see
-    _wall_coordinate_m); row 0 is the top of the wall. The albedo already carries the room's
-    fixed shading (darker towards the ceiling, each wall facing the lights differently).
+    Columns run along the walls x=+L, y=+W, x=-L, y=-W (see _wall_coordinate_m), row 0 at the top;
+    the albedo carries the room's fixed shading.
     """
     lengths_m, starts_m, (rows, cols) = _wall_layout_m(half_length_m, half_width_m, height_m, INDOOR_WALL_TEXEL_M)
     atlas = np.zeros((rows, cols, 3), dtype=np.float32)

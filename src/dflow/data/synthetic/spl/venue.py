@@ -29,19 +29,14 @@ OUTDOOR_FLOOR_TEXEL_M = 0.08
 SKY_HEIGHT_M = 500.0
 # Random streams: sequence i draws from (seed, i, stream), venues from (seed, _VENUE_STREAM, location).
 _VENUE_STREAM = 1_000_000
-# a look's own draws (the wall tints) come from (seed, _LOOK_STREAM, location), so the default look's
-# venues draw what they always drew
-_LOOK_STREAM = 2_000_000
+_LOOK_STREAM = 2_000_000  # a look's own draws (the wall tints), so the default look's venues stay as they were
 
 
 @dataclass(frozen=True)
 class _Venue:
-    """The fixed surroundings of one location: room, carpet and floor albedo, walls or backdrop.
-
-    carpet_albedo (rows, cols, 3) at CARPET_TEXEL_M; floor_albedo (rows, cols, 3) at floor_texel_m;
-    wall_albedo and wall_emissive (rows, cols, 3) and wall_alpha (rows, cols) at wall_texel_m over
-    wall_height_m. room_height_m is the ceiling (SKY_HEIGHT_M outdoors, where ceiling_rgb is None).
-    """
+    """The fixed surroundings of one location: room, carpet and floor albedo (rows, cols, 3), walls or
+    backdrop (albedo, emissive (rows, cols, 3) and alpha (rows, cols) over wall_height_m). Outdoors
+    room_height_m is SKY_HEIGHT_M and ceiling_rgb None."""
 
     room_half_length_m: float
     room_half_width_m: float
