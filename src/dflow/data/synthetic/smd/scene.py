@@ -87,13 +87,13 @@ def _jitter(rng: np.random.Generator, rgb, amount: float) -> np.ndarray:
     return np.clip(colour, 0.0, 1.0).reshape(3, 1, 1)
 
 
-def _motion(rng: np.random.Generator, frames: int, amplitude: float, periods_s: tuple[float, float]) -> np.ndarray:
-    """A smooth (frames,) signal of about +-amplitude: two sinusoids with random periods and phases."""
+def _motion(rng: np.random.Generator, frames: int, periods_s: tuple[float, float]) -> np.ndarray:
+    """A smooth (frames,) signal within +-1: two sinusoids with random periods and phases."""
     t = np.arange(frames) / FPS
     signal = np.zeros(frames)
     for share in (0.75, 0.25):
         period = rng.uniform(*periods_s)
-        signal += share * amplitude * np.sin(2 * np.pi * t / period + rng.uniform(0, 2 * np.pi))
+        signal += share * np.sin(2 * np.pi * t / period + rng.uniform(0, 2 * np.pi))
     return signal
 
 
@@ -200,10 +200,10 @@ def _vessel_motion(
     rng: np.random.Generator, frames: int, sea_state: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Roll and pitch in degrees of a vessel in a swell, and its drifting heading in radians; (frames,) each."""
-    roll = rng.uniform(1.0, 4.5) * sea_state * _motion(rng, frames, 1.0, (6.0, 12.0)) + rng.uniform(-1.5, 1.5)
-    pitch = rng.uniform(0.3, 1.2) * sea_state * _motion(rng, frames, 1.0, (4.0, 8.0))
+    roll = rng.uniform(1.0, 4.5) * sea_state * _motion(rng, frames, (6.0, 12.0)) + rng.uniform(-1.5, 1.5)
+    pitch = rng.uniform(0.3, 1.2) * sea_state * _motion(rng, frames, (4.0, 8.0))
     yaw = rng.uniform(-0.3, 0.3) + rng.uniform(-0.01, 0.01) * np.arange(frames) / FPS
-    yaw = yaw + math.radians(rng.uniform(0.3, 1.5)) * _motion(rng, frames, 1.0, (8.0, 16.0))
+    yaw = yaw + math.radians(rng.uniform(0.3, 1.5)) * _motion(rng, frames, (8.0, 16.0))
     return roll, pitch, yaw
 
 

@@ -21,7 +21,7 @@ _ATLAS_PAD = 2
 
 
 def _periodic_noise(
-    rng: np.random.Generator, shape: tuple[int, int], slope: float, stretch: tuple[float, float], low_cut: float = 1.0
+    rng: np.random.Generator, shape: tuple[int, int], slope: float, stretch: tuple[float, float], low_cut: float
 ) -> np.ndarray:
     """Tileable fractal noise, (rows, cols) float32 with zero mean and unit std.
 

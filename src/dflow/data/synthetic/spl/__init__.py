@@ -11,22 +11,18 @@ difficulties:
   competition hall, the UNSW lab, a dark Sydney convention venue, or an outdoor Sydney site where
   trees, buildings and fences stand in front of the sky.
 * Geometry. A pinhole with the Nao V6 top camera's field of view about 0.5 m above the ground. A
-  Static robot stands while its head pans and tilts slowly; a Dynamic one walks (drift, bob,
-  sway) while its head scans faster or tracks the ball, so consecutive frames differ a little and
-  a sequence sweeps from mostly-field to mostly-background views.
-* Field. The SPL carpet's 5 cm lines are drawn in ground coordinates, so they are
-  perspective-correct, and box-filtered by each pixel's footprint, so far lines fade instead of
-  aliasing. The grass has grain, mottling, seams and mowing stripes whose lightness flips with
-  the viewing direction, and reflects lamps and the sun as glare.
+  Static robot stands while its head pans and tilts slowly; a Dynamic one walks while its head
+  scans faster or tracks the ball, so a sequence sweeps from mostly-field to mostly-background views.
+* Field. The 5 cm lines are drawn in ground coordinates (perspective-correct) and box-filtered by
+  each pixel's footprint, so far lines fade instead of aliasing. The grass has grain, mottling,
+  seams, mowing stripes whose lightness flips with the viewing direction, and glare.
 * Lighting. Even light at a low, medium or high level; pools under a few lamps; sunlit window
   panes across a dim carpet; floodlit night; a low morning sun behind a tree line.
 * Objects. Robots in jerseys, people, furniture, the ball and the goals with translucent nets,
-  ray-cast and z-buffered so they occlude the field and each other; robots and people cast soft
-  shadows. Green floors, posters, benches and trees keep colour alone from separating field and
-  background.
+  z-buffered so they occlude the field and each other; robots and people cast soft shadows. Green
+  floors, posters, benches and trees keep colour alone from separating field and background.
 * Sensor. Flicker, a slow auto-exposure that partly compensates the light, a wandering white
-  balance, vignetting, optical and motion blur, shot and read noise amplified by the gain, and
-  the Nao's YUV422 chroma subsampling.
+  balance, vignetting, optical and motion blur, noise amplified by the gain, YUV422 chroma.
 
 Three labels per frame, all 0/255: `labels/` is weak, as the paper's hand labels are (polygons
 drawn every few frames and carried between them, objects on the field included:

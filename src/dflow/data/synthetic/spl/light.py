@@ -122,25 +122,18 @@ def _window_light_quads(rng: np.random.Generator, venue: _Venue) -> tuple[list[n
     return quads, towards_sun
 
 
-@dataclass
 class _LightGrid:
     """Light on the ground while a lighting plan builds it, on ILLUMINANCE_TEXEL_M texels over the
     room and one texel beyond: lamp pools and ambient light in `light`, direct sunlight in `sun_light`."""
 
-    grid_x: np.ndarray
-    grid_y: np.ndarray
-    origin_xy_m: tuple[float, float]
-    light: np.ndarray
-    sun_light: np.ndarray
-    lamp_z: float
-    lamps: list[tuple[float, float, float, float]] = field(default_factory=list)  # x, y, z and glare
-
-    @classmethod
-    def over(cls, venue: _Venue) -> _LightGrid:
+    def __init__(self, venue: _Venue):
         half_l, half_w = venue.room_half_length_m + ILLUMINANCE_TEXEL_M, venue.room_half_width_m + ILLUMINANCE_TEXEL_M
-        grid_x, grid_y = _texel_grid_m(half_l, half_w, ILLUMINANCE_TEXEL_M)
-        zeros = np.zeros(grid_x.shape, dtype=np.float32)
-        return cls(grid_x, grid_y, (-half_l, -half_w), zeros, zeros.copy(), min(venue.room_height_m - 0.3, 12.0))
+        self.grid_x, self.grid_y = _texel_grid_m(half_l, half_w, ILLUMINANCE_TEXEL_M)
+        self.origin_xy_m = (-half_l, -half_w)
+        self.light = np.zeros(self.grid_x.shape, dtype=np.float32)
+        self.sun_light = np.zeros_like(self.light)
+        self.lamp_z = min(venue.room_height_m - 0.3, 12.0)
+        self.lamps: list[tuple[float, float, float, float]] = []  # x, y, z and glare
 
     def pool(self, cx: float, cy: float, radius_m: float, strength: float) -> None:
         self.light += strength * np.exp(((self.grid_x - cx) ** 2 + (self.grid_y - cy) ** 2) * (-0.5 / radius_m**2))
@@ -279,7 +272,7 @@ def _plan_light(rng: np.random.Generator, lighting: str, venue: _Venue) -> _Scen
     plan = _LIGHTING_PLANS.get("Constant" if lighting.startswith("Constant") else lighting)
     if plan is None:
         raise ValueError(f"unknown lighting {lighting!r}")
-    grid = _LightGrid.over(venue)
+    grid = _LightGrid(venue)
     drawn = {  # every lighting row draws these; its plan may replace them
         "light_direction": np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), 1.0]),
         "ambient": rng.uniform(0.45, 0.65),

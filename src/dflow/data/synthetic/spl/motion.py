@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from dflow.data.synthetic.spl.camera import _camera_rotation, _image_motion
-from dflow.data.synthetic.spl.geometry import BALL_RADIUS_M, CAMERA_HEIGHT_M, CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M
+from dflow.data.synthetic.spl.geometry import BALL_RADIUS_M, CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M
 from dflow.data.synthetic.spl.objects import _Ball
 from dflow.data.synthetic.spl.table import SequenceSpec
 
@@ -32,8 +32,8 @@ def _walk_on_field(
     turn_rad_per_frame: float,
     limit_xy_m: tuple[float, float],
     *,
-    wobble_rad: float = 0.05,
-    target_xy_m: np.ndarray | None = None,
+    wobble_rad: float,
+    target_xy_m: np.ndarray | None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions (F, 2) and headings (F,) of a slow walk that turns back before leaving `limit_xy_m`.
 
@@ -160,11 +160,7 @@ def _body_motion(
 
 
 def _plan_camera(
-    rng: np.random.Generator,
-    frames: int,
-    ball: _Ball | None,
-    spec: SequenceSpec,
-    camera_height_m: float = CAMERA_HEIGHT_M,
+    rng: np.random.Generator, frames: int, ball: _Ball | None, spec: SequenceSpec, camera_height_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """The robot's head camera: positions (F, 3), rotations (F, 3, 3), image motion (F, 2) and a description.
 

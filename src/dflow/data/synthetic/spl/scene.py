@@ -96,26 +96,23 @@ _PEOPLE_AROUND = {
 _FURNITURE = {"Indoor(Germany)": (1, 6), "Indoor(UNSW)": (2, 7), "Indoor(Sydney)": (1, 5), "Outdoor(Sydney)": (0, 4)}
 
 
-def _robot_jerseys(rng: np.random.Generator, recording: str) -> list[np.ndarray]:
-    """The jerseys of the robots on the field besides the camera's own."""
-    own, other = _team_jerseys(rng)
-    if recording == "Game":
-        return [own] * 4 + [other] * 5  # five a side: the camera's four team mates and five opponents
-    if recording == "Multi-testing":
-        return [own if rng.random() < 0.6 else other for _ in range(int(rng.integers(2, 6)))]
-    return []
-
-
 def _sample_robots(
     rng: np.random.Generator, frames: int, recording: str, camera_xy_m: np.ndarray, ball: _Ball | None, look: Look
 ) -> list[_Box]:
-    """Robots apart from each other on the field: in a game they run, some after the ball; in tests
-    half of them stroll."""
+    """The robots besides the camera's own, apart on the field: in a game (five a side) they run, some
+    after the ball; in tests half of them stroll."""
     game = recording == "Game"
+    own, other = _team_jerseys(rng)
+    if game:
+        jerseys = [own] * 4 + [other] * 5
+    elif recording == "Multi-testing":
+        jerseys = [own if rng.random() < 0.6 else other for _ in range(int(rng.integers(2, 6)))]
+    else:
+        jerseys = []
     field_limit = (FIELD_LENGTH_M / 2 + 0.3, FIELD_WIDTH_M / 2 + 0.3)
     placed = [np.asarray(camera_xy_m, dtype=float)]
     robots = []
-    for jersey in _robot_jerseys(rng, recording):
+    for jersey in jerseys:
         for _attempt in range(20):
             start = rng.uniform(-1, 1, size=2) * field_limit
             if min(float(np.linalg.norm(start - p)) for p in placed) > 0.6:
