@@ -135,23 +135,18 @@ def _render_sea(video: _Video, frame: int, u: np.ndarray, v: np.ndarray, focal_p
 def _boat_polygons(boat: _Boat, t: float) -> list[tuple[np.ndarray, str]]:
     """The boat's parts in metres (lateral x right, height up) at time t: (points (k, 2), part)."""
     x = boat.x_m + boat.speed_m_s * t
-    half = boat.length_m / 2
-    bow = 1 if boat.speed_m_s >= 0 else -1  # the bow leads
+    half, freeboard = boat.length_m / 2, boat.freeboard_m
+    astern = boat.speed_m_s < 0  # the bow leads: a boat moving left is drawn mirrored
     hull = np.array(
-        [
-            [x - half, boat.freeboard_m],
-            [x + half, boat.freeboard_m * 1.15],
-            [x + half * 0.88, 0.0],
-            [x - half * 0.95, 0.0],
-        ]
+        [[x - half, freeboard], [x + half, freeboard * 1.15], [x + half * 0.88, 0.0], [x - half * 0.95, 0.0]]
     )
-    if bow < 0:
+    if astern:
         hull[:, 0] = 2 * x - hull[:, 0]
     start, end, tall = boat.cabin
     a, b = x - half + start * boat.length_m, x - half + end * boat.length_m
-    if bow < 0:
+    if astern:
         a, b = 2 * x - b, 2 * x - a
-    cabin = np.array([[a, boat.freeboard_m], [b, boat.freeboard_m], [b - 0.1 * (b - a), tall], [a, tall]])
+    cabin = np.array([[a, freeboard], [b, freeboard], [b - 0.1 * (b - a), tall], [a, tall]])
     parts = [(hull, "hull"), (cabin, "cabin")]
     if boat.mast_m > 0:
         m = (a + b) / 2

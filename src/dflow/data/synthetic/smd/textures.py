@@ -72,7 +72,7 @@ def _sample_atlas(
     numbers: the texture tiles) at a fractional level; all (rows, cols) float32 like the result."""
     stride = np.float32(shape[0] + 2 * _ATLAS_PAD)
     count = atlas.shape[0] // int(stride)
-    # x mod n as x - floor(x / n) * n: numpy's float mod is an order of magnitude slower.
+    # x mod n as x - floor(x / n) * n: numpy's float mod is much slower.
     map_x = tx - np.floor(tx * np.float32(1 / shape[1])) * np.float32(shape[1]) + np.float32(_ATLAS_PAD)
     base = ty - np.floor(ty * np.float32(1 / shape[0])) * np.float32(shape[0]) + np.float32(_ATLAS_PAD)
     lower = np.minimum(np.floor(level), count - 1)

@@ -137,11 +137,8 @@ def _glare(scene: _Scene, ground_x, ground_y, ray_x, ray_y, ray_z) -> np.ndarray
 
 
 def _box_coverage(offset_m: np.ndarray, half_width_m: float, footprint_m: np.ndarray) -> np.ndarray:
-    """Fraction of a pixel's ground footprint inside [-half_width, half_width]; shapes broadcast.
-
-    The pixel is a box of `footprint_m` centred at `offset_m`, so thin lines far away correctly
-    dim to width/footprint instead of flickering on and off.
-    """
+    """Fraction of a pixel's ground footprint, a box of `footprint_m` centred at `offset_m`, inside
+    [-half_width, half_width]: thin lines far away dim to width/footprint instead of flickering."""
     footprint_m = np.maximum(footprint_m, 1e-5)
     low = np.maximum(offset_m - 0.5 * footprint_m, -half_width_m)
     high = np.minimum(offset_m + 0.5 * footprint_m, half_width_m)

@@ -178,18 +178,14 @@ def _render_radiance(scene: _Scene, frame: int, camera: _PinholeCamera) -> tuple
     radiance, depth, on_carpet = _render_environment(scene, frame, camera, rays)
     covered = np.zeros_like(on_carpet)
     rects, visible = _screen_rects(scene.box_corners_m[frame], position, rotation, camera)
-    translucent = []
-    for k in np.flatnonzero(visible):
-        box = scene.boxes[k]
-        if box.alpha < 1.0:
-            translucent.append(k)
-        else:
-            _draw_box(box, frame, rects[k], scene, rays, radiance, depth, covered)
+    shown = np.flatnonzero(visible)
+    for k in [k for k in shown if scene.boxes[k].alpha >= 1.0]:
+        _draw_box(scene.boxes[k], frame, rects[k], scene, rays, radiance, depth, covered)
     if scene.ball is not None:
         ball_rects, ball_visible = _screen_rects(scene.ball.corners_m(frame), position, rotation, camera)
         if ball_visible[0]:
             _draw_ball(scene, frame, ball_rects[0], rays, radiance, depth, covered)
     # Nets last, over whatever opaque surface is behind them.
-    for k in translucent:
+    for k in [k for k in shown if scene.boxes[k].alpha < 1.0]:
         _draw_box(scene.boxes[k], frame, rects[k], scene, rays, radiance, depth, covered)
     return radiance, on_carpet, on_carpet & ~covered

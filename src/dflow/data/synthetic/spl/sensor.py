@@ -79,8 +79,7 @@ class _Sensor:
         image = cv2.multiply(radiance, cv2.merge([falloff * float(c) for c in exposure.white_balance_rgb[frame]]))
         gain = self._auto_exposure(image)
         image *= np.float32(gain)
-        scale = camera.width_px / 320
-        image = cv2.GaussianBlur(image, (0, 0), exposure.blur_sigma_px_at_320 * scale)
+        image = cv2.GaussianBlur(image, (0, 0), exposure.blur_sigma_px_at_320 * (camera.width_px / 320))
         # Motion blur: the view moves during the exposure, along the head's image motion.
         motion_u, motion_v = scene.image_motion[frame] * exposure.exposure_fraction
         image = _motion_blur(image, (float(motion_u) * camera.fx_px, float(motion_v) * camera.fy_px))
