@@ -23,10 +23,8 @@ _ATLAS_PAD = 2
 def _periodic_noise(
     rng: np.random.Generator, shape: tuple[int, int], slope: float, stretch: tuple[float, float], low_cut: float
 ) -> np.ndarray:
-    """Tileable fractal noise, (rows, cols) float32 with zero mean and unit std.
-
-    Amplitude falls as frequency**-slope; `stretch` (rows, cols) > 1 lengthens features along that axis.
-    """
+    """Tileable fractal noise, (rows, cols) float32 with zero mean and unit std, whose amplitude falls as
+    frequency**-slope; `stretch` (rows, cols) > 1 lengthens features along that axis."""
     fy = np.fft.fftfreq(shape[0])[:, None] * shape[0] * stretch[0]
     fx = np.fft.fftfreq(shape[1])[None, :] * shape[1] * stretch[1]
     radius = np.sqrt(fx * fx + fy * fy)

@@ -14,11 +14,9 @@ from dflow.data.synthetic.spl.geometry import CARPET_HALF_LENGTH_M, CARPET_HALF_
 
 @dataclass(frozen=True)
 class _PinholeCamera:
-    """Intrinsics and the per-pixel unit rays in the camera frame (x right, y down, z forward).
-
-    ray_x, ray_y, ray_z, ray_norm, image_u, image_v are (height_px, width_px) float32; ray_norm is
-    the length of the unnormalised ray (x/f_x, y/f_y, 1); image_u/v are pixel centres in [-1, 1].
-    """
+    """Intrinsics and per-pixel arrays (height_px, width_px) float32: the unit rays in the camera frame
+    (x right, y down, z forward), ray_norm the length of the unnormalised ray (x/f_x, y/f_y, 1), and
+    image_u/v the pixel centres in [-1, 1]."""
 
     width_px: int
     height_px: int
@@ -77,10 +75,8 @@ def _carpet_mask(position_m: np.ndarray, rays: tuple[np.ndarray, ...]) -> np.nda
 
 
 def _image_motion(rotations: np.ndarray) -> np.ndarray:
-    """Per frame, how far the view centre moves in one frame, in normalised image units (x/z, y/z); (F, 2).
-
-    Central differences of where the neighbouring frames' optical axes land in this frame's image.
-    """
+    """How far the view centre moves per frame in normalised image units (x/z, y/z), (F, 2): central
+    differences of where the neighbouring frames' optical axes land in each frame's image."""
     frames = len(rotations)
     motion = np.zeros((frames, 2))
     if frames < 2:
@@ -95,11 +91,9 @@ def _image_motion(rotations: np.ndarray) -> np.ndarray:
 
 
 def _screen_rects(corners_m: np.ndarray, position_m: np.ndarray, rotation: np.ndarray, camera: _PinholeCamera):
-    """Pixel rectangles covering each of N convex objects given by their corners (N, P, 3).
-
-    Returns rects (N, 4) int as row0, row1, col0, col1 and visible (N,) bool. The part of an object
-    behind the camera is clipped away first: the clipped hull is spanned by the corners in front and
-    the points where segments between a corner in front and one behind cross the near plane.
+    """Pixel rectangles covering N convex objects given by their corners (N, P, 3): rects (N, 4) int as
+    row0, row1, col0, col1 and visible (N,) bool. What is behind the camera is clipped away first: the
+    hull is spanned by the corners in front and where edges to the corners behind cross the near plane.
     """
     near_m = 0.02
     cam = (corners_m - position_m) @ rotation

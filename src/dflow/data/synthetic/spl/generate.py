@@ -75,11 +75,8 @@ def _render_sequence(
     stop: threading.Event,
     look: Look = DEFAULT,
 ) -> tuple[dict, list[Future]]:
-    """Render sequence `index` into out_dir, handing the PNGs to `writer`; gives up once `stop` is set.
-
-    Returns the sequence's description for the metadata (with the weak labels' Agreement under
-    "_agreement", for the split's totals) and the pending writes.
-    """
+    """Render sequence `index` into out_dir, handing the PNGs to `writer`, until `stop` is set. Returns
+    its description (its labels' Agreement under "_agreement", for the splits) and the pending writes."""
     scene = _sample_scene(seed, index, frames, look)
     sensor = _Sensor(np.random.default_rng([seed, index, 2]), camera.height_px, camera.width_px)
     annotator = _Labeller(np.random.default_rng([seed, index, 3]), camera.height_px, camera.width_px)

@@ -60,10 +60,8 @@ def _mowing_stripes(
 def _render_ground(
     scene: _Scene, frame: int, camera: _PinholeCamera, rays, rows: slice, t_floor: np.ndarray, on_floor: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Radiance (h, W, 3) of the floor seen in image rows `rows`, and whether it is carpet, (h, W) bool.
-
-    t_floor and on_floor are (h, W): the distance to the floor along each ray and whether it is seen.
-    """
+    """Radiance (h, W, 3) of the floor seen in image rows `rows`, and whether it is carpet, (h, W) bool;
+    t_floor and on_floor (h, W) are the distance to the floor along each ray and whether it is seen."""
     venue = scene.venue
     ray_x, ray_y, ray_z = (ray[rows] for ray in rays)
     px, py = (float(c) for c in scene.camera_position_m[frame][:2])

@@ -20,11 +20,9 @@ ILLUMINANCE_TEXEL_M = 0.1
 
 @dataclass(frozen=True)
 class _Illuminance:
-    """Light falling on the ground relative to its mean over the carpet, baked on a grid over the room.
-
-    grid (rows, cols, 2) float32 at ILLUMINANCE_TEXEL_M with its corner at origin_xy_m: channel 0 is
-    the illuminance, channel 1 the fraction of it that is direct sunlight (which gates the sun's glare).
-    """
+    """Light on the ground relative to its mean over the carpet: grid (rows, cols, 2) float32 at
+    ILLUMINANCE_TEXEL_M from origin_xy_m holds the illuminance and the share of it that is direct
+    sunlight (which gates the sun's glare)."""
 
     grid: np.ndarray
     origin_xy_m: tuple[float, float]
@@ -89,10 +87,8 @@ class _SceneLight:
 
 
 def _window_light_quads(rng: np.random.Generator, venue: _Venue) -> tuple[list[np.ndarray], np.ndarray]:
-    """Sunlight falling through the panes of a row of windows onto the floor.
-
-    Returns the panes' floor quadrilaterals, each (4, 2) in metres, and the unit direction towards the sun (3,).
-    """
+    """Sunlight falling through a row of windows onto the floor: each pane's floor quadrilateral (4, 2)
+    in metres, and the unit direction towards the sun (3,)."""
     wall = int(rng.integers(0, 4))
     inward = np.array([(-1.0, 0.0), (0.0, -1.0), (1.0, 0.0), (0.0, 1.0)][wall])
     along = np.array([-inward[1], inward[0]])
@@ -295,11 +291,8 @@ def _plan_light(rng: np.random.Generator, lighting: str, venue: _Venue) -> _Scen
 
 
 def _light_carpet(albedo: np.ndarray, illuminance: _Illuminance) -> np.ndarray:
-    """Lit carpet, (rows, cols, 4) float32 from the albedo (rows - 2, cols - 2, 3).
-
-    Channels 0..2 are the lit carpet colour, channel 3 the illuminance (to light the lines with).
-    The texture extends one texel beyond the carpet: its corner is at _CARPET_TEXTURE_ORIGIN_M.
-    """
+    """Lit carpet, (rows + 2, cols + 2, 4) float32 from the albedo (rows, cols, 3): the lit colour and the
+    illuminance (to light the lines with); its corner is at _CARPET_TEXTURE_ORIGIN_M."""
     grid_x, grid_y = _texel_grid_m(CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M, CARPET_TEXEL_M)
     light = illuminance.at(grid_x, grid_y)[..., 0]
     texture = np.dstack([albedo * light[..., None], light]).astype(np.float32)
@@ -321,11 +314,9 @@ _LIGHT_LEVEL = {
 
 @dataclass(frozen=True)
 class _Exposure:
-    """The camera's view of one sequence's light: per frame light_level (F,) (the scene's brightness
-    with its drift and flicker), white_balance_rgb (F, 3) (colour cast times the wandering colour
-    temperature) and gradient_uv (F, 2) (an image-space light gradient that turns with the head);
-    exposure_fraction is the exposure time over the frame interval (longer in the dark: more blur).
-    """
+    """The camera's view of one sequence's light, per frame: light_level (F,) (brightness with drift and
+    flicker), white_balance_rgb (F, 3) and gradient_uv (F, 2) (a light gradient turning with the head);
+    exposure_fraction is the exposure time over the frame interval (longer in the dark: more blur)."""
 
     base_level: float
     light_level: np.ndarray

@@ -35,11 +35,8 @@ def _walk_on_field(
     wobble_rad: float,
     target_xy_m: np.ndarray | None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (F, 2) and headings (F,) of a slow walk that turns back before leaving `limit_xy_m`.
-
-    With target_xy_m (F, 2) the walker heads for the target (the ball) and stops close to it.
-    wobble_rad scales the body's heading jitter (0 for a robot standing still).
-    """
+    """Positions (F, 2) and headings (F,) of a slow walk that turns back before leaving `limit_xy_m`, or
+    heads for target_xy_m (F, 2) (the ball) and stops close to it; wobble_rad scales the heading jitter."""
     positions = np.empty((frames, 2))
     headings = np.empty(frames)
     x, y, heading = float(start_xy_m[0]), float(start_xy_m[1]), heading_rad
@@ -164,9 +161,8 @@ def _plan_camera(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """The robot's head camera: positions (F, 3), rotations (F, 3, 3), image motion (F, 2) and a description.
 
-    Static: the robot stands and its head pans and tilts slowly (or follows the ball sluggishly).
-    Dynamic: it walks while the head scans faster or tracks the ball; in a game it often walks
-    after the ball.
+    A Static robot stands while its head scans slowly or follows the ball sluggishly; a Dynamic one
+    walks (in a game often after the ball) while its head scans faster or tracks the ball.
     """
     static = spec.motion == "Static"
     xy, heading, speed_m_per_frame, chase = _walk_path(rng, frames, ball, spec, static)

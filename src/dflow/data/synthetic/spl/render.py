@@ -26,11 +26,8 @@ def _wall_coordinate_m(hit_x, hit_y, wall_x_hit, half_length_m: float, half_widt
 
 
 def _render_environment(scene: _Scene, frame: int, camera: _PinholeCamera, rays) -> tuple[np.ndarray, ...]:
-    """Floor, carpet with lines, walls or backdrop, ceiling or sky.
-
-    rays: unit world directions, three (H, W). Returns radiance (H, W, 3), depth along the ray in m
-    (H, W) and the weak label, whether the ray meets the carpet, (H, W) bool.
-    """
+    """Floor, carpet with lines, walls or backdrop, ceiling or sky along the unit rays (three (H, W)):
+    radiance (H, W, 3), depth along the ray in m (H, W), and whether it meets the carpet (H, W) bool."""
     ray_x, ray_y, ray_z = rays
     venue = scene.venue
     px, py, pz = (float(c) for c in scene.camera_position_m[frame])
@@ -80,10 +77,8 @@ def _render_environment(scene: _Scene, frame: int, camera: _PinholeCamera, rays)
 def _draw_box(
     box: _Box, frame: int, rect, scene: _Scene, rays, radiance: np.ndarray, depth: np.ndarray, covered: np.ndarray
 ) -> None:
-    """Ray-cast one box inside its pixel rect into radiance (H, W, 3) and depth (H, W), in place.
-
-    covered (H, W) bool is set where the box is seen (translucent boxes included).
-    """
+    """Ray-cast one box inside its pixel rect into radiance (H, W, 3) and depth (H, W), in place, and
+    set covered (H, W) bool where it is seen (translucent boxes included)."""
     px, py, pz = (float(c) for c in scene.camera_position_m[frame])
     cx, cy = (float(c) for c in box.centre_xy_m[frame])
     yaw = float(box.yaw_rad[frame])
@@ -168,11 +163,8 @@ def _draw_ball(
 
 
 def _render_radiance(scene: _Scene, frame: int, camera: _PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The scene in one frame before the sensor: radiance (H, W, 3) float32, weak and exact label (H, W) bool.
-
-    The weak label is every ray meeting the carpet; the exact one drops the rays that an object
-    (robot, person, ball, goal, net, furniture) intercepts first.
-    """
+    """The scene in one frame before the sensor: radiance (H, W, 3) float32, and the carpet and exact
+    labels (H, W) bool: every ray meeting the carpet, less those an object intercepts first."""
     position, rotation = scene.camera_position_m[frame], scene.camera_rotation[frame]
     rays = _world_rays(camera, rotation)
     radiance, depth, on_carpet = _render_environment(scene, frame, camera, rays)

@@ -39,11 +39,8 @@ def _motion_blur(image: np.ndarray, motion_px: tuple[float, float]) -> np.ndarra
 
 
 class _Sensor:
-    """The camera of one sequence: its auto-exposure state and a bank of unit Gaussian noise.
-
-    Noise images are random crops of a per-sequence bank, far cheaper than fresh draws. Frames must
-    be exposed in order: the auto-exposure adapts from one frame to the next.
-    """
+    """The camera of one sequence: its auto-exposure, which adapts from frame to frame (so expose them in
+    order), and a bank of unit Gaussian noise whose random crops are far cheaper than fresh draws."""
 
     _MARGIN_PX = 32
 

@@ -198,10 +198,8 @@ def _paint_wall_feature(
     length_m: float,
     height_m: float,
 ) -> None:
-    """One window, door, poster, whiteboard or banner (with lettering) somewhere on a wall, in place.
-
-    Windows go into the emissive layer: they shine with daylight, however the room is lit.
-    """
+    """One window, door, poster, whiteboard or banner (with lettering) somewhere on a wall, in place;
+    windows go into the emissive layer: they shine with daylight, however the room is lit."""
     kind = kinds[int(rng.integers(0, len(kinds)))]
     if kind == "window":
         width, height, bottom = rng.uniform(1.0, 3.0), rng.uniform(0.8, 1.6), rng.uniform(0.9, 2.0)
@@ -368,10 +366,8 @@ class _BackdropLayers:
 def _make_backdrop_atlas(
     rng: np.random.Generator, half_length_m: float, half_width_m: float, height_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The outdoor surroundings unrolled like the walls: albedo, emissive and alpha (see _BackdropLayers).
-
-    Trees, buildings or open stretches stand along every side, a hedge or a fence in front of them.
-    """
+    """The outdoor surroundings unrolled like the walls, albedo, emissive and alpha (see _BackdropLayers):
+    trees, buildings or open stretches along every side, a hedge or a fence in front of them."""
     texel = OUTDOOR_WALL_TEXEL_M
     lengths_m, starts_m, (rows, cols) = _wall_layout_m(half_length_m, half_width_m, height_m, texel)
     layers = _BackdropLayers(rows, cols, height_m)
