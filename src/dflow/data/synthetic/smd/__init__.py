@@ -22,7 +22,8 @@ Each video is a camera on a moving vessel looking out to sea:
 
 The ground truth is the rendered horizon itself: the boundary between sky (or coast) and sea is
 drawn antialiased exactly along the line the .mat describes; boats do not change it (as in SMD).
-Deterministic: video i depends only on (seed, i) and the frame size, not on how many are generated.
+Deterministic: video i depends only on (seed, i) and the frame size, not on how many are generated;
+the order of the random draws is part of the data set.
 """
 
 from __future__ import annotations

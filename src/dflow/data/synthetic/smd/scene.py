@@ -244,6 +244,7 @@ def _sample_video(seed: int, index: int, frames: int) -> _Video:
     wave_velocity = _wave_velocity(rng, sea_state)
     horizon_row_fraction = float(rng.uniform(0.35, 0.6))
     jittered = {name: _jitter(rng, rgb, amount) for name, (rgb, amount) in colours.items()}
+    # The arguments below are evaluated, and so drawn, in the order they are written.
     video = _Video(
         name=f"MVI_{FIRST_VIDEO_NUMBER + index:04d}_VIS_OB",
         gt_name=f"MVI_{FIRST_VIDEO_NUMBER + index:04d}_VIS_OB{'_' if index % 2 == 0 else ''}HorizonGT",

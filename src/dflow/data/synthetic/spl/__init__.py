@@ -31,7 +31,8 @@ that meets the carpet; `exact/` is the carpet actually visible, objects excluded
 `carpet/`.
 
 Deterministic given the seed: sequence `i` depends only on `(seed, i)` and its frame count, and its
-scene not on the resolution (only the auto-exposure's metering sees the rendered pixels).
+scene not on the resolution (only the auto-exposure's metering sees the rendered pixels). The order
+of the random draws is part of the data set: drawing in another order changes every frame.
 """
 
 from __future__ import annotations
