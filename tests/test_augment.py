@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dflow.data.augment import ClipAugment, build_augment
+from dflow.data.augment import ClipAugment, build_augment, colour_turn
 
 OFF = dict(hflip=0.0, scale=(1.0, 1.0), brightness=0.0, contrast=0.0, gamma=(1.0, 1.0), colour_temperature=0.0)
 
@@ -103,6 +103,59 @@ def test_no_local_illumination_draws_nothing():
     assert torch.equal(first.get_state(), second.get_state())
 
 
+def hsv(rgb: torch.Tensor):
+    """OpenCV's HSV of (3, H, W) RGB in [0, 1], as (H, W, 3): hue in degrees."""
+    import cv2
+    import numpy as np
+
+    return cv2.cvtColor(np.float32(rgb.permute(1, 2, 0).numpy()), cv2.COLOR_RGB2HSV)
+
+
+def colours() -> torch.Tensor:
+    """Turf green, sky blue and brick red side by side, (3, 1, 3)."""
+    return torch.tensor([[0.24, 0.3, 0.7], [0.55, 0.5, 0.4], [0.2, 0.7, 0.3]]).view(3, 1, 3)
+
+
+def test_saturation_zero_gives_opencvs_grey_and_every_turn_keeps_it():
+    import cv2
+    import numpy as np
+
+    rgb = colours()
+    grey = cv2.cvtColor(np.float32(rgb.permute(1, 2, 0).numpy()), cv2.COLOR_RGB2GRAY)
+    for saturation, turn in ((0.0, 0.0), (0.0, 0.3), (1.0, 0.1), (1.4, -0.2)):
+        out = colour_turn(rgb, saturation, turn)
+        luma = cv2.cvtColor(np.float32(out.permute(1, 2, 0).numpy()), cv2.COLOR_RGB2GRAY)
+        np.testing.assert_allclose(luma, grey, atol=1e-3)
+        if saturation == 0:
+            np.testing.assert_allclose(out.numpy(), np.broadcast_to(grey, (3, 1, 3)), atol=2e-3)
+
+
+def test_saturation_scales_opencvs_saturation_and_a_turn_moves_its_hue():
+    rgb = colours()
+    before = hsv(rgb)
+    richer = hsv(colour_turn(rgb, 1.3, 0.0))
+    assert (richer[..., 1] > before[..., 1]).all() and (abs(richer[..., 0] - before[..., 0]) < 2).all()
+    for turn in (1 / 12, -1 / 12, 1 / 6):  # YIQ's hue is not HSV's: within a factor of 1.5 either way
+        moved = (hsv(colour_turn(rgb, 1.0, turn))[..., 0] - before[..., 0] + 180) % 360 - 180
+        degrees = 360 * turn
+        assert ((abs(moved) > abs(degrees) / 1.5) & (abs(moved) < 1.5 * abs(degrees))).all(), (turn, moved)
+        assert (torch.sign(torch.from_numpy(moved)) == -torch.sign(torch.tensor(degrees))).all()
+    torch.testing.assert_close(colour_turn(colour_turn(rgb, 1.0, 0.2), 1.0, -0.2), rgb)
+
+
+def test_saturation_and_hue_are_one_draw_per_clip_and_off_draws_nothing():
+    clip, mask = rectangle_clip()
+    clip = clip * torch.tensor([0.5, 1.0, 0.4]).view(1, 3, 1, 1)  # a green target
+    out, _ = ClipAugment(**{**OFF, "saturation": 0.5, "hue": 0.2})(clip, mask, torch.Generator().manual_seed(3))
+    assert not torch.allclose(out, clip)
+    for t in range(1, out.shape[0]):
+        torch.testing.assert_close(out[t], out[0], rtol=0, atol=0)
+    first, second = (torch.Generator().manual_seed(5) for _ in range(2))
+    ClipAugment()(clip, mask, first)
+    ClipAugment(saturation=0.0, hue=0.0)(clip, mask, second)
+    assert torch.equal(first.get_state(), second.get_state())
+
+
 def test_build_augment():
     assert build_augment(False) is None and build_augment(None) is None
     assert isinstance(build_augment(True), ClipAugment)
@@ -116,3 +169,5 @@ def test_build_augment():
         build_augment({"hflip": 2})
     with pytest.raises(ValueError, match=r"augment.illumination"):
         build_augment({"illumination": -0.1})
+    with pytest.raises(ValueError, match=r"augment.hue must be in \[0, 0.5\]"):
+        build_augment({"hue": 0.7})

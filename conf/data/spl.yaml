@@ -41,6 +41,8 @@ augment:
   gamma: [0.7, 1.4]
   colour_temperature: 0.1   # red/blue white-balance shift
   illumination: 0.3         # local light: a smooth random gain field, log-std 0.3 (pools of lamp light, shadows)
+  saturation: 0.0           # chroma scaled by a factor in [1 - s, 1 + s], the luma kept
+  hue: 0.0                  # the colour wheel turned by up to this fraction of a turn (0.1: 36 degrees)
 # The synthetic SPL benchmark: the 20 sequences of the paper's Table "Dataset Information" with
 # their lighting, motion and scenes; scale multiplies the frame counts (1.0: the table's 2,585).
 synthetic:

@@ -10,11 +10,16 @@ unevenly lit hall, in which a colour model must still see the turf as field.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+# luma weights (ITU-R BT.601, OpenCV's RGB2GRAY) and RGB <-> YIQ, in which a hue turn keeps the luma
+LUMA = (0.299, 0.587, 0.114)
+_RGB_TO_YIQ = torch.tensor([LUMA, (0.596, -0.274, -0.322), (0.211, -0.523, 0.312)], dtype=torch.float64)
 
 # The local gain field is drawn on this many control points per side and interpolated bicubically:
 # bright and dark regions about a quarter to a third of the frame across.
@@ -35,8 +40,12 @@ def _amount(name: str, value: float, high: float) -> float:
 
 
 class ClipAugment:
-    """Random flip, crop-and-resize, local illumination, brightness, contrast, gamma and colour
-    temperature per clip.
+    """Random flip, crop-and-resize, local illumination, brightness, contrast, gamma, colour
+    temperature, saturation and hue per clip.
+
+    saturation: the colours scaled away from or towards their grey by a factor in [1 - s, 1 + s];
+    hue: the colour wheel turned by up to this fraction of a turn (0.1: 36 degrees) about the
+    luma axis. Both keep each pixel's luma, and 0 (the default) draws nothing.
 
     illumination: the standard deviation of the local log-gain; each pixel's light is multiplied by
     exp(f(x, y)), f a bicubic interpolation of ILLUMINATION_GRID x ILLUMINATION_GRID normal draws
@@ -55,6 +64,8 @@ class ClipAugment:
         gamma: Sequence[float] = (0.7, 1.4),
         colour_temperature: float = 0.1,
         illumination: float = 0.0,
+        saturation: float = 0.0,
+        hue: float = 0.0,
     ):
         self.hflip = _amount("hflip", hflip, 1.0)
         self.scale = _range("scale", scale, 0.05, 1.0)
@@ -63,6 +74,8 @@ class ClipAugment:
         self.gamma = _range("gamma", gamma, 0.05, 20.0)
         self.colour_temperature = _amount("colour_temperature", colour_temperature, 1.0)
         self.illumination = _amount("illumination", illumination, 2.0)
+        self.saturation = _amount("saturation", saturation, 1.0)
+        self.hue = _amount("hue", hue, 0.5)
 
     def __call__(self, clip: Tensor, mask: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         """`generator`: where the clip's random draws come from (the global one when None)."""
@@ -92,6 +105,10 @@ class ClipAugment:
         tint = torch.tensor([1 + shift, 1.0, 1 - shift], dtype=clip.dtype).view(3, 1, 1)
         if self.illumination > 0:
             clip = clip * self.local_gain(height, width, generator).to(clip.dtype)
+        if self.saturation > 0 or self.hue > 0:
+            saturation = uniform(1 - self.saturation, 1 + self.saturation) if self.saturation > 0 else 1.0
+            turn = uniform(-self.hue, self.hue) if self.hue > 0 else 0.0
+            clip = colour_turn(clip, saturation, turn)
         mean = clip.mean(dim=(-3, -2, -1), keepdim=True)
         clip = (clip - mean) * contrast + mean
         clip = (clip * gain * tint).clamp(0, 1) ** gamma
@@ -102,6 +119,16 @@ class ClipAugment:
         points = torch.randn(1, 1, ILLUMINATION_GRID, ILLUMINATION_GRID, generator=generator) * self.illumination
         field = F.interpolate(points, size=(height, width), mode="bicubic", align_corners=True)
         return field[0].exp()
+
+
+def colour_turn(clip: Tensor, saturation: float, turn: float) -> Tensor:
+    """Each pixel's chroma (its YIQ I and Q) scaled by `saturation` and turned by `turn` of a full
+    turn, its luma kept; clip: (..., 3, H, W) RGB."""
+    angle = 2 * math.pi * turn
+    cos, sin = saturation * math.cos(angle), saturation * math.sin(angle)
+    rotate = torch.tensor([[1, 0, 0], [0, cos, -sin], [0, sin, cos]], dtype=torch.float64)
+    matrix = (torch.linalg.inv(_RGB_TO_YIQ) @ rotate @ _RGB_TO_YIQ).to(clip.dtype)
+    return torch.einsum("ij,...jhw->...ihw", matrix, clip)
 
 
 def build_augment(augment: bool | dict | None) -> ClipAugment | None:
@@ -119,5 +146,5 @@ def build_augment(augment: bool | dict | None) -> ClipAugment | None:
     except TypeError as err:
         raise ValueError(
             f"data.augment: {err}; allowed keys: enabled, hflip, scale, brightness, contrast, gamma, "
-            "colour_temperature, illumination"
+            "colour_temperature, illumination, saturation, hue"
         ) from None
