@@ -1,42 +1,8 @@
 """Inference and training speed at batch 1, with the race and the speed targets: `python -m dflow.bench`.
 
-    python -m dflow.bench [--models context_flow,dflow_cpu,dflow_small,fastscnn] [--size 320x240]
-        [--frames 10] [--rounds 5] [--warmup 3] [--window 4] [--device cpu|cuda] [--threads all]
-        [--precisions fp32,bf16,int8] [--engines eager,onnxruntime,openvino] [--train-steps 0]
-        [--out outputs/bench.json] [--cpu-class AVX-512|AVX2|SSE] [--profile robot]
-        [--folds none,colour,flows]
-
-Every result names the CPU class it ran in (`dflow.evaluation.cpu`: AMX-bf16, AVX-512, AVX2 or
-SSE). `--cpu-class` emulates a narrower class than the machine's by capping oneDNN and ATen
-(`ONEDNN_MAX_CPU_ISA`, `ATEN_CPU_CAPABILITY`; the bench restarts itself with them set); a class
-wider than the machine's is refused. `--profile robot` is the robot-class profile: the SSE class,
-1 thread, fp32, as a Nao V6's Atom computes; its output says it is an emulation. A precision or
-engine the machine (or the emulated class) lacks is skipped with a note.
-
-Engines: eager PyTorch, compiled PyTorch (`torch.compile`, frozen weights), ONNX Runtime and
-OpenVINO (`dflow.deploy.runtimes`; the model exported once, streaming, at the bench size). Eager,
-ONNX Runtime and OpenVINO are deployable (what `dflow.Segmenter`, `dflow predict` and `dflow
-export` run); compiled is a bench row only, and the summary lines judge deployable runs only.
-The precisions an engine runs: PyTorch fp32 and bf16 autocast; ONNX Runtime fp32 and int8;
-OpenVINO fp32, bf16 and int8. int8 is the model quantized by `dflow.deploy.quantize`, calibrated
-here on random frames (`dflow.eval engines=[...-int8]` scores a model calibrated on its training
-frames). Exported engines are timed in streaming mode only.
-
-Every run is timed interleaved (`dflow.evaluation.benchmark`): `--rounds` rounds, in each of which
-every model x engine x precision x threads x mode streams `--frames` frames in turn, so all of them
-see the same drift of a shared machine. Per run: median and p90 ms per frame, and each round's
-median; parameters; FLOPs per streamed frame; GFLOP/s and its share of a convolution peak measured
-in the same run (the fastest of the 3x3 yardstick convolutions, `PEAK_CONVS`). With Fast-SCNN
-among the models, the race: each model's fastest deployable streaming run over Fast-SCNN's, per
-round, as the median ratio over rounds and its range.
-`--train-steps N` adds training throughput (forward, loss, backward and an Adam step at the
-precision `precision=auto` picks). `--folds` times each model again after the rewrites of
-`dflow.deploy.folds` (each its own row, "<model> (<fold> fold)"), with their time ratios per round.
-
-A table goes to the terminal, then the race, the speed targets (`TARGET_MS`: the paper's per-frame
-times of D-Flow_small and D-Flow, streaming; `PEAK_SHARE_TARGET`: the recurrent step's share of
-the convolution peak) and the ratios; the whole result is written to `--out` and printed as JSON
-on the last line. Figures: docs/results.md.
+Only the deployable engines (what `dflow.Segmenter` runs: eager, ONNX Runtime, OpenVINO) count in
+the race and the targets; compiled PyTorch is a bench row only. Usage:
+docs/deploy.md#measure-speed-dflow-bench; figures: docs/results.md.
 """
 
 from __future__ import annotations
@@ -79,9 +45,9 @@ from dflow.models.base import SegmentationModel
 from dflow.output.tables import markdown_table
 
 DEFAULT_MODELS = ["context_flow", "dflow_cpu", "dflow_small", "fastscnn"]
-# the paper's figures on a GTX 1060 (Table "Quantitative Results"): ms per frame
+# the paper's ms per frame (Table "Quantitative Results"): docs/results.md
 TARGET_MS = {"dflow_small": 19.0, "dflow": 41.0}
-PEAK_SHARE_TARGET = 0.5
+PEAK_SHARE_TARGET = 0.5  # a recurrent step's share of the convolution peak (PEAK_CONVS)
 
 
 def split_models(text: str) -> list[str]:

@@ -1,11 +1,7 @@
 """`dflow <command> [arguments]`: one entry point for every dflow command.
 
-    dflow train model=dflow_small data=spl loss=focal     same as python -m dflow.train ...
-    dflow --help                                          the commands, a line each
-    dflow <command> --help                                that command's own usage
-
-`dflow X ...` and `python -m dflow X ...` run exactly what `python -m dflow.X ...` runs, with the
-same arguments: Hydra overrides for train, eval and summary, flags for the others.
+`dflow X ...` runs exactly what `python -m dflow.X ...` runs, with the same arguments: Hydra
+overrides for train, eval and summary, flags for the others.
 """
 
 from __future__ import annotations

@@ -1,29 +1,8 @@
 """Evaluate trained and eval-only models on one split: `python -m dflow.eval ckpt_path=...`.
 
-    python -m dflow.eval ckpt_path=<run>/checkpoints/<best>.ckpt          one trained model
-    python -m dflow.eval model=adaptive_mean                               one eval-only model
-    python -m dflow.eval runs=<sweep dir> 'models=[adaptive_mean,distance_transform]'
-    python -m dflow.eval ckpt_path=... 'engines=[onnxruntime,openvino,onnxruntime-int8]'
-
-Every model is scored on the same clips of `split` (the test split by default) with the same
-callbacks as training's test: streamed over each whole sequence with the state carried, as it is
-deployed (Dice, IoU, exact-label Dice, temporal agreement, and Dice over each sequence's first and
-last frames), and in windows from a zero state (Dice, IoU, silhouette, Dice against exact labels
-where the data set has them, temporal agreement), and the inference profile at batch 1. The run
-folder gets
-
-    metrics.json     {"split", "data", "models": {label: {metric: value}}}  (also the last line printed)
-    results.md       the table, one row per model
-    qualitative.png  a row per test frame: the frame, its label, then each model's prediction
-    stream_drift.csv streaming Dice and the state's RMS value by frame index, per model
-    stream_drift.png the same drawn: does accuracy fall, or the state grow, as the state ages?
-    stream_sequences.csv streaming Dice per model and sequence, with the field's predicted and
-                     labelled share of its pixels: which sequences fail, under- or over-segmented
-
-A checkpoint's folder names it in tables (its run's `label`, else its overrides). With `engines`,
-each trained model is also exported and streamed in each deployment engine (ONNX Runtime,
-OpenVINO; fp32, bf16 or int8: `dflow.evaluation.engines`), a row per engine labelled
-`<model> @ <engine>`, with its streaming Dice against PyTorch fp32's and its own ms per frame.
+Every model is scored on the same clips with the callbacks of training's test, streamed and in
+windows, so its row compares with the others and with its run's own test. Usage and the files
+written: docs/evaluation.md#dflow-eval; the metrics: docs/evaluation.md#the-metrics.
 """
 
 from __future__ import annotations

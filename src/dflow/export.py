@@ -1,25 +1,8 @@
 """Export a trained model to ONNX (and OpenVINO IR), with the recurrent state as explicit inputs
 and outputs, optionally quantized to int8.
 
-    python -m dflow.export <checkpoint | 'model=... cell=...'> [--out model.onnx] [--mode streaming|window] [--size WxH]
-        [--window K] [--opset 18] [--frames 8] [--engine onnxruntime|openvino] [--fold auto|none|colour|flows]
-        [--int8 --calibration train|<video or image folder> [--calibration-frames 48]]
-    python -m dflow.export <checkpoint> --weights-only <out.ckpt>
-
-The exported contract (inputs, outputs, the state fed back, the `dflow` metadata) is described in
-`dflow.deploy.onnx`. `--engine openvino` also writes the OpenVINO IR (`<name>.xml` and `.bin`)
-beside the .onnx. `--int8` writes `<name>.int8.onnx` too, quantized by ONNX Runtime's static
-quantization (`dflow.deploy.quantize`) and calibrated on `--calibration`: `train`, the frames of
-the run's own training split (its `.hydra/config.yaml` names it), or a video or image folder.
-Hydra overrides instead of a checkpoint export that model untrained (default --out:
-outputs/export/model.<mode>.onnx), to try a runtime and the state contract before training.
-
-`--weights-only` writes the checkpoint less its optimiser and loop states instead (what a robot,
-a fine-tune's `init=` or a pretrained model in `dflow/models/weights/` needs), and exports nothing.
-
-After writing, every file is run in its engine over `--frames` random frames (the state fed back)
-beside PyTorch, and the largest absolute difference is printed (for int8 it measures the
-quantization, not a fault).
+Each file written is run beside PyTorch; for int8 the difference printed measures the quantization,
+not a fault. Usage: docs/deploy.md#export-to-onnx-with-the-state; the contract: `dflow.deploy.onnx`.
 """
 
 from __future__ import annotations
@@ -57,6 +40,8 @@ def calibration(source: str, checkpoint: Path, size: tuple[int, int], frames: in
 
 
 def write_weights_only(checkpoint: str, out: Path) -> int:
+    """The checkpoint less its optimiser and loop states: what a robot, a fine-tune's `init=` or a
+    pretrained model in `dflow/models/weights/` needs."""
     import torch
 
     from dflow.models.checkpoint import read_checkpoint

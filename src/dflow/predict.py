@@ -1,21 +1,6 @@
 """Run a trained model over a video, an image folder or a camera, frame by frame.
 
-    python -m dflow.predict <checkpoint, .onnx, .xml or 'model=...'> <video | image folder | camera index> [--out DIR]
-        [--overlay] [--no-masks] [--mode streaming|window] [--window K] [--size WxH]
-        [--max-frames N] [--device cpu|cuda] [--precision fp32|bf16] [--overwrite]
-        [--engine torch|onnxruntime|openvino] [--threads N] [--fold auto|none|colour|flows] [--as-labels]
-
-Writes `<out>/masks/<frame name>.png` (0 or 255, at the input's size; video and camera frames are
-numbered) and, with `--overlay`, `<out>/overlay.mp4` (H.264) or `overlay.webm` (VP8), the first
-a browser plays that this OpenCV build writes, else `overlay.mp4` in MPEG-4 Part 2: the input with
-the predicted target area tinted magenta. Streaming mode (the default) carries the model's state from frame to frame.
-Prints frames per second at the end, for the model alone and end to end (reading and writing
-included), and the same figures as JSON on the last line. `--as-labels` writes the masks as draft
-labels to correct in a labelling tool: `<sequence>/labels/<frame>.png` beside a `<sequence>/frames`
-source (dflow's label format: 8-bit, 0 and 255), and `cvat_segmentation_mask.zip` beside them in
-CVAT's Segmentation Mask layout (its import, label `target`). `--engine` runs the model in ONNX
-Runtime or OpenVINO (a checkpoint is exported on loading; an int8 file runs in int8): see
-`dflow.Segmenter`.
+Usage: docs/deploy.md; `--as-labels`, draft labels to correct: docs/data.md#your-own-recordings.
 """
 
 from __future__ import annotations

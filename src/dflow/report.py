@@ -1,24 +1,7 @@
 """Gather training runs into one table and plot their learning curves: `python -m dflow.report <dir>`.
 
-    python -m dflow.report logs/train/multiruns/<time>          a sweep
-    python -m dflow.report outputs/ablation --out reports/abl     any folder of runs
-
-Every folder under <dir> with a metrics.json of dflow.train is a run. Writes to --out (default
-<dir>): report.md and report.csv (one row per run: its label, overrides, parameters, epochs,
-train time, best val Dice, test metrics, inference profile, and a dead model's verdict) and
-learning_curves.png (train and val loss and val Dice, streaming and window, per epoch, one panel
-per run, from each run's history.csv), like the paper's appendix.
-`--eval NAME=FOLDER` (repeatable) adds the scores a `dflow.eval runs=<dir> ...` result folder
-holds for these runs' checkpoints as columns `NAME: Dice (streaming)`, `(window)` and `exact
-(streaming)`: the same runs scored on another data set (a domain-shifted one) or split.
-`--bench NAME=FILE` (repeatable, one per CPU class) adds the race table (race.md, and at the end of
-report.md): one row per model whose seeds are among the runs and which every bench timed, with its
-fastest deployable ms per bench against Fast-SCNN's, its streaming Dice (in-domain, exact labels,
-each --eval) and temporal agreement over seeds, and its training minutes.
-Runs that differ only in their seed (a `-m seed=1,2,3` sweep, or runs sharing a `label`) form a
-group: report.md then ends with a table of each group's mean ± standard deviation (n - 1) and n
-for every metric, and groups.csv holds the same numbers. The last line printed is a JSON object
-with the paths written, the rows and the groups.
+Runs that differ only in their seed form a group, reported as mean ± standard deviation, so a
+recipe is judged over its seeds, not by one lucky run. Usage: docs/evaluation.md#dflow-report.
 """
 
 from __future__ import annotations

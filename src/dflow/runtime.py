@@ -1,18 +1,8 @@
 """The C++ streaming runtime (`runtime/`): build it, run its Python twin, time both, stream a match.
 
-    dflow runtime config [--cmake | --source]      the OpenVINO CMake folder and the runtime's sources
-    dflow runtime build [--out build/runtime]      CMake + the C++ compiler, against the openvino wheel
-    dflow runtime segment MODEL --input FRAMES --size WxH [--format yuyv]    dflow-stream's twin, in Python
-    dflow runtime bench [--models dflow_cpu,fastscnn] [--camera 640x480] [--classes own,AVX2] [--threads 2,1]
-    dflow runtime match CKPT [--frames 36000]      a match without a reset: C++ and Segmenter, flat or not
-
-`segment` streams the frames `dflow-stream` streams (a raw file or a folder of raw frames) through
-`dflow.Segmenter` on OpenVINO and prints the same summary, so the two runtimes are compared on one
-model, engine and input. `bench` times both (median ms per frame over interleaved rounds, and the
-resident memory of each process) per model, CPU class and thread count. `match` chains the test
-sequences of a checkpoint's run, cuts included, to `--frames` frames without a reset and reports
-whether memory, time and each sequence's Dice stay flat, and how many frames the state needs to
-recover after a cut.
+`segment` streams the frames `dflow-stream` streams through `dflow.Segmenter` on OpenVINO and
+prints the same summary, so the two runtimes are compared on one model, engine and input. Usage:
+docs/deploy.md#on-the-robot-in-c-runtime; figures: docs/results.md#the-c-runtime.
 """
 
 from __future__ import annotations

@@ -1,9 +1,7 @@
 """Parameters per module and FLOPs per frame: `python -m dflow.summary model=NAME [overrides]`.
 
-FLOPs are counted by `torch.utils.flop_counter.FlopCounterMode` (a multiply-add counts as two)
-for one new frame at the data resolution: one recurrent step from a zero state for a recurrent
-model, a one-frame clip otherwise. With `profile=true` it also times the model at batch 1 (see
-`dflow.evaluation.profiling`). The last line printed is a JSON object.
+FLOPs are those of one new frame as deployed (`dflow.evaluation.profiling.flops_per_frame`);
+`profile=true` also times the model at batch 1. The last line printed is a JSON object.
 """
 
 from __future__ import annotations

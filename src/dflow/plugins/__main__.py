@@ -1,10 +1,10 @@
 """`python -m dflow.plugins [--check] [--traceback] [--json]`: what is registered, from where.
 
-Lists every registered cell, model, loss, data set and colour space with its origin (built-in, an
-installed package and its version, or a local folder), then every plugin found with the items
-and configs it adds, and where plugins were looked for. `--check` runs the cell contract
-(`dflow.testing.check_cell`) on every registered cell. Exits with 1 when a plugin failed to load
-or a cell failed its check, so a plugin's own CI can run it.
+Every registered cell, model, loss, data set and colour space with its origin, then every plugin
+found with what it adds. Exits with 1 when a plugin failed to load or a cell its check, so a
+plugin's own CI can run it.
+
+Usage: docs/plugins.md#where-plugins-are-found.
 """
 
 from __future__ import annotations
