@@ -51,22 +51,10 @@ class QualitySums(Metric):
 
 
 class SegmentationQuality(Callback):
-    """At validation and test: IoU, the silhouette score, Dice against exact labels where the data
-    set has them, and temporal agreement, logged as `<split>/<name>`.
-
-    - iou: |P & T| / |P | T| pooled over the split's pixels, like Dice.
-    - silhouette: mean over images of the predicted mask's silhouette in `features` colour
-      space, on `sample_size` seeded pixels per image (`dflow.evaluation.metrics`); images whose mask has
-      one class are counted in silhouette_one_class instead.
-    - dice_exact: Dice against the exact labels (the synthetic sets write them).
-    - temporal_agreement: mean fraction of pixels on which the predictions for two consecutive
-      clips of a sequence agree (clips `data.eval_clip_stride` frames apart), next to
-      label_temporal_agreement, the same figure for the labels.
-
-    Under DDP each process sees one contiguous share of the split; the sums (`QualitySums`) are
-    added up over the processes, and the pair of clips at each boundary between two shares is
-    counted too, so the figures are those one process would give.
-    """
+    """At validation and test: IoU, silhouette, Dice against exact labels where the data set has them,
+    and temporal agreement, logged as `<split>/<name>` (definitions: docs/evaluation.md#the-metrics).
+    Under DDP the sums (`QualitySums`) are added over the processes and the pair of clips at each
+    boundary between two shares is counted too, so the figures are those one process would give."""
 
     def __init__(
         self, sample_size: Annotated[int, Range(2)] = 1024, features: str = "rgb", seed: Annotated[int, Range(0)] = 0

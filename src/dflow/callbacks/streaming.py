@@ -1,8 +1,5 @@
-"""StreamingQuality: at validation and test, every sequence of the split streamed from its first
-frame to its last with the state carried, as the model is deployed; logged as `<split>/dice_stream`
-(the headline, which picks the best checkpoint), `iou_stream`, `dice_exact_stream`,
-`temporal_agreement_stream`, `target_predicted_stream` and the drift pair `dice_stream_first` / `dice_stream_last` (with
-`window_drift`, also their window-mode control `dice_window_first` / `dice_window_last`)."""
+"""StreamingQuality: at validation and test, every sequence streamed with the state carried, as
+deployed; `<split>/dice_stream` picks the best checkpoint (docs/evaluation.md#the-metrics)."""
 
 from __future__ import annotations
 
@@ -20,15 +17,9 @@ log = logging.getLogger(__name__)
 
 
 class StreamingQuality(Callback):
-    """Streams the split's sequences at the end of each validation and test epoch.
-
-        Under DDP each process streams every `world_size`-th sequence and the counts are added up, so
-        the figures are those one process would give. A split without sequences of two frames or more
-        (single images) has nothing to stream: `dice_stream` is then the window-mode Dice, and a log
-        line says so. Sequences no longer than the task's warm-up (`task.warmup`) are named in the log
-        and left out. With `frame_curves`, `curves[split]` keeps the counts by frame index (this
-    process's sequences).
-    """
+    """Streams the split's sequences at the end of each validation and test epoch. Under DDP each
+    process streams every `world_size`-th sequence and the counts are summed. A split of single
+    images logs its window-mode Dice as `dice_stream`; sequences within `task.warmup` are left out."""
 
     def __init__(
         self,
@@ -36,11 +27,10 @@ class StreamingQuality(Callback):
         window_drift: Annotated[bool, Note("also window-mode Dice on those frames")] = False,
         frame_curves: Annotated[bool, Note("keep the counts and state RMS by frame index")] = False,
     ):
-        """window_drift: also score the drift frames in window mode (data.clip_len frames from a
-        zero state), `dice_window_first` / `_last`, the control for frames that are simply harder;
-        it costs 2 * drift_frames windows per sequence. frame_curves: keep `curves[split]`, the
-        counts and the state's RMS by frame index (dflow.eval's drift figure; the RMS costs a pass
-        over the state every frame, so training leaves it off)."""
+        """window_drift: also the drift frames in window mode (`dice_window_first` / `_last`), the control
+        for frames that are simply harder, at 2 * drift_frames windows a sequence. frame_curves: keep
+        `curves[split]` by frame index (dflow.eval's drift figure); off in training, as the RMS costs a pass
+        over the state every frame."""
         self.drift_frames = int(drift_frames)
         self.window_drift = bool(window_drift)
         self.frame_curves = bool(frame_curves)

@@ -1,2 +1,2 @@
-"""Evaluation: metrics (Dice, silhouette, temporal agreement), inference profiling, figures, and
-reading the folders of finished runs."""
+"""Evaluation: metrics, streaming scores, inference profiling, the bench's and the match's runners,
+and reading the folders of finished runs."""

@@ -1,17 +1,8 @@
 """The bench's plan and runner: which settings `dflow.bench` times, and timing them all interleaved.
 
-A plan is the list of (engine, precision) pairs and thread counts that can run here, with a note
-for each one asked for that cannot (a precision the CPU class lacks, an engine that cannot be
-capped to an emulated class). The runner makes one caller per model x engine x precision x
-threads x mode and times them round by round: in each of `rounds` rounds every caller streams
-`frames` frames in turn. On a shared machine the speed drifts over minutes, often by more than
-two models or engines differ by; interleaved, every caller sees the same drift, so the ratios of
-their times hold where one median after another's does not (the race's ratios are per round, then
-their median).
-
-A run is *deployable* when its engine is one that `dflow.Segmenter`, `dflow predict` and
-`dflow export` run: eager PyTorch, ONNX Runtime and OpenVINO. Compiled PyTorch is timed beside
-them, as a bench row only.
+Interleaved, round by round, because a shared machine's speed drifts over minutes by more than two
+models or engines differ by: every run sees the same drift, so per-round ratios hold where one
+median after another's does not. Usage: docs/deploy.md#measure-speed-dflow-bench.
 """
 
 from __future__ import annotations
@@ -35,7 +26,6 @@ TORCH_ENGINES = ("eager", "compiled")
 EXPORTED_ENGINES = ("onnxruntime", "openvino")
 ENGINES = TORCH_ENGINES + EXPORTED_ENGINES
 DEPLOYABLE = ("eager", "onnxruntime", "openvino")
-# the precisions each engine runs
 ENGINE_PRECISIONS = {
     "eager": ("fp32", "bf16"),
     "compiled": ("fp32", "bf16"),

@@ -1,24 +1,9 @@
-"""What this machine computes with: its CPU class (which one a timing was measured on), the
-robot-class profile that emulates a robot's core on any x86 machine, and whether torch.compile
-can build kernels here.
+"""What this machine computes with: its CPU class (the widest vector and matrix hardware PyTorch's
+kernels use), the robot-class profile, and whether torch.compile can build kernels here.
 
-A CPU's class is the widest vector and matrix hardware PyTorch's kernels use on it:
-
-    AMX-bf16   AMX tiles (and AVX-512): bf16 matrix units, where bf16 autocast pays
-    AVX-512    512-bit vectors, fp32 (bf16 only emulated)
-    AVX2       256-bit vectors with FMA, fp32
-    SSE        128-bit vectors only, no AVX or FMA (an Atom such as a Nao V6's E3845)
-
-It is read from the processor's flags in /proc/cpuinfo, capped by what the kernel libraries are
-told to use: oneDNN (convolutions) by `ONEDNN_MAX_CPU_ISA`, ATen and inductor's generated code
-(element-wise work) by `ATEN_CPU_CAPABILITY`, and MKL (the GEMM under 1x1 convolutions and matrix
-products) by `MKL_ENABLE_INSTRUCTIONS`, or at SSE by `MKL_CBWR=COMPATIBLE`, its SSE2 path, the
-only setting it honours on AMD CPUs. All are read once, when the process starts using them, so a
-capped class needs a process started with them set (`emulated_env`).
-
-The robot-class profile is the SSE class on 1 thread in fp32: `ROBOT_ENV` caps the libraries at
-SSE, and the bench then times one thread. On the same machine it is slower than a robot's
-own core by the clock ratio at most; it is an emulation, and every figure made under it says so.
+oneDNN, ATen and MKL each read their ISA cap once, at first use, so a capped class needs a process
+started with it set (`emulated_env`); at SSE, MKL takes `MKL_CBWR=COMPATIBLE`, the only cap it
+honours on AMD CPUs. Usage: docs/deploy.md#measure-speed-dflow-bench.
 """
 
 from __future__ import annotations

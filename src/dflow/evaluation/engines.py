@@ -1,17 +1,8 @@
 """Deployment engines in evaluation: a trained model's streaming scores in each, beside PyTorch
 fp32 (`score_engines`), and the bench's exports (`ExportedFiles`).
 
-The scores: `dflow.eval engines=[onnxruntime,openvino,onnxruntime-int8,openvino-bf16]`.
-`dflow.eval engines=[onnxruntime,openvino,onnxruntime-int8,openvino-bf16]`.
-
-An engine is `<runtime>[-<precision>]`: runtime onnxruntime or openvino, precision fp32 (the
-default), bf16 (OpenVINO, where the CPU computes it natively) or int8 (either runtime; the model
-is quantized by `dflow.deploy.quantize`, calibrated on the training split's frames, never on the
-split scored). The model is exported once (streaming, at the data's size) into a scratch folder,
-and every engine streams the same sequences as the PyTorch row, the state carried, through
-`dflow.evaluation.streaming.count_sequences`. Each engine's row has the streaming metrics, the
-difference of its streaming Dice from PyTorch fp32's (`dice_stream_vs_torch`; the fp32 engines
-should be within 0.005, an int8 row states its drop), and its own ms per frame over those frames.
+int8 is calibrated on the training split's frames, never on the split scored. Usage:
+docs/deploy.md#engines-onnx-runtime-openvino-and-int8.
 """
 
 from __future__ import annotations
@@ -95,7 +86,8 @@ def score_engines(
     torch_dice: float | None,
     calibration_frames: int = 48,
 ) -> dict[str, dict[str, float]]:
-    """{engine spec: metrics} for one trained model (see the module docstring)."""
+    """{engine spec: streaming metrics, `ms_per_frame` and `dice_stream_vs_torch`} for one trained
+    model, exported once and streamed through each engine on the sequences PyTorch's row streams."""
     from dflow.deploy.onnx import export_onnx
     from dflow.deploy.quantize import quantize, split_sequences
     from dflow.deploy.runtimes import open_model

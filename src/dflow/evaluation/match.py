@@ -1,14 +1,9 @@
 """A match without a reset (`dflow runtime match`): a checkpoint's test sequences chained, cuts
-included, streamed to `frames` frames through the C++ runtime and through `Segmenter`, both on
-OpenVINO, the state never reset.
+included, streamed through the C++ runtime and through `Segmenter`, both on OpenVINO, the state
+never reset.
 
-Reported per runtime: the median ms per frame and the resident memory over the first and the last
-1,000 frames (flat: within 5%); each sequence's Dice on its first pass after a cut (the second pass:
-on the first, the first sequence starts from a fresh state) and on its last pass (the state neither
-drifts nor saturates: within 0.005), and beside them its Dice from a fresh state (what a reset at
-the cut would give); and after each cut, the carried state's mask agreement with a fresh state's
-at a few frames after it, and how many frames it needs until that agreement stays at `agree` or
-more for the rest of the sequence.
+A sequence's Dice is taken on its second pass, not its first: on the first, the first sequence
+starts from a fresh state, not after a cut. Figures: docs/results.md#a-match-without-a-reset.
 """
 
 from __future__ import annotations

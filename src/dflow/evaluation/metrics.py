@@ -1,15 +1,8 @@
 """Segmentation measures beyond Dice: the silhouette score of a predicted mask, and temporal agreement.
 
-Silhouette (Rousseeuw 1987), the paper's model-free measure of segmentation consistency: the
-pixels of an image are two clusters, target and background, as the predicted mask says; each
-sampled pixel i has a(i), its mean colour distance to the other pixels of its own cluster, and
-b(i), its mean distance to the pixels of the other cluster, and
-
-    s(i) = (b(i) - a(i)) / max(a(i), b(i))        (0 for a pixel alone in its cluster)
-
-The image's score is the mean of s(i) over a fixed-size pixel sample, exactly what scikit-learn's
-`silhouette_score` gives on that sample. A mask of one class has no silhouette: it is counted,
-never averaged in as a number.
+The silhouette (Rousseeuw 1987) is the paper's model-free measure of segmentation consistency; on
+the same pixel sample it equals scikit-learn's `silhouette_score`. Definitions:
+docs/evaluation.md#the-metrics.
 """
 
 from __future__ import annotations
@@ -57,14 +50,10 @@ def silhouette_scores(features: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]
 
 
 class SilhouetteScore:
-    """Silhouette of predicted masks over colour features, on a seeded pixel sample per image.
-
-    update(frames: (B, 3, H, W) RGB in [0, 1], masks: (B, 1, H, W) or (B, H, W) bool, keys: (B,)
-    ints or None); compute() -> {"silhouette": mean over two-class images (nan if none),
-    "silhouette_images": n, "silhouette_one_class": images whose mask had one class}. With `keys`
-    (an image's place in its data set) an image's pixels are drawn from (seed, key) alone, so two
-    models, or the processes sharing a split, score each image on the same pixels; without them
-    the draws follow one another from the seed, which `reset()` restarts."""
+    """Silhouette of predicted masks over colour features, on a pixel sample seeded by each image's key
+    (its place in its data set), so every model and process scores an image on the same pixels.
+    update(frames, masks, keys); compute() -> {"silhouette" (nan if no image had two classes),
+    "silhouette_images", "silhouette_one_class"}."""
 
     def __init__(self, sample_size: int = 1024, features: str = "rgb", seed: int = 0):
         if sample_size < 2:

@@ -1,12 +1,7 @@
 """Inference cost of a model at batch 1: milliseconds per frame, FLOPs and parameters.
 
-Two ways to segment a stream, both timed on the same frames after a warm-up, no data loading:
-
-    window     the paper's: the last `clip_len` frames through `forward` for every new frame
-    streaming  a recurrent model's `step`: one new frame and the carried state
-
-Single-frame models have one way: `forward` on one frame. Timing runs the model eagerly in its
-own dtype (fp32 unless cast), in inference mode, with the current torch thread count.
+Timed eagerly on frames made in memory, with the current thread count, so a figure is the model's
+alone. Definitions: docs/evaluation.md#the-metrics.
 """
 
 from __future__ import annotations
@@ -103,13 +98,9 @@ def frame_times(
     forward: Callable | None = None,
     channels_last: bool = False,
 ) -> list[float]:
-    """Milliseconds per new frame at batch 1 on frames made in memory (no data loading), in one mode:
-
-        streaming  a recurrent model's `step`, the state carried from frame to frame
-        window     the last `clip_len` frames through `forward`, from a fresh state
-        (a model without state: `forward` on the newest frame, whatever the mode)
-
-    `step` and `forward` default to the model's own (eager); pass compiled ones to time those."""
+    """Milliseconds per new frame at batch 1, in one mode: `streaming` steps a recurrent model, the
+    state carried; `window` runs the last `clip_len` frames from a fresh state; a model without state
+    runs `forward` on the newest frame. Pass compiled `step` or `forward` to time those."""
     device = model_device(model)
     dtype = next((p.dtype for p in model.parameters()), torch.float32)
     fmt = torch.channels_last if channels_last else torch.contiguous_format

@@ -1,8 +1,4 @@
-"""Run folders of dflow.train, as dflow.eval and dflow.report find them.
-
-A run folder holds `metrics.json` (written at the end of a run), `history.csv`, `checkpoints/`
-and Hydra's `.hydra/` (the composed config and the command-line overrides).
-"""
+"""Run folders of dflow.train (their layout: docs/training.md), as dflow.eval and dflow.report find them."""
 
 from __future__ import annotations
 

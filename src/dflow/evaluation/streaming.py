@@ -1,29 +1,10 @@
-"""Scoring a model the way it is deployed: every sequence run from its first frame to its last,
-one frame at a time, the state carried, as `dflow.Segmenter` streams it on a robot.
+"""Scoring a model the way it is deployed: every sequence streamed from its first frame to its
+last, one frame at a time, the state carried, as `dflow.Segmenter` streams it.
 
-For each frame the model sees the frame alone (a recurrent model: `step` with the state of the
-frames before; a model without a state: its forward on that frame), in fp32 and eagerly, as the
-Segmenter's defaults do; the mask is `logits > logit_threshold`. The counts are pooled over every
-labelled frame of every sequence (an unlabelled one is streamed through and not scored), as the
-window-mode Dice is pooled over clips:
-
-    dice_stream                 2 |P & T| / (|P| + |T|)        over all frames
-    iou_stream                  |P & T| / |P | T|
-    dice_exact_stream           Dice against the exact labels, where every sequence has them
-    temporal_agreement_stream   the mean fraction of pixels on which consecutive frames' masks agree
-    target_predicted_stream     the fraction of all pixels predicted as the target (0 or 1: a
-                                dead model, which predicts one class everywhere)
-    dice_stream_first/_last     Dice over each sequence's first and last `drift_frames` frames (at
-                                most half of it each): how far the carried state drifts as it ages
-    dice_window_first/_last     with `window`: window-mode Dice on those same frames (each frame's
-                                mask from the `window` frames up to it, from a zero state), the
-                                control that tells drift from frames that are simply harder: a
-                                state that drifts loses more against window mode at the end than
-                                at the start
-
-`FrameCurves` keeps the same counts by frame index, pooled over sequences, beside the state's
-root-mean-square value at that index: Dice against the age of the state, and whether the state
-grows with it (`dflow.eval` draws both in stream_drift.png).
+Counts are pooled over every labelled frame (an unlabelled one is streamed, not scored), as the
+window-mode Dice is pooled over clips. `dice_window_first`/`_last` are the control for the drift
+pair: a drifting state loses more against window mode at a sequence's end than at its start, and
+frames that are simply harder lose at both. Metrics: docs/evaluation.md#the-metrics.
 """
 
 from __future__ import annotations
@@ -99,7 +80,7 @@ class StreamCounts:
         return "no target" if predicted == 0 else "only target"
 
     def metrics(self) -> dict[str, float]:
-        """The streaming figures (see the module docstring); NaN where nothing was counted."""
+        """The streaming figures (docs/evaluation.md#the-metrics); NaN where nothing was counted."""
         union = self.tp + self.fp + self.fn
         found = {
             "dice_stream": dice(self.tp, self.fp, self.fn),
@@ -208,12 +189,9 @@ def stream_masks(
     states: list | None = None,
     factor: int = 1,
 ) -> Iterator[Tensor]:
-    """The predicted mask, (H, W) bool, of each frame of one sequence, the state carried from its
-    first frame (a fresh state, as after `Segmenter.reset()`). With `states`, the state's RMS
-    value after each frame is appended to it (NaN for a model without a state). factor > 1 runs
-    the model on frames that many times smaller per side (block means) and scales its logits back
-    to the frame's size (`dflow.models.resolution`). A net with channels-last weights
-    (`channels_last_copy`) is given channels-last frames."""
+    """The (H, W) bool mask of each frame of one sequence, the state carried from a fresh one.
+    `states` collects the state's RMS after each frame (NaN without a state); factor > 1 runs the model
+    on frames that many times smaller per side and scales its logits back (`dflow.models.resolution`)."""
     device = next((p.device for p in net.parameters()), torch.device("cpu"))
     channels_last = has_channels_last_weights(net)
     state = None
