@@ -1,8 +1,7 @@
 """dflow: real-time spatio-temporal target-area segmentation (D-Flow and friends).
 
-Importing the package connects the registries (`dflow.registry`) to the plugin loader
-(`dflow.plugins`), so a name no built-in provides is looked up among the plugins; neither module
-nor torch is imported until a registry is first asked.
+Importing it connects the registries to the plugin loader, so a name no built-in provides is looked
+up among the plugins; neither module, nor torch, is imported until a registry is first asked.
 """
 
 from dflow import registry as _registry

@@ -1,11 +1,8 @@
 """Colour spaces: fixed (not learned) transforms from RGB in [0, 1], run inside the network.
 
-The network always takes RGB, so an exported model has one image input; each flow converts
-to its own colour space. Conventions follow OpenCV's float conversions (`cv2.COLOR_RGB2YUV`,
-`cv2.COLOR_RGB2HSV`), except that hue is scaled from degrees to [0, 1) so every channel has
-the same range.
-
-Every transform: (..., 3, H, W) in [0, 1] -> (..., C, H, W).
+Inside, so that an exported model has one RGB input whatever its flows' colour spaces. They follow
+OpenCV's float conversions (`cv2.COLOR_RGB2YUV`, `cv2.COLOR_RGB2HSV`), but hue is scaled to [0, 1)
+so that every channel has the same range.
 """
 
 from __future__ import annotations

@@ -1,9 +1,6 @@
 """The errors a user can cause (a config value, a file, a checkpoint) and fix, and how every
-command reports them.
-
-dflow's commands print these as one line, `dflow.<command>: <what is wrong and what would fix
-it>`, on stderr and exit with code 2 (`user_errors`); anything else is a bug and keeps its
-traceback.
+command reports them: one line on stderr and exit code 2 (`user_errors`); any other error is a bug
+and keeps its traceback.
 """
 
 from __future__ import annotations

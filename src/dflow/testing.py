@@ -1,31 +1,15 @@
 """Contract checks for plugin authors: does a cell behave as D-Flow and the deployment tools expect?
 
-```python
-from dflow.testing import check_cell
+    from dflow.testing import check_cell
 
-def test_my_cell_keeps_the_contract():
-    check_cell("mycell")                    # a registered name, a class, or a built cell
-```
+    def test_my_cell_keeps_the_contract():
+        check_cell("mycell")  # a registered name, a class, or a built cell
 
-`check_cell` builds the cell in float64 (so equalities hold to 1e-10), runs every check below and
-raises `CellContractError` listing each failed check with what to change; it returns the names of
-the checks that passed. The same checks run from the command line: `python -m dflow.plugins --check`.
-
-    interface           an nn.Module with in_channels, out_channels, init_state, step and forward
-    shapes              forward: (B, T, C_in, H, W) -> (B, T, C_out, H, W); step: (B, C_in, H, W) ->
-                        (B, C_out, H, W); the state is a tuple of tensors whose first dimension is the
-                        batch; at two frame sizes
-    init_state          a tuple of tensors in the dtype asked for; forward without a state starts from it
-    stepping            stepping frame by frame equals the clip forward (outputs and final state)
-    carried_state       two halves with the state carried over equal one pass over the whole clip
-    uses_state          a different initial state changes the output (the cell is recurrent)
-    no_in_place         neither the input nor the state passed in is modified
-    batch_independence  each clip's output depends on that clip alone (in eval mode)
-    wrong_input         a wrong channel count or a 4-D input raises ValueError
-    gradients           every trainable parameter and the input get finite, non-zero gradients
-    float32             it runs in float32 and returns float32
-    export              torch.export captures step() with the state as explicit inputs and outputs, and
-                        the exported program gives the eager result (what ONNX export and streaming need)
+`check_cell` runs the checks of `CHECK_ORDER` (the interface, shapes, the state, stepping against
+the clip forward, clips in a batch kept apart, bad input, gradients, float32, `torch.export`) in
+float64, so equalities hold to 1e-10, and raises `CellContractError` naming each failed check and
+what to change. Usage: docs/plugins.md#write-a-cell-plugin; the same checks from the command line:
+`python -m dflow.plugins --check`.
 """
 
 from __future__ import annotations
@@ -68,7 +52,7 @@ def check_cell(
     atol: float = 1e-10,
     **cell_kwargs: Any,
 ) -> list[str]:
-    """Run the cell contract on `cell` (see the module docstring); returns the passed checks' names.
+    """Run the cell contract on `cell`; returns the passed checks' names, raises CellContractError.
 
     A name or class is built with `in_channels`, `hidden_channels` and `cell_kwargs`; a built cell
     is checked as it is (its own channel counts are used)."""

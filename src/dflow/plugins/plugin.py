@@ -12,7 +12,6 @@ from dflow.registry import REGISTRIES, Registry
 
 PLUGIN_PATH_VARIABLE = "DFLOW_PLUGIN_PATH"
 CONFIGS_GROUP = "dflow.configs"
-# entry-point group -> registry
 GROUPS: dict[str, Registry] = {registry.entry_point_group: registry for registry in REGISTRIES}
 SKIPPED_MODULES = {"conftest", "setup", "conf", "tests", "test"}
 BUILT_IN_MODULES = (
