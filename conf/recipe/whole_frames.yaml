@@ -11,3 +11,6 @@ data:
   train_clip_len: null
   clip_stride: 1
   batch_size: 4
+  augment:                # colour jitter as well: the turf of other venues is not the training set's green
+    saturation: 0.4
+    hue: 0.1
