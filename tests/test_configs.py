@@ -77,17 +77,18 @@ def test_the_test_runs_are_fp32_on_every_cpu(compose_config, debug):
 
 
 def test_auto_compile_follows_its_rule(monkeypatch):
+    from dflow.evaluation import cpu
     from dflow.models import build_model
     from dflow.training import precision
 
     net, handcrafted = build_model("dflow", hidden_channels=[4]), build_model("adaptive_mean")
     many, few = precision.COMPILE_MIN_STEPS, precision.COMPILE_MIN_STEPS - 1
-    monkeypatch.setattr(precision.shutil, "which", lambda name: "/usr/bin/" + name)
+    monkeypatch.setattr(cpu.shutil, "which", lambda name: "/usr/bin/" + name)
     assert precision.resolve_compile("auto", "cpu", net, many)
     assert not precision.resolve_compile("auto", "cpu", net, few)  # too short to pay the compile back
     assert not precision.resolve_compile("auto", "cpu", handcrafted, many)  # nothing to train
     assert precision.resolve_compile(True, "cpu", net, 1) and not precision.resolve_compile(False, "cpu", net, many)
-    monkeypatch.setattr(precision.shutil, "which", lambda name: None)  # no C++ compiler for the CPU backend
+    monkeypatch.setattr(cpu.shutil, "which", lambda name: None)  # no C++ compiler for the CPU backend
     assert not precision.resolve_compile("auto", "cpu", net, many) and not precision.resolve_compile(
         True, "cpu", net, 1
     )
