@@ -1,12 +1,8 @@
 """Train a segmentation model: `python -m dflow.train model=dflow_small data=spl loss=focal`.
 
-A thin task over Hydra's composed config: check it, plan the run (`dflow.training.plan`: the data
-module, the LightningModule, resume, compile, precision, callbacks and loggers), fit (or resume,
-`ckpt_path=last`), test the best checkpoint, and write the final metrics to
-`<run dir>/metrics.json`. Returns the streaming val Dice (`val/dice_stream`;
-the window-mode `val/dice` where nothing streams), so sweepers optimise what deployment sees.
-
-Lightning is imported only once the config has passed its checks: a typo fails in about a second.
+Validate, plan (`dflow.training.plan`), fit, test the best checkpoint, write `metrics.json`.
+Returns the streaming val Dice, so sweepers optimise what deployment sees. Lightning is imported
+only after the config passed its checks, so a mistake fails fast.
 """
 
 from __future__ import annotations
