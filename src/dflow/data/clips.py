@@ -1,15 +1,6 @@
-"""What every data set shares: decoded sequences, clips over them, decode-once caching, and the
-policy for bad samples.
-
-A data set decodes each sequence once into arrays at the network's resolution,
-
-    frames: (N, H, W, 3) uint8 RGB      masks: (N, H, W) bool, True = target
-
-and `ClipDataset` serves clips of `clip_len` consecutive frames labelled by the last frame's mask.
-`ClipDataset` is also the contract of every data set registered in `DATASETS` (the built-in SPL
-folders and SMD videos, and plugins'): see its docstring.
-With `cache="disk"` the decoded arrays are also written under a cache folder (keyed by the source
-files, their sizes and times, and the resolution) and memory-mapped, so later runs skip decoding.
+"""What every data set shares: sequences decoded once at the network's resolution, clips over
+them, the decode cache and the policy for bad samples. `ClipDataset` is also the contract of every
+data set registered in `DATASETS`, the built-in ones and plugins'.
 """
 
 from __future__ import annotations
@@ -111,6 +102,11 @@ def file_signature(paths: Iterable[Path]) -> str:
     return digest.hexdigest()[:16]
 
 
+def decode_cache_folder(cache: CacheMode, cache_dir: str | Path | None) -> Path | None:
+    """Where `data.cache=disk` keeps decoded arrays: `<cache_dir>/decoded`; None keeps them in memory."""
+    return Path(cache_dir).expanduser() / "decoded" if cache == "disk" and cache_dir else None
+
+
 def cached_arrays(
     key: str, decode: Callable[[], dict[str, np.ndarray]], cache_dir: Path | None
 ) -> dict[str, np.ndarray]:
@@ -169,16 +165,22 @@ def _load_entry(folder: Path, key: str, marker: dict) -> dict[str, np.ndarray]:
     return arrays
 
 
-def good_runs(good: np.ndarray) -> list[tuple[int, int]]:
-    """The runs [start, stop) of consecutive True entries of a (N,) bool array."""
-    runs, start = [], None
-    for i, ok in enumerate(list(good) + [False]):
-        if ok and start is None:
-            start = i
-        elif not ok and start is not None:
-            runs.append((start, i))
-            start = None
-    return runs
+def good_parts(sequence: DecodedSequence, good: np.ndarray) -> list[DecodedSequence]:
+    """The runs of good frames ((N,) bool) of a sequence as sequences of their own, named
+    `<name>[start:stop]` unless a run is the whole: no clip spans a bad frame."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], np.asarray(good, bool), [False]]).astype(np.int8)))
+    parts = []
+    for start, stop in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
+        name = sequence.name if (start, stop) == (0, len(good)) else f"{sequence.name}[{start}:{stop}]"
+        arrays = (sequence.frames, sequence.masks, sequence.exact, sequence.labelled)
+        parts.append(DecodedSequence(name, *(None if a is None else a[start:stop] for a in arrays)))
+    return parts
+
+
+def _check_clip_shape(len_key: str, clip_len: int, clip_stride: int) -> None:
+    for key, value in ((len_key, clip_len), ("data.clip_stride", clip_stride)):
+        if value < 1:
+            raise ConfigError(key, f"must be >= 1; got {value}")
 
 
 class ClipDataset(Dataset):
@@ -186,36 +188,25 @@ class ClipDataset(Dataset):
 
     item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
 
-    A registered data set subclasses it and provides
-    - `__init__(root, split, *, clip_len, width, height, clip_stride, augment, cache_dir, ...)`:
-      the data module passes these, and the data config's other keys as keywords; `split` is one of
-      SPLITS; it calls `add_sequence` for each decoded sequence of the split;
-    - `holds_data(root)`: whether a folder holds this data set (else its synthetic stand-in is used);
-    - `synthesize(target, **params)`: write that stand-in to `target` and return its root;
-    - `synthetic_version()`: the stand-in generator's version, part of its cache folder's name;
-    - `bad_samples`: the files skipped under `on_bad_sample=skip`, counted for `dflow.data`.
+    A registered data set subclasses it: its `__init__(root, split, *, clip_len, width, height,
+    clip_stride, augment, cache_dir, ...)` takes what the data module passes, and the data config's
+    other keys as keywords, and calls `add_sequence` for each decoded sequence of the split; it
+    implements the static methods below and counts the files it skips in `bad_samples`.
 
-    With `return_info` (the data module sets it for val and test) an item is (clip, mask, info),
-    info = {"sequence": index, "end": index of the clip's last frame in it, "exact": (1, H, W)
-    exact label where every sequence has one}: what the evaluation callbacks need to score
-    exact labels and agreement between consecutive frames.
+    With `return_info` (val and test) an item is (clip, mask, {"sequence": index, "end": the clip's
+    last frame, "exact": (1, H, W) where every sequence has exact labels}) for the evaluation
+    callbacks. With `clip_masks = "every"` the mask is every frame's, (T, 1, H, W). An item asked
+    for as (index, draw seed, starts), as the stream batches of `dflow.data.streams` do, carries
+    {"start": whether the clip begins its sequence (the carried state is reset there), "first": the
+    clip's first frame in it (for the warm-up)}.
 
-    With `clip_masks = "every"` (the data module sets it for training) the mask is every frame's:
-    (T, 1, H, W). An item asked for as (index, draw seed, starts) (the stream batches of
-    `dflow.data.streams`, where the data module sets `streamed`) is (clip, mask, {"start": starts,
-    "first": index of the clip's first frame in its sequence}): whether the clip begins its
-    sequence (a carried state is reset there), and where the sequence's warm-up frames are.
-
-    Sparse labels (a sequence's `labelled` flags): a clip scored by its last frame ends on a
-    labelled frame; a training clip with every frame's mask needs one labelled frame (a streamed
-    one none: the state runs through it). Training items then carry {"labelled": (T,) or (1,)
-    bool}, the frames of `mask` the loss may be taken on.
+    Sparse labels: a clip scored by its last frame ends on a labelled frame; a training clip with
+    every frame's mask needs one labelled frame, a streamed one none (the state runs through it).
+    Training items then carry {"labelled": (T,) or (1,) bool}, the frames the loss may be taken on.
     """
 
     def __init__(self, clip_len: int, clip_stride: int = 1, augment: bool | dict | None = False):
-        for key, value in (("data.clip_len", clip_len), ("data.clip_stride", clip_stride)):
-            if value < 1:
-                raise ConfigError(key, f"must be >= 1; got {value}")
+        _check_clip_shape("data.clip_len", clip_len, clip_stride)
         self.clip_len = clip_len
         self.clip_stride = clip_stride
         self.augment = build_augment(augment)
@@ -328,9 +319,7 @@ class ClipDataset(Dataset):
         """Serve clips of clip_len frames, clip_stride apart, from the sequences added so far (the
         data module's `data.train_clip_len` for training); returns the names of the sequences now too
         short to give one."""
-        for key, value in (("data.train_clip_len", clip_len), ("data.clip_stride", clip_stride)):
-            if value < 1:
-                raise ConfigError(key, f"must be >= 1; got {value}")
+        _check_clip_shape("data.train_clip_len", clip_len, clip_stride)
         self.clip_len, self.clip_stride = clip_len, clip_stride
         self._build_clips()
         return [s.name for s in self.sequences if len(s.frames) < clip_len]
@@ -353,23 +342,22 @@ class ClipDataset(Dataset):
         # np.array copies: the frames may be a read-only memory map
         frames = torch.from_numpy(np.array(sequence.frames[first : end + 1]))
         clip = frames.permute(0, 3, 1, 2).float().div_(255)
-        if self.clip_masks == "every":
-            mask = torch.from_numpy(np.asarray(sequence.masks[first : end + 1], dtype=np.float32)).unsqueeze(1)
-        else:
-            mask = torch.from_numpy(np.asarray(sequence.masks[end], dtype=np.float32)).unsqueeze(0)
+        every = self.clip_masks == "every"
+        scored = slice(first, end + 1) if every else slice(end, end + 1)  # the frames `mask` holds
+        mask = _float(sequence.masks[scored]).unsqueeze(1) if every else _float(sequence.masks[scored])
         if self.augment is not None:
             generator = None if draw_seed is None else torch.Generator().manual_seed(draw_seed)
             clip, mask = self.augment(clip, mask, generator)
-        labelled = None
+        if self.return_info and starts is None:
+            info: dict[str, Tensor | int | bool] = {"sequence": seq_index, "end": end}
+            if self.has_exact:
+                info["exact"] = _float(sequence.exact[end : end + 1])
+            return clip, mask, info
+        info = {} if starts is None else {"start": bool(starts), "first": first}
         if self._sparse and not self.return_info:  # which frames of `mask` the loss may be taken on
-            frames = slice(first, end + 1) if self.clip_masks == "every" else slice(end, end + 1)
-            labelled = torch.from_numpy(np.array(sequence.is_labelled[frames], dtype=bool))
-        if starts is not None:
-            info = {"start": bool(starts), "first": first}
-            return clip, mask, info if labelled is None else {**info, "labelled": labelled}
-        if not self.return_info:
-            return (clip, mask) if labelled is None else (clip, mask, {"labelled": labelled})
-        info: dict[str, Tensor | int] = {"sequence": seq_index, "end": end}
-        if self.has_exact:
-            info["exact"] = torch.from_numpy(np.asarray(sequence.exact[end], dtype=np.float32)).unsqueeze(0)
-        return clip, mask, info
+            info["labelled"] = torch.from_numpy(np.array(sequence.is_labelled[scored], dtype=bool))
+        return (clip, mask, info) if info else (clip, mask)
+
+
+def _float(masks: np.ndarray) -> Tensor:
+    return torch.from_numpy(np.asarray(masks, dtype=np.float32))

@@ -4,11 +4,9 @@
     <root>/<sequence>/labels/<stem>.png        8-bit, nonzero = target; may be left out for some frames
     <root>/splits.yaml                         optional: {train: [...], val: [...], test: [...]}
 
-Without splits.yaml the sequences are split deterministically, by sequence and never by frame,
-so no test frame has a near-duplicate neighbour in training. A sample is a clip of `clip_len`
-consecutive frames labelled by the mask of its last frame, resized to the network's input.
-A frame may have no label: it is streamed through (training carries the state over it) and never
-scored; each sequence needs one labelled frame at least.
+Without splits.yaml the sequences are split by sequence, never by frame, so no test frame has a
+near-duplicate neighbour in training. An unlabelled frame is streamed through (the state carries
+over it) and never scored.
 """
 
 from __future__ import annotations
@@ -37,8 +35,9 @@ from dflow.data.clips import (
     MissingDataError,
     Split,
     cached_arrays,
+    decode_cache_folder,
     file_signature,
-    good_runs,
+    good_parts,
 )
 from dflow.data.progress import StepProgress
 from dflow.errors import DataError
@@ -54,11 +53,14 @@ JPEG_END = b"\xff\xd9"
 MASK_VALUES = ({0, 255}, {0, 1})  # what a label holds: either pair, or one of its values
 
 
+Labels = tuple[Path | None, ...]  # a sequence's label files, None where a frame is unlabelled
+
+
 @dataclass(frozen=True)
 class Sequence:
     name: str
     frames: tuple[Path, ...]
-    labels: tuple[Path | None, ...]  # None: the frame is unlabelled (streamed through, not scored)
+    labels: Labels
 
 
 def natural_key(text: str) -> list:
@@ -66,45 +68,51 @@ def natural_key(text: str) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
 
 
+def list_frames(frames_dir: Path) -> list[Path]:
+    """The frame files of a frames/ folder in natural order."""
+    frames = (p for p in frames_dir.iterdir() if p.suffix.lower() in FRAME_SUFFIXES and p.is_file())
+    return sorted(frames, key=lambda p: natural_key(p.stem))
+
+
 def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Sequence]:
-    """Every `<root>/<sequence>/frames` folder with its labels (from `label_dir`; None for a frame
-    without one), frames in natural order. A sequence needs at least one labelled frame."""
+    """Every `<root>/<sequence>/frames` folder that holds frames, with its labels from `label_dir`."""
     root = Path(root)
-    sequences: dict[str, Sequence] = {}
     if not root.is_dir():
-        return sequences
+        return {}
+    sequences: dict[str, Sequence] = {}
     for seq_dir in sorted(root.iterdir(), key=lambda p: natural_key(p.name)):
-        frames_dir = seq_dir / "frames"
-        if not frames_dir.is_dir():
-            continue
-        frames = sorted(
-            (p for p in frames_dir.iterdir() if p.suffix.lower() in FRAME_SUFFIXES and p.is_file()),
-            key=lambda p: natural_key(p.stem),
-        )
-        labels = []
-        for previous, frame in zip([None, *frames], frames, strict=False):
-            if previous is not None and previous.stem == frame.stem:
-                raise DataError(
-                    f"frames {previous} and {frame} share the stem '{frame.stem}', so both would take the label "
-                    f"{seq_dir / label_dir / frame.stem}.png; keep one of them"
-                )
-            label = seq_dir / label_dir / f"{frame.stem}.png"
-            labels.append(label if label.is_file() else None)
-        stems = {p.stem for p in frames}
-        orphans = sorted(p for p in (seq_dir / label_dir).glob("*.png") if p.stem not in stems)
-        if orphans:
-            raise MissingDataError(
-                f"label {orphans[0]} has no frame in {frames_dir} ({len(orphans)} label(s) without a frame); "
-                "add the frames or remove the labels"
-            )
-        if frames and not any(labels):
-            raise MissingDataError(
-                f"sequence {seq_dir} has no labelled frame: expected {seq_dir / label_dir}/<frame stem>.png (an 8-bit "
-                "PNG, nonzero = target) for some of its frames; label some, or move the sequence out of the root"
-            )
-        if frames:
-            sequences[seq_dir.name] = Sequence(seq_dir.name, tuple(frames), tuple(labels))
+        if (seq_dir / "frames").is_dir():
+            sequence = _read_sequence(seq_dir, label_dir)
+            if sequence.frames:
+                sequences[sequence.name] = sequence
     return sequences
+
+
+def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
+    """One sequence folder's frames and labels; a sequence with frames needs one labelled frame."""
+    frames = list_frames(seq_dir / "frames")
+    labels_dir = seq_dir / label_dir
+    for previous, frame in zip(frames, frames[1:], strict=False):
+        if previous.stem == frame.stem:
+            raise DataError(
+                f"frames {previous} and {frame} share the stem '{frame.stem}', so both would take the label "
+                f"{labels_dir / frame.stem}.png; keep one of them"
+            )
+    paths = [labels_dir / f"{p.stem}.png" for p in frames]
+    labels = tuple(p if p.is_file() else None for p in paths)
+    stems = {p.stem for p in frames}
+    orphans = sorted(p for p in labels_dir.glob("*.png") if p.stem not in stems)
+    if orphans:
+        raise MissingDataError(
+            f"label {orphans[0]} has no frame in {seq_dir / 'frames'} ({len(orphans)} label(s) without a frame); "
+            "add the frames or remove the labels"
+        )
+    if frames and not any(labels):
+        raise MissingDataError(
+            f"sequence {seq_dir} has no labelled frame: expected {labels_dir}/<frame stem>.png (an 8-bit "
+            "PNG, nonzero = target) for some of its frames; label some, or move the sequence out of the root"
+        )
+    return Sequence(seq_dir.name, tuple(frames), labels)
 
 
 def split_sequences(
@@ -128,11 +136,8 @@ def split_sequences(
             f"val_fraction={val_fraction} and test_fraction={test_fraction} leave no training sequence "
             f"out of {len(order)} in {root}; lower them or write {splits_file}"
         )
-    return {
-        "val": sorted(order[:n_val], key=natural_key),
-        "test": sorted(order[n_val : n_val + n_test], key=natural_key),
-        "train": sorted(order[n_val + n_test :], key=natural_key),
-    }
+    parts = {"val": order[:n_val], "test": order[n_val : n_val + n_test], "train": order[n_val + n_test :]}
+    return {split: sorted(part, key=natural_key) for split, part in parts.items()}
 
 
 def _read_splits(path: Path, names: list[str]) -> dict[str, list[str]]:
@@ -157,9 +162,7 @@ def _read_splits(path: Path, names: list[str]) -> dict[str, list[str]]:
     splits: dict[str, list[str]] = {}
     seen: dict[str, str] = {}
     for key in SPLITS:
-        listed = content.get(key)
-        if listed is None:  # absent, or the key with nothing after it
-            listed = []
+        listed = [] if content.get(key) is None else content[key]  # absent, or the key with nothing after it
         if not isinstance(listed, list):
             raise DataError(
                 f"{path}: '{key}' must be a list of sequence names, {example}; it is a {type(listed).__name__}"
@@ -206,16 +209,9 @@ def _decode(path: Path, flags: int, what: str, formats: tuple[str, ...]) -> np.n
         )
     # OpenCV decodes a cut-off PNG or JPEG with at most a warning, filling the missing rows. The end
     # marker is looked for at the end only: a JPEG's EXIF thumbnail has one of its own.
-    if kind == "PNG" and not raw.endswith(PNG_END):
-        raise BadSampleError(
-            f"{what} {path} is truncated, or has other data after its end (the PNG does not end with its "
-            "IEND chunk); replace it"
-        )
-    if kind == "JPEG" and JPEG_END not in raw[-16:]:
-        raise BadSampleError(
-            f"{what} {path} is truncated, or has other data after its end (no JPEG end marker in its last "
-            "16 bytes); replace it"
-        )
+    if not (raw.endswith(PNG_END) if kind == "PNG" else JPEG_END in raw[-16:]):
+        end = "the PNG does not end with its IEND chunk" if kind == "PNG" else "no JPEG end marker in its last 16 bytes"
+        raise BadSampleError(f"{what} {path} is truncated, or has other data after its end ({end}); replace it")
     try:
         image = cv2.imdecode(data, flags)
     except cv2.error as err:  # OpenCV asserts on a header it refuses, e.g. more than 2**30 pixels
@@ -253,11 +249,10 @@ def _read_mask(path: Path) -> np.ndarray:
 
 
 def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray, bool]:
-    """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label holds values beside
-    0 and 255, or 0 and 1: anti-aliased); BadSampleError names what is wrong."""
+    """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label is soft: it holds
+    values beside 0 and 255, or 0 and 1, as an anti-aliased mask does)."""
     rgb, mask = _read_rgb(frame), _read_mask(label)
-    values = set(np.unique(mask).tolist())
-    soft = not any(values <= allowed for allowed in MASK_VALUES)
+    soft = not any(set(np.unique(mask).tolist()) <= allowed for allowed in MASK_VALUES)
     if rgb.shape[:2] != mask.shape:
         raise BadSampleError(
             f"label {label} is {mask.shape[1]}x{mask.shape[0]} but its frame {frame} is "
@@ -266,7 +261,18 @@ def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.
     return _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0, soft
 
 
-def exact_labels(seq: Sequence, exact_dir: str | None) -> tuple[Path | None, ...] | None:
+def _decode_frame(
+    frame: Path, label: Path | None, exact: Path | None, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray]:
+    """-> (RGB, mask, soft, exact mask) as `_decode_pair`, a mask zeros where its label is None."""
+    no_label = np.zeros((height, width), bool)
+    if label is None:
+        return _resize(_read_rgb(frame), width, height, cv2.INTER_AREA), no_label, False, no_label
+    rgb, mask, soft = _decode_pair(frame, label, width, height)
+    return rgb, mask, soft, no_label if exact is None else _decode_pair(frame, exact, width, height)[1]
+
+
+def exact_labels(seq: Sequence, exact_dir: str | None) -> Labels | None:
     """The exact label of every labelled frame of `seq` in `<sequence>/<exact_dir>/` (None for an
     unlabelled frame), or None unless all exist."""
     if not exact_dir:
@@ -277,31 +283,21 @@ def exact_labels(seq: Sequence, exact_dir: str | None) -> tuple[Path | None, ...
     return paths
 
 
-def _decode_sequence(
-    seq: Sequence, width: int, height: int, exact: tuple[Path | None, ...] | None = None
-) -> dict[str, np.ndarray]:
+def _decode_sequence(seq: Sequence, width: int, height: int, exact: Labels | None = None) -> dict[str, np.ndarray]:
     """Every frame and label of a sequence, decoded once: frames (N, H, W, 3) uint8, masks (N, H, W)
-    bool, labelled (N,) bool (False where a frame has no label; its mask is zeros), good (N,) bool
-    (False where the pair could not be used; its pixels are zeros), soft (N,) bool (a label with
-    values beside 0 and 255, or 0 and 1: anti-aliased), and with `exact` label paths, exact
-    (N, H, W) bool."""
+    bool, labelled (N,) bool, good (N,) bool (False where the frame could not be used), soft (N,)
+    bool, and with `exact` label paths, exact (N, H, W) bool. What a frame lacks is zeros."""
     n = len(seq.frames)
     frames = np.zeros((n, height, width, 3), np.uint8)
-    masks = np.zeros((n, height, width), bool)
-    exact_masks = np.zeros((n, height, width), bool)
+    masks, exact_masks = np.zeros((n, height, width), bool), np.zeros((n, height, width), bool)
     good, soft = np.zeros(n, bool), np.zeros(n, bool)
-    labelled = np.array([label is not None for label in seq.labels], bool)
-    for i, (frame, label) in enumerate(zip(seq.frames, seq.labels, strict=True)):
+    for i, paths in enumerate(zip(seq.frames, seq.labels, exact or (None,) * n, strict=True)):
         try:
-            if label is None:
-                frames[i] = _resize(_read_rgb(frame), width, height, cv2.INTER_AREA)
-            else:
-                frames[i], masks[i], soft[i] = _decode_pair(frame, label, width, height)
-                if exact is not None:
-                    exact_masks[i] = _decode_pair(frame, exact[i], width, height)[1]
+            frames[i], masks[i], soft[i], exact_masks[i] = _decode_frame(*paths, width, height)
             good[i] = True
         except BadSampleError:
             pass
+    labelled = np.array([label is not None for label in seq.labels], bool)
     arrays = {"frames": frames, "masks": masks, "labelled": labelled, "good": good, "soft": soft}
     if exact is not None:
         arrays["exact"] = exact_masks
@@ -352,52 +348,18 @@ class SPLFolder(ClipDataset):
             on_bad_sample=on_bad_sample,
             cache=cache,
         )
-        self.root = Path(root)
-        self.split = split
-        if not self.root.is_dir():
-            raise MissingDataError(f"data.root={self.root} does not exist; point data.root at a folder of sequences")
-        sequences = find_sequences(self.root, label_dir)
-        if not sequences:
-            raise MissingDataError(
-                f"no sequences under {self.root}: expected <root>/<sequence>/frames/*.png|jpg with labels in "
-                f"<root>/<sequence>/{label_dir}/"
-            )
+        self.root, self.split = Path(root), split
         self.bad_samples = BadSamples(on_bad_sample)
-        decode_cache = Path(cache_dir).expanduser() / "decoded" if cache == "disk" and cache_dir else None
+        sequences = self._find_sequences(label_dir)
         names = split_sequences(self.root, list(sequences), val_fraction, test_fraction, split_seed)[split]
         exact = {name: exact_labels(sequences[name], exact_dir) for name in names}
-        if not all(paths is not None for paths in exact.values()):
+        if not all(paths is not None for paths in exact.values()):  # exact labels for all, or for none
             exact = dict.fromkeys(names)
+        decode_cache = decode_cache_folder(cache, cache_dir)
         progress = StepProgress(f"decoding {self.root.name} ({split})", len(names), "sequences")
-        soft: list[Path] = []  # labels with values beside 0 and 255 (or 0 and 1)
+        soft: list[Path] = []
         for name in names:
-            seq = sequences[name]
-            sources = [p for p in seq.frames + seq.labels + (exact[name] or ()) if p is not None]
-            key = f"spl_{file_signature(sources)}_{width}x{height}"
-            decoded = cached_arrays(
-                key,
-                lambda s=seq, e=exact[name], n=name: progress.after(_decode_sequence(s, width, height, e), n),
-                decode_cache,
-            )  # progress only where a sequence is decoded, not where it comes from the cache
-            for i in np.flatnonzero(~np.asarray(decoded["good"])):
-                try:  # decode the bad pair again for its message: raises or counts it
-                    if seq.labels[i] is None:
-                        _read_rgb(seq.frames[i])
-                    else:
-                        _decode_pair(seq.frames[i], seq.labels[i], width, height)
-                        if exact[name] is not None:
-                            _decode_pair(seq.frames[i], exact[name][i], width, height)
-                except BadSampleError as err:
-                    self.bad_samples(err)
-            soft += [seq.labels[i] for i in np.flatnonzero(np.asarray(decoded.get("soft", [])))]
-            runs = good_runs(np.asarray(decoded["good"]))
-            for start, stop in runs:
-                label = name if (start, stop) == (0, len(seq.frames)) else f"{name}[{start}:{stop}]"
-                frames, masks = decoded["frames"][start:stop], decoded["masks"][start:stop]
-                exact_masks = decoded["exact"][start:stop] if "exact" in decoded else None
-                labelled = np.asarray(decoded["labelled"][start:stop]) if "labelled" in decoded else None
-                sequence = DecodedSequence(label, frames, masks, exact_masks, labelled)
-                self.add_sequence(sequence, self.bad_samples)
+            soft += self._add_decoded(sequences[name], exact[name], width, height, decode_cache, progress)
         progress.close()
         self.bad_samples.report(f"{self.root} ({split})")
         if soft:
@@ -409,6 +371,40 @@ class SPLFolder(ClipDataset):
                 len(soft),
                 soft[0],
             )
+
+    def _find_sequences(self, label_dir: str) -> dict[str, Sequence]:
+        if not self.root.is_dir():
+            raise MissingDataError(f"data.root={self.root} does not exist; point data.root at a folder of sequences")
+        sequences = find_sequences(self.root, label_dir)
+        if not sequences:
+            raise MissingDataError(
+                f"no sequences under {self.root}: expected <root>/<sequence>/frames/*.png|jpg with labels in "
+                f"<root>/<sequence>/{label_dir}/"
+            )
+        return sequences
+
+    def _add_decoded(
+        self, seq: Sequence, exact: Labels | None, width: int, height: int, cache: Path | None, progress: StepProgress
+    ) -> list[Path]:
+        """Add a sequence's runs of good frames; returns its soft labels."""
+        sources = [p for p in seq.frames + seq.labels + (exact or ()) if p is not None]
+        key = f"spl_{file_signature(sources)}_{width}x{height}"
+
+        def decode() -> dict[str, np.ndarray]:  # progress counts the sequences not taken from the cache
+            return progress.after(_decode_sequence(seq, width, height, exact), seq.name)
+
+        decoded = cached_arrays(key, decode, cache)
+        good = np.asarray(decoded["good"])
+        for i in np.flatnonzero(~good):
+            try:  # decode the bad frame again for its message: raises or counts it
+                _decode_frame(seq.frames[i], seq.labels[i], exact and exact[i], width, height)
+            except BadSampleError as err:
+                self.bad_samples(err)
+        # an entry cached before sparse labels has neither labelled nor soft
+        arrays = decoded["frames"], decoded["masks"], decoded.get("exact"), decoded.get("labelled")
+        for part in good_parts(DecodedSequence(seq.name, *arrays), good):
+            self.add_sequence(part, self.bad_samples)
+        return [seq.labels[i] for i in np.flatnonzero(np.asarray(decoded.get("soft", [])))]
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:

@@ -1,13 +1,11 @@
-"""One's own recordings in the SPL folder layout: `dflow data import` writes a video's or a folder's
-frames as a sequence, and `dflow data check` reports a root's sequences and every problem with its
-fix before anything trains.
+"""One's own recordings in the SPL folder layout (`dflow.data.folder`): `dflow data import` writes
+a video's or a folder's frames as a sequence, and `dflow data check` reports a root's sequences and
+every problem with its fix before anything trains.
 
     dflow data import match.mp4 --out data/mine/match1 --every 5 --size 640x480
     dflow data check data/mine
 
-A sequence is `<root>/<sequence>/frames/<stem>.png|jpg` with `<root>/<sequence>/labels/<stem>.png`
-(8-bit, 0 and 255, or 0 and 1) for the frames that are labelled (some may be left out). `import`
-leaves `labels/` empty for a labelling tool to fill, or for
+`import` leaves `labels/` empty for a labelling tool to fill, or for
 `dflow predict <ckpt> <root>/<sequence>/frames --as-labels` to draft.
 """
 
@@ -21,7 +19,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dflow.data.folder import FRAME_SUFFIXES, MASK_VALUES, natural_key, split_sequences
+from dflow.data.folder import MASK_VALUES, list_frames, natural_key, split_sequences
 from dflow.data.sources import open_source
 from dflow.errors import DataError
 
@@ -95,18 +93,34 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
         inside = ", ".join(sorted(p.name for p in folder.iterdir())) or "nothing"
         report.problems.append(f"no frames/ folder (it holds {inside}): put the frames in {frames_dir}")
         return report
-    frames = sorted(
-        (p for p in frames_dir.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
-        key=lambda p: natural_key(p.stem),
-    )
+    frames = list_frames(frames_dir)
     report.frames = len(frames)
     if not frames:
         report.problems.append(f"{frames_dir} holds no .png or .jpg frames: import some (dflow data import)")
         return report
-    stems = {p.stem for p in frames}
     labels = {p.stem: p for p in labels_dir.glob("*.png")} if labels_dir.is_dir() else {}
-    unlabelled = [p for p in frames if p.stem not in labels]
-    orphans = sorted(stem for stem in labels if stem not in stems)
+    _check_files(report, frames, labels)
+    if not any(frame.stem in labels for frame in frames):  # some unlabelled frames are fine: streamed through
+        report.problems.append(
+            f"none of its {len(frames)} frames has a label in {labels_dir}: label some (every 5th or 10th frame is "
+            "enough to start), or draft them with dflow predict <ckpt> <frames> --as-labels"
+        )
+    orphans = sorted(set(labels) - {p.stem for p in frames})
+    if orphans:
+        report.problems.append(f"{len(orphans)} label(s) without a frame (first: {orphans[0]}.png): remove them")
+    if report.values and not any(report.values <= allowed for allowed in MASK_VALUES):
+        shown = ", ".join(str(v) for v in sorted(report.values)[:6]) + (", ..." if len(report.values) > 6 else "")
+        report.problems.append(
+            f"labels hold the values {shown}: a mask holds 0 and 255 (or 0 and 1); any nonzero value is read as "
+            "target, so save the masks without anti-aliasing"
+        )
+    if report.frames < clip_len:
+        report.problems.append(f"{report.frames} frames, fewer than data.clip_len={clip_len}: it gives no clip")
+    return report
+
+
+def _check_files(report: SequenceReport, frames: list[Path], labels: dict[str, Path]) -> None:
+    """Decode every frame and label: their sizes, label values and the files that are unusable."""
     resized: list[str] = []
     for frame in frames:
         image = cv2.imread(str(frame), cv2.IMREAD_UNCHANGED)
@@ -133,22 +147,6 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
             f"{len(resized)} label(s) of another size than their frames (first: {resized[0]}): save each label at "
             "its frame's size"
         )
-    if len(unlabelled) == len(frames):  # some unlabelled frames are fine: they are streamed through
-        report.problems.append(
-            f"none of its {len(frames)} frames has a label in {labels_dir}: label some (every 5th or 10th frame is "
-            "enough to start), or draft them with dflow predict <ckpt> <frames> --as-labels"
-        )
-    if orphans:
-        report.problems.append(f"{len(orphans)} label(s) without a frame (first: {orphans[0]}.png): remove them")
-    if report.values and not any(report.values <= allowed for allowed in MASK_VALUES):
-        shown = ", ".join(str(v) for v in sorted(report.values)[:6]) + (", ..." if len(report.values) > 6 else "")
-        report.problems.append(
-            f"labels hold the values {shown}: a mask holds 0 and 255 (or 0 and 1); any nonzero value is read as "
-            "target, so save the masks without anti-aliasing"
-        )
-    if 0 < report.frames < clip_len:
-        report.problems.append(f"{report.frames} frames, fewer than data.clip_len={clip_len}: it gives no clip")
-    return report
 
 
 def check_root(

@@ -7,9 +7,7 @@ Layout as distributed (only the on-board subset is read; ObjectGT/ is not used):
                                                             MVI_0788_VIS_OBHorizonGT.mat
     VIS_Onboard/splits.yaml                                 optional: {train, val, test} lists of video stems
 
-`root` may be the folder holding VIS_Onboard, VIS_Onboard itself, or the VIS_Onboard/VIS_Onboard
-that some archives unpack to: the first of root, root/VIS_Onboard, root/VIS_Onboard/VIS_Onboard
-holding both Videos/ and HorizonGT/ is used. Videos and ground truths are matched by video stem.
+Some archives unpack to VIS_Onboard/VIS_Onboard, so `root` may be any of the three levels.
 
 Horizon ground truth. `scipy.io.loadmat(path)["structXML"]` is a (1, N) MATLAB struct array, one
 entry per video frame, with fields X, Y, Nx, Ny (each a 1x1 double): a point (X, Y) on the horizon
@@ -25,23 +23,12 @@ as cv2.resize samples, and so the normal to (Nx / sx, Ny / sy). A pixel is targe
 is on or below the transformed line: masks are computed at the network's resolution, never
 rasterised at full size and downscaled.
 
-Samples are as in the SPL folder layout (dflow.data.folder): each video is one sequence (named by
-its stem), split by video, never by frame; only its first `max_frames` frames are used (the paper
-uses 300); a sample is a clip of `clip_len` consecutive frames labelled by its last frame's mask.
-
-Known faults of the distributed data and what happens to them (on_bad_sample="skip" leaves the
-file out and logs why, "error" raises a BadSampleError naming the file):
-
-* a video whose frame count differs from its ground truth's N, or that OpenCV cannot open or read
-  to the end of the used frames: the video is left out;
-* a frame whose entry has an empty field (e.g. X = []), or a value that is not one finite number, or
-  no usable normal: the frame is left out and its video split there, so no clip spans the gap;
-* a video without a ground truth, a ground truth without a video, or a malformed .mat (not a MAT
-  file, one that crashes scipy's reader, no structXML, missing fields, not a 1 x N struct array):
-  that video is left out.
-
-Nothing is ever written into the data folder; with cache="disk" the decoded arrays go to
-`<cache_dir>/decoded/`.
+Each video is one sequence, split by video; the paper uses its first 300 frames (`max_frames`).
+The distributed data has known faults. A video whose frame count differs from its ground truth's
+N, that OpenCV cannot read to the end of the used frames, or without its match or with a malformed
+.mat, is left out; a frame whose entry has an empty field (e.g. X = []), a value that is not one
+finite number or no usable normal is left out and its video split there. Nothing is ever written
+into the data folder.
 """
 
 from __future__ import annotations
@@ -73,8 +60,9 @@ from dflow.data.clips import (
     MissingDataError,
     Split,
     cached_arrays,
+    decode_cache_folder,
     file_signature,
-    good_runs,
+    good_parts,
 )
 from dflow.data.folder import natural_key, split_sequences
 from dflow.registry import DATASETS
@@ -92,20 +80,14 @@ FIELDS = ("X", "Y", "Nx", "Ny")
 # A struct entry with 4 fields takes at least 4 * 8 bytes in a MAT file, and zlib compresses at most
 # 1032:1, so a file of n bytes holds at most n * 1032 // 32 entries: a header claiming more is damaged.
 MIN_ENTRY_BYTES, MAX_ZLIB_RATIO = 4 * 8, 1032
-# ---------------------------------------------------------------------------------------------
-# The horizon as a mask
 
 
 def horizon_mask(
     X: float, Y: float, Nx: float, Ny: float, *, src_width: int, src_height: int, width: int, height: int
 ) -> np.ndarray:
-    """The sea of one frame at the network's resolution: (height, width) bool, True on or below the horizon.
-
-    (X, Y) is a point on the horizon and (Nx, Ny) its normal, in MATLAB's 1-based pixel coordinates of
-    a src_width x src_height frame; the mask is for that frame resized to width x height. Raises
-    ValueError when a value is not finite, the normal is zero, or the line is vertical (Ny = 0:
-    'below' is undefined).
-    """
+    """The sea of a src_width x src_height frame resized to width x height: (height, width) bool,
+    True on or below the horizon given in MATLAB pixels (module docstring). ValueError when a value
+    is not finite or the line is vertical (Ny = 0: no side is below it)."""
     for name, value in (("src_width", src_width), ("src_height", src_height), ("width", width), ("height", height)):
         if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
             raise ValueError(f"{name} must be a positive integer; got {value!r}")
@@ -117,10 +99,8 @@ def horizon_mask(
             f"the horizon's normal (Nx, Ny) = ({Nx}, {Ny}) makes it vertical (or is zero): no side is below it"
         )
     sx, sy = width / src_width, height / src_height
-    # MATLAB pixel centres are at integers from 1, ours at half-integers from 0.5 (module docstring).
     x0, y0 = (float(X) - 0.5) * sx, (float(Y) - 0.5) * sy
-    # Scaling x by sx and y by sy keeps the line a line; its normal scales by the inverse.
-    nx, ny = float(Nx) / sx, float(Ny) / sy
+    nx, ny = float(Nx) / sx, float(Ny) / sy  # a normal scales by the inverse of its line's scale
     xs = np.arange(width, dtype=np.float64) + 0.5
     ys = np.arange(height, dtype=np.float64) + 0.5
     side = nx * (xs - x0)[None, :] + ny * (ys - y0)[:, None]  # (height, width), grows downwards when ny > 0
@@ -143,10 +123,6 @@ def rectangle_mask(sea: np.ndarray) -> np.ndarray:
     rectangle = np.zeros_like(sea, dtype=bool)
     rectangle[int(np.round(first.mean())) :] = True
     return rectangle
-
-
-# ---------------------------------------------------------------------------------------------
-# Finding the files
 
 
 def find_smd_folder(root: str | Path) -> Path | None:
@@ -173,60 +149,45 @@ def _video_stem_of(mat: Path) -> str | None:
 
 
 def find_videos(folder: str | Path) -> tuple[dict[str, tuple[Path, Path]], list[BadSampleError]]:
-    """Video stem -> (video, horizon ground truth) in natural order, and what could not be matched.
-
-    `folder` holds Videos/ and HorizonGT/ (see find_smd_folder). The problems name the file: a video
-    without ground truth, a ground truth without video, a .mat not named <stem>[_]HorizonGT.mat,
-    or a video with both naming variants.
-    """
+    """Video stem -> (video, horizon ground truth) in natural order, and what could not be matched:
+    a video without ground truth or with both naming variants, a ground truth without video, a .mat
+    not named <stem>[_]HorizonGT.mat. `folder` holds Videos/ and HorizonGT/ (see find_smd_folder)."""
     folder = Path(folder)
-    problems: list[BadSampleError] = []
+    problems: list[str] = []
     truths: dict[str, list[Path]] = {}
     mats = (p for p in (folder / HORIZON_DIR).glob("*.mat") if p.is_file())
     for mat in sorted(mats, key=lambda p: natural_key(p.name)):
         stem = _video_stem_of(mat)
         if stem is None:
             problems.append(
-                BadSampleError(
-                    f"horizon ground truth {mat} is not named <video stem>_HorizonGT.mat or "
-                    "<video stem>HorizonGT.mat, so it matches no video; rename or remove it"
-                )
+                f"horizon ground truth {mat} is not named <video stem>_HorizonGT.mat or "
+                "<video stem>HorizonGT.mat, so it matches no video; rename or remove it"
             )
-            continue
-        truths.setdefault(stem, []).append(mat)
+        else:
+            truths.setdefault(stem, []).append(mat)
     videos = {video.stem: video for video in _videos(folder)}
     pairs: dict[str, tuple[Path, Path]] = {}
     for stem, video in videos.items():
         mats = truths.get(stem, [])
-        if not mats:
+        if len(mats) == 1:
+            pairs[stem] = (video, mats[0])
+        elif not mats:
             problems.append(
-                BadSampleError(
-                    f"video {video} has no horizon ground truth: expected {folder / HORIZON_DIR / stem}_HorizonGT.mat "
-                    "(or without the underscore); the video is left out"
-                )
-            )
-        elif len(mats) > 1:
-            problems.append(
-                BadSampleError(
-                    f"video {video} has {len(mats)} horizon ground truths ({', '.join(str(m) for m in mats)}); "
-                    "keep one; the video is left out"
-                )
+                f"video {video} has no horizon ground truth: expected {folder / HORIZON_DIR / stem}_HorizonGT.mat "
+                "(or without the underscore); the video is left out"
             )
         else:
-            pairs[stem] = (video, mats[0])
-    for stem, mats in truths.items():
-        if stem not in videos:
-            problems.extend(
-                BadSampleError(
-                    f"horizon ground truth {mat} has no video: expected {folder / VIDEO_DIR / stem}{VIDEO_SUFFIX}"
-                )
-                for mat in mats
+            problems.append(
+                f"video {video} has {len(mats)} horizon ground truths ({', '.join(str(m) for m in mats)}); "
+                "keep one; the video is left out"
             )
-    return pairs, problems
-
-
-# ---------------------------------------------------------------------------------------------
-# Reading the ground truth
+    problems += [
+        f"horizon ground truth {mat} has no video: expected {folder / VIDEO_DIR / stem}{VIDEO_SUFFIX}"
+        for stem, mats in truths.items()
+        if stem not in videos
+        for mat in mats
+    ]
+    return pairs, [BadSampleError(problem) for problem in problems]
 
 
 @dataclass(frozen=True)
@@ -384,10 +345,6 @@ def read_horizon_gt(path: str | Path) -> HorizonGT:
     return HorizonGT(path, lines, tuple(problems))
 
 
-# ---------------------------------------------------------------------------------------------
-# Reading the video
-
-
 @dataclass(frozen=True)
 class VideoInfo:
     frame_count: int
@@ -450,10 +407,6 @@ def _decode_video(
     return {"frames": frames, "masks": masks}
 
 
-# ---------------------------------------------------------------------------------------------
-# The data set
-
-
 @DATASETS.register("smd")
 class SMDVideos(ClipDataset):
     """Clips from the SMD on-board videos, the target being the sea below the horizon.
@@ -501,10 +454,23 @@ class SMDVideos(ClipDataset):
             on_bad_sample=on_bad_sample,
             cache=cache,
         )
-        self.root = Path(root)
-        self.split = split
-        self.max_frames = max_frames
-        self.label = label
+        self.root, self.split = Path(root), split
+        self.max_frames, self.label = max_frames, label
+        self.folder = self._find_folder()
+        self.bad_samples = BadSamples(on_bad_sample)
+        pairs, problems = find_videos(self.folder)
+        for problem in problems:
+            self.bad_samples(problem)
+        if not pairs:
+            raise MissingDataError(
+                f"no video in {self.folder / VIDEO_DIR} has a horizon ground truth in {self.folder / HORIZON_DIR}"
+            )
+        decode_cache = decode_cache_folder(cache, cache_dir)
+        for name in split_sequences(self.folder, list(pairs), val_fraction, test_fraction, split_seed)[split]:
+            self._add_video(name, *pairs[name], width, height, decode_cache)
+        self.bad_samples.report(f"{self.folder} ({split})")
+
+    def _find_folder(self) -> Path:
         if not self.root.is_dir():
             raise MissingDataError(
                 f"data.root={self.root} does not exist; point data.root at the SMD folder holding {VIS_FOLDER}"
@@ -515,19 +481,7 @@ class SMDVideos(ClipDataset):
                 f"no SMD on-board data under {self.root}: expected {VIDEO_DIR}/*.avi and {HORIZON_DIR}/*.mat in "
                 f"{self.root}, {self.root / VIS_FOLDER} or {self.root / VIS_FOLDER / VIS_FOLDER}"
             )
-        self.folder = folder
-        self.bad_samples = BadSamples(on_bad_sample)
-        pairs, problems = find_videos(folder)
-        for problem in problems:
-            self.bad_samples(problem)
-        if not pairs:
-            raise MissingDataError(
-                f"no video in {folder / VIDEO_DIR} has a horizon ground truth in {folder / HORIZON_DIR}"
-            )
-        decode_cache = Path(cache_dir).expanduser() / "decoded" if cache == "disk" and cache_dir else None
-        for name in split_sequences(folder, list(pairs), val_fraction, test_fraction, split_seed)[split]:
-            self._add_video(name, *pairs[name], width, height, decode_cache)
-        self.bad_samples.report(f"{folder} ({split})")
+        return folder
 
     def _add_video(self, name: str, video: Path, mat: Path, width: int, height: int, decode_cache: Path | None):
         try:
@@ -556,14 +510,13 @@ class SMDVideos(ClipDataset):
         except BadSampleError as err:
             self.bad_samples(err)
             return
-        for start, stop in good_runs(good):
-            label = name if (start, stop) == (0, used) else f"{name}[{start}:{stop}]"
-            frames, sea = decoded["frames"][start:stop], decoded["masks"][start:stop]
-            if self.label == "rectangle":
-                sequence = DecodedSequence(label, frames, np.stack([rectangle_mask(m) for m in sea]), sea)
-            else:
-                sequence = DecodedSequence(label, frames, sea)
-            self.add_sequence(sequence, self.bad_samples)
+        sea = decoded["masks"]
+        if self.label == "rectangle":  # the weak rectangle trains, the exact sea is scored as well
+            whole = DecodedSequence(name, decoded["frames"], np.stack([rectangle_mask(m) for m in sea]), sea)
+        else:
+            whole = DecodedSequence(name, decoded["frames"], sea)
+        for part in good_parts(whole, good):
+            self.add_sequence(part, self.bad_samples)
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:
