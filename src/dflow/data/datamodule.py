@@ -1,9 +1,4 @@
-"""The LightningDataModule: a registered data set's train/val/test splits as clip loaders.
-
-Without a `root`, the data set's built-in synthetic stand-in is generated once into the cache
-folder and used, and the log says so. A `root` that holds no data set of that kind stops the run
-with one line naming the path, the layout expected and what is there.
-"""
+"""The LightningDataModule: a registered data set's train/val/test splits as clip loaders."""
 
 from __future__ import annotations
 
@@ -21,7 +16,7 @@ import dflow.data.smd  # noqa: F401
 from dflow.config.schema import NonEmpty, Note, Range, check_arguments
 from dflow.data.clips import ClipMasks, LabelEvery
 from dflow.data.staging import read_metadata
-from dflow.data.streams import StreamBatchSampler
+from dflow.data.streams import EpochOrder, StreamBatchSampler
 from dflow.errors import ConfigError, DataError
 from dflow.registry import DATASETS
 
@@ -88,7 +83,7 @@ def data_identity(data: dict[str, Any]) -> str:
     return f"the synthetic {name} set {synthetic_folder(name, dict(data.get('synthetic') or {}), '').name}"
 
 
-class EpochSampler(Sampler):
+class EpochSampler(EpochOrder, Sampler):
     """Training order: a permutation drawn from (seed, epoch) alone, so a resumed run replays the
     epochs an interrupted one would have seen, whatever else drew random numbers. Across
     `world_size` processes, process `rank` takes every world_size-th index of that permutation
@@ -101,22 +96,12 @@ class EpochSampler(Sampler):
     def __init__(self, size: int, seed: int = 0, rank: int = 0, world_size: int = 1, draw_seeds: bool = False):
         self.size, self.seed, self.rank, self.world_size = int(size), int(seed), int(rank), int(world_size)
         self.draw_seeds = draw_seeds
-        self.epoch = 0
-        self.resume_at: tuple[int, int] | None = None  # (epoch, clips of it already trained on)
-
-    def set_epoch(self, epoch: int) -> None:  # Lightning calls it before every epoch
-        self.epoch = int(epoch)
 
     def __iter__(self):
         generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
         order = torch.randperm(self.size, generator=generator)
         usable = self.size - self.size % self.world_size
-        indices = order[self.rank : usable : self.world_size].tolist()
-        if self.resume_at is not None:
-            epoch, done = self.resume_at
-            self.resume_at = None
-            if epoch == self.epoch:  # the rest of the epoch a mid-epoch checkpoint was written in
-                indices = indices[done:]
+        indices = order[self.rank : usable : self.world_size].tolist()[self._resumed() :]  # resume_at counts clips
         if not self.draw_seeds:
             return iter(indices)
         base = (self.seed * 1_000_003 + self.epoch) * 1_000_003
@@ -135,11 +120,9 @@ class ResumableLoader(DataLoader):
         super().__init__(*args, **kwargs)
         self.batches_done = batches_done
 
-    def _order(self) -> EpochSampler | StreamBatchSampler | None:
+    def _order(self) -> EpochOrder | None:
         """What orders the epoch; None where Lightning put its own sampler in (overfit_batches)."""
-        if isinstance(self.batch_sampler, StreamBatchSampler):
-            return self.batch_sampler
-        return self.sampler if isinstance(self.sampler, EpochSampler) else None
+        return next((order for order in (self.batch_sampler, self.sampler) if isinstance(order, EpochOrder)), None)
 
     def state_dict(self) -> dict[str, int]:
         order = self._order()
@@ -175,19 +158,16 @@ class ShardSampler(Sampler[int]):
 class SegmentationDataModule(L.LightningDataModule):
     """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
 
+    `clip_len` is the frames of a val, test or deployed window; training clips have
+    `train_clip_len` frames (None: clip_len), so that the recurrent state is trained at ages beyond
+    a window's. `train_batches`: `windows`, independent clips one `clip_stride` apart in a seeded
+    order, or `streams`, consecutive clips whose batch slots continue their sequences
+    (`dflow.data.streams`; clip_stride is then train_clip_len). `train_masks` says whether training
+    items carry the last frame's mask or every frame's; `dflow.train` sets it from the task's
+    `supervise`. `train_label_every` keeps every N-th frame's training label only, to measure what
+    sparser labelling costs (docs/data.md#sparse-labels). `batch_size` is the clips of one
+    optimiser step, shared among the DDP processes; `eval_batch_size` is per process.
     `smoke_synthetic` holds the tiny synthetic parameters that `debug=smoke` puts in `synthetic`.
-    `clip_len` is the frames of a val or test window (and of a deployed window); training clips
-    have `train_clip_len` frames (None: clip_len), so that the recurrent state is trained at ages
-    beyond a window's.
-    `train_batches`: `windows`, independent clips one `clip_stride` apart in a seeded order, or
-    `streams`, consecutive clips of train_clip_len frames whose batch slots continue their
-    sequences (`dflow.data.streams`; clip_stride is then train_clip_len). The attribute `train_masks` says whether
-    training items carry the last frame's mask or every frame's; `dflow.train` sets it from the
-    task's `supervise`.
-    `train_label_every` keeps the label of every N-th frame of each training sequence only, to
-    measure what sparser labelling costs (docs/data.md#sparse-labels); val and test keep theirs.
-    `batch_size` is the training batch of one optimiser step: with N processes (DDP) each loads
-    batch_size / N clips; `eval_batch_size` is per process. `seed` orders the training clips.
     Keys this class does not name (`label_dir`, `max_frames`, `on_bad_sample`, `cache`, ...) go to
     the data set's constructor as they are.
     """
@@ -254,45 +234,54 @@ class SegmentationDataModule(L.LightningDataModule):
     def dataset(self, split: str):
         """The `split` data set (built on first use)."""
         if split not in self.datasets:
-            self.prepare_data()
-            if split != "test":
-                self.refuse_test_only(split)
-            self.datasets[split] = DATASETS.build(
-                self.name,
-                root=self.data_root,
-                split=split,
-                clip_len=self.clip_len,
-                width=self.width,
-                height=self.height,
-                clip_stride=self.clip_stride if split == "train" else self.eval_clip_stride,
-                augment=self.augment if split == "train" else False,
-                cache_dir=self.cache_dir,
-                **self.dataset_options,
-            )
-            # val and test items carry the clip's place and any exact label, for the quality callback
-            self.datasets[split].return_info = split != "train"
-            key, clip_len = "data.clip_len", self.clip_len
-            if split == "train":
-                self.datasets[split].clip_masks = self.train_masks
-                self.datasets[split].streamed = self.train_batches == "streams"
-                if self.train_label_every > 1:
-                    self.datasets[split].keep_labels_every(self.train_label_every)
-                if self.train_clip_len != self.clip_len:
-                    key, clip_len = "data.train_clip_len", self.train_clip_len
-                    short = self.datasets[split].lengthen_clips(clip_len, self.clip_stride)
-                    if short:
-                        log.warning(
-                            "train split: %d sequence(s) shorter than %s=%d give no training clip: %s; lower "
-                            "data.train_clip_len to train on them",
-                            len(short), key, clip_len, ", ".join(short),
-                        )  # fmt: skip
-            log.info("%s split: %d clips from %s", split, len(self.datasets[split]), self.data_root)
-            if len(self.datasets[split]) == 0:
-                raise DataError(
-                    f"the {split} split of {self.data_root} has no clip of {key}={clip_len} frames; "
-                    f"lower {key} or add longer sequences"
-                )
+            self.datasets[split] = self._build(split)
         return self.datasets[split]
+
+    def _build(self, split: str):
+        self.prepare_data()
+        if split != "test":
+            self.refuse_test_only(split)
+        dataset = DATASETS.build(
+            self.name,
+            root=self.data_root,
+            split=split,
+            clip_len=self.clip_len,
+            width=self.width,
+            height=self.height,
+            clip_stride=self.clip_stride if split == "train" else self.eval_clip_stride,
+            augment=self.augment if split == "train" else False,
+            cache_dir=self.cache_dir,
+            **self.dataset_options,
+        )
+        # val and test items carry the clip's place and any exact label, for the quality callback
+        dataset.return_info = split != "train"
+        key, clip_len = self._set_up_training(dataset) if split == "train" else ("data.clip_len", self.clip_len)
+        log.info("%s split: %d clips from %s", split, len(dataset), self.data_root)
+        if len(dataset) == 0:
+            raise DataError(
+                f"the {split} split of {self.data_root} has no clip of {key}={clip_len} frames; "
+                f"lower {key} or add longer sequences"
+            )
+        return dataset
+
+    def _set_up_training(self, dataset) -> tuple[str, int]:
+        """The training split as the data.train_* keys say; -> the key that sets its clips' length, and that length."""
+        dataset.clip_masks = self.train_masks
+        dataset.streamed = self.train_batches == "streams"
+        if self.train_label_every > 1:
+            dataset.keep_labels_every(self.train_label_every)
+        if self.train_clip_len == self.clip_len:
+            return "data.clip_len", self.clip_len
+        short = dataset.lengthen_clips(self.train_clip_len, self.clip_stride)
+        if short:
+            log.warning(
+                "train split: %d sequence(s) shorter than data.train_clip_len=%d give no training clip: %s; lower "
+                "data.train_clip_len to train on them",
+                len(short),
+                self.train_clip_len,
+                ", ".join(short),
+            )
+        return "data.train_clip_len", self.train_clip_len
 
     def refuse_test_only(self, split: str) -> None:
         """A test-only data set (its metadata says `test_only`: the synthetic SPL's shifted look)
@@ -334,39 +323,26 @@ class SegmentationDataModule(L.LightningDataModule):
 
     def _loader(self, split: str) -> DataLoader:
         dataset = self.dataset(split)
-        if split == "train":
-            dataset.clip_masks = self.train_masks  # as set now, also where the split was built before
         rank, world_size = self._processes()
-        if split == "train" and self.train_batches == "streams":
-            self.process_batch_size()  # the slots must share evenly among the processes
-            streams = StreamBatchSampler(dataset.clips, self.batch_size, self.seed, rank, world_size)
-            return ResumableLoader(
-                dataset,
-                batch_sampler=streams,
-                num_workers=self.num_workers,
-                persistent_workers=self.num_workers > 0,
-                batches_done=self._batches_done,
-            )
-        if split == "train":
-            batch_size = self.process_batch_size()
-            draw_seeds = dataset.takes_draw_seeds
-            sampler: Sampler = EpochSampler(len(dataset), self.seed, rank, world_size, draw_seeds)
-            # a last training batch of one clip breaks batch norm over 1x1 maps (Fast-SCNN's
-            # pyramid pooling) and weighs a few clips as much as a full batch
-            drop_last = len(sampler) > batch_size
-        else:
-            batch_size, drop_last = self.eval_batch_size, False
+        workers = {"num_workers": self.num_workers, "persistent_workers": self.num_workers > 0}
+        if split != "train":
             sampler = ShardSampler(len(dataset), rank, world_size)
-        loader = ResumableLoader if split == "train" else DataLoader
-        extra = {"batches_done": self._batches_done} if split == "train" else {}
-        return loader(
+            return DataLoader(dataset, batch_size=self.eval_batch_size, sampler=sampler, **workers)
+        dataset.clip_masks = self.train_masks  # as set now, also where the split was built before
+        batch_size = self.process_batch_size()  # also refuses a batch the processes cannot share evenly
+        if self.train_batches == "streams":
+            streams = StreamBatchSampler(dataset.clips, self.batch_size, self.seed, rank, world_size)
+            return ResumableLoader(dataset, batch_sampler=streams, batches_done=self._batches_done, **workers)
+        sampler = EpochSampler(len(dataset), self.seed, rank, world_size, dataset.takes_draw_seeds)
+        return ResumableLoader(
             dataset,
             batch_size=batch_size,
             sampler=sampler,
-            drop_last=drop_last,
-            num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0,
-            **extra,
+            # a last batch of one clip breaks batch norm over 1x1 maps (Fast-SCNN's pyramid pooling)
+            # and weighs a few clips as much as a full batch
+            drop_last=len(sampler) > batch_size,
+            batches_done=self._batches_done,
+            **workers,
         )
 
     def _batches_done(self) -> int:

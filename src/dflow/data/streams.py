@@ -1,19 +1,16 @@
 """Stream batches: training batches whose slots each continue a sequence, for truncated
 backpropagation through time (`data.train_batches=streams`).
 
-Window batches (the default order, `EpochSampler`) are independent clips, each started from a zero
-state. In a stream batch, slot b of batch k+1 holds the clip that follows slot b's clip of batch k
-in the same sequence, so the model carries its state from one batch to the next (detached, so the
-gradient flows back over one clip only) and learns from states as old as the sequences are long,
-the way `dflow.Segmenter` runs. A slot that starts a new sequence is flagged, and the state of
-that slot is reset to zeros there.
+Slot b of batch k+1 holds the clip that follows slot b's clip of batch k in the same sequence, so
+the model carries its state from batch to batch (detached: the gradient flows back over one clip)
+and learns from states as old as the sequences are long, the way `dflow.Segmenter` runs. A slot
+that starts a new sequence is flagged, and its state reset to zeros there.
 
-Each epoch the sequences are dealt out anew, from (seed, epoch) alone: in a seeded random order,
-each to the slot that has the fewest clips so far. An epoch has `total clips // batch size`
-batches, so every epoch is as long as the first; a slot that runs short continues with sequences
-from the start of the epoch's order again (a second, differently augmented pass), and the clips a
-slot has beyond that length wait for another epoch. Under DDP, process `rank` of `world_size` takes
-every world_size-th slot: the processes' batches together are exactly one process's.
+Each epoch deals the sequences out anew from (seed, epoch) alone: in a seeded order, each to the
+slot with the fewest clips so far. Every epoch has `total clips // batch size` batches; a slot
+that runs short goes on from the start of the epoch's order (a second, differently augmented
+pass), and the clips beyond that length wait for another epoch. Under DDP, process `rank` of
+`world_size` takes every world_size-th slot.
 """
 
 from __future__ import annotations
@@ -28,7 +25,23 @@ from dflow.errors import ConfigError
 StreamItem = tuple[int, int, bool]  # (clip index, draw seed, whether the clip starts its sequence)
 
 
-class StreamBatchSampler(Sampler[list[StreamItem]]):
+class EpochOrder:
+    """A training order drawn per epoch (Lightning calls `set_epoch` before each) that a mid-epoch
+    checkpoint resumes: `resume_at` = (epoch, items of it already trained on)."""
+
+    epoch: int = 0
+    resume_at: tuple[int, int] | None = None
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def _resumed(self) -> int:
+        """How many items of this epoch to skip: those trained on before the checkpoint, once."""
+        resume, self.resume_at = self.resume_at, None
+        return resume[1] if resume is not None and resume[0] == self.epoch else 0
+
+
+class StreamBatchSampler(EpochOrder, Sampler[list[StreamItem]]):
     """Batches of `batch_size` slots (this process's share of them) over consecutive clips.
 
     clips: the data set's (sequence index, index of the clip's last frame) list, built with
@@ -62,11 +75,6 @@ class StreamBatchSampler(Sampler[list[StreamItem]]):
                 f"the training split has {len(clips)} clips, fewer than the {batch_size} stream slots of one "
                 "batch; lower data.batch_size or data.clip_len",
             )
-        self.epoch = 0
-        self.resume_at: tuple[int, int] | None = None  # (epoch, batches of it already trained on)
-
-    def set_epoch(self, epoch: int) -> None:  # Lightning calls it before every epoch
-        self.epoch = int(epoch)
 
     def slots(self, epoch: int) -> list[list[StreamItem]]:
         """Every slot's clips for `epoch`, `self.batches` each."""
@@ -85,13 +93,7 @@ class StreamBatchSampler(Sampler[list[StreamItem]]):
 
     def __iter__(self) -> Iterator[list[StreamItem]]:
         mine = self.slots(self.epoch)[self.rank :: self.world_size]
-        start = 0
-        if self.resume_at is not None:
-            epoch, done = self.resume_at
-            self.resume_at = None
-            if epoch == self.epoch:  # the rest of the epoch a mid-epoch checkpoint was written in
-                start = done
-        for k in range(start, self.batches):
+        for k in range(self._resumed(), self.batches):  # resume_at counts batches
             yield [slot[k] for slot in mine]
 
     def __len__(self) -> int:
