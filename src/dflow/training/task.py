@@ -29,11 +29,8 @@ from dflow.training.optimizers import OPTIMIZERS, SCHEDULERS
 
 log = logging.getLogger(__name__)
 
-# what a NaN or infinite loss or gradient does to training (the top-level key on_nonfinite)
-NonFinitePolicy = Literal["stop", "skip"]
-# which frames of a training clip the loss is taken on: the last (the paper's one-step
-# prediction) or every frame after the warm-up
-Supervision = Literal["last", "every"]
+NonFinitePolicy = Literal["stop", "skip"]  # the top-level key on_nonfinite
+Supervision = Literal["last", "every"]  # the frames of a training clip the loss is taken on
 # how a low-res epoch makes its smaller batches: resize (block means of the whole frame) | crop
 # (a random window of each clip at the data's own resolution)
 LowResMode = Literal["resize", "crop"]
@@ -69,6 +66,26 @@ def dice_metric() -> DiceScore:
         return DiceScore(num_classes=1, average="micro", aggregation_level="global", input_format="one-hot")
 
 
+def _built(build: Any, spec: dict[str, Any]) -> nn.Module:
+    """build(name, **the rest) of a {name, ...} config section."""
+    kwargs = dict(spec)
+    return build(kwargs.pop("name"), **kwargs)
+
+
+def _checked_optim(optim: dict[str, Any]) -> dict[str, Any]:
+    optim = dict(optim)
+    if optim.get("name") not in OPTIMIZERS:
+        raise ValueError(f"unknown optimiser {optim.get('name')!r} in optim.name; known: {', '.join(OPTIMIZERS)}")
+    if (optim.get("scheduler") or "none") not in SCHEDULERS:
+        raise ValueError(f"unknown optim.scheduler {optim.get('scheduler')!r}; known: {', '.join(SCHEDULERS)}")
+    return optim
+
+
+def _last_mask(mask: Tensor) -> Tensor:
+    """The last frame's mask, (B, 1, 1, H, W), of a batch's (B, 1, H, W) or every frame's (B, T, 1, H, W)."""
+    return (mask[:, -1] if mask.dim() == 5 else mask)[:, None]
+
+
 class SegmentationTask(L.LightningModule):
     """Trains any registered model on clips (B, T, 3, H, W) and scores its last-frame logits.
 
@@ -97,33 +114,22 @@ class SegmentationTask(L.LightningModule):
         low_res_val: Annotated[bool, Note("validate low-res epochs at their training size")] = False,
         low_res_mode: LowResMode = "resize",
     ):
-        """on_nonfinite: what a NaN or infinite loss or gradient does to training. `stop` raises
-        NonFiniteLossError before the optimiser step, so the weights (and the checkpoints) stay the
-        last good ones; `skip` drops that batch's update and goes on. seed: re-seeds the global
-        generators at every training batch from (seed, epoch, batch) (see `seed_batch`); None leaves them.
-        supervise, warmup: which frames the loss is taken on (see the class docstring). The
-        default here, `last`, is what a checkpoint saved before these keys existed was trained
-        with; dflow.train's config sets `every`.
-        low_res_epochs, low_res_factor: progressive resizing. The first `low_res_epochs` epochs
-        train on batches shrunk `low_res_factor` times per side (frames by area averaging, masks
-        by the majority of each block), about factor^2 times cheaper per step; the fully
-        convolutional cells then go on at full size. Test and the saved model are always at the
-        data's own resolution; so is validation, unless `low_res_val` is set: a low-res epoch then
-        validates (window and streaming) with the model run at its training size and the logits
-        scaled back bilinearly to the frame's, about factor^2 times cheaper. The best checkpoint is
+        """on_nonfinite: `stop` raises NonFiniteLossError before the optimiser step, so the weights
+        (and the checkpoints) stay the last good ones; `skip` drops that batch's update and goes on.
+        seed: re-seeds the global generators at every training batch (`seed_batch`); None leaves them.
+        supervise: the default, `last`, is what checkpoints saved before the key existed were
+        trained with; dflow.train's config sets `every`.
+        low_res_*: progressive resizing. The first `low_res_epochs` epochs train on batches shrunk
+        `low_res_factor` times per side (frames by area averaging, masks by each block's majority);
+        the fully convolutional cells then go on at full size. Test and the saved model are always
+        at the data's resolution; so is validation, unless `low_res_val` runs a low-res epoch's
+        model at its training size, the logits scaled back to the frame's. The best checkpoint is
         chosen over all epochs' val Dice, so low-res and full-size epochs then compete as each ran."""
         super().__init__()
         self.save_hyperparameters()
-        model_kwargs = dict(model)
-        self.net: nn.Module = build_model(model_kwargs.pop("name"), **model_kwargs)
-        loss_kwargs = dict(loss)
-        self.loss_fn: nn.Module = build_loss(loss_kwargs.pop("name"), **loss_kwargs)
-        optim = dict(optim)
-        if optim.get("name") not in OPTIMIZERS:
-            raise ValueError(f"unknown optimiser {optim.get('name')!r} in optim.name; known: {', '.join(OPTIMIZERS)}")
-        if (optim.get("scheduler") or "none") not in SCHEDULERS:
-            raise ValueError(f"unknown optim.scheduler {optim.get('scheduler')!r}; known: {', '.join(SCHEDULERS)}")
-        self.optim = optim
+        self.net: nn.Module = _built(build_model, model)
+        self.loss_fn: nn.Module = _built(build_loss, loss)
+        self.optim = _checked_optim(optim)
         check_arguments(SegmentationTask.__init__, on_nonfinite=on_nonfinite)
         check_arguments(
             SegmentationTask.__init__,
@@ -135,11 +141,12 @@ class SegmentationTask(L.LightningModule):
             low_res_val=low_res_val,
             low_res_mode=low_res_mode,
         )
-        self.on_nonfinite = on_nonfinite
+        self.on_nonfinite, self.seed = on_nonfinite, seed
         self.supervise, self.warmup = supervise, int(warmup)
         self.low_res_epochs, self.low_res_factor = int(low_res_epochs), int(low_res_factor)
-        self.low_res_val = bool(low_res_val)
-        self.low_res_mode = low_res_mode
+        self.low_res_val, self.low_res_mode = bool(low_res_val), low_res_mode
+        self.logit_threshold = float(torch.logit(torch.tensor(threshold)))
+        self.train_dice, self.val_dice, self.test_dice = dice_metric(), dice_metric(), dice_metric()
         # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
         self.carried: Any = None  # the detached state a stream batch hands the next one
@@ -150,9 +157,6 @@ class SegmentationTask(L.LightningModule):
         self.skipped_steps = 0  # batches whose update `skip` dropped, over the whole run
         self._epoch_skipped = 0
         self._loss: Tensor | None = None
-        self.seed = seed
-        self.logit_threshold = float(torch.logit(torch.tensor(threshold)))
-        self.train_dice, self.val_dice, self.test_dice = dice_metric(), dice_metric(), dice_metric()
 
     def forward(self, clip: Tensor) -> Tensor:
         """clip: (B, T, 3, H, W) RGB in [0, 1] -> logits of the last frame's mask: (B, 1, H, W)."""
@@ -160,12 +164,10 @@ class SegmentationTask(L.LightningModule):
 
     def compile_net(self) -> None:
         """torch.compile what a training step calls (forward_clip, and forward for last-frame
-        training). The module itself is left as it is: parameter names, and so checkpoints, stay
-        those of the plain model, and validation and test run eagerly, which in a run of a few
-        epochs is faster than compiling their graphs (one per batch size) at the full resolution.
-        Shapes are static: a new frame size (progressive resizing's switch to full resolution) or
-        batch size compiles a graph of its own, as inductor's dynamic-shape graph fails on a
-        strided stem's sizes (TypeError: cannot determine truth value of Relational)."""
+        training). The module is left as it is, so parameter names and checkpoints stay the plain
+        model's; validation and test run eagerly, sparing a compile per batch size. Shapes are
+        static, as inductor's dynamic-shape graph fails on a strided stem's sizes (TypeError:
+        cannot determine truth value of Relational)."""
         self.clip_fn = torch.compile(self.net.forward_clip, dynamic=False)
         self.last_fn = torch.compile(self.net.forward, dynamic=False)
 
@@ -180,8 +182,7 @@ class SegmentationTask(L.LightningModule):
         return tree_map(lambda t: t * keep.view(-1, *[1] * (t.dim() - 1)).to(t.dtype), carried)
 
     def shrink(self, clip: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
-        """The batch at 1/low_res_factor of its size, while the epoch is one of the first
-        low_res_epochs (else as it is)."""
+        """The batch at 1/low_res_factor of its size in the first low_res_epochs, else as it is."""
         factor = self.low_res_factor
         if factor == 1 or self.current_epoch >= self.low_res_epochs:
             return clip, mask
@@ -192,10 +193,8 @@ class SegmentationTask(L.LightningModule):
         return block_mean(clip, factor), (block_mean(mask, factor) > 0.5).to(mask.dtype)
 
     def eval_factor(self) -> int:
-        """How many times smaller per side validation runs the model: low_res_factor during
-        fit's low-res epochs when low_res_val is set, else 1. Crop-mode epochs train at the data's
-        own scale and validate at its size. Test, and validation outside fit (dflow.eval), always
-        run at the data's size."""
+        """How many times smaller per side validation runs the model: low_res_factor in fit's
+        low-res epochs with low_res_val, else 1 (crop-mode epochs train at the data's own scale)."""
         if not self.low_res_val or self.low_res_factor == 1 or self.low_res_mode == "crop" or self._trainer is None:
             return 1
         fitting = self.trainer.state.fn == "fit"
@@ -210,28 +209,25 @@ class SegmentationTask(L.LightningModule):
         labelled = info.get("labelled")  # sparse labels: (B, T) or (B, 1), the frames that carry one
         if not stream and self.supervise == "last":
             # the paper's: the last frame's prediction only (a window clip ends on a labelled frame)
-            logits = self.last_fn(clip)[:, None]
-            return logits, (mask[:, -1] if mask.dim() == 5 else mask)[:, None], None
+            return self.last_fn(clip)[:, None], _last_mask(mask), None
         if self.supervise == "every" and mask.dim() != 5:
             raise DataError(
                 "task.supervise=every needs every frame's mask, and the training items carry the last frame's "
                 "only; a data set that overrides ClipDataset.__getitem__ must honour its clip_masks attribute, "
                 "or set task.supervise=last"
             )
-        state = None
         if stream and self.net.recurrent:
-            state = self._carry(info["start"], clip)
-        logits, state = self.clip_fn(clip, state)
-        if stream and self.net.recurrent:
+            logits, state = self.clip_fn(clip, self._carry(info["start"], clip))
             self.carried = tree_map(lambda t: t.detach(), state)
             self.carried_for = (clip.shape[0], *clip.shape[-2:])
+        else:
+            logits, _ = self.clip_fn(clip, None)
         if labelled is not None:
             labelled = labelled.to(clip.device)
         if self.supervise == "last":
-            return logits[:, -1:], (mask[:, -1] if mask.dim() == 5 else mask)[:, None], labelled
-        steps = clip.shape[1]
-        first = info["first"] if "first" in info else torch.zeros(clip.shape[0], dtype=torch.long)
-        position = first.to(clip.device).view(-1, 1) + torch.arange(steps, device=clip.device)
+            return logits[:, -1:], _last_mask(mask), labelled
+        first = info.get("first", torch.zeros(clip.shape[0], dtype=torch.long))
+        position = first.to(clip.device).view(-1, 1) + torch.arange(clip.shape[1], device=clip.device)
         supervised = position >= self.warmup if self.warmup else None
         if labelled is not None:
             supervised = labelled if supervised is None else supervised & labelled
@@ -252,7 +248,7 @@ class SegmentationTask(L.LightningModule):
         if self.on_nonfinite == "skip" and not bool(torch.isfinite(loss)):
             return loss  # a batch whose update is skipped counts in neither the epoch's loss nor its Dice
         if logits.shape[0]:
-            self.train_dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
+            self._update_dice(self.train_dice, logits, mask)
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=n_clips, sync_dist=True)
         self.log("train/dice", self.train_dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips)
         return loss
@@ -264,13 +260,16 @@ class SegmentationTask(L.LightningModule):
         logits = logits_at(self._window_logits(block_mean(clip, factor)), *clip.shape[-2:])
         loss = self.loss_fn(logits, mask)
         dice = getattr(self, f"{split}_dice")
-        dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
+        self._update_dice(dice, logits, mask)
         # sync_dist: under DDP the epoch's loss is the mean over every process's clips
         n_clips = clip.shape[0]
         self.log(f"{split}/loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips, sync_dist=True)
         self.log(f"{split}/dice", dice, on_step=False, on_epoch=True, prog_bar=True, batch_size=n_clips)
         # the logits go to callbacks (on_*_batch_end's outputs): quality metrics, image logging
         return {"loss": loss, "logits": logits.detach()}
+
+    def _update_dice(self, dice: DiceScore, logits: Tensor, mask: Tensor) -> None:
+        dice.update((logits.detach() > self.logit_threshold).long(), mask.long())
 
     def _window_logits(self, clip: Tensor) -> Tensor:
         """The last frame's logits of each val or test clip from a zero state: on the channels-last
@@ -297,8 +296,7 @@ class SegmentationTask(L.LightningModule):
             bad = self.trainer.strategy.reduce_boolean_decision(bad, all=False)
         if not bad:
             return
-        loss_finite = self._loss is None or bool(torch.isfinite(self._loss))
-        what = "loss" if not loss_finite else "gradient"
+        what = "gradient" if self._loss is None or bool(torch.isfinite(self._loss)) else "loss"
         value = float(self._loss) if self._loss is not None else float("nan")
         batch_idx = self.trainer.fit_loop.epoch_loop.batch_idx
         where = f"step {self.global_step} (epoch {self.current_epoch}, batch {batch_idx})"
@@ -327,10 +325,10 @@ class SegmentationTask(L.LightningModule):
             # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same, so
             # that the trained weights are always a candidate for the best checkpoint
             trainer.check_val_every_n_epoch = 1
-        if self._trainer is not None and self.trainer.optimizers:
-            # the learning rate this epoch trains at (the schedule steps per epoch): to every
-            # logger and to history.csv, with or without a logger
-            lr = float(self.trainer.optimizers[0].param_groups[0]["lr"])
+        if trainer is not None and trainer.optimizers:
+            # the learning rate this epoch trains at (the schedule steps per epoch), for every
+            # logger and for history.csv, with or without a logger
+            lr = float(trainer.optimizers[0].param_groups[0]["lr"])
             self.log("train/lr", lr, on_step=False, on_epoch=True, batch_size=1)
 
     def on_train_epoch_end(self) -> None:
