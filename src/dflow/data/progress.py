@@ -1,6 +1,4 @@
-"""Progress of a long step outside training (synthetic data, a first decode, a dump, dflow.bench's
-runs): a rich bar in a terminal, plain lines in a log. Training's own bar is
-`dflow.callbacks.progress`."""
+"""Progress of a long step outside training; training's own bar is `dflow.callbacks.progress`."""
 
 from __future__ import annotations
 
@@ -8,9 +6,9 @@ import sys
 
 
 class StepProgress:
-    """Progress over `total` steps of a long command outside training (bench runs, synthetic
-    sequences, a first decode, a dump): a rich bar on a terminal's stderr; in a log, a plain line
-    at every tenth of the way (and the last step), so a cluster log shows how far it got."""
+    """Progress over `total` steps of a long command (bench runs, synthetic sequences, a first
+    decode, a dump): a rich bar on a terminal's stderr; in a log, a plain line at every tenth of
+    the way (and the last step), so a cluster log shows how far it got."""
 
     def __init__(self, description: str, total: int, unit: str = "steps", stream=None):
         self.description, self.total, self.unit = description, max(int(total), 0), unit

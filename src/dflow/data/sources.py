@@ -26,7 +26,7 @@ def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | No
     path = Path(source).expanduser()
     if source.isdigit() and not path.exists():
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message says it, once
-        return _capture(cv2.VideoCapture(int(source)), f"camera {source}", numbered="frame")
+        return _capture(cv2.VideoCapture(int(source)), f"camera {source}")
     if path.is_dir():
         images = sorted(
             (p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: natural_key(p.name)
@@ -35,7 +35,7 @@ def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | No
             raise SourceError(f"{path} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))}); give a folder of frames")
         return _images(images), len(images), 30.0
     if path.is_file():
-        return _capture(cv2.VideoCapture(str(path)), str(path), numbered="frame")
+        return _capture(cv2.VideoCapture(str(path)), str(path))
     raise SourceError(f"{source} is neither a video file, an image folder nor a camera index (0, 1, ...)")
 
 
@@ -47,7 +47,7 @@ def _images(images: list[Path]) -> Iterator[tuple[str, np.ndarray]]:
         yield image.stem, frame
 
 
-def _capture(capture: cv2.VideoCapture, what: str, numbered: str):
+def _capture(capture: cv2.VideoCapture, what: str):
     if not capture.isOpened():
         raise SourceError(f"{what} could not be opened; check the path (or the camera index) and its codec")
     count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
@@ -60,7 +60,7 @@ def _capture(capture: cv2.VideoCapture, what: str, numbered: str):
                 ok, frame = capture.read()
                 if not ok:
                     return
-                yield f"{numbered}{index:06d}", frame
+                yield f"frame{index:06d}", frame
                 index += 1
         finally:
             capture.release()
