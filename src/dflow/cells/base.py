@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from dflow.cells.autocast import fp32_on_cpu
+
 State = tuple[Tensor, ...]
 
 
@@ -110,15 +112,12 @@ def zeros_state(
 
 
 def dense_chunks(x: Tensor, chunks: int) -> tuple[Tensor, ...]:
-    """x.chunk(chunks, dim=1), each chunk dense in x's memory format.
-
-    In channels-last memory a channel slice is strided; element-wise ops on such slices take a
-    slow path (on a CPU at 320x240 they cost more than the convolutions), so copy them dense."""
+    """x.chunk(chunks, dim=1), each chunk dense in x's memory format: element-wise ops on the
+    strided channel slices of a channels-last tensor take a slow path on a CPU."""
     parts = x.chunk(chunks, dim=1)
     if x.is_contiguous():
         return parts  # NCHW: channel slices are already dense
-    fmt = torch.channels_last if x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
-    return tuple(p.contiguous(memory_format=fmt) for p in parts)
+    return tuple(p.contiguous(memory_format=memory_format_of(x)) for p in parts)
 
 
 def is_channels_last(x: Tensor) -> bool:
@@ -126,12 +125,14 @@ def is_channels_last(x: Tensor) -> bool:
     return x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
 
 
-def in_memory_format_of(state: State, like: Tensor) -> State:
-    """The state in the memory format of `like`, the frame a step is given.
+def memory_format_of(x: Tensor) -> torch.memory_format:
+    return torch.channels_last if is_channels_last(x) else torch.contiguous_format
 
-    A zero state is made NCHW. Stepped on channels-last frames, it would then be converted inside
-    every state convolution and mix formats in every gate, frame after frame, a cost paid on every
-    step. Converted once here, it stays in the frame's format."""
+
+def in_memory_format_of(state: State, like: Tensor) -> State:
+    """The state in the memory format of `like`, the frame a step is given: a zero state is made
+    NCHW, and on channels-last frames it would be converted inside every state convolution and
+    gate, every step. Converted once here, it stays in the frame's format."""
     if not is_channels_last(like):
         return state
     return tuple(
@@ -151,10 +152,9 @@ def channels_last_weights(module: nn.Module) -> nn.Module:
 
 
 def channels_last_copy(net: nn.Module) -> nn.Module:
-    """A copy of `net` in eval mode with its 4-D weights channels-last (`channels_last_weights`),
-    for a pass over channels-last frames on a CPU while `net` itself trains on in its own layout
-    (a compiled training graph is specialised to it): on a CPU such a pass runs much faster than
-    with NCHW frames and weights."""
+    """A copy of `net` in eval mode with its 4-D weights channels-last, for a fast CPU pass over
+    channels-last frames while `net` trains on in its own layout (a compiled graph is specialised
+    to it)."""
     return channels_last_weights(copy.deepcopy(net)).eval()
 
 
@@ -165,11 +165,9 @@ def has_channels_last_weights(net: nn.Module) -> bool:
 
 def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:
     """conv over the k frames of `frames` (B, k, C_in, H, W), time unpadded: its one output frame,
-    (B, C_out, H, W), as one 2D convolution over the k frames stacked on the channels.
-
-    The same sum, sum_tau W[:, :, tau] * x_{t-k+1+tau} (equal to the 3D convolution within fp32
-    rounding), for the streaming step: at batch 1 torch 2.13 runs a CPU Conv3d through its slow
-    reference kernel, a 2D convolution through oneDNN."""
+    (B, C_out, H, W), as one 2D convolution over the k frames stacked on the channels (the same
+    sum within fp32 rounding). At batch 1 torch 2.13 runs a CPU Conv3d through its slow reference
+    kernel, a 2D convolution through oneDNN."""
     if conv.stride != (1, 1, 1) or conv.dilation != (1, 1, 1) or conv.padding[0] != 0 or conv.groups != 1:
         raise ValueError(f"last_frame_conv3d needs stride 1, dilation 1, no time padding, one group; got {conv}")
     batch, steps, channels, height, width = frames.shape
@@ -179,15 +177,21 @@ def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:
     return F.conv2d(frames.reshape(batch, steps * channels, height, width), weight, conv.bias, padding=conv.padding[1:])
 
 
-def split_conv(conv: nn.Conv2d, x: Tensor, chunks: int) -> tuple[Tensor, ...]:
-    """conv(x).chunk(chunks, dim=1) as `chunks` convolutions over slices of its output channels.
+def conv3d_over_time(conv: nn.Conv3d, frames: Tensor) -> Tensor:
+    """conv over frames (B, T + k - 1, C_in, H, W), time unpadded -> (B, T, C_out, H, W)."""
+    return fp32_on_cpu(conv, frames.transpose(1, 2)).transpose(1, 2)  # Conv3d wants (B, C, T, H, W)
 
-    The same numbers, but each output is dense in x's memory format: a channel slice of one
-    channels-last output is strided, and making it dense (`dense_chunks`) copies it."""
-    weights, biases = (
-        conv.weight.chunk(chunks, dim=0),
-        (conv.bias.chunk(chunks, dim=0) if conv.bias is not None else [None] * chunks),
-    )
+
+def conv3d_last_frame(conv: nn.Conv3d, frames: Tensor) -> Tensor:
+    """The streaming step's one output frame of `conv3d_over_time`, by `last_frame_conv3d`."""
+    return fp32_on_cpu(lambda f: last_frame_conv3d(conv, f), frames)
+
+
+def split_conv(conv: nn.Conv2d, x: Tensor, chunks: int) -> tuple[Tensor, ...]:
+    """conv(x).chunk(chunks, dim=1) as `chunks` convolutions over slices of its output channels:
+    each output is dense in x's memory format, where `dense_chunks` would copy the slices."""
+    weights = conv.weight.chunk(chunks, dim=0)
+    biases = conv.bias.chunk(chunks, dim=0) if conv.bias is not None else [None] * chunks
     return tuple(
         nn.functional.conv2d(x, w, b, conv.stride, conv.padding, conv.dilation, conv.groups)
         for w, b in zip(weights, biases, strict=True)

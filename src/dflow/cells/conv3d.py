@@ -14,8 +14,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.autocast import fp32_on_cpu
-from dflow.cells.base import RecurrentCell, State, last_frame_conv3d
+from dflow.cells.base import RecurrentCell, State, conv3d_last_frame, conv3d_over_time
 from dflow.registry import CELLS
 
 
@@ -44,19 +43,13 @@ class Conv3D(RecurrentCell):
         shape = (batch_size, self.time_kernel_size - 1, self.in_channels, height, width)
         return (torch.zeros(shape, device=device, dtype=dtype),)
 
-    def _convolve(self, frames: Tensor) -> Tensor:
-        """frames: (B, T + k - 1, C_in, H, W) -> (B, T, n, H, W)."""
-        y = fp32_on_cpu(self.conv, frames.transpose(1, 2))  # Conv3d wants (B, C, T, H, W)
-        return torch.relu(y).transpose(1, 2)
-
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
         frames = torch.cat([state[0], x_t.unsqueeze(1)], dim=1)
-        y_t = fp32_on_cpu(lambda f: last_frame_conv3d(self.conv, f), frames)  # one frame: a 2D convolution
-        return torch.relu(y_t), (frames[:, 1:],)
+        return torch.relu(conv3d_last_frame(self.conv, frames)), (frames[:, 1:],)
 
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
         """x: (B, T, C_in, H, W) -> (y: (B, T, n, H, W), (last k - 1 frames,)); one 3D convolution."""
         (buffer,) = self._state_for(x, state)
         frames = torch.cat([buffer, x], dim=1)
         keep = self.time_kernel_size - 1
-        return self._convolve(frames), (frames[:, frames.shape[1] - keep :],)
+        return torch.relu(conv3d_over_time(self.conv, frames)), (frames[:, frames.shape[1] - keep :],)

@@ -21,8 +21,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.autocast import fp32_on_cpu
-from dflow.cells.base import RecurrentCell, State, last_frame_conv3d
+from dflow.cells.base import RecurrentCell, State, conv3d_last_frame, conv3d_over_time
 from dflow.cells.convmgu import ConvMGU
 from dflow.registry import CELLS
 
@@ -62,16 +61,12 @@ class ConvMGUBlock(RecurrentCell):
         buffer_shape = (batch_size, self.shortcut_kernel_size - 1, self.in_channels, height, width)
         return (h1, torch.zeros_like(h1), torch.zeros(buffer_shape, device=device, dtype=dtype))
 
-    def _shortcut(self, frames: Tensor) -> Tensor:
-        """frames: (B, T + f - 1, C_in, H, W) -> (B, T, n, H, W)."""
-        return fp32_on_cpu(self.shortcut, frames.transpose(1, 2)).transpose(1, 2)
-
     def step(self, x_t: Tensor, state: State) -> tuple[Tensor, State]:
         h1, h2, buffer = state
         frames = torch.cat([buffer, x_t.unsqueeze(1)], dim=1)
         h1, _ = self.layer1.step(x_t, (h1,))
         h2, _ = self.layer2.step(h1, (h2,))
-        out = h2 + fp32_on_cpu(lambda f: last_frame_conv3d(self.shortcut, f), frames)  # one frame: a 2D convolution
+        out = h2 + conv3d_last_frame(self.shortcut, frames)
         return out, (h1, out if self.shortcut_in_state else h2, frames[:, 1:])
 
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
@@ -79,7 +74,7 @@ class ConvMGUBlock(RecurrentCell):
         h1, h2, buffer = self._state_for(x, state)
         batch, steps = x.shape[:2]
         frames = torch.cat([buffer, x], dim=1)
-        shortcut = self._shortcut(frames)
+        shortcut = conv3d_over_time(self.shortcut, frames)
         layer1_out, (h1,) = self.layer1(x, (h1,))
         x_proj = self.layer2.input_conv(layer1_out.flatten(0, 1)).unflatten(0, (batch, steps))
         outputs = []
