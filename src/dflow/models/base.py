@@ -15,12 +15,11 @@ A recurrent model also has
     step(x_t: (B, 3, H, W), state=None) -> (logits: (B, 1, H, W), state)
 
 where `step` from `init_state` (or None) over a clip's frames gives `forward`'s logits for its
-last frame. `forward_clip` is what training on every frame calls (`task.supervise=every`): a model
-without a state scores each frame on its own (the state is None), a recurrent one carries its
-state through the clip, starting from `state` (None: zeros), which is how stateful batches
-continue a sequence. The defaults here are correct for any model; a model may override them with
-a faster equivalent (D-Flow batches its input convolutions over the clip).
-Models registered by plugins subclass one of the two classes.
+last frame. `forward_clip` is what training on every frame calls (`task.supervise=every`); a
+recurrent model starts it from `state` (None: zeros), which is how stateful batches continue a
+sequence. The defaults here are correct for any model; a model may override them with a faster
+equivalent (D-Flow batches its input convolutions over the clip). Plugins' models subclass one of
+the two classes.
 """
 
 from __future__ import annotations
@@ -65,6 +64,12 @@ class RecurrentModel(SegmentationModel):
     def step(self, x_t: Tensor, state: Any = None) -> tuple[Tensor, Any]:
         """x_t: (B, 3, H, W) -> (logits: (B, 1, H, W), the state after this frame)."""
         raise NotImplementedError
+
+    def state_or_zeros(self, state: Any, frames: Tensor) -> Any:
+        """`state`, or where it is None the zero state for `frames` (B, [T,] 3, H, W)."""
+        if state is not None:
+            return state
+        return self.init_state(frames.shape[0], *frames.shape[-2:], device=frames.device, dtype=frames.dtype)
 
     def forward_clip(self, x: Tensor, state: Any = None) -> tuple[Tensor, Any]:
         """x: (B, T, 3, H, W) -> (logits of every frame: (B, T, 1, H, W), the state after the clip),

@@ -1,10 +1,8 @@
 """A trained network from a `dflow.train` checkpoint, without the training stack.
 
-A checkpoint holds the model's config (`hyper_parameters["model"]`, plain values) and its
-weights (`state_dict`, under `net.`). `net_from_checkpoint` builds the registered model from the
-one and loads the other, so deploying, exporting or timing a checkpoint (`dflow.Segmenter`,
-`dflow.predict`, `dflow.export`, `dflow.bench`) imports neither Lightning nor torchmetrics, whose
-import alone would take longer than a robot's whole start-up should.
+A checkpoint holds the model's config (`hyper_parameters["model"]`) and its weights (`state_dict`,
+under `net.`), so deploying, exporting or timing a checkpoint imports neither Lightning nor
+torchmetrics, whose import alone would take longer than a robot's whole start-up should.
 `SegmentationTask.load_from_checkpoint` builds the same network (`tests/test_train.py`).
 """
 

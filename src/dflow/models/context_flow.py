@@ -23,12 +23,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State, is_channels_last
+from dflow.cells.base import RecurrentCell, State, memory_format_of
 from dflow.colour import RGB, build_colour
 from dflow.colour import _Linear as LinearColour
 from dflow.config.schema import NonEmpty, Note, Odd, Range
 from dflow.models.base import RecurrentModel
-from dflow.models.resolution import upsample_logits
+from dflow.models.resolution import logits_at, upsample_logits
 from dflow.registry import CELLS, MODELS
 
 ContextState = tuple[State, State]  # (the context cell's, the fine cell's)
@@ -39,12 +39,6 @@ FINE_STRIDE, CONTEXT_STRIDE = 8, 16
 def cells_size(height: int, width: int, stride: int) -> tuple[int, int]:
     """The size a map reaches after stride-2 convolutions (odd k, padding k // 2) down to 1/stride."""
     return -(-height // stride), -(-width // stride)
-
-
-def upsample(x: Tensor, size: Sequence[int]) -> Tensor:
-    if tuple(x.shape[-2:]) == tuple(size):
-        return x
-    return F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False)
 
 
 def over_frames(module: nn.Module, x: Tensor) -> Tensor:
@@ -88,17 +82,9 @@ def linear_matrix(colour: nn.Module) -> Tensor | None:
     return None
 
 
-def memory_format_of(x: Tensor) -> torch.memory_format:
-    return torch.channels_last if is_channels_last(x) else torch.contiguous_format
-
-
 @MODELS.register("context_flow")
 class ContextFlow(RecurrentModel):
-    """A context cell at 1/16 and a fine cell at 1/8 of the frame, both carrying their state.
-
-    forward(x: (B, T, 3, H, W) RGB in [0, 1], state=None) -> logits of the last frame: (B, 1, H, W)
-    step(x_t: (B, 3, H, W), state) -> (logits: (B, 1, H, W), state)
-    """
+    """A context cell at 1/16 and a fine cell at 1/8 of the frame (the module docstring)."""
 
     def __init__(
         self,
@@ -168,16 +154,14 @@ class ContextFlow(RecurrentModel):
             )
 
     def forward_clip(self, x: Tensor, state: ContextState | None = None) -> tuple[Tensor, ContextState]:
-        """Logits for every frame of the clip: (B, T, 1, H, W), and the state after it. The
-        convolutions that need no state run over all frames at once."""
+        """The convolutions that need no state run over all frames at once."""
         batch, steps, _, height, width = x.shape
-        if state is None:
-            state = self.init_state(batch, height, width, device=x.device, dtype=x.dtype)
+        state = self.state_or_zeros(state, x)
         self.check_state(state, height, width)
         fine_in = over_frames(self.stem, x)
         context, context_state = self.context_cell(over_frames(self.down, fine_in), state[0])
         added = over_frames(self.context, context)
-        fine_in = fine_in + upsample(added.flatten(0, 1), fine_in.shape[-2:]).unflatten(0, (batch, steps))
+        fine_in = fine_in + logits_at(added.flatten(0, 1), *fine_in.shape[-2:]).unflatten(0, (batch, steps))
         fine, fine_state = self.fine_cell(fine_in, state[1])
         logits = upsample_logits(over_frames(self.decoder, fine).flatten(0, 1), (height, width))
         return logits.unflatten(0, (batch, steps)), (context_state, fine_state)
@@ -186,12 +170,11 @@ class ContextFlow(RecurrentModel):
         return self.forward_clip(x, state)[0][:, -1]
 
     def step(self, x_t: Tensor, state: ContextState | None = None) -> tuple[Tensor, ContextState]:
-        batch, _, height, width = x_t.shape
-        if state is None:
-            state = self.init_state(batch, height, width, device=x_t.device, dtype=x_t.dtype)
+        height, width = x_t.shape[-2:]
+        state = self.state_or_zeros(state, x_t)
         self.check_state(state, height, width)
         fine_in = self.stem(x_t)
         context, context_state = self.context_cell.step(self.down(fine_in), state[0])
-        fine_in = fine_in + upsample(self.context(context), fine_in.shape[-2:])
+        fine_in = fine_in + logits_at(self.context(context), *fine_in.shape[-2:])
         fine, fine_state = self.fine_cell.step(fine_in, state[1])
         return upsample_logits(self.decoder(fine), (height, width)), (context_state, fine_state)

@@ -3,9 +3,8 @@
     features_t = sum_i  Flow_i(colour_i(RGB_{t-k..t}))       each flow: a stack of cells
     logits_t   = Conv2d(features_t)                           one logit channel: the target area
 
-The network performs the paper's one-step prediction: from a clip of frames it predicts the
-target-area mask of the clip's last frame. Because every cell carries its state, the same weights
-also run one frame at a time (`step`), which is how a robot streams.
+From a clip it predicts the mask of the clip's last frame (the paper's one-step prediction);
+as every cell carries its state, the same weights also stream one frame at a time (`step`).
 
 With `stem_stride` s > 1 (`model=dflow_fast`), each flow first runs a strided k x k convolution
 (colour channels -> `stem_channels`, stride s, ReLU; k = `stem_kernel_size`, 3 by default), so its
@@ -17,7 +16,7 @@ without fast bf16 convolutions.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Annotated, Any
 
 from torch import Tensor, nn
@@ -30,6 +29,15 @@ from dflow.models.resolution import upsample_logits
 from dflow.registry import CELLS, MODELS
 
 ModelState = tuple[tuple[State, ...], ...]
+
+
+def _added(flows: Iterable[tuple[Tensor, tuple[State, ...]]]) -> tuple[Tensor, ModelState]:
+    """(the flows' features added, each as soon as its flow has run; their states)."""
+    total, states = None, []
+    for features, state in flows:
+        total = features if total is None else total + features
+        states.append(state)
+    return total, tuple(states)
 
 
 class Flow(nn.Module):
@@ -105,11 +113,7 @@ class Flow(nn.Module):
 
 @MODELS.register("dflow")
 class DFlow(RecurrentModel):
-    """N colour flows whose features are added, then one Conv2d decoder to one logit channel.
-
-    forward(x: (B, T, 3, H, W) RGB in [0, 1], state=None) -> logits of the last frame: (B, 1, H, W)
-    step(x_t: (B, 3, H, W), state) -> (logits: (B, 1, H, W), state)
-    """
+    """N colour flows whose features are added, then one Conv2d decoder (the module docstring)."""
 
     def __init__(
         self,
@@ -163,12 +167,7 @@ class DFlow(RecurrentModel):
 
     def encode(self, x: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
         """x: (B, T, 3, H, W) -> (summed features: (B, T, C, H, W), state)."""
-        total, new_state = None, []
-        for i, flow in enumerate(self.flows):
-            features, s = flow(x, None if state is None else state[i])
-            total = features if total is None else total + features
-            new_state.append(s)
-        return total, tuple(new_state)
+        return _added(flow(x, None if state is None else state[i]) for i, flow in enumerate(self.flows))
 
     def forward(self, x: Tensor, state: ModelState | None = None) -> Tensor:
         features, _ = self.encode(x, state)
@@ -181,17 +180,11 @@ class DFlow(RecurrentModel):
         return logits.unflatten(0, features.shape[:2]), state
 
     def step(self, x_t: Tensor, state: ModelState | None = None) -> tuple[Tensor, ModelState]:
-        if state is None:
-            batch, _, height, width = x_t.shape
-            state = self.init_state(batch, height, width, device=x_t.device, dtype=x_t.dtype)
+        state = self.state_or_zeros(state, x_t)
         if len(state) != len(self.flows):
             raise ValueError(
                 f"the state holds {len(state)} flow state(s) and this model has {len(self.flows)} flows; "
                 "pass the state its own step or init_state returned (None starts from zeros)"
             )
-        total, new_state = None, []
-        for flow, s in zip(self.flows, state, strict=True):
-            features, s = flow.step(x_t, s)
-            total = features if total is None else total + features
-            new_state.append(s)
-        return self.upsample(self.decoder(total), *x_t.shape[-2:]), tuple(new_state)
+        features, new_state = _added(flow.step(x_t, s) for flow, s in zip(self.flows, state, strict=True))
+        return self.upsample(self.decoder(features), *x_t.shape[-2:]), new_state

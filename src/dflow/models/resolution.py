@@ -24,7 +24,7 @@ def block_mean(x: Tensor, factor: int) -> Tensor:
 
 
 def logits_at(logits: Tensor, height: int, width: int) -> Tensor:
-    """(B, 1, h, w) logits -> (B, 1, height, width), bilinear (unchanged at that size already)."""
+    """(B, C, h, w) logits or features -> (B, C, height, width), bilinear (unchanged at that size)."""
     if tuple(logits.shape[-2:]) == (height, width):
         return logits
     return F.interpolate(logits, size=(height, width), mode="bilinear", align_corners=False)
