@@ -34,9 +34,7 @@ class BCELoss(nn.Module):
     def forward(self, pred: Tensor, target: Tensor) -> Tensor:
         target = target.to(pred.dtype)
         if self.from_logits:
-            weight = (
-                None if self.pos_weight is None else torch.tensor(self.pos_weight, dtype=pred.dtype, device=pred.device)
-            )
+            weight = None if self.pos_weight is None else pred.new_tensor(self.pos_weight)
             loss = F.binary_cross_entropy_with_logits(pred, target, pos_weight=weight, reduction="none")
         else:
             loss = F.binary_cross_entropy(pred, target, reduction="none")

@@ -4,8 +4,7 @@
 
 Each term is a loss config of its own (`name` and its keys) with a `weight` (default 1). The
 terms share the combination's `from_logits`; each term reduces to one value (mean or sum), as
-its parts reduce differently (Dice per image, BCE and focal per pixel). `loss=dice_focal` and
-`loss=dice_bce` are the two segmentation users ask for most.
+its parts reduce differently (Dice per image, BCE and focal per pixel).
 """
 
 from __future__ import annotations
