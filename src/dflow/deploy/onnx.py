@@ -1,19 +1,17 @@
-"""ONNX export with the recurrent state as explicit inputs and outputs, and its onnxruntime runner.
+"""ONNX export with the recurrent state as explicit inputs and outputs.
 
-Streaming (the default) exports one recurrent step, so a C++ or Python runtime on a robot streams
-at one frame's cost and carries the state itself:
+Streaming (the default) exports one recurrent step, so a runtime streams at one frame's cost and
+carries the state itself:
 
     inputs   frame (1, 3, H, W) RGB in [0, 1],  state_in_0 ... state_in_{n-1}
     outputs  logits (1, 1, H, W),               state_out_0 ... state_out_{n-1}
 
-Feed each `state_out_i` back as `state_in_i` for the next frame; the first frame (and the first
-after a cut) gets zeros of the shapes listed in the model's metadata. Window mode exports the
-paper's way: `clip (1, K, 3, H, W) -> logits` (K fixed; `OnnxModel` pads a sequence's first
-frames with copies of its first frame). A model without a state (Fast-SCNN, FCN) exports as
-`frame -> logits`. The metadata entry `dflow` holds the mode, size, window, threshold, state
-shapes and `input` (the preprocessing contract of docs/deploy.md) as JSON; an int8 file adds its
-precision and calibration. `dflow.deploy.runtimes` runs exports in ONNX Runtime or OpenVINO; its
-`verify` runs one beside PyTorch, the state fed back. `runtime/` runs them in C++.
+Each `state_out_i` is fed back as `state_in_i`; the first frame (and the first after a cut) gets
+zeros of the shapes in the metadata. Window mode exports the paper's way, `clip (1, K, 3, H, W) ->
+logits` with K fixed; a model without a state (Fast-SCNN, FCN) exports as `frame -> logits`. The
+metadata entry `dflow` holds the mode, size, window, threshold, state shapes and `input` (the
+preprocessing contract of docs/deploy.md) as JSON. `dflow.deploy.runtimes` runs exports in ONNX
+Runtime or OpenVINO, `runtime/` in C++.
 """
 
 from __future__ import annotations
@@ -75,6 +73,36 @@ class SingleFrame(nn.Module):
         return self.net(frame[:, None])
 
 
+def partial_path(out: Path) -> Path:
+    """Where a model is written before `publish` moves it to `out`: never a half-written model
+    under the real name."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return out.with_name(out.name + ".partial")
+
+
+def publish(partial: Path, out: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    """The model at `partial` with its `dflow` metadata, moved to `out`; returns the metadata."""
+    write_metadata(partial, meta)
+    partial.replace(out)
+    return meta
+
+
+def _traceable(net: SegmentationModel, mode: str, window: int, height: int, width: int) -> tuple:
+    """(module to trace, example inputs, input names, output names, the metadata's state entries)."""
+    frame = torch.rand(1, 3, height, width)
+    if not net.recurrent:
+        return SingleFrame(net), (frame,), ["frame"], ["logits"], []
+    if mode == "window":
+        return net, (torch.rand(1, window, 3, height, width),), ["clip"], ["logits"], []
+    template = net.init_state(1, height, width, dtype=torch.float32)
+    flat = flatten_state(template)
+    if any(bool(t.any()) for t in flat):
+        raise ExportError("the model's initial state is not all zeros, which the exported contract assumes")
+    state = [{"input": f"state_in_{i}", "output": f"state_out_{i}", "shape": list(t.shape)} for i, t in enumerate(flat)]
+    inputs, outputs = ["frame", *[s["input"] for s in state]], ["logits", *[s["output"] for s in state]]
+    return StreamingStep(net, template), (frame, *[torch.rand_like(t) for t in flat]), inputs, outputs, state
+
+
 def export_onnx(
     net: SegmentationModel,
     out: str | Path,
@@ -86,41 +114,22 @@ def export_onnx(
     opset: int = OPSET,
 ) -> dict[str, Any]:
     """Write `net` as ONNX at batch 1 and `size` (width, height); returns the metadata written."""
-
     width, height = size
     net = net.eval().float().cpu()
-    recurrent = net.recurrent
     if mode not in ("streaming", "window"):
         raise ExportError(f"mode must be streaming or window; got {mode!r}")
-    frame = torch.rand(1, 3, height, width)
+    module, args, inputs, outputs, state = _traceable(net, mode, window, height, width)
     meta: dict[str, Any] = {
-        "mode": mode if recurrent else "single_frame",
+        "mode": mode if net.recurrent else "single_frame",
         "size": [width, height],
         "window": int(window),
         "threshold": float(threshold),
         "opset": opset,
         "input": INPUT,
-        "state": [],
+        "state": state,
     }
-    if not recurrent:
-        module, args, inputs, outputs = SingleFrame(net), (frame,), ["frame"], ["logits"]
-    elif mode == "window":
-        module, args, inputs, outputs = net, (torch.rand(1, window, 3, height, width),), ["clip"], ["logits"]
-    else:
-        template = net.init_state(1, height, width, dtype=torch.float32)
-        flat = flatten_state(template)
-        if any(bool(t.any()) for t in flat):
-            raise ExportError("the model's initial state is not all zeros, which the exported contract assumes")
-        module, args = StreamingStep(net, template), (frame, *[torch.rand_like(t) for t in flat])
-        inputs = ["frame", *[f"state_in_{i}" for i in range(len(flat))]]
-        outputs = ["logits", *[f"state_out_{i}" for i in range(len(flat))]]
-        meta["state"] = [
-            {"input": i, "output": o, "shape": list(t.shape)}
-            for i, o, t in zip(inputs[1:], outputs[1:], flat, strict=True)
-        ]
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(out.name + ".partial")  # never a half-written model under the real name
+    partial = partial_path(out)
     with torch.no_grad():
         torch.onnx.export(
             module.eval(),
@@ -133,6 +142,4 @@ def export_onnx(
             verbose=False,
             external_data=False,
         )
-    write_metadata(partial, meta)
-    partial.replace(out)
-    return meta
+    return publish(partial, out, meta)

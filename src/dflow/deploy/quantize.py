@@ -1,16 +1,13 @@
-"""int8 post-training quantization of an exported model, calibrated on real frames with the
-state carried: ONNX Runtime's static quantization.
+"""int8 post-training quantization of an export (ONNX Runtime's static quantization), calibrated
+on real frames with the state carried.
 
     quantize("model.onnx", "model.int8.onnx", sequences)   # sequences: lists of (1, 3, H, W) frames
 
-Calibration streams the fp32 export over each calibration sequence, the state fed back, so every
-calibration sample is what the deployed model sees at that frame: the frame and the state the
-frames before it left. The ranges are min-max over those samples. Weights are int8 per output
-channel, activations uint8 (ONNX Runtime's recommended pairing on x86), as QDQ pairs around the
-convolutions only. The cells' gate arithmetic and the state stay fp32: the state is fed back as it
-was exported, so the int8 file streams with the same contract (inputs, outputs, metadata) and runs
-in ONNX Runtime and OpenVINO alike (both execute QDQ graphs in int8). The metadata gains
-`precision: int8` and what it was calibrated on.
+The fp32 export streams over each calibration sequence with its state fed back, so each sample is
+what the deployed model sees at that frame; the ranges are min-max over those samples. Weights are
+int8 per output channel, activations uint8 (ONNX Runtime's recommended pairing on x86), as QDQ
+pairs around the convolutions only: the gate arithmetic and the state stay fp32, so the int8 file
+keeps the export's contract and runs in ONNX Runtime and OpenVINO alike (both run QDQ in int8).
 """
 
 from __future__ import annotations
@@ -24,8 +21,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dflow.deploy.onnx import ExportError, read_metadata, write_metadata
+from dflow.deploy.contract import resize_area
+from dflow.deploy.onnx import ExportError, partial_path, publish, read_metadata
 from dflow.errors import UserError
+from dflow.models.resolution import frame_tensor
 
 DEFAULT_FRAMES = 48  # calibration frames: a few whole sequences' worth, spread over the split
 CHUNK = 4  # frames whose activations are held at once while the ranges are taken
@@ -46,8 +45,8 @@ def spread(sequences: Sequence[Any], frames: int, per_sequence: int = 12) -> lis
 
 
 class StreamingCalibration:
-    """onnxruntime's CalibrationDataReader interface: the feeds of each calibration frame, made
-    by streaming the fp32 model with the state carried; one sequence in memory at a time."""
+    """onnxruntime's CalibrationDataReader: the feeds of each calibration frame, made by streaming
+    the fp32 model with the state carried; one sequence in memory at a time."""
 
     def __init__(self, model_path: Path, sequences: Sequence[Sequence[Tensor]], frames: int, per_sequence: int):
         from dflow.deploy.runtimes import OnnxModel
@@ -73,18 +72,15 @@ class StreamingCalibration:
         self.stop = end_index
 
     def _feeds(self) -> Iterator[dict[str, np.ndarray]]:
-        meta = self.model.meta
         for sequence in self.sequences:
             state = None
             for t, frame in enumerate(list(sequence)[: self.per_sequence]):
                 if self.used >= self.total:
                     return
                 self.used_sequences += t == 0
-                array = frame.detach().cpu().float().numpy()
-                current = self.model.init_state() if state is None else state
-                yield {"frame": array, **{s["input"]: v for s, v in zip(meta["state"], current, strict=True)}}
+                yield self.model.feeds(frame, state)
                 self.used += 1
-                if meta["state"]:
+                if self.model.meta["state"]:
                     _, state = self.model.step(frame, state)
 
     def get_next(self) -> dict[str, np.ndarray] | None:
@@ -93,26 +89,7 @@ class StreamingCalibration:
         return next(self.feeds, None)
 
 
-def quantize(
-    model_path: str | Path,
-    out: str | Path,
-    sequences: Sequence[Sequence[Tensor]],
-    *,
-    frames: int = DEFAULT_FRAMES,
-    per_sequence: int = 12,
-    source: str = "",
-    key: str = "--calibration",
-) -> dict[str, Any]:
-    """Write the int8 version of a streaming or single-frame fp32 export; returns its metadata.
-
-    sequences: calibration sequences, each a list of (1, 3, H, W) frames in [0, 1] at the model's
-    size; `frames` of them are used, `per_sequence` from each of evenly spaced sequences.
-    key: the setting that gives calibration data, named when there is none."""
-    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
-    from onnxruntime.quantization.shape_inference import quant_pre_process
-
-    model_path, out = Path(model_path), Path(out)
-    meta = read_metadata(model_path)
+def _check_calibration(model_path: Path, meta: dict[str, Any], sequences: Sequence[Sequence[Tensor]], key: str) -> None:
     if not sequences or not any(len(s) for s in sequences):
         raise QuantizationError(f"int8 needs calibration frames and none were given; set {key}")
     if meta["mode"] == "window":
@@ -125,51 +102,67 @@ def quantize(
             if tuple(frame.shape) != (1, 3, height, width):
                 shape = tuple(frame.shape)
                 raise QuantizationError(f"calibration frames must be (1, 3, {height}, {width}); got {shape}")
-    chosen = spread(sequences, frames, per_sequence)
-    reader = StreamingCalibration(model_path, chosen, frames, per_sequence)
-    if not reader.total:
-        raise QuantizationError(f"the calibration sequences held no frames; set {key}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(out.name + ".partial")  # never a half-written model under the real name
+
+
+def _quantize_static(model_path: Path, out: Path, reader: StreamingCalibration) -> None:
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
     with tempfile.TemporaryDirectory() as scratch:
         prepared = Path(scratch) / "prepared.onnx"
         quant_pre_process(str(model_path), str(prepared), skip_symbolic_shape=True)
         quantize_static(
             str(prepared),
-            str(partial),
+            str(out),
             reader,
             quant_format=QuantFormat.QDQ,
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             per_channel=True,
-            # 7-bit weights: x86 CPUs without VNNI (a robot's Atom) multiply u8 by s8 in 16-bit pairs
-            # that saturate with full-range weights (figures: docs/deploy.md, "Engines")
+            # 7-bit weights: x86 CPUs without VNNI multiply u8 by s8 in 16-bit pairs that saturate
+            # with full-range weights (docs/deploy.md, "Engines")
             reduce_range=True,
             op_types_to_quantize=["Conv"],
             calibrate_method=CalibrationMethod.MinMax,
-            # ranges taken and merged CHUNK frames at a time: the activations of a few frames in memory, not all
+            # ranges taken and merged CHUNK frames at a time: a few frames' activations in memory, not all
             extra_options={"CalibStridedMinMax": reader.stride},
         )
-    meta = {
-        **meta,
-        "precision": "int8",
-        "calibration": {"frames": reader.used, "sequences": reader.used_sequences, "source": source},
-    }
-    write_metadata(partial, meta)
-    partial.replace(out)
-    return meta
+
+
+def quantize(
+    model_path: str | Path,
+    out: str | Path,
+    sequences: Sequence[Sequence[Tensor]],
+    *,
+    frames: int = DEFAULT_FRAMES,
+    per_sequence: int = 12,
+    source: str = "",
+    key: str = "--calibration",
+) -> dict[str, Any]:
+    """Write the int8 version of a streaming or single-frame fp32 export; returns its metadata,
+    which gains `precision: int8` and what it was calibrated on.
+
+    sequences: calibration sequences, each a list of (1, 3, H, W) frames in [0, 1] at the model's
+    size; `frames` of them are used, `per_sequence` from each of evenly spaced sequences.
+    key: the setting that gives calibration data, named when there is none."""
+    model_path, out = Path(model_path), Path(out)
+    meta = read_metadata(model_path)
+    _check_calibration(model_path, meta, sequences, key)
+    reader = StreamingCalibration(model_path, spread(sequences, frames, per_sequence), frames, per_sequence)
+    if not reader.total:
+        raise QuantizationError(f"the calibration sequences held no frames; set {key}")
+    partial = partial_path(out)
+    _quantize_static(model_path, partial, reader)
+    calibration = {"frames": reader.used, "sequences": reader.used_sequences, "source": source}
+    return publish(partial, out, {**meta, "precision": "int8", "calibration": calibration})
 
 
 def frames_tensor(frame: np.ndarray, size: tuple[int, int], bgr: bool = False) -> Tensor:
     """(H, W, 3) uint8 -> (1, 3, height, width) in [0, 1], as `Segmenter.prepare` makes it."""
-    import cv2
-
-    from dflow.models.resolution import frame_tensor
-
     if bgr:
         frame = frame[..., ::-1]
     if frame.shape[1::-1] != tuple(size):
-        frame = cv2.resize(np.ascontiguousarray(frame), tuple(size), interpolation=cv2.INTER_AREA)
+        frame = resize_area(np.ascontiguousarray(frame), size)
     return frame_tensor(frame, torch.device("cpu"))
 
 

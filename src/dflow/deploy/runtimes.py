@@ -7,21 +7,13 @@
     logits, state = net.step(frame, None)                            # frame (1, 3, H, W) in [0, 1]
     logits, state = net.step(next_frame, state)                      # the state carried
 
-Both read the `dflow` metadata written by `dflow.export` (an ONNX metadata entry, or the IR's
-`rt_info`) and check the file's inputs and outputs against it before the first frame: a file
-whose state inputs differ from what its metadata declares is refused with the names and shapes
-expected and found.
-
-ONNX Runtime feeds the state back as arrays: each `state_out_i` becomes the next `state_in_i`.
-OpenVINO turns each (state_in_i, state_out_i) pair of a float model into an internal variable
-(its stateful-model API, `apply_make_stateful_transformation`): the state stays inside the
-runtime in the runtime's own layout and is never copied out, which saves a conversion and a copy
-of every state tensor each frame, in fp32 and more so in bf16 (figures: docs/deploy.md, "Engines").
-`step(frame, None)` resets it, as `Segmenter.reset()` implies. An int8 (QDQ) model keeps the
-explicit state: OpenVINO 2026.5's low-precision pass fails on a stateful int8 graph.
-
-precision: fp32; bf16 (OpenVINO on a CPU with native bf16: its `INFERENCE_PRECISION_HINT`); an
-int8 file (`dflow.deploy.quantize`) runs in int8 in either runtime whatever is asked.
+Both check the file's inputs and outputs against its `dflow` metadata before the first frame.
+ONNX Runtime feeds the state back as arrays. OpenVINO keeps a float model's state inside the
+runtime as variables (`apply_make_stateful_transformation`), in its own layout, which saves a
+conversion and a copy of every state tensor each frame (docs/deploy.md, "Engines"); `step(frame,
+None)` resets them. An int8 (QDQ) model keeps the explicit state: OpenVINO 2026.5's low-precision
+pass fails on a stateful int8 graph. bf16 is OpenVINO's `INFERENCE_PRECISION_HINT`; an int8 file
+(`dflow.deploy.quantize`) runs in int8 in either runtime whatever is asked.
 """
 
 from __future__ import annotations
@@ -35,10 +27,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dflow.deploy.contract import ExportError, check_contract, read_metadata
+from dflow.deploy.contract import PRECISIONS, ExportError, check_contract, read_metadata
 
 ENGINES = ("onnxruntime", "openvino")
-PRECISIONS = ("fp32", "bf16")
 
 
 def engine_of(path: str | Path, engine: str | None) -> str:
@@ -93,24 +84,24 @@ class ExportedModel:
     def _run(self, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
         raise NotImplementedError
 
+    def feeds(self, frame: Tensor, state: Any) -> dict[str, np.ndarray]:
+        """The inputs of one streaming step: the frame (1, 3, H, W) and the state (None: zeros)."""
+        state = self.init_state() if state is None else state
+        feeds = {"frame": frame.detach().cpu().float().numpy()}
+        return {**feeds, **{s["input"]: value for s, value in zip(self.meta["state"], state, strict=True)}}
+
     def step(self, frame: Tensor, state: Any) -> tuple[Tensor, Any]:
         """One frame (1, 3, H, W) -> (logits (1, 1, H, W), the new state); state None: a fresh one."""
         if not self.streaming:
             raise ExportError(
                 f"{self.path} was exported in {self.meta['mode']} mode; export with --mode streaming to stream"
             )
-        state = self.init_state() if state is None else state
-        feeds = {"frame": frame.detach().cpu().float().numpy()}
-        feeds.update({s["input"]: value for s, value in zip(self.meta["state"], state, strict=True)})
-        logits, *new_state = self._run(feeds)
+        logits, *new_state = self._run(self.feeds(frame, state))
         return torch.from_numpy(np.asarray(logits)), new_state
 
     def __call__(self, clip: Tensor) -> Tensor:
-        """clip (1, T, 3, H, W) -> logits of its last frame.
-
-        A window-mode export takes exactly `window` frames: a shorter clip (the first frames of a
-        sequence) is padded at its start with copies of its first frame. A streaming export runs
-        the clip from a fresh state."""
+        """clip (1, T, 3, H, W) -> logits of its last frame. A window-mode export takes exactly
+        `window` frames: a shorter clip is padded at its start with copies of its first frame."""
         clip = clip.detach().cpu().float()
         if self.meta["mode"] == "window":
             missing = self.meta["window"] - clip.shape[1]
@@ -170,7 +161,7 @@ class OpenVinoModel(ExportedModel):
     def __init__(self, path: str | Path, threads: int | None = None, precision: str = "fp32"):
         from dflow.deploy.lite import compile_openvino
 
-        if precision not in PRECISIONS + ("int8",):
+        if precision not in PRECISIONS:
             raise ExportError(f"OpenVINO runs fp32 or bf16 (or an int8 file); got precision {precision!r}")
         path = Path(path)
         self.compiled, meta, self.stateful = compile_openvino(path, threads=threads, precision=precision)
