@@ -189,8 +189,6 @@ def synthetic_camera(size: tuple[int, int], frames: int, fmt: str, seed: int = 0
 def export_ir(spec: str, folder: Path) -> Path:
     """An .xml (or .onnx) as it is; a checkpoint or Hydra overrides (`model=<name>` for a bare name) exported
     streaming to an OpenVINO IR in `folder`, untrained for overrides."""
-    from dflow.deploy.folds import auto_fold, fold
-    from dflow.deploy.onnx import export_onnx
     from dflow.deploy.runtimes import save_ir
     from dflow.deploy.segmenter import Segmenter
     from dflow.deploy.specs import is_overrides
@@ -201,8 +199,7 @@ def export_ir(spec: str, folder: Path) -> Path:
     spec = spec if known else f"model={spec}"
     opened = Segmenter.from_overrides if is_overrides(spec) else Segmenter.from_checkpoint
     seg = opened(spec, device="cpu", fold="none")
-    net = fold(seg.net, auto_fold(seg.net, exported=True))
     name = Path(spec).stem if Path(spec).suffix == ".ckpt" else spec.replace(":", "=").split("=", 1)[-1].split()[0]
     onnx = folder / f"{name}.onnx"
-    export_onnx(net, onnx, size=seg.size, window=seg.window, threshold=seg.threshold)
+    seg.export_onnx(onnx)
     return save_ir(onnx, onnx.with_suffix(".xml"))

@@ -9,27 +9,18 @@ for frame in camera:                      # (H, W, 3) uint8 RGB; colour_order "b
 seg.reset()                               # between sequences
 ```
 
-Streaming (the default) carries a recurrent model's state and runs one `step` per new frame, so a
-frame costs one frame's work. Window mode is the paper's: every prediction re-runs the model over
-the last `window` frames from a fresh state, which costs about `window` times as much. Models
-without a state (Fast-SCNN, FCN, the handcrafted methods) see only the newest frame in both modes.
+Streaming (the default) carries a recurrent model's state, so a frame costs one step. Window mode
+is the paper's: each prediction re-runs the model over the last `window` frames from a fresh
+state, about `window` times the work. Models without a state see only the newest frame.
 
-`engine` picks the runtime: "torch" (a checkpoint's default), "onnxruntime" (an .onnx file's
-default) or "openvino" (an .xml IR's default; it runs .onnx files too). A checkpoint asked for
-another engine is exported to ONNX on loading (`dflow.deploy.onnx`). int8 models are files
-written by `dflow.export --int8`, as quantizing needs calibration frames. `fold` rewrites a
-D-Flow into an equivalent network of `dflow.deploy.folds` (the same logits up to float rounding)
-before it runs or is exported: `auto` (the default) picks the folds that measured faster for the
-model, `none`, `colour` or `flows` ask for one.
-
-`precision="bf16"` runs the model under bf16 autocast (PyTorch) or OpenVINO's bf16 inference
-(on CPUs with native bf16, AMX or AVX-512 BF16; `python -m dflow.bench` measures it). Frames are
-prepared by the preprocessing contract of docs/deploy.md, which the C++ runtime (`runtime/`)
-follows too: YUYV converted as `cv2.COLOR_YUV2RGB_YUYV`, resized with `cv2.INTER_AREA` on 8-bit RGB
-to the size the model was trained at (saved in the checkpoint; for a checkpoint written before
-that, read from the run's `.hydra/config.yaml` next to it; or given), scaled to [0, 1].
-Probabilities are resized back to the frame's size with `cv2.INTER_LINEAR` and thresholded at
-`threshold`.
+`engine`: "torch" (a checkpoint's default), "onnxruntime" (an .onnx file's) or "openvino" (an .xml
+IR's; it runs .onnx files too); a checkpoint asked for another engine is exported to ONNX on
+loading. int8 runs files written by `dflow.export --int8`, as quantizing needs calibration frames.
+`fold` rewrites a D-Flow into an equivalent network (`dflow.deploy.folds`); `auto` picks the folds
+that measured faster for the model. `precision="bf16"`: bf16 autocast in PyTorch, OpenVINO's bf16
+inference. Frames are prepared by the preprocessing contract of docs/deploy.md (which the C++
+runtime follows too) at the size the model was trained at: saved in the checkpoint, read from the
+`.hydra/config.yaml` of an older checkpoint's run, or given.
 """
 
 from __future__ import annotations
@@ -130,13 +121,12 @@ class Segmenter:
         net, checkpoint = net_from_checkpoint(path)
         # the checkpoint's own deployment settings; a checkpoint written before them: the run's config
         data = (checkpoint.get("dflow") or {}).get("deploy") or run_data_config(path.parent.parent)
-        if size is None:
-            if isinstance(data.get("width"), int) and isinstance(data.get("height"), int):
-                size = (int(data["width"]), int(data["height"]))
-            else:
-                size = DEFAULT_SIZE
-                log.warning("%s names no frame size and has no run config beside it: running the model at %dx%d "
-                            "(pass size=)", path, *size)  # fmt: skip
+        if size is None and isinstance(data.get("width"), int) and isinstance(data.get("height"), int):
+            size = (int(data["width"]), int(data["height"]))
+        elif size is None:
+            size = DEFAULT_SIZE
+            warning = "%s names no frame size and has no run config beside it: running the model at %dx%d (pass size=)"
+            log.warning(warning, path, *size)
         if window is None:
             window = data["clip_len"] if isinstance(data.get("clip_len"), int) else 4
         threshold = float(checkpoint["hyper_parameters"].get("threshold", 0.5))
@@ -168,7 +158,6 @@ class Segmenter:
     ) -> Segmenter:
         """A model written by `python -m dflow.export` (.onnx, or an OpenVINO .xml), run by
         ONNX Runtime or OpenVINO; its size, window, threshold and mode come from its metadata."""
-
         path = Path(path).expanduser()
         if not path.is_file():
             raise CheckpointError(str(path), "does not exist; write a model with python -m dflow.export")
@@ -225,8 +214,6 @@ class Segmenter:
         folder and opened in `engine`; the runtime holds the model, so the folder is removed."""
         import tempfile
 
-        from dflow.deploy.onnx import export_onnx
-
         if precision == "int8":
             raise ValueError(
                 "int8 needs calibration frames: write the int8 model with "
@@ -236,16 +223,19 @@ class Segmenter:
         sized = {k: v for k, v in kwargs.items() if k in ("size", "window")}
         opened = cls.from_overrides if is_overrides(str(path)) else cls.from_checkpoint
         torch_side = opened(path, **sized, fold="none")
-        level = kwargs.get("fold") or "auto"
-        net = fold_model(torch_side.net, auto_fold(torch_side.net, exported=True) if level == "auto" else level)
         with tempfile.TemporaryDirectory(prefix="dflow-export-") as scratch:
             out = Path(scratch) / "model.onnx"
-            export_onnx(
-                net, out, size=torch_side.size, mode=mode, window=torch_side.window,
-                threshold=torch_side.threshold,
-            )  # fmt: skip
+            torch_side.export_onnx(out, mode=mode, fold=kwargs.get("fold") or "auto")
             model = open_model(out, engine=engine, precision=precision or "fp32", threads=threads)
         return cls.around(model, **{k: v for k, v in kwargs.items() if k not in ("size", "window", "fold")})
+
+    def export_onnx(self, out: Path, *, mode: str = "streaming", fold: str = "auto") -> dict[str, Any]:
+        """This PyTorch model written as ONNX at its size, window and threshold, rewritten by `fold`
+        first (`auto`: the folds `auto_fold` picks for an exported file); returns the metadata."""
+        from dflow.deploy.onnx import export_onnx
+
+        net = fold_model(self.net, auto_fold(self.net, exported=True) if fold == "auto" else fold)
+        return export_onnx(net, out, size=self.size, mode=mode, window=self.window, threshold=self.threshold)
 
     def reset(self) -> None:
         """Forget the sequence: a fresh state (streaming) and an empty window."""
@@ -253,10 +243,8 @@ class Segmenter:
         self.frames: collections.deque[Tensor] = collections.deque(maxlen=self.window)
 
     def prepare(self, frame: np.ndarray | Tensor) -> Tensor:
-        """(H, W, 3) uint8 image ((H, W, 2) for YUYV) -> (1, 3, height, width) float in [0, 1] at
-        the model's size.
-
-        A float tensor (3, H, W) in [0, 1], RGB, is taken as it is and resized."""
+        """(H, W, 3) uint8 image ((H, W, 2) for YUYV), or a float (3, H, W) RGB tensor in [0, 1] ->
+        (1, 3, height, width) float in [0, 1] at the model's size."""
         width, height = self.size
         if isinstance(frame, Tensor):
             if frame.dim() != 3 or frame.shape[0] != 3:
