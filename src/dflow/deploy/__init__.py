@@ -1,2 +1,2 @@
-"""Deployment: `Segmenter` (frame by frame, state carried), ONNX export and its runtime, and the
-frame sources (video files, image folders, cameras) that `dflow.predict` reads."""
+"""Deployment: `Segmenter` (frame by frame, state carried), ONNX export and int8 quantization, the
+runtimes that run exports (ONNX Runtime, OpenVINO, the C++ runtime of `runtime/`), and the folds."""

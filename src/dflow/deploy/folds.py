@@ -26,18 +26,13 @@ whose weight repeats the decoder's F times along its input:
 
     sum_i conv(D, h_i) = conv([D, ..., D], concat_i h_i)
 
-Both rewrites are exact up to floating-point rounding (tests/test_folds.py holds them to the
-unfolded model over streamed sequences). `dflow.bench --folds none,colour,flows` times them; a
-`Segmenter` and `dflow.export` take `fold=`.
-
-Where each pays (`auto`), the variants streamed in turn: the colour fold speeds up the small
-D-Flows and leaves D-Flow level; the flow fold pays in PyTorch only where the cells run on few
-pixels (a step there is bound by its number of operations), not in OpenVINO, and at full size
-with many channels a grouped convolution is slower than two. Figures: docs/deploy.md ("Folds").
-
-So `auto` folds the colours of every D-Flow, and in PyTorch its flows too where a stem of stride 4
-or more puts the cells on 1/16 of the pixels or fewer. An exported file (`exported=True`) gets the
-colour fold only; `dflow.export --fold flows` asks for the other.
+Both rewrites are exact up to floating-point rounding (tests/test_folds.py). Where each pays
+(docs/deploy.md, "Folds"): the colour fold speeds up the small D-Flows and leaves D-Flow level;
+the flow fold pays in PyTorch only where the cells run on few pixels (a step there is bound by its
+number of operations), not in OpenVINO, and at full size with many channels a grouped convolution
+is slower than two. So `auto` folds the colours of every D-Flow, and in PyTorch its flows too where
+a stem of stride 4 or more puts the cells on 1/16 of the pixels or fewer; an exported file
+(`exported=True`) gets the colour fold only (`dflow.export --fold flows` asks for the other).
 """
 
 from __future__ import annotations
@@ -118,6 +113,19 @@ def foldable_colour(flow: nn.Module) -> str | None:
     return None
 
 
+def _conv_like(conv: nn.Conv2d, weight: Tensor, bias: Tensor | None, groups: int = 1) -> nn.Conv2d:
+    """A Conv2d with `conv`'s kernel, stride, padding and dilation holding `weight` and `bias`."""
+    out_channels, in_per_group = weight.shape[:2]
+    geometry = (conv.kernel_size, conv.stride, conv.padding, conv.dilation, groups)
+    new = nn.Conv2d(in_per_group * groups, out_channels, *geometry, bias=bias is not None)
+    new = new.to(device=weight.device, dtype=weight.dtype)
+    with torch.no_grad():
+        new.weight.copy_(weight)
+        if bias is not None:
+            new.bias.copy_(bias)
+    return new
+
+
 def fold_colour(model: DFlow) -> DFlow:
     """A copy of `model` whose flows take the RGB frame, each colour transform inside its flow's
     first convolution (module docstring). A flow that cannot be folded is kept as it is; a model
@@ -133,13 +141,8 @@ def fold_colour(model: DFlow) -> DFlow:
         conv = _first_conv(flow)
         with torch.no_grad():
             weight = torch.einsum("ockl,cr->orkl", conv.weight.double(), matrix.to(conv.weight.device))
-            new = nn.Conv2d(3, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.dilation,
-                            bias=conv.bias is not None)  # fmt: skip
-            new = new.to(device=conv.weight.device, dtype=conv.weight.dtype)
-            new.weight.copy_(weight.to(conv.weight.dtype))
-            if conv.bias is not None:
-                new.bias.copy_(conv.bias)
-        if conv.weight.is_contiguous(memory_format=torch.channels_last) and not conv.weight.is_contiguous():
+        new = _conv_like(conv, weight.to(conv.weight.dtype), conv.bias)
+        if is_channels_last(conv.weight):
             new = new.to(memory_format=torch.channels_last)
         if flow.stem is not None:
             flow.stem[0] = new
@@ -154,31 +157,16 @@ def fold_colour(model: DFlow) -> DFlow:
 def _grouped(convs: Sequence[nn.Conv2d], shared_input: bool) -> nn.Conv2d:
     """One convolution that computes every conv of `convs` side by side: over a shared input (their
     weights stacked along the outputs), or grouped over their concatenated inputs."""
-    first = convs[0]
-    in_channels = first.in_channels if shared_input else first.in_channels * len(convs)
-    conv = nn.Conv2d(
-        in_channels, first.out_channels * len(convs), first.kernel_size, first.stride, first.padding,
-        first.dilation, groups=1 if shared_input else len(convs), bias=first.bias is not None,
-    )  # fmt: skip
-    conv = conv.to(device=first.weight.device, dtype=first.weight.dtype)
     with torch.no_grad():
-        conv.weight.copy_(torch.cat([c.weight for c in convs], dim=0))
-        if first.bias is not None:
-            conv.bias.copy_(torch.cat([c.bias for c in convs], dim=0))
-    return conv
+        weight = torch.cat([c.weight for c in convs], dim=0)
+        bias = None if convs[0].bias is None else torch.cat([c.bias for c in convs], dim=0)
+    return _conv_like(convs[0], weight, bias, groups=1 if shared_input else len(convs))
 
 
 def _halves(conv: nn.Conv2d) -> tuple[nn.Conv2d, nn.Conv2d]:
     """A ConvMGU input convolution as its W_f and W_h convolutions."""
-    parts = []
-    for w, b in zip(conv.weight.chunk(2, 0), conv.bias.chunk(2, 0), strict=True):
-        half = nn.Conv2d(conv.in_channels, w.shape[0], conv.kernel_size, conv.stride, conv.padding, conv.dilation)
-        half = half.to(device=w.device, dtype=w.dtype)
-        with torch.no_grad():
-            half.weight.copy_(w)
-            half.bias.copy_(b)
-        parts.append(half)
-    return parts[0], parts[1]
+    (w_f, w_h), (b_f, b_h) = conv.weight.chunk(2, 0), conv.bias.chunk(2, 0)
+    return _conv_like(conv, w_f, b_f), _conv_like(conv, w_h, b_h)
 
 
 class GroupedLayer(nn.Module):
@@ -232,12 +220,8 @@ class GroupedDFlow(RecurrentModel):
             for i in range(len(flows[0].cells))
         )
         decoder = folded.decoder
-        self.decoder = nn.Conv2d(
-            decoder.in_channels * self.num_flows, 1, decoder.kernel_size, padding=decoder.padding
-        ).to(device=decoder.weight.device, dtype=decoder.weight.dtype)
         with torch.no_grad():
-            self.decoder.weight.copy_(decoder.weight.repeat(1, self.num_flows, 1, 1))
-            self.decoder.bias.copy_(decoder.bias)
+            self.decoder = _conv_like(decoder, decoder.weight.repeat(1, self.num_flows, 1, 1), decoder.bias)
         self._cell_size = folded.cell_size
         self._upsample = folded.upsample
 
@@ -249,9 +233,7 @@ class GroupedDFlow(RecurrentModel):
         )
 
     def step(self, x_t: Tensor, state: tuple[Tensor, ...] | None = None) -> tuple[Tensor, tuple[Tensor, ...]]:
-        if state is None:
-            batch, _, height, width = x_t.shape
-            state = self.init_state(batch, height, width, device=x_t.device, dtype=x_t.dtype)
+        state = self.state_or_zeros(state, x_t)
         if len(state) != len(self.layers):
             raise ValueError(f"the state holds {len(state)} tensors and this model has {len(self.layers)} layers")
         state = in_memory_format_of(tuple(state), x_t)
