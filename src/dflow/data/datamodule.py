@@ -11,8 +11,6 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-import dflow.data.folder  # noqa: F401  registers the built-in data sets
-import dflow.data.smd  # noqa: F401
 from dflow.config.schema import NonEmpty, Note, Range, check_arguments
 from dflow.data.clips import ClipMasks, LabelEvery
 from dflow.data.staging import read_metadata
