@@ -422,7 +422,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--rounds", type=int, default=5, help="rounds in which every run streams --frames in turn")
     parser.add_argument("--warmup", type=int, default=3, help="untimed frames per run before the rounds")
     parser.add_argument("--window", type=int, default=4, help="frames per window-mode prediction")
-    parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    parser.add_argument("--device", default=None, choices=["cpu", "cuda"], help="default: cuda when present")
     parser.add_argument("--threads", default="all", help="CPU thread counts: 1, all, or numbers (comma-separated)")
     parser.add_argument(
         "--precisions",
