@@ -199,8 +199,16 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
         if engines and "ckpt" in source:
             threshold = float(task.hparams.get("threshold", 0.5))
             drift_frames = int(cfg.streaming.drift_frames)
-            args = (task.logit_threshold, threshold, drift_frames, scores.get("dice_stream"))
-            rows = score_engines(task.net, engines, datamodule, split, *args)
+            rows = score_engines(
+                task.net,
+                engines,
+                datamodule,
+                split,
+                task.logit_threshold,
+                threshold,
+                drift_frames,
+                scores.get("dice_stream"),
+            )
             results.update({f"{label} @ {spec}": {**row, "engine": spec} for spec, row in rows.items()})
         elif engines:
             log.info("engines: %s has no trained weights to export; scored in PyTorch only", label)

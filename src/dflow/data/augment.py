@@ -20,6 +20,7 @@ from torch import Tensor
 # luma weights (ITU-R BT.601, OpenCV's RGB2GRAY) and RGB <-> YIQ, in which a hue turn keeps the luma
 LUMA = (0.299, 0.587, 0.114)
 _RGB_TO_YIQ = torch.tensor([LUMA, (0.596, -0.274, -0.322), (0.211, -0.523, 0.312)], dtype=torch.float64)
+_YIQ_TO_RGB = torch.linalg.inv(_RGB_TO_YIQ)
 
 # The local gain field is drawn on this many control points per side and interpolated bicubically:
 # bright and dark regions about a quarter to a third of the frame across.
@@ -127,7 +128,7 @@ def colour_turn(clip: Tensor, saturation: float, turn: float) -> Tensor:
     angle = 2 * math.pi * turn
     cos, sin = saturation * math.cos(angle), saturation * math.sin(angle)
     rotate = torch.tensor([[1, 0, 0], [0, cos, -sin], [0, sin, cos]], dtype=torch.float64)
-    matrix = (torch.linalg.inv(_RGB_TO_YIQ) @ rotate @ _RGB_TO_YIQ).to(clip.dtype)
+    matrix = (_YIQ_TO_RGB @ rotate @ _RGB_TO_YIQ).to(clip.dtype)
     return torch.einsum("ij,...jhw->...ihw", matrix, clip)
 
 

@@ -11,7 +11,7 @@ import contextlib
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -74,8 +74,8 @@ def bf16_native(device: torch.device) -> bool:
 def make_plan(asked: Plan, robot: bool, emulated: str | None) -> Plan:
     """What of `asked` can run on its device (in the class `emulated` caps it to, or the
     robot-class profile), each setting left out named with its reason."""
-    plan = Plan(**{**asked.__dict__, "skipped": list(asked.skipped)})
-    plan.threads, plan.precisions, plan.engines = list(plan.threads), list(plan.precisions), list(plan.engines)
+    lists = ("threads", "precisions", "engines", "skipped")
+    plan = replace(asked, **{name: list(getattr(asked, name)) for name in lists})  # asked stays as it was
     _fit_precisions(plan, robot)
     _fit_engines(plan, emulated)
     _note_what_is_left_out(plan)
