@@ -1,14 +1,29 @@
 """Callbacks the tests add to a training run (`+callbacks.<name>._target_=tests.helpers...`, with
 the checkout on PYTHONPATH: `tests.conftest.WITH_TEST_HELPERS`): kill it or feed it a bad batch at
-a chosen point, record weights, or report which process trained it and from which step."""
+a chosen point, record weights, or report which process trained it and from which step; and the
+in-process CPU Trainer that writes and prints nothing (`quiet_trainer`)."""
 
 from __future__ import annotations
 
 import os
 import signal
 
+import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback
+
+
+def quiet_trainer(*callbacks: Callback, **options) -> L.Trainer:
+    """A CPU Trainer in this process that logs, checkpoints and prints nothing; `options` add to it."""
+    return L.Trainer(
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=list(callbacks),
+        **options,
+    )
 
 
 def _kill_now() -> None:

@@ -18,6 +18,7 @@ from torch.utils.data import DataLoader, TensorDataset
 from dflow.config import config_dir, plain
 from dflow.training.task import SegmentationTask
 from tests.conftest import WITH_TEST_HELPERS
+from tests.helpers import quiet_trainer
 from tests.test_train import train_in
 
 
@@ -95,17 +96,7 @@ def fit(clips: torch.Tensor, masks: torch.Tensor, epochs: int, root) -> Segmenta
     loss = plain(OmegaConf.load(config_dir() / "loss" / "dice_bce.yaml"))
     optim = {"name": "adam", "lr": 0.01, "scheduler": "none"}
     task = SegmentationTask(model=TINY_DFLOW, loss=loss, optim=optim, supervise="last")
-    trainer = L.Trainer(
-        max_epochs=epochs,
-        accelerator="cpu",
-        devices=1,
-        precision="32-true",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        default_root_dir=root,
-    )
+    trainer = quiet_trainer(max_epochs=epochs, devices=1, precision="32-true", default_root_dir=root)
     trainer.fit(task, DataLoader(TensorDataset(clips, masks), batch_size=4))
     return task.eval()
 

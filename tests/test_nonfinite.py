@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 
-import lightning as L
 import pytest
 import torch
 from torch.utils.data import DataLoader
@@ -15,7 +14,7 @@ from dflow.errors import CheckpointError
 from dflow.training.checkpoint_io import AtomicCheckpointIO
 from dflow.training.task import NonFiniteLossError, SegmentationTask
 from tests.conftest import WITH_TEST_HELPERS
-from tests.helpers import NaNBatch, WeightsAroundStep
+from tests.helpers import NaNBatch, WeightsAroundStep, quiet_trainer
 from tests.test_train import train_in
 
 RUN = [
@@ -89,25 +88,12 @@ def tiny_task(on_nonfinite: str) -> SegmentationTask:
     )
 
 
-def quiet_trainer(*callbacks) -> L.Trainer:
-    """Four steps in process, nothing written."""
-    return L.Trainer(
-        max_steps=4,
-        accelerator="cpu",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        callbacks=list(callbacks),
-    )
-
-
 def test_a_skipped_step_leaves_every_weight_as_it_was():
     """In process: the weights after the poisoned batch are bit-equal to those before it, and
     the steps around it do change them."""
     task = tiny_task("skip")
     around_bad, around_good = WeightsAroundStep(2), WeightsAroundStep(1)
-    trainer = quiet_trainer(NaNBatch(2), around_bad, around_good)
+    trainer = quiet_trainer(NaNBatch(2), around_bad, around_good, max_steps=4)
     trainer.fit(task, DataLoader(clips(8), batch_size=2))
     assert task.skipped_steps == 1
     assert all(torch.equal(around_bad.before[k], around_bad.after[k]) for k in around_bad.before)
@@ -117,7 +103,7 @@ def test_a_skipped_step_leaves_every_weight_as_it_was():
 
 def test_stop_raises_before_the_optimiser_step():
     task = tiny_task("stop")
-    trainer = quiet_trainer(NaNBatch(1))
+    trainer = quiet_trainer(NaNBatch(1), max_steps=4)
     before = None
 
     def keep(module, *_):
