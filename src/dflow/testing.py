@@ -102,7 +102,7 @@ def _require(condition: bool, message: str) -> None:
         raise _Broken(message)
 
 
-def _close(a: Tensor, b: Tensor, atol: float) -> float:
+def _max_diff(a: Tensor, b: Tensor) -> float:
     """The largest absolute difference; _Broken when shapes differ."""
     _require(a.shape == b.shape, f"shapes differ: {tuple(a.shape)} vs {tuple(b.shape)}")
     return float((a - b).detach().abs().max()) if a.numel() else 0.0
@@ -116,20 +116,14 @@ class Checks:
         self.batch, self.steps, self.height, self.width, self.atol = batch, steps, height, width, atol
         self.c_in = getattr(cell, "in_channels", None)
 
-    def clip(
-        self,
-        steps: int | None = None,
-        batch: int | None = None,
-        height: int | None = None,
-        width: int | None = None,
-        seed: int = 1,
-    ) -> Tensor:
-        g = torch.Generator().manual_seed(seed)
-        shape = (batch or self.batch, steps or self.steps, self.c_in, height or self.height, width or self.width)
+    def clip(self, height: int | None = None, width: int | None = None) -> Tensor:
+        """The same float64 clip every call: (batch, steps, C_in, height, width)."""
+        g = torch.Generator().manual_seed(1)
+        shape = (self.batch, self.steps, self.c_in, height or self.height, width or self.width)
         return torch.rand(shape, generator=g, dtype=torch.double)
 
-    def state(self, batch: int | None = None, height: int | None = None, width: int | None = None, dtype=torch.double):
-        return self.cell.init_state(batch or self.batch, height or self.height, width or self.width, dtype=dtype)
+    def state(self, batch: int | None = None, height: int | None = None, width: int | None = None):
+        return self.cell.init_state(batch or self.batch, height or self.height, width or self.width, dtype=torch.double)
 
     def run_steps(self, x: Tensor, state) -> tuple[Tensor, tuple]:
         outputs = []
@@ -167,14 +161,14 @@ class Checks:
                 f"every state tensor's first dimension must be the batch ({self.batch}); got "
                 f"{[tuple(s.shape) for s in state]}",
             )
-            y_t, step_state = cell.step(x[:, 0], self.state(height=height, width=width))
+            fresh = self.state(height=height, width=width)
+            y_t, step_state = cell.step(x[:, 0], fresh)
             want_t = (self.batch, cell.out_channels, height, width)
             _require(
                 tuple(y_t.shape) == want_t, f"step on {tuple(x[:, 0].shape)} gave {tuple(y_t.shape)}; want {want_t}"
             )
             _require(
-                [tuple(s.shape) for s in step_state]
-                == [tuple(s.shape) for s in self.state(height=height, width=width)],
+                [s.shape for s in step_state] == [s.shape for s in fresh],
                 "step must return a state shaped like init_state's",
             )
 
@@ -191,7 +185,7 @@ class Checks:
         x = self.clip()
         default, _ = cell(x)
         explicit, _ = cell(x, self.state())
-        diff = _close(default, explicit, 0)
+        diff = _max_diff(default, explicit)
         _require(
             diff == 0,
             f"forward(x) differs from forward(x, init_state(...)) by {diff:.3g}: a missing state must mean init_state",
@@ -202,13 +196,13 @@ class Checks:
         x = self.clip()
         y_clip, state_clip = cell(x)
         y_steps, state_steps = self.run_steps(x, self.state())
-        diff = _close(y_steps, y_clip, self.atol)
+        diff = _max_diff(y_steps, y_clip)
         _require(
             diff <= self.atol,
             f"stepping frame by frame differs from the clip forward by {diff:.3g} (allowed {self.atol:g})",
         )
         for a, b in zip(state_steps, state_clip, strict=True):
-            diff = _close(a, b, self.atol)
+            diff = _max_diff(a, b)
             _require(diff <= self.atol, f"the state after stepping differs from forward's by {diff:.3g}")
 
     def carried_state(self) -> None:
@@ -218,7 +212,7 @@ class Checks:
         cut = max(1, self.steps // 2)
         first, state = cell(x[:, :cut])
         second, _ = cell(x[:, cut:], state)
-        diff = _close(torch.cat([first, second], 1), whole, self.atol)
+        diff = _max_diff(torch.cat([first, second], 1), whole)
         _require(diff <= self.atol, f"two halves with the state carried over differ from one pass by {diff:.3g}")
 
     def uses_state(self) -> None:
@@ -250,7 +244,7 @@ class Checks:
         x = self.clip()
         together, _ = cell(x)
         alone, _ = cell(x[1:2], self.state(batch=1))
-        diff = _close(alone, together[1:2], self.atol)
+        diff = _max_diff(alone, together[1:2])
         _require(
             diff <= self.atol,
             f"clip 1's output changes by {diff:.3g} when run with clip 0 beside it: clips in a batch must not mix",
@@ -316,7 +310,7 @@ class Checks:
             eager = step(x_new, *state_new)
             exported = program.module()(x_new, *state_new)
         for a, b in zip(eager, exported, strict=True):
-            diff = _close(a, b, 1e-5)
+            diff = _max_diff(a, b)
             _require(diff <= 1e-5, f"the exported step differs from the eager one by {diff:.3g}")
 
 
