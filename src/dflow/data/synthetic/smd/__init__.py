@@ -28,7 +28,7 @@ the order of the random draws is part of the data set.
 
 from __future__ import annotations
 
-from dflow.data.synthetic.smd.generate import MAX_VIDEOS, SYNTHETIC_SMD_VERSION, VIS_FOLDER, generate_synthetic_smd
 from dflow.data.synthetic.smd.scene import FPS
+from dflow.data.synthetic.smd.write import MAX_VIDEOS, SYNTHETIC_SMD_VERSION, VIS_FOLDER, generate_synthetic_smd
 
 __all__ = ["FPS", "MAX_VIDEOS", "SYNTHETIC_SMD_VERSION", "VIS_FOLDER", "generate_synthetic_smd"]

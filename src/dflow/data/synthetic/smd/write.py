@@ -1,9 +1,10 @@
-"""Writing the videos: each one rendered into an MJPG AVI with its horizon ground truth as a MAT file,
-the videos in parallel threads."""
+"""Writing the data set: each video rendered into an MJPG AVI with its horizon ground truth as a MAT
+file, the videos in parallel threads, and the public entry point generate_synthetic_smd."""
 
 from __future__ import annotations
 
 import io
+import os
 import pathlib
 import threading
 from functools import partial
@@ -12,9 +13,19 @@ import cv2
 import numpy as np
 import scipy.io
 
-from dflow.data.synthetic.publish import Cancelled, render_in_threads
+from dflow.data.staging import check_int
+from dflow.data.synthetic.publish import Cancelled, publish, render_in_threads
 from dflow.data.synthetic.smd.render import _Horizon, _render_frames
-from dflow.data.synthetic.smd.scene import FPS, _sample_video
+from dflow.data.synthetic.smd.scene import FIRST_VIDEO_NUMBER, FPS, _sample_video
+
+SYNTHETIC_SMD_VERSION = 1
+
+VIS_FOLDER = "VIS_Onboard"
+MAX_VIDEOS = 10000 - FIRST_VIDEO_NUMBER  # names keep four digits
+_HORIZON_GT = (
+    "structXML (1 x N): X, Y = the horizon at the middle column, Nx, Ny = its unit normal "
+    "(pointing into the sea), MATLAB 1-based pixels; the sea is on or below the line"
+)
 
 # A MAT 5 file starts with 116 bytes of free text: scipy's names the creation time, ours the writer.
 _MAT_HEADER_TEXT = b"MATLAB 5.0 MAT-file, written by dflow.data.synthetic.smd".ljust(116)
@@ -85,3 +96,37 @@ def _render_all(params: dict, folder: pathlib.Path) -> list[dict]:
         for index in range(params["num_videos"])
     ]
     return render_in_threads(jobs)
+
+
+def _parameters(num_videos, frames_per_video, width, height, seed) -> dict:
+    return {
+        "num_videos": check_int("num_videos", num_videos, 1, MAX_VIDEOS),
+        "frames_per_video": check_int("frames_per_video", frames_per_video, 1),
+        "width": check_int("width", width, 16, 8192),
+        "height": check_int("height", height, 16, 8192),
+        "seed": check_int("seed", seed, 0),
+    }
+
+
+def generate_synthetic_smd(
+    root: str | os.PathLike,
+    *,
+    num_videos: int = 11,
+    frames_per_video: int = 60,
+    width: int = 640,
+    height: int = 360,
+    seed: int = 0,
+) -> pathlib.Path:
+    """Write the synthetic SMD under root and return root (as `dflow.data.synthetic.publish.publish` does).
+
+    Raises ValueError naming the argument when a count is not a positive integer (num_videos at most
+    MAX_VIDEOS, so names keep four digits), width or height is below 16, or seed is negative; OSError
+    when this OpenCV cannot write an MJPG AVI.
+    """
+    params = _parameters(num_videos, frames_per_video, width, height, seed)
+
+    def render(staging: pathlib.Path) -> dict:
+        videos = _render_all(params, staging / VIS_FOLDER)
+        return {"fps": FPS, "horizon_gt": _HORIZON_GT, "videos": videos}
+
+    return publish(root, "dflow.data.synthetic.smd.generate_synthetic_smd", SYNTHETIC_SMD_VERSION, params, render)
