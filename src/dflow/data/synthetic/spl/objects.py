@@ -39,6 +39,7 @@ class _Box:
     face_bands: tuple[np.ndarray, np.ndarray]
     side_bands: tuple[np.ndarray, np.ndarray]
     top_rgb: np.ndarray
+    kind: str
     alpha: float = 1.0
     shadow_radius_m: float = 0.0
 
@@ -100,7 +101,9 @@ def _robot_box(
     )
     side = _bands((0.04, grey), (0.2, white), (0.24, dark), (0.3, white), (0.45, grey), (0.47, dark), (0.6, white))
     half_size = (ROBOT_DEPTH_M / 2, ROBOT_WIDTH_M / 2)
-    return _Box(centre_xy_m, yaw_rad, half_size, (0.0, ROBOT_HEIGHT_M), front, side, white, shadow_radius_m=0.17)
+    return _Box(
+        centre_xy_m, yaw_rad, half_size, (0.0, ROBOT_HEIGHT_M), front, side, white, "robot", shadow_radius_m=0.17
+    )
 
 
 def _person_box(centre_xy_m: np.ndarray, yaw_rad: np.ndarray, rng: np.random.Generator) -> _Box:
@@ -116,7 +119,7 @@ def _person_box(centre_xy_m: np.ndarray, yaw_rad: np.ndarray, rng: np.random.Gen
         (0.93 * height, skin),
         (height + 0.01, hair),
     )
-    return _Box(centre_xy_m, yaw_rad, (0.12, 0.22), (0.0, height), bands, bands, hair, shadow_radius_m=0.3)
+    return _Box(centre_xy_m, yaw_rad, (0.12, 0.22), (0.0, height), bands, bands, hair, "person", shadow_radius_m=0.3)
 
 
 def _furniture_box(centre_xy_m: np.ndarray, yaw_rad: np.ndarray, rng: np.random.Generator, *, green: bool) -> _Box:
@@ -132,7 +135,7 @@ def _furniture_box(centre_xy_m: np.ndarray, yaw_rad: np.ndarray, rng: np.random.
     else:
         half, height = (rng.uniform(0.15, 0.35), rng.uniform(0.2, 0.5)), rng.uniform(0.2, 0.6)
         bands = _bands((height + 0.01, colour))
-    return _Box(centre_xy_m, yaw_rad, half, (0.0, height), bands, bands, colour)
+    return _Box(centre_xy_m, yaw_rad, half, (0.0, height), bands, bands, colour, "furniture")
 
 
 def _goal_boxes(side: float, frames: int, net_rgb: np.ndarray) -> list[_Box]:
@@ -148,7 +151,9 @@ def _goal_boxes(side: float, frames: int, net_rgb: np.ndarray) -> list[_Box]:
     top = GOAL_HEIGHT_M
 
     def box(x, y, half, z_range, bands=white, alpha=1.0) -> _Box:
-        return _Box(np.tile([x, y], (frames, 1)), np.zeros(frames), half, z_range, bands, bands, bands[1][-1], alpha)
+        return _Box(
+            np.tile([x, y], (frames, 1)), np.zeros(frames), half, z_range, bands, bands, bands[1][-1], "goal", alpha
+        )
 
     return [
         box(line_x + side * post_r, -post_y, (post_r, post_r), (0.0, top)),
