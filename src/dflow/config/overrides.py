@@ -8,17 +8,12 @@ options that exist and the closest one.
 
 from __future__ import annotations
 
-import difflib
 import re
 import sys
 from collections.abc import Sequence
 
+from dflow.config.schema import did_you_mean
 from dflow.errors import ConfigError, user_errors
-
-
-def _close(word: str, options: Sequence[str]) -> str:
-    found = difflib.get_close_matches(word, list(options), n=1)
-    return f"did you mean {found[0]}? " if found else ""
 
 
 def _keys_at(command: str, overrides: Sequence[str], dotted: str) -> list[str]:
@@ -62,7 +57,7 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
         return str(
             ConfigError(
                 f"{group}={option}",
-                f"no such {group} config; {_close(option, options)}options: {', '.join(options) or 'none'}",
+                f"no such {group} config; {did_you_mean(option, options)}options: {', '.join(options) or 'none'}",
             )
         )
     override = re.search(r"Could not override '([^']+)'", message)
@@ -77,7 +72,7 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
         return str(
             ConfigError(
                 dotted,
-                f"no such key {where}; {_close(key, keys)}(+{dotted}={value} adds a new key){shown}",
+                f"no such key {where}; {did_you_mean(key, keys)}(+{dotted}={value} adds a new key){shown}",
             )
         )
     if "Ambiguous value for argument" in message:

@@ -25,10 +25,11 @@ This module imports nothing from dflow but its errors, nor torch: every class ca
 
 from __future__ import annotations
 
+import difflib
 import inspect
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -56,16 +57,8 @@ class Range:
         )
 
     def describe(self) -> str:
-        parts = []
-        if self.above is not None:
-            parts.append(f"> {self.above}")
-        if self.minimum is not None:
-            parts.append(f">= {self.minimum}")
-        if self.maximum is not None:
-            parts.append(f"<= {self.maximum}")
-        if self.below is not None:
-            parts.append(f"< {self.below}")
-        return " and ".join(parts)
+        bounds = ((">", self.above), (">=", self.minimum), ("<=", self.maximum), ("<", self.below))
+        return " and ".join(f"{sign} {bound}" for sign, bound in bounds if bound is not None)
 
 
 @dataclass(frozen=True)
@@ -95,31 +88,13 @@ class Note:
 
 
 # the names an annotation read from source may use (dflow.config.signatures evaluates them)
-ANNOTATION_NAMES: dict[str, Any] = {
-    "int": int,
-    "float": float,
-    "str": str,
-    "bool": bool,
-    "dict": dict,
-    "list": list,
-    "tuple": tuple,
-    "None": None,
-    "Any": Any,
-    "Path": Path,
-    "Sequence": Sequence,
-    "Mapping": Mapping,
-    "Optional": typing.Optional,
-    "Union": typing.Union,
-    "Literal": Literal,
-    "Annotated": Annotated,
-    "Range": Range,
-    "Odd": Odd,
-    "NonEmpty": NonEmpty,
-    "Note": Note,
-}
+_TYPE_NAMES = (int, float, str, bool, dict, list, tuple, Path, Sequence, Mapping, Range, Odd, NonEmpty, Note)
+_FORMS = {"Optional": typing.Optional, "Union": typing.Union, "Literal": Literal, "Annotated": Annotated}
+ANNOTATION_NAMES: dict[str, Any] = {"None": None, "Any": Any, **_FORMS, **{t.__name__: t for t in _TYPE_NAMES}}
 
 
-def _is_int(value: Any) -> bool:
+def is_int(value: Any) -> bool:
+    """An int that is not a bool (YAML's true is not a count)."""
     return isinstance(value, int) and not isinstance(value, bool)
 
 
@@ -183,7 +158,7 @@ def fits(value: Any, hint: Any) -> bool:
     if hint is bool:
         return isinstance(value, bool)
     if hint is int:
-        return _is_int(value)
+        return is_int(value)
     if hint is float:
         return _is_number(value)
     if hint is str:
@@ -247,6 +222,12 @@ def bad_value(key: str, value: Any, allowed: str) -> ConfigError:
 def _shown(value: Any) -> str:
     shown = repr(value)
     return shown if len(shown) <= 60 else shown[:57] + "..."
+
+
+def did_you_mean(word: str, options: Iterable[str], prefix: str = "") -> str:
+    """`did you mean <prefix><option>? ` for the option closest to a mistyped `word`, else ''."""
+    close = difflib.get_close_matches(word, list(options), n=1)
+    return f"did you mean {prefix}{close[0]}? " if close else ""
 
 
 def check_value(key: str, value: Any, hint: Any) -> None:

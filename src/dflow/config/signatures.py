@@ -69,10 +69,8 @@ def module_file(module_name: str) -> Path | None:
         return None
     if not rest:
         return Path(spec.origin) if spec.origin else None
-    folder = Path(next(iter(spec.submodule_search_locations or []), ""))
     *packages, last = rest
-    for part in packages:
-        folder = folder / part
+    folder = Path(next(iter(spec.submodule_search_locations or []), "")).joinpath(*packages)
     for candidate in (folder / f"{last}.py", folder / last / "__init__.py"):
         if candidate.is_file():
             return candidate

@@ -10,14 +10,13 @@ are `dflow.plugins.check_names`' part, which knows where each config came from.
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Mapping, Sequence
 from functools import cache
 from typing import Annotated, Any, Literal
 
 from omegaconf import DictConfig, OmegaConf
 
-from dflow.config.schema import NonEmpty, Note, Range, bad_value, check_value, describe, fits
+from dflow.config.schema import NonEmpty, Note, Range, bad_value, check_value, describe, did_you_mean, fits, is_int
 from dflow.config.signatures import Signature, alias, signature_of, source_signature
 from dflow.errors import ConfigError
 
@@ -66,13 +65,8 @@ TRAINER_LIMITS: dict[str, Any] = {
 OWN_PRECISIONS = ("auto",)
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def unknown_key(prefix: str, key: str, known: Sequence[str], owner: str) -> ConfigError:
-    close = difflib.get_close_matches(key, list(known), n=1)
-    hint = f"did you mean {prefix}.{close[0]}? " if close else ""
+    hint = did_you_mean(key, known, f"{prefix}.")
     return ConfigError(f"{prefix}.{key}", f"{owner} takes no such key; {hint}its keys: {', '.join(sorted(known))}")
 
 
@@ -125,7 +119,7 @@ def check_task(task: Mapping[str, Any], data: Mapping[str, Any]) -> None:
     warmup, clip_len = task.get("warmup", 0), data.get(key)
     windows = data.get("train_batches", "windows") == "windows"
     every = task.get("supervise", "last") == "every"
-    if every and windows and _is_int(warmup) and _is_int(clip_len) and warmup >= clip_len:
+    if every and windows and is_int(warmup) and is_int(clip_len) and warmup >= clip_len:
         raise bad_value(
             "task.warmup",
             warmup,
@@ -211,12 +205,12 @@ def check_optim(optim: Mapping[str, Any]) -> None:
 def _check_devices(devices: Any) -> None:
     if devices == "auto" or devices == -1:
         return
-    if _is_int(devices):
+    if is_int(devices):
         ok = devices >= 1
     elif isinstance(devices, str):
         ok = all(part.strip().lstrip("-").isdigit() for part in devices.split(",") if part.strip())
     else:
-        ok = isinstance(devices, Sequence) and len(devices) > 0 and all(_is_int(x) and x >= 0 for x in devices)
+        ok = isinstance(devices, Sequence) and len(devices) > 0 and all(is_int(x) and x >= 0 for x in devices)
     if not ok:
         allowed = "auto, a number of devices >= 1 (-1: all), or a list of device indices"
         raise bad_value("trainer.devices", devices, allowed)
@@ -288,7 +282,7 @@ def check_processes(data: Mapping[str, Any], model: Mapping[str, Any], trainer: 
 
     devices, nodes = trainer.get("devices", 1), trainer.get("num_nodes", 1) or 1
     # auto or a device list is counted by Lightning at run time (the data module checks it then)
-    processes = devices * nodes if _is_int(devices) and devices >= 1 else 1
+    processes = devices * nodes if is_int(devices) and devices >= 1 else 1
     batch_size = data.get("batch_size", 1)
     if batch_size % processes:
         raise ConfigError(
@@ -385,9 +379,8 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
     known = top_level_keys(command)
     for key, value in values.items():
         if key not in known:
-            close = difflib.get_close_matches(key, sorted(known), n=1)
             nested = [f"{s}.{key}" for s in SECTIONS if isinstance(values.get(s), Mapping) and key in values[s]]
-            hint = f"did you mean {close[0]}? " if close else (f"did you mean {nested[0]}? " if nested else "")
+            hint = did_you_mean(key, known) or (f"did you mean {nested[0]}? " if nested else "")
             raise ConfigError(key, f"dflow.{command} has no such key; {hint}its keys: {', '.join(sorted(known))}")
         if key in TOP_LEVEL:
             check_value(key, value, TOP_LEVEL[key])
@@ -416,5 +409,5 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
     check_monitors(values.get("callbacks"))
     if data and model and trainer:
         check_processes(data, model, trainer)
-    if data and model and all(_is_int(data.get(k)) for k in ("width", "height", "clip_len")):
+    if data and model and all(is_int(data.get(k)) for k in ("width", "height", "clip_len")):
         check_input_size(model, data)
