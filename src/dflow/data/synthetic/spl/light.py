@@ -265,9 +265,7 @@ _LIGHTING_PLANS = {
 
 def _plan_light(rng: np.random.Generator, lighting: str, venue: _Venue) -> _SceneLight:
     """The lighting of one sequence from its table row's lighting: illuminance, glare sources, sky."""
-    plan = _LIGHTING_PLANS.get("Constant" if lighting.startswith("Constant") else lighting)
-    if plan is None:
-        raise ValueError(f"unknown lighting {lighting!r}")
+    plan = _LIGHTING_PLANS["Constant" if lighting.startswith("Constant") else lighting]
     grid = _LightGrid(venue)
     drawn = {  # every lighting row draws these; its plan may replace them
         "light_direction": np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), 1.0]),
@@ -300,15 +298,17 @@ def _light_carpet(albedo: np.ndarray, illuminance: _Illuminance) -> np.ndarray:
     return np.pad(texture, ((1, 1), (1, 1), (0, 0)), mode="edge")
 
 
-# Scene brightness per lighting row (multiplies the exposure): the auto-exposure only partly undoes it.
-_LIGHT_LEVEL = {
-    "Constant(low)": (0.5, 0.6),
-    "Constant(medium)": (0.8, 0.9),
-    "Constant(high)": (1.2, 1.35),
-    "Uneven(medium)": (0.75, 0.9),
-    "Extremely uneven": (0.75, 0.9),
-    "Night": (0.33, 0.42),
-    "Morning(uneven)": (1.0, 1.15),
+# Per lighting row: the scene brightness (multiplies the exposure; the auto-exposure only partly undoes
+# it), how it drifts (sinusoid amplitude, random-walk step, flicker probability per frame) and the
+# strength of the light gradient across the view; ranges are (low, high).
+_EXPOSURE_PLANS = {
+    "Constant(low)": ((0.5, 0.6), (0.02, 0.004, 0.01), (0.0, 0.12)),
+    "Constant(medium)": ((0.8, 0.9), (0.02, 0.004, 0.01), (0.0, 0.12)),
+    "Constant(high)": ((1.2, 1.35), (0.02, 0.004, 0.01), (0.0, 0.12)),
+    "Uneven(medium)": ((0.75, 0.9), (0.06, 0.01, 0.03), (0.1, 0.25)),
+    "Extremely uneven": ((0.75, 0.9), (0.06, 0.01, 0.03), (0.15, 0.35)),
+    "Night": ((0.33, 0.42), (0.02, 0.004, 0.01), (0.1, 0.3)),
+    "Morning(uneven)": ((1.0, 1.15), (0.1, 0.015, 0.0), (0.25, 0.45)),  # clouds passing the sun
 }
 
 
@@ -346,14 +346,8 @@ def _colour_cast(rng: np.random.Generator, spec: SequenceSpec) -> np.ndarray:
 
 def _plan_exposure(rng: np.random.Generator, spec: SequenceSpec, frames: int, yaw_rad: np.ndarray) -> _Exposure:
     """The scene brightness, white balance and sensor of a sequence of F frames; yaw_rad (F,) is the camera's."""
-    kind = spec.lighting
-    base = rng.uniform(*_LIGHT_LEVEL[kind])
-    if kind.startswith("Constant") or kind == "Night":
-        drift, walk_std, flicker = 0.02, 0.004, 0.01
-    elif kind == "Morning(uneven)":
-        drift, walk_std, flicker = 0.1, 0.015, 0.0  # clouds passing the sun
-    else:
-        drift, walk_std, flicker = 0.06, 0.01, 0.03
+    level_range, (drift, walk_std, flicker), gradient_range = _EXPOSURE_PLANS[spec.lighting]
+    base = rng.uniform(*level_range)
     t = np.arange(frames)
     level = base * (1 + rng.uniform(0.0, drift) * np.sin(2 * np.pi * t / rng.uniform(30, 150) + rng.uniform(0, 6.3)))
     level *= np.exp(_smooth_walk(rng, frames, walk_std, 3.0))
@@ -364,14 +358,8 @@ def _plan_exposure(rng: np.random.Generator, spec: SequenceSpec, frames: int, ya
     temperature = 0.1 * np.tanh(_smooth_walk(rng, frames, 0.01, 4.0) / 0.1)
     tint = 0.03 * np.tanh(_smooth_walk(rng, frames, 0.004, 4.0) / 0.03)
     balance = np.column_stack([np.exp(temperature), 1 + tint, np.exp(-temperature)]) * _colour_cast(rng, spec)
-    amplitude = {
-        "Uneven(medium)": (0.1, 0.25),
-        "Extremely uneven": (0.15, 0.35),
-        "Night": (0.1, 0.3),
-        "Morning(uneven)": (0.25, 0.45),
-    }.get(kind, (0.0, 0.12))
     angle = rng.uniform(0, 2 * np.pi) + yaw_rad
-    gradient = rng.uniform(*amplitude) * np.column_stack([np.cos(angle), np.sin(angle)])
+    gradient = rng.uniform(*gradient_range) * np.column_stack([np.cos(angle), np.sin(angle)])
     return _Exposure(
         base_level=base,
         light_level=level.astype(np.float32),
