@@ -164,8 +164,6 @@ class Segmenter:
         model = open_model(path, engine=engine, precision=precision or "fp32", threads=threads)
         return cls.around(model, **kwargs)
 
-    from_onnx = from_exported
-
     @classmethod
     def around(cls, model: ExportedModel, **kwargs: Any) -> Segmenter:
         """A Segmenter over an exported model, with its metadata's size, window, threshold and mode."""
@@ -264,16 +262,14 @@ class Segmenter:
         """(1, 3, height, width) prepared frame -> (1, 1, height, width) logits, advancing the state."""
         bf16 = self.precision == "bf16" and isinstance(self.net, nn.Module)  # an exported model: its runtime's
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
-            return self._logits(x_t).float()
-
-    def _logits(self, x_t: Tensor) -> Tensor:
-        if self.mode == "streaming" and self.recurrent:
-            logits, self.state = self.net.step(x_t, self.state)
-            return logits
-        if self.mode == "window" and self.recurrent:
-            self.frames.append(x_t)
-            return self.net(torch.stack(list(self.frames), dim=1))
-        return self.net(x_t[:, None])  # no state: the newest frame alone
+            if self.mode == "streaming" and self.recurrent:
+                logits, self.state = self.net.step(x_t, self.state)
+            elif self.mode == "window" and self.recurrent:
+                self.frames.append(x_t)
+                logits = self.net(torch.stack(list(self.frames), dim=1))
+            else:
+                logits = self.net(x_t[:, None])  # no state: the newest frame alone
+            return logits.float()
 
     def segment(self, frame: np.ndarray | Tensor) -> tuple[np.ndarray, np.ndarray]:
         """One new frame -> (mask: (H, W) bool, probability: (H, W) float32), at the frame's size."""

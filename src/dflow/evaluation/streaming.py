@@ -20,6 +20,7 @@ from torch import Tensor
 
 from dflow.cells.base import has_channels_last_weights
 from dflow.data.clips import DecodedSequence
+from dflow.evaluation.profiling import model_device
 from dflow.models.base import SegmentationModel
 from dflow.models.resolution import block_mean, frame_tensor, logits_at
 
@@ -120,15 +121,10 @@ class FrameCurves:
         self, name: str, found: tuple[float, float, float], exact: tuple[float, float, float] | None, pixels: int
     ) -> None:
         """One frame of sequence `name`: its counts against the label and the exact label (or None)."""
+        exact_counts = (0.0, 0.0, 0.0, 0.0) if exact is None else (*exact, 1.0)
         counts = self.by_sequence.setdefault(name, [0.0] * 9)
-        counts[0] += 1
-        counts[1] += pixels
-        for i, value in enumerate(found):
-            counts[2 + i] += value
-        if exact is not None:
-            for i, value in enumerate(exact):
-                counts[5 + i] += value
-            counts[8] += 1
+        for i, value in enumerate((1, pixels, *found, *exact_counts)):
+            counts[i] += value
 
     def sequence_rows(self) -> list[dict[str, Any]]:
         """One row per sequence, in streaming order: sequence, frames, dice, dice_exact (NaN where
@@ -150,15 +146,10 @@ class FrameCurves:
 
     def add(self, t: int, found: tuple[float, float, float], rms: float) -> None:
         """Frame t of one sequence: its (TP, FP, FN) counts and its state's RMS value."""
-        while len(self.tp) <= t:
-            for values in (self.tp, self.fp, self.fn, self.sequences, self.state_rms):
-                values.append(0)
-        tp, fp, fn = found
-        self.tp[t] += tp
-        self.fp[t] += fp
-        self.fn[t] += fn
-        self.sequences[t] += 1
-        self.state_rms[t] += rms
+        columns = (self.tp, self.fp, self.fn, self.sequences, self.state_rms)
+        for values, value in zip(columns, (*found, 1, rms), strict=True):
+            values.extend([0] * (t + 1 - len(values)))
+            values[t] += value
 
     def rows(self) -> list[dict[str, float]]:
         """One row per frame index: frame, dice (NaN where no pixel is predicted or labelled),
@@ -192,7 +183,7 @@ def stream_masks(
     """The (H, W) bool mask of each frame of one sequence, the state carried from a fresh one.
     `states` collects the state's RMS after each frame (NaN without a state); factor > 1 runs the model
     on frames that many times smaller per side and scales its logits back (`dflow.models.resolution`)."""
-    device = next((p.device for p in net.parameters()), torch.device("cpu"))
+    device = model_device(net)
     channels_last = has_channels_last_weights(net)
     state = None
     for frame in frames:
@@ -214,7 +205,7 @@ def window_mask(
 ) -> Tensor:
     """Frame t's window-mode mask, (H, W) bool: the model over the `window` frames up to t (fewer
     at a sequence's start) from a zero state, as `Segmenter(mode="window")` gives it."""
-    device = next((p.device for p in net.parameters()), torch.device("cpu"))
+    device = model_device(net)
     clip = torch.cat([frame_tensor(frames[i], device) for i in range(max(0, t - window + 1), t + 1)])[None]
     logits = logits_at(net.forward(block_mean(clip, factor)), *clip.shape[-2:])
     return (logits[0, 0].float() > logit_threshold).cpu()
@@ -223,11 +214,6 @@ def window_mask(
 def _add(counts: StreamCounts, prefix: str, found: tuple[float, float, float]) -> None:
     for name, value in zip(("tp", "fp", "fn"), found, strict=True):
         setattr(counts, f"{prefix}{name}", getattr(counts, f"{prefix}{name}") + value)
-
-
-def drift_window(frames: int, drift_frames: int) -> int:
-    """How many of a sequence's first (and last) frames count as its start (and end)."""
-    return min(drift_frames, frames // 2)
 
 
 def count_sequences(
@@ -248,7 +234,7 @@ def count_sequences(
     try:
         for sequence in sequences:
             n = len(sequence.frames)
-            edge = drift_window(n, drift_frames)
+            edge = min(drift_frames, n // 2)  # frames that count as the sequence's start, and as its end
             previous = None
             states: list[float] | None = [] if curves is not None else None
             labelled = sequence.is_labelled

@@ -40,9 +40,16 @@ def mask_image(mask: np.ndarray) -> np.ndarray:
 def titled(image: np.ndarray, title: str, bar_height: int = 18) -> np.ndarray:
     """The image with a white title bar above it."""
     bar = np.full((bar_height, image.shape[1], 3), 255, np.uint8)
-    scale = 0.4
-    cv2.putText(bar, title, (3, bar_height - 5), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(bar, title, (3, bar_height - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     return np.concatenate([bar, image], axis=0)
+
+
+def _join(images: Sequence[np.ndarray], axis: int, gap: int) -> np.ndarray:
+    """The images side by side (axis 1) or one above the other (axis 0), a white gap between two."""
+    gap_shape = list(images[0].shape)
+    gap_shape[axis] = gap
+    white = np.full(gap_shape, 255, np.uint8)
+    return np.concatenate([x for image in images for x in (image, white)][:-1], axis=axis)
 
 
 def grid(
@@ -54,25 +61,18 @@ def grid(
         raise ValueError("a figure needs at least one row and one column")
     height, width = rows[0][0].shape[:2]
     factor = max(1, -(-min_width // width))
-    height, width = height * factor, width * factor
+    size = (width * factor, height * factor)
     columns = len(rows[0])
     out_rows = []
     for row in rows:
         if len(row) != columns:
             raise ValueError(f"every row needs {columns} images; got {len(row)}")
-        cells = []
-        for image in row:
-            cells.append(cv2.resize(image, (width, height), interpolation=cv2.INTER_NEAREST))
-            cells.append(np.full((height, gap, 3), 255, np.uint8))
-        out_rows.append(np.concatenate(cells[:-1], axis=1))
-        out_rows.append(np.full((gap, out_rows[-1].shape[1], 3), 255, np.uint8))
-    body = np.concatenate(out_rows[:-1], axis=0)
+        out_rows.append(_join([cv2.resize(image, size, interpolation=cv2.INTER_NEAREST) for image in row], 1, gap))
+    body = _join(out_rows, 0, gap)
     if titles is None:
         return body
-    header = [titled(np.zeros((0, width, 3), np.uint8), t) for t in titles]
-    spacer = np.full((header[0].shape[0], gap, 3), 255, np.uint8)
-    header_row = np.concatenate([x for h in header for x in (h, spacer)][:-1], axis=1)
-    return np.concatenate([header_row, body], axis=0)
+    header = _join([titled(np.zeros((0, size[0], 3), np.uint8), t) for t in titles], 1, gap)
+    return np.concatenate([header, body], axis=0)
 
 
 def write_png(path, image: np.ndarray) -> None:
@@ -106,8 +106,7 @@ def plot_drift(curves: dict[str, list[dict[str, float]]], path, smooth: int = 5)
         rms = np.array([r["state_rms"] for r in rows], dtype=float)
         if not np.isnan(rms).all():
             bottom.plot(frames, rms, label=label)
-    reach = next(iter(curves.values()), [])
-    longest = len(reach)
+    longest = len(next(iter(curves.values()), []))
     top.set_ylabel(f"streaming Dice ({smooth}-frame mean)" if smooth > 1 else "streaming Dice")
     top.grid(alpha=0.3)
     bottom.set_ylabel("state RMS")
