@@ -87,13 +87,8 @@ def groups_markdown(groups: list[dict[str, Any]], columns: tuple = COLUMNS) -> s
         cells = []
         for key, _, fmt in columns:
             stats = group.get(key)
-            if stats is None:
-                cells.append("n/a")
-            elif stats["std"] is None:
-                cells.append(f"{cell(stats['mean'], fmt)} (n=1)")
-            else:
-                text = f"{cell(stats['mean'], fmt)} ± {cell(stats['std'], fmt)}"
-                cells.append(text if stats["n"] == group["n"] else f"{text} (n={stats['n']})")
+            partial = stats and stats["std"] is not None and stats["n"] != group["n"]
+            cells.append(mean_std(stats, fmt) + (f" (n={stats['n']})" if partial else ""))
         dead = f" ({group['dead']} dead)" if group.get("dead") else ""
         rows.append([f"{group['label']}{dead}", group["n"], *cells])
     table = markdown_table(["Label", "n", *(h for _, h, _ in columns)], rows)
@@ -144,16 +139,8 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         # runs whose checkpoint was chosen by window Dice (older runs, or that monitor) have this
         "best_val_dice": metrics.get("best_val_dice", None if streamed else metrics.get("val/dice")),
         "best_val_loss": min(val_losses) if val_losses else None,
-        "test_dice_stream": metrics.get("test/dice_stream"),
-        "test_dice_stream_first": metrics.get("test/dice_stream_first"),
-        "test_dice_stream_last": metrics.get("test/dice_stream_last"),
-        "test_dice": metrics.get("test/dice"),
-        "test_dice_exact": metrics.get("test/dice_exact"),
-        "test_dice_exact_stream": metrics.get("test/dice_exact_stream"),
-        "test_iou": metrics.get("test/iou"),
-        "test_silhouette": metrics.get("test/silhouette"),
-        "test_temporal_agreement": metrics.get("test/temporal_agreement"),
-        "test_temporal_agreement_stream": metrics.get("test/temporal_agreement_stream"),
+        # test_<metric> is the run's test/<metric>
+        **{key: metrics.get(key.replace("test_", "test/", 1)) for key, _, _ in COLUMNS if key.startswith("test_")},
         "ms_per_frame": metrics.get("profile/ms_per_frame"),
         "history": history,
     }
