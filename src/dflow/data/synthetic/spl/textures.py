@@ -111,6 +111,20 @@ _FLOOR_GLOSS = {
     "paving": 0.3,
     "asphalt": 0.25,
 }
+# Each floor's base colour, drawn from the rng.
+_FLOOR_COLOUR = {
+    "sports floor": lambda rng: _hsv_rgb(
+        rng.choice([0.0, 15.0, 30.0, 200.0, 215.0]), rng.uniform(0.35, 0.75), rng.uniform(0.4, 0.75)
+    ),
+    "wood": lambda rng: _hsv_rgb(rng.uniform(20, 40), rng.uniform(0.35, 0.6), rng.uniform(0.5, 0.8)),
+    "green sports floor": lambda rng: _hsv_rgb(rng.uniform(90, 170), rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.6)),
+    "concrete": lambda rng: _grey(rng.uniform(0.4, 0.65)) * _hsv_rgb(rng.uniform(20, 60), 0.1, 1.0),
+    "grey lino": lambda rng: _grey(rng.uniform(0.5, 0.7)) * _hsv_rgb(rng.uniform(150, 220), 0.08, 1.0),
+    "dark carpet": lambda rng: _grey(rng.uniform(0.12, 0.3)) * _hsv_rgb(rng.uniform(200, 260), 0.15, 1.0),
+    "lawn": lambda rng: _hsv_rgb(rng.uniform(70, 100), rng.uniform(0.45, 0.7), rng.uniform(0.3, 0.45)),
+    "paving": lambda rng: _grey(rng.uniform(0.45, 0.65)) * _hsv_rgb(rng.uniform(25, 45), 0.15, 1.0),
+    "asphalt": lambda rng: _grey(rng.uniform(0.15, 0.25)),
+}
 
 
 def _make_floor_albedo(
@@ -121,24 +135,7 @@ def _make_floor_albedo(
     rows, cols = grid_x.shape
     kinds, weights = _FLOOR_KINDS[location]
     kind = str(rng.choice(kinds, p=weights))
-    if kind == "concrete":
-        base = _grey(rng.uniform(0.4, 0.65)) * _hsv_rgb(rng.uniform(20, 60), 0.1, 1.0)
-    elif kind == "wood":
-        base = _hsv_rgb(rng.uniform(20, 40), rng.uniform(0.35, 0.6), rng.uniform(0.5, 0.8))
-    elif kind == "sports floor":
-        base = _hsv_rgb(rng.choice([0.0, 15.0, 30.0, 200.0, 215.0]), rng.uniform(0.35, 0.75), rng.uniform(0.4, 0.75))
-    elif kind == "dark carpet":
-        base = _grey(rng.uniform(0.12, 0.3)) * _hsv_rgb(rng.uniform(200, 260), 0.15, 1.0)
-    elif kind == "grey lino":
-        base = _grey(rng.uniform(0.5, 0.7)) * _hsv_rgb(rng.uniform(150, 220), 0.08, 1.0)
-    elif kind == "lawn":
-        base = _hsv_rgb(rng.uniform(70, 100), rng.uniform(0.45, 0.7), rng.uniform(0.3, 0.45))
-    elif kind == "paving":
-        base = _grey(rng.uniform(0.45, 0.65)) * _hsv_rgb(rng.uniform(25, 45), 0.15, 1.0)
-    elif kind == "asphalt":
-        base = _grey(rng.uniform(0.15, 0.25))
-    else:
-        base = _hsv_rgb(rng.uniform(90, 170), rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.6))
+    base = _FLOOR_COLOUR[kind](rng)
     shade = (
         1.0 + 0.08 * _smooth_noise(rng, rows, cols, 30) + 0.04 * rng.standard_normal((rows, cols)).astype(np.float32)
     )
