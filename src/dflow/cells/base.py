@@ -15,12 +15,11 @@ whole clip as one convolution); the contract tests hold them to the frame-by-fra
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
-
-from dflow.cells.autocast import fp32_on_cpu
 
 State = tuple[Tensor, ...]
 
@@ -175,6 +174,20 @@ def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:
         raise ValueError(f"last_frame_conv3d needs the kernel's {conv.kernel_size[0]} frames; got {steps}")
     weight = conv.weight.transpose(1, 2).reshape(conv.out_channels, steps * channels, *conv.kernel_size[1:])
     return F.conv2d(frames.reshape(batch, steps * channels, height, width), weight, conv.bias, padding=conv.padding[1:])
+
+
+def fp32_on_cpu(module: nn.Module | Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
+    """module(x) (a layer, or a function of one tensor), in fp32 when CPU autocast is on, for the
+    layers whose bf16 CPU kernels in torch 2.13 fail them (as it is on CUDA or without autocast):
+    - Conv3d (the conv3d cell, the ConvMGU block's shortcut): its bf16 CPU kernels make a training
+      step orders of magnitude slower than in fp32;
+    - FCN's 4096 -> 1 scoring conv: its bf16 backward (oneDNN) corrupts the heap when fewer than
+      16 output channels read 4096 input channels.
+    """
+    if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+        with torch.autocast("cpu", enabled=False):
+            return module(x.float())
+    return module(x)
 
 
 def conv3d_over_time(conv: nn.Conv3d, frames: Tensor) -> Tensor:

@@ -6,11 +6,8 @@
     head     fcn32s: score fc7, upsample x32
              fcn16s: + score of pool4        fcn8s: + score of pool3   (upsampled and summed)
 
-Parameters (binary head; `python -m dflow.summary model=fcn_vgg` counts them):
-    VGG16 convolutions                              14,714,688
-    fc6 1x1 512 -> 4096 + fc7 1x1 4096 -> 4096      18,882,560   (default: total 33.6M)
-    fc6 7x7 512 -> 4096 (the original FCN)         102,764,544 for fc6 alone (total 134M)
-The paper's table gives 32M and no head; 1x1 fc layers at 4096 come nearest (33.6M).
+The paper's table gives 32M parameters and no head; 1x1 fc layers at 4096 come nearest (33.6M;
+the original FCN's 7x7 fc6 gives 134M). `python -m dflow.summary model=fcn_vgg` counts them.
 
 The weights start from scratch here (nothing is downloaded), so `batch_norm` (VGG16-BN's
 layout, 8,448 parameters more) is on by default: plain VGG16 rarely trains from scratch.
@@ -24,7 +21,7 @@ from typing import Annotated, Literal
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dflow.cells.autocast import fp32_on_cpu
+from dflow.cells.base import fp32_on_cpu
 from dflow.config.schema import Note, Odd, Range, check_arguments
 from dflow.models.base import SegmentationModel
 from dflow.registry import MODELS
@@ -59,7 +56,6 @@ class FCNVGG(SegmentationModel):
     ):
         super().__init__()
         check_arguments(FCNVGG.__init__, "model.", head=head, fc_channels=fc_channels, fc_kernel=fc_kernel)
-        self.head = head
         stages, c_in = [], 3
         for widths in VGG16_STAGES:
             stages.append(vgg_stage(c_in, widths, batch_norm))
