@@ -55,11 +55,6 @@ class CombinedLoss(nn.Module):
                 )
             self.losses.append(cls(from_logits=from_logits, reduction=reduction, **term))
             self.weights.append(weight)
-        self.names = [str(t["name"]) for t in terms]
 
     def forward(self, pred: Tensor, target: Tensor) -> Tensor:
-        total = None
-        for weight, loss in zip(self.weights, self.losses, strict=True):
-            value = weight * loss(pred, target)
-            total = value if total is None else total + value
-        return total
+        return sum(weight * loss(pred, target) for weight, loss in zip(self.weights, self.losses, strict=True))

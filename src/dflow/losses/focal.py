@@ -50,10 +50,8 @@ class FocalLoss(nn.Module):
 
     def forward(self, pred: Tensor, target: Tensor) -> Tensor:
         target = target.to(pred.dtype)
-        if self.from_logits:
-            ce = F.binary_cross_entropy_with_logits(pred, target, reduction="none")  # -log(p_t), stable
-        else:
-            ce = F.binary_cross_entropy(pred, target, reduction="none")
+        cross_entropy = F.binary_cross_entropy_with_logits if self.from_logits else F.binary_cross_entropy
+        ce = cross_entropy(pred, target, reduction="none")  # -log(p_t); from logits, stable
         p_t = torch.exp(-ce)
         loss = (1 - p_t) ** self.gamma * ce
         if self.alpha is not None:
