@@ -10,8 +10,8 @@
 Both cells carry their state from frame to frame: the coarse one integrates what earlier frames
 showed of the scene (a frame-by-frame model recomputes that context every frame, with a deep
 encoder), the fine one the field's outline. Every convolution of a frame runs at 1/4 of its side
-or less, so a 320x240 frame costs about a quarter of a GFLOP. Not a paper model: D-Flow's cells
-and colour inputs, arranged for a CPU (`conf/model/context_flow.yaml` has the derivation).
+or less. Not a paper model: D-Flow's cells and colour inputs, arranged for a CPU
+(`conf/model/context_flow.yaml` has the derivation).
 """
 
 from __future__ import annotations
@@ -36,9 +36,10 @@ ContextState = tuple[State, State]  # (the context cell's, the fine cell's)
 FINE_STRIDE, CONTEXT_STRIDE = 8, 16
 
 
-def cells_size(height: int, width: int, stride: int) -> tuple[int, int]:
-    """The size a map reaches after stride-2 convolutions (odd k, padding k // 2) down to 1/stride."""
-    return -(-height // stride), -(-width // stride)
+def cell_sizes(height: int, width: int) -> tuple[tuple[int, int], ...]:
+    """(the context cell's, the fine cell's) map size for a frame: what stride-2 convolutions (odd k,
+    padding k // 2) reach at 1/CONTEXT_STRIDE and 1/FINE_STRIDE of its side."""
+    return tuple((-(-height // stride), -(-width // stride)) for stride in (CONTEXT_STRIDE, FINE_STRIDE))
 
 
 def over_frames(module: nn.Module, x: Tensor) -> Tensor:
@@ -128,13 +129,9 @@ class ContextFlow(RecurrentModel):
 
     def init_state(self, batch_size: int, height: int, width: int, *, device=None, dtype=None) -> ContextState:
         """The zero state for frames of height x width (the cells run at 1/16 and 1/8 of that)."""
-        context = self.context_cell.init_state(
-            batch_size, *cells_size(height, width, CONTEXT_STRIDE), device=device, dtype=dtype
-        )
-        fine = self.fine_cell.init_state(
-            batch_size, *cells_size(height, width, FINE_STRIDE), device=device, dtype=dtype
-        )
-        return context, fine
+        context_size, fine_size = cell_sizes(height, width)
+        context = self.context_cell.init_state(batch_size, *context_size, device=device, dtype=dtype)
+        return context, self.fine_cell.init_state(batch_size, *fine_size, device=device, dtype=dtype)
 
     def context(self, features: Tensor) -> Tensor:
         """The context cell's output (..., C, h, w) -> what it adds to the fine cell's input, at (h, w)."""
@@ -144,7 +141,7 @@ class ContextFlow(RecurrentModel):
 
     def check_state(self, state: ContextState, height: int, width: int) -> None:
         """A state from frames of another size is refused by name (a cell would fail deep inside)."""
-        expected = (cells_size(height, width, CONTEXT_STRIDE), cells_size(height, width, FINE_STRIDE))
+        expected = cell_sizes(height, width)
         found = tuple(tuple(part[0].shape[-2:]) for part in state)
         if found != expected:
             raise ValueError(

@@ -21,7 +21,7 @@ from typing import Annotated, Any
 
 from torch import Tensor, nn
 
-from dflow.cells.base import RecurrentCell, State
+from dflow.cells.base import State
 from dflow.colour import build_colour
 from dflow.config.schema import NonEmpty, Note, Odd, Range, check_arguments
 from dflow.models.base import RecurrentModel
@@ -63,7 +63,6 @@ class Flow(nn.Module):
         self.colour = build_colour(colour)
         cell_kwargs = dict(cell)
         cell_name = cell_kwargs.pop("name")
-        cells: list[RecurrentCell] = []
         in_channels = self.colour.channels
         self.stem: nn.Module | None = None
         if stem_stride > 1:
@@ -72,18 +71,13 @@ class Flow(nn.Module):
                 nn.ReLU(inplace=True),
             )
             in_channels = stem_channels
+        self.cells = nn.ModuleList()
         for width in hidden_channels:
-            cells.append(
-                CELLS.build(
-                    cell_name,
-                    in_channels=in_channels,
-                    hidden_channels=int(width),
-                    kernel_size=kernel_size,
-                    **cell_kwargs,
-                )
+            layer = CELLS.build(
+                cell_name, in_channels=in_channels, hidden_channels=int(width), kernel_size=kernel_size, **cell_kwargs
             )
-            in_channels = cells[-1].out_channels
-        self.cells = nn.ModuleList(cells)
+            self.cells.append(layer)
+            in_channels = layer.out_channels
         self.out_channels = in_channels
 
     def init_state(self, batch_size: int, height: int, width: int, *, device=None, dtype=None) -> tuple[State, ...]:

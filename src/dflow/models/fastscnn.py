@@ -7,8 +7,7 @@
                              added to the 1/8 features through a 1x1 conv (128)
     classifier               2 DSConv (128), 1x1 conv to one logit, upsampled to the input
 
-It sees the last frame of a clip only. With the default widths it has 1,135,473 parameters
-(the paper's table: 1.1M).
+It sees the last frame of a clip only.
 
 Pyramid pooling uses adaptive average pooling written as two matrix products with PyTorch's
 own bin edges. At 320x240 the 1/32 map is 10x8, which bins 3 and 6 do not divide, and ONNX

@@ -110,4 +110,4 @@ class DistanceTransform(Handcrafted):
         _, binary = cv2.threshold(luma(rgb), 0, 255, mode)
         opened = cv2.morphologyEx(binary, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8), iterations=self.opening_iterations)
         distance = cv2.distanceTransform(opened, cv2.DIST_L2, 5)
-        return distance > self.fraction * distance.max() if distance.max() > 0 else np.zeros(distance.shape, bool)
+        return distance > self.fraction * distance.max()  # all False where nothing is left after the opening

@@ -18,9 +18,7 @@ def block_mean(x: Tensor, factor: int) -> Tensor:
     factor x factor block (a partial block at the edge: the mean of its pixels)."""
     if factor == 1:
         return x
-    flat = x.flatten(0, x.dim() - 4) if x.dim() > 4 else x
-    small = F.avg_pool2d(flat, factor, ceil_mode=True)
-    return small.unflatten(0, x.shape[:-3]) if x.dim() > 4 else small
+    return F.avg_pool2d(x.flatten(0, -4), factor, ceil_mode=True).unflatten(0, x.shape[:-3])
 
 
 def logits_at(logits: Tensor, height: int, width: int) -> Tensor:
