@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import lightning as L
-import torch
 from torch.utils.data import DataLoader, Sampler
 
 from dflow.config.schema import NonEmpty, Note, Range, check_arguments
@@ -96,14 +95,12 @@ class EpochSampler(EpochOrder, Sampler):
         self.draw_seeds = draw_seeds
 
     def __iter__(self):
-        generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
-        order = torch.randperm(self.size, generator=generator)
         usable = self.size - self.size % self.world_size
-        indices = order[self.rank : usable : self.world_size].tolist()[self._resumed() :]  # resume_at counts clips
+        mine = self._permutation(self.size)[self.rank : usable : self.world_size]
+        indices = mine[self._resumed() :]  # resume_at counts clips
         if not self.draw_seeds:
             return iter(indices)
-        base = (self.seed * 1_000_003 + self.epoch) * 1_000_003
-        return iter((i, (base + i) % 2**63) for i in indices)
+        return iter((i, self._draw_seed(i)) for i in indices)
 
     def __len__(self) -> int:
         return self.size // self.world_size
@@ -295,18 +292,16 @@ class SegmentationDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if stage in ("fit", None):
             self.dataset("train")
-            self.dataset("val")
-        if stage == "validate":
+        if stage in ("fit", "validate", None):
             self.dataset("val")
         if stage in ("test", None):
             self.dataset("test")
 
     def _processes(self) -> tuple[int, int]:
         """(rank, world size) of this process in the trainer it is attached to."""
-        trainer = getattr(self, "trainer", None)
-        if trainer is None:
+        if self.trainer is None:
             return 0, 1
-        return int(trainer.global_rank), int(trainer.world_size)
+        return int(self.trainer.global_rank), int(self.trainer.world_size)
 
     def process_batch_size(self) -> int:
         """Clips per training batch in this process: batch_size shared among the processes."""
@@ -346,8 +341,7 @@ class SegmentationDataModule(L.LightningDataModule):
     def _batches_done(self) -> int:
         """Training batches of the current epoch done (counted before on_train_batch_end, where a
         mid-epoch checkpoint is written)."""
-        trainer = getattr(self, "trainer", None)
-        return int(trainer.fit_loop.epoch_loop.batch_progress.current.processed) if trainer is not None else 0
+        return int(self.trainer.fit_loop.epoch_loop.batch_progress.current.processed) if self.trainer is not None else 0
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train")

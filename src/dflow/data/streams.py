@@ -30,10 +30,20 @@ class EpochOrder:
     checkpoint resumes: `resume_at` = (epoch, items of it already trained on)."""
 
     epoch: int = 0
+    seed: int = 0
     resume_at: tuple[int, int] | None = None
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
+
+    def _permutation(self, size: int) -> list[int]:
+        """A permutation of range(size) drawn from (seed, epoch) alone."""
+        generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        return torch.randperm(size, generator=generator).tolist()
+
+    def _draw_seed(self, k: int) -> int:
+        """The k-th augmentation seed of this epoch, a function of (seed, epoch, k) alone."""
+        return ((self.seed * 1_000_003 + self.epoch) * 1_000_003 + k) % 2**63
 
     def _resumed(self) -> int:
         """How many items of this epoch to skip: those trained on before the checkpoint, once."""
@@ -76,23 +86,21 @@ class StreamBatchSampler(EpochOrder, Sampler[list[StreamItem]]):
                 "batch; lower data.batch_size or data.clip_len",
             )
 
-    def slots(self, epoch: int) -> list[list[StreamItem]]:
-        """Every slot's clips for `epoch`, `self.batches` each."""
-        generator = torch.Generator().manual_seed(self.seed * 100_003 + epoch)
-        order = torch.randperm(len(self.sequences), generator=generator).tolist()
+    def slots(self) -> list[list[StreamItem]]:
+        """Every slot's clips for this epoch, `self.batches` each."""
+        order = self._permutation(len(self.sequences))
         streams: list[list[StreamItem]] = [[] for _ in range(self.batch_size)]
-        base = (self.seed * 1_000_003 + epoch) * 1_000_003
         dealt = 0
         while min(len(s) for s in streams) < self.batches:
             sequence = self.sequences[order[dealt % len(order)]]
             slot = min(range(self.batch_size), key=lambda b: len(streams[b]))
-            draw_seed = (base + dealt) % 2**63
+            draw_seed = self._draw_seed(dealt)
             streams[slot].extend((clip, draw_seed, k == 0) for k, clip in enumerate(sequence))
             dealt += 1
         return [s[: self.batches] for s in streams]
 
     def __iter__(self) -> Iterator[list[StreamItem]]:
-        mine = self.slots(self.epoch)[self.rank :: self.world_size]
+        mine = self.slots()[self.rank :: self.world_size]
         for k in range(self._resumed(), self.batches):  # resume_at counts batches
             yield [slot[k] for slot in mine]
 
