@@ -215,7 +215,7 @@ class ClipDataset(Dataset):
         self.return_info = False
         self._clip_masks: ClipMasks = "last"
         self._streamed = False
-        self._sparse = False
+        self.sparse = False  # whether some frame of some sequence has no label
         self.bad_samples = BadSamples("error")
 
     layout: ClassVar[str] = "the data set's files"  # what `holds_data` looks for, for the error without them
@@ -243,11 +243,6 @@ class ClipDataset(Dataset):
     def has_exact(self) -> bool:
         """Whether every sequence carries exact labels."""
         return bool(self.sequences) and all(s.exact is not None for s in self.sequences)
-
-    @property
-    def sparse(self) -> bool:
-        """Whether some frame of some sequence has no label."""
-        return self._sparse
 
     @property
     def clip_masks(self) -> ClipMasks:
@@ -294,7 +289,7 @@ class ClipDataset(Dataset):
         index = len(self.sequences)
         self.sequences.append(sequence)
         self.clips.extend((index, end) for end in self._clip_ends(sequence))
-        self._sparse = self._sparse or not sequence.is_labelled.all()
+        self.sparse = self.sparse or not sequence.is_labelled.all()
 
     def _clip_ends(self, sequence: DecodedSequence) -> list[int]:
         """The last frames of a sequence's clips: one every clip_stride frames from the first full
@@ -312,7 +307,7 @@ class ClipDataset(Dataset):
         return kept
 
     def _build_clips(self) -> None:
-        self._sparse = any(not s.is_labelled.all() for s in self.sequences)
+        self.sparse = any(not s.is_labelled.all() for s in self.sequences)
         self.clips = [(i, end) for i, s in enumerate(self.sequences) for end in self._clip_ends(s)]
 
     def lengthen_clips(self, clip_len: int, clip_stride: int) -> list[str]:
@@ -354,7 +349,7 @@ class ClipDataset(Dataset):
                 info["exact"] = _float(sequence.exact[end : end + 1])
             return clip, mask, info
         info = {} if starts is None else {"start": bool(starts), "first": first}
-        if self._sparse and not self.return_info:  # which frames of `mask` the loss may be taken on
+        if self.sparse and not self.return_info:  # which frames of `mask` the loss may be taken on
             info["labelled"] = torch.from_numpy(np.array(sequence.is_labelled[scored], dtype=bool))
         return (clip, mask, info) if info else (clip, mask)
 
