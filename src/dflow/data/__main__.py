@@ -21,6 +21,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import cv2
@@ -88,8 +89,8 @@ def cmd_stats(args, overrides: list[str]) -> dict:
             "label_coverage_min": round(float(coverage.min()), 4) if frames else None,
             "label_coverage_max": round(float(coverage.max()), 4) if frames else None,
             "loader_frames_per_s": round(seen / seconds, 1) if seconds > 0 else None,
+            "bad_samples_skipped": len(ds.bad_samples.skipped),
         }
-        result["splits"][split]["bad_samples_skipped"] = len(ds.bad_samples.skipped)
         if ds.has_exact:  # how weak the labels are: against the exact ones, per split
             result["splits"][split]["labels"] = label_agreement(
                 (s.masks[i] for s in ds.sequences for i in np.flatnonzero(s.is_labelled)),
@@ -162,18 +163,7 @@ def cmd_check(args, overrides: list[str]) -> dict:
     return {
         "root": args.root,
         "problems": len(problems),
-        "sequences": [
-            {
-                "name": r.name,
-                "frames": r.frames,
-                "labelled": r.labelled,
-                "split": r.split,
-                "sizes": sorted(r.sizes),
-                "values": sorted(r.values),
-                "problems": r.problems,
-            }
-            for r in reports
-        ],
+        "sequences": [{**asdict(r), "sizes": sorted(r.sizes), "values": sorted(r.values)} for r in reports],
     }
 
 
@@ -183,26 +173,18 @@ def cmd_dump(args, overrides: list[str]) -> dict:
         raise DataError(f"--out {out} is not empty; choose a new folder so nothing is overwritten")
     dm = datamodule(overrides + ["data.augment=false"])
     ds = dm.dataset(args.split)
-    with StepProgress(f"dump {args.split}", sum(len(s.frames) for s in ds.sequences), "frames") as progress:
-        written = _dump(ds, out, progress)
-    return {"dump": str(out), "split": args.split, "sequences": ds.sequence_names, "frames": written}
-
-
-def _dump(ds, out: Path, progress: StepProgress) -> int:
-    written = 0
-    for seq in ds.sequences:
-        folder = out / seq.name.replace("/", "_")
-        (folder / "frames").mkdir(parents=True, exist_ok=True)
-        (folder / "labels").mkdir(parents=True, exist_ok=True)
-        for i in range(len(seq.frames)):
-            cv2.imwrite(
-                str(folder / "frames" / f"{i:06d}.png"), cv2.cvtColor(np.asarray(seq.frames[i]), cv2.COLOR_RGB2BGR)
-            )
-            if seq.is_labelled[i]:
-                cv2.imwrite(str(folder / "labels" / f"{i:06d}.png"), np.asarray(seq.masks[i], np.uint8) * 255)
-            written += 1
-            progress.advance(seq.name)
-    return written
+    total = sum(len(s.frames) for s in ds.sequences)
+    with StepProgress(f"dump {args.split}", total, "frames") as progress:
+        for seq in ds.sequences:
+            folder = out / seq.name.replace("/", "_")
+            (folder / "frames").mkdir(parents=True, exist_ok=True)
+            (folder / "labels").mkdir(parents=True, exist_ok=True)
+            for i, frame in enumerate(seq.frames):
+                cv2.imwrite(str(folder / "frames" / f"{i:06d}.png"), cv2.cvtColor(np.asarray(frame), cv2.COLOR_RGB2BGR))
+                if seq.is_labelled[i]:
+                    cv2.imwrite(str(folder / "labels" / f"{i:06d}.png"), np.asarray(seq.masks[i], np.uint8) * 255)
+                progress.advance(seq.name)
+    return {"dump": str(out), "split": args.split, "sequences": ds.sequence_names, "frames": total}
 
 
 def main(argv: list[str] | None = None) -> int:

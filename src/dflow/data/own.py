@@ -79,9 +79,9 @@ class SequenceReport:
     name: str
     frames: int = 0
     labelled: int = 0
+    split: str = ""
     sizes: set[tuple[int, int]] = field(default_factory=set)
     values: set[int] = field(default_factory=set)
-    split: str = ""
     problems: list[str] = field(default_factory=list)  # each: what is wrong, and what fixes it
 
 
