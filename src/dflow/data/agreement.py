@@ -51,16 +51,13 @@ class Agreement:
         self.distance_px += distance
         self.outline_px += count
 
-    def merge(self, other: Agreement) -> Agreement:
+    def __add__(self, other: Agreement) -> Agreement:
         return Agreement(*(getattr(self, f) + getattr(other, f) for f in self.__dataclass_fields__))
 
     @classmethod
     def pooled(cls, agreements) -> Agreement:
         """The totals of several (the sequences of a split)."""
-        total = cls()
-        for agreement in agreements:
-            total = total.merge(agreement)
-        return total
+        return sum(agreements, cls())
 
     def summary(self) -> dict:
         """Dice of weak against exact (pixels pooled) and the mean boundary distance to the carpet, px."""

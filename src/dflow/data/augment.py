@@ -10,6 +10,7 @@ unevenly lit hall, in which a colour model must still see the turf as field.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Sequence
 
@@ -145,7 +146,5 @@ def build_augment(augment: bool | dict | None) -> ClipAugment | None:
     try:
         return ClipAugment(**params)
     except TypeError as err:
-        raise ValueError(
-            f"data.augment: {err}; allowed keys: enabled, hflip, scale, brightness, contrast, gamma, "
-            "colour_temperature, illumination, saturation, hue"
-        ) from None
+        allowed = ", ".join(["enabled", *inspect.signature(ClipAugment).parameters])
+        raise ValueError(f"data.augment: {err}; allowed keys: {allowed}") from None

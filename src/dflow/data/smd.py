@@ -520,9 +520,7 @@ class SMDVideos(ClipDataset):
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:
-        if not root:
-            return False
-        folder = find_smd_folder(root)
+        folder = find_smd_folder(root) if root else None
         return folder is not None and bool(_videos(folder))
 
     @staticmethod
