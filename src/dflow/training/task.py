@@ -66,12 +66,6 @@ def dice_metric() -> DiceScore:
         return DiceScore(num_classes=1, average="micro", aggregation_level="global", input_format="one-hot")
 
 
-def _built(build: Any, spec: dict[str, Any]) -> nn.Module:
-    """build(name, **the rest) of a {name, ...} config section."""
-    kwargs = dict(spec)
-    return build(kwargs.pop("name"), **kwargs)
-
-
 def _checked_optim(optim: dict[str, Any]) -> dict[str, Any]:
     optim = dict(optim)
     if optim.get("name") not in OPTIMIZERS:
@@ -127,8 +121,8 @@ class SegmentationTask(L.LightningModule):
         chosen over all epochs' val Dice, so low-res and full-size epochs then compete as each ran."""
         super().__init__()
         self.save_hyperparameters()
-        self.net: nn.Module = _built(build_model, model)
-        self.loss_fn: nn.Module = _built(build_loss, loss)
+        self.net: nn.Module = build_model(**model)
+        self.loss_fn: nn.Module = build_loss(**loss)
         self.optim = _checked_optim(optim)
         check_arguments(SegmentationTask.__init__, on_nonfinite=on_nonfinite)
         check_arguments(
@@ -286,18 +280,18 @@ class SegmentationTask(L.LightningModule):
         """After backward, before clipping and the step: a non-finite loss or gradient stops the
         run or drops the update. In DDP the decision is taken over all processes together, so they
         all stop or all skip."""
-        checked = [self._loss.reshape(1).float()] if self._loss is not None else []
+        checked = [self._loss.reshape(1).float()]
         # with a 16-bit grad scaler, infinite gradients are its own signal to lower the scale
         if getattr(self.trainer.precision_plugin, "scaler", None) is None:
             grads = [p.grad for p in self.parameters() if p.grad is not None]
             checked += [torch.stack(torch._foreach_norm(grads)).float()] if grads else []
-        bad = not bool(torch.cat(checked).isfinite().all()) if checked else False  # one device sync per step
+        bad = not bool(torch.cat(checked).isfinite().all())  # one device sync per step
         if self.trainer.world_size > 1:
             bad = self.trainer.strategy.reduce_boolean_decision(bad, all=False)
         if not bad:
             return
-        what = "gradient" if self._loss is None or bool(torch.isfinite(self._loss)) else "loss"
-        value = float(self._loss) if self._loss is not None else float("nan")
+        what = "gradient" if bool(torch.isfinite(self._loss)) else "loss"
+        value = float(self._loss)
         batch_idx = self.trainer.fit_loop.epoch_loop.batch_idx
         where = f"step {self.global_step} (epoch {self.current_epoch}, batch {batch_idx})"
         if self.on_nonfinite == "skip":
@@ -319,17 +313,15 @@ class SegmentationTask(L.LightningModule):
 
     def on_train_epoch_start(self) -> None:
         self._epoch_skipped = 0
-        trainer = self._trainer
-        last = trainer is not None and (trainer.max_epochs or 0) > 0 and self.current_epoch == trainer.max_epochs - 1
-        if last and (trainer.check_val_every_n_epoch or 1) > 1:
+        trainer = self.trainer
+        if self.current_epoch + 1 == trainer.max_epochs and (trainer.check_val_every_n_epoch or 1) > 1:
             # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same, so
             # that the trained weights are always a candidate for the best checkpoint
             trainer.check_val_every_n_epoch = 1
-        if trainer is not None and trainer.optimizers:
-            # the learning rate this epoch trains at (the schedule steps per epoch), for every
-            # logger and for history.csv, with or without a logger
-            lr = float(trainer.optimizers[0].param_groups[0]["lr"])
-            self.log("train/lr", lr, on_step=False, on_epoch=True, batch_size=1)
+        # the learning rate this epoch trains at (the schedule steps per epoch), for every logger
+        # and for history.csv, with or without a logger
+        lr = float(trainer.optimizers[0].param_groups[0]["lr"])
+        self.log("train/lr", lr, on_step=False, on_epoch=True, batch_size=1)
 
     def on_train_epoch_end(self) -> None:
         if self.on_nonfinite == "skip":
@@ -348,7 +340,7 @@ class SegmentationTask(L.LightningModule):
         and clip length the model was trained at, the channel order of its input frames and the
         label threshold. Saved in every checkpoint, so a checkpoint copied alone deploys alone."""
         settings: dict[str, Any] = {"frame_order": "rgb", "threshold": float(self.hparams.get("threshold", 0.5))}
-        datamodule = getattr(self._trainer, "datamodule", None) if self._trainer is not None else None
+        datamodule = getattr(self._trainer, "datamodule", None)
         for key in ("width", "height", "clip_len", "name"):
             value = getattr(datamodule, key, None)
             if value is not None:
@@ -359,12 +351,10 @@ class SegmentationTask(L.LightningModule):
         checkpoint["dflow"] = {"skipped_steps": self.skipped_steps, "deploy": self.deploy_settings()}
         # within an epoch of stream batches, the state the next batch continues from (an epoch
         # starts every slot afresh, so an end-of-epoch checkpoint needs none)
-        loop = self.trainer.fit_loop.epoch_loop if self._trainer is not None else None
-        if self.carried is not None and loop is not None:
-            done = int(loop.batch_progress.current.processed)
-            if 0 < done < int(self.trainer.num_training_batches):
-                checkpoint["dflow"]["carried_state"] = self.carried
-                checkpoint["dflow"]["carried_for"] = list(self.carried_for)
+        done = int(self.trainer.fit_loop.epoch_loop.batch_progress.current.processed)
+        if self.carried is not None and 0 < done < int(self.trainer.num_training_batches):
+            checkpoint["dflow"]["carried_state"] = self.carried
+            checkpoint["dflow"]["carried_for"] = list(self.carried_for)
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         saved = checkpoint.get("dflow") or {}
@@ -378,7 +368,7 @@ class SegmentationTask(L.LightningModule):
         pass (`eval_net`). The trained module keeps its own layout, so a compiled training step
         is not recompiled."""
         net = self.net
-        fast = getattr(net, "recurrent", False) and next(net.parameters(), torch.empty(0)).device.type == "cpu"
+        fast = net.recurrent and next(net.parameters(), torch.empty(0)).device.type == "cpu"
         self._eval_copy = [channels_last_copy(net)] if fast else []
 
     def eval_net(self) -> nn.Module:
