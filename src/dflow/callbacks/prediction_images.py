@@ -36,12 +36,7 @@ class PredictionImages(ChosenClips):
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
         if not self.rows:
             return
-        image = np.concatenate(
-            [
-                np.concatenate([f, overlay(f, p, label)], axis=1)
-                for f, p, label in (self.rows[i] for i in sorted(self.rows))
-            ],
-            axis=0,
-        )
+        rows = [self.rows[i] for i in sorted(self.rows)]
+        image = np.vstack([np.hstack([frame, overlay(frame, pred, label)]) for frame, pred, label in rows])
         for logger in _loggers_of(trainer, TensorBoardLogger):
             logger.experiment.add_image(self.tag, image, trainer.current_epoch, dataformats="HWC")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Annotated
 
-import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback
 from torch import Tensor
@@ -12,10 +11,6 @@ from torchmetrics import Metric
 
 from dflow.config.schema import Range
 from dflow.evaluation.metrics import SilhouetteScore, mask_agreement
-
-
-def _stage(trainer: L.Trainer) -> str:
-    return "test" if trainer.testing else "val"
 
 
 def _pair(earlier: tuple, later: tuple) -> dict[str, float]:
@@ -135,33 +130,28 @@ class SegmentationQuality(Callback):
     def _boundary_pairs(self, strategy, world_size: int) -> dict[str, float]:
         """The agreement of the clip pairs that straddle two shares (the same in every process).
         Hand-written: such a pair needs the neighbours' masks, which no sum holds."""
-        ends = []
-        for item in (self.first, self.previous):
-            if item is None:
-                ends.append((torch.tensor([-1.0, -1.0], dtype=torch.float64), None, None))
-            else:
-                ends.append((torch.tensor([float(item[0]), float(item[1])], dtype=torch.float64), item[2], item[3]))
-        shape = next((e[1].shape for e in ends if e[1] is not None), None)
-        own_shape = torch.tensor(list(shape) if shape is not None else [0, 0, 0])
+        ends = (self.first, self.previous)  # both None in a process without clips
+        own_shape = torch.tensor(list(self.first[2].shape) if self.first is not None else [0, 0, 0])
         shapes = strategy.all_gather(own_shape.to(strategy.root_device))
         mask_shape = tuple(int(v) for v in shapes.max(0).values.tolist())
 
         def packed(end):
             mask = torch.zeros((2, *mask_shape), dtype=torch.uint8)
-            if end[1] is not None:
-                mask[0], mask[1] = end[1].cpu(), end[2].cpu()
+            if end is not None:
+                mask[0], mask[1] = end[2].cpu(), end[3].cpu()
             return mask
 
-        places = strategy.all_gather(torch.stack([e[0] for e in ends]).to(strategy.root_device)).cpu()
-        masks = strategy.all_gather(torch.stack([packed(e) for e in ends]).to(strategy.root_device)).cpu()
+        # (-1, -1), the place of no clip, follows nothing in _pair
+        own_places = torch.tensor([end[:2] if end is not None else (-1, -1) for end in ends], dtype=torch.float64)
+        places = strategy.all_gather(own_places.to(strategy.root_device)).cpu()
+        masks = strategy.all_gather(torch.stack([packed(end) for end in ends]).to(strategy.root_device)).cpu()
         found = {"agreement": 0.0, "label_agreement": 0.0, "pairs": 0.0}
         for rank in range(world_size - 1):
             last, first = places[rank, 1], places[rank + 1, 0]
-            if last[0] >= 0 and first[0] >= 0:
-                earlier = (int(last[0]), int(last[1]), masks[rank, 1, 0].bool(), masks[rank, 1, 1].bool())
-                later = (int(first[0]), int(first[1]), masks[rank + 1, 0, 0].bool(), masks[rank + 1, 0, 1].bool())
-                for name, value in _pair(earlier, later).items():
-                    found[name] += value
+            earlier = (int(last[0]), int(last[1]), masks[rank, 1, 0].bool(), masks[rank, 1, 1].bool())
+            later = (int(first[0]), int(first[1]), masks[rank + 1, 0, 0].bool(), masks[rank + 1, 0, 1].bool())
+            for name, value in _pair(earlier, later).items():
+                found[name] += value
         return found
 
     def compute(self) -> dict[str, float]:
@@ -183,9 +173,10 @@ class SegmentationQuality(Callback):
         if trainer.sanity_checking:
             return
         self.sync(trainer)
+        split = "test" if trainer.testing else "val"
         for name, value in self.compute().items():
             # the same value in every process after sync(); sync_dist keeps Lightning's epoch-end
             # reduction (a mean of equal values) in step with the other processes
-            pl_module.log(f"{_stage(trainer)}/{name}", float(value), sync_dist=True)
+            pl_module.log(f"{split}/{name}", float(value), sync_dist=True)
 
     on_test_epoch_end = on_validation_epoch_end

@@ -62,13 +62,7 @@ class StreamingQuality(Callback):
         window = int(datamodule.clip_len) if self.window_drift else 0
         net = pl_module.eval_net() if hasattr(pl_module, "eval_net") else pl_module.net
         counts = count_sequences(
-            net,
-            sequences[rank::world_size],
-            pl_module.logit_threshold,
-            self.drift_frames,
-            curves,
-            factor,
-            window,
+            net, sequences[rank::world_size], pl_module.logit_threshold, self.drift_frames, curves, factor, window
         )
         if curves is not None:
             self.curves[split] = curves
