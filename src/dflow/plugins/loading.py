@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import inspect
 import logging
 import traceback
@@ -120,11 +119,9 @@ def _load(plugin: Plugin, taken: dict[tuple[str, str], str]) -> None:
             registry.restore(snapshot)
         plugin.items = []
         plugin.fail(_explain(err, plugin), traceback.format_exc())
-        # its configs still go on the search path: choosing one then says why its item is missing
-        plugin.adds_configs = plugin.config_dir is not None
-        return
+    # a failed plugin's configs go on the search path too: choosing one then says why its item is missing
     plugin.adds_configs = plugin.config_dir is not None
-    if plugin.adds_configs:
+    if plugin.adds_configs and plugin.status == "loaded":
         taken.update({key: f"plugin {plugin.name} ({plugin.location})" for key in plugin.configs})
 
 
@@ -146,18 +143,18 @@ def _check_kinds(plugin: Plugin) -> None:
     from dflow.data.clips import ClipDataset
     from dflow.models.base import SegmentationModel
 
+    registries = {r.kind: r for r in REGISTRIES}
     for kind, name in plugin.items:
-        obj = {r.kind: r for r in REGISTRIES}[kind].held()[name]
+        obj = registries[kind].held()[name]
+        what = getattr(obj, "__qualname__", None) or repr(obj)
         if kind == "cell" and inspect.isclass(obj) and not issubclass(obj, RecurrentCell):
-            raise PluginError(f"cell '{name}' ({obj.__qualname__}) must subclass dflow.cells.RecurrentCell")
+            raise PluginError(f"cell '{name}' ({what}) must subclass dflow.cells.RecurrentCell")
         if kind == "model" and not (inspect.isclass(obj) and issubclass(obj, SegmentationModel)):
-            what = obj.__qualname__ if hasattr(obj, "__qualname__") else repr(obj)
             raise PluginError(
                 f"model '{name}' ({what}) must be a class that subclasses dflow.models.SegmentationModel "
                 "(or RecurrentModel for a model with a state), which declares the model contract"
             )
         if kind == "dataset" and not (inspect.isclass(obj) and issubclass(obj, ClipDataset)):
-            what = obj.__qualname__ if hasattr(obj, "__qualname__") else repr(obj)
             raise PluginError(
                 f"data set '{name}' ({what}) must be a class that subclasses dflow.data.clips.ClipDataset, "
                 "which declares the data-set contract"
