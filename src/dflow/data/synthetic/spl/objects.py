@@ -50,11 +50,8 @@ class _Box:
         cos_y, sin_y = np.cos(self.yaw_rad)[:, None], np.sin(self.yaw_rad)[:, None]
         x = self.centre_xy_m[:, :1] + cos_y * local[:, 0] - sin_y * local[:, 1]
         y = self.centre_xy_m[:, 1:] + sin_y * local[:, 0] + cos_y * local[:, 1]
-        frames = len(self.yaw_rad)
-        corners = np.empty((frames, 8, 3))
-        for k, z in enumerate(self.z_range_m):
-            corners[:, 4 * k : 4 * k + 4] = np.stack([x, y, np.full_like(x, z)], axis=-1)
-        return corners
+        # The four corners at the bottom, then the four at the top.
+        return np.concatenate([np.stack([x, y, np.full_like(x, z)], axis=-1) for z in self.z_range_m], axis=1)
 
 
 @dataclass(frozen=True)
