@@ -26,8 +26,8 @@ StreamItem = tuple[int, int, bool]  # (clip index, draw seed, whether the clip s
 
 
 class EpochOrder:
-    """A training order drawn per epoch (Lightning calls `set_epoch` before each) that a mid-epoch
-    checkpoint resumes: `resume_at` = (epoch, items of it already trained on)."""
+    """A training order drawn from (seed, epoch) (Lightning calls `set_epoch` before each epoch) that
+    a mid-epoch checkpoint resumes: `resume_at` = (epoch, items of it already trained on)."""
 
     epoch: int = 0
     seed: int = 0
