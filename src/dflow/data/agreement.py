@@ -24,13 +24,12 @@ def boundary_distance_px(mask: np.ndarray, truth: np.ndarray) -> tuple[float, in
     """Sum of the distances (px) from each outline pixel of either mask to the other's outline, and
     the number of outline pixels: their ratio is the mean symmetric boundary distance."""
     a, b = _outline(mask), _outline(truth)
-    if not a.any() and not b.any():
-        return 0.0, 0
-    if not a.any() or not b.any():
-        return float(math.hypot(*mask.shape)) * int(a.sum() + b.sum()), int(a.sum() + b.sum())
+    outline_px = int(a.sum() + b.sum())
+    if not a.any() or not b.any():  # no outline to measure to: each pixel counts the frame's diagonal
+        return float(math.hypot(*mask.shape)) * outline_px, outline_px
     to_b = cv2.distanceTransform((~b).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     to_a = cv2.distanceTransform((~a).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return float(to_b[a].sum() + to_a[b].sum()), int(a.sum() + b.sum())
+    return float(to_b[a].sum() + to_a[b].sum()), outline_px
 
 
 @dataclass
