@@ -109,11 +109,9 @@ def _window_light_quads(rng: np.random.Generator, venue: _Venue) -> tuple[list[n
         pane = (width - mullion_m * (panes - 1)) / panes
         for k in range(panes):
             left = centre - width / 2 + k * (pane + mullion_m)
-            corners = []
-            for offset, height in ((left, sill), (left + pane, sill), (left + pane, top), (left, top)):
-                on_wall = -inward * wall_distance + along * offset
-                corners.append(on_wall + travel * (height * reach))
-            quads.append(np.array(corners))
+            # Each corner of the pane on the wall (along it, up it), carried down to the floor by the light.
+            corners = ((left, sill), (left + pane, sill), (left + pane, top), (left, top))
+            quads.append(np.array([-inward * wall_distance + along * s + travel * (z * reach) for s, z in corners]))
     towards_sun = np.array([-travel[0] * math.cos(elevation), -travel[1] * math.cos(elevation), math.sin(elevation)])
     return quads, towards_sun
 

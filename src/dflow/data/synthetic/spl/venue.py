@@ -92,9 +92,7 @@ def _venue(seed: int, location: str, look: Look = DEFAULT) -> _Venue:
         tint = _hsv_rgb(tint_rng.uniform(0, 360), look.wall_tint_saturation, 1.0)
         walls = np.clip(walls * (tint / tint.mean()), 0, 1).astype(walls.dtype)
     green_floor = floor_kind in ("green sports floor", "lawn")
-    greens = [name for name, on in (("floor", green_floor), ("poster", green_poster)) if on]
-    if outdoor:
-        greens.append("trees")
+    greens = [name for name, on in (("floor", green_floor), ("poster", green_poster), ("trees", outdoor)) if on]
     for shared in (carpet, floor, walls, emissive, alpha):
         shared.setflags(write=False)  # every sequence at this location reads the same arrays
     return _Venue(
