@@ -178,7 +178,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     all_threads = os.cpu_count() or 1
     asked = Plan(
         device,
-        sorted({1 if t == "1" else all_threads if t == "all" else int(t) for t in args.threads.split(",")}),
+        sorted({all_threads if t == "all" else int(t) for t in args.threads.split(",")}),
         args.precisions,
         args.engines,
         size=parse_size(args.size) or (320, 240),
@@ -276,8 +276,10 @@ def best_streaming(entry: dict[str, Any]) -> dict[str, Any] | None:
     )
 
 
-def at(run: dict[str, Any]) -> str:
-    return f"{run['engine']} {run['precision']}, {run['threads']} thread(s)"
+def target(text: str, measured: float, run: dict[str, Any], met: bool, factor: float) -> dict[str, Any]:
+    """One speed target's entry: what it asks, the measured figure and the run that gave it."""
+    at = f"{run['engine']} {run['precision']}, {run['threads']} thread(s)"
+    return {"target": text, "measured": measured, "at": at, "met": met, "factor": factor}
 
 
 def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
@@ -287,30 +289,15 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
         best = best_streaming(result["models"][name]) if name in result["models"] else None
         if best is not None:
             ms = best["median_ms"]
-            found.append(
-                {
-                    "target": f"{name} streaming <= {limit:g} ms/frame",
-                    "measured": ms,
-                    "at": at(best),
-                    "met": ms <= limit,
-                    "factor": ms / limit,
-                }
-            )
+            found.append(target(f"{name} streaming <= {limit:g} ms/frame", ms, best, ms <= limit, ms / limit))
     for name, entry in result["models"].items():
         streamed = [r for r in entry["runs"] if r["mode"] == "streaming" and r["deployable"] and "share_of_peak" in r]
         if not entry["recurrent"] or not streamed:
             continue
         best = max(streamed, key=lambda r: r["share_of_peak"])
         share = best["share_of_peak"]
-        found.append(
-            {
-                "target": f"{name} step >= {PEAK_SHARE_TARGET:.0%} of the convolution peak",
-                "measured": share,
-                "at": at(best),
-                "met": share >= PEAK_SHARE_TARGET,
-                "factor": PEAK_SHARE_TARGET / share,
-            }
-        )
+        text = f"{name} step >= {PEAK_SHARE_TARGET:.0%} of the convolution peak"
+        found.append(target(text, share, best, share >= PEAK_SHARE_TARGET, PEAK_SHARE_TARGET / share))
     return found
 
 
@@ -346,12 +333,11 @@ def runs_table(result: dict[str, Any]) -> str:
     rows = []
     for name, entry in result["models"].items():
         for i, r in enumerate(entry["runs"]):
-            first = i == 0
+            # the model's name and size on its first row only
+            lead = [name, f"{entry['params']:,}", f"{entry['flops_per_frame'] / 1e9:.2f}"] if i == 0 else ["", "", ""]
             rows.append(
                 [
-                    name if first else "",
-                    f"{entry['params']:,}" if first else "",
-                    f"{entry['flops_per_frame'] / 1e9:.2f}" if first else "",
+                    *lead,
                     r["engine"],
                     r["precision"],
                     r["threads"],
