@@ -12,7 +12,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 from rich.console import Console
-from rich.table import Table
+from rich.table import Column, Table
 from torch import nn
 
 from dflow.config import config_dir, plain
@@ -36,20 +36,11 @@ def module_rows(model: nn.Module, max_depth: int = 4) -> list[tuple[str, str, in
     containers and modules without parameters."""
     rows = []
     for name, module in model.named_modules():
-        depth = 0 if not name else name.count(".") + 1
-        if isinstance(module, (nn.ModuleList, nn.ModuleDict)):
+        if not name or name.count(".") >= max_depth or isinstance(module, (nn.ModuleList, nn.ModuleDict)):
             continue
-        if 0 < depth <= max_depth and count_params(module):
+        if count_params(module):
             rows.append((name, type(module).__name__, count_params(module)))
     return rows
-
-
-def summarise(model_cfg: dict, height: int, width: int) -> dict:
-    kwargs = dict(model_cfg)
-    model = build_model(kwargs.pop("name"), **kwargs).eval()
-    params = count_params(model)
-    flops = flops_per_frame(model, height, width)
-    return {"model": model, "params": params, "flops_per_frame": flops}
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="summary")
@@ -58,26 +49,25 @@ def hydra_main(cfg: DictConfig) -> None:
     height, width = int(cfg.data.height), int(cfg.data.width)
     with user_errors("summary"):
         check_names(cfg)
-    result = summarise(model_cfg, height, width)
-    model = result.pop("model")
+    kwargs = dict(model_cfg)
+    model = build_model(kwargs.pop("name"), **kwargs).eval()
+    params, flops = count_params(model), flops_per_frame(model, height, width)
     choice = HydraConfig.get().runtime.choices.get("model", model_cfg["name"])
 
     console = Console()
-    table = Table(title=f"{choice}: {human_count(result['params'])} parameters ({result['params']:,})")
-    table.add_column("module")
-    table.add_column("type")
-    table.add_column("params", justify="right")
+    title = f"{choice}: {human_count(params)} parameters ({params:,})"
+    table = Table("module", "type", Column("params", justify="right"), title=title)
     for name, kind, n in module_rows(model):
         table.add_row(name, kind, f"{n:,}")
     console.print(table)
-    console.print(f"FLOPs per frame at {width}x{height}: {result['flops_per_frame'] / 1e9:.3f} GFLOP")
+    console.print(f"FLOPs per frame at {width}x{height}: {flops / 1e9:.3f} GFLOP")
     summary = {
         "model": choice,
         "builder": model_cfg["name"],
         "config": model_cfg,
-        "params": result["params"],
-        "params_human": human_count(result["params"]),
-        "flops_per_frame": result["flops_per_frame"],
+        "params": params,
+        "params_human": human_count(params),
+        "flops_per_frame": flops,
         "height": height,
         "width": width,
     }
