@@ -33,8 +33,6 @@ class ColourSpace(nn.Module):
 class RGB(ColourSpace):
     """Identity: the network's input is already RGB."""
 
-    channels = 3
-
     def forward(self, rgb: Tensor) -> Tensor:
         return rgb
 
@@ -75,8 +73,6 @@ class Luma(_Linear):
 @COLOURS.register("hsv")
 class HSV(ColourSpace):
     """HSV as OpenCV's COLOR_RGB2HSV on floats, with hue divided by 360 (so in [0, 1))."""
-
-    channels = 3
 
     def forward(self, rgb: Tensor) -> Tensor:
         r, g, b = rgb.unbind(dim=-3)
