@@ -104,24 +104,9 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
 def python_command(
     model: Path, frames: Path, size: tuple[int, int], fmt: str, threads: int, precision: str
 ) -> list[str]:
-    return [
-        sys.executable,
-        "-m",
-        "dflow",
-        "runtime",
-        "segment",
-        str(model),
-        "--input",
-        str(frames),
-        "--size",
-        f"{size[0]}x{size[1]}",
-        "--format",
-        fmt,
-        "--threads",
-        str(threads),
-        "--precision",
-        precision,
-    ]
+    command = [sys.executable, "-m", "dflow", "runtime", "segment", str(model), "--input", str(frames)]
+    command += ["--size", f"{size[0]}x{size[1]}", "--format", fmt]
+    return command + ["--threads", str(threads), "--precision", precision]
 
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
