@@ -191,39 +191,37 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dflow.data", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     imported = sub.add_parser("import", help="a video's or image folder's frames as a sequence (SPL layout)")
+    imported.set_defaults(run=cmd_import)
     imported.add_argument("source", help="a video file or a folder of images")
     imported.add_argument("--out", required=True, help="the sequence folder: <root>/<sequence>")
     imported.add_argument("--every", type=int, default=1, help="keep every N-th frame")
     imported.add_argument("--size", help="WIDTHxHEIGHT to resize to (INTER_AREA); default: the source's")
     imported.add_argument("--max-frames", type=int, help="stop after this many frames written")
     check = sub.add_parser("check", help="a root's sequences and every problem with its fix, before training")
+    check.set_defaults(run=cmd_check)
     check.add_argument("root", help="the folder of sequence folders (data.root)")
     synth = sub.add_parser("synth", help="generate the synthetic stand-in of data=NAME")
+    synth.set_defaults(run=cmd_synth)
     synth.add_argument("--out", help="folder to write (default: the cache folder training uses)")
     stats = sub.add_parser("stats", help="sequences, frames, label coverage, splits, loader speed")
+    stats.set_defaults(run=cmd_stats)
     stats.add_argument("--speed-frames", type=int, default=400, help="frames to time the loader on per split")
     preview = sub.add_parser("preview", help="contact sheet of frames with label overlays")
+    preview.set_defaults(run=cmd_preview)
     preview.add_argument("--out", help="PNG path (default: <dataset>_<split>_preview.png)")
     preview.add_argument("--split", choices=SPLITS, default="train")
     preview.add_argument("--count", type=int, default=24)
     preview.add_argument("--columns", type=int, default=6)
     dump = sub.add_parser("dump", help="the frames and masks a split feeds the model, as PNG")
+    dump.set_defaults(run=cmd_dump)
     dump.add_argument("--out", required=True, help="a new or empty folder")
     dump.add_argument("--split", choices=SPLITS, default="test")
     args, overrides = parser.parse_known_args(argv)
     unknown = [o for o in overrides if o.startswith("-")]
     if unknown:
         parser.error(f"unknown option(s) {' '.join(unknown)}; Hydra overrides look like data=smd data.root=PATH")
-    commands = {
-        "import": cmd_import,
-        "check": cmd_check,
-        "synth": cmd_synth,
-        "stats": cmd_stats,
-        "preview": cmd_preview,
-        "dump": cmd_dump,
-    }
     with user_errors(f"data {args.command}"):
-        result = commands[args.command](args, overrides)
+        result = args.run(args, overrides)
     print(json.dumps(result))
     return 1 if result.get("problems") else 0
 
