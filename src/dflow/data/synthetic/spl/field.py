@@ -20,6 +20,7 @@ from dflow.data.synthetic.spl.geometry import (
     PENALTY_AREA_WIDTH_M,
     PENALTY_MARK_DISTANCE_M,
 )
+from dflow.data.synthetic.spl.textures import _texel_grid_m
 
 LINE_TEXEL_M = 0.02
 _LINE_FIELD_CAP_M = 1.0
@@ -60,10 +61,9 @@ def _field_line_texture() -> np.ndarray:
     channels 1..3 are n_x^2, n_y^2 and n_x*n_y of the unit normal towards that line: a sign-free
     form that survives bilinear interpolation across a line, which is all the footprint needs.
     """
-    cols = int(round(2 * CARPET_HALF_LENGTH_M / LINE_TEXEL_M))
-    rows = int(round(2 * CARPET_HALF_WIDTH_M / LINE_TEXEL_M))
-    xs = ((np.arange(cols) + 0.5) * LINE_TEXEL_M - CARPET_HALF_LENGTH_M).astype(np.float32)
-    ys = ((np.arange(rows) + 0.5) * LINE_TEXEL_M - CARPET_HALF_WIDTH_M).astype(np.float32)
+    grid_x, grid_y = _texel_grid_m(CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M, LINE_TEXEL_M)
+    rows, cols = grid_x.shape
+    xs, ys = grid_x[0], grid_y[:, 0]
     best = np.full((rows, cols), _LINE_FIELD_CAP_M, dtype=np.float32)
     normal_x = np.ones((rows, cols), dtype=np.float32)
     normal_y = np.zeros((rows, cols), dtype=np.float32)
