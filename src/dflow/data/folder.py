@@ -353,7 +353,7 @@ class SPLFolder(ClipDataset):
         sequences = self._find_sequences(label_dir)
         names = split_sequences(self.root, list(sequences), val_fraction, test_fraction, split_seed)[split]
         exact = {name: exact_labels(sequences[name], exact_dir) for name in names}
-        if not all(paths is not None for paths in exact.values()):  # exact labels for all, or for none
+        if None in exact.values():  # exact labels for all, or for none
             exact = dict.fromkeys(names)
         decode_cache = decode_cache_folder(cache, cache_dir)
         progress = StepProgress(f"decoding {self.root.name} ({split})", len(names), "sequences")

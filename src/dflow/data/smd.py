@@ -332,11 +332,9 @@ def read_horizon_gt(path: str | Path) -> HorizonGT:
     lines = np.full((len(entries), 4), np.nan)
     problems: list[str | None] = []
     for i, entry in enumerate(entries):
-        reasons = []
-        for k, field in enumerate(FIELDS):
-            lines[i, k], reason = _scalar_field(entry, field)
-            if reason:
-                reasons.append(reason)
+        fields = [_scalar_field(entry, field) for field in FIELDS]
+        lines[i] = [value for value, _ in fields]
+        reasons = [reason for _, reason in fields if reason]
         if not reasons and lines[i, 3] == 0:
             reasons.append(f"the normal (Nx, Ny) = ({lines[i, 2]:g}, {lines[i, 3]:g}) leaves no side below the line")
         if reasons:
