@@ -1,14 +1,6 @@
-"""Checkpoints that survive a kill: written atomically, checked before a resume.
-
-- `atomic_write` writes `<name>.ckpt.partial` beside the target, syncs it to disk and renames it
-  over the target, so a kill at any moment leaves either the old checkpoint or the new one, never
-  half of one (`dflow.training.checkpoint_io.AtomicCheckpointIO` is Lightning's writer through it,
-  which also refuses weights that are not finite).
-- `resolve_resume(ckpt_path, checkpoint_dir)` turns `ckpt_path=last` into the run's own
-  `last.ckpt` (or None when the run has none yet: a first launch and a requeued one are the same
-  command), and `check_resume(path, model)` reads the checkpoint once to say, before any work,
-  whether it is readable and was written by a run of the same model; `check_fit` compares its
-  weights with the built task's.
+"""Checkpoints that survive a kill: written atomically (`atomic_write`, which Lightning writes
+through with `dflow.training.checkpoint_io.AtomicCheckpointIO`) and checked before a resume
+(`resolve_resume`, `check_resume`, `check_fit`).
 
 Nothing here imports Lightning, so dflow.train checks a resume before it imports the training
 stack or builds the data module and the model.
@@ -16,6 +8,7 @@ stack or builds the data module and the model.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from pathlib import Path
@@ -50,21 +43,18 @@ def atomic_write(data: bytes, path: Path) -> None:
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(partial, path)
-    try:  # the rename itself survives a power cut only once the folder is synced
+    with contextlib.suppress(OSError):  # the rename itself survives a power cut only once the folder is synced
         folder = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(folder)
-    except OSError:
-        pass
-    finally:
-        os.close(folder)
+        try:
+            os.fsync(folder)
+        finally:
+            os.close(folder)
 
 
 def resolve_resume(ckpt_path: str | None, checkpoint_dir: Path) -> Path | None:
     """The checkpoint to resume from: `last` is `<checkpoint_dir>/last.ckpt` when there is one
-    (None, a fresh start, when there is not); any other value is a path that must exist."""
+    (None, a fresh start, when there is not: a first launch and a requeued one are the same
+    command); any other value is a path that must exist."""
     if ckpt_path in (None, ""):
         return None
     if str(ckpt_path) == LAST:
@@ -92,12 +82,9 @@ def check_resume(path: Path, model: dict[str, Any]) -> dict[str, Any]:
     checkpoint = read_checkpoint(path)
     saved_model = checkpoint["hyper_parameters"].get("model")
     if saved_model != model:
-        differing = sorted(
-            key
-            for key in set(saved_model or {}) | set(model or {})
-            if (saved_model or {}).get(key) != (model or {}).get(key)
-        )
-        shown = ", ".join(f"model.{k}={(saved_model or {}).get(k)!r}" for k in differing[:4])
+        saved, asked = saved_model or {}, model or {}
+        differing = sorted(k for k in set(saved) | set(asked) if saved.get(k) != asked.get(k))
+        shown = ", ".join(f"model.{k}={saved.get(k)!r}" for k in differing[:4])
         raise CheckpointError(
             str(path),
             f"was written by a different model ({shown}); resume with the model config it was trained with, "

@@ -16,6 +16,7 @@ from typing import Any
 from omegaconf import DictConfig
 
 from dflow.config import plain
+from dflow.config.schema import is_int
 from dflow.errors import ConfigError
 from dflow.evaluation.cpu import on_cuda
 from dflow.training.checkpoints import check_fit, check_resume, resolve_resume
@@ -131,7 +132,7 @@ def planned_steps(datamodule, trainer: dict) -> int:
     datamodule.setup("fit")
     batches = len(datamodule.train_dataloader())
     limit = trainer.get("limit_train_batches")
-    if isinstance(limit, int) and not isinstance(limit, bool):
+    if is_int(limit):
         batches = min(batches, limit)
     elif isinstance(limit, float):
         batches = int(batches * limit)

@@ -360,7 +360,7 @@ def check_names_are_names(values: Mapping[str, Any]) -> None:
             node = node.get(part) if isinstance(node, Mapping) else None
         if isinstance(node, Mapping) and key in node and not (isinstance(node[key], str) and node[key]):
             raise bad_value(f"{section}.{key}", node[key], "a name (a string)")
-    colours = (values.get("model") or {}).get("colours") if isinstance(values.get("model"), Mapping) else None
+    colours = values["model"].get("colours") if isinstance(values.get("model"), Mapping) else None
     if isinstance(colours, Sequence) and not isinstance(colours, str):
         for colour in colours:
             if not (isinstance(colour, str) and colour):
