@@ -16,12 +16,12 @@ Runtime or OpenVINO, `runtime/` in C++.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor, nn
+from torch.utils._pytree import tree_flatten, tree_leaves, tree_unflatten
 
 from dflow.deploy.contract import INPUT, ExportError, read_metadata, write_metadata
 from dflow.models.base import SegmentationModel
@@ -33,21 +33,7 @@ OPSET = 18  # pinned: the opset every export is written and tested with
 
 def flatten_state(state: Any) -> list[Tensor]:
     """A model's nested state (tuples of tuples of tensors) as a flat list, depth first."""
-    if isinstance(state, Tensor):
-        return [state]
-    return [t for part in state for t in flatten_state(part)]
-
-
-def unflatten_state(flat: Sequence[Tensor], like: Any) -> Any:
-    """The inverse of flatten_state, shaped like `like`."""
-    items = iter(flat)
-
-    def build(template: Any) -> Any:
-        if isinstance(template, Tensor):
-            return next(items)
-        return tuple(build(part) for part in template)
-
-    return build(like)
+    return tree_leaves(state)
 
 
 class StreamingStep(nn.Module):
@@ -55,10 +41,10 @@ class StreamingStep(nn.Module):
 
     def __init__(self, net: nn.Module, template: Any):
         super().__init__()
-        self.net, self.template = net, template
+        self.net, self.state_spec = net, tree_flatten(template)[1]
 
     def forward(self, frame: Tensor, *state: Tensor) -> tuple[Tensor, ...]:
-        logits, new_state = self.net.step(frame, unflatten_state(state, self.template))
+        logits, new_state = self.net.step(frame, tree_unflatten(list(state), self.state_spec))
         return (logits, *flatten_state(new_state))
 
 

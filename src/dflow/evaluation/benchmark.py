@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import statistics
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,6 +19,7 @@ import torch
 from dflow.errors import UserError
 from dflow.evaluation.cpu import ROBOT_THREADS, bf16_native_here, can_compile
 from dflow.evaluation.engines import ExportedFiles
+from dflow.evaluation.profiling import time_calls
 from dflow.models.base import SegmentationModel
 
 TORCH_ENGINES = ("eager", "compiled")
@@ -273,7 +273,7 @@ def time_rounds(runs: list[Run], rounds: int, frames: int, warmup: int, progress
     """Warm every run up (a compiled one compiles here), then `rounds` rounds in which each run
     streams `frames` frames in turn; each frame's ms goes to `run.times`."""
     before = torch.get_num_threads()
-    sync = torch.cuda.synchronize if torch.cuda.is_available() else (lambda: None)
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")  # time_calls waits for its queue
     try:
         for run in runs:
             torch.set_num_threads(run.threads)
@@ -284,13 +284,7 @@ def time_rounds(runs: list[Run], rounds: int, frames: int, warmup: int, progress
         for done in range(1, rounds + 1 if runs else 1):
             for run in runs:
                 torch.set_num_threads(run.threads)
-                times = []
-                for _ in range(frames):
-                    start = time.perf_counter()
-                    run.call()
-                    sync()
-                    times.append((time.perf_counter() - start) * 1e3)
-                run.times.append(times)
+                run.times.append(time_calls(run.call, 0, frames, device))
             if progress is not None:
                 progress.advance(f"round {done} of {rounds}")
     finally:

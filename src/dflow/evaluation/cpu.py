@@ -33,7 +33,6 @@ CLASS_ENV: dict[str, dict[str, str]] = {
 }
 # every setting a cap may set, in the order a description names them
 CAP_KEYS = tuple(dict.fromkeys(key for env in CLASS_ENV.values() for key in env))
-ROBOT_ENV = CLASS_ENV["SSE"]
 ROBOT_THREADS = 1
 
 # oneDNN's ISA names, narrowest first, and the class each reaches (AMX from AVX512_CORE_AMX; AVX
@@ -82,24 +81,15 @@ def hardware_class(flags: set[str]) -> str:
     return "SSE"
 
 
-def _narrower(a: str, b: str) -> str:
-    return max(a, b, key=CPU_CLASSES.index)
-
-
 def cpu_class(flags: set[str] | None = None, env: dict[str, str] | None = None) -> str:
     """The class this process computes in: the hardware's, capped by ONEDNN_MAX_CPU_ISA and
     ATEN_CPU_CAPABILITY where they are set (an unknown value caps nothing)."""
     flags = cpu_flags() if flags is None else flags
     env = dict(os.environ) if env is None else env
-    found = hardware_class(flags)
-    onednn = env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper()
-    reach = dict(_ONEDNN_ORDER).get(onednn)
-    if reach is not None:
-        found = _narrower(found, reach)
+    onednn = dict(_ONEDNN_ORDER).get(env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper())
     aten = _ATEN_CLASS.get(env.get("ATEN_CPU_CAPABILITY", "").strip().lower())
-    if aten is not None:
-        found = _narrower(found, aten)
-    return found
+    # the narrowest of the hardware's class and the caps that are set
+    return max((c for c in (hardware_class(flags), onednn, aten) if c), key=CPU_CLASSES.index)
 
 
 def describe_class(flags: set[str] | None = None, env: dict[str, str] | None = None, robot: bool = False) -> str:

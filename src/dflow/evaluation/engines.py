@@ -51,19 +51,18 @@ class TimedModel:
         self.model, self.seconds, self.steps = model, 0.0, 0
         self.recurrent, self.training = model.recurrent, False
 
-    def step(self, frame, state):
+    def _timed(self, call, *args):
         started = time.perf_counter()
-        out = self.model.step(frame, state)
+        out = call(*args)
         self.seconds += time.perf_counter() - started
         self.steps += 1
         return out
 
+    def step(self, frame, state):
+        return self._timed(self.model.step, frame, state)
+
     def forward(self, clip):
-        started = time.perf_counter()
-        out = self.model(clip)
-        self.seconds += time.perf_counter() - started
-        self.steps += 1
-        return out
+        return self._timed(self.model, clip)
 
     def parameters(self):
         return iter(())

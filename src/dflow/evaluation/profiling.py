@@ -11,7 +11,6 @@ import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import torch
 from torch import nn
@@ -73,64 +72,34 @@ def time_calls(fn: Callable[[], object], warmup: int, repeats: int, device: torc
     return times
 
 
-def eager(model: nn.Module) -> Callable:
-    """The model's forward without a `Module.compile()` wrapper (which would recompile for batch 1)."""
-    return model.forward
-
-
-def map_tensors(tree: Any, fn: Callable[[torch.Tensor], torch.Tensor]) -> Any:
-    """fn on every tensor of a nested tuple (a model's state), keeping the nesting."""
-    if isinstance(tree, torch.Tensor):
-        return fn(tree)
-    return tuple(map_tensors(t, fn) for t in tree)
-
-
 def frame_times(
-    model: SegmentationModel,
-    height: int,
-    width: int,
-    mode: str,
-    *,
-    clip_len: int,
-    frames: int,
-    warmup: int,
-    step: Callable | None = None,
-    forward: Callable | None = None,
-    channels_last: bool = False,
+    model: SegmentationModel, height: int, width: int, mode: str, *, clip_len: int, frames: int, warmup: int
 ) -> list[float]:
     """Milliseconds per new frame at batch 1, in one mode: `streaming` steps a recurrent model, the
     state carried; `window` runs the last `clip_len` frames from a fresh state; a model without state
-    runs `forward` on the newest frame. Pass compiled `step` or `forward` to time those."""
+    runs its forward on the newest frame (`forward`, not a `Module.compile()` wrapper that would
+    recompile for batch 1)."""
     device = model_device(model)
     dtype = next((p.dtype for p in model.parameters()), torch.float32)
-    fmt = torch.channels_last if channels_last else torch.contiguous_format
-    stream = torch.rand(warmup + frames + clip_len, 1, 3, height, width, device=device, dtype=dtype)
-    stream = [f.contiguous(memory_format=fmt) for f in stream]
-    if step is None and model.recurrent:
-        step = model.step
-    forward = forward or eager(model)
+    stream = list(torch.rand(warmup + frames + clip_len, 1, 3, height, width, device=device, dtype=dtype))
     position = iter(range(len(stream)))
-    recurrent = model.recurrent
-    if mode == "streaming" and recurrent:
-        state = map_tensors(
-            model.init_state(1, height, width, device=device, dtype=dtype),
-            lambda t: t.contiguous(memory_format=fmt) if t.dim() == 4 else t,  # a 3D conv's buffer: 5-D
-        )
+    if mode == "streaming" and model.recurrent:
+        state = model.init_state(1, height, width, device=device, dtype=dtype)
 
         def call() -> None:
             nonlocal state
-            _, state = step(stream[next(position)], state)
+            _, state = model.step(stream[next(position)], state)
 
-    elif mode == "window" and recurrent:
+    elif mode == "window" and model.recurrent:
 
         def call() -> None:
             start = next(position)
-            forward(torch.stack(stream[start : start + clip_len], dim=1))
+            model.forward(torch.stack(stream[start : start + clip_len], dim=1))
 
     else:
 
         def call() -> None:
-            forward(stream[next(position)][:, None])
+            model.forward(stream[next(position)][:, None])
 
     return time_calls(call, warmup, frames, device)
 
