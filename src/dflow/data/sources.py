@@ -3,6 +3,7 @@ and the `WIDTHxHEIGHT` sizes the commands take."""
 
 from __future__ import annotations
 
+import itertools
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -54,14 +55,12 @@ def _capture(capture: cv2.VideoCapture, what: str):
     fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
 
     def frames() -> Iterator[tuple[str, np.ndarray]]:
-        index = 0
         try:
-            while True:
+            for index in itertools.count():
                 ok, frame = capture.read()
                 if not ok:
                     return
                 yield f"frame{index:06d}", frame
-                index += 1
         finally:
             capture.release()
 
