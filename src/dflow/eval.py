@@ -115,13 +115,6 @@ def model_config(name: str) -> dict[str, Any]:
     return values
 
 
-def model_choice(default: str) -> str:
-    """The model config chosen on the command line (`model=dflow_small`), else `default`."""
-    if HydraConfig.initialized():
-        return str(HydraConfig.get().runtime.choices.get("model") or default)
-    return default
-
-
 def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
     """(label, {"ckpt": path} or {"model": config}) for everything the config asks to evaluate."""
     found: list[tuple[str, dict[str, Any]]] = []
@@ -143,7 +136,9 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
         found.append((str(name), {"model": model_config(str(name))}))
     if not found:
         model = plain(cfg.model)
-        found.append((model_choice(model["name"]), {"model": model}))
+        # labelled by the model config chosen on the command line (model=dflow_small), else by its builder
+        choice = HydraConfig.get().runtime.choices.get("model") if HydraConfig.initialized() else None
+        found.append((str(choice or model["name"]), {"model": model}))
     labels: dict[str, int] = {}
     unique = []
     for label, source in found:
