@@ -217,6 +217,14 @@ def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> dict[str, di
     return drawn
 
 
+def read_json(path: Path, given: str, fix: str) -> Any:
+    """The JSON in `path`; a ReportError naming what was `given` and the `fix` where it cannot be read."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ReportError(f"{given} cannot be read ({err}); {fix}") from None
+
+
 # the scores a dflow.eval result adds per run, as (metric in its metrics.json, heading suffix)
 EVAL_SCORES = (
     ("dice_stream", "Dice (streaming)"),
@@ -230,12 +238,7 @@ def eval_columns(name: str, folder: str | Path, rows: list[dict[str, Any]]) -> t
     (matched by their checkpoint's run folder) as `<name>_<metric>`; returns the new columns."""
     path = Path(folder).expanduser()
     path = path / "metrics.json" if path.is_dir() else path
-    try:
-        result = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ReportError(
-            f"--eval {name}={folder}: {path} cannot be read ({err}); give a result folder of dflow.eval"
-        ) from None
+    result = read_json(path, f"--eval {name}={folder}: {path}", "give a result folder of dflow.eval")
     if not isinstance(result, dict) or not isinstance(result.get("models"), dict):
         raise ReportError(f"--eval {name}={folder}: {path} is not a dflow.eval result (no 'models')")
     by_run = {}
@@ -260,10 +263,7 @@ def eval_columns(name: str, folder: str | Path, rows: list[dict[str, Any]]) -> t
 def read_bench(name: str, path: str | Path) -> dict[str, Any]:
     """A dflow.bench result with a race (its JSON file), for the race table's column `name`."""
     path = Path(path).expanduser()
-    try:
-        result = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ReportError(f"--bench {name}={path}: cannot be read ({err}); give an outputs/bench.json") from None
+    result = read_json(path, f"--bench {name}={path}:", "give an outputs/bench.json")
     if not isinstance(result, dict) or not (result.get("race") or {}).get("models"):
         raise ReportError(f"--bench {name}={path} holds no race: run dflow.bench with fastscnn among its --models")
     return result
@@ -412,7 +412,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     with user_errors("report"):
         result = report(args.folder, args.out, dict(args.eval), dict(args.bench), args.allow_other_data)
-    print((Path(result["written"]["markdown"])).read_text())
+    print(Path(result["written"]["markdown"]).read_text())
     print(json.dumps(result))
 
 
