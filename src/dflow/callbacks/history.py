@@ -34,7 +34,7 @@ class EpochHistory(Callback):
         elapsed_s = self.elapsed_before + time.perf_counter() - self.started
         row: dict[str, float] = {"epoch": trainer.current_epoch, "step": trainer.global_step, "elapsed_s": elapsed_s}
         for key, value in sorted(trainer.callback_metrics.items()):
-            if key.endswith("_step") or not (key.startswith("train/") or key.startswith("val/")):
+            if key.endswith("_step") or not key.startswith(("train/", "val/")):
                 continue
             if key.startswith("val/") and self.validated_epoch != trainer.current_epoch:
                 continue  # the figures of an earlier epoch's validation

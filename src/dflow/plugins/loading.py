@@ -76,9 +76,14 @@ def config_source(group: str, option: str) -> tuple[str, Plugin | None]:
     return f"dflow's conf/{group}/{option}.yaml", None
 
 
+def _config_folders() -> list[Path]:
+    """dflow's config folder, then the plugins' (Hydra's search order)."""
+    return [config_dir(), *(folder for _, folder in plugin_config_dirs())]
+
+
 def find_config(group: str, option: str) -> Path | None:
-    """The file of config `group=option`, built-in first, then the plugins' (Hydra's order)."""
-    for folder in [config_dir()] + [path for _, path in plugin_config_dirs()]:
+    """The file of config `group=option`, built-in first, then the plugins'."""
+    for folder in _config_folders():
         path = folder / group / f"{option}.yaml"
         if path.is_file():
             return path
@@ -86,13 +91,7 @@ def find_config(group: str, option: str) -> Path | None:
 
 
 def config_options(group: str) -> list[str]:
-    return sorted(
-        {
-            p.stem
-            for folder in [config_dir()] + [d for _, d in plugin_config_dirs()]
-            for p in (folder / group).glob("*.yaml")
-        }
-    )
+    return sorted({path.stem for folder in _config_folders() for path in (folder / group).glob("*.yaml")})
 
 
 def _load(plugin: Plugin, taken: dict[tuple[str, str], str]) -> None:
