@@ -408,7 +408,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--rounds", type=int, default=5, help="rounds in which every run streams --frames in turn")
     parser.add_argument("--warmup", type=int, default=3, help="untimed frames per run before the rounds")
     parser.add_argument("--window", type=int, default=4, help="frames per window-mode prediction")
-    parser.add_argument("--device", default=None, choices=["cpu", "cuda"], help="default: cuda when present")
+    parser.add_argument("--device", choices=["cpu", "cuda"], help="default: cuda when present")
     parser.add_argument("--threads", default="all", help="CPU thread counts: 1, all, or numbers (comma-separated)")
     parser.add_argument(
         "--precisions",
@@ -434,13 +434,11 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--cpu-class",
         choices=[c for c in CPU_CLASSES if c != "AMX-bf16"],
-        default=None,
         help="emulate a narrower CPU class than this machine's (caps oneDNN's and ATen's vector ISA)",
     )
     parser.add_argument(
         "--profile",
         choices=["robot"],
-        default=None,
         help="robot: the robot-class profile, an SSE-class core on 1 thread in fp32 (a Nao V6's Atom)",
     )
     parser.add_argument("--out", default="outputs/bench.json")

@@ -67,7 +67,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", help="the .onnx file (default: beside the checkpoint, <name>.<mode>.onnx)")
     parser.add_argument("--mode", default="streaming", choices=["streaming", "window"])
     parser.add_argument("--size", help="WIDTHxHEIGHT (default: the run's data size)")
-    parser.add_argument("--window", type=int, default=None, help="frames per window (default: the run's clip_len)")
+    parser.add_argument("--window", type=int, help="frames per window (default: the run's clip_len)")
     parser.add_argument("--opset", type=int, default=OPSET)
     parser.add_argument("--frames", type=int, default=8, help="frames to compare each export with PyTorch on")
     engine_help = "openvino: also write the OpenVINO IR (.xml, .bin)"
@@ -76,7 +76,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--fold", default="auto", choices=["auto", *FOLDS], help=fold_help)
     parser.add_argument("--int8", action="store_true", help="also write an int8 model (<name>.int8.onnx)")
     calibration_help = "int8 calibration frames: train (the run's training split), or a video or image folder"
-    parser.add_argument("--calibration", default=None, help=calibration_help)
+    parser.add_argument("--calibration", help=calibration_help)
     parser.add_argument("--calibration-frames", type=int, default=DEFAULT_FRAMES)
     weights_help = "write the checkpoint without its optimiser state; no export"
     parser.add_argument("--weights-only", metavar="OUT", help=weights_help)

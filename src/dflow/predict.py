@@ -147,31 +147,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
     parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4 or .webm")
     parser.add_argument("--no-masks", dest="masks", action="store_false", help="do not write mask PNGs")
-    parser.add_argument(
-        "--mode", default=None, choices=["streaming", "window"], help="default: streaming (an ONNX model: its own)"
-    )
-    parser.add_argument(
-        "--window", type=int, default=None, help="frames per window-mode prediction (default: clip_len)"
-    )
+    parser.add_argument("--mode", choices=["streaming", "window"], help="default: streaming (an ONNX model: its own)")
+    parser.add_argument("--window", type=int, help="frames per window-mode prediction (default: clip_len)")
     parser.add_argument("--size", help="WIDTHxHEIGHT the model runs at (default: the run's data size)")
-    parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames (cameras)")
-    parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    parser.add_argument("--max-frames", type=int, help="stop after this many frames (cameras)")
+    parser.add_argument("--device", help="cpu or cuda (default: cuda when present)")
     parser.add_argument(
         "--precision",
-        default=None,
         choices=["fp32", "bf16"],
         help="bf16: bf16 autocast, or OpenVINO's bf16 (default fp32; an int8 file: int8)",
     )
     parser.add_argument(
         "--engine",
-        default=None,
         choices=["torch", "onnxruntime", "openvino"],
         help="the runtime (default: torch for a checkpoint, onnxruntime for .onnx, openvino for .xml)",
     )
-    parser.add_argument("--threads", type=int, default=None, help="CPU threads the model runs on")
+    parser.add_argument("--threads", type=int, help="CPU threads the model runs on")
     parser.add_argument(
         "--fold",
-        default=None,
         choices=["auto", "none", "colour", "flows"],
         help="the D-Flow rewritten by dflow.deploy.folds (the same masks; default auto: what measured faster)",
     )
