@@ -104,3 +104,11 @@ def test_planned_steps_count_the_runs_optimiser_steps(compose_config, tmp_path):
     assert planned_steps(data, {"max_epochs": 3, "max_steps": 7}) == 7
     assert planned_steps(data, {"max_epochs": 2, "limit_train_batches": 2}) == 4
     assert planned_steps(data, {"max_epochs": 2, "accumulate_grad_batches": 2}) == 2 * (batches // 2)
+
+
+def test_smoke_keeps_the_shifted_look(compose_config):
+    # debug=smoke swaps in each data set's tiny synthetic parameters; the shifted set's keep its look
+    cfg = compose_config(["data=spl_shifted", "debug=smoke"], return_hydra_config=False)
+    assert cfg.data.synthetic.look == "shifted" and cfg.data.synthetic.seed == 1
+    assert cfg.data.synthetic.width == 64 and cfg.data.synthetic.scale == 0.01
+    assert "look" not in compose_config(["data=spl", "debug=smoke"], return_hydra_config=False).data.synthetic

@@ -11,3 +11,6 @@ root: null             # the synthetic shifted set; data.root=<folder> scores re
 synthetic:
   look: shifted
   seed: 1
+smoke_synthetic:       # debug=smoke's tiny stand-in keeps the shifted look
+  look: shifted
+  seed: 1
