@@ -280,9 +280,8 @@ def auto_fold(model: nn.Module, exported: bool = False) -> str:
         return "none"
     if not exported and model.stem_stride >= AUTO_FLOWS_STEM_STRIDE and not flow_fold_refusals(model):
         return "flows"
-    return (
-        "colour" if any(foldable_colour(f) is None and not isinstance(f.colour, RGB) for f in model.flows) else "none"
-    )
+    foldable = any(foldable_colour(f) is None and not isinstance(f.colour, RGB) for f in model.flows)
+    return "colour" if foldable else "none"
 
 
 def fold(model: nn.Module, level: str) -> nn.Module:

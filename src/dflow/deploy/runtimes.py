@@ -19,7 +19,7 @@ pass fails on a stateful int8 graph. bf16 is OpenVINO's `INFERENCE_PRECISION_HIN
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -123,13 +123,7 @@ class OnnxModel(ExportedModel):
 
     engine = "onnxruntime"
 
-    def __init__(
-        self,
-        path: str | Path,
-        providers: Sequence[str] | None = None,
-        threads: int | None = None,
-        precision: str = "fp32",
-    ):
+    def __init__(self, path: str | Path, threads: int | None = None, precision: str = "fp32"):
         import onnxruntime as ort
 
         if precision not in ("fp32", "int8"):
@@ -138,9 +132,7 @@ class OnnxModel(ExportedModel):
         options = ort.SessionOptions()
         if threads:
             options.intra_op_num_threads = int(threads)
-        self.session = ort.InferenceSession(
-            str(self.path), options, providers=list(providers or ["CPUExecutionProvider"])
-        )
+        self.session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
         check_contract(
             self.path,
             self.meta,

@@ -59,7 +59,6 @@ class SilhouetteScore:
         if sample_size < 2:
             raise ValueError(f"silhouette sample_size must be >= 2; got {sample_size}")
         self.sample_size, self.seed = int(sample_size), int(seed)
-        self.features_name = features
         self.features = build_colour(features)
         self.reset()
 
@@ -78,8 +77,7 @@ class SilhouetteScore:
         features = self.features(frames.float()).flatten(2).transpose(1, 2)  # (B, H*W, C)
         flat_masks = masks.reshape(batch, height * width).bool()
         generators = [self._generator_for(None if keys is None else keys[i]) for i in range(batch)]
-        index = torch.stack([sample_pixels(height, width, self.sample_size, g) for g in generators])
-        index = index.to(frames.device)
+        index = torch.stack([sample_pixels(height, width, self.sample_size, g) for g in generators]).to(frames.device)
         sampled = torch.gather(features, 1, index.unsqueeze(-1).expand(-1, -1, features.shape[-1]))
         scores, valid = silhouette_scores(sampled, torch.gather(flat_masks, 1, index))
         self.total += float(scores[valid].sum())
