@@ -136,10 +136,9 @@ def _local_plugin(folder: Path, installed: set[str]) -> Plugin:
         return plugin
     root = folder / "src" if (folder / "src").is_dir() else folder
     points = project.get("entry-points", {})
-    entries = []
-    for group in GROUPS:
-        for name, value in points.get(group, {}).items():
-            entries.append((group, name, value, _loader(value, root)))
+    entries = [
+        (group, name, value, _loader(value, root)) for group in GROUPS for name, value in points.get(group, {}).items()
+    ]
     plugin.root, plugin.entries = root, entries
     configs = points.get(CONFIGS_GROUP, {})
     if configs:
