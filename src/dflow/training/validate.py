@@ -310,11 +310,10 @@ def check_input_size(model: Mapping[str, Any], data: Mapping[str, Any]) -> None:
     if model.get("name") not in MODELS or not MODELS.get(model["name"]).trainable:
         return
     width, height, clip_len = data.get("width"), data.get("height"), data.get("clip_len")
-    kwargs = {k: v for k, v in model.items() if k != "name"}
     try:
         with torch.device("meta"):
             # .to: buffers copied from CPU constants (colour matrices) go to meta too
-            net = build_model(model["name"], **kwargs).to("meta").eval()
+            net = build_model(**model).to("meta").eval()
     except (ValueError, TypeError) as err:
         raise ConfigError("model", f"model={model['name']} cannot be built: {err}") from None
     except Exception:  # an op without a meta kernel: the check cannot tell, training will
