@@ -114,14 +114,10 @@ def score_engines(
             metrics = count_sequences(timed, sequences, logit_threshold, drift_frames).metrics()
             metrics["ms_per_frame"] = 1000 * timed.seconds / max(timed.steps, 1)
             if torch_dice is not None:
-                metrics["dice_stream_vs_torch"] = metrics["dice_stream"] - torch_dice
-                if precision == "fp32" and abs(metrics["dice_stream_vs_torch"]) > FP32_TOLERANCE:
-                    log.warning(
-                        "engines: %s differs from PyTorch fp32 by %.4f streaming Dice (more than %.3f)",
-                        spec,
-                        metrics["dice_stream_vs_torch"],
-                        FP32_TOLERANCE,
-                    )
+                gap = metrics["dice_stream_vs_torch"] = metrics["dice_stream"] - torch_dice
+                if precision == "fp32" and abs(gap) > FP32_TOLERANCE:
+                    warning = "engines: %s differs from PyTorch fp32 by %.4f streaming Dice (more than %.3f)"
+                    log.warning(warning, spec, gap, FP32_TOLERANCE)
             found[spec] = metrics
     return found
 

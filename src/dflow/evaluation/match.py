@@ -90,23 +90,17 @@ def window_and_every(total: int) -> tuple[int, int]:
     return window, max(1, window // 10)
 
 
-def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarray, starts: list[int], agree: float):
+def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarray, spans: list[tuple], agree: float):
     window, every = window_and_every(rec.total)
     per_window = max(1, window // every)
-    bounds = [*starts, rec.length]
     passes = rec.total // rec.length
     per_sequence = []
-    for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+    for s, (a, b) in enumerate(spans):
         first = dice(rec.counts[rec.length + a : rec.length + b])  # the second pass: every sequence after a cut
         last = dice(rec.counts[rec.last_start + a : rec.last_start + b])
-        fresh_counts = np.array(
-            [
-                frame_counts(m, lab)
-                for m, lab, k in zip(fresh[a:b], rec.labels[a:b], rec.labelled[a:b], strict=True)
-                if k
-            ],
-            np.int64,
-        ).reshape(-1, 3)
+        labelled = rec.labelled[a:b]
+        pairs = zip(fresh[a:b][labelled], rec.labels[a:b][labelled], strict=True)
+        fresh_counts = np.array([frame_counts(m, lab) for m, lab in pairs], np.int64).reshape(-1, 3)
         agrees = agreement(rec.last[a:b], fresh[a:b])
         per_sequence.append(
             {
@@ -145,25 +139,15 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
     }
 
 
-def run_cpp(
-    args,
-    model: Path,
-    folder: Path,
-    frames: np.ndarray,
-    labels: np.ndarray,
-    repeat: int,
-    starts: list[int],
-    labelled: np.ndarray,
-):
+def run_cpp(args, model: Path, folder: Path, frames: np.ndarray, rec: Recorder, spans: list[tuple[int, int]]):
     height, width = frames.shape[1:3]
     chained = folder / "pass.rgb"
     frames.tofile(chained)
-    rec = Recorder(labels, len(frames) * repeat, labelled)
     every = window_and_every(rec.total)[1]
-    options = {"threads": args.threads, "precision": args.precision, "repeat": repeat, "rss_every": every}
-    command = stream_command(
-        args.build, model, chained, (width, height), "rgb", masks="-", times=folder / "times.f32", **options
-    )
+    same = {"threads": args.threads, "precision": args.precision}  # each fresh pass runs as the chained one
+    repeat = rec.total // rec.length
+    options = {"masks": "-", "times": folder / "times.f32", **same, "repeat": repeat, "rss_every": every}
+    command = stream_command(args.build, model, chained, (width, height), "rgb", **options)
     log = folder / "cpp.log"
     with log.open("w") as err, subprocess.Popen(command, stdout=subprocess.PIPE, stderr=err) as proc:
         for n in range(rec.total):
@@ -175,32 +159,20 @@ def run_cpp(
         raise NativeError(f"dflow-stream failed: {log.read_text()[-2000:]}")
     summary = summary_of(log.read_text())
     fresh = []  # each sequence alone from a fresh state, for the recovery after each cut
-    for a, b in zip(starts, [*starts[1:], len(frames)], strict=True):
+    for a, b in spans:
         one = folder / "sequence.rgb"
         frames[a:b].tofile(one)
-        stream(
-            args.build,
-            model,
-            one,
-            (width, height),
-            "rgb",
-            masks=folder / "fresh.raw",
-            threads=args.threads,
-            precision=args.precision,
-        )
+        stream(args.build, model, one, (width, height), "rgb", masks=folder / "fresh.raw", **same)
         fresh.append(np.fromfile(folder / "fresh.raw", np.uint8).reshape(b - a, height, width) > 0)
     ms = np.fromfile(folder / "times.f32", np.float32)
     return rec, ms, summary["rss_kb_every"], np.concatenate(fresh)
 
 
-def run_python(
-    args, model: Path, frames: np.ndarray, labels: np.ndarray, repeat: int, starts: list[int], labelled: np.ndarray
-):
+def run_python(args, model: Path, frames: np.ndarray, rec: Recorder, spans: list[tuple[int, int]]):
     from dflow.deploy.segmenter import Segmenter
 
     limit_threads(args.threads)
     seg = Segmenter.load(model, engine="openvino", precision=args.precision, threads=args.threads)
-    rec = Recorder(labels, len(frames) * repeat, labelled)
     ms, rss, every = np.zeros(rec.total), [], window_and_every(rec.total)[1]
     for n in range(rec.total):
         start = time.perf_counter()
@@ -210,7 +182,7 @@ def run_python(
             rss.append(memory_kb()[0])
         rec.add(n, mask)
     fresh = []
-    for a, b in zip(starts, [*starts[1:], len(frames)], strict=True):
+    for a, b in spans:
         seg.reset()
         fresh += [seg.segment(frame)[0] for frame in frames[a:b]]
     return rec, ms, rss, np.stack(fresh)
@@ -228,13 +200,14 @@ def match(args) -> dict[str, Any]:
     frames = np.concatenate([s.frames for s in sequences])
     labels = np.concatenate([s.masks for s in sequences]).astype(bool)
     labelled = np.concatenate([s.is_labelled for s in sequences])
-    starts = [int(v) for v in np.cumsum([0] + [len(s.frames) for s in sequences[:-1]])]
-    repeat = max(2, math.ceil(args.frames / len(frames)))
+    ends = np.cumsum([len(s.frames) for s in sequences]).tolist()
+    spans = list(zip([0, *ends[:-1]], ends, strict=True))  # each sequence's frames [a, b) in one pass
+    total = len(frames) * max(2, math.ceil(args.frames / len(frames)))  # at least two passes
     with tempfile.TemporaryDirectory(prefix="dflow-match-") as scratch:
         folder = Path(scratch)
         model = export_ir(str(ckpt), folder)
-        cpp = run_cpp(args, model, folder, frames, labels, repeat, starts, labelled)
-        python = run_python(args, model, frames, labels, repeat, starts, labelled)
+        cpp = run_cpp(args, model, folder, frames, Recorder(labels, total, labelled), spans)
+        python = run_python(args, model, frames, Recorder(labels, total, labelled), spans)
     result = {
         "checkpoint": str(ckpt),
         "size": [int(frames.shape[2]), int(frames.shape[1])],
@@ -245,7 +218,7 @@ def match(args) -> dict[str, Any]:
         "agree": args.agree,
     }
     for name, (rec, ms, rss, fresh) in (("cpp", cpp), ("python", python)):
-        result[name] = summarize(rec, ms, rss, fresh, starts, args.agree)
+        result[name] = summarize(rec, ms, rss, fresh, spans, args.agree)
     result["cpp_python_mask_agreement"] = float((cpp[0].last == python[0].last).mean())
     return result
 
