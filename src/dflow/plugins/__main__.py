@@ -78,9 +78,7 @@ def render(info: dict, checks: dict[str, str]) -> str:
             lines.append(f"    registers: {', '.join(p['items'])}")
         if p["configs"]:
             lines.append(f"    configs:   {', '.join(p['configs'])}  (from {p['config_dir']})")
-    failed_checks = {n: r for n, r in checks.items() if r != "ok"}
-    for name, result in failed_checks.items():
-        lines.append(f"\ncell {name}: {result}")
+    lines += [f"\ncell {name}: {result}" for name, result in checks.items() if result != "ok"]
     searched = info["searched"]
     lines.append("")
     lines.append(f"searched: entry points {', '.join(searched['entry_point_groups'])}")

@@ -217,9 +217,7 @@ def _check_devices(devices: Any) -> None:
 
 
 def check_trainer(trainer: Mapping[str, Any]) -> None:
-    # dflow.train passes these itself
-    own = ("callbacks", "logger", "plugins", "use_distributed_sampler")
-    for key in own:
+    for key in ("callbacks", "logger", "plugins", "use_distributed_sampler"):  # dflow.train passes these itself
         if key in trainer:
             raise ConfigError(f"trainer.{key}", f"is set by dflow.train; use the {key} config group instead")
     signature = _trainer_signature()
