@@ -108,9 +108,7 @@ def _reexported(node: ast.stmt, name: str, module_name: str, path: Path) -> str 
     return f"{source}.{original}"
 
 
-def _evaluate(node: ast.expr | None, names: dict[str, Any]) -> Any:
-    if node is None:
-        return inspect.Parameter.empty
+def _evaluate(node: ast.expr, names: dict[str, Any]) -> Any:
     try:
         code = compile(ast.Expression(body=node), "<annotation>", "eval")
         return eval(code, {"__builtins__": {}}, names)  # the schema's names and the aliases only
