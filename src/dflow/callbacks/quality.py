@@ -85,9 +85,8 @@ class SegmentationQuality(Callback):
         keys = None
         if "sequence" in info:  # the frame's place in the data set picks its silhouette pixels
             keys = [int(q) * 1_000_003 + int(e) for q, e in zip(info["sequence"], info["end"], strict=True)]
-        self.silhouette.update(clip[:, -1], pred, keys)
-        if "sequence" in info:
             self._agreement(info["sequence"].tolist(), info["end"].tolist(), pred, target)
+        self.silhouette.update(clip[:, -1], pred, keys)
 
     on_test_batch_end = on_validation_batch_end
 
