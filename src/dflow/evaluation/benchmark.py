@@ -60,9 +60,10 @@ class Plan:
         return [(e, p) for e in self.engines for p in self.precisions if p in ENGINE_PRECISIONS[e]]
 
     def drop(self, kind: list[str], item: str, why: str) -> None:
+        """Leave `item` out of `kind` (plan.engines or plan.precisions), noting "item: why"."""
         if item in kind:
             kind.remove(item)
-            self.skipped.append(why)
+            self.skipped.append(f"{item}: {why}")
 
 
 def bf16_native(device: torch.device) -> bool:
@@ -89,12 +90,10 @@ def _fit_precisions(plan: Plan, robot: bool) -> None:
         if plan.threads != [ROBOT_THREADS]:
             plan.skipped.append(f"threads {','.join(map(str, plan.threads))}: the robot-class profile runs 1 thread")
         plan.threads = [ROBOT_THREADS]
-        plan.drop(
-            plan.precisions, "bf16", "bf16: the robot-class profile computes in fp32 (a robot's Atom has no bf16)"
-        )
+        plan.drop(plan.precisions, "bf16", "the robot-class profile computes in fp32 (a robot's Atom has no bf16)")
     if "bf16" in plan.precisions and not bf16_native(plan.device):
         why = "this CPU class" if plan.device.type == "cpu" else plan.device.type
-        plan.drop(plan.precisions, "bf16", f"bf16: {why} has no native bf16, so bf16 autocast would only emulate it")
+        plan.drop(plan.precisions, "bf16", f"{why} has no native bf16, so bf16 autocast would only emulate it")
     if plan.device.type == "cuda":
         plan.threads = [torch.get_num_threads()]
 
@@ -102,32 +101,26 @@ def _fit_precisions(plan: Plan, robot: bool) -> None:
 def _fit_engines(plan: Plan, emulated: str | None) -> None:
     if plan.device.type != "cpu":
         for e in EXPORTED_ENGINES:
-            plan.drop(plan.engines, e, f"{e}: the exported engines are timed on the CPU (--device cpu)")
+            plan.drop(plan.engines, e, "the exported engines are timed on the CPU (--device cpu)")
     if emulated:
-        plan.drop(
-            plan.engines,
-            "onnxruntime",
-            "onnxruntime: its kernels (MLAS) pick their ISA from the CPU's own flags and take no cap, "
-            f"so it cannot emulate {emulated}",
-        )
+        mlas = "its kernels (MLAS) pick their ISA from the CPU's own flags and take no cap"
+        plan.drop(plan.engines, "onnxruntime", f"{mlas}, so it cannot emulate {emulated}")
     if "openvino" in plan.engines:
         import importlib.util
 
         if importlib.util.find_spec("openvino") is None:
-            plan.drop(plan.engines, "openvino", "openvino: not installed (pip install 'dflow[openvino]')")
+            plan.drop(plan.engines, "openvino", "not installed (pip install 'dflow[openvino]')")
         elif emulated == "SSE":
             plan.drop(
-                plan.engines,
-                "openvino",
-                "openvino: its CPU plugin does not start with oneDNN capped at SSE (the robot class)",
+                plan.engines, "openvino", "its CPU plugin does not start with oneDNN capped at SSE (the robot class)"
             )
     if "compiled" in plan.engines and not can_compile(plan.device.type):
-        plan.drop(plan.engines, "compiled", "compiled: torch.compile needs a C++ compiler on the CPU")
+        plan.drop(plan.engines, "compiled", "torch.compile needs a C++ compiler on the CPU")
 
 
 def _note_what_is_left_out(plan: Plan) -> None:
     if "int8" in plan.precisions and not any(e in EXPORTED_ENGINES for e in plan.engines):
-        plan.drop(plan.precisions, "int8", "int8: it runs in onnxruntime or openvino, and neither is timed here")
+        plan.drop(plan.precisions, "int8", "it runs in onnxruntime or openvino, and neither is timed here")
     for p in plan.precisions:
         without = [e for e in plan.engines if p not in ENGINE_PRECISIONS[e]]
         if without:
