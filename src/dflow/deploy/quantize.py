@@ -12,6 +12,7 @@ keeps the export's contract and runs in ONNX Runtime and OpenVINO alike (both ru
 
 from __future__ import annotations
 
+import itertools
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -182,12 +183,7 @@ def source_sequences(
     from dflow.data.sources import open_source
 
     stream, _, _ = open_source(source)
-    chunks: list[list[np.ndarray]] = [[]]
-    for index, (_, frame) in enumerate(stream):
-        if index >= most:
-            break
-        if len(chunks[-1]) == per_sequence:
-            chunks.append([])
-        chunks[-1].append(frame)
-    chosen = spread([c for c in chunks if c], frames, per_sequence)
+    kept = [frame for _, frame in itertools.islice(stream, most)]
+    chunks = [kept[i : i + per_sequence] for i in range(0, len(kept), per_sequence)]
+    chosen = spread(chunks, frames, per_sequence)
     return [[frames_tensor(f, size, bgr=True) for f in chunk] for chunk in chosen]
