@@ -98,8 +98,7 @@ def plot_drift(curves: dict[str, list[dict[str, float]]], path, smooth: int = 5)
         frames = np.array([r["frame"] for r in rows], dtype=float)
         dice = np.array([r["dice"] for r in rows], dtype=float)
         if smooth > 1 and len(dice) >= smooth:
-            kernel = np.ones(smooth) / smooth
-            valid = np.convolve(np.nan_to_num(dice), kernel, mode="valid")
+            valid = np.convolve(np.nan_to_num(dice), np.ones(smooth) / smooth, mode="valid")
             top.plot(frames[smooth - 1 :], valid, label=label)
         else:
             top.plot(frames, dice, label=label)
