@@ -26,8 +26,7 @@ class InferenceProfiler(Callback):
 
     def profile(self, trainer, pl_module) -> None:
         datamodule = trainer.datamodule
-        height, width = int(datamodule.height), int(datamodule.width)
-        clip_len = int(datamodule.clip_len)
+        height, width, clip_len = int(datamodule.height), int(datamodule.width), int(datamodule.clip_len)
         # fit then test the best checkpoint: the same network at the same size, timed once
         if self.profiled == (id(pl_module.net), height, width, clip_len):
             return
