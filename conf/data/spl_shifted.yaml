@@ -8,9 +8,7 @@ defaults:
   - _self_
 
 root: null             # the synthetic shifted set; data.root=<folder> scores real frames instead
-synthetic:
+synthetic: &shifted
   look: shifted
   seed: 1
-smoke_synthetic:       # debug=smoke's tiny stand-in keeps the shifted look
-  look: shifted
-  seed: 1
+smoke_synthetic: *shifted   # debug=smoke's tiny stand-in keeps the look and seed
