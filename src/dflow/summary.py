@@ -38,8 +38,9 @@ def module_rows(model: nn.Module, max_depth: int = 4) -> list[tuple[str, str, in
     for name, module in model.named_modules():
         if not name or name.count(".") >= max_depth or isinstance(module, (nn.ModuleList, nn.ModuleDict)):
             continue
-        if count_params(module):
-            rows.append((name, type(module).__name__, count_params(module)))
+        params = count_params(module)
+        if params:
+            rows.append((name, type(module).__name__, params))
     return rows
 
 
@@ -49,8 +50,7 @@ def hydra_main(cfg: DictConfig) -> None:
     height, width = int(cfg.data.height), int(cfg.data.width)
     with user_errors("summary"):
         check_names(cfg)
-    kwargs = dict(model_cfg)
-    model = build_model(kwargs.pop("name"), **kwargs).eval()
+    model = build_model(**model_cfg).eval()
     params, flops = count_params(model), flops_per_frame(model, height, width)
     choice = HydraConfig.get().runtime.choices.get("model", model_cfg["name"])
 

@@ -177,8 +177,8 @@ def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:
 
 
 def fp32_on_cpu(module: nn.Module | Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
-    """module(x) (a layer, or a function of one tensor), in fp32 when CPU autocast is on, for the
-    layers whose bf16 CPU kernels in torch 2.13 fail them (as it is on CUDA or without autocast):
+    """module(x) (a layer, or a function of one tensor), in fp32 when CPU autocast is on and as it
+    is otherwise (CUDA, no autocast): for the layers whose bf16 CPU kernels in torch 2.13 fail:
     - Conv3d (the conv3d cell, the ConvMGU block's shortcut): its bf16 CPU kernels make a training
       step orders of magnitude slower than in fp32;
     - FCN's 4096 -> 1 scoring conv: its bf16 backward (oneDNN) corrupts the heap when fewer than

@@ -52,9 +52,8 @@ def model_from_overrides(spec: str) -> tuple[SegmentationModel, dict[str, Any]]:
     """(the model the overrides compose, initialised with the config's seed; its data settings:
     width, height, clip_len)."""
     cfg = compose_overrides(spec)
-    kwargs = plain(cfg.model)
     torch.manual_seed(int(cfg.get("seed", 0)))
-    net = build_model(kwargs.pop("name"), **kwargs)
+    net = build_model(**plain(cfg.model))
     data = {k: int(cfg.data[k]) for k in ("width", "height", "clip_len")}
     return net, data
 
@@ -76,10 +75,10 @@ def model_from_config(name: str) -> SegmentationModel:
     """conf/model/<name>.yaml (dflow's own, else a plugin's), freshly initialised."""
     from dflow.plugins import config_options
 
-    kwargs = model_config(name)
-    if kwargs is None:
+    config = model_config(name)
+    if config is None:
         raise ConfigError("model", f"no model config {name!r}; known: {', '.join(config_options('model'))}")
-    return build_model(kwargs.pop("name"), **kwargs)
+    return build_model(**config)
 
 
 def model_from_spec(spec: str) -> SegmentationModel:

@@ -74,9 +74,8 @@ def net_from_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     config = checkpoint["hyper_parameters"].get("model")
     if not isinstance(config, dict) or "name" not in config:
         raise CheckpointError(str(path), "names no model in its hyper_parameters; pass a .ckpt written by dflow.train")
-    config = dict(config)
     try:
-        net = build_model(config.pop("name"), **config)
+        net = build_model(**config)
     except UnknownNameError as err:  # a plugin's model or cell that is not installed here
         raise CheckpointError(str(path), f"was trained with an item this installation lacks: {err}") from None
     weights = {k[len(NET_PREFIX) :]: v for k, v in checkpoint["state_dict"].items() if k.startswith(NET_PREFIX)}
