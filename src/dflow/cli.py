@@ -6,7 +6,6 @@ overrides for train, eval and summary, flags for the others.
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import sys
 
@@ -41,8 +40,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
-        close = difflib.get_close_matches(name, list(COMMANDS), n=1)
-        hint = f"did you mean {close[0]}? " if close else ""
+        from dflow.config.schema import did_you_mean
+
+        hint = did_you_mean(name, COMMANDS)
         print(f"dflow: no command {name!r}; {hint}the commands: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     module = importlib.import_module(COMMANDS[name][0])
