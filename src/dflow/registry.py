@@ -1,15 +1,8 @@
 """Name -> builder registries, one per kind of plugin (cell, model, loss, data set, colour).
 
-```python
-@CELLS.register("convmgu")
-class ConvMGU(RecurrentCell): ...
-
-CELLS.build("convmgu", in_channels=3, hidden_channels=40)
-```
-
 A name a registry does not hold loads the plugins once (built-ins first), so a plugin's name works
-in any script. The loader is handed in by the package root (`use_plugin_loader`): the registry
-imports nothing from dflow, so every folder and every plugin can import it without a cycle.
+in any script. The package root hands in the loader (`use_plugin_loader`): the registry imports
+nothing from dflow, so every folder and every plugin can import it without a cycle.
 """
 
 from __future__ import annotations
@@ -20,7 +13,6 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 from typing import Any
 
-# the origin that items registered while a plugin's modules import are recorded with
 _loading_origin: ContextVar[str | None] = ContextVar("dflow_plugin_origin", default=None)
 
 
@@ -51,10 +43,6 @@ def use_plugin_loader(load: Callable[[], object], failures: Callable[[], list[st
     _loader = PluginLoader(load, failures)
 
 
-def _load_plugins() -> None:
-    _loader.load()
-
-
 class RegistryError(KeyError):
     """A registry lookup or registration that cannot be done; its text says what to do."""
 
@@ -80,9 +68,8 @@ class Registry:
         self._origins: dict[str, str] = {}
 
     def register(self, name: str, obj: Callable[..., Any] | None = None, *, origin: str | None = None):
-        """Register `obj` under `name`; usable as a decorator when `obj` is omitted.
-
-        `origin` defaults to the plugin being loaded, else "built-in"."""
+        """Register `obj` under `name` (a decorator when `obj` is omitted); `origin` defaults to
+        the plugin being loaded, else "built-in"."""
         where = origin or _loading_origin.get() or "built-in"
 
         def add(item: Callable[..., Any]) -> Callable[..., Any]:
@@ -103,15 +90,15 @@ class Registry:
 
     def get(self, name: str) -> Callable[..., Any]:
         if name not in self._items:
-            _load_plugins()
+            _loader.load()
         try:
             return self._items[name]
         except KeyError:
             raise UnknownNameError(self.unknown_message(name)) from None
 
     def unknown_message(self, name: str) -> str:
-        """What to say about a name this registry does not hold: the known names, the closest one,
-        and the plugins that failed to load (one of them may have been meant to provide it)."""
+        """The known names, the closest one, and the plugins that failed to load (one of them
+        may have been meant to provide `name`)."""
         close = difflib.get_close_matches(str(name), self._items, n=1)
         message = (
             f"unknown {self.kind} '{name}'; known: {', '.join(sorted(self._items))} "
@@ -125,7 +112,6 @@ class Registry:
         return message
 
     def build(self, name: str, **kwargs: Any) -> Any:
-        """Instantiate the item registered as `name` with keyword arguments."""
         return self.get(name)(**kwargs)
 
     def origin(self, name: str) -> str:
@@ -133,12 +119,11 @@ class Registry:
         return self._origins[name]
 
     def names(self) -> list[str]:
-        _load_plugins()
+        _loader.load()
         return sorted(self._items)
 
     def held(self) -> dict[str, Callable[..., Any]]:
-        """The items registered so far (a copy), without loading any plugin: what the plugin
-        loader compares before and after a plugin's import."""
+        """The items registered so far (a copy), without loading any plugin."""
         return dict(self._items)
 
     def snapshot(self) -> tuple[dict[str, Callable[..., Any]], dict[str, str]]:
@@ -150,7 +135,7 @@ class Registry:
 
     def __contains__(self, name: object) -> bool:
         if name not in self._items:
-            _load_plugins()
+            _loader.load()
         return name in self._items
 
     def __iter__(self) -> Iterator[str]:

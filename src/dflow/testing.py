@@ -1,14 +1,8 @@
 """Contract checks for plugin authors: does a cell behave as D-Flow and the deployment tools expect?
 
-    from dflow.testing import check_cell
-
-    def test_my_cell_keeps_the_contract():
-        check_cell("mycell")  # a registered name, a class, or a built cell
-
-`check_cell` runs the checks of `CHECK_ORDER` (the interface, shapes, the state, stepping against
-the clip forward, clips in a batch kept apart, bad input, gradients, float32, `torch.export`) in
-float64, so equalities hold to 1e-10, and raises `CellContractError` naming each failed check and
-what to change. Usage: docs/plugins.md#write-a-cell-plugin; the same checks from the command line:
+`check_cell("mycell")` (a registered name, a class, or a built cell) runs the checks of
+`CHECK_ORDER` in float64, so equalities hold to 1e-10, and raises `CellContractError` naming each
+failed check and what to change. Usage: docs/plugins.md#write-a-cell-plugin; from the command line:
 `python -m dflow.plugins --check`.
 """
 
@@ -52,10 +46,8 @@ def check_cell(
     atol: float = 1e-10,
     **cell_kwargs: Any,
 ) -> list[str]:
-    """Run the cell contract on `cell`; returns the passed checks' names, raises CellContractError.
-
-    A name or class is built with `in_channels`, `hidden_channels` and `cell_kwargs`; a built cell
-    is checked as it is (its own channel counts are used)."""
+    """The names of the contract checks `cell` passes; CellContractError when any fails. A name or
+    class is built with `in_channels`, `hidden_channels` and `cell_kwargs`; a built cell is checked as it is."""
     torch.manual_seed(0)
     module = _build(cell, in_channels, hidden_channels, cell_kwargs)
     label = type(module).__name__

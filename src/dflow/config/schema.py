@@ -1,26 +1,12 @@
-"""The vocabulary a class uses to declare what its config keys allow, and the two questions the
-validator asks of a declaration: does a value fit it, and how is it said in a message.
+"""The vocabulary a class declares its config keys with, in its own signature via `typing.Annotated`
+(`alpha: Annotated[float, Range(0, 1)] | None = 0.25`), and the validator's two questions of a
+declaration: does a value fit it (`fits`), and how a message says it (`describe`: `a number >= 0
+and <= 1 or null`).
 
-A class declares its keys where they live, in its own signature, with `typing.Annotated`:
-
-```python
-class FocalLoss(nn.Module):
-    def __init__(
-        self,
-        alpha: Annotated[float, Range(0, 1)] | None = 0.25,     # a number >= 0 and <= 1 or null
-        gamma: Annotated[float, Range(0)] = 2.0,                 # a number >= 0
-        reduction: Reduction = "mean",                           # Literal["mean", "sum", "none"]
-    ): ...
-```
-
-`dflow.training.validate` reads these hints (from the source, without importing the class, where
-the class lives in a module that imports Lightning) and reports a bad value in one line:
-`loss.alpha: 2 is not allowed; it must be a number >= 0 and <= 1 or null`.
-
-The owner checks its own arguments against the same declaration with `check_arguments`, so a
-rule is written once, in the signature, whether the value comes from a config or from code.
-
-This module imports nothing from dflow but its errors, nor torch: every class can use it.
+`dflow.training.validate` reads the hints from source where importing the class would import
+Lightning; the owner checks its own arguments with `check_arguments`, so a rule is written once
+whether the value comes from a config or from code. Imports nothing from dflow but its errors, nor
+torch: every class can use it.
 """
 
 from __future__ import annotations
@@ -209,8 +195,7 @@ def describe(hint: Any) -> str:
 
 
 def choices(hint: Any) -> tuple[Any, ...]:
-    """The values a Literal hint (or a Literal inside Annotated) allows: the tuple the owner's
-    code iterates, e.g. `SPLITS = choices(Split)`."""
+    """The values a Literal hint (or a Literal inside Annotated) allows: `SPLITS = choices(Split)`."""
     base, _ = _split(hint)
     return typing.get_args(base)
 
@@ -241,9 +226,8 @@ def _hints(function: Any) -> dict[str, Any]:
 
 
 def check_arguments(function: Any, prefix: str = "", **values: Any) -> None:
-    """Each of `values` against what the parameter of that name declares in `function`'s signature
-    (`SegmentationTask.__init__`, say): ConfigError `<prefix><name>: <value> is not allowed; it
-    must be ...`, the validator's own line."""
+    """Each of `values` against its parameter's hint in `function`'s signature; a ConfigError in
+    the validator's own words (`<prefix><name>: <value> is not allowed; it must be ...`)."""
     hints = _hints(function)
     for name, value in values.items():
         check_value(prefix + name, value, hints[name])

@@ -29,8 +29,7 @@ _MAX_DEPTH = 6  # re-exports and aliases followed through at most this many modu
 
 @dataclass
 class Signature:
-    """What a class or function takes: parameter names with their hints, and whether it takes
-    any keyword (**kwargs)."""
+    """A class's or function's parameter names with their hints, and whether it takes **kwargs."""
 
     params: dict[str, Any]
     any_keyword: bool
@@ -94,7 +93,7 @@ def _module_of(target: str, depth: int) -> tuple[str, str, Path, ast.Module] | N
 
 def _reexported(node: ast.stmt, name: str, module_name: str, path: Path) -> str | None:
     """Where `name` comes from ("package.module.Original") when `node`, a statement of module
-    `module_name`, is a `from X import ...` line that imports it; None otherwise."""
+    `module_name`, is a `from X import ...` that imports it; else None."""
     if not isinstance(node, ast.ImportFrom):
         return None
     original = next((a.name for a in node.names if (a.asname or a.name) == name), None)
@@ -117,8 +116,7 @@ def _evaluate(node: ast.expr, names: dict[str, Any]) -> Any:
 
 
 def _declares_values(hint: Any) -> bool:
-    """Whether a hint says which values are allowed (a Literal, or Annotated constraints), not
-    only their type."""
+    """Whether a hint says which values are allowed (a Literal, Annotated constraints), not only a type."""
     if typing.get_origin(hint) in (typing.Literal, typing.Annotated):
         return True
     return any(_declares_values(arg) for arg in typing.get_args(hint))
