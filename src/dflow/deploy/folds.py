@@ -1,38 +1,23 @@
-"""Inference algebra: rewrites of a trained D-Flow that change its speed and not its result.
+"""Inference algebra: rewrites of a trained D-Flow that change its speed, not its result (exact up
+to rounding, tests/test_folds.py).
 
-    fold(model, "colour")  each flow's fixed affine colour transform (RGB -> YUV, RGB -> Y) goes
-                           into the flow's first convolution
-    fold(model, "flows")   the colour fold, then the parallel flows become one flow of grouped
-                           convolutions (`GroupedDFlow`)
+"colour": a flow computes conv(W, pad0(M x + b)) on the RGB frame x (colour matrix M, C x 3,
+offset b). With M r0 = -b that is conv(W M, pad0(x - r0)), weight (C_out, 3, k, k): the transform
+vanishes for RGB and Y (b = 0) and is one subtraction for YUV. It applies where the flow's first
+convolution alone sees the colour frame: a stem, or a ConvMGU/ConvLSTM first cell (a ConvMGU
+block's 3D shortcut also sees it, so that is left unfolded).
 
-The colour fold. A flow computes conv(W, pad0(M x + b)) on the RGB frame x, with the colour
-matrix M (C x 3), the offset b and zero padding in the colour space. With r0 a solution of
-M r0 = -b, M (x - r0) = M x + b, so the same numbers come from
+"flows": the colour fold, then the F flows (same cells, same widths, features summed) as one
+`GroupedDFlow`: the first convolution reads the shared frame with F times the outputs (grouped
+over shifted copies where the shifts r0 differ), later ones are grouped (groups = F), the
+element-wise gates run once over all channels, and sum_i conv(D, h_i) = conv([D, ..., D], concat_i h_i).
 
-    conv(W M, pad0(x - r0))
-
-whose weight W M is (C_out, 3, k, k). For RGB and Y, b = 0 and r0 = 0: the transform disappears.
-For YUV the einsum and offset pass becomes one subtraction. The fold applies where the flow's
-first convolution is the only thing that sees the colour frame: a stem, or a ConvMGU or ConvLSTM
-first cell (a ConvMGU block's 3D shortcut also sees it, so it is left unfolded).
-
-The flow fold. D-Flow's F flows run the same cells at the same widths on the same frame, then
-their features are added. As one network: the first convolution of every flow reads the same
-RGB frame (one convolution with F times the output channels where the flows' shifts r0 agree, a
-grouped one over the shifted copies where not); each later convolution is a grouped convolution
-(groups = F) over the flows' concatenated channels; the gates are element-wise, so they run once
-over all flows' channels; and the sum of the flows followed by the decoder is one convolution
-whose weight repeats the decoder's F times along its input:
-
-    sum_i conv(D, h_i) = conv([D, ..., D], concat_i h_i)
-
-Both rewrites are exact up to floating-point rounding (tests/test_folds.py). Where each pays
-(docs/deploy.md, "Folds"): the colour fold speeds up the small D-Flows and leaves D-Flow level;
-the flow fold pays in PyTorch only where the cells run on few pixels (a step there is bound by its
-number of operations), not in OpenVINO, and at full size with many channels a grouped convolution
-is slower than two. So `auto` folds the colours of every D-Flow, and in PyTorch its flows too where
-a stem of stride 4 or more puts the cells on 1/16 of the pixels or fewer; an exported file
-(`exported=True`) gets the colour fold only (`dflow.export --fold flows` asks for the other).
+Where each pays (docs/deploy.md, "Folds"): the colour fold speeds up the small D-Flows and leaves
+D-Flow level; the flow fold pays only in PyTorch where a step is bound by its number of operations
+(cells on few pixels), never in OpenVINO, and a grouped convolution is slower than two at full size
+with many channels. So `auto` folds every D-Flow's colours, and its flows too in PyTorch where a
+stem of stride >= 4 puts the cells on <= 1/16 of the pixels; an export (`exported=True`) gets the
+colour fold only (`dflow.export --fold flows` asks for the other).
 """
 
 from __future__ import annotations
@@ -52,7 +37,7 @@ from dflow.models.base import RecurrentModel
 from dflow.models.dflow import DFlow
 
 FOLDS = ("none", "colour", "flows")
-# the stem stride from which `auto` also folds the flows (see the module docstring)
+# the stem stride from which `auto` also folds the flows (module docstring)
 AUTO_FLOWS_STEM_STRIDE = 4
 # cells whose input convolution is the only use of their input frame
 _INPUT_CONV_CELLS = (ConvMGU, ConvLSTM)
