@@ -1,15 +1,10 @@
-"""An exported model streamed from Python without torch: numpy, OpenCV and OpenVINO only.
+"""An exported model streamed from Python without torch: numpy, OpenCV and OpenVINO only (and
+`onnx` to open an .onnx), so a robot needs no torch install.
 
-    from dflow.deploy.lite import Model
-    model = Model("last.streaming.xml", threads=2)          # or the .onnx
-    top, bottom = model.stream("yuyv"), model.stream("yuyv")  # one per camera, each its own state
-    mask, prob = top.segment(frame)                          # (H, W, 2) uint8 YUYV -> (H, W) bool, float32
-    top.reset()                                              # after a cut
-
-It needs `pip install openvino opencv-python-headless numpy` (and `onnx` to open an .onnx file)
-beside dflow's own modules; nothing here imports torch. Frames are prepared by the preprocessing
-contract (`dflow.deploy.contract`), so a stream gives what `dflow.Segmenter` with engine
-"openvino" gives, and what the C++ runtime gives; the state stays inside OpenVINO as there.
+`Model(path, threads=)` compiles a file once; `model.stream(colour_order)` gives one camera its own
+request and state; `stream.segment(frame)` -> (mask, probability) at the frame's size. Frames follow
+the preprocessing contract (`dflow.deploy.contract`), so a stream gives what `dflow.Segmenter` on
+"openvino" and the C++ runtime give; the state stays inside OpenVINO as there.
 """
 
 from __future__ import annotations

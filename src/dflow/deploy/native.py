@@ -1,12 +1,7 @@
-"""The C++ runtime (`runtime/`) from Python: where its sources and OpenVINO's CMake config are,
-building it, and running its command `dflow-stream`.
-
-    from dflow.deploy.native import build, stream
-    binary = build("build/runtime")                       # CMake + the C++ compiler, against the openvino wheel
-    summary = stream(binary, "model.xml", "frames.yuyv", (640, 480), "yuyv", masks="masks.raw")
-
-The build needs CMake, a C++17 compiler and the `openvino` wheel (which ships OpenVINO's headers,
-libraries and CMake config); each one missing stops it with a line naming what to install.
+"""The C++ runtime (`runtime/`) from Python: finding its sources, building it (`build`) against
+the `openvino` wheel, which ships OpenVINO's headers, libraries and CMake config, and running its
+`dflow-stream` (`stream`). The build needs CMake and a C++17 compiler too; each one missing stops
+it with a line naming what to install.
 """
 
 from __future__ import annotations

@@ -1,17 +1,15 @@
 """ONNX export with the recurrent state as explicit inputs and outputs.
 
 Streaming (the default) exports one recurrent step, so a runtime streams at one frame's cost and
-carries the state itself:
+carries the state itself; each `state_out_i` is fed back as `state_in_i`, zeros (of the shapes in
+the metadata) at the start and after a cut:
 
     inputs   frame (1, 3, H, W) RGB in [0, 1],  state_in_0 ... state_in_{n-1}
     outputs  logits (1, 1, H, W),               state_out_0 ... state_out_{n-1}
 
-Each `state_out_i` is fed back as `state_in_i`; the first frame (and the first after a cut) gets
-zeros of the shapes in the metadata. Window mode exports the paper's way, `clip (1, K, 3, H, W) ->
-logits` with K fixed; a model without a state (Fast-SCNN, FCN) exports as `frame -> logits`. The
-metadata entry `dflow` holds the mode, size, window, threshold, state shapes and `input` (the
-preprocessing contract of docs/deploy.md) as JSON. `dflow.deploy.runtimes` runs exports in ONNX
-Runtime or OpenVINO, `runtime/` in C++.
+Window mode exports `clip (1, K, 3, H, W) -> logits`, K fixed; a model without a state exports
+`frame -> logits`. The `dflow` metadata entry (JSON) holds mode, size, window, threshold, state
+shapes and `input`, the preprocessing contract (`dflow.deploy.contract`).
 """
 
 from __future__ import annotations
@@ -31,11 +29,6 @@ __all__ = ["INPUT", "OPSET", "ExportError", "export_onnx", "read_metadata", "wri
 OPSET = 18  # pinned: the opset every export is written and tested with
 
 
-def flatten_state(state: Any) -> list[Tensor]:
-    """A model's nested state (tuples of tuples of tensors) as a flat list, depth first."""
-    return tree_leaves(state)
-
-
 class StreamingStep(nn.Module):
     """(frame, *state) -> (logits, *state): one recurrent step with the state as plain tensors."""
 
@@ -45,7 +38,7 @@ class StreamingStep(nn.Module):
 
     def forward(self, frame: Tensor, *state: Tensor) -> tuple[Tensor, ...]:
         logits, new_state = self.net.step(frame, tree_unflatten(list(state), self.state_spec))
-        return (logits, *flatten_state(new_state))
+        return (logits, *tree_leaves(new_state))
 
 
 class SingleFrame(nn.Module):
@@ -81,7 +74,7 @@ def _traceable(net: SegmentationModel, mode: str, window: int, height: int, widt
     if mode == "window":
         return net, (torch.rand(1, window, 3, height, width),), ["clip"], ["logits"], []
     template = net.init_state(1, height, width, dtype=torch.float32)
-    flat = flatten_state(template)
+    flat = tree_leaves(template)
     if any(bool(t.any()) for t in flat):
         raise ExportError("the model's initial state is not all zeros, which the exported contract assumes")
     state = [{"input": f"state_in_{i}", "output": f"state_out_{i}", "shape": list(t.shape)} for i, t in enumerate(flat)]

@@ -1,13 +1,11 @@
 """int8 post-training quantization of an export (ONNX Runtime's static quantization), calibrated
 on real frames with the state carried.
 
-    quantize("model.onnx", "model.int8.onnx", sequences)   # sequences: lists of (1, 3, H, W) frames
-
-The fp32 export streams over each calibration sequence with its state fed back, so each sample is
-what the deployed model sees at that frame; the ranges are min-max over those samples. Weights are
-int8 per output channel, activations uint8 (ONNX Runtime's recommended pairing on x86), as QDQ
-pairs around the convolutions only: the gate arithmetic and the state stay fp32, so the int8 file
-keeps the export's contract and runs in ONNX Runtime and OpenVINO alike (both run QDQ in int8).
+The fp32 export streams each calibration sequence with its state fed back, so each sample is what
+the deployed model sees at that frame; ranges are min-max over those samples. Weights are int8 per
+output channel, activations uint8 (ONNX Runtime's recommended pairing on x86), as QDQ pairs around
+the convolutions only: the gates and the state stay fp32, so the int8 file keeps the export's
+contract and runs in ONNX Runtime and OpenVINO alike (both run QDQ in int8).
 """
 
 from __future__ import annotations
@@ -141,11 +139,9 @@ def quantize(
     key: str = "--calibration",
 ) -> dict[str, Any]:
     """Write the int8 version of a streaming or single-frame fp32 export; returns its metadata,
-    which gains `precision: int8` and what it was calibrated on.
-
-    sequences: calibration sequences, each a list of (1, 3, H, W) frames in [0, 1] at the model's
-    size; `frames` of them are used, `per_sequence` from each of evenly spaced sequences.
-    key: the setting that gives calibration data, named when there is none."""
+    with `precision: int8` and what it was calibrated on. sequences: lists of (1, 3, H, W) frames
+    in [0, 1] at the model's size, of which `frames` are used, `per_sequence` from each of evenly
+    spaced sequences. key: the setting that gives calibration data, named when there is none."""
     model_path, out = Path(model_path), Path(out)
     meta = read_metadata(model_path)
     _check_calibration(model_path, meta, sequences, key)

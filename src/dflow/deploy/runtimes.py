@@ -1,19 +1,12 @@
-"""Exported models run by ONNX Runtime or OpenVINO, with the interface `dflow.Segmenter` drives.
+"""Exported models run by ONNX Runtime or OpenVINO behind the interface `dflow.Segmenter` drives:
+`open_model(path, engine, precision)`, then `step(frame, state)`, each file first checked against
+its `dflow` metadata.
 
-    from dflow.deploy.runtimes import open_model
-    net = open_model("model.onnx")                                   # ONNX Runtime, fp32
-    net = open_model("model.onnx", engine="openvino", precision="bf16")
-    net = open_model("model.xml")                                    # an OpenVINO IR: OpenVINO
-    logits, state = net.step(frame, None)                            # frame (1, 3, H, W) in [0, 1]
-    logits, state = net.step(next_frame, state)                      # the state carried
-
-Both check the file's inputs and outputs against its `dflow` metadata before the first frame.
-ONNX Runtime feeds the state back as arrays. OpenVINO keeps a float model's state inside the
-runtime as variables (`apply_make_stateful_transformation`), in its own layout, which saves a
-conversion and a copy of every state tensor each frame (docs/deploy.md, "Engines"); `step(frame,
-None)` resets them. An int8 (QDQ) model keeps the explicit state: OpenVINO 2026.5's low-precision
-pass fails on a stateful int8 graph. bf16 is OpenVINO's `INFERENCE_PRECISION_HINT`; an int8 file
-(`dflow.deploy.quantize`) runs in int8 in either runtime whatever is asked.
+ONNX Runtime feeds the state back as arrays. OpenVINO keeps a float model's state inside as
+variables (`apply_make_stateful_transformation`), saving a conversion and a copy of every state
+tensor each frame; `step(frame, None)` resets them. An int8 (QDQ) model keeps the explicit state:
+OpenVINO 2026.5's low-precision pass fails on a stateful int8 graph. bf16 is OpenVINO's
+`INFERENCE_PRECISION_HINT`; an int8 file runs in int8 in either runtime whatever is asked.
 """
 
 from __future__ import annotations
@@ -26,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import Tensor
+from torch.utils._pytree import tree_leaves
 
 from dflow.deploy.contract import PRECISIONS, ExportError, check_contract, read_metadata
 
@@ -219,8 +213,6 @@ def save_ir(onnx_path: str | Path, out: str | Path) -> Path:
 def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) -> float:
     """The largest absolute difference between PyTorch and an exported model over `frames`
     frames, the state fed back at every step in streaming mode (logits and state both compared)."""
-    from dflow.deploy.onnx import flatten_state
-
     meta = exported.meta
     width, height = meta["size"]
     g = torch.Generator().manual_seed(seed)
@@ -234,7 +226,7 @@ def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) ->
                 logits, state = net.step(frame, state)
                 exported_logits, exported_state = exported.step(frame, exported_state)
                 worst = max(worst, float((logits - exported_logits).abs().max()))
-                for a, b in zip(flatten_state(state), state_arrays(exported_state), strict=True):
+                for a, b in zip(tree_leaves(state), state_arrays(exported_state), strict=True):
                     worst = max(worst, float(np.abs(a.numpy() - b).max()))
         else:
             k = meta["window"] if meta["mode"] == "window" else 1

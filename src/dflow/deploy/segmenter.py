@@ -1,26 +1,13 @@
-"""Frame-by-frame segmentation for deployment: `dflow.Segmenter`.
+"""Frame-by-frame segmentation for deployment: `dflow.Segmenter` (usage: docs/deploy.md).
 
-```python
-from dflow import Segmenter
-
-seg = Segmenter.load("logs/train/runs/<run>/checkpoints/last.ckpt")   # or a .onnx / .xml from dflow.export
-for frame in camera:                      # (H, W, 3) uint8 RGB; colour_order "bgr" (OpenCV), "yuyv" (H, W, 2)
-    mask, prob = seg.segment(frame)       # (H, W) bool and float32 in [0, 1], at the frame's own size
-seg.reset()                               # between sequences
-```
-
-Streaming (the default) carries a recurrent model's state, so a frame costs one step. Window mode
-is the paper's: each prediction re-runs the model over the last `window` frames from a fresh
-state, about `window` times the work. Models without a state see only the newest frame.
-
-`engine`: "torch" (a checkpoint's default), "onnxruntime" (an .onnx file's) or "openvino" (an .xml
-IR's; it runs .onnx files too); a checkpoint asked for another engine is exported to ONNX on
-loading. int8 runs files written by `dflow.export --int8`, as quantizing needs calibration frames.
-`fold` rewrites a D-Flow into an equivalent network (`dflow.deploy.folds`); `auto` picks the folds
-that measured faster for the model. `precision="bf16"`: bf16 autocast in PyTorch, OpenVINO's bf16
-inference. Frames are prepared by the preprocessing contract of docs/deploy.md (which the C++
-runtime follows too) at the size the model was trained at: saved in the checkpoint, read from the
-`.hydra/config.yaml` of an older checkpoint's run, or given.
+Streaming (the default) carries a recurrent model's state, so a frame costs one step; window mode
+(the paper's) re-runs the last `window` frames from a fresh state, about `window` times the work;
+a model without a state sees the newest frame only. `engine`: "torch" (a checkpoint's default),
+"onnxruntime" (an .onnx's) or "openvino" (an .xml's; it runs .onnx too); a checkpoint asked for
+another engine is exported to ONNX on loading. int8 runs files of `dflow.export --int8` only, as
+quantizing needs calibration frames. Frames follow the preprocessing contract
+(`dflow.deploy.contract`) at the model's training size: saved in the checkpoint, read from an
+older checkpoint's run `.hydra/config.yaml`, or given.
 """
 
 from __future__ import annotations
@@ -51,12 +38,10 @@ DEFAULT_SIZE = (320, 240)
 
 
 class Segmenter:
-    """A trained model run one frame at a time (see the module docstring).
-
-    net: a dflow model (`forward(clip)`, and `step`/`init_state` when `net.recurrent`).
-    size: (width, height) the model runs at. window: frames per window-mode prediction (the
-    training clip length, by default).
-    """
+    """A trained model run one frame at a time (module docstring). net: a dflow model or an
+    `ExportedModel`; size: (width, height) it runs at; window: frames per window-mode prediction;
+    fold: a D-Flow rewritten to the same logits, faster (`dflow.deploy.folds`; `auto` picks);
+    precision bf16: autocast in PyTorch, OpenVINO's bf16 inference."""
 
     def __init__(
         self,
@@ -81,7 +66,7 @@ class Segmenter:
             raise ValueError(f"size must be a positive (width, height); got {size}")
         if isinstance(net, nn.Module):
             self.fold = auto_fold(net) if fold == "auto" else fold
-            net = fold_model(net, self.fold)  # the same logits, faster (dflow.deploy.folds)
+            net = fold_model(net, self.fold)
         elif fold not in ("auto", "none"):
             raise ValueError(f"fold={fold} rewrites a PyTorch model; export the folded one: dflow.export --fold {fold}")
         else:

@@ -1,13 +1,9 @@
-"""What the commands that take a model (predict, export, bench) are given, read one way:
-
-    a checkpoint of dflow.train          <run>/checkpoints/last.ckpt: its trained weights
-    Hydra overrides of the training      "model=dflow cell=convlstm model.hidden_channels=[8,8]":
-    config, space-separated              the model those overrides compose, freshly initialised
-                                         (seeded by `seed`), at the composed data size
-    a model config name (bench)          dflow_small: conf/model/dflow_small.yaml (a plugin's too)
-
-An overrides model has untrained weights: for timing, for trying a runtime or an export contract
-on the robot before a model is trained, never for masks that mean anything.
+"""The model argument of predict, export and bench, read one way: a dflow.train checkpoint (its
+trained weights); space-separated Hydra overrides of the training config ("model=dflow
+cell=convlstm"), the model they compose freshly initialised (seeded by `seed`) at the composed
+data size; or, for bench, a model config name (conf/model/<name>.yaml, a plugin's too). An
+overrides model is untrained: for timing, or trying a runtime or an export contract on the robot
+before a model is trained, never for masks that mean anything.
 """
 
 from __future__ import annotations
