@@ -333,7 +333,6 @@ def runs_table(result: dict[str, Any]) -> str:
     rows = []
     for name, entry in result["models"].items():
         for i, r in enumerate(entry["runs"]):
-            # the model's name and size on its first row only
             lead = [name, f"{entry['params']:,}", f"{entry['flops_per_frame'] / 1e9:.2f}"] if i == 0 else ["", "", ""]
             rows.append(
                 [

@@ -47,10 +47,9 @@ class UserExit(SystemExit):
 
 @contextmanager
 def user_errors(command: str) -> Iterator[None]:
-    """Run a command's work: a UserError ends it with one line on stderr,
-    `dflow.<command>: <message>`, and exit code 2; any other exception raises as it is, with its
-    traceback. Hydra commands use it inside their task function too, where Hydra would otherwise
-    print its own report of the exception."""
+    """A UserError inside ends the command with `dflow.<command>: <message>` on stderr and exit
+    code 2; any other exception keeps its traceback. Hydra commands use it inside their task
+    function too, where Hydra would otherwise print its own report."""
     try:
         yield
     except UserError as err:

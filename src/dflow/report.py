@@ -139,7 +139,6 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         # runs whose checkpoint was chosen by window Dice (older runs, or that monitor) have this
         "best_val_dice": metrics.get("best_val_dice", None if streamed else metrics.get("val/dice")),
         "best_val_loss": min(val_losses) if val_losses else None,
-        # test_<metric> is the run's test/<metric>
         **{key: metrics.get(key.replace("test_", "test/", 1)) for key, _, _ in COLUMNS if key.startswith("test_")},
         "ms_per_frame": metrics.get("profile/ms_per_frame"),
         "history": history,
@@ -278,10 +277,9 @@ def mean_std(stats: dict[str, Any] | None, fmt: str = "{:.3f}") -> str:
 
 
 def race_table(groups: list[dict[str, Any]], rows: list[dict[str, Any]], benches: dict[str, dict], evals: list[str]):
-    """The race: one row per group of runs (seeds of one model) whose model every bench timed, with
-    its size, its fastest deployable ms per bench (its engine, and its ratio to Fast-SCNN's as the
-    median over interleaved rounds), and its streaming Dice (in-domain, exact labels, each --eval)
-    and temporal agreement as mean ± std over seeds, and its training minutes."""
+    """One row per group of runs (seeds of one model) whose model every bench timed: its fastest
+    deployable ms per bench (engine; ratio to Fast-SCNN's, median over interleaved rounds), and its
+    streaming Dice and temporal agreement as mean ± std over seeds."""
     model_of = {r["run"]: r.get("model") for r in rows}
     columns = [("model", "Model", "{}"), ("runs", "Seeds", "{}"), ("params", "Params", "{:,.0f}")]
     columns += [("gflops", "GFLOP/frame", "{:.2f}")]

@@ -1,10 +1,9 @@
-"""`python -m dflow.plugins [--check] [--traceback] [--json]`: what is registered, from where.
+"""`python -m dflow.plugins [--check] [--traceback] [--json]`: what is registered, from where
+(docs/plugins.md#where-plugins-are-found).
 
 Every registered cell, model, loss, data set and colour space with its origin, then every plugin
 found with what it adds. Exits with 1 when a plugin failed to load or a cell its check, so a
 plugin's own CI can run it.
-
-Usage: docs/plugins.md#where-plugins-are-found.
 """
 
 from __future__ import annotations
