@@ -173,12 +173,9 @@ class GroupedLayer(nn.Module):
 
 
 class GroupedDFlow(RecurrentModel):
-    """A D-Flow of ConvMGU flows run as one flow of grouped convolutions (module docstring).
-
-    Its state holds one tensor per depth, the flows' states concatenated along the channels
-    (`group_state` converts a D-Flow state).
-    step(x_t: (B, 3, H, W), state=None) -> (logits (B, 1, H, W), state)
-    """
+    """A D-Flow of ConvMGU flows run as one flow of grouped convolutions (module docstring):
+    step(x_t (B, 3, H, W), state=None) -> (logits (B, 1, H, W), state), the state one tensor per
+    depth, the flows' states concatenated along the channels (`group_state` converts a D-Flow's)."""
 
     def __init__(self, model: DFlow):
         super().__init__()
