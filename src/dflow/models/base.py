@@ -3,23 +3,14 @@
     forward(clip: (B, T, 3, H, W) RGB in [0, 1]) -> logits of the last frame's mask: (B, 1, H, W)
     forward_clip(clip, state=None) -> (logits of every frame: (B, T, 1, H, W), state after the clip)
 
-and three class-level facts the commands read instead of probing the object:
-
-    recurrent        it carries a state and streams one frame at a time (`RecurrentModel`)
-    trainable        it has weights to train (False: an eval-only method, e.g. a handcrafted one)
-    min_train_batch  the fewest clips per process it trains on (batch norm over the batch needs 2)
-
-A recurrent model also has
-
-    init_state(batch_size, height, width, *, device=None, dtype=None) -> state
-    step(x_t: (B, 3, H, W), state=None) -> (logits: (B, 1, H, W), state)
-
-where `step` from `init_state` (or None) over a clip's frames gives `forward`'s logits for its
-last frame. `forward_clip` is what training on every frame calls (`task.supervise=every`); a
-recurrent model starts it from `state` (None: zeros), which is how stateful batches continue a
-sequence. The defaults here are correct for any model; a model may override them with a faster
-equivalent (D-Flow batches its input convolutions over the clip). Plugins' models subclass one of
-the two classes.
+and three class-level facts the commands read instead of probing the object: `recurrent` (it
+carries a state and streams frame by frame), `trainable` (it has weights; False: an eval-only
+method) and `min_train_batch` (batch norm over the batch needs 2). A `RecurrentModel` also has
+`init_state` and `step`; stepping a clip from `init_state` (or None) gives `forward`'s logits.
+`forward_clip` (`task.supervise=every`) starts from `state` (None: zeros), which is how stateful
+batches continue a sequence. The defaults here are correct for any model; a model may override
+them with a faster equivalent (D-Flow batches its input convolutions over the clip). Plugins'
+models subclass one of the two classes.
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ def net_from_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     """The trained network of the checkpoint at `path`, in eval mode on the CPU, and the
     checkpoint itself; a CheckpointError names the file when it is damaged, foreign, or was
     trained with a model or cell this installation lacks."""
-    path = resolve(path)  # pretrained:<name>, or a path
+    path = resolve(path)
     if not path.is_file():
         raise CheckpointError(str(path), "does not exist; give a .ckpt file written by dflow.train")
     checkpoint = read_checkpoint(path)

@@ -50,10 +50,9 @@ def over_frames(module: nn.Module, x: Tensor) -> Tensor:
 class ColourConv(nn.Conv2d):
     """A k x k convolution over the colour spaces of an RGB frame, stacked: (B, 3, H, W) -> (B, C', H', W').
 
-    Where every colour space is a linear map of RGB without an offset (rgb, y), its matrix M is
-    folded into the weight, conv(W, M x) = conv(W M, x): the same numbers, trained the same way,
-    and no colour pass over the frame (the product of the weights is a constant an exported model
-    folds). Other colour spaces (hsv, yuv's offset) are computed and stacked."""
+    Where every space is a linear map M of RGB without an offset (rgb, y), M is folded into the
+    weight, conv(W, M x) = conv(W M, x): the same numbers and no colour pass over the frame (an
+    export folds W M to a constant). Other spaces (hsv, yuv's offset) are computed and stacked."""
 
     def __init__(self, colours: Sequence[str], out_channels: int, kernel_size: int, stride: int, bias: bool):
         spaces = [build_colour(c) for c in colours]

@@ -6,12 +6,10 @@
 From a clip it predicts the mask of the clip's last frame (the paper's one-step prediction);
 as every cell carries its state, the same weights also stream one frame at a time (`step`).
 
-With `stem_stride` s > 1 (`model=dflow_fast`), each flow first runs a strided k x k convolution
-(colour channels -> `stem_channels`, stride s, ReLU; k = `stem_kernel_size`, 3 by default), so its
-cells work on 1/s^2 of the pixels. A kernel narrower than its stride skips pixels: at stride 4 a
-3x3 kernel reads 9 of every 16, and from 7x7 on the kernels overlap and read every pixel;
-the logits are upsampled bilinearly back to the frame's size. That is the variant for CPUs
-without fast bf16 convolutions.
+With `stem_stride` s > 1 (`model=dflow_fast`, for CPUs without fast bf16 convolutions) each flow
+first runs a strided `stem_kernel_size` conv + ReLU (-> `stem_channels`), so its cells see 1/s^2
+of the pixels, and the logits are upsampled bilinearly to the frame. A kernel narrower than its
+stride skips pixels: at stride 4 a 3x3 kernel reads 9 of every 16, from 7x7 on every pixel.
 """
 
 from __future__ import annotations

@@ -7,11 +7,8 @@
                              added to the 1/8 features through a 1x1 conv (128)
     classifier               2 DSConv (128), 1x1 conv to one logit, upsampled to the input
 
-It sees the last frame of a clip only.
-
-Pyramid pooling uses adaptive average pooling written as two matrix products with PyTorch's
-own bin edges. At 320x240 the 1/32 map is 10x8, which bins 3 and 6 do not divide, and ONNX
-has no adaptive pooling for that case; the matrix form gives the same numbers and exports.
+Pyramid pooling's adaptive average pooling is two matrix products with PyTorch's own bin edges:
+ONNX has none for bins that do not divide the map (at 320x240 the 1/32 map is 10x8, bins 3 and 6).
 """
 
 from __future__ import annotations

@@ -6,12 +6,10 @@
     head     fcn32s: score fc7, upsample x32
              fcn16s: + score of pool4        fcn8s: + score of pool3   (upsampled and summed)
 
-The paper's table gives 32M parameters and no head; 1x1 fc layers at 4096 come nearest (33.6M;
-the original FCN's 7x7 fc6 gives 134M). `python -m dflow.summary model=fcn_vgg` counts them.
-
-The weights start from scratch here (nothing is downloaded), so `batch_norm` (VGG16-BN's
-layout, 8,448 parameters more) is on by default: plain VGG16 rarely trains from scratch.
-Upsampling is bilinear to the skip's own size, so any input size works (no crop offsets).
+The paper's table gives 32M parameters and no head; 1x1 fc layers at 4096 come nearest (counts:
+docs/results.md). The weights start from scratch (nothing is downloaded), so `batch_norm`
+(VGG16-BN's layout) is on by default: plain VGG16 rarely trains from scratch. Upsampling is
+bilinear to the skip's own size, so any input size works (no crop offsets).
 """
 
 from __future__ import annotations

@@ -7,13 +7,11 @@
                         Otsu threshold, opening, distance transform, keep pixels farther than
                         `fraction` of the largest distance from the background
 
-Each runs OpenCV on the last frame of a clip (luma is OpenCV's RGB -> YUV Y, like rUNSWift's
-native YUV camera) and returns logits of +/-`LOGIT` for its binary mask, so the same evaluation,
-metrics and figures apply. They run on the CPU whatever device the input is on.
-
-Offsets: OpenCV's adaptive threshold subtracts a constant `offset` from the window mean; rUNSWift
-instead marks a pixel dark when it is `relative_offset` (20%) below the mean. With
-`relative_offset: 0` the models call `cv2.adaptiveThreshold` as it is.
+Each runs OpenCV on the CPU on the last frame of a clip (luma is OpenCV's RGB -> YUV Y, like
+rUNSWift's native YUV camera) and returns logits of +/-`LOGIT` for its binary mask, so the same
+evaluation applies. OpenCV's adaptive threshold subtracts a constant `offset` from the window
+mean; rUNSWift's is `relative_offset` (20%) below it, and `relative_offset: 0` calls
+`cv2.adaptiveThreshold` as it is.
 """
 
 from __future__ import annotations

@@ -1,11 +1,9 @@
-"""Pretrained models that ship with dflow, named `pretrained:<name>` wherever a checkpoint is taken
-(`dflow predict`, `dflow export`, `dflow eval ckpt_path=`, `dflow runtime`, `Segmenter.load`), and
+"""Pretrained models that ship with dflow: `pretrained:<name>` wherever a checkpoint is taken, and
 `init=pretrained:<name>` (or `init=<any .ckpt>`) in `dflow train` to fine-tune from one.
 
-Each is a weights-only checkpoint in `dflow/models/weights/<name>.ckpt`: the network's weights,
-its model config, its threshold and its deployment settings, without the optimiser's state
-(`weights_only`, which `dflow export <ckpt> --weights-only <out>` writes). docs/results.md states
-the command that trained each and its figures.
+Each is `dflow/models/weights/<name>.ckpt`, a checkpoint less its optimiser's state (`weights_only`,
+which `dflow export <ckpt> --weights-only <out>` writes); docs/results.md states the command that
+trained each and its figures.
 """
 
 from __future__ import annotations
