@@ -177,13 +177,10 @@ def last_frame_conv3d(conv: nn.Conv3d, frames: Tensor) -> Tensor:
 
 
 def fp32_on_cpu(module: nn.Module | Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
-    """module(x) (a layer, or a function of one tensor), in fp32 when CPU autocast is on and as it
-    is otherwise (CUDA, no autocast): for the layers whose bf16 CPU kernels in torch 2.13 fail:
-    - Conv3d (the conv3d cell, the ConvMGU block's shortcut): its bf16 CPU kernels make a training
-      step orders of magnitude slower than in fp32;
-    - FCN's 4096 -> 1 scoring conv: its bf16 backward (oneDNN) corrupts the heap when fewer than
-      16 output channels read 4096 input channels.
-    """
+    """module(x) (a layer, or a function of one tensor) in fp32 when CPU autocast is on, else as it
+    is: torch 2.13's bf16 CPU kernels fail Conv3d (a training step orders of magnitude slower) and
+    FCN's 4096 -> 1 scoring conv (its oneDNN backward corrupts the heap when fewer than 16 output
+    channels read 4096 inputs)."""
     if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
         with torch.autocast("cpu", enabled=False):
             return module(x.float())
@@ -206,6 +203,6 @@ def split_conv(conv: nn.Conv2d, x: Tensor, chunks: int) -> tuple[Tensor, ...]:
     weights = conv.weight.chunk(chunks, dim=0)
     biases = conv.bias.chunk(chunks, dim=0) if conv.bias is not None else [None] * chunks
     return tuple(
-        nn.functional.conv2d(x, w, b, conv.stride, conv.padding, conv.dilation, conv.groups)
+        F.conv2d(x, w, b, conv.stride, conv.padding, conv.dilation, conv.groups)
         for w, b in zip(weights, biases, strict=True)
     )

@@ -9,9 +9,6 @@
 
 Shi et al. also add peephole terms (W_c . c_{t-1}); they are left out here, as in the paper's
 parameter estimate (eq. 3): 4 * (m^2 (C_in + n) + 1) * n parameters per layer.
-
-Unlike the most copied public port, the state can be passed in and handed back, so a robot can
-stream frame by frame, and the time axis is always dim 1 of (B, T, C, H, W).
 """
 
 from __future__ import annotations

@@ -3,10 +3,9 @@
     f_t = sigmoid(W_f * x_t + U_f * h_{t-1} + b_f)                                  (1)
     h_t = (1 - f_t) . h_{t-1} + f_t . tanh(W_h * x_t + U_h * (f_t . h_{t-1}) + b_h)  (2)
 
-`*` is a 2D convolution and `.` the element-wise product. The gate f_t decides how much of the
-candidate replaces the old state: f_t = 1 gives the candidate, f_t = 0 keeps h_{t-1}. The reset
-role of the MGU sits inside the candidate, which sees the gated state f_t . h_{t-1} before U_h
-convolves it (not the convolved state afterwards).
+`*` is a 2D convolution and `.` the element-wise product; f_t = 1 takes the candidate, f_t = 0
+keeps h_{t-1}. The MGU's reset acts inside the candidate: U_h convolves the gated state
+f_t . h_{t-1} (not the convolved state gated afterwards).
 
 Parameters for kernel m, C_in inputs and n hidden channels: 2 * (m^2 (C_in + n) + 1) * n.
 """
