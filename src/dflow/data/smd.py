@@ -1,34 +1,20 @@
-"""The Singapore Maritime Dataset (SMD), on-board videos: the sea below the horizon is the target.
+"""The Singapore Maritime Dataset (SMD) on-board videos: the target is the sea below the horizon.
 
-Layout as distributed (only the on-board subset is read; ObjectGT/ is not used):
+Read: VIS_Onboard/Videos/<stem>.avi with HorizonGT/<stem>_HorizonGT.mat (some lack the underscore)
+and an optional splits.yaml; ObjectGT/ is not used. Each video is one sequence, split by video.
 
-    VIS_Onboard/Videos/MVI_0788_VIS_OB.avi
-    VIS_Onboard/HorizonGT/MVI_0788_VIS_OB_HorizonGT.mat     some files lack the underscore:
-                                                            MVI_0788_VIS_OBHorizonGT.mat
-    VIS_Onboard/splits.yaml                                 optional: {train, val, test} lists of video stems
+Ground truth: `loadmat(path)["structXML"]` is a (1, N) struct array, one entry per frame, with 1x1
+fields X, Y, Nx, Ny: a point on the horizon and its normal, in MATLAB's 1-based pixels of the
+1920x1080 frame; the sea is every pixel on or below the line, whichever way the normal points.
+Here pixel (i, j) has its centre at (j + 0.5, i + 0.5) and MATLAB's pixel k at k, so a MATLAB
+coordinate c is c - 0.5; resizing by (sx, sy) then maps a point p to (sx px, sy py), as cv2.resize
+samples, and the normal to (Nx / sx, Ny / sy): masks are computed at the network's resolution,
+never rasterised at full size and downscaled.
 
-Some archives unpack to VIS_Onboard/VIS_Onboard, so `root` may be any of the three levels.
-
-Horizon ground truth. `scipy.io.loadmat(path)["structXML"]` is a (1, N) MATLAB struct array, one
-entry per video frame, with fields X, Y, Nx, Ny (each a 1x1 double): a point (X, Y) on the horizon
-and the line's normal (Nx, Ny), in MATLAB's 1-based pixel coordinates of the 1920x1080 frame. The
-horizon is the line Nx * x + Ny * y = Nx * X + Ny * Y, and the target is the sea: every pixel on or
-below it (larger image y), whichever way the normal points.
-
-Pixel convention. Here pixel (row i, column j), 0-based, covers [j, j + 1) x [i, i + 1) of the
-continuous image plane and has its centre at (j + 0.5, i + 0.5); MATLAB's pixel k (1-based) has its
-centre at k, so a MATLAB coordinate c is c - 0.5 here. In these coordinates resizing a frame by
-(sx, sy) = (width / src_width, height / src_height) maps a point p to (sx * px, sy * py), exactly
-as cv2.resize samples, and so the normal to (Nx / sx, Ny / sy). A pixel is target when its centre
-is on or below the transformed line: masks are computed at the network's resolution, never
-rasterised at full size and downscaled.
-
-Each video is one sequence, split by video; the paper uses its first 300 frames (`max_frames`).
-The distributed data has known faults. A video whose frame count differs from its ground truth's
-N, that OpenCV cannot read to the end of the used frames, or without its match or with a malformed
-.mat, is left out; a frame whose entry has an empty field (e.g. X = []), a value that is not one
-finite number or no usable normal is left out and its video split there. Nothing is ever written
-into the data folder.
+The distributed data has known faults: a video whose frame count is not its N, that does not decode
+through the used frames, or without a well-formed .mat is left out; a frame whose entry has an
+empty, non-finite or non-scalar field, or no usable normal, is left out and its video split there.
+Nothing is ever written into the data folder.
 """
 
 from __future__ import annotations
@@ -112,12 +98,9 @@ Label = Literal["horizon", "rectangle"]
 
 
 def rectangle_mask(sea: np.ndarray) -> np.ndarray:
-    """The paper's weak SMD label ("we only put a rectangular mask as the target"): (H, W) bool.
-
-    The rectangle spans the frame's width from the horizon's mean height down: the top row is the
-    mean over columns of each column's first sea row (a column without sea counts as H), rounded.
-    Where the horizon tilts, it takes sky for sea on one side and leaves sea out on the other.
-    """
+    """The paper's weak SMD label ("we only put a rectangular mask as the target"), (H, W) bool: the
+    full width below the rounded mean of each column's first sea row (H where a column has none),
+    so a tilted horizon takes sky for sea on one side and leaves sea out on the other."""
     height = sea.shape[0]
     first = np.where(sea.any(axis=0), sea.argmax(axis=0), height)
     rectangle = np.zeros_like(sea, dtype=bool)
@@ -192,11 +175,8 @@ def find_videos(folder: str | Path) -> tuple[dict[str, tuple[Path, Path]], list[
 
 @dataclass(frozen=True)
 class HorizonGT:
-    """One video's horizon ground truth.
-
-    lines: (N, 4) float64 rows (X, Y, Nx, Ny) in MATLAB 1-based pixels, NaN where the entry is bad;
-    problems: per entry, None or why it cannot be used.
-    """
+    """One video's horizon ground truth: lines (N, 4) float64 rows (X, Y, Nx, Ny) in MATLAB 1-based
+    pixels, NaN where the entry is bad; problems, per entry, None or why it cannot be used."""
 
     path: Path
     lines: np.ndarray
@@ -265,12 +245,10 @@ class _ChildDied(Exception):
 
 
 def _in_child(function: Callable, *args):
-    """function(*args) in a forked child process: its result, or its exception raised here;
-    _ChildDied when the child dies without either. In this process where the platform cannot fork.
-
-    scipy's MAT reader is not hardened against damaged files: it indexes a table with a type code
-    read from the file unchecked (scipy/scipy#25349), so one wrong byte can kill the interpreter.
-    """
+    """function(*args) in a forked child process: its result, or its exception raised here; _ChildDied
+    when the child dies without either. In this process where the platform cannot fork. scipy's MAT
+    reader is not hardened against damaged files: it indexes a table with a type code read from the file
+    unchecked (scipy/scipy#25349), so one wrong byte can kill the interpreter."""
     if not hasattr(os, "fork"):
         return function(*args)
     read_end, write_end = os.pipe()
@@ -407,16 +385,10 @@ def _decode_video(
 
 @DATASETS.register("smd")
 class SMDVideos(ClipDataset):
-    """Clips from the SMD on-board videos, the target being the sea below the horizon.
-
-    item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
-
-    `max_frames` frames from the start of each video (None: all). With on_bad_sample="skip" (the
-    default: the distributed data has known faults) bad videos and frames are left out and logged.
-    `label="rectangle"` trains on the paper's weak rectangle (`rectangle_mask`) and keeps the
-    horizon's exact sea as the exact label, which the evaluation scores against as well;
-    `label="horizon"` (the default) trains on the exact sea.
-    """
+    """Clips of the first `max_frames` frames of each video (None: all; the paper uses 300), as
+    `ClipDataset`'s items. on_bad_sample="skip" is the default, for the distributed data's faults.
+    label="rectangle" trains on `rectangle_mask` and keeps the exact sea as the exact label, which
+    the evaluation scores as well; "horizon" trains on the exact sea."""
 
     layout = (
         f"<root>[/{VIS_FOLDER}]/{VIDEO_DIR}/*{VIDEO_SUFFIX} with {HORIZON_DIR}/<stem>_HorizonGT.mat beside {VIDEO_DIR}/"
@@ -509,7 +481,7 @@ class SMDVideos(ClipDataset):
             self.bad_samples(err)
             return
         sea = decoded["masks"]
-        if self.label == "rectangle":  # the weak rectangle trains, the exact sea is scored as well
+        if self.label == "rectangle":
             whole = DecodedSequence(name, decoded["frames"], np.stack([rectangle_mask(m) for m in sea]), sea)
         else:
             whole = DecodedSequence(name, decoded["frames"], sea)
