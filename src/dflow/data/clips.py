@@ -186,23 +186,19 @@ def _check_clip_shape(len_key: str, clip_len: int, clip_stride: int) -> None:
 class ClipDataset(Dataset):
     """Clips over decoded sequences, and the contract of a registered data set.
 
-    item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
+    item -> (clip (T, 3, H, W) float RGB in [0, 1], mask (1, H, W) float in {0, 1}, or every
+    frame's (T, 1, H, W) with clip_masks="every"). A registered data set subclasses it: its
+    `__init__(root, split, *, clip_len, width, height, clip_stride, augment, cache_dir, ...)` takes
+    what the data module passes and the data config's other keys, calls `add_sequence` for each
+    decoded sequence of the split, implements the static methods below and counts skips in `bad_samples`.
 
-    A registered data set subclasses it: its `__init__(root, split, *, clip_len, width, height,
-    clip_stride, augment, cache_dir, ...)` takes what the data module passes, and the data config's
-    other keys as keywords, and calls `add_sequence` for each decoded sequence of the split; it
-    implements the static methods below and counts the files it skips in `bad_samples`.
-
-    With `return_info` (val and test) an item is (clip, mask, {"sequence": index, "end": the clip's
-    last frame, "exact": (1, H, W) where every sequence has exact labels}) for the evaluation
-    callbacks. With `clip_masks = "every"` the mask is every frame's, (T, 1, H, W). An item asked
-    for as (index, draw seed, starts), as the stream batches of `dflow.data.streams` do, carries
-    {"start": whether the clip begins its sequence (the carried state is reset there), "first": the
-    clip's first frame in it (for the warm-up)}.
-
-    Sparse labels: a clip scored by its last frame ends on a labelled frame; a training clip with
-    every frame's mask needs one labelled frame, a streamed one none (the state runs through it).
-    Training items then carry {"labelled": (T,) or (1,) bool}, the frames the loss may be taken on.
+    Items add a dict: with `return_info` (val, test) {"sequence": index, "end": the clip's last
+    frame, "exact": (1, H, W) where every sequence has exact labels}; asked for as (index, draw
+    seed, starts), as `dflow.data.streams` does, {"start": the clip begins its sequence (the state
+    is reset), "first": its first frame (for the warm-up)}. Sparse labels: a clip scored by its last
+    frame ends on a labelled frame; a training clip with every frame's mask needs one labelled
+    frame, a streamed one none; training items then carry {"labelled": (T,) or (1,) bool}, the
+    frames the loss may be taken on.
     """
 
     def __init__(self, clip_len: int, clip_stride: int = 1, augment: bool | dict | None = False):

@@ -82,13 +82,10 @@ def data_identity(data: dict[str, Any]) -> str:
 
 class EpochSampler(EpochOrder, Sampler):
     """Training order: a permutation drawn from (seed, epoch) alone, so a resumed run replays the
-    epochs an interrupted one would have seen, whatever else drew random numbers. Across
-    `world_size` processes, process `rank` takes every world_size-th index of that permutation
-    (the last `size % world_size` are left out of the epoch): the processes' batches together
-    are exactly the batches one process would see with the whole batch size.
-
-    With `draw_seeds` it yields (index, draw seed) pairs, the seed a function of (seed, epoch,
-    index), from which the data set draws the clip's augmentation."""
+    epochs an interrupted one would have seen. Process `rank` takes every world_size-th index of it
+    (the last size % world_size are left out), so the processes' batches together are one process's
+    at the whole batch size. With `draw_seeds` it yields (index, draw seed) pairs, the seed a
+    function of (seed, epoch, index), from which the data set draws the clip's augmentation."""
 
     def __init__(self, size: int, seed: int = 0, rank: int = 0, world_size: int = 1, draw_seeds: bool = False):
         self.size, self.seed, self.rank, self.world_size = int(size), int(seed), int(rank), int(world_size)
@@ -153,18 +150,13 @@ class ShardSampler(Sampler[int]):
 class SegmentationDataModule(L.LightningDataModule):
     """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
 
-    `clip_len` is the frames of a val, test or deployed window; training clips have
-    `train_clip_len` frames (None: clip_len), so that the recurrent state is trained at ages beyond
-    a window's. `train_batches`: `windows`, independent clips one `clip_stride` apart in a seeded
-    order, or `streams`, consecutive clips whose batch slots continue their sequences
-    (`dflow.data.streams`; clip_stride is then train_clip_len). `train_masks` says whether training
-    items carry the last frame's mask or every frame's; `dflow.train` sets it from the task's
-    `supervise`. `train_label_every` keeps every N-th frame's training label only, to measure what
-    sparser labelling costs (docs/data.md#sparse-labels). `batch_size` is the clips of one
-    optimiser step, shared among the DDP processes; `eval_batch_size` is per process.
-    `smoke_synthetic` holds the tiny synthetic parameters that `debug=smoke` puts in `synthetic`.
-    Keys this class does not name (`label_dir`, `max_frames`, `on_bad_sample`, `cache`, ...) go to
-    the data set's constructor as they are.
+    Training clips have `train_clip_len` frames (None: clip_len, a val, test or deployed window's),
+    so the recurrent state is trained at ages beyond a window's. train_batches: `windows`
+    (independent clips `clip_stride` apart, in a seeded order) or `streams` (`dflow.data.streams`;
+    clip_stride is then train_clip_len). `train_masks` ("last" or "every") is set by `dflow.train`
+    from task.supervise; `train_label_every` keeps every N-th training label (docs/data.md#sparse-labels).
+    `batch_size` is per optimiser step, shared among DDP processes; `eval_batch_size` is per process.
+    `smoke_synthetic` is what `debug=smoke` puts in `synthetic`. Other keys go to the data set.
     """
 
     def __init__(

@@ -306,16 +306,10 @@ def _decode_sequence(seq: Sequence, width: int, height: int, exact: Labels | Non
 
 @DATASETS.register("spl")
 class SPLFolder(ClipDataset):
-    """Clips from the SPL folder layout.
-
-    item -> (clip: (T, 3, H, W) float RGB in [0, 1], mask: (1, H, W) float in {0, 1})
-
-    `label_dir="exact"` trains on the exact labels the synthetic set writes beside the weak ones;
-    otherwise, where every sequence of the split has them in `<sequence>/<exact_dir>/`, they are
-    read too and the evaluation scores Dice against them as well.
-    With `on_bad_sample="skip"` a bad frame is left out and its sequence split there, so no clip
-    spans the gap.
-    """
+    """Clips from the SPL folder layout, as `ClipDataset`'s items. label_dir="exact" trains on the
+    exact labels the synthetic set writes beside the weak ones; otherwise, where every sequence of
+    the split has them in `<sequence>/<exact_dir>/`, they are read too and scored against as well.
+    With on_bad_sample="skip" a bad frame is left out and its sequence split there (no clip spans it)."""
 
     layout = "<root>/<sequence>/frames/*.png|jpg with <root>/<sequence>/labels/<stem>.png"
 
