@@ -1,11 +1,9 @@
-"""Clip-consistent augmentation: one draw of random parameters per clip, applied to every frame.
-
-A spatio-temporal model learns from how frames change; jittering each frame on its own would
-teach it flicker that is not there. So a clip gets one flip, one crop, one lighting change.
+"""Clip-consistent augmentation: one draw of random parameters per clip, applied to every frame,
+since a spatio-temporal model learns from how frames change and per-frame jitter is flicker.
 
 The lighting change is global (gain, contrast, gamma, white balance) and, with `illumination`,
-local: a smooth random gain field over the frame, the pools of lamp light and the shadows of an
-unevenly lit hall, in which a colour model must still see the turf as field.
+local: a smooth random gain field, the lamp pools and shadows of an unevenly lit hall, in which a
+colour model must still see the turf as field.
 """
 
 from __future__ import annotations
@@ -43,18 +41,13 @@ def _amount(name: str, value: float, high: float) -> float:
 
 class ClipAugment:
     """Random flip, crop-and-resize, local illumination, brightness, contrast, gamma, colour
-    temperature, saturation and hue per clip.
+    temperature, saturation and hue, drawn once per clip: __call__(clip (T, 3, H, W) in [0, 1],
+    mask (1, H, W) or (T, 1, H, W)) -> the same shapes.
 
-    saturation: the colours scaled away from or towards their grey by a factor in [1 - s, 1 + s];
-    hue: the colour wheel turned by up to this fraction of a turn (0.1: 36 degrees) about the
-    luma axis. Both keep each pixel's luma, and 0 (the default) draws nothing.
-
-    illumination: the standard deviation of the local log-gain; each pixel's light is multiplied by
-    exp(f(x, y)), f a bicubic interpolation of ILLUMINATION_GRID x ILLUMINATION_GRID normal draws
-    (0.3: a gain of 0.55-1.8 at two standard deviations). 0 turns it off and draws nothing.
-
-    __call__(clip: (T, 3, H, W) in [0, 1], mask: (1, H, W) or every frame's (T, 1, H, W)) -> the
-    same shapes.
+    saturation scales the chroma from its grey by [1 - s, 1 + s] and hue turns it about the luma
+    axis by up to this fraction of a turn (0.1: 36 degrees), both keeping the luma. illumination is
+    the standard deviation of the local log-gain f, bicubic over ILLUMINATION_GRID^2 normal draws:
+    light times exp(f) (0.3: 0.55-1.8 at two standard deviations). At 0 each of the three draws nothing.
     """
 
     def __init__(

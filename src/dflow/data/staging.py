@@ -43,10 +43,8 @@ def is_current(root: pathlib.Path, version: int, params: dict) -> bool:
 
 
 def move_into_place(staging: pathlib.Path, root: pathlib.Path, is_current: Callable[[pathlib.Path], bool]) -> None:
-    """Rename the finished staging folder to root, replacing an outdated generated set there.
-
-    If another process published a current set at root first (`is_current(root)`), keep theirs.
-    """
+    """Rename the finished staging folder to root, replacing an outdated generated set there. If another
+    process published a current set at root first (`is_current(root)`), keep theirs."""
     try:
         os.replace(staging, root)
         return

@@ -1,16 +1,12 @@
-"""Stream batches: training batches whose slots each continue a sequence, for truncated
-backpropagation through time (`data.train_batches=streams`).
+"""Stream batches for truncated backpropagation through time (`data.train_batches=streams`).
 
-Slot b of batch k+1 holds the clip that follows slot b's clip of batch k in the same sequence, so
-the model carries its state from batch to batch (detached: the gradient flows back over one clip)
-and learns from states as old as the sequences are long, the way `dflow.Segmenter` runs. A slot
-that starts a new sequence is flagged, and its state reset to zeros there.
-
-Each epoch deals the sequences out anew from (seed, epoch) alone: in a seeded order, each to the
-slot with the fewest clips so far. Every epoch has `total clips // batch size` batches; a slot
-that runs short goes on from the start of the epoch's order (a second, differently augmented
-pass), and the clips beyond that length wait for another epoch. Under DDP, process `rank` of
-`world_size` takes every world_size-th slot.
+Slot b of batch k+1 holds the clip that follows slot b's clip of batch k, so the model carries its
+state across batches (detached: the gradient flows back over one clip) and learns from states as
+old as the sequences, as `dflow.Segmenter` runs; a slot that starts a sequence is flagged and its
+state reset. Each epoch deals the sequences anew from (seed, epoch) alone, in a seeded order, each
+to the slot with the fewest clips so far. An epoch has `total clips // batch size` batches: a slot
+that runs short goes on from the start of the order (a second, differently augmented pass), and
+clips beyond that wait for another epoch. Process `rank` of `world_size` takes every world_size-th slot.
 """
 
 from __future__ import annotations
@@ -52,13 +48,11 @@ class EpochOrder:
 
 
 class StreamBatchSampler(EpochOrder, Sampler[list[StreamItem]]):
-    """Batches of `batch_size` slots (this process's share of them) over consecutive clips.
-
-    clips: the data set's (sequence index, index of the clip's last frame) list, built with
-    clip_stride = clip_len so that each sequence's clips follow one another without overlap.
-    Each item is (clip index, draw seed, starts): the draw seed is the same for every clip of one
-    pass over a sequence, so its augmentation (flip, crop, light) does not jump mid-sequence.
-    """
+    """Batches of `batch_size` slots (this process's share of them) over consecutive clips. clips: the
+    data set's (sequence index, index of the clip's last frame) list, built with clip_stride = clip_len
+    so that each sequence's clips follow one another without overlap. Each item is (clip index, draw
+    seed, starts): the draw seed is the same for every clip of one pass over a sequence, so its
+    augmentation (flip, crop, light) does not jump mid-sequence."""
 
     def __init__(
         self,
