@@ -1,18 +1,8 @@
 """`python -m dflow.data {import,check,synth,stats,preview,dump} [options] [data=NAME data.key=value ...]`
 
-    import   a video's or an image folder's frames as a sequence in the SPL folder layout
-    check    a root's sequences (frames, labelled frames, sizes, label values, split) and every
-             problem with its fix, before anything trains
-    synth    generate a data set's synthetic stand-in into a folder
-    stats    sequences, frames, clips, label coverage and loader speed per split, and how far the
-             labels lie from the exact ones where a data set has both
-    preview  a PNG contact sheet of frames with their labels overlaid
-    dump     the exact frames and masks a split feeds the model (resized, not augmented), as PNG,
-             in the SPL folder layout
-
-The trailing arguments are Hydra overrides of the training config, so a data set is chosen and
-configured exactly as for `python -m dflow.train` (for `check`: data.label_dir, data.clip_len and
-the split settings).
+`--help` lists the subcommands and what each does. The trailing arguments are Hydra overrides of the
+training config, so a data set is chosen and configured exactly as for `python -m dflow.train`
+(for `check`: data.label_dir, data.clip_len and the split settings).
 """
 
 from __future__ import annotations
@@ -91,7 +81,7 @@ def cmd_stats(args, overrides: list[str]) -> dict:
             "loader_frames_per_s": round(seen / seconds, 1) if seconds > 0 else None,
             "bad_samples_skipped": len(ds.bad_samples.skipped),
         }
-        if ds.has_exact:  # how weak the labels are: against the exact ones, per split
+        if ds.has_exact:
             result["splits"][split]["labels"] = label_agreement(
                 (s.masks[i] for s in ds.sequences for i in np.flatnonzero(s.is_labelled)),
                 (s.exact[i] for s in ds.sequences for i in np.flatnonzero(s.is_labelled)),

@@ -1,12 +1,7 @@
 """One's own recordings in the SPL folder layout (`dflow.data.folder`): `dflow data import` writes
-a video's or a folder's frames as a sequence, and `dflow data check` reports a root's sequences and
-every problem with its fix before anything trains.
-
-    dflow data import match.mp4 --out data/mine/match1 --every 5 --size 640x480
-    dflow data check data/mine
-
-`import` leaves `labels/` empty for a labelling tool to fill, or for
-`dflow predict <ckpt> <root>/<sequence>/frames --as-labels` to draft.
+a video's or a folder's frames as a sequence, leaving `labels/` empty for a labelling tool or
+`dflow predict --as-labels` to fill, and `dflow data check` reports a root's sequences and every
+problem with its fix before anything trains.
 """
 
 from __future__ import annotations
