@@ -26,11 +26,9 @@ class Cancelled(Exception):
 def render_in_threads(
     jobs: Sequence[Callable[[threading.Event], T]], finished: Callable[[int], None] | None = None
 ) -> list[T]:
-    """Run the jobs in threads (numpy and OpenCV release the GIL); their results in order.
-
-    Each job gets a stop event, set at the first failure, which is re-raised once every thread has
-    finished (so nothing writes into staging after); `finished(k)` is called as job k ends.
-    """
+    """Run the jobs in threads (numpy and OpenCV release the GIL); their results in order. Each job gets
+    a stop event, set at the first failure, which is re-raised once every thread has finished (so
+    nothing writes into staging after); `finished(k)` is called as job k ends."""
     stop = threading.Event()
     workers = max(1, min(RENDER_THREADS, os.cpu_count() or 1, len(jobs)))
     with ThreadPoolExecutor(max_workers=workers) as pool:
@@ -52,11 +50,9 @@ def publish(
     root: str | os.PathLike, generator: str, version: int, params: dict, render: Callable[[pathlib.Path], dict]
 ) -> pathlib.Path:
     """Root as is if it holds this version made with these params; otherwise render it there.
-
     render(staging) fills a temporary sibling folder and returns the metadata to save; the folder is
-    then renamed to root, so root is never half-written and a failure leaves nothing behind. An
-    outdated generated set at root is replaced; any other non-empty folder is refused (FileExistsError).
-    """
+    then renamed to root, so root is never half-written and a failure leaves nothing behind. An outdated
+    generated set at root is replaced; any other non-empty folder is refused (FileExistsError)."""
     root = pathlib.Path(root)
     if is_current(root, version, params):
         return root

@@ -117,12 +117,10 @@ def generate_synthetic_smd(
     height: int = 360,
     seed: int = 0,
 ) -> pathlib.Path:
-    """Write the synthetic SMD under root and return root (as `dflow.data.synthetic.publish.publish` does).
-
-    Raises ValueError naming the argument when a count is not a positive integer (num_videos at most
-    MAX_VIDEOS, so names keep four digits), width or height is below 16, or seed is negative; OSError
-    when this OpenCV cannot write an MJPG AVI.
-    """
+    """Write the synthetic SMD under root and return root (as `dflow.data.synthetic.publish.publish`
+    does). Raises ValueError naming the argument when a count is not a positive integer (num_videos at
+    most MAX_VIDEOS, so names keep four digits), width or height is below 16, or seed is negative;
+    OSError when this OpenCV cannot write an MJPG AVI."""
     params = _parameters(num_videos, frames_per_video, width, height, seed)
 
     def render(staging: pathlib.Path) -> dict:

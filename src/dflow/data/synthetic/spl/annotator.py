@@ -1,22 +1,16 @@
 """Weak labels (`labels/`) drawn from the carpet mask as a person draws them on video with a polygon tool.
 
-Per sequence, frame by frame:
+A keyframe's polygon is carried unchanged until `keyframe_every` frames have passed or it differs
+from the carpet on more than `redraw_fraction` of the frame (where a person scrubbing redraws). Its
+vertices are the carpet outline's corners (Douglas-Peucker: a field through a pinhole is a convex
+polygon clipped by the image), clicked imprecisely: Gaussian jitter (its spread drawn per sequence,
+one annotator's care) and a push along the bisector that cuts or overshoots the corner; a vertex on
+the image's edge snaps to it. Objects on the field are labelled field, as in the paper's labels.
 
-1. Keyframes. A polygon drawn on a keyframe is carried unchanged while the camera moves on, until
-   `keyframe_every` frames have passed or it disagrees with the carpet on more than
-   `redraw_fraction` of the frame (where a person scrubbing through the video redraws).
-2. A few vertices: the carpet's outline cut down to its corners (Douglas-Peucker), since a field
-   seen through a pinhole is a convex polygon clipped by the image.
-3. Imprecise clicks: Gaussian jitter per vertex (its spread drawn per sequence: one annotator's
-   care), and a push along the corner's bisector that cuts the corner off or overshoots it. A
-   vertex on the image's edge stays on it (the tool snaps to the edge).
-4. Objects standing on the field are labelled field, as in the paper's hand labels.
-
-Lengths are px at a frame 320 wide (a quarter of the camera's native 1280). Jitter of 0.7-1.8 px
-(3-7 native px) is where a mouse click on a moving frame, zoomed to fit a screen, lands; a corner
-is clicked once, so far corners are cut or overshot by up to 3 px; a keyframe every 5 frames with a
-redraw past 4% of the frame is how video-annotation tools are used when every frame needs a label.
-How far the weak labels lie from the exact ones: `label_agreement` in `dflow_synthetic.json`.
+Lengths are px at a frame 320 wide (a quarter of the native 1280): 0.7-1.8 px of jitter is where a
+click on a moving frame zoomed to a screen lands; keyframes every 5 frames with a redraw past 4% are
+how video-annotation tools are used when every frame needs a label. `label_agreement` in
+`dflow_synthetic.json` says how far the weak labels lie from the exact ones.
 """
 
 from __future__ import annotations

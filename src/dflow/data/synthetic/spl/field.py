@@ -55,12 +55,10 @@ def _field_line_segments_m() -> np.ndarray:
 
 @lru_cache(maxsize=1)
 def _field_line_texture() -> np.ndarray:
-    """Distance field of the line centres over the carpet, (H_t, W_t, 4) float32.
-
-    Channel 0 is the distance in metres to the nearest line centre, capped at _LINE_FIELD_CAP_M;
-    channels 1..3 are n_x^2, n_y^2 and n_x*n_y of the unit normal towards that line: a sign-free
-    form that survives bilinear interpolation across a line, which is all the footprint needs.
-    """
+    """Distance field of the line centres over the carpet, (H_t, W_t, 4) float32. Channel 0 is the
+    distance in metres to the nearest line centre, capped at _LINE_FIELD_CAP_M; channels 1..3 are n_x^2,
+    n_y^2 and n_x*n_y of the unit normal towards that line: a sign-free form that survives bilinear
+    interpolation across a line, which is all the footprint needs."""
     grid_x, grid_y = _texel_grid_m(CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M, LINE_TEXEL_M)
     rows, cols = grid_x.shape
     xs, ys = grid_x[0], grid_y[:, 0]

@@ -115,9 +115,7 @@ def _render_all(
     params: dict, camera: _PinholeCamera, staging: pathlib.Path, indices: list[int] | None = None
 ) -> list[dict]:
     """Render the sequences `indices` (default: all) into staging; their descriptions in order.
-
-    Sequences have their own random streams, so they render in parallel while a thread encodes PNGs.
-    """
+    Sequences have their own random streams, so they render in parallel while a thread encodes PNGs."""
     indices = list(range(len(DATASET_TABLE))) if indices is None else list(indices)
     counts = sequence_frame_counts(params["scale"])
     look = look_named(params.get("look", DEFAULT.name))
@@ -213,18 +211,10 @@ def generate_synthetic_spl(
     seed: int = 0,
     look: str = DEFAULT.name,
 ) -> pathlib.Path:
-    """Write the data set (the 20 sequences of DATASET_TABLE) under root and return root.
-
-    Sequence i, SEQUENCE_NAMES[i], gets sequence_frame_counts(scale)[i] frames: per frame
-    `<root>/<sequence>/frames/NNNNNN.png` (RGB) and the labels `labels/`, `carpet/` and `exact/`
-    (255 = field, see the package docstring); beside them dflow_synthetic.json (parameters, version,
-    per-sequence notes) and splits.yaml, published as `dflow.data.synthetic.publish.publish` does.
-    `look="shifted"` renders the domain-shifted test set (`dflow.data.synthetic.spl.look`): every
-    sequence in test and `test_only` in the metadata, so the data module refuses to train on it.
-
-    Raises ValueError naming the argument when scale is not a positive finite number (bools
-    refused), width or height is not an integer >= 16, or seed is not an integer >= 0.
-    """
+    """Write the 20 sequences of DATASET_TABLE under root (SEQUENCE_NAMES[i] with
+    sequence_frame_counts(scale)[i] frames, labels as the package docstring says), dflow_synthetic.json
+    and splits.yaml, published by `publish`; returns root. look="shifted" puts every sequence in test
+    and `test_only` in the metadata. ValueError naming the argument that is out of range."""
     params = _parameters(scale, width, height, seed, look)
     generator = "dflow.data.synthetic.spl.generate_synthetic_spl"
     return publish(

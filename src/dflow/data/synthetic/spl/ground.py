@@ -101,11 +101,9 @@ def _render_ground(
 
 def _glare(scene: _Scene, ground_x, ground_y, ray_x, ray_y, ray_z) -> np.ndarray:
     """Specular reflection of the lamps and the sun off the ground towards the camera, (h, W) float32.
-
-    All arguments are (h, W): ground points and the unit view rays that hit them. The glare peaks
-    where the mirrored view ray points at a light; rough grass spreads it far more in elevation than
-    in azimuth, so a low light's reflection is a streak towards the camera. The sun's needs sunlight.
-    """
+    All arguments are (h, W): ground points and the unit view rays that hit them. The glare peaks where
+    the mirrored view ray points at a light; rough grass spreads it far more in elevation than in
+    azimuth, so a low light's reflection is a streak towards the camera. The sun's needs sunlight."""
     light = scene.light
     glare = np.zeros_like(ground_x)
     mirrored_z = -ray_z

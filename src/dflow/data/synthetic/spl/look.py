@@ -1,16 +1,12 @@
-"""Looks: how the synthetic SPL benchmark renders its world. `default` is the benchmark that models
-train, select and test on; `shifted` renders the same table of sequences differently, a test set for
-generalisation only (`data=spl_shifted`; training or validating on it is refused).
+"""Looks: how the synthetic SPL benchmark renders its world. `default` is the benchmark models
+train, select and test on; `shifted` renders the same sequences differently, a test set for
+generalisation only (`data=spl_shifted`; training or validating on it is refused). The shift changes
+what a model could learn by heart (turf, wall tints, light colour, camera height and lens, robot
+shells) and keeps what defines the task: a green carpet with white lines seen from a robot's head.
 
-The shift changes what a model could have learnt by heart and keeps what defines the task (a green
-carpet with white lines, seen from a robot's head): older, yellower and paler turf with a few faint
-mowing stripes; walls and backdrops tinted by a colour per venue; warm halogen-like light (about
-3,800 K) that the white-balance drift does not undo; a camera mounted higher behind a wider lens,
-as on a taller humanoid; dark-shelled robots.
-
-Looks are frozen values, so venues (cached per seed, location and look) and scenes drawn in them are
-reproducible. The default look draws exactly the random numbers the benchmark always drew; the
-shifted look's extra draws (the wall tints) come from a stream of their own.
+Looks are frozen values, so venues (cached per seed, location and look) are reproducible. The
+default look draws exactly the random numbers the benchmark always drew; the shifted look's extra
+draws (the wall tints) come from a stream of their own.
 """
 
 from __future__ import annotations

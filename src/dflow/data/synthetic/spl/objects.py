@@ -24,13 +24,11 @@ from dflow.data.synthetic.spl.textures import _grey, _hsv_rgb, _random_colour
 
 @dataclass(frozen=True)
 class _Box:
-    """A vertical box (robot, person, furniture or goal part) standing or hanging in the room, maybe moving.
-
-    centre_xy_m (F, 2) and yaw_rad (F,) per frame; half_size_m is (along local x, along local y). Faces
-    normal to local x are coloured by `face_bands`, the others by `side_bands`: (tops_m (K,), rgb (K, 3)),
-    each colour up to its top. `alpha` < 1 blends the box over what is behind it without occluding
-    (goal nets); `shadow_radius_m` > 0 casts a contact shadow.
-    """
+    """A vertical box (robot, person, furniture or goal part) standing or hanging in the room, maybe
+    moving. centre_xy_m (F, 2) and yaw_rad (F,) per frame; half_size_m is (along local x, along local
+    y). Faces normal to local x are coloured by `face_bands`, the others by `side_bands`:
+    (tops_m (K,), rgb (K, 3)), each colour up to its top. `alpha` < 1 blends the box over what is behind
+    it without occluding (goal nets); `shadow_radius_m` > 0 casts a contact shadow."""
 
     centre_xy_m: np.ndarray
     yaw_rad: np.ndarray

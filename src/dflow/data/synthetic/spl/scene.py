@@ -40,12 +40,10 @@ _MAX_PLAN_ATTEMPTS = 200
 
 @dataclass(frozen=True)
 class _Scene:
-    """Everything needed to render one sequence; arrays with a leading F are per frame.
-
-    carpet_texture (see _light_carpet), floor_texture (rows, cols, 3) and wall_atlas (rows, cols, 4:
-    colour and alpha) are the venue's, lit. box_corners_m (F, N, 8, 3) bound the N boxes and the
-    shadow fields describe S soft shadows (see _shadows); image_motion (F, 2) is from _image_motion.
-    """
+    """Everything needed to render one sequence; arrays with a leading F are per frame. carpet_texture
+    (see _light_carpet), floor_texture (rows, cols, 3) and wall_atlas (rows, cols, 4: colour and alpha)
+    are the venue's, lit. box_corners_m (F, N, 8, 3) bound the N boxes and the shadow fields describe S
+    soft shadows (see _shadows); image_motion (F, 2) is from _image_motion."""
 
     spec: SequenceSpec
     look: Look

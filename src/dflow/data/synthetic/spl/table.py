@@ -79,10 +79,8 @@ SPLIT_ROWS: dict[str, tuple[int, ...]] = {
 
 def sequence_frame_counts(scale: float = 0.25) -> tuple[int, ...]:
     """Frames of each sequence at `scale`: max(min(MIN_FRAMES, count), round(count * scale)) per row.
-
-    Python's round (halves to even). A scaled-down sequence keeps MIN_FRAMES so it can still give
-    clips, but never more than the table's own count, so scale=1 gives the table exactly (2,585).
-    """
+    Python's round (halves to even). A scaled-down sequence keeps MIN_FRAMES so it can still give clips,
+    but never more than the table's own count, so scale=1 gives the table exactly (2,585)."""
     scale = _check_scale(scale)
     return tuple(max(min(MIN_FRAMES, spec.frames), round(spec.frames * scale)) for spec in DATASET_TABLE)
 

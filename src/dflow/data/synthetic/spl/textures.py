@@ -271,11 +271,9 @@ def _make_wall_atlas(
     *,
     green_poster: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The four indoor walls unrolled side by side at INDOOR_WALL_TEXEL_M: albedo and emissive, (rows, cols, 3) each.
-
-    Columns run along the walls x=+L, y=+W, x=-L, y=-W (see _wall_coordinate_m), row 0 at the top;
-    the albedo carries the room's fixed shading.
-    """
+    """The four indoor walls unrolled side by side at INDOOR_WALL_TEXEL_M: albedo and emissive,
+    (rows, cols, 3) each. Columns run along the walls x=+L, y=+W, x=-L, y=-W (see _wall_coordinate_m),
+    row 0 at the top; the albedo carries the room's fixed shading."""
     lengths_m, starts_m, (rows, cols) = _wall_layout_m(half_length_m, half_width_m, height_m, INDOOR_WALL_TEXEL_M)
     atlas = np.zeros((rows, cols, 3), dtype=np.float32)
     emissive = np.zeros((rows, cols, 3), dtype=np.float32)
