@@ -4,9 +4,8 @@
     p_t = p where y = 1, 1 - p where y = 0;  alpha_t = alpha where y = 1, 1 - alpha where y = 0
 
 gamma = 0 and alpha = 0.5 give half the binary cross-entropy; alpha = None weighs both classes 1.
-alpha = "balanced" is the class-balanced weight 1 - (the target's share of the training split's
-label pixels): `dflow.train` works it out from the labels before training and stores the number
-(`balanced_alpha`), so the loss itself always holds a number.
+alpha = "balanced", 1 - the target's share of the training labels' pixels, is worked out by
+`dflow.train` before training (`balanced_alpha`), so the loss itself always holds a number.
 """
 
 from __future__ import annotations
