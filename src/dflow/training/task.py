@@ -83,14 +83,13 @@ def _last_mask(mask: Tensor) -> Tensor:
 class SegmentationTask(L.LightningModule):
     """Trains any registered model on clips (B, T, 3, H, W) and scores its last-frame logits.
 
-    Training takes the loss on the last frame of each clip (`supervise="last"`, the paper's
-    one-step prediction) or on every frame (`supervise="every"`, through the model's
-    `forward_clip`) except each sequence's first `warmup` frames and the frames without a label
-    (sparse labels: the items carry {"labelled"}; the state still runs through them). Stream batches
-    (`data.train_batches=streams`, whose items carry {"start", "first"}) continue their sequences:
-    the state after one batch, detached, starts the next, reset to zeros in the slots whose clip
-    starts a sequence (truncated backpropagation through time). Validation and test score the
-    last frame of each window (and the streaming callback whole sequences).
+    The loss is on each clip's last frame (`supervise="last"`, the paper's one-step prediction) or
+    on every frame (`"every"`, by `forward_clip`) but each sequence's first `warmup` frames and the
+    unlabelled ones (items carry {"labelled"}; the state still runs through them). Stream batches
+    (`data.train_batches=streams`, items with {"start", "first"}) continue their sequences: one
+    batch's detached state starts the next, zeroed in the slots that start a sequence (truncated
+    backpropagation through time).
+    Validation and test score each window's last frame (the streaming callback, whole sequences).
     """
 
     def __init__(
@@ -109,16 +108,14 @@ class SegmentationTask(L.LightningModule):
         low_res_mode: LowResMode = "resize",
     ):
         """on_nonfinite: `stop` raises NonFiniteLossError before the optimiser step, so the weights
-        (and the checkpoints) stay the last good ones; `skip` drops that batch's update and goes on.
+        and checkpoints stay the last good ones; `skip` drops that batch's update and goes on.
         seed: re-seeds the global generators at every training batch (`seed_batch`); None leaves them.
-        supervise: the default, `last`, is what checkpoints saved before the key existed were
-        trained with; dflow.train's config sets `every`.
-        low_res_*: progressive resizing. The first `low_res_epochs` epochs train on batches shrunk
-        `low_res_factor` times per side (frames by area averaging, masks by each block's majority);
-        the fully convolutional cells then go on at full size. Test and the saved model are always
-        at the data's resolution; so is validation, unless `low_res_val` runs a low-res epoch's
-        model at its training size, the logits scaled back to the frame's. The best checkpoint is
-        chosen over all epochs' val Dice, so low-res and full-size epochs then compete as each ran."""
+        supervise: `last`, the default, is what older checkpoints trained with; dflow.train sets `every`.
+        low_res_*: progressive resizing: the first `low_res_epochs` epochs train on batches
+        `low_res_factor` times smaller per side (frames by area, masks by block majority). Test and
+        the saved model are at the data's resolution; so is validation, unless `low_res_val` runs a
+        low-res epoch's model at its training size, and the best checkpoint is then chosen over
+        low-res and full-size epochs' val Dice as each ran."""
         super().__init__()
         self.save_hyperparameters()
         self.net: nn.Module = build_model(**model)
@@ -250,7 +247,7 @@ class SegmentationTask(L.LightningModule):
     def _shared_step(self, batch: tuple[Tensor, ...], split: str) -> dict[str, Tensor]:
         clip, mask = batch[0], batch[1]  # val and test batches also carry an info dict
         factor = self.eval_factor() if split == "val" else 1
-        # a low-res epoch's validation: the model at its training size, the mask scaled to the frame's
+        # a low-res epoch's validation: the model at its training size, the logits scaled to the frame's
         logits = logits_at(self._window_logits(block_mean(clip, factor)), *clip.shape[-2:])
         loss = self.loss_fn(logits, mask)
         dice = getattr(self, f"{split}_dice")
@@ -318,8 +315,7 @@ class SegmentationTask(L.LightningModule):
             # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same, so
             # that the trained weights are always a candidate for the best checkpoint
             trainer.check_val_every_n_epoch = 1
-        # the learning rate this epoch trains at (the schedule steps per epoch), for every logger
-        # and for history.csv, with or without a logger
+        # this epoch's rate (the schedule steps per epoch), for the loggers and history.csv alike
         lr = float(trainer.optimizers[0].param_groups[0]["lr"])
         self.log("train/lr", lr, on_step=False, on_epoch=True, batch_size=1)
 

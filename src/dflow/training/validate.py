@@ -92,9 +92,6 @@ def check_section(
             check_value(f"{prefix}.{key}", value, signature.params[key])
 
 
-# -- the sections -------------------------------------------------------------------------------
-
-
 @cache
 def _trainer_signature() -> Signature:
     return signature_of("lightning.pytorch.trainer.trainer.Trainer")
