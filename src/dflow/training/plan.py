@@ -1,8 +1,6 @@
-"""A training run's plan, worked out from its config before anything trains: where its
-checkpoints go and which one it resumes from, the data module, the task (its loss resolved, its
-starting weights), whether it compiles, its precision, its callbacks and loggers, and the Trainer
-that runs them. `dflow.train` fits, tests and writes what the plan holds.
-
+"""A training run's plan (`RunPlan`), worked out from its config before anything trains: the
+resume checked, the task with its loss resolved and its starting weights, the compile and precision
+policy applied, and the Trainer built. `dflow.train` fits, tests and writes what the plan holds.
 Lightning is imported only inside `plan_run`, once the config has passed its checks.
 """
 
