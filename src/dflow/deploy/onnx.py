@@ -29,6 +29,11 @@ __all__ = ["INPUT", "OPSET", "ExportError", "export_onnx", "read_metadata", "wri
 OPSET = 18  # pinned: the opset every export is written and tested with
 
 
+def flatten_state(state: Any) -> list[Tensor]:
+    """A model's nested state (tuples of tuples of tensors) as a flat list, depth first."""
+    return tree_leaves(state)
+
+
 class StreamingStep(nn.Module):
     """(frame, *state) -> (logits, *state): one recurrent step with the state as plain tensors."""
 
@@ -38,7 +43,7 @@ class StreamingStep(nn.Module):
 
     def forward(self, frame: Tensor, *state: Tensor) -> tuple[Tensor, ...]:
         logits, new_state = self.net.step(frame, tree_unflatten(list(state), self.state_spec))
-        return (logits, *tree_leaves(new_state))
+        return (logits, *flatten_state(new_state))
 
 
 class SingleFrame(nn.Module):
@@ -74,7 +79,7 @@ def _traceable(net: SegmentationModel, mode: str, window: int, height: int, widt
     if mode == "window":
         return net, (torch.rand(1, window, 3, height, width),), ["clip"], ["logits"], []
     template = net.init_state(1, height, width, dtype=torch.float32)
-    flat = tree_leaves(template)
+    flat = flatten_state(template)
     if any(bool(t.any()) for t in flat):
         raise ExportError("the model's initial state is not all zeros, which the exported contract assumes")
     state = [{"input": f"state_in_{i}", "output": f"state_out_{i}", "shape": list(t.shape)} for i, t in enumerate(flat)]

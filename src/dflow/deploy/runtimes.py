@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 import torch
 from torch import Tensor
-from torch.utils._pytree import tree_leaves
 
 from dflow.deploy.contract import PRECISIONS, ExportError, check_contract, read_metadata
 
@@ -213,6 +212,8 @@ def save_ir(onnx_path: str | Path, out: str | Path) -> Path:
 def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) -> float:
     """The largest absolute difference between PyTorch and an exported model over `frames`
     frames, the state fed back at every step in streaming mode (logits and state both compared)."""
+    from dflow.deploy.onnx import flatten_state
+
     meta = exported.meta
     width, height = meta["size"]
     g = torch.Generator().manual_seed(seed)
@@ -226,7 +227,7 @@ def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) ->
                 logits, state = net.step(frame, state)
                 exported_logits, exported_state = exported.step(frame, exported_state)
                 worst = max(worst, float((logits - exported_logits).abs().max()))
-                for a, b in zip(tree_leaves(state), state_arrays(exported_state), strict=True):
+                for a, b in zip(flatten_state(state), state_arrays(exported_state), strict=True):
                     worst = max(worst, float(np.abs(a.numpy() - b).max()))
         else:
             k = meta["window"] if meta["mode"] == "window" else 1
