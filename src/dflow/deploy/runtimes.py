@@ -3,8 +3,8 @@
 its `dflow` metadata.
 
 ONNX Runtime feeds the state back as arrays. OpenVINO keeps a float model's state inside as
-variables (`apply_make_stateful_transformation`), saving a conversion and a copy of every state
-tensor each frame; `step(frame, None)` resets them. An int8 (QDQ) model keeps the explicit state:
+variables in its own layout (`apply_make_stateful_transformation`), saving a conversion and a copy
+of every state tensor each frame; `step(frame, None)` resets them. An int8 (QDQ) model keeps the explicit state:
 OpenVINO 2026.5's low-precision pass fails on a stateful int8 graph. bf16 is OpenVINO's
 `INFERENCE_PRECISION_HINT`; an int8 file runs in int8 in either runtime whatever is asked.
 """
