@@ -214,7 +214,9 @@ def generate_synthetic_spl(
     """Write the 20 sequences of DATASET_TABLE under root (SEQUENCE_NAMES[i] with
     sequence_frame_counts(scale)[i] frames, labels as the package docstring says), dflow_synthetic.json
     and splits.yaml, published by `publish`; returns root. look="shifted" puts every sequence in test
-    and `test_only` in the metadata. ValueError naming the argument that is out of range."""
+    and `test_only` in the metadata. Raises ValueError naming the argument when scale is not a positive
+    finite number (bools refused), width or height is not an integer >= 16, seed is not an integer
+    >= 0, or look is not a known look."""
     params = _parameters(scale, width, height, seed, look)
     generator = "dflow.data.synthetic.spl.generate_synthetic_spl"
     return publish(
