@@ -11,6 +11,7 @@ clips beyond that wait for another epoch. Process `rank` of `world_size` takes e
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator, Sequence
 
 import torch
@@ -66,10 +67,8 @@ class StreamBatchSampler(EpochOrder, Sampler[list[StreamItem]]):
             raise ConfigError(
                 "data.batch_size", f"{batch_size} stream slots cannot be shared among {world_size} processes"
             )
-        by_sequence: dict[int, list[int]] = {}
-        for index, (sequence, _end) in enumerate(clips):
-            by_sequence.setdefault(int(sequence), []).append(index)
-        self.sequences = [sorted(v, key=lambda i: clips[i][1]) for _, v in sorted(by_sequence.items())]
+        ordered = sorted(range(len(clips)), key=lambda i: (int(clips[i][0]), clips[i][1]))
+        self.sequences = [list(run) for _, run in itertools.groupby(ordered, key=lambda i: int(clips[i][0]))]
         self.batch_size, self.seed = int(batch_size), int(seed)
         self.rank, self.world_size = int(rank), int(world_size)
         self.batches = len(clips) // self.batch_size
