@@ -480,12 +480,10 @@ class SMDVideos(ClipDataset):
         except BadSampleError as err:
             self.bad_samples(err)
             return
-        sea = decoded["masks"]
-        if self.label == "rectangle":
-            whole = DecodedSequence(name, decoded["frames"], np.stack([rectangle_mask(m) for m in sea]), sea)
-        else:
-            whole = DecodedSequence(name, decoded["frames"], sea)
-        for part in good_parts(whole, good):
+        masks, exact = decoded["masks"], None
+        if self.label == "rectangle":  # the exact sea stays as the exact label
+            masks, exact = np.stack([rectangle_mask(m) for m in masks]), masks
+        for part in good_parts(DecodedSequence(name, decoded["frames"], masks, exact), good):
             self.add_sequence(part, self.bad_samples)
 
     @staticmethod
