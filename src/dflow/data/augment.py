@@ -89,8 +89,7 @@ class ClipAugment:
             clip = clip[..., top : top + crop_h, left : left + crop_w]
             mask = mask[..., top : top + crop_h, left : left + crop_w]
             clip = F.interpolate(clip, size=(height, width), mode="bilinear", align_corners=False)
-            masks = mask if mask.dim() == 4 else mask[None]
-            masks = F.interpolate(masks, size=(height, width), mode="nearest-exact")
+            masks = F.interpolate(mask if mask.dim() == 4 else mask[None], size=(height, width), mode="nearest-exact")
             mask = masks if mask.dim() == 4 else masks[0]
         gain = uniform(1 - self.brightness, 1 + self.brightness)
         contrast = uniform(1 - self.contrast, 1 + self.contrast)
