@@ -27,8 +27,7 @@ def boundary_distance_px(mask: np.ndarray, truth: np.ndarray) -> tuple[float, in
     outline_px = int(a.sum() + b.sum())
     if not a.any() or not b.any():  # no outline to measure to: each pixel counts the frame's diagonal
         return float(math.hypot(*mask.shape)) * outline_px, outline_px
-    to_b = cv2.distanceTransform((~b).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    to_a = cv2.distanceTransform((~a).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    to_b, to_a = (cv2.distanceTransform((~o).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) for o in (b, a))
     return float(to_b[a].sum() + to_a[b].sum()), outline_px
 
 
