@@ -92,8 +92,7 @@ class EpochSampler(EpochOrder, Sampler):
         self.draw_seeds = draw_seeds
 
     def __iter__(self):
-        usable = self.size - self.size % self.world_size
-        mine = self._permutation(self.size)[self.rank : usable : self.world_size]
+        mine = self._permutation(self.size)[self.rank : len(self) * self.world_size : self.world_size]
         indices = mine[self._resumed() :]  # resume_at counts clips
         if not self.draw_seeds:
             return iter(indices)
