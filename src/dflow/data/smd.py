@@ -340,9 +340,7 @@ def probe_video(path: Path) -> VideoInfo:
         count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
         width, height = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
         if count <= 0:  # no count in the container: count by demuxing (no colour conversion)
-            count = 0
-            while capture.grab():
-                count += 1
+            count = sum(1 for _ in iter(capture.grab, False))
     finally:
         capture.release()
     if count == 0 or width <= 0 or height <= 0:
