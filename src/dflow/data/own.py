@@ -6,6 +6,7 @@ problem with its fix before anything trains.
 
 from __future__ import annotations
 
+import itertools
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,9 +41,7 @@ def import_recording(
     staging.mkdir(parents=True)
     written, shape = 0, None
     try:
-        for index, (_, bgr) in enumerate(frames):
-            if index % every:
-                continue
+        for index, (_, bgr) in itertools.islice(enumerate(frames), 0, None, every):
             if size is not None:
                 bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
             if not cv2.imwrite(str(staging / f"{index:06d}.png"), bgr):
