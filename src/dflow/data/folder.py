@@ -11,6 +11,7 @@ over it) and never scored.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import random
 import re
@@ -292,11 +293,9 @@ def _decode_sequence(seq: Sequence, width: int, height: int, exact: Labels | Non
     masks, exact_masks = np.zeros((n, height, width), bool), np.zeros((n, height, width), bool)
     good, soft = np.zeros(n, bool), np.zeros(n, bool)
     for i, paths in enumerate(zip(seq.frames, seq.labels, exact or (None,) * n, strict=True)):
-        try:
+        with contextlib.suppress(BadSampleError):
             frames[i], masks[i], soft[i], exact_masks[i] = _decode_frame(*paths, width, height)
             good[i] = True
-        except BadSampleError:
-            pass
     labelled = np.array([label is not None for label in seq.labels], bool)
     arrays = {"frames": frames, "masks": masks, "labelled": labelled, "good": good, "soft": soft}
     if exact is not None:
