@@ -130,19 +130,17 @@ class FrameCurves:
         """One row per sequence, in streaming order: sequence, frames, dice, dice_exact (NaN where
         not every frame has an exact label), field_predicted and field_labelled (fractions of the
         sequence's pixels)."""
-        rows = []
-        for name, (frames, pixels, tp, fp, fn, etp, efp, efn, exact) in self.by_sequence.items():
-            rows.append(
-                {
-                    "sequence": name,
-                    "frames": int(frames),
-                    "dice": dice(tp, fp, fn),
-                    "dice_exact": dice(etp, efp, efn) if exact == frames else float("nan"),
-                    "field_predicted": (tp + fp) / pixels,
-                    "field_labelled": (tp + fn) / pixels,
-                }
-            )
-        return rows
+        return [
+            {
+                "sequence": name,
+                "frames": int(frames),
+                "dice": dice(tp, fp, fn),
+                "dice_exact": dice(etp, efp, efn) if exact == frames else float("nan"),
+                "field_predicted": (tp + fp) / pixels,
+                "field_labelled": (tp + fn) / pixels,
+            }
+            for name, (frames, pixels, tp, fp, fn, etp, efp, efn, exact) in self.by_sequence.items()
+        ]
 
     def add(self, t: int, found: tuple[float, float, float], rms: float) -> None:
         """Frame t of one sequence: its (TP, FP, FN) counts and its state's RMS value."""
@@ -156,7 +154,7 @@ class FrameCurves:
         sequences, state_rms (the mean over the sequences; NaN for a model without a state)."""
         rows = []
         for t, n in enumerate(self.sequences):
-            rms = self.state_rms[t] / n if n and not math.isnan(self.state_rms[t]) else float("nan")
+            rms = self.state_rms[t] / n if n else float("nan")  # a model without a state: NaN / n stays NaN
             rows.append(
                 {"frame": t, "dice": dice(self.tp[t], self.fp[t], self.fn[t]), "sequences": n, "state_rms": rms}
             )
