@@ -33,7 +33,7 @@ from dflow.evaluation.runs import best_checkpoint, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
 from dflow.models.checkpoint import read_checkpoint, run_data_config
 from dflow.output.figures import grid, mask_image, overlay, plot_drift, write_png
-from dflow.output.tables import markdown_table
+from dflow.output.tables import markdown_table, write_csv_rows
 from dflow.plugins import check_names, config_options
 from dflow.registry import UnknownNameError
 from dflow.training.memory import use_allocator
@@ -248,23 +248,15 @@ def score(
 def write_streaming(drift: dict[str, FrameCurves], output_dir: Path) -> None:
     """stream_drift.csv (model, frame, dice, sequences, state_rms), stream_drift.png and
     stream_sequences.csv (model, sequence, frames, dice, dice_exact, field_predicted, field_labelled)."""
-    import csv
-
     if not drift:
         return
     by_frame = {label: curves.rows() for label, curves in drift.items()}
-    with (output_dir / "stream_drift.csv").open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=["model", "frame", "dice", "sequences", "state_rms"])
-        writer.writeheader()
-        for label, rows in by_frame.items():
-            writer.writerows({"model": label, **row} for row in rows)
+    rows = ({"model": label, **row} for label, frames in by_frame.items() for row in frames)
+    write_csv_rows(output_dir / "stream_drift.csv", ["model", "frame", "dice", "sequences", "state_rms"], rows)
     plot_drift(by_frame, output_dir / "stream_drift.png")
     columns = ["model", "sequence", "frames", "dice", "dice_exact", "field_predicted", "field_labelled"]
-    with (output_dir / "stream_sequences.csv").open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        for label, curves in drift.items():
-            writer.writerows({"model": label, **row} for row in curves.sequence_rows())
+    rows = ({"model": label, **row} for label, curves in drift.items() for row in curves.sequence_rows())
+    write_csv_rows(output_dir / "stream_sequences.csv", columns, rows)
 
 
 def results_table(result: dict[str, Any]) -> str:

@@ -17,7 +17,7 @@ from typing import Any
 
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.runs import overrides_of, read_metrics, resolved_run_data, run_label, run_model, train_runs
-from dflow.output.tables import markdown_table
+from dflow.output.tables import markdown_table, write_csv_rows
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (
@@ -97,16 +97,12 @@ def groups_markdown(groups: list[dict[str, Any]], columns: tuple = COLUMNS) -> s
 
 def write_groups_csv(groups: list[dict[str, Any]], path: Path, columns: tuple = COLUMNS) -> None:
     keys = [k for k, _, _ in columns if k not in SETTINGS]
-    fields = ["label", "n"] + [f"{k}_{part}" for k in keys for part in ("mean", "std")]
-    with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=fields)
-        writer.writeheader()
-        for group in groups:
-            row = {"label": group["label"], "n": group["n"]}
-            for key in keys:
-                if key in group:
-                    row[f"{key}_mean"], row[f"{key}_std"] = group[key]["mean"], group[key]["std"]
-            writer.writerow(row)
+    parts = ("mean", "std")
+    rows = (
+        {"label": g["label"], "n": g["n"], **{f"{k}_{p}": g[k][p] for k in keys if k in g for p in parts}}
+        for g in groups
+    )
+    write_csv_rows(path, ["label", "n"] + [f"{k}_{p}" for k in keys for p in parts], rows)
 
 
 class ReportError(UserError, ValueError):
@@ -158,11 +154,7 @@ def markdown(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> str:
 
 
 def write_csv(rows: list[dict[str, Any]], path: Path, columns: tuple = COLUMNS) -> None:
-    keys = ["run"] + [k for k, _, _ in columns]
-    with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=keys, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv_rows(path, ["run"] + [k for k, _, _ in columns], rows, extrasaction="ignore")
 
 
 def plot_learning_curves(rows: list[dict[str, Any]], path: Path) -> dict[str, dict[str, list]]:

@@ -1,8 +1,10 @@
-"""Markdown tables, for the commands that print one."""
+"""Markdown tables, for the commands that print one, and CSV tables, for the files they write."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import csv
+from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 
@@ -12,3 +14,11 @@ def markdown_table(head: Sequence[str], rows: Sequence[Sequence[Any]], numeric: 
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---:" if n else "---" for n in numeric) + "|"]
     lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
     return "\n".join(lines)
+
+
+def write_csv_rows(path: Path, fields: Sequence[str], rows: Iterable[dict[str, Any]], **options: Any) -> None:
+    """A CSV file with a header of `fields` and a line per row; `options` go to csv.DictWriter."""
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=fields, **options)
+        writer.writeheader()
+        writer.writerows(rows)
