@@ -57,17 +57,19 @@ _ONEDNN_ORDER = (
 _ATEN_CLASS = {"default": "SSE", "avx2": "AVX2", "avx512": "AVX-512"}
 
 
-def cpu_flags(cpuinfo: str | None = None) -> set[str]:
-    """The processor's feature flags (the first `flags` line of /proc/cpuinfo); empty where unreadable."""
+def cpuinfo_field(key: str, cpuinfo: str | None = None) -> str:
+    """The value of the first `key` line of /proc/cpuinfo (or of `cpuinfo`); '' where unreadable or absent."""
     if cpuinfo is None:
         try:
             cpuinfo = Path("/proc/cpuinfo").read_text()
         except OSError:
-            return set()
-    for line in cpuinfo.splitlines():
-        if line.startswith("flags"):
-            return set(line.split(":", 1)[1].split())
-    return set()
+            return ""
+    return next((line.split(":", 1)[1].strip() for line in cpuinfo.splitlines() if line.startswith(key)), "")
+
+
+def cpu_flags(cpuinfo: str | None = None) -> set[str]:
+    """The processor's feature flags (the first `flags` line of /proc/cpuinfo); empty where unreadable."""
+    return set(cpuinfo_field("flags", cpuinfo).split())
 
 
 def hardware_class(flags: set[str]) -> str:
