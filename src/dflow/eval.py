@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +32,7 @@ from dflow.evaluation.runs import best_checkpoint, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
 from dflow.models.checkpoint import read_checkpoint, run_data_config
 from dflow.output.figures import grid, mask_image, overlay, plot_drift, write_png
-from dflow.output.tables import markdown_table, write_csv_rows
+from dflow.output.tables import markdown_table, table_cell, write_csv_rows
 from dflow.plugins import check_names, config_options
 from dflow.registry import UnknownNameError
 from dflow.training.memory import use_allocator
@@ -269,8 +268,7 @@ def results_table(result: dict[str, Any]) -> str:
             value = scores.get(key)
             if key == "flops_per_frame" and value is not None:
                 value = value / 1e9
-            ok = value is not None and not (isinstance(value, float) and math.isnan(value))
-            cells.append(fmt.format(value) if ok else "n/a")
+            cells.append(table_cell(value, fmt))
         rows.append(cells)
     lines = [markdown_table(["Method", *(heading for _, heading, _ in columns)], rows)]
     first = next(iter(models.values()), {})

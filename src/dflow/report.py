@@ -17,7 +17,7 @@ from typing import Any
 
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.runs import overrides_of, read_metrics, resolved_run_data, run_label, run_model, train_runs
-from dflow.output.tables import markdown_table, write_csv_rows
+from dflow.output.tables import markdown_table, table_cell, write_csv_rows
 
 # (column key, heading, format) of report.md; report.csv has the raw values of the same keys
 COLUMNS = (
@@ -141,15 +141,9 @@ def run_row(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def cell(value: Any, fmt: str) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "n/a"
-    return fmt.format(value)
-
-
 def markdown(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> str:
     columns = [c for c in columns if any(r.get(c[0]) not in (None, "") for r in rows)]
-    body = [[cell(row.get(k), fmt) for k, _, fmt in columns] for row in rows]
+    body = [[table_cell(row.get(k), fmt) for k, _, fmt in columns] for row in rows]
     return markdown_table([h for _, h, _ in columns], body) + "\n"
 
 
