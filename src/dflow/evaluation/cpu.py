@@ -35,25 +35,15 @@ CLASS_ENV: dict[str, dict[str, str]] = {
 CAP_KEYS = tuple(dict.fromkeys(key for env in CLASS_ENV.values() for key in env))
 ROBOT_THREADS = 1
 
-# oneDNN's ISA names, narrowest first, and the class each reaches (AMX from AVX512_CORE_AMX; AVX
+# oneDNN's ISA names, narrowest first, by the class each reaches (AMX from AVX512_CORE_AMX; AVX
 # without AVX2 has no FMA and counts with SSE)
-_ONEDNN_ORDER = (
-    ("SSE41", "SSE"),
-    ("AVX", "SSE"),
-    ("AVX2", "AVX2"),
-    ("AVX2_VNNI", "AVX2"),
-    ("AVX2_VNNI_2", "AVX2"),
-    ("AVX512_CORE", "AVX-512"),
-    ("AVX512_CORE_VNNI", "AVX-512"),
-    ("AVX512_CORE_BF16", "AVX-512"),
-    ("AVX10_1_512", "AVX-512"),
-    ("AVX512_CORE_FP16", "AVX-512"),
-    ("AVX10_1_512_AMX", "AMX-bf16"),
-    ("AVX512_CORE_AMX", "AMX-bf16"),
-    ("AVX10_1_512_AMX_FP16", "AMX-bf16"),
-    ("AVX512_CORE_AMX_FP16", "AMX-bf16"),
-    ("DEFAULT", "AMX-bf16"),
-)
+_ONEDNN_NAMES = {
+    "SSE": ("SSE41", "AVX"),
+    "AVX2": ("AVX2", "AVX2_VNNI", "AVX2_VNNI_2"),
+    "AVX-512": ("AVX512_CORE", "AVX512_CORE_VNNI", "AVX512_CORE_BF16", "AVX10_1_512", "AVX512_CORE_FP16"),
+    "AMX-bf16": ("AVX10_1_512_AMX", "AVX512_CORE_AMX", "AVX10_1_512_AMX_FP16", "AVX512_CORE_AMX_FP16", "DEFAULT"),
+}
+_ONEDNN_CLASS = {name: cpu for cpu, names in _ONEDNN_NAMES.items() for name in names}  # narrowest first
 _ATEN_CLASS = {"default": "SSE", "avx2": "AVX2", "avx512": "AVX-512"}
 
 
@@ -88,7 +78,7 @@ def cpu_class(flags: set[str] | None = None, env: dict[str, str] | None = None) 
     ATEN_CPU_CAPABILITY where they are set (an unknown value caps nothing)."""
     flags = cpu_flags() if flags is None else flags
     env = dict(os.environ) if env is None else env
-    onednn = dict(_ONEDNN_ORDER).get(env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper())
+    onednn = _ONEDNN_CLASS.get(env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper())
     aten = _ATEN_CLASS.get(env.get("ATEN_CPU_CAPABILITY", "").strip().lower())
     # the narrowest of the hardware's class and the caps that are set
     return max((c for c in (hardware_class(flags), onednn, aten) if c), key=CPU_CLASSES.index)
@@ -115,7 +105,7 @@ def bf16_native_here(flags: set[str] | None = None, env: dict[str, str] | None =
     if not ({"amx_bf16", "avx512_bf16"} & flags):
         return False
     onednn = env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper()
-    names = [name for name, _ in _ONEDNN_ORDER]
+    names = list(_ONEDNN_CLASS)
     if onednn in names:
         return names.index(onednn) >= names.index("AVX512_CORE_BF16")
     return True
