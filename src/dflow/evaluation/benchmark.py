@@ -8,9 +8,10 @@ median after another's does not. Usage: docs/deploy.md#measure-speed-dflow-bench
 from __future__ import annotations
 
 import contextlib
+import copy
 import statistics
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +76,7 @@ def bf16_native(device: torch.device) -> bool:
 def make_plan(asked: Plan, robot: bool, emulated: str | None) -> Plan:
     """What of `asked` can run on its device (in the class `emulated` caps it to, or the
     robot-class profile), each setting left out named with its reason."""
-    lists = ("threads", "precisions", "engines", "skipped")
-    plan = replace(asked, **{name: list(getattr(asked, name)) for name in lists})  # asked stays as it was
+    plan = copy.deepcopy(asked)  # asked stays as it was
     _fit_precisions(plan, robot)
     _fit_engines(plan, emulated)
     _note_what_is_left_out(plan)
