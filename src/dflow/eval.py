@@ -23,14 +23,14 @@ from omegaconf import DictConfig
 from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality, StreamingQuality
 from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line
-from dflow.data.datamodule import SegmentationDataModule
+from dflow.data.datamodule import SegmentationDataModule, data_identity
 from dflow.deploy.specs import model_config as model_config_values
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.engines import parse_engine, score_engines
 from dflow.evaluation.profiling import describe_device, model_device
-from dflow.evaluation.runs import best_checkpoint, run_label, train_runs
+from dflow.evaluation.runs import best_checkpoint, resolved_run_data, run_label, train_runs
 from dflow.evaluation.streaming import FrameCurves
-from dflow.models.checkpoint import read_checkpoint, run_data_config
+from dflow.models.checkpoint import read_checkpoint, resolve, run_data_config
 from dflow.output.figures import grid, mask_image, overlay, plot_drift, write_png
 from dflow.output.tables import markdown_table, table_cell, write_csv_rows
 from dflow.plugins import check_names, config_options
@@ -86,9 +86,6 @@ def find_runs(folder: str | Path) -> list[tuple[Path, Path]]:
 def check_run_data(run_dir: Path, data: dict[str, Any], allow_other_data: bool = False) -> None:
     """Refuse a run trained on other data than it is asked to be scored on, unless that is asked for
     (`allow_other_data`); warn when its data settings (size, clip length) differ."""
-    from dflow.data.datamodule import data_identity
-    from dflow.evaluation.runs import resolved_run_data
-
     trained = run_data_config(run_dir)
     if trained and not allow_other_data:
         ran, here = data_identity(resolved_run_data(run_dir)), data_identity(data)
@@ -123,8 +120,6 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
             check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")))
             found.append((run_label(run_dir), {"ckpt": ckpt}))
     if cfg.get("ckpt_path"):
-        from dflow.models.pretrained import resolve
-
         ckpt = resolve(cfg.ckpt_path)  # pretrained:<name>, or a path
         if not ckpt.is_file():
             raise EvalError(f"ckpt_path={ckpt} does not exist; point it at a .ckpt file of dflow.train")
