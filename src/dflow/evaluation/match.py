@@ -28,6 +28,7 @@ from dflow.deploy.native import (
     stream_command,
     summary_of,
 )
+from dflow.evaluation.runs import run_datamodule
 from dflow.output.tables import markdown_table
 
 WINDOW = 1000  # frames at each end compared for flatness (a quarter of a shorter match)
@@ -189,8 +190,6 @@ def run_python(args, model: Path, frames: np.ndarray, rec: Recorder, spans: list
 
 
 def match(args) -> dict[str, Any]:
-    from dflow.evaluation.runs import run_datamodule
-
     binary(args.build)
     ckpt = Path(args.checkpoint)
     datamodule = run_datamodule(ckpt.parent.parent)
