@@ -94,7 +94,6 @@ def window_and_every(total: int) -> tuple[int, int]:
 def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarray, spans: list[tuple], agree: float):
     window, every = window_and_every(rec.total)
     per_window = max(1, window // every)
-    passes = rec.total // rec.length
     per_sequence = []
     for s, (a, b) in enumerate(spans):
         first = dice(rec.counts[rec.length + a : rec.length + b])  # the second pass: every sequence after a cut
@@ -118,7 +117,7 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
     recoveries = [s["recovery_frames"] for s in per_sequence]
     return {
         "frames": rec.total,
-        "passes": passes,
+        "passes": rec.total // rec.length,
         "window": window,
         "ms": flat(float(np.median(ms[:window])), float(np.median(ms[-window:]))),
         "ms_per_window": [float(np.median(ms[i : i + window])) for i in range(0, len(ms) - window + 1, window)],
