@@ -106,9 +106,7 @@ def bf16_native_here(flags: set[str] | None = None, env: dict[str, str] | None =
         return False
     onednn = env.get("ONEDNN_MAX_CPU_ISA", "").strip().upper()
     names = list(_ONEDNN_CLASS)
-    if onednn in names:
-        return names.index(onednn) >= names.index("AVX512_CORE_BF16")
-    return True
+    return onednn not in names or names.index(onednn) >= names.index("AVX512_CORE_BF16")
 
 
 def check_cap(cpu: str, flags: set[str] | None = None) -> None:
@@ -127,9 +125,7 @@ def emulated_env(cpu: str, base: dict[str, str] | None = None) -> dict[str, str]
     """The environment of a process capped at class `cpu` (one of CPU_CLASSES; AMX-bf16: uncapped)."""
     if cpu not in CPU_CLASSES:
         raise ValueError(f"unknown CPU class {cpu!r}; known: {', '.join(CPU_CLASSES)}")
-    env = dict(os.environ if base is None else base)
-    env.update(CLASS_ENV.get(cpu, {}))
-    return env
+    return {**(os.environ if base is None else base), **CLASS_ENV.get(cpu, {})}
 
 
 def on_cuda(accelerator: str) -> bool:
