@@ -286,9 +286,7 @@ def qualitative_figure(figure_rows: dict[str, dict[int, tuple]]) -> np.ndarray |
     rows = []
     for index in indices:
         frame, _, label = figure_rows[labels[0]][index]
-        row = [frame, mask_image(label)]
-        row += [overlay(frame, figure_rows[name][index][1]) for name in labels]
-        rows.append(row)
+        rows.append([frame, mask_image(label), *(overlay(frame, figure_rows[name][index][1]) for name in labels)])
     return grid(rows, titles=["frame", "label", *labels])
 
 
