@@ -168,7 +168,8 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
     engines = [str(e) for e in (cfg.get("engines") or [])]
     for spec in engines:  # a mistyped engine: one line, before any model is scored
         parse_engine(spec)
-    datamodule = SegmentationDataModule(**plain(cfg.data))
+    data = plain(cfg.data)
+    datamodule = SegmentationDataModule(**data)
     datamodule.setup("test" if split == "test" else "validate")
     trainer_kwargs = plain(cfg.trainer)
     trainer_kwargs["precision"] = resolve_precision(
@@ -206,9 +207,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
             drift[label] = streaming.curves[split]
     result = {
         "split": split,
-        "data": {
-            k: plain(cfg.data).get(k) for k in ("name", "root", "width", "height", "clip_len", "eval_clip_stride")
-        },
+        "data": {k: data.get(k) for k in ("name", "root", "width", "height", "clip_len", "eval_clip_stride")},
         "data_root": str(datamodule.data_root),
         "precision": trainer_kwargs["precision"],
         "device": describe_device(model_device(task.net)),
