@@ -133,14 +133,11 @@ def alias(target: str, depth: int = 0) -> Any:
         return Any
     module_name, name, path, tree = found_module
     for node in tree.body:
-        value = None
-        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
-            value = node.value
-        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.target.id == name:
-            value = node.value
-        if value is not None:
-            found = _evaluate(value, _names(module_name, value, depth))
-            return found if _declares_values(found) else Any
+        if isinstance(node, ast.Assign | ast.AnnAssign) and node.value is not None:  # `Name: hint` has no value
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            if any(isinstance(t, ast.Name) and t.id == name for t in targets):
+                found = _evaluate(node.value, _names(module_name, node.value, depth))
+                return found if _declares_values(found) else Any
         source = _reexported(node, name, module_name, path)
         if source is not None:
             return alias(source, depth + 1)
@@ -164,14 +161,11 @@ def source_signature(target: str, depth: int = 0) -> Signature | None:
         return None
     module_name, name, path, tree = found_module
     for node in tree.body:
-        function = None
-        if isinstance(node, ast.ClassDef) and node.name == name:
-            function = next((n for n in node.body if isinstance(n, ast.FunctionDef) and n.name == "__init__"), None)
+        if isinstance(node, ast.ClassDef | ast.FunctionDef) and node.name == name:
+            inits = (n for n in node.body if isinstance(n, ast.FunctionDef) and n.name == "__init__")
+            function = node if isinstance(node, ast.FunctionDef) else next(inits, None)
             if function is None:
                 return None
-        elif isinstance(node, ast.FunctionDef) and node.name == name:
-            function = node
-        if function is not None:
             args = function.args
             positional = args.posonlyargs + args.args + args.kwonlyargs
             params = {
