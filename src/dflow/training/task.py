@@ -165,12 +165,11 @@ class SegmentationTask(L.LightningModule):
     def _carry(self, start: Tensor, clip: Tensor) -> Any:
         """The state a stream batch starts from: the last batch's, zeroed in slots that start a sequence."""
         batch, _, _, height, width = clip.shape
-        carried = self.carried
         # a state from a batch of other clips' size (a new epoch at another resolution) is not continued
-        if carried is None or bool(start.all()) or self.carried_for != (batch, height, width):
+        if self.carried is None or bool(start.all()) or self.carried_for != (batch, height, width):
             return self.net.init_state(batch, height, width, device=clip.device, dtype=torch.float32)
         keep = (~start.bool()).to(torch.float32)
-        return tree_map(lambda t: t * keep.view(-1, *[1] * (t.dim() - 1)).to(t.dtype), carried)
+        return tree_map(lambda t: t * keep.view(-1, *[1] * (t.dim() - 1)).to(t.dtype), self.carried)
 
     def shrink(self, clip: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         """The batch at 1/low_res_factor of its size in the first low_res_epochs, else as it is."""
@@ -231,10 +230,8 @@ class SegmentationTask(L.LightningModule):
         else:
             logits, mask = logits.flatten(0, 1), mask.flatten(0, 1)
         n_clips = batch[0].shape[0]
-        if logits.shape[0] == 0:  # no frame of this batch is supervised (warming up, or unlabelled)
-            loss = logits.sum() * 0.0  # no loss, and a gradient of zeros
-        else:
-            loss = self.loss_fn(logits, mask)
+        # where no frame of the batch is supervised (warming up, or unlabelled): no loss, and a gradient of zeros
+        loss = self.loss_fn(logits, mask) if logits.shape[0] else logits.sum() * 0.0
         self._loss = loss.detach()
         if self.on_nonfinite == "skip" and not bool(torch.isfinite(loss)):
             return loss  # a batch whose update is skipped counts in neither the epoch's loss nor its Dice
@@ -349,8 +346,7 @@ class SegmentationTask(L.LightningModule):
         # starts every slot afresh, so an end-of-epoch checkpoint needs none)
         done = int(self.trainer.fit_loop.epoch_loop.batch_progress.current.processed)
         if self.carried is not None and 0 < done < int(self.trainer.num_training_batches):
-            checkpoint["dflow"]["carried_state"] = self.carried
-            checkpoint["dflow"]["carried_for"] = list(self.carried_for)
+            checkpoint["dflow"].update(carried_state=self.carried, carried_for=list(self.carried_for))
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         saved = checkpoint.get("dflow") or {}
