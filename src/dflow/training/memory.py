@@ -128,9 +128,7 @@ def keep_freed_memory(limit: int = KEEP_BYTES, every: float = CHECK_SECONDS) -> 
     (see the module docstring); False (and nothing changed) where the C library is not glibc >= 2.33."""
     global _guard
     libc = _glibc()
-    if libc is None:
-        return False
-    if not (libc.mallopt(M_MMAP_MAX, 0) and libc.mallopt(M_TRIM_THRESHOLD, KEEP_BYTES)):
+    if libc is None or not (libc.mallopt(M_MMAP_MAX, 0) and libc.mallopt(M_TRIM_THRESHOLD, KEEP_BYTES)):
         return False
     if _guard is None:
         _guard = threading.Thread(target=_guard_loop, args=(limit, every), name="dflow-freed-memory", daemon=True)
