@@ -48,8 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     module = importlib.import_module(COMMANDS[name][0])
     # the command reads its arguments as `python -m dflow.<name>` would (Hydra reads sys.argv)
     sys.argv = [f"dflow {name}", *rest]
-    code = module.main()
-    return int(code or 0)
+    return int(module.main() or 0)
 
 
 if __name__ == "__main__":

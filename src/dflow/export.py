@@ -133,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             return write_weights_only(args.checkpoint, Path(args.weights_only))
         out, meta, checks = export(args)
     width, height = meta["size"]
-    states = len(meta["state"])
-    print(f"wrote {out} ({meta['mode']}, {width}x{height}, opset {meta['opset']}, {states} state tensors)")
+    print(f"wrote {out} ({meta['mode']}, {width}x{height}, opset {meta['opset']}, {len(meta['state'])} state tensors)")
     for path, diff in checks.items():
         kind = "int8" if ".int8." in Path(path).name else "fp32"
         print(f"{path} ({kind}) in {args.engine} vs PyTorch over {args.frames} frames: max abs difference {diff:.3g}")

@@ -16,9 +16,8 @@ from dflow.evaluation.metrics import SilhouetteScore, mask_agreement
 def _pair(earlier: tuple, later: tuple) -> dict[str, float]:
     """Two clips' agreement sums, where the later one follows the earlier in its sequence."""
     if earlier[0] == later[0] and earlier[1] < later[1]:
-        agreement = float(mask_agreement(earlier[2][None], later[2][None]))
         return {
-            "agreement": agreement,
+            "agreement": float(mask_agreement(earlier[2][None], later[2][None])),
             "label_agreement": float(mask_agreement(earlier[3][None], later[3][None])),
             "pairs": 1,
         }
