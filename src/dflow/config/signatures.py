@@ -99,12 +99,8 @@ def _reexported(node: ast.stmt, name: str, module_name: str, path: Path) -> str 
     original = next((a.name for a in node.names if (a.asname or a.name) == name), None)
     if original is None:
         return None
-    source = node.module or ""
-    if node.level:
-        package = module_name if path.name == "__init__.py" else module_name.rpartition(".")[0]
-        base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
-        source = ".".join(base + ([node.module] if node.module else []))
-    return f"{source}.{original}"
+    package = module_name if path.name == "__init__.py" else module_name.rpartition(".")[0]
+    return f"{importlib.util.resolve_name('.' * node.level + (node.module or ''), package)}.{original}"
 
 
 def _evaluate(node: ast.expr, names: dict[str, Any]) -> Any:
