@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal
 
 from omegaconf import DictConfig, OmegaConf
 
+from dflow.config import plain
 from dflow.config.schema import NonEmpty, Note, Range, bad_value, check_value, describe, did_you_mean, fits, is_int
 from dflow.config.signatures import Signature, alias, signature_of, source_signature
 from dflow.errors import ConfigError
@@ -363,13 +364,10 @@ def check_names_are_names(values: Mapping[str, Any]) -> None:
 
 def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> None:
     """Raise ConfigError for the first key of the composed config that cannot work."""
-    if isinstance(cfg, DictConfig):
-        try:
-            values = OmegaConf.to_container(cfg, resolve=True)
-        except Exception as err:  # an interpolation that points nowhere
-            raise ConfigError("", f"the config does not resolve: {str(err).splitlines()[0]}") from None
-    else:
-        values = dict(cfg)
+    try:
+        values = plain(cfg)
+    except Exception as err:  # an interpolation that points nowhere
+        raise ConfigError("", f"the config does not resolve: {str(err).splitlines()[0]}") from None
     known = top_level_keys(command)
     for key, value in values.items():
         if key not in known:
