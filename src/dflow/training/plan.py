@@ -114,8 +114,7 @@ def built(section: str, entries: DictConfig | None) -> list:
         try:
             objects.append(instantiate(entry))
         except InstantiationException as err:
-            cause = err.__cause__ or err
-            reason = " ".join(str(cause).split())
+            reason = " ".join(str(err.__cause__ or err).split())
             raise ConfigError(f"{section}.{name}", f"{entry._target_} refuses its settings: {reason}") from None
     return objects
 
