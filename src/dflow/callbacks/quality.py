@@ -94,8 +94,7 @@ class SegmentationQuality(Callback):
         self.sums.update(**{f"{prefix}{k}": int(v) for k, v in found.items()})
 
     def _agreement(self, sequences: list[int], ends: list[int], pred: Tensor, target: Tensor) -> None:
-        for i, (sequence, end) in enumerate(zip(sequences, ends, strict=True)):
-            item = (sequence, end, pred[i], target[i])
+        for item in zip(sequences, ends, pred, target, strict=True):  # (sequence, end, pred, target) of a clip
             if self.previous is not None:
                 self.sums.update(**_pair(self.previous, item))
             self.previous = item
