@@ -193,12 +193,10 @@ class GroupedDFlow(RecurrentModel):
         # the first convolution's input: the frame itself, one shifted frame, or each flow's shifted copy
         self.shifts = nn.ModuleList(copy.deepcopy(f.colour) for f in (flows[:1] if self.shared_input else flows))
         self.stem: nn.Module | None = None
-        depth0_shared = self.shared_input
         if folded.stem_stride > 1:
             self.stem = nn.Sequential(_grouped([f.stem[0] for f in flows], self.shared_input), nn.ReLU(inplace=True))
-            depth0_shared = False
         self.layers = nn.ModuleList(
-            GroupedLayer([f.cells[i] for f in flows], shared_input=depth0_shared and i == 0)
+            GroupedLayer([f.cells[i] for f in flows], shared_input=self.shared_input and self.stem is None and i == 0)
             for i in range(len(flows[0].cells))
         )
         decoder = folded.decoder
