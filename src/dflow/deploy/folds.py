@@ -99,7 +99,7 @@ def foldable_colour(flow: nn.Module) -> str | None:
 
 
 def _conv_like(conv: nn.Conv2d, weight: Tensor, bias: Tensor | None, groups: int = 1) -> nn.Conv2d:
-    """A Conv2d with `conv`'s kernel, stride, padding and dilation holding `weight` and `bias`."""
+    """A Conv2d with `conv`'s kernel, stride, padding and dilation holding copies of `weight` and `bias`."""
     out_channels, in_per_group = weight.shape[:2]
     geometry = (conv.kernel_size, conv.stride, conv.padding, conv.dilation, groups)
     new = nn.Conv2d(in_per_group * groups, out_channels, *geometry, bias=bias is not None)
@@ -124,8 +124,7 @@ def fold_colour(model: DFlow) -> DFlow:
         matrix, offset = _affine(flow.colour)
         r0 = _shift_for(matrix, offset)
         conv = _first_conv(flow)
-        with torch.no_grad():
-            weight = torch.einsum("ockl,cr->orkl", conv.weight.double(), matrix.to(conv.weight.device))
+        weight = torch.einsum("ockl,cr->orkl", conv.weight.double(), matrix.to(conv.weight.device))
         new = _conv_like(conv, weight.to(conv.weight.dtype), conv.bias)
         if is_channels_last(conv.weight):
             new = new.to(memory_format=torch.channels_last)
@@ -142,9 +141,8 @@ def fold_colour(model: DFlow) -> DFlow:
 def _grouped(convs: Sequence[nn.Conv2d], shared_input: bool) -> nn.Conv2d:
     """One convolution that computes every conv of `convs` side by side: over a shared input (their
     weights stacked along the outputs), or grouped over their concatenated inputs."""
-    with torch.no_grad():
-        weight = torch.cat([c.weight for c in convs], dim=0)
-        bias = None if convs[0].bias is None else torch.cat([c.bias for c in convs], dim=0)
+    weight = torch.cat([c.weight for c in convs], dim=0)
+    bias = None if convs[0].bias is None else torch.cat([c.bias for c in convs], dim=0)
     return _conv_like(convs[0], weight, bias, groups=1 if shared_input else len(convs))
 
 
@@ -200,8 +198,7 @@ class GroupedDFlow(RecurrentModel):
             for i in range(len(flows[0].cells))
         )
         decoder = folded.decoder
-        with torch.no_grad():
-            self.decoder = _conv_like(decoder, decoder.weight.repeat(1, self.num_flows, 1, 1), decoder.bias)
+        self.decoder = _conv_like(decoder, decoder.weight.repeat(1, self.num_flows, 1, 1), decoder.bias)
         self._cell_size = folded.cell_size
         self._upsample = folded.upsample
 
