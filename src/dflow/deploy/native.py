@@ -150,12 +150,8 @@ def limit_threads(threads: int | None) -> None:
 
 def memory_kb() -> tuple[int, int]:
     """This process's resident and peak resident memory in kB (Linux /proc), as dflow-stream reads its own."""
-    found = {}
-    for line in Path("/proc/self/status").read_text().splitlines():
-        key, _, value = line.partition(":")
-        if key in ("VmRSS", "VmHWM"):
-            found[key] = int(value.split()[0])
-    return found.get("VmRSS", -1), found.get("VmHWM", -1)
+    status = dict(line.partition(":")[::2] for line in Path("/proc/self/status").read_text().splitlines())
+    return tuple(int(status[key].split()[0]) if key in status else -1 for key in ("VmRSS", "VmHWM"))
 
 
 def synthetic_camera(size: tuple[int, int], frames: int, fmt: str, seed: int = 0) -> np.ndarray:
@@ -166,8 +162,7 @@ def synthetic_camera(size: tuple[int, int], frames: int, fmt: str, seed: int = 0
     rng = np.random.default_rng(seed)
     out = []
     for t in range(frames):
-        rgb = np.empty((height, width, 3), np.int16)
-        rgb[:] = (70, 80, 90)
+        rgb = np.full((height, width, 3), (70, 80, 90), np.int16)
         rgb[height // 3 + int(8 * math.sin(t / 5)) :] = (40, 150, 50)
         bar = (t * 7) % width
         rgb[:, bar : bar + width // 10] = (220, 220, 220)
