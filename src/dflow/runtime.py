@@ -8,6 +8,7 @@ docs/deploy.md#on-the-robot-in-c-runtime; figures: docs/results.md#the-c-runtime
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -70,25 +71,23 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     seg = Segmenter.load(
         args.model, engine="openvino", precision=args.precision, threads=args.threads or None, colour_order=args.format
     )
-    outs = {key: open(getattr(args, key), "wb") if getattr(args, key) else None for key in ("masks", "probs", "times")}  # noqa: SIM115
     ms, rss = [], []
     total = len(frames) * args.repeat
-    for n in range(total):
-        start = time.perf_counter()
-        mask, prob = seg.segment(frames[n % len(frames)])
-        took = (time.perf_counter() - start) * 1000
-        ms.append(took)
-        if n % args.rss_every == 0:
-            rss.append(memory_kb()[0])
-        if outs["masks"]:
-            outs["masks"].write((mask.astype(np.uint8) * 255).tobytes())
-        if outs["probs"]:
-            outs["probs"].write(prob.astype(np.float32).tobytes())
-        if outs["times"]:
-            outs["times"].write(np.float32(took).tobytes())
-    for f in outs.values():
-        if f:
-            f.close()
+    with contextlib.ExitStack() as files:
+        outs = {k: files.enter_context(open(p, "wb")) for k in ("masks", "probs", "times") if (p := getattr(args, k))}
+        for n in range(total):
+            start = time.perf_counter()
+            mask, prob = seg.segment(frames[n % len(frames)])
+            took = (time.perf_counter() - start) * 1000
+            ms.append(took)
+            if n % args.rss_every == 0:
+                rss.append(memory_kb()[0])
+            if "masks" in outs:
+                outs["masks"].write((mask.astype(np.uint8) * 255).tobytes())
+            if "probs" in outs:
+                outs["probs"].write(prob.astype(np.float32).tobytes())
+            if "times" in outs:
+                outs["times"].write(np.float32(took).tobytes())
     now, peak = memory_kb()
     return {
         "frames": total,
