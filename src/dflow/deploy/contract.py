@@ -32,11 +32,8 @@ def write_metadata(path: str | Path, meta: dict[str, Any]) -> None:
     import onnx
 
     model = onnx.load(str(path))
-    for entry in list(model.metadata_props):
-        if entry.key == "dflow":
-            model.metadata_props.remove(entry)
-    entry = model.metadata_props.add()
-    entry.key, entry.value = "dflow", json.dumps(meta)
+    props = {entry.key: entry.value for entry in model.metadata_props}
+    onnx.helper.set_model_props(model, {**props, "dflow": json.dumps(meta)})
     onnx.save(model, str(path))
 
 
