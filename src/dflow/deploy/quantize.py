@@ -89,7 +89,7 @@ class StreamingCalibration:
 
 
 def _check_calibration(model_path: Path, meta: dict[str, Any], sequences: Sequence[Sequence[Tensor]], key: str) -> None:
-    if not sequences or not any(len(s) for s in sequences):
+    if not any(len(s) for s in sequences):
         raise QuantizationError(f"int8 needs calibration frames and none were given; set {key}")
     if meta["mode"] == "window":
         raise ExportError(f"{model_path} is a window-mode export; int8 quantizes streaming or single-frame exports")
@@ -98,8 +98,7 @@ def _check_calibration(model_path: Path, meta: dict[str, Any], sequences: Sequen
     width, height = meta["size"]
     for sequence in sequences:
         for frame in sequence[:1]:
-            if tuple(frame.shape) != (1, 3, height, width):
-                shape = tuple(frame.shape)
+            if (shape := tuple(frame.shape)) != (1, 3, height, width):
                 raise QuantizationError(f"calibration frames must be (1, 3, {height}, {width}); got {shape}")
 
 
