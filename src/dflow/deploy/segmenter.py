@@ -228,16 +228,14 @@ class Segmenter:
     def prepare(self, frame: np.ndarray | Tensor) -> Tensor:
         """(H, W, 3) uint8 image ((H, W, 2) for YUYV), or a float (3, H, W) RGB tensor in [0, 1] ->
         (1, 3, height, width) float in [0, 1] at the model's size."""
-        width, height = self.size
         if isinstance(frame, Tensor):
             if frame.dim() != 3 or frame.shape[0] != 3:
                 raise ValueError(f"a frame tensor must be (3, H, W) RGB in [0, 1]; got shape {tuple(frame.shape)}")
-            frame = frame.permute(1, 2, 0).detach().cpu().numpy()
-            frame = np.ascontiguousarray(frame, dtype=np.float32)
+            frame = np.ascontiguousarray(frame.permute(1, 2, 0).detach().cpu().numpy(), dtype=np.float32)
         else:
             frame = to_rgb(frame, self.colour_order)
         # uint8 frames are resized before scaling, as the data sets decode theirs (INTER_AREA on uint8)
-        resized = resize_area(frame, (width, height))
+        resized = resize_area(frame, self.size)
         x = torch.from_numpy(resized).permute(2, 0, 1)[None].float()
         x = (x.div_(255) if resized.dtype == np.uint8 else x).to(self.device)
         return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x.contiguous()
