@@ -216,8 +216,7 @@ def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) ->
 
     meta = exported.meta
     width, height = meta["size"]
-    g = torch.Generator().manual_seed(seed)
-    video = torch.rand(frames, 1, 3, height, width, generator=g)
+    video = torch.rand(frames, 1, 3, height, width, generator=torch.Generator().manual_seed(seed))
     net = net.eval().float().cpu()
     worst = 0.0
     with torch.no_grad():
