@@ -50,8 +50,7 @@ def model_from_overrides(spec: str) -> tuple[SegmentationModel, dict[str, Any]]:
     cfg = compose_overrides(spec)
     torch.manual_seed(int(cfg.get("seed", 0)))
     net = build_model(**plain(cfg.model))
-    data = {k: int(cfg.data[k]) for k in ("width", "height", "clip_len")}
-    return net, data
+    return net, {k: int(cfg.data[k]) for k in ("width", "height", "clip_len")}
 
 
 def model_config(name: str) -> dict[str, Any] | None:
