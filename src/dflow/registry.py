@@ -89,12 +89,9 @@ class Registry:
         return add if obj is None else add(obj)
 
     def get(self, name: str) -> Callable[..., Any]:
-        if name not in self._items:
-            _loader.load()
-        try:
-            return self._items[name]
-        except KeyError:
-            raise UnknownNameError(self.unknown_message(name)) from None
+        if name not in self:  # loads the plugins first
+            raise UnknownNameError(self.unknown_message(name))
+        return self._items[name]
 
     def unknown_message(self, name: str) -> str:
         """The known names, the closest one, and the plugins that failed to load (one of them
