@@ -61,10 +61,9 @@ class RecurrentCell(nn.Module):
                 f"{type(self).__name__} was built for {self.in_channels} input channels; "
                 f"got {x.shape[2]} (shape {tuple(x.shape)})"
             )
-        if state is None:
-            batch, _, _, height, width = x.shape
-            state = self.init_state(batch, height, width, device=x.device, dtype=x.dtype)
-        return state
+        if state is not None:
+            return state
+        return self.init_state(x.shape[0], *x.shape[-2:], device=x.device, dtype=x.dtype)
 
     def extra_repr(self) -> str:
         return f"in_channels={self.in_channels}, out_channels={self.out_channels}"
@@ -89,8 +88,7 @@ class ProjectedCell(RecurrentCell):
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
         """x: (B, T, C_in, H, W) -> (y: (B, T, n, H, W), state after the last frame)."""
         state = self._state_for(x, state)
-        batch, steps = x.shape[:2]
-        x_proj = self.input_conv(x.flatten(0, 1)).unflatten(0, (batch, steps))
+        x_proj = self.input_conv(x.flatten(0, 1)).unflatten(0, x.shape[:2])
         outputs = []
         for x_t in x_proj.unbind(dim=1):  # unbind, not x_proj[:, t]: its backward allocates no zeros
             state = self.recur(x_t, state)

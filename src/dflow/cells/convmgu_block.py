@@ -72,11 +72,10 @@ class ConvMGUBlock(RecurrentCell):
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
         """x: (B, T, C_in, H, W) -> (o: (B, T, n, H, W), state after the last frame)."""
         h1, h2, buffer = self._state_for(x, state)
-        batch, steps = x.shape[:2]
         frames = torch.cat([buffer, x], dim=1)
         shortcut = conv3d_over_time(self.shortcut, frames)
         layer1_out, (h1,) = self.layer1(x, (h1,))
-        x_proj = self.layer2.input_conv(layer1_out.flatten(0, 1)).unflatten(0, (batch, steps))
+        x_proj = self.layer2.input_conv(layer1_out.flatten(0, 1)).unflatten(0, x.shape[:2])
         outputs = []
         for x_t, shortcut_t in zip(x_proj.unbind(dim=1), shortcut.unbind(dim=1), strict=False):
             (h2,) = self.layer2.recur(x_t, (h2,))
