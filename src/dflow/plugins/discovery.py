@@ -47,19 +47,16 @@ def _normalise(name: str) -> str:
 def _package_plugins() -> list[Plugin]:
     """One Plugin per installed distribution that declares dflow entry points."""
     by_dist: dict[str, list[metadata.EntryPoint]] = {}
-    versions: dict[str, str] = {}
-    places: dict[str, str] = {}
     for group in [*GROUPS, CONFIGS_GROUP]:
         for ep in metadata.entry_points(group=group):
-            dist = ep.dist.name if ep.dist is not None else ep.module.split(".")[0]
-            by_dist.setdefault(dist, []).append(ep)
-            versions[dist] = ep.dist.version if ep.dist is not None else "?"
-            places[dist] = str(ep.dist.locate_file("")) if ep.dist is not None else "?"
+            by_dist.setdefault(ep.dist.name if ep.dist is not None else ep.module.split(".")[0], []).append(ep)
     found = []
-    for dist in sorted(by_dist, key=_normalise):
-        plugin = Plugin(name=dist, route="package", location=places[dist], version=versions[dist])
-        plugin.entries = [(ep.group, ep.name, ep.value, ep.load) for ep in by_dist[dist] if ep.group in GROUPS]
-        configs = [ep for ep in by_dist[dist] if ep.group == CONFIGS_GROUP]
+    for name, points in sorted(by_dist.items(), key=lambda item: _normalise(item[0])):
+        dist = points[-1].dist
+        place, version = (str(dist.locate_file("")), dist.version) if dist is not None else ("?", "?")
+        plugin = Plugin(name=name, route="package", location=place, version=version)
+        plugin.entries = [(ep.group, ep.name, ep.value, ep.load) for ep in points if ep.group in GROUPS]
+        configs = [ep for ep in points if ep.group == CONFIGS_GROUP]
         try:
             plugin.config_dir = _package_folder(configs[0].value) if configs else None
         except (ImportError, ValueError) as err:
