@@ -13,11 +13,9 @@ from dflow.plugins.plugin import Plugin
 
 def config_files(folder: Path) -> list[tuple[str, str, Path]]:
     """(group, option, file) for every YAML file under a config folder (nested groups as a/b)."""
-    found = []
-    for path in sorted(folder.rglob("*.yaml")):
-        group = path.parent.relative_to(folder).as_posix()
-        found.append(("" if group == "." else group, path.stem, path))
-    return found
+    return [
+        ("/".join(path.parent.relative_to(folder).parts), path.stem, path) for path in sorted(folder.rglob("*.yaml"))
+    ]
 
 
 def builtin_configs() -> dict[tuple[str, str], str]:
