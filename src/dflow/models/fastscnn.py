@@ -134,9 +134,8 @@ class FastSCNN(SegmentationModel):
 
     def forward(self, x: Tensor) -> Tensor:
         frame = x[:, -1] if x.dim() == 5 else x
-        size = frame.shape[-2:]
         high = self.learning_to_downsample(frame)
         low = self.global_features(high)
         low = F.interpolate(low, size=high.shape[-2:], mode="bilinear", align_corners=True)
         fused = F.relu(self.fuse_high(high) + self.fuse_low(low))
-        return upsample_logits(self.classifier(fused), size, align_corners=True)
+        return upsample_logits(self.classifier(fused), frame.shape[-2:], align_corners=True)

@@ -78,8 +78,7 @@ class FCNVGG(SegmentationModel):
         for stage in self.stages:
             out = stage(out)
             features.append(out)
-        fc_out = self.fc(out)
-        score = fp32_on_cpu(self.score_fc, fc_out)  # its bf16 CPU backward corrupts the heap
+        score = fp32_on_cpu(self.score_fc, self.fc(out))  # its bf16 CPU backward corrupts the heap
         for skip, scorer in ((features[3], self.score_pool4), (features[2], self.score_pool3)):
             if scorer is not None:
                 score = scorer(skip) + F.interpolate(score, size=skip.shape[-2:], mode="bilinear", align_corners=False)
