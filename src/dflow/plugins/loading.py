@@ -126,15 +126,13 @@ def _load(plugin: Plugin, taken: dict[tuple[str, str], str]) -> None:
 
 def _register_entry(registry: Registry, group: str, name: str, value: str, load: Callable[[], Any]) -> None:
     obj = load()
-    if inspect.ismodule(obj):
-        if name not in registry.held():
-            raise PluginError(
-                f"entry point {group}: {name} = {value!r} is a module that registers no {registry.kind} "
-                f"'{name}'; point it at the object ('module:Class') instead"
-            )
-        return
-    if registry.held().get(name) is not obj:
-        registry.register(name, obj)
+    if not inspect.ismodule(obj):
+        registry.register(name, obj)  # the object its own module registered already is no clash
+    elif name not in registry.held():
+        raise PluginError(
+            f"entry point {group}: {name} = {value!r} is a module that registers no {registry.kind} "
+            f"'{name}'; point it at the object ('module:Class') instead"
+        )
 
 
 def _check_kinds(plugin: Plugin) -> None:
