@@ -33,8 +33,7 @@ class DiceLoss(nn.Module):
         self.smooth = smooth
 
     def forward(self, pred: Tensor, target: Tensor) -> Tensor:
-        prob = torch.sigmoid(pred) if self.from_logits else pred
-        prob = prob.flatten(1)
+        prob = (torch.sigmoid(pred) if self.from_logits else pred).flatten(1)
         target = target.to(prob.dtype).flatten(1)
         intersection = (prob * target).sum(dim=1)
         dice = (2 * intersection + self.smooth) / (prob.sum(dim=1) + target.sum(dim=1) + self.smooth)
