@@ -55,7 +55,7 @@ def check_cell(
     names = [n for n in CHECK_ORDER if n != "export" or export]
     passed, failed = [], []
     for name in names:
-        if name != "interface" and "interface" in dict(failed):
+        if "interface" in dict(failed):
             break  # nothing else can run without the interface
         try:
             getattr(checks, name)()
