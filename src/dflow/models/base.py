@@ -30,9 +30,7 @@ class SegmentationModel(nn.Module):
 
     def forward_clip(self, x: Tensor, state: Any = None) -> tuple[Tensor, Any]:
         """x: (B, T, 3, H, W) -> (logits of each frame seen alone: (B, T, 1, H, W), None)."""
-        batch, steps = x.shape[:2]
-        logits = self.forward(x.flatten(0, 1).unsqueeze(1))
-        return logits.unflatten(0, (batch, steps)), None
+        return self.forward(x.flatten(0, 1).unsqueeze(1)).unflatten(0, x.shape[:2]), None
 
 
 class RecurrentModel(SegmentationModel):
