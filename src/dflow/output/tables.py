@@ -18,6 +18,7 @@ def markdown_table(head: Sequence[str], rows: Sequence[Sequence[Any]], numeric: 
 
 
 def table_cell(value: Any, fmt: str) -> str:
+    """`value` in `fmt`; "n/a" for None or NaN (a score the run did not measure)."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "n/a"
     return fmt.format(value)
