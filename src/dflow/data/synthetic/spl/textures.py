@@ -280,17 +280,16 @@ def _make_wall_atlas(
     if location == "Indoor(UNSW)":
         # A lab: pale walls, whiteboards, doors and windows, team members' posters.
         palette = [_grey(rng.uniform(0.65, 0.9)) * _hsv_rgb(rng.uniform(30, 60), rng.uniform(0.03, 0.12), 1.0)]
-        kinds, features, audience = ("window", "window", "door", "poster", "whiteboard"), (2, 6), 0.0
+        kinds, features, audience, pale = ("window", "window", "door", "poster", "whiteboard"), (2, 6), 0.0, 0.9
     elif location == "Indoor(Sydney)":
         # A convention venue: black drapes, sponsor banners, crowds.
         palette = [_grey(rng.uniform(0.04, 0.1))]
-        kinds, features, audience = ("banner", "banner", "poster", "door"), (1, 4), 0.9
+        kinds, features, audience, pale = ("banner", "banner", "poster", "door"), (1, 4), 0.9, 1.0
     else:
         palette = [_random_colour(rng) for _ in range(2)]
-        kinds, features, audience = ("window", "door", "poster", "banner"), (1, 5), 0.6
+        kinds, features, audience, pale = ("window", "door", "poster", "banner"), (1, 5), 0.6, 0.7
     poster_wall = int(rng.integers(0, 4))
     for wall, (start_m, length_m) in enumerate(zip(starts_m[:-1], lengths_m, strict=True)):
-        pale = {"Indoor(UNSW)": 0.9, "Indoor(Sydney)": 1.0}.get(location, 0.7)
         base = palette[int(rng.integers(0, len(palette)))] if rng.random() < pale else _random_colour(rng)
         base = base * rng.uniform(0.75, 1.1)
         _paint_rect(atlas, start_m, 0.0, length_m, height_m, base)
