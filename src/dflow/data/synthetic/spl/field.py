@@ -60,11 +60,9 @@ def _field_line_texture() -> np.ndarray:
     n_y^2 and n_x*n_y of the unit normal towards that line: a sign-free form that survives bilinear
     interpolation across a line, which is all the footprint needs."""
     grid_x, grid_y = _texel_grid_m(CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M, LINE_TEXEL_M)
-    rows, cols = grid_x.shape
     xs, ys = grid_x[0], grid_y[:, 0]
-    best = np.full((rows, cols), _LINE_FIELD_CAP_M, dtype=np.float32)
-    normal_x = np.ones((rows, cols), dtype=np.float32)
-    normal_y = np.zeros((rows, cols), dtype=np.float32)
+    best = np.full(grid_x.shape, _LINE_FIELD_CAP_M, dtype=np.float32)
+    normal_x, normal_y = np.ones_like(best), np.zeros_like(best)
 
     def window(x0: float, y0: float, x1: float, y1: float) -> tuple[slice, slice]:
         # Only texels within the cap of a line can have it as their nearest line.

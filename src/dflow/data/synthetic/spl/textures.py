@@ -76,8 +76,7 @@ def _planes(image: np.ndarray) -> np.ndarray:
 
 def _make_carpet_albedo(rng: np.random.Generator, carpet_rgb: np.ndarray) -> np.ndarray:
     """Unlit artificial grass over the carpet rectangle at CARPET_TEXEL_M, (rows, cols, 3) float32."""
-    grid_x, _ = _texel_grid_m(CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M, CARPET_TEXEL_M)
-    rows, cols = grid_x.shape
+    rows, cols = _texel_grid_m(CARPET_HALF_LENGTH_M, CARPET_HALF_WIDTH_M, CARPET_TEXEL_M)[0].shape
     # Mottling (worn and matted patches) in brightness and slightly in hue, plus texel grain.
     brightness = 1.0 + 0.05 * _smooth_noise(rng, rows, cols, 40) + 0.04 * _smooth_noise(rng, rows, cols, 8)
     tint = 0.03 * _smooth_noise(rng, rows, cols, 60)
@@ -131,8 +130,7 @@ def _make_floor_albedo(
     rng: np.random.Generator, location: str, half_length_m: float, half_width_m: float, texel_m: float
 ) -> tuple[np.ndarray, str]:
     """Unlit floor around the carpet at texel_m, (rows, cols, 3) float32, and its kind."""
-    grid_x, grid_y = _texel_grid_m(half_length_m, half_width_m, texel_m)
-    rows, cols = grid_x.shape
+    rows, cols = _texel_grid_m(half_length_m, half_width_m, texel_m)[0].shape
     kinds, weights = _FLOOR_KINDS[location]
     kind = str(rng.choice(kinds, p=weights))
     base = _FLOOR_COLOUR[kind](rng)
