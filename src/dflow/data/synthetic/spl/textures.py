@@ -176,12 +176,10 @@ def _paint_rect(
     texel_m: float = INDOOR_WALL_TEXEL_M,
 ) -> None:
     """Fill, in place, a rectangle of a wall atlas given in wall metres (s along the walls, z up)."""
-    height_px = atlas.shape[0]
-    c0 = int(round(left_m / texel_m))
-    c1 = int(round((left_m + width_m) / texel_m))
-    r0 = height_px - int(round((bottom_m + height_m) / texel_m))
-    r1 = height_px - int(round(bottom_m / texel_m))
-    atlas[max(r0, 0) : max(r1, 0), max(c0, 0) : max(c1, 0)] = value
+    c0, c1 = (max(int(round(s / texel_m)), 0) for s in (left_m, left_m + width_m))
+    # Row 0 is the atlas's top: the rectangle's top edge gives its first row.
+    r0, r1 = (max(atlas.shape[0] - int(round(z / texel_m)), 0) for z in (bottom_m + height_m, bottom_m))
+    atlas[r0:r1, c0:c1] = value
 
 
 def _paint_wall_feature(
@@ -310,8 +308,7 @@ def _make_wall_atlas(
     vertical = np.linspace(rng.uniform(0.55, 0.9), 1.0, rows, dtype=np.float32)[:, None, None]
     facing = _wall_facing(rng, 0.7, starts_m, cols, INDOOR_WALL_TEXEL_M)
     noise = 1.0 + 0.03 * rng.standard_normal((rows, cols, 1)).astype(np.float32)
-    atlas = cv2.GaussianBlur(atlas * vertical * facing * noise, (0, 0), 0.7)
-    return atlas, cv2.GaussianBlur(emissive, (0, 0), 0.7)
+    return tuple(cv2.GaussianBlur(layer, (0, 0), 0.7) for layer in (atlas * vertical * facing * noise, emissive))
 
 
 class _BackdropLayers:
@@ -380,9 +377,5 @@ def _make_backdrop_atlas(
             s += width
     facing = _wall_facing(rng, 0.6, starts_m, cols, texel)
     leaves = 1.0 + 0.15 * _smooth_noise(rng, rows, cols, 2) + 0.05 * rng.standard_normal((rows, cols))
-    albedo = layers.albedo * (leaves[..., None] * facing)
-    return (
-        cv2.GaussianBlur(np.clip(albedo, 0, 1).astype(np.float32), (0, 0), 0.7),
-        cv2.GaussianBlur(layers.emissive, (0, 0), 0.7),
-        cv2.GaussianBlur(layers.alpha, (0, 0), 0.7),
-    )
+    albedo = np.clip(layers.albedo * (leaves[..., None] * facing), 0, 1).astype(np.float32)
+    return tuple(cv2.GaussianBlur(layer, (0, 0), 0.7) for layer in (albedo, layers.emissive, layers.alpha))
