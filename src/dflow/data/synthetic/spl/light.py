@@ -274,12 +274,11 @@ def _plan_light(rng: np.random.Generator, lighting: str, venue: _Venue) -> _Scen
     settings = {**drawn, **plan(rng, grid, venue)}
     illuminance, spread = grid.illuminance()
     lamps = np.array(grid.lamps, dtype=np.float64).reshape(-1, 4)
-    direction, sun = settings.pop("light_direction"), settings.pop("sun_direction", None)
+    direction = settings.pop("light_direction")
     return _SceneLight(
         illuminance=illuminance,
         lamp_position_m=lamps[:, :3],
         lamp_glare=lamps[:, 3],
-        sun_direction=None if sun is None else np.asarray(sun, dtype=np.float64),
         light_direction=(direction / np.linalg.norm(direction)).astype(np.float32),
         description={**settings.pop("description", {}), "illuminance_spread": spread},
         **settings,
