@@ -327,16 +327,15 @@ class _BackdropLayers:
 
     def building(self, rng: np.random.Generator, left_m: float, width_m: float) -> None:
         """A building with storeys of windows, some of them lit."""
-        texel = OUTDOOR_WALL_TEXEL_M
         tall = rng.uniform(5.0, 14.0)
         self.solid(left_m, 0.0, width_m, tall, _grey(rng.uniform(0.35, 0.8)) * _hsv_rgb(rng.uniform(15, 45), 0.25, 1.0))
         pitch_m = rng.uniform(1.5, 2.5)
         for floor_z in np.arange(1.0, tall - 1.5, 3.0):
             for left in np.arange(left_m + 0.4, left_m + width_m - 1.0, pitch_m):
-                _paint_rect(self.albedo, left, floor_z, 0.9, 1.3, _hsv_rgb(210, 0.3, 0.3), texel)
+                _paint_rect(self.albedo, left, floor_z, 0.9, 1.3, _hsv_rgb(210, 0.3, 0.3), OUTDOOR_WALL_TEXEL_M)
                 if rng.random() < 0.35:
                     lit = _hsv_rgb(rng.uniform(30, 50), rng.uniform(0.2, 0.5), rng.uniform(0.7, 1.2))
-                    _paint_rect(self.emissive, left, floor_z, 0.9, 1.3, lit, texel)
+                    _paint_rect(self.emissive, left, floor_z, 0.9, 1.3, lit, OUTDOOR_WALL_TEXEL_M)
 
     def trees(self, rng: np.random.Generator, left_m: float, width_m: float) -> None:
         """One to three trees: a trunk and an elliptic crown."""
@@ -357,8 +356,7 @@ def _make_backdrop_atlas(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The outdoor surroundings unrolled like the walls, albedo, emissive and alpha (see _BackdropLayers):
     trees, buildings or open stretches along every side, a hedge or a fence in front of them."""
-    texel = OUTDOOR_WALL_TEXEL_M
-    lengths_m, starts_m, (rows, cols) = _wall_layout_m(half_length_m, half_width_m, height_m, texel)
+    lengths_m, starts_m, (rows, cols) = _wall_layout_m(half_length_m, half_width_m, height_m, OUTDOOR_WALL_TEXEL_M)
     layers = _BackdropLayers(rows, cols, height_m)
     for start_m, length_m in zip(starts_m[:-1], lengths_m, strict=True):
         s = start_m
@@ -375,7 +373,7 @@ def _make_backdrop_atlas(
             else:
                 layers.solid(s, 0.0, width, rng.uniform(1.2, 2.0), _grey(rng.uniform(0.3, 0.5)))
             s += width
-    facing = _wall_facing(rng, 0.6, starts_m, cols, texel)
+    facing = _wall_facing(rng, 0.6, starts_m, cols, OUTDOOR_WALL_TEXEL_M)
     leaves = 1.0 + 0.15 * _smooth_noise(rng, rows, cols, 2) + 0.05 * rng.standard_normal((rows, cols))
     albedo = np.clip(layers.albedo * (leaves[..., None] * facing), 0, 1).astype(np.float32)
     return tuple(cv2.GaussianBlur(layer, (0, 0), 0.7) for layer in (albedo, layers.emissive, layers.alpha))
