@@ -39,12 +39,12 @@ class _Illuminance:
 
 @dataclass(frozen=True)
 class _Sky:
-    """Outdoor sky radiance by ray direction: a horizon-to-zenith gradient plus the sun's glow."""
+    """Outdoor sky radiance by ray direction: a horizon-to-zenith gradient plus the sun's glow, if any."""
 
     horizon_rgb: np.ndarray
     zenith_rgb: np.ndarray
-    sun_direction: np.ndarray | None
-    sun_rgb: np.ndarray
+    sun_direction: np.ndarray | None = None
+    sun_rgb: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def radiance(self, ray_x: np.ndarray, ray_y: np.ndarray, ray_z: np.ndarray) -> np.ndarray:
         """Radiance (h, W, 3) float32 seen along unit rays given as three (h, W) arrays."""
@@ -209,8 +209,6 @@ def _floodlights(rng: np.random.Generator, grid: _LightGrid, venue: _Venue) -> d
         "sky": _Sky(
             horizon_rgb=np.array([0.09, 0.06, 0.045]) * rng.uniform(0.7, 1.3),
             zenith_rgb=np.array([0.01, 0.012, 0.025]),
-            sun_direction=None,
-            sun_rgb=np.zeros(3),
         ),
     }
 
