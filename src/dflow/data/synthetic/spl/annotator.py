@@ -51,13 +51,11 @@ class _Labeller:
     def label(self, carpet: np.ndarray) -> np.ndarray:
         """The weak label of the next frame, given its carpet mask (H, W) bool."""
         a = self.a
-        if self.carried is not None and self.since_key < a.keyframe_every:
-            off = np.count_nonzero(self.carried != carpet) / carpet.size
-            if off <= a.redraw_fraction:
-                self.since_key += 1
-                return self.carried
-        self.carried = self._draw(carpet)
-        self.since_key = 1
+        carry = self.carried is not None and self.since_key < a.keyframe_every
+        if carry and np.count_nonzero(self.carried != carpet) / carpet.size <= a.redraw_fraction:
+            self.since_key += 1
+        else:
+            self.carried, self.since_key = self._draw(carpet), 1
         return self.carried
 
     def _draw(self, carpet: np.ndarray) -> np.ndarray:
@@ -86,11 +84,9 @@ class _Labeller:
         outward /= _norm(outward)
         push = self.rng.uniform(-self.a.corner_px, self.a.corner_px, size=(k, 1)) * self.px
         clicked = corners + self.rng.normal(0.0, self.jitter, size=(k, 2)) + push * outward
-        right, bottom = self.width - 1, self.height - 1
-        on_left, on_right = corners[:, 0] <= 0, corners[:, 0] >= right
-        on_top, on_bottom = corners[:, 1] <= 0, corners[:, 1] >= bottom
-        clicked[on_left, 0], clicked[on_right, 0] = -0.5, right + 0.5
-        clicked[on_top, 1], clicked[on_bottom, 1] = -0.5, bottom + 0.5
+        for axis, last in enumerate((self.width - 1, self.height - 1)):
+            clicked[corners[:, axis] <= 0, axis] = -0.5
+            clicked[corners[:, axis] >= last, axis] = last + 0.5
         return clicked
 
 
