@@ -65,29 +65,25 @@ def _world_rays(camera: _PinholeCamera, rotation: np.ndarray) -> tuple[np.ndarra
 
 def _carpet_mask(position_m: np.ndarray, rays: tuple[np.ndarray, ...]) -> np.ndarray:
     """The weak label: rays whose ground hit lies on the carpet rectangle; (H, W) bool."""
-    with np.errstate(divide="ignore", invalid="ignore"):  # rays that do not descend never hit (inf)
-        t_m = np.where(rays[2] < -1e-6, -position_m[2] / rays[2], np.inf).astype(np.float32)
-    finite = np.isfinite(t_m)
-    t_m = np.where(finite, t_m, 0.0)
+    descends = rays[2] < -1e-6  # rays that do not descend never hit the ground
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_m = np.where(descends, -position_m[2] / rays[2], 0.0).astype(np.float32)
     ground_x = position_m[0] + t_m * rays[0]
     ground_y = position_m[1] + t_m * rays[1]
-    return finite & (np.abs(ground_x) <= CARPET_HALF_LENGTH_M) & (np.abs(ground_y) <= CARPET_HALF_WIDTH_M)
+    return descends & (np.abs(ground_x) <= CARPET_HALF_LENGTH_M) & (np.abs(ground_y) <= CARPET_HALF_WIDTH_M)
 
 
 def _image_motion(rotations: np.ndarray) -> np.ndarray:
     """How far the view centre moves per frame in normalised image units (x/z, y/z), (F, 2): central
     differences of where the neighbouring frames' optical axes land in each frame's image."""
     frames = len(rotations)
-    motion = np.zeros((frames, 2))
     if frames < 2:
-        return motion
-    forward = rotations[:, :, 2]
-    for t in range(frames):
-        before, after = max(t - 1, 0), min(t + 1, frames - 1)
-        ends = forward[[before, after]] @ rotations[t]  # the neighbours' axes in this camera's frame
-        projected = ends[:, :2] / np.maximum(ends[:, 2:], 1e-3)
-        motion[t] = (projected[1] - projected[0]) / (after - before)
-    return motion
+        return np.zeros((frames, 2))
+    t = np.arange(frames)
+    before, after = np.maximum(t - 1, 0), np.minimum(t + 1, frames - 1)
+    ends = rotations[np.stack([before, after], axis=1), :, 2] @ rotations  # the neighbours' axes in this camera's frame
+    projected = ends[..., :2] / np.maximum(ends[..., 2:], 1e-3)
+    return (projected[:, 1] - projected[:, 0]) / (after - before)[:, None]
 
 
 def _screen_rects(corners_m: np.ndarray, position_m: np.ndarray, rotation: np.ndarray, camera: _PinholeCamera):
