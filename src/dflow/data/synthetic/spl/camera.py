@@ -111,7 +111,6 @@ def _screen_rects(corners_m: np.ndarray, position_m: np.ndarray, rotation: np.nd
     col1 = np.ceil(np.where(usable, u, -big).max(axis=1)) + 1
     row0 = np.floor(np.where(usable, v, big).min(axis=1)) - 1
     row1 = np.ceil(np.where(usable, v, -big).max(axis=1)) + 1
-    bounds = [row0.clip(0, rows), row1.clip(0, rows), col0.clip(0, cols), col1.clip(0, cols)]
-    rects = np.stack(bounds, axis=1).astype(int)
+    rects = np.stack([row0, row1, col0, col1], axis=1).clip(0, [rows, rows, cols, cols]).astype(int)
     visible = front.any(axis=1) & (rects[:, 0] < rects[:, 1]) & (rects[:, 2] < rects[:, 3])
     return rects, visible

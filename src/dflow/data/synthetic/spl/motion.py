@@ -43,18 +43,17 @@ def _walk_on_field(
     wobble = _smooth_walk(rng, frames, 1.0, 3.0) * wobble_rad
     for i in range(frames):
         positions[i], headings[i] = (x, y), heading + wobble[i]
-        step = speed_m_per_frame
-        ahead_x, ahead_y = x + 0.5 * math.cos(heading), y + 0.5 * math.sin(heading)
-        if step <= 0:
+        if speed_m_per_frame <= 0:
             continue  # standing: the body keeps its heading
+        step = speed_m_per_frame
         if target_xy_m is not None:
             to_x, to_y = target_xy_m[i, 0] - x, target_xy_m[i, 1] - y
             if math.hypot(to_x, to_y) < 0.35:
                 step = 0.0
             else:
                 heading += 0.2 * math.remainder(math.atan2(to_y, to_x) - heading, 2 * math.pi)
-        elif abs(ahead_x) > limit_xy_m[0] or abs(ahead_y) > limit_xy_m[1]:
-            # Steer smoothly towards the centre rather than bouncing (keeps frames coherent).
+        elif abs(x + 0.5 * math.cos(heading)) > limit_xy_m[0] or abs(y + 0.5 * math.sin(heading)) > limit_xy_m[1]:
+            # Half a metre ahead is past the limit: steer smoothly to the centre, not bounce (keeps frames coherent).
             heading += 0.25 * math.remainder(math.atan2(-y, -x) - heading, 2 * math.pi)
         else:
             heading += turn_rad_per_frame
@@ -78,10 +77,9 @@ def _ball_motion(rng: np.random.Generator, frames: int, *, kicks: bool) -> _Ball
             angle = rng.uniform(-math.pi, math.pi)
             velocity = rng.uniform(0.05, 0.18) * np.array([math.cos(angle), math.sin(angle)])
         position = position + velocity
-        for axis in range(2):
-            if abs(position[axis]) > limit[axis]:
-                position[axis] = math.copysign(limit[axis], position[axis])
-                velocity[axis] = -velocity[axis]
+        bounced = np.abs(position) > limit  # past the carpet edge: back onto it, rebounding
+        position = np.clip(position, -limit, limit)
+        velocity[bounced] *= -1
         distance = float(np.linalg.norm(velocity))
         if distance > 1e-6:
             axis = np.array([-velocity[1], velocity[0], 0.0]) / distance

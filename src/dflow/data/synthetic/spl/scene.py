@@ -145,11 +145,9 @@ def _people_around(
 
 def _referees(rng: np.random.Generator, frames: int, ball: _Ball | None) -> list[_Box]:
     """One or two referees walking along the touch lines on the border strip, following play."""
-    play_x = 0.8 * (ball.centre_m[:, 0] if ball is not None else np.zeros(frames))
-    x = np.empty(frames)
-    x[0] = play_x[0]
+    x = 0.8 * (ball.centre_m[:, 0] if ball is not None else np.zeros(frames))  # play, followed with a lag:
     for i in range(1, frames):
-        x[i] = x[i - 1] + 0.1 * (play_x[i] - x[i - 1])
+        x[i] = x[i - 1] + 0.1 * (x[i] - x[i - 1])
     referees = []
     for side in rng.choice([-1.0, 1.0], size=int(rng.integers(1, 3)), replace=False):
         y = side * (FIELD_WIDTH_M / 2 + rng.uniform(0.3, 0.5)) + _smooth_walk(rng, frames, 0.01, 3.0)
