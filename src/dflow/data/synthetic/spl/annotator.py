@@ -69,9 +69,8 @@ class _Labeller:
             corners = cv2.approxPolyDP(contour, self.a.vertex_tolerance_px * self.px, True)[:, 0].astype(np.float64)
             if len(corners) >= 3:
                 polygons.append(self._click(corners))
-        if polygons:
-            scale = 1 << _SUBPIXEL_BITS
-            cv2.fillPoly(out, [np.round(p * scale).astype(np.int32) for p in polygons], 1, cv2.LINE_8, _SUBPIXEL_BITS)
+        scale = 1 << _SUBPIXEL_BITS  # an empty list of polygons fills nothing
+        cv2.fillPoly(out, [np.round(p * scale).astype(np.int32) for p in polygons], 1, cv2.LINE_8, _SUBPIXEL_BITS)
         return out.astype(bool)
 
     def _click(self, corners: np.ndarray) -> np.ndarray:
