@@ -35,8 +35,7 @@ def _struct_xml(horizons: list[_Horizon]) -> np.ndarray:
     """A (1, N) struct array as MATLAB saves one: fields X, Y, Nx, Ny of 1x1 doubles, 1-based pixels."""
     struct = np.zeros((1, len(horizons)), dtype=[(name, object) for name in ("X", "Y", "Nx", "Ny")])
     for i, h in enumerate(horizons):
-        nx, ny = h.normal
-        struct[0, i] = tuple(np.array([[value]], dtype=np.float64) for value in (h.x0 + 0.5, h.y0 + 0.5, nx, ny))
+        struct[0, i] = tuple(np.array([[value]], dtype=np.float64) for value in (h.x0 + 0.5, h.y0 + 0.5, *h.normal))
     return struct
 
 
@@ -73,14 +72,13 @@ def _write_video(
     if count != frames:
         raise OSError(f"OpenCV wrote {path} but reads back {count} frames instead of {frames}")
     _write_mat(folder / "HorizonGT" / f"{video.gt_name}.mat", _struct_xml(horizons))
-    roll = np.asarray(video.roll_deg)
     return {
         "name": video.name,
         "horizon_gt": f"{video.gt_name}.mat",
         "weather": video.weather,
         "hfov_deg": round(video.hfov_deg, 2),
         "camera_height_m": round(video.camera_height_m, 2),
-        "roll_deg": [round(float(roll.min()), 2), round(float(roll.max()), 2)],
+        "roll_deg": [round(float(video.roll_deg.min()), 2), round(float(video.roll_deg.max()), 2)],
         "coast": video.coast is not None,
         "boats": len(video.boats),
     }
