@@ -199,7 +199,6 @@ class _Sensor:
         self.sigma = np.float32(video.noise_sigma)
         self.rng = rng
         self.bank = rng.standard_normal((height + self._MARGIN_PX, width + self._MARGIN_PX, 3), dtype=np.float32)
-        self.shape = (height, width)
 
     def __call__(self, radiance: np.ndarray) -> np.ndarray:
         """(3, H, W) float32 RGB radiance -> (H, W, 3) uint8 RGB."""
@@ -207,7 +206,7 @@ class _Sensor:
         if self.blur > 0.3:
             image = cv2.GaussianBlur(image, (0, 0), self.blur)
         top, left = (int(o) for o in self.rng.integers(0, self._MARGIN_PX + 1, size=2))
-        noise = self.bank[top : top + self.shape[0], left : left + self.shape[1]]
+        noise = self.bank[top : top + self.gain.shape[0], left : left + self.gain.shape[1]]
         # Shot noise grows with the signal, read noise does not.
         np.clip(image, 0.0, 1.0, out=image)
         image += noise * (self.sigma * (0.4 + np.sqrt(image)))
