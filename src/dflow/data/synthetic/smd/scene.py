@@ -90,11 +90,9 @@ def _jitter(rng: np.random.Generator, rgb, amount: float) -> np.ndarray:
 def _motion(rng: np.random.Generator, frames: int, periods_s: tuple[float, float]) -> np.ndarray:
     """A smooth (frames,) signal within +-1: two sinusoids with random periods and phases."""
     t = np.arange(frames) / FPS
-    signal = np.zeros(frames)
-    for share in (0.75, 0.25):
-        period = rng.uniform(*periods_s)
-        signal += share * np.sin(2 * np.pi * t / period + rng.uniform(0, 2 * np.pi))
-    return signal
+    return sum(
+        share * np.sin(2 * np.pi * t / rng.uniform(*periods_s) + rng.uniform(0, 2 * np.pi)) for share in (0.75, 0.25)
+    )
 
 
 def _coast_profile(rng: np.random.Generator, hfov_rad: float) -> np.ndarray:
@@ -208,10 +206,7 @@ def _wave_velocity(rng: np.random.Generator, sea_state: float) -> tuple[tuple[fl
     """Texels per frame of the swell and of the chop, which runs slower and a little across it."""
     wave_speed = 0.6 + 1.6 * sea_state
     angle = rng.uniform(0, 2 * np.pi)
-    return (
-        (wave_speed * math.cos(angle), wave_speed * math.sin(angle)),
-        (0.6 * wave_speed * math.cos(angle + 0.8), 0.6 * wave_speed * math.sin(angle + 0.8)),
-    )
+    return tuple((s * math.cos(a), s * math.sin(a)) for s, a in ((wave_speed, angle), (0.6 * wave_speed, angle + 0.8)))
 
 
 def _sea_and_cloud_textures(rng: np.random.Generator, cloud_cover: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -224,8 +219,7 @@ def _sea_and_cloud_textures(rng: np.random.Generator, cloud_cover: float) -> tup
     # Cover c leaves the cloud-free fraction 1 - c of the sky, with soft edges.
     threshold = float(np.quantile(density, 1 - cloud_cover))
     clouds = _smoothstep(threshold - 0.4, threshold + 0.9, density)
-    cloud_atlas = _mip_atlas(list(_levels(clouds, _CLOUD_LEVELS)))
-    return _levels(swell, _SEA_LEVELS), _levels(0.6 * chop, _SEA_LEVELS), cloud_atlas
+    return _levels(swell, _SEA_LEVELS), _levels(0.6 * chop, _SEA_LEVELS), _mip_atlas(_levels(clouds, _CLOUD_LEVELS))
 
 
 def _sample_video(seed: int, index: int, frames: int) -> _Video:

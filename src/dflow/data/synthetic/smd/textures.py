@@ -57,7 +57,7 @@ def _levels(texture: np.ndarray, count: int) -> np.ndarray:
     return np.stack(levels)
 
 
-def _mip_atlas(levels: list[np.ndarray]) -> np.ndarray:
+def _mip_atlas(levels: np.ndarray | list[np.ndarray]) -> np.ndarray:
     """Pre-filtered copies of a tileable texture stacked vertically, each with a wrapped border of
     _ATLAS_PAD texels, so that one bilinear remap can read any level with wrap-around."""
     return np.concatenate([np.pad(level, _ATLAS_PAD, mode="wrap") for level in levels], axis=0)
@@ -74,8 +74,6 @@ def _sample_atlas(
     map_x = tx - np.floor(tx * np.float32(1 / shape[1])) * np.float32(shape[1]) + np.float32(_ATLAS_PAD)
     base = ty - np.floor(ty * np.float32(1 / shape[0])) * np.float32(shape[0]) + np.float32(_ATLAS_PAD)
     lower = np.minimum(np.floor(level), count - 1)
-    frac = (level - lower).astype(np.float32)
-    near = cv2.remap(atlas, map_x, base + lower.astype(np.float32) * stride, cv2.INTER_LINEAR)
-    upper = np.minimum(lower + 1, count - 1).astype(np.float32)
-    far = cv2.remap(atlas, map_x, base + upper * stride, cv2.INTER_LINEAR)
-    return near + (far - near) * frac
+    near = cv2.remap(atlas, map_x, base + lower * stride, cv2.INTER_LINEAR)
+    far = cv2.remap(atlas, map_x, base + np.minimum(lower + 1, count - 1) * stride, cv2.INTER_LINEAR)
+    return near + (far - near) * (level - lower)
