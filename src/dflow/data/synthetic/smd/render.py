@@ -140,11 +140,10 @@ def _boat_polygons(boat: _Boat, t: float) -> list[tuple[np.ndarray, str]]:
     hull = np.array(
         [[x - half, freeboard], [x + half, freeboard * 1.15], [x + half * 0.88, 0.0], [x - half * 0.95, 0.0]]
     )
-    if astern:
-        hull[:, 0] = 2 * x - hull[:, 0]
     start, end, tall = boat.cabin
     a, b = x - half + start * boat.length_m, x - half + end * boat.length_m
     if astern:
+        hull[:, 0] = 2 * x - hull[:, 0]
         a, b = 2 * x - b, 2 * x - a
     cabin = np.array([[a, freeboard], [b, freeboard], [b - 0.1 * (b - a), tall], [a, tall]])
     parts = [(hull, "hull"), (cabin, "cabin")]
