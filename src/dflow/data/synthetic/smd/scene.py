@@ -144,8 +144,7 @@ def _sample_boats(rng: np.random.Generator, hfov_rad: float, camera_height_m: fl
         hull = (rng.uniform(0.05, 0.2),) * 3 if rng.random() < 0.6 else tuple(rng.uniform(0.1, 0.5, 3) * [1, 0.5, 0.4])
         cabin_rgb = tuple(rng.uniform(0.75, 0.95, 3)) if rng.random() < 0.7 else tuple(rng.uniform(0.3, 0.7, 3))
         mast = float(cabin[2] * rng.uniform(1.2, 1.6)) if rng.random() < 0.6 else 0.0
-        hull_rgb, cabin_rgb = tuple(map(float, hull)), tuple(map(float, cabin_rgb))
-        boats.append(_Boat(x_m, z_m, speed, length, freeboard, cabin, mast, hull_rgb, cabin_rgb))
+        boats.append(_Boat(x_m, z_m, speed, length, freeboard, cabin, mast, hull, cabin_rgb))
     return boats
 
 
