@@ -96,16 +96,6 @@ def _render_all(params: dict, folder: pathlib.Path) -> list[dict]:
     return render_in_threads(jobs)
 
 
-def _parameters(num_videos, frames_per_video, width, height, seed) -> dict:
-    return {
-        "num_videos": check_int("num_videos", num_videos, 1, MAX_VIDEOS),
-        "frames_per_video": check_int("frames_per_video", frames_per_video, 1),
-        "width": check_int("width", width, 16, 8192),
-        "height": check_int("height", height, 16, 8192),
-        "seed": check_int("seed", seed, 0),
-    }
-
-
 def generate_synthetic_smd(
     root: str | os.PathLike,
     *,
@@ -119,7 +109,13 @@ def generate_synthetic_smd(
     does). Raises ValueError naming the argument when a count is not a positive integer (num_videos at
     most MAX_VIDEOS, so names keep four digits), width or height is below 16, or seed is negative;
     OSError when this OpenCV cannot write an MJPG AVI."""
-    params = _parameters(num_videos, frames_per_video, width, height, seed)
+    params = {
+        "num_videos": check_int("num_videos", num_videos, 1, MAX_VIDEOS),
+        "frames_per_video": check_int("frames_per_video", frames_per_video, 1),
+        "width": check_int("width", width, 16, 8192),
+        "height": check_int("height", height, 16, 8192),
+        "seed": check_int("seed", seed, 0),
+    }
 
     def render(staging: pathlib.Path) -> dict:
         videos = _render_all(params, staging / VIS_FOLDER)
