@@ -50,11 +50,9 @@ def _smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:
 def _levels(texture: np.ndarray, count: int) -> np.ndarray:
     """(count, rows, cols) float32: the tileable texture pre-filtered for footprints _LEVEL_BASE**k - 1
     texels along its rows (the view direction), and less across."""
-    levels = [texture.astype(np.float32)]
-    for k in range(1, count):
-        footprint = _LEVEL_BASE**k - 1
-        levels.append(_periodic_blur(texture, 0.4 * footprint**0.65, 0.45 * footprint))
-    return np.stack(levels)
+    footprints = [_LEVEL_BASE**k - 1 for k in range(1, count)]
+    blurred = [_periodic_blur(texture, 0.4 * footprint**0.65, 0.45 * footprint) for footprint in footprints]
+    return np.stack([texture.astype(np.float32), *blurred])
 
 
 def _mip_atlas(levels: np.ndarray | list[np.ndarray]) -> np.ndarray:
