@@ -69,7 +69,7 @@ class _Labeller:
             corners = cv2.approxPolyDP(contour, self.a.vertex_tolerance_px * self.px, True)[:, 0].astype(np.float64)
             if len(corners) >= 3:
                 polygons.append(self._click(corners))
-        scale = 1 << _SUBPIXEL_BITS  # an empty list of polygons fills nothing
+        scale = 1 << _SUBPIXEL_BITS
         cv2.fillPoly(out, [np.round(p * scale).astype(np.int32) for p in polygons], 1, cv2.LINE_8, _SUBPIXEL_BITS)
         return out.astype(bool)
 

@@ -145,7 +145,8 @@ def _people_around(
 
 def _referees(rng: np.random.Generator, frames: int, ball: _Ball | None) -> list[_Box]:
     """One or two referees walking along the touch lines on the border strip, following play."""
-    x = 0.8 * (ball.centre_m[:, 0] if ball is not None else np.zeros(frames))  # play, followed with a lag:
+    x = 0.8 * (ball.centre_m[:, 0] if ball is not None else np.zeros(frames))
+    # Overwritten in place: x[i] still holds play's position when the lagged follower reads it.
     for i in range(1, frames):
         x[i] = x[i - 1] + 0.1 * (x[i] - x[i - 1])
     referees = []
