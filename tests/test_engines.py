@@ -3,14 +3,19 @@ they came from, streamed with the state carried (`dflow.deploy.runtimes`, `dflow
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import onnx
 import pytest
 import torch
 
+from dflow.data.clips import DecodedSequence
 from dflow.deploy.onnx import OPSET, ExportError, export_onnx, read_metadata, write_metadata
 from dflow.deploy.quantize import QuantizationError, quantize
 from dflow.deploy.runtimes import OpenVinoState, open_model, save_ir, state_arrays, verify
+from dflow.evaluation.engines import score_engines
+from dflow.evaluation.streaming import count_sequences
 from dflow.models import build_model
 
 W, H = 40, 32
@@ -157,3 +162,24 @@ def test_a_quantization_without_calibration_frames_stops_before_any_work(exporte
     assert not list(tmp_path.iterdir())
     with pytest.raises(ExportError, match="int8 runs an int8 file"):
         open_model(folder / "model.onnx", "onnxruntime", precision="int8")
+
+
+def test_engine_scores_stream_the_sequences_the_pytorch_row_streams():
+    """dflow.eval's engine rows leave out the sequences its PyTorch row leaves out: those not past
+    the task's warm-up (task.warmup=2: the 2-frame sequence), so their Dice compare like for like."""
+    rng = np.random.default_rng(0)
+    lengths = {"two": 2, "three": 3, "five": 5}
+    sequences = [
+        DecodedSequence(name, rng.integers(0, 256, (n, H, W, 3), dtype=np.uint8), rng.random((n, H, W)) < 0.5)
+        for name, n in lengths.items()
+    ]
+    datamodule = SimpleNamespace(width=W, height=H, dataset=lambda split: SimpleNamespace(sequences=sequences))
+    net = small_dflow()
+    kept = count_sequences(net, sequences[1:], drift_frames=1).metrics()
+    assert (kept["stream_sequences"], kept["stream_frames"]) == (2, 3 + 5)
+    row = score_engines(net, ["onnxruntime"], datamodule, "test", 0.0, 0.5, 1, kept["dice_stream"], warmup=2)
+    found = row["onnxruntime"]
+    assert (found["stream_sequences"], found["stream_frames"]) == (2, 3 + 5)
+    assert abs(found["dice_stream_vs_torch"]) <= 1e-3
+    every = score_engines(net, ["onnxruntime"], datamodule, "test", 0.0, 0.5, 1, None)["onnxruntime"]
+    assert (every["stream_sequences"], every["stream_frames"]) == (3, 2 + 3 + 5)

@@ -208,9 +208,11 @@ def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):
     (label,) = [k for k in models if "@" not in k]
     torch_row, fp32, int8 = models[label], models[f"{label} @ onnxruntime"], models[f"{label} @ openvino-int8"]
     assert fp32["engine"] == "onnxruntime" and int8["engine"] == "openvino-int8"
+    counted = ("stream_sequences", "stream_frames")
     for row in (fp32, int8):
         assert row["dice_stream_vs_torch"] == pytest.approx(row["dice_stream"] - torch_row["dice_stream"], abs=1e-12)
         assert row["ms_per_frame"] > 0
+        assert [row[k] for k in counted] == [torch_row[k] for k in counted]
     assert abs(fp32["dice_stream_vs_torch"]) <= 0.005
     # int8 flips only pixels near the threshold (a few thousandths of Dice); 0.02: room for other CPUs' int8 kernels
     assert abs(int8["dice_stream_vs_torch"]) <= 0.02

@@ -198,6 +198,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
                 threshold,
                 drift_frames,
                 scores.get("dice_stream"),
+                warmup=task.warmup,
             )
             results.update({f"{label} @ {spec}": {**row, "engine": spec} for spec, row in rows.items()})
         elif engines:

@@ -11,7 +11,7 @@ import lightning as L
 from lightning.pytorch.callbacks import Callback
 
 from dflow.config.schema import Note, Range
-from dflow.evaluation.streaming import FrameCurves, StreamCounts, count_sequences
+from dflow.evaluation.streaming import FrameCurves, StreamCounts, count_sequences, streamed
 
 log = logging.getLogger(__name__)
 
@@ -45,14 +45,10 @@ class StreamingQuality(Callback):
         if datamodule is None:
             log.warning("no data module: the %s split cannot be streamed, %s/dice_stream is not logged", split, split)
             return
-        every = datamodule.dataset(split).sequences
-        # a sequence must reach past the task's warm-up (the frames training leaves unsupervised)
         warmup = int(getattr(pl_module, "warmup", 0))
-        fewest = max(2, warmup + 1)
-        sequences = [s for s in every if len(s.frames) >= fewest]
-        short = [s.name for s in every if len(s.frames) < fewest]
+        sequences, short = streamed(datamodule.dataset(split).sequences, warmup)
         if short and split not in self.told:
-            why = "one-frame" if fewest == 2 else f"shorter than the warm-up + 1 (task.warmup={warmup})"
+            why = "one-frame" if warmup <= 1 else f"shorter than the warm-up + 1 (task.warmup={warmup})"
             log.info("streaming %s: %d %s sequence(s) left out: %s", split, len(short), why, ", ".join(short[:10]))
             self.told.add(split)
         rank, world_size = trainer.global_rank, trainer.world_size

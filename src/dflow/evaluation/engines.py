@@ -20,7 +20,7 @@ from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.runtimes import ENGINES
 from dflow.errors import UserError
 from dflow.evaluation.cpu import bf16_native_here
-from dflow.evaluation.streaming import count_sequences
+from dflow.evaluation.streaming import count_sequences, streamed
 from dflow.models.base import SegmentationModel
 
 log = logging.getLogger(__name__)
@@ -84,16 +84,18 @@ def score_engines(
     drift_frames: int,
     torch_dice: float | None,
     calibration_frames: int = 48,
+    warmup: int = 0,
 ) -> dict[str, dict[str, float]]:
     """{engine spec: streaming metrics, `ms_per_frame` and `dice_stream_vs_torch`} for one trained
-    model, exported once and streamed through each engine on the sequences PyTorch's row streams."""
+    model, exported once and streamed through each engine on the sequences PyTorch's row streams
+    (those past the task's `warmup`)."""
     from dflow.deploy.onnx import export_onnx
     from dflow.deploy.quantize import quantize, split_sequences
     from dflow.deploy.runtimes import open_model
 
     wanted = [(spec, *parse_engine(spec)) for spec in specs]  # every name checked before any work
     size = (int(datamodule.width), int(datamodule.height))
-    sequences = [s for s in datamodule.dataset(split).sequences if len(s.frames) >= 2]
+    sequences, _ = streamed(datamodule.dataset(split).sequences, warmup)
     found: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="dflow-engines-") as scratch:
         fp32 = Path(scratch) / "model.onnx"

@@ -36,6 +36,14 @@ def confusion(pred: Tensor, target: Tensor) -> tuple[float, float, float]:
     return tp, float(pred.sum()) - tp, float(target.sum()) - tp
 
 
+def streamed(sequences: Iterable[DecodedSequence], warmup: int = 0) -> tuple[list[DecodedSequence], list[str]]:
+    """(the sequences a split's streaming scores count, the names of those left out): a sequence must
+    reach past the task's warm-up (the frames training leaves unsupervised) and hold 2 frames."""
+    fewest = max(2, int(warmup) + 1)
+    sequences = list(sequences)
+    return [s for s in sequences if len(s.frames) >= fewest], [s.name for s in sequences if len(s.frames) < fewest]
+
+
 @dataclass
 class StreamCounts:
     """Pixel counts of a streamed split, which add up over sequences and over processes."""
