@@ -217,9 +217,8 @@ def test_models_are_config_names_or_hydra_overrides(tmp_path, compose_config):
     """--models takes Hydra overrides of the training config as well as config names: a cell swap
     and a list value (its commas inside brackets) time the model those overrides compose. The cell
     is the ConvMGU block, whose 5-D shortcut weight has no channels-last layout: the bench keeps it."""
-    from dflow.bench import split_models
     from dflow.config import plain
-    from dflow.deploy.specs import model_from_spec
+    from dflow.deploy.specs import model_from_spec, split_models
     from dflow.errors import ConfigError
     from dflow.models import build_model
 

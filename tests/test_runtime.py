@@ -333,3 +333,17 @@ def test_a_folder_of_raw_frames_streams_as_one_file_of_them(runtime, tmp_path):
     summary = native.stream(build, models["dflow_cpu"], folder, CAMERA, "yuyv", probs=probs, threads=2)
     assert summary["frames"] == 6
     assert np.array_equal(np.fromfile(probs, np.float32).reshape(from_file["probs"].shape), from_file["probs"])
+
+
+def test_runtime_bench_exports_each_listed_model_in_its_own_file(tmp_path):
+    """runtime bench --models: a list value's commas stay inside its overrides, and two overrides of
+    one model config are two IR files (one name would have overwritten the other)."""
+    from dflow.runtime import exported_models
+
+    wide, narrow = (f"model=dflow_small model.hidden_channels=[{n},{n}]" for n in (8, 4))
+    models = exported_models(f"{wide}, {narrow}", tmp_path)
+    assert list(models) == [wide, narrow] and len(set(models.values())) == 2
+    for spec, width in ((wide, 8), (narrow, 4)):
+        assert models[spec].is_file()
+        weights = {i.name: tuple(i.dims) for i in onnx.load(models[spec].with_suffix(".onnx")).graph.initializer}
+        assert weights["net.decoder.weight"] == (1, width, 3, 3)  # the decoder reads the last cell's n channels

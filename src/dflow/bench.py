@@ -25,7 +25,7 @@ from dflow.cells.base import channels_last_weights
 from dflow.data.progress import StepProgress
 from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.folds import FOLDS, FoldError, fold
-from dflow.deploy.specs import model_from_spec
+from dflow.deploy.specs import model_from_spec, split_models
 from dflow.errors import user_errors
 from dflow.evaluation.benchmark import (
     ENGINES,
@@ -48,19 +48,6 @@ DEFAULT_MODELS = ["context_flow", "dflow_cpu", "dflow_small", "fastscnn"]
 # the paper's ms per frame (Table "Quantitative Results"): docs/results.md
 TARGET_MS = {"dflow_small": 19.0, "dflow": 41.0}
 PEAK_SHARE_TARGET = 0.5  # a recurrent step's share of the convolution peak (PEAK_CONVS)
-
-
-def split_models(text: str) -> list[str]:
-    """--models split at the commas outside brackets: "dflow_small,model=dflow model.hidden_channels=[8,8]"."""
-    items, depth, current = [], 0, ""
-    for char in text:
-        depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(char, 0)
-        if char == "," and depth == 0:
-            items.append(current)
-            current = ""
-        else:
-            current += char
-    return [item.strip() for item in [*items, current] if item.strip()]
 
 
 def listed(choices: tuple[str, ...]):

@@ -36,6 +36,7 @@ from dflow.deploy.native import (
     summary_of,
     synthetic_camera,
 )
+from dflow.deploy.specs import split_models
 from dflow.errors import user_errors
 from dflow.output.tables import markdown_table
 
@@ -125,7 +126,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         folder = Path(scratch)
         frames = folder / f"frames.{args.format}"
         synthetic_camera(camera, args.frames, args.format).tofile(frames)
-        models = {m: export_ir(m, folder) for m in args.models.split(",")}
+        models = exported_models(args.models, folder)
         settings = [(m, c, t) for m in models for c in classes for t in threads]
         results = time_both(args, build_dir, models, settings, frames, camera, own)
     return {
@@ -137,6 +138,11 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "machine_class": own,
         "rows": [bench_row(m, own if c == "own" else f"{c} (capped)", t, got) for (m, c, t), got in results.items()],
     }
+
+
+def exported_models(models: str, folder: Path) -> dict[str, Path]:
+    """--models, each exported in a folder of its own: two overrides of one model config share a file name."""
+    return {m: export_ir(m, folder / str(i)) for i, m in enumerate(split_models(models))}
 
 
 def time_both(
@@ -225,7 +231,7 @@ def parser() -> argparse.ArgumentParser:
     seg.add_argument("--repeat", type=int, default=1)
     seg.add_argument("--rss-every", type=int, default=1000)
     ben = sub.add_parser("bench", help="C++ against Python: ms per frame and resident memory")
-    ben.add_argument("--models", default="dflow_cpu,fastscnn", help="names, checkpoints or .xml files")
+    ben.add_argument("--models", default="dflow_cpu,fastscnn", help="names, checkpoints, .xml files or Hydra overrides")
     ben.add_argument("--camera", default="640x480")
     ben.add_argument("--format", default="yuyv", choices=FORMATS)
     ben.add_argument("--frames", type=int, default=300)

@@ -190,6 +190,7 @@ def export_ir(spec: str, folder: Path) -> Path:
     opened = Segmenter.from_overrides if is_overrides(spec) else Segmenter.from_checkpoint
     seg = opened(spec, device="cpu", fold="none")
     name = Path(spec).stem if Path(spec).suffix == ".ckpt" else spec.replace(":", "=").split("=", 1)[-1].split()[0]
+    folder.mkdir(parents=True, exist_ok=True)
     onnx = folder / f"{name}.onnx"
     seg.export_onnx(onnx)
     return save_ir(onnx, onnx.with_suffix(".xml"))

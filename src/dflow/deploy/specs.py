@@ -27,6 +27,20 @@ def is_overrides(spec: str) -> bool:
     return "=" in str(spec)
 
 
+def split_models(text: str) -> list[str]:
+    """Model arguments listed (bench's and runtime bench's --models), split at the commas outside
+    brackets: "dflow_small,model=dflow model.hidden_channels=[8,8]"."""
+    items, depth, current = [], 0, ""
+    for char in text:
+        depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            items.append(current)
+            current = ""
+        else:
+            current += char
+    return [item.strip() for item in [*items, current] if item.strip()]
+
+
 def compose_overrides(spec: str) -> Any:
     """The training config the space-separated overrides in `spec` compose (ConfigError in one
     line, naming the override, when Hydra cannot compose it)."""
