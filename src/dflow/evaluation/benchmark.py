@@ -11,7 +11,7 @@ import contextlib
 import copy
 import statistics
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -191,9 +191,10 @@ def frozen_compile():
 
 
 def torch_caller(net: SegmentationModel, plan: Plan, mode: str, precision: str, compiled: bool) -> Callable[[], None]:
-    """One new frame per call: streaming, a recurrent step with the state carried (a model without
-    a state: its forward on the frame); window, the last `window` frames through forward from a
-    fresh state. Compiled, the first call compiles (the warm-up, untimed)."""
+    """One new frame per call of a model or an exported one (`dflow.deploy.runtimes`): streaming, a
+    recurrent step with the state carried (a model without a state: its forward on the frame);
+    window, the last `window` frames through forward from a fresh state. Compiled, the first call
+    compiles (the warm-up, untimed)."""
     (width, height), window, device = plan.size, plan.window, plan.device
     g = torch.Generator().manual_seed(0)
     fmt = torch.channels_last if plan.channels_last else torch.contiguous_format
@@ -224,26 +225,6 @@ def torch_caller(net: SegmentationModel, plan: Plan, mode: str, precision: str, 
     return call
 
 
-def exported_caller(model: Any, size: tuple[int, int]) -> Callable[[], None]:
-    """One streamed frame per call of an exported model (`dflow.deploy.runtimes`), the state carried."""
-    width, height = size
-    g = torch.Generator().manual_seed(0)
-    video = [torch.rand(1, 3, height, width, generator=g) for _ in range(4)]
-    state: Any = None
-    index = 0
-
-    def call() -> None:
-        nonlocal state, index
-        frame = video[index % len(video)]
-        if model.recurrent:
-            _, state = model.step(frame, state)
-        else:
-            model(frame[:, None])
-        index += 1
-
-    return call
-
-
 def model_runs(name: str, net: SegmentationModel, plan: Plan, scratch: Path) -> list[Run]:
     """Every run of one model the plan asks for (exported once into `scratch` where an exported
     engine is timed)."""
@@ -253,7 +234,8 @@ def model_runs(name: str, net: SegmentationModel, plan: Plan, scratch: Path) -> 
     for count in plan.threads:
         for engine, precision in plan.pairs:
             if engine in EXPORTED_ENGINES:
-                call = exported_caller(exported.open(engine, precision, count), plan.size)
+                as_exported = replace(plan, window=1, channels_last=False)  # 4 NCHW frames, as an export reads them
+                call = torch_caller(exported.open(engine, precision, count), as_exported, "streaming", "fp32", False)
                 runs.append(Run(name, engine, precision, count, "streaming", call))
                 continue
             for mode in modes:
