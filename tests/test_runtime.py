@@ -77,6 +77,21 @@ def test_the_runtime_streams_as_the_segmenter_does(runtime, tmp_path, name, fmt,
         assert np.abs(alone["probs"][1:] - probs[1:]).max() > 1e-3
 
 
+def test_the_python_twin_takes_the_runtimes_flags_and_streams_the_same(runtime, tmp_path):
+    """`dflow runtime segment`, which `dflow runtime bench` times beside dflow-stream with the same
+    command line, writes the masks and probabilities dflow-stream writes (and needs no build)."""
+    build, models, _ = runtime
+    frames = synthetic_camera(CAMERA, 8, "rgb")
+    got = cpp(build, models["dflow_cpu"], frames, "rgb", tmp_path)
+    outs = {key: tmp_path / f"twin_{key}.raw" for key in ("masks", "probs")}
+    raw = tmp_path / "frames.rgb"
+    summary = native.stream(tmp_path / "no-build", models["dflow_cpu"], raw, CAMERA, "rgb", twin=True, **outs)
+    assert summary["frames"] == len(frames)
+    masks = np.fromfile(outs["masks"], np.uint8).reshape(got["masks"].shape) > 0
+    assert (masks == got["masks"]).mean() >= 0.999
+    assert np.abs(np.fromfile(outs["probs"], np.float32).reshape(got["probs"].shape) - got["probs"]).max() <= 1e-4
+
+
 def test_bf16_runs_as_the_segmenters_bf16_where_the_cpu_has_it(runtime, tmp_path):
     import openvino as ov
 

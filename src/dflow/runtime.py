@@ -13,7 +13,6 @@ import json
 import math
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -33,7 +32,6 @@ from dflow.deploy.native import (
     openvino_cmake_dir,
     source_dir,
     stream,
-    summary_of,
     synthetic_camera,
 )
 from dflow.deploy.specs import split_models
@@ -101,14 +99,6 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def python_command(
-    model: Path, frames: Path, size: tuple[int, int], fmt: str, threads: int, precision: str
-) -> list[str]:
-    command = [sys.executable, "-m", "dflow", "runtime", "segment", str(model), "--input", str(frames)]
-    command += ["--size", f"{size[0]}x{size[1]}", "--format", fmt]
-    return command + ["--threads", str(threads), "--precision", precision]
-
-
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     """C++ against Python per model, class and thread count, in interleaved rounds."""
     from dflow.evaluation.cpu import check_cap, cpu_class
@@ -156,19 +146,9 @@ def time_both(
     for round_ in range(args.rounds):
         for m, c, t in settings:
             env = dict(os.environ) if c in ("own", own) else emulated_env(c)
-            cpp = stream(
-                build_dir, models[m], frames, camera, args.format, env=env, threads=t, precision=args.precision
-            )
-            results[(m, c, t)]["cpp"].append(cpp)
-            done = subprocess.run(
-                python_command(models[m], frames, camera, args.format, t, args.precision),
-                capture_output=True,
-                text=True,
-                env=env,
-            )
-            if done.returncode != 0:
-                raise NativeError(f"dflow runtime segment failed: {done.stderr.strip()[-1500:]}")
-            results[(m, c, t)]["python"].append(summary_of(done.stdout))
+            for side in ("cpp", "python"):
+                options = {"env": env, "twin": side == "python", "threads": t, "precision": args.precision}
+                results[(m, c, t)][side].append(stream(build_dir, models[m], frames, camera, args.format, **options))
         print(f"round {round_ + 1}/{args.rounds} done", file=sys.stderr)
     return results
 

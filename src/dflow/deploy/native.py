@@ -21,6 +21,7 @@ import numpy as np
 from dflow.errors import UserError
 
 COMMAND = "dflow-stream"
+TWIN = [sys.executable, "-m", "dflow", "runtime", "segment"]  # its twin in Python, with the same flags
 CHECKS = "dflow-runtime-checks"
 
 
@@ -100,10 +101,13 @@ def stream_command(
     frames: str | Path,
     size: tuple[int, int],
     fmt: str,
+    twin: bool = False,
     **options: Any,
 ) -> list[str]:
-    """The `dflow-stream` command line; options are its flags (masks="m.raw", reset_every=30, ...)."""
-    command = [str(binary(build_dir)), str(model), "--input", str(frames), "--size", f"{size[0]}x{size[1]}"]
+    """The `dflow-stream` command line (`twin`: its Python twin's, which needs no build); options
+    are its flags (masks="m.raw", reset_every=30, ...)."""
+    head = TWIN if twin else [str(binary(build_dir))]
+    command = [*head, str(model), "--input", str(frames), "--size", f"{size[0]}x{size[1]}"]
     command += ["--format", fmt]
     for key, value in options.items():
         if value is not None:
@@ -127,14 +131,15 @@ def stream(
     fmt: str,
     *,
     env: dict[str, str] | None = None,
+    twin: bool = False,
     **options: Any,
 ) -> dict[str, Any]:
-    """Run `dflow-stream` to the end; its summary (frames, median_ms, p90_ms, rss_kb, ...)."""
-    done = subprocess.run(
-        stream_command(build_dir, model, frames, size, fmt, **options), capture_output=True, text=True, env=env
-    )
+    """Run `dflow-stream` (`twin`: `dflow runtime segment`) to the end; its summary (frames,
+    median_ms, p90_ms, rss_kb, ...)."""
+    command = stream_command(build_dir, model, frames, size, fmt, twin, **options)
+    done = subprocess.run(command, capture_output=True, text=True, env=env)
     if done.returncode != 0:
-        raise NativeError(f"{COMMAND} failed: {done.stderr.strip()[-2000:]}")
+        raise NativeError(f"{' '.join(TWIN[2:]) if twin else COMMAND} failed: {done.stderr.strip()[-2000:]}")
     return summary_of(done.stdout)
 
 
