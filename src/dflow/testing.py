@@ -16,6 +16,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from dflow.cells.base import step_clip
+
 
 class CellContractError(AssertionError):
     """The cell breaks the contract; the message lists each failed check and what to do."""
@@ -117,13 +119,6 @@ class Checks:
     def state(self, batch: int | None = None, height: int | None = None, width: int | None = None):
         return self.cell.init_state(batch or self.batch, height or self.height, width or self.width, dtype=torch.double)
 
-    def run_steps(self, x: Tensor, state) -> tuple[Tensor, tuple]:
-        outputs = []
-        for t in range(x.shape[1]):
-            y_t, state = self.cell.step(x[:, t], state)
-            outputs.append(y_t)
-        return torch.stack(outputs, 1), state
-
     def interface(self) -> None:
         cell = self.cell
         _require(isinstance(cell, nn.Module), "the cell must be a torch.nn.Module (subclass dflow.cells.RecurrentCell)")
@@ -187,7 +182,7 @@ class Checks:
         cell = self.cell.eval()
         x = self.clip()
         y_clip, state_clip = cell(x)
-        y_steps, state_steps = self.run_steps(x, self.state())
+        y_steps, state_steps = step_clip(self.cell.step, x, self.state())  # the cell's step, not its forward
         diff = _max_diff(y_steps, y_clip)
         _require(
             diff <= self.atol,

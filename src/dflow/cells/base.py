@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -46,12 +47,7 @@ class RecurrentCell(nn.Module):
 
     def forward(self, x: Tensor, state: State | None = None) -> tuple[Tensor, State]:
         """x: (B, T, C_in, H, W) -> (y: (B, T, C_out, H, W), state after the last frame)."""
-        state = self._state_for(x, state)
-        outputs = []
-        for x_t in x.unbind(dim=1):
-            y_t, state = self.step(x_t, state)
-            outputs.append(y_t)
-        return torch.stack(outputs, dim=1), state
+        return step_clip(self.step, x, self._state_for(x, state))
 
     def _state_for(self, x: Tensor, state: State | None) -> State:
         if x.dim() != 5:
@@ -94,6 +90,16 @@ class ProjectedCell(RecurrentCell):
             state = self.recur(x_t, state)
             outputs.append(state[0])
         return torch.stack(outputs, dim=1), state
+
+
+def step_clip(step: Callable[[Tensor, Any], tuple[Tensor, Any]], x: Tensor, state: Any = None) -> tuple[Tensor, Any]:
+    """x: (B, T, ...) -> (the y_t stacked on dim 1: (B, T, ...), the state after the last frame), by
+    `step(x_t, state) -> (y_t, state)` frame after frame from `state` (None reaches the first step)."""
+    outputs = []
+    for x_t in x.unbind(dim=1):
+        y_t, state = step(x_t, state)
+        outputs.append(y_t)
+    return torch.stack(outputs, dim=1), state
 
 
 def zeros_state(

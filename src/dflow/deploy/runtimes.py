@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from dflow.cells.base import step_clip
 from dflow.deploy.contract import PRECISIONS, ExportError, check_contract, read_metadata
 
 ENGINES = ("onnxruntime", "openvino")
@@ -103,10 +104,7 @@ class ExportedModel:
             return torch.from_numpy(np.asarray(self._run({"clip": clip.numpy()})[0]))
         if self.meta["mode"] == "single_frame":
             return torch.from_numpy(np.asarray(self._run({"frame": clip[:, -1].numpy()})[0]))
-        logits, state = None, None
-        for t in range(clip.shape[1]):
-            logits, state = self.step(clip[:, t], state)
-        return logits
+        return step_clip(self.step, clip)[0][:, -1]
 
     forward = __call__
 

@@ -20,6 +20,8 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor, nn
 
+from dflow.cells.base import step_clip
+
 
 class SegmentationModel(nn.Module):
     """A model that maps a clip to the logits of its last frame's mask (see the module docstring)."""
@@ -63,8 +65,4 @@ class RecurrentModel(SegmentationModel):
     def forward_clip(self, x: Tensor, state: Any = None) -> tuple[Tensor, Any]:
         """x: (B, T, 3, H, W) -> (logits of every frame: (B, T, 1, H, W), the state after the clip),
         by `step` frame after frame from `state` (None: zeros)."""
-        outputs = []
-        for x_t in x.unbind(dim=1):
-            logits, state = self.step(x_t, state)
-            outputs.append(logits)
-        return torch.stack(outputs, dim=1), state
+        return step_clip(self.step, x, state)
