@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from dflow.config.schema import did_you_mean
 from dflow.errors import ConfigError, user_errors
@@ -88,6 +89,23 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
     return " ".join(line.strip() for line in message.strip().splitlines()[:3])
 
 
+def compose_or_explain(command: str, overrides: Sequence[str], prefix: str = "", command_line: bool = False) -> Any:
+    """`command`'s config composed with `overrides`; where Hydra cannot, a ConfigError: `prefix` and
+    `explain`'s one line. A whole command line is composed with Hydra's own config too and any error
+    explained (Hydra's composition errors come in several classes); else only a HydraException."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+
+    from dflow.config import config_dir
+
+    caught = Exception if command_line else HydraException
+    try:
+        with initialize_config_dir(str(config_dir()), version_base="1.3"):
+            return compose(command, overrides=list(overrides), return_hydra_config=command_line)
+    except caught as err:
+        raise ConfigError("", prefix + explain(command, overrides, err)) from None
+
+
 def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
     """Compose `command`'s config with the command line's overrides; exit the way every command
     reports a user error (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot.
@@ -95,13 +113,7 @@ def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(arg.startswith("-") for arg in argv):
         return
-    from hydra import compose, initialize_config_dir
-
-    from dflow.config import config_dir, configs_only
+    from dflow.config import configs_only
 
     with configs_only(), user_errors(command):  # the plugins' config folders, none of their code imported
-        try:
-            with initialize_config_dir(str(config_dir()), version_base="1.3"):
-                compose(command, overrides=argv, return_hydra_config=True)
-        except Exception as err:  # Hydra's composition errors come in several classes
-            raise ConfigError("", explain(command, argv, err)) from None
+        compose_or_explain(command, argv, command_line=True)

@@ -16,12 +16,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from hydra import compose, initialize_config_dir
-from hydra.errors import HydraException
 from torch.utils.data import DataLoader
 
-from dflow.config import config_dir, plain
-from dflow.config.overrides import explain
+from dflow.config import plain
+from dflow.config.overrides import compose_or_explain
 from dflow.data.agreement import label_agreement
 from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
@@ -34,12 +32,7 @@ from dflow.registry import DATASETS
 def data_config(overrides: list[str]) -> dict:
     """The data section of the training config these overrides compose (a ConfigError in one
     line, naming the override, when Hydra cannot compose it)."""
-    try:
-        with initialize_config_dir(version_base="1.3", config_dir=str(config_dir())):
-            cfg = compose("train", overrides=overrides)
-    except HydraException as err:
-        raise ConfigError("", explain("train", overrides, err)) from None
-    return plain(cfg.data)
+    return plain(compose_or_explain("train", overrides).data)
 
 
 def datamodule(overrides: list[str]) -> SegmentationDataModule:

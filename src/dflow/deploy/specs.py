@@ -44,18 +44,9 @@ def split_models(text: str) -> list[str]:
 def compose_overrides(spec: str) -> Any:
     """The training config the space-separated overrides in `spec` compose (ConfigError in one
     line, naming the override, when Hydra cannot compose it)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.errors import HydraException
+    from dflow.config.overrides import compose_or_explain
 
-    from dflow.config import config_dir
-    from dflow.config.overrides import explain
-
-    overrides = str(spec).split()
-    try:
-        with initialize_config_dir(str(config_dir()), version_base="1.3"):
-            return compose("train", overrides=overrides)
-    except HydraException as err:
-        raise ConfigError("", f"{spec!r}: {explain('train', overrides, err)}") from None
+    return compose_or_explain("train", str(spec).split(), prefix=f"{spec!r}: ")
 
 
 def model_from_overrides(spec: str) -> tuple[SegmentationModel, dict[str, Any]]:
