@@ -69,9 +69,9 @@ def natural_key(text: str) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
 
 
-def list_frames(frames_dir: Path) -> list[Path]:
-    """The frame files of a frames/ folder in natural order."""
-    frames = (p for p in frames_dir.iterdir() if p.suffix.lower() in FRAME_SUFFIXES and p.is_file())
+def list_frames(frames_dir: Path, suffixes: tuple[str, ...] = FRAME_SUFFIXES) -> list[Path]:
+    """A folder's files with one of `suffixes` (any case) in natural order; by default a frames/ folder's frames."""
+    frames = (p for p in frames_dir.iterdir() if p.suffix.lower() in suffixes and p.is_file())
     return sorted(frames, key=lambda p: natural_key(p.stem))
 
 

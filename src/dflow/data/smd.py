@@ -50,7 +50,7 @@ from dflow.data.clips import (
     file_signature,
     good_parts,
 )
-from dflow.data.folder import natural_key, split_sequences
+from dflow.data.folder import list_frames, natural_key, split_sequences
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -117,13 +117,6 @@ def find_smd_folder(root: str | Path) -> Path | None:
     return None
 
 
-def _videos(folder: Path) -> list[Path]:
-    return sorted(
-        (p for p in (folder / VIDEO_DIR).iterdir() if p.is_file() and p.suffix.lower() == VIDEO_SUFFIX),
-        key=lambda p: natural_key(p.stem),
-    )
-
-
 def _video_stem_of(mat: Path) -> str | None:
     for suffix in HORIZON_SUFFIXES:
         if mat.stem.endswith(suffix) and len(mat.stem) > len(suffix):
@@ -148,7 +141,7 @@ def find_videos(folder: str | Path) -> tuple[dict[str, tuple[Path, Path]], list[
             )
         else:
             truths.setdefault(stem, []).append(mat)
-    videos = {video.stem: video for video in _videos(folder)}
+    videos = {video.stem: video for video in list_frames(folder / VIDEO_DIR, (VIDEO_SUFFIX,))}
     pairs: dict[str, tuple[Path, Path]] = {}
     for stem, video in videos.items():
         mats = truths.get(stem, [])
@@ -487,7 +480,7 @@ class SMDVideos(ClipDataset):
     @staticmethod
     def holds_data(root: str | Path) -> bool:
         folder = find_smd_folder(root) if root else None
-        return folder is not None and bool(_videos(folder))
+        return folder is not None and bool(list_frames(folder / VIDEO_DIR, (VIDEO_SUFFIX,)))
 
     @staticmethod
     def synthesize(target: Path, **params) -> Path:
