@@ -19,7 +19,7 @@ from torch import Tensor, nn
 from torch.utils._pytree import tree_map
 from torchmetrics.segmentation import DiceScore
 
-from dflow.cells.base import channels_last_copy, step_clip
+from dflow.cells.base import channels_last_copy
 from dflow.config.schema import Note, Range, check_arguments
 from dflow.errors import DataError
 from dflow.losses import build_loss
@@ -265,10 +265,10 @@ class SegmentationTask(L.LightningModule):
         net = self.eval_net()
         if net is self.net:
             return self(clip)
-        logits, _ = step_clip(
-            lambda frame, state: net.step(frame.contiguous(memory_format=torch.channels_last), state), clip
-        )
-        return logits[:, -1].contiguous(memory_format=torch.channels_last)  # as step gave it, not a strided view
+        state = None
+        for frame in clip.unbind(dim=1):
+            logits, state = net.step(frame.contiguous(memory_format=torch.channels_last), state)
+        return logits
 
     def on_before_optimizer_step(self, optimizer) -> None:
         """After backward, before clipping and the step: a non-finite loss or gradient stops the
