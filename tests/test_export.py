@@ -7,6 +7,7 @@ PyTorch: tests/test_engines.py."""
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -16,6 +17,7 @@ import torch
 
 from dflow import Segmenter
 from dflow.deploy.onnx import export_onnx, read_metadata
+from dflow.errors import DataError
 from dflow.evaluation.engines import EngineError, parse_engine
 from dflow.models import build_model
 from dflow.models.checkpoint import net_from_checkpoint
@@ -224,6 +226,34 @@ def test_eval_scores_each_engine_beside_pytorch(trained, tmp_path):
         parse_engine("tensorrt")
     with pytest.raises(EngineError, match="bf16 runs in openvino only"):
         parse_engine("onnxruntime-bf16")
+
+
+def test_eval_engines_score_the_shipped_export_calibrated_on_the_runs_training_split(trained, monkeypatch):
+    """The engine rows score what dflow export ships: the D-Flow colour-folded (dflow_small's Y flow
+    then reads the RGB frame), int8 calibrated on the run's own training split, also where the data
+    scored has none (a test-only set such as spl_shifted)."""
+    import dflow.deploy.onnx as onnx_module
+    from dflow.evaluation.engines import score_engines
+    from dflow.evaluation.runs import run_datamodule
+
+    _, ckpt, _ = trained
+    net, _ = net_from_checkpoint(ckpt)
+    exported, export = [], onnx_module.export_onnx
+    monkeypatch.setattr(
+        onnx_module, "export_onnx", lambda model, *a, **k: exported.append(model) or export(model, *a, **k)
+    )
+    run = run_datamodule(ckpt.parent.parent)
+
+    def test_only(split):
+        if split != "test":
+            raise DataError(f"no {split} split: a test-only data set")
+        return run.dataset("test")
+
+    data = SimpleNamespace(width=run.width, height=run.height, dataset=test_only)
+    rows = score_engines(net, ["onnxruntime-int8"], data, "test", 0.0, 0.5, 1, None, 8, checkpoint=ckpt)
+    assert rows["onnxruntime-int8"]["stream_sequences"] == len(run.dataset("test").sequences)
+    assert [f.colour_name for f in net.flows] == ["rgb", "y"]
+    assert [f.colour_name for f in exported[0].flows] == ["rgb", "rgb"]  # Y is RGB's luma row: no offset left
 
 
 def test_bench_times_a_checkpoint(trained, tmp_path):

@@ -199,6 +199,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
                 drift_frames,
                 scores.get("dice_stream"),
                 warmup=task.warmup,
+                checkpoint=Path(source["ckpt"]),
             )
             results.update({f"{label} @ {spec}": {**row, "engine": spec} for spec, row in rows.items()})
         elif engines:

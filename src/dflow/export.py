@@ -27,16 +27,15 @@ def calibration(source: str, checkpoint: Path, size: tuple[int, int], frames: in
     """The calibration sequences `--calibration` names."""
     if source != "train":
         return source_sequences(source, size, frames)
-    from dflow.evaluation.runs import run_datamodule
+    from dflow.evaluation.runs import run_training_sequences
 
-    run_dir = checkpoint.parent.parent  # <run>/checkpoints/<name>.ckpt
-    datamodule = run_datamodule(run_dir)
-    if datamodule is None:
+    sequences = run_training_sequences(checkpoint)
+    if sequences is None:
         raise QuantizationError(
-            f"--calibration train reads the run's training split from {run_dir}/.hydra/config.yaml, which is "
-            "not there; give --calibration <video or image folder> of frames like the deployment's"
+            f"--calibration train reads the run's training split from {checkpoint.parent.parent}/.hydra/config.yaml, "
+            "which is not there; give --calibration <video or image folder> of frames like the deployment's"
         )
-    return split_sequences(datamodule.dataset("train").sequences, size, frames)
+    return split_sequences(sequences, size, frames)
 
 
 def write_weights_only(checkpoint: str, out: Path) -> int:

@@ -1,7 +1,7 @@
 """Deployment engines in evaluation: a trained model's streaming scores in each, beside PyTorch
 fp32 (`score_engines`), and the bench's exports (`ExportedFiles`).
 
-int8 is calibrated on the training split's frames, never on the split scored. Usage:
+int8 is calibrated on the run's training split, never on the split scored. Usage:
 docs/deploy.md#engines-onnx-runtime-openvino-and-int8.
 """
 
@@ -20,6 +20,7 @@ from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.runtimes import ENGINES
 from dflow.errors import UserError
 from dflow.evaluation.cpu import bf16_native_here
+from dflow.evaluation.runs import run_training_sequences
 from dflow.evaluation.streaming import count_sequences, streamed
 from dflow.models.base import SegmentationModel
 
@@ -85,10 +86,14 @@ def score_engines(
     torch_dice: float | None,
     calibration_frames: int = 48,
     warmup: int = 0,
+    checkpoint: Path | None = None,
 ) -> dict[str, dict[str, float]]:
     """{engine spec: streaming metrics, `ms_per_frame` and `dice_stream_vs_torch`} for one trained
-    model, exported once and streamed through each engine on the sequences PyTorch's row streams
-    (those past the task's `warmup`)."""
+    model, exported once as `dflow export` ships it (folded) and streamed through each engine on the
+    sequences PyTorch's row streams (those past the task's `warmup`). int8 is calibrated on the
+    training split of the checkpoint's run, as `dflow export --calibration train` does, else of
+    `datamodule`."""
+    from dflow.deploy.folds import auto_fold, fold
     from dflow.deploy.onnx import export_onnx
     from dflow.deploy.quantize import quantize, split_sequences
     from dflow.deploy.runtimes import open_model
@@ -99,7 +104,7 @@ def score_engines(
     found: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="dflow-engines-") as scratch:
         fp32 = Path(scratch) / "model.onnx"
-        export_onnx(net, fp32, size=size, threshold=threshold)
+        export_onnx(fold(net, auto_fold(net, exported=True)), fp32, size=size, threshold=threshold)
         int8 = None
         for spec, runtime, precision in wanted:
             if precision == "bf16" and not bf16_native_here():
@@ -107,7 +112,9 @@ def score_engines(
                 continue
             if precision == "int8" and int8 is None:
                 int8 = Path(scratch) / "model.int8.onnx"
-                calibration = split_sequences(datamodule.dataset("train").sequences, size, calibration_frames)
+                train = run_training_sequences(checkpoint) if checkpoint else None
+                train = datamodule.dataset("train").sequences if train is None else train
+                calibration = split_sequences(train, size, calibration_frames)
                 log.info("engines: quantizing to int8 on %d training sequences", len(calibration))
                 quantize(fp32, int8, calibration, frames=calibration_frames, source="train split")
             timed = TimedModel(open_model(int8 if precision == "int8" else fp32, runtime, precision))

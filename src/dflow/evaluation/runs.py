@@ -90,3 +90,10 @@ def run_datamodule(run_dir: Path):
 
     data = resolved_run_data(run_dir)
     return SegmentationDataModule(**data) if data else None
+
+
+def run_training_sequences(checkpoint: Path) -> list | None:
+    """The training split's sequences of the run a checkpoint of dflow.train is in
+    (<run>/checkpoints/<name>.ckpt); None where that folder holds no run config."""
+    datamodule = run_datamodule(Path(checkpoint).parent.parent)
+    return None if datamodule is None else datamodule.dataset("train").sequences
