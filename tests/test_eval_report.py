@@ -326,6 +326,38 @@ def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
     assert float(saved[0]["test_dice_stream_std"]) == pytest.approx(stream.std(ddof=1))
 
 
+def test_report_keeps_apart_runs_of_one_label_that_differ_in_more_than_their_seed(tmp_path):
+    """An experiment's fixed label (`D-Flow`) over seeds and two `data.train_label_every`: one group
+    per setting (its overrides in any order), named by the override that tells it apart, its mean and
+    sample std worked out by hand; the race table has a row for each."""
+    from dflow.report import report
+
+    runs = [(1, 1, 0.80), (2, 1, 0.84), (1, 5, 0.70), (2, 5, 0.74), (3, 5, 0.78)]
+    for i, (seed, every, dice) in enumerate(runs):
+        run = tmp_path / "sweep" / str(i)
+        (run / ".hydra").mkdir(parents=True)
+        overrides = ["experiment=spl_dflow_bce", f"seed={seed}", f"data.train_label_every={every}"]
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides[::-1] if i == 4 else overrides))
+        (run / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"runtime": {"choices": {"model": "d"}}}}))
+        (run / "metrics.json").write_text(json.dumps({"label": "D-Flow", "test/dice_stream": dice}))
+    race = {"rounds": 5, "models": {"d": {"ms": 3.0, "engine": "onnxruntime", "precision": "fp32"}}}
+    race["models"]["d"].update(ratio=0.6, ratio_low=0.5, ratio_high=0.7)
+    (tmp_path / "bench.json").write_text(json.dumps({"cpu_class": "x", "race": race, "models": {}}))
+    result = report(tmp_path / "sweep", benches={"cpu": tmp_path / "bench.json"})
+    groups = {g["label"]: g for g in result["groups"]}
+    assert list(groups) == ["D-Flow (data.train_label_every=1)", "D-Flow (data.train_label_every=5)"]
+    every1, every5 = groups.values()
+    assert every1["n"] == 2 and every1["test_dice_stream"]["mean"] == pytest.approx(0.82)
+    assert every1["test_dice_stream"]["std"] == pytest.approx(0.02 * 2**0.5)  # sqrt((0.02² + 0.02²) / 1)
+    assert every5["n"] == 3 and every5["test_dice_stream"]["mean"] == pytest.approx(0.74)
+    assert every5["test_dice_stream"]["std"] == pytest.approx(0.04)  # sqrt((0.04² + 0 + 0.04²) / 2)
+    text = (tmp_path / "sweep" / "report.md").read_text()
+    assert "| D-Flow (data.train_label_every=5) | 3 | 0.740 ± 0.040 |" in text
+    assert "| d: D-Flow (data.train_label_every=1) | 2 |" in text
+    saved = list(csv.DictReader((tmp_path / "sweep" / "groups.csv").open()))
+    assert [(r["label"], r["n"]) for r in saved] == [(g["label"], str(g["n"])) for g in groups.values()]
+
+
 def test_report_marks_a_dead_run_and_the_group_it_belongs_to(tmp_path):
     """A run whose metrics.json holds dflow.train's `degenerate` verdict: its row says why, the
     column appears only then, and its group's label counts it."""

@@ -55,15 +55,34 @@ def group_label(row: dict[str, Any]) -> str:
     return " ".join(_SEED.sub(" ", str(row["label"])).split()) or "defaults"
 
 
+def recipe(row: dict[str, Any]) -> tuple[str, ...]:
+    """A run's overrides less its `seed=N`, sorted: the runs that differ only in their seed share them."""
+    return tuple(sorted(o for o in str(row.get("overrides") or "").split() if not _SEED.match(o)))
+
+
+def group_names(keys: list[tuple[str, tuple[str, ...]]]) -> dict[tuple[str, tuple[str, ...]], str]:
+    """Each (label, recipe) group's shown name: its label, with the overrides that tell it from the
+    other groups of that label in brackets (an experiment's fixed label is the same whatever else changed)."""
+    common: dict[str, set[str]] = {}
+    for label, overrides in keys:
+        common[label] = common[label] & set(overrides) if label in common else set(overrides)
+    names = {}
+    for label, overrides in keys:
+        extra = [o for o in overrides if o not in common[label]]
+        names[(label, overrides)] = f"{label} ({' '.join(extra)})" if extra else label
+    return names
+
+
 def group_rows(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> list[dict[str, Any]]:
-    """Runs grouped by `group_label`, in order of first appearance: for each group its label,
-    runs, n, and every measured column as {"mean", "std" (sample, None for one run), "n"}."""
-    groups: dict[str, list[dict[str, Any]]] = {}
+    """Runs grouped by `group_label` and `recipe`, in order of first appearance: for each group its
+    name (`group_names`), runs, n, and every measured column as {"mean", "std" (sample, None for one run), "n"}."""
+    groups: dict[tuple[str, tuple[str, ...]], list[dict[str, Any]]] = {}
     for row in rows:
-        groups.setdefault(group_label(row), []).append(row)
+        groups.setdefault((group_label(row), recipe(row)), []).append(row)
+    names = group_names(list(groups))
     found = []
-    for label, members in groups.items():
-        entry: dict[str, Any] = {"label": label, "runs": [m["run"] for m in members], "n": len(members)}
+    for group, members in groups.items():
+        entry: dict[str, Any] = {"label": names[group], "runs": [m["run"] for m in members], "n": len(members)}
         entry["dead"] = sum(1 for m in members if m.get("degenerate"))
         for key, _, _ in columns:
             if key in SETTINGS:
@@ -292,9 +311,13 @@ def race_table(groups: list[dict[str, Any]], rows: list[dict[str, Any]], benches
             row[f"eval_{name}"] = mean_std(group.get(f"{name}_dice_stream"))
         row["agreement"] = mean_std(group.get("test_temporal_agreement_stream"))
         row["train"] = mean_std(group.get("train_minutes"), "{:.1f}")
+        row["group"] = group["label"]
         table.append(row)
     if not table:
         return ""
+    models = [row["model"] for row in table]
+    for row in table:  # one model trained two ways is two groups: their names tell the rows apart
+        row["model"] = f"{row['model']}: {row['group']}" if models.count(row["model"]) > 1 else row["model"]
     classes = [
         f"- {n}: {b.get('cpu_class') or b.get('device')}, {b['race']['rounds']} rounds" for n, b in benches.items()
     ]
