@@ -328,15 +328,15 @@ def test_report_groups_seeds_of_one_recipe_into_mean_and_std(tmp_path):
 
 def test_report_keeps_apart_runs_of_one_label_that_differ_in_more_than_their_seed(tmp_path):
     """An experiment's fixed label (`D-Flow`) over seeds and two `data.train_label_every`: one group
-    per setting (its overrides in any order), named by the override that tells it apart, its mean and
-    sample std worked out by hand; the race table has a row for each."""
+    per setting (its overrides in any order, its folders' names aside), named by the override that
+    tells it apart, its mean and sample std worked out by hand; the race table has a row for each."""
     from dflow.report import report
 
     runs = [(1, 1, 0.80), (2, 1, 0.84), (1, 5, 0.70), (2, 5, 0.74), (3, 5, 0.78)]
     for i, (seed, every, dice) in enumerate(runs):
         run = tmp_path / "sweep" / str(i)
         (run / ".hydra").mkdir(parents=True)
-        overrides = ["experiment=spl_dflow_bce", f"seed={seed}", f"data.train_label_every={every}"]
+        overrides = ["experiment=spl_dflow_bce", f"seed={seed}", f"data.train_label_every={every}", f"run_name=r{i}"]
         (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides[::-1] if i == 4 else overrides))
         (run / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"runtime": {"choices": {"model": "d"}}}}))
         (run / "metrics.json").write_text(json.dumps({"label": "D-Flow", "test/dice_stream": dice}))

@@ -56,8 +56,10 @@ def group_label(row: dict[str, Any]) -> str:
 
 
 def recipe(row: dict[str, Any]) -> tuple[str, ...]:
-    """A run's overrides less its `seed=N`, sorted: the runs that differ only in their seed share them."""
-    return tuple(sorted(o for o in str(row.get("overrides") or "").split() if not _SEED.match(o)))
+    """A run's overrides less its `seed=N` and `run_name=` (a folder's name), sorted: the runs that
+    differ only in their seed share them."""
+    shown = str(row.get("overrides") or "").split()
+    return tuple(sorted(o for o in shown if not _SEED.match(o) and not o.startswith("run_name=")))
 
 
 def group_names(keys: list[tuple[str, tuple[str, ...]]]) -> dict[tuple[str, tuple[str, ...]], str]:
