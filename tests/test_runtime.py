@@ -168,6 +168,13 @@ def test_bad_frames_are_errors_naming_what_was_expected(runtime):
     assert f"{W * H * 3} bytes; got {W * H * 3 - 1}" in said["short"]
     assert "width must be even" in said["odd_yuyv"] and str(W + 1) in said["odd_yuyv"]
     assert "smaller than the model's 64x48" in said["smaller"]
+    from dflow.deploy.lite import Model
+
+    small = np.zeros((H, W - 1, 3), np.uint8)  # the Python runtimes refuse it in the C++ runtime's words
+    for python_side in (Segmenter.load(models["dflow_cpu"], engine="openvino"), Model(models["dflow_cpu"]).stream()):
+        with pytest.raises(ValueError) as refused:
+            python_side.segment(small)
+        assert str(refused.value).split("smaller", 1)[1] == said["smaller"].split("smaller", 1)[1]
     assert "positive" in said["zero_size"]
     assert "nv12" in said["format"] and "yuyv" in said["format"]
     assert "fp16" in said["precision"] and "fp32" in said["precision"]

@@ -97,7 +97,14 @@ def to_rgb(frame: np.ndarray, colour_order: str) -> np.ndarray:
 
 
 def resize_area(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """The model-size frame: OpenCV's INTER_AREA on the 8-bit frame (as the data sets decode theirs)."""
+    """The model-size frame: OpenCV's INTER_AREA on the 8-bit frame (as the data sets decode theirs);
+    a frame smaller than the model is refused, as the C++ runtime refuses it."""
+    (height, width), (model_width, model_height) = rgb.shape[:2], size
+    if width < model_width or height < model_height:
+        raise ValueError(
+            f"the frame ({width}x{height}) is smaller than the model's {model_width}x{model_height}; export the "
+            "model at the camera's size or smaller (python -m dflow.export --size WxH)"
+        )
     return cv2.resize(rgb, tuple(size), interpolation=cv2.INTER_AREA)
 
 
