@@ -11,7 +11,11 @@ import cv2
 import numpy as np
 import pytest
 
+from dflow.data.__main__ import data_config
 from dflow.data.__main__ import main as data_main
+from dflow.data.clips import BadSampleError
+from dflow.data.datamodule import SegmentationDataModule
+from dflow.errors import DataError
 from tests.conftest import run_module
 
 
@@ -97,7 +101,7 @@ def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, ca
     make_sequence(root / "unlabelled", 5, unlabelled=5)
     (root / "images_instead" / "images").mkdir(parents=True)
     (root / "splits.yaml").write_text("train: [good, resized, soft, unlabelled]\nval: [sparse]\ntest: []\n")
-    code, result, printed = data(capsys, "check", str(root))
+    code, result, printed = data(capsys, "check", str(root), "data.train_clip_len=null")  # train on 4-frame clips
     seqs = {s["name"]: s for s in result["sequences"]}
     assert code == 1 and result["problems"] == 4
     assert seqs["good"] == {
@@ -123,12 +127,75 @@ def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, ca
     shutil.rmtree(root / "unlabelled")
     shutil.rmtree(root / "images_instead")
     (root / "splits.yaml").unlink()
-    code, result, printed = data(capsys, "check", str(root))  # one sequence: a run could not split it
+    code, result, printed = data(capsys, "check", str(root), "data.train_clip_len=null")  # one sequence: no split
     assert code == 1 and "the root: " in printed and "needs at least 3" in printed
     make_sequence(root / "second", 4)
     make_sequence(root / "third", 4)
-    code, result, printed = data(capsys, "check", str(root))
+    code, result, printed = data(capsys, "check", str(root), "data.train_clip_len=null")
     assert code == 0 and result["problems"] == 0 and "No problems found." in printed
+
+
+def loader_error(root, split: str = "train", *overrides: str) -> str | None:
+    """What the training loader says of `root`'s `split`: its error, or None when it builds."""
+    cfg = data_config(["data=spl", f"data.root={root}", "data.width=16", "data.height=12", *overrides])
+    try:
+        SegmentationDataModule(**{**cfg, "cache": "memory"}).dataset(split)
+    except (DataError, BadSampleError) as err:
+        return str(err)
+    return None
+
+
+@pytest.mark.parametrize("case", ["stem_twice", "jpeg_label", "grey_label_in_rgb"])
+def test_check_refuses_what_the_loader_refuses_and_accepts_what_it_accepts(tmp_path, capsys, case):
+    root = tmp_path / "root"
+    for name in ("a", "b", "c"):
+        make_sequence(root / name, 3, size=(16, 12))
+    (root / "splits.yaml").write_text("train: [a]\nval: [b]\ntest: [c]\n")
+    mask = np.zeros((12, 16), np.uint8)
+    mask[6:] = 255
+    frames, labels = root / "a" / "frames", root / "a" / "labels"
+    if case == "stem_twice":  # two frames would take labels/0001.png
+        cv2.imwrite(str(frames / "0001.jpg"), np.full((12, 16, 3), 90, np.uint8))
+        named = frames / "0001.jpg"
+    elif case == "jpeg_label":  # a JPEG under a .png name: its compression noise would turn background into target
+        (labels / "0001.png").write_bytes(cv2.imencode(".jpg", mask)[1].tobytes())
+        named = labels / "0001.png"
+    else:  # the same grey in all three channels: the loader reads one of them
+        cv2.imwrite(str(labels / "0001.png"), np.dstack([mask] * 3))
+        named = None
+    overrides = ("data.clip_len=2", "data.train_clip_len=null")
+    refused = loader_error(root, "train", *overrides)
+    code, result, printed = data(capsys, "check", str(root), *overrides)
+    (problems,) = [s["problems"] for s in result["sequences"] if s["name"] == "a"]
+    if named is None:
+        assert refused is None and code == 0 and problems == [] and "No problems found." in printed
+    else:
+        assert refused is not None and str(named) in refused
+        assert code == 1 and problems == [refused] and f"- a: {refused}" in printed
+
+
+def test_check_reports_training_sequences_shorter_than_train_clip_len(tmp_path, capsys):
+    root = tmp_path / "root"
+    for name, frames in (("long", 6), ("short", 3), ("v", 2), ("t", 2)):
+        make_sequence(root / name, frames, size=(16, 12))
+    (root / "splits.yaml").write_text("train: [long, short]\nval: [v]\ntest: [t]\n")
+    code, result, _ = data(capsys, "check", str(root), "data.clip_len=2", "data.train_clip_len=4")
+    seqs = {s["name"]: s["problems"] for s in result["sequences"]}
+    assert code == 1 and result["problems"] == 1 and seqs["long"] == []  # "long" still trains
+    assert seqs["short"] == [
+        "3 frames, fewer than data.train_clip_len=4: it gives no training clip; lower data.train_clip_len or add frames"
+    ]
+    assert loader_error(root, "train", "data.clip_len=2", "data.train_clip_len=4") is None
+    # no training sequence of 8 frames: the loader stops, and the check says so in the loader's words
+    refused = loader_error(root, "train", "data.clip_len=2", "data.train_clip_len=8")
+    assert refused == f"the train split of {root} has no clip of data.train_clip_len=8 frames; " + (
+        "lower data.train_clip_len or add longer sequences"
+    )
+    code, result, printed = data(capsys, "check", str(root), "data.clip_len=2", "data.train_clip_len=8")
+    assert code == 1 and f"- the root: {refused}" in printed and result["problems"] == 3
+    # data.train_clip_len=null trains on data.clip_len's clips, as the data module does
+    code, result, printed = data(capsys, "check", str(root), "data.clip_len=2", "data.train_clip_len=null")
+    assert code == 0 and "No problems found." in printed
 
 
 def test_draft_labels_from_a_model_are_a_sequence_that_checks_clean(trained, tmp_path, capsys):

@@ -2,7 +2,7 @@
 
 `--help` lists the subcommands and what each does. The trailing arguments are Hydra overrides of the
 training config, so a data set is chosen and configured exactly as for `python -m dflow.train`
-(for `check`: data.label_dir, data.clip_len and the split settings).
+(for `check`: data.label_dir, data.clip_len, data.train_clip_len and the split settings).
 """
 
 from __future__ import annotations
@@ -137,7 +137,7 @@ def cmd_check(args, overrides: list[str]) -> dict:
     from dflow.output.tables import markdown_table
 
     cfg = data_config(["data=spl", f"data.root={args.root}", *overrides])
-    keys = ("label_dir", "clip_len", "val_fraction", "test_fraction", "split_seed")
+    keys = ("label_dir", "clip_len", "train_clip_len", "val_fraction", "test_fraction", "split_seed")
     reports, root_problems = check_root(args.root, **{k: cfg[k] for k in keys})
     numeric = [False, True, True, False, False, False, True]
     print(markdown_table(CHECK_HEAD, check_rows(reports), numeric))

@@ -146,6 +146,20 @@ class ShardSampler(Sampler[int]):
         return self.stop - self.start
 
 
+def training_clip_len(clip_len: int, train_clip_len: int | None) -> tuple[str, int]:
+    """The key that sets the training clips' length, and that length (train_clip_len null: clip_len)."""
+    if not train_clip_len or train_clip_len == clip_len:
+        return "data.clip_len", clip_len
+    return "data.train_clip_len", train_clip_len
+
+
+def no_clip_error(split: str, root: str | Path | None, key: str, clip_len: int) -> DataError:
+    """What stops a run on a split with no clip of `clip_len` frames, `key` being what sets that length."""
+    return DataError(
+        f"the {split} split of {root} has no clip of {key}={clip_len} frames; lower {key} or add longer sequences"
+    )
+
+
 class SegmentationDataModule(L.LightningDataModule):
     """Train/val/test clip loaders for a registered data set (`name`: 'spl', 'smd', ...).
 
@@ -244,10 +258,7 @@ class SegmentationDataModule(L.LightningDataModule):
         key, clip_len = self._set_up_training(dataset) if split == "train" else ("data.clip_len", self.clip_len)
         log.info("%s split: %d clips from %s", split, len(dataset), self.data_root)
         if len(dataset) == 0:
-            raise DataError(
-                f"the {split} split of {self.data_root} has no clip of {key}={clip_len} frames; "
-                f"lower {key} or add longer sequences"
-            )
+            raise no_clip_error(split, self.data_root, key, clip_len)
         return dataset
 
     def _set_up_training(self, dataset) -> tuple[str, int]:
@@ -256,8 +267,9 @@ class SegmentationDataModule(L.LightningDataModule):
         dataset.streamed = self.train_batches == "streams"
         if self.train_label_every > 1:
             dataset.keep_labels_every(self.train_label_every)
-        if self.train_clip_len == self.clip_len:
-            return "data.clip_len", self.clip_len
+        key, _ = training_clip_len(self.clip_len, self.train_clip_len)
+        if key == "data.clip_len":
+            return key, self.clip_len
         short = dataset.lengthen_clips(self.train_clip_len, self.clip_stride)
         if short:
             log.warning(

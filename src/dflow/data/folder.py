@@ -93,12 +93,7 @@ def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
     """One sequence folder's frames and labels; a sequence with frames needs one labelled frame."""
     frames = list_frames(seq_dir / "frames")
     labels_dir = seq_dir / label_dir
-    for previous, frame in zip(frames, frames[1:], strict=False):
-        if previous.stem == frame.stem:
-            raise DataError(
-                f"frames {previous} and {frame} share the stem '{frame.stem}', so both would take the label "
-                f"{labels_dir / frame.stem}.png; keep one of them"
-            )
+    refuse_shared_stems(frames, labels_dir)
     paths = [labels_dir / f"{p.stem}.png" for p in frames]
     labels = tuple(p if p.is_file() else None for p in paths)
     stems = {p.stem for p in frames}
@@ -114,6 +109,18 @@ def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
             "PNG, nonzero = target) for some of its frames; label some, or move the sequence out of the root"
         )
     return Sequence(seq_dir.name, tuple(frames), labels)
+
+
+def refuse_shared_stems(frames: list[Path], labels_dir: Path) -> None:
+    """DataError naming two frames of one sequence with the same stem, as both would take one label."""
+    seen: dict[str, Path] = {}
+    for frame in frames:
+        first = seen.setdefault(frame.stem, frame)
+        if first is not frame:
+            raise DataError(
+                f"frames {first} and {frame} share the stem '{frame.stem}', so both would take the label "
+                f"{labels_dir / frame.stem}.png; keep one of them"
+            )
 
 
 def split_sequences(

@@ -15,7 +15,17 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dflow.data.folder import MASK_VALUES, list_frames, natural_key, split_sequences
+from dflow.data.clips import BadSampleError
+from dflow.data.datamodule import no_clip_error, training_clip_len
+from dflow.data.folder import (
+    MASK_VALUES,
+    _read_mask,
+    _read_rgb,
+    list_frames,
+    natural_key,
+    refuse_shared_stems,
+    split_sequences,
+)
 from dflow.data.sources import open_source
 from dflow.errors import DataError
 
@@ -92,6 +102,10 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
     if not frames:
         report.problems.append(f"{frames_dir} holds no .png or .jpg frames: import some (dflow data import)")
         return report
+    try:
+        refuse_shared_stems(frames, labels_dir)
+    except DataError as err:
+        report.problems.append(str(err))
     labels = {p.stem: p for p in labels_dir.glob("*.png")} if labels_dir.is_dir() else {}
     _check_files(report, frames, labels)
     if not any(frame.stem in labels for frame in frames):  # some unlabelled frames are fine: streamed through
@@ -114,22 +128,23 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
 
 
 def _check_files(report: SequenceReport, frames: list[Path], labels: dict[str, Path]) -> None:
-    """Decode every frame and label: their sizes, label values and the files that are unusable."""
+    """Decode every frame and label as the loader does: their sizes, label values and the files it refuses."""
     resized: list[str] = []
     for frame in frames:
-        image = cv2.imread(str(frame), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            report.problems.append(f"{frame} cannot be decoded: replace or remove it")
+        try:
+            image = _read_rgb(frame)
+        except BadSampleError as err:
+            report.problems.append(str(err))
             continue
         report.sizes.add((image.shape[1], image.shape[0]))
         label_path = labels.get(frame.stem)
         if label_path is None:
             continue
         report.labelled += 1
-        label = cv2.imread(str(label_path), cv2.IMREAD_UNCHANGED)
-        if label is None or label.dtype != np.uint8 or label.ndim != 2:
-            kind = "cannot be decoded" if label is None else f"is {label.dtype} with shape {label.shape}"
-            report.problems.append(f"{label_path} {kind}: a label is an 8-bit one-channel PNG")
+        try:
+            label = _read_mask(label_path)
+        except BadSampleError as err:
+            report.problems.append(str(err))
             continue
         if label.shape != image.shape[:2]:
             resized.append(
@@ -148,12 +163,13 @@ def check_root(
     *,
     label_dir: str = "labels",
     clip_len: int = 4,
+    train_clip_len: int | None = None,
     val_fraction: float = 0.2,
     test_fraction: float = 0.2,
     split_seed: int = 0,
 ) -> tuple[list[SequenceReport], list[str]]:
     """Every sequence folder under `root` with its split (splits.yaml, or the seeded split a run
-    makes), and the problems of the root as a whole (a split it cannot make)."""
+    makes), and the problems of the root as a whole (a split it cannot make, no training clip)."""
     root = Path(root).expanduser()
     if not root.is_dir():
         raise DataError(f"{root} is not a folder; give the root that holds one folder per sequence")
@@ -168,8 +184,17 @@ def check_root(
     except DataError as err:  # too few sequences, or a splits.yaml naming others: the run would stop on it
         problems.append(str(err))
         splits = {}
+    key, train_len = training_clip_len(clip_len, train_clip_len)
+    reaching = False  # whether a training sequence gives a training clip, as the data module needs
     for r in reports:
         r.split = next((split for split, names in splits.items() if r.name in names), "")
+        if r.split == "train" and clip_len <= r.frames < train_len:
+            r.problems.append(
+                f"{r.frames} frames, fewer than {key}={train_len}: it gives no training clip; lower {key} or add frames"
+            )
+        reaching = reaching or (r.split == "train" and r.frames >= max(clip_len, train_len))
+    if splits and not reaching:
+        problems.append(str(no_clip_error("train", root, key, train_len)))
     return reports, problems
 
 
