@@ -29,7 +29,7 @@ from PIL import Image
 
 from dflow.data import clips
 from dflow.data.clips import BadSampleError
-from dflow.data.folder import SPLFolder, _read_mask, _read_rgb, find_sequences, split_sequences
+from dflow.data.folder import SPLFolder, find_sequences, read_mask, read_rgb, split_sequences
 from dflow.data.smd import SMDVideos, read_horizon_gt
 from dflow.errors import DataError
 
@@ -207,7 +207,7 @@ def test_a_frame_reads_as_pillow_reads_it_or_is_named(file, suffix):
         path.write_bytes(raw)
         expected = expected_frame(raw)
         try:
-            rgb = _read_rgb(path)
+            rgb = read_rgb(path)
         except BadSampleError as err:
             assert str(path) in str(err)
             assert status != "valid", f"a valid frame was refused: {err}"
@@ -227,7 +227,7 @@ def test_a_label_reads_as_pillow_reads_it_or_is_named(file):
         path.write_bytes(raw)
         expected = expected_label(raw)
         try:
-            mask = _read_mask(path)
+            mask = read_mask(path)
         except BadSampleError as err:
             assert str(path) in str(err)
             assert not (status == "valid" and expected is not None), f"a valid 8-bit grey PNG label was refused: {err}"
@@ -266,7 +266,7 @@ def jpeg_claiming(width: int, height: int) -> bytes:
 def test_an_image_claiming_too_many_pixels_is_named(tmp_path, raw):
     # OpenCV raises cv2.error on these (more than CV_IO_MAX_IMAGE_PIXELS = 2**30 pixels); a JPEG
     # label is refused before that, as not a PNG
-    for name, read in (("frame.png", _read_rgb), ("label.png", _read_mask)):
+    for name, read in (("frame.png", read_rgb), ("label.png", read_mask)):
         path = tmp_path / name
         path.write_bytes(raw)
         with pytest.raises(BadSampleError, match="cannot read") as err:
@@ -826,7 +826,7 @@ def test_a_damaged_cache_entry_is_decoded_again(index, how, data):
             victim.write_bytes(b"")
         assert_same_items(items(SPLFolder(root, **kwargs)), expected)
         assert_no_partial_cache_entry(cache / "decoded")
-        with mock.patch("dflow.data.folder._read_rgb", side_effect=AssertionError("decoded again")):
+        with mock.patch("dflow.data.folder.read_rgb", side_effect=AssertionError("decoded again")):
             assert_same_items(items(SPLFolder(root, **kwargs)), expected)  # the entry was written anew
 
 

@@ -223,7 +223,7 @@ def test_disk_cache_decodes_once(spl_root, tmp_path, monkeypatch, capsys):
     def no_decoding(*args, **kwargs):
         raise AssertionError("decoded again")
 
-    monkeypatch.setattr("dflow.data.folder._read_rgb", no_decoding)
+    monkeypatch.setattr("dflow.data.folder.read_rgb", no_decoding)
     second = SPLFolder(spl_root, **kwargs)
     assert "decoding" not in capsys.readouterr().err
     for i in range(len(first)):

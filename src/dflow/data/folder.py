@@ -234,12 +234,12 @@ def _decode(path: Path, flags: int, what: str, formats: tuple[str, ...]) -> np.n
     return image
 
 
-def _read_rgb(path: Path) -> np.ndarray:
+def read_rgb(path: Path) -> np.ndarray:
     """(H, W, 3) uint8 RGB at the file's own size."""
     return cv2.cvtColor(_decode(path, cv2.IMREAD_COLOR, "frame", ("PNG", "JPEG")), cv2.COLOR_BGR2RGB)
 
 
-def _read_mask(path: Path) -> np.ndarray:
+def read_mask(path: Path) -> np.ndarray:
     """(H, W) uint8 at the file's own size; refuses anything that is not a one-channel 8-bit mask."""
     # PNG only: JPEG's compression noise would turn background pixels near edges into target
     label = _decode(path, cv2.IMREAD_UNCHANGED, "label", ("PNG",))
@@ -259,7 +259,7 @@ def _read_mask(path: Path) -> np.ndarray:
 def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray, bool]:
     """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label is soft: it holds
     values beside 0 and 255, or 0 and 1, as an anti-aliased mask does)."""
-    rgb, mask = _read_rgb(frame), _read_mask(label)
+    rgb, mask = read_rgb(frame), read_mask(label)
     soft = not any(set(np.unique(mask).tolist()) <= allowed for allowed in MASK_VALUES)
     if rgb.shape[:2] != mask.shape:
         raise BadSampleError(
@@ -275,7 +275,7 @@ def _decode_frame(
     """-> (RGB, mask, soft, exact mask) as `_decode_pair`, a mask zeros where its label is None."""
     no_label = np.zeros((height, width), bool)
     if label is None:
-        return _resize(_read_rgb(frame), width, height, cv2.INTER_AREA), no_label, False, no_label
+        return _resize(read_rgb(frame), width, height, cv2.INTER_AREA), no_label, False, no_label
     rgb, mask, soft = _decode_pair(frame, label, width, height)
     return rgb, mask, soft, no_label if exact is None else _decode_pair(frame, exact, width, height)[1]
 

@@ -19,10 +19,10 @@ from dflow.data.clips import BadSampleError
 from dflow.data.datamodule import no_clip_error, training_clip_len
 from dflow.data.folder import (
     MASK_VALUES,
-    _read_mask,
-    _read_rgb,
     list_frames,
     natural_key,
+    read_mask,
+    read_rgb,
     refuse_shared_stems,
     split_sequences,
 )
@@ -132,7 +132,7 @@ def _check_files(report: SequenceReport, frames: list[Path], labels: dict[str, P
     resized: list[str] = []
     for frame in frames:
         try:
-            image = _read_rgb(frame)
+            image = read_rgb(frame)
         except BadSampleError as err:
             report.problems.append(str(err))
             continue
@@ -142,7 +142,7 @@ def _check_files(report: SequenceReport, frames: list[Path], labels: dict[str, P
             continue
         report.labelled += 1
         try:
-            label = _read_mask(label_path)
+            label = read_mask(label_path)
         except BadSampleError as err:
             report.problems.append(str(err))
             continue
