@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 
 import cv2
 import numpy as np
@@ -494,3 +495,19 @@ def test_report_refuses_runs_of_two_data_sets_in_one_table_unless_asked(tmp_path
     with pytest.raises(ReportError, match="2 data sets .*seed0.*seed1.*--allow-other-data"):
         report(tmp_path / "sweep")
     assert len(report(tmp_path / "sweep", allow_other_data=True)["rows"]) == 3
+
+
+def test_eval_warns_when_a_run_was_trained_at_another_size_or_on_other_labels(tmp_path, caplog):
+    """A run scored with other data settings on purpose: each setting that differs is named, the
+    labels scored against among them (SPL's label folder, SMD's label kind)."""
+    from dflow.eval import check_run_data
+
+    (tmp_path / ".hydra").mkdir()
+    trained = {"name": "spl", "width": 64, "height": 48, "clip_len": 4, "label_dir": "labels"}
+    (tmp_path / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"data": trained}))
+    with caplog.at_level(logging.WARNING):
+        check_run_data(tmp_path, {**trained, "width": 32, "label_dir": "exact"}, allow_other_data=True)
+    assert "data.width=64 (here 32), data.label_dir=labels (here exact)" in caplog.text
+    caplog.clear()
+    check_run_data(tmp_path, trained, allow_other_data=True)
+    assert "was trained with" not in caplog.text

@@ -85,7 +85,7 @@ def find_runs(folder: str | Path) -> list[tuple[Path, Path]]:
 
 def check_run_data(run_dir: Path, data: dict[str, Any], allow_other_data: bool = False) -> None:
     """Refuse a run trained on other data than it is asked to be scored on, unless that is asked for
-    (`allow_other_data`); warn when its data settings (size, clip length) differ."""
+    (`allow_other_data`); warn when its data settings (size, clip length, labels) differ."""
     trained = run_data_config(run_dir)
     if trained and not allow_other_data:
         ran, here = data_identity(resolved_run_data(run_dir)), data_identity(data)
@@ -94,7 +94,8 @@ def check_run_data(run_dir: Path, data: dict[str, Any], allow_other_data: bool =
                 f"{run_dir} was trained on {ran}, and this evaluation scores {here}: give the run's data "
                 "(data=..., data.root=...), or allow_other_data=true to score it on other data on purpose"
             )
-    differ = [k for k in ("name", "width", "height", "clip_len") if k in trained and trained[k] != data.get(k)]
+    settings = ("name", "width", "height", "clip_len", "label", "label_dir")
+    differ = [k for k in settings if k in trained and trained[k] != data.get(k)]
     if differ:
         shown = ", ".join(f"data.{k}={trained[k]} (here {data.get(k)})" for k in differ)
         log.warning("%s was trained with %s; pass the same overrides to dflow.eval to match", run_dir, shown)
