@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from dflow.deploy import native
+from dflow.deploy.contract import ExportError
 from dflow.deploy.native import NativeError, synthetic_camera
 from dflow.deploy.onnx import export_onnx, read_metadata, write_metadata
 from dflow.deploy.runtimes import save_ir
@@ -100,6 +101,9 @@ def test_bf16_runs_as_the_segmenters_bf16_where_the_cpu_has_it(runtime, tmp_path
     if "BF16" not in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"):
         said = refused(build, models["dflow_cpu"], tmp_path, frames=frames, precision="bf16")
         assert "native bf16" in said and "run fp32" in said
+        with pytest.raises(ExportError) as python_side:  # the Python twin refuses it in the same words
+            python(models["dflow_cpu"], frames, "rgb", precision="bf16")
+        assert str(python_side.value) in said
         return
     got = cpp(build, models["dflow_cpu"], frames, "rgb", tmp_path, precision="bf16")
     masks, probs = python(models["dflow_cpu"], frames, "rgb", precision="bf16")

@@ -45,6 +45,8 @@ def compile_openvino(path: Path, *, threads: int | None = None, precision: str =
 
     check_contract(path, meta, shapes(model.inputs), shapes(model.outputs))
     runs = "int8" if meta.get("precision") == "int8" else precision  # an int8 file runs int8
+    if runs == "bf16" and "BF16" not in core.get_property("CPU", "OPTIMIZATION_CAPABILITIES"):
+        raise ExportError("precision bf16 needs a CPU with native bf16 (AMX or AVX512-BF16), which CPU lacks; run fp32")
     # OpenVINO's low-precision pass fails on a stateful int8 graph: an int8 file feeds its state back
     stateful = meta["mode"] == "streaming" and bool(meta["state"]) and runs != "int8"
     if stateful:
