@@ -17,6 +17,7 @@ import torch
 
 from dflow import Segmenter
 from dflow.deploy.onnx import export_onnx, read_metadata
+from dflow.deploy.runtimes import verify
 from dflow.errors import DataError
 from dflow.evaluation.engines import EngineError, parse_engine
 from dflow.models import build_model
@@ -32,15 +33,25 @@ def dflow_net():
     return build_model("dflow", colours=["rgb", "yuv"], hidden_channels=[6, 6]).eval()
 
 
-def test_window_export_equals_the_clip_forward(tmp_path):
-    net = dflow_net()
-    export_onnx(net, tmp_path / "window.onnx", size=(W, H), mode="window", window=3)
-    session = ort.InferenceSession(str(tmp_path / "window.onnx"), providers=["CPUExecutionProvider"])
+@pytest.fixture(scope="module")
+def window_export(tmp_path_factory):
+    """(the net, its window-mode export of 3 frames), exported once for the tests below."""
+    net, path = dflow_net(), tmp_path_factory.mktemp("window") / "window.onnx"
+    export_onnx(net, path, size=(W, H), mode="window", window=3)
+    return net, path
+
+
+def test_window_export_equals_the_clip_forward(window_export):
+    net, path = window_export
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     clip = torch.rand(1, 3, 3, H, W, generator=torch.Generator().manual_seed(4))
-    (logits,) = session.run(None, {"clip": clip.numpy()})
+    (logits,) = session.run(None, {"clip": clip.numpy(), "valid": np.ones((1, 3), bool)})
+    # two frames so far: padded at the start with a frame marked not valid, which leaves no trace
+    (short,) = session.run(None, {"clip": clip.numpy(), "valid": np.array([[False, True, True]])})
     with torch.no_grad():
-        want = net(clip)
+        want, want_short = net(clip), net(clip[:, 1:])
     assert np.abs(logits - want.numpy()).max() < 1e-4
+    assert np.abs(short - want_short.numpy()).max() < 1e-4
 
 
 def test_fast_scnn_exports(tmp_path):
@@ -84,24 +95,22 @@ def test_cli_export_then_predict_gives_the_masks_of_the_checkpoint(trained, tmp_
     assert len(list((tmp_path / "pred" / "masks").glob("*.png"))) == len(images)
 
 
-def test_a_window_export_runs_in_the_segmenter_and_cannot_stream(tmp_path):
-    net = dflow_net()
-    export_onnx(net, tmp_path / "window.onnx", size=(W, H), mode="window", window=2)
-    seg = Segmenter.load(tmp_path / "window.onnx")
-    torch_seg = Segmenter(net, size=(W, H), mode="window", window=2, device="cpu")
-    assert seg.mode == "window" and seg.window == 2
+@pytest.mark.parametrize("engine", ["onnxruntime", "openvino"])
+def test_a_window_export_runs_in_the_segmenter_and_cannot_stream(window_export, engine):
+    net, path = window_export
+    seg = Segmenter.load(path, engine=engine)
+    torch_seg = Segmenter(net, size=(W, H), mode="window", window=3, device="cpu")
+    assert seg.mode == "window" and seg.window == 3
     rng = np.random.default_rng(0)
-    video = [rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in range(4)]
-    first = seg.segment(video[0])[1]
-    # one frame so far: the export's fixed window holds it twice, as PyTorch fed it twice would
-    doubled = Segmenter(net, size=(W, H), mode="window", window=2, device="cpu")
-    doubled.segment(video[0])
-    np.testing.assert_allclose(first, doubled.segment(video[0])[1], atol=1e-5)
-    torch_seg.segment(video[0])
-    for frame in video[1:]:  # full windows: the export equals PyTorch's window mode
-        np.testing.assert_allclose(seg.segment(frame)[1], torch_seg.segment(frame)[1], atol=1e-5)
+    video = [rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in range(5)]
+    for _ in range(2):  # every frame, the first two (fewer than 3 so far) too, and again after a reset
+        for frame in video:
+            np.testing.assert_allclose(seg.segment(frame)[1], torch_seg.segment(frame)[1], atol=1e-5)
+        seg.reset()
+        torch_seg.reset()
+    assert verify(net, seg.net, frames=4) < 1e-4  # its windows from one frame up
     with pytest.raises(ValueError, match="exported in window mode"):
-        Segmenter.load(tmp_path / "window.onnx", mode="streaming").segment(video[0])
+        Segmenter.load(path, mode="streaming").segment(video[0])
 
 
 def test_the_readmes_onnxruntime_loop_streams_like_pytorch(tmp_path):

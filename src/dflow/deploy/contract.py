@@ -67,7 +67,7 @@ def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], ou
         raise ExportError(f"{path}: its input is {meta['input']}; dflow prepares frames as {INPUT}")
     size = meta["size"]
     if meta["mode"] == "window":
-        want_in = {"clip": [1, meta["window"], 3, size[1], size[0]]}
+        want_in = {"clip": [1, meta["window"], 3, size[1], size[0]], "valid": [1, meta["window"]]}
     else:
         want_in = {"frame": [1, 3, size[1], size[0]]}
     want_out = {"logits": [1, 1, size[1], size[0]]}

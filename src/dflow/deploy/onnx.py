@@ -7,7 +7,9 @@ the metadata) at the start and after a cut:
     inputs   frame (1, 3, H, W) RGB in [0, 1],  state_in_0 ... state_in_{n-1}
     outputs  logits (1, 1, H, W),               state_out_0 ... state_out_{n-1}
 
-Window mode exports `clip (1, K, 3, H, W) -> logits`, K fixed; a model without a state exports
+Window mode exports `clip (1, K, 3, H, W), valid (1, K) bool -> logits`, K fixed: the state starts
+afresh at the first valid frame, so a clip of n < K frames, padded at its start and marked
+`valid` in its last n, gives what PyTorch gives those n frames. A model without a state exports
 `frame -> logits`. The `dflow` metadata entry (JSON) holds mode, size, window, threshold, state
 shapes and `input`, the preprocessing contract (`dflow.deploy.contract`).
 """
@@ -19,7 +21,7 @@ from typing import Any
 
 import torch
 from torch import Tensor, nn
-from torch.utils._pytree import tree_flatten, tree_leaves, tree_unflatten
+from torch.utils._pytree import tree_flatten, tree_leaves, tree_map, tree_unflatten
 
 from dflow.deploy.contract import INPUT, ExportError, read_metadata, write_metadata
 from dflow.models.base import SegmentationModel
@@ -44,6 +46,28 @@ class StreamingStep(nn.Module):
     def forward(self, frame: Tensor, *state: Tensor) -> tuple[Tensor, ...]:
         logits, new_state = self.net.step(frame, tree_unflatten(list(state), self.state_spec))
         return (logits, *flatten_state(new_state))
+
+
+class WindowClip(nn.Module):
+    """(clip (1, K, 3, H, W), valid (1, K) bool) -> the last frame's logits, stepped from a zero state
+    that each frame after an invalid one starts from again (the padded frames leave no trace)."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, clip: Tensor, valid: Tensor) -> Tensor:
+        state = None
+        for t, x_t in enumerate(clip.unbind(dim=1)):
+            if t:
+                state = kept(valid[:, t - 1], state)
+            logits, state = self.net.step(x_t, state)
+        return logits
+
+
+def kept(keep: Tensor, state: Any) -> Any:
+    """`state` where `keep` (B,) holds, zeros elsewhere (where, not a product: inf or nan become zeros too)."""
+    return tree_map(lambda s: torch.where(keep.view(-1, *[1] * (s.dim() - 1)), s, 0.0), state)
 
 
 class SingleFrame(nn.Module):
@@ -76,12 +100,13 @@ def _traceable(net: SegmentationModel, mode: str, window: int, height: int, widt
     frame = torch.rand(1, 3, height, width)
     if not net.recurrent:
         return SingleFrame(net), (frame,), ["frame"], ["logits"], []
-    if mode == "window":
-        return net, (torch.rand(1, window, 3, height, width),), ["clip"], ["logits"], []
     template = net.init_state(1, height, width, dtype=torch.float32)
     flat = flatten_state(template)
     if any(bool(t.any()) for t in flat):
         raise ExportError("the model's initial state is not all zeros, which the exported contract assumes")
+    if mode == "window":
+        clip, valid = torch.rand(1, window, 3, height, width), torch.ones(1, window, dtype=torch.bool)
+        return WindowClip(net), (clip, valid), ["clip", "valid"], ["logits"], []
     state = [{"input": f"state_in_{i}", "output": f"state_out_{i}", "shape": list(t.shape)} for i, t in enumerate(flat)]
     inputs, outputs = ["frame", *[s["input"] for s in state]], ["logits", *[s["output"] for s in state]]
     return StreamingStep(net, template), (frame, *[torch.rand_like(t) for t in flat]), inputs, outputs, state

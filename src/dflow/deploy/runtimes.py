@@ -95,13 +95,14 @@ class ExportedModel:
 
     def __call__(self, clip: Tensor) -> Tensor:
         """clip (1, T, 3, H, W) -> logits of its last frame. A window-mode export takes exactly
-        `window` frames: a shorter clip is padded at its start with copies of its first frame."""
+        `window` frames: a shorter clip is padded at its start with zeros marked not `valid`, which
+        the export skips, so it gives PyTorch's logits of those T frames from a fresh state."""
         clip = clip.detach().cpu().float()
         if self.meta["mode"] == "window":
-            missing = self.meta["window"] - clip.shape[1]
-            if missing > 0:
-                clip = torch.cat([clip[:, :1].expand(-1, missing, -1, -1, -1), clip], dim=1)
-            return torch.from_numpy(np.asarray(self._run({"clip": clip.numpy()})[0]))
+            missing = max(self.meta["window"] - clip.shape[1], 0)
+            clip = torch.cat([clip.new_zeros(1, missing, *clip.shape[2:]), clip], dim=1)
+            valid = np.arange(clip.shape[1])[None] >= missing
+            return torch.from_numpy(np.asarray(self._run({"clip": clip.numpy(), "valid": valid})[0]))
         if self.meta["mode"] == "single_frame":
             return torch.from_numpy(np.asarray(self._run({"frame": clip[:, -1].numpy()})[0]))
         return step_clip(self.step, clip)[0][:, -1]
@@ -209,7 +210,8 @@ def save_ir(onnx_path: str | Path, out: str | Path) -> Path:
 
 def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) -> float:
     """The largest absolute difference between PyTorch and an exported model over `frames`
-    frames, the state fed back at every step in streaming mode (logits and state both compared)."""
+    frames, the state fed back at every step in streaming mode (logits and state both compared);
+    in window mode every frame's window, the short ones at the start included."""
     from dflow.deploy.onnx import flatten_state
 
     meta = exported.meta
@@ -228,7 +230,7 @@ def verify(net: Any, exported: ExportedModel, frames: int = 8, seed: int = 0) ->
                     worst = max(worst, float(np.abs(a.numpy() - b).max()))
         else:
             k = meta["window"] if meta["mode"] == "window" else 1
-            for end in range(k, frames + 1):
-                clip = video[end - k : end, 0][None]
+            for end in range(1, frames + 1):
+                clip = video[max(end - k, 0) : end, 0][None]
                 worst = max(worst, float((net(clip) - exported(clip)).abs().max()))
     return worst
