@@ -1,8 +1,9 @@
 """Evaluate trained and eval-only models on one split: `python -m dflow.eval ckpt_path=...`.
 
 Every model is scored on the same clips with the callbacks of training's test, streamed and in
-windows, so its row compares with the others and with its run's own test. Usage and the files
-written: docs/evaluation.md#dflow-eval; the metrics: docs/evaluation.md#the-metrics.
+windows, so its row compares with the others, and its streaming scores with its run's own test
+(the window scores take a clip at every frame, `data.eval_clip_stride`, unlike training's test).
+Usage and the files written: docs/evaluation.md#dflow-eval; the metrics: docs/evaluation.md#the-metrics.
 """
 
 from __future__ import annotations
