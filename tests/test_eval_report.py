@@ -511,3 +511,20 @@ def test_eval_warns_when_a_run_was_trained_at_another_size_or_on_other_labels(tm
     caplog.clear()
     check_run_data(tmp_path, trained, allow_other_data=True)
     assert "was trained with" not in caplog.text
+
+
+def test_eval_judges_a_checkpoint_without_its_run_folder_by_the_data_it_carries(caplog):
+    """The pretrained checkpoint (SPL at 320x240, clips of 4) has no run folder: scored on SMD it is
+    refused unless asked for, and at another size it is scored with a warning naming the size."""
+    from dflow.eval import EvalError, check_run_data
+    from dflow.models.pretrained import resolve
+
+    ckpt = resolve("pretrained:context_flow_spl")
+    spl = {"name": "spl", "width": 320, "height": 240, "clip_len": 4}
+    with pytest.raises(EvalError, match="was trained on spl data, and this evaluation scores smd: give data=spl"):
+        check_run_data(ckpt.parent.parent, {**spl, "name": "smd"}, ckpt=ckpt)
+    with caplog.at_level(logging.WARNING):
+        check_run_data(ckpt.parent.parent, spl, ckpt=ckpt)
+        assert "was trained with" not in caplog.text
+        check_run_data(ckpt.parent.parent, {**spl, "width": 64, "height": 48}, ckpt=ckpt)
+    assert "data.width=320 (here 64), data.height=240 (here 48)" in caplog.text

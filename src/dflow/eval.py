@@ -63,6 +63,9 @@ COLUMNS = (
 )
 
 
+DEPLOYED = ("width", "height", "clip_len")  # the data settings a checkpoint carries besides its data set's name
+
+
 class EvalError(UserError, ValueError):
     """A mistake in what dflow.eval was asked to evaluate; the message says what to change."""
 
@@ -84,19 +87,29 @@ def find_runs(folder: str | Path) -> list[tuple[Path, Path]]:
     return found
 
 
-def check_run_data(run_dir: Path, data: dict[str, Any], allow_other_data: bool = False) -> None:
+def check_run_data(
+    run_dir: Path, data: dict[str, Any], allow_other_data: bool = False, ckpt: Path | None = None
+) -> None:
     """Refuse a run trained on other data than it is asked to be scored on, unless that is asked for
-    (`allow_other_data`); warn when its data settings (size, clip length, labels) differ."""
+    (`allow_other_data`); warn when its data settings (size, clip length, labels) differ. A
+    checkpoint without its run folder (a pretrained one) is judged by the settings it carries."""
     trained = run_data_config(run_dir)
-    if trained and not allow_other_data:
+    if not trained and ckpt is not None:
+        deploy = (read_checkpoint(ckpt).get("dflow") or {}).get("deploy") or {}
+        trained = {("name" if k == "data" else k): v for k, v in deploy.items() if k in ("data", *DEPLOYED)}
+        if "name" in trained and trained["name"] != data.get("name") and not allow_other_data:
+            raise EvalError(
+                f"{ckpt} was trained on {trained['name']} data, and this evaluation scores {data.get('name')}: give "
+                f"data={trained['name']}, or allow_other_data=true to score it on other data on purpose"
+            )
+    elif trained and not allow_other_data:
         ran, here = data_identity(resolved_run_data(run_dir)), data_identity(data)
         if ran != here:
             raise EvalError(
                 f"{run_dir} was trained on {ran}, and this evaluation scores {here}: give the run's data "
                 "(data=..., data.root=...), or allow_other_data=true to score it on other data on purpose"
             )
-    settings = ("name", "width", "height", "clip_len", "label", "label_dir")
-    differ = [k for k in settings if k in trained and trained[k] != data.get(k)]
+    differ = [k for k in ("name", *DEPLOYED, "label", "label_dir") if k in trained and trained[k] != data.get(k)]
     if differ:
         shown = ", ".join(f"data.{k}={trained[k]} (here {data.get(k)})" for k in differ)
         log.warning("%s was trained with %s; pass the same overrides to dflow.eval to match", run_dir, shown)
@@ -126,7 +139,7 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
         if not ckpt.is_file():
             raise EvalError(f"ckpt_path={ckpt} does not exist; point it at a .ckpt file of dflow.train")
         run_dir = ckpt.parent.parent
-        check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")))
+        check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")), ckpt)
         found.append((run_label(run_dir) if (run_dir / "metrics.json").is_file() else ckpt.stem, {"ckpt": ckpt}))
     for name in cfg.get("models") or []:
         found.append((str(name), {"model": model_config(str(name))}))
