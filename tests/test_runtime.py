@@ -176,7 +176,7 @@ def test_bad_frames_are_errors_naming_what_was_expected(runtime):
 
     small = np.zeros((H, W - 1, 3), np.uint8)  # the Python runtimes refuse it in the C++ runtime's words
     for python_side in (Segmenter.load(models["dflow_cpu"], engine="openvino"), Model(models["dflow_cpu"]).stream()):
-        with pytest.raises(ValueError) as refused:
+        with pytest.raises(ExportError) as refused:  # a user's error: one line from dflow predict
             python_side.segment(small)
         assert str(refused.value).split("smaller", 1)[1] == said["smaller"].split("smaller", 1)[1]
     assert "positive" in said["zero_size"]

@@ -57,7 +57,7 @@ profiler:
 images:
   _target_: dflow.callbacks.prediction_images.PredictionImages
   clips: 4
-# the learning rate of every optimiser step in TensorBoard (lr-Adam); skipped with logger=none
+# the learning rate of every optimiser step in TensorBoard (lr-Adam); skipped with ~logger
 learning_rate:
   _target_: dflow.callbacks.learning_rate.LearningRate
   logging_interval: step

@@ -1,5 +1,5 @@
 """The learning rate of every optimiser step in the loggers (TensorBoard's `lr-Adam` curve):
-Lightning's LearningRateMonitor, which a run without a logger (logger=none) skips instead of
+Lightning's LearningRateMonitor, which a run without a logger (~logger) skips instead of
 failing on. history.csv keeps the rate per epoch (`train/lr`, logged by the task)."""
 
 from __future__ import annotations

@@ -101,7 +101,7 @@ def resize_area(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     a frame smaller than the model is refused, as the C++ runtime refuses it."""
     (height, width), (model_width, model_height) = rgb.shape[:2], size
     if width < model_width or height < model_height:
-        raise ValueError(
+        raise ExportError(
             f"the frame ({width}x{height}) is smaller than the model's {model_width}x{model_height}; export the "
             "model at the camera's size or smaller (python -m dflow.export --size WxH)"
         )
