@@ -98,6 +98,10 @@ def test_the_eval_config_passes():
         (["loss=focal", "loss.alpha=2"], "loss.alpha", "<= 1"),
         (["loss.reduction=avg"], "loss.reduction", "mean, sum, none"),
         (["+loss.gama=2"], "loss.gama", "its keys: from_logits, pos_weight, reduction"),
+        (["loss=dice_focal", "loss.terms.1.alpha=2"], "loss.terms.1.alpha", "<= 1"),
+        (["loss=dice_focal", "+loss.terms.0.smoth=1"], "loss.terms.0.smoth", "did you mean loss.terms.0.smooth?"),
+        (["loss=dice_focal", "loss.terms.1.weight=-1"], "loss.terms.1.weight", "a number >= 0"),
+        (["loss=dice_focal", "~loss.terms.0.name"], "loss.terms.0", "names no loss"),
         (["data.on_bad_sample=ignore"], "data.on_bad_sample", "error, skip"),
         (["data.augment.hflip=2"], "data.augment.hflip", "[0, 1.0]"),
         (["+data.augment.hflipp=0.5"], "data.augment.hflipp", "did you mean data.augment.hflip?"),
@@ -188,6 +192,16 @@ def test_the_command_line_fails_in_one_line(tmp_path, override, says):
     lines = [line for line in result.stderr.strip().splitlines() if line.strip()]
     assert lines[-1].startswith("dflow.train: " + says), result.stderr[-2000:]
     assert not (tmp_path / "logs" / "train").exists() or not list((tmp_path / "logs" / "train").rglob("*.ckpt"))
+
+
+def test_a_combined_loss_term_with_an_unknown_name_fails_in_one_line(tmp_path):
+    """A term's loss name is checked as a plain loss's is: one line, the closest name, exit code 2."""
+    result = train_in(tmp_path, "debug=smoke", "loss=dice_focal", "loss.terms.1.name=focall")
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr and "HYDRA_FULL_ERROR" not in result.stderr
+    lines = [line for line in result.stderr.strip().splitlines() if line.strip()]
+    assert lines[-1].startswith("dflow.train: unknown loss 'focall'; known: bce, combined, dice, focal"), lines[-1]
+    assert lines[-1].endswith("Did you mean 'focal'?"), lines[-1]
 
 
 # -- random overrides ------------------------------------------------------------------------------

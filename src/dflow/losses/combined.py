@@ -14,8 +14,13 @@ from typing import Annotated, Any, Literal
 
 from torch import Tensor, nn
 
-from dflow.config.schema import NonEmpty
+from dflow.config.schema import NonEmpty, Range
 from dflow.registry import LOSSES
+
+# a term's own keys besides its loss's (dflow.training.validate checks them before any work)
+TERM_KEYS: dict[str, Any] = {"name": Annotated[str, NonEmpty()], "weight": Annotated[float, Range(0)]}
+# the keys the terms take from the combination, not from their own config
+SHARED = ("from_logits", "reduction")
 
 
 @LOSSES.register("combined")
@@ -46,7 +51,7 @@ class CombinedLoss(nn.Module):
             if weight < 0:
                 raise ValueError(f"loss.terms[{i}].weight must be >= 0; got {weight}")
             cls = LOSSES.get(name)  # an unknown name: the registry's message, with the known ones
-            known = set(inspect.signature(cls).parameters) - {"from_logits", "reduction", "self"}
+            known = set(inspect.signature(cls).parameters) - {*SHARED, "self"}
             unknown = sorted(set(term) - known)
             if unknown:
                 raise ValueError(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import yaml
@@ -32,8 +32,10 @@ def check_names(cfg: Any) -> None:
     if cell.get("name"):
         wanted.append((CELLS, cell.get("name"), "cell"))
     wanted += [(COLOURS, colour, "colour") for colour in (model.get("colours") or [])]
-    if cfg.get("loss") and cfg.loss.get("name"):
-        wanted.append((LOSSES, cfg.loss.name, "loss"))
+    loss = cfg.get("loss") or {}
+    if loss.get("name"):
+        wanted.append((LOSSES, loss["name"], "loss"))
+    wanted += [(LOSSES, term.get("name"), "loss") for term in (loss.get("terms") or []) if isinstance(term, Mapping)]
     if cfg.get("data") and cfg.data.get("name"):
         wanted.append((DATASETS, cfg.data.name, "data"))
     for registry, name, group in wanted:

@@ -181,11 +181,25 @@ def check_model(model: Mapping[str, Any], to_train: bool = False) -> None:
 
 
 def check_loss(loss: Mapping[str, Any]) -> None:
+    from dflow.losses.combined import SHARED, TERM_KEYS, CombinedLoss
     from dflow.registry import LOSSES
 
     name = loss.get("name")
-    if name in LOSSES:
-        check_section("loss", loss, Signature.of(LOSSES.get(name)), f"loss={name}", ignore=("name",))
+    if name not in LOSSES:
+        return  # check_names says what is known
+    check_section("loss", loss, Signature.of(LOSSES.get(name)), f"loss={name}", ignore=("name",))
+    if LOSSES.get(name) is not CombinedLoss:
+        return
+    for i, term in enumerate(loss.get("terms") or []):  # each a loss config of its own, as a plain loss is
+        where = f"loss.terms.{i}"
+        if "name" not in term:
+            raise ConfigError(where, "names no loss; give it name: dice, focal, bce, ...")
+        if term["name"] == "combined":
+            raise ConfigError(f"{where}.name", "a term cannot itself be combined; list its terms in loss.terms instead")
+        if term["name"] in LOSSES:  # else check_names says what is known
+            own = Signature.of(LOSSES.get(term["name"]), skip=SHARED)
+            signature = Signature({**TERM_KEYS, **own.params}, own.any_keyword)
+            check_section(where, term, signature, f"the {term['name']} term of loss={name}")
 
 
 def check_optim(optim: Mapping[str, Any]) -> None:
