@@ -34,6 +34,34 @@ def test_a_command_runs_as_its_module_does(tmp_path):
     assert usage.returncode == 0 and "--engines" in usage.stdout and "--profile" in usage.stdout
 
 
+def test_summary_reports_a_mistake_as_train_and_eval_do(tmp_path):
+    """A mistyped option, a value the model refuses, a key it does not take: one line each, exit
+    code 2 (three command lines in one process: a process start costs seconds)."""
+    cases = [["model=dflow_smal"], ["model=dflow", "model.kernel_size=4"], ["model=dflow", "+model.hidden=3"]]
+    script = (
+        "import contextlib, io, json\n"
+        "from dflow.cli import main\n"
+        f"for args in {cases!r}:\n"
+        "    err = io.StringIO()\n"
+        "    with contextlib.redirect_stderr(err):\n"
+        "        try:\n"
+        "            code = main(['summary', *args])\n"
+        "        except SystemExit as stop:\n"
+        "            code = stop.code\n"
+        "    print(json.dumps([code, err.getvalue()]))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    reports = [json.loads(line) for line in result.stdout.strip().splitlines()[-3:]]
+    says = [
+        "dflow.summary: model=dflow_smal: no such model config; did you mean dflow_small? options: ",
+        "dflow.summary: model.kernel_size: 4 is not allowed; it must be an odd integer >= 1",
+        "dflow.summary: model.hidden: model=dflow takes no such key; its keys: colours, ",
+    ]
+    for (code, stderr), line in zip(reports, says, strict=True):
+        assert code == 2 and len(stderr.strip().splitlines()) == 1 and stderr.startswith(line), stderr[-2000:]
+
+
 def test_an_unknown_command_names_the_closest(tmp_path):
     result = run_module("dflow", "trian", "model=dflow_small", cwd=tmp_path)
     assert result.returncode == 2 and "no command 'trian'; did you mean train?" in result.stderr

@@ -16,10 +16,12 @@ from rich.table import Column, Table
 from torch import nn
 
 from dflow.config import config_dir, plain
+from dflow.config.overrides import check_command_line
 from dflow.errors import user_errors
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, profile_model
 from dflow.models import build_model
 from dflow.plugins import check_names
+from dflow.training.validate import validate
 
 
 def human_count(n: float) -> str:
@@ -46,12 +48,13 @@ def module_rows(model: nn.Module, max_depth: int = 4) -> list[tuple[str, str, in
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="summary")
 def hydra_main(cfg: DictConfig) -> None:
-    model_cfg = plain(cfg.model)
-    height, width = int(cfg.data.height), int(cfg.data.width)
     with user_errors("summary"):
+        validate(cfg, "summary")
         check_names(cfg)
-    model = build_model(**model_cfg).eval()
-    params, flops = count_params(model), flops_per_frame(model, height, width)
+        model_cfg = plain(cfg.model)
+        height, width = int(cfg.data.height), int(cfg.data.width)
+        model = build_model(**model_cfg).eval()
+        params, flops = count_params(model), flops_per_frame(model, height, width)
     choice = HydraConfig.get().runtime.choices.get("model", model_cfg["name"])
 
     console = Console()
@@ -83,6 +86,7 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
+    check_command_line("summary")  # a mistyped override: one line, before Hydra's own report
     hydra_main()
 
 
