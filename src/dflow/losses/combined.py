@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 
 from torch import Tensor, nn
 
-from dflow.config.schema import NonEmpty, Range
+from dflow.config.schema import NonEmpty, Range, check_value
 from dflow.registry import LOSSES
 
 # a term's own keys besides its loss's (dflow.training.validate checks them before any work)
@@ -48,8 +48,7 @@ class CombinedLoss(nn.Module):
             if name == "combined":
                 raise ValueError(f"loss.terms[{i}] is itself combined: list its terms here instead")
             weight = float(term.pop("weight", 1.0))
-            if weight < 0:
-                raise ValueError(f"loss.terms[{i}].weight must be >= 0; got {weight}")
+            check_value(f"loss.terms.{i}.weight", weight, TERM_KEYS["weight"])
             cls = LOSSES.get(name)  # an unknown name: the registry's message, with the known ones
             known = set(inspect.signature(cls).parameters) - {*SHARED, "self"}
             unknown = sorted(set(term) - known)
