@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import logging
+import math
+
 import numpy as np
 import pytest
 import torch
+from lightning.pytorch.callbacks import Callback
 from sklearn.metrics import f1_score
+from torch.utils.data import DataLoader, TensorDataset
 
 from dflow.training.task import SegmentationTask, dice_metric
+from tests.helpers import quiet_trainer
 
 MODEL = {"name": "dflow", "colours": ["rgb"], "hidden_channels": [4]}
 LOSS = {"name": "bce"}
+COSINE = {"name": "adam", "lr": 0.1, "scheduler": "cosine"}
 
 
 def test_dice_is_pooled_over_pixels_and_equals_f1():
@@ -41,3 +48,47 @@ def test_forward_predicts_the_last_frame():
     assert logits.shape == (2, 1, 12, 16)
     per_frame, _ = task.net.forward_clip(clip)
     torch.testing.assert_close(per_frame[:, -1], logits)
+
+
+class RateAtEachStep(Callback):
+    """The optimiser's rate as each training batch begins."""
+
+    def __init__(self):
+        self.rates: list[float] = []
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        self.rates.append(trainer.optimizers[0].param_groups[0]["lr"])
+
+
+def fit_rates(task: SegmentationTask, ckpt_path: str | None = None, **limits) -> list[float]:
+    """The rate of each step of a fit over 2 batches an epoch (4 clips of 2 frames, 8x8)."""
+    clips, masks = torch.rand(4, 2, 3, 8, 8, generator=torch.Generator().manual_seed(0)), torch.ones(4, 1, 8, 8)
+    rates = RateAtEachStep()
+    trainer = quiet_trainer(rates, limit_val_batches=0, **limits)
+    trainer.fit(task, DataLoader(TensorDataset(clips, masks), batch_size=2), ckpt_path=ckpt_path)
+    return rates.rates
+
+
+def cosine_rate(lr: float, done: int, length: int) -> float:
+    return lr * (1 + math.cos(math.pi * done / length)) / 2
+
+
+def test_cosine_anneals_over_the_epochs_or_over_the_steps_that_bound_the_run():
+    by_epochs = fit_rates(SegmentationTask(MODEL, LOSS, COSINE), max_epochs=3)
+    # per epoch: 1, (1 + cos(pi/3)) / 2 = 3/4, (1 + cos(2 pi/3)) / 2 = 1/4 of the rate, each for both batches
+    assert by_epochs == pytest.approx([0.1, 0.1, 0.075, 0.075, 0.025, 0.025])
+    by_steps = fit_rates(SegmentationTask(MODEL, LOSS, COSINE), max_epochs=-1, max_steps=6)
+    # per step over 6 steps (3 epochs): (1 + cos(pi k/6)) / 2, never 0 before the end
+    halves = [1, (1 + 3**0.5 / 2) / 2, 0.75, 0.5, 0.25, (1 - 3**0.5 / 2) / 2]
+    assert by_steps == pytest.approx([0.1 * h for h in halves])
+
+
+def test_a_resumed_run_given_more_epochs_follows_the_longer_cosine(tmp_path, caplog):
+    first = SegmentationTask(MODEL, LOSS, COSINE)
+    fit_rates(first, max_epochs=2)
+    first.trainer.save_checkpoint(tmp_path / "last.ckpt")
+    with caplog.at_level(logging.WARNING, logger="dflow.training.task"):
+        rates = fit_rates(SegmentationTask(MODEL, LOSS, COSINE), str(tmp_path / "last.ckpt"), max_epochs=4)
+    # epochs 2 and 3 of a 4-epoch cosine, not the 2-epoch one's 0 and its climb back
+    assert rates == pytest.approx([cosine_rate(0.1, 2, 4)] * 2 + [cosine_rate(0.1, 3, 4)] * 2)
+    assert "anneals over 2 epochs, this run's over 4" in caplog.text

@@ -8,6 +8,7 @@ no Hydra.
 from __future__ import annotations
 
 import logging
+import math
 import random
 import warnings
 from typing import Annotated, Any, Literal
@@ -312,7 +313,7 @@ class SegmentationTask(L.LightningModule):
             # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same, so
             # that the trained weights are always a candidate for the best checkpoint
             trainer.check_val_every_n_epoch = 1
-        # this epoch's rate (the schedule steps per epoch), for the loggers and history.csv alike
+        # this epoch's rate (at its first step), for the loggers and history.csv alike
         lr = float(trainer.optimizers[0].param_groups[0]["lr"])
         self.log("train/lr", lr, on_step=False, on_epoch=True, batch_size=1)
 
@@ -387,6 +388,15 @@ class SegmentationTask(L.LightningModule):
     def test_step(self, batch, batch_idx):
         return self._shared_step(batch, "test")
 
+    def _cosine_length(self) -> tuple[int, str] | None:
+        """How many scheduler steps the cosine anneals over, and what one counts: the run's epochs,
+        or its optimiser steps where trainer.max_steps alone bounds it; None for an unbounded run."""
+        trainer = self.trainer
+        if trainer.max_epochs not in (None, -1):
+            return max(1, trainer.max_epochs), "epoch"
+        # with no epoch limit, Lightning's estimated_stepping_batches is trainer.max_steps
+        return (trainer.max_steps, "step") if trainer.max_steps > 0 else None
+
     def configure_optimizers(self):
         optim = dict(self.optim)
         name = optim.pop("name")
@@ -394,6 +404,44 @@ class SegmentationTask(L.LightningModule):
         optimizer = OPTIMIZERS[name](self.parameters(), **optim)
         if scheduler == "none":
             return optimizer
-        max_epochs = max(1, self.trainer.max_epochs or 1)
-        cosine = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max_epochs)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": cosine, "interval": "epoch"}}
+        planned = self._cosine_length()
+        if planned is None:
+            log.warning(
+                "optim.scheduler=cosine needs a run length (trainer.max_epochs or trainer.max_steps); "
+                "with neither, the rate stays at optim.lr"
+            )
+            return optimizer
+        cosine = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=planned[0])
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": cosine, "interval": planned[1]}}
+
+    def on_train_start(self) -> None:
+        """A resumed run given another length (trainer.max_epochs or max_steps raised) continues on
+        a cosine over its own length: Lightning restores the checkpoint's, which would anneal to 0
+        at the old end and climb back."""
+        configs = self.trainer.lr_scheduler_configs
+        cosine = configs[0].scheduler if configs else None
+        planned = self._cosine_length()
+        if not isinstance(cosine, torch.optim.lr_scheduler.CosineAnnealingLR) or planned is None:
+            return
+        (length, unit), done = planned, cosine.last_epoch
+        if length == cosine.T_max:
+            return
+        # the closed form at `done`: a run of this length's rate there, which the next steps recur from
+        rates = [
+            cosine.eta_min + (base - cosine.eta_min) * (1 + math.cos(math.pi * min(done, length) / length)) / 2
+            for base in cosine.base_lrs
+        ]
+        log.warning(
+            "optim.scheduler=cosine: the checkpoint's schedule anneals over %d %ss, this run's over %d; "
+            "the rate follows this run's from %s %d on (lr %.3g)",
+            cosine.T_max,
+            unit,
+            length,
+            unit,
+            done,
+            rates[0],
+        )
+        cosine.T_max = length
+        for group, rate in zip(cosine.optimizer.param_groups, rates, strict=True):
+            group["lr"] = rate
+        cosine._last_lr = rates
