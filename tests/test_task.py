@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from lightning.pytorch.callbacks import Callback
 from sklearn.metrics import f1_score
 from torch.utils.data import DataLoader, TensorDataset
@@ -92,3 +93,22 @@ def test_a_resumed_run_given_more_epochs_follows_the_longer_cosine(tmp_path, cap
     # epochs 2 and 3 of a 4-epoch cosine, not the 2-epoch one's 0 and its climb back
     assert rates == pytest.approx([cosine_rate(0.1, 2, 4)] * 2 + [cosine_rate(0.1, 3, 4)] * 2)
     assert "anneals over 2 epochs, this run's over 4" in caplog.text
+
+
+def test_last_frame_supervision_skips_the_warm_up_too():
+    """supervise=last scores a clip's last frame only where it is past the warm-up, as every does."""
+    task = SegmentationTask(MODEL, LOSS, COSINE, supervise="last", warmup=4)
+    clip, mask = torch.rand(2, 3, 3, 8, 8), torch.ones(2, 1, 8, 8)
+    # stream slots at frames 3-5 and 0-2 of their sequences: last frames 5 (>= 4) and 2 (< 4)
+    info = {"start": torch.tensor([False, True]), "first": torch.tensor([3, 0])}
+    with torch.no_grad():
+        _, _, supervised = task._train_logits((clip, mask, info))
+        assert supervised.tolist() == [[True], [False]]
+        info["labelled"] = torch.tensor([[False], [True]])  # and only where labelled
+        assert task._train_logits((clip, mask, info))[2].tolist() == [[False], [False]]
+    # window clips count from their own first frame: a 4-frame clip's last frame is frame 3
+    task.log = lambda *a, **k: None  # no trainer to log to
+    clip, mask = torch.rand(2, 4, 3, 8, 8), (torch.rand(2, 1, 8, 8) > 0.5).float()
+    for warmup, expected in ((3, F.binary_cross_entropy_with_logits(task(clip), mask)), (4, torch.tensor(0.0))):
+        task.warmup = warmup
+        torch.testing.assert_close(task.training_step((clip, mask), 0), expected)

@@ -60,6 +60,8 @@ def error_of(overrides: list[str], command: str = "train") -> ConfigError:
         ["optim=adamw"],
         ["logger=many"],
         ["callbacks=none"],
+        ["task.supervise=last", "task.warmup=7"],  # an 8-frame window clip's last frame is frame 7
+        ["task.supervise=last", "task.warmup=8", "data.train_batches=streams"],
     ],
 )
 def test_the_shipped_configs_pass(overrides):
@@ -125,6 +127,12 @@ def test_the_eval_config_passes():
         (["task.warmup=-1"], "task.warmup", "integer >= 0"),
         (["task.warmup=8"], "task.warmup", "fewer than data.train_clip_len=8"),
         (["data.train_clip_len=null", "task.warmup=4"], "task.warmup", "fewer than data.clip_len=4"),
+        (["task.supervise=last", "task.warmup=8"], "task.warmup", "fewer than data.train_clip_len=8"),
+        (
+            ["task.supervise=last", "data.train_clip_len=null", "task.warmup=4"],
+            "task.warmup",
+            "fewer than data.clip_len=4",
+        ),
         (["data.train_clip_len=0"], "data.train_clip_len", "integer >= 1"),
         (["+task.warmpu=2"], "task.warmpu", "did you mean task.warmup?"),
         (["data.train_batches=stream"], "data.train_batches", "windows, streams"),

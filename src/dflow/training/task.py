@@ -85,8 +85,8 @@ class SegmentationTask(L.LightningModule):
     """Trains any registered model on clips (B, T, 3, H, W) and scores its last-frame logits.
 
     The loss is on each clip's last frame (`supervise="last"`, the paper's one-step prediction) or
-    on every frame (`"every"`, by `forward_clip`) but each sequence's first `warmup` frames and the
-    unlabelled ones (items carry {"labelled"}; the state still runs through them). Stream batches
+    on every frame (`"every"`, by `forward_clip`), either way not on each sequence's first `warmup`
+    frames nor the unlabelled ones (items carry {"labelled"}; the state still runs through them). Stream batches
     (`data.train_batches=streams`, items with {"start", "first"}) continue their sequences: one
     batch's detached state starts the next, zeroed in the slots that start a sequence (truncated
     backpropagation through time).
@@ -197,10 +197,10 @@ class SegmentationTask(L.LightningModule):
         clip, mask = self.shrink(batch[0], batch[1])
         info = batch[2] if len(batch) > 2 else {}
         stream = "start" in info  # a stream batch: its slots continue their sequences
-        labelled = info.get("labelled")  # sparse labels: (B, T) or (B, 1), the frames that carry one
+        supervised = self._supervised(info, clip)
         if not stream and self.supervise == "last":
             # the paper's: the last frame's prediction only (a window clip ends on a labelled frame)
-            return self.last_fn(clip)[:, None], _last_mask(mask), None
+            return self.last_fn(clip)[:, None], _last_mask(mask), supervised
         if self.supervise == "every" and mask.dim() != 5:
             raise DataError(
                 "task.supervise=every needs every frame's mask, and the training items carry the last frame's "
@@ -213,16 +213,24 @@ class SegmentationTask(L.LightningModule):
             self.carried_for = (clip.shape[0], *clip.shape[-2:])
         else:
             logits, _ = self.clip_fn(clip, None)
-        if labelled is not None:
-            labelled = labelled.to(clip.device)
         if self.supervise == "last":
-            return logits[:, -1:], _last_mask(mask), labelled
+            return logits[:, -1:], _last_mask(mask), supervised
+        return logits, mask, supervised
+
+    def _supervised(self, info: dict[str, Any], clip: Tensor) -> Tensor | None:
+        """The (B, T') frames of a training batch the loss is taken on (T' = 1 with supervise=last),
+        or None for all: the labelled ones at or past the warm-up, counted from each sequence's
+        start in a stream batch and from each clip's first frame in a window one."""
         first = info.get("first", torch.zeros(clip.shape[0], dtype=torch.long))
         position = first.to(clip.device).view(-1, 1) + torch.arange(clip.shape[1], device=clip.device)
+        if self.supervise == "last":
+            position = position[:, -1:]
         supervised = position >= self.warmup if self.warmup else None
+        labelled = info.get("labelled")  # sparse labels: (B, T) or (B, 1), the frames that carry one
         if labelled is not None:
+            labelled = labelled.to(clip.device)
             supervised = labelled if supervised is None else supervised & labelled
-        return logits, mask, supervised
+        return supervised
 
     def training_step(self, batch, batch_idx):
         logits, mask, supervised = self._train_logits(batch)

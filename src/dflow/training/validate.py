@@ -115,9 +115,9 @@ def check_task(task: Mapping[str, Any], data: Mapping[str, Any]) -> None:
     # the warm-up is counted in training clips: data.train_clip_len frames where set
     key = "train_clip_len" if data.get("train_clip_len") is not None else "clip_len"
     warmup, clip_len = task.get("warmup", 0), data.get(key)
+    # a window clip's frames are at positions 0..clip_len-1 (its last, all supervise=last scores, too)
     windows = data.get("train_batches", "windows") == "windows"
-    every = task.get("supervise", "last") == "every"
-    if every and windows and is_int(warmup) and is_int(clip_len) and warmup >= clip_len:
+    if windows and is_int(warmup) and is_int(clip_len) and warmup >= clip_len:
         raise bad_value(
             "task.warmup",
             warmup,
