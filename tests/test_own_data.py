@@ -79,6 +79,59 @@ def test_import_overwrites_nothing_and_names_a_source_it_cannot_read(tmp_path, c
     assert not (tmp_path / "root" / "broken").exists() or not any((tmp_path / "root" / "broken").rglob("*.png"))
 
 
+def write_shots(folder, images=None) -> dict[str, int]:
+    """A folder a camera tool writes: shot.png, shot (2).png, shot (3).png, a stray extra.bmp and a
+    folder named like a frame; each image flat in its own grey (or one of `images`, in that order).
+    Returns {file name: grey}."""
+    folder.mkdir(parents=True)
+    greys = {"shot.png": 10, "shot (2).png": 60, "shot (3).png": 110, "extra.bmp": 160}
+    for index, (name, grey) in enumerate(greys.items()):
+        image = np.full((24, 32, 3), grey, np.uint8) if images is None else cv2.imread(str(images[index]))
+        assert cv2.imwrite(str(folder / name), image)
+    (folder / "more.png").mkdir()  # not a frame: the loader lists files only
+    return greys
+
+
+def test_import_and_the_loader_read_an_image_folder_in_one_order(tmp_path, capsys):
+    """Natural order by stem, as the loader lists frames: shot before shot (2), shot (3) (by name,
+    "shot (" sorts before "shot."); the .bmp the loader leaves out is imported, in its place."""
+    from dflow.data.folder import list_frames
+
+    greys = write_shots(tmp_path / "camera")
+    code, result, _ = data(capsys, "import", str(tmp_path / "camera"), "--out", str(tmp_path / "root" / "m1"))
+    frames = sorted((tmp_path / "root" / "m1" / "frames").iterdir())
+    imported = [int(cv2.imread(str(p))[0, 0, 0]) for p in frames]
+    assert code == 0 and result["frames"] == 4
+    assert imported == [greys[n] for n in ("extra.bmp", "shot.png", "shot (2).png", "shot (3).png")]
+    loader = [greys[p.name] for p in list_frames(tmp_path / "camera")]
+    assert [g for g in imported if g != greys["extra.bmp"]] == loader
+
+
+def test_draft_labels_are_for_the_frames_the_loader_reads(trained, tmp_path, capsys):
+    """predict --as-labels over a frames/ folder that also holds a .bmp: labels for the loader's
+    frames only (a label without a frame would stop training), the .bmp named on stderr, and each
+    label the mask of the model streamed over the loader's frames in the loader's order."""
+    from dflow import Segmenter
+    from dflow.data.folder import find_sequences, list_frames
+    from dflow.predict import main as predict_main
+
+    base, ckpt, frame_paths = trained
+    frames_dir = tmp_path / "root" / "seq" / "frames"
+    write_shots(frames_dir, frame_paths)
+    assert predict_main([str(ckpt), str(frames_dir), "--as-labels", "--device", "cpu"]) == 0
+    err = capsys.readouterr().err
+    assert (
+        "skips 1 image(s)" in err and "extra.bmp" in err and not (frames_dir.parent / "labels" / "extra.png").exists()
+    )
+    (sequence,) = find_sequences(tmp_path / "root").values()  # the loader refuses a label without a frame
+    loader = list_frames(frames_dir)
+    assert [p.stem for p in sequence.frames] == [p.stem for p in loader] and all(sequence.labels)
+    segmenter = Segmenter.from_checkpoint(ckpt, colour_order="bgr", device="cpu")
+    for frame, label in zip(loader, sequence.labels, strict=True):
+        expected = segmenter.segment(cv2.imread(str(frame)))[0]
+        np.testing.assert_array_equal(cv2.imread(str(label), cv2.IMREAD_GRAYSCALE) > 127, expected)
+
+
 def make_sequence(folder, n: int, size=(32, 24), label_size=None, value: int = 255, unlabelled: int = 0):
     (folder / "frames").mkdir(parents=True)
     (folder / "labels").mkdir()

@@ -14,7 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dflow.data.sources import open_source, parse_size
+from dflow.data.folder import FRAME_SUFFIXES, list_frames
+from dflow.data.sources import IMAGE_SUFFIXES, open_source, parse_size
 from dflow.errors import UserError, user_errors
 
 
@@ -80,6 +81,23 @@ def output_folders(args: argparse.Namespace) -> tuple[Path, Path]:
     return out, mask_dir
 
 
+def source_suffixes(args: argparse.Namespace) -> tuple[str, ...]:
+    """The image suffixes an image folder is read with: for draft labels only the loader's frames,
+    since a label without a frame it reads stops training; the others skipped in a one-line note."""
+    folder = Path(args.source).expanduser()
+    if not (args.as_labels and folder.is_dir()):
+        return IMAGE_SUFFIXES
+    skipped = [p.name for p in list_frames(folder, IMAGE_SUFFIXES) if p.suffix.lower() not in FRAME_SUFFIXES]
+    if skipped:
+        shown = ", ".join(skipped[:5]) + (", ..." if len(skipped) > 5 else "")
+        print(
+            f"dflow.predict: --as-labels skips {len(skipped)} image(s) in {folder} that training does not read "
+            f"({shown}); save them as .png to label them",
+            file=sys.stderr,
+        )
+    return FRAME_SUFFIXES
+
+
 def predict(args: argparse.Namespace) -> dict:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -90,7 +108,7 @@ def predict(args: argparse.Namespace) -> dict:
     options = {"size": parse_size(args.size), "window": args.window, "mode": args.mode, "device": args.device}
     options.update(precision=args.precision, engine=args.engine, threads=args.threads, fold=args.fold)
     segmenter = Segmenter.load(args.checkpoint, colour_order="bgr", **options)
-    frames, count, fps = open_source(str(args.source))
+    frames, count, fps = open_source(str(args.source), source_suffixes(args))
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
 

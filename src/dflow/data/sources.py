@@ -11,29 +11,29 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dflow.data.folder import natural_key
+from dflow.data.folder import list_frames
 from dflow.errors import UserError
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 class SourceError(UserError, ValueError):
     """A frame source or size that cannot be read; the message names it and what would fix it."""
 
 
-def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | None, float]:
+def open_source(
+    source: str, suffixes: tuple[str, ...] = IMAGE_SUFFIXES
+) -> tuple[Iterator[tuple[str, np.ndarray]], int | None, float]:
     """(frames as (name, BGR uint8 image), frame count or None, frames per second) of a video file,
-    an image folder or a camera index."""
+    an image folder (its files with one of `suffixes`, in the loader's order) or a camera index."""
     path = Path(source).expanduser()
     if source.isdigit() and not path.exists():
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message says it, once
         return _capture(cv2.VideoCapture(int(source)), f"camera {source}")
     if path.is_dir():
-        images = sorted(
-            (p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: natural_key(p.name)
-        )
+        images = list_frames(path, suffixes)  # the loader's listing: the state streams its frames in its order
         if not images:
-            raise SourceError(f"{path} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))}); give a folder of frames")
+            raise SourceError(f"{path} holds no images ({', '.join(sorted(suffixes))}); give a folder of frames")
         return _images(images), len(images), 30.0
     if path.is_file():
         return _capture(cv2.VideoCapture(str(path)), str(path))
