@@ -237,3 +237,19 @@ def test_models_are_config_names_or_hydra_overrides(tmp_path, compose_config):
     assert printed["models"][spec]["params"] == sum(p.numel() for p in expected.parameters())
     with pytest.raises(ConfigError, match="convlstm"):  # a cell that does not exist: the known ones named
         model_from_spec("model=dflow cell=gru")
+
+
+def test_a_pretrained_model_is_benched_as_its_checkpoint():
+    """--models pretrained:<name> takes the trained network that predict, export and eval load from
+    that checkpoint (dflow.models.checkpoint), not a config name of that spelling."""
+    from dflow.deploy.specs import model_from_spec
+    from dflow.models.checkpoint import net_from_checkpoint, resolve
+
+    spec = "pretrained:context_flow_spl"
+    benched = model_from_spec(spec)
+    loaded = net_from_checkpoint(resolve(spec))[0]
+    assert type(benched) is type(loaded)
+    expected = loaded.state_dict()
+    assert benched.state_dict().keys() == expected.keys()
+    for name, tensor in benched.state_dict().items():
+        assert torch.equal(tensor, expected[name]), name

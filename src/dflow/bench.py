@@ -387,7 +387,8 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--models",
         default=",".join(DEFAULT_MODELS),
-        help="comma-separated: config names, checkpoints (.ckpt), or Hydra overrides ('model=dflow cell=convlstm')",
+        help="comma-separated: config names, checkpoints (.ckpt or pretrained:<name>), or Hydra overrides "
+        "('model=dflow cell=convlstm')",
     )
     parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
     parser.add_argument("--frames", type=int, default=10, help="timed frames per run and round")

@@ -1,9 +1,9 @@
-"""The model argument of predict, export and bench, read one way: a dflow.train checkpoint (its
-trained weights); space-separated Hydra overrides of the training config ("model=dflow
-cell=convlstm"), the model they compose freshly initialised (seeded by `seed`) at the composed
-data size; or, for bench, a model config name (conf/model/<name>.yaml, a plugin's too). An
-overrides model is untrained: for timing, or trying a runtime or an export contract on the robot
-before a model is trained, never for masks that mean anything.
+"""The model argument of predict, export and bench, read one way: a dflow.train checkpoint or
+`pretrained:<name>` (its trained weights); space-separated Hydra overrides of the training config
+("model=dflow cell=convlstm"), the model they compose freshly initialised (seeded by `seed`) at
+the composed data size; or, for bench, a model config name (conf/model/<name>.yaml, a plugin's
+too). An overrides model is untrained: for timing, or trying a runtime or an export contract on
+the robot before a model is trained, never for masks that mean anything.
 """
 
 from __future__ import annotations
@@ -83,9 +83,9 @@ def model_from_config(name: str) -> SegmentationModel:
 
 def model_from_spec(spec: str) -> SegmentationModel:
     """Any of the three (see the module docstring), as dflow.bench times it."""
-    if spec.endswith(".ckpt"):
-        from dflow.models.checkpoint import net_from_checkpoint
+    from dflow.models.checkpoint import PREFIX, net_from_checkpoint
 
+    if spec.endswith(".ckpt") or spec.startswith(PREFIX):  # pretrained:<name> goes wherever a checkpoint does
         return net_from_checkpoint(spec)[0]  # a missing, damaged or foreign file: one line that says so
     if is_overrides(spec):
         return model_from_overrides(spec)[0]
