@@ -253,3 +253,35 @@ def test_the_same_seed_trains_the_same_weights(tmp_path):
     assert first.keys() == again.keys()
     assert all(torch.equal(first[k], again[k]) for k in first)
     assert any(not torch.equal(first[k], other[k]) for k in first)
+
+
+@pytest.mark.parametrize(
+    ("monitor", "best", "logged", "score"),
+    [
+        # the kept checkpoint's epoch scored 0.8, the last validation 0.6: a sweep scores 0.8
+        ("val/dice_stream", 0.8, {"val/dice_stream": 0.6, "val/dice": 0.7}, 0.8),
+        # a resumed run with nothing left to train has no best score: the last validation's
+        ("val/dice_stream", None, {"val/dice_stream": 0.6, "val/dice": 0.7}, 0.6),
+        # nothing streams (callbacks.streaming left out), the checkpoint chosen by window Dice
+        ("val/dice", 0.75, {"val/dice": 0.7}, 0.75),
+        (None, None, {"val/dice": 0.7}, 0.7),
+    ],
+)
+def test_a_sweep_scores_the_epoch_whose_checkpoint_it_keeps(monkeypatch, monitor, best, logged, score):
+    """What hydra_main hands a sweeper (Optuna maximises it), from the metrics dflow.train writes
+    after a fit (test=false, as in a search): a hand-built trainer whose checkpoint callback holds
+    the best validation's score."""
+    from types import SimpleNamespace
+
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    import dflow.train as train_module
+
+    chooser = ModelCheckpoint(monitor=monitor, mode="max")
+    chooser.best_model_score = None if best is None else torch.tensor(best)
+    callback_metrics = {k: torch.tensor(v) for k, v in logged.items()}
+    trainer = SimpleNamespace(callback_metrics=callback_metrics, checkpoint_callbacks=[chooser], fast_dev_run=False)
+    plan = SimpleNamespace(trainer=trainer, callbacks=[], task=SimpleNamespace(on_nonfinite="raise"))
+    metrics = train_module.tested(plan, test=False)
+    monkeypatch.setattr(train_module, "train", lambda cfg: metrics)
+    assert train_module.hydra_main.__wrapped__(None) == pytest.approx(score)

@@ -1,8 +1,8 @@
 """Train a segmentation model: `python -m dflow.train model=dflow_small data=spl loss=focal`.
 
 Validate, plan (`dflow.training.plan`), fit, test the best checkpoint, write `metrics.json`.
-Returns the streaming val Dice, so sweepers optimise what deployment sees. Lightning is imported
-only after the config passed its checks, so a mistake fails fast.
+Returns the best epoch's streaming val Dice, so sweepers optimise what deployment sees. Lightning
+is imported only after the config passed its checks, so a mistake fails fast.
 """
 
 from __future__ import annotations
@@ -75,17 +75,18 @@ def tested(plan, test: bool) -> dict[str, float]:
     trainer, callbacks = plan.trainer, plan.callbacks
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     metrics.update(callback_metrics(callbacks))
+    chooser = next((cb for cb in trainer.checkpoint_callbacks if cb.monitor), None)
+    # None when a resumed run had nothing left to train; kept with test=false too, as sweeps score it
+    if chooser is not None and chooser.best_model_score is not None:
+        # named after what chose it: best_val_dice_stream by default
+        metrics[f"best_{chooser.monitor.replace('/', '_')}"] = float(chooser.best_model_score)
     if test and not trainer.fast_dev_run:
-        chooser = next((cb for cb in trainer.checkpoint_callbacks if cb.monitor), None)
         best = chooser.best_model_path if chooser is not None else ""
         trainer.test(plan.task, datamodule=plan.datamodule, ckpt_path=best or None, weights_only=True)
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
         metrics.update(callback_metrics(callbacks))
         if best:
             metrics["best_checkpoint"] = best  # type: ignore[assignment]
-            if chooser.best_model_score is not None:  # None when a resumed run had nothing left to train
-                # named after what chose it: best_val_dice_stream by default
-                metrics[f"best_{chooser.monitor.replace('/', '_')}"] = float(chooser.best_model_score)
     if plan.task.on_nonfinite == "skip":
         metrics["train/skipped_steps"] = float(plan.task.skipped_steps)
     return metrics
@@ -103,7 +104,19 @@ def hydra_main(cfg: DictConfig) -> float | None:
             # counts a NaN objective as a failed trial)
             log.error("dflow.train: %s", err)
             return float("nan")
-    return metrics.get("val/dice_stream", metrics.get("val/dice"))
+    return sweep_score(metrics)
+
+
+def sweep_score(metrics: dict[str, float]) -> float | None:
+    """What a sweep or search maximises: the streaming val Dice (window Dice where nothing streams)
+    of the epoch whose checkpoint was kept where it chose by it, else of the last validation."""
+    for key in ("val/dice_stream", "val/dice"):
+        best = metrics.get(f"best_{key.replace('/', '_')}")
+        if best is not None:
+            return best
+        if key in metrics:
+            return metrics[key]
+    return None
 
 
 def in_multirun() -> bool:
