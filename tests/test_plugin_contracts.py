@@ -57,6 +57,22 @@ def test_a_plugin_model_without_the_contract_is_refused():
         assert "model 'contract_probe'" in message and "dflow.models.SegmentationModel" in message
 
 
+def test_a_plugin_cell_that_is_not_a_recurrent_cell_class_is_refused():
+    """docs/plugins.md: a cell subclasses RecurrentCell (its step, state and contract check); a
+    plain module or a function that builds a cell is refused, as a model's builder is."""
+
+    class PlainCell(nn.Module):
+        def forward(self, x, state=None):
+            return x, state
+
+    def builder(**kwargs):
+        return PlainCell()
+
+    for obj in (PlainCell, builder):
+        message = refused("cell", obj)
+        assert "cell 'contract_probe'" in message and "subclasses dflow.cells.RecurrentCell" in message
+
+
 def test_a_plugin_data_set_without_the_contract_is_refused():
     class Frames(torch.utils.data.Dataset):
         pass

@@ -144,8 +144,8 @@ def _check_kinds(plugin: Plugin) -> None:
     for kind, name in plugin.items:
         obj = registries[kind].held()[name]
         what = getattr(obj, "__qualname__", None) or repr(obj)
-        if kind == "cell" and inspect.isclass(obj) and not issubclass(obj, RecurrentCell):
-            raise PluginError(f"cell '{name}' ({what}) must subclass dflow.cells.RecurrentCell")
+        if kind == "cell" and not (inspect.isclass(obj) and issubclass(obj, RecurrentCell)):
+            raise PluginError(f"cell '{name}' ({what}) must be a class that subclasses dflow.cells.RecurrentCell")
         if kind == "model" and not (inspect.isclass(obj) and issubclass(obj, SegmentationModel)):
             raise PluginError(
                 f"model '{name}' ({what}) must be a class that subclasses dflow.models.SegmentationModel "
