@@ -21,6 +21,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.utils._pytree import tree_map
 
 State = tuple[Tensor, ...]
 
@@ -100,6 +101,12 @@ def step_clip(step: Callable[[Tensor, Any], tuple[Tensor, Any]], x: Tensor, stat
         y_t, state = step(x_t, state)
         outputs.append(y_t)
     return torch.stack(outputs, dim=1), state
+
+
+def kept_state(keep: Tensor, state: Any) -> Any:
+    """`state` (any tree of (B, ...) tensors) where `keep` (B,) bool holds, zeros elsewhere (where, not
+    a product: a non-finite state is zeroed too)."""
+    return tree_map(lambda s: torch.where(keep.view(-1, *[1] * (s.dim() - 1)), s, 0.0), state)
 
 
 def zeros_state(

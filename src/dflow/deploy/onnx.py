@@ -21,8 +21,9 @@ from typing import Any
 
 import torch
 from torch import Tensor, nn
-from torch.utils._pytree import tree_flatten, tree_leaves, tree_map, tree_unflatten
+from torch.utils._pytree import tree_flatten, tree_leaves, tree_unflatten
 
+from dflow.cells.base import kept_state
 from dflow.deploy.contract import INPUT, ExportError, read_metadata, write_metadata
 from dflow.models.base import SegmentationModel
 
@@ -60,14 +61,9 @@ class WindowClip(nn.Module):
         state = None
         for t, x_t in enumerate(clip.unbind(dim=1)):
             if t:
-                state = kept(valid[:, t - 1], state)
+                state = kept_state(valid[:, t - 1], state)
             logits, state = self.net.step(x_t, state)
         return logits
-
-
-def kept(keep: Tensor, state: Any) -> Any:
-    """`state` where `keep` (B,) holds, zeros elsewhere (where, not a product: inf or nan become zeros too)."""
-    return tree_map(lambda s: torch.where(keep.view(-1, *[1] * (s.dim() - 1)), s, 0.0), state)
 
 
 class SingleFrame(nn.Module):

@@ -20,7 +20,7 @@ from torch import Tensor, nn
 from torch.utils._pytree import tree_map
 from torchmetrics.segmentation import DiceScore
 
-from dflow.cells.base import channels_last_copy
+from dflow.cells.base import channels_last_copy, kept_state
 from dflow.config.schema import Note, Range, check_arguments
 from dflow.errors import DataError
 from dflow.losses import build_loss
@@ -169,8 +169,7 @@ class SegmentationTask(L.LightningModule):
         # a state from a batch of other clips' size (a new epoch at another resolution) is not continued
         if self.carried is None or bool(start.all()) or self.carried_for != (batch, height, width):
             return self.net.init_state(batch, height, width, device=clip.device, dtype=torch.float32)
-        keep = (~start.bool()).to(torch.float32)
-        return tree_map(lambda t: t * keep.view(-1, *[1] * (t.dim() - 1)).to(t.dtype), self.carried)
+        return kept_state(~start.bool(), self.carried)
 
     def shrink(self, clip: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         """The batch at 1/low_res_factor of its size in the first low_res_epochs, else as it is."""
