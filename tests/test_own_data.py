@@ -156,7 +156,7 @@ def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, ca
     (root / "splits.yaml").write_text("train: [good, resized, soft, unlabelled]\nval: [sparse]\ntest: []\n")
     code, result, printed = data(capsys, "check", str(root), "data.train_clip_len=null")  # train on 4-frame clips
     seqs = {s["name"]: s for s in result["sequences"]}
-    assert code == 1 and result["problems"] == 4
+    assert code == 1 and result["problems"] == 5  # four sequences and the empty test split
     assert seqs["good"] == {
         **seqs["good"],
         "frames": 6,
@@ -246,9 +246,23 @@ def test_check_reports_training_sequences_shorter_than_train_clip_len(tmp_path, 
     )
     code, result, printed = data(capsys, "check", str(root), "data.clip_len=2", "data.train_clip_len=8")
     assert code == 1 and f"- the root: {refused}" in printed and result["problems"] == 3
+    # val and test sequences shorter than data.clip_len: left out, their splits give no clip; the check says so
+    refused = loader_error(root, "val", "data.clip_len=3", "data.train_clip_len=null", "data.on_bad_sample=skip")
+    assert refused == f"the val split of {root} has no clip of data.clip_len=3 frames; " + (
+        "lower data.clip_len or add longer sequences"
+    )
+    code, result, printed = data(capsys, "check", str(root), "data.clip_len=3", "data.train_clip_len=null")
+    assert code == 1 and f"- the root: {refused}\n" in printed
     # data.train_clip_len=null trains on data.clip_len's clips, as the data module does
     code, result, printed = data(capsys, "check", str(root), "data.clip_len=2", "data.train_clip_len=null")
     assert code == 0 and "No problems found." in printed
+    (root / "splits.yaml").write_text("train: [long, short]\nval: [v]\ntest: []\n")  # an empty test split
+    refused = loader_error(root, "test", "data.clip_len=2", "data.train_clip_len=null")
+    assert refused == f"the test split of {root} has no clip of data.clip_len=2 frames; " + (
+        "lower data.clip_len or add longer sequences"
+    )
+    code, result, printed = data(capsys, "check", str(root), "data.clip_len=2", "data.train_clip_len=null")
+    assert code == 1 and result["problems"] == 1 and f"- the root: {refused} (a run with test=false" in printed
 
 
 def test_draft_labels_from_a_model_are_a_sequence_that_checks_clean(trained, tmp_path, capsys):

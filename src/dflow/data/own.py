@@ -169,7 +169,7 @@ def check_root(
     split_seed: int = 0,
 ) -> tuple[list[SequenceReport], list[str]]:
     """Every sequence folder under `root` with its split (splits.yaml, or the seeded split a run
-    makes), and the problems of the root as a whole (a split it cannot make, no training clip)."""
+    makes), and the problems of the root as a whole (a split it cannot make, a split with no clip)."""
     root = Path(root).expanduser()
     if not root.is_dir():
         raise DataError(f"{root} is not a folder; give the root that holds one folder per sequence")
@@ -185,16 +185,17 @@ def check_root(
         problems.append(str(err))
         splits = {}
     key, train_len = training_clip_len(clip_len, train_clip_len)
-    reaching = False  # whether a training sequence gives a training clip, as the data module needs
     for r in reports:
         r.split = next((split for split, names in splits.items() if r.name in names), "")
         if r.split == "train" and clip_len <= r.frames < train_len:
             r.problems.append(
                 f"{r.frames} frames, fewer than {key}={train_len}: it gives no training clip; lower {key} or add frames"
             )
-        reaching = reaching or (r.split == "train" and r.frames >= max(clip_len, train_len))
-    if splits and not reaching:
-        problems.append(str(no_clip_error("train", root, key, train_len)))
+    for split in splits:  # each split must give a clip, as the data module needs to build it
+        split_key, length = (key, train_len) if split == "train" else ("data.clip_len", clip_len)
+        if not any(r.split == split and r.frames >= max(clip_len, length) for r in reports):
+            skip = " (a run with test=false does not read it)" if split == "test" else ""
+            problems.append(f"{no_clip_error(split, root, split_key, length)}{skip}")
     return reports, problems
 
 
