@@ -17,7 +17,7 @@ hydra:
       alembic:                   # optuna imports it, and it logs a line per plugin it loads
         level: WARNING
   sweeper:
-    direction: maximize          # dflow.train returns val/dice_stream (val/dice without sequences)
+    direction: maximize          # dflow.train returns its best epoch's val/dice_stream (val/dice without sequences)
     study_name: spl_dflow_small
     # null: in memory, the study lives as long as the command. sqlite:///<file>.db keeps it, and the
     # same command then adds n_trials to it; give it another sampler seed, or its first random
