@@ -265,6 +265,54 @@ def test_check_reports_training_sequences_shorter_than_train_clip_len(tmp_path, 
     assert code == 1 and result["problems"] == 1 and f"- the root: {refused} (a run with test=false" in printed
 
 
+def sparse_error(root, split: str, masks: str = "last", *overrides: str) -> str | None:
+    """`loader_error`, the training clips set up as dflow.train does for task.supervise=`masks`."""
+    cfg = data_config(["data=spl", f"data.root={root}", "data.width=16", "data.height=12", *overrides])
+    module = SegmentationDataModule(**{**cfg, "cache": "memory"})
+    module.train_masks = masks
+    try:
+        module.dataset(split)
+    except (DataError, BadSampleError) as err:
+        return str(err)
+    return None
+
+
+@pytest.mark.parametrize("split", ["val", "train"])
+def test_check_and_the_loader_agree_on_the_clips_sparse_labels_give(tmp_path, capsys, split):
+    root = tmp_path / "root"
+    for name in ("a", "b", "c"):
+        make_sequence(root / name, 6, size=(16, 12))
+    (root / "splits.yaml").write_text(
+        f"{split}: [a]\n" + ("train: [b]\ntest: [c]\n" if split == "val" else "val: [b]\ntest: [c]\n")
+    )
+    for i in range(2, 6):  # a is labelled on its first two frames only
+        (root / "a" / "labels" / f"{i:04d}.png").unlink()
+    # a window ends on a labelled frame (docs/data.md, sparse labels): a 4-frame one on frame 3 at the earliest
+    refused = (
+        f"the {split} split of {root} has no clip of data.clip_len=4 frames that ends on a labelled frame; "
+        "lower data.clip_len, or label a frame at least 4 frames into a sequence"
+    )
+    overrides = ("data.clip_len=4", "data.train_clip_len=null")
+    assert sparse_error(root, split, "last", *overrides) == refused
+    code, result, printed = data(capsys, "check", str(root), *overrides, "task.supervise=last")
+    assert code == 1 and result["problems"] == 1 and f"- the root: {refused}" in printed
+    assert "labelled_mask" not in result["sequences"][0]
+    # a 2-frame window ends on frame 1, labelled
+    assert sparse_error(root, split, "last", "data.clip_len=2", "data.train_clip_len=null") is None
+    code, _, printed = data(
+        capsys, "check", str(root), "data.clip_len=2", "data.train_clip_len=null", "task.supervise=last"
+    )
+    assert code == 0 and "No problems found." in printed
+    if split == "train":  # a window that holds frame 0 or 1 trains with supervise=every, and streams keep every clip
+        for masks, more in (
+            ("every", ("task.supervise=every",)),
+            ("last", ("task.supervise=last", "data.train_batches=streams")),
+        ):
+            assert sparse_error(root, split, masks, *overrides, *more[1:]) is None
+            code, _, printed = data(capsys, "check", str(root), *overrides, *more)
+            assert code == 0 and "No problems found." in printed, printed
+
+
 def test_draft_labels_from_a_model_are_a_sequence_that_checks_clean(trained, tmp_path, capsys):
     base, ckpt, frame_paths = trained
     sequence = tmp_path / "root" / "seq1"

@@ -11,7 +11,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import cv2
@@ -136,9 +135,15 @@ def cmd_check(args, overrides: list[str]) -> dict:
     from dflow.data.own import CHECK_HEAD, check_root, check_rows
     from dflow.output.tables import markdown_table
 
-    cfg = data_config(["data=spl", f"data.root={args.root}", *overrides])
-    keys = ("label_dir", "clip_len", "train_clip_len", "val_fraction", "test_fraction", "split_seed")
-    reports, root_problems = check_root(args.root, **{k: cfg[k] for k in keys})
+    composed = compose_or_explain("train", ["data=spl", f"data.root={args.root}", *overrides])
+    cfg = plain(composed.data)
+    keys = ("label_dir", "clip_len", "train_clip_len", "val_fraction", "test_fraction", "split_seed", "clip_stride")
+    # the training clips as dflow.train sets them up (training.plan)
+    masks = "every" if (composed.get("task") or {}).get("supervise") == "every" else "last"
+    streams = cfg["train_batches"] == "streams"
+    reports, root_problems = check_root(
+        args.root, **{k: cfg[k] for k in keys}, train_masks=masks, train_streams=streams
+    )
     numeric = [False, True, True, False, False, False, True]
     print(markdown_table(CHECK_HEAD, check_rows(reports), numeric))
     problems = [f"- {r.name}: {p}" for r in reports for p in r.problems] + [f"- the root: {p}" for p in root_problems]
@@ -146,7 +151,7 @@ def cmd_check(args, overrides: list[str]) -> dict:
     return {
         "root": args.root,
         "problems": len(problems),
-        "sequences": [{**asdict(r), "sizes": sorted(r.sizes), "values": sorted(r.values)} for r in reports],
+        "sequences": [r.summary() for r in reports],
     }
 
 

@@ -177,6 +177,25 @@ def good_parts(sequence: DecodedSequence, good: np.ndarray) -> list[DecodedSeque
     return parts
 
 
+def clip_ends(
+    labelled: np.ndarray, clip_len: int, clip_stride: int = 1, masks: ClipMasks = "last", streamed: bool = False
+) -> list[int]:
+    """The last frames of a sequence's clips, its frames labelled as `labelled` (N,) bool: one every
+    clip_stride frames from the first full clip, those of them that can be scored where frames are
+    unlabelled (see ClipDataset's docstring); streamed clips are all kept."""
+    labelled = np.asarray(labelled, bool)
+    ends = range(clip_len - 1, len(labelled), clip_stride)
+    if streamed or labelled.all():
+        return list(ends)
+    if masks == "every":
+        return [end for end in ends if labelled[end - clip_len + 1 : end + 1].any()]
+    kept: list[int] = []  # labelled ends, at least clip_stride frames apart
+    for end in np.flatnonzero(labelled[clip_len - 1 :]) + clip_len - 1:
+        if not kept or end - kept[-1] >= clip_stride:
+            kept.append(int(end))
+    return kept
+
+
 def _check_clip_shape(len_key: str, clip_len: int, clip_stride: int) -> None:
     for key, value in ((len_key, clip_len), ("data.clip_stride", clip_stride)):
         if value < 1:
@@ -288,19 +307,7 @@ class ClipDataset(Dataset):
         self.sparse = self.sparse or not sequence.is_labelled.all()
 
     def _clip_ends(self, sequence: DecodedSequence) -> list[int]:
-        """The last frames of a sequence's clips: one every clip_stride frames from the first full
-        clip, those of them that can be scored where frames are unlabelled (see the class docstring)."""
-        ends = range(self.clip_len - 1, len(sequence.frames), self.clip_stride)
-        labelled = sequence.is_labelled
-        if self._streamed or labelled.all():
-            return list(ends)
-        if self._clip_masks == "every":
-            return [end for end in ends if labelled[end - self.clip_len + 1 : end + 1].any()]
-        kept: list[int] = []  # labelled ends, at least clip_stride frames apart
-        for end in np.flatnonzero(labelled[self.clip_len - 1 :]) + self.clip_len - 1:
-            if not kept or end - kept[-1] >= self.clip_stride:
-                kept.append(int(end))
-        return kept
+        return clip_ends(sequence.is_labelled, self.clip_len, self.clip_stride, self._clip_masks, self._streamed)
 
     def _build_clips(self) -> None:
         self.sparse = any(not s.is_labelled.all() for s in self.sequences)

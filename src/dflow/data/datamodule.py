@@ -11,7 +11,7 @@ import lightning as L
 from torch.utils.data import DataLoader, Sampler
 
 from dflow.config.schema import NonEmpty, Note, Range, check_arguments
-from dflow.data.clips import ClipMasks, LabelEvery
+from dflow.data.clips import ClipDataset, ClipMasks, LabelEvery
 from dflow.data.staging import read_metadata
 from dflow.data.streams import EpochOrder, StreamBatchSampler
 from dflow.errors import ConfigError, DataError
@@ -153,11 +153,30 @@ def training_clip_len(clip_len: int, train_clip_len: int | None) -> tuple[str, i
     return "data.train_clip_len", train_clip_len
 
 
-def no_clip_error(split: str, root: str | Path | None, key: str, clip_len: int) -> DataError:
-    """What stops a run on a split with no clip of `clip_len` frames, `key` being what sets that length."""
+def no_clip_error(
+    split: str, root: str | Path | None, key: str, clip_len: int, labels: ClipMasks | None = None
+) -> DataError:
+    """What stops a run on a split with no clip of `clip_len` frames, `key` being what sets that length;
+    `labels`: where frames are unlabelled, the frames a clip must label (`clip_ends`' masks)."""
+    if labels == "last":
+        return DataError(
+            f"the {split} split of {root} has no clip of {key}={clip_len} frames that ends on a labelled frame; "
+            f"lower {key}, or label a frame at least {clip_len} frames into a sequence"
+        )
+    if labels == "every":
+        return DataError(
+            f"the {split} split of {root} has no clip of {key}={clip_len} frames that holds a labelled frame; "
+            f"lower {key} or data.clip_stride, or label more frames"
+        )
     return DataError(
         f"the {split} split of {root} has no clip of {key}={clip_len} frames; lower {key} or add longer sequences"
     )
+
+
+def clip_labels(dataset: ClipDataset) -> ClipMasks | None:
+    """The frames a clip of `dataset` must label for `no_clip_error`: None where every frame is
+    labelled or every clip is kept (streams)."""
+    return None if not dataset.sparse or dataset.streamed else dataset.clip_masks
 
 
 class SegmentationDataModule(L.LightningDataModule):
@@ -258,7 +277,7 @@ class SegmentationDataModule(L.LightningDataModule):
         key, clip_len = self._set_up_training(dataset) if split == "train" else ("data.clip_len", self.clip_len)
         log.info("%s split: %d clips from %s", split, len(dataset), self.data_root)
         if len(dataset) == 0:
-            raise no_clip_error(split, self.data_root, key, clip_len)
+            raise no_clip_error(split, self.data_root, key, clip_len, clip_labels(dataset))
         return dataset
 
     def _set_up_training(self, dataset) -> tuple[str, int]:

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import itertools
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
-from dflow.data.clips import BadSampleError
+from dflow.data.clips import BadSampleError, ClipMasks, clip_ends
 from dflow.data.datamodule import no_clip_error, training_clip_len
 from dflow.data.folder import (
     MASK_VALUES,
@@ -87,6 +87,12 @@ class SequenceReport:
     sizes: set[tuple[int, int]] = field(default_factory=set)
     values: set[int] = field(default_factory=set)
     problems: list[str] = field(default_factory=list)  # each: what is wrong, and what fixes it
+    labelled_mask: list[bool] = field(default_factory=list)  # per frame, whether the loader pairs a label with it
+
+    def summary(self) -> dict[str, Any]:
+        """What `dflow data check` prints as JSON: the fields but the per-frame mask, sets as sorted lists."""
+        found = {k: v for k, v in asdict(self).items() if k != "labelled_mask"}
+        return {**found, "sizes": sorted(self.sizes), "values": sorted(self.values)}
 
 
 def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceReport:
@@ -107,6 +113,7 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
     except DataError as err:
         report.problems.append(str(err))
     labels = {p.stem: p for p in labels_dir.glob("*.png")} if labels_dir.is_dir() else {}
+    report.labelled_mask = [frame.stem in labels for frame in frames]
     _check_files(report, frames, labels)
     if not any(frame.stem in labels for frame in frames):  # some unlabelled frames are fine: streamed through
         report.problems.append(
@@ -167,9 +174,14 @@ def check_root(
     val_fraction: float = 0.2,
     test_fraction: float = 0.2,
     split_seed: int = 0,
+    clip_stride: int = 1,
+    train_masks: ClipMasks = "every",
+    train_streams: bool = False,
 ) -> tuple[list[SequenceReport], list[str]]:
     """Every sequence folder under `root` with its split (splits.yaml, or the seeded split a run
-    makes), and the problems of the root as a whole (a split it cannot make, a split with no clip)."""
+    makes), and the problems of the root as a whole (a split it cannot make, a split without a clip
+    the loader keeps: train as `train_masks` (task.supervise) and `train_streams` say, val and test
+    ending on a labelled frame)."""
     root = Path(root).expanduser()
     if not root.is_dir():
         raise DataError(f"{root} is not a folder; give the root that holds one folder per sequence")
@@ -191,11 +203,18 @@ def check_root(
             r.problems.append(
                 f"{r.frames} frames, fewer than {key}={train_len}: it gives no training clip; lower {key} or add frames"
             )
-    for split in splits:  # each split must give a clip, as the data module needs to build it
-        split_key, length = (key, train_len) if split == "train" else ("data.clip_len", clip_len)
-        if not any(r.split == split and r.frames >= max(clip_len, length) for r in reports):
+    for split, names in splits.items():
+        held = [r for r in reports if r.name in names and r.frames >= clip_len]  # shorter: a bad sample
+        # the loader's clips: training ones as task.supervise and data.train_batches say, val and test
+        # ones ending on a labelled frame
+        train = split == "train"
+        (split_key, length), masks, streamed = (
+            ((key, train_len), train_masks, train_streams) if train else (("data.clip_len", clip_len), "last", False)
+        )
+        if not any(clip_ends(r.labelled_mask, length, clip_stride, masks, streamed) for r in held):
+            sparse = not streamed and any(not all(r.labelled_mask) for r in held)
             skip = " (a run with test=false does not read it)" if split == "test" else ""
-            problems.append(f"{no_clip_error(split, root, split_key, length)}{skip}")
+            problems.append(f"{no_clip_error(split, root, split_key, length, masks if sparse else None)}{skip}")
     return reports, problems
 
 
