@@ -265,6 +265,33 @@ def test_check_reports_training_sequences_shorter_than_train_clip_len(tmp_path, 
     assert code == 1 and result["problems"] == 1 and f"- the root: {refused} (a run with test=false" in printed
 
 
+def test_check_judges_each_label_by_itself_as_the_loader_does(tmp_path, capsys, caplog):
+    root = tmp_path / "root"
+    for name in ("a", "b", "c"):
+        make_sequence(root / name, 4, size=(16, 12))
+    (root / "splits.yaml").write_text("train: [a]\nval: [b]\ntest: [c]\n")
+    mask = np.zeros((12, 16), np.uint8)
+    mask[6:] = 1
+    cv2.imwrite(str(root / "a" / "labels" / "0000.png"), mask)  # 0 and 1 here, 0 and 255 in the others: both masks
+    overrides = ("data.clip_len=2", "data.train_clip_len=null")
+    with caplog.at_level("WARNING"):
+        assert loader_error(root, "train", *overrides) is None
+    assert "values beside" not in caplog.text
+    code, result, printed = data(capsys, "check", str(root), *overrides)
+    assert code == 0 and "No problems found." in printed and result["sequences"][0]["values"] == [0, 1, 255]
+    cv2.imwrite(str(root / "a" / "labels" / "0002.png"), mask * 128)  # soft: the loader warns, naming it
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        assert loader_error(root, "train", *overrides) is None
+    soft = root / "a" / "labels" / "0002.png"
+    assert f"1 label(s) hold values beside 0 and 255 (or 0 and 1), the first {soft}" in caplog.text
+    code, result, _ = data(capsys, "check", str(root), *overrides)
+    assert code == 1 and result["sequences"][0]["problems"] == [
+        f"1 label(s) hold values beside 0 and 255 (or 0 and 1), the first {soft} (the values 0, 128); any nonzero "
+        "value is read as target, so save the masks without anti-aliasing"
+    ]
+
+
 def sparse_error(root, split: str, masks: str = "last", *overrides: str) -> str | None:
     """`loader_error`, the training clips set up as dflow.train does for task.supervise=`masks`."""
     cfg = data_config(["data=spl", f"data.root={root}", "data.width=16", "data.height=12", *overrides])

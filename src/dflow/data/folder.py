@@ -256,11 +256,17 @@ def read_mask(path: Path) -> np.ndarray:
     return label
 
 
+def is_soft(values: set[int]) -> bool:
+    """Whether a label holding `values` is soft: values beside 0 and 255, or 0 and 1, as an
+    anti-aliased mask holds (each label by itself: one may hold 0 and 1, another 0 and 255)."""
+    return not any(values <= allowed for allowed in MASK_VALUES)
+
+
 def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray, bool]:
     """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label is soft: it holds
     values beside 0 and 255, or 0 and 1, as an anti-aliased mask does)."""
     rgb, mask = read_rgb(frame), read_mask(label)
-    soft = not any(set(np.unique(mask).tolist()) <= allowed for allowed in MASK_VALUES)
+    soft = is_soft(set(np.unique(mask).tolist()))
     if rgb.shape[:2] != mask.shape:
         raise BadSampleError(
             f"label {label} is {mask.shape[1]}x{mask.shape[0]} but its frame {frame} is "

@@ -18,7 +18,7 @@ import numpy as np
 from dflow.data.clips import BadSampleError, ClipMasks, clip_ends
 from dflow.data.datamodule import no_clip_error, training_clip_len
 from dflow.data.folder import (
-    MASK_VALUES,
+    is_soft,
     list_frames,
     natural_key,
     read_mask,
@@ -123,12 +123,6 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
     orphans = sorted(set(labels) - {p.stem for p in frames})
     if orphans:
         report.problems.append(f"{len(orphans)} label(s) without a frame (first: {orphans[0]}.png): remove them")
-    if report.values and not any(report.values <= allowed for allowed in MASK_VALUES):
-        shown = ", ".join(str(v) for v in sorted(report.values)[:6]) + (", ..." if len(report.values) > 6 else "")
-        report.problems.append(
-            f"labels hold the values {shown}: a mask holds 0 and 255 (or 0 and 1); any nonzero value is read as "
-            "target, so save the masks without anti-aliasing"
-        )
     if report.frames < clip_len:
         report.problems.append(f"{report.frames} frames, fewer than data.clip_len={clip_len}: it gives no clip")
     return report
@@ -137,6 +131,7 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
 def _check_files(report: SequenceReport, frames: list[Path], labels: dict[str, Path]) -> None:
     """Decode every frame and label as the loader does: their sizes, label values and the files it refuses."""
     resized: list[str] = []
+    soft: list[tuple[Path, list[int]]] = []  # the labels the loader warns of, with their values
     for frame in frames:
         try:
             image = read_rgb(frame)
@@ -157,7 +152,17 @@ def _check_files(report: SequenceReport, frames: list[Path], labels: dict[str, P
             resized.append(
                 f"{label_path} is {label.shape[1]}x{label.shape[0]}, its frame {image.shape[1]}x{image.shape[0]}"
             )
-        report.values.update(int(v) for v in np.unique(label))
+        values = {int(v) for v in np.unique(label)}
+        report.values.update(values)
+        if is_soft(values):
+            soft.append((label_path, sorted(values)))
+    if soft:
+        (first, values), more = soft[0], ", ..." if len(soft[0][1]) > 6 else ""
+        report.problems.append(
+            f"{len(soft)} label(s) hold values beside 0 and 255 (or 0 and 1), the first {first} (the values "
+            f"{', '.join(map(str, values[:6]))}{more}); any nonzero value is read as target, so save the masks "
+            "without anti-aliasing"
+        )
     if resized:
         report.problems.append(
             f"{len(resized)} label(s) of another size than their frames (first: {resized[0]}): save each label at "
