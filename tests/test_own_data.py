@@ -15,7 +15,7 @@ from dflow.data.__main__ import data_config
 from dflow.data.__main__ import main as data_main
 from dflow.data.clips import BadSampleError
 from dflow.data.datamodule import SegmentationDataModule
-from dflow.errors import DataError
+from dflow.errors import ConfigError, DataError
 from tests.conftest import run_module
 
 
@@ -376,3 +376,20 @@ def test_a_run_on_a_root_without_the_data_set_stops_in_one_line(tmp_path):
     line = result.stderr.strip().splitlines()[-1]
     assert f"data.root={tmp_path / 'mine'} holds no spl data set" in line and "seq/ (images/)" in line, line
     assert not (tmp_path / "cache").exists()
+
+
+def test_too_few_stream_clips_name_the_key_that_sets_their_length(tmp_path):
+    root = tmp_path / "root"
+    for name in ("a", "b", "c", "v", "t"):
+        make_sequence(root / name, 6, size=(16, 12))
+    (root / "splits.yaml").write_text("train: [a, b, c]\nval: [v]\ntest: [t]\n")
+
+    def train_loader(train_clip_len: int):
+        cfg = data_config(["data=spl", f"data.root={root}", "data.width=16", "data.height=12", "data.clip_len=2"])
+        overrides = {"train_clip_len": train_clip_len, "train_batches": "streams", "batch_size": 4, "num_workers": 0}
+        return SegmentationDataModule(**{**cfg, **overrides, "cache": "memory"}).train_dataloader()
+
+    # stream clips are data.train_clip_len long: 3 of 4 frames, fewer than 4 slots; lowering it gives 9
+    with pytest.raises(ConfigError, match=r"lower data.batch_size or data.train_clip_len$"):
+        train_loader(4)
+    assert len(train_loader(2).batch_sampler) == 2

@@ -346,7 +346,8 @@ class SegmentationDataModule(L.LightningDataModule):
         dataset.clip_masks = self.train_masks  # as set now, also where the split was built before
         batch_size = self.process_batch_size()  # also refuses a batch the processes cannot share evenly
         if self.train_batches == "streams":
-            streams = StreamBatchSampler(dataset.clips, self.batch_size, self.seed, rank, world_size)
+            len_key, _ = training_clip_len(self.clip_len, self.train_clip_len)
+            streams = StreamBatchSampler(dataset.clips, self.batch_size, self.seed, rank, world_size, len_key)
             return ResumableLoader(dataset, batch_sampler=streams, batches_done=self._batches_done, **workers)
         sampler = EpochSampler(len(dataset), self.seed, rank, world_size, dataset.takes_draw_seeds)
         return ResumableLoader(

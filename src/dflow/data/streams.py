@@ -53,7 +53,8 @@ class StreamBatchSampler(EpochOrder, Sampler[list[StreamItem]]):
     data set's (sequence index, index of the clip's last frame) list, built with clip_stride = clip_len
     so that each sequence's clips follow one another without overlap. Each item is (clip index, draw
     seed, starts): the draw seed is the same for every clip of one pass over a sequence, so its
-    augmentation (flip, crop, light) does not jump mid-sequence."""
+    augmentation (flip, crop, light) does not jump mid-sequence. len_key: the key that sets the clips'
+    length, which a too-short split's message names."""
 
     def __init__(
         self,
@@ -62,6 +63,7 @@ class StreamBatchSampler(EpochOrder, Sampler[list[StreamItem]]):
         seed: int = 0,
         rank: int = 0,
         world_size: int = 1,
+        len_key: str = "data.clip_len",
     ):
         if batch_size % world_size:
             raise ConfigError(
@@ -76,7 +78,7 @@ class StreamBatchSampler(EpochOrder, Sampler[list[StreamItem]]):
             raise ConfigError(
                 "data.batch_size",
                 f"the training split has {len(clips)} clips, fewer than the {batch_size} stream slots of one "
-                "batch; lower data.batch_size or data.clip_len",
+                f"batch; lower data.batch_size or {len_key}",
             )
 
     def slots(self) -> list[list[StreamItem]]:
