@@ -393,3 +393,23 @@ def test_too_few_stream_clips_name_the_key_that_sets_their_length(tmp_path):
     with pytest.raises(ConfigError, match=r"lower data.batch_size or data.train_clip_len$"):
         train_loader(4)
     assert len(train_loader(2).batch_sampler) == 2
+
+
+def test_check_thins_the_training_labels_as_data_train_label_every_does(tmp_path, capsys):
+    root = tmp_path / "root"
+    for name in ("a", "b", "c"):
+        make_sequence(root / name, 6, size=(16, 12))
+    (root / "splits.yaml").write_text("train: [a]\nval: [b]\ntest: [c]\n")
+    # every 6th label: frame 0's only, which no 4-frame window ends on
+    overrides = ("data.clip_len=4", "data.train_clip_len=null", "task.supervise=last")
+    refused = sparse_error(root, "train", "last", *overrides[:2], "data.train_label_every=6")
+    assert refused == (
+        f"the train split of {root} has no clip of data.clip_len=4 frames that ends on a labelled frame; "
+        "lower data.clip_len, or label a frame at least 4 frames into a sequence"
+    )
+    code, _, printed = data(capsys, "check", str(root), *overrides, "data.train_label_every=6")
+    assert code == 1 and f"- the root: {refused}" in printed
+    # every 3rd: frame 3 keeps its label, and a window ends on it
+    assert sparse_error(root, "train", "last", *overrides[:2], "data.train_label_every=3") is None
+    code, _, printed = data(capsys, "check", str(root), *overrides, "data.train_label_every=3")
+    assert code == 0 and "No problems found." in printed

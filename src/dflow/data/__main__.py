@@ -138,11 +138,11 @@ def cmd_check(args, overrides: list[str]) -> dict:
     composed = compose_or_explain("train", ["data=spl", f"data.root={args.root}", *overrides])
     cfg = plain(composed.data)
     keys = ("label_dir", "clip_len", "train_clip_len", "val_fraction", "test_fraction", "split_seed", "clip_stride")
+    keys += ("train_label_every",)
     # the training clips as dflow.train sets them up (training.plan)
-    masks = "every" if (composed.get("task") or {}).get("supervise") == "every" else "last"
     streams = cfg["train_batches"] == "streams"
     reports, root_problems = check_root(
-        args.root, **{k: cfg[k] for k in keys}, train_masks=masks, train_streams=streams
+        args.root, **{k: cfg[k] for k in keys}, train_masks=composed.task.supervise, train_streams=streams
     )
     numeric = [False, True, True, False, False, False, True]
     print(markdown_table(CHECK_HEAD, check_rows(reports), numeric))

@@ -177,6 +177,11 @@ def good_parts(sequence: DecodedSequence, good: np.ndarray) -> list[DecodedSeque
     return parts
 
 
+def labels_every(labelled: np.ndarray, every: int) -> np.ndarray:
+    """`labelled` (N,) bool with the labels of every `every`-th frame kept only, from the first."""
+    return labelled & (np.arange(len(labelled)) % every == 0)
+
+
 def clip_ends(
     labelled: np.ndarray, clip_len: int, clip_stride: int = 1, masks: ClipMasks = "last", streamed: bool = False
 ) -> list[int]:
@@ -283,7 +288,7 @@ class ClipDataset(Dataset):
         recording labelled that sparsely would have them."""
         check_value("data.train_label_every", every, LabelEvery)
         for sequence in self.sequences:
-            sequence.labelled = sequence.is_labelled & (np.arange(len(sequence.frames)) % every == 0)
+            sequence.labelled = labels_every(sequence.is_labelled, every)
         self._build_clips()
 
     def add_sequence(self, sequence: DecodedSequence, bad: BadSamples | None = None) -> None:

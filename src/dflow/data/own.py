@@ -15,7 +15,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dflow.data.clips import BadSampleError, ClipMasks, clip_ends
+from dflow.data.clips import BadSampleError, ClipMasks, clip_ends, labels_every
 from dflow.data.datamodule import no_clip_error, training_clip_len
 from dflow.data.folder import (
     is_soft,
@@ -182,11 +182,12 @@ def check_root(
     clip_stride: int = 1,
     train_masks: ClipMasks = "every",
     train_streams: bool = False,
+    train_label_every: int = 1,
 ) -> tuple[list[SequenceReport], list[str]]:
     """Every sequence folder under `root` with its split (splits.yaml, or the seeded split a run
     makes), and the problems of the root as a whole (a split it cannot make, a split without a clip
-    the loader keeps: train as `train_masks` (task.supervise) and `train_streams` say, val and test
-    ending on a labelled frame)."""
+    the loader keeps: train as `train_masks` (task.supervise), `train_streams` and `train_label_every`
+    say, val and test ending on a labelled frame)."""
     root = Path(root).expanduser()
     if not root.is_dir():
         raise DataError(f"{root} is not a folder; give the root that holds one folder per sequence")
@@ -216,8 +217,9 @@ def check_root(
         (split_key, length), masks, streamed = (
             ((key, train_len), train_masks, train_streams) if train else (("data.clip_len", clip_len), "last", False)
         )
-        if not any(clip_ends(r.labelled_mask, length, clip_stride, masks, streamed) for r in held):
-            sparse = not streamed and any(not all(r.labelled_mask) for r in held)
+        labelled = [labels_every(np.array(r.labelled_mask, bool), train_label_every if train else 1) for r in held]
+        if not any(clip_ends(frames, length, clip_stride, masks, streamed) for frames in labelled):
+            sparse = not streamed and not all(frames.all() for frames in labelled)
             skip = " (a run with test=false does not read it)" if split == "test" else ""
             problems.append(f"{no_clip_error(split, root, split_key, length, masks if sparse else None)}{skip}")
     return reports, problems

@@ -65,7 +65,7 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     if resume is not None:
         check_fit(resume, saved, task.state_dict())
         log_resume(resume, saved, int(cfg.trainer.get("max_epochs") or -1))
-    datamodule.train_masks = "every" if task.supervise == "every" else "last"
+    datamodule.train_masks = task.supervise
     trainer_kwargs = plain(cfg.trainer)
     accelerator = str(trainer_kwargs.get("accelerator", "auto"))
     if resolve_compile(cfg.get("compile", "auto"), accelerator, task.net, planned_steps(datamodule, trainer_kwargs)):
