@@ -11,10 +11,12 @@ import torch.nn.functional as F
 from dflow.data.clips import ClipDataset, DecodedSequence
 from dflow.data.folder import SPLFolder
 from dflow.errors import ConfigError
-from dflow.evaluation.streaming import count_sequences, stream_masks
+from dflow.evaluation.streaming import FrameCurves, count_sequences, stream_masks
 from dflow.models import build_model
+from dflow.output.figures import plot_drift
 from dflow.training.task import SegmentationTask
 from tests.test_data import write_sequence
+from tests.test_streaming import AllTarget, Alternating
 
 MODEL = {"name": "dflow", "colours": ["rgb"], "hidden_channels": [3]}
 LOSS = {"name": "bce"}
@@ -109,6 +111,35 @@ def test_streaming_scores_the_labelled_frames_with_the_state_run_through_the_oth
     assert counts.pixels == len(keep) * 12 * 16
     cut = DecodedSequence("s", full.frames[keep], full.masks[keep])
     assert count_sequences(net, [cut]).metrics()["dice_stream"] != pytest.approx(expected)
+
+
+def test_the_drift_curves_count_every_streamed_frame_and_score_the_labelled_ones(tmp_path, monkeypatch):
+    """stream_drift.csv and .png on a sequence labelled every 5th frame. Oracle, worked out by hand:
+    Alternating's state after frame t is t + 1 (its RMS) and it predicts the target on even frames
+    only; AllTarget scores 1.0 on every fully labelled frame, so its running mean is 1.0 throughout
+    (an index without a label has no Dice: it is not a 0)."""
+    import matplotlib.pyplot as plt
+
+    n = 12
+    labelled = np.arange(n) % 5 == 0
+    full = DecodedSequence("s", np.zeros((n, 4, 6, 3), np.uint8), np.ones((n, 4, 6), bool), labelled=labelled)
+    curves = FrameCurves()
+    count_sequences(Alternating(), [full], curves=curves)
+    rows = curves.rows()
+    assert [r["sequences"] for r in rows] == [1] * n  # the sequence reaches every frame index
+    assert [r["state_rms"] for r in rows] == pytest.approx([t + 1 for t in range(n)])
+    dice = np.array([r["dice"] for r in rows])
+    assert np.isnan(dice[~labelled]).all() and dice[labelled].tolist() == [1.0, 0.0, 1.0]  # frames 0, 5, 10
+
+    curves = FrameCurves()
+    count_sequences(AllTarget(), [full], curves=curves)
+    drawn = []
+    monkeypatch.setattr(plt, "close", drawn.append)  # keep the figure to read its curve
+    plot_drift({"all": curves.rows()}, tmp_path / "stream_drift.png")
+    top = drawn[0].axes[0]
+    assert top.lines[0].get_ydata().tolist() == pytest.approx([1.0] * (n - 4))  # 5-frame windows
+    monkeypatch.undo()
+    plt.close(drawn[0])
 
 
 def test_an_spl_folder_with_unlabelled_frames_decodes_them_and_scores_the_labelled(tmp_path):

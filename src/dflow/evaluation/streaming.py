@@ -158,8 +158,9 @@ class FrameCurves:
             values[t] += value
 
     def rows(self) -> list[dict[str, float]]:
-        """One row per frame index: frame, dice (NaN where no pixel is predicted or labelled),
-        sequences, state_rms (the mean over the sequences; NaN for a model without a state)."""
+        """One row per frame index: frame, dice (NaN where no pixel is predicted or labelled, as where
+        no sequence is labelled at that frame), sequences, state_rms (the mean over the sequences; NaN
+        for a model without a state)."""
         rows = []
         for t, n in enumerate(self.sequences):
             rms = self.state_rms[t] / n if n else float("nan")  # a model without a state: NaN / n stays NaN
@@ -250,6 +251,8 @@ def count_sequences(
                     counts.pairs += 1
                 previous = pred
                 if not labelled[t]:  # streamed through, the state carried, and not scored
+                    if curves is not None:  # the sequence reaches frame t all the same, and its state is measured
+                        curves.add(t, (0.0, 0.0, 0.0), states[-1])
                     continue
                 target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
                 found = confusion(pred, target)  # counted once, added wherever frame t belongs

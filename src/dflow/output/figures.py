@@ -98,7 +98,11 @@ def plot_drift(curves: dict[str, list[dict[str, float]]], path, smooth: int = 5)
         frames = np.array([r["frame"] for r in rows], dtype=float)
         dice = np.array([r["dice"] for r in rows], dtype=float)
         if smooth > 1 and len(dice) >= smooth:
-            valid = np.convolve(np.nan_to_num(dice), np.ones(smooth) / smooth, mode="valid")
+            # a frame index without a Dice (NaN, as stream_drift.csv has it: none labelled there) is left out, not a 0
+            known = ~np.isnan(dice)
+            sums = np.convolve(np.where(known, dice, 0.0), np.ones(smooth), mode="valid")
+            counts = np.convolve(known.astype(float), np.ones(smooth), mode="valid")
+            valid = np.divide(sums, counts, out=np.full(len(sums), np.nan), where=counts > 0)
             top.plot(frames[smooth - 1 :], valid, label=label)
         else:
             top.plot(frames, dice, label=label)
