@@ -183,3 +183,32 @@ def test_engine_scores_stream_the_sequences_the_pytorch_row_streams():
     assert abs(found["dice_stream_vs_torch"]) <= 1e-3
     every = score_engines(net, ["onnxruntime"], datamodule, "test", 0.0, 0.5, 1, None)["onnxruntime"]
     assert (every["stream_sequences"], every["stream_frames"]) == (3, 2 + 3 + 5)
+
+
+def test_an_engine_rows_ms_per_frame_is_the_median_of_its_frames_as_the_pytorch_rows(monkeypatch):
+    """results.md's "ms / frame" is a median of frames at batch 1 (docs/evaluation.md), on the
+    engine rows too: a clock that only steps advance, 200 ms for the first call (an engine's
+    first inference) and 2 ms for each of the other 7, gives 2.0 (the mean would be 26.75)."""
+    import dflow.deploy.runtimes as runtimes
+    import dflow.evaluation.engines as engines
+
+    clock = SimpleNamespace(now=0.0, calls=0)
+    real_open = runtimes.open_model
+
+    class SlowFirstCall:
+        def __init__(self, model):
+            self.model, self.recurrent = model, model.recurrent
+
+        def step(self, frame, state):
+            clock.now += 0.2 if clock.calls == 0 else 0.002
+            clock.calls += 1
+            return self.model.step(frame, state)
+
+    monkeypatch.setattr(runtimes, "open_model", lambda *args, **kw: SlowFirstCall(real_open(*args, **kw)))
+    monkeypatch.setattr(engines, "time", SimpleNamespace(perf_counter=lambda: clock.now))
+    rng = np.random.default_rng(0)
+    sequences = [DecodedSequence("s", rng.integers(0, 256, (8, H, W, 3), dtype=np.uint8), rng.random((8, H, W)) < 0.5)]
+    datamodule = SimpleNamespace(width=W, height=H, dataset=lambda split: SimpleNamespace(sequences=sequences))
+    row = score_engines(small_dflow(), ["onnxruntime"], datamodule, "test", 0.0, 0.5, 1, None)["onnxruntime"]
+    assert clock.calls == 8
+    assert row["ms_per_frame"] == pytest.approx(2.0)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -46,18 +47,22 @@ def parse_engine(spec: str) -> tuple[str, str]:
 
 
 class TimedModel:
-    """An exported model whose `step` calls are timed (the scores' own frames)."""
+    """An exported model whose `step` calls are timed (the scores' own frames); `ms_per_frame` is
+    their median, as the PyTorch row's (`dflow.evaluation.profiling`): a slow first call is one frame."""
 
     def __init__(self, model: Any):
-        self.model, self.seconds, self.steps = model, 0.0, 0
+        self.model, self.times = model, []  # ms of each call
         self.recurrent, self.training = model.recurrent, False
 
     def _timed(self, call, *args):
         started = time.perf_counter()
         out = call(*args)
-        self.seconds += time.perf_counter() - started
-        self.steps += 1
+        self.times.append((time.perf_counter() - started) * 1e3)
         return out
+
+    @property
+    def ms_per_frame(self) -> float:
+        return statistics.median(self.times) if self.times else float("nan")
 
     def step(self, frame, state):
         return self._timed(self.model.step, frame, state)
@@ -120,7 +125,7 @@ def score_engines(
             timed = TimedModel(open_model(int8 if precision == "int8" else fp32, runtime, precision))
             log.info("engines: streaming the %s split through %s", split, spec)
             metrics = count_sequences(timed, sequences, logit_threshold, drift_frames).metrics()
-            metrics["ms_per_frame"] = 1000 * timed.seconds / max(timed.steps, 1)
+            metrics["ms_per_frame"] = timed.ms_per_frame
             if torch_dice is not None:
                 gap = metrics["dice_stream_vs_torch"] = metrics["dice_stream"] - torch_dice
                 if precision == "fp32" and abs(gap) > FP32_TOLERANCE:
