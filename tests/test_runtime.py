@@ -93,6 +93,64 @@ def test_the_python_twin_takes_the_runtimes_flags_and_streams_the_same(runtime, 
     assert np.abs(np.fromfile(outs["probs"], np.float32).reshape(got["probs"].shape) - got["probs"]).max() <= 1e-4
 
 
+def test_the_python_twin_takes_the_state_flags_and_refuses_what_the_runtime_refuses(runtime, tmp_path, capsys):
+    """`dflow runtime segment` takes dflow-stream's --streams, --reset-every, --prepared and any-case
+    --format, and refuses the frames and files dflow-stream refuses, in its words and with exit code 2."""
+    from dflow.runtime import main as twin
+
+    build, models, _ = runtime
+    a, b = synthetic_camera(CAMERA, 5, "yuyv", seed=1), synthetic_camera(CAMERA, 5, "yuyv", seed=2)
+    frames = np.stack([frame for pair in zip(a, b, strict=True) for frame in pair])
+    state = {"streams": 2, "reset_every": 3}
+    got = cpp(build, models["dflow_cpu"], frames, "yuyv", tmp_path, **state)
+    outs = {key: tmp_path / f"twin_{key}.raw" for key in ("masks", "probs", "prepared")}
+    native.stream(
+        tmp_path / "no-build",
+        models["dflow_cpu"],
+        tmp_path / "frames.yuyv",
+        CAMERA,
+        "YUYV",
+        twin=True,
+        threads=2,
+        **outs,
+        **state,
+    )
+    assert np.array_equal(np.fromfile(outs["prepared"], np.uint8).reshape(got["prepared"].shape), got["prepared"])
+    assert np.abs(np.fromfile(outs["probs"], np.float32).reshape(got["probs"].shape) - got["probs"]).max() <= 1e-4
+    assert ((np.fromfile(outs["masks"], np.uint8).reshape(got["masks"].shape) > 0) == got["masks"]).mean() >= 0.999
+
+    torch.manual_seed(0)
+    net, _ = model_from_overrides("model=dflow_cpu")
+    export_onnx(net.eval(), tmp_path / "window.onnx", size=(W, H), mode="window", window=2)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "two").mkdir()
+    frames[:2].tofile(tmp_path / "two" / "both.yuyv")  # a folder holds one frame per file
+    np.zeros((2, H, W + 1, 2), np.uint8).tofile(tmp_path / "odd.yuyv")
+    raw, model = tmp_path / "frames.yuyv", models["dflow_cpu"]
+    cases = {
+        "window": (tmp_path / "window.onnx", raw, CAMERA, {}),
+        "empty": (model, tmp_path / "empty", CAMERA, {}),
+        "two_frames_a_file": (model, tmp_path / "two", CAMERA, {}),
+        "odd_yuyv": (model, tmp_path / "odd.yuyv", (W + 1, H), {}),
+        "repeat": (model, raw, CAMERA, {"repeat": 0}),
+    }
+    for name, (path, frames_in, size, options) in cases.items():
+        command = native.stream_command(build, path, frames_in, size, "yuyv", **options)
+        done = subprocess.run(command, capture_output=True, text=True)
+        assert done.returncode == 2, (name, done.stdout)
+        said = done.stderr.strip().removeprefix("dflow-stream: ")
+        with pytest.raises(SystemExit) as stopped:
+            twin(native.stream_command(build, path, frames_in, size, "yuyv", twin=True, **options)[4:])
+        assert stopped.value.code == 2, name
+        twin_said = capsys.readouterr().err.strip().splitlines()[-1].removeprefix("dflow.runtime: ")
+        if name == "window":
+            assert "export with --mode streaming" in said and "export with --mode streaming" in twin_said
+        elif name == "odd_yuyv":
+            assert "even" in said and "even W" in twin_said
+        else:
+            assert twin_said == said, name
+
+
 def test_bf16_runs_as_the_segmenters_bf16_where_the_cpu_has_it(runtime, tmp_path):
     import openvino as ov
 

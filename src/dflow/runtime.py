@@ -44,39 +44,56 @@ DEFAULT_BUILD = "build/runtime"
 
 
 def read_frames(path: Path, size: tuple[int, int], fmt: str) -> np.ndarray:
-    """The raw frames of a file (back to back) or a folder (one per file, name order): (N, H, W, C) uint8."""
+    """The raw frames of a file (back to back) or a folder (one frame per file, in name order), as
+    dflow-stream reads them and refused in its words: (N, H, W, C) uint8."""
     width, height = size
     shape = (height, width, CHANNELS[fmt])
     frame = math.prod(shape)
-    files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
-    if not path.exists():
+    if path.is_dir():
+        files = sorted(str(p) for p in path.iterdir() if p.is_file())
+        if not files:
+            raise NativeError(f"{path} holds no frame files")
+        for f in files:
+            if (got := os.path.getsize(f)) != frame:
+                raise NativeError(f"{f} is {got} bytes; one frame of the --size and --format given is {frame}")
+        return np.stack([np.fromfile(f, np.uint8) for f in files]).reshape(-1, *shape)
+    if not path.is_file():
         raise NativeError(f"{path} does not exist: give a raw frame file or a folder of raw frames")
-    data = [np.fromfile(f, np.uint8) for f in files]
-    for f, d in zip(files, data, strict=True):
-        if d.size == 0 or d.size % frame:
-            raise NativeError(
-                f"{f} is {d.size} bytes, not a whole number of {frame}-byte {fmt} frames of {width}x{height}"
-            )
-    return np.concatenate(data).reshape(-1, *shape)
+    data = np.fromfile(path, np.uint8)
+    if data.size == 0 or data.size % frame:
+        raise NativeError(
+            f"{path} is {data.size} bytes, not a whole number of {frame}-byte frames of the --size and --format given"
+        )
+    return data.reshape(-1, *shape)
 
 
 def python_stream(args: argparse.Namespace) -> dict[str, Any]:
-    """Stream the frames through Segmenter (OpenVINO) as dflow-stream streams them through C++."""
+    """Stream the frames through Segmenter (OpenVINO) as dflow-stream streams them through C++:
+    frame n to stream n % --streams, each stream reset before every --reset-every-th of its frames."""
+    from dflow.deploy.contract import resize_area, to_rgb
     from dflow.deploy.segmenter import Segmenter
 
     size = parse_size(args.size)
+    if min(size) < 1:
+        raise NativeError(f"--size takes a positive WIDTHxHEIGHT, as 640x480; got {args.size!r}")
+    if args.streams < 1 or args.reset_every < 0 or args.repeat < 1 or args.rss_every < 1:
+        raise NativeError("--streams, --repeat and --rss-every are at least 1, --reset-every at least 0")
     frames = read_frames(Path(args.input), size, args.format)
     limit_threads(args.threads)
-    seg = Segmenter.load(
-        args.model, engine="openvino", precision=args.precision, threads=args.threads or None, colour_order=args.format
-    )
+    # streaming, as dflow-stream: a window-mode export is refused, not run in window mode
+    options = {"precision": args.precision, "threads": args.threads or None, "colour_order": args.format}
+    segs = [Segmenter.load(args.model, engine="openvino", mode="streaming", **options) for _ in range(args.streams)]
     ms, rss = [], []
     total = len(frames) * args.repeat
     with contextlib.ExitStack() as files:
-        outs = {k: files.enter_context(open(p, "wb")) for k in ("masks", "probs", "times") if (p := getattr(args, k))}
+        kinds = ("masks", "probs", "prepared", "times")
+        outs = {k: files.enter_context(open(p, "wb")) for k in kinds if (p := getattr(args, k))}
         for n in range(total):
+            frame, seg, own = frames[n % len(frames)], segs[n % args.streams], n // args.streams
             start = time.perf_counter()
-            mask, prob = seg.segment(frames[n % len(frames)])
+            if args.reset_every and own % args.reset_every == 0:
+                seg.reset()
+            mask, prob = seg.segment(frame)
             took = (time.perf_counter() - start) * 1000
             ms.append(took)
             if n % args.rss_every == 0:
@@ -85,6 +102,8 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
                 outs["masks"].write((mask.astype(np.uint8) * 255).tobytes())
             if "probs" in outs:
                 outs["probs"].write(prob.astype(np.float32).tobytes())
+            if "prepared" in outs:
+                outs["prepared"].write(resize_area(to_rgb(frame, args.format), seg.size).tobytes())
             if "times" in outs:
                 outs["times"].write(np.float32(took).tobytes())
     now, peak = memory_kb()
@@ -94,7 +113,7 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
         "p90_ms": float(np.quantile(ms, 0.9)),
         "rss_kb": now,
         "peak_rss_kb": peak,
-        "precision": seg.precision,
+        "precision": segs[0].precision,
         "rss_kb_every": rss,
     }
 
@@ -202,12 +221,15 @@ def parser() -> argparse.ArgumentParser:
     seg.add_argument("model")
     seg.add_argument("--input", required=True)
     seg.add_argument("--size", required=True)
-    seg.add_argument("--format", default="yuyv", choices=FORMATS)
+    seg.add_argument("--format", default="yuyv", type=str.lower, choices=FORMATS)
     seg.add_argument("--masks")
     seg.add_argument("--probs")
+    seg.add_argument("--prepared", help="the model-size RGB of each frame")
     seg.add_argument("--times")
     seg.add_argument("--threads", type=int, default=0)
     seg.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    seg.add_argument("--streams", type=int, default=1, help="frame n goes to stream n %% N, each with its own state")
+    seg.add_argument("--reset-every", type=int, default=0, help="reset each stream before every K-th of its frames")
     seg.add_argument("--repeat", type=int, default=1)
     seg.add_argument("--rss-every", type=int, default=1000)
     ben = sub.add_parser("bench", help="C++ against Python: ms per frame and resident memory")

@@ -84,15 +84,16 @@ def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], ou
 
 
 def to_rgb(frame: np.ndarray, colour_order: str) -> np.ndarray:
-    """A camera frame as contiguous 8-bit RGB: (H, W, 3) RGB or BGR, or (H, W, 2) YUYV 4:2:2."""
+    """A camera frame as contiguous 8-bit RGB: (H, W, 3) RGB or BGR, or (H, W, 2) YUYV 4:2:2; a
+    frame of another shape is a user's error (one line from a command), as the C++ runtime's is."""
     if colour_order == "yuyv":
         if frame.ndim != 3 or frame.shape[2] != 2 or frame.dtype != np.uint8 or frame.shape[1] % 2:
-            raise ValueError(
+            raise ExportError(
                 f"a YUYV frame must be (H, W, 2) uint8 with an even W; got {frame.dtype} of shape {frame.shape}"
             )
         return cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_YUV2RGB_YUYV)
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-        raise ValueError(f"a frame must be an (H, W, 3) uint8 image; got {frame.dtype} of shape {frame.shape}")
+        raise ExportError(f"a frame must be an (H, W, 3) uint8 image; got {frame.dtype} of shape {frame.shape}")
     return np.ascontiguousarray(frame[..., ::-1] if colour_order == "bgr" else frame)
 
 
