@@ -113,6 +113,26 @@ def test_a_window_export_runs_in_the_segmenter_and_cannot_stream(window_export, 
         Segmenter.load(path, mode="streaming").segment(video[0])
 
 
+def test_an_export_runs_at_its_own_size_and_window_and_refuses_others(window_export, tmp_path, capsys):
+    """An export's size and window are its metadata's (the C++ runtime always runs a file at them):
+    Segmenter.load and dflow predict --size refuse another in one line, exit code 2, not a runtime's
+    shape error on the first frame."""
+    from dflow.deploy.contract import ExportError
+    from dflow.predict import main as predict
+
+    _, path = window_export
+    assert Segmenter.load(path, size=(W, H), window=3).size == (W, H)  # the file's own: as without them
+    with pytest.raises(ExportError, match=f"exported at size {W}x{H}.*--size {2 * W}x{2 * H}"):
+        Segmenter.load(path, size=(2 * W, 2 * H))
+    with pytest.raises(ExportError, match="exported at window 3.*--window 5"):
+        Segmenter.load(path, engine="openvino", window=5)
+    cv2.imwrite(str(tmp_path / "0.png"), np.zeros((H, W, 3), np.uint8))
+    with pytest.raises(SystemExit) as stopped:
+        predict([str(path), str(tmp_path), "--size", f"{2 * W}x{2 * H}", "--out", str(tmp_path / "out")])
+    assert stopped.value.code == 2
+    assert f"exported at size {W}x{H}" in capsys.readouterr().err.strip().splitlines()[-1]
+
+
 def test_the_readmes_onnxruntime_loop_streams_like_pytorch(tmp_path):
     """The deployment guide's streaming loop (docs/deploy.md), run as written on an export, against
     PyTorch's step."""

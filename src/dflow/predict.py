@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-masks", dest="masks", action="store_false", help="do not write mask PNGs")
     parser.add_argument("--mode", choices=["streaming", "window"], help="default: streaming (an ONNX model: its own)")
     parser.add_argument("--window", type=int, help="frames per window-mode prediction (default: clip_len)")
-    parser.add_argument("--size", help="WIDTHxHEIGHT the model runs at (default: the run's data size)")
+    parser.add_argument("--size", help="WIDTHxHEIGHT the model runs at (default: the run's data size; an export's own)")
     parser.add_argument("--max-frames", type=int, help="stop after this many frames (cameras)")
     parser.add_argument("--device", help="cpu or cuda (default: cuda when present)")
     parser.add_argument(

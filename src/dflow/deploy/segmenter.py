@@ -23,7 +23,7 @@ from torch import Tensor, nn
 
 from dflow.cells.base import channels_last_weights
 from dflow.config.schema import Note, Range, check_arguments
-from dflow.deploy.contract import ColourOrder, Precision, at_frame_size, resize_area, to_rgb
+from dflow.deploy.contract import ColourOrder, ExportError, Precision, at_frame_size, resize_area, to_rgb
 from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
@@ -151,8 +151,21 @@ class Segmenter:
 
     @classmethod
     def around(cls, model: ExportedModel, **kwargs: Any) -> Segmenter:
-        """A Segmenter over an exported model, with its metadata's size, window, threshold and mode."""
+        """A Segmenter over an exported model, with its metadata's size, window, threshold and mode;
+        a size (or a window-mode export's window) other than the file's is refused, as the C++ runtime
+        runs a file at its own."""
         meta = model.meta
+        kept = {"size": "x".join(map(str, meta["size"]))}  # what the file runs at, as the --flags write it
+        if meta["mode"] == "window":
+            kept["window"] = str(meta["window"])
+        for key, value in kept.items():
+            asked = kwargs.get(key)
+            asked = None if asked is None else "x".join(map(str, asked)) if key == "size" else str(asked)
+            if asked not in (None, value):
+                raise ExportError(
+                    f"{model.path} was exported at {key} {value} and runs at it: drop --{key} ({key}=), "
+                    f"or export it again with python -m dflow.export --{key} {asked}"
+                )
         defaults = {
             "size": tuple(meta["size"]),
             "window": meta["window"],
