@@ -79,6 +79,16 @@ def test_import_overwrites_nothing_and_names_a_source_it_cannot_read(tmp_path, c
     assert not (tmp_path / "root" / "broken").exists() or not any((tmp_path / "root" / "broken").rglob("*.png"))
 
 
+def test_a_size_without_a_pixel_is_refused_in_one_line(tmp_path, capsys):
+    write_video(tmp_path / "match.avi", frames=2)
+    for size in ("0x24", "32x0"):  # OpenCV's resize reads a zero side as "scale by a factor", none given
+        with pytest.raises(SystemExit) as stopped:
+            data_main(["import", str(tmp_path / "match.avi"), "--out", str(tmp_path / "m1"), "--size", size])
+        err = capsys.readouterr().err.strip()
+        assert stopped.value.code == 2 and f"at least 1x1, e.g. 320x240; got '{size}'" in err and "\n" not in err
+    assert not (tmp_path / "m1").exists()
+
+
 def write_shots(folder, images=None) -> dict[str, int]:
     """A folder a camera tool writes: shot.png, shot (2).png, shot (3).png, a stray extra.bmp and a
     folder named like a frame; each image flat in its own grey (or one of `images`, in that order).

@@ -74,8 +74,6 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     from dflow.deploy.segmenter import Segmenter
 
     size = parse_size(args.size)
-    if min(size) < 1:
-        raise NativeError(f"--size takes a positive WIDTHxHEIGHT, as 640x480; got {args.size!r}")
     if args.streams < 1 or args.reset_every < 0 or args.repeat < 1 or args.rss_every < 1:
         raise NativeError("--streams, --repeat and --rss-every are at least 1, --reset-every at least 0")
     frames = read_frames(Path(args.input), size, args.format)

@@ -71,6 +71,7 @@ def parse_size(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
     match = re.fullmatch(r"(\d+)x(\d+)", text)
-    if not match:
-        raise SourceError(f"--size must be WIDTHxHEIGHT, e.g. 320x240; got {text!r}")
-    return int(match.group(1)), int(match.group(2))
+    size = (int(match.group(1)), int(match.group(2))) if match else (0, 0)
+    if min(size) < 1:
+        raise SourceError(f"--size must be WIDTHxHEIGHT of at least 1x1, e.g. 320x240; got {text!r}")
+    return size
