@@ -91,6 +91,12 @@ def test_the_python_twin_takes_the_runtimes_flags_and_streams_the_same(runtime, 
     masks = np.fromfile(outs["masks"], np.uint8).reshape(got["masks"].shape) > 0
     assert (masks == got["masks"]).mean() >= 0.999
     assert np.abs(np.fromfile(outs["probs"], np.float32).reshape(got["probs"].shape) - got["probs"]).max() <= 1e-4
+    # one summary on both sides: the same keys, and the median and p90 as numpy takes them from the times
+    ran = native.stream(build, models["dflow_cpu"], raw, CAMERA, "rgb", times=tmp_path / "times.f32", threads=2)
+    ms = np.fromfile(tmp_path / "times.f32", np.float32)
+    assert set(summary) == set(ran) and summary["stateful"] == ran["stateful"]
+    assert ran["median_ms"] == pytest.approx(np.median(ms), rel=1e-4)
+    assert ran["p90_ms"] == pytest.approx(np.quantile(ms, 0.9), rel=1e-4)
 
 
 def test_the_python_twin_takes_the_state_flags_and_refuses_what_the_runtime_refuses(runtime, tmp_path, capsys):

@@ -156,9 +156,12 @@ std::FILE* open_out(const std::string& path) {
   return f;
 }
 
+// linear between the two nearest ranks, as numpy's quantile and Python's median take it
 double quantile(std::vector<double> v, double q) {
   std::sort(v.begin(), v.end());
-  return v[static_cast<std::size_t>(q * (v.size() - 1) + 0.5)];
+  const double at = q * (v.size() - 1);
+  const std::size_t below = static_cast<std::size_t>(at), above = std::min(below + 1, v.size() - 1);
+  return v[below] + (at - below) * (v[above] - v[below]);
 }
 
 }  // namespace

@@ -112,6 +112,7 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
         "rss_kb": now,
         "peak_rss_kb": peak,
         "precision": segs[0].precision,
+        "stateful": segs[0].net.stateful,
         "rss_kb_every": rss,
     }
 
