@@ -9,7 +9,6 @@ from dflow.config import config_dir, plain
 from dflow.data.datamodule import SegmentationDataModule
 from dflow.training.precision import resolve_precision
 from dflow.training.task import SegmentationTask
-from tests.conftest import seed_cache
 
 GROUPS = ["data", "model", "cell", "colour", "loss", "optim", "trainer", "callbacks", "logger", "experiment", "debug"]
 
@@ -92,18 +91,6 @@ def test_auto_compile_follows_its_rule(monkeypatch):
     assert not precision.resolve_compile("auto", "cpu", net, many) and not precision.resolve_compile(
         True, "cpu", net, 1
     )
-
-
-def test_planned_steps_count_the_runs_optimiser_steps(compose_config, tmp_path):
-    from dflow.training.plan import planned_steps
-
-    cfg = compose_config(["debug=smoke", f"paths.cache_dir={seed_cache(tmp_path)}"])  # not the user's cache
-    data = SegmentationDataModule(**plain(cfg.data))
-    batches = len(data.train_dataloader()) if data.setup("fit") is None else 0
-    assert planned_steps(data, {"max_epochs": 3}) == 3 * batches
-    assert planned_steps(data, {"max_epochs": 3, "max_steps": 7}) == 7
-    assert planned_steps(data, {"max_epochs": 2, "limit_train_batches": 2}) == 4
-    assert planned_steps(data, {"max_epochs": 2, "accumulate_grad_batches": 2}) == 2 * (batches // 2)
 
 
 def test_smoke_keeps_the_shifted_look(compose_config):

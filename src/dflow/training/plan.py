@@ -1,6 +1,6 @@
 """A training run's plan (`RunPlan`), worked out from its config before anything trains: the
-resume checked, the task with its loss resolved and its starting weights, the compile and precision
-policy applied, and the Trainer built. `dflow.train` fits, tests and writes what the plan holds.
+resume checked, the task with its loss resolved, its starting weights and its compile policy, the
+precision policy applied, and the Trainer built. `dflow.train` fits, tests and writes what the plan holds.
 Lightning is imported only inside `plan_run`, once the config has passed its checks.
 """
 
@@ -14,12 +14,11 @@ from typing import Any
 from omegaconf import DictConfig
 
 from dflow.config import plain
-from dflow.config.schema import is_int
 from dflow.errors import ConfigError
 from dflow.evaluation.cpu import on_cuda
 from dflow.training.checkpoints import check_fit, check_resume, resolve_resume
 from dflow.training.memory import use_allocator
-from dflow.training.precision import resolve_compile, resolve_precision
+from dflow.training.precision import resolve_precision
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +41,6 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     # missing, damaged or another model's: said before the imports below
     saved = check_resume(resume, plain(cfg.model)) if resume is not None else None
     import lightning as L
-    import torch
 
     from dflow.data.datamodule import SegmentationDataModule
     from dflow.training.checkpoint_io import AtomicCheckpointIO
@@ -68,11 +66,7 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     datamodule.train_masks = task.supervise
     trainer_kwargs = plain(cfg.trainer)
     accelerator = str(trainer_kwargs.get("accelerator", "auto"))
-    if resolve_compile(cfg.get("compile", "auto"), accelerator, task.net, planned_steps(datamodule, trainer_kwargs)):
-        # a sweep runs its jobs in one process: without a reset, the compiled graphs of earlier
-        # jobs' models count against dynamo's recompile limit and the third job runs eagerly
-        torch._dynamo.reset()
-        task.compile_net()
+    task.compile_at_train_start(cfg.get("compile", "auto"), accelerator)
     callbacks = built("callbacks", cfg.get("callbacks"))
     trainer_kwargs["precision"] = resolve_precision(trainer_kwargs.get("precision", "32-true"), accelerator)
     if trainer_kwargs.get("sync_batchnorm") and not on_cuda(accelerator):
@@ -117,26 +111,6 @@ def built(section: str, entries: DictConfig | None) -> list:
             reason = " ".join(str(err.__cause__ or err).split())
             raise ConfigError(f"{section}.{name}", f"{entry._target_} refuses its settings: {reason}") from None
     return objects
-
-
-def planned_steps(datamodule, trainer: dict) -> int:
-    """About how many optimiser steps the run will take (what `compile=auto` weighs the compile
-    time against): trainer.max_steps, or max_epochs times the training batches of an epoch."""
-    if int(trainer.get("max_steps") or -1) > 0:
-        return int(trainer["max_steps"])
-    if trainer.get("fast_dev_run"):
-        return 1
-    datamodule.setup("fit")
-    batches = len(datamodule.train_dataloader())
-    limit = trainer.get("limit_train_batches")
-    if is_int(limit):
-        batches = min(batches, limit)
-    elif isinstance(limit, float):
-        batches = int(batches * limit)
-    accumulate = max(1, int(trainer.get("accumulate_grad_batches") or 1))
-    epochs = trainer.get("max_epochs")
-    epochs = 1000 if epochs in (None, -1) else int(epochs)
-    return epochs * max(1, batches // accumulate)
 
 
 def resolved_loss(loss: dict, datamodule) -> dict:

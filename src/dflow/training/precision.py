@@ -30,7 +30,7 @@ def resolve_precision(precision: str, accelerator: str = "auto") -> str:
 COMPILE_MIN_STEPS = 100
 
 
-def resolve_compile(setting: bool | str, accelerator: str, net, planned_steps: int) -> bool:
+def resolve_compile(setting: bool | str, accelerator: str, net, planned_steps: float) -> bool:
     """Whether to torch.compile the network for training: `setting` true/false as given, `auto`
     by the rule in the module docstring (logged, with the reason)."""
     if str(setting) != "auto":
@@ -39,7 +39,7 @@ def resolve_compile(setting: bool | str, accelerator: str, net, planned_steps: i
         return False
     if planned_steps < COMPILE_MIN_STEPS:
         log.info(
-            "compile=auto: eager, the run plans %d optimiser steps (it compiles from %d)",
+            "compile=auto: eager, the run plans %s optimiser steps (it compiles from %d)",
             planned_steps,
             COMPILE_MIN_STEPS,
         )
@@ -47,5 +47,5 @@ def resolve_compile(setting: bool | str, accelerator: str, net, planned_steps: i
     if not can_compile(accelerator, quiet=True):
         log.info("compile=auto: eager, torch.compile needs a C++ compiler on the CPU and none was found")
         return False
-    log.info("compile=auto: compiling, the run plans %d optimiser steps", planned_steps)
+    log.info("compile=auto: compiling, the run plans %s optimiser steps", planned_steps)  # inf: no limit
     return True

@@ -27,6 +27,7 @@ from dflow.losses import build_loss
 from dflow.models import build_model
 from dflow.models.resolution import block_mean, logits_at, random_windows
 from dflow.training.optimizers import OPTIMIZERS, SCHEDULERS
+from dflow.training.precision import resolve_compile
 
 log = logging.getLogger(__name__)
 
@@ -141,6 +142,7 @@ class SegmentationTask(L.LightningModule):
         self.train_dice, self.val_dice, self.test_dice = dice_metric(), dice_metric(), dice_metric()
         # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
+        self._compile: tuple[bool | str, str] | None = None  # (compile setting, accelerator): compile_at_train_start
         self.carried: Any = None  # the detached state a stream batch hands the next one
         self.carried_for: tuple[int, ...] = ()  # (batch, height, width) of the clips it came from
         # val's and test's channels-last copy (eval_net), in a list: not a submodule, so neither in
@@ -162,6 +164,11 @@ class SegmentationTask(L.LightningModule):
         cannot determine truth value of Relational)."""
         self.clip_fn = torch.compile(self.net.forward_clip, dynamic=False)
         self.last_fn = torch.compile(self.net.forward, dynamic=False)
+
+    def compile_at_train_start(self, setting: bool | str, accelerator: str) -> None:
+        """At train start, compile_net where `resolve_compile` says so, weighing the optimiser steps
+        Lightning will run (`trainer.estimated_stepping_batches`: the first of the epoch and step limits)."""
+        self._compile = (setting, accelerator)
 
     def _carry(self, start: Tensor, clip: Tensor) -> Any:
         """The state a stream batch starts from: the last batch's, zeroed in slots that start a sequence."""
@@ -421,10 +428,23 @@ class SegmentationTask(L.LightningModule):
         cosine = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=planned[0])
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": cosine, "interval": planned[1]}}
 
+    def _compile_as_planned(self) -> None:
+        """compile_at_train_start's decision: at train start, where a resume has restored the
+        loader's state (estimated_stepping_batches would set up a loader afresh before that)."""
+        if self._compile is None:
+            return
+        setting, accelerator = self._compile
+        if resolve_compile(setting, accelerator, self.net, self.trainer.estimated_stepping_batches):
+            # a sweep runs its jobs in one process: without a reset, the compiled graphs of earlier
+            # jobs' models count against dynamo's recompile limit and the third job runs eagerly
+            torch._dynamo.reset()
+            self.compile_net()
+
     def on_train_start(self) -> None:
-        """A resumed run given another length (trainer.max_epochs or max_steps raised) continues on
-        a cosine over its own length: Lightning restores the checkpoint's, which would anneal to 0
-        at the old end and climb back."""
+        """Compile as planned (`_compile_as_planned`). A resumed run given another length
+        (trainer.max_epochs or max_steps raised) continues on a cosine over its own length:
+        Lightning restores the checkpoint's, which would anneal to 0 at the old end and climb back."""
+        self._compile_as_planned()
         configs = self.trainer.lr_scheduler_configs
         cosine = configs[0].scheduler if configs else None
         planned = self._cosine_length()

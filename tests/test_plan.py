@@ -1,0 +1,40 @@
+"""The run plan against what Lightning then does: how many optimiser steps compile=auto weighs
+(a smoke-sized run, a few steps)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dflow.training.plan import plan_run
+from tests.conftest import paths_under
+
+QUIET = ["debug=smoke", "test=false", "logger=csv"]
+
+
+def planned(compose_config, base: Path, *overrides: str):
+    cfg = compose_config(
+        [*QUIET, *paths_under(base), f"paths.output_dir={base / 'run'}", *overrides], return_hydra_config=False
+    )
+    return plan_run(cfg)
+
+
+def test_compile_auto_weighs_the_steps_the_run_takes(compose_config, tmp_path, monkeypatch):
+    """The epoch limit ends this run after 2 optimiser steps (3 batches, 2 per step: the last
+    epoch's odd batch steps too), long before max_steps=500: compile=auto is handed 2."""
+    import dflow.training.plan
+    import dflow.training.task
+
+    weighed = []
+
+    def record(setting, accelerator, net, steps):
+        weighed.append(steps)
+        return False
+
+    for module in (dflow.training.plan, dflow.training.task):
+        monkeypatch.setattr(module, "resolve_compile", record, raising=False)
+    limits = ["trainer.max_epochs=1", "+trainer.max_steps=500", "+trainer.limit_train_batches=3"]
+    limits += ["+trainer.accumulate_grad_batches=2", "+trainer.limit_val_batches=1", "trainer.log_every_n_steps=1"]
+    plan = planned(compose_config, tmp_path, "compile=auto", "callbacks=none", *limits)
+    plan.trainer.fit(plan.task, datamodule=plan.datamodule)
+    assert plan.trainer.global_step == 2
+    assert weighed == [2]
