@@ -1,5 +1,5 @@
-"""The run plan against what Lightning then does: how many optimiser steps compile=auto weighs
-(a smoke-sized run, a few steps)."""
+"""The run plan against what Lightning then does: where checkpoints go, and how many optimiser
+steps compile=auto weighs (a smoke-sized run, a few steps)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,14 @@ def planned(compose_config, base: Path, *overrides: str):
         [*QUIET, *paths_under(base), f"paths.output_dir={base / 'run'}", *overrides], return_hydra_config=False
     )
     return plan_run(cfg)
+
+
+def test_every_checkpoint_goes_to_the_checkpoint_dir(compose_config, tmp_path):
+    # callbacks=none writes none: Lightning's own default checkpoint would go to the logger's folder
+    for callbacks in ("default", "none"):
+        plan = planned(compose_config, tmp_path, f"callbacks={callbacks}")
+        folders = {Path(cb.dirpath) if cb.dirpath else None for cb in plan.trainer.checkpoint_callbacks}
+        assert folders == ({plan.checkpoints} if callbacks == "default" else set()), callbacks
 
 
 def test_compile_auto_weighs_the_steps_the_run_takes(compose_config, tmp_path, monkeypatch):

@@ -41,6 +41,7 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     # missing, damaged or another model's: said before the imports below
     saved = check_resume(resume, plain(cfg.model)) if resume is not None else None
     import lightning as L
+    from lightning.pytorch.callbacks import Checkpoint
 
     from dflow.data.datamodule import SegmentationDataModule
     from dflow.training.checkpoint_io import AtomicCheckpointIO
@@ -68,6 +69,9 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     accelerator = str(trainer_kwargs.get("accelerator", "auto"))
     task.compile_at_train_start(cfg.get("compile", "auto"), accelerator)
     callbacks = built("callbacks", cfg.get("callbacks"))
+    # checkpoints are the callbacks config's, in paths.checkpoint_dir: with none configured,
+    # Lightning would add its own and write it into the logger's folder
+    trainer_kwargs.setdefault("enable_checkpointing", any(isinstance(cb, Checkpoint) for cb in callbacks))
     trainer_kwargs["precision"] = resolve_precision(trainer_kwargs.get("precision", "32-true"), accelerator)
     if trainer_kwargs.get("sync_batchnorm") and not on_cuda(accelerator):
         log.info("trainer.sync_batchnorm needs CUDA: on CPUs each process normalises its own share of the batch")
