@@ -67,7 +67,7 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     datamodule.train_masks = task.supervise
     trainer_kwargs = plain(cfg.trainer)
     accelerator = str(trainer_kwargs.get("accelerator", "auto"))
-    task.compile_at_train_start(cfg.get("compile", "auto"), accelerator)
+    task.compile_plan = (cfg.get("compile", "auto"), accelerator)
     callbacks = built("callbacks", cfg.get("callbacks"))
     # checkpoints are the callbacks config's, in paths.checkpoint_dir: with none configured,
     # Lightning would add its own and write it into the logger's folder

@@ -142,7 +142,8 @@ class SegmentationTask(L.LightningModule):
         self.train_dice, self.val_dice, self.test_dice = dice_metric(), dice_metric(), dice_metric()
         # what a training step calls (compile_net compiles them): every frame's logits, the last frame's
         self.clip_fn, self.last_fn = self.net.forward_clip, self.__call__
-        self._compile: tuple[bool | str, str] | None = None  # (compile setting, accelerator): compile_at_train_start
+        # (the compile setting, the accelerator), which dflow.train sets: decided at train start
+        self.compile_plan: tuple[bool | str, str] | None = None
         self.carried: Any = None  # the detached state a stream batch hands the next one
         self.carried_for: tuple[int, ...] = ()  # (batch, height, width) of the clips it came from
         # val's and test's channels-last copy (eval_net), in a list: not a submodule, so neither in
@@ -164,11 +165,6 @@ class SegmentationTask(L.LightningModule):
         cannot determine truth value of Relational)."""
         self.clip_fn = torch.compile(self.net.forward_clip, dynamic=False)
         self.last_fn = torch.compile(self.net.forward, dynamic=False)
-
-    def compile_at_train_start(self, setting: bool | str, accelerator: str) -> None:
-        """At train start, compile_net where `resolve_compile` says so, weighing the optimiser steps
-        Lightning will run (`trainer.estimated_stepping_batches`: the first of the epoch and step limits)."""
-        self._compile = (setting, accelerator)
 
     def _carry(self, start: Tensor, clip: Tensor) -> Any:
         """The state a stream batch starts from: the last batch's, zeroed in slots that start a sequence."""
@@ -429,11 +425,12 @@ class SegmentationTask(L.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": cosine, "interval": planned[1]}}
 
     def _compile_as_planned(self) -> None:
-        """compile_at_train_start's decision: at train start, where a resume has restored the
+        """compile_net where `resolve_compile` says so, weighing the optimiser steps Lightning will
+        run (the first of the epoch and step limits); at train start, once a resume has restored the
         loader's state (estimated_stepping_batches would set up a loader afresh before that)."""
-        if self._compile is None:
+        if self.compile_plan is None:
             return
-        setting, accelerator = self._compile
+        setting, accelerator = self.compile_plan
         if resolve_compile(setting, accelerator, self.net, self.trainer.estimated_stepping_batches):
             # a sweep runs its jobs in one process: without a reset, the compiled graphs of earlier
             # jobs' models count against dynamo's recompile limit and the third job runs eagerly
