@@ -69,6 +69,17 @@ def test_auto_precision():
     assert resolve_precision("auto", "cpu") in ("bf16-mixed", "32-true")
 
 
+def test_trainer_gpu_picks_the_gpus_precision_as_auto_does(compose_config, monkeypatch):
+    """One GPU: bf16 autocast where the GPU computes bf16 (Ampere on), 16-bit autocast before."""
+    import torch
+
+    trainer = compose_config(["trainer=gpu"], return_hydra_config=False).trainer
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    for bf16, precision in ((True, "bf16-mixed"), (False, "16-mixed")):
+        monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda bf16=bf16: bf16)
+        assert resolve_precision(trainer.precision, trainer.accelerator) == precision
+
+
 @pytest.mark.parametrize("debug", ["smoke", "overfit"])
 def test_the_test_runs_are_fp32_on_every_cpu(compose_config, debug):
     """auto would be bf16 on CPUs with AMX and fp32 elsewhere: one numeric path for the tests."""

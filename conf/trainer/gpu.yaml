@@ -1,4 +1,3 @@
 defaults:
   - default
 accelerator: gpu
-precision: 16-mixed
