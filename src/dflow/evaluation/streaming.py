@@ -82,7 +82,7 @@ class StreamCounts:
 
     def degenerate(self) -> str | None:
         """'no target' or 'only target' where the model predicted that on every pixel of every
-        frame streamed (a dead model: its Dice says little of why), else None."""
+        labelled frame streamed (a dead model: its Dice says little of why), else None."""
         predicted = self.tp + self.fp
         if not self.pixels or 0 < predicted < self.pixels:
             return None
