@@ -132,6 +132,9 @@ def test_the_python_twin_takes_the_state_flags_and_refuses_what_the_runtime_refu
     (tmp_path / "two").mkdir()
     frames[:2].tofile(tmp_path / "two" / "both.yuyv")  # a folder holds one frame per file
     np.zeros((2, H, W + 1, 2), np.uint8).tofile(tmp_path / "odd.yuyv")
+    onnx_file = models["dflow_cpu"].with_suffix(".onnx")
+    (tmp_path / "threshold.onnx").write_bytes(onnx_file.read_bytes())
+    write_metadata(tmp_path / "threshold.onnx", {**read_metadata(onnx_file), "threshold": "0.5"})  # not a number
     raw, model = tmp_path / "frames.yuyv", models["dflow_cpu"]
     cases = {
         "window": (tmp_path / "window.onnx", raw, CAMERA, {}),
@@ -139,6 +142,8 @@ def test_the_python_twin_takes_the_state_flags_and_refuses_what_the_runtime_refu
         "two_frames_a_file": (model, tmp_path / "two", CAMERA, {}),
         "odd_yuyv": (model, tmp_path / "odd.yuyv", (W + 1, H), {}),
         "repeat": (model, raw, CAMERA, {"repeat": 0}),
+        "threshold": (tmp_path / "threshold.onnx", raw, CAMERA, {}),
+        "int8_of_an_fp32_file": (model, raw, CAMERA, {"precision": "int8"}),
     }
     for name, (path, frames_in, size, options) in cases.items():
         command = native.stream_command(build, path, frames_in, size, "yuyv", **options)
@@ -270,6 +275,7 @@ def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtim
         "state": {**meta, "state": [{**meta["state"][0], "shape": [1, 7, 12, 16]}, *meta["state"][1:]]},
         "window": {**meta, "mode": "window"},
         "input": {**meta, "input": {**meta["input"], "colour_order": "bgr"}},
+        "mean": {**meta, "input": {**meta["input"], "mean": [0.5, 0.5, 0.5]}},  # an entry it would not apply
         "old": {k: v for k, v in meta.items() if k != "input"},
     }
     for name, changed in cases.items():
@@ -283,8 +289,23 @@ def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtim
     assert "export with --mode streaming" in refused(build, tmp_path / "window.onnx", tmp_path)
     assert "rgb, nchw, area resize, 1/255" in refused(build, tmp_path / "input.onnx", tmp_path)
     assert "no valid 'input' entry" in refused(build, tmp_path / "old.onnx", tmp_path)
+    with pytest.raises(ExportError, match="its input is"):  # the Python engines refuse it too
+        Segmenter.load(tmp_path / "mean.onnx", engine="openvino")
+    assert "its input has 'mean'" in refused(build, tmp_path / "mean.onnx", tmp_path)
     # the frames: not a whole number of frames of the size given
     assert "not a whole number of" in refused(build, models["fastscnn"], tmp_path, frames=np.zeros(1000, np.uint8))
+
+
+def test_an_upper_case_suffix_is_an_export_as_the_python_engines_take_it(runtime, tmp_path):
+    """MODEL.ONNX and MODEL.XML (with MODEL.bin) stream as the same files do under lower-case names."""
+    build, models, base = runtime
+    frames = synthetic_camera(CAMERA, 2, "rgb")
+    (tmp_path / "UP.bin").write_bytes(models["fastscnn"].with_suffix(".bin").read_bytes())
+    for lower, upper in ((base / "fastscnn.onnx", "UP.ONNX"), (models["fastscnn"], "UP.XML")):
+        (tmp_path / upper).write_bytes(lower.read_bytes())
+        want = cpp(build, lower, frames, "rgb", tmp_path)["probs"]
+        assert np.array_equal(cpp(build, tmp_path / upper, frames, "rgb", tmp_path)["probs"], want)
+        Segmenter.load(tmp_path / upper, engine="openvino")  # the Python engines take it as well
 
 
 def test_the_build_stops_naming_what_to_install(runtime, tmp_path, monkeypatch):

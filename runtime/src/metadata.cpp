@@ -213,6 +213,10 @@ Metadata from_json(const Json& json, const std::string& path) {
   if (m.colour_order != "rgb" || layout != "nchw" || resize != "area" || scale != 255.0)
     throw Error(path + ": its input is " + m.colour_order + ", " + layout + ", " + resize + " resize, 1/" +
                 std::to_string(scale) + "; this runtime prepares rgb, nchw, area resize, 1/255 frames");
+  for (const auto& [key, value] : input.object)  // an entry it would not apply is refused, as dflow's Python refuses it
+    if (key != "colour_order" && key != "layout" && key != "resize" && key != "scale")
+      throw Error(path + ": its input has '" + key + "', which this runtime does not apply: it prepares rgb, nchw, " +
+                  "area resize, 1/255 frames; export the model again with python -m dflow.export");
   m.precision = optional_string(json, "precision", "fp32");
   for (const Json& s : need(json, "state", Json::Kind::Array, path).array) {
     StateSpec spec;

@@ -116,7 +116,9 @@ Model::Model(const std::string& path, const Options& options) : impl_(std::make_
   Impl& m = *impl_;
   m.path = path;
   m.options = options;
-  const std::string suffix = std::filesystem::path(path).extension().string();
+  std::string suffix = std::filesystem::path(path).extension().string();
+  // any case, as the Python engines take it: a camera's file system may upper-case names
+  std::transform(suffix.begin(), suffix.end(), suffix.begin(), [](unsigned char c) { return std::tolower(c); });
   if (suffix != ".xml" && suffix != ".onnx")
     throw Error(path + " is not an exported model: give the .xml or .onnx that python -m dflow.export writes");
   if (!std::filesystem::is_regular_file(path))
@@ -137,9 +139,10 @@ Model::Model(const std::string& path, const Options& options) : impl_(std::make_
 
   std::string precision = options.precision;
   if (precision != "fp32" && precision != "bf16" && precision != "int8")
-    throw Error("precision '" + precision + "' is not one of fp32, bf16 (int8 runs an int8 file)");
+    throw Error("precision '" + precision + "' is not one of fp32, bf16, int8 (int8 runs an int8 file)");
   if (precision == "int8" && m.meta.precision != "int8")
-    throw Error(path + " is an fp32 export; int8 runs an int8 file, written by python -m dflow.export --int8");
+    throw Error(path + " is an fp32 export; int8 runs an int8 file, written by python -m dflow.export <ckpt> --int8 " +
+                "--calibration train");
   if (m.meta.precision == "int8") precision = "int8";  // an int8 file runs int8 whatever is asked
   if (precision == "bf16") {
     auto caps = m.core.get_property(options.device, ov::device::capabilities);

@@ -2,7 +2,7 @@
 // print the milliseconds per frame (median and p90) and the process's resident memory.
 //
 //   dflow-stream MODEL --input FRAMES --size WxH [--format yuyv|rgb|bgr] [--masks FILE] [--probs FILE]
-//                [--threads N] [--precision fp32|bf16] [--streams N] [--reset-every K] [--repeat R]
+//                [--threads N] [--precision fp32|bf16|int8] [--streams N] [--reset-every K] [--repeat R]
 //
 // FRAMES is a file of frames back to back (the bytes a V4L2 capture gives) or a folder of files of
 // one frame each, read in name order. Frame i goes to stream i % N; each stream is reset before
@@ -33,7 +33,7 @@ struct Args {
 
 const char* kUsage =
     "usage: dflow-stream MODEL --input FRAMES --size WxH [--format yuyv|rgb|bgr] [--masks FILE] [--probs FILE]\n"
-    "                    [--prepared FILE] [--times FILE] [--threads N] [--precision fp32|bf16] [--streams N]\n"
+    "                    [--prepared FILE] [--times FILE] [--threads N] [--precision fp32|bf16|int8] [--streams N]\n"
     "                    [--reset-every K] [--repeat R] [--rss-every N]\n";
 
 int to_int(const std::string& flag, const std::string& value) {

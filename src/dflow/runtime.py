@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from dflow.data.sources import parse_size
+from dflow.deploy.contract import PRECISIONS, resize_area, to_rgb
 from dflow.deploy.native import (
     NativeError,
     binary,
@@ -70,7 +71,6 @@ def read_frames(path: Path, size: tuple[int, int], fmt: str) -> np.ndarray:
 def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     """Stream the frames through Segmenter (OpenVINO) as dflow-stream streams them through C++:
     frame n to stream n % --streams, each stream reset before every --reset-every-th of its frames."""
-    from dflow.deploy.contract import resize_area, to_rgb
     from dflow.deploy.segmenter import Segmenter
 
     size = parse_size(args.size)
@@ -226,7 +226,7 @@ def parser() -> argparse.ArgumentParser:
     seg.add_argument("--prepared", help="the model-size RGB of each frame")
     seg.add_argument("--times")
     seg.add_argument("--threads", type=int, default=0)
-    seg.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    seg.add_argument("--precision", default="fp32", choices=PRECISIONS, help="int8 runs an int8 file, as dflow-stream")
     seg.add_argument("--streams", type=int, default=1, help="frame n goes to stream n %% N, each with its own state")
     seg.add_argument("--reset-every", type=int, default=0, help="reset each stream before every K-th of its frames")
     seg.add_argument("--repeat", type=int, default=1)

@@ -50,7 +50,7 @@ std::vector<std::uint8_t> prepare(const Frame& frame, int width, int height);
 
 struct Options {
   int threads = 0;                 // 0: OpenVINO's choice
-  std::string precision = "fp32";  // fp32, or bf16 on a CPU with native bf16 (AMX, AVX512-BF16)
+  std::string precision = "fp32";  // fp32, bf16 (a CPU with native bf16: AMX, AVX512-BF16), int8 (an int8 file)
   std::string device = "CPU";
 };
 

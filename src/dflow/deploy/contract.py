@@ -65,6 +65,13 @@ def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], ou
     preprocessing is not the contract's (a file written before the contract was recorded has none)."""
     if meta.get("input", INPUT) != INPUT:
         raise ExportError(f"{path}: its input is {meta['input']}; dflow prepares frames as {INPUT}")
+    threshold = meta.get("threshold")
+    # a JSON number, as the C++ runtime reads it (bool is an int in Python, not in JSON)
+    if not isinstance(threshold, int | float) or isinstance(threshold, bool):
+        raise ExportError(
+            f"{path}: its dflow metadata has no valid 'threshold' entry; "
+            "export the model again with python -m dflow.export"
+        )
     size = meta["size"]
     if meta["mode"] == "window":
         want_in = {"clip": [1, meta["window"], 3, size[1], size[0]], "valid": [1, meta["window"]]}
