@@ -183,7 +183,7 @@ def test_a_run_whose_every_validation_is_dead_is_named_so_and_one_live_validatio
     with caplog.at_level(logging.WARNING, logger="dflow.callbacks.streaming"):
         for _ in range(2):
             dead.on_validation_epoch_end(trainer_over(split), Logged(NoTarget(), window_dice=0.0))
-    assert "val: the model predicts no target on every labelled pixel of the 4 frames streamed" in caplog.text
+    assert "val: the model predicts no target on every labelled pixel of 4 streamed frames" in caplog.text
     assert dead.metrics == {"degenerate": "predicts no target on every val frame of all 2 validation(s)"}
     revived = StreamingQuality()
     revived.on_validation_epoch_end(trainer_over(split), Logged(NoTarget(), window_dice=0.0))

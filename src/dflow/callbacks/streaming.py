@@ -70,7 +70,7 @@ class StreamingQuality(Callback):
         self.verdicts.setdefault(split, []).append(verdict)
         if verdict:
             log.warning(
-                "%s: the model predicts %s on every labelled pixel of the %d frames streamed (epoch %d): it is dead so far",
+                "%s: the model predicts %s on every labelled pixel of %d streamed frames (epoch %d): it is dead so far",
                 split,
                 verdict,
                 int(counts.frames),
