@@ -36,7 +36,7 @@ def smoke_run(tmp_path_factory):
     base = tmp_path_factory.mktemp("train")
     result = train_in(
         base,
-        *("model=dflow_small", "data=spl", "loss=focal", "debug=smoke"),
+        *("model=dflow_small", "data=spl", "loss=focal", "debug=smoke", "label=2024"),
         *("trainer.max_epochs=3", "trainer.check_val_every_n_epoch=2", "data.train_clip_len=5", "data.clip_stride=2"),
         fresh_data=True,  # its log shows the set's generation
     )
@@ -104,6 +104,7 @@ def test_metrics_json(smoke_run):
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert 0.0 <= metrics["val/dice"] <= 1.0 and 0.0 <= metrics["test/dice"] <= 1.0
     assert Path(metrics["best_checkpoint"]).is_file()
+    assert metrics["label"] == "2024"  # a label Hydra reads as a number names the run as text
 
 
 def test_streaming_metrics_are_those_of_the_segmenter_run_frame_by_frame(smoke_run, compose_config):

@@ -60,6 +60,7 @@ def error_of(overrides: list[str], command: str = "train") -> ConfigError:
         ["optim=adamw"],
         ["logger=many"],
         ["callbacks=none"],
+        ["label=2024", "run_name=2024"],  # Hydra reads both as numbers
         ["task.supervise=last", "task.warmup=7"],  # an 8-frame window clip's last frame is frame 7
         ["task.supervise=last", "task.warmup=8", "data.train_batches=streams"],
     ],
@@ -99,6 +100,7 @@ def test_the_eval_config_passes():
         (["+max_epochs=3"], "max_epochs", "did you mean trainer.max_epochs?"),
         (["loss=focal", "loss.alpha=2"], "loss.alpha", "<= 1"),
         (["loss.reduction=avg"], "loss.reduction", "mean, sum, none"),
+        (["loss=focal", "loss.reduction=none"], "loss.reduction", "one of mean, sum ("),  # as a combined loss
         (["+loss.gama=2"], "loss.gama", "its keys: from_logits, pos_weight, reduction"),
         (["loss=dice_focal", "loss.terms.1.alpha=2"], "loss.terms.1.alpha", "<= 1"),
         (["loss=dice_focal", "+loss.terms.0.smoth=1"], "loss.terms.0.smoth", "did you mean loss.terms.0.smooth?"),

@@ -43,8 +43,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
             metrics["degenerate"],
             cfg.model.name,
         )
-    if cfg.get("label"):
-        metrics["label"] = cfg.label  # type: ignore[assignment]
+    if cfg.get("label") is not None:
+        metrics["label"] = str(cfg.label)  # type: ignore[assignment]
     if plan.trainer.is_global_zero:  # one metrics.json per run, however many processes trained it
         output_dir = Path(cfg.paths.output_dir)
         output_dir.mkdir(parents=True, exist_ok=True)

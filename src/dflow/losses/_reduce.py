@@ -9,6 +9,8 @@ from torch import Tensor
 from dflow.config.schema import check_value
 
 Reduction = Literal["mean", "sum", "none"]
+# one value per batch: what a training loss and each term of a combined loss reduce to
+OneValue = Literal["mean", "sum"]
 
 
 def check_reduction(reduction: str) -> str:

@@ -10,11 +10,12 @@ its parts reduce differently (Dice per image, BCE and focal per pixel).
 from __future__ import annotations
 
 import inspect
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, get_args
 
 from torch import Tensor, nn
 
 from dflow.config.schema import NonEmpty, Range, check_value
+from dflow.losses._reduce import OneValue
 from dflow.registry import LOSSES
 
 # a term's own keys besides its loss's (dflow.training.validate checks them before any work)
@@ -31,13 +32,15 @@ class CombinedLoss(nn.Module):
         self,
         terms: Annotated[list[dict[str, Any]], NonEmpty()],
         from_logits: bool = True,
-        reduction: Literal["mean", "sum"] = "mean",
+        reduction: OneValue = "mean",
     ):
         super().__init__()
         if not terms:
             raise ValueError("a combined loss needs at least one term: loss.terms is empty")
-        if reduction not in ("mean", "sum"):
-            raise ValueError(f"a combined loss reduces each term to one value (mean or sum); got {reduction!r}")
+        if reduction not in get_args(OneValue):
+            raise ValueError(
+                f"a combined loss reduces each term to one value ({' or '.join(get_args(OneValue))}); got {reduction!r}"
+            )
         self.losses = nn.ModuleList()
         self.weights: list[float] = []
         for i, term in enumerate(terms):

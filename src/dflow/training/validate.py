@@ -26,18 +26,20 @@ SECTIONS = ("data", "model", "loss", "optim", "trainer", "callbacks", "logger", 
 # the keys of the `task` section: SegmentationTask's training choices (the others come from elsewhere)
 TASK_KEYS = ("supervise", "warmup", "low_res_epochs", "low_res_factor", "low_res_val", "low_res_mode")
 
+# a name a run is known by: Hydra reads label=2024 or run_name=2024 as a number, which names it as well
+RUN_NAME = Annotated[str, NonEmpty()] | int | float
+
 # The commands' own top-level keys. Where a class takes the value, its declaration is read instead
 # (OWNED_TOP_LEVEL), so the allowed values have one home.
 TOP_LEVEL: dict[str, Any] = {
     "seed": Annotated[int, Range(0, 2**32 - 1), Note("the random seed")],
     "compile": bool | Literal["auto"],
     "test": bool,
-    "label": Annotated[str, NonEmpty()] | None,
+    "label": RUN_NAME | None,
     "ckpt_path": Annotated[str, NonEmpty()] | None,
     "init": Annotated[str, NonEmpty()] | None,
     "allow_other_data": bool,
-    # a folder name: Hydra reads run_name=2024 as a number, which names a folder as well
-    "run_name": Annotated[str, NonEmpty()] | int | float,
+    "run_name": RUN_NAME,  # a folder's name
     "task_name": Annotated[str, NonEmpty()],
     "figure_frames": Annotated[int, Range(1)],
     # dflow.eval's deployment engines (dflow.evaluation.engines.parse_engine checks each name)
@@ -181,6 +183,7 @@ def check_model(model: Mapping[str, Any], to_train: bool = False) -> None:
 
 
 def check_loss(loss: Mapping[str, Any]) -> None:
+    from dflow.losses._reduce import OneValue
     from dflow.losses.combined import SHARED, TERM_KEYS, CombinedLoss
     from dflow.registry import LOSSES
 
@@ -188,6 +191,10 @@ def check_loss(loss: Mapping[str, Any]) -> None:
     if name not in LOSSES:
         return  # check_names says what is known
     check_section("loss", loss, Signature.of(LOSSES.get(name)), f"loss={name}", ignore=("name",))
+    if "reduction" in loss:  # the task steps on and logs one value per batch
+        check_value(
+            "loss.reduction", loss["reduction"], Annotated[OneValue, Note("training needs one value per batch")]
+        )
     if LOSSES.get(name) is not CombinedLoss:
         return
     for i, term in enumerate(loss.get("terms") or []):  # each a loss config of its own, as a plain loss is
