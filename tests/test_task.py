@@ -82,6 +82,27 @@ def test_cosine_anneals_over_the_epochs_or_over_the_steps_that_bound_the_run():
     # per step over 6 steps (3 epochs): (1 + cos(pi k/6)) / 2, never 0 before the end
     halves = [1, (1 + 3**0.5 / 2) / 2, 0.75, 0.5, 0.25, (1 - 3**0.5 / 2) / 2]
     assert by_steps == pytest.approx([0.1 * h for h in halves])
+    # trainer.max_steps=4 ends the run in epoch 2 of 10: the cosine anneals over those 4 steps
+    by_first_limit = fit_rates(SegmentationTask(MODEL, LOSS, COSINE), max_epochs=10, max_steps=4)
+    assert by_first_limit == pytest.approx([cosine_rate(0.1, k, 4) for k in range(4)])
+
+
+class ValidatedEpochs(Callback):
+    def __init__(self):
+        self.epochs: list[int] = []
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        self.epochs.append(trainer.current_epoch)
+
+
+@pytest.mark.parametrize("limits", [{"max_epochs": 3}, {"max_epochs": 10, "max_steps": 6}])
+def test_the_last_epoch_is_validated_whichever_limit_ends_the_run(limits):
+    """check_val_every_n_epoch=2 over 3 epochs of 2 batches validates the 2nd epoch, and the last."""
+    loader = DataLoader(TensorDataset(torch.rand(4, 2, 3, 8, 8), torch.ones(4, 1, 8, 8)), batch_size=2)
+    seen = ValidatedEpochs()
+    trainer = quiet_trainer(seen, num_sanity_val_steps=0, check_val_every_n_epoch=2, **limits)
+    trainer.fit(SegmentationTask(MODEL, LOSS, {"name": "adam", "lr": 0.1}), loader, loader)
+    assert seen.epochs == [1, 2]
 
 
 def test_a_resumed_run_given_more_epochs_follows_the_longer_cosine(tmp_path, caplog):

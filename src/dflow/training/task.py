@@ -316,13 +316,17 @@ class SegmentationTask(L.LightningModule):
         if self.seed is not None:
             seed_batch(self.seed, self.current_epoch, batch_idx)
 
+    def on_train_batch_end(self, outputs, batch, batch_idx: int) -> None:
+        trainer = self.trainer
+        steps = trainer.estimated_stepping_batches  # the run's: the first of the epoch and step limits
+        if 0 < steps <= trainer.global_step and (trainer.check_val_every_n_epoch or 1) > 1:
+            # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same (Lightning
+            # checks after this hook), so that the trained weights are always a candidate for the best checkpoint
+            trainer.check_val_every_n_epoch = 1
+
     def on_train_epoch_start(self) -> None:
         self._epoch_skipped = 0
         trainer = self.trainer
-        if self.current_epoch + 1 == trainer.max_epochs and (trainer.check_val_every_n_epoch or 1) > 1:
-            # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same, so
-            # that the trained weights are always a candidate for the best checkpoint
-            trainer.check_val_every_n_epoch = 1
         # this epoch's rate (at its first step), for the loggers and history.csv alike
         lr = float(trainer.optimizers[0].param_groups[0]["lr"])
         self.log("train/lr", lr, on_step=False, on_epoch=True, batch_size=1)
@@ -398,14 +402,17 @@ class SegmentationTask(L.LightningModule):
     def test_step(self, batch, batch_idx):
         return self._shared_step(batch, "test")
 
-    def _cosine_length(self) -> tuple[int, str] | None:
-        """How many scheduler steps the cosine anneals over, and what one counts: the run's epochs,
-        or its optimiser steps where trainer.max_steps alone bounds it; None for an unbounded run."""
+    def _unbounded(self) -> bool:
+        return self.trainer.max_epochs in (None, -1) and self.trainer.max_steps <= 0
+
+    def _cosine_length(self) -> tuple[int, str]:
+        """How many scheduler steps the cosine anneals over, and what one counts: the run's optimiser
+        steps where trainer.max_steps ends it first (Lightning's estimated_stepping_batches, the first of
+        the epoch and step limits), else its epochs. At train start (see `_compile_as_planned`)."""
         trainer = self.trainer
-        if trainer.max_epochs not in (None, -1):
-            return max(1, trainer.max_epochs), "epoch"
-        # with no epoch limit, Lightning's estimated_stepping_batches is trainer.max_steps
-        return (trainer.max_steps, "step") if trainer.max_steps > 0 else None
+        if trainer.max_steps > 0 and trainer.estimated_stepping_batches == trainer.max_steps:
+            return trainer.max_steps, "step"
+        return max(1, trainer.max_epochs), "epoch"
 
     def configure_optimizers(self):
         optim = dict(self.optim)
@@ -414,15 +421,15 @@ class SegmentationTask(L.LightningModule):
         optimizer = OPTIMIZERS[name](self.parameters(), **optim)
         if scheduler == "none":
             return optimizer
-        planned = self._cosine_length()
-        if planned is None:
+        if self._unbounded():
             log.warning(
                 "optim.scheduler=cosine needs a run length (trainer.max_epochs or trainer.max_steps); "
                 "with neither, the rate stays at optim.lr"
             )
             return optimizer
-        cosine = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=planned[0])
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": cosine, "interval": planned[1]}}
+        # its length and unit are set at train start (on_train_start), once Lightning can count the steps
+        cosine = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=1)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": cosine, "interval": "epoch"}}
 
     def _compile_as_planned(self) -> None:
         """compile_net where `resolve_compile` says so, weighing the optimiser steps Lightning will
@@ -438,17 +445,23 @@ class SegmentationTask(L.LightningModule):
             self.compile_net()
 
     def on_train_start(self) -> None:
-        """Compile as planned (`_compile_as_planned`). A resumed run given another length
-        (trainer.max_epochs or max_steps raised) continues on a cosine over its own length:
-        Lightning restores the checkpoint's, which would anneal to 0 at the old end and climb back."""
+        """Compile as planned (`_compile_as_planned`) and set the cosine's length (`_cosine_length`).
+        A resumed run given another length (trainer.max_epochs or max_steps raised) continues on a
+        cosine over its own length: Lightning restores the checkpoint's, which would anneal to 0 at
+        the old end and climb back."""
         self._compile_as_planned()
         configs = self.trainer.lr_scheduler_configs
         cosine = configs[0].scheduler if configs else None
-        planned = self._cosine_length()
-        if not isinstance(cosine, torch.optim.lr_scheduler.CosineAnnealingLR) or planned is None:
+        if not isinstance(cosine, torch.optim.lr_scheduler.CosineAnnealingLR) or self._unbounded():
             return
-        (length, unit), done = planned, cosine.last_epoch
-        if length == cosine.T_max:
+        length, unit = self._cosine_length()
+        configs[0].interval = unit
+        # the scheduler steps once per optimiser step or epoch, skipped updates included
+        done = self.trainer.global_step if unit == "step" else self.current_epoch
+        if (length, done) == (cosine.T_max, cosine.last_epoch):
+            return
+        if done == 0:  # a fresh run: its rate is optim.lr whatever the length
+            cosine.T_max = length
             return
         # the closed form at `done`: a run of this length's rate there, which the next steps recur from
         rates = [
@@ -465,7 +478,7 @@ class SegmentationTask(L.LightningModule):
             done,
             rates[0],
         )
-        cosine.T_max = length
+        cosine.T_max, cosine.last_epoch = length, done  # done: in this run's unit, which the checkpoint's may not be
         for group, rate in zip(cosine.optimizer.param_groups, rates, strict=True):
             group["lr"] = rate
         cosine._last_lr = rates
