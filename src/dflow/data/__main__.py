@@ -2,7 +2,7 @@
 
 `--help` lists the subcommands and what each does. The trailing arguments are Hydra overrides of the
 training config, so a data set is chosen and configured exactly as for `python -m dflow.train`
-(for `check`: data.label_dir, data.clip_len, data.train_clip_len and the split settings).
+(for `check`: the data keys that shape the splits and the clips, and task.supervise).
 """
 
 from __future__ import annotations
@@ -137,12 +137,11 @@ def cmd_check(args, overrides: list[str]) -> dict:
 
     composed = compose_or_explain("train", ["data=spl", f"data.root={args.root}", *overrides])
     cfg = plain(composed.data)
-    keys = ("label_dir", "clip_len", "train_clip_len", "val_fraction", "test_fraction", "split_seed", "clip_stride")
-    keys += ("train_label_every",)
+    keys = "label_dir clip_len train_clip_len val_fraction test_fraction split_seed clip_stride train_label_every"
     # the training clips as dflow.train sets them up (training.plan)
     streams = cfg["train_batches"] == "streams"
     reports, root_problems = check_root(
-        args.root, **{k: cfg[k] for k in keys}, train_masks=composed.task.supervise, train_streams=streams
+        args.root, **{k: cfg[k] for k in keys.split()}, train_masks=composed.task.supervise, train_streams=streams
     )
     numeric = [False, True, True, False, False, False, True]
     print(markdown_table(CHECK_HEAD, check_rows(reports), numeric))
