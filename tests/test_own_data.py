@@ -198,6 +198,15 @@ def test_check_reports_each_sequence_and_every_problem_with_its_fix(tmp_path, ca
     assert code == 0 and result["problems"] == 0 and "No problems found." in printed
 
 
+def one_per_split(tmp_path, frames: int, splits: str = "train: [a]\nval: [b]\ntest: [c]\n"):
+    """A root of three 16x12 sequences a, b and c of `frames` frames, split as `splits` says."""
+    root = tmp_path / "root"
+    for name in ("a", "b", "c"):
+        make_sequence(root / name, frames, size=(16, 12))
+    (root / "splits.yaml").write_text(splits)
+    return root
+
+
 def loader_error(root, split: str = "train", *overrides: str) -> str | None:
     """What the training loader says of `root`'s `split`: its error, or None when it builds."""
     cfg = data_config(["data=spl", f"data.root={root}", "data.width=16", "data.height=12", *overrides])
@@ -210,10 +219,7 @@ def loader_error(root, split: str = "train", *overrides: str) -> str | None:
 
 @pytest.mark.parametrize("case", ["stem_twice", "jpeg_label", "grey_label_in_rgb"])
 def test_check_refuses_what_the_loader_refuses_and_accepts_what_it_accepts(tmp_path, capsys, case):
-    root = tmp_path / "root"
-    for name in ("a", "b", "c"):
-        make_sequence(root / name, 3, size=(16, 12))
-    (root / "splits.yaml").write_text("train: [a]\nval: [b]\ntest: [c]\n")
+    root = one_per_split(tmp_path, 3)
     mask = np.zeros((12, 16), np.uint8)
     mask[6:] = 255
     frames, labels = root / "a" / "frames", root / "a" / "labels"
@@ -276,10 +282,7 @@ def test_check_reports_training_sequences_shorter_than_train_clip_len(tmp_path, 
 
 
 def test_check_judges_each_label_by_itself_as_the_loader_does(tmp_path, capsys, caplog):
-    root = tmp_path / "root"
-    for name in ("a", "b", "c"):
-        make_sequence(root / name, 4, size=(16, 12))
-    (root / "splits.yaml").write_text("train: [a]\nval: [b]\ntest: [c]\n")
+    root = one_per_split(tmp_path, 4)
     mask = np.zeros((12, 16), np.uint8)
     mask[6:] = 1
     cv2.imwrite(str(root / "a" / "labels" / "0000.png"), mask)  # 0 and 1 here, 0 and 255 in the others: both masks
@@ -316,11 +319,8 @@ def sparse_error(root, split: str, masks: str = "last", *overrides: str) -> str 
 
 @pytest.mark.parametrize("split", ["val", "train"])
 def test_check_and_the_loader_agree_on_the_clips_sparse_labels_give(tmp_path, capsys, split):
-    root = tmp_path / "root"
-    for name in ("a", "b", "c"):
-        make_sequence(root / name, 6, size=(16, 12))
-    (root / "splits.yaml").write_text(
-        f"{split}: [a]\n" + ("train: [b]\ntest: [c]\n" if split == "val" else "val: [b]\ntest: [c]\n")
+    root = one_per_split(
+        tmp_path, 6, f"{split}: [a]\n" + ("train: [b]\ntest: [c]\n" if split == "val" else "val: [b]\ntest: [c]\n")
     )
     for i in range(2, 6):  # a is labelled on its first two frames only
         (root / "a" / "labels" / f"{i:04d}.png").unlink()
@@ -406,10 +406,7 @@ def test_too_few_stream_clips_name_the_key_that_sets_their_length(tmp_path):
 
 
 def test_check_thins_the_training_labels_as_data_train_label_every_does(tmp_path, capsys):
-    root = tmp_path / "root"
-    for name in ("a", "b", "c"):
-        make_sequence(root / name, 6, size=(16, 12))
-    (root / "splits.yaml").write_text("train: [a]\nval: [b]\ntest: [c]\n")
+    root = one_per_split(tmp_path, 6)
     # every 6th label: frame 0's only, which no 4-frame window ends on
     overrides = ("data.clip_len=4", "data.train_clip_len=null", "task.supervise=last")
     refused = sparse_error(root, "train", "last", *overrides[:2], "data.train_label_every=6")
