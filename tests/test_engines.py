@@ -152,6 +152,31 @@ def test_int8_is_quantized_streams_with_its_state_and_stays_close(exported, tmp_
         assert max(diff) > 1e-5  # and not the fp32 computation: int8 rounds
 
 
+def test_an_int8_file_streams_through_lite_as_through_the_segmenter(exported, tmp_path):
+    """`dflow.deploy.lite.Model` takes precision int8 as the Segmenter and dflow-stream do: an int8
+    file streams its state back the same way, and int8 asked of an fp32 file is refused in their words."""
+    from dflow.deploy.lite import Model
+    from dflow.deploy.native import synthetic_camera
+    from dflow.deploy.segmenter import Segmenter
+
+    _, folder = exported
+    int8 = tmp_path / "model.int8.onnx"
+    quantize(folder / "model.onnx", int8, [frames(4, seed=s) for s in range(2)], frames=8, per_sequence=4)
+    camera = synthetic_camera((2 * W, 2 * H), 6, "rgb")
+    seg = Segmenter.load(int8, engine="openvino", precision="int8", threads=1)
+    assert seg.precision == "int8"
+    want = np.stack([seg.segment(frame)[1] for frame in camera])
+    for precision in ("int8", "fp32"):  # an int8 file runs int8 whatever is asked
+        stream = Model(int8, threads=1, precision=precision).stream("rgb")
+        got = np.stack([stream.segment(frame)[1] for frame in camera])
+        assert np.abs(got - want).max() <= 1e-5, precision
+    with pytest.raises(ExportError) as segmenter_side:
+        Segmenter.load(folder / "model.onnx", engine="openvino", precision="int8")
+    with pytest.raises(ExportError) as lite_side:
+        Model(folder / "model.onnx", precision="int8")
+    assert str(lite_side.value) == str(segmenter_side.value) and "int8 runs an int8 file" in str(lite_side.value)
+
+
 def test_a_quantization_without_calibration_frames_stops_before_any_work(exported, tmp_path):
     _, folder = exported
     out = tmp_path / "model.int8.onnx"

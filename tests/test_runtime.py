@@ -276,7 +276,6 @@ def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtim
         "window": {**meta, "mode": "window"},
         "input": {**meta, "input": {**meta["input"], "colour_order": "bgr"}},
         "mean": {**meta, "input": {**meta["input"], "mean": [0.5, 0.5, 0.5]}},  # an entry it would not apply
-        "old": {k: v for k, v in meta.items() if k != "input"},
     }
     for name, changed in cases.items():
         path = tmp_path / f"{name}.onnx"
@@ -288,12 +287,29 @@ def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtim
             assert "expected" in said and "state_in_0 (1, 7, 12, 16)" in said and "state_in_0 (1, 20, 12, 16)" in said
     assert "export with --mode streaming" in refused(build, tmp_path / "window.onnx", tmp_path)
     assert "rgb, nchw, area resize, 1/255" in refused(build, tmp_path / "input.onnx", tmp_path)
-    assert "no valid 'input' entry" in refused(build, tmp_path / "old.onnx", tmp_path)
     with pytest.raises(ExportError, match="its input is"):  # the Python engines refuse it too
         Segmenter.load(tmp_path / "mean.onnx", engine="openvino")
     assert "its input has 'mean'" in refused(build, tmp_path / "mean.onnx", tmp_path)
     # the frames: not a whole number of frames of the size given
     assert "not a whole number of" in refused(build, models["fastscnn"], tmp_path, frames=np.zeros(1000, np.uint8))
+
+
+def test_an_export_without_an_input_entry_streams_as_the_same_file_with_it(runtime, tmp_path):
+    """A file written before the contract recorded its "input" was prepared as the contract says:
+    dflow-stream reads it so, as `check_contract` does, and streams it as the file with the entry."""
+    build, _, base = runtime
+    onnx_file = base / "dflow_cpu.onnx"
+    old = tmp_path / "old.onnx"
+    old.write_bytes(onnx_file.read_bytes())
+    write_metadata(old, {k: v for k, v in read_metadata(onnx_file).items() if k != "input"})
+    frames = synthetic_camera(CAMERA, 6, "yuyv")
+    (tmp_path / "with").mkdir()
+    got = cpp(build, old, frames, "yuyv", tmp_path)
+    want = cpp(build, onnx_file, frames, "yuyv", tmp_path / "with")
+    assert np.array_equal(got["prepared"], want["prepared"]) and np.array_equal(got["probs"], want["probs"])
+    masks, probs = python(old, frames, "yuyv")
+    assert (got["masks"] == masks).mean() >= 0.999
+    assert np.abs(got["probs"] - probs).max() <= 1e-4
 
 
 def test_an_upper_case_suffix_is_an_export_as_the_python_engines_take_it(runtime, tmp_path):
@@ -458,3 +474,17 @@ def test_runtime_bench_exports_each_listed_model_in_its_own_file(tmp_path):
         assert models[spec].is_file()
         weights = {i.name: tuple(i.dims) for i in onnx.load(models[spec].with_suffix(".onnx")).graph.initializer}
         assert weights["net.decoder.weight"] == (1, width, 3, 3)  # the decoder reads the last cell's n channels
+
+
+def test_each_runtime_command_takes_the_precisions_dflow_stream_takes():
+    """segment, bench and match take dflow-stream's --precision list (its usage line), int8 included."""
+    import re
+
+    from dflow.runtime import parser
+
+    usage = (native.source_dir() / "tools" / "dflow_stream.cpp").read_text()
+    (listed,) = set(re.findall(r"--precision ([a-z0-9|]+)\]", usage))
+    subcommands = next(a for a in parser()._actions if a.dest == "command").choices
+    for name in ("segment", "bench", "match"):
+        (flag,) = (a for a in subcommands[name]._actions if "--precision" in a.option_strings)
+        assert list(flag.choices) == listed.split("|"), name

@@ -205,18 +205,21 @@ Metadata from_json(const Json& json, const std::string& path) {
   m.width = static_cast<int>(size.array[0].number);
   m.height = static_cast<int>(size.array[1].number);
   m.threshold = static_cast<float>(need(json, "threshold", Json::Kind::Number, path).number);
-  const Json& input = need(json, "input", Json::Kind::Object, path);
-  m.colour_order = need(input, "colour_order", Json::Kind::String, path).string;
-  const std::string layout = need(input, "layout", Json::Kind::String, path).string;
-  const std::string resize = need(input, "resize", Json::Kind::String, path).string;
-  const double scale = need(input, "scale", Json::Kind::Number, path).number;
-  if (m.colour_order != "rgb" || layout != "nchw" || resize != "area" || scale != 255.0)
-    throw Error(path + ": its input is " + m.colour_order + ", " + layout + ", " + resize + " resize, 1/" +
-                std::to_string(scale) + "; this runtime prepares rgb, nchw, area resize, 1/255 frames");
-  for (const auto& [key, value] : input.object)  // an entry it would not apply is refused, as dflow's Python refuses it
-    if (key != "colour_order" && key != "layout" && key != "resize" && key != "scale")
-      throw Error(path + ": its input has '" + key + "', which this runtime does not apply: it prepares rgb, nchw, " +
-                  "area resize, 1/255 frames; export the model again with python -m dflow.export");
+  m.colour_order = "rgb";  // a file with no "input" predates its record: the contract's, as dflow's Python reads it
+  if (json.find("input")) {
+    const Json& input = need(json, "input", Json::Kind::Object, path);
+    m.colour_order = need(input, "colour_order", Json::Kind::String, path).string;
+    const std::string layout = need(input, "layout", Json::Kind::String, path).string;
+    const std::string resize = need(input, "resize", Json::Kind::String, path).string;
+    const double scale = need(input, "scale", Json::Kind::Number, path).number;
+    if (m.colour_order != "rgb" || layout != "nchw" || resize != "area" || scale != 255.0)
+      throw Error(path + ": its input is " + m.colour_order + ", " + layout + ", " + resize + " resize, 1/" +
+                  std::to_string(scale) + "; this runtime prepares rgb, nchw, area resize, 1/255 frames");
+    for (const auto& [key, value] : input.object)  // an entry it would not apply is refused, as dflow's Python does
+      if (key != "colour_order" && key != "layout" && key != "resize" && key != "scale")
+        throw Error(path + ": its input has '" + key + "', which this runtime does not apply: it prepares rgb, " +
+                    "nchw, area resize, 1/255 frames; export the model again with python -m dflow.export");
+  }
   m.precision = optional_string(json, "precision", "fp32");
   for (const Json& s : need(json, "state", Json::Kind::Array, path).array) {
     StateSpec spec;

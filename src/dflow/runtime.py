@@ -239,14 +239,18 @@ def parser() -> argparse.ArgumentParser:
     ben.add_argument("--rounds", type=int, default=3)
     ben.add_argument("--classes", default="own,AVX2", help="own (the machine's), or classes to cap OpenVINO at")
     ben.add_argument("--threads", default="2,1")
-    ben.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    ben.add_argument("--precision", default="fp32", choices=PRECISIONS, help="int8: list int8 files in --models")
     ben.add_argument("--build", default=DEFAULT_BUILD)
     ben.add_argument("--out", default="outputs/runtime/bench.json")
     mat = sub.add_parser("match", help="a match without a reset, C++ and Segmenter: flat or not")
-    mat.add_argument("checkpoint", help="a .ckpt of dflow.train (its run's test split is streamed)")
+    mat.add_argument(
+        "checkpoint", help="a .ckpt of dflow.train or an export beside it (its run's test split is streamed)"
+    )
     mat.add_argument("--frames", type=int, default=36000)
     mat.add_argument("--threads", type=int, default=2)
-    mat.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    mat.add_argument(
+        "--precision", default="fp32", choices=PRECISIONS, help="int8 runs an int8 export, as dflow-stream"
+    )
     mat.add_argument("--agree", type=float, default=0.95, help="mask agreement with a fresh state that ends recovery")
     mat.add_argument("--build", default=DEFAULT_BUILD)
     mat.add_argument("--out", default="outputs/runtime/match.json")

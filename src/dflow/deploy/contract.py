@@ -90,6 +90,17 @@ def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], ou
             )
 
 
+def runs_in(path: Path, meta: dict[str, Any], precision: str) -> str:
+    """The precision a file runs in, as the C++ runtime takes it: an int8 file runs int8 whatever is
+    asked; int8 asked of a float file is refused."""
+    if precision == "int8" and meta.get("precision") != "int8":
+        raise ExportError(
+            f"{path} is an fp32 export; int8 runs an int8 file, written by "
+            "python -m dflow.export <ckpt> --int8 --calibration train"
+        )
+    return "int8" if meta.get("precision") == "int8" else precision
+
+
 def to_rgb(frame: np.ndarray, colour_order: str) -> np.ndarray:
     """A camera frame as contiguous 8-bit RGB: (H, W, 3) RGB or BGR, or (H, W, 2) YUYV 4:2:2; a
     frame of another shape is a user's error (one line from a command), as the C++ runtime's is."""

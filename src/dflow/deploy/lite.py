@@ -1,10 +1,11 @@
 """An exported model streamed from Python without torch: numpy, OpenCV and OpenVINO only (and
 `onnx` to open an .onnx), so a robot needs no torch install.
 
-`Model(path, threads=)` compiles a file once; `model.stream(colour_order)` gives one camera its own
-request and state; `stream.segment(frame)` -> (mask, probability) at the frame's size. Frames follow
-the preprocessing contract (`dflow.deploy.contract`), so a stream gives what `dflow.Segmenter` on
-"openvino" and the C++ runtime give; the state stays inside OpenVINO as there.
+`Model(path, threads=, precision=)` compiles a file once (fp32 or bf16; an int8 file runs int8);
+`model.stream(colour_order)` gives one camera its own request and state; `stream.segment(frame)` ->
+(mask, probability) at the frame's size. Frames follow the preprocessing contract
+(`dflow.deploy.contract`), so a stream gives what `dflow.Segmenter` on "openvino" and the C++
+runtime give; the state stays inside OpenVINO as there (an int8 file's is fed back as arrays).
 """
 
 from __future__ import annotations
@@ -16,11 +17,13 @@ import numpy as np
 
 from dflow.deploy.contract import (
     COLOUR_ORDERS,
+    PRECISIONS,
     ExportError,
     at_frame_size,
     check_contract,
     read_ir_metadata,
     resize_area,
+    runs_in,
     to_rgb,
 )
 
@@ -44,7 +47,7 @@ def compile_openvino(path: Path, *, threads: int | None = None, precision: str =
         return {p.get_any_name(): [int(d) for d in p.get_partial_shape().to_shape()] for p in ports}
 
     check_contract(path, meta, shapes(model.inputs), shapes(model.outputs))
-    runs = "int8" if meta.get("precision") == "int8" else precision  # an int8 file runs int8
+    runs = runs_in(path, meta, precision)
     if runs == "bf16" and "BF16" not in core.get_property("CPU", "OPTIMIZATION_CAPABILITIES"):
         raise ExportError("precision bf16 needs a CPU with native bf16 (AMX or AVX512-BF16), which CPU lacks; run fp32")
     # OpenVINO's low-precision pass fails on a stateful int8 graph: an int8 file feeds its state back
@@ -67,8 +70,8 @@ class Model:
         path = Path(path)
         if not path.is_file():
             raise ExportError(f"{path} does not exist; write it with python -m dflow.export")
-        if precision not in ("fp32", "bf16"):
-            raise ExportError(f"precision must be fp32 or bf16; got {precision!r}")
+        if precision not in PRECISIONS:  # the C++ runtime's, int8 included (it runs an int8 file)
+            raise ExportError(f"precision must be one of {', '.join(PRECISIONS)}; got {precision!r}")
         self.compiled, self.meta, self.stateful = compile_openvino(path, threads=threads, precision=precision)
         self.path = path
         if self.meta["mode"] == "window":

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from dflow.cells.base import step_clip
-from dflow.deploy.contract import PRECISIONS, ExportError, check_contract, read_metadata
+from dflow.deploy.contract import PRECISIONS, ExportError, check_contract, read_metadata, runs_in
 
 ENGINES = ("onnxruntime", "openvino")
 
@@ -46,14 +46,9 @@ class ExportedModel:
     training = False
 
     def __init__(self, path: str | Path, meta: dict[str, Any], precision: str):
-        if precision == "int8" and meta.get("precision") != "int8":
-            raise ExportError(
-                f"{path} is an fp32 export; int8 runs an int8 file, written by "
-                "python -m dflow.export <ckpt> --int8 --calibration train"
-            )
         self.path = Path(path)
         self.meta = meta
-        self.precision = "int8" if meta.get("precision") == "int8" else precision  # an int8 file runs int8
+        self.precision = runs_in(self.path, meta, precision)
         self.recurrent = meta["mode"] in ("streaming", "window")
         self.streaming = meta["mode"] == "streaming"
 
