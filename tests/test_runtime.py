@@ -488,3 +488,24 @@ def test_each_runtime_command_takes_the_precisions_dflow_stream_takes():
     for name in ("segment", "bench", "match"):
         (flag,) = (a for a in subcommands[name]._actions if "--precision" in a.option_strings)
         assert list(flag.choices) == listed.split("|"), name
+
+
+def test_the_python_twin_writes_a_dash_output_to_stdout_as_dflow_stream_does(tmp_path, monkeypatch, capfdbinary):
+    """`--masks -` (and the other outputs): the frames' bytes on standard output and the summary on
+    stderr, as dflow-stream's usage says; the twin wrote a file named '-' and its summary on stdout."""
+    from dflow.runtime import main as twin
+
+    monkeypatch.chdir(tmp_path)
+    torch.manual_seed(0)
+    net, _ = model_from_overrides("model=dflow_cpu")
+    export_onnx(net.eval(), tmp_path / "m.onnx", size=(W, H))
+    model = save_ir(tmp_path / "m.onnx", tmp_path / "m.xml")
+    synthetic_camera(CAMERA, 3, "rgb").tofile(tmp_path / "frames.rgb")
+    command = [str(model), "--input", "frames.rgb", "--size", f"{CAMERA[0]}x{CAMERA[1]}", "--format", "rgb"]
+    twin(["segment", *command, "--masks", "masks.raw"])
+    capfdbinary.readouterr()
+    twin(["segment", *command, "--masks", "-"])
+    out, err = capfdbinary.readouterr()
+    assert out == (tmp_path / "masks.raw").read_bytes()  # 3 frames of 0 or 255 per pixel
+    assert json.loads(err.decode().strip().splitlines()[-1])["frames"] == 3
+    assert not (tmp_path / "-").exists()

@@ -68,6 +68,11 @@ def read_frames(path: Path, size: tuple[int, int], fmt: str) -> np.ndarray:
     return data.reshape(-1, *shape)
 
 
+def outputs(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """(kind, path) of each of --masks, --probs, --prepared and --times given."""
+    return [(k, p) for k in ("masks", "probs", "prepared", "times") if (p := getattr(args, k))]
+
+
 def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     """Stream the frames through Segmenter (OpenVINO) as dflow-stream streams them through C++:
     frame n to stream n % --streams, each stream reset before every --reset-every-th of its frames."""
@@ -84,8 +89,8 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     ms, rss = [], []
     total = len(frames) * args.repeat
     with contextlib.ExitStack() as files:
-        kinds = ("masks", "probs", "prepared", "times")
-        outs = {k: files.enter_context(open(p, "wb")) for k in kinds if (p := getattr(args, k))}
+        # "-": standard output, as dflow-stream takes it
+        outs = {k: sys.stdout.buffer if p == "-" else files.enter_context(open(p, "wb")) for k, p in outputs(args)}
         for n in range(total):
             frame, seg, own = frames[n % len(frames)], segs[n % args.streams], n // args.streams
             start = time.perf_counter()
@@ -104,6 +109,8 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
                 outs["prepared"].write(resize_area(to_rgb(frame, args.format), seg.size).tobytes())
             if "times" in outs:
                 outs["times"].write(np.float32(took).tobytes())
+        for out in outs.values():
+            out.flush()  # stdout's too, before the summary
     now, peak = memory_kb()
     return {
         "frames": total,
@@ -291,7 +298,9 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "build":
             print(f"built {binary(build(args.out, checks=args.checks))}")
         elif args.command == "segment":
-            print(json.dumps(python_stream(args)))
+            summary = json.dumps(python_stream(args))
+            # as dflow-stream: the summary on stderr where the frames' outputs take stdout
+            print(summary, file=sys.stderr if any(p == "-" for _, p in outputs(args)) else sys.stdout)
         else:
             measured(args)
     return 0
