@@ -420,3 +420,18 @@ def test_check_thins_the_training_labels_as_data_train_label_every_does(tmp_path
     assert sparse_error(root, "train", "last", *overrides[:2], "data.train_label_every=3") is None
     code, _, printed = data(capsys, "check", str(root), *overrides, "data.train_label_every=3")
     assert code == 0 and "No problems found." in printed
+
+
+def test_check_names_a_sequence_shorter_than_a_clip_with_the_loaders_fix(tmp_path, capsys):
+    """A sequence of fewer frames than data.clip_len: the check reports it as the loader refuses it,
+    with the fix (the check's line named none)."""
+    root = tmp_path / "root"
+    for name, frames in (("a", 4), ("b", 4), ("c", 2)):
+        make_sequence(root / name, frames, size=(16, 12))
+    (root / "splits.yaml").write_text("train: [a]\nval: [b]\ntest: [c]\n")
+    overrides = ("data.clip_len=3", "data.train_clip_len=null")
+    refused = loader_error(root, "test", *overrides)
+    assert refused.endswith("lower data.clip_len, or set data.on_bad_sample=skip to leave it out")
+    code, result, printed = data(capsys, "check", str(root), *overrides)
+    (problems,) = [s["problems"] for s in result["sequences"] if s["name"] == "c"]
+    assert code == 1 and problems == [refused] and f"- c: {refused}" in printed

@@ -45,6 +45,14 @@ class BadSampleError(DataError):
     """A file of a data set cannot be used as it is; the message names the file and the fix."""
 
 
+def too_short(name: str, frames: int, clip_len: int) -> BadSampleError:
+    """A sequence of fewer frames than one clip: a bad sample to the loader, a problem to `dflow data check`."""
+    return BadSampleError(
+        f"sequence {name} has {frames} frames, fewer than data.clip_len={clip_len}, so it gives "
+        "no clip; lower data.clip_len, or set data.on_bad_sample=skip to leave it out"
+    )
+
+
 class MissingDataError(DataError, FileNotFoundError):
     """A data folder or file that is not where data.root and the layout say it is."""
 
@@ -300,11 +308,7 @@ class ClipDataset(Dataset):
                 f"sequence {sequence.name} has {n} frames but {len(sequence.masks)} masks; each frame needs one"
             )
         if n < self.clip_len:
-            error = BadSampleError(
-                f"sequence {sequence.name} has {n} frames, fewer than data.clip_len={self.clip_len}, so it gives "
-                "no clip; lower data.clip_len, or set data.on_bad_sample=skip to leave it out"
-            )
-            (bad or BadSamples("skip"))(error)
+            (bad or BadSamples("skip"))(too_short(sequence.name, n, self.clip_len))
             return
         index = len(self.sequences)
         self.sequences.append(sequence)

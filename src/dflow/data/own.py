@@ -15,7 +15,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dflow.data.clips import BadSampleError, ClipMasks, clip_ends, labels_every
+from dflow.data.clips import BadSampleError, ClipMasks, clip_ends, labels_every, too_short
 from dflow.data.datamodule import no_clip_error, training_clip_len
 from dflow.data.folder import (
     is_soft,
@@ -124,7 +124,7 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
     if orphans:
         report.problems.append(f"{len(orphans)} label(s) without a frame (first: {orphans[0]}.png): remove them")
     if report.frames < clip_len:
-        report.problems.append(f"{report.frames} frames, fewer than data.clip_len={clip_len}: it gives no clip")
+        report.problems.append(str(too_short(report.name, report.frames, clip_len)))  # in the loader's words
     return report
 
 
