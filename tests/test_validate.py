@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from omegaconf import OmegaConf, open_dict
 
 from dflow.config import config_dir, plain
-from dflow.config.overrides import explain
+from dflow.config.overrides import check_command_line, explain
 from dflow.errors import ConfigError
 from dflow.training.optimizers import OPTIMIZERS
 from dflow.training.task import SegmentationTask
@@ -359,3 +359,25 @@ def test_a_mistyped_override_is_reported_before_torch_is_imported(tmp_path):
     # the example plugin's option is listed: its configs were found without importing its code
     assert message.startswith("dflow.train: cell=convgruu: no such cell config; did you mean convgru? options:")
     assert imported == "[]"
+
+
+@pytest.mark.parametrize(
+    ("argv", "start"),
+    [
+        (
+            ["-m", "seed=42,1", "data.clip_lenn=3"],
+            "dflow.train: data.clip_lenn: no such key in data; did you mean clip_len?",
+        ),
+        # the second job's option: Hydra's sweeper composes it only once the first job has trained
+        (["--multirun", "loss=bce,focall"], "dflow.train: loss=focall: no such loss config; did you mean focal?"),
+    ],
+)
+def test_a_sweep_with_a_mistake_stops_in_one_line_before_its_first_job(argv, start):
+    with pytest.raises(SystemExit) as stopped:
+        check_command_line("train", argv)
+    assert stopped.value.code == 2
+    assert str(stopped.value).startswith(start) and "\n" not in str(stopped.value)
+
+
+def test_a_sweep_without_a_mistake_passes_the_check():
+    check_command_line("train", ["-m", "loss=bce,focal", "seed=range(3)", "model.hidden_channels=[10,10],[20,20]"])

@@ -106,14 +106,50 @@ def compose_or_explain(command: str, overrides: Sequence[str], prefix: str = "",
         raise ConfigError("", prefix + explain(command, overrides, err)) from None
 
 
+MULTIRUN_FLAGS = ("-m", "--multirun")
+
+
+def sweep_jobs(overrides: Sequence[str]) -> list[list[str]]:
+    """The command lines that cover a sweep's jobs: the first value of every sweep, then each other
+    value of a choice once, spelled as Hydra's basic sweeper spells a job's overrides. A sweep it
+    cannot list (an Optuna interval) is left to the sweeper; an override that does not parse is
+    kept for `explain`."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(list(overrides))
+    except Exception:
+        return [list(overrides)]
+    choices = []
+    for override, text in zip(parsed, overrides, strict=True):
+        if not override.is_sweep_override():
+            choices.append([text])
+            continue
+        try:
+            values = [f"{override.get_key_element()}={v}" for v in override.sweep_string_iterator()]
+        except Exception:
+            continue
+        # a range's numbers change no key or option, so its first value stands for the rest
+        choices += [values if override.is_choice_sweep() else values[:1]] if values else []
+    first = [values[0] for values in choices]
+    jobs = [first]
+    for i, values in enumerate(choices):
+        jobs += [[*first[:i], value, *first[i + 1 :]] for value in values[1:]]
+    return jobs
+
+
 def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
-    """Compose `command`'s config with the command line's overrides; exit the way every command
-    reports a user error (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot.
-    Command lines with Hydra's own flags (--multirun, --help, --cfg, ...) are left to it."""
+    """Compose `command`'s config with the command line's overrides (a sweep's with each of its
+    values, `sweep_jobs`); exit the way every command reports a user error
+    (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot. Command lines with
+    Hydra's other flags (--help, --cfg, ...) are left to it."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if any(arg.startswith("-") for arg in argv):
+    overrides = [arg for arg in argv if arg not in MULTIRUN_FLAGS]
+    if any(arg.startswith("-") for arg in overrides):
         return
     from dflow.config import configs_only
 
+    jobs = sweep_jobs(overrides) if len(overrides) < len(argv) else [overrides]
     with configs_only(), user_errors(command):  # the plugins' config folders, none of their code imported
-        compose_or_explain(command, argv, command_line=True)
+        for job in jobs:
+            compose_or_explain(command, job, command_line=True)
