@@ -368,7 +368,7 @@ def test_a_mistyped_override_is_reported_before_torch_is_imported(tmp_path):
             ["-m", "seed=42,1", "data.clip_lenn=3"],
             "dflow.train: data.clip_lenn: no such key in data; did you mean clip_len?",
         ),
-        # the second job's option: Hydra's sweeper composes it only once the first job has trained
+        # the second job's option: each swept value is composed, not only the first
         (["--multirun", "loss=bce,focall"], "dflow.train: loss=focall: no such loss config; did you mean focal?"),
     ],
 )
