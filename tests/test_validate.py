@@ -379,5 +379,17 @@ def test_a_sweep_with_a_mistake_stops_in_one_line_before_its_first_job(argv, sta
     assert str(stopped.value).startswith(start) and "\n" not in str(stopped.value)
 
 
+def test_replacing_a_group_the_config_does_not_choose_says_to_add_it():
+    # dflow_small names no recipe: Hydra appends one with + and cannot override an absent default
+    with pytest.raises(SystemExit) as stopped:
+        check_command_line("train", ["model=dflow_small", "recipe@_global_=whole_frames"])
+    assert str(stopped.value) == (
+        "dflow.train: recipe@_global_: no recipe@_global_ option is chosen to replace; "
+        "+recipe@_global_=whole_frames adds one"
+    )
+    check_command_line("train", ["model=dflow_small", "+recipe@_global_=whole_frames"])
+    check_command_line("train", ["model=fastscnn", "recipe@_global_=whole_frames"])
+
+
 def test_a_sweep_without_a_mistake_passes_the_check():
     check_command_line("train", ["-m", "loss=bce,focal", "seed=range(3)", "model.hidden_channels=[10,10],[20,20]"])

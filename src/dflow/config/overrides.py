@@ -61,6 +61,11 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
                 f"no such {group} config; {did_you_mean(option, options)}options: {', '.join(options) or 'none'}",
             )
         )
+    unlisted = re.search(r"Could not override '([^']+)'\. No match in the defaults list", message)
+    if unlisted:  # a config group the composed defaults choose no option of (recipe@_global_ for most models)
+        group = unlisted.group(1)
+        value = next((o.split("=", 1)[1] for o in overrides if o.startswith(f"{group}=")), "...")
+        return str(ConfigError(group, f"no {group} option is chosen to replace; +{group}={value} adds one"))
     override = re.search(r"Could not override '([^']+)'", message)
     if override:
         dotted = override.group(1)
