@@ -339,6 +339,25 @@ def test_whatever_passes_validation_builds_and_trains_a_step(chosen):
     assert torch.isfinite(loss)
 
 
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["model=dflow", "cell=convlstm", "+model.cell.kernel_size=5"],
+            "model=dflow gives each cell its kernel_size; set model.kernel_size",
+        ),
+        (
+            ["model=context_flow", "+model.cell.hidden_channels=8"],
+            "model=context_flow gives each cell its hidden_channels; the model's widths set it",
+        ),
+    ],
+)
+def test_a_cell_key_the_model_gives_names_the_model_key(overrides, message):
+    # DFlow and ContextFlow build each cell with their own kernel_size and widths
+    err = error_of(["debug=smoke", *overrides])
+    assert err.key == overrides[-1].lstrip("+").split("=")[0] and message in str(err)
+
+
 def test_a_mistyped_override_is_reported_before_torch_is_imported(tmp_path):
     """What makes a typo fail in well under a second: the command line is checked with the
     plugins' config folders only, none of their code, torch or Lightning imported."""

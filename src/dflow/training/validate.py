@@ -178,7 +178,12 @@ def check_model(model: Mapping[str, Any], to_train: bool = False) -> None:
     cell = model.get("cell")
     if isinstance(cell, Mapping) and takes_argument(builder, "cell") and cell.get("name") in CELLS:
         # the model gives each cell its channels and kernel size; the cell config gives the rest
-        signature = Signature.of(CELLS.get(cell["name"]), skip=("in_channels", "hidden_channels", "kernel_size"))
+        given = ("in_channels", "hidden_channels", "kernel_size")
+        key = next((k for k in cell if k in given), None)
+        if key is not None:
+            fix = f"set model.{key}" if key in Signature.of(builder).params else "the model's widths set it"
+            raise ConfigError(f"model.cell.{key}", f"model={name} gives each cell its {key}; {fix}")
+        signature = Signature.of(CELLS.get(cell["name"]), skip=given)
         check_section("model.cell", cell, signature, f"cell={cell['name']}", ignore=("name",))
 
 
