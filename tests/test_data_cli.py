@@ -88,6 +88,17 @@ def test_preview_png(tmp_path):
     assert result["frames"] == 6 and sheet.shape == (2 * (24 + 14), 3 * 32, 3)
 
 
+def test_preview_shows_each_frame_once(tmp_path, capsys):
+    """More frames asked than the split has labelled (6, in seq_3): each is shown once, not repeated."""
+    from dflow.data.__main__ import main
+
+    out = tmp_path / "val.png"
+    args = ["preview", "--split", "val", "--out", str(out), "--count", "24", "--columns", "6"]
+    assert main([*args, *data_args(make_root(tmp_path))]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["frames"] == 6
+    assert cv2.imread(str(out)).shape == (24 + 14, 6 * 32, 3)
+
+
 def test_synth_into_a_folder(tmp_path):
     out = tmp_path / "synthetic"
     result = last_json(run_module("dflow.data", "synth", "--out", str(out), "debug=smoke", cwd=tmp_path))

@@ -101,7 +101,8 @@ def cmd_preview(args, overrides: list[str]) -> dict:
     per_sequence = max(1, args.count // max(1, len(ds.sequences)))
     for seq in ds.sequences:
         labelled = np.flatnonzero(seq.is_labelled)
-        for i in labelled[np.linspace(0, len(labelled) - 1, per_sequence).round().astype(int)]:
+        # evenly spaced, each frame once where the share asks for more than the sequence has labelled
+        for i in labelled[np.unique(np.linspace(0, len(labelled) - 1, per_sequence).round().astype(int))]:
             mask = np.asarray(seq.masks[i])  # tinted, with its outline: the figures' overlay
             picks.append((seq.name, int(i), overlay(np.asarray(seq.frames[i]), mask, label=mask)))
     picks = picks[: args.count]
