@@ -104,6 +104,21 @@ def test_auto_compile_follows_its_rule(monkeypatch):
     )
 
 
+@pytest.mark.parametrize("cxx", ["no-such-c++-compiler", "g++"])
+def test_compile_finds_the_compiler_inductor_builds_with(cxx):
+    """Inductor builds with $CXX (else g++), whatever else is on PATH: its own search is the oracle."""
+    from torch._inductor import config, cpp_builder, exc
+
+    from dflow.evaluation.cpu import can_compile
+
+    with config.patch({"cpp.cxx": (None, cxx)}):
+        try:
+            found = bool(cpp_builder.get_cpp_compiler())
+        except exc.InvalidCxxCompiler:
+            found = False
+        assert can_compile("cpu", quiet=True) == found
+
+
 def test_smoke_keeps_the_shifted_look(compose_config):
     # debug=smoke swaps in each data set's tiny synthetic parameters; the shifted set's keep its look
     cfg = compose_config(["data=spl_shifted", "debug=smoke"], return_hydra_config=False)

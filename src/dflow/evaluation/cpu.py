@@ -136,8 +136,12 @@ def on_cuda(accelerator: str) -> bool:
 
 
 def can_compile(accelerator: str, quiet: bool = False) -> bool:
-    """torch.compile's CPU backend builds C++ kernels: without a compiler, say so and run eagerly."""
-    if on_cuda(accelerator) or any(shutil.which(cc) for cc in ("c++", "g++", "clang++", "cl")):
+    """torch.compile's CPU backend builds C++ kernels with the compiler inductor searches for ($CXX,
+    else g++ on Linux): without it, say so and run eagerly."""
+    from torch._inductor import config
+
+    searched = config.cpp.cxx if isinstance(config.cpp.cxx, list | tuple) else (config.cpp.cxx,)
+    if on_cuda(accelerator) or any(cc and shutil.which(cc) for cc in searched):
         return True
     if not quiet:
         log.warning("compile=true but no C++ compiler was found for torch.compile on the CPU: running eagerly")
