@@ -4,6 +4,7 @@ checkpoint, as a user runs it."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -127,6 +128,25 @@ def test_bad_inputs_fail_in_one_line(trained, tmp_path, monkeypatch, capsys, sou
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("dflow.predict: ") and says in last
     assert "Traceback" not in stderr
+
+
+def test_a_camera_writes_under_camera_n_and_a_folder_named_as_one_under_its_name(tmp_path, monkeypatch):
+    """--help and docs/deploy.md: the default --out of camera N is outputs/predict/camera<N>; a folder
+    named 0 is read as a folder (open_source), so its masks go under its own name, as any folder's."""
+    import argparse
+
+    from dflow.predict import output_folders
+
+    monkeypatch.chdir(tmp_path)
+
+    def out(source):
+        args = argparse.Namespace(source=source, out=None, masks=True, overlay=False, as_labels=False, overwrite=False)
+        return output_folders(args)[0]
+
+    assert out("0") == Path("outputs/predict/camera0") and out("3") == Path("outputs/predict/camera3")
+    (tmp_path / "0").mkdir()
+    assert out("0") == Path("outputs/predict/0")
+    assert out(".") == Path("outputs/predict") / tmp_path.name
 
 
 def test_existing_masks_are_not_written_over(trained, tmp_path):

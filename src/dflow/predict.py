@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from dflow.data.folder import FRAME_SUFFIXES, list_frames
-from dflow.data.sources import IMAGE_SUFFIXES, open_source, parse_size
+from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_source, parse_size
 from dflow.errors import UserError, user_errors
 
 
@@ -72,7 +72,9 @@ def output_folders(args: argparse.Namespace) -> tuple[Path, Path]:
     if args.as_labels and not args.out and source.name == "frames":  # a sequence's frames: labels/ beside them
         out = source.parent
     else:
-        out = Path(args.out or Path("outputs") / "predict" / (source.stem or f"camera{args.source}"))
+        camera = camera_index(str(args.source))
+        name = source.absolute().stem if camera is None else f"camera{camera}"  # absolute: "." has no stem
+        out = Path(args.out or Path("outputs") / "predict" / name)
     mask_dir = out / ("labels" if args.as_labels else "masks")
     if not args.overwrite and args.masks and mask_dir.is_dir() and any(mask_dir.iterdir()):
         raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
@@ -162,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         "overrides ('model=dflow cell=convlstm': untrained weights, for timing)",
     )
     parser.add_argument("source", help="a video file, a folder of images, or a camera index (0, 1, ...)")
-    parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>)")
+    parser.add_argument("--out", help="output folder (default: outputs/predict/<input name>, camera<N> for camera N)")
     parser.add_argument("--overlay", action="store_true", help="also write <out>/overlay.mp4 or .webm")
     parser.add_argument("--no-masks", dest="masks", action="store_false", help="do not write mask PNGs")
     parser.add_argument("--mode", choices=["streaming", "window"], help="default: streaming (an ONNX model: its own)")

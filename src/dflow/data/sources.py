@@ -27,9 +27,9 @@ def open_source(
     """(frames as (name, BGR uint8 image), frame count or None, frames per second) of a video file,
     an image folder (its files with one of `suffixes`, in the loader's order) or a camera index."""
     path = Path(source).expanduser()
-    if source.isdigit() and not path.exists():
+    if (index := camera_index(source)) is not None:
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message says it, once
-        return _capture(cv2.VideoCapture(int(source)), f"camera {source}")
+        return _capture(cv2.VideoCapture(index), f"camera {index}")
     if path.is_dir():
         images = list_frames(path, suffixes)  # the loader's listing: the state streams its frames in its order
         if not images:
@@ -38,6 +38,11 @@ def open_source(
     if path.is_file():
         return _capture(cv2.VideoCapture(str(path)), str(path))
     raise SourceError(f"{source} is neither a video file, an image folder nor a camera index (0, 1, ...)")
+
+
+def camera_index(source: str) -> int | None:
+    """The camera a source names: digits, unless a file or folder of that name exists (it is read)."""
+    return int(source) if source.isdigit() and not Path(source).expanduser().exists() else None
 
 
 def _images(images: list[Path]) -> Iterator[tuple[str, np.ndarray]]:
