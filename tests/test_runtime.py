@@ -509,3 +509,33 @@ def test_the_python_twin_writes_a_dash_output_to_stdout_as_dflow_stream_does(tmp
     assert out == (tmp_path / "masks.raw").read_bytes()  # 3 frames of 0 or 255 per pixel
     assert json.loads(err.decode().strip().splitlines()[-1])["frames"] == 3
     assert not (tmp_path / "-").exists()
+
+
+def test_the_python_twins_streams_share_one_loaded_model_and_keep_a_state_each(tmp_path, monkeypatch):
+    """`--streams 2` compiles the model once, as dflow-stream does (`model.stream()` per stream), and
+    each stream gives what a Segmenter loaded for it alone gives, --reset-every included."""
+    from dflow.deploy import lite
+    from dflow.runtime import main as twin
+
+    torch.manual_seed(0)
+    net, _ = model_from_overrides("model=dflow_cpu")
+    export_onnx(net.eval(), tmp_path / "m.onnx", size=(W, H))
+    model = save_ir(tmp_path / "m.onnx", tmp_path / "m.xml")
+    a, b = synthetic_camera(CAMERA, 5, "yuyv", seed=1), synthetic_camera(CAMERA, 5, "yuyv", seed=2)
+    np.stack([frame for pair in zip(a, b, strict=True) for frame in pair]).tofile(tmp_path / "frames.yuyv")
+    compiles = []
+    compile_openvino = lite.compile_openvino
+    monkeypatch.setattr(lite, "compile_openvino", lambda *a, **k: compiles.append(1) or compile_openvino(*a, **k))
+    size = f"{CAMERA[0]}x{CAMERA[1]}"
+    command = [str(model), "--input", str(tmp_path / "frames.yuyv"), "--size", size, "--probs", str(tmp_path / "p")]
+    twin(["segment", *command, "--streams", "2", "--reset-every", "3", "--threads", "1"])
+    assert len(compiles) == 1
+    probs = np.fromfile(tmp_path / "p", np.float32).reshape(10, CAMERA[1], CAMERA[0])
+    for own, frames in enumerate((a, b)):
+        alone = Segmenter.load(model, engine="openvino", threads=1, colour_order="yuyv")
+        want = []
+        for i, frame in enumerate(frames):
+            if i % 3 == 0:
+                alone.reset()
+            want.append(alone.segment(frame)[1])
+        assert np.abs(probs[own::2] - np.stack(want)).max() <= 1e-6, own

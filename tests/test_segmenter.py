@@ -75,6 +75,21 @@ def test_reset_restores_a_fresh_state():
     assert np.abs(seg.segment(video[0])[1] - first[0]).max() > 1e-4
 
 
+def test_a_second_stream_shares_the_model_and_keeps_its_own_state():
+    """seg.stream(): the loaded model again with a fresh state; two streams interleaved give what
+    each gives alone."""
+    net = dflow_net()
+    first = Segmenter(net, size=(W, H), device="cpu")
+    second = first.stream()
+    assert second.net is first.net
+    a, b = frames(4, seed=1), frames(4, seed=2)
+    both = [(first.segment(x)[1], second.segment(y)[1]) for x, y in zip(a, b, strict=True)]
+    for own, video in enumerate((a, b)):
+        alone = Segmenter(net, size=(W, H), device="cpu")
+        for pair, frame in zip(both, video, strict=True):
+            np.testing.assert_array_equal(pair[own], alone.segment(frame)[1])
+
+
 def test_masks_come_back_at_the_frame_size_thresholded():
     seg = Segmenter(dflow_net(), size=(W, H), threshold=0.5, device="cpu")
     mask, prob = seg.segment(frames(1)[0])

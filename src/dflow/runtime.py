@@ -85,7 +85,8 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     limit_threads(args.threads)
     # streaming, as dflow-stream: a window-mode export is refused, not run in window mode
     options = {"precision": args.precision, "threads": args.threads or None, "colour_order": args.format}
-    segs = [Segmenter.load(args.model, engine="openvino", mode="streaming", **options) for _ in range(args.streams)]
+    first = Segmenter.load(args.model, engine="openvino", mode="streaming", **options)
+    segs = [first, *(first.stream() for _ in range(args.streams - 1))]  # one model, a state per stream
     ms, rss = [], []
     total = len(frames) * args.repeat
     with contextlib.ExitStack() as files:

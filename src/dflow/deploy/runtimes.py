@@ -11,6 +11,7 @@ OpenVINO 2026.5's low-precision pass fails on a stateful int8 graph. bf16 is Ope
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -66,6 +67,10 @@ class ExportedModel:
 
     def parameters(self) -> Iterator[Tensor]:  # none: the scores run it on CPU tensors
         return iter(())
+
+    def stream(self) -> ExportedModel:
+        """This model for another sequence: itself, as the state is fed back as arrays."""
+        return self
 
     def init_state(self) -> list[np.ndarray]:
         return [np.zeros(s["shape"], np.float32) for s in self.meta["state"]]
@@ -147,6 +152,12 @@ class OpenVinoModel(ExportedModel):
         super().__init__(path, meta, precision)
         self.request = self.compiled.create_infer_request()
         self.outputs = [p.get_any_name() for p in self.compiled.outputs]
+
+    def stream(self) -> OpenVinoModel:
+        """This compiled model with a request of its own, so the state inside is its own."""
+        other = copy.copy(self)
+        other.request = self.compiled.create_infer_request()
+        return other
 
     def _run(self, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
         result = self.request.infer(feeds)

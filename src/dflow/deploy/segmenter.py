@@ -13,6 +13,7 @@ older checkpoint's run `.hydra/config.yaml`, or given.
 from __future__ import annotations
 
 import collections
+import copy
 import logging
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -232,6 +233,15 @@ class Segmenter:
 
         net = fold_model(self.net, auto_fold(self.net, exported=True) if fold == "auto" else fold)
         return export_onnx(net, out, size=self.size, mode=mode, window=self.window, threshold=self.threshold)
+
+    def stream(self) -> Segmenter:
+        """Another Segmenter on this loaded model from a fresh state of its own: one per camera, as
+        the C++ runtime's `model.stream()`."""
+        other = copy.copy(self)
+        if isinstance(self.net, ExportedModel):
+            other.net = self.net.stream()
+        other.reset()
+        return other
 
     def reset(self) -> None:
         """Forget the sequence: a fresh state (streaming) and an empty window."""
