@@ -117,10 +117,13 @@ def test_import_and_the_loader_read_an_image_folder_in_one_order(tmp_path, capsy
     assert [g for g in imported if g != greys["extra.bmp"]] == loader
 
 
-def test_draft_labels_are_for_the_frames_the_loader_reads(trained, tmp_path, capsys):
+def test_draft_labels_are_for_the_frames_the_loader_reads(trained, tmp_path, capsys, monkeypatch):
     """predict --as-labels over a frames/ folder that also holds a .bmp: labels for the loader's
     frames only (a label without a frame would stop training), the .bmp named on stderr, and each
-    label the mask of the model streamed over the loader's frames in the loader's order."""
+    label the mask of the model streamed over the loader's frames in the loader's order; the folder
+    is listed once."""
+    from pathlib import Path
+
     from dflow import Segmenter
     from dflow.data.folder import find_sequences, list_frames
     from dflow.predict import main as predict_main
@@ -128,7 +131,11 @@ def test_draft_labels_are_for_the_frames_the_loader_reads(trained, tmp_path, cap
     base, ckpt, frame_paths = trained
     frames_dir = tmp_path / "root" / "seq" / "frames"
     write_shots(frames_dir, frame_paths)
+    listings, iterdir = [], Path.iterdir
+    monkeypatch.setattr(Path, "iterdir", lambda self: (listings.append(self), iterdir(self))[1])
     assert predict_main([str(ckpt), str(frames_dir), "--as-labels", "--device", "cpu"]) == 0
+    monkeypatch.undo()
+    assert listings.count(frames_dir) == 1, listings
     err = capsys.readouterr().err
     assert (
         "skips 1 image(s)" in err and "extra.bmp" in err and not (frames_dir.parent / "labels" / "extra.png").exists()

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from dflow.data.folder import FRAME_SUFFIXES, list_frames
-from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_source, parse_size
+from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_source, parse_size
 from dflow.errors import UserError, user_errors
 
 
@@ -83,13 +83,14 @@ def output_folders(args: argparse.Namespace) -> tuple[Path, Path]:
     return out, mask_dir
 
 
-def source_suffixes(args: argparse.Namespace) -> tuple[str, ...]:
-    """The image suffixes an image folder is read with: for draft labels only the loader's frames,
-    since a label without a frame it reads stops training; the others skipped in a one-line note."""
+def open_frames(args: argparse.Namespace):
+    """open_source of the source; for draft labels from a folder only the loader's frames, listed
+    once, since a label without a frame it reads stops training; the others skipped in a one-line note."""
     folder = Path(args.source).expanduser()
     if not (args.as_labels and folder.is_dir()):
-        return IMAGE_SUFFIXES
-    skipped = [p.name for p in list_frames(folder, IMAGE_SUFFIXES) if p.suffix.lower() not in FRAME_SUFFIXES]
+        return open_source(str(args.source))
+    listed = list_frames(folder, IMAGE_SUFFIXES)
+    skipped = [p.name for p in listed if p.suffix.lower() not in FRAME_SUFFIXES]
     if skipped:
         shown = ", ".join(skipped[:5]) + (", ..." if len(skipped) > 5 else "")
         print(
@@ -97,7 +98,7 @@ def source_suffixes(args: argparse.Namespace) -> tuple[str, ...]:
             f"({shown}); save them as .png to label them",
             file=sys.stderr,
         )
-    return FRAME_SUFFIXES
+    return open_images(folder, [p for p in listed if p.suffix.lower() in FRAME_SUFFIXES], FRAME_SUFFIXES)
 
 
 def predict(args: argparse.Namespace) -> dict:
@@ -110,7 +111,7 @@ def predict(args: argparse.Namespace) -> dict:
     options = {"size": parse_size(args.size), "window": args.window, "mode": args.mode, "device": args.device}
     options.update(precision=args.precision, engine=args.engine, threads=args.threads, fold=args.fold)
     segmenter = Segmenter.load(args.checkpoint, colour_order="bgr", **options)
-    frames, count, fps = open_source(str(args.source), source_suffixes(args))
+    frames, count, fps = open_frames(args)
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
 

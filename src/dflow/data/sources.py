@@ -21,23 +21,26 @@ class SourceError(UserError, ValueError):
     """A frame source or size that cannot be read; the message names it and what would fix it."""
 
 
-def open_source(
-    source: str, suffixes: tuple[str, ...] = IMAGE_SUFFIXES
-) -> tuple[Iterator[tuple[str, np.ndarray]], int | None, float]:
+def open_source(source: str) -> tuple[Iterator[tuple[str, np.ndarray]], int | None, float]:
     """(frames as (name, BGR uint8 image), frame count or None, frames per second) of a video file,
-    an image folder (its files with one of `suffixes`, in the loader's order) or a camera index."""
+    an image folder (its images, in the loader's order) or a camera index."""
     path = Path(source).expanduser()
     if (index := camera_index(source)) is not None:
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message says it, once
         return _capture(cv2.VideoCapture(index), f"camera {index}")
     if path.is_dir():
-        images = list_frames(path, suffixes)  # the loader's listing: the state streams its frames in its order
-        if not images:
-            raise SourceError(f"{path} holds no images ({', '.join(sorted(suffixes))}); give a folder of frames")
-        return _images(images), len(images), 30.0
+        # the loader's listing: the state streams its frames in its order
+        return open_images(path, list_frames(path, IMAGE_SUFFIXES), IMAGE_SUFFIXES)
     if path.is_file():
         return _capture(cv2.VideoCapture(str(path)), str(path))
     raise SourceError(f"{source} is neither a video file, an image folder nor a camera index (0, 1, ...)")
+
+
+def open_images(folder: Path, images: list[Path], suffixes: tuple[str, ...]):
+    """open_source of a folder's `images` as listed with `suffixes`: none is an error naming them."""
+    if not images:
+        raise SourceError(f"{folder} holds no images ({', '.join(sorted(suffixes))}); give a folder of frames")
+    return _images(images), len(images), 30.0
 
 
 def camera_index(source: str) -> int | None:
