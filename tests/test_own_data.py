@@ -18,6 +18,9 @@ from dflow.data.datamodule import SegmentationDataModule
 from dflow.errors import ConfigError, DataError
 from tests.conftest import run_module
 
+# an untrained model given by overrides: predict needs no training run to write its masks
+_UNTRAINED = "model=dflow cell=convmgu"
+
 
 def write_video(path, frames: int = 10, size=(64, 48)) -> list[np.ndarray]:
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, size)
@@ -147,6 +150,34 @@ def test_draft_labels_are_for_the_frames_the_loader_reads(trained, tmp_path, cap
     for frame, label in zip(loader, sequence.labels, strict=True):
         expected = segmenter.segment(cv2.imread(str(frame)))[0]
         np.testing.assert_array_equal(cv2.imread(str(label), cv2.IMREAD_GRAYSCALE) > 127, expected)
+
+
+def test_draft_labels_stopped_part_way_leave_the_labels_as_they_were(tmp_path, capsys):
+    """predict --as-labels stopped by an unreadable frame in the middle: one line naming the frame,
+    and labels/ as it was, as `data import` leaves frames/ (half the labels written stopped the run
+    that the error's fix asks for as "already holds masks"); with --overwrite, the user's labels kept."""
+    from dflow.predict import main as predict_main
+
+    frames_dir = tmp_path / "seq" / "frames"
+    frames_dir.mkdir(parents=True)
+    for i in range(5):
+        assert cv2.imwrite(str(frames_dir / f"{i:06d}.png"), np.full((48, 64, 3), 40 * i, np.uint8))
+    (frames_dir / "000002.png").write_bytes(b"not a png")
+    labels = tmp_path / "seq" / "labels"
+    args = [_UNTRAINED, str(frames_dir), "--as-labels", "--device", "cpu", "--size", "64x48"]
+    for kept in ({}, {"000000.png": b"corrected by hand"}):
+        for name, data in kept.items():
+            labels.mkdir(exist_ok=True)
+            (labels / name).write_bytes(data)
+        with pytest.raises(SystemExit) as stopped:
+            predict_main(args + (["--overwrite"] if kept else []))
+        last = capsys.readouterr().err.strip().splitlines()[-1]
+        assert stopped.value.code == 2 and last.startswith("dflow.predict: cannot decode image") and "000002" in last
+        held = {p.name: p.read_bytes() for p in labels.iterdir()} if labels.exists() else {}
+        assert held == kept and sorted(p.name for p in tmp_path.glob("seq/*")) == ["frames", "labels"][: 1 + bool(kept)]
+    (frames_dir / "000002.png").unlink()  # the fix the error names; the next run takes it
+    assert predict_main(args + ["--overwrite"]) == 0
+    assert sorted(p.name for p in labels.iterdir()) == [f"{i:06d}.png" for i in (0, 1, 3, 4)]
 
 
 def make_sequence(folder, n: int, size=(32, 24), label_size=None, value: int = 255, unlabelled: int = 0):

@@ -6,6 +6,7 @@ Usage: docs/deploy.md; `--as-labels`, draft labels to correct: docs/data.md#your
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -16,6 +17,7 @@ import numpy as np
 
 from dflow.data.folder import FRAME_SUFFIXES, list_frames
 from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_source, parse_size
+from dflow.data.staging import staged_files
 from dflow.errors import UserError, user_errors
 
 
@@ -115,14 +117,14 @@ def predict(args: argparse.Namespace) -> dict:
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
 
-    if args.masks:
-        mask_dir.mkdir(parents=True, exist_ok=True)
+    # the masks are published when every frame has its mask: a failure part-way leaves mask_dir as it was
+    staged = staged_files(mask_dir) if args.masks else contextlib.nullcontext()
     writer, overlay_path, codec = None, None, None
     model_s: list[float] = []
     started = time.perf_counter()
     n = 0
     columns = [TextColumn("predict"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()]
-    with Progress(*columns, transient=False) as progress:
+    with staged as staging, Progress(*columns, transient=False) as progress:
         bar = progress.add_task("frames", total=count)
         for name, frame in frames:
             if args.max_frames is not None and n >= args.max_frames:
@@ -130,8 +132,8 @@ def predict(args: argparse.Namespace) -> dict:
             t0 = time.perf_counter()
             mask, _ = segmenter.segment(frame)
             model_s.append(time.perf_counter() - t0)
-            if args.masks:
-                cv2.imwrite(str(mask_dir / f"{name}.png"), mask.astype(np.uint8) * 255)
+            if staging is not None and not cv2.imwrite(str(staging / f"{name}.png"), mask.astype(np.uint8) * 255):
+                raise PredictError(f"could not write {staging / f'{name}.png'}; check the disk and the folder")
             if args.overlay:
                 if writer is None:
                     out.mkdir(parents=True, exist_ok=True)
@@ -142,13 +144,13 @@ def predict(args: argparse.Namespace) -> dict:
                 writer.write(cv2.cvtColor(tinted, cv2.COLOR_RGB2BGR))
             n += 1
             progress.advance(bar)
+        if n == 0:
+            raise PredictError(f"{args.source} gave no frames")
     if writer is not None:
         writer.release()
-    if args.as_labels and n:
+    if args.as_labels:
         write_cvat_masks(mask_dir, out / "cvat_segmentation_mask.zip")
     elapsed = time.perf_counter() - started
-    if n == 0:
-        raise PredictError(f"{args.source} gave no frames")
     found = {"frames": n, "mode": segmenter.mode, "size": list(segmenter.size), "device": str(segmenter.device)}
     found.update(engine=segmenter.engine, precision=segmenter.precision, model_fps=n / sum(model_s))
     found.update(ms_per_frame_median=1000 * float(np.median(model_s)), end_to_end_fps=n / elapsed)

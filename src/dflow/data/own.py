@@ -7,7 +7,6 @@ problem with its fix before anything trains.
 from __future__ import annotations
 
 import itertools
-import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from dflow.data.folder import (
     split_sequences,
 )
 from dflow.data.sources import open_source
+from dflow.data.staging import staged_files
 from dflow.errors import DataError
 
 
@@ -45,12 +45,8 @@ def import_recording(
             f"{frames_dir} already holds frames; import into a new sequence folder so nothing is overwritten"
         )
     frames, _, fps = open_source(source)
-    staging = out / "frames.partial"
-    if staging.exists():
-        shutil.rmtree(staging)
-    staging.mkdir(parents=True)
     written, shape = 0, None
-    try:
+    with staged_files(frames_dir) as staging:
         for index, (_, bgr) in itertools.islice(enumerate(frames), 0, None, every):
             if size is not None:
                 bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
@@ -61,12 +57,6 @@ def import_recording(
                 break
         if written == 0:
             raise DataError(f"{source} gave no frames; check that it plays")
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    if frames_dir.is_dir():
-        frames_dir.rmdir()  # empty: checked above
-    staging.rename(frames_dir)
     (out / "labels").mkdir(exist_ok=True)
     return {
         "source": str(source),

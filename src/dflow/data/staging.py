@@ -1,5 +1,5 @@
 """Generated data sets: argument checks, their metadata file, and atomic publication (render
-into a staging folder, then rename)."""
+into a staging folder, then rename); `staged_files`, the same for files written into a folder."""
 
 from __future__ import annotations
 
@@ -8,10 +8,11 @@ import os
 import pathlib
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from numbers import Integral
 
-from dflow.errors import ConfigError
+from dflow.errors import ConfigError, DataError
 
 METADATA_FILE = "dflow_synthetic.json"
 
@@ -58,3 +59,26 @@ def move_into_place(staging: pathlib.Path, root: pathlib.Path, is_current: Calla
     os.replace(root, retired / "data")
     os.replace(staging, root)
     shutil.rmtree(retired, ignore_errors=True)
+
+
+@contextmanager
+def staged_files(folder: pathlib.Path) -> Iterator[pathlib.Path]:
+    """A staging folder beside `folder` to write files into: when the block ends they move into
+    `folder` (made if need be; its files of other names stay), and when it raises they are removed,
+    so a failure part-way leaves `folder` as it was."""
+    staging = folder.with_name(folder.name + ".partial")
+    try:
+        if staging.exists():  # left by a run that was killed
+            shutil.rmtree(staging)
+        staging.mkdir(parents=True)
+    except OSError as err:
+        raise DataError(
+            f"cannot write into {folder.parent} ({err.strerror}); check that it is a writable folder"
+        ) from None
+    try:
+        yield staging
+        folder.mkdir(exist_ok=True)
+        for path in staging.iterdir():
+            os.replace(path, folder / path.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
