@@ -204,6 +204,25 @@ def test_int8_without_calibration_stops_before_writing_anything(trained, tmp_pat
     assert not list(tmp_path.glob("m*"))
 
 
+def test_int8_whose_calibration_cannot_be_read_leaves_the_exports_as_they_were(tmp_path, capsys):
+    """The calibration source is read before the fp32 export is written: a new .onnx beside an
+    older .int8.onnx (of another model) would be a set no one exported."""
+    from dflow.export import main as export_main
+
+    out = tmp_path / "m.streaming.onnx"
+    for path in (out, tmp_path / "m.streaming.int8.onnx"):
+        path.write_bytes(b"the export already there")
+    spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
+    with pytest.raises(SystemExit) as stopped:
+        export_main([spec, "--out", str(out), "--int8", "--calibration", str(tmp_path / "no_such.mp4")])
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert stopped.value.code == 2 and last.startswith("dflow.export: ") and "no_such.mp4 is neither" in last
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == {
+        "m.streaming.onnx": b"the export already there",
+        "m.streaming.int8.onnx": b"the export already there",
+    }
+
+
 def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tmp_path):
     """Segmenter.load(ckpt, engine=...) exports on loading; predict --engine does the same."""
     _, ckpt, images = trained

@@ -104,6 +104,10 @@ def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, fl
     level = auto_fold(segmenter.net, exported=True) if args.fold == "auto" else args.fold
     segmenter.net = fold(segmenter.net, level)
     out = Path(args.out) if args.out else default_out(args.checkpoint, args.mode)
+    # the calibration frames are read before any file is written: a source that cannot be read
+    # leaves the exports there as they were (not a new .onnx beside an older .int8.onnx)
+    frames = args.calibration_frames
+    sequences = calibration(args.calibration, Path(args.checkpoint), segmenter.size, frames) if args.int8 else None
     meta = export_onnx(
         segmenter.net,
         out,
@@ -115,7 +119,6 @@ def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, fl
     )
     written = [out]
     if args.int8:
-        sequences = calibration(args.calibration, Path(args.checkpoint), segmenter.size, args.calibration_frames)
         int8 = out.with_name(out.name.removesuffix(".onnx") + ".int8.onnx")
         quantize(out, int8, sequences, frames=args.calibration_frames, source=args.calibration)
         written.append(int8)
