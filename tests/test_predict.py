@@ -162,6 +162,29 @@ def test_existing_masks_are_not_written_over(trained, tmp_path):
     assert (masks / "keep.png").read_bytes() == b"precious" and len(list(masks.iterdir())) == 1
 
 
+def test_an_existing_overlay_is_not_written_over(tmp_path, capsys):
+    """--overlay into an --out holding an overlay is refused as existing masks are, before any model
+    loads (the codec probe removed overlay.mp4 and wrote overlay.webm over the user's own)."""
+    from dflow.predict import main
+
+    copy = tmp_path / "frames"
+    copy.mkdir()
+    assert cv2.imwrite(str(copy / "0.png"), np.zeros((48, 64, 3), np.uint8))
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("overlay.mp4", "overlay.webm"):
+        (out / name).write_bytes(b"precious")
+    args = ["model=dflow cell=convmgu", str(copy), "--out", str(out), "--overlay", "--no-masks", "--size", "64x48"]
+    with pytest.raises(SystemExit) as stopped:
+        main(args)
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert stopped.value.code == 2 and last == (
+        f"dflow.predict: an overlay is already at {out / 'overlay.mp4'}; pass --overwrite or choose another --out"
+    )
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == {"overlay.mp4": b"precious", "overlay.webm": b"precious"}
+    assert main([*args, "--overwrite", "--device", "cpu"]) == 0
+
+
 def test_the_overlay_draws_on_a_frame_of_any_memory_layout():
     """A validation frame is a (3, H, W) tensor permuted to (H, W, 3): a strided array OpenCV cannot
     draw into (a loader with workers hands such frames to the TensorBoard images). The overlay

@@ -67,7 +67,7 @@ def write_cvat_masks(labels: Path, archive: Path) -> None:
 
 def output_folders(args: argparse.Namespace) -> tuple[Path, Path]:
     """(the output folder, the folder the masks go to), refused before any model loads where
-    they would overwrite masks or write nothing."""
+    they would overwrite masks or an overlay, or write nothing."""
     if not args.masks and not args.overlay:
         raise PredictError("nothing to write: --no-masks without --overlay; drop --no-masks or add --overlay")
     source = Path(args.source)
@@ -80,6 +80,10 @@ def output_folders(args: argparse.Namespace) -> tuple[Path, Path]:
     mask_dir = out / ("labels" if args.as_labels else "masks")
     if not args.overwrite and args.masks and mask_dir.is_dir() and any(mask_dir.iterdir()):
         raise PredictError(f"{mask_dir} already holds masks; pass --overwrite or choose another --out")
+    # an overlay there is kept as masks are: each codec tried writes (or removes) its own file
+    held = [path for path in (out / f"overlay{suffix}" for _, suffix in OVERLAY_CODECS) if path.exists()]
+    if not args.overwrite and args.overlay and held:
+        raise PredictError(f"an overlay is already at {held[0]}; pass --overwrite or choose another --out")
     if args.as_labels and not args.masks:
         raise PredictError("--as-labels writes the masks as labels; drop --no-masks")
     return out, mask_dir
@@ -191,7 +195,9 @@ def main(argv: list[str] | None = None) -> int:
         choices=["auto", "none", "colour", "flows"],
         help="the D-Flow rewritten by dflow.deploy.folds (the same masks; default auto: what measured faster)",
     )
-    parser.add_argument("--overwrite", action="store_true", help="write over masks already in <out>/masks")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="write over masks already in <out>/masks and an overlay in <out>"
+    )
     parser.add_argument(
         "--as-labels",
         action="store_true",
