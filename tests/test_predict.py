@@ -185,6 +185,26 @@ def test_an_existing_overlay_is_not_written_over(tmp_path, capsys):
     assert main([*args, "--overwrite", "--device", "cpu"]) == 0
 
 
+def test_ctrl_c_ends_a_camera_stream_with_its_masks_kept(tmp_path, monkeypatch):
+    """The masks are published when the stream ends; Ctrl-C ends a camera's stream as --max-frames
+    does, so the masks of the frames seen are kept (an error part-way keeps none)."""
+    import dflow.predict
+
+    def camera(*_):
+        def frames():
+            for index in range(2):
+                yield f"frame{index:06d}", np.zeros((48, 64, 3), np.uint8)
+            raise KeyboardInterrupt
+
+        return frames(), None, 30.0
+
+    monkeypatch.setattr(dflow.predict, "open_source", camera)
+    out = tmp_path / "out"
+    assert dflow.predict.main(["model=dflow cell=convmgu", "0", "--out", str(out), "--size", "64x48"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["masks"]
+    assert sorted(p.name for p in (out / "masks").iterdir()) == ["frame000000.png", "frame000001.png"]
+
+
 def test_the_overlay_draws_on_a_frame_of_any_memory_layout():
     """A validation frame is a (3, H, W) tensor permuted to (H, W, 3): a strided array OpenCV cannot
     draw into (a loader with workers hands such frames to the TensorBoard images). The overlay

@@ -130,24 +130,27 @@ def predict(args: argparse.Namespace) -> dict:
     columns = [TextColumn("predict"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()]
     with staged as staging, Progress(*columns, transient=False) as progress:
         bar = progress.add_task("frames", total=count)
-        for name, frame in frames:
-            if args.max_frames is not None and n >= args.max_frames:
-                break
-            t0 = time.perf_counter()
-            mask, _ = segmenter.segment(frame)
-            model_s.append(time.perf_counter() - t0)
-            if staging is not None and not cv2.imwrite(str(staging / f"{name}.png"), mask.astype(np.uint8) * 255):
-                raise PredictError(f"could not write {staging / f'{name}.png'}; check the disk and the folder")
-            if args.overlay:
-                if writer is None:
-                    out.mkdir(parents=True, exist_ok=True)
-                    height, width = frame.shape[:2]
-                    writer, overlay_path, codec = overlay_writer(out, fps, (width, height))
-                # the overlay tints in RGB (as dflow.eval's figures do); the writer takes BGR
-                tinted = overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask)
-                writer.write(cv2.cvtColor(tinted, cv2.COLOR_RGB2BGR))
-            n += 1
-            progress.advance(bar)
+        try:
+            for name, frame in frames:
+                if args.max_frames is not None and n >= args.max_frames:
+                    break
+                t0 = time.perf_counter()
+                mask, _ = segmenter.segment(frame)
+                model_s.append(time.perf_counter() - t0)
+                if staging is not None and not cv2.imwrite(str(staging / f"{name}.png"), mask.astype(np.uint8) * 255):
+                    raise PredictError(f"could not write {staging / f'{name}.png'}; check the disk and the folder")
+                if args.overlay:
+                    if writer is None:
+                        out.mkdir(parents=True, exist_ok=True)
+                        height, width = frame.shape[:2]
+                        writer, overlay_path, codec = overlay_writer(out, fps, (width, height))
+                    # the overlay tints in RGB (as dflow.eval's figures do); the writer takes BGR
+                    tinted = overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask)
+                    writer.write(cv2.cvtColor(tinted, cv2.COLOR_RGB2BGR))
+                n += 1
+                progress.advance(bar)
+        except KeyboardInterrupt:  # Ctrl-C ends a camera's stream as --max-frames does: its masks are kept
+            pass
         if n == 0:
             raise PredictError(f"{args.source} gave no frames")
     if writer is not None:
