@@ -187,7 +187,7 @@ def test_an_existing_overlay_is_not_written_over(tmp_path, capsys):
 
 def test_ctrl_c_ends_a_camera_stream_with_its_masks_kept(tmp_path, monkeypatch):
     """The masks are published when the stream ends; Ctrl-C ends a camera's stream as --max-frames
-    does, so the masks of the frames seen are kept (an error part-way keeps none)."""
+    does, so the masks of the frames seen are kept (an error part-way, or Ctrl-C on a video, keeps none)."""
     import dflow.predict
 
     def camera(*_):
@@ -203,6 +203,11 @@ def test_ctrl_c_ends_a_camera_stream_with_its_masks_kept(tmp_path, monkeypatch):
     assert dflow.predict.main(["model=dflow cell=convmgu", "0", "--out", str(out), "--size", "64x48"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["masks"]
     assert sorted(p.name for p in (out / "masks").iterdir()) == ["frame000000.png", "frame000001.png"]
+    # a video has an end: Ctrl-C before it stops the run and writes nothing
+    video = tmp_path / "video"
+    with pytest.raises(KeyboardInterrupt):
+        dflow.predict.main(["model=dflow cell=convmgu", "clip.mp4", "--out", str(video), "--size", "64x48"])
+    assert not [p for p in video.rglob("*")]
 
 
 def test_the_overlay_draws_on_a_frame_of_any_memory_layout():

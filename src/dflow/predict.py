@@ -150,7 +150,8 @@ def predict(args: argparse.Namespace) -> dict:
                 n += 1
                 progress.advance(bar)
         except KeyboardInterrupt:  # Ctrl-C ends a camera's stream as --max-frames does: its masks are kept
-            pass
+            if camera_index(str(args.source)) is None:
+                raise  # a file or folder has an end: stopped before it, nothing is written
         if n == 0:
             raise PredictError(f"{args.source} gave no frames")
     if writer is not None:
