@@ -539,3 +539,30 @@ def test_the_python_twins_streams_share_one_loaded_model_and_keep_a_state_each(t
                 alone.reset()
             want.append(alone.segment(frame)[1])
         assert np.abs(probs[own::2] - np.stack(want)).max() <= 1e-6, own
+
+
+def test_match_leaves_a_sequence_without_target_out_of_its_dice_as_eval_does():
+    """A sequence with no target labelled or predicted has no Dice in `dflow eval`'s
+    stream_sequences.csv (NaN); match scored it 1.0 and took it into its means. Oracle, by hand:
+    the other sequence's 2 TP / (predicted + labelled) = 2 * 2 / (3 + 3)."""
+    from dflow.evaluation.match import Recorder, summarize
+    from dflow.evaluation.streaming import FrameCurves
+
+    labels = np.zeros((4, 2, 3), bool)  # sequence 0: frames 0-1; sequence 1: frames 2-3, no target
+    labels[0, 0, :2] = labels[1, 0, 0] = True
+    masks = np.zeros_like(labels)
+    masks[0, 0, 0] = masks[1, 0, 0] = masks[1, 1, 2] = True
+    rec = Recorder(labels, total=8)
+    for n in range(8):  # two passes, the same masks on each
+        rec.add(n, masks[n % 4])
+    found = summarize(rec, np.ones(8), [1024] * 8, masks, [(0, 2), (2, 4)], agree=0.95)
+    curves = FrameCurves()  # eval's rows over the same masks
+    for t in range(4):
+        tp = float((masks[t] & labels[t]).sum())
+        curves.add_to_sequence(str(t // 2), (tp, masks[t].sum() - tp, labels[t].sum() - tp), None, masks[t].size)
+    evaluated = [row["dice"] for row in curves.sequence_rows()]
+    assert evaluated == pytest.approx([2 / 3, float("nan")], nan_ok=True)
+    for key in ("dice_fresh", "dice_second_pass", "dice_last_pass"):
+        assert [s[key] for s in found["sequences"]] == pytest.approx(evaluated, nan_ok=True)
+        assert found[key] == pytest.approx(2 / 3)
+    assert found["dice_drift_max"] == 0.0 and found["dice_steady"]

@@ -29,6 +29,7 @@ from dflow.deploy.native import (
     summary_of,
 )
 from dflow.evaluation.runs import run_datamodule
+from dflow.evaluation.streaming import dice as stream_dice
 from dflow.output.tables import markdown_table
 
 WINDOW = 1000  # frames at each end compared for flatness (a quarter of a shorter match)
@@ -37,9 +38,15 @@ DICE_DRIFT = 0.005
 
 
 def dice(counts: np.ndarray) -> float:
-    """2 TP / (predicted + labelled) over the frames of `counts` (rows: tp, predicted, labelled)."""
+    """`dflow eval`'s streaming Dice over the frames of `counts` (rows: tp, predicted, labelled)."""
     tp, pred, lab = counts.sum(axis=0)
-    return 1.0 if pred + lab == 0 else float(2 * tp / (pred + lab))
+    return float(stream_dice(tp, pred - tp, lab - tp))
+
+
+def known_mean(values) -> float:
+    """The mean over the sequences that have a Dice (a sequence without target predicted or labelled has none)."""
+    known = [v for v in values if not math.isnan(v)]
+    return statistics.mean(known) if known else math.nan
 
 
 def frame_counts(mask: np.ndarray, label: np.ndarray) -> tuple[int, int, int]:
@@ -113,7 +120,8 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
                 "agreement_after_cut": {k: float(agrees[k]) for k in OFFSETS if k < b - a},
             }
         )
-    drift = max(abs(s["dice_last_pass"] - s["dice_second_pass"]) for s in per_sequence)
+    drifts = [abs(s["dice_last_pass"] - s["dice_second_pass"]) for s in per_sequence]
+    drift = max((d for d in drifts if not math.isnan(d)), default=math.nan)
     recoveries = [s["recovery_frames"] for s in per_sequence]
     return {
         "frames": rec.total,
@@ -122,9 +130,9 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
         "ms": flat(float(np.median(ms[:window])), float(np.median(ms[-window:]))),
         "ms_per_window": [float(np.median(ms[i : i + window])) for i in range(0, len(ms) - window + 1, window)],
         "rss_mib": flat(statistics.mean(rss_kb[:per_window]) / 1024, statistics.mean(rss_kb[-per_window:]) / 1024),
-        "dice_fresh": statistics.mean(s["dice_fresh"] for s in per_sequence),
-        "dice_second_pass": statistics.mean(s["dice_second_pass"] for s in per_sequence),
-        "dice_last_pass": statistics.mean(s["dice_last_pass"] for s in per_sequence),
+        "dice_fresh": known_mean(s["dice_fresh"] for s in per_sequence),
+        "dice_second_pass": known_mean(s["dice_second_pass"] for s in per_sequence),
+        "dice_last_pass": known_mean(s["dice_last_pass"] for s in per_sequence),
         "dice_drift_max": drift,
         "dice_steady": drift <= DICE_DRIFT,
         "recovery_mean": statistics.mean(recoveries),
