@@ -271,7 +271,7 @@ def test_eval_writes_each_sequences_streaming_dice(table_eval, compose_config):
         label = np.stack([np.asarray(m, dtype=bool) for m in s.masks]).ravel()
         exact = np.stack([np.asarray(m, dtype=bool) for m in s.exact]).ravel()
         row = gaussian[s.name]
-        assert int(row["frames"]) == len(s.frames)
+        assert int(row["frames"]) == int(row["labelled_frames"]) == len(s.frames)  # every frame labelled
         assert float(row["dice"]) == pytest.approx(f1_score(label, pred), abs=1e-6)
         assert float(row["dice_exact"]) == pytest.approx(f1_score(exact, pred), abs=1e-6)
         assert float(row["field_predicted"]) == pytest.approx(pred.mean(), abs=1e-6)
@@ -280,7 +280,7 @@ def test_eval_writes_each_sequences_streaming_dice(table_eval, compose_config):
     height, width = sequences[0].frames[0].shape[:2]
     both = total = 0.0
     for r in (r for r in rows if r["model"] == "D-Flow_small"):
-        shares = (float(r["field_predicted"]) + float(r["field_labelled"])) * int(r["frames"]) * height * width
+        shares = (float(r["field_predicted"]) + float(r["field_labelled"])) * int(r["labelled_frames"]) * height * width
         both, total = both + float(r["dice"]) * shares, total + shares  # dice * (2 TP + FP + FN) = 2 TP
     assert both / total == pytest.approx(printed["models"]["D-Flow_small"]["dice_stream"], abs=1e-5)
 
@@ -528,3 +528,4 @@ def test_eval_judges_a_checkpoint_without_its_run_folder_by_the_data_it_carries(
         assert "was trained with" not in caplog.text
         check_run_data(ckpt.parent.parent, {**spl, "width": 64, "height": 48}, ckpt=ckpt)
     assert "data.width=320 (here 64), data.height=240 (here 48)" in caplog.text
+

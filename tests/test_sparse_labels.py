@@ -142,6 +142,23 @@ def test_the_drift_curves_count_every_streamed_frame_and_score_the_labelled_ones
     plt.close(drawn[0])
 
 
+def test_each_sequences_row_counts_every_frame_streamed_as_metrics_json_does_and_its_labelled_ones():
+    """stream_sequences.csv's frames is the sequence's length, as stream_frames counts it in
+    metrics.json; labelled_frames and the Dice are its labelled frames'. Oracle, by hand:
+    Alternating predicts the all-target label on frames 0 and 10 of the labelled 0, 5, 10:
+    2 TP / (2 TP + FN) = 2 * 48 / (96 + 24), predicted on 2/3 of their pixels."""
+    n = 12
+    masks = np.ones((n, 4, 6), bool)
+    full = DecodedSequence("s", np.zeros((n, 4, 6, 3), np.uint8), masks, exact=masks, labelled=np.arange(n) % 5 == 0)
+    curves = FrameCurves()
+    counts = count_sequences(Alternating(), [full], curves=curves)
+    (row,) = curves.sequence_rows()
+    assert row["frames"] == counts.metrics()["stream_frames"] == n
+    assert row["labelled_frames"] == 3
+    assert row["dice"] == row["dice_exact"] == pytest.approx(0.8)  # every labelled frame has its exact label
+    assert (row["field_predicted"], row["field_labelled"]) == pytest.approx((2 / 3, 1.0))
+
+
 def test_an_spl_folder_with_unlabelled_frames_decodes_them_and_scores_the_labelled(tmp_path):
     root = tmp_path / "spl"
     for k in range(5):

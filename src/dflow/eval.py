@@ -257,14 +257,15 @@ def score(
 
 def write_streaming(drift: dict[str, FrameCurves], output_dir: Path) -> None:
     """stream_drift.csv (model, frame, dice, sequences, state_rms), stream_drift.png and
-    stream_sequences.csv (model, sequence, frames, dice, dice_exact, field_predicted, field_labelled)."""
+    stream_sequences.csv (model, sequence, frames, labelled_frames, dice, dice_exact, field_predicted,
+    field_labelled)."""
     if not drift:
         return
     by_frame = {label: curves.rows() for label, curves in drift.items()}
     rows = ({"model": label, **row} for label, frames in by_frame.items() for row in frames)
     write_csv_rows(output_dir / "stream_drift.csv", ["model", "frame", "dice", "sequences", "state_rms"], rows)
     plot_drift(by_frame, output_dir / "stream_drift.png")
-    columns = ["model", "sequence", "frames", "dice", "dice_exact", "field_predicted", "field_labelled"]
+    columns = "model sequence frames labelled_frames dice dice_exact field_predicted field_labelled".split()
     rows = ({"model": label, **row} for label, curves in drift.items() for row in curves.sequence_rows())
     write_csv_rows(output_dir / "stream_sequences.csv", columns, rows)
 

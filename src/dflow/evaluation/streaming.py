@@ -122,32 +122,36 @@ class FrameCurves:
     fn: list[float] = field(default_factory=list)
     sequences: list[int] = field(default_factory=list)  # how many sequences reach frame t
     state_rms: list[float] = field(default_factory=list)  # summed over those sequences
-    # name -> [frames, pixels, tp, fp, fn, exact tp, exact fp, exact fn, frames with an exact label]
+    # name -> [frames, labelled frames, their pixels, tp, fp, fn, exact tp, fp, fn, frames with an exact label]
     by_sequence: dict[str, list[float]] = field(default_factory=dict)
 
     def add_to_sequence(
-        self, name: str, found: tuple[float, float, float], exact: tuple[float, float, float] | None, pixels: int
+        self, name: str, found: tuple[float, float, float] | None, exact: tuple[float, float, float] | None, pixels: int
     ) -> None:
-        """One frame of sequence `name`: its counts against the label and the exact label (or None)."""
-        exact_counts = (0.0, 0.0, 0.0, 0.0) if exact is None else (*exact, 1.0)
-        counts = self.by_sequence.setdefault(name, [0.0] * 9)
-        for i, value in enumerate((1, pixels, *found, *exact_counts)):
-            counts[i] += value
+        """One frame of sequence `name`: its counts against the label (None: unlabelled, streamed and not
+        scored) and the exact label (or None)."""
+        counts = self.by_sequence.setdefault(name, [0.0] * 10)
+        counts[0] += 1
+        if found is not None:
+            exact_counts = (0.0, 0.0, 0.0, 0.0) if exact is None else (*exact, 1.0)
+            for i, value in enumerate((1, pixels, *found, *exact_counts), 1):
+                counts[i] += value
 
     def sequence_rows(self) -> list[dict[str, Any]]:
-        """One row per sequence, in streaming order: sequence, frames, dice, dice_exact (NaN where
-        not every frame has an exact label), field_predicted and field_labelled (fractions of the
-        sequence's pixels)."""
+        """One row per sequence, in streaming order: sequence, frames (every frame streamed, as
+        `stream_frames`), labelled_frames, dice, dice_exact (NaN where not every labelled frame has an
+        exact label), field_predicted and field_labelled (fractions of the labelled frames' pixels)."""
         return [
             {
                 "sequence": name,
                 "frames": int(frames),
+                "labelled_frames": int(labelled),
                 "dice": dice(tp, fp, fn),
-                "dice_exact": dice(etp, efp, efn) if exact == frames else float("nan"),
-                "field_predicted": (tp + fp) / pixels,
-                "field_labelled": (tp + fn) / pixels,
+                "dice_exact": dice(etp, efp, efn) if exact == labelled else float("nan"),
+                "field_predicted": (tp + fp) / pixels if pixels else float("nan"),
+                "field_labelled": (tp + fn) / pixels if pixels else float("nan"),
             }
-            for name, (frames, pixels, tp, fp, fn, etp, efp, efn, exact) in self.by_sequence.items()
+            for name, (frames, labelled, pixels, tp, fp, fn, etp, efp, efn, exact) in self.by_sequence.items()
         ]
 
     def add(self, t: int, found: tuple[float, float, float], rms: float) -> None:
@@ -253,6 +257,7 @@ def count_sequences(
                 if not labelled[t]:  # streamed through, the state carried, and not scored
                     if curves is not None:  # the sequence reaches frame t all the same, and its state is measured
                         curves.add(t, (0.0, 0.0, 0.0), states[-1])
+                        curves.add_to_sequence(sequence.name, None, None, 0)
                     continue
                 target = torch.from_numpy(np.asarray(sequence.masks[t], dtype=bool))
                 found = confusion(pred, target)  # counted once, added wherever frame t belongs
