@@ -529,3 +529,24 @@ def test_eval_judges_a_checkpoint_without_its_run_folder_by_the_data_it_carries(
         check_run_data(ckpt.parent.parent, {**spl, "width": 64, "height": 48}, ckpt=ckpt)
     assert "data.width=320 (here 64), data.height=240 (here 48)" in caplog.text
 
+
+def test_eval_reads_a_checkpoint_once_and_a_damaged_one_in_one_line(tmp_path, monkeypatch):
+    """load_task reads the checkpoint with one torch.load (it read it twice); a damaged file is
+    still refused in read_checkpoint's one line."""
+    import torch
+
+    from dflow.errors import CheckpointError
+    from dflow.eval import load_task
+    from dflow.models.pretrained import resolve
+
+    ckpt = resolve("pretrained:context_flow_spl")
+    loads, load = [], torch.load
+    monkeypatch.setattr(torch, "load", lambda *args, **kwargs: loads.append(args[0]) or load(*args, **kwargs))
+    task = load_task("pretrained", {"ckpt": ckpt}, None)
+    assert len(loads) == 1 and task.hparams["model"]["name"]  # Lightning reads it through a file object
+    damaged = tmp_path / "damaged.ckpt"
+    damaged.write_bytes(ckpt.read_bytes()[:1000])
+    with pytest.raises(CheckpointError) as refused:
+        load_task("damaged", {"ckpt": damaged}, None)
+    assert str(refused.value).startswith(f"{damaged}: cannot be read as a checkpoint (")
+    assert "\n" not in str(refused.value)

@@ -158,11 +158,13 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
 
 def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> SegmentationTask:
     if "ckpt" in source:
-        read_checkpoint(Path(source["ckpt"]))  # a damaged or foreign file: one line that says so
         try:
             return SegmentationTask.load_from_checkpoint(source["ckpt"], map_location="cpu", weights_only=True)
         except UnknownNameError as err:  # a plugin's model, cell or loss that is not installed here
             raise EvalError(f"cannot load checkpoint {source['ckpt']}: {err}") from None
+        except Exception:
+            read_checkpoint(Path(source["ckpt"]))  # read again only to say in one line what is wrong with the file
+            raise
     task = SegmentationTask(model=source["model"], loss=plain(cfg.loss), optim={"name": "adam"})
     if task.net.trainable:
         raise EvalError(
