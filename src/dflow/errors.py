@@ -25,6 +25,10 @@ class ConfigError(UserError, ValueError):
         self.key = key
 
 
+class UnknownKeyError(ConfigError):
+    """A config key nothing reads."""
+
+
 class DataError(UserError, ValueError):
     """A data set's folder or file that cannot be read as it is."""
 

@@ -29,8 +29,7 @@ class TrainingStopped(UserError):
 
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (and test) the model the config describes; returns the final metrics."""
-    validate(cfg, "train")
-    check_names(cfg)  # a name no plugin provides fails here, before any work
+    check(cfg)
     from dflow.training.plan import plan_run
 
     plan = plan_run(cfg)
@@ -51,6 +50,12 @@ def train(cfg: DictConfig) -> dict[str, float]:
         (output_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
         log.info("metrics: %s (written to %s)", metrics, output_dir / "metrics.json")
     return metrics
+
+
+def check(cfg: DictConfig) -> None:
+    """The config checks a run passes before any work: its keys and values, then its registry names."""
+    validate(cfg, "train")
+    check_names(cfg)  # a name no plugin provides fails here
 
 
 def fit(plan) -> None:
@@ -127,7 +132,8 @@ def in_multirun() -> bool:
 
 
 def main() -> None:
-    check_command_line("train")  # a mistyped override: one line, before Hydra's own report
+    # a mistyped override or a refused value: one line, before Hydra's own report and its run folder
+    check_command_line("train", check=check)
     hydra_main()
 
 

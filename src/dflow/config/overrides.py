@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from dflow.config.schema import did_you_mean
-from dflow.errors import ConfigError, user_errors
+from dflow.errors import ConfigError, UnknownKeyError, UserError, user_errors
 
 
 def _keys_at(command: str, overrides: Sequence[str], dotted: str) -> list[str]:
@@ -143,18 +143,61 @@ def sweep_jobs(overrides: Sequence[str]) -> list[list[str]]:
     return jobs
 
 
-def check_command_line(command: str, argv: Sequence[str] | None = None) -> None:
+def check_command_line(
+    command: str, argv: Sequence[str] | None = None, check: Callable[[Any], None] | None = None
+) -> None:
     """Compose `command`'s config with the command line's overrides (a sweep's with each of its
-    values, `sweep_jobs`); exit the way every command reports a user error
-    (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot. Command lines with
-    Hydra's other flags (--help, --cfg, ...) are left to it."""
+    values, `sweep_jobs`) and run `check` (the command's config check) on each job's config as
+    Hydra will hand it over; exit the way every command reports a user error
+    (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot or the check refuses, before
+    Hydra makes a run folder. Command lines with Hydra's other flags (--help, --cfg, ...) are left to it."""
     argv = list(sys.argv[1:] if argv is None else argv)
     overrides = [arg for arg in argv if arg not in MULTIRUN_FLAGS]
     if any(arg.startswith("-") for arg in overrides):
         return
+    jobs = sweep_jobs(overrides) if len(overrides) < len(argv) else [overrides]
+    with user_errors(command):
+        for job in jobs:
+            try:
+                cfg = _composed(command, job)
+            except ConfigError as err:
+                raise _checked_instead(command, job, err, check) from None
+            if check is not None:
+                check(_job_config(cfg))
+
+
+def _composed(command: str, overrides: Sequence[str]) -> Any:
     from dflow.config import configs_only
 
-    jobs = sweep_jobs(overrides) if len(overrides) < len(argv) else [overrides]
-    with configs_only(), user_errors(command):  # the plugins' config folders, none of their code imported
-        for job in jobs:
-            compose_or_explain(command, job, command_line=True)
+    with configs_only():  # the plugins' config folders, none of their code imported
+        return compose_or_explain(command, overrides, command_line=True)
+
+
+def _checked_instead(command: str, overrides: Sequence[str], err: ConfigError, check: Callable | None) -> UserError:
+    """`err`, or where it says an override's key is not in Hydra's config and `check` refuses that
+    key once `+` adds it for a reason other than nothing reading it, the check's refusal (a cell's
+    kernel_size, which the model sets)."""
+    for i, override in enumerate(overrides if check is not None else ()):
+        key = override.split("=", 1)[0]
+        if "=" not in override or key[:1] in "+~" or not str(err).startswith(f"{key}: no such key"):
+            continue
+        try:
+            check(_job_config(_composed(command, [*overrides[:i], f"+{override}", *overrides[i + 1 :]])))
+        except ConfigError as refused:
+            if refused.key == key and not isinstance(refused, UnknownKeyError):
+                return refused
+        except UserError:
+            pass
+    return err
+
+
+def _job_config(cfg: Any) -> Any:
+    """A config composed with Hydra's node as Hydra hands it to the job: without that node, its
+    `${hydra:...}` interpolations resolvable."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return cfg

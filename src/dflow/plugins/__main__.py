@@ -22,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print the listing as JSON")
     args = parser.parse_args(argv)
 
-    found = load_plugins(warn=False)
+    found = load_plugins()
     info = describe(found)
     checks = run_checks(info["registered"]["cells"]) if args.check else {}
     if args.json:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import inspect
-import logging
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -16,13 +15,11 @@ from dflow.plugins.discovery import discover, import_from
 from dflow.plugins.plugin import BUILT_IN_MODULES, GROUPS, Plugin, PluginError
 from dflow.registry import REGISTRIES, NameClashError, Registry, registering_as
 
-log = logging.getLogger(__name__)
-
 _plugins: list[Plugin] | None = None
 _loading = False
 
 
-def load_plugins(*, warn: bool = True) -> list[Plugin]:
+def load_plugins() -> list[Plugin]:
     """Find and load every plugin, once per process; returns what was found (loaded or not)."""
     global _plugins, _loading
     if _plugins is not None or _loading:
@@ -39,9 +36,6 @@ def load_plugins(*, warn: bool = True) -> list[Plugin]:
         _plugins = found
     finally:
         _loading = False
-    if warn:
-        for plugin in failed_plugins():
-            log.warning("dflow plugin %s (%s) failed to load: %s", plugin.name, plugin.location, plugin.error)
     return _plugins
 
 

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable, Mapping
 from typing import Any
 
 import yaml
 
 from dflow.plugins.discovery import local_plugin_paths
-from dflow.plugins.loading import config_source, find_config, load_plugins
+from dflow.plugins.loading import config_source, failed_plugins, find_config, load_plugins
 from dflow.plugins.plugin import CONFIGS_GROUP, GROUPS, Plugin, PluginError
 from dflow.registry import CELLS, COLOURS, DATASETS, LOSSES, MODELS, REGISTRIES, Registry
+
+_warned: set[str] = set()  # the failed plugins a warning named already (train checks before Hydra and in its job)
 
 
 def _chosen(group: str) -> str | None:
@@ -58,6 +61,12 @@ def check_names(cfg: Any) -> None:
                     f"{message}, but the plugin registers {registers}; make the config's name match the registered one"
                 )
         raise PluginError(registry.unknown_message(name))
+    # the command goes on without the plugins that failed: one line each on stderr, whatever the
+    # command's logging (one it needs stopped it above, in its own line)
+    for plugin in failed_plugins():
+        if plugin.location not in _warned:
+            _warned.add(plugin.location)
+            print(f"dflow plugin {plugin.name} ({plugin.location}) failed to load: {plugin.error}", file=sys.stderr)
 
 
 def describe(plugins_: Iterable[Plugin] | None = None) -> dict[str, Any]:

@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from dflow.config import plain
 from dflow.config.schema import NonEmpty, Note, Range, bad_value, check_value, describe, did_you_mean, fits, is_int
 from dflow.config.signatures import Signature, alias, signature_of, source_signature
-from dflow.errors import ConfigError
+from dflow.errors import ConfigError, UnknownKeyError
 
 # the config groups that are top-level sections of a composed train or eval config
 SECTIONS = ("data", "model", "loss", "optim", "trainer", "callbacks", "logger", "paths", "task")
@@ -68,9 +68,9 @@ TRAINER_LIMITS: dict[str, Any] = {
 OWN_PRECISIONS = ("auto",)
 
 
-def unknown_key(prefix: str, key: str, known: Sequence[str], owner: str) -> ConfigError:
+def unknown_key(prefix: str, key: str, known: Sequence[str], owner: str) -> UnknownKeyError:
     hint = did_you_mean(key, known, f"{prefix}.")
-    return ConfigError(f"{prefix}.{key}", f"{owner} takes no such key; {hint}its keys: {', '.join(sorted(known))}")
+    return UnknownKeyError(f"{prefix}.{key}", f"{owner} takes no such key; {hint}its keys: {', '.join(sorted(known))}")
 
 
 def check_section(
@@ -399,7 +399,7 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
         if key not in known:
             nested = [f"{s}.{key}" for s in SECTIONS if isinstance(values.get(s), Mapping) and key in values[s]]
             hint = did_you_mean(key, known) or (f"did you mean {nested[0]}? " if nested else "")
-            raise ConfigError(key, f"dflow.{command} has no such key; {hint}its keys: {', '.join(sorted(known))}")
+            raise UnknownKeyError(key, f"dflow.{command} has no such key; {hint}its keys: {', '.join(sorted(known))}")
         if key in TOP_LEVEL:
             check_value(key, value, TOP_LEVEL[key])
         elif key in OWNED_TOP_LEVEL:
