@@ -306,7 +306,7 @@ def test_broken_plugins_leave_other_commands_working(broken):
     result = run("dflow.train", "cell=goodcell", *SMOKE, *paths_under(base), cwd=base, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     warnings = [line for line in result.stderr.splitlines() if "failed to load" in line]
-    assert any(line.startswith("dflow plugin importfail ") for line in warnings), result.stderr[-3000:]
+    assert sum(line.startswith("dflow plugin importfail ") for line in warnings) == 1, result.stderr[-3000:]
 
 
 def test_config_of_a_plugin_that_failed_says_why(broken):
@@ -318,6 +318,7 @@ def test_config_of_a_plugin_that_failed_says_why(broken):
     assert str(base / "importfail" / "conf" / "cell" / "importfail.yaml") in last
     assert "plugin importfail" in last and "ModuleNotFoundError" in last
     assert "Traceback" not in result.stderr
+    assert [line for line in result.stderr.splitlines() if "importfail" in line] == [last]  # said once
     assert not list((base / "failing").rglob("*.ckpt"))  # it stopped before any work
 
 

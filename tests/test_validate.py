@@ -17,6 +17,7 @@ from omegaconf import OmegaConf, open_dict
 from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line, explain
 from dflow.errors import ConfigError
+from dflow.train import check
 from dflow.training.optimizers import OPTIMIZERS
 from dflow.training.task import SegmentationTask
 from dflow.training.validate import validate
@@ -201,7 +202,7 @@ def test_the_command_line_fails_in_one_line(tmp_path, override, says):
     assert "Traceback" not in result.stderr and "HYDRA_FULL_ERROR" not in result.stderr
     lines = [line for line in result.stderr.strip().splitlines() if line.strip()]
     assert lines[-1].startswith("dflow.train: " + says), result.stderr[-2000:]
-    assert not (tmp_path / "logs" / "train").exists() or not list((tmp_path / "logs" / "train").rglob("*.ckpt"))
+    assert not (tmp_path / "logs").exists()  # a refused command leaves no run folder
 
 
 def test_a_combined_loss_term_with_an_unknown_name_fails_in_one_line(tmp_path):
@@ -356,6 +357,10 @@ def test_a_cell_key_the_model_gives_names_the_model_key(overrides, message):
     # DFlow and ContextFlow build each cell with their own kernel_size and widths
     err = error_of(["debug=smoke", *overrides])
     assert err.key == overrides[-1].lstrip("+").split("=")[0] and message in str(err)
+    # without +, Hydra's config has no such key to override: the command line says the same
+    with pytest.raises(SystemExit) as stopped:
+        check_command_line("train", ["debug=smoke", *(o.lstrip("+") for o in overrides)], check=check)
+    assert str(stopped.value) == f"dflow.train: {err}"
 
 
 def test_a_mistyped_override_is_reported_before_torch_is_imported(tmp_path):

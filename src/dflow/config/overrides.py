@@ -147,22 +147,27 @@ def check_command_line(
     command: str, argv: Sequence[str] | None = None, check: Callable[[Any], None] | None = None
 ) -> None:
     """Compose `command`'s config with the command line's overrides (a sweep's with each of its
-    values, `sweep_jobs`) and run `check` (the command's config check) on each job's config as
-    Hydra will hand it over; exit the way every command reports a user error
+    values, `sweep_jobs`) and, for a single run, run `check` (the command's config check) on the
+    job's config as Hydra will hand it over; exit the way every command reports a user error
     (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot or the check refuses, before
     Hydra makes a run folder. Command lines with Hydra's other flags (--help, --cfg, ...) are left to it."""
     argv = list(sys.argv[1:] if argv is None else argv)
     overrides = [arg for arg in argv if arg not in MULTIRUN_FLAGS]
     if any(arg.startswith("-") for arg in overrides):
         return
-    jobs = sweep_jobs(overrides) if len(overrides) < len(argv) else [overrides]
+    from hydra.types import RunMode
+
+    sweep = len(overrides) < len(argv)
+    jobs = sweep_jobs(overrides) if sweep else [overrides]
     with user_errors(command):
         for job in jobs:
             try:
                 cfg = _composed(command, job)
             except ConfigError as err:
                 raise _checked_instead(command, job, err, check) from None
-            if check is not None:
+            # a single run's job runs in this process, where the check says what the job's would; a
+            # sweep's jobs may run on other machines (launcher=slurm), so they check themselves there
+            if check is not None and not sweep and cfg.hydra.mode != RunMode.MULTIRUN:
                 check(_job_config(cfg))
 
 
