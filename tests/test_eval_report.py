@@ -139,6 +139,13 @@ def test_eval_of_a_trainable_model_without_weights_says_what_to_pass(tmp_path):
     assert "ckpt_path=" in result.stderr and "Traceback" not in result.stderr
 
 
+def test_eval_refused_by_the_config_check_leaves_no_run_folder(tmp_path):
+    result = run_module("dflow.eval", "models=[adaptive_mean]", "split=tset", *paths_under(tmp_path), cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert result.stderr.strip().splitlines()[-1].startswith("dflow.eval: split"), result.stderr[-2000:]
+    assert not (tmp_path / "logs").exists()
+
+
 def test_eval_of_a_missing_checkpoint_names_it(tmp_path):
     result = run_module("dflow.eval", f"ckpt_path={tmp_path / 'nope.ckpt'}", "debug=smoke", cwd=tmp_path)
     assert result.returncode != 0 and f"ckpt_path={tmp_path / 'nope.ckpt'} does not exist" in result.stderr

@@ -174,13 +174,18 @@ def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> Segmentati
     return task
 
 
+def check(cfg: DictConfig) -> None:
+    """The config checks an evaluation passes before any work: its keys and values, then its registry names."""
+    validate(cfg, "eval")  # split among the rest: one of dflow.data.clips.EVAL_SPLITS
+    check_names(cfg)
+
+
 def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple]], dict[str, FrameCurves]]:
     """-> (the metrics.json content, {label: {clip index: (frame, prediction, label)}} for the
     figure, {label: its streaming counts by frame index and by sequence})."""
-    validate(cfg, "eval")  # split among the rest: one of dflow.data.clips.EVAL_SPLITS
+    check(cfg)
     use_allocator(str(cfg.get("allocator", "reuse")))
     split = str(cfg.get("split", "test"))
-    check_names(cfg)
     todo = entries(cfg)
     engines = [str(e) for e in (cfg.get("engines") or [])]
     for spec in engines:  # a mistyped engine: one line, before any model is scored
@@ -332,7 +337,8 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    check_command_line("eval")  # a mistyped override: one line, before Hydra's own report
+    # a mistyped override or a refused value: one line, before Hydra's own report and its run folder
+    check_command_line("eval", check=check)
     hydra_main()
 
 
