@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -272,3 +273,49 @@ def test_an_overlay_writer_that_no_codec_opens_names_the_codecs_and_paths(tmp_pa
     with pytest.raises(PredictError) as err:
         overlay_writer(tmp_path / "missing" / "folder", 10, (32, 24), codecs=(("mp4v", ".mp4"),))
     assert f"mp4v ({tmp_path / 'missing' / 'folder' / 'overlay.mp4'})" in str(err.value)
+
+
+def test_precision_takes_int8_as_dflow_stream_and_its_twin_do(tmp_path, monkeypatch, capsys):
+    """`--precision int8` (dflow-stream's usage lists it) runs an int8 file; of an fp32 file it is
+    refused in the line its twin `dflow runtime segment` prints, of a model to build in one line."""
+    import re
+
+    import torch
+
+    from dflow.deploy import native
+    from dflow.deploy.onnx import export_onnx
+    from dflow.deploy.quantize import quantize
+    from dflow.models import build_model
+    from dflow.predict import main
+    from dflow.runtime import main as twin
+
+    usage = (native.source_dir() / "tools" / "dflow_stream.cpp").read_text()
+    assert "int8" in re.search(r"--precision ([a-z0-9|]+)\]", usage).group(1).split("|")
+    monkeypatch.chdir(tmp_path)
+    torch.manual_seed(0)
+    export_onnx(
+        build_model("dflow", colours=["rgb"], hidden_channels=[4, 4]).eval(), tmp_path / "m.onnx", size=(32, 24)
+    )
+    quantize(tmp_path / "m.onnx", tmp_path / "m.int8.onnx", [[torch.rand(1, 3, 24, 32) for _ in range(4)]], frames=4)
+    (tmp_path / "frames").mkdir()
+    for i in range(2):
+        cv2.imwrite(str(tmp_path / "frames" / f"{i}.png"), np.full((24, 32, 3), 60 * i, np.uint8))
+    assert main(["m.int8.onnx", "frames", "--precision", "int8", "--out", "int8"]) == 0
+    assert last_json(SimpleNamespace(stdout=capsys.readouterr().out))["precision"] == "int8"
+    np.full((24, 32, 3), 9, np.uint8).tofile(tmp_path / "frame.rgb")
+    segment = ["segment", "m.onnx", "--input", "frame.rgb", "--size", "32x24", "--format", "rgb"]
+    runs = {
+        "predict": lambda: main(["m.onnx", "frames", "--precision", "int8", "--out", "fp32"]),
+        "runtime": lambda: twin([*segment, "--precision", "int8"]),
+        "built": lambda: main(["model=dflow data.width=32 data.height=24", "frames", "--precision", "int8"]),
+    }
+    said = {}
+    for name, run in runs.items():
+        with pytest.raises(SystemExit) as stopped:
+            run()
+        err = capsys.readouterr().err
+        assert stopped.value.code == 2 and "Traceback" not in err
+        said[name] = err.strip().splitlines()[-1]
+    assert said["predict"].removeprefix("dflow.predict: ") == said["runtime"].removeprefix("dflow.runtime: ")
+    assert "m.onnx is an fp32 export" in said["predict"]
+    assert said["built"].startswith("dflow.predict: int8 runs an int8 file")

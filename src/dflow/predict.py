@@ -18,6 +18,7 @@ import numpy as np
 from dflow.data.folder import FRAME_SUFFIXES, list_frames
 from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_source, parse_size
 from dflow.data.staging import staged_files
+from dflow.deploy.contract import PRECISIONS
 from dflow.errors import UserError, user_errors
 
 
@@ -185,8 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", help="cpu or cuda (default: cuda when present)")
     parser.add_argument(
         "--precision",
-        choices=["fp32", "bf16"],
-        help="bf16: bf16 autocast, or OpenVINO's bf16 (default fp32; an int8 file: int8)",
+        choices=PRECISIONS,
+        help="bf16: bf16 autocast, or OpenVINO's bf16; int8: an int8 file, as dflow-stream (default fp32; an int8 "
+        "file: int8)",
     )
     parser.add_argument(
         "--engine",

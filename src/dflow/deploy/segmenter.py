@@ -59,7 +59,7 @@ class Segmenter:
     ):
         check_arguments(Segmenter.__init__, mode=mode, window=window, colour_order=colour_order, precision=precision)
         if precision == "int8" and not (isinstance(net, ExportedModel) and net.precision == "int8"):
-            raise ValueError(
+            raise ExportError(
                 "int8 runs an int8 file: write one with python -m dflow.export <ckpt> --int8 --calibration train"
             )
         width, height = (int(v) for v in size)
@@ -212,7 +212,7 @@ class Segmenter:
         import tempfile
 
         if precision == "int8":
-            raise ValueError(
+            raise ExportError(
                 "int8 needs calibration frames: write the int8 model with "
                 f"python -m dflow.export {path} --int8 --calibration train, then load that file"
             )
