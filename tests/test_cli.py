@@ -92,3 +92,31 @@ def test_step_progress_in_a_log_says_how_far_at_every_tenth():
         for _ in range(3):
             progress.advance()
     assert log.getvalue().splitlines() == ["bench: 1/3 runs", "bench: 2/3 runs", "bench: 3/3 runs"]
+
+
+def test_bench_and_runtime_bench_read_a_threads_list_alike(capsys):
+    """`--threads` of `dflow bench` and `dflow runtime bench`: "all" is this machine's CPUs in both
+    (bench's help), and a count that is not one is a usage error (argparse's exit code 2 and line),
+    not a traceback after parsing (int('two'), torch.set_num_threads(0))."""
+    import os
+
+    from dflow.bench import parser as bench
+    from dflow.runtime import parser as runtime
+
+    def threads(*args: str):
+        try:
+            return (bench() if args[0] == "bench" else runtime()).parse_args(args[1:]).threads
+        except SystemExit as stopped:
+            return stopped.code, capsys.readouterr().err.strip().splitlines()[-1]
+
+    cpus = os.cpu_count() or 1
+    assert threads("bench", "--threads", "1,all") == [1, cpus] and threads("bench") == [cpus]
+    assert threads("runtime", "bench", "--threads", "1,all") == [1, cpus]
+    assert threads("runtime", "bench") == [2, 1]  # its default, in order
+    for wrong in ("two", "0", "1,x", "-1"):
+        code, line = threads("bench", "--threads", wrong)
+        assert code == 2 and "error: argument --threads:" in line, (wrong, line)
+    for wrong in ("two", "1,x", "-1"):
+        code, line = threads("runtime", "bench", "--threads", wrong)
+        assert code == 2 and "error: argument --threads:" in line, (wrong, line)
+    assert threads("runtime", "bench", "--threads", "0") == [0]  # OpenVINO's choice, as dflow-stream's --threads 0

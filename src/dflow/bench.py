@@ -39,7 +39,7 @@ from dflow.evaluation.benchmark import (
     race,
     time_rounds,
 )
-from dflow.evaluation.cpu import CPU_CLASSES, check_cap, describe_class, emulated_env
+from dflow.evaluation.cpu import CPU_CLASSES, check_cap, describe_class, emulated_env, thread_counts
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, time_calls
 from dflow.models.base import SegmentationModel
 from dflow.output.tables import markdown_table
@@ -162,10 +162,9 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     from dflow.data.sources import parse_size
 
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    all_threads = os.cpu_count() or 1
     asked = Plan(
         device,
-        sorted({all_threads if t == "all" else int(t) for t in args.threads.split(",")}),
+        sorted(args.threads),
         args.precisions,
         args.engines,
         size=parse_size(args.size) or (320, 240),
@@ -396,7 +395,9 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--warmup", type=int, default=3, help="untimed frames per run before the rounds")
     parser.add_argument("--window", type=int, default=4, help="frames per window-mode prediction")
     parser.add_argument("--device", choices=["cpu", "cuda"], help="default: cuda when present")
-    parser.add_argument("--threads", default="all", help="CPU thread counts: 1, all, or numbers (comma-separated)")
+    parser.add_argument(
+        "--threads", type=thread_counts(), default="all", help="CPU thread counts: 1, all, or numbers (comma-separated)"
+    )
     parser.add_argument(
         "--precisions",
         type=listed(PRECISIONS),

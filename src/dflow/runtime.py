@@ -37,6 +37,7 @@ from dflow.deploy.native import (
 )
 from dflow.deploy.specs import split_models
 from dflow.errors import user_errors
+from dflow.evaluation.cpu import thread_counts
 from dflow.output.tables import markdown_table
 
 FORMATS = ("yuyv", "rgb", "bgr")
@@ -136,7 +137,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     for c in classes:
         if c != "own":
             check_cap(c)
-    threads = [int(t) for t in args.threads.split(",")]
+    threads = args.threads
     own = cpu_class()
     with tempfile.TemporaryDirectory(prefix="dflow-runtime-bench-") as scratch:
         folder = Path(scratch)
@@ -246,7 +247,8 @@ def parser() -> argparse.ArgumentParser:
     ben.add_argument("--frames", type=int, default=300)
     ben.add_argument("--rounds", type=int, default=3)
     ben.add_argument("--classes", default="own,AVX2", help="own (the machine's), or classes to cap OpenVINO at")
-    ben.add_argument("--threads", default="2,1")
+    threads_help = "thread counts, comma-separated: numbers or all (0: OpenVINO's choice, as dflow-stream's)"
+    ben.add_argument("--threads", type=thread_counts(least=0), default="2,1", help=threads_help)
     ben.add_argument("--precision", default="fp32", choices=PRECISIONS, help="int8: list int8 files in --models")
     ben.add_argument("--build", default=DEFAULT_BUILD)
     ben.add_argument("--out", default="outputs/runtime/bench.json")

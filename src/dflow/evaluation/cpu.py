@@ -8,6 +8,7 @@ honours on AMD CPUs. Usage: docs/deploy.md#measure-speed-dflow-bench.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import shutil
@@ -119,6 +120,23 @@ def check_cap(cpu: str, flags: set[str] | None = None) -> None:
             f"this CPU is of the {found} class and cannot run as {cpu}, a wider one: a cap can only narrow it; "
             f"choose {' or '.join(narrower)}"
         )
+
+
+def thread_counts(least: int = 1):
+    """An argparse type: the comma-separated thread counts of dflow bench's and dflow runtime bench's
+    --threads, each `all` (this machine's CPUs) or a whole number >= `least`; in order, each once."""
+
+    def parse(text: str) -> list[int]:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        wrong = [item for item in items if item != "all" and not (item.isdigit() and int(item) >= least)]
+        if wrong or not items:
+            shown = ", ".join(wrong) or repr(text)
+            raise argparse.ArgumentTypeError(
+                f"{shown}: give thread counts, comma-separated: all or whole numbers >= {least}"
+            )
+        return list(dict.fromkeys(os.cpu_count() or 1 if item == "all" else int(item) for item in items))
+
+    return parse
 
 
 def emulated_env(cpu: str, base: dict[str, str] | None = None) -> dict[str, str]:
