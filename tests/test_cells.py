@@ -171,6 +171,22 @@ def test_convmgu_block_without_shortcut_in_state():
         torch.testing.assert_close(y[:, t], h2 + shortcut[:, t], rtol=0, atol=1e-12)
 
 
+def test_convmgu_block_streams_without_shortcut_in_state():
+    """Stepping frame by frame with shortcut_in_state=False keeps the equations too: the second
+    layer's state is its own h2_{t-1}, not the sum o_{t-1} (check_cell steps only the default)."""
+    block = make("convmgu_block", shortcut_in_state=False)
+    x = clip()
+    h1 = torch.zeros(B, HIDDEN, H, W, dtype=x.dtype)
+    h2 = torch.zeros_like(h1)
+    shortcut = causal_conv3d(x, block.shortcut)
+    state = block.init_state(B, H, W, dtype=x.dtype)
+    for t in range(T):
+        h1 = mgu_reference(block.layer1, x[:, t], h1)
+        h2 = mgu_reference(block.layer2, h1, h2)
+        y_t, state = block.step(x[:, t], state)
+        torch.testing.assert_close(y_t, h2 + shortcut[:, t], rtol=0, atol=1e-12)
+
+
 def test_cells_reject_even_kernels():
     for cls in (ConvMGU, ConvLSTM, Conv3D, ConvMGUBlock):
         with pytest.raises(ValueError, match="odd"):

@@ -64,6 +64,17 @@ def test_dice_by_hand():
     assert per_image.shape == (3,)
 
 
+def test_dice_is_one_value_per_image_by_hand():
+    # image 0: the two pixels above; image 1: p = 0.3 on background, p = 0.9 on target. smooth = 1
+    probs = torch.tensor([[0.8, 0.4], [0.3, 0.9]]).view(2, 1, 1, 2)
+    target = torch.tensor([[1.0, 0.0], [0.0, 1.0]]).view(2, 1, 1, 2)
+    per_image = [1 - (2 * 0.8 + 1) / (0.8 + 0.4 + 1 + 1), 1 - (2 * 0.9 + 1) / (0.3 + 0.9 + 1 + 1)]
+    loss = build_loss("dice", from_logits=False, reduction="none")(probs, target)
+    torch.testing.assert_close(loss, torch.tensor(per_image), rtol=1e-6, atol=0)
+    mean = build_loss("dice", from_logits=False)(probs, target).item()
+    assert mean == pytest.approx(sum(per_image) / 2, rel=1e-6)
+
+
 def test_losses_backpropagate():
     for name in ("bce", "focal", "dice"):
         logits = LOGITS.clone().requires_grad_()

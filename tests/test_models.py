@@ -29,6 +29,29 @@ def test_features_of_the_flows_are_added_then_decoded():
     assert [f.colour_name for f in model.flows] == ["rgb", "yuv", "hsv"]
 
 
+def test_each_flow_reads_its_own_colour_space_of_the_frames():
+    """Fig. 1 written out: the RGB flow's ConvMGU (eq. 1-2, tests.test_cells.mgu_reference) reads the
+    frames as given, the YUV flow's reads OpenCV's YUV of them; their last states added, decoded."""
+    import cv2
+    import numpy as np
+
+    from tests.test_cells import mgu_reference
+
+    model = small_dflow(colours=["rgb", "yuv"], hidden_channels=[4])
+    frames = np.random.default_rng(0).random((3, 6, 7, 3), dtype=np.float32)  # (T, H, W, RGB)
+    yuv = np.stack([cv2.cvtColor(frame, cv2.COLOR_RGB2YUV) for frame in frames])
+    features = 0
+    for flow, seen in zip(model.flows, (frames, yuv), strict=True):
+        (cell,) = flow.cells
+        h = torch.zeros(1, 4, 6, 7, dtype=torch.double)
+        for t in range(3):
+            h = mgu_reference(cell, torch.from_numpy(seen[t]).permute(2, 0, 1)[None].double(), h)
+        features = features + h
+    expected = F.conv2d(features, model.decoder.weight, model.decoder.bias, padding=1)
+    clip = torch.from_numpy(frames).permute(0, 3, 1, 2)[None].double()
+    torch.testing.assert_close(model(clip), expected, rtol=0, atol=1e-6)  # OpenCV's YUV is float32
+
+
 @pytest.mark.parametrize(
     "cell", [{"name": "convmgu"}, {"name": "convlstm"}, {"name": "conv3d"}, {"name": "convmgu_block"}]
 )
