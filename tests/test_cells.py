@@ -270,3 +270,20 @@ def test_the_streaming_steps_3d_convolution_is_torchs_conv3d():
         last_frame_conv3d(torch.nn.Conv3d(2, 2, 3, padding=(0, 1, 1)), torch.rand(1, 4, 2, 5, 5))
     with pytest.raises(ValueError, match="stride 1"):
         last_frame_conv3d(torch.nn.Conv3d(2, 2, 3, stride=2), torch.rand(1, 3, 2, 5, 5))
+
+
+def test_convmgu_block_with_a_one_frame_shortcut_carries_no_frames():
+    """shortcut_kernel_size=1: the shortcut is a 1x1 convolution of x_t alone, so the state keeps no
+    past frames and a clip run in two calls gives the figure's o_t throughout."""
+    block = make("convmgu_block", shortcut_kernel_size=1)
+    x = clip()
+    first, state = block(x[:, :2])
+    assert state[2].shape == (B, 0, C_IN, H, W)
+    second, _ = block(x[:, 2:], state)
+    h1 = torch.zeros(B, HIDDEN, H, W, dtype=x.dtype)
+    out = torch.zeros_like(h1)
+    for t, y_t in enumerate(torch.cat([first, second], 1).unbind(1)):
+        h1 = mgu_reference(block.layer1, x[:, t], h1)
+        shortcut = F.conv2d(x[:, t], block.shortcut.weight[:, :, 0], block.shortcut.bias)
+        out = mgu_reference(block.layer2, h1, out) + shortcut
+        torch.testing.assert_close(y_t, out, rtol=0, atol=1e-12)

@@ -41,6 +41,9 @@ def test_focal_by_hand():
     per_pixel = build_loss("focal", reduction="none")(LOGITS, TARGET).flatten()
     torch.testing.assert_close(per_pixel, torch.tensor([pos, neg]), rtol=1e-6, atol=0)
     assert build_loss("focal", from_logits=False)(PROBS, TARGET).item() == pytest.approx((pos + neg) / 2, rel=1e-6)
+    # a gamma that is not a whole number: (1 - p_t) ** 1.5
+    half = (-0.25 * 0.2**1.5 * math.log(0.8) - 0.75 * 0.4**1.5 * math.log(0.6)) / 2
+    assert build_loss("focal", alpha=0.25, gamma=1.5)(LOGITS, TARGET).item() == pytest.approx(half, rel=1e-6)
 
 
 def test_focal_reduces_to_bce():
