@@ -23,6 +23,7 @@ from torch import nn
 
 from dflow.cells.base import channels_last_weights
 from dflow.data.progress import StepProgress
+from dflow.data.staging import output_folder
 from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec, split_models
@@ -451,11 +452,10 @@ def main(argv: list[str] | None = None) -> int:
             raise BenchError("--frames and --rounds must be at least 1, --warmup at least 0, --window at least 1")
         if args.frames * args.rounds < 2:
             raise BenchError("--frames x --rounds must be at least 2 frames to give a median and a p90")
+        out = output_folder(Path(args.out).parent, BenchError) / Path(args.out).name
         result = bench(args)
     result["bench_s"] = time.perf_counter() - started
     print(render(result))
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"written to {out}")
     print(json.dumps(result))

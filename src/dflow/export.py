@@ -16,7 +16,14 @@ from typing import Any
 from dflow.data.sources import parse_size
 from dflow.deploy.folds import FOLDS, auto_fold, fold
 from dflow.deploy.onnx import OPSET, export_onnx
-from dflow.deploy.quantize import DEFAULT_FRAMES, QuantizationError, quantize, source_sequences, split_sequences
+from dflow.deploy.quantize import (
+    DEFAULT_FRAMES,
+    QuantizationError,
+    check_int8_mode,
+    quantize,
+    source_sequences,
+    split_sequences,
+)
 from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
 from dflow.deploy.segmenter import Segmenter
 from dflow.deploy.specs import is_overrides
@@ -98,6 +105,8 @@ def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, fl
         raise QuantizationError("--int8 needs calibration frames: set --calibration train (or a video or folder)")
     if args.calibration and not args.int8:
         raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
+    if args.int8:
+        check_int8_mode(args.mode, "--int8 with --mode window")
     opened = Segmenter.from_overrides if is_overrides(args.checkpoint) else Segmenter.from_checkpoint
     segmenter = opened(args.checkpoint, size=parse_size(args.size), window=args.window, device="cpu", fold="none")
     # auto: the folds that measured faster in the runtimes (dflow.deploy.folds)

@@ -15,6 +15,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
+from dflow.data.staging import output_folder
 from dflow.errors import UserError, user_errors
 from dflow.evaluation.runs import overrides_of, read_metrics, resolved_run_data, run_label, run_model, train_runs
 from dflow.output.tables import markdown_table, table_cell, write_csv_rows
@@ -360,8 +361,7 @@ def report(
     columns = COLUMNS
     for name, eval_folder in (evals or {}).items():
         columns = columns + eval_columns(name, eval_folder, rows)
-    out_dir = Path(out).expanduser() if out else folder
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = output_folder(Path(out).expanduser() if out else folder, ReportError)
     paths = {
         "markdown": out_dir / "report.md",
         "csv": out_dir / "report.csv",

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from dflow.data.sources import parse_size
+from dflow.data.staging import output_folder
 from dflow.deploy.contract import PRECISIONS, resize_area, to_rgb
 from dflow.deploy.native import (
     NativeError,
@@ -279,6 +280,7 @@ def show_config(args: argparse.Namespace) -> None:
 
 def measured(args: argparse.Namespace) -> None:
     """`bench` or `match`: its table on stdout, its result as JSON in --out and on stdout."""
+    out = output_folder(Path(args.out).parent, NativeError) / Path(args.out).name
     if args.command == "bench":
         result = bench(args)
         print(bench_table(result))
@@ -287,8 +289,6 @@ def measured(args: argparse.Namespace) -> None:
 
         result = match(args)
         print(match_table(result))
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(json.dumps(result))
 

@@ -1,8 +1,10 @@
 """Generated data sets: argument checks, their metadata file, and atomic publication (render
-into a staging folder, then rename); `staged_files`, the same for files written into a folder."""
+into a staging folder, then rename); `staged_files`, the same for files written into a folder;
+`output_folder`, a command's output folder made or refused before its work."""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import pathlib
@@ -12,7 +14,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from numbers import Integral
 
-from dflow.errors import ConfigError, DataError
+from dflow.errors import ConfigError, DataError, UserError
 
 METADATA_FILE = "dflow_synthetic.json"
 
@@ -61,20 +63,30 @@ def move_into_place(staging: pathlib.Path, root: pathlib.Path, is_current: Calla
     shutil.rmtree(retired, ignore_errors=True)
 
 
+def output_folder(folder: pathlib.Path, error: type[UserError] = DataError) -> pathlib.Path:
+    """`folder`, made if need be: a command checks it before its work, so a file in the way or a
+    folder it cannot write is `error` naming it, not a traceback after the work is done."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+    except OSError as err:
+        raise error(
+            f"cannot write into {folder} ({err.strerror}): it or a folder above it is a file or not writable; "
+            "choose another --out"
+        ) from None
+    return folder
+
+
 @contextmanager
 def staged_files(folder: pathlib.Path) -> Iterator[pathlib.Path]:
     """A staging folder beside `folder` to write files into: when the block ends they move into
     `folder` (made if need be; its files of other names stay), and when it raises they are removed,
     so a failure part-way leaves `folder` as it was."""
-    staging = folder.with_name(folder.name + ".partial")
-    try:
-        if staging.exists():  # left by a run that was killed
-            shutil.rmtree(staging)
-        staging.mkdir(parents=True)
-    except OSError as err:
-        raise DataError(
-            f"cannot write into {folder.parent} ({err.strerror}); check that it is a writable folder"
-        ) from None
+    staging = output_folder(folder.parent) / (folder.name + ".partial")
+    if staging.exists():  # left by a run that was killed
+        shutil.rmtree(staging)
+    staging.mkdir()
     try:
         yield staging
         folder.mkdir(exist_ok=True)

@@ -88,11 +88,16 @@ class StreamingCalibration:
         return next(self.feeds, None)
 
 
+def check_int8_mode(mode: str, name: str) -> None:
+    """The export modes int8 takes; `name`: the export, or the setting, that asks for another."""
+    if mode == "window":
+        raise ExportError(f"{name}: int8 quantizes streaming or single-frame exports, not window-mode ones")
+
+
 def _check_calibration(model_path: Path, meta: dict[str, Any], sequences: Sequence[Sequence[Tensor]], key: str) -> None:
     if not any(len(s) for s in sequences):
         raise QuantizationError(f"int8 needs calibration frames and none were given; set {key}")
-    if meta["mode"] == "window":
-        raise ExportError(f"{model_path} is a window-mode export; int8 quantizes streaming or single-frame exports")
+    check_int8_mode(meta["mode"], str(model_path))
     if meta.get("precision") == "int8":
         raise QuantizationError(f"{model_path} is already int8; quantize its fp32 export")
     width, height = meta["size"]
