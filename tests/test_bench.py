@@ -253,3 +253,17 @@ def test_a_pretrained_model_is_benched_as_its_checkpoint():
     assert benched.state_dict().keys() == expected.keys()
     for name, tensor in benched.state_dict().items():
         assert torch.equal(tensor, expected[name]), name
+
+
+@pytest.mark.parametrize("out", ["results/bench.json", "results/sub/bench.json"])
+def test_an_out_folder_behind_a_file_stops_the_bench_before_it_runs(tmp_path, monkeypatch, capsys, out):
+    """A file where --out's folder would be: one line naming the folder, before any model is timed."""
+    import dflow.bench
+
+    (tmp_path / "results").write_text("x")
+    monkeypatch.setattr(dflow.bench, "bench", lambda args: pytest.fail("the bench ran before --out was checked"))
+    with pytest.raises(SystemExit) as exit_:
+        dflow.bench.main(["--models", "dflow_small", "--frames", "2", "--out", str(tmp_path / out)])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2 and (tmp_path / "results").read_text() == "x"
+    assert line.startswith(f"dflow.bench: cannot write into {(tmp_path / out).parent} (") and "another --out" in line

@@ -151,3 +151,15 @@ def test_dump_of_an_smd_folder_matches_the_horizon_lines(tmp_path):
         near_line = np.abs(offset) / np.hypot(Nx, Ny) < 1.5 / min(sx, sy)
         assert (mask != below)[~near_line].sum() == 0
         assert 0.2 < mask.mean() < 0.9
+
+
+def test_preview_into_a_folder_behind_a_file_says_so_in_one_line(tmp_path, capsys):
+    from dflow.data.__main__ import main
+
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(SystemExit) as stopped:
+        main(["preview", "--out", str(tmp_path / "file" / "p.png"), *data_args(make_root(tmp_path))])
+    err = capsys.readouterr().err  # the data's own warnings come before it
+    line = err.strip().splitlines()[-1]
+    assert stopped.value.code == 2 and "Traceback" not in err and (tmp_path / "file").read_text() == "x"
+    assert line.startswith(f"dflow.data preview: cannot write into {tmp_path / 'file'} (") and "another --out" in line

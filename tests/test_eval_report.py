@@ -557,3 +557,17 @@ def test_eval_reads_a_checkpoint_once_and_a_damaged_one_in_one_line(tmp_path, mo
         load_task("damaged", {"ckpt": damaged}, None)
     assert str(refused.value).startswith(f"{damaged}: cannot be read as a checkpoint (")
     assert "\n" not in str(refused.value)
+
+
+@pytest.mark.parametrize("out", ["file", "file/sub"])
+def test_report_into_a_folder_behind_a_file_says_so_in_one_line(tmp_path, capsys, out):
+    from dflow.report import main
+
+    (tmp_path / "runs" / "r1").mkdir(parents=True)
+    (tmp_path / "runs" / "r1" / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.8}))
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(SystemExit) as stopped:
+        main([str(tmp_path / "runs"), "--out", str(tmp_path / out)])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and (tmp_path / "file").read_text() == "x"
+    assert line.startswith(f"dflow.report: cannot write into {tmp_path / out} (") and "another --out" in line

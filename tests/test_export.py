@@ -204,6 +204,24 @@ def test_int8_without_calibration_stops_before_writing_anything(trained, tmp_pat
     assert not list(tmp_path.glob("m*"))
 
 
+def test_int8_of_a_window_export_is_refused_before_the_export_is_written(tmp_path, capsys):
+    """quantize's own refusal of a window-mode export, said before the fp32 export would replace the file there."""
+    from dflow.export import main as export_main
+
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / f"{i}.png"), np.full((24, 32, 3), 9 * i, np.uint8))
+    out = tmp_path / "out" / "m.onnx"
+    out.parent.mkdir()
+    out.write_bytes(b"an older export")
+    spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
+    with pytest.raises(SystemExit) as stopped:
+        export_main([spec, "--mode", "window", "--out", str(out), "--int8", "--calibration", str(tmp_path)])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and line.startswith("dflow.export: --int8 with --mode window: ")
+    assert "int8 quantizes streaming or single-frame exports" in line
+    assert [p.name for p in out.parent.iterdir()] == ["m.onnx"] and out.read_bytes() == b"an older export"
+
+
 def test_int8_whose_calibration_cannot_be_read_leaves_the_exports_as_they_were(tmp_path, capsys):
     """The calibration source is read before the fp32 export is written: a new .onnx beside an
     older .int8.onnx (of another model) would be a set no one exported."""

@@ -566,3 +566,19 @@ def test_match_leaves_a_sequence_without_target_out_of_its_dice_as_eval_does():
         assert [s[key] for s in found["sequences"]] == pytest.approx(evaluated, nan_ok=True)
         assert found[key] == pytest.approx(2 / 3)
     assert found["dice_drift_max"] == 0.0 and found["dice_steady"]
+
+
+@pytest.mark.parametrize("command", [["bench"], ["match", "run.ckpt"]])
+def test_an_out_folder_behind_a_file_stops_bench_and_match_before_they_run(tmp_path, monkeypatch, capsys, command):
+    """A file where --out's folder would be: one line naming the folder, before anything streams."""
+    import dflow.evaluation.match
+    import dflow.runtime
+
+    (tmp_path / "results").write_text("x")
+    for module, name in ((dflow.runtime, "bench"), (dflow.evaluation.match, "match")):
+        monkeypatch.setattr(module, name, lambda args: pytest.fail(f"{command[0]} ran before --out was checked"))
+    with pytest.raises(SystemExit) as stopped:
+        dflow.runtime.main([*command, "--out", str(tmp_path / "results" / "sub" / "out.json")])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and (tmp_path / "results").read_text() == "x"
+    assert line.startswith(f"dflow.runtime: cannot write into {tmp_path / 'results' / 'sub'} (Not a directory)")
