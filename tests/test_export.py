@@ -216,10 +216,10 @@ def test_int8_of_a_window_export_is_refused_before_the_export_is_written(tmp_pat
     spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
     with pytest.raises(SystemExit) as stopped:
         export_main([spec, "--mode", "window", "--out", str(out), "--int8", "--calibration", str(tmp_path)])
+    assert [p.name for p in out.parent.iterdir()] == ["m.onnx"] and out.read_bytes() == b"an older export"
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert stopped.value.code == 2 and line.startswith("dflow.export: --int8 with --mode window: ")
     assert "int8 quantizes streaming or single-frame exports" in line
-    assert [p.name for p in out.parent.iterdir()] == ["m.onnx"] and out.read_bytes() == b"an older export"
 
 
 def test_int8_whose_calibration_cannot_be_read_leaves_the_exports_as_they_were(tmp_path, capsys):
