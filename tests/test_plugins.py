@@ -55,13 +55,13 @@ def write(path: Path, text: str) -> Path:
 
 
 def readme_files(base: Path) -> list[Path]:
-    """Every code block of the plugin walkthrough whose first line is `# mycells/<file>`, written under base."""
+    """Every code block of the plugin walkthrough that names its file (`# mycells/<file>` among its
+    leading comments), written under base word for word, as a user copies it."""
     written = []
     for block in re.findall(r"```(?:python|yaml)\n(.*?)```", PLUGIN_GUIDE.read_text(), flags=re.S):
-        first, _, body = block.partition("\n")
-        match = re.fullmatch(r"# (mycells/\S+)", first.strip())
+        match = re.match(r"(?:#.*\n)*?# (mycells/\S+)\n", block)
         if match:
-            written.append(write(base / match.group(1), body))
+            written.append(write(base / match.group(1), block))
     return written
 
 
@@ -228,6 +228,41 @@ def test_plugin_configs_compose_through_hydras_api(compose_config):
     (example,) = [p for p in load_plugins() if p.name == "dflow-convgru"]
     assert example.route == "local" and Path(example.location) == EXAMPLE_PLUGIN
     assert example.items == [("cell", "convgru")]
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "# @package model.cell\n# mycells/conf/cell/probe.yaml\nname: probe\n",
+        "\n# @package model.cell\nname: probe\n",
+        "# mycells/conf/cell/probe.yaml\n# @package model.cell\nname: probe\n",
+        "# @packages model.cell\nname: probe\n",
+    ],
+)
+def test_a_cell_config_is_accepted_exactly_when_hydra_puts_its_keys_under_model_cell(tmp_path, text):
+    """The header check reads a config's `# @package` line where Hydra does: a plain comment above
+    it hides it from Hydra, so the check must refuse that file rather than pass it on."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from dflow.plugins import Plugin
+    from dflow.plugins.configs import check_configs
+
+    conf = tmp_path / "conf"
+    (conf / "cell").mkdir(parents=True)
+    (conf / "cell" / "probe.yaml").write_text(text)
+    (tmp_path / "primary.yaml").write_text("defaults:\n  - cell: probe\n")
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(version_base="1.3", config_dir=str(tmp_path)):
+            composed = compose("primary", overrides=[f"hydra.searchpath=[file://{conf}]"])
+    finally:
+        GlobalHydra.instance().clear()
+    placed = composed.get("model", {}).get("cell", {}).get("name") == "probe"
+    problem = check_configs(Plugin(name="probe", route="local", location=str(tmp_path), config_dir=conf), {})
+    assert (problem is None) == placed, (placed, problem)
+    if problem is not None:
+        assert str(conf / "cell" / "probe.yaml") in problem and "first line" in problem, problem
 
 
 # --- failures -----------------------------------------------------------------------------------

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import yaml
+from hydra.plugins.config_source import ConfigSource
 
 from dflow.config import config_dir
 from dflow.plugins.plugin import Plugin
@@ -24,15 +24,12 @@ def builtin_configs() -> dict[tuple[str, str], str]:
 
 
 def package_header(path: Path) -> str | None:
-    """The `# @package X` line of a config file's leading comments, if any."""
-    for line in path.read_text().splitlines():
-        stripped = line.strip()
-        if stripped and not stripped.startswith("#"):
-            break
-        match = re.match(r"#\s*@package\s+(\S+)", stripped)
-        if match:
-            return match.group(1)
-    return None
+    """The `# @package X` line of a config file's header as Hydra reads it: the `# @` lines above the
+    file's first other line (a plain comment above it hides it from Hydra)."""
+    try:
+        return ConfigSource._get_header_dict(path.read_text()).get("package")
+    except ValueError:  # a malformed `# @` line: Hydra refuses the file, so it has no header
+        return None
 
 
 def group_headers() -> dict[str, str]:
@@ -60,7 +57,8 @@ def check_configs(plugin: Plugin, taken: dict[tuple[str, str], str]) -> str | No
         if wanted and package_header(path) != wanted:
             return (
                 f"config {path} lacks the line '# @package {wanted}' that every {group} config starts with "
-                f"(without it its keys land in the wrong place); add it as the file's first line"
+                f"(Hydra reads it only above any other line; without it its keys land in the wrong place); "
+                "make it the file's first line"
             )
         if (group, option) in taken:
             return (
