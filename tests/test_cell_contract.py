@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from dflow.cells.base import RecurrentCell, zeros_state
+from dflow.errors import ConfigError
 from dflow.testing import CHECK_ORDER, CellContractError, check_cell
 
 BUILT_IN = ["convmgu", "convlstm", "conv3d", "convmgu_block"]
@@ -77,6 +78,56 @@ class DeadParameter(RNN):
     def __init__(self, in_channels, hidden_channels, kernel_size=3):
         super().__init__(in_channels, hidden_channels, kernel_size)
         self.unused = nn.Conv2d(hidden_channels, hidden_channels, 1)
+
+
+class FixedKernel(RNN):
+    """Correct as a cell, but its constructor takes no kernel_size."""
+
+    def __init__(self, in_channels: int, hidden_channels: int):
+        super().__init__(in_channels, hidden_channels)
+
+
+class TakesAnyKeyword(RNN):
+    def __init__(self, in_channels: int, hidden_channels: int, **rest):
+        super().__init__(in_channels, hidden_channels)
+
+
+@pytest.mark.parametrize("cell", [RNN, FixedKernel, TakesAnyKeyword])
+def test_check_cell_and_the_config_check_pass_a_cell_exactly_when_the_models_build_it(cell):
+    """The oracle is D-Flow and ContextFlow building the cell: one they cannot build must fail
+    check_cell's interface check and the training config check, each naming the keyword and the file."""
+    from dflow.models import build_model
+    from dflow.registry import CELLS
+    from dflow.training.validate import check_model
+
+    snapshot = CELLS.snapshot()
+    CELLS.register("probe_cell", cell, origin="local plugin probe")
+    try:
+        configs = [
+            {"name": "dflow", "colours": ["rgb"], "hidden_channels": [4], "cell": {"name": "probe_cell"}},
+            {"name": "context_flow", "cell": {"name": "probe_cell"}},
+        ]
+        for config in configs:
+            try:
+                build_model(**config)
+                builds = True
+            except TypeError:
+                builds = False
+            if builds:
+                check_model(config, to_train=True)
+                assert check_cell("probe_cell") == CHECK_ORDER
+                continue
+            with pytest.raises(ConfigError) as caught:
+                check_model(config, to_train=True)
+            with pytest.raises(CellContractError) as failed:
+                check_cell("probe_cell")
+            for message in (
+                str(caught.value),
+                dict(re.findall(r"^  (\w+): (.*)$", str(failed.value), flags=re.M))["interface"],
+            ):
+                assert "kernel_size" in message and __file__ in message, message
+    finally:
+        CELLS.restore(snapshot)
 
 
 def failed_checks(cell) -> dict[str, str]:

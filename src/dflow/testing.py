@@ -16,23 +16,21 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from dflow.cells.base import step_clip
+from dflow.cells.base import MODEL_GIVEN, step_clip, untaken_arguments
 
 
 class CellContractError(AssertionError):
     """The cell breaks the contract; the message lists each failed check and what to do."""
 
 
-def _build(cell: Any, in_channels: int, hidden_channels: int, kwargs: dict[str, Any]) -> nn.Module:
-    if isinstance(cell, nn.Module):
-        return cell
+def _cell_class(cell: Any) -> Callable[..., nn.Module]:
     if isinstance(cell, str):
         from dflow.registry import CELLS
 
         cell = CELLS.get(cell)
     if not callable(cell):
         raise TypeError(f"check_cell takes a registered cell name, a cell class or a built cell; got {cell!r}")
-    return cell(in_channels=in_channels, hidden_channels=hidden_channels, **kwargs)
+    return cell
 
 
 def check_cell(
@@ -40,6 +38,7 @@ def check_cell(
     *,
     in_channels: int = 3,
     hidden_channels: int = 6,
+    kernel_size: int = 3,
     batch: int = 2,
     steps: int = 4,
     height: int = 9,
@@ -49,12 +48,22 @@ def check_cell(
     **cell_kwargs: Any,
 ) -> list[str]:
     """The names of the contract checks `cell` passes; CellContractError when any fails. A name or
-    class is built with `in_channels`, `hidden_channels` and `cell_kwargs`; a built cell is checked as it is."""
+    class is built as a model builds it (`in_channels`, `hidden_channels`, `kernel_size`) with
+    `cell_kwargs`; a built cell is checked as it is."""
     torch.manual_seed(0)
-    module = _build(cell, in_channels, hidden_channels, cell_kwargs)
+    names = [n for n in CHECK_ORDER if n != "export" or export]
+    if isinstance(cell, nn.Module):
+        module = cell
+    else:
+        builder = _cell_class(cell)
+        problem = untaken_arguments(builder)
+        if problem:
+            label = getattr(builder, "__name__", repr(builder))
+            raise CellContractError(f"{label} fails 1 of {len(names)} contract checks:\n  interface: {problem}")
+        given = dict(zip(MODEL_GIVEN, (in_channels, hidden_channels, kernel_size), strict=True))
+        module = builder(**given, **cell_kwargs)
     label = type(module).__name__
     checks = Checks(module, batch=batch, steps=steps, height=height, width=width, atol=atol)
-    names = [n for n in CHECK_ORDER if n != "export" or export]
     passed, failed = [], []
     for name in names:
         if "interface" in dict(failed):

@@ -15,6 +15,7 @@ whole clip as one convolution); the contract tests hold them to the frame-by-fra
 from __future__ import annotations
 
 import copy
+import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -24,6 +25,30 @@ from torch import Tensor, nn
 from torch.utils._pytree import tree_map
 
 State = tuple[Tensor, ...]
+# what every model gives each cell it builds (dflow.models.dflow, .context_flow); the cell config gives the rest
+MODEL_GIVEN = ("in_channels", "hidden_channels", "kernel_size")
+
+
+def untaken_arguments(cell: Callable[..., Any]) -> str | None:
+    """Why no model can build `cell` (a class or builder): the MODEL_GIVEN keywords it does not
+    take, where it is defined and the fix, in one line; None when it takes them all."""
+    try:
+        params = inspect.signature(cell).parameters
+    except (TypeError, ValueError):
+        return None  # no signature to read: building it says what is wrong
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return None
+    missing = [k for k in MODEL_GIVEN if k not in params or params[k].kind is inspect.Parameter.POSITIONAL_ONLY]
+    if not missing:
+        return None
+    try:
+        where = f" ({inspect.getsourcefile(cell)}:{inspect.getsourcelines(cell)[1]})"
+    except (TypeError, OSError):
+        where = ""
+    return (
+        f"{getattr(cell, '__qualname__', cell)}{where} takes no keyword {', '.join(missing)}, which every model "
+        f"gives a cell it builds ({', '.join(MODEL_GIVEN)}); add {' and '.join(missing)} to its __init__"
+    )
 
 
 class RecurrentCell(nn.Module):

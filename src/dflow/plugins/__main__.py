@@ -54,7 +54,7 @@ def run_checks(cells: dict[str, str]) -> dict[str, str]:
         except CellContractError as err:
             results[name] = str(err)
         except Exception as err:  # noqa: BLE001  a cell that cannot even be built is a failed check
-            results[name] = f"cannot build {name} with in_channels=3, hidden_channels=6: {type(err).__name__}: {err}"
+            results[name] = f"cannot build {name} as check_cell does: {type(err).__name__}: {err}"
     return results
 
 

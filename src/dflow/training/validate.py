@@ -162,6 +162,7 @@ def check_data(data: Mapping[str, Any]) -> None:
 
 
 def check_model(model: Mapping[str, Any], to_train: bool = False) -> None:
+    from dflow.cells.base import MODEL_GIVEN, untaken_arguments
     from dflow.models.build import takes_argument
     from dflow.registry import CELLS, MODELS
 
@@ -177,13 +178,14 @@ def check_model(model: Mapping[str, Any], to_train: bool = False) -> None:
     check_section("model", model, Signature.of(builder), f"model={name}", ignore=("name", "cell"))
     cell = model.get("cell")
     if isinstance(cell, Mapping) and takes_argument(builder, "cell") and cell.get("name") in CELLS:
-        # the model gives each cell its channels and kernel size; the cell config gives the rest
-        given = ("in_channels", "hidden_channels", "kernel_size")
-        key = next((k for k in cell if k in given), None)
+        key = next((k for k in cell if k in MODEL_GIVEN), None)
         if key is not None:
             fix = f"set model.{key}" if key in Signature.of(builder).params else "the model's widths set it"
             raise ConfigError(f"model.cell.{key}", f"model={name} gives each cell its {key}; {fix}")
-        signature = Signature.of(CELLS.get(cell["name"]), skip=given)
+        problem = untaken_arguments(CELLS.get(cell["name"]))
+        if problem:
+            raise ConfigError("model.cell", f"cell={cell['name']} cannot be built by model={name}: {problem}")
+        signature = Signature.of(CELLS.get(cell["name"]), skip=MODEL_GIVEN)
         check_section("model.cell", cell, signature, f"cell={cell['name']}", ignore=("name",))
 
 
