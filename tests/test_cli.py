@@ -7,6 +7,8 @@ import shutil
 import subprocess
 import sys
 
+import pytest
+
 from dflow.cli import COMMANDS
 from tests.conftest import run_module
 
@@ -120,3 +122,29 @@ def test_bench_and_runtime_bench_read_a_threads_list_alike(capsys):
         code, line = threads("runtime", "bench", "--threads", wrong)
         assert code == 2 and "error: argument --threads:" in line, (wrong, line)
     assert threads("runtime", "bench", "--threads", "0") == [0]  # OpenVINO's choice, as dflow-stream's --threads 0
+
+
+@pytest.mark.parametrize("command", ["predict", "bench"])
+def test_predict_and_bench_read_device_alike(command, monkeypatch, capsys):
+    """`--device` of `dflow predict` and `dflow bench`: cpu or cuda (bench's choices), and cuda where no
+    GPU is visible refused in one line as training refuses trainer.accelerator=cuda: a usage error
+    (exit 2) naming the flag, not a torch traceback after the model loads."""
+    import torch
+
+    from dflow.bench import main as bench
+    from dflow.errors import ConfigError
+    from dflow.predict import main as predict
+    from dflow.training.validate import check_trainer
+
+    def stop(value: str) -> tuple[int, str]:
+        argv = ["missing.xml", "frames", "--device", value] if command == "predict" else ["--device", value]
+        with pytest.raises(SystemExit) as stopped:
+            (predict if command == "predict" else bench)(argv)
+        return stopped.value.code, capsys.readouterr().err.strip().splitlines()[-1]
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    for value in ("gpu", "CPU", "cuda"):
+        code, line = stop(value)
+        assert code == 2 and "error: argument --device:" in line and "cpu" in line, (value, line)
+    with pytest.raises(ConfigError, match="trainer.accelerator: cuda asks for a CUDA GPU and none is visible"):
+        check_trainer({"accelerator": "cuda"})

@@ -40,7 +40,7 @@ from dflow.evaluation.benchmark import (
     race,
     time_rounds,
 )
-from dflow.evaluation.cpu import CPU_CLASSES, check_cap, describe_class, emulated_env, thread_counts
+from dflow.evaluation.cpu import CPU_CLASSES, check_cap, describe_class, device_flag, emulated_env, thread_counts
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, time_calls
 from dflow.models.base import SegmentationModel
 from dflow.output.tables import markdown_table
@@ -395,7 +395,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--rounds", type=int, default=5, help="rounds in which every run streams --frames in turn")
     parser.add_argument("--warmup", type=int, default=3, help="untimed frames per run before the rounds")
     parser.add_argument("--window", type=int, default=4, help="frames per window-mode prediction")
-    parser.add_argument("--device", choices=["cpu", "cuda"], help="default: cuda when present")
+    parser.add_argument("--device", type=device_flag, metavar="{cpu,cuda}", help="default: cuda when present")
     parser.add_argument(
         "--threads", type=thread_counts(), default="all", help="CPU thread counts: 1, all, or numbers (comma-separated)"
     )

@@ -20,6 +20,7 @@ from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_s
 from dflow.data.staging import staged_files
 from dflow.deploy.contract import PRECISIONS
 from dflow.errors import UserError, user_errors
+from dflow.evaluation.cpu import device_flag
 
 
 class PredictError(UserError, ValueError):
@@ -183,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=int, help="frames per window-mode prediction (default: clip_len)")
     parser.add_argument("--size", help="WIDTHxHEIGHT the model runs at (default: the run's data size; an export's own)")
     parser.add_argument("--max-frames", type=int, help="stop after this many frames (cameras)")
-    parser.add_argument("--device", help="cpu or cuda (default: cuda when present)")
+    parser.add_argument("--device", type=device_flag, metavar="{cpu,cuda}", help="default: cuda when present")
     parser.add_argument(
         "--precision",
         choices=PRECISIONS,

@@ -146,6 +146,22 @@ def emulated_env(cpu: str, base: dict[str, str] | None = None) -> dict[str, str]
     return {**(os.environ if base is None else base), **CLASS_ENV.get(cpu, {})}
 
 
+def cuda_missing(asked: str) -> bool:
+    """Whether `asked` (trainer.accelerator, or a --device) names a CUDA GPU and none is visible."""
+    import torch
+
+    return asked in ("gpu", "cuda") and not torch.cuda.is_available()
+
+
+def device_flag(text: str) -> str:
+    """An argparse type: the --device of dflow predict and dflow bench, cpu or cuda (where visible)."""
+    if text not in ("cpu", "cuda"):
+        raise argparse.ArgumentTypeError(f"{text}: choose from cpu, cuda (or leave --device out: cuda when present)")
+    if cuda_missing(text):
+        raise argparse.ArgumentTypeError("cuda asks for a CUDA GPU and none is visible; use --device cpu")
+    return text
+
+
 def on_cuda(accelerator: str) -> bool:
     """Whether `trainer.accelerator` puts the run on a CUDA GPU here."""
     import torch

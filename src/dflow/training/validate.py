@@ -20,6 +20,7 @@ from dflow.config import plain
 from dflow.config.schema import NonEmpty, Note, Range, bad_value, check_value, describe, did_you_mean, fits, is_int
 from dflow.config.signatures import Signature, alias, signature_of, source_signature
 from dflow.errors import ConfigError, UnknownKeyError
+from dflow.evaluation.cpu import cuda_missing
 
 # the config groups that are top-level sections of a composed train or eval config
 SECTIONS = ("data", "model", "loss", "optim", "trainer", "callbacks", "logger", "paths", "task")
@@ -255,10 +256,8 @@ def check_trainer(trainer: Mapping[str, Any]) -> None:
         _check_devices(trainer["devices"])
     rest = {k: v for k, v in trainer.items() if k not in ("precision", "devices")}  # both checked above
     check_section("trainer", rest, signature, "lightning.Trainer", limits=TRAINER_LIMITS)
-    import torch
-
     accelerator = str(trainer.get("accelerator", "auto"))
-    if accelerator in ("gpu", "cuda") and not torch.cuda.is_available():
+    if cuda_missing(accelerator):
         raise ConfigError(
             "trainer.accelerator",
             f"{accelerator} asks for a CUDA GPU and none is visible; use trainer=cpu (or trainer.accelerator=auto)",
