@@ -582,3 +582,28 @@ def test_an_out_folder_behind_a_file_stops_bench_and_match_before_they_run(tmp_p
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert stopped.value.code == 2 and (tmp_path / "results").read_text() == "x"
     assert line.startswith(f"dflow.runtime: cannot write into {tmp_path / 'results' / 'sub'} (Not a directory)")
+
+
+@pytest.mark.parametrize("threads", ["0", "-3"])
+def test_threads_at_or_under_0_are_the_runtimes_choice_as_dflow_streams(tmp_path, threads):
+    """dflow-stream's --threads sets a count above 0 only (runtime.cpp; 0 or less: OpenVINO's choice):
+    its twin `dflow runtime segment`, `dflow predict` on an .xml and a torch Segmenter take it so,
+    leaving torch's thread count as it was; a negative count stopped them with a traceback."""
+    from dflow.predict import main as predict
+    from dflow.runtime import main as twin
+
+    torch.manual_seed(0)
+    net, _ = model_from_overrides("model=fastscnn")
+    export_onnx(net.eval(), tmp_path / "m.onnx", size=(W, H))
+    model = str(save_ir(tmp_path / "m.onnx", tmp_path / "m.xml"))
+    frames = synthetic_camera((W, H), 2, "bgr")
+    frames.tofile(tmp_path / "frames.bgr")
+    (tmp_path / "frames").mkdir()
+    for i, frame in enumerate(frames):
+        cv2.imwrite(str(tmp_path / "frames" / f"{i:03d}.png"), frame)
+    before = torch.get_num_threads()
+    size = f"{W}x{H}"
+    assert twin(["segment", model, "--input", str(tmp_path / "frames.bgr"), "--size", size, "--threads", threads]) == 0
+    assert predict([model, str(tmp_path / "frames"), "--out", str(tmp_path / "out"), "--threads", threads]) == 0
+    Segmenter.load(f"model=fastscnn data.width={W} data.height={H}", threads=int(threads), device="cpu")
+    assert torch.get_num_threads() == before

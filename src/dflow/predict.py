@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         choices=["torch", "onnxruntime", "openvino"],
         help="the runtime (default: torch for a checkpoint, onnxruntime for .onnx, openvino for .xml)",
     )
-    parser.add_argument("--threads", type=int, help="CPU threads the model runs on")
+    parser.add_argument("--threads", type=int, help="CPU threads the model runs on (0 or less: the runtime's choice)")
     parser.add_argument(
         "--fold",
         choices=["auto", "none", "colour", "flows"],

@@ -86,7 +86,7 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     frames = read_frames(Path(args.input), size, args.format)
     limit_threads(args.threads)
     # streaming, as dflow-stream: a window-mode export is refused, not run in window mode
-    options = {"precision": args.precision, "threads": args.threads or None, "colour_order": args.format}
+    options = {"precision": args.precision, "threads": args.threads, "colour_order": args.format}
     first = Segmenter.load(args.model, engine="openvino", mode="streaming", **options)
     segs = [first, *(first.stream() for _ in range(args.streams - 1))]  # one model, a state per stream
     ms, rss = [], []

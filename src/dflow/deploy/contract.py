@@ -23,6 +23,11 @@ Precision = Literal["fp32", "bf16", "int8"]
 PRECISIONS = get_args(Precision)
 
 
+def thread_count(threads: int | None) -> int | None:
+    """threads= (--threads) as dflow-stream reads it: a count above 0, else None, the runtime's own choice."""
+    return int(threads) if threads is not None and int(threads) > 0 else None
+
+
 class ExportError(UserError, ValueError):
     """An export that cannot be done or run; the message says why and what to change."""
 

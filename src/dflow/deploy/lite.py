@@ -24,6 +24,7 @@ from dflow.deploy.contract import (
     read_ir_metadata,
     resize_area,
     runs_in,
+    thread_count,
     to_rgb,
 )
 
@@ -58,7 +59,7 @@ def compile_openvino(path: Path, *, threads: int | None = None, precision: str =
         "PERFORMANCE_HINT": "LATENCY",
         "INFERENCE_PRECISION_HINT": "bf16" if runs == "bf16" else "f32",
     }
-    if threads:
+    if thread_count(threads):
         config["INFERENCE_NUM_THREADS"] = int(threads)
     return core.compile_model(model, "CPU", config), meta, stateful
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from dflow.deploy.contract import thread_count
 from dflow.errors import UserError
 
 COMMAND = "dflow-stream"
@@ -145,7 +146,7 @@ def stream(
 
 def limit_threads(threads: int | None) -> None:
     """A Python process compared with dflow-stream on `threads` threads: OpenCV's and torch's too."""
-    if threads:
+    if thread_count(threads):  # 0 or less: the runtimes' own choice, as dflow-stream's
         import cv2
         import torch
 

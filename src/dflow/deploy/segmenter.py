@@ -24,7 +24,15 @@ from torch import Tensor, nn
 
 from dflow.cells.base import channels_last_weights
 from dflow.config.schema import Note, Range, check_arguments
-from dflow.deploy.contract import ColourOrder, ExportError, Precision, at_frame_size, resize_area, to_rgb
+from dflow.deploy.contract import (
+    ColourOrder,
+    ExportError,
+    Precision,
+    at_frame_size,
+    resize_area,
+    thread_count,
+    to_rgb,
+)
 from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
@@ -191,6 +199,7 @@ class Segmenter:
         config (`from_overrides`), in `engine` (see the module docstring)."""
         if engine not in (None, "torch", *ENGINES):
             raise ValueError(f"engine must be one of torch, {', '.join(ENGINES)}; got {engine!r}")
+        threads = thread_count(threads)
         if Path(path).suffix.lower() in (".onnx", ".xml"):
             if engine == "torch":
                 raise ValueError(f"{path} is an exported model: run it with engine=onnxruntime or openvino")
