@@ -131,6 +131,15 @@ def test_bad_settings_are_refused(kwargs, says):
         Segmenter(dflow_net(), size=(W, H), device="cpu", **kwargs)
 
 
+def test_overrides_refuse_window_0_as_a_checkpoint_does():
+    """window=0 of Hydra overrides (dflow predict and export --window 0) is refused as Segmenter's
+    own window >= 1 refuses it, as from_checkpoint's; it silently became clip_len. None: clip_len."""
+    spec = f"model=fastscnn data.width={W} data.height={H} data.clip_len=3"
+    with pytest.raises(ValueError, match=r"^window: 0 is not allowed; it must be an integer >= 1 \(frames\)$"):
+        Segmenter.from_overrides(spec, window=0, device="cpu")
+    assert Segmenter.from_overrides(spec, device="cpu").window == 3
+
+
 def test_bad_frames_are_refused():
     seg = Segmenter(dflow_net(), size=(W, H), device="cpu")
     with pytest.raises(ValueError, match=r"\(H, W, 3\) uint8"):

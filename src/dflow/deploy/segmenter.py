@@ -136,9 +136,8 @@ class Segmenter:
         net, data = model_from_overrides(spec)
         log.warning("%s: untrained weights (overrides, not a checkpoint): its masks mean nothing", spec)
         kwargs = {k: v for k, v in kwargs.items() if v is not None}
-        return cls(
-            net.eval(), size=size or (data["width"], data["height"]), window=window or data["clip_len"], **kwargs
-        )
+        window = data["clip_len"] if window is None else window  # 0 is refused, not the default
+        return cls(net.eval(), size=size or (data["width"], data["height"]), window=window, **kwargs)
 
     @classmethod
     def from_exported(
