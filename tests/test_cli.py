@@ -148,3 +148,36 @@ def test_predict_and_bench_read_device_alike(command, monkeypatch, capsys):
         assert code == 2 and "error: argument --device:" in line and "cpu" in line, (value, line)
     with pytest.raises(ConfigError, match="trainer.accelerator: cuda asks for a CUDA GPU and none is visible"):
         check_trainer({"accelerator": "cuda"})
+
+
+@pytest.mark.parametrize(
+    ("command", "flag"),
+    [("runtime", "--frames"), ("runtime", "--rounds"), ("data", "--count"), ("data", "--columns")],
+)
+def test_a_count_under_1_is_refused_as_a_usage_error(command, flag, capsys):
+    """`dflow runtime bench --frames/--rounds` and `dflow data preview --count/--columns` under 1 are
+    refused by argparse in one line naming the flag (exit 2), as bench refuses --frames 0 and data
+    import --every 0; they stopped with a traceback (an empty stack, IndexError, ZeroDivisionError)."""
+    from dflow.data.__main__ import main as data
+    from dflow.runtime import main as runtime
+
+    argv = ["bench", "--build", "no-build"] if command == "runtime" else ["preview", "data=spl"]
+    for value in ("0", "-1", "two"):
+        with pytest.raises(SystemExit) as stopped:
+            (runtime if command == "runtime" else data)([*argv, flag, value])
+        line = capsys.readouterr().err.strip().splitlines()[-1]
+        assert stopped.value.code == 2 and f"error: argument {flag}: {value}: " in line, line
+
+
+def test_runtime_bench_reads_format_and_classes_as_segment_and_bench_do(capsys):
+    """`dflow runtime bench --format` takes any case, as `segment` and dflow-stream do, and a --classes
+    item that is no class is a usage error naming it (exit 2), as bench's lists are; AVX9 was a traceback."""
+    from dflow.runtime import parser
+
+    segment = parser().parse_args(["segment", "m.xml", "--input", "x", "--size", "64x48", "--format", "YUYV"])
+    assert parser().parse_args(["bench", "--format", "YUYV"]).format == segment.format == "yuyv"
+    assert parser().parse_args(["bench", "--classes", "own,AVX2"]).classes == ["own", "AVX2"]
+    with pytest.raises(SystemExit) as stopped:
+        parser().parse_args(["bench", "--classes", "own,AVX9"])
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert stopped.value.code == 2 and "error: argument --classes: AVX9: choose from own, " in line, line

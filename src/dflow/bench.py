@@ -27,7 +27,7 @@ from dflow.data.staging import output_folder
 from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec, split_models
-from dflow.errors import user_errors
+from dflow.errors import listed, user_errors
 from dflow.evaluation.benchmark import (
     ENGINES,
     BenchError,
@@ -49,19 +49,6 @@ DEFAULT_MODELS = ["context_flow", "dflow_cpu", "dflow_small", "fastscnn"]
 # the paper's ms per frame (Table "Quantitative Results"): docs/results.md
 TARGET_MS = {"dflow_small": 19.0, "dflow": 41.0}
 PEAK_SHARE_TARGET = 0.5  # a recurrent step's share of the convolution peak (PEAK_CONVS)
-
-
-def listed(choices: tuple[str, ...]):
-    """An argparse type: a comma-separated list whose every item is one of `choices`."""
-
-    def parse(text: str) -> list[str]:
-        items = [item for item in text.split(",") if item]
-        wrong = [item for item in items if item not in choices]
-        if wrong:
-            raise argparse.ArgumentTypeError(f"{', '.join(wrong)}: choose from {', '.join(choices)}")
-        return items
-
-    return parse
 
 
 # set in the restarted process's environment: the cap it was started with is in place

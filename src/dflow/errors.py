@@ -1,10 +1,11 @@
 """The errors a user can cause (a config value, a file, a checkpoint) and fix, and how every
 command reports them: one line on stderr and exit code 2 (`user_errors`); any other error is a bug
-and keeps its traceback.
+and keeps its traceback. `listed` and `at_least`: the argparse types of flags several commands share.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -60,3 +61,31 @@ def user_errors(command: str) -> Iterator[None]:
         line = f"dflow.{command}: {' '.join(str(err).split())}"
         print(line, file=sys.stderr, flush=True)
         raise UserExit(line) from None
+
+
+def listed(choices: tuple[str, ...]):
+    """An argparse type: a comma-separated list whose every item is one of `choices`."""
+
+    def parse(text: str) -> list[str]:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        wrong = [item for item in items if item not in choices]
+        if wrong:
+            raise argparse.ArgumentTypeError(f"{', '.join(wrong)}: choose from {', '.join(choices)}")
+        return items
+
+    return parse
+
+
+def at_least(least: int):
+    """An argparse type: a whole number >= `least` (a count of frames, rounds, columns)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = least - 1
+        if value < least:
+            raise argparse.ArgumentTypeError(f"{text}: give a whole number, {least} or more")
+        return value
+
+    return parse

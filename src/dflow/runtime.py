@@ -37,8 +37,8 @@ from dflow.deploy.native import (
     synthetic_camera,
 )
 from dflow.deploy.specs import split_models
-from dflow.errors import user_errors
-from dflow.evaluation.cpu import thread_counts
+from dflow.errors import at_least, listed, user_errors
+from dflow.evaluation.cpu import CPU_CLASSES, thread_counts
 from dflow.output.tables import markdown_table
 
 FORMATS = ("yuyv", "rgb", "bgr")
@@ -134,10 +134,13 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     build_dir = Path(args.build)
     binary(build_dir)
     camera = parse_size(args.camera)
-    classes = [c.strip() for c in args.classes.split(",") if c.strip()]
+    classes = args.classes
     for c in classes:
         if c != "own":
-            check_cap(c)
+            try:
+                check_cap(c)
+            except ValueError as err:
+                raise NativeError(f"--classes {c}: {err}") from None
     threads = args.threads
     own = cpu_class()
     with tempfile.TemporaryDirectory(prefix="dflow-runtime-bench-") as scratch:
@@ -244,10 +247,11 @@ def parser() -> argparse.ArgumentParser:
     ben = sub.add_parser("bench", help="C++ against Python: ms per frame and resident memory")
     ben.add_argument("--models", default="dflow_cpu,fastscnn", help="names, checkpoints, .xml files or Hydra overrides")
     ben.add_argument("--camera", default="640x480")
-    ben.add_argument("--format", default="yuyv", choices=FORMATS)
-    ben.add_argument("--frames", type=int, default=300)
-    ben.add_argument("--rounds", type=int, default=3)
-    ben.add_argument("--classes", default="own,AVX2", help="own (the machine's), or classes to cap OpenVINO at")
+    ben.add_argument("--format", default="yuyv", type=str.lower, choices=FORMATS)
+    ben.add_argument("--frames", type=at_least(1), default=300)
+    ben.add_argument("--rounds", type=at_least(1), default=3)
+    classes_help = "own (the machine's), or classes to cap OpenVINO at"
+    ben.add_argument("--classes", type=listed(("own", *CPU_CLASSES)), default="own,AVX2", help=classes_help)
     threads_help = "thread counts, comma-separated: numbers or all (0: OpenVINO's choice, as dflow-stream's)"
     ben.add_argument("--threads", type=thread_counts(least=0), default="2,1", help=threads_help)
     ben.add_argument("--precision", default="fp32", choices=PRECISIONS, help="int8: list int8 files in --models")

@@ -24,7 +24,7 @@ from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
 from dflow.data.progress import StepProgress
 from dflow.data.staging import output_folder
-from dflow.errors import ConfigError, DataError, user_errors
+from dflow.errors import ConfigError, DataError, at_least, user_errors
 from dflow.output.figures import overlay
 from dflow.registry import DATASETS
 
@@ -199,8 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     preview.set_defaults(run=cmd_preview)
     preview.add_argument("--out", help="PNG path (default: <dataset>_<split>_preview.png)")
     preview.add_argument("--split", choices=SPLITS, default="train")
-    preview.add_argument("--count", type=int, default=24)
-    preview.add_argument("--columns", type=int, default=6)
+    preview.add_argument("--count", type=at_least(1), default=24)
+    preview.add_argument("--columns", type=at_least(1), default=6)
     dump = sub.add_parser("dump", help="the frames and masks a split feeds the model, as PNG")
     dump.set_defaults(run=cmd_dump)
     dump.add_argument("--out", required=True, help="a new or empty folder")
