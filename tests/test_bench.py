@@ -255,6 +255,18 @@ def test_a_pretrained_model_is_benched_as_its_checkpoint():
         assert torch.equal(tensor, expected[name]), name
 
 
+def test_an_out_that_is_a_folder_stops_the_bench_before_it_runs(tmp_path, monkeypatch, capsys):
+    import dflow.bench
+
+    monkeypatch.setattr(dflow.bench, "bench", lambda args: pytest.fail("the bench ran before --out was checked"))
+    with pytest.raises(SystemExit) as exit_:
+        dflow.bench.main(["--models", "dflow_small", "--frames", "2", "--out", str(tmp_path)])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert (
+        exit_.value.code == 2 and line == f"dflow.bench: --out {tmp_path} is a folder; give the path of a file to write"
+    )
+
+
 @pytest.mark.parametrize("out", ["results/bench.json", "results/sub/bench.json"])
 def test_an_out_folder_behind_a_file_stops_the_bench_before_it_runs(tmp_path, monkeypatch, capsys, out):
     """A file where --out's folder would be: one line naming the folder, before any model is timed."""

@@ -582,6 +582,13 @@ def test_an_out_folder_behind_a_file_stops_bench_and_match_before_they_run(tmp_p
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert stopped.value.code == 2 and (tmp_path / "results").read_text() == "x"
     assert line.startswith(f"dflow.runtime: cannot write into {tmp_path / 'results' / 'sub'} (Not a directory)")
+    with pytest.raises(SystemExit) as stopped:  # a folder where the file would be
+        dflow.runtime.main([*command, "--out", str(tmp_path)])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert (
+        stopped.value.code == 2
+        and line == f"dflow.runtime: --out {tmp_path} is a folder; give the path of a file to write"
+    )
 
 
 @pytest.mark.parametrize("threads", ["0", "-3"])

@@ -23,7 +23,7 @@ from torch import nn
 
 from dflow.cells.base import channels_last_weights
 from dflow.data.progress import StepProgress
-from dflow.data.staging import output_folder
+from dflow.data.staging import output_file
 from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec, split_models
@@ -439,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
             raise BenchError("--frames and --rounds must be at least 1, --warmup at least 0, --window at least 1")
         if args.frames * args.rounds < 2:
             raise BenchError("--frames x --rounds must be at least 2 frames to give a median and a p90")
-        out = output_folder(Path(args.out).parent, BenchError) / Path(args.out).name
+        out = output_file(Path(args.out), BenchError)
         result = bench(args)
     result["bench_s"] = time.perf_counter() - started
     print(render(result))

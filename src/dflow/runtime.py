@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from dflow.data.sources import parse_size
-from dflow.data.staging import output_folder
+from dflow.data.staging import output_file
 from dflow.deploy.contract import PRECISIONS, resize_area, to_rgb
 from dflow.deploy.native import (
     NativeError,
@@ -284,7 +284,7 @@ def show_config(args: argparse.Namespace) -> None:
 
 def measured(args: argparse.Namespace) -> None:
     """`bench` or `match`: its table on stdout, its result as JSON in --out and on stdout."""
-    out = output_folder(Path(args.out).parent, NativeError) / Path(args.out).name
+    out = output_file(Path(args.out), NativeError)
     if args.command == "bench":
         result = bench(args)
         print(bench_table(result))

@@ -1,6 +1,6 @@
 """Generated data sets: argument checks, their metadata file, and atomic publication (render
 into a staging folder, then rename); `staged_files`, the same for files written into a folder;
-`output_folder`, a command's output folder made or refused before its work."""
+`output_folder` and `output_file`, a command's output made or refused before its work."""
 
 from __future__ import annotations
 
@@ -76,6 +76,14 @@ def output_folder(folder: pathlib.Path, error: type[UserError] = DataError) -> p
             "choose another --out"
         ) from None
     return folder
+
+
+def output_file(path: pathlib.Path, error: type[UserError] = DataError) -> pathlib.Path:
+    """`path`, a command's output file, its folder made: checked before the work, as `output_folder`."""
+    output_folder(path.parent, error)
+    if path.is_dir():
+        raise error(f"--out {path} is a folder; give the path of a file to write")
+    return path
 
 
 @contextmanager
