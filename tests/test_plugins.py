@@ -276,6 +276,7 @@ def broken(tmp_path_factory):
     write(base / "importfail" / "conf" / "cell" / "importfail.yaml", cell_config("importfail"))
     # registers one good cell, then takes a built-in's name: the good one must be rolled back too
     write(base / "clash" / "clash.py", rnn_cell("clash_first") + rnn_cell("convmgu"))
+    write(base / "clash" / "conf" / "cell" / "clashcell.yaml", cell_config("clashcell", registered="convmgu"))
     write(base / "good" / "goodcell.py", rnn_cell("goodcell"))
     write(base / "good" / "conf" / "cell" / "goodcell.yaml", cell_config("goodcell"))
     write(base / "good" / "conf" / "cell" / "typo.yaml", cell_config("typo", registered="goodcel"))
@@ -355,6 +356,16 @@ def test_config_of_a_plugin_that_failed_says_why(broken):
     assert "Traceback" not in result.stderr
     assert [line for line in result.stderr.splitlines() if "importfail" in line] == [last]  # said once
     assert not list((base / "failing").rglob("*.ckpt"))  # it stopped before any work
+
+
+def test_config_of_a_refused_plugin_naming_a_built_in_is_refused_not_run_as_the_built_in(broken):
+    base, env, info, _ = broken
+    result = run("dflow.train", "cell=clashcell", *SMOKE, *paths_under(base / "clashing"), cwd=base, env=env)
+    assert result.returncode == 2, result.stderr[-3000:]
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("dflow.train: config cell=clashcell comes from plugin clash"), last
+    assert str(base / "clash" / "conf" / "cell" / "clashcell.yaml") in last and by_name(info, "clash")["error"] in last
+    assert "Traceback" not in result.stderr and not (base / "clashing" / "logs").exists()  # no run
 
 
 def test_config_naming_a_missing_item_says_what_the_plugin_registers(broken):

@@ -16,13 +16,13 @@ from dflow.registry import CELLS, COLOURS, DATASETS, LOSSES, MODELS, REGISTRIES,
 _warned: set[str] = set()  # the failed plugins a warning named already (train checks before Hydra and in its job)
 
 
-def _chosen(group: str) -> str | None:
+def _choices() -> dict[str, str]:
+    """{config group: the option Hydra chose}, empty outside a Hydra job."""
     from hydra.core.hydra_config import HydraConfig
 
     if not HydraConfig.initialized():
-        return None
-    value = HydraConfig.get().runtime.choices.get(group)
-    return None if value in (None, "null") else str(value)
+        return {}
+    return {g: str(v) for g, v in HydraConfig.get().runtime.choices.items() if v not in (None, "null")}
 
 
 def check_names(cfg: Any) -> None:
@@ -44,7 +44,7 @@ def check_names(cfg: Any) -> None:
     for registry, name, group in wanted:
         if name is None or name in registry.held():
             continue
-        option = _chosen(group) or (str(name) if group != "colour" else None)
+        option = _choices().get(group) or (str(name) if group != "colour" else None)
         path = find_config(group, option) if option is not None else None
         message = f"{registry.kind} '{name}' is not registered"
         # blame the chosen config only when it is the one that names this item
@@ -61,6 +61,11 @@ def check_names(cfg: Any) -> None:
                     f"{message}, but the plugin registers {registers}; make the config's name match the registered one"
                 )
         raise PluginError(registry.unknown_message(name))
+    # a failed plugin's config may name a registered item (a clash with a built-in): it must not run that one instead
+    for group, option in _choices().items():
+        where, plugin = config_source(group, option)
+        if plugin is not None and plugin.status == "failed":
+            raise PluginError(f"config {group}={option} comes from {where}, which failed to load: {plugin.error}")
     # the command goes on without the plugins that failed: one line each on stderr, whatever the
     # command's logging (one it needs stopped it above, in its own line)
     for plugin in failed_plugins():
