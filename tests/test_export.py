@@ -353,3 +353,15 @@ def test_export_and_predict_take_hydra_overrides_as_bench_does(tmp_path):
     ran = run_module("dflow.predict", spec, str(folder), "--out", str(tmp_path / "pred"), cwd=tmp_path)
     assert ran.returncode == 0, ran.stderr[-3000:]
     assert last_json(ran)["size"] == [32, 24] and len(list((tmp_path / "pred" / "masks").glob("*.png"))) == 3
+
+
+def test_a_fold_that_does_not_apply_is_one_line_before_the_export_is_written(tmp_path, capsys):
+    """`--fold flows` on a D-Flow of ConvLSTM flows: fold's own refusal (tests/test_folds.py), said as a user error."""
+    from dflow.export import main as export_main
+
+    spec = "model=dflow_small model.hidden_channels=[4,4] cell=convlstm data.width=32 data.height=24"
+    with pytest.raises(SystemExit) as stopped:
+        export_main([spec, "--fold", "flows", "--out", str(tmp_path / "m.onnx")])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and line.startswith("dflow.export: the flow fold needs ConvMGU flows"), line
+    assert "its cells are not all ConvMGU" in line and not list(tmp_path.iterdir())

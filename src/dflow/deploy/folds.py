@@ -33,6 +33,7 @@ from dflow.cells.base import in_memory_format_of, is_channels_last
 from dflow.cells.convlstm import ConvLSTM
 from dflow.cells.convmgu import ConvMGU
 from dflow.colour import RGB, ColourSpace, _Linear
+from dflow.errors import UserError
 from dflow.models.base import RecurrentModel
 from dflow.models.dflow import DFlow
 
@@ -43,7 +44,7 @@ AUTO_FLOWS_STEM_STRIDE = 4
 _INPUT_CONV_CELLS = (ConvMGU, ConvLSTM)
 
 
-class FoldError(ValueError):
+class FoldError(UserError, ValueError):
     """A fold asked for a model it does not apply to."""
 
 
