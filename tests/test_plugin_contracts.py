@@ -103,3 +103,30 @@ def test_any_other_error_keeps_its_traceback():
     with pytest.raises(KeyError, match="a bug"):
         with user_errors("train"):
             raise KeyError("a bug")
+
+
+def test_a_recurrent_model_with_init_state_and_step_alone_keeps_the_contract():
+    """forward is the last frame of forward_clip, which steps from zeros: a stepping loop written here."""
+    from dflow.cells import ConvMGU
+
+    class OneFlow(RecurrentModel):
+        def __init__(self):
+            super().__init__()
+            self.cell, self.head = ConvMGU(3, 4, 3), nn.Conv2d(4, 1, 1)
+
+        def init_state(self, batch_size, height, width, *, device=None, dtype=None):
+            return self.cell.init_state(batch_size, height, width, device=device, dtype=dtype)
+
+        def step(self, x_t, state=None):
+            h, state = self.cell.step(x_t, self.state_or_zeros(state, x_t))
+            return self.head(h), state
+
+    torch.manual_seed(0)
+    model, clip = OneFlow().eval(), torch.rand(2, 3, 3, 8, 10)
+    state, by_hand = model.init_state(2, 8, 10), []
+    for x_t in clip.unbind(1):
+        logits, state = model.step(x_t, state)
+        by_hand.append(logits)
+    with torch.no_grad():
+        torch.testing.assert_close(model.forward_clip(clip)[0], torch.stack(by_hand, 1))
+        torch.testing.assert_close(model(clip), by_hand[-1])

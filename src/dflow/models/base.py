@@ -66,3 +66,7 @@ class RecurrentModel(SegmentationModel):
         """x: (B, T, 3, H, W) -> (logits of every frame: (B, T, 1, H, W), the state after the clip),
         by `step` frame after frame from `state` (None: zeros)."""
         return step_clip(self.step, x, state)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """x: (B, T, 3, H, W) -> the last frame's logits (B, 1, H, W), stepped from zeros."""
+        return self.forward_clip(x)[0][:, -1]
