@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from dflow.data.clips import ClipDataset
-from dflow.errors import USER_ERROR_EXIT, DataError, user_errors
+from dflow.errors import USER_ERROR_EXIT, ConfigError, DataError, user_errors
 from dflow.models import DFlow, RecurrentModel, SegmentationModel
 from dflow.plugins import Plugin, PluginError
 from dflow.plugins.loading import _check_kinds
@@ -121,6 +121,21 @@ def test_a_recurrent_model_with_init_state_and_step_alone_keeps_the_contract():
             h, state = self.cell.step(x_t, self.state_or_zeros(state, x_t))
             return self.head(h), state
 
+    class NoStep(OneFlow):
+        step = RecurrentModel.step
+
+    # the training config check runs each; one without step is refused before training, not waved through
+    from dflow.training.validate import check_input_size
+
+    snapshot = MODELS.snapshot()
+    try:
+        for name, cls in (("probe_oneflow", OneFlow), ("probe_nostep", NoStep)):
+            MODELS.register(name, cls, origin="local plugin probe")
+        check_input_size({"name": "probe_oneflow"}, {"width": 10, "height": 8, "clip_len": 2})
+        with pytest.raises(ConfigError, match=r"model=probe_nostep cannot run a clip: step\(\) is not implemented"):
+            check_input_size({"name": "probe_nostep"}, {"width": 10, "height": 8, "clip_len": 2})
+    finally:
+        MODELS.restore(snapshot)
     torch.manual_seed(0)
     model, clip = OneFlow().eval(), torch.rand(2, 3, 3, 8, 10)
     state, by_hand = model.init_state(2, 8, 10), []

@@ -10,6 +10,7 @@ are `dflow.plugins.check_names`' part, which knows where each config came from.
 
 from __future__ import annotations
 
+import traceback
 from collections.abc import Mapping, Sequence
 from functools import cache
 from typing import Annotated, Any, Literal
@@ -344,8 +345,14 @@ def check_input_size(model: Mapping[str, Any], data: Mapping[str, Any]) -> None:
     try:
         with torch.no_grad():
             logits = net(torch.empty(1, clip_len, 3, height, width, device="meta"))
-    except NotImplementedError:
-        return
+    except NotImplementedError as err:
+        if "meta" in str(err).lower():  # an op without a meta kernel: the check cannot tell, training will
+            return
+        missing = str(err) or f"{traceback.extract_tb(err.__traceback__)[-1].name}() is not implemented"
+        raise ConfigError(
+            "model",
+            f"model={model['name']} cannot run a clip: {missing}; define it (a RecurrentModel needs init_state, step)",
+        ) from None
     except Exception as err:
         raise ConfigError(
             "data.width",
