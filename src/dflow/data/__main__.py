@@ -2,7 +2,7 @@
 
 `--help` lists the subcommands and what each does. The trailing arguments are Hydra overrides of the
 training config, so a data set is chosen and configured exactly as for `python -m dflow.train`
-(for `check`: the data keys that shape the splits and the clips, and task.supervise).
+(for `check`: the data keys that shape the frames, the splits and the clips, and task.supervise).
 """
 
 from __future__ import annotations
@@ -139,7 +139,8 @@ def cmd_check(args, overrides: list[str]) -> dict:
 
     composed = compose_or_explain("train", ["data=spl", f"data.root={args.root}", *overrides])
     cfg = plain(composed.data)
-    keys = "label_dir clip_len train_clip_len val_fraction test_fraction split_seed clip_stride train_label_every"
+    keys = "label_dir width height clip_len train_clip_len val_fraction test_fraction split_seed clip_stride"
+    keys += " train_label_every"
     # the training clips as dflow.train sets them up (training.plan)
     streams = cfg["train_batches"] == "streams"
     reports, root_problems = check_root(

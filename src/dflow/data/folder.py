@@ -40,6 +40,7 @@ from dflow.data.clips import (
     file_signature,
     good_parts,
 )
+from dflow.data.frame_size import upsized
 from dflow.data.progress import StepProgress
 from dflow.errors import DataError
 from dflow.registry import DATASETS
@@ -262,9 +263,11 @@ def is_soft(values: set[int]) -> bool:
     return not any(values <= allowed for allowed in MASK_VALUES)
 
 
-def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray, bool]:
+def _decode_pair(
+    frame: Path, label: Path, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, bool, tuple[int, int]]:
     """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label is soft: it holds
-    values beside 0 and 255, or 0 and 1, as an anti-aliased mask does)."""
+    values beside 0 and 255, or 0 and 1, as an anti-aliased mask does, the frame's own (width, height))."""
     rgb, mask = read_rgb(frame), read_mask(label)
     soft = is_soft(set(np.unique(mask).tolist()))
     if rgb.shape[:2] != mask.shape:
@@ -272,18 +275,20 @@ def _decode_pair(frame: Path, label: Path, width: int, height: int) -> tuple[np.
             f"label {label} is {mask.shape[1]}x{mask.shape[0]} but its frame {frame} is "
             f"{rgb.shape[1]}x{rgb.shape[0]}; a label must have its frame's size"
         )
-    return _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0, soft
+    resized = _resize(rgb, width, height, cv2.INTER_AREA), _resize(mask, width, height, cv2.INTER_NEAREST) > 0
+    return *resized, soft, rgb.shape[1::-1]
 
 
 def _decode_frame(
     frame: Path, label: Path | None, exact: Path | None, width: int, height: int
-) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray]:
-    """-> (RGB, mask, soft, exact mask) as `_decode_pair`, a mask zeros where its label is None."""
+) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray, tuple[int, int]]:
+    """-> (RGB, mask, soft, exact mask, frame size) as `_decode_pair`, a mask zeros where its label is None."""
     no_label = np.zeros((height, width), bool)
     if label is None:
-        return _resize(read_rgb(frame), width, height, cv2.INTER_AREA), no_label, False, no_label
-    rgb, mask, soft = _decode_pair(frame, label, width, height)
-    return rgb, mask, soft, no_label if exact is None else _decode_pair(frame, exact, width, height)[1]
+        rgb = read_rgb(frame)
+        return _resize(rgb, width, height, cv2.INTER_AREA), no_label, False, no_label, rgb.shape[1::-1]
+    rgb, mask, soft, size = _decode_pair(frame, label, width, height)
+    return rgb, mask, soft, no_label if exact is None else _decode_pair(frame, exact, width, height)[1], size
 
 
 def exact_labels(seq: Sequence, exact_dir: str | None) -> Labels | None:
@@ -300,17 +305,18 @@ def exact_labels(seq: Sequence, exact_dir: str | None) -> Labels | None:
 def _decode_sequence(seq: Sequence, width: int, height: int, exact: Labels | None = None) -> dict[str, np.ndarray]:
     """Every frame and label of a sequence, decoded once: frames (N, H, W, 3) uint8, masks (N, H, W)
     bool, labelled (N,) bool, good (N,) bool (False where the frame could not be used), soft (N,)
-    bool, and with `exact` label paths, exact (N, H, W) bool. What a frame lacks is zeros."""
+    bool, sizes (N, 2) int (each frame's own width and height), and with `exact` label paths, exact
+    (N, H, W) bool. What a frame lacks is zeros."""
     n = len(seq.frames)
     frames = np.zeros((n, height, width, 3), np.uint8)
     masks, exact_masks = np.zeros((n, height, width), bool), np.zeros((n, height, width), bool)
-    good, soft = np.zeros(n, bool), np.zeros(n, bool)
+    good, soft, sizes = np.zeros(n, bool), np.zeros(n, bool), np.zeros((n, 2), np.int64)
     for i, paths in enumerate(zip(seq.frames, seq.labels, exact or (None,) * n, strict=True)):
         with contextlib.suppress(BadSampleError):
-            frames[i], masks[i], soft[i], exact_masks[i] = _decode_frame(*paths, width, height)
+            frames[i], masks[i], soft[i], exact_masks[i], sizes[i] = _decode_frame(*paths, width, height)
             good[i] = True
     labelled = np.array([label is not None for label in seq.labels], bool)
-    arrays = {"frames": frames, "masks": masks, "labelled": labelled, "good": good, "soft": soft}
+    arrays = {"frames": frames, "masks": masks, "labelled": labelled, "good": good, "soft": soft, "sizes": sizes}
     if exact is not None:
         arrays["exact"] = exact_masks
     return arrays
@@ -364,10 +370,14 @@ class SPLFolder(ClipDataset):
         decode_cache = decode_cache_folder(cache, cache_dir)
         progress = StepProgress(f"decoding {self.root.name} ({split})", len(names), "sequences")
         soft: list[Path] = []
+        sizes: set[tuple[int, int]] = set()
         for name in names:
-            soft += self._add_decoded(sequences[name], exact[name], width, height, decode_cache, progress)
+            found = self._add_decoded(sequences[name], exact[name], width, height, decode_cache, progress)
+            soft, sizes = soft + found[0], sizes | found[1]
         progress.close()
         self.bad_samples.report(f"{self.root} ({split})")
+        if small := upsized(sizes, (width, height)):  # warned, not refused: roots that trained so keep training
+            log.warning("%s (%s): %s (dflow data check lists them)", self.root, split, small)
         if soft:
             log.warning(
                 "%s (%s): %d label(s) hold values beside 0 and 255 (or 0 and 1), the first %s; any nonzero value "
@@ -391,8 +401,8 @@ class SPLFolder(ClipDataset):
 
     def _add_decoded(
         self, seq: Sequence, exact: Labels | None, width: int, height: int, cache: Path | None, progress: StepProgress
-    ) -> list[Path]:
-        """Add a sequence's runs of good frames; returns its soft labels."""
+    ) -> tuple[list[Path], set[tuple[int, int]]]:
+        """Add a sequence's runs of good frames; returns its soft labels and its good frames' own sizes."""
         sources = [p for p in seq.frames + seq.labels + (exact or ()) if p is not None]
         key = f"spl_{file_signature(sources)}_{width}x{height}"
 
@@ -410,7 +420,9 @@ class SPLFolder(ClipDataset):
         arrays = decoded["frames"], decoded["masks"], decoded.get("exact"), decoded.get("labelled")
         for part in good_parts(DecodedSequence(seq.name, *arrays), good):
             self.add_sequence(part, self.bad_samples)
-        return [seq.labels[i] for i in np.flatnonzero(np.asarray(decoded.get("soft", [])))]
+        soft = [seq.labels[i] for i in np.flatnonzero(np.asarray(decoded.get("soft", [])))]
+        sizes = np.asarray(decoded["sizes"])[good] if "sizes" in decoded else ()  # none in an older cache entry
+        return soft, {(int(w), int(h)) for w, h in sizes}
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:

@@ -25,6 +25,7 @@ from dflow.data.folder import (
     refuse_shared_stems,
     split_sequences,
 )
+from dflow.data.frame_size import upsized
 from dflow.data.sources import open_source
 from dflow.data.staging import staged_files
 from dflow.errors import DataError
@@ -164,6 +165,8 @@ def check_root(
     root: str | Path,
     *,
     label_dir: str = "labels",
+    width: int = 320,
+    height: int = 240,
     clip_len: int = 4,
     train_clip_len: int | None = None,
     val_fraction: float = 0.2,
@@ -175,9 +178,10 @@ def check_root(
     train_label_every: int = 1,
 ) -> tuple[list[SequenceReport], list[str]]:
     """Every sequence folder under `root` with its split (splits.yaml, or the seeded split a run
-    makes), and the problems of the root as a whole (a split it cannot make, a split without a clip
-    the loader keeps: train as `train_masks` (task.supervise), `train_streams` and `train_label_every`
-    say, val and test ending on a labelled frame)."""
+    makes; a frame below the model's `width` x `height` is a problem), and the problems of the root
+    as a whole (a split it cannot make, a split without a clip the loader keeps: train as
+    `train_masks` (task.supervise), `train_streams` and `train_label_every` say, val and test ending
+    on a labelled frame)."""
     root = Path(root).expanduser()
     if not root.is_dir():
         raise DataError(f"{root} is not a folder; give the root that holds one folder per sequence")
@@ -194,6 +198,8 @@ def check_root(
         splits = {}
     key, train_len = training_clip_len(clip_len, train_clip_len)
     for r in reports:
+        if small := upsized(r.sizes, (width, height)):
+            r.problems.append(small)
         r.split = next((split for split, names in splits.items() if r.name in names), "")
         if r.split == "train" and clip_len <= r.frames < train_len:
             r.problems.append(

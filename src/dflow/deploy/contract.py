@@ -12,6 +12,7 @@ from typing import Any, Literal, get_args
 import cv2
 import numpy as np
 
+from dflow.data.frame_size import smaller_than_model
 from dflow.errors import UserError
 
 # what a runtime feeds `frame`; every export records it in its metadata as "input"
@@ -123,11 +124,9 @@ def to_rgb(frame: np.ndarray, colour_order: str) -> np.ndarray:
 def resize_area(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """The model-size frame: OpenCV's INTER_AREA on the 8-bit frame (as the data sets decode theirs);
     a frame smaller than the model is refused, as the C++ runtime refuses it."""
-    (height, width), (model_width, model_height) = rgb.shape[:2], size
-    if width < model_width or height < model_height:
+    if small := smaller_than_model(rgb.shape[1::-1], size):
         raise ExportError(
-            f"the frame ({width}x{height}) is smaller than the model's {model_width}x{model_height}; export the "
-            "model at the camera's size or smaller (python -m dflow.export --size WxH)"
+            f"{small}; export the model at the camera's size or smaller (python -m dflow.export --size WxH)"
         )
     return cv2.resize(rgb, tuple(size), interpolation=cv2.INTER_AREA)
 
