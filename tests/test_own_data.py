@@ -15,6 +15,7 @@ from dflow.data.__main__ import data_config
 from dflow.data.__main__ import main as data_main
 from dflow.data.clips import BadSampleError
 from dflow.data.datamodule import SegmentationDataModule
+from dflow.deploy.contract import ExportError, resize_area
 from dflow.errors import ConfigError, DataError
 from tests.conftest import run_module
 
@@ -35,8 +36,13 @@ def write_video(path, frames: int = 10, size=(64, 48)) -> list[np.ndarray]:
     return images
 
 
+# the fixtures' frames are 16x12 or larger: a check is for a model of that size unless a test sets one
+CHECKED_SIZE = ("data.width=16", "data.height=12")
+
+
 def data(capsys, *argv: str) -> tuple[int, dict, str]:
-    code = data_main(list(argv))
+    sized = argv[0] != "check" or any(a.startswith("data.width=") for a in argv)
+    code = data_main(list(argv) if sized else [*argv, *CHECKED_SIZE])
     out = capsys.readouterr().out
     return code, json.loads(out.strip().splitlines()[-1]), out
 
@@ -473,3 +479,30 @@ def test_check_names_a_sequence_shorter_than_a_clip_with_the_loaders_fix(tmp_pat
     code, result, printed = data(capsys, "check", str(root), *overrides)
     (problems,) = [s["problems"] for s in result["sequences"] if s["name"] == "c"]
     assert code == 1 and problems == [refused] and f"- c: {refused}" in printed
+
+
+def test_check_and_the_loader_name_frames_smaller_than_the_model_the_contract_refuses(tmp_path, capsys, caplog):
+    """Frames below data.width x data.height train upsized, then the deployed model refuses every
+    camera frame of that size: the check names each sequence in the contract's words, with the fix,
+    and the loader warns (existing roots keep training)."""
+    root = one_per_split(tmp_path, 4)  # 16x12 frames
+    with pytest.raises(ExportError) as refused:  # the preprocessing contract, as Segmenter and lite apply it
+        resize_area(np.zeros((12, 16, 3), np.uint8), (32, 24))
+    contract = str(refused.value).split(";")[0]
+    assert contract == "the frame (16x12) is smaller than the model's 32x24"
+    overrides = ("data.width=32", "data.height=24", "data.clip_len=2", "data.train_clip_len=null")
+    code, result, printed = data(capsys, "check", str(root), *overrides)
+    fix = "set data.width/data.height to at most 16x12, or record at a larger size"
+    assert code == 1 and all(len(s["problems"]) == 1 for s in result["sequences"])
+    assert all(s["problems"][0].startswith(contract) and s["problems"][0].endswith(fix) for s in result["sequences"])
+    with caplog.at_level("WARNING"):
+        cfg = data_config(["data=spl", f"data.root={root}", *overrides])
+        assert len(SegmentationDataModule(**{**cfg, "cache": "memory"}).dataset("train")) > 0  # warned, not refused
+    assert caplog.text.count(contract) == 1 and fix in caplog.text
+    assert resize_area(np.zeros((12, 16, 3), np.uint8), (16, 12)).shape == (12, 16, 3)  # the contract takes it
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        assert loader_error(root, "train", "data.clip_len=2", "data.train_clip_len=null") is None
+    assert "smaller than the model" not in caplog.text
+    code, result, _ = data(capsys, "check", str(root), "data.width=16", "data.height=12", *overrides[2:])
+    assert code == 0 and result["problems"] == 0
