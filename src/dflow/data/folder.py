@@ -266,8 +266,8 @@ def is_soft(values: set[int]) -> bool:
 def _decode_pair(
     frame: Path, label: Path, width: int, height: int
 ) -> tuple[np.ndarray, np.ndarray, bool, tuple[int, int]]:
-    """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label is soft: it holds
-    values beside 0 and 255, or 0 and 1, as an anti-aliased mask does, the frame's own (width, height))."""
+    """-> ((height, width, 3) uint8 RGB, (height, width) bool, whether the label is soft (it holds
+    values beside 0 and 255, or 0 and 1, as an anti-aliased mask does), the frame's own (width, height))."""
     rgb, mask = read_rgb(frame), read_mask(label)
     soft = is_soft(set(np.unique(mask).tolist()))
     if rgb.shape[:2] != mask.shape:
