@@ -164,9 +164,9 @@ def _check_files(report: SequenceReport, frames: list[Path], labels: dict[str, P
 def check_root(
     root: str | Path,
     *,
+    width: int,
+    height: int,
     label_dir: str = "labels",
-    width: int = 320,
-    height: int = 240,
     clip_len: int = 4,
     train_clip_len: int | None = None,
     val_fraction: float = 0.2,
