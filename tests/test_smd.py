@@ -264,6 +264,24 @@ def test_holds_data_is_false_without_videos(tmp_path):
         SMDVideos(tmp_path / "nowhere")
 
 
+def test_videos_smaller_than_the_model_are_named_in_the_contracts_words(smd_folder, caplog):
+    """A model larger than the videos trains on upsized frames the deployed model refuses (the
+    preprocessing contract): one warning per split, as the folder data set gives."""
+    from dflow.deploy.contract import ExportError, resize_area
+
+    only_train(smd_folder, [NAMES[0], NAMES[1]])
+    with pytest.raises(ExportError) as refused:
+        resize_area(np.zeros((HEIGHT, WIDTH, 3), np.uint8), (WIDTH * 2, HEIGHT))
+    with caplog.at_level("WARNING"):
+        SMDVideos(smd_folder, split="train", clip_len=1, width=WIDTH * 2, height=HEIGHT)
+    assert caplog.text.count(str(refused.value).split(";")[0]) == 1
+    assert f"at most {WIDTH}x{HEIGHT}" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        SMDVideos(smd_folder, split="train", clip_len=1, **SMALL_SIZE)
+    assert "smaller than the model" not in caplog.text
+
+
 def test_items_are_clips_with_the_last_frames_horizon(smd_folder):
     only_train(smd_folder, [NAMES[0], NAMES[1]])
     ds = SMDVideos(smd_folder.parent, split="train", clip_len=3, **SMALL_SIZE)

@@ -51,6 +51,7 @@ from dflow.data.clips import (
     good_parts,
 )
 from dflow.data.folder import list_frames, natural_key, split_sequences
+from dflow.data.frame_size import upsized
 from dflow.registry import DATASETS
 
 log = logging.getLogger(__name__)
@@ -427,9 +428,12 @@ class SMDVideos(ClipDataset):
                 f"no video in {self.folder / VIDEO_DIR} has a horizon ground truth in {self.folder / HORIZON_DIR}"
             )
         decode_cache = decode_cache_folder(cache, cache_dir)
+        sizes = set()
         for name in split_sequences(self.folder, list(pairs), val_fraction, test_fraction, split_seed)[split]:
-            self._add_video(name, *pairs[name], width, height, decode_cache)
+            sizes |= self._add_video(name, *pairs[name], width, height, decode_cache)
         self.bad_samples.report(f"{self.folder} ({split})")
+        if small := upsized(sizes, (width, height)):  # warned, not refused, as the folder data set does
+            log.warning("%s (%s): %s", self.folder, split, small)
 
     def _find_folder(self) -> Path:
         if not self.root.is_dir():
@@ -444,7 +448,10 @@ class SMDVideos(ClipDataset):
             )
         return folder
 
-    def _add_video(self, name: str, video: Path, mat: Path, width: int, height: int, decode_cache: Path | None):
+    def _add_video(
+        self, name: str, video: Path, mat: Path, width: int, height: int, decode_cache: Path | None
+    ) -> set[tuple[int, int]]:
+        """Add a video's runs of good frames; returns its own (width, height), none where it is left out."""
         try:
             truth = read_horizon_gt(mat)
             info = probe_video(video)
@@ -455,7 +462,7 @@ class SMDVideos(ClipDataset):
                 )
         except BadSampleError as err:
             self.bad_samples(err)
-            return
+            return set()
         used = len(truth) if self.max_frames is None else min(len(truth), self.max_frames)
         good = truth.good[:used]
         for i in np.flatnonzero(~good):
@@ -470,12 +477,13 @@ class SMDVideos(ClipDataset):
             decoded = cached_arrays(key, lambda: _decode_video(video, truth, info, used, width, height), decode_cache)
         except BadSampleError as err:
             self.bad_samples(err)
-            return
+            return set()
         masks, exact = decoded["masks"], None
         if self.label == "rectangle":  # the exact sea stays as the exact label
             masks, exact = np.stack([rectangle_mask(m) for m in masks]), masks
         for part in good_parts(DecodedSequence(name, decoded["frames"], masks, exact), good):
             self.add_sequence(part, self.bad_samples)
+        return {(info.width, info.height)}
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:
