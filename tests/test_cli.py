@@ -152,19 +152,26 @@ def test_predict_and_bench_read_device_alike(command, monkeypatch, capsys):
 
 @pytest.mark.parametrize(
     ("command", "flag"),
-    [("runtime", "--frames"), ("runtime", "--rounds"), ("data", "--count"), ("data", "--columns")],
+    [
+        ("runtime", "--frames"),
+        ("runtime", "--rounds"),
+        ("data", "--count"),
+        ("data", "--columns"),
+        ("bench", "--frames"),
+    ],
 )
 def test_a_count_under_1_is_refused_as_a_usage_error(command, flag, capsys):
     """`dflow runtime bench --frames/--rounds` and `dflow data preview --count/--columns` under 1 are
     refused by argparse in one line naming the flag (exit 2), as bench refuses --frames 0 and data
     import --every 0; they stopped with a traceback (an empty stack, IndexError, ZeroDivisionError)."""
+    from dflow.bench import main as bench
     from dflow.data.__main__ import main as data
     from dflow.runtime import main as runtime
 
-    argv = ["bench", "--build", "no-build"] if command == "runtime" else ["preview", "data=spl"]
+    argv = {"runtime": ["bench", "--build", "no-build"], "data": ["preview", "data=spl"], "bench": []}[command]
     for value in ("0", "-1", "two"):
         with pytest.raises(SystemExit) as stopped:
-            (runtime if command == "runtime" else data)([*argv, flag, value])
+            {"runtime": runtime, "data": data, "bench": bench}[command]([*argv, flag, value])
         line = capsys.readouterr().err.strip().splitlines()[-1]
         assert stopped.value.code == 2 and f"error: argument {flag}: {value}: " in line, line
 

@@ -27,7 +27,7 @@ from dflow.data.staging import output_file
 from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec, split_models
-from dflow.errors import listed, user_errors
+from dflow.errors import at_least, listed, user_errors
 from dflow.evaluation.benchmark import (
     ENGINES,
     BenchError,
@@ -378,10 +378,12 @@ def parser() -> argparse.ArgumentParser:
         "('model=dflow cell=convlstm')",
     )
     parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
-    parser.add_argument("--frames", type=int, default=10, help="timed frames per run and round")
-    parser.add_argument("--rounds", type=int, default=5, help="rounds in which every run streams --frames in turn")
-    parser.add_argument("--warmup", type=int, default=3, help="untimed frames per run before the rounds")
-    parser.add_argument("--window", type=int, default=4, help="frames per window-mode prediction")
+    parser.add_argument("--frames", type=at_least(1), default=10, help="timed frames per run and round")
+    parser.add_argument(
+        "--rounds", type=at_least(1), default=5, help="rounds in which every run streams --frames in turn"
+    )
+    parser.add_argument("--warmup", type=at_least(0), default=3, help="untimed frames per run before the rounds")
+    parser.add_argument("--window", type=at_least(1), default=4, help="frames per window-mode prediction")
     parser.add_argument("--device", type=device_flag, metavar="{cpu,cuda}", help="default: cuda when present")
     parser.add_argument(
         "--threads", type=thread_counts(), default="all", help="CPU thread counts: 1, all, or numbers (comma-separated)"
@@ -435,8 +437,6 @@ def main(argv: list[str] | None = None) -> int:
                 raise BenchError(f"--cpu-class {wanted}: {err}") from None
             if os.environ.get(CAPPED_MARK) != wanted:
                 restart_capped(wanted, list(sys.argv[1:] if argv is None else argv))
-        if args.frames < 1 or args.rounds < 1 or args.warmup < 0 or args.window < 1:
-            raise BenchError("--frames and --rounds must be at least 1, --warmup at least 0, --window at least 1")
         if args.frames * args.rounds < 2:
             raise BenchError("--frames x --rounds must be at least 2 frames to give a median and a p90")
         out = output_file(Path(args.out), BenchError)
