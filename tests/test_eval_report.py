@@ -366,6 +366,24 @@ def test_report_keeps_apart_runs_of_one_label_that_differ_in_more_than_their_see
     assert [(r["label"], r["n"]) for r in saved] == [(g["label"], str(g["n"])) for g in groups.values()]
 
 
+def test_report_groups_runs_named_one_by_one_that_differ_only_in_seed_and_run_name(tmp_path):
+    """Two runs started one by one (`seed=1 run_name=a`, `seed=2 run_name=b`), no experiment label: the
+    docs' one group over seeds, labelled by what they share, its mean and sample std worked out by hand."""
+    from dflow.report import report
+
+    for i, (seed, dice) in enumerate([(1, 0.80), (2, 0.84)]):
+        run = tmp_path / "runs" / str(i)
+        (run / ".hydra").mkdir(parents=True)
+        overrides = ["model=dflow_small", f"seed={seed}", f"run_name=try{seed}"]
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+        (run / "metrics.json").write_text(json.dumps({"test/dice_stream": dice}))
+    result = report(tmp_path / "runs")
+    assert [(g["label"], g["n"]) for g in result["groups"]] == [("model=dflow_small", 2)]
+    stats = result["groups"][0]["test_dice_stream"]
+    assert stats["mean"] == pytest.approx(0.82) and stats["std"] == pytest.approx(0.02 * 2**0.5)
+    assert "| model=dflow_small | 2 | 0.820 ± 0.028 |" in (tmp_path / "runs" / "report.md").read_text()
+
+
 def test_report_marks_a_dead_run_and_the_group_it_belongs_to(tmp_path):
     """A run whose metrics.json holds dflow.train's `degenerate` verdict: its row says why, the
     column appears only then, and its group's label counts it."""

@@ -47,20 +47,24 @@ COLUMNS = (
 
 # the columns that are a run's settings, not its measurements: never averaged
 SETTINGS = ("label", "overrides", "degenerate")
-_SEED = re.compile(r"(^|\s)seed=\S+")
+
+
+def of_one_run(override: str) -> bool:
+    """True for an override that tells one run of a recipe from another: its `seed=N`, its `run_name=`
+    (a folder's name)."""
+    return override.startswith(("seed=", "run_name="))
 
 
 def group_label(row: dict[str, Any]) -> str:
-    """A run's label with any `seed=N` override taken out: the runs of one recipe share it
-    (`defaults` for runs whose only override is the seed)."""
-    return " ".join(_SEED.sub(" ", str(row["label"])).split()) or "defaults"
+    """A run's label with its `of_one_run` overrides taken out: the runs of one recipe share it
+    (`defaults` for runs whose only overrides are those)."""
+    return " ".join(word for word in str(row["label"]).split() if not of_one_run(word)) or "defaults"
 
 
 def recipe(row: dict[str, Any]) -> tuple[str, ...]:
-    """A run's overrides less its `seed=N` and `run_name=` (a folder's name), sorted: the runs that
-    differ only in their seed share them."""
+    """A run's overrides less its `of_one_run` ones, sorted: the runs that differ only in their seed share them."""
     shown = str(row.get("overrides") or "").split()
-    return tuple(sorted(o for o in shown if not _SEED.match(o) and not o.startswith("run_name=")))
+    return tuple(sorted(o for o in shown if not of_one_run(o)))
 
 
 def group_names(keys: list[tuple[str, tuple[str, ...]]]) -> dict[tuple[str, tuple[str, ...]], str]:
