@@ -279,3 +279,29 @@ def test_an_out_folder_behind_a_file_stops_the_bench_before_it_runs(tmp_path, mo
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert exit_.value.code == 2 and (tmp_path / "results").read_text() == "x"
     assert line.startswith(f"dflow.bench: cannot write into {(tmp_path / out).parent} (") and "another --out" in line
+
+
+def test_the_race_and_the_targets_name_the_same_fastest_run_as_the_table():
+    """Two deployable runs of one model: openvino's rounds have medians 4, 4 and 9 ms but its frames a
+    median of 9 ms (four of 4, five of 9), onnxruntime steady at 5 ms. The table's lowest median ms is
+    onnxruntime's 5.0: the race names it with that figure, as the targets and latency_vs do."""
+    from dflow.bench import best_streaming, summarise
+    from dflow.evaluation.benchmark import Run, race
+
+    def run(model: str, engine: str, times: list[list[float]]) -> Run:
+        return Run(model, engine, "fp32", 1, "streaming", lambda: None, times=times)
+
+    runs = [
+        run("dflow_small", "onnxruntime", [[5.0] * 3] * 3),
+        run("dflow_small", "openvino", [[4.0, 4.0, 9.0], [4.0, 4.0, 9.0], [9.0, 9.0, 9.0]]),
+        run("fastscnn", "eager", [[10.0] * 3] * 3),
+    ]
+    result = {"models": {m: {"flops_per_frame": 1e9, "runs": []} for m in ("dflow_small", "fastscnn")}}
+    summarise(runs, {**result, "peak_gflops": {}})
+    table = {r["engine"]: r["median_ms"] for r in result["models"]["dflow_small"]["runs"]}
+    assert table == {"onnxruntime": 5.0, "openvino": 9.0}
+    raced = race(runs)["models"]["dflow_small"]
+    assert (raced["engine"], raced["ms"]) == ("onnxruntime", 5.0)
+    best = best_streaming(result["models"]["dflow_small"])
+    assert (best["engine"], best["median_ms"]) == ("onnxruntime", 5.0)
+    assert raced["ratio"] == 0.4  # the rounds' best over Fast-SCNN's: 4/10, 4/10, 5/10

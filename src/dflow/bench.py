@@ -242,7 +242,8 @@ def summarise(runs: list, result: dict[str, Any]) -> None:
 
 
 def best_streaming(entry: dict[str, Any]) -> dict[str, Any] | None:
-    """The fastest deployable streaming run of a model; None where none was timed."""
+    """The fastest deployable streaming run of a model (by `Run.median_ms`, as the race picks it); None
+    where none was timed."""
     return min(
         (r for r in entry["runs"] if r["mode"] == "streaming" and r["deployable"]),
         key=lambda r: r["median_ms"],

@@ -154,6 +154,11 @@ class Run:
         """The median ms per frame of each round."""
         return [statistics.median(frames) for frames in self.times]
 
+    @property
+    def median_ms(self) -> float:
+        """The median ms over every frame of every round: the bench table's figure, which ranks the runs."""
+        return statistics.median(t for frames in self.times for t in frames)
+
     def summary(self) -> dict[str, Any]:
         every = [t for frames in self.times for t in frames]
         p90 = statistics.quantiles(every, n=10)[-1] if len(every) > 1 else every[0]
@@ -163,7 +168,7 @@ class Run:
             "engine": self.engine,
             "threads": self.threads,
             "deployable": self.deployable,
-            "median_ms": statistics.median(every),
+            "median_ms": self.median_ms,
             "p90_ms": p90,
             "round_ms": self.round_ms(),
         }
@@ -288,9 +293,10 @@ def fold_ratios(runs: list[Run], folded: dict[str, dict[str, str]]) -> dict[str,
 
 
 def race(runs: list[Run], baseline: str = RACE_BASELINE) -> dict[str, Any] | None:
-    """Each model's fastest deployable streaming run against the baseline's, round by round: in
-    each round the best of a model's deployable runs over the best of the baseline's; the median
-    of those ratios over rounds, with their lowest and highest. None without the baseline."""
+    """Each model's fastest deployable streaming run (by `Run.median_ms`, as the bench's targets pick
+    it) and its ms, against the baseline's, round by round: in each round the best of a model's
+    deployable runs over the best of the baseline's; the median of those ratios over rounds, with
+    their lowest and highest. None without the baseline."""
     by_model: dict[str, list[Run]] = {}
     for run in runs:
         if run.deployable and run.mode == "streaming" and run.times:
@@ -304,13 +310,13 @@ def race(runs: list[Run], baseline: str = RACE_BASELINE) -> dict[str, Any] | Non
     base = best_per_round(baseline)
     found: dict[str, Any] = {"baseline": baseline, "rounds": len(base), "models": {}}
     for model, model_runs_ in by_model.items():
-        fastest = min(model_runs_, key=lambda r: statistics.median(r.round_ms()))
+        fastest = min(model_runs_, key=lambda r: r.median_ms)
         ratios = [m / b for m, b in zip(best_per_round(model), base, strict=True)]
         found["models"][model] = {
             "engine": fastest.engine,
             "precision": fastest.precision,
             "threads": fastest.threads,
-            "ms": statistics.median(best_per_round(model)),
+            "ms": fastest.median_ms,
             "ratio": statistics.median(ratios),
             "ratio_low": min(ratios),
             "ratio_high": max(ratios),
