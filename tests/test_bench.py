@@ -305,3 +305,17 @@ def test_the_race_and_the_targets_name_the_same_fastest_run_as_the_table():
     best = best_streaming(result["models"]["dflow_small"])
     assert (best["engine"], best["median_ms"]) == ("onnxruntime", 5.0)
     assert raced["ratio"] == 0.4  # the rounds' best over Fast-SCNN's: 4/10, 4/10, 5/10
+
+
+def test_bench_and_eval_take_the_p90_by_the_rule_the_cpp_runtime_prints(monkeypatch):
+    """Frames of 1..10 ms: linear between the two nearest ranks (dflow_stream.cpp's `quantile`), the
+    p90 is 9 + 0.1 x (10 - 9) = 9.1, in `dflow bench`'s table and in eval's ms_per_frame_p90 alike."""
+    from dflow.evaluation import profiling
+    from dflow.evaluation.benchmark import Run
+    from dflow.models.fastscnn import FastSCNN
+
+    ms = [float(t) for t in range(10, 0, -1)]
+    summary = Run("fastscnn", "eager", "fp32", 1, "streaming", lambda: None, times=[ms[:4], ms[4:]]).summary()
+    assert summary["p90_ms"] == pytest.approx(9.1)
+    monkeypatch.setattr(profiling, "frame_times", lambda *args, **kwargs: ms)
+    assert profiling.profile_model(FastSCNN(), 32, 32, clip_len=2)["ms_per_frame_p90"] == pytest.approx(9.1)

@@ -39,6 +39,7 @@ from dflow.deploy.native import (
 from dflow.deploy.specs import split_models
 from dflow.errors import at_least, listed, user_errors
 from dflow.evaluation.cpu import CPU_CLASSES, thread_counts
+from dflow.evaluation.profiling import p90
 from dflow.output.tables import markdown_table
 
 FORMATS = ("yuyv", "rgb", "bgr")
@@ -118,7 +119,7 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "frames": total,
         "median_ms": statistics.median(ms),
-        "p90_ms": float(np.quantile(ms, 0.9)),
+        "p90_ms": p90(ms),
         "rss_kb": now,
         "peak_rss_kb": peak,
         "precision": segs[0].precision,

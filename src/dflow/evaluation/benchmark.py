@@ -20,7 +20,7 @@ import torch
 from dflow.errors import UserError
 from dflow.evaluation.cpu import ROBOT_THREADS, bf16_native_here, can_compile
 from dflow.evaluation.engines import ExportedFiles
-from dflow.evaluation.profiling import time_calls
+from dflow.evaluation.profiling import p90, time_calls
 from dflow.models.base import SegmentationModel
 
 TORCH_ENGINES = ("eager", "compiled")
@@ -160,8 +160,6 @@ class Run:
         return statistics.median(t for frames in self.times for t in frames)
 
     def summary(self) -> dict[str, Any]:
-        every = [t for frames in self.times for t in frames]
-        p90 = statistics.quantiles(every, n=10)[-1] if len(every) > 1 else every[0]
         return {
             "mode": self.mode,
             "precision": self.precision,
@@ -169,7 +167,7 @@ class Run:
             "threads": self.threads,
             "deployable": self.deployable,
             "median_ms": self.median_ms,
-            "p90_ms": p90,
+            "p90_ms": p90([t for frames in self.times for t in frames]),
             "round_ms": self.round_ms(),
         }
 

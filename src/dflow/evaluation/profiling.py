@@ -11,6 +11,7 @@ import statistics
 import time
 from collections.abc import Callable
 
+import numpy as np
 import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
@@ -48,6 +49,11 @@ def flops_per_frame(model: SegmentationModel, height: int, width: int) -> int:
         else:
             model(frame.unsqueeze(1))
     return int(counter.get_total_flops())
+
+
+def p90(ms: list[float]) -> float:
+    """The 90th percentile, linear between the two nearest ranks: numpy's rule, which the C++ runtime applies too."""
+    return float(np.quantile(ms, 0.9))
 
 
 def time_calls(fn: Callable[[], object], warmup: int, repeats: int, device: torch.device) -> list[float]:
@@ -118,7 +124,7 @@ def profile_model(
         else:
             deployed = frame_times(model, height, width, "streaming", **timing)
         result["ms_per_frame"] = statistics.median(deployed)
-        result["ms_per_frame_p90"] = statistics.quantiles(deployed, n=10)[-1] if len(deployed) > 1 else deployed[0]
+        result["ms_per_frame_p90"] = p90(deployed)
     finally:
         model.train(was_training)
     return result
