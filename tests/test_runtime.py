@@ -568,6 +568,25 @@ def test_match_leaves_a_sequence_without_target_out_of_its_dice_as_eval_does():
     assert found["dice_drift_max"] == 0.0 and found["dice_steady"]
 
 
+def test_match_pools_its_headline_dice_over_the_sequences_frames_as_eval_does():
+    """Eval's streaming Dice adds the pixel counts of every sequence; match averaged per-sequence Dice.
+    By hand: sequence 0 has TP 2 of 3 predicted and 3 labelled (Dice 2/3), sequence 1 TP 12 of 12 and 12
+    (Dice 1): pooled, 2 x 14 / (15 + 15) = 14/15, not their mean 5/6."""
+    from dflow.evaluation.match import Recorder, summarize
+
+    labels = np.zeros((4, 2, 3), bool)
+    labels[0, 0, :2] = labels[1, 0, 0] = labels[2:] = True
+    masks = labels.copy()
+    masks[0, 0, 1], masks[1, 1, 2] = False, True
+    rec = Recorder(labels, total=8)
+    for n in range(8):
+        rec.add(n, masks[n % 4])
+    found = summarize(rec, np.ones(8), [1024] * 8, masks, [(0, 2), (2, 4)], agree=0.95)
+    assert [s["dice_second_pass"] for s in found["sequences"]] == pytest.approx([2 / 3, 1.0])
+    for key in ("dice_fresh", "dice_second_pass", "dice_last_pass"):
+        assert found[key] == pytest.approx(14 / 15)
+
+
 @pytest.mark.parametrize("command", [["bench"], ["match", "run.ckpt"]])
 def test_an_out_folder_behind_a_file_stops_bench_and_match_before_they_run(tmp_path, monkeypatch, capsys, command):
     """A file where --out's folder would be: one line naming the folder, before anything streams."""

@@ -43,12 +43,6 @@ def dice(counts: np.ndarray) -> float:
     return float(stream_dice(tp, pred - tp, lab - tp))
 
 
-def known_mean(values) -> float:
-    """The mean over the sequences that have a Dice (a sequence without target predicted or labelled has none)."""
-    known = [v for v in values if not math.isnan(v)]
-    return statistics.mean(known) if known else math.nan
-
-
 def frame_counts(mask: np.ndarray, label: np.ndarray) -> tuple[int, int, int]:
     return int(np.count_nonzero(mask & label)), int(np.count_nonzero(mask)), int(np.count_nonzero(label))
 
@@ -101,13 +95,14 @@ def window_and_every(total: int) -> tuple[int, int]:
 def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarray, spans: list[tuple], agree: float):
     window, every = window_and_every(rec.total)
     per_window = max(1, window // every)
-    per_sequence = []
+    per_sequence, fresh_all = [], []
     for s, (a, b) in enumerate(spans):
         first = dice(rec.counts[rec.length + a : rec.length + b])  # the second pass: every sequence after a cut
         last = dice(rec.counts[rec.last_start + a : rec.last_start + b])
         labelled = rec.labelled[a:b]
         pairs = zip(fresh[a:b][labelled], rec.labels[a:b][labelled], strict=True)
         fresh_counts = np.array([frame_counts(m, lab) for m, lab in pairs], np.int64).reshape(-1, 3)
+        fresh_all.append(fresh_counts)
         agrees = agreement(rec.last[a:b], fresh[a:b])
         per_sequence.append(
             {
@@ -130,9 +125,10 @@ def summarize(rec: Recorder, ms: np.ndarray, rss_kb: list[int], fresh: np.ndarra
         "ms": flat(float(np.median(ms[:window])), float(np.median(ms[-window:]))),
         "ms_per_window": [float(np.median(ms[i : i + window])) for i in range(0, len(ms) - window + 1, window)],
         "rss_mib": flat(statistics.mean(rss_kb[:per_window]) / 1024, statistics.mean(rss_kb[-per_window:]) / 1024),
-        "dice_fresh": known_mean(s["dice_fresh"] for s in per_sequence),
-        "dice_second_pass": known_mean(s["dice_second_pass"] for s in per_sequence),
-        "dice_last_pass": known_mean(s["dice_last_pass"] for s in per_sequence),
+        # pooled over every sequence's frames, as eval's streaming Dice
+        "dice_fresh": dice(np.concatenate(fresh_all)),
+        "dice_second_pass": dice(rec.counts[rec.length : 2 * rec.length]),
+        "dice_last_pass": dice(rec.counts[rec.last_start : rec.last_start + rec.length]),
         "dice_drift_max": drift,
         "dice_steady": drift <= DICE_DRIFT,
         "recovery_mean": statistics.mean(recoveries),
