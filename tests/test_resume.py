@@ -5,6 +5,7 @@ run that was never interrupted; damaged or foreign checkpoints get a one-line er
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 from pathlib import Path
@@ -13,7 +14,9 @@ import pytest
 import torch
 
 from dflow.errors import CheckpointError
+from dflow.models.checkpoint import read_checkpoint
 from dflow.training.checkpoints import check_resume
+from dflow.training.plan import log_resume
 from tests.conftest import WITH_TEST_HELPERS
 from tests.test_train import train_in
 
@@ -84,11 +87,23 @@ def test_a_run_killed_mid_epoch_resumes_to_the_uninterrupted_weights(uninterrupt
 
     resumed = run(base, "killed", "ckpt_path=last", FIRST_STEP)  # the same command, plus ckpt_path=last
     assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert "resuming from" in resumed.stderr + resumed.stdout
+    # the first epoch's checkpoint: one epoch done, as Lightning counts it (it trains on from the second)
+    assert f"(step {steps_per_epoch}, 1 of 3 epochs done)" in resumed.stderr + resumed.stdout
     assert first_step(base, "killed") == steps_per_epoch  # it trained on from the second epoch
     assert_equal_weights(weights(folder / "last.ckpt"), full)
     history = (base / "logs" / "train" / "runs" / "killed" / "history.csv").read_text().splitlines()
     assert [row.split(",")[0] for row in history[1:]] == ["0", "1", "2"]  # every epoch once, in one file
+
+
+def test_a_finished_runs_checkpoint_is_said_to_hold_every_epoch(uninterrupted, caplog):
+    """The last.ckpt of a run that trained its 3 epochs: a resume with trainer.max_epochs=3 trains
+    nothing (Lightning's fit loop counts the epoch the checkpoint was written at the end of), and says so."""
+    base, _, steps_per_epoch = uninterrupted
+    path = checkpoints(base, "full") / "last.ckpt"
+    with caplog.at_level(logging.INFO, logger="dflow.training.plan"):
+        log_resume(path, read_checkpoint(path), 3)
+    assert f"(step {3 * steps_per_epoch}, 3 of 3 epochs done)" in caplog.text
+    assert f"{path} already holds all 3 epochs: nothing is left to train" in caplog.text
 
 
 def test_a_mid_epoch_checkpoint_resumes_with_the_rest_of_its_epoch(uninterrupted):
@@ -104,6 +119,7 @@ def test_a_mid_epoch_checkpoint_resumes_with_the_rest_of_its_epoch(uninterrupted
     assert saved["global_step"] == 8 and saved["global_step"] % steps_per_epoch != 0  # inside an epoch
     resumed = run(base, "steps", *every, "ckpt_path=last", FIRST_STEP)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "(step 8, 1 of 3 epochs done)" in resumed.stderr + resumed.stdout  # the second is under way
     assert first_step(base, "steps") == 8  # the first step the checkpoint had not taken
     assert "dataloader is not resumable" not in resumed.stderr  # Lightning's warning for a loader without state
     final = torch.load(folder / "last.ckpt", weights_only=True)

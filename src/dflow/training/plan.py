@@ -88,7 +88,8 @@ def plan_run(cfg: DictConfig) -> RunPlan:
 
 def log_resume(resume: Path, saved: dict, max_epochs: int) -> None:
     progress = saved.get("loops", {}).get("fit_loop", {}).get("epoch_progress", {}).get("current", {})
-    done = int(progress.get("completed", saved["epoch"] + 1))
+    # Lightning's count (fit_loop.done): `processed` is raised before the epoch-end checkpoint, `completed` after it
+    done = int(progress.get("processed", saved["epoch"] + 1))
     log.info("resuming from %s (step %d, %d of %s epochs done)", resume, saved["global_step"], done, max_epochs)
     if 0 < max_epochs <= done:
         log.warning("%s already holds all %d epochs: nothing is left to train", resume, max_epochs)
