@@ -37,13 +37,16 @@ def train(base, *extra):
 
 
 def test_a_nan_loss_stops_training_naming_the_step_and_keeps_the_good_checkpoints(tmp_path):
-    result = train(tmp_path)
+    # a run not named (its folder is its start time), as most first runs are
+    result = train_in(tmp_path, *(o for o in RUN if not o.startswith("run_name=")), env=WITH_TEST_HELPERS)
     assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr
     line = result.stderr.strip().splitlines()[-1]
     assert line.startswith("dflow.train: the training loss was not finite (loss nan) at step 6 (epoch 1, batch 2)")
-    assert "on_nonfinite=skip" in line and "ckpt_path=last" in line  # what to do next
-    folder = tmp_path / "logs" / "train" / "runs" / "badloss" / "checkpoints"
+    (run,) = (tmp_path / "logs" / "train" / "runs").iterdir()
+    # what to do next: ckpt_path=last resumes the run that run_name names (docs/training.md), so the fix names it
+    assert "on_nonfinite=skip" in line and f"resume with run_name={run.name} ckpt_path=last," in line
+    folder = run / "checkpoints"
     assert "last.ckpt" in line and str(folder) in line
     last = torch.load(folder / "last.ckpt", weights_only=True)
     assert last["epoch"] == 0 and last["global_step"] == 4  # the first epoch's, the last good one

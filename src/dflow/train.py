@@ -33,7 +33,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     from dflow.training.plan import plan_run
 
     plan = plan_run(cfg)
-    fit(plan)
+    fit(plan, str(cfg.run_name))
     metrics = tested(plan, bool(cfg.get("test")))
     if "degenerate" in metrics:
         log.warning(
@@ -58,7 +58,8 @@ def check(cfg: DictConfig) -> None:
     check_names(cfg)  # a name no plugin provides fails here
 
 
-def fit(plan) -> None:
+def fit(plan, run_name: str) -> None:
+    from dflow.training.checkpoints import LAST
     from dflow.training.task import NonFiniteLossError
 
     try:
@@ -69,7 +70,8 @@ def fit(plan) -> None:
         where = f"kept in {folder}: {', '.join(kept)}" if kept else "none was written yet"
         raise TrainingStopped(
             f"{err}. Checkpoints {where}; lower optim.lr or trainer.gradient_clip_val and resume with "
-            "ckpt_path=last, or set on_nonfinite=skip to skip such batches"
+            # ckpt_path=last looks in the folder run_name names: without it, a new run would start afresh
+            f"run_name={run_name} ckpt_path={LAST}, or set on_nonfinite=skip to skip such batches"
         ) from None
 
 
