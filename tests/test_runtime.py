@@ -294,6 +294,37 @@ def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtim
     assert "not a whole number of" in refused(build, models["fastscnn"], tmp_path, frames=np.zeros(1000, np.uint8))
 
 
+def test_a_file_openvino_cannot_read_is_refused_by_name_on_both_sides(runtime, tmp_path, capsys):
+    """A damaged file, or an .xml copied without its .bin: dflow-stream refuses it in one line naming
+    the file, OpenVINO's reason and the fix; its twin, `Segmenter` and `lite.Model` in the same line
+    (they stopped with OpenVINO's traceback, exit code 1)."""
+    from dflow.deploy.lite import Model
+    from dflow.runtime import main as twin
+
+    build, models, _ = runtime
+    (tmp_path / "damaged.xml").write_text("not a model")
+    (tmp_path / "alone.xml").write_bytes(models["fastscnn"].read_bytes())  # its .bin left behind
+    synthetic_camera(CAMERA, 1, "rgb").tofile(tmp_path / "frames.rgb")
+    for name, reason in (("damaged.xml", "Unable to read the model"), ("alone.xml", "bin file cannot be found")):
+        path = tmp_path / name
+        command = native.stream_command(build, path, tmp_path / "frames.rgb", CAMERA, "rgb")
+        done = subprocess.run(command, capture_output=True, text=True)
+        said = done.stderr.strip().splitlines()[-1]  # OpenVINO's own log lines may come before it
+        assert done.returncode == 2 and said.startswith(f"dflow-stream: {path} cannot be read by OpenVINO ("), said
+        assert reason in said and said.endswith("); export it again with python -m dflow.export")
+        with pytest.raises(SystemExit) as stopped:
+            twin(native.stream_command(build, path, tmp_path / "frames.rgb", CAMERA, "rgb", twin=True)[4:])
+        twin_said = capsys.readouterr().err.strip().splitlines()[-1]
+        assert stopped.value.code == 2 and twin_said.removeprefix("dflow.runtime: ") == said.removeprefix(
+            "dflow-stream: "
+        )
+        with pytest.raises(ExportError) as in_segmenter:
+            Segmenter.load(path, engine="openvino")
+        with pytest.raises(ExportError) as in_lite:
+            Model(path)
+        assert str(in_segmenter.value) == str(in_lite.value) == said.removeprefix("dflow-stream: ")
+
+
 def test_an_export_without_an_input_entry_streams_as_the_same_file_with_it(runtime, tmp_path):
     """A file written before the contract recorded its "input" was prepared as the contract says:
     dflow-stream reads it so, as `check_contract` does, and streams it as the file with the entry."""

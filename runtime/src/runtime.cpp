@@ -57,6 +57,18 @@ void check_contract(const std::string& path, const Metadata& m, const Shapes& in
                   show(*found) + ". Export the model again with python -m dflow.export");
 }
 
+// OpenVINO's reason in one line, as the Python engines name it: its last line (those above give source locations)
+std::string reason(const std::exception& err) {
+  std::istringstream lines(err.what());
+  std::string line, last;
+  const char* blank = " \t\r\f\v";
+  while (std::getline(lines, line)) {
+    const std::size_t begin = line.find_first_not_of(blank);
+    if (begin != std::string::npos) last = line.substr(begin, line.find_last_not_of(blank) + 1 - begin);
+  }
+  return last.substr(0, 200);
+}
+
 std::string read_metadata(const std::shared_ptr<ov::Model>& model, const std::string& path, bool ir) {
   if (ir) {
     if (!model->has_rt_info("dflow")) return {};
@@ -127,8 +139,7 @@ Model::Model(const std::string& path, const Options& options) : impl_(std::make_
   try {
     model = m.core.read_model(path);
   } catch (const std::exception& err) {
-    throw Error(path + " cannot be read by OpenVINO (" + std::string(err.what()).substr(0, 200) +
-                "); export it again with python -m dflow.export");
+    throw Error(path + " cannot be read by OpenVINO (" + reason(err) + "); export it again with python -m dflow.export");
   }
   const std::string text = read_metadata(model, path, suffix == ".xml");
   if (text.empty())
@@ -165,7 +176,7 @@ Model::Model(const std::string& path, const Options& options) : impl_(std::make_
   try {
     m.compiled = m.core.compile_model(model, options.device, config);
   } catch (const std::exception& err) {
-    throw Error(path + " cannot be compiled for " + options.device + ": " + std::string(err.what()).substr(0, 300));
+    throw Error(path + " cannot be compiled for " + options.device + ": " + reason(err));
   }
 }
 

@@ -29,6 +29,13 @@ from dflow.deploy.contract import (
 )
 
 
+def openvino_reason(err: BaseException) -> str:
+    """OpenVINO's reason for a failure in one line, as the C++ runtime names it (runtime.cpp): the
+    last line of its message (the lines above give its source locations), 200 characters at most."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return (lines[-1] if lines else type(err).__name__)[:200]
+
+
 def compile_openvino(path: Path, *, threads: int | None = None, precision: str = "fp32") -> tuple[Any, dict, bool]:
     """(compiled model, dflow metadata, stateful) of an exported file on OpenVINO's CPU plugin: the
     file checked against its metadata, and a float streaming model's state pairs made variables
@@ -41,7 +48,12 @@ def compile_openvino(path: Path, *, threads: int | None = None, precision: str =
             "engine=openvino needs OpenVINO: pip install 'dflow[openvino]' (or pip install openvino)"
         ) from None
     core = ov.Core()
-    model = core.read_model(str(path))
+    try:
+        model = core.read_model(str(path))
+    except RuntimeError as err:  # a damaged file, or an .xml without its .bin: the C++ runtime's words
+        raise ExportError(
+            f"{path} cannot be read by OpenVINO ({openvino_reason(err)}); export it again with python -m dflow.export"
+        ) from None
     meta = read_ir_metadata(model, path)
 
     def shapes(ports: Any) -> dict[str, list]:
