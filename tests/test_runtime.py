@@ -325,6 +325,41 @@ def test_a_file_openvino_cannot_read_is_refused_by_name_on_both_sides(runtime, t
         assert str(in_segmenter.value) == str(in_lite.value) == said.removeprefix("dflow-stream: ")
 
 
+def test_metadata_missing_an_entry_or_of_another_type_is_refused_in_dflow_streams_words(runtime, tmp_path, capsys):
+    """An entry the runtimes read (mode, size, state, a state's shape; the threshold above) missing or
+    not of its JSON type, or metadata that is not an object: dflow-stream names it in one line, and
+    its twin and both Python engines in the same line (they stopped with a KeyError or AttributeError)."""
+    from dflow.runtime import main as twin
+
+    build, _, base = runtime
+    onnx_file = base / "dflow_cpu.onnx"
+    meta = read_metadata(onnx_file)
+    first, *others = meta["state"]
+    cases = {
+        "mode": {k: v for k, v in meta.items() if k != "mode"},
+        "size": {**meta, "size": "64x48"},
+        "state": {k: v for k, v in meta.items() if k != "state"},
+        "shape": {**meta, "state": [{**first, "shape": "1,20,12,16"}, *others]},
+        "object": [meta],
+    }
+    synthetic_camera(CAMERA, 1, "rgb").tofile(tmp_path / "frames.rgb")
+    for name, changed in cases.items():
+        path = tmp_path / f"{name}.onnx"
+        path.write_bytes(onnx_file.read_bytes())
+        write_metadata(path, changed)
+        what = "is not a JSON object" if name == "object" else f"has no valid '{name}' entry"
+        want = f"{path}: its dflow metadata {what}; export the model again with python -m dflow.export"
+        said = refused(build, path, tmp_path).strip()
+        assert said == f"dflow-stream: {want}", name
+        with pytest.raises(SystemExit) as stopped:
+            twin(native.stream_command(build, path, tmp_path / "frames.rgb", CAMERA, "rgb", twin=True)[4:])
+        assert stopped.value.code == 2 and capsys.readouterr().err.strip().splitlines()[-1] == f"dflow.runtime: {want}"
+        for engine in ("onnxruntime", "openvino"):
+            with pytest.raises(ExportError) as refused_here:
+                Segmenter.load(path, engine=engine)
+            assert str(refused_here.value) == want, (name, engine)
+
+
 def test_an_export_without_an_input_entry_streams_as_the_same_file_with_it(runtime, tmp_path):
     """A file written before the contract recorded its "input" was prepared as the contract says:
     dflow-stream reads it so, as `check_contract` does, and streams it as the file with the entry."""

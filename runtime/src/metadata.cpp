@@ -192,7 +192,8 @@ std::string onnx_metadata(const std::string& path, const std::string& key) {
 }
 
 Metadata from_json(const Json& json, const std::string& path) {
-  if (json.kind != Json::Kind::Object) throw Error(path + ": its dflow metadata is not a JSON object");
+  if (json.kind != Json::Kind::Object)
+    throw Error(path + ": its dflow metadata is not a JSON object; export the model again with python -m dflow.export");
   Metadata m;
   m.mode = need(json, "mode", Json::Kind::String, path).string;
   if (m.mode == "window")
@@ -201,7 +202,8 @@ Metadata from_json(const Json& json, const std::string& path) {
     throw Error(path + ": its dflow metadata names mode '" + m.mode + "'; expected streaming or single_frame");
   const Json& size = need(json, "size", Json::Kind::Array, path);
   if (size.array.size() != 2 || size.array[0].kind != Json::Kind::Number || size.array[1].kind != Json::Kind::Number)
-    throw Error(path + ": its dflow metadata 'size' is not [width, height]");
+    throw Error(path + ": its dflow metadata 'size' is not [width, height]; export the model again with " +
+                "python -m dflow.export");
   m.width = static_cast<int>(size.array[0].number);
   m.height = static_cast<int>(size.array[1].number);
   m.threshold = static_cast<float>(need(json, "threshold", Json::Kind::Number, path).number);

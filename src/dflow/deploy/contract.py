@@ -43,6 +43,32 @@ def write_metadata(path: str | Path, meta: dict[str, Any]) -> None:
     onnx.save(model, str(path))
 
 
+def parse_metadata(text: str, path: str | Path) -> dict[str, Any]:
+    """The `dflow` metadata in `text`; JSON that is not an object, or an entry the runtimes read that
+    is missing or not of its JSON type, is refused by name in the C++ runtime's words (metadata.cpp)."""
+    again = "export the model again with python -m dflow.export"
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ExportError(
+            f"{path}: its dflow metadata is not valid JSON ({err.msg} at character {err.pos}); {again}"
+        ) from None
+    if not isinstance(meta, dict):
+        raise ExportError(f"{path}: its dflow metadata is not a JSON object; {again}")
+    no_entry = lambda key: ExportError(f"{path}: its dflow metadata has no valid '{key}' entry; {again}")  # noqa: E731
+    # a JSON number for the threshold: bool is an int in Python, not in JSON
+    for key, kind in {"mode": str, "size": list, "threshold": (int, float), "state": list}.items():
+        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+            raise no_entry(key)
+    if len(meta["size"]) != 2 or not all(type(v) in (int, float) for v in meta["size"]):  # bool: not a number
+        raise ExportError(f"{path}: its dflow metadata 'size' is not [width, height]; {again}")
+    for state in meta["state"]:
+        for key, kind in (("input", str), ("output", str), ("shape", list)):
+            if not isinstance(state, dict) or not isinstance(state.get(key), kind):
+                raise no_entry(key)
+    return meta
+
+
 def read_metadata(path: str | Path) -> dict[str, Any]:
     """The `dflow` metadata entry of an ONNX file."""
     import onnx
@@ -53,7 +79,7 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
         raise ExportError(f"{path} cannot be read as an ONNX model ({type(err).__name__}); export it again") from None
     for entry in model.metadata_props:
         if entry.key == "dflow":
-            return json.loads(entry.value)
+            return parse_metadata(entry.value, path)
     raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export")
 
 
@@ -63,7 +89,7 @@ def read_ir_metadata(model: Any, path: Path) -> dict[str, Any]:
         return read_metadata(path)
     if not model.has_rt_info(["dflow"]):
         raise ExportError(f"{path} has no dflow metadata; export it with python -m dflow.export --engine openvino")
-    return json.loads(model.get_rt_info(["dflow"]).astype(str))
+    return parse_metadata(model.get_rt_info(["dflow"]).astype(str), path)
 
 
 def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], outputs: dict[str, list]) -> None:
@@ -71,13 +97,6 @@ def check_contract(path: Path, meta: dict[str, Any], inputs: dict[str, list], ou
     preprocessing is not the contract's (a file written before the contract was recorded has none)."""
     if meta.get("input", INPUT) != INPUT:
         raise ExportError(f"{path}: its input is {meta['input']}; dflow prepares frames as {INPUT}")
-    threshold = meta.get("threshold")
-    # a JSON number, as the C++ runtime reads it (bool is an int in Python, not in JSON)
-    if not isinstance(threshold, int | float) or isinstance(threshold, bool):
-        raise ExportError(
-            f"{path}: its dflow metadata has no valid 'threshold' entry; "
-            "export the model again with python -m dflow.export"
-        )
     size = meta["size"]
     if meta["mode"] == "window":
         want_in = {"clip": [1, meta["window"], 3, size[1], size[0]], "valid": [1, meta["window"]]}
