@@ -253,8 +253,8 @@ def parser() -> argparse.ArgumentParser:
     ben.add_argument("--rounds", type=at_least(1), default=3)
     classes_help = "own (the machine's), or classes to cap OpenVINO at"
     ben.add_argument("--classes", type=listed(("own", *CPU_CLASSES)), default="own,AVX2", help=classes_help)
-    threads_help = "thread counts, comma-separated: numbers or all (0: OpenVINO's choice, as dflow-stream's)"
-    ben.add_argument("--threads", type=thread_counts(least=0), default="2,1", help=threads_help)
+    threads_help = "thread counts, comma-separated: numbers or all (0 or less: OpenVINO's choice, as dflow-stream's)"
+    ben.add_argument("--threads", type=thread_counts(runtime_choice=True), default="2,1", help=threads_help)
     ben.add_argument("--precision", default="fp32", choices=PRECISIONS, help="int8: list int8 files in --models")
     ben.add_argument("--build", default=DEFAULT_BUILD)
     ben.add_argument("--out", default="outputs/runtime/bench.json")

@@ -122,19 +122,30 @@ def check_cap(cpu: str, flags: set[str] | None = None) -> None:
         )
 
 
-def thread_counts(least: int = 1):
+def thread_counts(runtime_choice: bool = False):
     """An argparse type: the comma-separated thread counts of dflow bench's and dflow runtime bench's
-    --threads, each `all` (this machine's CPUs) or a whole number >= `least`; in order, each once."""
+    --threads, each `all` (this machine's CPUs) or a whole number >= 1; in order, each once. With
+    `runtime_choice`, 0 or less is 0, the runtime's own choice, as contract.thread_count reads it."""
+    from dflow.deploy.contract import thread_count
+
+    def count(item: str) -> int | None:
+        if item == "all":
+            return os.cpu_count() or 1
+        if not item.removeprefix("-").isdigit():
+            return None
+        if runtime_choice:
+            return thread_count(int(item)) or 0
+        return int(item) if int(item) >= 1 else None
 
     def parse(text: str) -> list[int]:
         items = [item.strip() for item in text.split(",") if item.strip()]
-        wrong = [item for item in items if item != "all" and not (item.isdigit() and int(item) >= least)]
+        counts = [count(item) for item in items]
+        wrong = [item for item, c in zip(items, counts, strict=True) if c is None]
         if wrong or not items:
             shown = ", ".join(wrong) or repr(text)
-            raise argparse.ArgumentTypeError(
-                f"{shown}: give thread counts, comma-separated: all or whole numbers >= {least}"
-            )
-        return list(dict.fromkeys(os.cpu_count() or 1 if item == "all" else int(item) for item in items))
+            numbers = "whole numbers (0 or less: the runtime's choice)" if runtime_choice else "whole numbers >= 1"
+            raise argparse.ArgumentTypeError(f"{shown}: give thread counts, comma-separated: all or {numbers}")
+        return list(dict.fromkeys(counts))
 
     return parse
 
