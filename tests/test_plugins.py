@@ -336,6 +336,18 @@ def test_config_clash_no_header_bad_yaml_and_taken_module_names(broken):
     assert "DFLOW_PLUGIN_PATH" in by_name(info, "does_not_exist")["error"]
 
 
+def test_a_config_its_plugin_check_refuses_is_explained_by_training_as_the_check_explains_it(broken):
+    """A misplaced `# @package` line keeps the plugin's configs off Hydra's path: choosing one says
+    the check's own reason (the file and the fix) in one line, as `dflow.plugins` lists it."""
+    base, env, info, _ = broken
+    result = run("dflow.train", "cell=nohead", *SMOKE, *paths_under(base), cwd=base, env=env)
+    assert result.returncode == 2, result.stderr[-3000:]
+    (line,) = result.stderr.strip().splitlines()
+    assert (
+        line.startswith("dflow.train: cell=nohead: no such cell config") and by_name(info, "noheader")["error"] in line
+    )
+
+
 def test_broken_plugins_leave_other_commands_working(broken):
     """The working plugin still trains beside the broken ones; each broken one warns in one line."""
     base, env, _, _ = broken

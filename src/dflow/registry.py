@@ -43,6 +43,12 @@ def use_plugin_loader(load: Callable[[], object], failures: Callable[[], list[st
     _loader = PluginLoader(load, failures)
 
 
+def plugin_failures() -> list[str]:
+    """Each plugin that failed to load, one line each: one may have been meant to add the name or
+    config asked for."""
+    return _loader.failures()
+
+
 class RegistryError(KeyError):
     """A registry lookup or registration that cannot be done; its text says what to do."""
 
@@ -103,7 +109,7 @@ class Registry:
         )
         if close:
             message += f" Did you mean '{close[0]}'?"
-        failed = _loader.failures()
+        failed = plugin_failures()
         if failed:
             message += " Plugins that failed to load: " + "; ".join(failed)
         return message

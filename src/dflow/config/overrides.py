@@ -15,6 +15,7 @@ from typing import Any
 
 from dflow.config.schema import did_you_mean
 from dflow.errors import ConfigError, UnknownKeyError, UserError, user_errors
+from dflow.registry import plugin_failures
 
 
 def _keys_at(command: str, overrides: Sequence[str], dotted: str) -> list[str]:
@@ -55,10 +56,13 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
         group, option = missing.groups()
         listed = message.split(f"Available options in '{group}':", 1)
         options = re.findall(r"^\t(\S+)$", listed[1].split("Config search path", 1)[0], re.M) if len(listed) > 1 else []
+        # a plugin that failed its checks adds no configs: its reason names the file and the fix
+        failed = "; ".join(plugin_failures())
         return str(
             ConfigError(
                 f"{group}={option}",
-                f"no such {group} config; {did_you_mean(option, options)}options: {', '.join(options) or 'none'}",
+                f"no such {group} config; {did_you_mean(option, options)}options: {', '.join(options) or 'none'}"
+                + (f"; plugins that failed to load: {failed}" if failed else ""),
             )
         )
     unlisted = re.search(r"Could not override '([^']+)'\. No match in the defaults list", message)

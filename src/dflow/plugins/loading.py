@@ -40,25 +40,29 @@ def load_plugins() -> list[Plugin]:
 
 
 def failed_plugins() -> list[Plugin]:
-    return [p for p in (_plugins or []) if p.status == "failed"]
+    found = _configs_checked() if _plugins is None and reading_configs_only() else _plugins
+    return [p for p in (found or []) if p.status == "failed"]
 
 
 def plugin_config_dirs() -> list[tuple[str, Path]]:
     """(plugin name, folder) for each plugin whose configs go on Hydra's search path."""
     if _plugins is None and reading_configs_only():
-        return [(p.name, p.config_dir) for p in _plugins_with_configs()]
+        return [(p.name, p.config_dir) for p in _configs_checked() if p.status == "loaded" and p.config_dir]
     return [(p.name, p.config_dir) for p in load_plugins() if p.adds_configs and p.config_dir is not None]
 
 
-def _plugins_with_configs() -> list[Plugin]:
-    """The plugins found whose configs pass their checks, in loading order, none of them loaded."""
+def _configs_checked() -> list[Plugin]:
+    """The plugins found, in loading order, those whose configs fail their checks failed; none loaded."""
     taken = builtin_configs()
-    found = []
-    for plugin in discover():
-        if plugin.status != "loaded" or plugin.config_dir is None or check_configs(plugin, taken):
+    found = discover()
+    for plugin in found:
+        if plugin.status != "loaded" or plugin.config_dir is None:
             continue
-        taken.update({key: f"plugin {plugin.name} ({plugin.location})" for key in plugin.configs})
-        found.append(plugin)
+        problem = check_configs(plugin, taken)
+        if problem:
+            plugin.fail(problem)
+        else:
+            taken.update({key: f"plugin {plugin.name} ({plugin.location})" for key in plugin.configs})
     return found
 
 
