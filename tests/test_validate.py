@@ -175,6 +175,24 @@ def test_a_size_the_model_cannot_take_is_found_before_training(monkeypatch):
     assert err.key == "data.width" and "cannot take 63x48 frames" in str(err)
 
 
+def test_a_model_the_meta_device_cannot_run_is_passed_over_not_refused_for_its_size(monkeypatch):
+    """A forward that reads a value (.item()) cannot run on the meta device; it takes 64x48 frames
+    on the CPU, so the check must not say it cannot take that size."""
+    from dflow.models import build_model
+    from dflow.models.dflow import DFlow
+
+    forward = DFlow.forward
+
+    def reads_a_value(self, clip):
+        return forward(self, clip) * (1.0 + 0.0 * clip.amax().item())
+
+    monkeypatch.setattr(DFlow, "forward", reads_a_value)
+    cfg = composed(["data.width=64", "data.height=48", "data.clip_len=2"])
+    with torch.no_grad():
+        assert build_model(**plain(cfg.model)).eval()(torch.rand(1, 2, 3, 48, 64)).shape[-2:] == (48, 64)
+    validate(cfg, "train")
+
+
 def test_the_check_builds_nothing_real():
     """On the meta device: D-Flow at 4K checks in well under a second of work and no memory."""
     started = time.process_time()

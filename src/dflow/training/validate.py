@@ -345,15 +345,17 @@ def check_input_size(model: Mapping[str, Any], data: Mapping[str, Any]) -> None:
     try:
         with torch.no_grad():
             logits = net(torch.empty(1, clip_len, 3, height, width, device="meta"))
-    except NotImplementedError as err:
-        if "meta" in str(err).lower():  # an op without a meta kernel: the check cannot tell, training will
-            return
-        missing = str(err) or f"{traceback.extract_tb(err.__traceback__)[-1].name}() is not implemented"
-        raise ConfigError(
-            "model",
-            f"model={model['name']} cannot run a clip: {missing}; define it (a RecurrentModel needs init_state, step)",
-        ) from None
     except Exception as err:
+        # what the meta device cannot do (an op without a meta kernel, .item()): the check cannot tell, training will
+        if "meta" in str(err).lower():
+            return
+        if isinstance(err, NotImplementedError):
+            missing = str(err) or f"{traceback.extract_tb(err.__traceback__)[-1].name}() is not implemented"
+            raise ConfigError(
+                "model",
+                f"model={model['name']} cannot run a clip: {missing}; "
+                "define it (a RecurrentModel needs init_state, step)",
+            ) from None
         raise ConfigError(
             "data.width",
             f"model={model['name']} cannot take {width}x{height} frames (data.width x data.height): "
