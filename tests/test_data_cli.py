@@ -163,3 +163,15 @@ def test_preview_into_a_folder_behind_a_file_says_so_in_one_line(tmp_path, capsy
     line = err.strip().splitlines()[-1]
     assert stopped.value.code == 2 and "Traceback" not in err and (tmp_path / "file").read_text() == "x"
     assert line.startswith(f"dflow.data preview: cannot write into {tmp_path / 'file'} (") and "another --out" in line
+
+
+def test_preview_refuses_its_out_before_it_loads_the_data(tmp_path, capsys):
+    """An explicit --out behind a file is refused first: the data set (here with no root at all) is
+    never loaded, so its line is the --out's, not the data's."""
+    from dflow.data.__main__ import main
+
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(SystemExit) as stopped:
+        main(["preview", "--out", str(tmp_path / "file" / "p.png"), *data_args(tmp_path / "no_such_root")])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and line.startswith(f"dflow.data preview: cannot write into {tmp_path / 'file'} (")

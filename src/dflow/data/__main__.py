@@ -23,7 +23,7 @@ from dflow.data.agreement import label_agreement
 from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
 from dflow.data.progress import StepProgress
-from dflow.data.staging import output_folder
+from dflow.data.staging import output_file
 from dflow.errors import ConfigError, DataError, at_least, user_errors
 from dflow.output.figures import overlay
 from dflow.registry import DATASETS
@@ -96,6 +96,8 @@ def cmd_stats(args, overrides: list[str]) -> dict:
 
 
 def cmd_preview(args, overrides: list[str]) -> dict:
+    # an explicit --out is checked before the data load; the default name needs the set's name
+    out = output_file(Path(args.out)) if args.out else None
     dm = datamodule(overrides)
     ds = dm.dataset(args.split)
     picks = []
@@ -115,8 +117,7 @@ def cmd_preview(args, overrides: list[str]) -> dict:
         top, left = (k // columns) * (height + 14), (k % columns) * width
         sheet[top + 14 : top + 14 + height, left : left + width] = image
         cv2.putText(sheet, f"{name} #{i}"[:40], (left + 2, top + 11), cv2.FONT_HERSHEY_PLAIN, 0.8, (230, 230, 230), 1)
-    out = Path(args.out or f"{dm.name}_{args.split}_preview.png")
-    output_folder(out.parent)
+    out = out or output_file(Path(f"{dm.name}_{args.split}_preview.png"))
     if not cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
         raise DataError(f"could not write {out}; check that its folder is writable and the name ends in .png")
     return {"preview": str(out), "frames": len(picks), "split": args.split}
