@@ -541,17 +541,20 @@ def test_eval_warns_when_a_run_was_trained_at_another_size_or_on_other_labels(tm
 def test_eval_judges_a_checkpoint_without_its_run_folder_by_the_data_it_carries(caplog):
     """The pretrained checkpoint (SPL at 320x240, clips of 4) has no run folder: scored on SMD it is
     refused unless asked for, and at another size it is scored with a warning naming the size."""
+    import torch
+
     from dflow.eval import EvalError, check_run_data
     from dflow.models.pretrained import resolve
 
     ckpt = resolve("pretrained:context_flow_spl")
+    carried = torch.load(ckpt, weights_only=True)["dflow"]["deploy"]
     spl = {"name": "spl", "width": 320, "height": 240, "clip_len": 4}
     with pytest.raises(EvalError, match="was trained on spl data, and this evaluation scores smd: give data=spl"):
-        check_run_data(ckpt.parent.parent, {**spl, "name": "smd"}, ckpt=ckpt)
+        check_run_data(ckpt.parent.parent, {**spl, "name": "smd"}, ckpt=ckpt, deployed=carried)
     with caplog.at_level(logging.WARNING):
-        check_run_data(ckpt.parent.parent, spl, ckpt=ckpt)
+        check_run_data(ckpt.parent.parent, spl, ckpt=ckpt, deployed=carried)
         assert "was trained with" not in caplog.text
-        check_run_data(ckpt.parent.parent, {**spl, "width": 64, "height": 48}, ckpt=ckpt)
+        check_run_data(ckpt.parent.parent, {**spl, "width": 64, "height": 48}, ckpt=ckpt, deployed=carried)
     assert "data.width=320 (here 64), data.height=240 (here 48)" in caplog.text
 
 
@@ -575,6 +578,21 @@ def test_eval_reads_a_checkpoint_once_and_a_damaged_one_in_one_line(tmp_path, mo
         load_task("damaged", {"ckpt": damaged}, None)
     assert str(refused.value).startswith(f"{damaged}: cannot be read as a checkpoint (")
     assert "\n" not in str(refused.value)
+
+
+def test_eval_reads_a_pretrained_checkpoint_once_for_its_data_check_and_its_scores(monkeypatch, compose_config):
+    """ckpt_path=pretrained:<name> has no run folder: the data check judges it by the settings it
+    carries, from the one torch.load that also gives the scored task (it read the file twice)."""
+    import torch
+
+    from dflow.eval import entries, load_task
+
+    cfg = compose_config(["ckpt_path=pretrained:context_flow_spl"], config_name="eval", return_hydra_config=False)
+    loads, load = [], torch.load
+    monkeypatch.setattr(torch, "load", lambda *args, **kwargs: loads.append(args[0]) or load(*args, **kwargs))
+    ((label, source),) = entries(cfg)
+    task = load_task(label, source, cfg)
+    assert len(loads) == 1 and label == "context_flow_spl" and task.hparams["model"]["name"]
 
 
 @pytest.mark.parametrize("out", ["file", "file/sub"])

@@ -88,15 +88,19 @@ def find_runs(folder: str | Path) -> list[tuple[Path, Path]]:
 
 
 def check_run_data(
-    run_dir: Path, data: dict[str, Any], allow_other_data: bool = False, ckpt: Path | None = None
+    run_dir: Path,
+    data: dict[str, Any],
+    allow_other_data: bool = False,
+    ckpt: Path | None = None,
+    deployed: dict[str, Any] | None = None,
 ) -> None:
     """Refuse a run trained on other data than it is asked to be scored on, unless that is asked for
     (`allow_other_data`); warn when its data settings (size, clip length, labels) differ. A
-    checkpoint without its run folder (a pretrained one) is judged by the settings it carries."""
+    checkpoint `ckpt` without its run folder (a pretrained one) is judged by the settings it
+    carries (`deployed`, its task's `deployed`)."""
     trained = run_data_config(run_dir)
     if not trained and ckpt is not None:
-        deploy = (read_checkpoint(ckpt).get("dflow") or {}).get("deploy") or {}
-        trained = {("name" if k == "data" else k): v for k, v in deploy.items() if k in ("data", *DEPLOYED)}
+        trained = {("name" if k == "data" else k): v for k, v in (deployed or {}).items() if k in ("data", *DEPLOYED)}
         if "name" in trained and trained["name"] != data.get("name") and not allow_other_data:
             raise EvalError(
                 f"{ckpt} was trained on {trained['name']} data, and this evaluation scores {data.get('name')}: give "
@@ -139,8 +143,10 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
         if not ckpt.is_file():
             raise EvalError(f"ckpt_path={ckpt} does not exist; point it at a .ckpt file of dflow.train")
         run_dir = ckpt.parent.parent
-        check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")), ckpt)
-        found.append((run_label(run_dir) if (run_dir / "metrics.json").is_file() else ckpt.stem, {"ckpt": ckpt}))
+        task = load_task(ckpt.stem, {"ckpt": ckpt}, cfg)  # its file read once: the data check and the scores share it
+        check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")), ckpt, task.deployed)
+        label = run_label(run_dir) if (run_dir / "metrics.json").is_file() else ckpt.stem
+        found.append((label, {"ckpt": ckpt, "task": task}))
     for name in cfg.get("models") or []:
         found.append((str(name), {"model": model_config(str(name))}))
     if not found:
@@ -157,6 +163,8 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
 
 
 def load_task(label: str, source: dict[str, Any], cfg: DictConfig) -> SegmentationTask:
+    if "task" in source:
+        return source["task"]
     if "ckpt" in source:
         try:
             return SegmentationTask.load_from_checkpoint(source["ckpt"], map_location="cpu", weights_only=True)

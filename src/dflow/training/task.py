@@ -150,6 +150,7 @@ class SegmentationTask(L.LightningModule):
         # the state dict nor in the parameters
         self._eval_copy: list[nn.Module] = []
         self.skipped_steps = 0  # batches whose update `skip` dropped, over the whole run
+        self.deployed: dict[str, Any] = {}  # a loaded checkpoint's deploy settings: dflow.eval judges it by them
         self._epoch_skipped = 0
         self._loss: Tensor | None = None
 
@@ -366,6 +367,7 @@ class SegmentationTask(L.LightningModule):
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         saved = checkpoint.get("dflow") or {}
         self.skipped_steps = int(saved.get("skipped_steps", 0))
+        self.deployed = dict(saved.get("deploy") or {})
         self.carried = saved.get("carried_state")
         self.carried_for = tuple(saved.get("carried_for", ()))
 
