@@ -118,10 +118,12 @@ def test_bench_and_runtime_bench_read_a_threads_list_alike(capsys):
     for wrong in ("two", "0", "1,x", "-1"):
         code, line = threads("bench", "--threads", wrong)
         assert code == 2 and "error: argument --threads:" in line, (wrong, line)
-    for wrong in ("two", "1,x", "-1"):
+    for wrong in ("two", "1,x"):
         code, line = threads("runtime", "bench", "--threads", wrong)
         assert code == 2 and "error: argument --threads:" in line, (wrong, line)
-    assert threads("runtime", "bench", "--threads", "0") == [0]  # OpenVINO's choice, as dflow-stream's --threads 0
+    # 0 or less: OpenVINO's choice (0), as dflow-stream's and runtime segment's --threads (runtime.cpp)
+    assert threads("runtime", "bench", "--threads", "0") == threads("runtime", "bench", "--threads", "-3") == [0]
+    assert threads("runtime", "bench", "--threads=2,-1,0") == [2, 0]
 
 
 @pytest.mark.parametrize("command", ["predict", "bench"])

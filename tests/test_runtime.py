@@ -699,16 +699,3 @@ def test_threads_at_or_under_0_are_the_runtimes_choice_as_dflow_streams(tmp_path
     assert predict([model, str(tmp_path / "frames"), "--out", str(tmp_path / "out"), "--threads", threads]) == 0
     Segmenter.load(f"model=fastscnn data.width={W} data.height={H}", threads=int(threads), device="cpu")
     assert torch.get_num_threads() == before
-
-
-def test_runtime_bench_takes_threads_at_or_under_0_as_dflow_stream_does(capsys):
-    """runtime bench times dflow-stream, whose --threads 0 or less is OpenVINO's choice (runtime.cpp):
-    its --threads list takes -3 as that choice (0), as segment does; dflow bench's torch still needs 1 or more."""
-    from dflow.bench import parser as bench_parser
-    from dflow.runtime import parser
-
-    assert parser().parse_args(["bench", "--threads", "-3"]).threads == [0]
-    assert parser().parse_args(["bench", "--threads=2,-1,0"]).threads == [2, 0]
-    with pytest.raises(SystemExit):
-        bench_parser().parse_args(["--threads", "0"])
-    assert "0: give thread counts, comma-separated: all or whole numbers >= 1" in capsys.readouterr().err
