@@ -6,14 +6,17 @@ from __future__ import annotations
 import logging
 from types import SimpleNamespace
 
+import lightning as L
 import numpy as np
 import pytest
 import torch
+from torch.utils.data import DataLoader, TensorDataset
 
 from dflow.callbacks.streaming import StreamingQuality
 from dflow.data.clips import DecodedSequence
 from dflow.evaluation.streaming import count_sequences
 from dflow.models.base import RecurrentModel, SegmentationModel
+from tests.helpers import quiet_trainer
 
 H, W = 4, 6
 
@@ -191,3 +194,55 @@ def test_a_run_whose_every_validation_is_dead_is_named_so_and_one_live_validatio
     assert revived.metrics == {}
     revived.on_test_epoch_end(trainer_over(split), Logged(AllTarget(), window_dice=0.5))
     assert revived.metrics == {"degenerate": "the chosen checkpoint predicts only target on every test frame"}
+
+
+class Streamed(L.LightningModule):
+    """A toy net in a real fit: what the callback reads (net, threshold, log) and a step to train."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net, self.logit_threshold = net, 0.0
+
+    def training_step(self, batch, batch_idx):
+        return (self.net.anchor - 1) ** 2
+
+    def validation_step(self, batch, batch_idx):
+        pass
+
+    test_step = validation_step
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+class OneSequence(L.LightningDataModule):
+    """Every split: one 4-frame sequence to stream, one batch a loop."""
+
+    def dataset(self, split):
+        return SimpleNamespace(sequences=[sequence("a", [0.5] * 4)])
+
+    def train_dataloader(self):
+        return DataLoader(TensorDataset(torch.zeros(1)))
+
+    val_dataloader = test_dataloader = train_dataloader
+
+
+def test_the_dead_verdict_counts_every_validation_across_a_resume(tmp_path):
+    """Lightning fits, checkpoints and resumes: a run whose net is live in the first session and dead after
+    is not dead (one live validation clears it); one dead in all 3 epochs of 2 sessions is, over 3
+    validations, still after the test of its first checkpoint (which restores the callbacks' state)."""
+
+    def fit(net, epochs: int, resume=None) -> tuple[L.Trainer, StreamingQuality]:
+        streaming = StreamingQuality()
+        trainer = quiet_trainer(streaming, max_epochs=epochs, num_sanity_val_steps=0)
+        trainer.fit(Streamed(net), datamodule=OneSequence(), ckpt_path=resume)
+        return trainer, streaming
+
+    for first, then in ((Alternating, NoTarget), (NoTarget, NoTarget)):
+        trainer, _ = fit(first(), 1)
+        trainer.save_checkpoint(tmp_path / "epoch0.ckpt")
+        trainer, streaming = fit(then(), 3, tmp_path / "epoch0.ckpt")
+        if first is Alternating:
+            assert streaming.metrics == {}
+    trainer.test(datamodule=OneSequence(), ckpt_path=tmp_path / "epoch0.ckpt", weights_only=True)
+    assert streaming.metrics == {"degenerate": "predicts no target on every val frame of all 3 validation(s)"}

@@ -96,6 +96,14 @@ class StreamingQuality(Callback):
             return {"degenerate": f"the chosen checkpoint predicts {test[-1]} on every test frame"}
         return {}
 
+    def state_dict(self) -> dict:
+        return {"val": self.verdicts.get("val", [])}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        # a resume carries the earlier sessions' validations; the test of the best checkpoint restores its
+        # state too, where this session's validations stand
+        self.verdicts.setdefault("val", list(state_dict.get("val", [])))
+
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
         if not trainer.sanity_checking:
             self._stream(trainer, pl_module, "val")
