@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import signal
 from pathlib import Path
 
@@ -104,6 +105,22 @@ def test_a_finished_runs_checkpoint_is_said_to_hold_every_epoch(uninterrupted, c
         log_resume(path, read_checkpoint(path), 3)
     assert f"(step {3 * steps_per_epoch}, 3 of 3 epochs done)" in caplog.text
     assert f"{path} already holds all 3 epochs: nothing is left to train" in caplog.text
+
+
+def test_a_finished_run_restarted_keeps_the_figures_it_recorded(uninterrupted):
+    """A sweep's restart reruns its finished jobs with ckpt_path=last: nothing is left to train (nor
+    logged), and metrics.json keeps the finished run's train, val and learning-rate figures."""
+    base, _, _ = uninterrupted
+    runs = base / "logs" / "train" / "runs"
+    shutil.copytree(runs / "full", runs / "finished")
+    recorded = json.loads((runs / "finished" / "metrics.json").read_text())
+    rerun = run(base, "finished", "ckpt_path=last")
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert "nothing is left to train" in rerun.stderr + rerun.stdout
+    kept = json.loads((runs / "finished" / "metrics.json").read_text())
+    fit = {k: v for k, v in recorded.items() if k.startswith(("train/", "val/", "lr-"))}
+    assert fit and "val/dice_stream" in fit
+    assert {k: kept.get(k) for k in fit} == fit
 
 
 def test_a_mid_epoch_checkpoint_resumes_with_the_rest_of_its_epoch(uninterrupted):

@@ -34,7 +34,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     plan = plan_run(cfg)
     fit(plan, str(cfg.run_name))
-    metrics = tested(plan, bool(cfg.get("test")))
+    written = Path(cfg.paths.output_dir) / "metrics.json"
+    # a finished run restarted (a sweep's restart) trains and logs nothing: the figures it recorded stand
+    rerun = plan.resume is not None and not plan.trainer.callback_metrics and written.is_file()
+    metrics = {**(json.loads(written.read_text()) if rerun else {}), **tested(plan, bool(cfg.get("test")))}
     if "degenerate" in metrics:
         log.warning(
             "dflow.train: this run trained a dead model: it %s, so its figures say nothing; a lower optim.lr, "
@@ -45,10 +48,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if cfg.get("label") is not None:
         metrics["label"] = str(cfg.label)  # type: ignore[assignment]
     if plan.trainer.is_global_zero:  # one metrics.json per run, however many processes trained it
-        output_dir = Path(cfg.paths.output_dir)
-        output_dir.mkdir(parents=True, exist_ok=True)
-        (output_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-        log.info("metrics: %s (written to %s)", metrics, output_dir / "metrics.json")
+        written.parent.mkdir(parents=True, exist_ok=True)
+        written.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+        log.info("metrics: %s (written to %s)", metrics, written)
     return metrics
 
 
