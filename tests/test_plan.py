@@ -28,7 +28,8 @@ def test_every_checkpoint_goes_to_the_checkpoint_dir(compose_config, tmp_path):
 
 def test_compile_auto_weighs_the_steps_the_run_takes(compose_config, tmp_path, monkeypatch):
     """The epoch limit ends this run after 2 optimiser steps (3 batches, 2 per step: the last
-    epoch's odd batch steps too), long before max_steps=500: compile=auto is handed 2."""
+    epoch's odd batch steps too), long before max_steps=500: compile=auto is handed 2. A resumed
+    run is handed the steps it has left."""
     import dflow.training.plan
     import dflow.training.task
 
@@ -46,3 +47,13 @@ def test_compile_auto_weighs_the_steps_the_run_takes(compose_config, tmp_path, m
     plan.trainer.fit(plan.task, datamodule=plan.datamodule)
     assert plan.trainer.global_step == 2
     assert weighed == [2]
+    # a 1-epoch run of 2 batches (2 steps) resumed with 3 epochs: 3 * 2 - 2 = 4 steps are left
+    limits = ["+trainer.limit_train_batches=2", "+trainer.limit_val_batches=1", "trainer.log_every_n_steps=1"]
+    for epochs, resume in ((1, None), (3, tmp_path / "last.ckpt")):
+        plan = planned(
+            compose_config, tmp_path, "compile=auto", "callbacks=none", f"trainer.max_epochs={epochs}", *limits
+        )
+        plan.trainer.fit(plan.task, datamodule=plan.datamodule, ckpt_path=resume)
+        plan.trainer.save_checkpoint(tmp_path / "last.ckpt")
+    assert plan.trainer.global_step == 6
+    assert weighed == [2, 2, 4]

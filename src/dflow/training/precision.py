@@ -1,8 +1,8 @@
 """What `precision=auto` and `compile=auto` mean for a training run on this device.
 
 `compile=auto` compiles only where the cold compile is paid back: there is a compiler, the model
-has weights to train, and the run plans at least COMPILE_MIN_STEPS optimiser steps (figures:
-docs/training.md, "On a CPU"). An explicit `compile=true` or `false` always wins.
+has weights to train, and the run plans at least COMPILE_MIN_STEPS optimiser steps (a resumed run:
+those left; figures: docs/training.md, "On a CPU"). An explicit `compile=true` or `false` always wins.
 """
 
 from __future__ import annotations

@@ -435,12 +435,14 @@ class SegmentationTask(L.LightningModule):
 
     def _compile_as_planned(self) -> None:
         """compile_net where `resolve_compile` says so, weighing the optimiser steps Lightning will
-        run (the first of the epoch and step limits); at train start, once a resume has restored the
-        loader's state (estimated_stepping_batches would set up a loader afresh before that)."""
+        run (the first of the epoch and step limits, less the steps a resumed checkpoint took); at train
+        start, once a resume has restored the loader's state (estimated_stepping_batches would set up a
+        loader afresh before that)."""
         if self.compile_plan is None:
             return
         setting, accelerator = self.compile_plan
-        if resolve_compile(setting, accelerator, self.net, self.trainer.estimated_stepping_batches):
+        left = self.trainer.estimated_stepping_batches - self.trainer.global_step
+        if resolve_compile(setting, accelerator, self.net, left):
             # a sweep runs its jobs in one process: without a reset, the compiled graphs of earlier
             # jobs' models count against dynamo's recompile limit and the third job runs eagerly
             torch._dynamo.reset()
