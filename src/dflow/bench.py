@@ -288,12 +288,11 @@ def ratios(result: dict[str, Any]) -> dict[str, Any]:
             out["window_over_streaming"][name] = {
                 f"{e} {p}/{t}": v["window"] / v["streaming"] for (e, p, t), v in pairs.items() if len(v) == 2
             }
-    best = {n: best_streaming(e) for n, e in result["models"].items()}
-    names = [n for n, b in best.items() if b is not None]
-    if names:
-        base = "dflow_small" if "dflow_small" in names else names[0]
+    best = {n: b for n, e in result["models"].items() if (b := best_streaming(e)) is not None}
+    if best:
+        base = "dflow_small" if "dflow_small" in best else next(iter(best))
         base_ms = best[base]["median_ms"]
-        out["latency_vs"] = {"baseline": base, **{n: best[n]["median_ms"] / base_ms for n in names}}
+        out["latency_vs"] = {"baseline": base, **{n: b["median_ms"] / base_ms for n, b in best.items()}}
     return out
 
 
