@@ -206,11 +206,9 @@ def torch_caller(net: SegmentationModel, plan: Plan, mode: str, precision: str, 
         torch.rand(1, 3, height, width, generator=g).to(device).contiguous(memory_format=fmt) for _ in range(frames)
     ]
     clip = torch.stack(video[:window], dim=1) if mode == "window" else None
-    step = net.step if net.recurrent and mode == "streaming" else None
-    forward = net.forward
-    if compiled:
-        step = torch.compile(step) if step is not None else None
-        forward = torch.compile(forward)
+    wrap = torch.compile if compiled else (lambda fn: fn)
+    step = wrap(net.step) if net.recurrent and mode == "streaming" else None
+    forward = wrap(net.forward)
     state: Any = None
     index = 0
 
