@@ -116,13 +116,10 @@ def profile_model(
     timing = {"clip_len": clip_len, "frames": frames, "warmup": warmup}
     try:
         if model.recurrent:
-            window_ms = frame_times(model, height, width, "window", **timing)
-            stream_ms = frame_times(model, height, width, "streaming", **timing)
-            result["ms_per_frame_window"] = statistics.median(window_ms)
-            result["ms_per_frame_streaming"] = statistics.median(stream_ms)
-            deployed = stream_ms
-        else:
-            deployed = frame_times(model, height, width, "streaming", **timing)
+            result["ms_per_frame_window"] = statistics.median(frame_times(model, height, width, "window", **timing))
+        deployed = frame_times(model, height, width, "streaming", **timing)  # a one-frame forward without a state
+        if model.recurrent:
+            result["ms_per_frame_streaming"] = statistics.median(deployed)
         result["ms_per_frame"] = statistics.median(deployed)
         result["ms_per_frame_p90"] = p90(deployed)
     finally:
