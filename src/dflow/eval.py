@@ -217,16 +217,14 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, dict[int, tuple
             scores["checkpoint"] = str(source["ckpt"])  # type: ignore[assignment]
         results[label] = scores
         if engines and "ckpt" in source:
-            threshold = float(task.hparams.get("threshold", 0.5))
-            drift_frames = int(cfg.streaming.drift_frames)
             rows = score_engines(
                 task.net,
                 engines,
                 datamodule,
                 split,
                 task.logit_threshold,
-                threshold,
-                drift_frames,
+                float(task.hparams.get("threshold", 0.5)),
+                int(cfg.streaming.drift_frames),
                 scores.get("dice_stream"),
                 warmup=task.warmup,
                 checkpoint=Path(source["ckpt"]),
@@ -290,13 +288,9 @@ def results_table(result: dict[str, Any]) -> str:
     columns = [c for c in COLUMNS if any(c[0] in m for m in models.values())]
     rows = []
     for label, scores in models.items():
-        cells = [label]
-        for key, _, fmt in columns:
-            value = scores.get(key)
-            if key == "flops_per_frame" and value is not None:
-                value = value / 1e9
-            cells.append(table_cell(value, fmt))
-        rows.append(cells)
+        flops = scores.get("flops_per_frame")
+        shown = {**scores, "flops_per_frame": None if flops is None else flops / 1e9}  # GFLOP
+        rows.append([label, *(table_cell(shown.get(key), fmt) for key, _, fmt in columns)])
     lines = [markdown_table(["Method", *(heading for _, heading, _ in columns)], rows)]
     first = next(iter(models.values()), {})
     notes = [
