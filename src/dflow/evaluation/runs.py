@@ -63,10 +63,8 @@ def run_model(run_dir: Path) -> str | None:
 
 def run_label(run_dir: Path) -> str:
     """The run's `label` (experiments set one), else its command-line overrides, else its folder name."""
-    if (run_dir / "metrics.json").is_file():
-        label = read_metrics(run_dir).get("label")
-        if label:
-            return str(label)
+    if (run_dir / "metrics.json").is_file() and (label := read_metrics(run_dir).get("label")):
+        return str(label)
     shown = overrides_of(run_dir, ("hydra.", "paths.", "debug="))
     return " ".join(shown) if shown else run_dir.name
 
@@ -76,11 +74,8 @@ def best_checkpoint(run_dir: Path) -> Path | None:
     best = read_metrics(run_dir).get("best_checkpoint")
     if not best:
         return None
-    path = Path(best)
-    if path.is_file():
-        return path
-    moved = run_dir / "checkpoints" / path.name
-    return moved if moved.is_file() else None
+    found = (Path(best), run_dir / "checkpoints" / Path(best).name)  # where it was written, else where it moved to
+    return next((path for path in found if path.is_file()), None)
 
 
 def run_datamodule(run_dir: Path):
