@@ -262,7 +262,7 @@ def score(
         run(task, datamodule=datamodule, verbose=False)
     if split == "val":  # validate() has no on_test_end: profile here
         profiler.profile(trainer, task)
-    prefix = "test/" if split == "test" else "val/"
+    prefix = f"{split}/"  # test or val (EVAL_SPLITS)
     scores = {k.removeprefix(prefix): float(v) for k, v in trainer.callback_metrics.items() if k.startswith(prefix)}
     scores.update({k.removeprefix("profile/"): v for k, v in profiler.metrics.items()})
     return scores, chosen, streaming
