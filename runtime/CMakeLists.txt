@@ -25,6 +25,9 @@ if(NOT OpenVINO_FOUND)
     "-DOpenVINO_DIR=\"$(dflow runtime config --cmake)\"")
 endif()
 
+# installed binaries find the libopenvino they were linked against (the wheel's folder)
+set(CMAKE_INSTALL_RPATH_USE_LINK_PATH ON)
+
 add_library(dflow_runtime src/runtime.cpp src/image.cpp src/metadata.cpp)
 add_library(dflow::runtime ALIAS dflow_runtime)
 target_include_directories(dflow_runtime PUBLIC
@@ -32,7 +35,7 @@ target_include_directories(dflow_runtime PUBLIC
 target_link_libraries(dflow_runtime PUBLIC openvino::runtime)
 # the contract's float sums in OpenCV's order: no fused multiply-adds
 target_compile_options(dflow_runtime PRIVATE -ffp-contract=off -Wall -Wextra)
-set_target_properties(dflow_runtime PROPERTIES POSITION_INDEPENDENT_CODE ON)
+set_target_properties(dflow_runtime PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME runtime)
 
 add_executable(dflow-stream tools/dflow_stream.cpp)
 target_link_libraries(dflow-stream PRIVATE dflow::runtime)
@@ -47,6 +50,18 @@ if(DFLOW_RUNTIME_CHECKS)
 endif()
 
 include(GNUInstallDirs)
-install(TARGETS dflow_runtime dflow-stream ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+install(TARGETS dflow_runtime dflow-stream EXPORT dflow_runtimeTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+# find_package(dflow_runtime) in a consumer project: dflow::runtime, with the OpenVINO it was built against
+set(config_dir ${CMAKE_INSTALL_LIBDIR}/cmake/dflow_runtime)
+install(EXPORT dflow_runtimeTargets NAMESPACE dflow:: DESTINATION ${config_dir})
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/dflow_runtimeConfig.cmake
+  "include(CMakeFindDependencyMacro)\n"
+  "find_dependency(OpenVINO COMPONENTS Runtime HINTS \"${OpenVINO_DIR}\")\n"
+  "include(\"\${CMAKE_CURRENT_LIST_DIR}/dflow_runtimeTargets.cmake\")\n")
+include(CMakePackageConfigHelpers)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/dflow_runtimeConfigVersion.cmake
+  COMPATIBILITY SameMajorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dflow_runtimeConfig.cmake
+        ${CMAKE_CURRENT_BINARY_DIR}/dflow_runtimeConfigVersion.cmake DESTINATION ${config_dir})

@@ -426,6 +426,33 @@ def test_the_readme_example_feeds_a_camera_buffer_and_reads_the_mask(runtime, tm
     assert len(lines) == 5 and all("target pixels" in line for line in lines)
 
 
+def test_an_installed_runtime_starts_and_a_consumer_project_finds_it(runtime, tmp_path):
+    """`cmake --install` into a prefix: its dflow-stream starts (it could not find libopenvino, exit 127),
+    and a robot project's find_package(dflow_runtime) builds the camera example as the runtime's build does."""
+    build, models, _ = runtime
+    cmake, env = native.tool("cmake"), {**os.environ, "PATH": native.tool_path()}
+    prefix = tmp_path / "prefix"
+    subprocess.run([cmake, "--install", str(build), "--prefix", str(prefix)], check=True, capture_output=True)
+    done = subprocess.run([str(prefix / "bin" / "dflow-stream"), "--help"], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.startswith("usage: dflow-stream"), done.stderr
+    project = tmp_path / "robot"
+    project.mkdir()
+    (project / "camera.cpp").write_bytes((native.source_dir() / "examples" / "camera.cpp").read_bytes())
+    (project / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.16)\nproject(robot CXX)\nfind_package(dflow_runtime 1 REQUIRED)\n"
+        "add_executable(camera camera.cpp)\ntarget_link_libraries(camera PRIVATE dflow::runtime)\n"
+    )
+    configure = [cmake, "-S", str(project), "-B", str(project / "build"), f"-DCMAKE_PREFIX_PATH={prefix}"]
+    for step in (configure, [cmake, "--build", str(project / "build")]):
+        done = subprocess.run(step, capture_output=True, text=True, env=env)
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    synthetic_camera(CAMERA, 2, "yuyv").tofile(tmp_path / "camera.yuyv")
+    args = [str(models["dflow_cpu"]), str(tmp_path / "camera.yuyv"), *map(str, CAMERA)]
+    ours = subprocess.run([str(project / "build" / "camera"), *args], capture_output=True, text=True)
+    want = subprocess.run([str(native.binary(build, "dflow-camera-example")), *args], capture_output=True, text=True)
+    assert ours.returncode == 0 and ours.stdout == want.stdout and "target pixels" in want.stdout, ours.stderr
+
+
 def test_runtime_config_names_the_openvino_cmake_folder():
     done = subprocess.run(
         [sys.executable, "-m", "dflow", "runtime", "config", "--cmake"], capture_output=True, text=True
