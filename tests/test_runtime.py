@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import subprocess
@@ -424,6 +425,14 @@ def test_the_readme_example_feeds_a_camera_buffer_and_reads_the_mask(runtime, tm
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
     assert len(lines) == 5 and all("target pixels" in line for line in lines)
+    # a dflow::Error (frames smaller than the model) and a missing file: one line, exit 2, as dflow-stream's
+    small, missing = (W // 2, H // 2), tmp_path / "none.yuyv"
+    smaller = refused(build, models["dflow_cpu"], tmp_path, size=small, fmt="yuyv").removeprefix("dflow-stream: ")
+    unread = f"{missing} cannot be read ({os.strerror(errno.ENOENT)})\n"
+    for frames, size, want in ((tmp_path / "camera.yuyv", small, smaller), (missing, CAMERA, unread)):
+        command = [str(example), str(models["dflow_cpu"]), str(frames), *map(str, size)]
+        done = subprocess.run(command, capture_output=True, text=True)
+        assert (done.returncode, done.stderr) == (2, f"dflow-camera-example: {want}")
 
 
 def test_an_installed_runtime_starts_and_a_consumer_project_finds_it(runtime, tmp_path):
