@@ -75,10 +75,14 @@ Args parse(int argc, char** argv) {
     else if (flag == "--repeat") a.repeat = to_int(flag, v);
     else if (flag == "--rss-every") a.rss_every = to_int(flag, v);
     else if (flag == "--size") {
-      auto x = v.find('x');
-      if (x == std::string::npos) throw dflow::Error("--size takes WIDTHxHEIGHT, as 640x480; got '" + v + "'");
-      a.width = to_int(flag, v.substr(0, x));
-      a.height = to_int(flag, v.substr(x + 1));
+      // parse_size's rule and words (dflow.data.sources), which the Python twin reads it by: digits x digits
+      const auto x = v.find('x');
+      const bool digits = x != std::string::npos && x > 0 && x + 1 < v.size() &&
+                          v.find_first_not_of("0123456789") == x &&
+                          v.find_first_not_of("0123456789", x + 1) == std::string::npos;
+      if (digits) a.width = to_int(flag, v.substr(0, x)), a.height = to_int(flag, v.substr(x + 1));
+      if (!digits || a.width < 1 || a.height < 1)
+        throw dflow::Error("--size must be WIDTHxHEIGHT of at least 1x1, e.g. 320x240; got '" + v + "'");
     } else {
       throw dflow::Error("no option " + flag + "\n" + kUsage);
     }
