@@ -328,6 +328,28 @@ def test_a_file_openvino_cannot_read_is_refused_by_name_on_both_sides(runtime, t
         assert str(in_segmenter.value) == str(in_lite.value) == said.removeprefix("dflow-stream: ")
 
 
+def test_a_missing_model_file_is_refused_in_dflow_streams_words_on_both_sides(runtime, tmp_path, capsys):
+    """dflow-stream, its twin, `Segmenter` and `lite.Model` say a missing export in one line; the
+    Segmenter (and so the twin) said it in other words."""
+    from dflow.deploy.lite import Model
+    from dflow.runtime import main as twin
+
+    build, _, _ = runtime
+    path = tmp_path / "none.xml"
+    want = f"{path} does not exist; write it with python -m dflow.export"
+    assert refused(build, path, tmp_path).strip() == f"dflow-stream: {want}"
+    with pytest.raises(SystemExit) as stopped:
+        twin(native.stream_command(build, path, tmp_path / "frames.raw", CAMERA, "rgb", twin=True)[4:])
+    assert stopped.value.code == 2 and capsys.readouterr().err.strip().splitlines()[-1] == f"dflow.runtime: {want}"
+    for engine in ("onnxruntime", "openvino"):
+        with pytest.raises(ExportError) as in_segmenter:
+            Segmenter.load(path, engine=engine)
+        assert str(in_segmenter.value) == want, engine
+    with pytest.raises(ExportError) as in_lite:
+        Model(path)
+    assert str(in_lite.value) == want
+
+
 def test_metadata_missing_an_entry_or_of_another_type_is_refused_in_dflow_streams_words(runtime, tmp_path, capsys):
     """An entry the runtimes read (mode, size, state, a state's shape; the threshold above) missing or
     not of its JSON type, or metadata that is not an object: dflow-stream names it in one line, and

@@ -37,7 +37,6 @@ from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
 from dflow.deploy.specs import is_overrides
-from dflow.errors import CheckpointError
 from dflow.models.base import SegmentationModel
 
 log = logging.getLogger(__name__)
@@ -151,10 +150,7 @@ class Segmenter:
     ) -> Segmenter:
         """A model written by `python -m dflow.export` (.onnx, or an OpenVINO .xml), run by
         ONNX Runtime or OpenVINO; its size, window, threshold and mode come from its metadata."""
-        path = Path(path).expanduser()
-        if not path.is_file():
-            raise CheckpointError(str(path), "does not exist; write a model with python -m dflow.export")
-        model = open_model(path, engine=engine, precision=precision or "fp32", threads=threads)
+        model = open_model(Path(path).expanduser(), engine=engine, precision=precision or "fp32", threads=threads)
         return cls.around(model, **kwargs)
 
     @classmethod
