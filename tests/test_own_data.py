@@ -394,6 +394,21 @@ def test_check_and_the_loader_agree_on_the_clips_sparse_labels_give(tmp_path, ca
             assert code == 0 and "No problems found." in printed, printed
 
 
+def test_a_root_labelled_in_data_label_dir_only_checks_and_trains_alike(tmp_path, capsys):
+    """data.label_dir names the label folder for the check and for training, which finds the root by its frames."""
+    root = one_per_split(tmp_path, 3)
+    for name in ("a", "b", "c"):
+        (root / name / "labels").rename(root / name / "masks")
+    overrides = ("data.label_dir=masks", "data.clip_len=2", "data.train_clip_len=null")
+    code, _, printed = data(capsys, "check", str(root), *overrides)
+    assert code == 0 and "No problems found." in printed
+    assert loader_error(root, "train", *overrides) is None
+    # without the override both look in labels/, and say so
+    code, result, _ = data(capsys, "check", str(root), *overrides[1:])
+    assert code == 1 and str(root / "a" / "labels") in result["sequences"][0]["problems"][0]
+    assert f"expected {root / 'a' / 'labels'}/<frame stem>.png" in loader_error(root, "train", *overrides[1:])
+
+
 def test_draft_labels_from_a_model_are_a_sequence_that_checks_clean(trained, tmp_path, capsys):
     base, ckpt, frame_paths = trained
     sequence = tmp_path / "root" / "seq1"

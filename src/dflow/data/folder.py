@@ -76,18 +76,19 @@ def list_frames(frames_dir: Path, suffixes: tuple[str, ...] = FRAME_SUFFIXES) ->
     return sorted(frames, key=lambda p: natural_key(p.stem))
 
 
-def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Sequence]:
-    """Every `<root>/<sequence>/frames` folder that holds frames, with its labels from `label_dir`."""
+def sequence_folders(root: str | Path) -> list[Path]:
+    """Every `<root>/<sequence>` folder whose frames/ holds frames, in natural order; its labels are not read."""
     root = Path(root)
     if not root.is_dir():
-        return {}
-    sequences: dict[str, Sequence] = {}
-    for seq_dir in sorted(root.iterdir(), key=lambda p: natural_key(p.name)):
-        if (seq_dir / "frames").is_dir():
-            sequence = _read_sequence(seq_dir, label_dir)
-            if sequence.frames:
-                sequences[sequence.name] = sequence
-    return sequences
+        return []
+    folders = sorted(root.iterdir(), key=lambda p: natural_key(p.name))
+    return [p for p in folders if (p / "frames").is_dir() and list_frames(p / "frames")]
+
+
+def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Sequence]:
+    """Every `<root>/<sequence>/frames` folder that holds frames, with its labels from `label_dir`."""
+    sequences = (_read_sequence(seq_dir, label_dir) for seq_dir in sequence_folders(root))
+    return {sequence.name: sequence for sequence in sequences}
 
 
 def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
@@ -426,7 +427,8 @@ class SPLFolder(ClipDataset):
 
     @staticmethod
     def holds_data(root: str | Path) -> bool:
-        return bool(root) and bool(find_sequences(root))
+        # the layout only: the labels are read from data.label_dir, which the data set is built with
+        return bool(root) and bool(sequence_folders(root))
 
     @staticmethod
     def synthesize(target: Path, **params) -> Path:
