@@ -409,6 +409,21 @@ def test_a_root_labelled_in_data_label_dir_only_checks_and_trains_alike(tmp_path
     assert f"expected {root / 'a' / 'labels'}/<frame stem>.png" in loader_error(root, "train", *overrides[1:])
 
 
+def test_stats_counts_the_training_clips_task_supervise_keeps(tmp_path, capsys):
+    """With sparse labels, `dflow data stats` counts the training clips as dflow.train keeps them."""
+    root = one_per_split(tmp_path, 10)
+    for i in set(range(10)) - {0, 5}:  # a is labelled on frames 0 and 5
+        (root / "a" / "labels" / f"{i:04d}.png").unlink()
+    # 4-frame windows end on frames 3, 5, 7 and 9 (clip_stride 2): those on 3, 5 and 7 hold a labelled
+    # frame (task.supervise=every, the default), the one on 5 alone ends on one (task.supervise=last)
+    overrides = ("data.clip_len=2", "data.train_clip_len=4", "data.clip_stride=2", *CHECKED_SIZE)
+    for supervise, clips in (("every", 3), ("last", 1)):
+        code, stats, _ = data(
+            capsys, "stats", "data=spl", f"data.root={root}", *overrides, f"task.supervise={supervise}"
+        )
+        assert code == 0 and stats["splits"]["train"]["clips"] == clips, supervise
+
+
 def test_draft_labels_from_a_model_are_a_sequence_that_checks_clean(trained, tmp_path, capsys):
     base, ckpt, frame_paths = trained
     sequence = tmp_path / "root" / "seq1"

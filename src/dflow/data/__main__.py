@@ -36,7 +36,12 @@ def data_config(overrides: list[str]) -> dict:
 
 
 def datamodule(overrides: list[str]) -> SegmentationDataModule:
-    return SegmentationDataModule(**data_config(overrides))
+    """The data module of the training run these overrides compose, its training clips as task.supervise
+    keeps them (training.plan sets it so): with sparse labels `every` keeps clips that `last` drops."""
+    composed = compose_or_explain("train", overrides)
+    module = SegmentationDataModule(**plain(composed.data))
+    module.train_masks = composed.task.supervise
+    return module
 
 
 def cmd_synth(args, overrides: list[str]) -> dict:
