@@ -175,3 +175,22 @@ def test_preview_refuses_its_out_before_it_loads_the_data(tmp_path, capsys):
         main(["preview", "--out", str(tmp_path / "file" / "p.png"), *data_args(tmp_path / "no_such_root")])
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert stopped.value.code == 2 and line.startswith(f"dflow.data preview: cannot write into {tmp_path / 'file'} (")
+
+
+def test_an_empty_root_is_refused_as_the_training_check_refuses_it(tmp_path, monkeypatch, capsys):
+    """`data.root=` (an unset $DATA, say) is refused by training's config check; `data stats` took the
+    synthetic set instead. Both now say the config check's line."""
+    from dflow.config import plain
+    from dflow.config.overrides import compose_or_explain
+    from dflow.data.__main__ import main
+    from dflow.errors import ConfigError
+    from dflow.training.validate import check_data
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError) as refused:
+        check_data(plain(compose_or_explain("train", ["data=spl", "data.root="]).data))
+    with pytest.raises(SystemExit) as stopped:
+        main(["stats", "data=spl", "data.root="])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and line == f"dflow.data stats: {refused.value}"
+    assert not (tmp_path / "cache").exists()

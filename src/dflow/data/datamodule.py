@@ -227,6 +227,7 @@ class SegmentationDataModule(L.LightningDataModule):
         check_arguments(
             SegmentationDataModule.__init__,
             "data.",
+            root=root,
             clip_len=clip_len,
             train_clip_len=train_clip_len,
             batch_size=batch_size,
