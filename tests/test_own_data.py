@@ -126,6 +126,27 @@ def test_import_and_the_loader_read_an_image_folder_in_one_order(tmp_path, capsy
     assert [g for g in imported if g != greys["extra.bmp"]] == loader
 
 
+def test_import_refuses_a_cut_off_jpeg_as_the_loader_refuses_it(tmp_path, capsys):
+    """OpenCV decodes a JPEG cut in half with grey rows and a warning; the loader refuses it as
+    truncated. Import took it as a whole frame; now it stops with the loader's line and writes nothing."""
+    from dflow.data.folder import read_rgb
+
+    (tmp_path / "camera").mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        assert cv2.imwrite(str(tmp_path / "camera" / f"{i}.jpg"), rng.integers(0, 255, (48, 64, 3), np.uint8))
+    cut = tmp_path / "camera" / "1.jpg"
+    cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
+    assert cv2.imread(str(cut)) is not None  # what import read it with
+    with pytest.raises(BadSampleError) as refused:
+        read_rgb(cut)
+    with pytest.raises(SystemExit) as stopped:
+        data_main(["import", str(tmp_path / "camera"), "--out", str(tmp_path / "root" / "m1")])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and line.endswith(str(refused.value)) and str(cut) in line
+    assert not (tmp_path / "root" / "m1").exists() or not any((tmp_path / "root" / "m1").rglob("*.png"))
+
+
 def test_draft_labels_are_for_the_frames_the_loader_reads(trained, tmp_path, capsys, monkeypatch):
     """predict --as-labels over a frames/ folder that also holds a .bmp: labels for the loader's
     frames only (a label without a frame would stop training), the .bmp named on stderr, and each

@@ -236,9 +236,14 @@ def _decode(path: Path, flags: int, what: str, formats: tuple[str, ...]) -> np.n
     return image
 
 
+def read_bgr(path: Path) -> np.ndarray:
+    """(H, W, 3) uint8 BGR, OpenCV's order, of a PNG or JPEG frame at the file's own size."""
+    return _decode(path, cv2.IMREAD_COLOR, "frame", ("PNG", "JPEG"))
+
+
 def read_rgb(path: Path) -> np.ndarray:
     """(H, W, 3) uint8 RGB at the file's own size."""
-    return cv2.cvtColor(_decode(path, cv2.IMREAD_COLOR, "frame", ("PNG", "JPEG")), cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(read_bgr(path), cv2.COLOR_BGR2RGB)
 
 
 def read_mask(path: Path) -> np.ndarray:

@@ -11,7 +11,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dflow.data.folder import list_frames
+from dflow.data.clips import BadSampleError
+from dflow.data.folder import FRAME_SUFFIXES, list_frames, read_bgr
 from dflow.errors import UserError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -50,6 +51,12 @@ def camera_index(source: str) -> int | None:
 
 def _images(images: list[Path]) -> Iterator[tuple[str, np.ndarray]]:
     for image in images:
+        if image.suffix.lower() in FRAME_SUFFIXES:  # as the loader reads them: a cut-off file is refused, not filled
+            try:
+                yield image.stem, read_bgr(image)
+            except BadSampleError as err:
+                raise SourceError(str(err)) from None
+            continue
         frame = cv2.imread(str(image), cv2.IMREAD_COLOR)
         if frame is None:
             raise SourceError(f"cannot decode image {image}; remove it or replace it with a readable file")
