@@ -55,7 +55,10 @@ def parse_metadata(text: str, path: str | Path) -> dict[str, Any]:
         ) from None
     if not isinstance(meta, dict):
         raise ExportError(f"{path}: its dflow metadata is not a JSON object; {again}")
-    no_entry = lambda key: ExportError(f"{path}: its dflow metadata has no valid '{key}' entry; {again}")  # noqa: E731
+
+    def no_entry(key: str) -> ExportError:
+        return ExportError(f"{path}: its dflow metadata has no valid '{key}' entry; {again}")
+
     # a JSON number for the threshold: bool is an int in Python, not in JSON
     for key, kind in {"mode": str, "size": list, "threshold": (int, float), "state": list}.items():
         if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):

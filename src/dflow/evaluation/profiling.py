@@ -117,7 +117,7 @@ def profile_model(
     try:
         if model.recurrent:
             result["ms_per_frame_window"] = statistics.median(frame_times(model, height, width, "window", **timing))
-        deployed = frame_times(model, height, width, "streaming", **timing)  # a one-frame forward without a state
+        deployed = frame_times(model, height, width, "streaming", **timing)  # a recurrent step, else a forward
         if model.recurrent:
             result["ms_per_frame_streaming"] = statistics.median(deployed)
         result["ms_per_frame"] = statistics.median(deployed)
