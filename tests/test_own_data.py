@@ -199,7 +199,9 @@ def test_draft_labels_stopped_part_way_leave_the_labels_as_they_were(tmp_path, c
         with pytest.raises(SystemExit) as stopped:
             predict_main(args + (["--overwrite"] if kept else []))
         last = capsys.readouterr().err.strip().splitlines()[-1]
-        assert stopped.value.code == 2 and last.startswith("dflow.predict: cannot decode image") and "000002" in last
+        assert stopped.value.code == 2 and last.startswith(
+            f"dflow.predict: cannot read frame {frames_dir / '000002.png'}"
+        )
         held = {p.name: p.read_bytes() for p in labels.iterdir()} if labels.exists() else {}
         assert held == kept and sorted(p.name for p in tmp_path.glob("seq/*")) == ["frames", "labels"][: 1 + bool(kept)]
     (frames_dir / "000002.png").unlink()  # the fix the error names; the next run takes it

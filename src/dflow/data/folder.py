@@ -77,18 +77,17 @@ def list_frames(frames_dir: Path, suffixes: tuple[str, ...] = FRAME_SUFFIXES) ->
 
 
 def sequence_folders(root: str | Path) -> list[Path]:
-    """Every `<root>/<sequence>` folder whose frames/ holds frames, in natural order; its labels are not read."""
+    """Every `<root>/<sequence>` folder that has a frames/ folder, in natural order."""
     root = Path(root)
     if not root.is_dir():
         return []
-    folders = sorted(root.iterdir(), key=lambda p: natural_key(p.name))
-    return [p for p in folders if (p / "frames").is_dir() and list_frames(p / "frames")]
+    return [p for p in sorted(root.iterdir(), key=lambda p: natural_key(p.name)) if (p / "frames").is_dir()]
 
 
 def find_sequences(root: str | Path, label_dir: str = "labels") -> dict[str, Sequence]:
     """Every `<root>/<sequence>/frames` folder that holds frames, with its labels from `label_dir`."""
     sequences = (_read_sequence(seq_dir, label_dir) for seq_dir in sequence_folders(root))
-    return {sequence.name: sequence for sequence in sequences}
+    return {sequence.name: sequence for sequence in sequences if sequence.frames}
 
 
 def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
@@ -433,7 +432,7 @@ class SPLFolder(ClipDataset):
     @staticmethod
     def holds_data(root: str | Path) -> bool:
         # the layout only: the labels are read from data.label_dir, which the data set is built with
-        return bool(root) and bool(sequence_folders(root))
+        return bool(root) and any(list_frames(folder / "frames") for folder in sequence_folders(root))
 
     @staticmethod
     def synthesize(target: Path, **params) -> Path:
