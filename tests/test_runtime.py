@@ -266,6 +266,20 @@ def refused(build, model, tmp_path, size=CAMERA, fmt="rgb", frames=None, **optio
     return done.stderr
 
 
+def refused_alike(build, path, tmp_path, capsys, want: str, engines=("onnxruntime", "openvino")) -> None:
+    """dflow-stream, its twin and `Segmenter` on each engine refuse `path` with the same line `want`."""
+    from dflow.runtime import main as twin
+
+    assert refused(build, path, tmp_path).strip() == f"dflow-stream: {want}"
+    with pytest.raises(SystemExit) as stopped:
+        twin(native.stream_command(build, path, tmp_path / "frames.raw", CAMERA, "rgb", twin=True)[4:])
+    assert stopped.value.code == 2 and capsys.readouterr().err.strip().splitlines()[-1] == f"dflow.runtime: {want}"
+    for engine in engines:
+        with pytest.raises(ExportError) as in_segmenter:
+            Segmenter.load(path, engine=engine)
+        assert str(in_segmenter.value) == want, engine
+
+
 def test_a_model_file_that_does_not_match_its_metadata_is_refused_by_name(runtime, tmp_path):
     build, models, base = runtime
     onnx_file = base / "dflow_cpu.onnx"
@@ -332,19 +346,11 @@ def test_a_missing_model_file_is_refused_in_dflow_streams_words_on_both_sides(ru
     """dflow-stream, its twin, `Segmenter` and `lite.Model` say a missing export in one line; the
     Segmenter (and so the twin) said it in other words."""
     from dflow.deploy.lite import Model
-    from dflow.runtime import main as twin
 
     build, _, _ = runtime
     path = tmp_path / "none.xml"
     want = f"{path} does not exist; write it with python -m dflow.export"
-    assert refused(build, path, tmp_path).strip() == f"dflow-stream: {want}"
-    with pytest.raises(SystemExit) as stopped:
-        twin(native.stream_command(build, path, tmp_path / "frames.raw", CAMERA, "rgb", twin=True)[4:])
-    assert stopped.value.code == 2 and capsys.readouterr().err.strip().splitlines()[-1] == f"dflow.runtime: {want}"
-    for engine in ("onnxruntime", "openvino"):
-        with pytest.raises(ExportError) as in_segmenter:
-            Segmenter.load(path, engine=engine)
-        assert str(in_segmenter.value) == want, engine
+    refused_alike(build, path, tmp_path, capsys, want)
     with pytest.raises(ExportError) as in_lite:
         Model(path)
     assert str(in_lite.value) == want
@@ -354,8 +360,6 @@ def test_metadata_missing_an_entry_or_of_another_type_is_refused_in_dflow_stream
     """An entry the runtimes read (mode, size, state, a state's shape; the threshold above) missing or
     not of its JSON type, or metadata that is not an object: dflow-stream names it in one line, and
     its twin and both Python engines in the same line (they stopped with a KeyError or AttributeError)."""
-    from dflow.runtime import main as twin
-
     build, _, base = runtime
     onnx_file = base / "dflow_cpu.onnx"
     meta = read_metadata(onnx_file)
@@ -367,22 +371,18 @@ def test_metadata_missing_an_entry_or_of_another_type_is_refused_in_dflow_stream
         "shape": {**meta, "state": [{**first, "shape": "1,20,12,16"}, *others]},
         "object": [meta],
     }
-    synthetic_camera(CAMERA, 1, "rgb").tofile(tmp_path / "frames.rgb")
     for name, changed in cases.items():
         path = tmp_path / f"{name}.onnx"
         path.write_bytes(onnx_file.read_bytes())
         write_metadata(path, changed)
         what = "is not a JSON object" if name == "object" else f"has no valid '{name}' entry"
-        want = f"{path}: its dflow metadata {what}; export the model again with python -m dflow.export"
-        said = refused(build, path, tmp_path).strip()
-        assert said == f"dflow-stream: {want}", name
-        with pytest.raises(SystemExit) as stopped:
-            twin(native.stream_command(build, path, tmp_path / "frames.rgb", CAMERA, "rgb", twin=True)[4:])
-        assert stopped.value.code == 2 and capsys.readouterr().err.strip().splitlines()[-1] == f"dflow.runtime: {want}"
-        for engine in ("onnxruntime", "openvino"):
-            with pytest.raises(ExportError) as refused_here:
-                Segmenter.load(path, engine=engine)
-            assert str(refused_here.value) == want, (name, engine)
+        refused_alike(
+            build,
+            path,
+            tmp_path,
+            capsys,
+            f"{path}: its dflow metadata {what}; export the model again with python -m dflow.export",
+        )
 
 
 def test_an_export_without_an_input_entry_streams_as_the_same_file_with_it(runtime, tmp_path):
