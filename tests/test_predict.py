@@ -319,3 +319,55 @@ def test_precision_takes_int8_as_dflow_stream_and_its_twin_do(tmp_path, monkeypa
     assert said["predict"].removeprefix("dflow.predict: ") == said["runtime"].removeprefix("dflow.runtime: ")
     assert "m.onnx is an fp32 export" in said["predict"]
     assert said["built"].startswith("dflow.predict: int8 runs an int8 file")
+
+
+def test_two_frames_of_one_stem_are_refused_as_the_loader_refuses_them(tmp_path, capsys):
+    """0001.png and 0001.jpg would take one mask (one label): predict refuses the folder in one line, as
+    training does, before it writes a label (it wrote one, then training refused the sequence)."""
+    from dflow.data.folder import find_sequences
+    from dflow.errors import DataError
+    from dflow.predict import main
+
+    frames = tmp_path / "seq" / "frames"
+    frames.mkdir(parents=True)
+    for name in ("0001.png", "0001.jpg", "0002.png"):
+        assert cv2.imwrite(str(frames / name), np.zeros((48, 64, 3), np.uint8))
+    with pytest.raises(DataError, match="share the stem '0001'"):
+        find_sequences(tmp_path)
+    with pytest.raises(SystemExit) as stopped:
+        main(["model=dflow cell=convmgu", str(frames), "--as-labels", "--size", "64x48", "--device", "cpu"])
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert stopped.value.code == 2 and last.startswith("dflow.predict: frames ") and "share the stem '0001'" in last
+    assert str(tmp_path / "seq" / "labels" / "0001.png") in last and not (tmp_path / "seq" / "labels").exists()
+
+
+def test_the_overlay_has_a_frame_for_every_frame_of_any_size(tmp_path):
+    """A folder of frames of two sizes: one overlay frame per mask, at the first frame's size (OpenCV's
+    writer dropped the frame of the other size without a word)."""
+    from dflow.predict import main
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, (width, height) in enumerate([(64, 48), (80, 60), (64, 48)]):
+        assert cv2.imwrite(str(frames / f"{i}.png"), np.zeros((height, width, 3), np.uint8))
+    out = tmp_path / "out"
+    assert (
+        main(
+            [
+                "model=dflow cell=convmgu",
+                str(frames),
+                "--out",
+                str(out),
+                "--overlay",
+                "--size",
+                "64x48",
+                "--device",
+                "cpu",
+            ]
+        )
+        == 0
+    )
+    capture, shown = cv2.VideoCapture(str(next(out.glob("overlay.*")))), []
+    while (read := capture.read())[0]:
+        shown.append(read[1].shape[:2])
+    assert len(list((out / "masks").iterdir())) == 3 and shown == [(48, 64)] * 3

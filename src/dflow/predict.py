@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dflow.data.folder import FRAME_SUFFIXES, list_frames
+from dflow.data.folder import FRAME_SUFFIXES, list_frames, refuse_shared_stems
 from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_source, parse_size
 from dflow.data.staging import staged_files
 from dflow.deploy.contract import PRECISIONS
@@ -91,14 +91,15 @@ def output_folders(args: argparse.Namespace) -> tuple[Path, Path]:
     return out, mask_dir
 
 
-def open_frames(args: argparse.Namespace):
+def open_frames(args: argparse.Namespace, mask_dir: Path):
     """open_source of the source; for draft labels from a folder only the loader's frames, listed
-    once, since a label without a frame it reads stops training; the others skipped in a one-line note."""
+    once, since a label without a frame it reads stops training; the others skipped in a one-line note.
+    Two images of a folder with one stem are refused, as the loader refuses them: both would take one mask."""
     folder = Path(args.source).expanduser()
-    if not (args.as_labels and folder.is_dir()):
+    if not folder.is_dir():
         return open_source(str(args.source))
     listed = list_frames(folder, IMAGE_SUFFIXES)
-    skipped = [p.name for p in listed if p.suffix.lower() not in FRAME_SUFFIXES]
+    skipped = [p.name for p in listed if p.suffix.lower() not in FRAME_SUFFIXES] if args.as_labels else []
     if skipped:
         shown = ", ".join(skipped[:5]) + (", ..." if len(skipped) > 5 else "")
         print(
@@ -106,7 +107,11 @@ def open_frames(args: argparse.Namespace):
             f"({shown}); save them as .png to label them",
             file=sys.stderr,
         )
-    return open_images(folder, [p for p in listed if p.suffix.lower() in FRAME_SUFFIXES], FRAME_SUFFIXES)
+    suffixes = FRAME_SUFFIXES if args.as_labels else IMAGE_SUFFIXES
+    images = [p for p in listed if p.suffix.lower() in suffixes]
+    if args.masks:  # each mask is named by its frame's stem, as the loader names its label
+        refuse_shared_stems(images, mask_dir, "mask")
+    return open_images(folder, images, suffixes)
 
 
 def predict(args: argparse.Namespace) -> dict:
@@ -118,8 +123,8 @@ def predict(args: argparse.Namespace) -> dict:
     out, mask_dir = output_folders(args)
     options = {"size": parse_size(args.size), "window": args.window, "mode": args.mode, "device": args.device}
     options.update(precision=args.precision, engine=args.engine, threads=args.threads, fold=args.fold)
+    frames, count, fps = open_frames(args, mask_dir)  # a folder is listed (and refused) before the model loads
     segmenter = Segmenter.load(args.checkpoint, colour_order="bgr", **options)
-    frames, count, fps = open_frames(args)
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
 
@@ -144,11 +149,12 @@ def predict(args: argparse.Namespace) -> dict:
                 if args.overlay:
                     if writer is None:
                         out.mkdir(parents=True, exist_ok=True)
-                        height, width = frame.shape[:2]
-                        writer, overlay_path, codec = overlay_writer(out, fps, (width, height))
+                        video_size = frame.shape[1::-1]
+                        writer, overlay_path, codec = overlay_writer(out, fps, video_size)
                     # the overlay tints in RGB (as dflow.eval's figures do); the writer takes BGR
-                    tinted = overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask)
-                    writer.write(cv2.cvtColor(tinted, cv2.COLOR_RGB2BGR))
+                    tinted = cv2.cvtColor(overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask), cv2.COLOR_RGB2BGR)
+                    # a frame of another size than the first is resized: OpenCV's writer drops it without a word
+                    writer.write(cv2.resize(tinted, video_size, interpolation=cv2.INTER_AREA))
                 n += 1
                 progress.advance(bar)
         except KeyboardInterrupt:  # Ctrl-C ends a camera's stream as --max-frames does: its masks are kept

@@ -112,14 +112,15 @@ def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
     return Sequence(seq_dir.name, tuple(frames), labels)
 
 
-def refuse_shared_stems(frames: list[Path], labels_dir: Path) -> None:
-    """DataError naming two frames of one sequence with the same stem, as both would take one label."""
+def refuse_shared_stems(frames: list[Path], labels_dir: Path, what: str = "label") -> None:
+    """DataError naming two frames of one sequence with the same stem, as both would take one label
+    (`what`: "mask" for dflow predict's masks, named alike)."""
     seen: dict[str, Path] = {}
     for frame in frames:
         first = seen.setdefault(frame.stem, frame)
         if first is not frame:
             raise DataError(
-                f"frames {first} and {frame} share the stem '{frame.stem}', so both would take the label "
+                f"frames {first} and {frame} share the stem '{frame.stem}', so both would take the {what} "
                 f"{labels_dir / frame.stem}.png; keep one of them"
             )
 
