@@ -351,22 +351,8 @@ def test_the_overlay_has_a_frame_for_every_frame_of_any_size(tmp_path):
     for i, (width, height) in enumerate([(64, 48), (80, 60), (64, 48)]):
         assert cv2.imwrite(str(frames / f"{i}.png"), np.zeros((height, width, 3), np.uint8))
     out = tmp_path / "out"
-    assert (
-        main(
-            [
-                "model=dflow cell=convmgu",
-                str(frames),
-                "--out",
-                str(out),
-                "--overlay",
-                "--size",
-                "64x48",
-                "--device",
-                "cpu",
-            ]
-        )
-        == 0
-    )
+    args = [str(frames), "--out", str(out), "--overlay", "--size", "64x48", "--device", "cpu"]
+    assert main(["model=dflow cell=convmgu", *args]) == 0
     capture, shown = cv2.VideoCapture(str(next(out.glob("overlay.*")))), []
     while (read := capture.read())[0]:
         shown.append(read[1].shape[:2])
