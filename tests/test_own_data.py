@@ -559,3 +559,20 @@ def test_check_and_the_loader_name_frames_smaller_than_the_model_the_contract_re
     assert "smaller than the model" not in caplog.text
     code, result, _ = data(capsys, "check", str(root), "data.width=16", "data.height=12", *overrides[2:])
     assert code == 0 and result["problems"] == 0
+
+
+def test_check_refuses_a_data_set_it_cannot_read_as_training_reads_it(tmp_path, capsys):
+    """`dflow data check` reads the SPL layout: a root of another data set (data=smd, or a data set
+    plugin's own layout) is refused in one line naming the command that loads it as training does."""
+    from dflow.data.smd import SMDVideos
+
+    root = tmp_path / "smd"
+    (root / "Videos").mkdir(parents=True)
+    (root / "HorizonGT").mkdir()
+    write_video(root / "Videos" / "MVI_0001_VIS_OB.avi", frames=2)
+    assert SMDVideos.holds_data(root)  # the root training would read with data=smd
+    with pytest.raises(SystemExit) as stopped:
+        data_main(["check", str(root), "data=smd", *CHECKED_SIZE])
+    err = capsys.readouterr().err.strip()
+    assert stopped.value.code == 2 and "\n" not in err, err
+    assert f"not data=smd's ({SMDVideos.layout})" in err and f"dflow data stats data=smd data.root={root}" in err

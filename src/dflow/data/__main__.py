@@ -22,6 +22,7 @@ from dflow.config.overrides import compose_or_explain
 from dflow.data.agreement import label_agreement
 from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
+from dflow.data.folder import SPLFolder
 from dflow.data.progress import StepProgress
 from dflow.data.staging import output_file
 from dflow.errors import ConfigError, DataError, at_least, user_errors
@@ -145,6 +146,13 @@ def cmd_check(args, overrides: list[str]) -> dict:
 
     composed = compose_or_explain("train", ["data=spl", f"data.root={args.root}", *overrides])
     cfg = plain(composed.data)
+    name, dataset = cfg["name"], DATASETS.get(cfg["name"])
+    if not issubclass(dataset, SPLFolder):  # check_root reads the SPL layout; training reads the data set's own
+        raise ConfigError(
+            "data.name",
+            f"dflow data check reads the SPL layout ({SPLFolder.layout}), not data={name}'s ({dataset.layout}); "
+            f"check it as training reads it: dflow data stats data={name} data.root={args.root}",
+        )
     keys = "label_dir width height clip_len train_clip_len val_fraction test_fraction split_seed clip_stride"
     keys += " train_label_every"
     # the training clips as dflow.train sets them up (training.plan)
