@@ -7,12 +7,13 @@ import pytest
 import torch
 from torch import nn
 
+from dflow.colour import ColourSpace
 from dflow.data.clips import ClipDataset
 from dflow.errors import USER_ERROR_EXIT, ConfigError, DataError, user_errors
 from dflow.models import DFlow, RecurrentModel, SegmentationModel
 from dflow.plugins import Plugin, PluginError
 from dflow.plugins.loading import _check_kinds
-from dflow.registry import DATASETS, MODELS, REGISTRIES
+from dflow.registry import COLOURS, DATASETS, MODELS, REGISTRIES
 
 
 def test_every_registered_model_and_data_set_declares_its_contract():
@@ -79,6 +80,27 @@ def test_a_plugin_data_set_without_the_contract_is_refused():
 
     message = refused("dataset", Frames)
     assert "data set 'contract_probe'" in message and "dflow.data.clips.ClipDataset" in message
+
+
+def test_a_plugin_colour_space_that_is_not_a_colour_space_class_is_refused():
+    """A colour space subclasses ColourSpace, whose `channels` the model's first layer reads: a plain
+    module was loaded, then stopped training with an AttributeError."""
+
+    class BGR(nn.Module):
+        def forward(self, rgb):
+            return rgb.flip(-3)
+
+    snapshot = COLOURS.snapshot()
+    try:  # the training side: a D-Flow sizes its first layer by its colour's channels
+        COLOURS.register("contract_probe", BGR, origin="local plugin probe")
+        with pytest.raises(AttributeError, match="channels"):
+            DFlow(colours=("contract_probe",), hidden_channels=(4,))
+    finally:
+        COLOURS.restore(snapshot)
+    for obj in (BGR, lambda: BGR()):
+        message = refused("colour", obj)
+        assert "colour 'contract_probe'" in message and "subclasses dflow.colour.ColourSpace" in message
+    assert all(issubclass(COLOURS.get(name), ColourSpace) for name in COLOURS.names())
 
 
 def test_a_state_of_another_model_is_refused_not_cut():

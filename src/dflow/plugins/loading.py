@@ -135,6 +135,7 @@ def _register_entry(registry: Registry, group: str, name: str, value: str, load:
 
 def _check_kinds(plugin: Plugin) -> None:
     from dflow.cells.base import RecurrentCell
+    from dflow.colour import ColourSpace
     from dflow.data.clips import ClipDataset
     from dflow.models.base import SegmentationModel
 
@@ -148,6 +149,11 @@ def _check_kinds(plugin: Plugin) -> None:
             raise PluginError(
                 f"model '{name}' ({what}) must be a class that subclasses dflow.models.SegmentationModel "
                 "(or RecurrentModel for a model with a state), which declares the model contract"
+            )
+        if kind == "colour" and not (inspect.isclass(obj) and issubclass(obj, ColourSpace)):
+            raise PluginError(
+                f"colour '{name}' ({what}) must be a class that subclasses dflow.colour.ColourSpace, "
+                "which declares the channels a model's first layer reads"
             )
         if kind == "dataset" and not (inspect.isclass(obj) and issubclass(obj, ClipDataset)):
             raise PluginError(
