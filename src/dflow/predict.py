@@ -153,8 +153,9 @@ def predict(args: argparse.Namespace) -> dict:
                         writer, overlay_path, codec = overlay_writer(out, fps, video_size)
                     # the overlay tints in RGB (as dflow.eval's figures do); the writer takes BGR
                     tinted = cv2.cvtColor(overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask), cv2.COLOR_RGB2BGR)
-                    # a frame of another size than the first is resized: OpenCV's writer drops it without a word
-                    writer.write(cv2.resize(tinted, video_size, interpolation=cv2.INTER_AREA))
+                    if tinted.shape[1::-1] != video_size:  # OpenCV's writer drops a frame of another size silently
+                        tinted = cv2.resize(tinted, video_size, interpolation=cv2.INTER_AREA)
+                    writer.write(tinted)
                 n += 1
                 progress.advance(bar)
         except KeyboardInterrupt:  # Ctrl-C ends a camera's stream as --max-frames does: its masks are kept
