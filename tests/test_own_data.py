@@ -432,6 +432,16 @@ def test_a_root_labelled_in_data_label_dir_only_checks_and_trains_alike(tmp_path
     assert f"expected {root / 'a' / 'labels'}/<frame stem>.png" in loader_error(root, "train", *overrides[1:])
 
 
+def test_check_takes_the_declared_default_of_a_key_the_data_config_leaves_out(tmp_path, capsys):
+    """A data set plugin's config (an SPLFolder subclass) may leave out keys that training takes from
+    the classes' defaults: the check takes the same ones (it stopped with a KeyError traceback)."""
+    root = one_per_split(tmp_path, 3)
+    overrides = ("data.clip_len=2", "data.train_clip_len=null", "~data.label_dir", "~data.train_batches")
+    assert loader_error(root, "train", *overrides) is None
+    code, _, printed = data(capsys, "check", str(root), *overrides)
+    assert code == 0 and "No problems found." in printed, printed
+
+
 def test_stats_counts_the_training_clips_task_supervise_keeps(tmp_path, capsys):
     """With sparse labels, `dflow data stats` counts the training clips as dflow.train keeps them."""
     root = one_per_split(tmp_path, 10)

@@ -8,6 +8,7 @@ training config, so a data set is chosen and configured exactly as for `python -
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import sys
 import time
@@ -155,6 +156,9 @@ def cmd_check(args, overrides: list[str]) -> dict:
         )
     keys = "label_dir width height clip_len train_clip_len val_fraction test_fraction split_seed clip_stride"
     keys += " train_label_every"
+    # a key the config leaves out (a data set plugin's) takes the default the classes training builds declare
+    declared = (inspect.signature(target).parameters.items() for target in (dataset, SegmentationDataModule))
+    cfg = {**{k: p.default for params in declared for k, p in params}, **cfg}
     # the training clips as dflow.train sets them up (training.plan)
     streams = cfg["train_batches"] == "streams"
     reports, root_problems = check_root(
