@@ -286,7 +286,12 @@ def broken(tmp_path_factory):
     write(base / "noheader" / "conf" / "cell" / "nohead.yaml", "name: nohead\n")
     write(base / "badyaml" / "conf" / "loss" / "weird.yaml", "name: [unclosed\n")
     write(base / "taken" / "yaml.py", "raise RuntimeError('never imported')\n")
-    folders = [base / n for n in ("importfail", "clash", "good", "twin", "noheader", "badyaml", "taken")]
+    # a colour space that is not a ColourSpace, and the model config that names it
+    write(
+        base / "badcolour" / "badcolour.py", "from dflow.registry import COLOURS\n\nCOLOURS.register('bgr', object)\n"
+    )
+    write(base / "badcolour" / "conf" / "model" / "bgr_model.yaml", "name: dflow\ncolours: [rgb, bgr]\n")
+    folders = [base / n for n in ("importfail", "clash", "good", "twin", "noheader", "badyaml", "taken", "badcolour")]
     env = with_plugins(*folders, base / "does_not_exist")
     info, result = listing(base, env)
     return base, env, info, result
@@ -368,6 +373,20 @@ def test_config_of_a_plugin_that_failed_says_why(broken):
     assert "Traceback" not in result.stderr
     assert [line for line in result.stderr.splitlines() if "importfail" in line] == [last]  # said once
     assert not list((base / "failing").rglob("*.ckpt"))  # it stopped before any work
+
+
+def test_a_model_config_naming_a_refused_colour_space_is_named_with_the_reason(broken):
+    """A colour space is named by a model config: its line names that file and the plugin's reason,
+    as a cell's names its config (it named the plugin only)."""
+    base, env, info, _ = broken
+    smoke = [o for o in SMOKE if not o.startswith("model=")]
+    result = run("dflow.train", "model=bgr_model", *smoke, *paths_under(base / "colouring"), cwd=base, env=env)
+    assert result.returncode != 0
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("dflow.train: colour 'bgr' is not registered; config model=bgr_model"), last
+    assert str(base / "badcolour" / "conf" / "model" / "bgr_model.yaml") in last
+    assert "plugin badcolour" in last and by_name(info, "badcolour")["error"] in last
+    assert "Traceback" not in result.stderr and not (base / "colouring" / "logs").exists()
 
 
 def test_config_of_a_refused_plugin_naming_a_built_in_is_refused_not_run_as_the_built_in(broken):

@@ -34,7 +34,7 @@ def check_names(cfg: Any) -> None:
     cell = model.get("cell") or {}
     if cell.get("name"):
         wanted.append((CELLS, cell.get("name"), "cell"))
-    wanted += [(COLOURS, colour, "colour") for colour in (model.get("colours") or [])]
+    wanted += [(COLOURS, colour, "model") for colour in (model.get("colours") or [])]  # the model config names it
     loss = cfg.get("loss") or {}
     if loss.get("name"):
         wanted.append((LOSSES, loss["name"], "loss"))
@@ -44,11 +44,12 @@ def check_names(cfg: Any) -> None:
     for registry, name, group in wanted:
         if name is None or name in registry.held():
             continue
-        option = _choices().get(group) or (str(name) if group != "colour" else None)
+        option = _choices().get(group) or (str(name) if registry is not COLOURS else None)
         path = find_config(group, option) if option is not None else None
         message = f"{registry.kind} '{name}' is not registered"
+        config = (yaml.safe_load(path.read_text()) or {}) if path is not None else {}
         # blame the chosen config only when it is the one that names this item
-        if path is not None and (yaml.safe_load(path.read_text()) or {}).get("name") == name:
+        if name == config.get("name") or (registry is COLOURS and name in (config.get("colours") or [])):
             where, plugin = config_source(group, option)
             message += f"; config {group}={option} ({where}) names it"
             if plugin is not None and plugin.status == "failed":
