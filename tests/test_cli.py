@@ -126,6 +126,20 @@ def test_bench_and_runtime_bench_read_a_threads_list_alike(capsys):
     assert threads("runtime", "bench", "--threads=2,-1,0") == [2, 0]
 
 
+def test_a_threads_list_that_starts_with_a_negative_count_is_read_without_an_equals_sign(monkeypatch, capsys):
+    """`--threads -3,1` is `--threads=-3,1`: argparse took `-3,1` for an option ("expected one argument")."""
+    import dflow.runtime
+    from dflow.bench import main as bench
+
+    read = []
+    monkeypatch.setattr(dflow.runtime, "measured", lambda args: read.append(args.threads))
+    assert dflow.runtime.main(["bench", "--threads", "-3,1"]) == 0 and read == [[0, 1]]
+    with pytest.raises(SystemExit) as stopped:  # dflow bench's counts are 1 or more: its own line says so
+        bench(["--threads", "-3,1"])
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert stopped.value.code == 2 and "argument --threads: -3: give thread counts" in line, line
+
+
 @pytest.mark.parametrize("command", ["predict", "bench"])
 def test_predict_and_bench_read_device_alike(command, monkeypatch, capsys):
     """`--device` of `dflow predict` and `dflow bench`: cpu or cuda (bench's choices), and cuda where no

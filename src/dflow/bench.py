@@ -40,7 +40,15 @@ from dflow.evaluation.benchmark import (
     race,
     time_rounds,
 )
-from dflow.evaluation.cpu import CPU_CLASSES, check_cap, describe_class, device_flag, emulated_env, thread_counts
+from dflow.evaluation.cpu import (
+    CPU_CLASSES,
+    check_cap,
+    describe_class,
+    device_flag,
+    emulated_env,
+    thread_counts,
+    thread_values_joined,
+)
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, time_calls
 from dflow.models.base import SegmentationModel
 from dflow.output.tables import markdown_table
@@ -424,6 +432,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = thread_values_joined(sys.argv[1:] if argv is None else argv)
     args = parser().parse_args(argv)
     wanted = "SSE" if args.profile == "robot" else args.cpu_class
     if args.profile == "robot" and args.cpu_class not in (None, "SSE"):
@@ -436,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
             except ValueError as err:
                 raise BenchError(f"--cpu-class {wanted}: {err}") from None
             if os.environ.get(CAPPED_MARK) != wanted:
-                restart_capped(wanted, list(sys.argv[1:] if argv is None else argv))
+                restart_capped(wanted, argv)
         if args.frames * args.rounds < 2:
             raise BenchError("--frames x --rounds must be at least 2 frames to give a median and a p90")
         out = output_file(Path(args.out), BenchError)

@@ -38,7 +38,7 @@ from dflow.deploy.native import (
 )
 from dflow.deploy.specs import split_models
 from dflow.errors import at_least, listed, user_errors
-from dflow.evaluation.cpu import CPU_CLASSES, thread_counts
+from dflow.evaluation.cpu import CPU_CLASSES, thread_counts, thread_values_joined
 from dflow.evaluation.profiling import p90
 from dflow.output.tables import markdown_table
 
@@ -299,7 +299,7 @@ def measured(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    args = parser().parse_args(thread_values_joined(sys.argv[1:] if argv is None else argv))
     with user_errors("runtime"):
         if args.command == "config":
             show_config(args)

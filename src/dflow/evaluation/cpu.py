@@ -150,6 +150,16 @@ def thread_counts(runtime_choice: bool = False):
     return parse
 
 
+def thread_values_joined(argv: list[str]) -> list[str]:
+    """argv with `--threads -3,1` as `--threads=-3,1`: argparse takes a value that starts with '-' and
+    is not one number for an option, and stopped with "expected one argument"."""
+    joined = list(argv)
+    for i in range(len(joined) - 2, -1, -1):
+        if joined[i] == "--threads" and joined[i + 1][:1] == "-" and joined[i + 1][1:2].isdigit():
+            joined[i : i + 2] = [f"--threads={joined[i + 1]}"]
+    return joined
+
+
 def emulated_env(cpu: str, base: dict[str, str] | None = None) -> dict[str, str]:
     """The environment of a process capped at class `cpu` (one of CPU_CLASSES; AMX-bf16: uncapped)."""
     if cpu not in CPU_CLASSES:
