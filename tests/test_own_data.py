@@ -90,11 +90,13 @@ def test_import_overwrites_nothing_and_names_a_source_it_cannot_read(tmp_path, c
 
 def test_a_size_without_a_pixel_is_refused_in_one_line(tmp_path, capsys):
     write_video(tmp_path / "match.avi", frames=2)
-    for size in ("0x24", "32x0"):  # OpenCV's resize reads a zero side as "scale by a factor", none given
+    # OpenCV's resize reads a zero side as "scale by a factor", none given; a side past an int the C++ runtime refuses
+    for size in ("0x24", "32x0", "2147483648x24"):
         with pytest.raises(SystemExit) as stopped:
             data_main(["import", str(tmp_path / "match.avi"), "--out", str(tmp_path / "m1"), "--size", size])
         err = capsys.readouterr().err.strip()
-        assert stopped.value.code == 2 and f"at least 1x1, e.g. 320x240; got '{size}'" in err and "\n" not in err
+        said = f"at least 1x1 and at most 2147483647 a side, e.g. 320x240; got '{size}'"
+        assert stopped.value.code == 2 and said in err and "\n" not in err
     assert not (tmp_path / "m1").exists()
 
 

@@ -147,6 +147,7 @@ def test_the_python_twin_takes_the_state_flags_and_refuses_what_the_runtime_refu
         "int8_of_an_fp32_file": (model, raw, CAMERA, {"precision": "int8"}),
         "signed_size": (model, raw, ("+128", 96), {}),  # parse_size's rule: digits x digits, each at least 1
         "zero_size": (model, raw, (0, 96), {}),
+        "side_past_an_int": (model, raw, (2**31, 96), {}),  # one bound: dflow-stream reads a side into an int
     }
     for name, (path, frames_in, size, options) in cases.items():
         command = native.stream_command(build, path, frames_in, size, "yuyv", **options)

@@ -80,9 +80,14 @@ Args parse(int argc, char** argv) {
       const bool digits = x != std::string::npos && x > 0 && x + 1 < v.size() &&
                           v.find_first_not_of("0123456789") == x &&
                           v.find_first_not_of("0123456789", x + 1) == std::string::npos;
-      if (digits) a.width = to_int(flag, v.substr(0, x)), a.height = to_int(flag, v.substr(x + 1));
+      try {
+        if (digits) a.width = to_int(flag, v.substr(0, x)), a.height = to_int(flag, v.substr(x + 1));
+      } catch (const dflow::Error&) {  // a side past an int: parse_size's bound, in its words
+        a.width = 0;
+      }
       if (!digits || a.width < 1 || a.height < 1)
-        throw dflow::Error("--size must be WIDTHxHEIGHT of at least 1x1, e.g. 320x240; got '" + v + "'");
+        throw dflow::Error("--size must be WIDTHxHEIGHT of at least 1x1 and at most 2147483647 a side, " +
+                           std::string("e.g. 320x240; got '") + v + "'");
     } else {
       throw dflow::Error("no option " + flag + "\n" + kUsage);
     }

@@ -82,11 +82,16 @@ def _capture(capture: cv2.VideoCapture, what: str):
     return frames(), (count if count > 0 else None), float(fps)
 
 
+SIDE_MAX = 2**31 - 1  # the C++ runtime reads a side into an int (dflow_stream.cpp)
+
+
 def parse_size(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
     match = re.fullmatch(r"(\d+)x(\d+)", text)
     size = (int(match.group(1)), int(match.group(2))) if match else (0, 0)
-    if min(size) < 1:
-        raise SourceError(f"--size must be WIDTHxHEIGHT of at least 1x1, e.g. 320x240; got {text!r}")
+    if min(size) < 1 or max(size) > SIDE_MAX:
+        raise SourceError(
+            f"--size must be WIDTHxHEIGHT of at least 1x1 and at most {SIDE_MAX} a side, e.g. 320x240; got {text!r}"
+        )
     return size
