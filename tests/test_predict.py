@@ -211,6 +211,35 @@ def test_ctrl_c_ends_a_camera_stream_with_its_masks_kept(tmp_path, monkeypatch):
     assert not [p for p in video.rglob("*")]
 
 
+def test_a_camera_opens_after_the_model_loads_and_a_folder_is_checked_before(tmp_path, monkeypatch):
+    """A camera buffers frames from the moment it opens: opened before the model loaded, its first
+    frames were seconds old. A folder is still listed (its stems refused) before the model loads."""
+    import dflow.predict
+
+    monkeypatch.chdir(tmp_path)
+    from dflow.deploy.segmenter import Segmenter as Loaded
+
+    order = []
+    load = Loaded.load.__func__
+    monkeypatch.setattr(Loaded, "load", classmethod(lambda cls, *a, **k: order.append("model") or load(cls, *a, **k)))
+
+    def camera(*_):
+        order.append("camera")
+        return iter([("frame000000", np.zeros((48, 64, 3), np.uint8))]), None, 30.0
+
+    monkeypatch.setattr(dflow.predict, "open_source", camera)
+    untrained = ["model=dflow cell=convmgu", "--size", "64x48", "--device", "cpu"]
+    assert dflow.predict.main([untrained[0], "0", "--out", str(tmp_path / "out"), *untrained[1:]]) == 0
+    assert order == ["model", "camera"]
+    order.clear()
+    (tmp_path / "frames").mkdir()
+    for name in ("0001.png", "0001.jpg"):
+        assert cv2.imwrite(str(tmp_path / "frames" / name), np.zeros((48, 64, 3), np.uint8))
+    with pytest.raises(SystemExit):
+        dflow.predict.main([untrained[0], str(tmp_path / "frames"), *untrained[1:]])
+    assert order == []
+
+
 def test_the_overlay_draws_on_a_frame_of_any_memory_layout():
     """A validation frame is a (3, H, W) tensor permuted to (H, W, 3): a strided array OpenCV cannot
     draw into (a loader with workers hands such frames to the TensorBoard images). The overlay

@@ -123,8 +123,11 @@ def predict(args: argparse.Namespace) -> dict:
     out, mask_dir = output_folders(args)
     options = {"size": parse_size(args.size), "window": args.window, "mode": args.mode, "device": args.device}
     options.update(precision=args.precision, engine=args.engine, threads=args.threads, fold=args.fold)
-    frames, count, fps = open_frames(args, mask_dir)  # a folder is listed (and refused) before the model loads
+    # a folder or video is checked before the model loads; a camera opens after it, so its first frames are not stale
+    camera = camera_index(str(args.source)) is not None
+    opened = None if camera else open_frames(args, mask_dir)
     segmenter = Segmenter.load(args.checkpoint, colour_order="bgr", **options)
+    frames, count, fps = opened or open_frames(args, mask_dir)
     if args.max_frames is not None:
         count = min(count or args.max_frames, args.max_frames)
 
@@ -159,7 +162,7 @@ def predict(args: argparse.Namespace) -> dict:
                 n += 1
                 progress.advance(bar)
         except KeyboardInterrupt:  # Ctrl-C ends a camera's stream as --max-frames does: its masks are kept
-            if camera_index(str(args.source)) is None:
+            if not camera:
                 raise  # a file or folder has an end: stopped before it, nothing is written
         if n == 0:
             raise PredictError(f"{args.source} gave no frames")
