@@ -158,7 +158,7 @@ def cmd_check(args, overrides: list[str]) -> dict:
     keys += " train_label_every"
     # a key the config leaves out (a data set plugin's) takes the default the classes training builds declare
     declared = (inspect.signature(target).parameters.items() for target in (dataset, SegmentationDataModule))
-    cfg = {**{k: p.default for params in declared for k, p in params}, **cfg}
+    cfg = {**{k: p.default for params in declared for k, p in params if p.default is not p.empty}, **cfg}
     # the training clips as dflow.train sets them up (training.plan)
     streams = cfg["train_batches"] == "streams"
     reports, root_problems = check_root(
