@@ -3,6 +3,7 @@ a checkpoint is never written with non-finite weights."""
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 
@@ -62,6 +63,8 @@ def test_skip_drops_the_bad_batch_and_training_goes_on(tmp_path):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["train/skipped_steps"] == 1.0
     assert math.isfinite(metrics["train/loss_epoch"])  # the skipped batch's NaN is not averaged in
+    with (run / "history.csv").open() as handle:  # each epoch's row: the count at its own end
+        assert [row["train/skipped_steps"] for row in csv.DictReader(handle)] == ["0.0", "1.0"]
     last = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     assert last["global_step"] == 8 and all(torch.isfinite(v).all() for v in last["state_dict"].values())
 

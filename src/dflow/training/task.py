@@ -324,6 +324,11 @@ class SegmentationTask(L.LightningModule):
             # trainer.check_val_every_n_epoch skips epochs; the last is validated all the same (Lightning
             # checks after this hook), so that the trained weights are always a candidate for the best checkpoint
             trainer.check_val_every_n_epoch = 1
+        if self.on_nonfinite == "skip":
+            # logged per batch (the epoch's max is its count at the end): history.csv's row is written before
+            # on_train_epoch_end, where it showed the epoch before's count
+            count = float(self.skipped_steps)
+            self.log("train/skipped_steps", count, on_step=False, on_epoch=True, reduce_fx="max", batch_size=1)
 
     def on_train_epoch_start(self) -> None:
         self._epoch_skipped = 0
@@ -334,7 +339,6 @@ class SegmentationTask(L.LightningModule):
 
     def on_train_epoch_end(self) -> None:
         if self.on_nonfinite == "skip":
-            self.log("train/skipped_steps", float(self.skipped_steps), on_epoch=True, reduce_fx="max")
             batches = self.trainer.num_training_batches
             if self._epoch_skipped and self._epoch_skipped >= batches:
                 raise NonFiniteLossError(
