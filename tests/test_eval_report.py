@@ -384,6 +384,23 @@ def test_report_groups_runs_named_one_by_one_that_differ_only_in_seed_and_run_na
     assert "| model=dflow_small | 2 | 0.820 ± 0.028 |" in (tmp_path / "runs" / "report.md").read_text()
 
 
+def test_report_groups_runs_whose_overrides_were_typed_in_another_order(tmp_path):
+    """`model=dflow_small loss=focal seed=1` and `loss=focal model=dflow_small seed=2` differ only in
+    their seed: one group, labelled by the first run's overrides."""
+    from dflow.report import report
+
+    for i, overrides in enumerate(
+        [["model=dflow_small", "loss=focal", "seed=1"], ["loss=focal", "model=dflow_small", "seed=2"]]
+    ):
+        run = tmp_path / "runs" / str(i)
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+        (run / "metrics.json").write_text(json.dumps({"test/dice_stream": 0.80 + 0.04 * i}))
+    result = report(tmp_path / "runs")
+    assert [(g["label"], g["n"]) for g in result["groups"]] == [("model=dflow_small loss=focal", 2)]
+    assert result["groups"][0]["test_dice_stream"]["mean"] == pytest.approx(0.82)
+
+
 def test_report_marks_a_dead_run_and_the_group_it_belongs_to(tmp_path):
     """A run whose metrics.json holds dflow.train's `degenerate` verdict: its row says why, the
     column appears only then, and its group's label counts it."""

@@ -83,13 +83,15 @@ def group_names(keys: list[tuple[str, tuple[str, ...]]]) -> dict[tuple[str, tupl
 def group_rows(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> list[dict[str, Any]]:
     """Runs grouped by `group_label` and `recipe`, in order of first appearance: for each group its
     name (`group_names`), runs, n, and every measured column as {"mean", "std" (sample, None for one run), "n"}."""
-    groups: dict[tuple[str, tuple[str, ...]], list[dict[str, Any]]] = {}
+    groups: dict[tuple[tuple[str, ...], tuple[str, ...]], list[dict[str, Any]]] = {}
     for row in rows:
-        groups.setdefault((group_label(row), recipe(row)), []).append(row)
-    names = group_names(list(groups))
+        # a label made of the overrides has them in the order they were typed: any order is one recipe
+        groups.setdefault((tuple(sorted(group_label(row).split())), recipe(row)), []).append(row)
+    keys = [(group_label(members[0]), overrides) for (_, overrides), members in groups.items()]
+    names = group_names(keys)
     found = []
-    for group, members in groups.items():
-        entry: dict[str, Any] = {"label": names[group], "runs": [m["run"] for m in members], "n": len(members)}
+    for key, members in zip(keys, groups.values(), strict=True):
+        entry: dict[str, Any] = {"label": names[key], "runs": [m["run"] for m in members], "n": len(members)}
         entry["dead"] = sum(1 for m in members if m.get("degenerate"))
         for key, _, _ in columns:
             if key in SETTINGS:
