@@ -90,8 +90,8 @@ def group_rows(rows: list[dict[str, Any]], columns: tuple = COLUMNS) -> list[dic
     keys = [(group_label(members[0]), overrides) for (_, overrides), members in groups.items()]
     names = group_names(keys)
     found = []
-    for key, members in zip(keys, groups.values(), strict=True):
-        entry: dict[str, Any] = {"label": names[key], "runs": [m["run"] for m in members], "n": len(members)}
+    for group, members in zip(keys, groups.values(), strict=True):
+        entry: dict[str, Any] = {"label": names[group], "runs": [m["run"] for m in members], "n": len(members)}
         entry["dead"] = sum(1 for m in members if m.get("degenerate"))
         for key, _, _ in columns:
             if key in SETTINGS:
