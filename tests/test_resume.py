@@ -216,6 +216,15 @@ def test_a_checkpoint_of_another_model_is_refused(uninterrupted):
     assert "model.hidden_channels=[20, 20]" in line  # what the checkpoint's model has
 
 
+def test_a_checkpoint_of_another_loss_is_refused(uninterrupted):
+    """A sweep restarted with other values (loss=bce,focal, then loss=bce,dice) would resume one
+    loss's job from another's checkpoint and report its figures: refused in one line."""
+    base, _, _ = uninterrupted
+    other = checkpoints(base, "full") / "last.ckpt"
+    line = one_line_error(run(base, "other_loss", "loss=focal", f"ckpt_path={other}"))
+    assert line.startswith(f"dflow.train: {other}: was written by a run with loss=bce, not loss=focal;")
+
+
 def test_a_missing_checkpoint_is_named(tmp_path):
     line = one_line_error(run(tmp_path, "missing", f"ckpt_path={tmp_path / 'nope.ckpt'}"))
     assert line.startswith(f"dflow.train: ckpt_path: {tmp_path / 'nope.ckpt'} does not exist")

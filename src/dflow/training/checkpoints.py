@@ -75,11 +75,20 @@ def resolve_resume(ckpt_path: str | None, checkpoint_dir: Path) -> Path | None:
     return path
 
 
-def check_resume(path: Path, model: dict[str, Any]) -> dict[str, Any]:
-    """The checkpoint at `path` if it can resume a run of `model` (the run's model config):
-    readable, written by the same model, with finite weights. Needs no built model, so dflow.train
-    calls it before the training stack is imported; `check_fit` then compares the weights' shapes."""
+def check_resume(path: Path, model: dict[str, Any], loss: str | None = None) -> dict[str, Any]:
+    """The checkpoint at `path` if it can resume a run of `model` (the run's model config) trained
+    with the loss named `loss`: readable, written by the same model and loss, with finite weights.
+    Needs no built model, so dflow.train calls it before the training stack is imported;
+    `check_fit` then compares the weights' shapes."""
     checkpoint = read_checkpoint(path)
+    saved_loss = (checkpoint["hyper_parameters"].get("loss") or {}).get("name")
+    if loss is not None and saved_loss not in (None, loss):
+        # a sweep's restart with other values finds the checkpoints of other jobs under its job numbers
+        raise CheckpointError(
+            str(path),
+            f"was written by a run with loss={saved_loss}, not loss={loss}; resume with loss={saved_loss}, "
+            "or start a new run (another run_name; a sweep's jobs are numbered in the order of its values)",
+        )
     saved_model = checkpoint["hyper_parameters"].get("model")
     if saved_model != model:
         saved, asked = saved_model or {}, model or {}
