@@ -76,6 +76,8 @@ def test_in_a_sweep_a_diverged_job_is_logged_and_the_others_go_on(tmp_path):
     logs = [(job / "train.log").read_text() for job in jobs if job.is_dir() and (job / "train.log").exists()]
     assert len(logs) == 2  # the second job ran after the first one stopped
     assert all("dflow.train: the training loss was not finite (loss nan) at step 6" in log for log in logs)
+    # ckpt_path=last finds a job's checkpoints only through the sweep's command: run_name alone names runs/<name>
+    assert all("resume with the sweep's command (-m) and run_name=badloss ckpt_path=last," in log for log in logs)
 
 
 def clips(n: int, frames: int = 2, size: int = 16):

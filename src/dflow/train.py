@@ -33,7 +33,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     from dflow.training.plan import plan_run
 
     plan = plan_run(cfg)
-    fit(plan, str(cfg.run_name))
+    fit(plan, restart(cfg))
     written = Path(cfg.paths.output_dir) / "metrics.json"
     # a finished run restarted (a sweep's restart) trains and logs nothing: the figures it recorded stand
     rerun = plan.resume is not None and not plan.trainer.callback_metrics and written.is_file()
@@ -60,8 +60,19 @@ def check(cfg: DictConfig) -> None:
     check_names(cfg)  # a name no plugin provides fails here
 
 
-def fit(plan, run_name: str) -> None:
+def restart(cfg: DictConfig) -> str:
+    """The overrides that resume this run from its last checkpoint: ckpt_path=last looks in the folder
+    run_name names, for a sweep's job the sweep's folder (whose name a job's own run_name need not be)."""
     from dflow.training.checkpoints import LAST
+
+    if in_multirun():
+        from hydra.core.hydra_config import HydraConfig
+
+        return f"the sweep's command (-m) and run_name={Path(HydraConfig.get().sweep.dir).name} ckpt_path={LAST}"
+    return f"run_name={cfg.run_name} ckpt_path={LAST}"
+
+
+def fit(plan, restart: str) -> None:
     from dflow.training.task import NonFiniteLossError
 
     try:
@@ -72,8 +83,7 @@ def fit(plan, run_name: str) -> None:
         where = f"kept in {folder}: {', '.join(kept)}" if kept else "none was written yet"
         raise TrainingStopped(
             f"{err}. Checkpoints {where}; lower optim.lr or trainer.gradient_clip_val and resume with "
-            # ckpt_path=last looks in the folder run_name names: without it, a new run would start afresh
-            f"run_name={run_name} ckpt_path={LAST}, or set on_nonfinite=skip to skip such batches"
+            f"{restart}, or set on_nonfinite=skip to skip such batches"
         ) from None
 
 
