@@ -185,6 +185,19 @@ def test_a_cap_wider_than_the_cpu_is_refused_in_one_line_naming_both_classes(mon
     assert err.startswith(f"dflow.bench: --cpu-class {cap}:") and hardware_class(set(flags)) in err
 
 
+@pytest.mark.parametrize(("flags", "kept"), [({"avx2", "fma"}, True), ({"avx2", "fma", "avx512f"}, False)])
+def test_a_cap_at_the_cpus_own_class_keeps_onnx_runtime(monkeypatch, flags, kept):
+    """--cpu-class AVX2 on an AVX2 CPU emulates nothing (the class line says plain AVX2), so ONNX
+    Runtime, which takes no cap, is timed; below the CPU's class it is left out."""
+    import dflow.evaluation.benchmark
+    from dflow.evaluation.benchmark import Plan, make_plan
+
+    monkeypatch.setattr(dflow.evaluation.benchmark, "cpu_flags", lambda cpuinfo=None: set(flags))
+    plan = make_plan(Plan(torch.device("cpu"), [1], ["fp32"], ["eager", "onnxruntime"]), False, "AVX2")
+    assert ("onnxruntime" in plan.engines) == kept
+    assert any(s.startswith("onnxruntime: its kernels (MLAS)") for s in plan.skipped) != kept
+
+
 def test_the_exported_engines_stream_in_fp32_and_int8(tmp_path):
     """ONNX Runtime and OpenVINO, fp32 and int8, beside eager PyTorch: each pair an engine runs is
     timed in streaming mode (window mode is PyTorch's), the pair it does not run is named."""

@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from dflow.errors import UserError
-from dflow.evaluation.cpu import ROBOT_THREADS, bf16_native_here, can_compile
+from dflow.evaluation.cpu import ROBOT_THREADS, bf16_native_here, can_compile, cpu_flags, hardware_class
 from dflow.evaluation.engines import ExportedFiles
 from dflow.evaluation.profiling import p90, time_calls
 from dflow.models.base import SegmentationModel
@@ -102,7 +102,7 @@ def _fit_engines(plan: Plan, emulated: str | None) -> None:
     if plan.device.type != "cpu":
         for e in EXPORTED_ENGINES:
             plan.drop(plan.engines, e, "the exported engines are timed on the CPU (--device cpu)")
-    if emulated:
+    if emulated and emulated != hardware_class(cpu_flags()):  # a cap at the CPU's own class emulates nothing
         mlas = "its kernels (MLAS) pick their ISA from the CPU's own flags and take no cap"
         plan.drop(plan.engines, "onnxruntime", f"{mlas}, so it cannot emulate {emulated}")
     if "openvino" in plan.engines:
