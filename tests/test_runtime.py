@@ -760,3 +760,30 @@ def test_threads_at_or_under_0_are_the_runtimes_choice_as_dflow_streams(tmp_path
     assert predict([model, str(tmp_path / "frames"), "--out", str(tmp_path / "out"), "--threads", threads]) == 0
     Segmenter.load(f"model=fastscnn data.width={W} data.height={H}", threads=int(threads), device="cpu")
     assert torch.get_num_threads() == before
+
+
+@pytest.mark.parametrize(("flags", "caps"), [({"avx2", "fma"}, [None]), ({"avx2", "fma", "avx512f"}, [None, "AVX2"])])
+def test_runtime_bench_runs_the_machines_own_class_once_and_uncapped(monkeypatch, flags, caps):
+    """--classes own,AVX2 (the default) on an AVX2 CPU: AVX2 is the machine's own class, streamed
+    once without a cap and labelled as its class, not a second "AVX2 (capped)" row of the same run."""
+    import dflow.evaluation.cpu
+    import dflow.runtime
+
+    seen = []
+
+    def stream(build, model, frames, camera, fmt, env, **options):
+        seen.append(env.get("ONEDNN_MAX_CPU_ISA"))
+        return {"median_ms": 1.0, "p90_ms": 1.0, "peak_rss_kb": 1024}
+
+    monkeypatch.setattr(dflow.evaluation.cpu, "cpu_flags", lambda cpuinfo=None: set(flags))
+    monkeypatch.setattr(dflow.runtime, "binary", lambda build: build)
+    monkeypatch.setattr(dflow.runtime, "exported_models", lambda models, folder: {models: folder / "m.xml"})
+    monkeypatch.setattr(dflow.runtime, "stream", stream)
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    monkeypatch.delenv("ATEN_CPU_CAPABILITY", raising=False)
+    args = dflow.runtime.parser().parse_args(["bench", "--models", "fastscnn", "--rounds", "1", "--threads", "1"])
+    args.frames = 1
+    rows = dflow.runtime.bench(args)["rows"]
+    own = "AVX2" if caps == [None] else "AVX-512"
+    assert [r["class"] for r in rows] == [own, *(["AVX2 (capped)"] if len(caps) == 2 else [])]
+    assert seen == [cap for cap in caps for _ in ("cpp", "python")]

@@ -135,8 +135,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     build_dir = Path(args.build)
     binary(build_dir)
     camera = parse_size(args.camera)
-    classes = args.classes
-    for c in classes:
+    for c in args.classes:
         if c != "own":
             try:
                 check_cap(c)
@@ -144,13 +143,14 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 raise NativeError(f"--classes {c}: {err}") from None
     threads = args.threads
     own = cpu_class()
+    classes = list(dict.fromkeys("own" if c == own else c for c in args.classes))  # the own class runs uncapped, once
     with tempfile.TemporaryDirectory(prefix="dflow-runtime-bench-") as scratch:
         folder = Path(scratch)
         frames = folder / f"frames.{args.format}"
         synthetic_camera(camera, args.frames, args.format).tofile(frames)
         models = exported_models(args.models, folder)
         settings = [(m, c, t) for m in models for c in classes for t in threads]
-        results = time_both(args, build_dir, models, settings, frames, camera, own)
+        results = time_both(args, build_dir, models, settings, frames, camera)
     return {
         "camera": list(camera),
         "format": args.format,
@@ -168,7 +168,7 @@ def exported_models(models: str, folder: Path) -> dict[str, Path]:
 
 
 def time_both(
-    args: argparse.Namespace, build_dir: Path, models: dict, settings: list, frames: Path, camera, own: str
+    args: argparse.Namespace, build_dir: Path, models: dict, settings: list, frames: Path, camera
 ) -> dict[tuple, dict[str, list]]:
     """Each (model, class, threads) streamed by dflow-stream and by `dflow runtime segment` in
     turn, round after round, so both see the same drift of a shared machine."""
@@ -177,7 +177,7 @@ def time_both(
     results: dict[tuple, dict[str, list]] = {s: {"cpp": [], "python": []} for s in settings}
     for round_ in range(args.rounds):
         for m, c, t in settings:
-            env = dict(os.environ) if c in ("own", own) else emulated_env(c)
+            env = dict(os.environ) if c == "own" else emulated_env(c)
             for side in ("cpp", "python"):
                 options = {"env": env, "twin": side == "python", "threads": t, "precision": args.precision}
                 results[(m, c, t)][side].append(stream(build_dir, models[m], frames, camera, args.format, **options))
