@@ -69,6 +69,25 @@ def test_auto_precision():
     assert resolve_precision("auto", "cpu") in ("bf16-mixed", "32-true")
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_an_explicit_bf16_on_a_cpu_without_native_bf16_is_kept_with_a_warning(monkeypatch, caplog, native):
+    """trainer.precision=bf16-mixed on an AVX2 CPU runs emulated bf16, many times slower than
+    fp32: kept as asked, with one warning naming the setting and what to use instead."""
+    from dflow.training import precision
+
+    monkeypatch.setattr(precision, "bf16_native_here", lambda: native)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with caplog.at_level("WARNING", logger="dflow.training.precision"):
+        assert resolve_precision("bf16-mixed", "cpu") == "bf16-mixed"
+        assert resolve_precision("32-true", "cpu") == "32-true"
+    said = [r.getMessage() for r in caplog.records]
+    if native:
+        assert said == []
+        return
+    (line,) = said
+    assert line.startswith("trainer.precision=bf16-mixed: this CPU has no native bf16") and "32-true" in line
+
+
 def test_trainer_gpu_picks_the_gpus_precision_as_auto_does(compose_config, monkeypatch):
     """One GPU: bf16 autocast where the GPU computes bf16 (Ampere on), 16-bit autocast before."""
     import torch

@@ -16,10 +16,15 @@ log = logging.getLogger(__name__)
 
 def resolve_precision(precision: str, accelerator: str = "auto") -> str:
     """`auto`: bf16 autocast where the device computes bf16 natively (CPUs with AMX or AVX-512
-    BF16, CUDA GPUs from Ampere on), 16-bit autocast on older GPUs, full fp32 otherwise."""
+    BF16, CUDA GPUs from Ampere on), 16-bit autocast on older GPUs, full fp32 otherwise. An explicit
+    bf16 on a CPU without native bf16 is kept, with a warning: emulated, it runs many times slower."""
     import torch
 
     if str(precision) != "auto":
+        cpu = accelerator in ("auto", "cpu") and not on_cuda(accelerator)
+        if cpu and str(precision).startswith("bf16") and not bf16_native_here():
+            why = "this CPU has no native bf16 (AMX or AVX512-BF16): emulated, it runs many times slower than fp32"
+            log.warning("trainer.precision=%s: %s; use trainer.precision=auto or 32-true", precision, why)
         return str(precision)
     if on_cuda(accelerator):
         return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
