@@ -5,10 +5,16 @@ from __future__ import annotations
 
 import json
 import math
+import socket
+from types import SimpleNamespace
+from unittest import mock
 
+import numpy as np
 import pytest
 import torch
+from lightning.pytorch.loggers import TensorBoardLogger
 
+from dflow.callbacks.prediction_images import PredictionImages
 from dflow.data.datamodule import EpochSampler, ShardSampler
 from tests.conftest import WITH_TEST_HELPERS, paths_under, run_module
 from tests.test_train import train_in
@@ -147,3 +153,26 @@ def test_torchrun_processes_on_stream_batches_train_like_one_process(tmp_path):
     assert two["global_step"] == one["global_step"] > 3
     worst = max(float((two["state_dict"][k] - one["state_dict"][k]).abs().max()) for k in one["state_dict"])
     assert worst < 1e-4, worst
+
+
+def _log_images(rank: int, port: int, out: str) -> None:
+    """One of 2 gloo processes at the end of a validation: it holds the chosen clips of its own
+    share of a 10-clip split (0 and 3 in the first, 6 and 9 in the second)."""
+    torch.distributed.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
+    images = PredictionImages(clips=4)
+    frame, mask = np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), bool)
+    images.rows = {index: (frame, mask, mask) for index in ((0, 3), (6, 9))[rank]}
+    logger = mock.Mock(spec=TensorBoardLogger)
+    images.on_validation_epoch_end(SimpleNamespace(world_size=2, loggers=[logger], current_epoch=0), None)
+    if rank == 0:  # the process whose logger writes
+        torch.save(logger.experiment.add_image.call_args.args[1].shape, out)
+    torch.distributed.destroy_process_group()
+
+
+def test_prediction_images_show_every_process_s_clips(tmp_path):
+    """Rank 0's TensorBoard image has a row for each of the 4 chosen clips, not only those of its share."""
+    with socket.socket() as free:
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    torch.multiprocessing.spawn(_log_images, args=(port, str(tmp_path / "shape.pt")), nprocs=2)
+    assert torch.load(tmp_path / "shape.pt")[0] == 4 * 4  # 4 rows of 4-pixel frames

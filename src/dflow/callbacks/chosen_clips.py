@@ -45,6 +45,14 @@ class ChosenClips(Callback):
                 pred = (outputs["logits"][j, 0].float() > pl_module.logit_threshold).cpu().numpy()
                 self.rows[index] = (frame, pred, batch[1][j, 0].bool().cpu().numpy())
 
+    def gather(self, trainer) -> None:
+        """Every process's rows in each process (under DDP each holds those of its own share); every
+        process must call it."""
+        if trainer is not None and trainer.world_size > 1:
+            shares: list = [None] * trainer.world_size
+            torch.distributed.all_gather_object(shares, self.rows)
+            self.rows = {index: row for share in shares for index, row in share.items()}
+
     def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
         self.collect(trainer, pl_module, outputs, batch, batch_idx)
 

@@ -34,6 +34,7 @@ class PredictionImages(ChosenClips):
         pass
 
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        self.gather(trainer)  # the clips of the other processes' shares, for rank 0's logger
         if not self.rows:
             return
         rows = [self.rows[i] for i in sorted(self.rows)]
