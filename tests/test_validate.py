@@ -435,3 +435,10 @@ def test_replacing_a_group_the_config_does_not_choose_says_to_add_it():
 
 def test_a_sweep_without_a_mistake_passes_the_check():
     check_command_line("train", ["-m", "loss=bce,focal", "seed=range(3)", "model.hidden_channels=[10,10],[20,20]"])
+
+
+def test_eval_on_several_processes_is_refused():
+    """Under DDP each process of dflow.eval scored its own share (window-mode figures of half the
+    split) and both wrote the results folder's files."""
+    err = error_of(["debug=smoke", "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2"], "eval")
+    assert err.key == "trainer.devices" and "dflow.eval scores the split in one process" in str(err), str(err)

@@ -299,14 +299,19 @@ def check_monitors(entries: Mapping[str, Any] | None) -> None:
             )
 
 
+def trainer_processes(trainer: Mapping[str, Any]) -> tuple[int, Any, int]:
+    """(processes, trainer.devices, trainer.num_nodes) of a trainer config; auto or a device list is
+    counted by Lightning at run time (1 here; the data module checks it then)."""
+    devices, nodes = trainer.get("devices", 1), trainer.get("num_nodes", 1) or 1
+    return (devices * nodes if is_int(devices) and devices >= 1 else 1), devices, nodes
+
+
 def check_processes(data: Mapping[str, Any], model: Mapping[str, Any], trainer: Mapping[str, Any]) -> None:
     """The training batch must be shared evenly among the DDP processes, and each share must be
     one the model can train on."""
     from dflow.registry import MODELS
 
-    devices, nodes = trainer.get("devices", 1), trainer.get("num_nodes", 1) or 1
-    # auto or a device list is counted by Lightning at run time (the data module checks it then)
-    processes = devices * nodes if is_int(devices) and devices >= 1 else 1
+    processes, devices, nodes = trainer_processes(trainer)
     batch_size = data.get("batch_size", 1)
     if batch_size % processes:
         raise ConfigError(
@@ -432,6 +437,14 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
         check_task(values["task"], data)
     if trainer:
         check_trainer(trainer)
+    if command == "eval" and trainer_processes(trainer)[0] > 1:
+        # each process would write its own share's figures and files into the one results folder
+        processes, devices, nodes = trainer_processes(trainer)
+        raise ConfigError(
+            "trainer.devices",
+            f"{processes} processes (trainer.devices={devices} x trainer.num_nodes={nodes}): dflow.eval scores "
+            "the split in one process; set trainer.devices=1 (or drop trainer=ddp)",
+        )
     check_targets("callbacks", values.get("callbacks"))
     check_targets("logger", values.get("logger"))
     check_monitors(values.get("callbacks"))
