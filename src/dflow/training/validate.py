@@ -437,9 +437,9 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
         check_task(values["task"], data)
     if trainer:
         check_trainer(trainer)
-    if command == "eval" and trainer_processes(trainer)[0] > 1:
+    processes, devices, nodes = trainer_processes(trainer or {})
+    if command == "eval" and processes > 1:
         # each process would write its own share's figures and files into the one results folder
-        processes, devices, nodes = trainer_processes(trainer)
         raise ConfigError(
             "trainer.devices",
             f"{processes} processes (trainer.devices={devices} x trainer.num_nodes={nodes}): dflow.eval scores "
