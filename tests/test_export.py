@@ -67,6 +67,17 @@ def test_fast_scnn_exports(tmp_path):
     assert np.abs(logits - want.numpy()).max() < 1e-4
 
 
+def test_an_eval_only_model_is_refused_in_one_line_before_anything_is_written(tmp_path, capsys):
+    """model=adaptive_mean (OpenCV on the frame) ended in torch.export's traceback."""
+    from dflow.export import main as export_main
+
+    with pytest.raises(SystemExit) as stopped:
+        export_main(["model=adaptive_mean data.width=32 data.height=24", "--out", str(tmp_path / "m.onnx")])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and line.startswith("dflow.export: AdaptiveMean is an eval-only model"), line
+    assert not list(tmp_path.iterdir())
+
+
 def test_cli_export_then_predict_gives_the_masks_of_the_checkpoint(trained, tmp_path):
     _, ckpt, images = trained
     onnx_path = tmp_path / "model.onnx"

@@ -123,6 +123,11 @@ def export_onnx(
     net = net.eval().float().cpu()
     if mode not in ("streaming", "window"):
         raise ExportError(f"mode must be streaming or window; got {mode!r}")
+    if not net.trainable:  # a handcrafted method runs OpenCV on numpy frames: nothing to trace
+        raise ExportError(
+            f"{type(net).__name__} is an eval-only model, not a network: nothing to export; "
+            "score it with python -m dflow.eval"
+        )
     module, args, inputs, outputs, state = _traceable(net, mode, window, height, width)
     meta: dict[str, Any] = {
         "mode": mode if net.recurrent else "single_frame",
