@@ -252,6 +252,27 @@ def test_int8_whose_calibration_cannot_be_read_leaves_the_exports_as_they_were(t
     }
 
 
+@pytest.mark.parametrize("flag", ["--calibration-frames", "--frames"])
+def test_a_count_below_one_is_refused_before_the_exports_are_written(tmp_path, capsys, flag):
+    """--calibration-frames 0 was refused only after the new .onnx had replaced the one beside an
+    older .int8.onnx, naming --calibration; --frames 0 checked nothing and printed a difference of 0."""
+    from dflow.export import main as export_main
+
+    (tmp_path / "frames").mkdir()
+    cv2.imwrite(str(tmp_path / "frames" / "0.png"), np.zeros((24, 32, 3), np.uint8))
+    out = tmp_path / "m.onnx"
+    for path in (out, tmp_path / "m.int8.onnx"):
+        path.write_bytes(b"the export already there")
+    spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
+    with pytest.raises(SystemExit) as stopped:
+        export_main([spec, "--out", str(out), "--int8", "--calibration", str(tmp_path / "frames"), flag, "0"])
+    assert stopped.value.code == 2 and f"{flag}: 0: give a whole number, 1 or more" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in tmp_path.glob("m*")} == {
+        "m.onnx": b"the export already there",
+        "m.int8.onnx": b"the export already there",
+    }
+
+
 def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tmp_path):
     """Segmenter.load(ckpt, engine=...) exports on loading; predict --engine does the same."""
     _, ckpt, images = trained

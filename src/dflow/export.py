@@ -27,7 +27,7 @@ from dflow.deploy.quantize import (
 from dflow.deploy.runtimes import ENGINES, open_model, save_ir, verify
 from dflow.deploy.segmenter import Segmenter
 from dflow.deploy.specs import is_overrides
-from dflow.errors import CheckpointError, user_errors
+from dflow.errors import CheckpointError, at_least, user_errors
 
 
 def calibration(source: str, checkpoint: Path, size: tuple[int, int], frames: int) -> list:
@@ -75,7 +75,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--size", help="WIDTHxHEIGHT (default: the run's data size)")
     parser.add_argument("--window", type=int, help="frames per window (default: the run's clip_len)")
     parser.add_argument("--opset", type=int, default=OPSET)
-    parser.add_argument("--frames", type=int, default=8, help="frames to compare each export with PyTorch on")
+    parser.add_argument("--frames", type=at_least(1), default=8, help="frames to compare each export with PyTorch on")
     engine_help = "openvino: also write the OpenVINO IR (.xml, .bin)"
     parser.add_argument("--engine", default="onnxruntime", choices=ENGINES, help=engine_help)
     fold_help = "export the D-Flow rewritten by dflow.deploy.folds (the same logits): auto picks what measured faster"
@@ -83,7 +83,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--int8", action="store_true", help="also write an int8 model (<name>.int8.onnx)")
     calibration_help = "int8 calibration frames: train (the run's training split), or a video or image folder"
     parser.add_argument("--calibration", help=calibration_help)
-    parser.add_argument("--calibration-frames", type=int, default=DEFAULT_FRAMES)
+    parser.add_argument("--calibration-frames", type=at_least(1), default=DEFAULT_FRAMES)
     weights_help = "write the checkpoint without its optimiser state; no export"
     parser.add_argument("--weights-only", metavar="OUT", help=weights_help)
     return parser
