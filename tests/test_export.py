@@ -273,6 +273,17 @@ def test_a_count_below_one_is_refused_before_the_exports_are_written(tmp_path, c
     }
 
 
+def test_an_opset_below_the_pinned_one_is_refused_before_anything_is_written(tmp_path, capsys):
+    """--opset 17 wrote an invalid model under the real name, then ended in ONNX Runtime's traceback."""
+    from dflow.export import main as export_main
+
+    spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
+    with pytest.raises(SystemExit) as stopped:
+        export_main([spec, "--out", str(tmp_path / "m.onnx"), "--opset", "17"])
+    assert stopped.value.code == 2 and "--opset: 17: give a whole number, 18 or more" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_checkpoint_runs_in_each_engine_with_the_checkpoints_masks(trained, tmp_path):
     """Segmenter.load(ckpt, engine=...) exports on loading; predict --engine does the same."""
     _, ckpt, images = trained

@@ -74,7 +74,8 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--mode", default="streaming", choices=["streaming", "window"])
     parser.add_argument("--size", help="WIDTHxHEIGHT (default: the run's data size)")
     parser.add_argument("--window", type=int, help="frames per window (default: the run's clip_len)")
-    parser.add_argument("--opset", type=int, default=OPSET)
+    # below 18 torch's exporter converts down to an invalid graph (its Split), written before the check
+    parser.add_argument("--opset", type=at_least(OPSET), default=OPSET)
     parser.add_argument("--frames", type=at_least(1), default=8, help="frames to compare each export with PyTorch on")
     engine_help = "openvino: also write the OpenVINO IR (.xml, .bin)"
     parser.add_argument("--engine", default="onnxruntime", choices=ENGINES, help=engine_help)
