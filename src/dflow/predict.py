@@ -114,11 +114,20 @@ def open_frames(args: argparse.Namespace, mask_dir: Path):
     return open_images(folder, images, suffixes)
 
 
+def overlay_frame(frame: np.ndarray, mask: np.ndarray, video_size: tuple[int, int]) -> np.ndarray:
+    """A BGR frame tinted where its mask is set (in RGB, as dflow.eval's figures), at the video's size."""
+    from dflow.output.figures import overlay
+
+    tinted = cv2.cvtColor(overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask), cv2.COLOR_RGB2BGR)
+    if tinted.shape[1::-1] != video_size:  # OpenCV's writer drops a frame of another size silently
+        tinted = cv2.resize(tinted, video_size, interpolation=cv2.INTER_AREA)
+    return tinted
+
+
 def predict(args: argparse.Namespace) -> dict:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from dflow.deploy.segmenter import Segmenter
-    from dflow.output.figures import overlay
 
     out, mask_dir = output_folders(args)
     options = {"size": parse_size(args.size), "window": args.window, "mode": args.mode, "device": args.device}
@@ -154,11 +163,7 @@ def predict(args: argparse.Namespace) -> dict:
                         out.mkdir(parents=True, exist_ok=True)
                         video_size = frame.shape[1::-1]
                         writer, overlay_path, codec = overlay_writer(out, fps, video_size)
-                    # the overlay tints in RGB (as dflow.eval's figures do); the writer takes BGR
-                    tinted = cv2.cvtColor(overlay(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), mask), cv2.COLOR_RGB2BGR)
-                    if tinted.shape[1::-1] != video_size:  # OpenCV's writer drops a frame of another size silently
-                        tinted = cv2.resize(tinted, video_size, interpolation=cv2.INTER_AREA)
-                    writer.write(tinted)
+                    writer.write(overlay_frame(frame, mask, video_size))
                 n += 1
                 progress.advance(bar)
         except KeyboardInterrupt:  # Ctrl-C ends a camera's stream as --max-frames does: its masks are kept
