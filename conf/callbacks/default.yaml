@@ -57,7 +57,7 @@ profiler:
 images:
   _target_: dflow.callbacks.prediction_images.PredictionImages
   clips: 4
-# the learning rate of every optimiser step in TensorBoard (lr-Adam); skipped with ~logger
+# the learning rate by optimiser step (every trainer.log_every_n_steps) in TensorBoard (lr-Adam); skipped with ~logger
 learning_rate:
   _target_: dflow.callbacks.learning_rate.LearningRate
   logging_interval: step

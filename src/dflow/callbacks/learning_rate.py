@@ -1,4 +1,4 @@
-"""The learning rate of every optimiser step in the loggers (TensorBoard's `lr-Adam` curve):
+"""The learning rate by optimiser step in the loggers, every trainer.log_every_n_steps (TensorBoard's `lr-Adam` curve):
 Lightning's LearningRateMonitor, which a run without a logger (~logger) skips instead of
 failing on. history.csv keeps the rate per epoch (`train/lr`, logged by the task)."""
 
