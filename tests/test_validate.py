@@ -412,6 +412,11 @@ def test_a_mistyped_override_is_reported_before_torch_is_imported(tmp_path):
         ),
         # the second job's option: each swept value is composed, not only the first
         (["--multirun", "loss=bce,focall"], "dflow.train: loss=focall: no such loss config; did you mean focal?"),
+        # the launcher's settings, which Hydra resolves before the first job: trainer=ddp's devices is auto
+        (
+            ["-m", "launcher=slurm", "trainer=ddp", "seed=1,2"],
+            "dflow.train: hydra.launcher.gpus_per_node: While dereferencing interpolation '${trainer.devices}'",
+        ),
     ],
 )
 def test_a_sweep_with_a_mistake_stops_in_one_line_before_its_first_job(argv, start):

@@ -169,10 +169,25 @@ def check_command_line(
                 cfg = _composed(command, job)
             except ConfigError as err:
                 raise _checked_instead(command, job, err, check) from None
+            if sweep or cfg.hydra.mode == RunMode.MULTIRUN:
+                check_launcher(cfg)
             # a single run's job runs in this process, where the check says what the job's would; a
             # sweep's jobs may run on other machines (launcher=slurm), so they check themselves there
-            if check is not None and not sweep and cfg.hydra.mode != RunMode.MULTIRUN:
+            elif check is not None:
                 check(_job_config(cfg))
+
+
+def check_launcher(cfg: Any) -> None:
+    """The launcher's settings resolve, as Hydra resolves them before it starts a job (launcher=slurm
+    reads trainer.devices as an integer): a value of another type is refused in one line naming it."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        OmegaConf.to_container(cfg.hydra.launcher, resolve=True)
+    except OmegaConfBaseException as err:
+        reason = str(err.msg).splitlines()[0]
+        raise ConfigError(str(err.full_key), f"{reason}; give the value it reads on the command line") from None
 
 
 def _composed(command: str, overrides: Sequence[str]) -> Any:
