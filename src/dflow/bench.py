@@ -432,7 +432,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = thread_values_joined(sys.argv[1:] if argv is None else argv)
+    argv = thread_values_joined(argv)
     args = parser().parse_args(argv)
     wanted = "SSE" if args.profile == "robot" else args.cpu_class
     if args.profile == "robot" and args.cpu_class not in (None, "SSE"):

@@ -299,7 +299,7 @@ def measured(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(thread_values_joined(sys.argv[1:] if argv is None else argv))
+    args = parser().parse_args(thread_values_joined(argv))
     with user_errors("runtime"):
         if args.command == "config":
             show_config(args)

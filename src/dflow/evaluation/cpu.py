@@ -12,6 +12,7 @@ import argparse
 import logging
 import os
 import shutil
+import sys
 from pathlib import Path
 
 log = logging.getLogger(__name__)
@@ -150,10 +151,10 @@ def thread_counts(runtime_choice: bool = False):
     return parse
 
 
-def thread_values_joined(argv: list[str]) -> list[str]:
-    """argv with `--threads -3,1` as `--threads=-3,1`: argparse takes a value that starts with '-' and
-    is not one number for an option, and stopped with "expected one argument"."""
-    joined = list(argv)
+def thread_values_joined(argv: list[str] | None) -> list[str]:
+    """argv (None: the command line's) with `--threads -3,1` as `--threads=-3,1`: argparse takes a value
+    that starts with '-' and is not one number for an option, and stopped with "expected one argument"."""
+    joined = list(sys.argv[1:] if argv is None else argv)
     for i in range(len(joined) - 2, -1, -1):
         if joined[i] == "--threads" and joined[i + 1][:1] == "-" and joined[i + 1][1:2].isdigit():
             joined[i : i + 2] = [f"--threads={joined[i + 1]}"]

@@ -139,27 +139,30 @@ def _check_kinds(plugin: Plugin) -> None:
     from dflow.data.clips import ClipDataset
     from dflow.models.base import SegmentationModel
 
+    # each kind's base class, which declares its contract, and the words that say so
+    bases = {
+        "cell": ("cell", RecurrentCell, "dflow.cells.RecurrentCell", ""),
+        "model": (
+            "model",
+            SegmentationModel,
+            "dflow.models.SegmentationModel",
+            " (or RecurrentModel for a model with a state), which declares the model contract",
+        ),
+        "colour": (
+            "colour",
+            ColourSpace,
+            "dflow.colour.ColourSpace",
+            ", which declares the channels a model's first layer reads",
+        ),
+        "dataset": ("data set", ClipDataset, "dflow.data.clips.ClipDataset", ", which declares the data-set contract"),
+    }
     registries = {r.kind: r for r in REGISTRIES}
     for kind, name in plugin.items:
         obj = registries[kind].held()[name]
         what = getattr(obj, "__qualname__", None) or repr(obj)
-        if kind == "cell" and not (inspect.isclass(obj) and issubclass(obj, RecurrentCell)):
-            raise PluginError(f"cell '{name}' ({what}) must be a class that subclasses dflow.cells.RecurrentCell")
-        if kind == "model" and not (inspect.isclass(obj) and issubclass(obj, SegmentationModel)):
-            raise PluginError(
-                f"model '{name}' ({what}) must be a class that subclasses dflow.models.SegmentationModel "
-                "(or RecurrentModel for a model with a state), which declares the model contract"
-            )
-        if kind == "colour" and not (inspect.isclass(obj) and issubclass(obj, ColourSpace)):
-            raise PluginError(
-                f"colour '{name}' ({what}) must be a class that subclasses dflow.colour.ColourSpace, "
-                "which declares the channels a model's first layer reads"
-            )
-        if kind == "dataset" and not (inspect.isclass(obj) and issubclass(obj, ClipDataset)):
-            raise PluginError(
-                f"data set '{name}' ({what}) must be a class that subclasses dflow.data.clips.ClipDataset, "
-                "which declares the data-set contract"
-            )
+        if kind in bases and not (inspect.isclass(obj) and issubclass(obj, bases[kind][1])):
+            label, _, base, why = bases[kind]
+            raise PluginError(f"{label} '{name}' ({what}) must be a class that subclasses {base}{why}")
 
 
 def _explain(err: Exception, plugin: Plugin) -> str:
