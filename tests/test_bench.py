@@ -75,7 +75,7 @@ def test_bench_names_an_unknown_model(tmp_path):
 def test_the_cpu_class_is_the_hardwares_capped_by_the_libraries_isa_settings():
     """Flags as /proc/cpuinfo lists them (a Sapphire Rapids Xeon, a Skylake-SP Xeon without
     bf16, a Haswell desktop, a Nao V6's Atom E3845), and the environment caps."""
-    from dflow.evaluation.cpu import bf16_native_here, cpu_class, cpu_flags, describe_class
+    from dflow.deploy.cpu import bf16_native_here, cpu_class, cpu_flags, describe_class
 
     spr = cpu_flags("processor: 0\nflags\t\t: fpu sse4_1 avx avx2 fma avx512f avx512_bf16 amx_bf16 amx_tile\n")
     skx = {"sse4_1", "avx", "avx2", "fma", "avx512f"}
@@ -97,7 +97,7 @@ def test_the_cpu_class_is_the_hardwares_capped_by_the_libraries_isa_settings():
 def test_the_sse_cap_reaches_mkl_whose_gemm_serves_1x1_convolutions():
     """MKL picks its code path from the CPU itself; under the SSE cap its own verbose log reports
     the compatible (SSE2) path it was told to take, and without the cap it does not."""
-    from dflow.evaluation.cpu import emulated_env
+    from dflow.deploy.cpu import emulated_env
 
     gemm = "import torch; a = torch.rand(64, 64); a @ a"
     logs = []
@@ -113,7 +113,7 @@ def test_the_sse_cap_reaches_mkl_whose_gemm_serves_1x1_convolutions():
 def test_the_robot_profile_runs_one_fp32_thread_at_sse_and_says_so(tmp_path):
     """--profile robot restarts the bench capped at SSE4.1, on 1 thread, in fp32, and skips what
     was asked beyond that with a note; the JSON and the table name the emulation."""
-    from dflow.evaluation.cpu import cpu_flags, hardware_class
+    from dflow.deploy.cpu import cpu_flags, hardware_class
 
     out = tmp_path / "bench.json"
     args = ["--models", "dflow_small", "--size", "32x24", "--frames", "2", "--warmup", "0", "--threads", "1,all"]
@@ -165,10 +165,10 @@ def test_a_cap_wider_than_the_cpu_is_refused_in_one_line_naming_both_classes(mon
     """On an AVX2 CPU, --cpu-class AVX-512 would run AVX-512 kernels (SIGILL): the bench refuses it
     before restarting, in one line naming the CPU's class and the cap; a narrower cap goes on."""
     import dflow.bench
-    import dflow.evaluation.cpu
-    from dflow.evaluation.cpu import check_cap, hardware_class
+    import dflow.deploy.cpu
+    from dflow.deploy.cpu import check_cap, hardware_class
 
-    monkeypatch.setattr(dflow.evaluation.cpu, "cpu_flags", lambda cpuinfo=None: set(flags))
+    monkeypatch.setattr(dflow.deploy.cpu, "cpu_flags", lambda cpuinfo=None: set(flags))
     if not refused:
         check_cap(cap)
         return

@@ -106,7 +106,7 @@ def test_the_test_runs_are_fp32_on_every_cpu(compose_config, debug):
 
 
 def test_auto_compile_follows_its_rule(monkeypatch):
-    from dflow.evaluation import cpu
+    from dflow.deploy import cpu
     from dflow.models import build_model
     from dflow.training import precision
 
@@ -128,7 +128,7 @@ def test_compile_finds_the_compiler_inductor_builds_with(cxx):
     """Inductor builds with $CXX (else g++), whatever else is on PATH: its own search is the oracle."""
     from torch._inductor import config, cpp_builder, exc
 
-    from dflow.evaluation.cpu import can_compile
+    from dflow.deploy.cpu import can_compile
 
     with config.patch({"cpp.cxx": (None, cxx)}):
         try:

@@ -766,7 +766,7 @@ def test_threads_at_or_under_0_are_the_runtimes_choice_as_dflow_streams(tmp_path
 def test_runtime_bench_runs_the_machines_own_class_once_and_uncapped(monkeypatch, flags, caps):
     """--classes own,AVX2 (the default) on an AVX2 CPU: AVX2 is the machine's own class, streamed
     once without a cap and labelled as its class, not a second "AVX2 (capped)" row of the same run."""
-    import dflow.evaluation.cpu
+    import dflow.deploy.cpu
     import dflow.runtime
 
     seen = []
@@ -775,7 +775,7 @@ def test_runtime_bench_runs_the_machines_own_class_once_and_uncapped(monkeypatch
         seen.append(env.get("ONEDNN_MAX_CPU_ISA"))
         return {"median_ms": 1.0, "p90_ms": 1.0, "peak_rss_kb": 1024}
 
-    monkeypatch.setattr(dflow.evaluation.cpu, "cpu_flags", lambda cpuinfo=None: set(flags))
+    monkeypatch.setattr(dflow.deploy.cpu, "cpu_flags", lambda cpuinfo=None: set(flags))
     monkeypatch.setattr(dflow.runtime, "binary", lambda build: build)
     monkeypatch.setattr(dflow.runtime, "exported_models", lambda models, folder: {models: folder / "m.xml"})
     monkeypatch.setattr(dflow.runtime, "stream", stream)

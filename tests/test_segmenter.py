@@ -157,6 +157,24 @@ def test_bf16_autocast_stays_close_to_fp32():
     assert 0 < worst < 0.02  # bf16 really ran (not bit-equal), and stayed within bf16's precision
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_bf16_on_a_cpu_without_native_bf16_warns_as_training_does(monkeypatch, caplog, native):
+    """PyTorch bf16 autocast on a CPU without AMX or AVX512-BF16 is emulated, many times slower:
+    kept as asked, with one warning naming fp32; fp32 says nothing."""
+    from dflow.deploy import segmenter
+
+    monkeypatch.setattr(segmenter, "bf16_native_here", lambda: native)
+    with caplog.at_level("WARNING", logger="dflow.deploy.segmenter"):
+        assert Segmenter(dflow_net(), size=(W, H), device="cpu", precision="bf16").precision == "bf16"
+        Segmenter(dflow_net(), size=(W, H), device="cpu")
+    said = [r.getMessage() for r in caplog.records]
+    if native:
+        assert said == []
+        return
+    (line,) = said
+    assert line.startswith("precision bf16: this CPU has no native bf16") and "use precision fp32" in line
+
+
 def test_on_a_cpu_it_streams_channels_last_with_the_models_own_result():
     """On a CPU the Segmenter runs the fast layout: channels-last weights, frames and (from the
     first step on) state; the probabilities are the NCHW clip forward's."""

@@ -280,7 +280,7 @@ def eager_and_compiled(model: dict) -> tuple[SegmentationTask, SegmentationTask]
 def test_a_compiled_task_trains_like_the_eager_one_and_keeps_its_parameter_names():
     """compile=true compiles what a training step calls and leaves the module as it is: the same
     loss to float rounding, checkpoint keys without a compile wrapper's prefix, eager evaluation."""
-    from dflow.evaluation.cpu import can_compile
+    from dflow.deploy.cpu import can_compile
 
     if not can_compile("cpu", quiet=True):
         pytest.skip("torch.compile needs a C++ compiler on the CPU")
@@ -294,7 +294,7 @@ def test_a_compiled_task_trains_like_the_eager_one_and_keeps_its_parameter_names
 def test_a_compiled_task_trains_on_after_the_frame_size_changes():
     """Progressive resizing under compile=true: the step at full size after steps at the low size
     (a stride-4 stem's sizes broke inductor's dynamic-shape graph) gives the eager step's loss."""
-    from dflow.evaluation.cpu import can_compile
+    from dflow.deploy.cpu import can_compile
 
     if not can_compile("cpu", quiet=True):
         pytest.skip("torch.compile needs a C++ compiler on the CPU")

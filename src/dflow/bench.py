@@ -25,6 +25,15 @@ from dflow.cells.base import channels_last_weights
 from dflow.data.progress import StepProgress
 from dflow.data.staging import output_file
 from dflow.deploy.contract import PRECISIONS
+from dflow.deploy.cpu import (
+    CPU_CLASSES,
+    check_cap,
+    describe_class,
+    device_flag,
+    emulated_env,
+    thread_counts,
+    thread_values_joined,
+)
 from dflow.deploy.folds import FOLDS, FoldError, fold
 from dflow.deploy.specs import model_from_spec, split_models
 from dflow.errors import at_least, listed, user_errors
@@ -39,15 +48,6 @@ from dflow.evaluation.benchmark import (
     model_runs,
     race,
     time_rounds,
-)
-from dflow.evaluation.cpu import (
-    CPU_CLASSES,
-    check_cap,
-    describe_class,
-    device_flag,
-    emulated_env,
-    thread_counts,
-    thread_values_joined,
 )
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, time_calls
 from dflow.models.base import SegmentationModel

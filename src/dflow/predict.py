@@ -19,8 +19,8 @@ from dflow.data.folder import FRAME_SUFFIXES, list_frames, refuse_shared_stems
 from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_source, parse_size
 from dflow.data.staging import staged_files
 from dflow.deploy.contract import PRECISIONS
+from dflow.deploy.cpu import device_flag
 from dflow.errors import UserError, user_errors
-from dflow.evaluation.cpu import device_flag
 
 
 class PredictError(UserError, ValueError):

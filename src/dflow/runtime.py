@@ -24,6 +24,7 @@ import numpy as np
 from dflow.data.sources import parse_size
 from dflow.data.staging import output_file
 from dflow.deploy.contract import PRECISIONS, resize_area, to_rgb
+from dflow.deploy.cpu import CPU_CLASSES, thread_counts, thread_values_joined
 from dflow.deploy.native import (
     NativeError,
     binary,
@@ -38,7 +39,6 @@ from dflow.deploy.native import (
 )
 from dflow.deploy.specs import split_models
 from dflow.errors import at_least, listed, user_errors
-from dflow.evaluation.cpu import CPU_CLASSES, thread_counts, thread_values_joined
 from dflow.evaluation.profiling import p90
 from dflow.output.tables import markdown_table
 
@@ -130,7 +130,7 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     """C++ against Python per model, class and thread count, in interleaved rounds."""
-    from dflow.evaluation.cpu import check_cap, cpu_class
+    from dflow.deploy.cpu import check_cap, cpu_class
 
     build_dir = Path(args.build)
     binary(build_dir)
@@ -172,7 +172,7 @@ def time_both(
 ) -> dict[tuple, dict[str, list]]:
     """Each (model, class, threads) streamed by dflow-stream and by `dflow runtime segment` in
     turn, round after round, so both see the same drift of a shared machine."""
-    from dflow.evaluation.cpu import emulated_env
+    from dflow.deploy.cpu import emulated_env
 
     results: dict[tuple, dict[str, list]] = {s: {"cpp": [], "python": []} for s in settings}
     for round_ in range(args.rounds):

@@ -33,6 +33,7 @@ from dflow.deploy.contract import (
     thread_count,
     to_rgb,
 )
+from dflow.deploy.cpu import EMULATED_BF16, bf16_native_here
 from dflow.deploy.folds import auto_fold
 from dflow.deploy.folds import fold as fold_model
 from dflow.deploy.runtimes import ENGINES, ExportedModel, open_model
@@ -81,6 +82,8 @@ class Segmenter:
             self.fold = "none"  # an exported model is folded, or not, when it is exported
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.net = net.to(self.device).eval()
+        if precision == "bf16" and self.device.type == "cpu" and isinstance(net, nn.Module) and not bf16_native_here():
+            log.warning("precision bf16: %s; use precision fp32", EMULATED_BF16)
         # on a CPU the fast convolution layout is channels-last (dflow.bench measures in it): the
         # weights here, the frames in `prepare`, the state in the cells' step (it follows the frame)
         self.channels_last = self.device.type == "cpu" and isinstance(net, nn.Module)

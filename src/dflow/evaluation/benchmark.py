@@ -17,8 +17,8 @@ from typing import Any
 
 import torch
 
+from dflow.deploy.cpu import ROBOT_THREADS, bf16_native_here, can_compile, cpu_flags, hardware_class
 from dflow.errors import UserError
-from dflow.evaluation.cpu import ROBOT_THREADS, bf16_native_here, can_compile, cpu_flags, hardware_class
 from dflow.evaluation.engines import ExportedFiles
 from dflow.evaluation.profiling import p90, time_calls
 from dflow.models.base import SegmentationModel

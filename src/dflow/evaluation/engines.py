@@ -18,9 +18,9 @@ from typing import Any
 import torch
 
 from dflow.deploy.contract import PRECISIONS
+from dflow.deploy.cpu import bf16_native_here
 from dflow.deploy.runtimes import ENGINES
 from dflow.errors import UserError
-from dflow.evaluation.cpu import bf16_native_here
 from dflow.evaluation.runs import run_training_sequences
 from dflow.evaluation.streaming import count_sequences, streamed
 from dflow.models.base import SegmentationModel

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from dflow.evaluation.cpu import cpuinfo_field
+from dflow.deploy.cpu import cpuinfo_field
 from dflow.models.base import SegmentationModel
 
 

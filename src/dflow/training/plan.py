@@ -14,8 +14,8 @@ from typing import Any
 from omegaconf import DictConfig
 
 from dflow.config import plain
+from dflow.deploy.cpu import on_cuda
 from dflow.errors import ConfigError
-from dflow.evaluation.cpu import on_cuda
 from dflow.training.checkpoints import check_fit, check_resume, resolve_resume
 from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_precision

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 
-from dflow.evaluation.cpu import bf16_native_here, can_compile, on_cuda
+from dflow.deploy.cpu import EMULATED_BF16, bf16_native_here, can_compile, on_cuda
 
 log = logging.getLogger(__name__)
 
@@ -23,8 +23,7 @@ def resolve_precision(precision: str, accelerator: str = "auto") -> str:
     if str(precision) != "auto":
         cpu = accelerator in ("auto", "cpu") and not on_cuda(accelerator)
         if cpu and str(precision).startswith("bf16") and not bf16_native_here():
-            why = "this CPU has no native bf16 (AMX or AVX512-BF16): emulated, it runs many times slower than fp32"
-            log.warning("trainer.precision=%s: %s; use trainer.precision=auto or 32-true", precision, why)
+            log.warning("trainer.precision=%s: %s; use trainer.precision=auto or 32-true", precision, EMULATED_BF16)
         return str(precision)
     if on_cuda(accelerator):
         return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"

@@ -20,8 +20,8 @@ from omegaconf import DictConfig, OmegaConf
 from dflow.config import plain
 from dflow.config.schema import NonEmpty, Note, Range, bad_value, check_value, describe, did_you_mean, fits, is_int
 from dflow.config.signatures import Signature, alias, signature_of, source_signature
+from dflow.deploy.cpu import cuda_missing
 from dflow.errors import ConfigError, UnknownKeyError
-from dflow.evaluation.cpu import cuda_missing
 
 # the config groups that are top-level sections of a composed train or eval config
 SECTIONS = ("data", "model", "loss", "optim", "trainer", "callbacks", "logger", "paths", "task")

@@ -36,6 +36,8 @@ CLASS_ENV: dict[str, dict[str, str]] = {
 # every setting a cap may set, in the order a description names them
 CAP_KEYS = tuple(dict.fromkeys(key for env in CLASS_ENV.values() for key in env))
 ROBOT_THREADS = 1
+# why an explicit bf16 on such a CPU is kept with a warning (training and Segmenter)
+EMULATED_BF16 = "this CPU has no native bf16 (AMX or AVX512-BF16): emulated, it runs many times slower than fp32"
 
 # oneDNN's ISA names, narrowest first, by the class each reaches (AMX from AVX512_CORE_AMX; AVX
 # without AVX2 has no FMA and counts with SSE)
