@@ -216,13 +216,21 @@ def test_a_checkpoint_of_another_model_is_refused(uninterrupted):
     assert "model.hidden_channels=[20, 20]" in line  # what the checkpoint's model has
 
 
-def test_a_checkpoint_of_another_loss_is_refused(uninterrupted):
+@pytest.mark.parametrize(
+    "changed, said",
+    [
+        ("loss=focal", "was written by a run with loss=bce, not loss=focal;"),
+        ("optim.lr=0.1", "was trained with optim.lr=0.003, which a resume keeps (it restores the optimiser's state);"),
+    ],
+)
+def test_a_checkpoint_of_another_loss_or_learning_rate_is_refused(uninterrupted, changed, said):
     """A sweep restarted with other values (loss=bce,focal, then loss=bce,dice) would resume one
-    loss's job from another's checkpoint and report its figures: refused in one line."""
+    loss's job from another's checkpoint and report its figures; a resume with another optim.lr
+    trained on at the checkpoint's rate without a word: each refused in one line."""
     base, _, _ = uninterrupted
     other = checkpoints(base, "full") / "last.ckpt"
-    line = one_line_error(run(base, "other_loss", "loss=focal", f"ckpt_path={other}"))
-    assert line.startswith(f"dflow.train: {other}: was written by a run with loss=bce, not loss=focal;")
+    line = one_line_error(run(base, "other_" + changed.split("=")[0], changed, f"ckpt_path={other}"))
+    assert line.startswith(f"dflow.train: {other}: {said}")
 
 
 def test_a_missing_checkpoint_is_named(tmp_path):

@@ -75,11 +75,13 @@ def resolve_resume(ckpt_path: str | None, checkpoint_dir: Path) -> Path | None:
     return path
 
 
-def check_resume(path: Path, model: dict[str, Any], loss: str | None = None) -> dict[str, Any]:
+def check_resume(
+    path: Path, model: dict[str, Any], loss: str | None = None, optim: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """The checkpoint at `path` if it can resume a run of `model` (the run's model config) trained
-    with the loss named `loss`: readable, written by the same model and loss, with finite weights.
-    Needs no built model, so dflow.train calls it before the training stack is imported;
-    `check_fit` then compares the weights' shapes."""
+    with the loss named `loss` and the optimiser settings `optim`: readable, written by the same
+    model, loss and settings, with finite weights. Needs no built model, so dflow.train calls it
+    before the training stack is imported; `check_fit` then compares the weights' shapes."""
     checkpoint = read_checkpoint(path)
     saved_loss = (checkpoint["hyper_parameters"].get("loss") or {}).get("name")
     if loss is not None and saved_loss not in (None, loss):
@@ -91,13 +93,22 @@ def check_resume(path: Path, model: dict[str, Any], loss: str | None = None) -> 
         )
     saved_model = checkpoint["hyper_parameters"].get("model")
     if saved_model != model:
-        saved, asked = saved_model or {}, model or {}
-        differing = sorted(k for k in set(saved) | set(asked) if saved.get(k) != asked.get(k))
-        shown = ", ".join(f"model.{k}={saved.get(k)!r}" for k in differing[:4])
+        saved = saved_model or {}
+        shown = ", ".join(f"model.{k}={saved.get(k)!r}" for k in _differing(saved, model or {})[:4])
         raise CheckpointError(
             str(path),
             f"was written by a different model ({shown}); resume with the model config it was trained with, "
             "or start a new run (another run_name)",
+        )
+    saved_optim = checkpoint["hyper_parameters"].get("optim") or {}
+    # the restored optimiser and schedule keep the checkpoint's rate; a key an older one lacks is not compared
+    changed = [k for k in _differing(saved_optim, optim or {}) if k in saved_optim] if optim is not None else []
+    if changed:
+        shown = ", ".join(f"optim.{k}={saved_optim[k]!r}" for k in changed[:4])
+        raise CheckpointError(
+            str(path),
+            f"was trained with {shown}, which a resume keeps (it restores the optimiser's state); resume with "
+            "the same, or start a new run from its weights (init=<checkpoint> and another run_name)",
         )
     bad = non_finite_tensors(checkpoint["state_dict"])
     if bad:
@@ -105,6 +116,11 @@ def check_resume(path: Path, model: dict[str, Any], loss: str | None = None) -> 
             str(path), f"holds non-finite weights ({', '.join(bad[:3])}); resume from another checkpoint"
         )
     return checkpoint
+
+
+def _differing(saved: dict[str, Any], asked: dict[str, Any]) -> list[str]:
+    """The keys whose values differ between two configs, sorted; a key only one has counts."""
+    return sorted(k for k in set(saved) | set(asked) if saved.get(k) != asked.get(k))
 
 
 def check_fit(path: Path, checkpoint: dict[str, Any], state_dict: dict[str, torch.Tensor]) -> None:

@@ -39,7 +39,7 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     checkpoints = Path(str(cfg.paths.checkpoint_dir))
     resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
     # missing, damaged or another model's: said before the imports below
-    saved = check_resume(resume, plain(cfg.model), cfg.loss.get("name")) if resume is not None else None
+    saved = None if resume is None else check_resume(resume, plain(cfg.model), cfg.loss.get("name"), plain(cfg.optim))
     import lightning as L
     from lightning.pytorch.callbacks import Checkpoint
 
