@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from dflow import Segmenter
-from dflow.deploy.onnx import export_onnx, read_metadata
+from dflow.deploy.onnx import ExportError, export_onnx, read_metadata
 from dflow.deploy.runtimes import verify
 from dflow.errors import DataError
 from dflow.evaluation.engines import EngineError, parse_engine
@@ -250,6 +250,23 @@ def test_int8_whose_calibration_cannot_be_read_leaves_the_exports_as_they_were(t
         "m.streaming.onnx": b"the export already there",
         "m.streaming.int8.onnx": b"the export already there",
     }
+
+
+def test_a_failed_check_against_pytorch_leaves_the_earlier_export_intact(tmp_path, capsys, monkeypatch):
+    """Each file is checked under a temporary name, then renamed: a check that fails leaves the file there."""
+    import dflow.export
+
+    def failing(*args, **kwargs):
+        raise ExportError("the check failed")
+
+    monkeypatch.setattr(dflow.export, "verify", failing)
+    out = tmp_path / "m.onnx"
+    out.write_bytes(b"the export already there")
+    spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
+    with pytest.raises(SystemExit) as stopped:
+        dflow.export.main([spec, "--out", str(out)])
+    assert stopped.value.code == 2 and "the check failed" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == {"m.onnx": b"the export already there"}
 
 
 @pytest.mark.parametrize("flag", ["--calibration-frames", "--frames"])

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +120,19 @@ def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, fl
     # leaves the exports there as they were (not a new .onnx beside an older .int8.onnx)
     frames = args.calibration_frames
     sequences = calibration(args.calibration, Path(args.checkpoint), segmenter.size, frames) if args.int8 else None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # written and checked under a temporary folder beside `out`, then renamed: a failure leaves what was there
+    with tempfile.TemporaryDirectory(prefix=f".{out.name}.", dir=out.parent) as scratch:
+        meta, checks = write_and_check(args, segmenter, Path(scratch) / out.name, sequences)
+        for path in sorted(Path(scratch).iterdir(), key=lambda p: p.suffix == ".xml"):  # an IR's .bin first
+            os.replace(path, out.with_name(path.name))
+    return out, meta, {str(out.with_name(Path(path).name)): diff for path, diff in checks.items()}
+
+
+def write_and_check(
+    args: argparse.Namespace, segmenter: Segmenter, out: Path, sequences: list | None
+) -> tuple[dict[str, Any], dict[str, float]]:
+    """Write the files `args` asks for at `out` and beside it; (the metadata, each file's difference from PyTorch)."""
     meta = export_onnx(
         segmenter.net,
         out,
@@ -135,7 +150,7 @@ def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, fl
     if args.engine == "openvino":
         written += [save_ir(path, path.with_suffix(".xml")) for path in list(written)]
     checks = {str(path): verify(segmenter.net, open_model(path, args.engine), frames=args.frames) for path in written}
-    return out, meta, checks
+    return meta, checks
 
 
 def main(argv: list[str] | None = None) -> int:
