@@ -269,6 +269,18 @@ def test_a_failed_check_against_pytorch_leaves_the_earlier_export_intact(tmp_pat
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == {"m.onnx": b"the export already there"}
 
 
+def test_the_int8_file_of_an_upper_case_onnx_is_named_int8_onnx(tmp_path):
+    """--out m.ONNX --int8 wrote m.ONNX.int8.onnx: the suffix was matched case-sensitively."""
+    from dflow.export import main as export_main
+
+    (tmp_path / "frames").mkdir()
+    cv2.imwrite(str(tmp_path / "frames" / "0.png"), np.full((24, 32, 3), 90, np.uint8))
+    spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
+    calibration = ["--calibration", str(tmp_path / "frames"), "--calibration-frames", "4", "--frames", "1"]
+    assert export_main([spec, "--out", str(tmp_path / "m.ONNX"), "--int8", *calibration]) == 0
+    assert sorted(p.name for p in tmp_path.glob("m*")) == ["m.ONNX", "m.int8.onnx"]
+
+
 @pytest.mark.parametrize("flag", ["--calibration-frames", "--frames"])
 def test_a_count_below_one_is_refused_before_the_exports_are_written(tmp_path, capsys, flag):
     """--calibration-frames 0 was refused only after the new .onnx had replaced the one beside an

@@ -129,6 +129,12 @@ def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, fl
     return out, meta, {str(out.with_name(Path(path).name)): diff for path, diff in checks.items()}
 
 
+def int8_path(out: Path) -> Path:
+    """<name>.int8.onnx beside `out`, whatever the case of its .onnx."""
+    name = out.name[: -len(".onnx")] if out.name.lower().endswith(".onnx") else out.name
+    return out.with_name(name + ".int8.onnx")
+
+
 def write_and_check(
     args: argparse.Namespace, segmenter: Segmenter, out: Path, sequences: list | None
 ) -> tuple[dict[str, Any], dict[str, float]]:
@@ -144,7 +150,7 @@ def write_and_check(
     )
     written = [out]
     if args.int8:
-        int8 = out.with_name(out.name.removesuffix(".onnx") + ".int8.onnx")
+        int8 = int8_path(out)
         quantize(out, int8, sequences, frames=args.calibration_frames, source=args.calibration)
         written.append(int8)
     if args.engine == "openvino":
