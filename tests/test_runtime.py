@@ -638,6 +638,23 @@ def test_the_python_twin_writes_a_dash_output_to_stdout_as_dflow_stream_does(tmp
     assert not (tmp_path / "-").exists()
 
 
+def test_the_python_twin_refuses_a_checkpoint_in_dflow_streams_words(tmp_path, capsys):
+    """dflow-stream streams an export only (runtime.cpp); its twin exported a .ckpt on loading and streamed it."""
+    from dflow.runtime import main as twin
+
+    synthetic_camera(CAMERA, 1, "rgb").tofile(tmp_path / "frames.rgb")
+    ckpt = tmp_path / "last.ckpt"
+    ckpt.write_bytes(b"a checkpoint")
+    with pytest.raises(SystemExit) as stopped:
+        twin(["segment", str(ckpt), "--input", str(tmp_path / "frames.rgb"), "--size", "128x96", "--format", "rgb"])
+    said = capsys.readouterr().err.strip().splitlines()[-1].removeprefix(f"dflow.runtime: {ckpt}")
+    assert (
+        stopped.value.code == 2
+        and said == " is not an exported model: give the .xml or .onnx that python -m dflow.export writes"
+    )
+    assert f'path + "{said}"' in (native.source_dir() / "src" / "runtime.cpp").read_text()
+
+
 def test_the_python_twins_streams_share_one_loaded_model_and_keep_a_state_each(tmp_path, monkeypatch):
     """`--streams 2` compiles the model once, as dflow-stream does (`model.stream()` per stream), and
     each stream gives what a Segmenter loaded for it alone gives, --reset-every included."""

@@ -23,7 +23,7 @@ import numpy as np
 
 from dflow.data.sources import parse_size
 from dflow.data.staging import output_file
-from dflow.deploy.contract import PRECISIONS, resize_area, to_rgb
+from dflow.deploy.contract import PRECISIONS, is_export, resize_area, to_rgb
 from dflow.deploy.cpu import CPU_CLASSES, thread_counts, thread_values_joined
 from dflow.deploy.native import (
     NativeError,
@@ -86,6 +86,10 @@ def python_stream(args: argparse.Namespace) -> dict[str, Any]:
         raise NativeError("--streams, --repeat and --rss-every are at least 1, --reset-every at least 0")
     frames = read_frames(Path(args.input), size, args.format)
     limit_threads(args.threads)
+    if not is_export(args.model):  # dflow-stream's rule and words: the twin streams an export, not a checkpoint
+        raise NativeError(
+            f"{args.model} is not an exported model: give the .xml or .onnx that python -m dflow.export writes"
+        )
     # streaming, as dflow-stream: a window-mode export is refused, not run in window mode
     options = {"precision": args.precision, "threads": args.threads, "colour_order": args.format}
     first = Segmenter.load(args.model, engine="openvino", mode="streaming", **options)

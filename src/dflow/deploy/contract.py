@@ -33,6 +33,11 @@ class ExportError(UserError, ValueError):
     """An export that cannot be done or run; the message says why and what to change."""
 
 
+def is_export(path: str | Path) -> bool:
+    """Whether `path` names an exported model (.onnx, .xml, any case), as the C++ runtime tells one."""
+    return Path(path).suffix.lower() in (".onnx", ".xml")
+
+
 def write_metadata(path: str | Path, meta: dict[str, Any]) -> None:
     """Set the `dflow` metadata entry of an ONNX file in place."""
     import onnx

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from dflow.deploy.contract import thread_count
+from dflow.deploy.contract import is_export, thread_count
 from dflow.errors import UserError
 
 COMMAND = "dflow-stream"
@@ -189,7 +189,7 @@ def export_ir(spec: str, folder: Path) -> Path:
     from dflow.deploy.segmenter import Segmenter
     from dflow.deploy.specs import is_overrides
 
-    if Path(spec).suffix.lower() in (".xml", ".onnx"):
+    if is_export(spec):
         return Path(spec)
     known = Path(spec).suffix == ".ckpt" or is_overrides(spec) or spec.startswith("pretrained:")
     spec = spec if known else f"model={spec}"

@@ -29,6 +29,7 @@ from dflow.deploy.contract import (
     ExportError,
     Precision,
     at_frame_size,
+    is_export,
     resize_area,
     thread_count,
     to_rgb,
@@ -198,7 +199,7 @@ class Segmenter:
         if engine not in (None, "torch", *ENGINES):
             raise ValueError(f"engine must be one of torch, {', '.join(ENGINES)}; got {engine!r}")
         threads = thread_count(threads)
-        if Path(path).suffix.lower() in (".onnx", ".xml"):
+        if is_export(path):
             if engine == "torch":
                 raise ValueError(f"{path} is an exported model: run it with engine=onnxruntime or openvino")
             return cls.from_exported(path, engine=engine, precision=precision, threads=threads, **kwargs)
