@@ -80,6 +80,12 @@ def test_the_eval_config_passes():
     validate(composed(["model=adaptive_mean"], "eval"), "eval")
 
 
+def test_summary_profile_is_true_or_false():
+    validate(composed(["profile=true"], "summary"), "summary")
+    # a string is truthy: profile=no timed the model instead of being refused
+    assert error_of(["profile=no"], "summary").key == "profile"
+
+
 @pytest.mark.parametrize(
     ("overrides", "key", "says"),
     [

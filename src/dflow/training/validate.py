@@ -47,6 +47,8 @@ TOP_LEVEL: dict[str, Any] = {
     # dflow.eval's deployment engines (dflow.evaluation.engines.parse_engine checks each name)
     "engines": list[Annotated[str, NonEmpty()]] | None,
 }
+# keys one command's config gives another meaning (dflow.eval's `profile` is the profiler's settings)
+COMMAND_TOP_LEVEL: dict[tuple[str, str], Any] = {("summary", "profile"): bool}
 OWNED_TOP_LEVEL = {
     "on_nonfinite": "dflow.training.task.NonFinitePolicy",  # SegmentationTask(on_nonfinite=...)
     "allocator": "dflow.training.memory.Allocator",  # dflow.training.memory.use_allocator
@@ -415,7 +417,9 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
             nested = [f"{s}.{key}" for s in SECTIONS if isinstance(values.get(s), Mapping) and key in values[s]]
             hint = did_you_mean(key, known) or (f"did you mean {nested[0]}? " if nested else "")
             raise UnknownKeyError(key, f"dflow.{command} has no such key; {hint}its keys: {', '.join(sorted(known))}")
-        if key in TOP_LEVEL:
+        if (command, key) in COMMAND_TOP_LEVEL:
+            check_value(key, value, COMMAND_TOP_LEVEL[command, key])
+        elif key in TOP_LEVEL:
             check_value(key, value, TOP_LEVEL[key])
         elif key in OWNED_TOP_LEVEL:
             check_value(key, value, alias(OWNED_TOP_LEVEL[key]))
