@@ -5,7 +5,9 @@ defaults:
   - model: dflow
   - cell: convmgu
   - colour: null
+  - loss: bce           # unused here; an experiment overrides it (dflow summary experiment=spl_fastscnn)
   - paths: default
+  - experiment: null
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: disabled
 

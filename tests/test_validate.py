@@ -80,6 +80,13 @@ def test_the_eval_config_passes():
     validate(composed(["model=adaptive_mean"], "eval"), "eval")
 
 
+def test_the_summary_config_composes_an_experiment():
+    # summary.yaml has the experiment group and the loss group experiments override: no option could be chosen
+    cfg = composed(["experiment=spl_fastscnn"], "summary")
+    assert cfg.model.name == "fastscnn"
+    validate(cfg, "summary")
+
+
 def test_summary_profile_is_true_or_false():
     validate(composed(["profile=true"], "summary"), "summary")
     # a string is truthy: profile=no timed the model instead of being refused
