@@ -77,6 +77,13 @@ def test_summary_at_another_resolution_and_cell():
     assert (summary["width"], summary["height"]) == (64, 48)
 
 
+def test_summary_title_is_one_line_for_a_narrow_table():
+    # an eval-only model's table has no rows: a table title wrapped to two lines at its width
+    result = run_module("dflow.summary", "model=distance_transform", "data.width=32", "data.height=24", cwd=REPO_ROOT)
+    assert result.returncode == 0, result.stderr
+    assert "distance_transform: 0 parameters (0)" in result.stdout.splitlines()
+
+
 def test_summary_profile_times_both_modes():
     result = run_module(
         "dflow.summary", "model=dflow_small", "profile=true", "data.width=64", "data.height=48", cwd=REPO_ROOT

@@ -59,7 +59,8 @@ def hydra_main(cfg: DictConfig) -> None:
 
     console = Console()
     title = f"{choice}: {human_count(params)} parameters ({params:,})"
-    table = Table("module", "type", Column("params", justify="right"), title=title)
+    console.print(title)  # its own line: as a table title it wraps at a narrow table's width
+    table = Table("module", "type", Column("params", justify="right"))
     for name, kind, n in module_rows(model):
         table.add_row(name, kind, f"{n:,}")
     console.print(table)
