@@ -164,6 +164,21 @@ def test_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
     assert str(err).startswith(f"{key}: ") and says in str(err), str(err)
 
 
+@pytest.mark.parametrize(
+    ("overrides", "key", "says"),
+    [
+        (["model=adaptive_mean", "model.block_size=50"], "model.block_size", "odd integer >= 3"),
+        (["model=adaptive_gaussian", "model.relative_offset=1.0"], "model.relative_offset", ">= 0 and < 1"),
+        (["model=distance_transform", "model.fraction=1"], "model.fraction", ">= 0 and < 1"),
+        (["model=distance_transform", "model.opening_iterations=-1"], "model.opening_iterations", "integer >= 0"),
+    ],
+)
+def test_eval_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
+    err = error_of(overrides, "eval")
+    assert err.key == key
+    assert str(err).startswith(f"{key}: ") and says in str(err), str(err)
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is there to use")
 def test_a_gpu_accelerator_without_a_gpu_is_refused():
     err = error_of(["trainer=gpu"])

@@ -16,11 +16,14 @@ mean; rUNSWift's is `relative_offset` (20%) below it, and `relative_offset: 0` c
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import cv2
 import numpy as np
 import torch
 from torch import Tensor
 
+from dflow.config.schema import Note, Odd, Range, check_arguments
 from dflow.models.base import SegmentationModel
 from dflow.registry import MODELS
 
@@ -57,12 +60,14 @@ class Handcrafted(SegmentationModel):
 class AdaptiveThreshold(Handcrafted):
     method: int
 
-    def __init__(self, block_size: int = 51, offset: float = 0.0, relative_offset: float = 0.2):
+    def __init__(
+        self,
+        block_size: Annotated[int, Odd(), Range(3), Note("the window's side")] = 51,
+        offset: float = 0.0,
+        relative_offset: Annotated[float, Range(0, below=1), Note("a share of the window mean")] = 0.2,
+    ):
         super().__init__()
-        if block_size < 3 or block_size % 2 == 0:
-            raise ValueError(f"model.block_size must be odd and >= 3; got {block_size}")
-        if not 0 <= relative_offset < 1:
-            raise ValueError(f"model.relative_offset must be in [0, 1); got {relative_offset}")
+        check_arguments(AdaptiveThreshold.__init__, "model.", block_size=block_size, relative_offset=relative_offset)
         self.block_size, self.offset, self.relative_offset = int(block_size), float(offset), float(relative_offset)
 
     def window_mean(self, y: np.ndarray) -> np.ndarray:
@@ -97,10 +102,14 @@ class AdaptiveGaussian(AdaptiveThreshold):
 
 @MODELS.register("distance_transform")
 class DistanceTransform(Handcrafted):
-    def __init__(self, fraction: float = 0.7, opening_iterations: int = 2, invert: bool = True):
+    def __init__(
+        self,
+        fraction: Annotated[float, Range(0, below=1), Note("of the largest distance")] = 0.7,
+        opening_iterations: Annotated[int, Range(0)] = 2,
+        invert: bool = True,
+    ):
         super().__init__()
-        if not 0 <= fraction < 1:
-            raise ValueError(f"model.fraction must be in [0, 1); got {fraction}")
+        check_arguments(DistanceTransform.__init__, "model.", fraction=fraction, opening_iterations=opening_iterations)
         self.fraction, self.opening_iterations, self.invert = float(fraction), int(opening_iterations), bool(invert)
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
