@@ -16,7 +16,7 @@ from omegaconf import OmegaConf, open_dict
 
 from dflow.config import config_dir, plain
 from dflow.config.overrides import check_command_line, explain
-from dflow.errors import ConfigError
+from dflow.errors import ConfigError, UserError
 from dflow.train import check
 from dflow.training.optimizers import OPTIMIZERS
 from dflow.training.task import SegmentationTask
@@ -171,12 +171,23 @@ def test_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
         (["model=adaptive_gaussian", "model.relative_offset=1.0"], "model.relative_offset", ">= 0 and < 1"),
         (["model=distance_transform", "model.fraction=1"], "model.fraction", ">= 0 and < 1"),
         (["model=distance_transform", "model.opening_iterations=-1"], "model.opening_iterations", "integer >= 0"),
+        (["profile.frames=0"], "profile.frames", "integer >= 1"),
+        (["streaming.drift_frames=0"], "streaming.drift_frames", "integer >= 1"),
+        (["quality.sample_size=1"], "quality.sample_size", "integer >= 2"),
+        (["+streaming.drift_frame=3"], "streaming.drift_frame", "did you mean streaming.drift_frames?"),
     ],
 )
 def test_eval_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
     err = error_of(overrides, "eval")
     assert err.key == key
     assert str(err).startswith(f"{key}: ") and says in str(err), str(err)
+
+
+def test_an_unknown_colour_for_the_eval_silhouette_is_refused_before_any_work():
+    from dflow.eval import check as check_eval
+
+    with pytest.raises(UserError, match="unknown colour 'lab'; known: .*yuv"):
+        check_eval(composed(["model=adaptive_mean", "quality.features=lab"], "eval"))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is there to use")

@@ -35,6 +35,7 @@ def check_names(cfg: Any) -> None:
     if cell.get("name"):
         wanted.append((CELLS, cell.get("name"), "cell"))
     wanted += [(COLOURS, colour, "model") for colour in (model.get("colours") or [])]  # the model config names it
+    wanted.append((COLOURS, (cfg.get("quality") or {}).get("features"), "quality"))  # dflow.eval's silhouette
     loss = cfg.get("loss") or {}
     if loss.get("name"):
         wanted.append((LOSSES, loss["name"], "loss"))

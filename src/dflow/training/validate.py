@@ -55,6 +55,13 @@ OWNED_TOP_LEVEL = {
     "split": "dflow.data.clips.EvalSplit",  # the held-out splits dflow.eval scores
 }
 
+# dflow.eval's own sections, each given whole to the callback that scores with it (dflow.eval.score)
+EVAL_SECTIONS = {
+    "quality": "dflow.callbacks.quality.SegmentationQuality",
+    "streaming": "dflow.callbacks.streaming.StreamingQuality",
+    "profile": "dflow.callbacks.profiler.InferenceProfiler",
+}
+
 # Lightning declares its Trainer's types; these are the bounds it enforces only once a run has
 # started (or not at all), checked here before any work. The precision list is Lightning's own.
 ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps", "tpu")
@@ -451,6 +458,8 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
         )
     check_targets("callbacks", values.get("callbacks"))
     check_targets("logger", values.get("logger"))
+    for section, target in EVAL_SECTIONS.items() if command == "eval" else ():
+        check_section(section, values.get(section) or {}, signature_of(target), target)
     check_monitors(values.get("callbacks"))
     if data and model and trainer:
         check_processes(data, model, trainer)
