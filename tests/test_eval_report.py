@@ -15,6 +15,7 @@ import yaml
 
 from dflow.config import plain
 from dflow.data.datamodule import SegmentationDataModule
+from dflow.eval import entries
 from tests.conftest import paths_under, run_module
 
 HANDCRAFTED = ["adaptive_mean", "adaptive_gaussian", "distance_transform"]
@@ -137,6 +138,13 @@ def test_eval_of_a_trainable_model_without_weights_says_what_to_pass(tmp_path):
     assert result.returncode != 0
     assert "model=dflow_small has weights to train and none are given" in result.stderr
     assert "ckpt_path=" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_eval_of_one_model_named_without_brackets_scores_that_model(compose_config):
+    # as runs= takes one folder: models=adaptive_mean is the one-item list, not its letters
+    cfg = compose_config(["models=adaptive_mean"], config_name="eval", return_hydra_config=False)
+    ((label, source),) = entries(cfg)
+    assert label == "adaptive_mean" and source["model"]["name"] == "adaptive_mean"
 
 
 def test_eval_refused_by_the_config_check_leaves_no_run_folder(tmp_path):

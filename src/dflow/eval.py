@@ -130,11 +130,15 @@ def model_config(name: str) -> dict[str, Any]:
     return values
 
 
+def listed(value: Any) -> list:
+    """runs= and models= take one name or a list of them."""
+    return [value] if isinstance(value, str) else list(value or [])
+
+
 def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
     """(label, {"ckpt": path} or {"model": config}) for everything the config asks to evaluate."""
     found: list[tuple[str, dict[str, Any]]] = []
-    runs = cfg.get("runs")
-    for folder in [runs] if isinstance(runs, str) else list(runs or []):
+    for folder in listed(cfg.get("runs")):
         for run_dir, ckpt in find_runs(folder):
             check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")))
             found.append((run_label(run_dir), {"ckpt": ckpt}))
@@ -147,7 +151,7 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
         check_run_data(run_dir, plain(cfg.data), bool(cfg.get("allow_other_data")), ckpt, task.deployed)
         label = run_label(run_dir) if (run_dir / "metrics.json").is_file() else ckpt.stem
         found.append((label, {"ckpt": ckpt, "task": task}))
-    for name in cfg.get("models") or []:
+    for name in listed(cfg.get("models")):
         found.append((str(name), {"model": model_config(str(name))}))
     if not found:
         model = plain(cfg.model)
