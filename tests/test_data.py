@@ -321,6 +321,17 @@ def test_train_loader_drops_a_last_batch_of_one_clip(compose_config, tmp_path):
     assert sum(len(c) for c, *_ in dm.val_dataloader()) == len(dm.dataset("val"))  # eval keeps every clip
 
 
+def test_a_transparent_label_pixel_is_background(spl_root):
+    """A target painted white on a transparent background: its RGB is white everywhere, its alpha the mask."""
+    (spl_root / "splits.yaml").write_text("train: [seq_0]\nval: [seq_1]\ntest: [seq_2]\n")
+    label = spl_root / "seq_0" / "labels" / "00002.png"
+    painted = np.full((48, 64, 4), 255, np.uint8)
+    painted[..., 3] = cv2.imread(str(label), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(label), painted)
+    masks = SPLFolder(spl_root, split="train", clip_len=2, width=64, height=48).sequences[0].masks
+    assert masks[2].sum() == 48 * 12 and masks[2][:, :12].all()  # columns < 4 * (2 + 1), as the alpha shows
+
+
 def test_a_label_with_values_beside_0_and_255_is_named_when_training_reads_it(spl_root, caplog):
     """write_sequence's labels hold 1, 7 or 255: 0 and 1 or 0 and 255 are masks, 0 and 7 is not."""
     with caplog.at_level(logging.WARNING, logger="dflow.data.folder"):

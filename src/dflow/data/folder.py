@@ -253,8 +253,8 @@ def read_mask(path: Path) -> np.ndarray:
     if label.dtype != np.uint8:
         raise BadSampleError(f"label {path} is {label.dtype}; a label must be an 8-bit mask (nonzero = target)")
     if label.ndim == 3:
-        if label.shape[2] == 4:
-            label = label[..., :3]
+        if label.shape[2] == 4:  # a transparent pixel is background: the label as it shows over black
+            label = (label[..., :3].astype(np.uint16) * label[..., 3:] // 255).astype(np.uint8)
         if not (label == label[..., :1]).all():
             raise BadSampleError(
                 f"label {path} is a colour image, not a mask; save it as one 8-bit channel (nonzero = target)"
