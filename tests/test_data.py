@@ -112,6 +112,17 @@ def test_a_frame_without_a_label_is_unlabelled_and_a_sequence_without_any_names_
         find_sequences(spl_root)
 
 
+def test_a_label_suffix_in_upper_case_is_read_as_a_frames_is(spl_root):
+    labels = spl_root / "seq_0" / "labels"
+    (labels / "00002.png").rename(labels / "00002.PNG")
+    (labels / "00009.png").write_bytes((labels / "00001.png").read_bytes())
+    (labels / "00009.png").rename(labels / "00009.PNG")
+    with pytest.raises(DataError, match=r"label .*seq_0/labels/00009.PNG has no frame"):
+        find_sequences(spl_root)
+    (labels / "00009.PNG").unlink()
+    assert find_sequences(spl_root)["seq_0"].labels[2] == labels / "00002.PNG"
+
+
 def test_label_without_frame_names_the_file(spl_root):
     (spl_root / "seq_2" / "frames" / "00005.png").unlink()
     with pytest.raises(FileNotFoundError, match=r"label .*seq_2/labels/00005.png has no frame"):

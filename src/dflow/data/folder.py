@@ -95,10 +95,10 @@ def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
     frames = list_frames(seq_dir / "frames")
     labels_dir = seq_dir / label_dir
     refuse_shared_stems(frames, labels_dir)
-    paths = [labels_dir / f"{p.stem}.png" for p in frames]
-    labels = tuple(p if p.is_file() else None for p in paths)
+    found = label_files(labels_dir)
+    labels = tuple(found.get(p.stem) for p in frames)
     stems = {p.stem for p in frames}
-    orphans = sorted(p for p in labels_dir.glob("*.png") if p.stem not in stems)
+    orphans = sorted(p for p in found.values() if p.stem not in stems)
     if orphans:
         raise MissingDataError(
             f"label {orphans[0]} has no frame in {seq_dir / 'frames'} ({len(orphans)} label(s) without a frame); "
@@ -110,6 +110,11 @@ def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
             "PNG, nonzero = target) for some of its frames; label some, or move the sequence out of the root"
         )
     return Sequence(seq_dir.name, tuple(frames), labels)
+
+
+def label_files(labels_dir: Path) -> dict[str, Path]:
+    """Stem -> label file of a labels/ folder: its .png files, the suffix in any case as frames'."""
+    return {p.stem: p for p in list_frames(labels_dir, (".png",))} if labels_dir.is_dir() else {}
 
 
 def refuse_shared_stems(frames: list[Path], labels_dir: Path, what: str = "label") -> None:

@@ -18,6 +18,7 @@ from dflow.data.clips import BadSampleError, ClipMasks, clip_ends, labels_every,
 from dflow.data.datamodule import no_clip_error, training_clip_len
 from dflow.data.folder import (
     is_soft,
+    label_files,
     list_frames,
     natural_key,
     read_mask,
@@ -103,7 +104,7 @@ def check_sequence(folder: Path, label_dir: str, clip_len: int) -> SequenceRepor
         refuse_shared_stems(frames, labels_dir)
     except DataError as err:
         report.problems.append(str(err))
-    labels = {p.stem: p for p in labels_dir.glob("*.png")} if labels_dir.is_dir() else {}
+    labels = label_files(labels_dir)
     report.labelled_mask = [frame.stem in labels for frame in frames]
     _check_files(report, frames, labels)
     if not any(frame.stem in labels for frame in frames):  # some unlabelled frames are fine: streamed through
