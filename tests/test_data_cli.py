@@ -74,6 +74,9 @@ def test_dump_writes_what_the_loader_feeds(tmp_path):
     assert folder_digest(root) == before
     again = run_module("dflow.data", "dump", "--out", str(out), *data_args(root), cwd=tmp_path)
     assert again.returncode == 2 and "not empty" in again.stderr
+    (tmp_path / "afile").write_text("")
+    on_file = run_module("dflow.data", "dump", "--out", str(tmp_path / "afile"), *data_args(root), cwd=tmp_path)
+    assert on_file.returncode == 2 and "cannot write into" in on_file.stderr and "Traceback" not in on_file.stderr
 
 
 def test_preview_png(tmp_path):

@@ -25,7 +25,7 @@ from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
 from dflow.data.folder import SPLFolder
 from dflow.data.progress import StepProgress
-from dflow.data.staging import output_file
+from dflow.data.staging import output_file, output_folder
 from dflow.errors import ConfigError, DataError, at_least, user_errors
 from dflow.output.figures import overlay
 from dflow.registry import DATASETS
@@ -176,8 +176,8 @@ def cmd_check(args, overrides: list[str]) -> dict:
 
 
 def cmd_dump(args, overrides: list[str]) -> dict:
-    out = Path(args.out)
-    if out.exists() and any(out.iterdir()):
+    out = output_folder(Path(args.out))  # a file in the way is one line, before the data load
+    if any(out.iterdir()):
         raise DataError(f"--out {out} is not empty; choose a new folder so nothing is overwritten")
     dm = datamodule(overrides + ["data.augment=false"])
     ds = dm.dataset(args.split)
