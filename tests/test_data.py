@@ -121,6 +121,9 @@ def test_a_label_suffix_in_upper_case_is_read_as_a_frames_is(spl_root):
         find_sequences(spl_root)
     (labels / "00009.PNG").unlink()
     assert find_sequences(spl_root)["seq_0"].labels[2] == labels / "00002.PNG"
+    (labels / "00002.png").write_bytes((labels / "00002.PNG").read_bytes())  # on a case-sensitive file system
+    with pytest.raises(DataError, match=r"labels .*seq_0/labels/00002.(png|PNG) and .*00002.(png|PNG) share the stem"):
+        find_sequences(spl_root)
 
 
 def test_label_without_frame_names_the_file(spl_root):

@@ -114,7 +114,11 @@ def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
 
 def label_files(labels_dir: Path) -> dict[str, Path]:
     """Stem -> label file of a labels/ folder: its .png files, the suffix in any case as frames'."""
-    return {p.stem: p for p in list_frames(labels_dir, (".png",))} if labels_dir.is_dir() else {}
+    found: dict[str, Path] = {}
+    for label in list_frames(labels_dir, (".png",)) if labels_dir.is_dir() else ():
+        if found.setdefault(label.stem, label) is not label:  # 0.png beside 0.PNG: which one is meant
+            raise DataError(f"labels {found[label.stem]} and {label} share the stem '{label.stem}'; keep one of them")
+    return found
 
 
 def refuse_shared_stems(frames: list[Path], labels_dir: Path, what: str = "label") -> None:
