@@ -171,6 +171,7 @@ def test_mistakes_name_the_key_and_what_is_allowed(overrides, key, says):
         (["model=adaptive_gaussian", "model.relative_offset=1.0"], "model.relative_offset", ">= 0 and < 1"),
         (["model=distance_transform", "model.fraction=1"], "model.fraction", ">= 0 and < 1"),
         (["model=distance_transform", "model.opening_iterations=-1"], "model.opening_iterations", "integer >= 0"),
+        (["profile=true"], "profile", "a mapping of dflow.callbacks.profiler.InferenceProfiler's settings"),
         (["profile.frames=0"], "profile.frames", "integer >= 1"),
         (["streaming.drift_frames=0"], "streaming.drift_frames", "integer >= 1"),
         (["quality.sample_size=1"], "quality.sample_size", "integer >= 2"),
