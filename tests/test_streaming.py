@@ -193,7 +193,7 @@ def test_a_run_whose_every_validation_is_dead_is_named_so_and_one_live_validatio
     revived.on_validation_epoch_end(trainer_over(split), Logged(Alternating(), window_dice=0.5))
     assert revived.metrics == {}
     revived.on_test_epoch_end(trainer_over(split), Logged(AllTarget(), window_dice=0.5))
-    assert revived.metrics == {"degenerate": "the chosen checkpoint predicts only target on every test frame"}
+    assert revived.metrics == {"degenerate": "predicts only target on every test frame with the chosen checkpoint"}
 
 
 class Streamed(L.LightningModule):

@@ -93,7 +93,7 @@ class StreamingQuality(Callback):
         if val and all(val):
             return {"degenerate": f"predicts {val[-1]} on every val frame of all {len(val)} validation(s)"}
         if test and test[-1]:
-            return {"degenerate": f"the chosen checkpoint predicts {test[-1]} on every test frame"}
+            return {"degenerate": f"predicts {test[-1]} on every test frame with the chosen checkpoint"}
         return {}
 
     def state_dict(self) -> dict:
