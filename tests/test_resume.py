@@ -109,20 +109,23 @@ def test_a_finished_runs_checkpoint_is_said_to_hold_every_epoch(uninterrupted, c
 
 def test_a_finished_run_restarted_keeps_the_figures_it_recorded(uninterrupted):
     """A sweep's restart reruns its finished jobs with ckpt_path=last: nothing is left to train (nor
-    logged), and metrics.json keeps the finished run's train, val and learning-rate figures (and
-    logger=csv its rows)."""
+    logged), and metrics.json keeps the finished run's train, val, learning-rate and latency figures
+    (and logger=csv its rows): the restart times the network again, and the run's own figure stands."""
     base, _, _ = uninterrupted
     runs = base / "logs" / "train" / "runs"
     shutil.copytree(runs / "full", runs / "finished")
     recorded = json.loads((runs / "finished" / "metrics.json").read_text())
+    recorded["profile/ms_per_frame"] = -1.0  # a figure no timing gives
+    (runs / "finished" / "metrics.json").write_text(json.dumps(recorded))
     rows = runs / "finished" / "csv" / "version_0" / "metrics.csv"
     logged = rows.read_text()
-    rerun = run(base, "finished", "ckpt_path=last")
+    profiler = "callbacks.profiler={_target_:dflow.callbacks.profiler.InferenceProfiler,frames:1,warmup:0}"
+    rerun = run(base, "finished", "ckpt_path=last", profiler)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert "nothing is left to train" in rerun.stderr + rerun.stdout
     assert "val/dice_stream" in logged and rows.read_text() == logged  # Lightning's CSVLogger deleted it
     kept = json.loads((runs / "finished" / "metrics.json").read_text())
-    fit = {k: v for k, v in recorded.items() if k.startswith(("train/", "val/", "lr-"))}
+    fit = {k: v for k, v in recorded.items() if k.startswith(("train/", "val/", "lr-", "profile/"))}
     assert fit and "val/dice_stream" in fit
     assert {k: kept.get(k) for k in fit} == fit
 

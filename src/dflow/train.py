@@ -36,8 +36,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
     fit(plan, restart(cfg))
     written = Path(cfg.paths.output_dir) / "metrics.json"
     # a finished run restarted (a sweep's restart) trains and logs nothing: the figures it recorded stand
+    # over those measured again (its latency, retimed on a machine busy with the sweep's other jobs)
     rerun = plan.resume is not None and not plan.trainer.callback_metrics and written.is_file()
-    metrics = {**(json.loads(written.read_text()) if rerun else {}), **tested(plan, bool(cfg.get("test")))}
+    metrics = {**tested(plan, bool(cfg.get("test"))), **(json.loads(written.read_text()) if rerun else {})}
     if "degenerate" in metrics:
         log.warning(
             "dflow.train: this run trained a dead model: it %s, so its figures say nothing; a lower optim.lr, "
