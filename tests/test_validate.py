@@ -466,6 +466,17 @@ def test_a_sweep_with_a_mistake_stops_in_one_line_before_its_first_job(argv, sta
     assert str(stopped.value).startswith(start) and "\n" not in str(stopped.value)
 
 
+@pytest.mark.parametrize("shown", [["--cfg", "job"], ["--cfg=job", "--resolve"], ["-c", "hydra", "-p", "hydra.run"]])
+def test_a_mistake_under_cfg_stops_in_the_same_line_as_a_run(shown):
+    """`dflow train ... --cfg job` (docs/configuration.md) composes the run's overrides: a typo gets
+    the run's one line with the closest key, not Hydra's multi-line report and exit code 1."""
+    with pytest.raises(SystemExit) as stopped:
+        check_command_line("train", ["data.clip_lenn=3", *shown])
+    assert stopped.value.code == 2
+    assert str(stopped.value).startswith("dflow.train: data.clip_lenn: no such key in data; did you mean clip_len?")
+    check_command_line("train", ["model=dflow_small", *shown])
+
+
 def test_replacing_a_group_the_config_does_not_choose_says_to_add_it():
     # dflow_small names no recipe: Hydra appends one with + and cannot override an absent default
     with pytest.raises(SystemExit) as stopped:

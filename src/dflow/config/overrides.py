@@ -116,6 +116,9 @@ def compose_or_explain(command: str, overrides: Sequence[str], prefix: str = "",
 
 
 MULTIRUN_FLAGS = ("-m", "--multirun")
+# Hydra's flags that print the composed config instead of running it, with how many arguments each
+# takes: the overrides it composes are the run's, and get the run's one-line check
+PRINT_FLAGS = {"--cfg": 1, "-c": 1, "--package": 1, "-p": 1, "--resolve": 0}
 
 
 def sweep_jobs(overrides: Sequence[str]) -> list[list[str]]:
@@ -154,14 +157,20 @@ def check_command_line(
     values, `sweep_jobs`) and, for a single run, run `check` (the command's config check) on the
     job's config as Hydra will hand it over; exit the way every command reports a user error
     (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot or the check refuses, before
-    Hydra makes a run folder. Command lines with Hydra's other flags (--help, --cfg, ...) are left to it."""
+    Hydra makes a run folder. Command lines with Hydra's other flags (--help, --info, ...) are left to it."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    overrides = [arg for arg in argv if arg not in MULTIRUN_FLAGS]
+    overrides, skip = [], 0
+    for arg in argv:
+        flag = arg.split("=", 1)[0]
+        if skip or arg in MULTIRUN_FLAGS or flag in PRINT_FLAGS:
+            skip = skip - 1 if skip else PRINT_FLAGS.get(flag, 0) * ("=" not in arg)
+            continue
+        overrides.append(arg)
     if any(arg.startswith("-") for arg in overrides):
         return
     from hydra.types import RunMode
 
-    sweep = len(overrides) < len(argv)
+    sweep = any(arg in MULTIRUN_FLAGS for arg in argv)
     jobs = sweep_jobs(overrides) if sweep else [overrides]
     with user_errors(command):
         for job in jobs:
