@@ -489,6 +489,15 @@ def test_replacing_a_group_the_config_does_not_choose_says_to_add_it():
     check_command_line("train", ["model=fastscnn", "recipe@_global_=whole_frames"])
 
 
+def test_adding_a_group_the_config_chooses_already_says_to_replace_it():
+    # context_flow names a recipe: + cannot add a second; Hydra's line advised a defaults-list `override`
+    with pytest.raises(SystemExit) as stopped:
+        check_command_line("train", ["model=context_flow", "+recipe@_global_=whole_frames_half"])
+    assert str(stopped.value) == (
+        "dflow.train: recipe@_global_: an option is chosen already; recipe@_global_=whole_frames_half replaces it"
+    )
+
+
 def test_a_sweep_without_a_mistake_passes_the_check():
     check_command_line("train", ["-m", "loss=bce,focal", "seed=range(3)", "model.hidden_channels=[10,10],[20,20]"])
 

@@ -68,8 +68,13 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
     unlisted = re.search(r"Could not override '([^']+)'\. No match in the defaults list", message)
     if unlisted:  # a config group the composed defaults choose no option of (recipe@_global_ for most models)
         group = unlisted.group(1)
-        value = next((o.split("=", 1)[1] for o in overrides if o.startswith(f"{group}=")), "...")
-        return str(ConfigError(group, f"no {group} option is chosen to replace; +{group}={value} adds one"))
+        return str(
+            ConfigError(group, f"no {group} option is chosen to replace; +{group}={_value(overrides, group)} adds one")
+        )
+    twice = re.search(r"Multiple values for (\S+?)\. ", message)
+    if twice:  # + on a group the defaults choose already (context_flow's recipe@_global_)
+        group = twice.group(1)
+        return str(ConfigError(group, f"an option is chosen already; {group}={_value(overrides, group)} replaces it"))
     override = re.search(r"Could not override '([^']+)'", message)
     if override:
         dotted = override.group(1)
@@ -78,13 +83,8 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
         keys = _keys_at(command, rest, parent)
         where = f"in {parent}" if parent else "at the top level"
         shown = f"; its keys: {', '.join(sorted(keys))}" if keys else ""
-        value = next((o.split("=", 1)[1] for o in overrides if o.startswith(f"{dotted}=")), "...")
-        return str(
-            ConfigError(
-                dotted,
-                f"no such key {where}; {did_you_mean(key, keys)}(+{dotted}={value} adds a new key){shown}",
-            )
-        )
+        adds = f"(+{dotted}={_value(overrides, dotted)} adds a new key)"
+        return str(ConfigError(dotted, f"no such key {where}; {did_you_mean(key, keys)}{adds}{shown}"))
     if "Ambiguous value for argument" in message:
         argument = re.search(r"argument '([^']+)'", message)
         shown = argument.group(1) if argument else first
@@ -96,6 +96,11 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
         bad = _unparsable(overrides)
         return f"{bad or first}: not a valid override ({first}); write key=value, quoting values with spaces or symbols"
     return " ".join(line.strip() for line in message.strip().splitlines()[:3])
+
+
+def _value(overrides: Sequence[str], key: str) -> str:
+    """The value the command line gives `key` (with or without + or ~), "..." where it gives none."""
+    return next((o.split("=", 1)[1] for o in overrides if o.lstrip("+~").startswith(f"{key}=")), "...")
 
 
 def compose_or_explain(command: str, overrides: Sequence[str], prefix: str = "", command_line: bool = False) -> Any:
