@@ -173,11 +173,16 @@ def expected_frame(raw: bytes) -> tuple[bool, np.ndarray] | None:
 
 
 def expected_label(raw: bytes) -> np.ndarray | None:
-    """(H, W) uint8 a label must read as, by Pillow: an 8-bit PNG whose colour channels agree; else None."""
+    """(H, W) uint8 a label must read as, by Pillow: an 8-bit PNG whose colour channels agree, a
+    transparent pixel background; else None."""
     image = pillow_image(raw)
     if image is None or image[0] != "PNG" or image[1] != 8:
         return None
     pixels = image[2]
+    with Image.open(io.BytesIO(raw)) as opened:
+        alpha = np.asarray(opened)[..., -1] if opened.mode in ("LA", "RGBA") else None
+    if alpha is not None:  # a transparent pixel is background, any other keeps its value
+        pixels = np.where((alpha > 0)[..., None] if pixels.ndim == 3 else alpha > 0, pixels, 0).astype(np.uint8)
     if pixels.ndim == 3:
         if not (pixels == pixels[..., :1]).all():
             return None

@@ -344,6 +344,11 @@ def test_a_transparent_label_pixel_is_background(spl_root):
     cv2.imwrite(str(label), painted)
     masks = SPLFolder(spl_root, split="train", clip_len=2, width=64, height=48).sequences[0].masks
     assert masks[2].sum() == 48 * 12 and masks[2][:, :12].all()  # columns < 4 * (2 + 1), as the alpha shows
+    faint = np.zeros((48, 64, 4), np.uint8)
+    faint[:, :12] = (1, 1, 1, 128)  # a 0/1 mask on a half-transparent layer keeps its value
+    cv2.imwrite(str(label), faint)
+    masks = SPLFolder(spl_root, split="train", clip_len=2, width=64, height=48).sequences[0].masks
+    assert masks[2].sum() == 48 * 12 and masks[2][:, :12].all()
 
 
 def test_a_label_with_values_beside_0_and_255_is_named_when_training_reads_it(spl_root, caplog):

@@ -98,7 +98,9 @@ def _read_sequence(seq_dir: Path, label_dir: str) -> Sequence:
     found = label_files(labels_dir)
     labels = tuple(found.get(p.stem) for p in frames)
     stems = {p.stem for p in frames}
-    orphans = sorted(p for p in found.values() if p.stem not in stems)
+    # any .png entry names a frame, a folder too: one without its frame is refused, not skipped
+    entries = labels_dir.iterdir() if labels_dir.is_dir() else ()
+    orphans = sorted(p for p in entries if p.suffix.lower() == ".png" and p.stem not in stems)
     if orphans:
         raise MissingDataError(
             f"label {orphans[0]} has no frame in {seq_dir / 'frames'} ({len(orphans)} label(s) without a frame); "
@@ -262,8 +264,8 @@ def read_mask(path: Path) -> np.ndarray:
     if label.dtype != np.uint8:
         raise BadSampleError(f"label {path} is {label.dtype}; a label must be an 8-bit mask (nonzero = target)")
     if label.ndim == 3:
-        if label.shape[2] == 4:  # a transparent pixel is background: the label as it shows over black
-            label = (label[..., :3].astype(np.uint16) * label[..., 3:] // 255).astype(np.uint8)
+        if label.shape[2] == 4:  # a transparent pixel is background; any other keeps its value (a 0/1 mask too)
+            label = np.where(label[..., 3:] > 0, label[..., :3], 0).astype(np.uint8)
         if not (label == label[..., :1]).all():
             raise BadSampleError(
                 f"label {path} is a colour image, not a mask; save it as one 8-bit channel (nonzero = target)"
