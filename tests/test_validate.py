@@ -477,6 +477,17 @@ def test_a_mistake_under_cfg_stops_in_the_same_line_as_a_run(shown):
     check_command_line("train", ["model=dflow_small", *shown])
 
 
+@pytest.mark.parametrize(
+    ("argv", "says"), [(["-m", "--cfg", "job"], "-m and --cfg"), (["--multirun", "-c=job"], "--multirun and -c")]
+)
+def test_a_sweep_asked_to_print_its_config_says_which_flag_to_drop(argv, says):
+    # Hydra takes one of -m and --cfg, and stopped on both with a ValueError traceback
+    with pytest.raises(SystemExit) as stopped:
+        check_command_line("train", ["seed=1,2", "debug=smoke", *argv])
+    assert stopped.value.code == 2
+    assert str(stopped.value).startswith(f"dflow.train: {says}: Hydra takes one of them; drop ")
+
+
 def test_replacing_a_group_the_config_does_not_choose_says_to_add_it():
     # dflow_small names no recipe: Hydra appends one with + and cannot override an absent default
     with pytest.raises(SystemExit) as stopped:

@@ -171,14 +171,20 @@ def check_command_line(
             skip = skip - 1 if skip else PRINT_FLAGS.get(flag, 0) * ("=" not in arg)
             continue
         overrides.append(arg)
-    if any(arg.startswith("-") for arg in overrides):
-        return
-    from hydra.types import RunMode
-
-    sweep = any(arg in MULTIRUN_FLAGS for arg in argv)
-    jobs = sweep_jobs(overrides) if sweep else [overrides]
+    sweep = next((arg for arg in argv if arg in MULTIRUN_FLAGS), None)
+    shown = next((arg.split("=", 1)[0] for arg in argv if arg.split("=", 1)[0] in ("--cfg", "-c")), None)
     with user_errors(command):
-        for job in jobs:
+        if sweep and shown:  # Hydra takes one mode, and stops on two with a ValueError traceback
+            raise ConfigError(
+                "",
+                f"{sweep} and {shown}: Hydra takes one of them; drop {shown} to run the sweep, or drop {sweep} and "
+                "give each swept key one value to print that job's config",
+            )
+        if any(arg.startswith("-") for arg in overrides):
+            return
+        from hydra.types import RunMode
+
+        for job in sweep_jobs(overrides) if sweep else [overrides]:
             try:
                 cfg = _composed(command, job)
             except ConfigError as err:
