@@ -500,6 +500,17 @@ def test_replacing_a_group_the_config_does_not_choose_says_to_add_it():
     check_command_line("train", ["model=fastscnn", "recipe@_global_=whole_frames"])
 
 
+def test_deleting_a_group_the_config_does_not_choose_says_to_drop_it():
+    # Hydra's line named no fix: dflow_small chooses no recipe, so ~ has nothing to delete
+    with pytest.raises(SystemExit) as stopped:
+        check_command_line("train", ["model=dflow_small", "~recipe@_global_"])
+    assert str(stopped.value) == (
+        "dflow.train: recipe@_global_: no recipe@_global_ option is chosen to delete (the run has none already); "
+        "drop ~recipe@_global_"
+    )
+    check_command_line("train", ["model=context_flow", "~recipe@_global_"])
+
+
 def test_adding_a_group_the_config_chooses_already_says_to_replace_it():
     # context_flow names a recipe: + cannot add a second; Hydra's line advised a defaults-list `override`
     with pytest.raises(SystemExit) as stopped:

@@ -65,9 +65,13 @@ def explain(command: str, overrides: Sequence[str], err: Exception) -> str:
                 + (f"; plugins that failed to load: {failed}" if failed else ""),
             )
         )
-    unlisted = re.search(r"Could not override '([^']+)'\. No match in the defaults list", message)
+    unlisted = re.search(r"Could not (override|delete) '([^']+)'\. No match in the defaults list", message)
     if unlisted:  # a config group the composed defaults choose no option of (recipe@_global_ for most models)
-        group = unlisted.group(1)
+        verb, group = unlisted.groups()
+        if verb == "delete":
+            return str(
+                ConfigError(group, f"no {group} option is chosen to delete (the run has none already); drop ~{group}")
+            )
         return str(
             ConfigError(group, f"no {group} option is chosen to replace; +{group}={_value(overrides, group)} adds one")
         )
