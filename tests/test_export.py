@@ -302,6 +302,19 @@ def test_a_count_below_one_is_refused_before_the_exports_are_written(tmp_path, c
     }
 
 
+@pytest.mark.parametrize("name", ["m", "m.xml", "out/"])
+def test_an_out_without_the_onnx_suffix_is_refused_before_anything_is_written(tmp_path, capsys, name):
+    """--out m wrote an ONNX file named m, which no runtime takes by name (they tell an export by .onnx)."""
+    from dflow.export import main as export_main
+
+    spec = "model=dflow_small model.hidden_channels=[4,4] data.width=32 data.height=24"
+    with pytest.raises(SystemExit) as stopped:
+        export_main([spec, "--out", str(tmp_path / name)])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert stopped.value.code == 2 and "an export is an .onnx file; give a name ending .onnx" in line
+    assert not list(tmp_path.iterdir())
+
+
 def test_an_opset_below_the_pinned_one_is_refused_before_anything_is_written(tmp_path, capsys):
     """--opset 17 wrote an invalid model under the real name, then ended in ONNX Runtime's traceback."""
     from dflow.export import main as export_main

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from dflow.data.sources import parse_size
+from dflow.deploy.contract import ExportError
 from dflow.deploy.folds import FOLDS, auto_fold, fold
 from dflow.deploy.onnx import OPSET, export_onnx
 from dflow.deploy.quantize import (
@@ -104,7 +105,9 @@ def default_out(checkpoint: str, mode: str) -> Path:
 
 def export(args: argparse.Namespace) -> tuple[Path, dict[str, Any], dict[str, float]]:
     """Write the exports `args` asks for; (the .onnx, its metadata, each file's difference from PyTorch)."""
-    if args.int8 and not args.calibration:  # before any work
+    if args.out and not args.out.lower().endswith(".onnx"):  # before any work: the runtimes tell an export by it
+        raise ExportError(f"--out {args.out}: an export is an .onnx file; give a name ending .onnx (model.onnx)")
+    if args.int8 and not args.calibration:
         raise QuantizationError("--int8 needs calibration frames: set --calibration train (or a video or folder)")
     if args.calibration and not args.int8:
         raise QuantizationError("--calibration is for --int8; add --int8 or drop --calibration")
