@@ -15,7 +15,7 @@ import yaml
 
 from dflow.config import plain
 from dflow.data.datamodule import SegmentationDataModule
-from dflow.eval import entries
+from dflow.eval import EvalError, entries
 from tests.conftest import paths_under, run_module
 
 HANDCRAFTED = ["adaptive_mean", "adaptive_gaussian", "distance_transform"]
@@ -145,6 +145,14 @@ def test_eval_of_one_model_named_without_brackets_scores_that_model(compose_conf
     cfg = compose_config(["models=adaptive_mean"], config_name="eval", return_hydra_config=False)
     ((label, source),) = entries(cfg)
     assert label == "adaptive_mean" and source["model"]["name"] == "adaptive_mean"
+
+
+@pytest.mark.parametrize("key", ["models", "runs"])
+def test_eval_of_an_empty_list_says_what_to_give(compose_config, key):
+    # models=[] fell back to the config's model and, after loading the data, said it had weights to train
+    cfg = compose_config([f"{key}=[]"], config_name="eval", return_hydra_config=False)
+    with pytest.raises(EvalError, match=rf"^{key}=\[\] names nothing to evaluate; list one or more in it"):
+        entries(cfg)
 
 
 def test_eval_refused_by_the_config_check_leaves_no_run_folder(tmp_path):

@@ -153,6 +153,11 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
         found.append((label, {"ckpt": ckpt, "task": task}))
     for name in listed(cfg.get("models")):
         found.append((str(name), {"model": model_config(str(name))}))
+    empty = next((key for key in ("runs", "models") if cfg.get(key) is not None and not listed(cfg.get(key))), None)
+    if not found and empty:  # an empty list is no request for the default model
+        raise EvalError(
+            f"{empty}=[] names nothing to evaluate; list one or more in it, or leave it out for the config's model"
+        )
     if not found:
         model = plain(cfg.model)
         # labelled by the model config chosen on the command line (model=dflow_small), else by its builder
