@@ -286,3 +286,29 @@ def test_a_sweep_scores_the_epoch_whose_checkpoint_it_keeps(monkeypatch, monitor
     metrics = train_module.tested(plan, test=False)
     monkeypatch.setattr(train_module, "train", lambda cfg: metrics)
     assert train_module.hydra_main.__wrapped__(None) == pytest.approx(score)
+
+
+def test_the_dead_model_warning_names_the_model_config_the_run_chose(monkeypatch, compose_config, caplog, tmp_path):
+    """A dead run of model=dflow_small was told its recipes 'may train model.name=dflow': the builder
+    every D-Flow config shares, not the config chosen."""
+    from types import SimpleNamespace
+
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    import dflow.train as train_module
+    import dflow.training.plan as plan_module
+
+    cfg = compose_config(["model=dflow_small", f"paths.output_dir={tmp_path}"])
+    monkeypatch.setattr(HydraConfig.instance(), "cfg", None)  # put back after: other tests read no choices
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    plan = SimpleNamespace(trainer=SimpleNamespace(callback_metrics={}, is_global_zero=False), resume=None)
+    monkeypatch.setattr(train_module, "check", lambda cfg: None)
+    monkeypatch.setattr(plan_module, "plan_run", lambda cfg: plan)
+    monkeypatch.setattr(train_module, "fit", lambda plan, restart: None)
+    monkeypatch.setattr(train_module, "tested", lambda plan, test: {"degenerate": "predicts no target"})
+    with caplog.at_level("WARNING", logger="dflow.train"):
+        train_module.train(cfg)
+    assert "may train model=dflow_small" in caplog.text, caplog.text

@@ -17,12 +17,11 @@ import hydra
 import lightning as L
 import numpy as np
 import torch
-from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from dflow.callbacks import ChosenClips, InferenceProfiler, SegmentationQuality, StreamingQuality
-from dflow.config import config_dir, plain
+from dflow.config import config_dir, model_choice, plain
 from dflow.config.overrides import check_command_line
 from dflow.data.datamodule import SegmentationDataModule, data_identity
 from dflow.deploy.specs import model_config as model_config_values
@@ -160,9 +159,7 @@ def entries(cfg: DictConfig) -> list[tuple[str, dict[str, Any]]]:
         )
     if not found:
         model = plain(cfg.model)
-        # labelled by the model config chosen on the command line (model=dflow_small), else by its builder
-        choice = HydraConfig.get().runtime.choices.get("model") if HydraConfig.initialized() else None
-        found.append((str(choice or model["name"]), {"model": model}))
+        found.append((model_choice(model), {"model": model}))
     labels: dict[str, int] = {}
     unique = []
     for label, source in found:

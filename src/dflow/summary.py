@@ -9,13 +9,12 @@ from __future__ import annotations
 import json
 
 import hydra
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 from rich.console import Console
 from rich.table import Column, Table
 from torch import nn
 
-from dflow.config import config_dir, plain
+from dflow.config import config_dir, model_choice, plain
 from dflow.config.overrides import check_command_line
 from dflow.errors import user_errors
 from dflow.evaluation.profiling import count_params, describe_device, flops_per_frame, profile_model
@@ -55,7 +54,7 @@ def hydra_main(cfg: DictConfig) -> None:
         height, width = int(cfg.data.height), int(cfg.data.width)
         model = build_model(**model_cfg).eval()
         params, flops = count_params(model), flops_per_frame(model, height, width)
-    choice = HydraConfig.get().runtime.choices.get("model", model_cfg["name"])
+    choice = model_choice(model_cfg)
 
     console = Console()
     title = f"{choice}: {human_count(params)} parameters ({params:,})"

@@ -14,7 +14,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from dflow.config import config_dir
+from dflow.config import config_dir, model_choice
 from dflow.config.overrides import check_command_line
 from dflow.errors import UserError, user_errors
 from dflow.plugins import check_names
@@ -42,9 +42,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if "degenerate" in metrics:
         log.warning(
             "dflow.train: this run trained a dead model: it %s, so its figures say nothing; a lower optim.lr, "
-            "loss=dice_focal or the recipes of docs/training.md may train model.name=%s",
+            "loss=dice_focal or the recipes of docs/training.md may train model=%s",
             metrics["degenerate"],
-            cfg.model.name,
+            model_choice(cfg.model),
         )
     if cfg.get("label") is not None:
         metrics["label"] = str(cfg.label)  # type: ignore[assignment]

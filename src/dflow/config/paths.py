@@ -56,3 +56,11 @@ def plain(cfg: DictConfig | dict | None) -> dict[str, Any]:
     if isinstance(cfg, DictConfig):
         return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
     return dict(cfg)
+
+
+def model_choice(model: Any) -> str:
+    """The model config the run chose (model=dflow_small) where Hydra composed it, else its builder's `name`."""
+    from hydra.core.hydra_config import HydraConfig
+
+    choice = HydraConfig.get().runtime.choices.get("model") if HydraConfig.initialized() else None
+    return str(choice or model["name"])
