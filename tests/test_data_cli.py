@@ -79,6 +79,19 @@ def test_dump_writes_what_the_loader_feeds(tmp_path):
     assert on_file.returncode == 2 and "cannot write into" in on_file.stderr and "Traceback" not in on_file.stderr
 
 
+def test_dump_that_cannot_write_a_frame_says_so_and_leaves_out_empty(tmp_path, monkeypatch, capsys):
+    """An image OpenCV fails to write part-way (a full disk) is one line, and the frames before it are not kept."""
+    from dflow.data.__main__ import main
+
+    real = cv2.imwrite
+    monkeypatch.setattr(cv2, "imwrite", lambda path, *a: not path.endswith("000003.png") and real(path, *a))
+    out = tmp_path / "dump"
+    with pytest.raises(SystemExit) as stopped:
+        main(["dump", "--out", str(out), "--split", "test", *data_args(make_root(tmp_path))])
+    assert stopped.value.code == 2 and "could not write" in capsys.readouterr().err
+    assert list(out.iterdir()) == [] and not (tmp_path / "dump.partial").exists()
+
+
 def test_preview_png(tmp_path):
     root = make_root(tmp_path)
     out = tmp_path / "preview.png"

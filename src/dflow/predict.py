@@ -17,7 +17,7 @@ import numpy as np
 
 from dflow.data.folder import FRAME_SUFFIXES, list_frames, refuse_shared_stems
 from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_source, parse_size
-from dflow.data.staging import staged_files
+from dflow.data.staging import staged_files, write_image
 from dflow.deploy.contract import PRECISIONS
 from dflow.deploy.cpu import device_flag
 from dflow.errors import UserError, user_errors
@@ -156,8 +156,8 @@ def predict(args: argparse.Namespace) -> dict:
                 t0 = time.perf_counter()
                 mask, _ = segmenter.segment(frame)
                 model_s.append(time.perf_counter() - t0)
-                if staging is not None and not cv2.imwrite(str(staging / f"{name}.png"), mask.astype(np.uint8) * 255):
-                    raise PredictError(f"could not write {staging / f'{name}.png'}; check the disk and the folder")
+                if staging is not None:
+                    write_image(staging / f"{name}.png", mask.astype(np.uint8) * 255, PredictError)
                 if args.overlay:
                     if writer is None:
                         out.mkdir(parents=True, exist_ok=True)

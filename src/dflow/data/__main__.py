@@ -25,7 +25,7 @@ from dflow.data.clips import SPLITS, ClipDataset
 from dflow.data.datamodule import SegmentationDataModule, synthetic_folder
 from dflow.data.folder import SPLFolder
 from dflow.data.progress import StepProgress
-from dflow.data.staging import output_file, output_folder
+from dflow.data.staging import output_file, output_folder, staged_files, write_image
 from dflow.errors import ConfigError, DataError, at_least, user_errors
 from dflow.output.figures import overlay
 from dflow.registry import DATASETS
@@ -182,15 +182,16 @@ def cmd_dump(args, overrides: list[str]) -> dict:
     dm = datamodule(overrides + ["data.augment=false"])
     ds = dm.dataset(args.split)
     total = sum(len(s.frames) for s in ds.sequences)
-    with StepProgress(f"dump {args.split}", total, "frames") as progress:
+    # staged as import's frames and predict's masks: a failure part-way leaves --out empty, not half a dump
+    with staged_files(out) as staging, StepProgress(f"dump {args.split}", total, "frames") as progress:
         for seq in ds.sequences:
-            folder = out / seq.name.replace("/", "_")
-            (folder / "frames").mkdir(parents=True, exist_ok=True)
-            (folder / "labels").mkdir(parents=True, exist_ok=True)
+            folder = staging / seq.name.replace("/", "_")
+            (folder / "frames").mkdir(parents=True)
+            (folder / "labels").mkdir()
             for i, frame in enumerate(seq.frames):
-                cv2.imwrite(str(folder / "frames" / f"{i:06d}.png"), cv2.cvtColor(np.asarray(frame), cv2.COLOR_RGB2BGR))
+                write_image(folder / "frames" / f"{i:06d}.png", cv2.cvtColor(np.asarray(frame), cv2.COLOR_RGB2BGR))
                 if seq.is_labelled[i]:
-                    cv2.imwrite(str(folder / "labels" / f"{i:06d}.png"), np.asarray(seq.masks[i], np.uint8) * 255)
+                    write_image(folder / "labels" / f"{i:06d}.png", np.asarray(seq.masks[i], np.uint8) * 255)
                 progress.advance(seq.name)
     return {"dump": str(out), "split": args.split, "sequences": ds.sequence_names, "frames": total}
 

@@ -28,7 +28,7 @@ from dflow.data.folder import (
 )
 from dflow.data.frame_size import upsized
 from dflow.data.sources import open_source
-from dflow.data.staging import staged_files
+from dflow.data.staging import staged_files, write_image
 from dflow.errors import DataError
 
 
@@ -52,8 +52,7 @@ def import_recording(
         for index, (_, bgr) in itertools.islice(enumerate(frames), 0, None, every):
             if size is not None:
                 bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
-            if not cv2.imwrite(str(staging / f"{index:06d}.png"), bgr):
-                raise DataError(f"could not write {staging / f'{index:06d}.png'}; check the disk and the folder")
+            write_image(staging / f"{index:06d}.png", bgr)
             shape, written = bgr.shape, written + 1
             if max_frames and written >= max_frames:
                 break

@@ -1,6 +1,7 @@
 """Generated data sets: argument checks, their metadata file, and atomic publication (render
 into a staging folder, then rename); `staged_files`, the same for files written into a folder;
-`output_folder` and `output_file`, a command's output made or refused before its work."""
+`output_folder` and `output_file`, a command's output made or refused before its work; `write_image`,
+one image written or a `UserError` naming it."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from numbers import Integral
+
+import numpy as np
 
 from dflow.errors import ConfigError, DataError, UserError
 
@@ -84,6 +87,14 @@ def output_file(path: pathlib.Path, error: type[UserError] = DataError) -> pathl
     if path.is_dir():
         raise error(f"--out {path} is a folder; give the path of a file to write")
     return path
+
+
+def write_image(path: pathlib.Path, image: np.ndarray, error: type[UserError] = DataError) -> None:
+    """`cv2.imwrite`, whose False (a full disk, a folder it cannot write) would otherwise pass silently."""
+    import cv2  # here: the commands that only check an output path need no OpenCV
+
+    if not cv2.imwrite(str(path), image):
+        raise error(f"could not write {path}; check the disk and the folder")
 
 
 @contextmanager
