@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import shutil
 from pathlib import Path
 
 import cv2
@@ -225,6 +226,14 @@ def test_exact_labels_folder(spl_root):
     with pytest.raises(FileNotFoundError, match="has no label"):
         SPLFolder(spl_root, split="train")
     assert len(SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12, label_dir="exact")) > 0
+
+
+def test_exact_labels_are_found_by_stem_as_labels_are(spl_root):
+    """labels/00000.PNG with exact/00000.png: the frame's exact label is found, so the split keeps its exact labels."""
+    for k in range(5):
+        shutil.copytree(spl_root / f"seq_{k}" / "labels", spl_root / f"seq_{k}" / "exact")
+        (spl_root / f"seq_{k}" / "labels" / "00000.png").rename(spl_root / f"seq_{k}" / "labels" / "00000.PNG")
+    assert SPLFolder(spl_root, split="train", clip_len=2, width=16, height=12).has_exact
 
 
 def test_disk_cache_decodes_once(spl_root, tmp_path, monkeypatch, capsys):

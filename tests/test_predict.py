@@ -304,6 +304,20 @@ def test_an_overlay_writer_that_no_codec_opens_names_the_codecs_and_paths(tmp_pa
     assert f"mp4v ({tmp_path / 'missing' / 'folder' / 'overlay.mp4'})" in str(err.value)
 
 
+def test_the_cvat_archive_holds_every_label_the_loader_reads(tmp_path):
+    """A label named 1.PNG (the suffix in any case, as training reads labels) is in the CVAT archive too."""
+    import zipfile
+
+    from dflow.predict import write_cvat_masks
+
+    for name in ("0.png", "1.PNG"):
+        cv2.imwrite(str(tmp_path / name), np.full((4, 6), 255, np.uint8))
+    write_cvat_masks(tmp_path, tmp_path / "cvat.zip")
+    with zipfile.ZipFile(tmp_path / "cvat.zip") as archive:
+        assert archive.read("ImageSets/Segmentation/default.txt").decode() == "0\n1\n"
+        assert "SegmentationClass/1.png" in archive.namelist()
+
+
 def test_precision_takes_int8_as_dflow_stream_and_its_twin_do(tmp_path, monkeypatch, capsys):
     """`--precision int8` (dflow-stream's usage lists it) runs an int8 file; of an fp32 file it is
     refused in the line its twin `dflow runtime segment` prints, of a model to build in one line."""

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dflow.data.folder import FRAME_SUFFIXES, list_frames, refuse_shared_stems
+from dflow.data.folder import FRAME_SUFFIXES, label_files, list_frames, refuse_shared_stems
 from dflow.data.sources import IMAGE_SUFFIXES, camera_index, open_images, open_source, parse_size
 from dflow.data.staging import staged_files, write_image
 from dflow.deploy.contract import PRECISIONS
@@ -54,13 +54,14 @@ def write_cvat_masks(labels: Path, archive: Path) -> None:
     SegmentationClass/<frame>.png in the label's colour), to correct there and export back."""
     import zipfile
 
-    names = sorted(p.stem for p in labels.glob("*.png"))
+    found = label_files(labels)  # the suffix in any case, as training reads them
+    names = sorted(found)
     partial = archive.with_name(archive.name + ".partial")
     with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("labelmap.txt", "# label:color_rgb:parts:actions\nbackground:0,0,0::\ntarget:250,50,83::\n")
         z.writestr("ImageSets/Segmentation/default.txt", "".join(f"{name}\n" for name in names))
         for name in names:
-            mask = cv2.imread(str(labels / f"{name}.png"), cv2.IMREAD_GRAYSCALE) > 0
+            mask = cv2.imread(str(found[name]), cv2.IMREAD_GRAYSCALE) > 0
             colour = np.zeros((*mask.shape, 3), np.uint8)
             colour[mask] = (83, 50, 250)  # BGR of the label map's 250,50,83
             z.writestr(f"SegmentationClass/{name}.png", cv2.imencode(".png", colour)[1].tobytes())

@@ -313,8 +313,9 @@ def exact_labels(seq: Sequence, exact_dir: str | None) -> Labels | None:
     unlabelled frame), or None unless all exist."""
     if not exact_dir:
         return None
-    paths = tuple(None if p is None else p.parent.parent / exact_dir / p.name for p in seq.labels)
-    if paths == seq.labels or not all(p.is_file() for p in paths if p is not None):
+    found = label_files(seq.frames[0].parent.parent / exact_dir)  # by stem, as labels/ is read
+    paths = tuple(None if p is None else found.get(p.stem) for p in seq.labels)
+    if paths == seq.labels or paths.count(None) > seq.labels.count(None):  # a labelled frame without its exact
         return None
     return paths
 
