@@ -21,7 +21,7 @@ import torch
 from dflow.data import smd
 from dflow.data.clips import BadSampleError
 from dflow.data.datamodule import SegmentationDataModule
-from dflow.data.smd import SMDVideos, find_smd_folder, horizon_mask, read_horizon_gt
+from dflow.data.smd import SMDVideos, find_smd_folder, find_videos, horizon_mask, read_horizon_gt
 from dflow.data.synthetic import smd as synthetic_smd
 from dflow.data.synthetic.smd import write as synthetic_smd_write
 
@@ -462,6 +462,14 @@ def test_a_malformed_mat_names_the_file(smd_folder, caplog, corrupt, message):
     with caplog.at_level(logging.WARNING):
         ds = SMDVideos(smd_folder, clip_len=2, **SMALL_SIZE)
     assert ds.sequence_names == [NAMES[0]] and str(mat) in caplog.text
+
+
+def test_a_horizon_ground_truth_is_matched_with_its_suffix_in_any_case(smd_folder):
+    """X_HorizonGT.MAT is X's ground truth, as X.AVI is a video."""
+    mat = gt_path(smd_folder, NAMES[0], 0)
+    mat.rename(mat.with_suffix(".MAT"))
+    pairs, problems = find_videos(smd_folder)
+    assert problems == [] and sorted(pairs) == NAMES and pairs[NAMES[0]][1] == mat.with_suffix(".MAT")
 
 
 def test_unmatched_files_are_named(smd_folder, caplog):

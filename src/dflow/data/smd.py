@@ -50,7 +50,7 @@ from dflow.data.clips import (
     file_signature,
     good_parts,
 )
-from dflow.data.folder import list_frames, natural_key, split_sequences
+from dflow.data.folder import list_frames, split_sequences
 from dflow.data.frame_size import upsized
 from dflow.registry import DATASETS
 
@@ -132,8 +132,7 @@ def find_videos(folder: str | Path) -> tuple[dict[str, tuple[Path, Path]], list[
     folder = Path(folder)
     problems: list[str] = []
     truths: dict[str, list[Path]] = {}
-    mats = (p for p in (folder / HORIZON_DIR).glob("*.mat") if p.is_file())
-    for mat in sorted(mats, key=lambda p: natural_key(p.name)):
+    for mat in list_frames(folder / HORIZON_DIR, (".mat",)):  # the suffix in any case, as the videos'
         stem = _video_stem_of(mat)
         if stem is None:
             problems.append(
