@@ -211,12 +211,33 @@ def test_a_damaged_checkpoint_is_refused_in_one_line_and_left_as_it_is(uninterru
         assert "ckpt_path=null" in str(refused.value) and path.read_bytes() == data
 
 
-def test_a_checkpoint_of_another_model_is_refused(uninterrupted):
+def run_folder(base: Path, name: str) -> Path:
+    return base / "logs" / "train" / "runs" / name
+
+
+@pytest.mark.parametrize(
+    "key, said", [("ckpt_path", "was written by a different model ("), ("init", "was trained with")]
+)
+def test_a_checkpoint_of_another_model_is_refused(uninterrupted, key, said):
+    """Refused by the command line's check, before Hydra makes the run's folder."""
     base, _, _ = uninterrupted
     other = checkpoints(base, "full") / "last.ckpt"
-    line = one_line_error(run(base, "other", "model=dflow", f"ckpt_path={other}"))
-    assert line.startswith(f"dflow.train: {other}: was written by a different model (")
+    line = one_line_error(run(base, f"other_{key}", "model=dflow", f"{key}={other}"))
+    assert line.startswith(f"dflow.train: {other}: {said}")
     assert "model.hidden_channels=[20, 20]" in line  # what the checkpoint's model has
+    assert not run_folder(base, f"other_{key}").exists()
+
+
+def test_a_refused_resume_leaves_the_runs_folder_as_it_was(uninterrupted):
+    """A named run resumed with another loss is refused before Hydra rewrites its .hydra/overrides.yaml
+    (which dflow report labels the run by) or appends to its train.log."""
+    base, _, _ = uninterrupted
+    shutil.copytree(run_folder(base, "full"), run_folder(base, "kept"))
+    folder = run_folder(base, "kept")
+    before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    line = one_line_error(run(base, "kept", "loss=focal", "ckpt_path=last"))
+    assert line.startswith(f"dflow.train: {folder / 'checkpoints' / 'last.ckpt'}: was written by a run with loss=bce")
+    assert {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()} == before
 
 
 @pytest.mark.parametrize(
@@ -234,11 +255,14 @@ def test_a_checkpoint_of_another_loss_or_learning_rate_is_refused(uninterrupted,
     other = checkpoints(base, "full") / "last.ckpt"
     line = one_line_error(run(base, "other_" + changed.split("=")[0], changed, f"ckpt_path={other}"))
     assert line.startswith(f"dflow.train: {other}: {said}")
+    assert not run_folder(base, "other_" + changed.split("=")[0]).exists()
 
 
-def test_a_missing_checkpoint_is_named(tmp_path):
-    line = one_line_error(run(tmp_path, "missing", f"ckpt_path={tmp_path / 'nope.ckpt'}"))
-    assert line.startswith(f"dflow.train: ckpt_path: {tmp_path / 'nope.ckpt'} does not exist")
+@pytest.mark.parametrize("key, named", [("ckpt_path", "ckpt_path: {} does not exist"), ("init", "{}: does not exist")])
+def test_a_missing_checkpoint_is_named(tmp_path, key, named):
+    line = one_line_error(run(tmp_path, "missing", f"{key}={tmp_path / 'nope.ckpt'}"))
+    assert line.startswith("dflow.train: " + named.format(tmp_path / "nope.ckpt"))
+    assert not (tmp_path / "logs").exists()  # no run folder left behind
 
 
 def test_ckpt_path_last_without_a_checkpoint_starts_afresh(tmp_path):

@@ -61,6 +61,15 @@ def check(cfg: DictConfig) -> None:
     check_names(cfg)  # a name no plugin provides fails here
 
 
+def precheck(cfg: DictConfig) -> None:
+    """`check`, and the checkpoints the run starts from: a single run's command-line check (Hydra makes
+    its folder, and rewrites a named run's overrides, only after it)."""
+    check(cfg)
+    from dflow.training.plan import checked_start
+
+    checked_start(cfg, init=True)
+
+
 def restart(cfg: DictConfig) -> str:
     """The overrides that resume this run from its last checkpoint: ckpt_path=last looks in the folder
     run_name names, for a sweep's job the sweep's folder (whose name a job's own run_name need not be)."""
@@ -148,7 +157,7 @@ def in_multirun() -> bool:
 
 def main() -> None:
     # a mistyped override or a refused value: one line, before Hydra's own report and its run folder
-    check_command_line("train", check=check)
+    check_command_line("train", check=precheck)
     hydra_main()
 
 

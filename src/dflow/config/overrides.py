@@ -8,6 +8,9 @@ options that exist and the closest one.
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import os
 import re
 import sys
 from collections.abc import Callable, Sequence
@@ -198,7 +201,11 @@ def check_command_line(
             # a single run's job runs in this process, where the check says what the job's would; a
             # sweep's jobs may run on other machines (launcher=slurm), so they check themselves there
             elif check is not None:
-                check(_job_config(cfg))
+                logging.disable(logging.WARNING)  # what the check warns of, the job logs (once, in its log file)
+                try:
+                    check(_job_config(cfg))
+                finally:
+                    logging.disable(logging.NOTSET)
 
 
 def check_launcher(cfg: Any) -> None:
@@ -240,11 +247,15 @@ def _checked_instead(command: str, overrides: Sequence[str], err: ConfigError, c
 
 
 def _job_config(cfg: Any) -> Any:
-    """A config composed with Hydra's node as Hydra hands it to the job: without that node, its
-    `${hydra:...}` interpolations resolvable."""
+    """A config composed with Hydra's node as Hydra hands it to a single run's job: without that node,
+    its `${hydra:...}` interpolations resolvable, paths.output_dir the run's folder (a checkpoint check
+    finds ckpt_path=last there)."""
     from hydra.core.hydra_config import HydraConfig
-    from omegaconf import open_dict
+    from omegaconf import open_dict, read_write
+    from omegaconf.errors import OmegaConfBaseException
 
+    with contextlib.suppress(OmegaConfBaseException), read_write(cfg.hydra.runtime):  # Hydra reports its own
+        cfg.hydra.runtime.output_dir = os.path.abspath(str(cfg.hydra.run.dir))  # as Hydra sets it for the job
     HydraConfig.instance().set_config(cfg)
     with open_dict(cfg):
         del cfg["hydra"]

@@ -63,17 +63,25 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     return checkpoint
 
 
-def net_from_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
-    """The trained network of the checkpoint at `path`, in eval mode on the CPU, and the
-    checkpoint itself; a CheckpointError names the file when it is damaged, foreign, or was
-    trained with a model or cell this installation lacks."""
-    path = resolve(path)
+def checkpoint_at(spec: str | Path) -> tuple[Path, dict[str, Any]]:
+    """The file `spec` names (`resolve`) and the checkpoint in it, which names its model; a CheckpointError
+    names the file when it is missing, damaged or foreign. Builds nothing."""
+    path = resolve(spec)
     if not path.is_file():
         raise CheckpointError(str(path), "does not exist; give a .ckpt file written by dflow.train")
     checkpoint = read_checkpoint(path)
     config = checkpoint["hyper_parameters"].get("model")
     if not isinstance(config, dict) or "name" not in config:
         raise CheckpointError(str(path), "names no model in its hyper_parameters; pass a .ckpt written by dflow.train")
+    return path, checkpoint
+
+
+def net_from_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
+    """The trained network of the checkpoint at `path`, in eval mode on the CPU, and the
+    checkpoint itself; a CheckpointError names the file when it is damaged, foreign, or was
+    trained with a model or cell this installation lacks."""
+    path, checkpoint = checkpoint_at(path)
+    config = checkpoint["hyper_parameters"]["model"]
     try:
         net = build_model(**config)
     except UnknownNameError as err:  # a plugin's model or cell that is not installed here

@@ -16,7 +16,7 @@ from torch import nn
 from dflow.errors import CheckpointError
 from dflow.models.checkpoint import NET_PREFIX, PREFIX, names, net_from_checkpoint, resolve
 
-__all__ = ["PREFIX", "init_from", "names", "resolve", "weights_only"]
+__all__ = ["PREFIX", "check_init", "init_from", "names", "resolve", "weights_only"]
 
 
 def weights_only(checkpoint: dict[str, Any]) -> dict[str, Any]:
@@ -33,6 +33,13 @@ def init_from(net: nn.Module, spec: str, model: dict[str, Any]) -> Path:
     fine-tune. A checkpoint of another model, or of this model with other settings, is refused."""
     path = resolve(spec)
     trained, checkpoint = net_from_checkpoint(path)
+    check_init(spec, checkpoint, model)
+    net.load_state_dict(trained.state_dict())
+    return path
+
+
+def check_init(spec: str, checkpoint: dict[str, Any], model: dict[str, Any]) -> None:
+    """A CheckpointError naming `spec` unless `checkpoint` was trained with the model config `model`."""
     theirs = dict(checkpoint["hyper_parameters"]["model"])
     if theirs.get("name") != model.get("name"):
         raise CheckpointError(
@@ -44,5 +51,3 @@ def init_from(net: nn.Module, spec: str, model: dict[str, Any]) -> Path:
         differ = sorted(k for k in set(theirs) | set(model) if theirs.get(k) != model.get(k))
         shown = ", ".join(f"model.{k}={theirs.get(k)!r} (this run: {model.get(k)!r})" for k in differ[:4])
         raise CheckpointError(str(spec), f"was trained with {shown}; train with its settings to fine-tune it")
-    net.load_state_dict(trained.state_dict())
-    return path

@@ -16,6 +16,8 @@ from omegaconf import DictConfig
 from dflow.config import plain
 from dflow.deploy.cpu import on_cuda
 from dflow.errors import ConfigError
+from dflow.models.checkpoint import checkpoint_at
+from dflow.models.pretrained import check_init
 from dflow.training.checkpoints import check_fit, check_resume, resolve_resume
 from dflow.training.memory import use_allocator
 from dflow.training.precision import resolve_precision
@@ -37,9 +39,7 @@ def plan_run(cfg: DictConfig) -> RunPlan:
     """The run `cfg` describes, ready to fit; a resume that cannot continue is refused here."""
     use_allocator(str(cfg.get("allocator", "reuse")))  # before the first large tensor
     checkpoints = Path(str(cfg.paths.checkpoint_dir))
-    resume = resolve_resume(cfg.get("ckpt_path"), checkpoints)
-    # missing, damaged or another model's: said before the imports below
-    saved = None if resume is None else check_resume(resume, plain(cfg.model), cfg.loss.get("name"), plain(cfg.optim))
+    resume, saved = checked_start(cfg)  # said before the imports below
     import lightning as L
     from lightning.pytorch.callbacks import Checkpoint
 
@@ -84,6 +84,19 @@ def plan_run(cfg: DictConfig) -> RunPlan:
         use_distributed_sampler=False,  # the data module shares the clips among processes itself
     )
     return RunPlan(trainer, task, datamodule, callbacks, checkpoints, resume)
+
+
+def checked_start(cfg: DictConfig, init: bool = False) -> tuple[Path | None, dict | None]:
+    """The checkpoint `cfg` resumes from and its contents, checked (a missing, damaged or another model's
+    is refused), else (None, None); with `init`, a fresh run's `cfg.init` is checked against the model
+    too (`init_from` checks it anyway as it loads it). Needs no training stack, so a single run's
+    command-line check runs it before Hydra makes the run's folder."""
+    resume = resolve_resume(cfg.get("ckpt_path"), Path(str(cfg.paths.checkpoint_dir)))
+    if resume is not None:
+        return resume, check_resume(resume, plain(cfg.model), cfg.loss.get("name"), plain(cfg.optim))
+    if init and cfg.get("init"):
+        check_init(str(cfg.init), checkpoint_at(str(cfg.init))[1], plain(cfg.model))
+    return None, None
 
 
 def log_resume(resume: Path, saved: dict, max_epochs: int) -> None:
