@@ -488,36 +488,34 @@ def test_a_sweep_asked_to_print_its_config_says_which_flag_to_drop(argv, says):
     assert str(stopped.value).startswith(f"dflow.train: {says}: Hydra takes one of them; drop ")
 
 
-def test_replacing_a_group_the_config_does_not_choose_says_to_add_it():
-    # dflow_small names no recipe: Hydra appends one with + and cannot override an absent default
+@pytest.mark.parametrize(
+    ("wrong", "said", "right"),
+    [
+        # dflow_small names no recipe: Hydra appends one with + and cannot override an absent default
+        (
+            ["model=dflow_small", "recipe@_global_=whole_frames"],
+            "no recipe@_global_ option is chosen to replace; +recipe@_global_=whole_frames adds one",
+            ["model=dflow_small", "+recipe@_global_=whole_frames"],
+        ),
+        # Hydra's line named no fix: dflow_small chooses no recipe, so ~ has nothing to delete
+        (
+            ["model=dflow_small", "~recipe@_global_"],
+            "no recipe@_global_ option is chosen to delete (the run has none already); drop ~recipe@_global_",
+            ["model=context_flow", "~recipe@_global_"],
+        ),
+        # context_flow names a recipe: + cannot add a second; Hydra's line advised a defaults-list `override`
+        (
+            ["model=context_flow", "+recipe@_global_=whole_frames_half"],
+            "an option is chosen already; recipe@_global_=whole_frames_half replaces it",
+            ["model=context_flow", "recipe@_global_=whole_frames_half"],
+        ),
+    ],
+)
+def test_a_group_the_config_does_or_does_not_choose_says_how_to_change_it(wrong, said, right):
     with pytest.raises(SystemExit) as stopped:
-        check_command_line("train", ["model=dflow_small", "recipe@_global_=whole_frames"])
-    assert str(stopped.value) == (
-        "dflow.train: recipe@_global_: no recipe@_global_ option is chosen to replace; "
-        "+recipe@_global_=whole_frames adds one"
-    )
-    check_command_line("train", ["model=dflow_small", "+recipe@_global_=whole_frames"])
-    check_command_line("train", ["model=fastscnn", "recipe@_global_=whole_frames"])
-
-
-def test_deleting_a_group_the_config_does_not_choose_says_to_drop_it():
-    # Hydra's line named no fix: dflow_small chooses no recipe, so ~ has nothing to delete
-    with pytest.raises(SystemExit) as stopped:
-        check_command_line("train", ["model=dflow_small", "~recipe@_global_"])
-    assert str(stopped.value) == (
-        "dflow.train: recipe@_global_: no recipe@_global_ option is chosen to delete (the run has none already); "
-        "drop ~recipe@_global_"
-    )
-    check_command_line("train", ["model=context_flow", "~recipe@_global_"])
-
-
-def test_adding_a_group_the_config_chooses_already_says_to_replace_it():
-    # context_flow names a recipe: + cannot add a second; Hydra's line advised a defaults-list `override`
-    with pytest.raises(SystemExit) as stopped:
-        check_command_line("train", ["model=context_flow", "+recipe@_global_=whole_frames_half"])
-    assert str(stopped.value) == (
-        "dflow.train: recipe@_global_: an option is chosen already; recipe@_global_=whole_frames_half replaces it"
-    )
+        check_command_line("train", wrong)
+    assert str(stopped.value) == f"dflow.train: recipe@_global_: {said}"
+    check_command_line("train", right)
 
 
 def test_a_sweep_without_a_mistake_passes_the_check():

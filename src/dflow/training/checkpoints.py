@@ -23,9 +23,6 @@ log = logging.getLogger(__name__)
 
 LAST = "last"
 PARTIAL_SUFFIX = ".partial"
-# the last checkpoint `check_resume` passed: a single run's command-line check, then its job, ask about
-# the same file with the same config, and it is read and scanned once
-_passed: dict[tuple, dict[str, Any]] = {}
 
 
 def non_finite_tensors(state_dict: dict[str, Any]) -> list[str]:
@@ -85,10 +82,6 @@ def check_resume(
     with the loss named `loss` and the optimiser settings `optim`: readable, written by the same
     model, loss and settings, with finite weights. Needs no built model, so dflow.train calls it
     before the training stack is imported; `check_fit` then compares the weights' shapes."""
-    stat = path.stat() if path.is_file() else None
-    key = (str(path.resolve()), stat and (stat.st_ino, stat.st_mtime_ns, stat.st_size), repr((model, loss, optim)))
-    if key in _passed:
-        return _passed[key]
     checkpoint = read_checkpoint(path)
     saved_loss = (checkpoint["hyper_parameters"].get("loss") or {}).get("name")
     if loss is not None and saved_loss not in (None, loss):
@@ -122,8 +115,6 @@ def check_resume(
         raise CheckpointError(
             str(path), f"holds non-finite weights ({', '.join(bad[:3])}); resume from another checkpoint"
         )
-    _passed.clear()
-    _passed[key] = checkpoint
     return checkpoint
 
 
