@@ -171,13 +171,14 @@ def check_command_line(
     (`dflow.errors.user_errors`: one line, exit code 2) if Hydra cannot or the check refuses, before
     Hydra makes a run folder. Command lines with Hydra's other flags (--help, --info, ...) are left to it."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    overrides, skip = [], 0
-    for arg in argv:
+    overrides, args = [], iter(argv)
+    for arg in args:
         flag = arg.split("=", 1)[0]
-        if skip or arg in MULTIRUN_FLAGS or flag in PRINT_FLAGS:
-            skip = skip - 1 if skip else PRINT_FLAGS.get(flag, 0) * ("=" not in arg)
-            continue
-        overrides.append(arg)
+        if flag in PRINT_FLAGS and "=" not in arg:  # `--cfg job`: the flag's argument goes with it
+            for _ in range(PRINT_FLAGS[flag]):
+                next(args, None)
+        elif arg not in MULTIRUN_FLAGS and flag not in PRINT_FLAGS:
+            overrides.append(arg)
     sweep = next((arg for arg in argv if arg in MULTIRUN_FLAGS), None)
     shown = next((arg.split("=", 1)[0] for arg in argv if arg.split("=", 1)[0] in ("--cfg", "-c")), None)
     with user_errors(command):

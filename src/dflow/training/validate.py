@@ -459,9 +459,10 @@ def validate(cfg: DictConfig | Mapping[str, Any], command: str = "train") -> Non
     check_targets("callbacks", values.get("callbacks"))
     check_targets("logger", values.get("logger"))
     for section, target in EVAL_SECTIONS.items() if command == "eval" else ():
-        if not isinstance(values.get(section) or {}, Mapping):
-            raise bad_value(section, values[section], f"a mapping of {target}'s settings (say {section}.<key>=...)")
-        check_section(section, values.get(section) or {}, signature_of(target), target)
+        settings = values.get(section) or {}
+        if not isinstance(settings, Mapping):
+            raise bad_value(section, settings, f"a mapping of {target}'s settings (say {section}.<key>=...)")
+        check_section(section, settings, signature_of(target), target)
     check_monitors(values.get("callbacks"))
     if data and model and trainer:
         check_processes(data, model, trainer)
